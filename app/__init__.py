@@ -1,0 +1,1 @@
+"""The application: main window, wiring, worker threads and the ``swarm-study`` CLI."""

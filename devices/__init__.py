@@ -1,0 +1,1 @@
+"""Qt-free device layer: drivers over transports, simulated twins, calibration and mappings."""

@@ -1,0 +1,1 @@
+"""Qt-free swarm simulation: courses, pybullet world, Olfati-Saber flocking, events, logging."""

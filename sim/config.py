@@ -1,0 +1,106 @@
+"""Simulation settings as validated data with defaults (DESIGN.md sections 3-5)."""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any
+
+from sim.errors import ConfigError
+
+# Command limits of the shared command space (DESIGN.md section 4).
+V_MAX = 10.0  # m/s per axis
+YAW_RATE_MAX = 48.0  # deg/s
+RHO_MIN = 1.0  # m
+RHO_MAX = 5.0  # m
+
+
+@dataclass(frozen=True)
+class FlockingParams:
+    """Gains of Olfati-Saber (2006) Algorithm 3 and the obstacle (beta) terms."""
+
+    epsilon: float = 0.1  # sigma-norm parameter
+    h_alpha: float = 0.2  # bump plateau of the alpha (agent-agent) terms
+    h_beta: float = 0.9  # bump plateau of the beta (agent-obstacle) terms
+    a: float = 5.0  # action function phi(z) parameters, 0 < a <= b
+    b: float = 5.0
+    c1_alpha: float = 3.0  # gradient (spacing) gain
+    c2_alpha: float = 2.0 * 3.0**0.5  # consensus (velocity alignment) gain, 2 sqrt(c1)
+    c1_beta: float = 12.0  # obstacle repulsion gain
+    c2_beta: float = 2.0 * 12.0**0.5  # obstacle damping gain
+    c2_gamma: float = 2.5  # reference-velocity tracking gain
+    beta_range: float = 1.2  # m, obstacle interaction range d' (beta agents inside it)
+
+    def validate(self) -> None:
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            if not isinstance(value, (int, float)) or value != value:
+                raise ConfigError(f"flocking.{f.name}", f"must be a number, got {value!r}")
+        if not 0 < self.epsilon:
+            raise ConfigError("flocking.epsilon", "must be > 0")
+        for name in ("h_alpha", "h_beta"):
+            if not 0 <= getattr(self, name) < 1:
+                raise ConfigError(f"flocking.{name}", "must be in [0, 1)")
+        if not 0 < self.a <= self.b:
+            raise ConfigError("flocking.a", "need 0 < a <= b")
+        for name in ("c1_alpha", "c2_alpha", "c1_beta", "c2_beta", "c2_gamma", "beta_range"):
+            if getattr(self, name) < 0:
+                raise ConfigError(f"flocking.{name}", "must be >= 0")
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """Everything that determines a run besides the course, the inputs and the seed."""
+
+    n_agents: int = 15
+    dt: float = 0.01  # s, fixed tick (100 Hz)
+    max_speed: float = 14.0  # m/s, per-agent speed limit (norm)
+    max_accel: float = 25.0  # m/s^2, per-agent acceleration limit (norm)
+    agent_radius: float = 0.15  # m, collision radius of one drone
+    start_spacing: float = 3.0  # m, initial target spacing rho*
+    start_jitter: float = 0.2  # m, seeded jitter of the initial lattice
+    focal_margin: float = 0.5  # m, a new focal agent must be this far behind the current one
+    focal_hold: float = 0.5  # s, ... for at least this long
+    max_duration: float = 600.0  # s, a run that has not finished by then ends as a timeout
+    flocking: FlockingParams = field(default_factory=FlockingParams)
+
+    def __post_init__(self) -> None:
+        self.validate()
+
+    def validate(self) -> None:
+        if not isinstance(self.n_agents, int) or not 1 <= self.n_agents <= 5000:
+            raise ConfigError("n_agents", f"must be an integer in [1, 5000], got {self.n_agents!r}")
+        if not 0.0005 <= self.dt <= 0.1:
+            raise ConfigError("dt", f"must be in [0.0005, 0.1] s, got {self.dt!r}")
+        for name in ("max_speed", "max_accel", "agent_radius", "start_spacing", "max_duration"):
+            if not getattr(self, name) > 0:
+                raise ConfigError(name, f"must be > 0, got {getattr(self, name)!r}")
+        if not RHO_MIN <= self.start_spacing <= RHO_MAX:
+            raise ConfigError("start_spacing", f"must be in [{RHO_MIN}, {RHO_MAX}] m")
+        for name in ("start_jitter", "focal_margin", "focal_hold"):
+            if getattr(self, name) < 0:
+                raise ConfigError(name, "must be >= 0")
+        self.flocking.validate()
+
+    @property
+    def rate_hz(self) -> float:
+        return 1.0 / self.dt
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> SimConfig:
+        data = dict(data)
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = set(data) - known
+        if unknown:
+            raise ConfigError(sorted(unknown)[0], "unknown simulation setting")
+        flock = data.pop("flocking", None)
+        if flock is not None:
+            fknown = {f.name for f in dataclasses.fields(FlockingParams)}
+            bad = set(flock) - fknown
+            if bad:
+                raise ConfigError(f"flocking.{sorted(bad)[0]}", "unknown flocking setting")
+            data["flocking"] = FlockingParams(**flock)
+        return cls(**data)

@@ -1,0 +1,423 @@
+"""Course model, TOML loader and validator (DESIGN.md section 6).
+
+World frame: z up, x-y horizontal. Headings are degrees counter-clockwise from +x. A course holds
+the start pose, the finish plane, bounding walls (boxes), gates (a wall panel with a rectangular
+opening) and stars (trigger spheres, mostly laid out as a grid across each gate opening).
+
+Every problem in a course file raises :class:`~sim.errors.CourseError` naming the file and the
+field, for example ``courses/course1.toml: gates[2].opening: expected 2 numbers, got 1``.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from sim.errors import CourseError
+
+COURSES_DIR = Path(__file__).resolve().parent.parent / "courses"
+
+
+@dataclass(frozen=True)
+class Box:
+    """A static box obstacle: centre, half extents along its local axes, yaw about +z."""
+
+    name: str
+    center: tuple[float, float, float]
+    half_extents: tuple[float, float, float]
+    yaw_deg: float = 0.0
+
+    def rotation(self) -> np.ndarray:
+        c, s = math.cos(math.radians(self.yaw_deg)), math.sin(math.radians(self.yaw_deg))
+        return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+    def contains(self, point: np.ndarray, margin: float = 0.0) -> bool:
+        local = self.rotation().T @ (np.asarray(point, float) - np.asarray(self.center))
+        return bool(np.all(np.abs(local) <= np.asarray(self.half_extents) + margin))
+
+
+@dataclass(frozen=True)
+class Gate:
+    """A wall panel across the course with a rectangular opening.
+
+    ``center`` is the opening centre; ``normal`` the horizontal traversal direction; the opening
+    is ``width`` (horizontal) by ``height``; the panel spans ``panel_width`` by ``panel_height``
+    around ``panel_center`` (in the same plane) and is ``thickness`` deep.
+    """
+
+    index: int
+    center: tuple[float, float, float]
+    normal: tuple[float, float, float]
+    width: float
+    height: float
+    panel_center: tuple[float, float, float]
+    panel_width: float
+    panel_height: float
+    thickness: float
+
+    @property
+    def lateral(self) -> np.ndarray:
+        """Horizontal unit vector in the gate plane, to the left of the traversal direction."""
+        n = np.asarray(self.normal)
+        return np.array([-n[1], n[0], 0.0])
+
+    @property
+    def yaw_deg(self) -> float:
+        return math.degrees(math.atan2(self.normal[1], self.normal[0]))
+
+    def in_plane_offset(self, point: np.ndarray) -> tuple[float, float]:
+        """(horizontal, vertical) offset of ``point`` from the opening centre, in the gate plane."""
+        d = np.asarray(point, float) - np.asarray(self.center)
+        return float(d @ self.lateral), float(d[2])
+
+    def signed_distance(self, point: np.ndarray) -> float:
+        """Distance of ``point`` along the normal from the gate plane (positive = past it)."""
+        return float((np.asarray(point, float) - np.asarray(self.center)) @ np.asarray(self.normal))
+
+    def panel_boxes(self) -> list[Box]:
+        """The panel as up to four boxes around the opening (left, right, below, above)."""
+        c = np.asarray(self.center)
+        lat = self.lateral
+        pl, pz = self.in_plane_offset(np.asarray(self.panel_center))
+        p_lo, p_hi = pl - self.panel_width / 2, pl + self.panel_width / 2
+        pz_lo, pz_hi = pz - self.panel_height / 2, pz + self.panel_height / 2
+        o_lo, o_hi = -self.width / 2, self.width / 2
+        oz_lo, oz_hi = -self.height / 2, self.height / 2
+        pieces = [
+            ("left", (o_hi, p_hi), (pz_lo, pz_hi)),
+            ("right", (p_lo, o_lo), (pz_lo, pz_hi)),
+            ("below", (o_lo, o_hi), (pz_lo, oz_lo)),
+            ("above", (o_lo, o_hi), (oz_hi, pz_hi)),
+        ]
+        boxes = []
+        for name, (l0, l1), (z0, z1) in pieces:
+            if l1 - l0 <= 1e-6 or z1 - z0 <= 1e-6:
+                continue
+            centre = c + lat * (l0 + l1) / 2 + np.array([0.0, 0.0, (z0 + z1) / 2])
+            boxes.append(
+                Box(
+                    name=f"gate{self.index + 1}.{name}",
+                    center=tuple(float(v) for v in centre),
+                    half_extents=(self.thickness / 2, (l1 - l0) / 2, (z1 - z0) / 2),
+                    yaw_deg=self.yaw_deg,
+                )
+            )
+        return boxes
+
+    def star_grid(self, columns: int, rows: int, inset: float) -> np.ndarray:
+        """Star centres on a ``columns`` x ``rows`` grid across the opening, ``inset`` from its edge."""
+        c = np.asarray(self.center)
+        w = max(self.width - 2 * inset, 0.0)
+        h = max(self.height - 2 * inset, 0.0)
+        ls = np.linspace(-w / 2, w / 2, columns) if columns > 1 else np.zeros(1)
+        zs = np.linspace(-h / 2, h / 2, rows) if rows > 1 else np.zeros(1)
+        pts = [c + self.lateral * lv + np.array([0.0, 0.0, zv]) for zv in zs for lv in ls]
+        return np.array(pts, dtype=float)
+
+
+@dataclass(frozen=True)
+class Course:
+    """A validated course. Arrays are read-only numpy arrays."""
+
+    id: str
+    version: int
+    name: str
+    source: str
+    start_position: tuple[float, float, float]
+    start_heading_deg: float
+    finish_point: tuple[float, float, float]
+    finish_normal: tuple[float, float, float]
+    walls: tuple[Box, ...]
+    gates: tuple[Gate, ...]
+    stars: np.ndarray = field(repr=False)  # (M, 3)
+    star_radius: np.ndarray = field(repr=False)  # (M,)
+    star_gate: np.ndarray = field(repr=False)  # (M,) gate index, -1 for free stars
+    sha256: str = ""
+
+    def obstacles(self) -> list[Box]:
+        """Every static box: the bounding walls and the gate panels."""
+        boxes = list(self.walls)
+        for g in self.gates:
+            boxes.extend(g.panel_boxes())
+        return boxes
+
+    def waypoints(self) -> np.ndarray:
+        """Start, gate centres and the finish point projected in front of the last gate."""
+        pts = [np.asarray(self.start_position)]
+        pts += [np.asarray(g.center) for g in self.gates]
+        last = pts[-1]
+        n = np.asarray(self.finish_normal)
+        dist = float((np.asarray(self.finish_point) - last) @ n)
+        pts.append(last + n * dist)
+        return np.array(pts)
+
+    @property
+    def length_m(self) -> float:
+        """Length of the polyline start -> gate centres -> finish plane."""
+        w = self.waypoints()
+        return float(np.linalg.norm(np.diff(w, axis=0), axis=1).sum())
+
+    @property
+    def turn(self) -> str | None:
+        """'left', 'right' or None: the net turn from the start heading to the last gate normal."""
+        h0 = math.radians(self.start_heading_deg)
+        f0 = np.array([math.cos(h0), math.sin(h0)])
+        total = 0.0
+        prev = f0
+        for g in self.gates:
+            cur = np.asarray(g.normal[:2])
+            total += math.degrees(math.atan2(prev[0] * cur[1] - prev[1] * cur[0], prev @ cur))
+            prev = cur
+        if total > 45:
+            return "left"
+        if total < -45:
+            return "right"
+        return None
+
+    def summary(self) -> dict[str, Any]:
+        return {
+            "id": self.id,
+            "version": self.version,
+            "name": self.name,
+            "file": self.source,
+            "sha256": self.sha256,
+            "gates": len(self.gates),
+            "stars": len(self.stars),
+            "walls": len(self.walls),
+            "obstacle_boxes": len(self.obstacles()),
+            "turn": self.turn,
+            "length_m": round(self.length_m, 2),
+            "openings_m": [[g.width, g.height] for g in self.gates],
+            "gate_heights_m": [g.center[2] for g in self.gates],
+        }
+
+
+# ----------------------------------------------------------------------------------------------
+# Loading and validation
+
+
+class _Reader:
+    """Typed access to a TOML table that raises CourseError naming the field."""
+
+    def __init__(self, path: str, table: dict[str, Any], prefix: str = "") -> None:
+        self.path, self.table, self.prefix = path, table, prefix
+        self.used: set[str] = set()
+
+    def _name(self, key: str) -> str:
+        return f"{self.prefix}{key}"
+
+    def error(self, key: str, message: str) -> CourseError:
+        return CourseError(self.path, self._name(key), message)
+
+    def raw(self, key: str, default: Any = ...) -> Any:
+        self.used.add(key)
+        if key not in self.table:
+            if default is ...:
+                raise self.error(key, "missing required field")
+            return default
+        return self.table[key]
+
+    def number(self, key: str, default: Any = ..., positive: bool = False) -> float:
+        v = self.raw(key, default)
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            raise self.error(key, f"expected a number, got {v!r}")
+        if positive and v <= 0:
+            raise self.error(key, f"must be > 0, got {v!r}")
+        return float(v)
+
+    def integer(self, key: str, default: Any = ..., minimum: int | None = None) -> int:
+        v = self.raw(key, default)
+        if isinstance(v, bool) or not isinstance(v, int):
+            raise self.error(key, f"expected an integer, got {v!r}")
+        if minimum is not None and v < minimum:
+            raise self.error(key, f"must be >= {minimum}, got {v!r}")
+        return v
+
+    def string(self, key: str, default: Any = ...) -> str:
+        v = self.raw(key, default)
+        if not isinstance(v, str) or not v.strip():
+            raise self.error(key, f"expected a non-empty string, got {v!r}")
+        return v
+
+    def vector(self, key: str, n: int, default: Any = ...) -> tuple[float, ...]:
+        v = self.raw(key, default)
+        if not isinstance(v, list) or len(v) != n:
+            got = len(v) if isinstance(v, list) else type(v).__name__
+            raise self.error(key, f"expected {n} numbers, got {got}")
+        out = []
+        for i, x in enumerate(v):
+            if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x):
+                raise self.error(f"{key}[{i}]", f"expected a number, got {x!r}")
+            out.append(float(x))
+        return tuple(out)
+
+    def table_list(self, key: str, required: bool = True) -> list[_Reader]:
+        v = self.raw(key, ... if required else [])
+        if not isinstance(v, list) or not all(isinstance(t, dict) for t in v):
+            raise self.error(key, "expected an array of tables ([[...]])")
+        return [_Reader(self.path, t, f"{self._name(key)}[{i}].") for i, t in enumerate(v)]
+
+    def sub(self, key: str, required: bool = True) -> _Reader:
+        v = self.raw(key, ... if required else {})
+        if not isinstance(v, dict):
+            raise self.error(key, "expected a table")
+        return _Reader(self.path, v, f"{self._name(key)}.")
+
+    def finish(self) -> None:
+        unknown = sorted(set(self.table) - self.used)
+        if unknown:
+            raise self.error(unknown[0], "unknown field (typo?)")
+
+
+def _horizontal_unit(r: _Reader, key: str) -> tuple[float, float, float]:
+    v = r.vector(key, 2)
+    norm = math.hypot(*v)
+    if norm < 1e-9:
+        raise r.error(key, "must be a non-zero horizontal direction")
+    return (v[0] / norm, v[1] / norm, 0.0)
+
+
+def parse_course(data: dict[str, Any], source: str = "<memory>", sha256: str = "") -> Course:
+    """Validate a parsed TOML document and build the :class:`Course`."""
+    r = _Reader(source, data)
+    cid = r.string("id")
+    version = r.integer("version", minimum=1)
+    name = r.string("name", cid)
+    defaults = r.sub("defaults", required=False)
+    star_radius = defaults.number("star_radius", 0.5, positive=True)
+    thickness = defaults.number("gate_thickness", 0.3, positive=True)
+    inset = defaults.number("star_inset", 0.6)
+    defaults.finish()
+
+    start = r.sub("start")
+    start_pos = start.vector("position", 3)
+    heading = start.number("heading_deg")
+    start.finish()
+
+    finish = r.sub("finish")
+    finish_point = finish.vector("point", 3)
+    finish_normal = _horizontal_unit(finish, "normal")
+    finish.finish()
+
+    walls = []
+    for w in r.table_list("walls"):
+        size = w.vector("size", 3)
+        if min(size) <= 0:
+            raise w.error("size", "every extent must be > 0")
+        walls.append(
+            Box(
+                name=w.string("name", f"wall{len(walls) + 1}"),
+                center=w.vector("center", 3),
+                half_extents=tuple(s / 2 for s in size),
+                yaw_deg=w.number("yaw_deg", 0.0),
+            )
+        )
+        w.finish()
+
+    gates: list[Gate] = []
+    star_pts: list[np.ndarray] = []
+    star_rad: list[float] = []
+    star_gate: list[int] = []
+    gate_tables = r.table_list("gates")
+    if not gate_tables:
+        raise r.error("gates", "a course needs at least one gate")
+    for i, g in enumerate(gate_tables):
+        opening = g.vector("opening", 2)
+        if min(opening) <= 0:
+            raise g.error("opening", "width and height must be > 0")
+        panel_size = g.vector("panel_size", 2)
+        gate = Gate(
+            index=i,
+            center=g.vector("center", 3),
+            normal=_horizontal_unit(g, "normal"),
+            width=opening[0],
+            height=opening[1],
+            panel_center=g.vector("panel_center", 3),
+            panel_width=panel_size[0],
+            panel_height=panel_size[1],
+            thickness=g.number("thickness", thickness, positive=True),
+        )
+        pl, pz = gate.in_plane_offset(np.asarray(gate.panel_center))
+        if (
+            abs(pl) + gate.width / 2 > gate.panel_width / 2 + 1e-9
+            or abs(pz) + gate.height / 2 > gate.panel_height / 2 + 1e-9
+        ):
+            raise g.error("opening", "the opening must lie inside the panel")
+        if abs(gate.signed_distance(np.asarray(gate.panel_center))) > 1e-6:
+            raise g.error("panel_center", "must lie in the gate plane through the opening centre")
+        if gate.center[2] - gate.height / 2 < 0:
+            raise g.error("center", "the opening reaches below the ground (z < 0)")
+        grid = g.raw("stars", None)
+        if grid is not None:
+            sg = g.sub("stars")
+            cols = sg.integer("columns", minimum=1)
+            rows = sg.integer("rows", minimum=1)
+            g_inset = sg.number("inset", inset)
+            rad = sg.number("radius", star_radius, positive=True)
+            sg.finish()
+            pts = gate.star_grid(cols, rows, g_inset)
+            star_pts.extend(pts)
+            star_rad.extend([rad] * len(pts))
+            star_gate.extend([i] * len(pts))
+        g.finish()
+        gates.append(gate)
+
+    for s in r.table_list("stars", required=False):
+        star_pts.append(np.asarray(s.vector("position", 3)))
+        star_rad.append(s.number("radius", star_radius, positive=True))
+        gi = s.integer("gate", 0, minimum=0) - 1 if "gate" in s.table else -1
+        if gi >= len(gates):
+            raise s.error("gate", f"no gate {gi + 1} in this course")
+        star_gate.append(gi)
+        s.finish()
+    r.finish()
+
+    stars = np.array(star_pts, dtype=float).reshape(-1, 3)
+    radii = np.array(star_rad, dtype=float)
+    sgate = np.array(star_gate, dtype=np.int16)
+    for a in (stars, radii, sgate):
+        a.setflags(write=False)
+    return Course(
+        id=cid,
+        version=version,
+        name=name,
+        source=source,
+        start_position=start_pos,
+        start_heading_deg=heading,
+        finish_point=finish_point,
+        finish_normal=finish_normal,
+        walls=tuple(walls),
+        gates=tuple(gates),
+        stars=stars,
+        star_radius=radii,
+        star_gate=sgate,
+        sha256=sha256,
+    )
+
+
+def load_course(path: str | Path) -> Course:
+    """Load and validate a course file; a bare name like ``course1`` looks in ``courses/``."""
+    import hashlib
+
+    p = Path(path)
+    if not p.exists() and not p.suffix and (COURSES_DIR / f"{p.name}.toml").exists():
+        p = COURSES_DIR / f"{p.name}.toml"
+    try:
+        raw = p.read_bytes()
+    except OSError as exc:
+        raise CourseError(str(p), "<file>", f"cannot read: {exc.strerror or exc}") from exc
+    try:
+        data = tomllib.loads(raw.decode("utf-8"))
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise CourseError(str(p), "<toml>", f"not valid TOML: {exc}") from exc
+    return parse_course(data, source=str(p), sha256=hashlib.sha256(raw).hexdigest())
+
+
+def builtin_courses() -> dict[str, Path]:
+    """The course files shipped in ``courses/``, by id (file stem)."""
+    return {p.stem: p for p in sorted(COURSES_DIR.glob("*.toml"))}

@@ -1,0 +1,212 @@
+"""Run logger: ``samples.csv``, ``events.csv`` and ``meta.json`` of one run (DESIGN.md section 7).
+
+Rows are appended as the run goes: every tick is written and flushed to the OS, and both files
+are fsynced at least once a second of wall time, so a killed process loses at most the last
+second. ``meta.json`` is written when the run opens (outcome ``running``) and replaced
+atomically when it closes. Numbers are written with fixed precision so that the same run gives
+the same bytes.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import os
+import time
+from collections.abc import Sequence
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from sim.errors import LogError
+from sim.events import EVENT_COLUMNS, Event
+from sim.fsio import atomic_write_json
+
+SAMPLE_HEAD = (
+    "t",
+    "u_fwd",
+    "u_lat",
+    "u_vert",
+    "u_yaw",
+    "u_rho",
+    "heading",
+    "focal",
+    "cx",
+    "cy",
+    "cz",
+)
+FSYNC_INTERVAL_S = 1.0
+OUTCOMES = ("running", "finished", "timeout", "all_crashed", "aborted", "fault", "interrupted")
+
+
+def sample_columns(n_agents: int, raw_columns: Sequence[str] = ()) -> list[str]:
+    cols = list(SAMPLE_HEAD)
+    for i in range(n_agents):
+        cols += [f"x{i}", f"y{i}", f"z{i}", f"s{i}"]
+    cols += [c if c.startswith("raw_") else f"raw_{c}" for c in raw_columns]
+    return cols
+
+
+def utc_now() -> str:
+    return datetime.now(UTC).isoformat(timespec="milliseconds").replace("+00:00", "Z")
+
+
+def _fmt_float(v: float, digits: int) -> str:
+    if v != v:  # NaN
+        return ""
+    return f"{round(v, digits) + 0.0:.{digits}f}"  # + 0.0 turns -0.0 into 0.0
+
+
+class RunLogger:
+    """Appends one run's logs to ``run_dir``. Use as a context manager or call :meth:`close`."""
+
+    def __init__(
+        self,
+        run_dir: Path,
+        n_agents: int,
+        meta: dict[str, Any],
+        raw_columns: Sequence[str] = (),
+        clock: Any = time.monotonic,
+    ) -> None:
+        self.run_dir = Path(run_dir)
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        self.n_agents = n_agents
+        self.columns = sample_columns(n_agents, raw_columns)
+        self.n_raw = len(raw_columns)
+        samples = self.run_dir / "samples.csv"
+        events = self.run_dir / "events.csv"
+        if samples.exists() or events.exists():
+            raise LogError(f"{self.run_dir} already holds a run; logs are never overwritten")
+        self._clock = clock
+        self._samples = open(samples, "x", encoding="utf-8", newline="")  # noqa: SIM115
+        self._events = open(events, "x", encoding="utf-8", newline="")  # noqa: SIM115
+        self._samples.write(",".join(self.columns) + "\n")
+        self._events.write(",".join(EVENT_COLUMNS) + "\n")
+        self._ev_buf = io.StringIO()
+        self._ev_writer = csv.writer(self._ev_buf, lineterminator="\n")
+        self.meta: dict[str, Any] = {
+            "schema": 1,
+            "opened_at": utc_now(),
+            "closed_at": None,
+            "outcome": "running",
+            "n_agents": n_agents,
+            "sample_columns": len(self.columns),
+            **meta,
+        }
+        self.notes: list[dict[str, Any]] = []
+        self.rows = 0
+        self.closed = False
+        atomic_write_json(self.run_dir / "meta.json", self.meta)
+        self._sync_all()
+
+    # ------------------------------------------------------------------------------------------
+    def _sync_all(self) -> None:
+        for f in (self._samples, self._events):
+            f.flush()
+            os.fsync(f.fileno())
+        self._last_sync = self._clock()
+
+    def _maybe_sync(self) -> None:
+        if self._clock() - self._last_sync >= FSYNC_INTERVAL_S:
+            self._sync_all()
+
+    def write_sample(
+        self,
+        t: float,
+        u: np.ndarray,
+        heading: float,
+        focal: int,
+        centroid: np.ndarray,
+        pos: np.ndarray,
+        status: np.ndarray,
+        raw: Sequence[float] = (),
+    ) -> None:
+        """Append one tick. ``u`` is the command delivered to the swarm."""
+        if self.closed:
+            raise LogError("the run log is closed")
+        parts = [
+            _fmt_float(t, 3),
+            *(_fmt_float(float(v), 4) for v in u),
+            _fmt_float(heading, 3),
+            str(int(focal)),
+            *(_fmt_float(float(v), 4) for v in centroid),
+        ]
+        p = np.round(pos, 4) + 0.0  # + 0.0 turns -0.0 into 0.0
+        for i in range(self.n_agents):
+            x, y, z = p[i]
+            parts.append(f"{x:.4f},{y:.4f},{z:.4f},{int(status[i])}")
+        if self.n_raw:
+            if len(raw) != self.n_raw:
+                raise LogError(f"expected {self.n_raw} raw values, got {len(raw)}")
+            parts.extend(_fmt_float(float(v), 5) for v in raw)
+        line = ",".join(parts) + "\n"
+        self._samples.write(line)
+        self._samples.flush()
+        self.rows += 1
+        self._maybe_sync()
+
+    def write_events(self, events: Sequence[Event]) -> None:
+        if not events:
+            return
+        if self.closed:
+            raise LogError("the run log is closed")
+        w = self._ev_writer
+        for e in events:
+            w.writerow(
+                [
+                    _fmt_float(e.t, 3),
+                    e.event,
+                    e.agent,
+                    e.gate,
+                    e.star,
+                    *(_fmt_float(v, 4) if not math.isnan(v) else "" for v in (e.x, e.y, e.z)),
+                ]
+            )
+            if e.detail:
+                self.notes.append({"t": round(e.t, 3), "event": e.event, "detail": e.detail})
+        self._events.write(self._ev_buf.getvalue())
+        self._ev_buf.seek(0)
+        self._ev_buf.truncate()
+        self._events.flush()
+        self._maybe_sync()
+
+    def update_meta(self, **fields: Any) -> None:
+        self.meta.update(fields)
+        atomic_write_json(self.run_dir / "meta.json", self.meta)
+
+    def close(self, outcome: str, **fields: Any) -> None:
+        """Fsync the logs and record the outcome in ``meta.json``. Idempotent."""
+        if self.closed:
+            return
+        if outcome not in OUTCOMES:
+            raise LogError(f"unknown outcome {outcome!r}")
+        self._sync_all()
+        self._samples.close()
+        self._events.close()
+        self.closed = True
+        self.meta.update(fields)
+        self.meta.update(
+            outcome=outcome, closed_at=utc_now(), samples=self.rows, notes=self.notes
+        )
+        atomic_write_json(self.run_dir / "meta.json", self.meta)
+
+    def __enter__(self) -> RunLogger:
+        return self
+
+    def __exit__(self, exc_type: object, exc: object, tb: object) -> None:
+        if not self.closed:
+            self.close("interrupted" if exc_type else "finished")
+
+
+def read_meta(run_dir: Path) -> dict[str, Any]:
+    path = Path(run_dir) / "meta.json"
+    try:
+        return json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError as exc:
+        raise LogError(f"{path}: missing; not a run folder") from exc
+    except json.JSONDecodeError as exc:
+        raise LogError(f"{path}: not valid JSON ({exc})") from exc

@@ -1,0 +1,1 @@
+"""Qt-free study layer: protocol, participant records, questionnaires, run loop, metrics, stats."""

@@ -1,0 +1,104 @@
+"""Course files: the shipped courses meet the protocol, and bad files name file and field."""
+
+from __future__ import annotations
+
+import json
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from app.cli import main
+from sim.course import COURSES_DIR, load_course, parse_course
+from sim.errors import CourseError
+
+
+@pytest.mark.parametrize(("cid", "turn"), [("course1", "left"), ("course2", "right")])
+def test_recorded_courses_meet_the_protocol(cid: str, turn: str) -> None:
+    c = load_course(cid)
+    assert len(c.gates) == 7
+    assert len(c.stars) == 316
+    assert c.turn == turn
+    # Every gate has stars across its opening, all inside it.
+    for g in c.gates:
+        idx = np.flatnonzero(c.star_gate == g.index)
+        assert len(idx) > 0
+        for s in c.stars[idx]:
+            lat, vert = g.in_plane_offset(s)
+            assert abs(lat) < g.width / 2 and abs(vert) < g.height / 2
+            assert abs(g.signed_distance(s)) < 1e-9
+    # Gates demand horizontal translation, altitude change and a change of spacing.
+    offsets = [g.in_plane_offset(np.asarray(g.panel_center))[0] for g in c.gates]
+    assert np.ptp(offsets) >= 4.0
+    assert np.ptp([g.center[2] for g in c.gates]) >= 3.0
+    assert np.ptp([min(g.width, g.height) for g in c.gates]) >= 1.5
+
+
+def test_practice_course_is_shorter_and_different() -> None:
+    p, c1 = load_course("practice"), load_course("course1")
+    assert p.length_m < c1.length_m
+    assert len(p.gates) < len(c1.gates)
+
+
+def test_gate_panel_pieces_leave_the_opening_free() -> None:
+    g = load_course("course1").gates[1]
+    boxes = g.panel_boxes()
+    assert len(boxes) == 4
+    assert not any(b.contains(np.asarray(g.center)) for b in boxes)
+    # A point in the panel beside the opening is inside one of the pieces.
+    beside = np.asarray(g.center) + g.lateral * (g.width / 2 + 0.5)
+    assert any(b.contains(beside) for b in boxes)
+
+
+def _doc() -> dict:
+    return tomllib.loads((COURSES_DIR / "course1.toml").read_text())
+
+
+@pytest.mark.parametrize(
+    ("mutate", "field"),
+    [
+        (lambda d: d["start"].pop("position"), "start.position"),
+        (lambda d: d["gates"][2].__setitem__("opening", [4.0]), "gates[2].opening"),
+        (lambda d: d["gates"][0].__setitem__("normal", [0, 0]), "gates[0].normal"),
+        (lambda d: d["gates"][3].__setitem__("opening", [30.0, 4.0]), "gates[3].opening"),
+        (lambda d: d["walls"][1].__setitem__("size", [1, -2, 3]), "walls[1].size"),
+        (lambda d: d["gates"][1].__setitem__("widht", 3), "gates[1].widht"),
+        (lambda d: d.__setitem__("version", "one"), "version"),
+        (lambda d: d["gates"][4]["stars"].__setitem__("rows", 0), "gates[4].stars.rows"),
+        (lambda d: d.pop("finish"), "finish"),
+    ],
+)
+def test_malformed_course_names_file_and_field(mutate, field: str) -> None:
+    d = _doc()
+    mutate(d)
+    with pytest.raises(CourseError) as info:
+        parse_course(d, source="bad.toml")
+    assert info.value.field == field
+    assert str(info.value).startswith(f"bad.toml: {field}: ")
+
+
+def test_unreadable_and_invalid_toml(tmp_path: Path) -> None:
+    with pytest.raises(CourseError, match="cannot read"):
+        load_course(tmp_path / "missing.toml")
+    bad = tmp_path / "bad.toml"
+    bad.write_text("id = [unclosed\n")
+    with pytest.raises(CourseError, match="not valid TOML") as info:
+        load_course(bad)
+    assert str(bad) in str(info.value)
+
+
+def test_course_check_cli(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["course", "check", str(COURSES_DIR / "course2.toml")]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["gates"] == 7 and out["stars"] == 316 and out["turn"] == "right"
+    assert out["length_m"] > 150
+
+
+def test_course_check_cli_reports_bad_file(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    d = (COURSES_DIR / "course1.toml").read_text().replace("heading_deg = 0", "heading_deg = 'x'")
+    f = tmp_path / "c.toml"
+    f.write_text(d)
+    assert main(["course", "check", str(f)]) == 1
+    err = capsys.readouterr().err
+    assert "start.heading_deg" in err and str(f) in err

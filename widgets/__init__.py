@@ -1,0 +1,1 @@
+"""Qt views built from models: calibration pages, plots, forms, monitor, FPV mirror."""
