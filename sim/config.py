@@ -22,10 +22,14 @@ class FlockingParams:
     epsilon: float = 0.1  # sigma-norm parameter
     h_alpha: float = 0.2  # bump plateau of the alpha (agent-agent) terms
     h_beta: float = 0.9  # bump plateau of the beta (agent-obstacle) terms
-    a: float = 5.0  # action function phi(z) parameters, 0 < a <= b
-    b: float = 5.0
-    c1_alpha: float = 3.0  # gradient (spacing) gain
-    c2_alpha: float = 2.0 * 3.0**0.5  # consensus (velocity alignment) gain, 2 sqrt(c1)
+    # Action function phi(z) parameters, 0 < a <= b. Olfati-Saber's examples use a = b; with
+    # the wide interaction radius R_t = max(2 rho*, rho* + 2) every agent has second-ring
+    # neighbours whose pull then compresses the lattice until agents touch. A weak pull
+    # (a) and a strong push (b) keep the nearest-neighbour distance at rho*.
+    a: float = 0.3
+    b: float = 10.0
+    c1_alpha: float = 8.0  # gradient (spacing) gain
+    c2_alpha: float = 2.0 * 8.0**0.5  # consensus (velocity alignment) gain, 2 sqrt(c1)
     c1_beta: float = 12.0  # obstacle repulsion gain
     c2_beta: float = 2.0 * 12.0**0.5  # obstacle damping gain
     c2_gamma: float = 2.5  # reference-velocity tracking gain
@@ -36,7 +40,7 @@ class FlockingParams:
             value = getattr(self, f.name)
             if not isinstance(value, (int, float)) or value != value:
                 raise ConfigError(f"flocking.{f.name}", f"must be a number, got {value!r}")
-        if not 0 < self.epsilon:
+        if not self.epsilon > 0:
             raise ConfigError("flocking.epsilon", "must be > 0")
         for name in ("h_alpha", "h_beta"):
             if not 0 <= getattr(self, name) < 1:

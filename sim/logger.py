@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from sim.csvfast import format_sample
 from sim.errors import LogError
 from sim.events import EVENT_COLUMNS, Event
 from sim.fsio import atomic_write_json
@@ -82,10 +83,16 @@ class RunLogger:
         if samples.exists() or events.exists():
             raise LogError(f"{self.run_dir} already holds a run; logs are never overwritten")
         self._clock = clock
-        self._samples = open(samples, "x", encoding="utf-8", newline="")  # noqa: SIM115
+        self._samples = open(samples, "xb")  # noqa: SIM115
         self._events = open(events, "x", encoding="utf-8", newline="")  # noqa: SIM115
-        self._samples.write(",".join(self.columns) + "\n")
+        self._samples.write((",".join(self.columns) + "\n").encode("ascii"))
         self._events.write(",".join(EVENT_COLUMNS) + "\n")
+        # Decimals per column: t in ms, commands and positions to 0.1 mm, integers as such.
+        decimals = [3, 4, 4, 4, 4, 4, 3, 0, 4, 4, 4] + [4, 4, 4, 0] * n_agents + [5] * self.n_raw
+        self._decimals = np.array(decimals, dtype=np.int64)
+        self._row = np.zeros(len(self.columns))
+        self._no_raw = np.zeros(0)
+        self._buf = np.empty(len(self.columns) * 24 + 1, dtype=np.uint8)
         self._ev_buf = io.StringIO()
         self._ev_writer = csv.writer(self._ev_buf, lineterminator="\n")
         self.meta: dict[str, Any] = {
@@ -128,23 +135,14 @@ class RunLogger:
         """Append one tick. ``u`` is the command delivered to the swarm."""
         if self.closed:
             raise LogError("the run log is closed")
-        parts = [
-            _fmt_float(t, 3),
-            *(_fmt_float(float(v), 4) for v in u),
-            _fmt_float(heading, 3),
-            str(int(focal)),
-            *(_fmt_float(float(v), 4) for v in centroid),
-        ]
-        p = np.round(pos, 4) + 0.0  # + 0.0 turns -0.0 into 0.0
-        for i in range(self.n_agents):
-            x, y, z = p[i]
-            parts.append(f"{x:.4f},{y:.4f},{z:.4f},{int(status[i])}")
-        if self.n_raw:
-            if len(raw) != self.n_raw:
-                raise LogError(f"expected {self.n_raw} raw values, got {len(raw)}")
-            parts.extend(_fmt_float(float(v), 5) for v in raw)
-        line = ",".join(parts) + "\n"
-        self._samples.write(line)
+        if len(raw) != self.n_raw:
+            raise LogError(f"expected {self.n_raw} raw values, got {len(raw)}")
+        raw_arr = np.asarray(raw, dtype=np.float64) if self.n_raw else self._no_raw
+        n = format_sample(
+            self._row, t, u, heading, focal, centroid, pos, status, raw_arr, self._decimals,
+            self._buf,
+        )  # fmt: skip
+        self._samples.write(self._buf[:n].tobytes())
         self._samples.flush()
         self.rows += 1
         self._maybe_sync()
@@ -189,9 +187,7 @@ class RunLogger:
         self._events.close()
         self.closed = True
         self.meta.update(fields)
-        self.meta.update(
-            outcome=outcome, closed_at=utc_now(), samples=self.rows, notes=self.notes
-        )
+        self.meta.update(outcome=outcome, closed_at=utc_now(), samples=self.rows, notes=self.notes)
         atomic_write_json(self.run_dir / "meta.json", self.meta)
 
     def __enter__(self) -> RunLogger:

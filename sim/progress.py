@@ -6,8 +6,7 @@ import numpy as np
 
 from sim.course import Course
 from sim.events import Event
-
-_STAR_WINDOW = 12.0  # m: stars of gates whose plane is farther than this from the centroid are skipped
+from sim.flocking import plane_crossings, stars_entered
 
 
 class CourseProgress:
@@ -21,11 +20,11 @@ class CourseProgress:
         self.finished = False
         self._centres = np.array([g.center for g in course.gates])
         self._normals = np.array([g.normal for g in course.gates])
-        self._stars_of_gate = [np.flatnonzero(course.star_gate == i) for i in range(len(course.gates))]
-        self._free_stars = np.flatnonzero(course.star_gate < 0)
-        self._r2 = course.star_radius**2
-        self._finish_p = np.asarray(course.finish_point)
-        self._finish_n = np.asarray(course.finish_normal)
+        self._r2 = np.ascontiguousarray(course.star_radius**2)
+        self._stars = np.ascontiguousarray(course.stars)
+        self._finish_p = np.array([course.finish_point], dtype=float)
+        self._finish_n = np.array([course.finish_normal], dtype=float)
+        self._no = np.zeros(1, dtype=bool)
 
     @property
     def stars_collected(self) -> int:
@@ -34,17 +33,6 @@ class CourseProgress:
     @property
     def gates_passed(self) -> int:
         return int(self.gate_passed.sum())
-
-    def _candidate_stars(self, centroid: np.ndarray) -> np.ndarray:
-        if np.isnan(centroid).any():
-            near = range(len(self._stars_of_gate))
-        else:
-            d = np.abs(np.einsum("ij,ij->i", centroid - self._centres, self._normals))
-            near = np.flatnonzero(d < _STAR_WINDOW).tolist()
-        parts = [self._stars_of_gate[i] for i in near]
-        parts.append(self._free_stars)
-        idx = np.concatenate(parts) if parts else np.zeros(0, dtype=np.int64)
-        return idx[~self.collected[idx]]
 
     def update(
         self,
@@ -58,41 +46,31 @@ class CourseProgress:
         """Events of the tick from ``t_prev`` to ``t``: stars entered by any alive agent, and
         gate and finish crossings of the centroid (time and point linearly interpolated)."""
         events: list[Event] = []
-        stars = self.course.stars
-        cand = self._candidate_stars(c)
-        if len(cand):
-            p = pos[alive]
-            d = p[:, None, :] - stars[cand][None, :, :]
-            inside = np.einsum("ijk,ijk->ij", d, d) < self._r2[cand][None, :]
-            hit = inside.any(axis=0)
-            for k in np.flatnonzero(hit).tolist():
-                s = int(cand[k])
-                self.collected[s] = True
-                agent = int(np.flatnonzero(alive)[np.argmax(inside[:, k])])
-                x, y, z = stars[s]
-                g = int(self.course.star_gate[s])
-                events.append(Event(t, "star", agent=agent, gate=g + 1 if g >= 0 else -1, star=s, x=x, y=y, z=z))
-        if np.isnan(prev_c).any() or np.isnan(c).any():
+        stars, agents = stars_entered(pos, alive, self._stars, self._r2, self.collected)
+        for s, agent in zip(stars.tolist(), agents.tolist(), strict=True):
+            self.collected[s] = True
+            x, y, z = self._stars[s]
+            g = int(self.course.star_gate[s])
+            events.append(
+                Event(t, "star", agent=agent, gate=g + 1 if g >= 0 else -1, star=s, x=x, y=y, z=z)
+            )
+        if np.isnan(prev_c[0]) or np.isnan(c[0]):
             return events
-        for i, gate in enumerate(self.course.gates):
-            if self.gate_passed[i]:
-                continue
-            d0, d1 = gate.signed_distance(prev_c), gate.signed_distance(c)
-            if d0 < 0.0 <= d1:
-                a = d0 / (d0 - d1)
-                x = prev_c + a * (c - prev_c)
-                lat, vert = gate.in_plane_offset(x)
-                pl, pz = gate.in_plane_offset(np.asarray(gate.panel_center))
-                if abs(lat - pl) <= gate.panel_width / 2 and abs(vert - pz) <= gate.panel_height / 2:
-                    self.gate_passed[i] = True
-                    self.gate_points[i] = x
-                    tc = t_prev + a * (t - t_prev)
-                    events.append(Event(tc, "gate", gate=i + 1, x=x[0], y=x[1], z=x[2]))
+        idx, frac = plane_crossings(prev_c, c, self._centres, self._normals, self.gate_passed)
+        for i, a in zip(idx.tolist(), frac.tolist(), strict=True):
+            gate = self.course.gates[i]
+            x = prev_c + a * (c - prev_c)
+            lat, vert = gate.in_plane_offset(x)
+            pl, pz = gate.in_plane_offset(np.asarray(gate.panel_center))
+            if abs(lat - pl) <= gate.panel_width / 2 and abs(vert - pz) <= gate.panel_height / 2:
+                self.gate_passed[i] = True
+                self.gate_points[i] = x
+                tc = t_prev + a * (t - t_prev)
+                events.append(Event(tc, "gate", gate=i + 1, x=x[0], y=x[1], z=x[2]))
         if not self.finished:
-            f0 = float((prev_c - self._finish_p) @ self._finish_n)
-            f1 = float((c - self._finish_p) @ self._finish_n)
-            if f0 < 0.0 <= f1:
-                a = f0 / (f0 - f1)
+            idx, frac = plane_crossings(prev_c, c, self._finish_p, self._finish_n, self._no)
+            if len(idx):
+                a = float(frac[0])
                 x = prev_c + a * (c - prev_c)
                 self.finished = True
                 tc = t_prev + a * (t - t_prev)

@@ -69,7 +69,9 @@ class Simulation:
         self.events: list[Event] = []  # events of the most recent tick
         self._centroid = self.state.centroid()
         start = self.state.centroid()
-        self._emit([Event(0.0, "start", agent=self.state.focal, x=start[0], y=start[1], z=start[2])])
+        self._emit(
+            [Event(0.0, "start", agent=self.state.focal, x=start[0], y=start[1], z=start[2])]
+        )
         self._log_sample(self.state, raw=None)
 
     @property
@@ -99,14 +101,18 @@ class Simulation:
             raw if raw is not None else [float("nan")] * self.logger.n_raw,
         )
 
-    def tick(self, u: np.ndarray, raw: Any = None, extra_events: list[Event] | None = None) -> SwarmState:
+    def tick(
+        self, u: np.ndarray, raw: Any = None, extra_events: list[Event] | None = None
+    ) -> SwarmState:
         """Advance one tick under command ``u``; ``raw`` device values go to the ``raw_*`` columns."""
         if self.done:
             raise RuntimeError("the run has ended")
         prev = self.state
         state, events = self.swarm.step(prev, u)
         c = state.centroid()
-        events += self.progress.update(prev.t, state.t, state.pos, state.status != CRASHED, self._centroid, c)
+        events += self.progress.update(
+            prev.t, state.t, state.pos, state.status != CRASHED, self._centroid, c
+        )
         if extra_events:
             events = list(extra_events) + events
         self._centroid = c

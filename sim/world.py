@@ -1,16 +1,19 @@
 """The pybullet world: static course geometry and the obstacle proximity queries.
 
 pybullet runs in DIRECT mode with an explicit client id, so several worlds can coexist in one
-process (tests, a synthetic study). Each agent is a collision-only sphere whose radius is the
-obstacle interaction range; one ``performCollisionDetection`` per tick then yields, for every
-agent, the nearest point of every box within that range. Those points are the beta-agents of the
-flocking controller and, closer than the drone radius, wall crashes. Agents never collide with
-each other inside pybullet (collision filter groups); agent-agent contact is found from the
-neighbour pairs of the flocking graph.
+process (tests, a synthetic study). It holds the course's boxes and answers the broad phase:
+each agent is a collision-only sphere of radius ``beta_range + margin``, and one
+``performCollisionDetection`` lists every (agent, box) pair whose surfaces are that close. The
+narrow phase then projects each agent exactly onto its candidate boxes every tick (numba), which
+gives the beta-agents of the flocking controller and, closer than the drone radius, wall crashes.
+The broad phase is repeated whenever an agent has moved ``margin`` since the last one, so no box
+within ``beta_range`` can be missed. Agents never collide with each other inside pybullet
+(collision filter groups); agent-agent contact comes from the flocking graph.
 """
 
 from __future__ import annotations
 
+import contextlib
 import math
 from dataclasses import dataclass
 
@@ -18,6 +21,7 @@ import numpy as np
 import pybullet as pb
 
 from sim.course import Box, Course
+from sim.flocking import closest_on_boxes, moved_beyond
 
 _GROUP_STATIC, _GROUP_AGENT = 1, 2
 _PARKED = (0.0, 0.0, -1.0e4)  # where removed agents are put, far from everything
@@ -40,12 +44,18 @@ class ObstacleContacts:
 
 
 class BulletWorld:
-    """Static boxes of a course plus one query sphere per agent, in a private DIRECT client."""
+    """Static boxes of a course plus one broad-phase sphere per agent, in a private DIRECT client."""
 
-    def __init__(self, course: Course, n_agents: int, query_range: float) -> None:
+    def __init__(
+        self, course: Course, n_agents: int, beta_range: float, margin: float = 1.0
+    ) -> None:
         self.course = course
-        self.query_range = float(query_range)
+        self.beta_range = float(beta_range)
+        self.margin = float(margin)
         self.boxes: list[Box] = course.obstacles()
+        self.centers = np.array([b.center for b in self.boxes], dtype=float).reshape(-1, 3)
+        self.halves = np.array([b.half_extents for b in self.boxes], dtype=float).reshape(-1, 3)
+        self.rotations = np.array([b.rotation() for b in self.boxes], dtype=float).reshape(-1, 3, 3)
         self.client = pb.connect(pb.DIRECT)
         self._box_of_body: dict[int, int] = {}
         self._agent_of_body: dict[int, int] = {}
@@ -61,7 +71,9 @@ class BulletWorld:
             )
             pb.setCollisionFilterGroupMask(body, -1, _GROUP_STATIC, _GROUP_AGENT, physicsClientId=c)
             self._box_of_body[body] = i
-        sphere = pb.createCollisionShape(pb.GEOM_SPHERE, radius=self.query_range, physicsClientId=c)
+        sphere = pb.createCollisionShape(
+            pb.GEOM_SPHERE, radius=self.beta_range + self.margin, physicsClientId=c
+        )
         self.agent_bodies: list[int] = []
         for i in range(n_agents):
             body = pb.createMultiBody(1.0, sphere, basePosition=_PARKED, physicsClientId=c)
@@ -69,6 +81,10 @@ class BulletWorld:
             self._agent_of_body[body] = i
             self.agent_bodies.append(body)
         self._active = np.ones(n_agents, dtype=bool)
+        self._anchor = np.full((n_agents, 3), np.inf)  # positions at the last broad phase
+        self._cand_agent = np.zeros(0, dtype=np.int64)
+        self._cand_box = np.zeros(0, dtype=np.int64)
+        self.broad_phases = 0
 
     # ------------------------------------------------------------------------------------------
     def remove_agent(self, i: int) -> None:
@@ -77,45 +93,43 @@ class BulletWorld:
             self._active[i] = False
             body = self.agent_bodies[i]
             pb.setCollisionFilterGroupMask(body, -1, 0, 0, physicsClientId=self.client)
-            pb.resetBasePositionAndOrientation(body, _PARKED, (0, 0, 0, 1), physicsClientId=self.client)
+            pb.resetBasePositionAndOrientation(
+                body, _PARKED, (0, 0, 0, 1), physicsClientId=self.client
+            )
 
-    def query(self, pos: np.ndarray, alive: np.ndarray) -> ObstacleContacts:
-        """Nearest points on every box within ``query_range`` of each alive agent."""
+    def _broad_phase(self, pos: np.ndarray, alive: np.ndarray) -> None:
         c = self.client
         reset = pb.resetBasePositionAndOrientation
         ident = (0.0, 0.0, 0.0, 1.0)
         bodies = self.agent_bodies
-        for i in np.flatnonzero(alive).tolist():
-            if not self._active[i]:
-                continue
+        active = alive & self._active
+        for i in np.flatnonzero(active).tolist():
             reset(bodies[i], pos[i].tolist(), ident, physicsClientId=c)
         pb.performCollisionDetection(physicsClientId=c)
-        points = pb.getContactPoints(physicsClientId=c)
-        if not points:
-            return ObstacleContacts.empty()
-        agents, boxes, surf, norm = [], [], [], []
-        box_of, agent_of = self._box_of_body, self._agent_of_body
-        for cp in points:
+        agent_of, box_of = self._agent_of_body, self._box_of_body
+        pairs = set()
+        for cp in pb.getContactPoints(physicsClientId=c):
             a, b = cp[1], cp[2]
-            if a in agent_of:  # B is the box: normal on B points out of the box
-                agents.append(agent_of[a])
-                boxes.append(box_of[b])
-                surf.append(cp[6])
-                norm.append(cp[7])
-            else:  # A is the box: the normal on B points into it
-                agents.append(agent_of[b])
-                boxes.append(box_of[a])
-                surf.append(cp[5])
-                n = cp[7]
-                norm.append((-n[0], -n[1], -n[2]))
-        agent = np.asarray(agents, dtype=np.int64)
-        box = np.asarray(boxes, dtype=np.int64)
-        surface = np.asarray(surf, dtype=float)
-        normal = np.asarray(norm, dtype=float)
-        distance = self.query_range + np.asarray([cp[8] for cp in points])
-        order = np.lexsort((box, agent))
-        keep = order[distance[order] < self.query_range]
-        return ObstacleContacts(agent[keep], box[keep], surface[keep], normal[keep], distance[keep])
+            if a in agent_of:
+                pairs.add((agent_of[a], box_of[b]))
+            else:
+                pairs.add((agent_of[b], box_of[a]))
+        ordered = sorted(pairs)
+        self._cand_agent = np.array([p[0] for p in ordered], dtype=np.int64)
+        self._cand_box = np.array([p[1] for p in ordered], dtype=np.int64)
+        self._anchor = np.where(active[:, None], pos, np.inf)
+        self.broad_phases += 1
+
+    def query(self, pos: np.ndarray, alive: np.ndarray) -> ObstacleContacts:
+        """Nearest points on every box within ``beta_range`` of each alive agent."""
+        active = alive & self._active
+        if moved_beyond(pos, self._anchor, active, self.margin):
+            self._broad_phase(pos, alive)
+        agent, box, surface, normal, distance = closest_on_boxes(
+            pos, active, self._cand_agent, self._cand_box, self.centers, self.rotations,
+            self.halves, self.beta_range,
+        )  # fmt: skip
+        return ObstacleContacts(agent, box, surface, normal, distance)
 
     def close(self) -> None:
         if self.client >= 0:
@@ -129,7 +143,6 @@ class BulletWorld:
         self.close()
 
     def __del__(self) -> None:
-        try:
+        # At interpreter shutdown pybullet may already be torn down; nothing is left to release.
+        with contextlib.suppress(Exception):
             self.close()
-        except Exception:  # noqa: BLE001 - interpreter shutdown may have torn pybullet down
-            pass

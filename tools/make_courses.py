@@ -66,20 +66,35 @@ def course(
     xa_end = corner_x + hw
     yb_end = leg_b_end
     walls = [
-        ("floor", ((x0 + xa_end) / 2, s * (yb_end - hw) / 2, -T / 2),
-         (xa_end - x0 + 2 * T, yb_end + hw + 2 * T, T)),
-        ("ceiling", ((x0 + xa_end) / 2, s * (yb_end - hw) / 2, H + T / 2),
-         (xa_end - x0 + 2 * T, yb_end + hw + 2 * T, T)),
+        (
+            "floor",
+            ((x0 + xa_end) / 2, s * (yb_end - hw) / 2, -T / 2),
+            (xa_end - x0 + 2 * T, yb_end + hw + 2 * T, T),
+        ),
+        (
+            "ceiling",
+            ((x0 + xa_end) / 2, s * (yb_end - hw) / 2, H + T / 2),
+            (xa_end - x0 + 2 * T, yb_end + hw + 2 * T, T),
+        ),
         ("back", (x0 - T / 2, 0, H / 2), (T, W + 2 * T, H)),
         ("outer-a", ((x0 + xa_end) / 2, -s * (hw + T / 2), H / 2), (xa_end - x0 + 2 * T, T, H)),
-        ("inner-a", ((x0 + corner_x - hw) / 2, s * (hw + T / 2), H / 2),
-         (corner_x - hw - x0, T, H)),
+        (
+            "inner-a",
+            ((x0 + corner_x - hw) / 2, s * (hw + T / 2), H / 2),
+            (corner_x - hw - x0, T, H),
+        ),
         ("outer-b", (xa_end + T / 2, s * (yb_end - hw) / 2, H / 2), (T, yb_end + hw + 2 * T, H)),
         ("inner-b", (corner_x - hw - T / 2, s * (yb_end + hw) / 2, H / 2), (T, yb_end - hw, H)),
         ("end", (corner_x, s * (yb_end + T / 2), H / 2), (W + 2 * T, T, H)),
     ]
     for wname, c, size in walls:
-        lines += ["[[walls]]", f'name = "{wname}"', f"center = {vec(*c)}", f"size = {vec(*size)}", ""]
+        lines += [
+            "[[walls]]",
+            f'name = "{wname}"',
+            f"center = {vec(*c)}",
+            f"size = {vec(*size)}",
+            "",
+        ]
     for leg, entries in (("a", leg_a), ("b", leg_b)):
         for dist, right, z, w, h, cols, rows in entries:
             if leg == "a":
@@ -125,20 +140,21 @@ C2_B = [
     (44, -1.0, 3.8, 9.0, 6.0, 11, 5),
 ]
 PRACTICE_A = [
-    (18, 0.0, 5.0, 9.0, 7.0, 5, 4),
-    (38, -2.5, 6.0, 6.5, 5.5, 5, 4),
-    (58, 2.0, 4.0, 6.0, 5.0, 5, 4),
+    (18, 0.0, 5.0, 9.0, 7.0, 8, 6),
+    (38, -2.5, 6.0, 6.5, 5.5, 7, 5),
+    (58, 2.0, 4.0, 6.0, 5.0, 7, 5),
 ]
 PRACTICE_B = [
-    (20, 0.0, 5.5, 8.0, 6.0, 5, 4),
+    (20, 0.0, 5.5, 8.0, 6.0, 8, 5),
 ]
 
 
 def main() -> None:
     logging.basicConfig(level=logging.INFO, format="%(message)s")
     files = {
-        "practice": course("practice", "Practice course (right turn)", PRACTICE_A, PRACTICE_B,
-                           78, 44, 36, -1),
+        "practice": course(
+            "practice", "Practice course (right turn)", PRACTICE_A, PRACTICE_B, 78, 44, 36, -1
+        ),
         "course1": course("course1", "Course 1 (left turn)", C1_A, C1_B, 128, 72, 62, +1),
         "course2": course("course2", "Course 2 (right turn)", C2_A, C2_B, 128, 72, 62, -1),
     }

@@ -1,0 +1,227 @@
+"""Synthetic pilot: flies any course from its geometry, producing the command vector u_t.
+
+The pilot knows the gates (centres, normals, openings) and the finish plane, never a hard-coded
+path. From them it builds a 3-D guide path: the start, for every gate an approach point on the
+gate's axis in front of it, the opening centre and an exit point behind it, the intersection of
+consecutive gate axes where the course turns (the corner), and the finish. Every tick it
+
+* follows the guide path with the centroid of the connected swarm (pure pursuit: it aims at the
+  point a look-ahead distance further along the path than the centroid's projection);
+* turns the FPV heading towards the direction of the path at that point (yaw-rate command);
+* sets the spacing so that the swarm fits the next opening, shrinking before the gate and
+  opening up again after it;
+* converts the wanted world velocity into the focal frame (forward, lateral) and world vertical.
+
+Optional human-like imperfections: Gaussian command noise (``noise``, as a fraction of each
+command's range) and a reaction lag (``lag_s``: the command acts on what the pilot saw that long
+ago). Seeded, so a synthetic run is reproducible.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from sim.config import RHO_MAX, RHO_MIN, V_MAX, YAW_RATE_MAX
+from sim.course import Course
+from sim.swarm import SwarmState, wrap_deg
+
+# How wide 15 agents spread, per metre of target spacing (measured in open space; see
+# tests/test_pilot.py). The pilot sizes the spacing with it.
+SPREAD_PER_RHO = 2.2
+
+
+@dataclass(frozen=True)
+class PilotSettings:
+    cruise_speed: float = 6.0  # m/s along the path in the open
+    gate_speed: float = 4.0  # m/s when passing a gate
+    corner_speed: float = 3.5  # m/s through a turn
+    lookahead: float = 5.0  # m, pure-pursuit look-ahead
+    approach: float = 8.0  # m in front of a gate where the swarm is lined up
+    exit: float = 3.0  # m behind a gate
+    clearance: float = 1.0  # m kept between the swarm's edge and the opening's edge
+    cruise_rho: float = 3.0  # m, spacing between gates
+    shrink_distance: float = 16.0  # m before a gate at which the spacing starts to shrink
+    yaw_gain: float = 2.0  # deg/s of yaw rate per degree of heading error
+    z_gain: float = 1.2  # 1/s, vertical tracking
+    cross_gain: float = 0.8  # 1/s, lateral tracking of the path
+
+
+def _gate_rho(width: float, height: float, s: PilotSettings, n_agents: int) -> float:
+    spread = SPREAD_PER_RHO * (n_agents / 15.0) ** (1 / 3)
+    free = min(width, height) - 2.0 * s.clearance
+    return float(min(max(free / spread, RHO_MIN), RHO_MAX))
+
+
+def _axis_intersection(
+    p1: np.ndarray, n1: np.ndarray, p2: np.ndarray, n2: np.ndarray
+) -> np.ndarray | None:
+    """Horizontal intersection of the lines p1 + a n1 and p2 + b n2 (None when parallel)."""
+    m = np.array([[n1[0], -n2[0]], [n1[1], -n2[1]]])
+    if abs(np.linalg.det(m)) < 1e-6:
+        return None
+    a, _ = np.linalg.solve(m, (p2 - p1)[:2])
+    x = p1 + a * n1
+    return np.array([x[0], x[1], 0.5 * (p1[2] + p2[2])])
+
+
+class AutoPilot:
+    """Pure-pursuit autopilot; ``command(state)`` returns u = [fwd, lat, vert, yaw, rho]."""
+
+    def __init__(
+        self,
+        course: Course,
+        seed: int = 0,
+        noise: float = 0.0,
+        lag_s: float = 0.0,
+        settings: PilotSettings | None = None,
+        n_agents: int = 15,
+        dt: float = 0.01,
+    ) -> None:
+        self.course = course
+        self.settings = settings or PilotSettings()
+        self.noise = float(noise)
+        self.lag_ticks = max(0, round(lag_s / dt))
+        self.dt = dt
+        self.n_agents = n_agents
+        self.seed = seed
+        self._build_path()
+        self.reset()
+
+    # ------------------------------------------------------------------------------------------
+    def _build_path(self) -> None:
+        s = self.settings
+        c = self.course
+        pts: list[np.ndarray] = [np.asarray(c.start_position, float)]
+        speed: list[float] = [s.cruise_speed]
+        gate_of: list[int] = [-1]  # the gate a path vertex belongs to
+        prev_centre, prev_n = None, None
+        for g in c.gates:
+            centre = np.asarray(g.center, float)
+            n = np.asarray(g.normal, float)
+            if prev_n is not None and float(prev_n @ n) < 0.7:
+                corner = _axis_intersection(prev_centre, prev_n, centre, n)
+                if corner is not None:
+                    pts.append(corner)
+                    speed.append(s.corner_speed)
+                    gate_of.append(-1)
+            for p, v in (
+                (centre - n * s.approach, s.gate_speed),
+                (centre, s.gate_speed),
+                (centre + n * s.exit, s.gate_speed),
+            ):
+                pts.append(p)
+                speed.append(v)
+                gate_of.append(g.index)
+            prev_centre, prev_n = centre, n
+        fn = np.asarray(c.finish_normal, float)
+        last = pts[-1]
+        beyond = float((np.asarray(c.finish_point) - last) @ fn) + 6.0
+        pts.append(last + fn * max(beyond, 6.0))
+        speed.append(s.cruise_speed)
+        gate_of.append(-1)
+        self.path = np.array(pts)
+        self.path_speed = np.array(speed)
+        self.path_gate = np.array(gate_of)
+        seg = np.diff(self.path, axis=0)
+        self._seg = seg
+        self._seg_len = np.linalg.norm(seg, axis=1)
+        self._cum = np.concatenate([[0.0], np.cumsum(self._seg_len)])
+        self._inv_len2 = 1.0 / self._seg_len**2
+        self._dir = seg / self._seg_len[:, None]
+        self._gate_rho = [_gate_rho(g.width, g.height, s, self.n_agents) for g in c.gates]
+        self._gate_s = [
+            float(self._cum[np.flatnonzero(self.path_gate == g.index)[1]]) for g in c.gates
+        ]
+
+    def reset(self) -> None:
+        self._rng = np.random.default_rng(self.seed)
+        self._progress = 0.0  # arc length of the centroid's projection on the path
+        self._history: deque[np.ndarray] = deque(maxlen=self.lag_ticks + 1)
+
+    # ------------------------------------------------------------------------------------------
+    def _project(self, c: np.ndarray) -> float:
+        """Arc length of the closest path point to ``c`` within a window around the progress so
+        far (so a path that passes near itself, as at a corner, is never short-cut)."""
+        lo = max(0, int(np.searchsorted(self._cum, self._progress - 2.0)) - 1)
+        hi = min(len(self._seg), int(np.searchsorted(self._cum, self._progress + 40.0)) + 1)
+        seg, start = self._seg[lo:hi], self.path[lo:hi]
+        a = np.clip(np.einsum("ij,ij->i", c - start, seg) * self._inv_len2[lo:hi], 0.0, 1.0)
+        d = c - (start + a[:, None] * seg)
+        k = int(np.argmin(np.einsum("ij,ij->i", d, d)))
+        s = float(self._cum[lo + k] + a[k] * self._seg_len[lo + k])
+        return max(s, self._progress - 2.0)
+
+    def point_at(self, s: float) -> tuple[np.ndarray, np.ndarray, float]:
+        """Path point, unit direction and speed at arc length ``s``."""
+        s = min(max(s, 0.0), float(self._cum[-1]))
+        k = min(max(int(np.searchsorted(self._cum, s, side="right")) - 1, 0), len(self._seg) - 1)
+        a = (s - self._cum[k]) / self._seg_len[k]
+        return self.path[k] + a * self._seg[k], self._dir[k], float(self.path_speed[k + 1])
+
+    def wanted_rho(self, s: float) -> float:
+        """Spacing for arc length ``s``: shrink towards each gate's fit, reopen after it."""
+        st = self.settings
+        rho = st.cruise_rho
+        for g_s, g_rho in zip(self._gate_s, self._gate_rho, strict=True):
+            ahead = g_s - s
+            if -st.exit - 1.0 <= ahead <= st.shrink_distance:
+                # Full shrink from half the shrink distance on; linear before that.
+                w = float(
+                    np.clip((st.shrink_distance - ahead) / (st.shrink_distance / 2), 0.0, 1.0)
+                )
+                rho = min(rho, st.cruise_rho + w * (g_rho - st.cruise_rho))
+        return float(np.clip(rho, RHO_MIN, RHO_MAX))
+
+    def ideal_command(self, state: SwarmState) -> np.ndarray:
+        """The noise- and lag-free command for ``state``."""
+        st = self.settings
+        c = state.centroid()
+        if np.isnan(c).any():
+            return np.array([0.0, 0.0, 0.0, 0.0, state.rho])
+        self._progress = self._project(c)
+        target, d_next, v_next = self.point_at(self._progress + st.lookahead)
+        here, d_here, v_here = self.point_at(self._progress)
+        speed = min(v_here, v_next)
+        # Pure pursuit in the horizontal plane, separate altitude tracking.
+        aim = target - c
+        aim[2] = 0.0
+        dist = float(np.linalg.norm(aim))
+        v_world = aim / dist * speed if dist > 1e-6 else d_here * speed
+        # Cross-track correction towards the path, so the swarm lines up before a gate.
+        cross = here - c
+        cross -= (cross @ d_here) * d_here
+        cross[2] = 0.0
+        v_world = v_world + st.cross_gain * cross
+        v_world[2] = st.z_gain * (target[2] - c[2])
+        # Heading towards the path direction at the look-ahead point.
+        want = math.degrees(math.atan2(d_next[1], d_next[0]))
+        err = wrap_deg(state.heading_deg - want)
+        yaw = min(max(st.yaw_gain * err, -YAW_RATE_MAX), YAW_RATE_MAX)
+        h = math.radians(state.heading_deg)
+        fx, fy = math.cos(h), math.sin(h)
+        vx, vy, vz = v_world.tolist()
+        u = np.array(
+            [vx * fx + vy * fy, vx * fy - vy * fx, vz, yaw, self.wanted_rho(self._progress)]
+        )
+        np.clip(u[:3], -V_MAX, V_MAX, out=u[:3])
+        return u
+
+    def command(self, state: SwarmState) -> np.ndarray:
+        """The command for this tick, with lag and noise applied."""
+        self._history.append(self.ideal_command(state))
+        u = self._history[0].copy()
+        if self.noise > 0:
+            scale = np.array([V_MAX, V_MAX, V_MAX, YAW_RATE_MAX, (RHO_MAX - RHO_MIN) / 2])
+            u += self._rng.normal(0.0, self.noise, 5) * scale
+        u[:3] = np.clip(u[:3], -V_MAX, V_MAX)
+        u[3] = float(np.clip(u[3], -YAW_RATE_MAX, YAW_RATE_MAX))
+        u[4] = float(np.clip(u[4], RHO_MIN, RHO_MAX))
+        return u
+
+    @property
+    def path_length(self) -> float:
+        return float(self._cum[-1])

@@ -1,0 +1,53 @@
+"""What produced a file: the software version and the git commit, for every run folder."""
+
+from __future__ import annotations
+
+import functools
+import logging
+import platform
+import subprocess
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+log = logging.getLogger(__name__)
+_ROOT = Path(__file__).resolve().parent.parent
+
+
+@functools.cache
+def git_sha() -> str | None:
+    """The commit of the source tree (with ``-dirty`` when it has uncommitted changes)."""
+    try:
+        sha = subprocess.run(
+            ["git", "rev-parse", "HEAD"], cwd=_ROOT, capture_output=True, text=True, timeout=5
+        )
+        if sha.returncode != 0:
+            return None
+        dirty = subprocess.run(
+            ["git", "status", "--porcelain", "--untracked-files=no"],
+            cwd=_ROOT,
+            capture_output=True,
+            text=True,
+            timeout=5,
+        )
+        return sha.stdout.strip() + ("-dirty" if dirty.stdout.strip() else "")
+    except (OSError, subprocess.SubprocessError) as exc:
+        log.debug("no git sha: %s", exc)
+        return None
+
+
+@functools.cache
+def version() -> str:
+    try:
+        return metadata.version("swarm-study")
+    except metadata.PackageNotFoundError:
+        return "0+unknown"
+
+
+def software_info() -> dict[str, Any]:
+    return {
+        "package": "swarm-study",
+        "version": version(),
+        "git_sha": git_sha(),
+        "python": platform.python_version(),
+    }

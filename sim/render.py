@@ -1,0 +1,919 @@
+"""Stereo first-person-view renderer of a course and the swarm (OpenGL 3.3 core, moderngl).
+
+What it draws: the course obstacles (the ``floor`` box as grid-lined ground, the other walls,
+the ``ceiling``, gate panels around their openings: every box of :meth:`Course.obstacles`), the
+stars that have not been collected, every agent that has not crashed except the focal agent, and a
+sky with a ground plane behind everything. No timer, score or status overlay (paper II-C: the
+participants saw only the FPV). The camera sits at the focal agent and looks along the FPV
+heading, z up (:mod:`sim.camera`).
+
+Draw calls per eye are constant (``DRAW_CALLS_PER_EYE``): one instanced call for all boxes, one for
+all stars (a per-instance visibility flag hides collected ones), one for all agents (a flag hides
+the crashed and the focal one) and one full-screen call for sky and ground. ``stats`` counts the
+calls actually issued.
+
+Public API
+----------
+``RenderSettings``   validated resolution, frame rate, IPD, field of view, fog...
+``FrameInput``       one snapshot: positions (N, 3), status (N,), focal, heading_deg,
+                     collected (M,) bool -- plain arrays, so threads can hand over a copy.
+``FpvRenderer(course, settings, ctx=None)``
+    ``ctx=None`` creates and owns an offscreen context (EGL on Linux, Mesa llvmpipe works);
+    :meth:`FpvRenderer.attach_current` uses the context current in this thread (Qt, headset).
+    ``render_stereo(frame) -> (left, right)``: two (H, W, 3) uint8 RGB images, top row first.
+    ``render_side_by_side(frame)``, ``render_eye_image(frame, eye)``.
+    ``begin_frame(frame)`` then ``render_to_texture(texture_id, size, fov, pose)`` per eye (or
+    ``render_eye(fbo, fov, pose)``): draw into swapchain images.
+    ``release()`` frees the GL objects (and the context when owned).
+
+A renderer and its context belong to the thread that created them (an owned context may move to
+another thread: it is made current around every call).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import logging
+import math
+import sys
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import moderngl
+import numpy as np
+
+from sim.camera import EyeFov, EyePose, head_to_world, projection_matrix, rigid_inverse
+from sim.course import Box, Course
+from sim.errors import ConfigError
+
+log = logging.getLogger(__name__)
+
+DRAW_CALLS_PER_EYE = 4  # boxes, stars, agents, background
+CRASHED = 2  # status code of a crashed agent (sim.swarm.CRASHED)
+
+# Colours (sRGB, as displayed). Hues are far apart so tests can tell the classes apart.
+SKY_ZENITH = (0.36, 0.56, 0.86)
+SKY_HORIZON = (0.78, 0.86, 0.95)
+GROUND = (0.42, 0.52, 0.38)
+WALL = (0.62, 0.62, 0.66)
+CEILING = (0.80, 0.85, 0.92)
+GATE = (0.90, 0.36, 0.10)
+STAR = (1.00, 0.84, 0.15)
+AGENT = (0.15, 0.55, 1.00)
+
+
+# ----------------------------------------------------------------------------------------------
+# Settings and per-frame input
+
+
+@dataclass(frozen=True)
+class RenderSettings:
+    """Per-eye resolution, frame rate and the look of the FPV. Validated on construction."""
+
+    width: int = 640  # px per eye (offscreen images and the mirror; a headset uses its own)
+    height: int = 480
+    fps: float = 30.0  # target rate of the desktop output; a headset is paced by its runtime
+    ipd_m: float = 0.063  # interpupillary distance without a headset (a headset reports its own)
+    fov_h_deg: float = 90.0  # horizontal field of view of the symmetric default projection
+    near_m: float = 0.05
+    far_m: float = 600.0
+    samples: int = 0  # MSAA samples of the offscreen targets: 0, 2, 4 or 8
+    fog_density: float = 0.004  # 1/m, exponential distance fog towards the horizon colour
+    grid_m: float = 2.0  # spacing of the grid lines on the ground and the walls
+    agent_radius_m: float = 0.15  # drawn radius of a drone
+    star_scale: float = 0.7  # drawn star radius as a fraction of its trigger radius
+
+    def __post_init__(self) -> None:
+        def number(name: str) -> float:
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise ConfigError(f"render.{name}", f"must be a finite number, got {v!r}")
+            return float(v)
+
+        for name in ("width", "height"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or not 16 <= v <= 8192:
+                raise ConfigError(f"render.{name}", f"must be an integer in [16, 8192], got {v!r}")
+        if not 1.0 <= number("fps") <= 240.0:
+            raise ConfigError("render.fps", f"must be in [1, 240] Hz, got {self.fps!r}")
+        if not 0.0 <= number("ipd_m") <= 0.1:
+            raise ConfigError("render.ipd_m", f"must be in [0, 0.1] m, got {self.ipd_m!r}")
+        if not 10.0 <= number("fov_h_deg") <= 170.0:
+            raise ConfigError("render.fov_h_deg", f"must be in [10, 170], got {self.fov_h_deg!r}")
+        if not 0.0 < number("near_m") < number("far_m"):
+            raise ConfigError("render.near_m", "need 0 < near_m < far_m")
+        if self.samples not in (0, 2, 4, 8):
+            raise ConfigError("render.samples", f"must be 0, 2, 4 or 8, got {self.samples!r}")
+        if not number("fog_density") >= 0.0:
+            raise ConfigError("render.fog_density", "must be >= 0")
+        for name in ("grid_m", "agent_radius_m", "star_scale"):
+            if not number(name) > 0.0:
+                raise ConfigError(f"render.{name}", f"must be > 0, got {getattr(self, name)!r}")
+
+    @classmethod
+    def from_mapping(cls, data: Mapping[str, Any]) -> RenderSettings:
+        """Build from a config table; unknown keys raise ConfigError naming them."""
+        names = {f.name for f in dataclasses.fields(cls)}
+        for key in data:
+            if key not in names:
+                raise ConfigError(f"render.{key}", "unknown setting")
+        return cls(**dict(data))
+
+    @property
+    def size(self) -> tuple[int, int]:
+        return self.width, self.height
+
+    def default_fov(self) -> EyeFov:
+        """The symmetric per-eye field of view used without a headset."""
+        return EyeFov.symmetric(self.fov_h_deg, self.width / self.height)
+
+    def default_eyes(self) -> tuple[EyePose, EyePose]:
+        """Left and right eye, ``ipd_m`` apart, looking straight ahead."""
+        return EyePose.offset(-self.ipd_m / 2), EyePose.offset(self.ipd_m / 2)
+
+
+@dataclass(frozen=True)
+class FrameInput:
+    """One snapshot of what the FPV shows, as plain arrays (copied by the caller if shared)."""
+
+    positions: np.ndarray  # (N, 3) m
+    status: np.ndarray  # (N,) 0 connected, 1 disconnected, 2 crashed (not drawn)
+    focal: int  # the agent whose camera this is (not drawn); -1: keep the last camera
+    heading_deg: float  # FPV heading, counter-clockwise from +x
+    collected: np.ndarray  # (M,) bool, True = collected (not drawn)
+
+    @classmethod
+    def from_state(cls, state: Any, collected: np.ndarray) -> FrameInput:
+        """From a :class:`sim.swarm.SwarmState` and the collected-star mask."""
+        return cls(
+            positions=np.array(state.pos, dtype=float),
+            status=np.array(state.status),
+            focal=int(state.focal),
+            heading_deg=float(state.heading_deg),
+            collected=np.array(collected, dtype=bool),
+        )
+
+
+@dataclass
+class RenderStats:
+    """Counts of the last frame (``begin_frame`` resets them)."""
+
+    draw_calls: int = 0  # GL draw calls issued since begin_frame
+    eyes: int = 0
+    agents_drawn: int = 0
+    stars_drawn: int = 0
+
+    @property
+    def draw_calls_per_eye(self) -> float:
+        return self.draw_calls / self.eyes if self.eyes else 0.0
+
+
+# ----------------------------------------------------------------------------------------------
+# Meshes
+
+
+def _cube() -> tuple[np.ndarray, np.ndarray]:
+    """Unit cube [-1, 1]^3: 24 vertices (position, normal), 36 indices, outward winding."""
+    verts: list[list[float]] = []
+    idx: list[int] = []
+    for axis in range(3):
+        for sign in (-1.0, 1.0):
+            n = np.zeros(3)
+            n[axis] = sign
+            u = np.zeros(3)
+            u[(axis + 1) % 3] = 1.0
+            v = np.cross(n, u)
+            base = len(verts)
+            for a, b in ((-1, -1), (1, -1), (1, 1), (-1, 1)):
+                p = n + a * u + b * v
+                verts.append([*p, *n])
+            idx += [base, base + 1, base + 2, base, base + 2, base + 3]
+    return np.array(verts, dtype="f4"), np.array(idx, dtype="i4")
+
+
+def _icosphere(subdivisions: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    """Unit sphere: vertices (position = normal), triangle indices."""
+    t = (1.0 + 5.0**0.5) / 2.0
+    pts = [
+        (-1, t, 0), (1, t, 0), (-1, -t, 0), (1, -t, 0),
+        (0, -1, t), (0, 1, t), (0, -1, -t), (0, 1, -t),
+        (t, 0, -1), (t, 0, 1), (-t, 0, -1), (-t, 0, 1),
+    ]  # fmt: skip
+    faces = [
+        (0, 11, 5), (0, 5, 1), (0, 1, 7), (0, 7, 10), (0, 10, 11),
+        (1, 5, 9), (5, 11, 4), (11, 10, 2), (10, 7, 6), (7, 1, 8),
+        (3, 9, 4), (3, 4, 2), (3, 2, 6), (3, 6, 8), (3, 8, 9),
+        (4, 9, 5), (2, 4, 11), (6, 2, 10), (8, 6, 7), (9, 8, 1),
+    ]  # fmt: skip
+    vs = [np.array(p, float) / np.linalg.norm(p) for p in pts]
+    for _ in range(subdivisions):
+        cache: dict[tuple[int, int], int] = {}
+
+        def mid(a: int, b: int) -> int:
+            key = (min(a, b), max(a, b))
+            if key not in cache:
+                m = vs[a] + vs[b]
+                vs.append(m / np.linalg.norm(m))
+                cache[key] = len(vs) - 1
+            return cache[key]
+
+        new = []
+        for a, b, c in faces:
+            ab, bc, ca = mid(a, b), mid(b, c), mid(c, a)
+            new += [(a, ab, ca), (b, bc, ab), (c, ca, bc), (ab, bc, ca)]
+        faces = new
+    v = np.array(vs, dtype="f4")
+    return np.hstack([v, v]).astype("f4"), np.array(faces, dtype="i4").ravel()
+
+
+def _star(points: int = 5, inner: float = 0.45, depth: float = 0.25) -> np.ndarray:
+    """A star prism in the x-z plane (radius 1, y = depth), as a flat triangle list
+    (position, normal) with outward faces. Local +y faces the camera."""
+    outline = []
+    for k in range(2 * points):
+        r = 1.0 if k % 2 == 0 else inner
+        a = math.pi / 2 + k * math.pi / points
+        outline.append((r * math.cos(a), r * math.sin(a)))
+    h = depth / 2
+    tris: list[list[float]] = []
+    m = len(outline)
+    for k in range(m):
+        (x0, z0), (x1, z1) = outline[k], outline[(k + 1) % m]
+        # front (+y) and back (-y) fans around the centre, counter-clockwise seen from outside
+        tris += [[0, h, 0, 0, 1, 0], [x1, h, z1, 0, 1, 0], [x0, h, z0, 0, 1, 0]]
+        tris += [[0, -h, 0, 0, -1, 0], [x0, -h, z0, 0, -1, 0], [x1, -h, z1, 0, -1, 0]]
+        # side quad, normal pointing away from the centre
+        nx, nz = z1 - z0, -(x1 - x0)
+        ln = math.hypot(nx, nz) or 1.0
+        nx, nz = nx / ln, nz / ln
+        if nx * (x0 + x1) + nz * (z0 + z1) < 0:
+            nx, nz = -nx, -nz
+        a, b, c, d = (x0, -h, z0), (x1, -h, z1), (x1, h, z1), (x0, h, z0)
+        for p in (a, b, c, a, c, d):
+            tris.append([*p, nx, 0.0, nz])
+    arr = np.array(tris, dtype="f4")
+    # make every triangle wind counter-clockwise seen from its normal's side
+    tri = arr.reshape(-1, 3, 6)
+    e1 = tri[:, 1, :3] - tri[:, 0, :3]
+    e2 = tri[:, 2, :3] - tri[:, 0, :3]
+    flip = np.einsum("ij,ij->i", np.cross(e1, e2), tri[:, 0, 3:]) < 0
+    tri[flip] = tri[flip][:, [0, 2, 1]]
+    return tri.reshape(-1, 6)
+
+
+# ----------------------------------------------------------------------------------------------
+# Shaders (GLSL 3.30 core)
+
+_COMMON_FS = """
+uniform vec3 u_eye;
+uniform vec3 u_sun;
+uniform vec3 u_fog_color;
+uniform float u_fog;
+uniform float u_grid;
+
+float grid_line(vec2 uv) {
+    vec2 g = uv / u_grid;
+    vec2 w = max(fwidth(g), vec2(1e-5));
+    vec2 d = abs(fract(g - 0.5) - 0.5) / w;
+    float line = 1.0 - clamp(min(d.x, d.y) - 0.5, 0.0, 1.0);
+    // fade the lines out where the cells get smaller than a few pixels (no moire)
+    return line * clamp(1.6 - 4.0 * max(w.x, w.y), 0.0, 1.0);
+}
+
+vec3 fogged(vec3 c, vec3 world) {
+    float f = exp(-u_fog * length(world - u_eye));
+    return mix(u_fog_color, c, f);
+}
+"""
+
+_BOX_VS = """
+#version 330
+uniform mat4 u_viewproj;
+in vec3 in_pos;
+in vec3 in_normal;
+in vec3 i_center;
+in vec3 i_half;
+in vec2 i_rot;    // cos, sin of the yaw
+in vec4 i_color;  // rgb, grid strength
+out vec3 v_world;
+out vec3 v_local; // position in the box's axes (not centred), for the grid
+out vec3 v_lnormal;
+out vec3 v_normal;
+out vec4 v_color;
+void main() {
+    vec3 l = in_pos * i_half;
+    float c = i_rot.x, s = i_rot.y;
+    vec3 w = vec3(c * l.x - s * l.y, s * l.x + c * l.y, l.z) + i_center;
+    vec3 cr = vec3(c * i_center.x + s * i_center.y, -s * i_center.x + c * i_center.y, i_center.z);
+    v_local = l + cr;
+    v_lnormal = in_normal;
+    v_normal = vec3(c * in_normal.x - s * in_normal.y, s * in_normal.x + c * in_normal.y,
+                    in_normal.z);
+    v_world = w;
+    v_color = i_color;
+    gl_Position = u_viewproj * vec4(w, 1.0);
+}
+"""
+
+_BOX_FS = (
+    """
+#version 330
+"""
+    + _COMMON_FS
+    + """
+in vec3 v_world;
+in vec3 v_local;
+in vec3 v_lnormal;
+in vec3 v_normal;
+in vec4 v_color;
+out vec4 f_color;
+void main() {
+    vec3 an = abs(v_lnormal);
+    vec2 uv = an.z > 0.5 ? v_local.xy : (an.x > 0.5 ? v_local.yz : v_local.xz);
+    vec3 base = v_color.rgb * (1.0 - v_color.a * grid_line(uv));
+    float diff = max(dot(normalize(v_normal), u_sun), 0.0);
+    f_color = vec4(fogged(base * (0.62 + 0.38 * diff), v_world), 1.0);
+}
+"""
+)
+
+_STAR_VS = """
+#version 330
+uniform mat4 u_viewproj;
+uniform vec3 u_right;   // camera right (horizontal), the same for both eyes
+uniform float u_scale;
+in vec3 in_pos;
+in vec3 in_normal;
+in vec4 i_star;   // centre, trigger radius
+in float i_visible;
+out vec3 v_world;
+out vec3 v_normal;
+void main() {
+    if (i_visible < 0.5) {
+        gl_Position = vec4(0.0, 0.0, 2.0, 1.0);  // outside the clip volume: culled
+        v_world = vec3(0.0);
+        v_normal = vec3(0.0, 0.0, 1.0);
+        return;
+    }
+    vec3 up = vec3(0.0, 0.0, 1.0);
+    vec3 toward = cross(up, u_right);  // towards the camera
+    vec3 p = in_pos * i_star.w * u_scale;
+    vec3 w = i_star.xyz + p.x * u_right + p.y * toward + p.z * up;
+    v_normal = in_normal.x * u_right + in_normal.y * toward + in_normal.z * up;
+    v_world = w;
+    gl_Position = u_viewproj * vec4(w, 1.0);
+}
+"""
+
+_STAR_FS = (
+    """
+#version 330
+"""
+    + _COMMON_FS
+    + """
+uniform vec3 u_color;
+in vec3 v_world;
+in vec3 v_normal;
+out vec4 f_color;
+void main() {
+    float diff = max(dot(normalize(v_normal), u_sun), 0.0);
+    f_color = vec4(fogged(u_color * (0.8 + 0.2 * diff), v_world), 1.0);
+}
+"""
+)
+
+_AGENT_VS = """
+#version 330
+uniform mat4 u_viewproj;
+uniform float u_radius;
+in vec3 in_pos;
+in vec3 in_normal;
+in vec4 i_agent;  // position, visible flag
+out vec3 v_world;
+out vec3 v_normal;
+void main() {
+    if (i_agent.w < 0.5) {
+        gl_Position = vec4(0.0, 0.0, 2.0, 1.0);  // crashed or focal: culled
+        v_world = vec3(0.0);
+        v_normal = vec3(0.0, 0.0, 1.0);
+        return;
+    }
+    vec3 w = i_agent.xyz + in_pos * vec3(u_radius, u_radius, 0.6 * u_radius);
+    v_world = w;
+    v_normal = in_normal;
+    gl_Position = u_viewproj * vec4(w, 1.0);
+}
+"""
+
+_AGENT_FS = (
+    """
+#version 330
+"""
+    + _COMMON_FS
+    + """
+uniform vec3 u_color;
+in vec3 v_world;
+in vec3 v_normal;
+out vec4 f_color;
+void main() {
+    vec3 n = normalize(v_normal);
+    if (!gl_FrontFacing) n = -n;
+    float diff = max(dot(n, u_sun), 0.0);
+    f_color = vec4(fogged(u_color * (0.55 + 0.45 * diff), v_world), 1.0);
+}
+"""
+)
+
+_BACKGROUND_VS = """
+#version 330
+uniform vec4 u_tan;        // tan of the left, right, up, down angles
+uniform mat3 u_eye_rot;    // eye-to-world rotation
+in vec2 in_ndc;
+out vec3 v_dir;
+void main() {
+    vec2 t = (in_ndc + 1.0) * 0.5;
+    vec3 d = vec3(mix(u_tan.x, u_tan.y, t.x), mix(u_tan.w, u_tan.z, t.y), -1.0);
+    v_dir = u_eye_rot * d;
+    gl_Position = vec4(in_ndc, 1.0, 1.0);  // on the far plane, behind everything
+}
+"""
+
+_BACKGROUND_FS = (
+    """
+#version 330
+"""
+    + _COMMON_FS
+    + """
+uniform vec3 u_zenith;
+uniform vec3 u_horizon;
+uniform vec3 u_ground;
+in vec3 v_dir;
+out vec4 f_color;
+void main() {
+    vec3 d = normalize(v_dir);
+    if (d.z < -1e-4 && u_eye.z > 0.0) {
+        float t = -u_eye.z / d.z;
+        vec3 hit = u_eye + t * d;
+        vec3 c = u_ground * (1.0 - 0.35 * grid_line(hit.xy));
+        f_color = vec4(fogged(c * (0.62 + 0.38 * u_sun.z), hit), 1.0);
+    } else {
+        f_color = vec4(mix(u_horizon, u_zenith, sqrt(clamp(d.z, 0.0, 1.0))), 1.0);
+    }
+}
+"""
+)
+
+
+# ----------------------------------------------------------------------------------------------
+
+
+def create_offscreen_context() -> moderngl.Context:
+    """A standalone OpenGL >= 3.3 context: EGL first on Linux (works headless with Mesa), the
+    platform default elsewhere."""
+    errors = []
+    backends: list[str | None] = ["egl", None] if sys.platform.startswith("linux") else [None]
+    for backend in backends:
+        try:
+            kwargs = {"backend": backend} if backend else {}
+            return moderngl.create_standalone_context(require=330, **kwargs)
+        except Exception as exc:  # noqa: BLE001 - glcontext raises bare Exception types
+            errors.append(f"{backend or 'default'}: {exc}")
+    raise RuntimeError("cannot create an OpenGL 3.3 context (" + "; ".join(errors) + ")")
+
+
+def _material(box: Box) -> tuple[tuple[float, float, float], float]:
+    name = box.name.lower()
+    if name == "floor":
+        return GROUND, 0.35
+    if name == "ceiling":
+        return CEILING, 0.12
+    if name.startswith("gate"):
+        return GATE, 0.10
+    return WALL, 0.22
+
+
+def _f4(m: np.ndarray) -> bytes:
+    """A matrix as column-major float32 bytes (OpenGL's layout)."""
+    return np.ascontiguousarray(m.T, dtype="f4").tobytes()
+
+
+class FpvRenderer:
+    """Renders the FPV of one course; see the module docstring."""
+
+    def __init__(
+        self,
+        course: Course,
+        settings: RenderSettings | None = None,
+        ctx: moderngl.Context | None = None,
+    ) -> None:
+        self.course = course
+        self.settings = settings or RenderSettings()
+        self._owns_ctx = ctx is None
+        self.ctx = ctx if ctx is not None else create_offscreen_context()
+        self.stats = RenderStats()
+        self._camera = np.asarray(course.start_position, dtype=float)
+        self._heading = float(course.start_heading_deg)
+        self._fbos: dict[tuple[int, int, int], moderngl.Framebuffer] = {}
+        self._offscreen: dict[tuple[int, int], tuple[moderngl.Framebuffer, ...]] = {}
+        self._released = False
+        self._depth = 0
+        with self._current():
+            self._build()
+        log.debug(
+            "FPV renderer on %s (%s): %d boxes, %d stars",
+            self.ctx.info.get("GL_RENDERER", "?"),
+            self.ctx.info.get("GL_VERSION", "?"),
+            self._n_boxes,
+            self._n_stars,
+        )
+
+    @classmethod
+    def attach_current(cls, course: Course, settings: RenderSettings | None = None) -> FpvRenderer:
+        """A renderer on the OpenGL context current in this thread (Qt, an OpenXR session)."""
+        return cls(course, settings, ctx=moderngl.create_context(require=330))
+
+    # ------------------------------------------------------------------------------------------
+    @contextlib.contextmanager
+    def _current(self) -> Iterator[None]:
+        """Make an owned context current for a ``with`` block (re-entrant: only the outermost
+        block switches contexts, because leaving one releases the context)."""
+        if not self._owns_ctx or self._depth:
+            self._depth += 1
+            try:
+                yield
+            finally:
+                self._depth -= 1
+            return
+        self._depth = 1
+        with self.ctx:
+            try:
+                yield
+            finally:
+                self._depth = 0
+
+    def _build(self) -> None:
+        ctx = self.ctx
+        s = self.settings
+        self._box_prog = ctx.program(vertex_shader=_BOX_VS, fragment_shader=_BOX_FS)
+        self._star_prog = ctx.program(vertex_shader=_STAR_VS, fragment_shader=_STAR_FS)
+        self._agent_prog = ctx.program(vertex_shader=_AGENT_VS, fragment_shader=_AGENT_FS)
+        self._bg_prog = ctx.program(vertex_shader=_BACKGROUND_VS, fragment_shader=_BACKGROUND_FS)
+
+        # Boxes: static instance data.
+        boxes = self.course.obstacles()
+        self._n_boxes = len(boxes)
+        inst = np.zeros((max(1, len(boxes)), 12), dtype="f4")
+        for i, b in enumerate(boxes):
+            color, grid = _material(b)
+            yaw = math.radians(b.yaw_deg)
+            inst[i] = [*b.center, *b.half_extents, math.cos(yaw), math.sin(yaw), *color, grid]
+        cube_v, cube_i = _cube()
+        self._cube_vbo = ctx.buffer(cube_v.tobytes())
+        self._cube_ibo = ctx.buffer(cube_i.tobytes())
+        self._box_inst = ctx.buffer(inst.tobytes())
+        self._box_vao = ctx.vertex_array(
+            self._box_prog,
+            [
+                (self._cube_vbo, "3f 3f", "in_pos", "in_normal"),
+                (self._box_inst, "3f 3f 2f 4f/i", "i_center", "i_half", "i_rot", "i_color"),
+            ],
+            index_buffer=self._cube_ibo,
+        )
+
+        # Stars: static centres and radii, a per-frame visibility flag.
+        self._n_stars = len(self.course.stars)
+        m = max(1, self._n_stars)
+        star_inst = np.zeros((m, 4), dtype="f4")
+        if self._n_stars:
+            star_inst[:, :3] = self.course.stars
+            star_inst[:, 3] = self.course.star_radius
+        self._star_vbo = ctx.buffer(_star().tobytes())
+        self._star_inst = ctx.buffer(star_inst.tobytes())
+        self._star_vis = ctx.buffer(np.zeros(m, dtype="f4").tobytes())
+        self._star_vao = ctx.vertex_array(
+            self._star_prog,
+            [
+                (self._star_vbo, "3f 3f", "in_pos", "in_normal"),
+                (self._star_inst, "4f/i", "i_star"),
+                (self._star_vis, "1f/i", "i_visible"),
+            ],
+        )
+
+        # Agents: a per-frame (position, visible) buffer, grown when needed.
+        sph_v, sph_i = _icosphere(1)
+        self._sphere_vbo = ctx.buffer(sph_v.tobytes())
+        self._sphere_ibo = ctx.buffer(sph_i.tobytes())
+        self._agent_capacity = 0
+        self._agent_inst: moderngl.Buffer | None = None
+        self._agent_vao: moderngl.VertexArray | None = None
+        self._n_agents = 0
+        self._ensure_agent_capacity(16)
+
+        # Background: one full-screen triangle.
+        tri = np.array([[-1, -1], [3, -1], [-1, 3]], dtype="f4")
+        self._bg_vbo = ctx.buffer(tri.tobytes())
+        self._bg_vao = ctx.vertex_array(self._bg_prog, [(self._bg_vbo, "2f", "in_ndc")])
+
+        sun = np.array([0.35, 0.25, 0.9])
+        sun /= np.linalg.norm(sun)
+        fog_color = SKY_HORIZON
+        for prog in (self._box_prog, self._star_prog, self._agent_prog, self._bg_prog):
+            self._set(prog, "u_sun", tuple(sun))
+            self._set(prog, "u_fog_color", fog_color)
+            self._set(prog, "u_fog", s.fog_density)
+            self._set(prog, "u_grid", s.grid_m)
+        self._set(self._star_prog, "u_color", STAR)
+        self._set(self._star_prog, "u_scale", s.star_scale)
+        self._set(self._agent_prog, "u_color", AGENT)
+        self._set(self._agent_prog, "u_radius", s.agent_radius_m)
+        self._set(self._bg_prog, "u_zenith", SKY_ZENITH)
+        self._set(self._bg_prog, "u_horizon", SKY_HORIZON)
+        self._set(self._bg_prog, "u_ground", GROUND)
+
+    @staticmethod
+    def _set(prog: moderngl.Program, name: str, value: Any) -> None:
+        """Set a uniform if the linker kept it (unused uniforms are optimised away)."""
+        if name in prog:
+            prog[name].value = value
+
+    def _ensure_agent_capacity(self, n: int) -> None:
+        if n <= self._agent_capacity:
+            return
+        cap = max(n, 2 * self._agent_capacity, 16)
+        if self._agent_vao is not None:
+            self._agent_vao.release()
+        if self._agent_inst is not None:
+            self._agent_inst.release()
+        self._agent_inst = self.ctx.buffer(reserve=cap * 16)
+        self._agent_vao = self.ctx.vertex_array(
+            self._agent_prog,
+            [
+                (self._sphere_vbo, "3f 3f", "in_pos", "in_normal"),
+                (self._agent_inst, "4f/i", "i_agent"),
+            ],
+            index_buffer=self._sphere_ibo,
+        )
+        self._agent_capacity = cap
+
+    # ------------------------------------------------------------------------------------------
+    def _validate(self, frame: FrameInput) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        pos = np.asarray(frame.positions, dtype=float)
+        if pos.ndim != 2 or pos.shape[1] != 3:
+            raise ValueError(f"positions must have shape (N, 3), got {pos.shape}")
+        status = np.asarray(frame.status)
+        if status.shape != (len(pos),):
+            raise ValueError(f"status must have shape ({len(pos)},), got {status.shape}")
+        collected = np.asarray(frame.collected, dtype=bool)
+        if collected.shape != (self._n_stars,):
+            raise ValueError(
+                f"collected must have shape ({self._n_stars},) for course "
+                f"{self.course.id!r}, got {collected.shape}"
+            )
+        if not math.isfinite(frame.heading_deg):
+            raise ValueError(f"heading_deg must be finite, got {frame.heading_deg!r}")
+        return pos, status, collected
+
+    def begin_frame(self, frame: FrameInput | None) -> None:
+        """Upload one snapshot (once for both eyes) and reset :attr:`stats`.
+
+        ``None`` keeps the scene of the previous frame (or the course start)."""
+        self.stats = RenderStats()
+        if frame is None:
+            return
+        pos, status, collected = self._validate(frame)
+        focal = int(frame.focal)
+        visible = status != CRASHED
+        if 0 <= focal < len(pos):
+            visible = visible.copy()
+            visible[focal] = False
+            if status[focal] != CRASHED and np.all(np.isfinite(pos[focal])):
+                self._camera = pos[focal].copy()
+        self._heading = float(frame.heading_deg)
+        visible &= np.all(np.isfinite(pos), axis=1)
+        with self._current():
+            n = len(pos)
+            self._ensure_agent_capacity(n)
+            data = np.zeros((n, 4), dtype="f4")
+            data[:, :3] = np.nan_to_num(pos)
+            data[:, 3] = visible
+            assert self._agent_inst is not None
+            self._agent_inst.write(data.tobytes())
+            self._n_agents = n
+            if self._n_stars:
+                self._star_vis.write((~collected).astype("f4").tobytes())
+        self.stats.agents_drawn = int(visible.sum())
+        self.stats.stars_drawn = int((~collected).sum())
+
+    @property
+    def camera_position(self) -> np.ndarray:
+        return self._camera.copy()
+
+    def _draw(self, vao: moderngl.VertexArray, instances: int = 1) -> None:
+        if instances <= 0:
+            return
+        vao.render(moderngl.TRIANGLES, instances=instances)
+        self.stats.draw_calls += 1
+
+    def render_eye(self, fbo: moderngl.Framebuffer, fov: EyeFov, eye: EyePose) -> None:
+        """Draw the current frame for one eye into ``fbo`` (its whole viewport)."""
+        s = self.settings
+        ctx = self.ctx
+        with self._current():
+            eye_to_world = head_to_world(self._camera, self._heading) @ eye.matrix()
+            view = rigid_inverse(eye_to_world)
+            proj = projection_matrix(fov, s.near_m, s.far_m)
+            viewproj = _f4(proj @ view)
+            eye_pos = tuple(float(v) for v in eye_to_world[:3, 3])
+            fbo.use()
+            ctx.viewport = (0, 0, *fbo.size)
+            ctx.disable(moderngl.BLEND)
+            ctx.enable(moderngl.DEPTH_TEST)
+            ctx.depth_func = "<"
+            ctx.clear(0.0, 0.0, 0.0, 1.0, depth=1.0)
+            for prog in (self._box_prog, self._star_prog, self._agent_prog, self._bg_prog):
+                self._set(prog, "u_eye", eye_pos)
+            for prog in (self._box_prog, self._star_prog, self._agent_prog):
+                prog["u_viewproj"].write(viewproj)
+            self._set(self._star_prog, "u_right", tuple(float(v) for v in eye_to_world[:3, 0]))
+
+            ctx.enable(moderngl.CULL_FACE)
+            self._draw(self._box_vao, self._n_boxes)
+            self._draw(self._star_vao, self._n_stars)
+            ctx.disable(moderngl.CULL_FACE)  # agents are two-sided (a camera inside one sees it)
+            assert self._agent_vao is not None
+            self._draw(self._agent_vao, self._n_agents)
+            # Sky and ground last, on the far plane: only uncovered pixels are shaded.
+            ctx.depth_func = "<="
+            ctx.depth_mask = False
+            self._bg_prog["u_tan"].value = fov.tangents
+            self._bg_prog["u_eye_rot"].write(_f4(eye_to_world[:3, :3]))
+            self._draw(self._bg_vao)
+            ctx.depth_mask = True
+            ctx.depth_func = "<"
+            self.stats.eyes += 1
+
+    def framebuffer_for_texture(self, texture: int, size: tuple[int, int]) -> moderngl.Framebuffer:
+        """A framebuffer (with a depth buffer) around an external colour texture, cached."""
+        key = (int(texture), int(size[0]), int(size[1]))
+        fbo = self._fbos.get(key)
+        if fbo is None:
+            with self._current():
+                tex = self.ctx.external_texture(int(texture), tuple(size), 4, 0, "f1")
+                depth = self.ctx.depth_renderbuffer(tuple(size))
+                fbo = self.ctx.framebuffer(color_attachments=[tex], depth_attachment=depth)
+            self._fbos[key] = fbo
+        return fbo
+
+    def render_to_texture(
+        self, texture: int, size: tuple[int, int], fov: EyeFov, eye: EyePose
+    ) -> None:
+        """Draw the current frame for one eye into a GL texture (an OpenXR swapchain image)."""
+        self.render_eye(self.framebuffer_for_texture(texture, size), fov, eye)
+
+    # ------------------------------------------------------------------------------------------
+    def _targets(self, size: tuple[int, int]) -> tuple[moderngl.Framebuffer, ...]:
+        """(draw, read) framebuffers for offscreen rendering at ``size``."""
+        t = self._offscreen.get(size)
+        if t is None:
+            ctx = self.ctx
+            samples = self.settings.samples
+            if samples:
+                resolve = ctx.framebuffer(color_attachments=[ctx.renderbuffer(size, 4)])
+                draw = ctx.framebuffer(
+                    color_attachments=[ctx.renderbuffer(size, 4, samples=samples)],
+                    depth_attachment=ctx.depth_renderbuffer(size, samples=samples),
+                )
+                t = (draw, resolve)
+            else:
+                draw = ctx.framebuffer(
+                    color_attachments=[ctx.renderbuffer(size, 4)],
+                    depth_attachment=ctx.depth_renderbuffer(size),
+                )
+                t = (draw,)
+            self._offscreen[size] = t
+        return t
+
+    def _read(self, fbo: moderngl.Framebuffer) -> np.ndarray:
+        w, h = fbo.size
+        raw = fbo.read(components=3, alignment=1)
+        return np.frombuffer(raw, dtype=np.uint8).reshape(h, w, 3)[::-1].copy()
+
+    def render_eye_image(
+        self,
+        frame: FrameInput | None,
+        eye: int = 0,
+        fov: EyeFov | None = None,
+        pose: EyePose | None = None,
+    ) -> np.ndarray:
+        """One eye (0 left, 1 right) as an (H, W, 3) uint8 RGB image, top row first."""
+        with self._current():
+            self.begin_frame(frame)
+            return self._render_image(eye, fov, pose)
+
+    def _render_image(self, eye: int, fov: EyeFov | None, pose: EyePose | None) -> np.ndarray:
+        s = self.settings
+        targets = self._targets(s.size)
+        self.render_eye(targets[0], fov or s.default_fov(), pose or s.default_eyes()[eye])
+        if len(targets) == 2:
+            self.ctx.copy_framebuffer(targets[1], targets[0])
+        return self._read(targets[-1])
+
+    def render_stereo(
+        self,
+        frame: FrameInput | None,
+        fovs: tuple[EyeFov, EyeFov] | None = None,
+        poses: tuple[EyePose, EyePose] | None = None,
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Both eyes as (H, W, 3) uint8 RGB images (left, right)."""
+        s = self.settings
+        fovs = fovs or (s.default_fov(), s.default_fov())
+        poses = poses or s.default_eyes()
+        with self._current():
+            self.begin_frame(frame)
+            left = self._render_image(0, fovs[0], poses[0])
+            right = self._render_image(1, fovs[1], poses[1])
+        return left, right
+
+    def render_side_by_side(self, frame: FrameInput | None) -> np.ndarray:
+        """The stereo pair as one (H, 2W, 3) image, left eye on the left."""
+        left, right = self.render_stereo(frame)
+        return np.concatenate([left, right], axis=1)
+
+    def release(self) -> None:
+        """Free the GL objects (and the context if this renderer created it). Idempotent."""
+        if self._released:
+            return
+        self._released = True
+        with self._current():
+            for fbo in self._fbos.values():
+                for a in fbo.color_attachments:
+                    a.release()
+                if fbo.depth_attachment is not None:
+                    fbo.depth_attachment.release()
+                fbo.release()
+            self._fbos.clear()
+            for targets in self._offscreen.values():
+                for fbo in targets:
+                    for a in fbo.color_attachments:
+                        a.release()
+                    if fbo.depth_attachment is not None:
+                        fbo.depth_attachment.release()
+                    fbo.release()
+            self._offscreen.clear()
+            for obj in (
+                self._box_vao,
+                self._star_vao,
+                self._agent_vao,
+                self._bg_vao,
+                self._cube_vbo,
+                self._cube_ibo,
+                self._box_inst,
+                self._star_vbo,
+                self._star_inst,
+                self._star_vis,
+                self._sphere_vbo,
+                self._sphere_ibo,
+                self._agent_inst,
+                self._bg_vbo,
+                self._box_prog,
+                self._star_prog,
+                self._agent_prog,
+                self._bg_prog,
+            ):
+                if obj is not None:
+                    obj.release()
+        if self._owns_ctx:
+            self.ctx.release()
+
+    def __enter__(self) -> FpvRenderer:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.release()
+
+
+def encode_png(rgb: np.ndarray) -> bytes:
+    """An (H, W, 3) uint8 image as PNG bytes (8-bit RGB, no dependencies beyond zlib)."""
+    import struct
+    import zlib
+
+    img = np.ascontiguousarray(rgb, dtype=np.uint8)
+    if img.ndim != 3 or img.shape[2] != 3:
+        raise ValueError(f"expected an (H, W, 3) image, got shape {img.shape}")
+    h, w, _ = img.shape
+    raw = np.zeros((h, 1 + 3 * w), dtype=np.uint8)  # filter byte 0 (None) per row
+    raw[:, 1:] = img.reshape(h, -1)
+
+    def chunk(kind: bytes, data: bytes) -> bytes:
+        body = kind + data
+        return struct.pack(">I", len(data)) + body + struct.pack(">I", zlib.crc32(body))
+
+    header = struct.pack(">IIBBBBB", w, h, 8, 2, 0, 0, 0)
+    return (
+        b"\x89PNG\r\n\x1a\n"
+        + chunk(b"IHDR", header)
+        + chunk(b"IDAT", zlib.compress(raw.tobytes(), 6))
+        + chunk(b"IEND", b"")
+    )
