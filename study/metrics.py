@@ -1,0 +1,486 @@
+"""Per-run metrics from a run folder (paper section III-C, DESIGN.md section 8).
+
+All trajectory measures use the centroid of the connected swarm (``cx, cy, cz``) between the
+run's ``start`` and ``finish`` events. The centroid path is the polyline through the start point,
+every logged sample strictly between start and finish, and the finish point; the gate crossing
+points (``gate`` events, the centroid linearly interpolated at the gate plane) are inserted at
+their crossing times, so the path splits exactly into the paper's 8 segments (start -> G1,
+G1 -> G2, ..., G7 -> finish) and the segment lengths add up to the path length ``L``. Samples
+with no connected agent (NaN centroid) are left out of the polyline.
+
+* ``completion_time_s`` ``T``: finish event time minus start event time.
+* ``path_length_m`` ``L``; ``mean_speed_mps`` ``L / T``.
+* ``path_directness``: sum of the 8 segments' endpoint distances divided by ``L`` (paper eq. 3).
+* ``excess_horizontal_m``: per segment, horizontal (x-y; the paper's x-z) path length minus the
+  horizontal endpoint distance; summed over the segments. ``excess_vertical_m``: per segment, the
+  total absolute height change minus the absolute height difference of the endpoints; summed.
+* ``gate_error_m``: mean over the crossed gates of the in-plane distance sqrt(dh^2 + dv^2) of the
+  crossing point from the gate centre (the course file named in ``meta.json``).
+* ``collection_yield``: distinct stars collected / stars on the course (316 on courses 1 and 2).
+* ``crashes``: crash events (agents lost); ``disconnections``: disconnect events.
+* ``command_variation`` E_cmd (paper eq. 4) over the delivered commands of the samples from start
+  to finish, each command normalised to [0, 1] over its limits (velocities [-10, 10] m/s, yaw
+  rate [-48, 48] deg/s, spacing [1, 5] m): ``tau / 5 * sum ||q_{k+1} - q_k||^2 / (t_{k+1} - t_k)``.
+* A command is *changing* on the interval between samples k and k+1 when
+  ``|q_{k+1} - q_k| / (t_{k+1} - t_k) >= 0.10 /s``. Active control time is the time with at least
+  one changing command; ``multi_dof_pct`` is the percentage of active time with at least two;
+  ``co_change_pct[a-b]`` the percentage of active time with both a and b changing;
+  ``change_pct[a]`` (the diagonal of the co-change matrix) the percentage of active time with a
+  changing. With no active time these are undefined (None).
+
+A run that did not finish has no completion time and no traversal measures (``None``); its
+counts, yield, gate errors and command measures cover what was flown. A killed writer leaves a
+torn last line in ``samples.csv`` or ``events.csv``; it is dropped (``truncated`` in the result).
+"""
+
+from __future__ import annotations
+
+import io
+import logging
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from itertools import combinations, pairwise
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from sim.config import RHO_MAX, RHO_MIN, V_MAX, YAW_RATE_MAX
+from sim.course import COURSES_DIR, Course, load_course
+from sim.errors import CourseError, LogError
+from sim.events import EVENT_COLUMNS
+from sim.logger import read_meta
+
+log = logging.getLogger(__name__)
+
+COMMANDS = ("fwd", "lat", "vert", "yaw", "rho")
+COMMAND_COLUMNS = ("u_fwd", "u_lat", "u_vert", "u_yaw", "u_rho")
+COMMAND_LOWER = np.array([-V_MAX, -V_MAX, -V_MAX, -YAW_RATE_MAX, RHO_MIN])
+COMMAND_UPPER = np.array([V_MAX, V_MAX, V_MAX, YAW_RATE_MAX, RHO_MAX])
+CHANGE_THRESHOLD = 0.10  # 1/s on the normalised command
+PAIRS: tuple[tuple[str, str], ...] = tuple(combinations(COMMANDS, 2))
+PAIR_KEYS: tuple[str, ...] = tuple(f"{a}-{b}" for a, b in PAIRS)
+DEFAULT_STARS = 316
+
+METRIC_KEYS = (
+    "completion_time_s",
+    "path_length_m",
+    "mean_speed_mps",
+    "path_directness",
+    "excess_horizontal_m",
+    "excess_vertical_m",
+    "gate_error_m",
+    "collection_yield",
+    "crashes",
+    "disconnections",
+    "command_variation",
+    "multi_dof_pct",
+    "co_change_pct",
+)
+
+
+# ----------------------------------------------------------------------------------------------
+# Reading a run folder
+
+
+def _read_complete_lines(path: Path) -> tuple[str, bool]:
+    """The file's text up to its last newline, and whether a torn last line was dropped."""
+    try:
+        data = path.read_bytes()
+    except FileNotFoundError as exc:
+        raise LogError(f"{path}: missing") from exc
+    cut = data.rfind(b"\n")
+    truncated = cut != len(data) - 1
+    if truncated:
+        log.warning("%s: dropping a torn last line (%d bytes)", path, len(data) - cut - 1)
+    return data[: cut + 1].decode("utf-8", errors="strict"), truncated
+
+
+@dataclass
+class RunData:
+    """The logs of one run, as arrays."""
+
+    run_dir: Path
+    meta: dict[str, Any]
+    t: np.ndarray  # (M,)
+    u: np.ndarray  # (M, 5) delivered commands
+    centroid: np.ndarray  # (M, 3)
+    events: pd.DataFrame
+    truncated: bool = False
+    columns: list[str] = field(default_factory=list)
+
+    def events_of(self, kind: str) -> pd.DataFrame:
+        return self.events[self.events["event"] == kind]
+
+
+def read_samples(run_dir: Path, usecols: Sequence[str] | None = None) -> tuple[pd.DataFrame, bool]:
+    """``samples.csv`` as a DataFrame (floats; empty cells NaN) and whether it was truncated."""
+    path = Path(run_dir) / "samples.csv"
+    text, truncated = _read_complete_lines(path)
+    if not text.strip():
+        raise LogError(f"{path}: empty")
+    try:
+        df = pd.read_csv(io.StringIO(text), usecols=list(usecols) if usecols else None)
+    except (pd.errors.ParserError, ValueError) as exc:
+        raise LogError(f"{path}: cannot be parsed ({exc})") from exc
+    return df, truncated
+
+
+def read_events(run_dir: Path) -> tuple[pd.DataFrame, bool]:
+    path = Path(run_dir) / "events.csv"
+    text, truncated = _read_complete_lines(path)
+    if not text.strip():
+        raise LogError(f"{path}: empty")
+    try:
+        df = pd.read_csv(io.StringIO(text), dtype={"event": str})
+    except (pd.errors.ParserError, ValueError) as exc:
+        raise LogError(f"{path}: cannot be parsed ({exc})") from exc
+    if tuple(df.columns) != EVENT_COLUMNS:
+        raise LogError(f"{path}: unexpected columns {list(df.columns)}")
+    return df, truncated
+
+
+def load_run(run_dir: Path | str) -> RunData:
+    run_dir = Path(run_dir)
+    meta = read_meta(run_dir)
+    cols = ["t", *COMMAND_COLUMNS, "cx", "cy", "cz"]
+    samples, trunc_s = read_samples(run_dir, cols)
+    events, trunc_e = read_events(run_dir)
+    if samples.empty:
+        raise LogError(f"{run_dir}: samples.csv has no rows")
+    return RunData(
+        run_dir=run_dir,
+        meta=meta,
+        t=samples["t"].to_numpy(float),
+        u=samples[list(COMMAND_COLUMNS)].to_numpy(float),
+        centroid=samples[["cx", "cy", "cz"]].to_numpy(float),
+        events=events,
+        truncated=trunc_s or trunc_e,
+        columns=cols,
+    )
+
+
+def course_of(meta: dict[str, Any], run_dir: Path | None = None) -> Course | None:
+    """The course a run was flown on, from ``meta.json`` (``course`` as a summary dict with
+    ``file``/``id``, or a string; or ``course_file`` / ``course_id``). None if it cannot be
+    found; a sha256 in the metadata that differs from the file's is logged as a warning."""
+    candidates: list[str] = []
+    ref = meta.get("course")
+    expected_sha = None
+    if isinstance(ref, dict):
+        expected_sha = ref.get("sha256")
+        candidates += [str(ref[k]) for k in ("file", "path", "id") if ref.get(k)]
+    elif isinstance(ref, str) and ref:
+        candidates.append(ref)
+    for key in ("course_file", "course_path", "course_id"):
+        if meta.get(key):
+            candidates.append(str(meta[key]))
+    expected_sha = expected_sha or meta.get("course_sha256")
+    for cand in candidates:
+        paths = [cand]
+        p = Path(cand)
+        if not p.is_absolute():
+            paths += [str(COURSES_DIR.parent / p), str(COURSES_DIR / p.name)]
+            if run_dir is not None:
+                paths.append(str(Path(run_dir) / p))
+        for c in paths:
+            try:
+                course = load_course(c)
+            except (CourseError, FileNotFoundError, OSError):
+                continue
+            if expected_sha and course.sha256 and course.sha256 != expected_sha:
+                log.warning(
+                    "%s: course %s differs from the one the run was flown on (sha256)",
+                    run_dir,
+                    c,
+                )
+            return course
+    return None
+
+
+# ----------------------------------------------------------------------------------------------
+# Formulas (pure functions on arrays)
+
+
+def normalise_commands(u: np.ndarray) -> np.ndarray:
+    """Commands in physical units -> [0, 1] over their limits (column order fwd, lat, vert, yaw,
+    rho)."""
+    u = np.asarray(u, dtype=float)
+    return (u - COMMAND_LOWER) / (COMMAND_UPPER - COMMAND_LOWER)
+
+
+def command_variation(t: np.ndarray, q: np.ndarray) -> float:
+    """E_cmd of the paper's eq. 4 on normalised commands ``q`` (M, 5) at times ``t`` (M,)."""
+    t = np.asarray(t, float)
+    q = np.asarray(q, float)
+    if len(t) < 2:
+        return math.nan
+    dt = np.diff(t)
+    dq2 = (np.diff(q, axis=0) ** 2).sum(axis=1)
+    ok = dt > 0
+    tau = t[-1] - t[0]
+    return float(tau / 5.0 * (dq2[ok] / dt[ok]).sum())
+
+
+@dataclass(frozen=True)
+class CoChange:
+    active_s: float
+    multi_dof_pct: float | None
+    pair_pct: dict[str, float | None]
+    change_pct: dict[str, float | None]
+
+
+def co_change(t: np.ndarray, q: np.ndarray, threshold: float = CHANGE_THRESHOLD) -> CoChange:
+    """Multi-DOF coordination and pairwise co-change (percent of active control time)."""
+    t = np.asarray(t, float)
+    q = np.asarray(q, float)
+    dt = np.diff(t)
+    ok = dt > 0
+    dt = dt[ok]
+    rate = np.abs(np.diff(q, axis=0))[ok] / dt[:, None]
+    changing = rate >= threshold - 1e-12
+    n_changing = changing.sum(axis=1)
+    active = float(dt[n_changing >= 1].sum())
+    if active <= 0:
+        return CoChange(0.0, None, dict.fromkeys(PAIR_KEYS), dict.fromkeys(COMMANDS))
+    multi = 100.0 * float(dt[n_changing >= 2].sum()) / active
+    pairs = {}
+    for (a, b), key in zip(PAIRS, PAIR_KEYS, strict=True):
+        ia, ib = COMMANDS.index(a), COMMANDS.index(b)
+        pairs[key] = 100.0 * float(dt[changing[:, ia] & changing[:, ib]].sum()) / active
+    single = {c: 100.0 * float(dt[changing[:, i]].sum()) / active for i, c in enumerate(COMMANDS)}
+    return CoChange(active, multi, pairs, single)
+
+
+def _finite_rows(points: np.ndarray) -> np.ndarray:
+    return points[np.isfinite(points).all(axis=1)]
+
+
+def polyline_length(points: np.ndarray, dims: slice = slice(0, 3)) -> float:
+    p = _finite_rows(np.asarray(points, float))[:, dims]
+    if len(p) < 2:
+        return 0.0
+    return float(np.linalg.norm(np.diff(p, axis=0), axis=1).sum())
+
+
+def split_segments(
+    t: np.ndarray, c: np.ndarray, waypoints: Sequence[tuple[float, np.ndarray]]
+) -> list[np.ndarray]:
+    """The centroid path between consecutive waypoints ``(time, point)``: each segment is the
+    first waypoint, the finite samples strictly between the two times, and the second waypoint."""
+    t = np.asarray(t, float)
+    c = np.asarray(c, float)
+    segments = []
+    for (ta, pa), (tb, pb) in pairwise(waypoints):
+        inside = (t > ta) & (t < tb)
+        mid = _finite_rows(c[inside])
+        segments.append(np.vstack([np.asarray(pa, float)[None], mid, np.asarray(pb, float)[None]]))
+    return segments
+
+
+@dataclass(frozen=True)
+class Trajectory:
+    path_length_m: float
+    path_directness: float
+    excess_horizontal_m: float
+    excess_vertical_m: float
+    segments: int
+
+
+def trajectory_measures(segments: Sequence[np.ndarray]) -> Trajectory:
+    total = 0.0
+    straight = 0.0
+    exc_h = 0.0
+    exc_v = 0.0
+    for seg in segments:
+        total += polyline_length(seg)
+        a, b = seg[0], seg[-1]
+        straight += float(np.linalg.norm(b - a))
+        exc_h += polyline_length(seg, slice(0, 2)) - float(np.linalg.norm(b[:2] - a[:2]))
+        exc_v += float(np.abs(np.diff(seg[:, 2])).sum()) - abs(float(b[2] - a[2]))
+    directness = straight / total if total > 0 else math.nan
+    return Trajectory(total, directness, exc_h, exc_v, len(segments))
+
+
+def gate_errors(gate_events: pd.DataFrame, course: Course) -> dict[int, float]:
+    """In-plane distance of each gate crossing point from the gate centre, by gate number."""
+    out: dict[int, float] = {}
+    for row in gate_events.itertuples(index=False):
+        g = int(row.gate)
+        if not 1 <= g <= len(course.gates):
+            raise LogError(f"gate event for gate {g}, the course has {len(course.gates)}")
+        if g in out:
+            continue  # the first crossing counts
+        dh, dv = course.gates[g - 1].in_plane_offset(np.array([row.x, row.y, row.z], float))
+        out[g] = math.hypot(dh, dv)
+    return out
+
+
+# ----------------------------------------------------------------------------------------------
+# The per-run result
+
+
+def _num(v: float | None) -> float | None:
+    if v is None:
+        return None
+    v = float(v)
+    return None if math.isnan(v) else v
+
+
+@dataclass
+class RunMetrics:
+    completion_time_s: float | None
+    path_length_m: float | None
+    mean_speed_mps: float | None
+    path_directness: float | None
+    excess_horizontal_m: float | None
+    excess_vertical_m: float | None
+    gate_error_m: float | None
+    collection_yield: float | None
+    crashes: int
+    disconnections: int
+    command_variation: float | None
+    multi_dof_pct: float | None
+    co_change_pct: dict[str, float | None]
+    # Context (not part of the metric keys of the data contract).
+    change_pct: dict[str, float | None] = field(default_factory=dict)
+    run: dict[str, Any] = field(default_factory=dict)
+
+    def to_dict(self, context: bool = True) -> dict[str, Any]:
+        """The metrics under the keys of the data contract (``METRIC_KEYS``); with ``context``
+        also ``change_pct`` (the co-change diagonal) and ``run`` (what run this is)."""
+        d: dict[str, Any] = {k: getattr(self, k) for k in METRIC_KEYS}
+        d["co_change_pct"] = dict(self.co_change_pct)
+        if context:
+            d["change_pct"] = dict(self.change_pct)
+            d["run"] = dict(self.run)
+        return d
+
+    def flat(self) -> dict[str, Any]:
+        """One flat row (for runs.csv): co-change pairs as ``co_<a>_<b>``, diagonal as
+        ``change_<a>``."""
+        row: dict[str, Any] = dict(self.run)
+        for k in METRIC_KEYS:
+            if k != "co_change_pct":
+                row[k] = getattr(self, k)
+        for key in PAIR_KEYS:
+            row["co_" + key.replace("-", "_")] = self.co_change_pct.get(key)
+        for c in COMMANDS:
+            row["change_" + c] = self.change_pct.get(c)
+        return row
+
+
+def _event_point(row: Any) -> np.ndarray:
+    return np.array([row.x, row.y, row.z], float)
+
+
+def compute_metrics(run: RunData | Path | str, course: Course | None = None) -> RunMetrics:
+    """Every per-run metric of one run folder (or loaded :class:`RunData`)."""
+    data = run if isinstance(run, RunData) else load_run(Path(run))
+    meta = data.meta
+    ev = data.events
+    if course is None:
+        course = course_of(meta, data.run_dir)
+        if course is None:
+            log.warning("%s: course not found from meta.json; no gate error", data.run_dir)
+    starts = ev[ev["event"] == "start"]
+    if starts.empty:
+        raise LogError(f"{data.run_dir}: events.csv has no start event")
+    start = starts.iloc[0]
+    finishes = ev[ev["event"] == "finish"]
+    finish = finishes.iloc[0] if not finishes.empty else None
+    t0 = float(start.t)
+    t_end = float(finish.t) if finish is not None else float(data.t[-1])
+    window = (data.t >= t0 - 1e-9) & (data.t <= t_end + 1e-9)
+    t_w = data.t[window]
+    q_w = normalise_commands(data.u[window])
+
+    gates = ev[ev["event"] == "gate"].sort_values("t")
+    gates = gates[~gates["gate"].duplicated()]
+
+    completion = path_len = speed = directness = exc_h = exc_v = None
+    flown = None
+    start_pt = _event_point(start)
+    if not np.isfinite(start_pt).all():
+        first = _finite_rows(data.centroid[window])
+        start_pt = first[0] if len(first) else start_pt
+    if finish is not None:
+        waypoints = [(t0, start_pt)]
+        waypoints += [(float(r.t), _event_point(r)) for r in gates.itertuples(index=False)]
+        waypoints.append((float(finish.t), _event_point(finish)))
+        traj = trajectory_measures(split_segments(data.t, data.centroid, waypoints))
+        completion = float(finish.t) - t0
+        path_len = traj.path_length_m
+        flown = path_len
+        speed = path_len / completion if completion > 0 else None
+        directness = traj.path_directness
+        exc_h, exc_v = traj.excess_horizontal_m, traj.excess_vertical_m
+        n_expected = len(course.gates) + 1 if course is not None else 8
+        if traj.segments != n_expected:
+            log.warning(
+                "%s: %d course segments instead of %d (a gate was not crossed)",
+                data.run_dir,
+                traj.segments,
+                n_expected,
+            )
+    else:
+        flown = polyline_length(np.vstack([start_pt[None], data.centroid[window]]))
+
+    gate_err = None
+    per_gate: dict[int, float] = {}
+    if course is not None and not gates.empty:
+        per_gate = gate_errors(gates, course)
+        gate_err = float(np.mean(list(per_gate.values())))
+
+    stars = ev[ev["event"] == "star"]
+    n_stars = int(stars["star"].nunique())
+    stars_total = len(course.stars) if course is not None else None
+    if stars_total is None:
+        summary = meta.get("summary") or {}
+        stars_total = summary.get("stars_total") or DEFAULT_STARS
+    cc = co_change(t_w, q_w)
+    ident_keys = (
+        "participant",
+        "run_id",
+        "step",
+        "kind",
+        "interface",
+        "block",
+        "recorded",
+        "run_number",
+        "synthetic",
+        "outcome",
+    )
+    ident = {k: meta.get(k) for k in ident_keys}
+    ident["course"] = course.id if course is not None else meta.get("course_id")
+    ident.update(
+        run_dir=str(data.run_dir),
+        finished=finish is not None,
+        duration_s=float(data.t[-1] - data.t[0]) if len(data.t) else None,
+        gates_crossed=len(gates),
+        stars_collected=n_stars,
+        stars_total=stars_total,
+        flown_length_m=flown,
+        active_control_s=cc.active_s,
+        truncated=data.truncated,
+        gate_errors_m={str(k): v for k, v in sorted(per_gate.items())},
+    )
+    return RunMetrics(
+        completion_time_s=_num(completion),
+        path_length_m=_num(path_len),
+        mean_speed_mps=_num(speed),
+        path_directness=_num(directness),
+        excess_horizontal_m=_num(exc_h),
+        excess_vertical_m=_num(exc_v),
+        gate_error_m=_num(gate_err),
+        collection_yield=(n_stars / stars_total) if stars_total else None,
+        crashes=int((ev["event"] == "crash").sum()),
+        disconnections=int((ev["event"] == "disconnect").sum()),
+        command_variation=_num(command_variation(t_w, q_w)),
+        multi_dof_pct=_num(cc.multi_dof_pct),
+        co_change_pct={k: _num(v) for k, v in cc.pair_pct.items()},
+        change_pct={k: _num(v) for k, v in cc.change_pct.items()},
+        run=ident,
+    )

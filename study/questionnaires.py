@@ -1,0 +1,416 @@
+"""Questionnaire definitions, response validation and scoring (DESIGN.md section 9).
+
+* **Weighted NASA-TLX** (Hart and Staveland 1988): six subscales rated on 21 marks (0..100 in
+  steps of 5; Performance is anchored Good on the left and Poor on the right, the others Low and
+  High), then the 15 pairwise comparisons of the subscales shown in random order. A subscale's
+  weight is the number of times it was chosen (the weights sum to 15); the weighted score is
+  ``sum(rating x weight) / 15``; the raw TLX is the mean of the six ratings.
+* **SUS** (Brooke 1996): ten items answered 1..5 (strongly disagree .. strongly agree); odd items
+  score ``answer - 1``, even items ``5 - answer``; the sum times 2.5 gives 0..100. All ten items
+  are required.
+* **Final questions** after both blocks: interface preference and which interface caused more
+  motion sickness (body, transmitter or neutral), and optional comments.
+* **Demographics**: age, gender, handedness and prior experience.
+
+Responses are plain dataclasses. :meth:`validate` raises :class:`ResponseError` naming the item
+(``tlx.physical``, ``sus.item7``, ``final.preference``...), :meth:`to_record` gives the raw answers
+as stored in ``questionnaires/*.json`` (including the order the 15 pairs were shown) and
+``from_record`` reads them back, so analysis always re-scores from the raw answers.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from sim.errors import SwarmStudyError
+
+INTERFACES = ("body", "transmitter")
+
+
+class ResponseError(SwarmStudyError):
+    """A questionnaire response is incomplete or out of range; ``item`` names the item."""
+
+    def __init__(self, item: str, message: str) -> None:
+        self.item = item
+        super().__init__(f"{item}: {message}")
+
+
+# ----------------------------------------------------------------------------------------------
+# NASA-TLX
+
+
+@dataclass(frozen=True)
+class Subscale:
+    key: str
+    title: str
+    question: str
+    description: str
+    low_anchor: str
+    high_anchor: str
+
+
+TLX_SUBSCALES: tuple[Subscale, ...] = (
+    Subscale(
+        "mental",
+        "Mental Demand",
+        "How mentally demanding was the task?",
+        "How much mental and perceptual activity was required (e.g. thinking, deciding, "
+        "calculating, remembering, looking, searching)? Was the task easy or demanding, simple "
+        "or complex, exacting or forgiving?",
+        "Low",
+        "High",
+    ),
+    Subscale(
+        "physical",
+        "Physical Demand",
+        "How physically demanding was the task?",
+        "How much physical activity was required (e.g. pushing, pulling, turning, controlling, "
+        "activating)? Was the task easy or demanding, slow or brisk, slack or strenuous, restful "
+        "or laborious?",
+        "Low",
+        "High",
+    ),
+    Subscale(
+        "temporal",
+        "Temporal Demand",
+        "How hurried or rushed was the pace of the task?",
+        "How much time pressure did you feel due to the rate or pace at which the task or task "
+        "elements occurred? Was the pace slow and leisurely or rapid and frantic?",
+        "Low",
+        "High",
+    ),
+    Subscale(
+        "performance",
+        "Performance",
+        "How successful were you in accomplishing what you were asked to do?",
+        "How successful do you think you were in accomplishing the goals of the task set by the "
+        "experimenter? How satisfied were you with your performance in accomplishing these "
+        "goals?",
+        "Good",
+        "Poor",
+    ),
+    Subscale(
+        "effort",
+        "Effort",
+        "How hard did you have to work to accomplish your level of performance?",
+        "How hard did you have to work (mentally and physically) to accomplish your level of "
+        "performance?",
+        "Low",
+        "High",
+    ),
+    Subscale(
+        "frustration",
+        "Frustration",
+        "How insecure, discouraged, irritated, stressed and annoyed were you?",
+        "How insecure, discouraged, irritated, stressed and annoyed versus secure, gratified, "
+        "content, relaxed and complacent did you feel during the task?",
+        "Low",
+        "High",
+    ),
+)
+TLX_KEYS: tuple[str, ...] = tuple(s.key for s in TLX_SUBSCALES)
+TLX_MARKS: tuple[int, ...] = tuple(range(0, 101, 5))  # the 21 marks of each scale
+TLX_PAIRS: tuple[tuple[str, str], ...] = tuple(itertools.combinations(TLX_KEYS, 2))  # 15 pairs
+TLX_PAIR_PROMPT = "Which of the two contributed more to the workload of the task?"
+
+
+def tlx_pair_order(rng: np.random.Generator) -> list[tuple[str, str]]:
+    """The 15 pairs in a random order, each with a random left/right placement."""
+    order = rng.permutation(len(TLX_PAIRS))
+    flips = rng.integers(0, 2, size=len(TLX_PAIRS))
+    out = []
+    for i, flip in zip(order.tolist(), flips.tolist(), strict=True):
+        a, b = TLX_PAIRS[i]
+        out.append((b, a) if flip else (a, b))
+    return out
+
+
+def _int_answer(item: str, value: Any) -> int:
+    if isinstance(value, bool) or value is None:
+        raise ResponseError(item, f"expected a whole number, got {value!r}")
+    if isinstance(value, float):
+        if not math.isfinite(value) or value != int(value):
+            raise ResponseError(item, f"expected a whole number, got {value!r}")
+        value = int(value)
+    if not isinstance(value, int):
+        raise ResponseError(item, f"expected a whole number, got {value!r}")
+    return value
+
+
+@dataclass(frozen=True)
+class TLXScore:
+    ratings: dict[str, int]
+    weights: dict[str, int]
+    weighted: float  # sum(rating x weight) / 15
+    raw: float  # mean of the six ratings
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "ratings": dict(self.ratings),
+            "weights": dict(self.weights),
+            "weighted": self.weighted,
+            "raw": self.raw,
+        }
+
+
+@dataclass(frozen=True)
+class TLXResponse:
+    """Ratings per subscale, the pairs in the order shown (left, right) and the chosen subscale
+    of each shown pair."""
+
+    ratings: Mapping[str, Any]
+    pairs_shown: Sequence[Sequence[str]]
+    choices: Sequence[str]
+
+    def validate(self) -> None:
+        ratings = dict(self.ratings)
+        for key in TLX_KEYS:
+            item = f"tlx.{key}"
+            if key not in ratings or ratings[key] is None:
+                raise ResponseError(item, "missing rating")
+            value = _int_answer(item, ratings[key])
+            if value not in TLX_MARKS:
+                raise ResponseError(item, f"rating {value} is not one of 0, 5, ..., 100")
+        extra = set(ratings) - set(TLX_KEYS)
+        if extra:
+            raise ResponseError(f"tlx.{sorted(extra)[0]}", "unknown subscale")
+        if len(self.pairs_shown) != len(TLX_PAIRS):
+            raise ResponseError(
+                "tlx.pairs", f"expected the 15 pairs as shown, got {len(self.pairs_shown)}"
+            )
+        seen: set[frozenset[str]] = set()
+        for i, pair in enumerate(self.pairs_shown):
+            item = f"tlx.pair{i + 1}"
+            if len(pair) != 2 or any(p not in TLX_KEYS for p in pair) or pair[0] == pair[1]:
+                raise ResponseError(item, f"not a pair of two different subscales: {pair!r}")
+            key = frozenset(pair)
+            if key in seen:
+                raise ResponseError(item, f"pair {pair[0]}/{pair[1]} shown twice")
+            seen.add(key)
+        if len(self.choices) != len(self.pairs_shown):
+            missing = len(self.choices) + 1
+            raise ResponseError(f"tlx.pair{missing}", "no choice made")
+        for i, (pair, choice) in enumerate(zip(self.pairs_shown, self.choices, strict=True)):
+            if choice not in pair:
+                raise ResponseError(
+                    f"tlx.pair{i + 1}",
+                    f"choice {choice!r} is not one of {pair[0]!r} or {pair[1]!r}",
+                )
+
+    def score(self) -> TLXScore:
+        self.validate()
+        ratings = {k: _int_answer(f"tlx.{k}", self.ratings[k]) for k in TLX_KEYS}
+        weights = {k: 0 for k in TLX_KEYS}
+        for c in self.choices:
+            weights[c] += 1
+        weighted = sum(ratings[k] * weights[k] for k in TLX_KEYS) / 15.0
+        raw = sum(ratings.values()) / len(TLX_KEYS)
+        return TLXScore(ratings, weights, weighted, raw)
+
+    def to_record(self) -> dict[str, Any]:
+        score = self.score()
+        return {
+            "questionnaire": "nasa_tlx",
+            "version": 1,
+            "ratings": score.ratings,
+            "pairs_shown": [list(p) for p in self.pairs_shown],
+            "choices": list(self.choices),
+            "scores": {"weights": score.weights, "weighted": score.weighted, "raw": score.raw},
+        }
+
+    @classmethod
+    def from_record(cls, data: Mapping[str, Any]) -> TLXResponse:
+        if data.get("questionnaire") != "nasa_tlx":
+            raise ResponseError("tlx", "not a NASA-TLX record")
+        resp = cls(
+            ratings=dict(data.get("ratings") or {}),
+            pairs_shown=[tuple(p) for p in data.get("pairs_shown") or []],
+            choices=list(data.get("choices") or []),
+        )
+        resp.validate()
+        return resp
+
+
+# ----------------------------------------------------------------------------------------------
+# SUS
+
+SUS_ITEMS: tuple[str, ...] = (
+    "I think that I would like to use this system frequently.",
+    "I found the system unnecessarily complex.",
+    "I thought the system was easy to use.",
+    "I think that I would need the support of a technical person to be able to use this system.",
+    "I found the various functions in this system were well integrated.",
+    "I thought there was too much inconsistency in this system.",
+    "I would imagine that most people would learn to use this system very quickly.",
+    "I found the system very cumbersome to use.",
+    "I felt very confident using the system.",
+    "I needed to learn a lot of things before I could get going with this system.",
+)
+SUS_ANCHORS = ("Strongly disagree", "Strongly agree")  # answer 1 and answer 5
+
+
+@dataclass(frozen=True)
+class SUSResponse:
+    """The ten answers in item order, each 1..5."""
+
+    answers: Sequence[Any]
+
+    def validate(self) -> None:
+        answers = list(self.answers)
+        if len(answers) > len(SUS_ITEMS):
+            raise ResponseError("sus", f"expected 10 answers, got {len(answers)}")
+        for i in range(len(SUS_ITEMS)):
+            item = f"sus.item{i + 1}"
+            if i >= len(answers) or answers[i] is None:
+                raise ResponseError(item, "missing answer (all ten items are required)")
+            value = _int_answer(item, answers[i])
+            if not 1 <= value <= 5:
+                raise ResponseError(item, f"answer {value} is outside 1..5")
+
+    def score(self) -> float:
+        self.validate()
+        total = 0
+        for i, a in enumerate(self.answers):
+            a = int(a)
+            total += (a - 1) if i % 2 == 0 else (5 - a)  # i even = odd item number
+        return total * 2.5
+
+    def to_record(self) -> dict[str, Any]:
+        score = self.score()  # validates
+        return {
+            "questionnaire": "sus",
+            "version": 1,
+            "answers": [int(a) for a in self.answers],
+            "scores": {"sus": score},
+        }
+
+    @classmethod
+    def from_record(cls, data: Mapping[str, Any]) -> SUSResponse:
+        if data.get("questionnaire") != "sus":
+            raise ResponseError("sus", "not a SUS record")
+        resp = cls(list(data.get("answers") or []))
+        resp.validate()
+        return resp
+
+
+# ----------------------------------------------------------------------------------------------
+# Final questions
+
+FINAL_OPTIONS = ("body", "transmitter", "neutral")
+FINAL_QUESTIONS: dict[str, str] = {
+    "preference": "Which interface did you prefer?",
+    "more_sickness": "Which interface caused more motion sickness?",
+    "comments": "Any comments (optional)?",
+}
+FINAL_OPTION_LABELS = {
+    "body": "Body motion",
+    "transmitter": "Transmitter",
+    "neutral": "Neutral / no difference",
+}
+MAX_COMMENT_CHARS = 10_000
+
+
+@dataclass(frozen=True)
+class FinalResponse:
+    preference: str | None
+    more_sickness: str | None
+    comments: str = ""
+
+    def validate(self) -> None:
+        for item in ("preference", "more_sickness"):
+            value = getattr(self, item)
+            if value is None or value == "":
+                raise ResponseError(f"final.{item}", "missing answer")
+            if value not in FINAL_OPTIONS:
+                raise ResponseError(
+                    f"final.{item}", f"{value!r} is not one of {', '.join(FINAL_OPTIONS)}"
+                )
+        if not isinstance(self.comments, str):
+            raise ResponseError("final.comments", "must be text")
+        if len(self.comments) > MAX_COMMENT_CHARS:
+            raise ResponseError("final.comments", f"longer than {MAX_COMMENT_CHARS} characters")
+
+    def to_record(self) -> dict[str, Any]:
+        self.validate()
+        return {
+            "questionnaire": "final",
+            "version": 1,
+            "preference": self.preference,
+            "more_sickness": self.more_sickness,
+            "comments": self.comments,
+        }
+
+    @classmethod
+    def from_record(cls, data: Mapping[str, Any]) -> FinalResponse:
+        if data.get("questionnaire") != "final":
+            raise ResponseError("final", "not a final-questions record")
+        resp = cls(data.get("preference"), data.get("more_sickness"), data.get("comments") or "")
+        resp.validate()
+        return resp
+
+
+# ----------------------------------------------------------------------------------------------
+# Demographics
+
+
+@dataclass(frozen=True)
+class ChoiceItem:
+    key: str
+    question: str
+    options: tuple[str, ...]
+
+
+AGE_RANGE = (18, 99)
+DEMOGRAPHIC_CHOICES: tuple[ChoiceItem, ...] = (
+    ChoiceItem("gender", "Gender", ("woman", "man", "non-binary", "prefer not to say")),
+    ChoiceItem("handedness", "Handedness", ("right", "left", "ambidextrous")),
+    ChoiceItem("vr_experience", "Experience with VR headsets", ("none", "occasional", "regular")),
+    ChoiceItem(
+        "drone_experience",
+        "Experience flying drones or RC models",
+        ("none", "occasional", "regular"),
+    ),
+    ChoiceItem(
+        "gaming_experience", "Experience with video games", ("none", "occasional", "regular")
+    ),
+)
+
+
+@dataclass(frozen=True)
+class Demographics:
+    age: Any
+    answers: Mapping[str, str] = field(default_factory=dict)
+
+    def validate(self) -> None:
+        age = _int_answer("demographics.age", self.age)
+        if not AGE_RANGE[0] <= age <= AGE_RANGE[1]:
+            raise ResponseError(
+                "demographics.age", f"{age} is outside {AGE_RANGE[0]}..{AGE_RANGE[1]}"
+            )
+        known = {c.key for c in DEMOGRAPHIC_CHOICES}
+        extra = set(self.answers) - known
+        if extra:
+            raise ResponseError(f"demographics.{sorted(extra)[0]}", "unknown item")
+        for c in DEMOGRAPHIC_CHOICES:
+            value = self.answers.get(c.key)
+            if value is None or value == "":
+                raise ResponseError(f"demographics.{c.key}", "missing answer")
+            if value not in c.options:
+                raise ResponseError(
+                    f"demographics.{c.key}", f"{value!r} is not one of {', '.join(c.options)}"
+                )
+
+    def to_record(self) -> dict[str, Any]:
+        self.validate()
+        return {
+            "questionnaire": "demographics",
+            "version": 1,
+            "age": int(self.age),
+            **{c.key: self.answers[c.key] for c in DEMOGRAPHIC_CHOICES},
+        }
