@@ -24,16 +24,17 @@ class FlockingParams:
     h_beta: float = 0.9  # bump plateau of the beta (agent-obstacle) terms
     # Action function phi(z) parameters, 0 < a <= b. Olfati-Saber's examples use a = b; with
     # the wide interaction radius R_t = max(2 rho*, rho* + 2) every agent has second-ring
-    # neighbours whose pull then compresses the lattice until agents touch. A weak pull
-    # (a) and a strong push (b) keep the nearest-neighbour distance at rho*.
-    a: float = 0.3
-    b: float = 10.0
-    c1_alpha: float = 8.0  # gradient (spacing) gain
-    c2_alpha: float = 2.0 * 8.0**0.5  # consensus (velocity alignment) gain, 2 sqrt(c1)
+    # neighbours whose pull then compresses the lattice until agents touch. A weaker pull (a)
+    # than push (b) keeps the nearest-neighbour distance at rho*.
+    a: float = 1.0
+    b: float = 5.0
+    c1_alpha: float = 3.0  # gradient (spacing) gain
+    c2_alpha: float = 2.0 * 3.0**0.5  # consensus (velocity alignment) gain, 2 sqrt(c1)
     c1_beta: float = 12.0  # obstacle repulsion gain
     c2_beta: float = 2.0 * 12.0**0.5  # obstacle damping gain
     c2_gamma: float = 2.5  # reference-velocity tracking gain
     beta_range: float = 1.2  # m, obstacle interaction range d' (beta agents inside it)
+    lattice_scale: float = 7.0  # m, alpha terms are evaluated as if rho* were this (0: off)
 
     def validate(self) -> None:
         for f in dataclasses.fields(self):
@@ -47,7 +48,8 @@ class FlockingParams:
                 raise ConfigError(f"flocking.{name}", "must be in [0, 1)")
         if not 0 < self.a <= self.b:
             raise ConfigError("flocking.a", "need 0 < a <= b")
-        for name in ("c1_alpha", "c2_alpha", "c1_beta", "c2_beta", "c2_gamma", "beta_range"):
+        gains = ("c1_alpha", "c2_alpha", "c1_beta", "c2_beta", "c2_gamma")
+        for name in (*gains, "beta_range", "lattice_scale"):
             if getattr(self, name) < 0:
                 raise ConfigError(f"flocking.{name}", "must be >= 0")
 
@@ -62,7 +64,7 @@ class SimConfig:
     max_accel: float = 25.0  # m/s^2, per-agent acceleration limit (norm)
     agent_radius: float = 0.15  # m, collision radius of one drone
     start_spacing: float = 3.0  # m, initial target spacing rho*
-    start_jitter: float = 0.2  # m, seeded jitter of the initial lattice
+    start_jitter: float = 0.06  # seeded jitter of the initial lattice, as a fraction of spacing
     focal_margin: float = 0.5  # m, a new focal agent must be this far behind the current one
     focal_hold: float = 0.5  # s, ... for at least this long
     max_duration: float = 600.0  # s, a run that has not finished by then ends as a timeout
@@ -84,6 +86,8 @@ class SimConfig:
         for name in ("start_jitter", "focal_margin", "focal_hold"):
             if getattr(self, name) < 0:
                 raise ConfigError(name, "must be >= 0")
+        if self.start_jitter > 0.15:
+            raise ConfigError("start_jitter", "must be <= 0.15 (agents could start touching)")
         self.flocking.validate()
 
     @property

@@ -84,7 +84,7 @@ def gains(p: FlockingParams) -> np.ndarray:
     """The flocking parameters packed for the kernels."""
     return np.array(
         [p.epsilon, p.h_alpha, p.h_beta, p.a, p.b, p.c1_alpha, p.c2_alpha, p.c1_beta,
-         p.c2_beta, p.c2_gamma, p.beta_range],
+         p.c2_beta, p.c2_gamma, p.beta_range, p.lattice_scale],
         dtype=np.float64,
     )  # fmt: skip
 
@@ -105,10 +105,15 @@ def control(
     """Control input u_alpha + u_beta + u_gamma of every alive agent (zeros for crashed ones)."""
     eps, h_a, h_b, a, b = g[0], g[1], g[2], g[3], g[4]
     c1a, c2a, c1b, c2b, c2g, d_beta = g[5], g[6], g[7], g[8], g[9], g[10]
+    lattice = g[11]
     n = pos.shape[0]
     acc = np.zeros((n, 3))
-    r_a = sigma_norm(radius, eps)
-    d_a = sigma_norm(spacing, eps)
+    # The alpha terms are evaluated in coordinates scaled so that the target spacing is always
+    # ``lattice`` metres: the sigma-norm is not scale-invariant, and at 1 m spacing its
+    # repulsion would be too weak to hold the lattice against the wide interaction radius.
+    sc = lattice / spacing if lattice > 0.0 else 1.0
+    r_a = sigma_norm(radius * sc, eps)
+    d_a = sigma_norm(spacing * sc, eps)
     r2 = radius * radius
     for i in range(n):
         if not alive[i]:
@@ -122,9 +127,10 @@ def control(
             d2 = dx * dx + dy * dy + dz * dz
             if d2 >= r2:
                 continue
+            d2 *= sc * sc
             root = math.sqrt(1.0 + eps * d2)
             zs = (root - 1.0) / eps
-            grad = c1a * phi_alpha(zs, r_a, d_a, h_a, a, b) / root
+            grad = c1a * phi_alpha(zs, r_a, d_a, h_a, a, b) / root * sc
             aij = c2a * bump(zs / r_a, h_a)
             fx = grad * dx + aij * (vel[j, 0] - vel[i, 0])
             fy = grad * dy + aij * (vel[j, 1] - vel[i, 1])

@@ -133,9 +133,10 @@ class Swarm:
         idx = np.arange(n)
         grid = np.column_stack([idx // layer, (idx % layer) // side, idx % side]).astype(float)
         grid -= grid.mean(axis=0)
-        # A little tighter than the target spacing, so the swarm settles outwards.
-        local = grid * cfg.start_spacing * 0.9
-        local += rng.normal(0.0, cfg.start_jitter, size=local.shape)
+        # A little tighter than the target spacing, so the swarm settles outwards; the jitter is
+        # bounded so that no two agents start closer than 0.65 spacings.
+        jitter = np.clip(rng.normal(0.0, cfg.start_jitter, size=grid.shape), -0.15, 0.15)
+        local = (grid * 0.95 + jitter) * cfg.start_spacing
         heading = wrap_deg(self.course.start_heading_deg)
         fwd, right = heading_vectors(heading)
         up = np.array([0.0, 0.0, 1.0])

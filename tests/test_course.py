@@ -95,7 +95,9 @@ def test_course_check_cli(capsys: pytest.CaptureFixture[str]) -> None:
     assert out["length_m"] > 150
 
 
-def test_course_check_cli_reports_bad_file(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+def test_course_check_cli_reports_bad_file(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     d = (COURSES_DIR / "course1.toml").read_text().replace("heading_deg = 0", "heading_deg = 'x'")
     f = tmp_path / "c.toml"
     f.write_text(d)

@@ -1,0 +1,84 @@
+"""Headless simulation speed (DESIGN.md section 11).
+
+Bars: a full course with 15 agents at least 200x faster than real time; 500 agents still real
+time at 100 Hz. Reports the real-time factor (simulated seconds per wall second) of the
+simulation tick including the sample log, with the autopilot's time excluded, and the cost per
+tick split into the controller (flocking + integration), the obstacle queries (pybullet broad
+phase + exact box projection), the graph/crash/focal bookkeeping and events, and logging.
+"""
+
+from __future__ import annotations
+
+import tempfile
+import time
+from pathlib import Path
+
+from sim.config import SimConfig
+from sim.course import load_course
+from sim.logger import RunLogger
+from sim.pilot import AutoPilot
+from sim.simulation import Simulation
+from sim.swarm import StepTimings
+
+
+class _TimedLogger(RunLogger):
+    spent = 0.0
+
+    def write_sample(self, *a, **k) -> None:  # type: ignore[override]
+        t0 = time.perf_counter()
+        super().write_sample(*a, **k)
+        self.spent += time.perf_counter() - t0
+
+    def write_events(self, *a, **k) -> None:  # type: ignore[override]
+        t0 = time.perf_counter()
+        super().write_events(*a, **k)
+        self.spent += time.perf_counter() - t0
+
+
+def measure(n_agents: int, max_sim_s: float | None, seed: int = 1) -> dict[str, float]:
+    course = load_course("course1")
+    cfg = SimConfig(n_agents=n_agents)
+    with tempfile.TemporaryDirectory() as tmp:
+        logger = _TimedLogger(Path(tmp) / "run", n_agents, {"bench": True})
+        sim = Simulation(course, cfg, seed=seed, logger=logger)
+        pilot = AutoPilot(course, seed=seed, n_agents=n_agents)
+        sim.swarm.timings = timings = StepTimings()
+        in_tick = 0.0
+        while not sim.done and (max_sim_s is None or sim.t < max_sim_s):
+            u = pilot.command(sim.state)
+            t0 = time.perf_counter()
+            sim.tick(u)
+            in_tick += time.perf_counter() - t0
+        summary = sim.close()
+    ticks = max(timings.ticks, 1)
+    us = 1e6 / ticks
+    return {
+        "agents": n_agents,
+        "sim_s": sim.t,
+        "rtf": sim.t / in_tick,
+        "tick_us": in_tick * us,
+        "controller_us": timings.controller * us,
+        "obstacles_us": timings.obstacles * us,
+        "graph_events_us": timings.graph * us,
+        "logging_us": logger.spent * us,
+        "outcome": summary.outcome,
+    }
+
+
+def main() -> None:
+    measure(15, 1.0)  # compile and warm the caches
+    print("agents  sim_s    RTF   tick_us  controller  obstacles  graph+events  logging  outcome")
+    rows = [measure(15, None), measure(50, 30.0), measure(200, 20.0), measure(500, 10.0)]
+    for r in rows:
+        print(
+            f"{r['agents']:6d} {r['sim_s']:6.1f} {r['rtf']:6.0f}x {r['tick_us']:8.1f} "
+            f"{r['controller_us']:11.1f} {r['obstacles_us']:10.1f} {r['graph_events_us']:13.1f} "
+            f"{r['logging_us']:8.1f}  {r['outcome']}"
+        )
+    r15, r500 = rows[0], rows[-1]
+    print(f"bar 15 agents >= 200x real time: {r15['rtf']:.0f}x  (ratio {r15['rtf'] / 200:.2f})")
+    print(f"bar 500 agents >= 1x real time:  {r500['rtf']:.2f}x (ratio {r500['rtf'] / 1:.2f})")
+
+
+if __name__ == "__main__":
+    main()
