@@ -25,6 +25,7 @@ Public API
     ``begin_frame(frame)`` then ``render_to_texture(texture_id, size, fov, pose)`` per eye (or
     ``render_eye(fbo, fov, pose)``): draw into swapchain images.
     ``release()`` frees the GL objects (and the context when owned).
+    ``activate()``: ``with renderer.activate():`` makes an owned context current (re-entrant).
 
 A renderer and its context belong to the thread that created them (an owned context may move to
 another thread: it is made current around every call).
@@ -208,20 +209,20 @@ def _icosphere(subdivisions: int = 1) -> tuple[np.ndarray, np.ndarray]:
         (4, 9, 5), (2, 4, 11), (6, 2, 10), (8, 6, 7), (9, 8, 1),
     ]  # fmt: skip
     vs = [np.array(p, float) / np.linalg.norm(p) for p in pts]
+
+    def mid(a: int, b: int, cache: dict[tuple[int, int], int]) -> int:
+        key = (min(a, b), max(a, b))
+        if key not in cache:
+            m = vs[a] + vs[b]
+            vs.append(m / np.linalg.norm(m))
+            cache[key] = len(vs) - 1
+        return cache[key]
+
     for _ in range(subdivisions):
         cache: dict[tuple[int, int], int] = {}
-
-        def mid(a: int, b: int) -> int:
-            key = (min(a, b), max(a, b))
-            if key not in cache:
-                m = vs[a] + vs[b]
-                vs.append(m / np.linalg.norm(m))
-                cache[key] = len(vs) - 1
-            return cache[key]
-
         new = []
         for a, b, c in faces:
-            ab, bc, ca = mid(a, b), mid(b, c), mid(c, a)
+            ab, bc, ca = mid(a, b, cache), mid(b, c, cache), mid(c, a, cache)
             new += [(a, ab, ca), (b, bc, ab), (c, ca, bc), (ab, bc, ca)]
         faces = new
     v = np.array(vs, dtype="f4")
@@ -519,7 +520,7 @@ class FpvRenderer:
         self._offscreen: dict[tuple[int, int], tuple[moderngl.Framebuffer, ...]] = {}
         self._released = False
         self._depth = 0
-        with self._current():
+        with self.activate():
             self._build()
         log.debug(
             "FPV renderer on %s (%s): %d boxes, %d stars",
@@ -536,9 +537,10 @@ class FpvRenderer:
 
     # ------------------------------------------------------------------------------------------
     @contextlib.contextmanager
-    def _current(self) -> Iterator[None]:
+    def activate(self) -> Iterator[None]:
         """Make an owned context current for a ``with`` block (re-entrant: only the outermost
-        block switches contexts, because leaving one releases the context)."""
+        block switches contexts, because leaving one releases the context). A no-op for a
+        context supplied by the caller, which the caller keeps current."""
         if not self._owns_ctx or self._depth:
             self._depth += 1
             try:
@@ -692,7 +694,7 @@ class FpvRenderer:
                 self._camera = pos[focal].copy()
         self._heading = float(frame.heading_deg)
         visible &= np.all(np.isfinite(pos), axis=1)
-        with self._current():
+        with self.activate():
             n = len(pos)
             self._ensure_agent_capacity(n)
             data = np.zeros((n, 4), dtype="f4")
@@ -720,7 +722,7 @@ class FpvRenderer:
         """Draw the current frame for one eye into ``fbo`` (its whole viewport)."""
         s = self.settings
         ctx = self.ctx
-        with self._current():
+        with self.activate():
             eye_to_world = head_to_world(self._camera, self._heading) @ eye.matrix()
             view = rigid_inverse(eye_to_world)
             proj = projection_matrix(fov, s.near_m, s.far_m)
@@ -759,7 +761,7 @@ class FpvRenderer:
         key = (int(texture), int(size[0]), int(size[1]))
         fbo = self._fbos.get(key)
         if fbo is None:
-            with self._current():
+            with self.activate():
                 tex = self.ctx.external_texture(int(texture), tuple(size), 4, 0, "f1")
                 depth = self.ctx.depth_renderbuffer(tuple(size))
                 fbo = self.ctx.framebuffer(color_attachments=[tex], depth_attachment=depth)
@@ -808,7 +810,7 @@ class FpvRenderer:
         pose: EyePose | None = None,
     ) -> np.ndarray:
         """One eye (0 left, 1 right) as an (H, W, 3) uint8 RGB image, top row first."""
-        with self._current():
+        with self.activate():
             self.begin_frame(frame)
             return self._render_image(eye, fov, pose)
 
@@ -830,7 +832,7 @@ class FpvRenderer:
         s = self.settings
         fovs = fovs or (s.default_fov(), s.default_fov())
         poses = poses or s.default_eyes()
-        with self._current():
+        with self.activate():
             self.begin_frame(frame)
             left = self._render_image(0, fovs[0], poses[0])
             right = self._render_image(1, fovs[1], poses[1])
@@ -846,7 +848,7 @@ class FpvRenderer:
         if self._released:
             return
         self._released = True
-        with self._current():
+        with self.activate():
             for fbo in self._fbos.values():
                 for a in fbo.color_attachments:
                     a.release()
