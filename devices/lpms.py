@@ -1,0 +1,495 @@
+"""LPMS-B2 torso IMU: the LPBUS driver over a serial port, and torso inclination from its pose.
+
+The driver takes a transport (STYLE.md 5): a port name or URL that it opens with pyserial
+(``/dev/rfcomm0``, ``COM5``, a pty path, ``loop://``), or a ready port object with ``read(n)``,
+``write(data)`` and optionally ``in_waiting`` and ``close()``. :meth:`LpmsB2.connect` runs the
+connect sequence, each step waiting for the sensor's reply with a time-out:
+
+1. ``GOTO_COMMAND_MODE`` -> ACK
+2. ``SET_LPBUS_DATA_MODE`` (float32 or int16) -> ACK
+3. ``SET_TRANSMIT_DATA`` (the output mask) -> ACK
+4. ``SET_STREAM_FREQ`` (100 Hz by default) -> ACK
+5. ``GET_CONFIG`` -> the configuration word, whose output bits fix the payload layout
+6. ``GOTO_STREAM_MODE`` -> ACK
+
+Then :meth:`LpmsB2.poll` decodes the streamed ``GET_SENSOR_DATA`` frames into
+:class:`~devices.base.ImuSample`. :meth:`LpmsB2.start` runs a reader thread that keeps
+:meth:`LpmsB2.latest` fresh and reconnects (reopens the port when it can, then runs the connect
+sequence again) when the link drops: a read error, or no sample for ``stale_timeout_s``.
+
+:class:`TorsoInclination` turns the sensor orientation into the sagittal and lateral torso
+inclinations of paper section II-B, relative to a neutral orientation.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from devices import lpbus
+from devices.base import DeviceError, DeviceUnavailable, ImuSample, ProtocolError
+from devices.lpbus import Command
+from sim.errors import ConfigError
+
+log = logging.getLogger(__name__)
+
+DEFAULT_OUTPUTS = lpbus.BIT_QUATERNION | lpbus.BIT_EULER | lpbus.BIT_ANGULAR_VELOCITY
+
+
+class SerialLike(Protocol):
+    """What the driver needs from a port (a ``serial.Serial`` has all of it)."""
+
+    def read(self, size: int = 1) -> bytes: ...
+
+    def write(self, data: bytes) -> int | None: ...
+
+
+@dataclass
+class LpmsStats:
+    frames: int = 0  # good LPBUS frames
+    samples: int = 0  # decoded sensor samples
+    bad_payloads: int = 0  # sensor-data frames whose length does not match the layout
+    foreign_frames: int = 0  # good frames from another sensor id
+    ignored_frames: int = 0  # good frames that answer nothing we asked
+    reconnects: int = 0  # completed connect sequences after the first
+    link_drops: int = 0
+    decoder: lpbus.DecoderStats | None = None
+
+    @property
+    def bad_frames(self) -> int:
+        dec = self.decoder.bad_frames if self.decoder is not None else 0
+        return dec + self.bad_payloads
+
+    def as_dict(self) -> dict[str, int]:
+        dec = self.decoder or lpbus.DecoderStats()
+        return {
+            "frames": self.frames,
+            "samples": self.samples,
+            "bad_frames": self.bad_frames,
+            "bad_lrc": dec.bad_lrc,
+            "bad_end": dec.bad_end,
+            "bad_length": dec.bad_length,
+            "bad_payloads": self.bad_payloads,
+            "junk_bytes": dec.junk_bytes,
+            "foreign_frames": self.foreign_frames,
+            "ignored_frames": self.ignored_frames,
+            "reconnects": self.reconnects,
+            "link_drops": self.link_drops,
+        }
+
+
+class LpmsB2:
+    """LPMS-B2 over LPBUS. ``name`` labels it in the console and in ``fault`` events."""
+
+    name = "imu"
+
+    def __init__(
+        self,
+        port: str | SerialLike,
+        *,
+        sensor_id: int = lpbus.DEFAULT_SENSOR_ID,
+        stream_hz: int = 100,
+        int16: bool = False,
+        outputs: int = DEFAULT_OUTPUTS,
+        baudrate: int = 115200,
+        ack_timeout_s: float = 1.0,
+        retries: int = 2,
+        read_timeout_s: float = 0.02,
+        stale_timeout_s: float = 1.0,
+        reconnect_interval_s: float = 1.0,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        if not lpbus.STREAM_FREQ_MIN <= stream_hz <= lpbus.STREAM_FREQ_MAX:
+            raise ConfigError(
+                "imu.stream_hz",
+                f"must be in [{lpbus.STREAM_FREQ_MIN}, {lpbus.STREAM_FREQ_MAX}] Hz, got {stream_hz}",
+            )
+        if not outputs & (lpbus.BIT_QUATERNION | lpbus.BIT_EULER):
+            raise ConfigError("imu.outputs", "must enable the quaternion or the Euler output")
+        if outputs & ~lpbus.OUTPUT_BITS:
+            raise ConfigError("imu.outputs", f"unknown output bits 0x{outputs & ~lpbus.OUTPUT_BITS:x}")
+        for fname, value in (
+            ("imu.ack_timeout_s", ack_timeout_s),
+            ("imu.read_timeout_s", read_timeout_s),
+            ("imu.stale_timeout_s", stale_timeout_s),
+            ("imu.reconnect_interval_s", reconnect_interval_s),
+        ):
+            if not value > 0:
+                raise ConfigError(fname, f"must be > 0, got {value!r}")
+        if retries < 0:
+            raise ConfigError("imu.retries", "must be >= 0")
+        self.sensor_id = sensor_id
+        self.stream_hz = stream_hz
+        self.int16 = int16
+        self.outputs = outputs
+        self.baudrate = baudrate
+        self.ack_timeout_s = ack_timeout_s
+        self.retries = retries
+        self.read_timeout_s = read_timeout_s
+        self.stale_timeout_s = stale_timeout_s
+        self.reconnect_interval_s = reconnect_interval_s
+        self._clock = clock
+        if isinstance(port, str):
+            self.port_name: str | None = port
+            self._port: Any = None
+        else:
+            self.port_name = None
+            self._port = port
+        self.decoder = lpbus.FrameDecoder()
+        self.stats = LpmsStats(decoder=self.decoder.stats)
+        self.layout: lpbus.PayloadLayout | None = None
+        self.config_word: int | None = None
+        self.connected = False
+        self._connects = 0
+        self._latest: ImuSample | None = None
+        self._last_sample_t: float | None = None
+        self._thread: threading.Thread | None = None
+        self._stop = threading.Event()
+        self.status = "idle"
+
+    # ------------------------------------------------------------------------------------------
+    # transport
+    def _open(self) -> None:
+        if self._port is not None:  # a port object handed in is never closed here: reuse it
+            return
+        import serial  # pyserial; imported here so the module loads without it
+
+        try:
+            self._port = serial.serial_for_url(
+                self.port_name, baudrate=self.baudrate, timeout=self.read_timeout_s
+            )
+        except (OSError, ValueError) as exc:
+            raise DeviceUnavailable(f"LPMS-B2: cannot open {self.port_name}: {exc}") from exc
+
+    def _close_port(self) -> None:
+        port, owned = self._port, self.port_name is not None
+        if port is None or not owned:
+            return  # a port object the caller handed in stays the caller's to close
+        self._port = None
+        try:
+            port.close()
+        except OSError as exc:
+            log.debug("closing %s: %s", self.port_name, exc)
+
+    def _read_chunk(self) -> bytes:
+        port = self._port
+        waiting = getattr(port, "in_waiting", 0) or 0
+        return port.read(max(1, min(waiting, 4096)))
+
+    def _frames(self) -> list[lpbus.Frame]:
+        chunk = self._read_chunk()
+        if not chunk:
+            return []
+        frames = []
+        for frame in self.decoder.feed(chunk):
+            self.stats.frames += 1
+            if frame.sensor_id != self.sensor_id:
+                self.stats.foreign_frames += 1
+                continue
+            frames.append(frame)
+        return frames
+
+    # ------------------------------------------------------------------------------------------
+    # commands
+    def command(
+        self, cmd: Command, data: bytes = b"", expect: Command = Command.ACK
+    ) -> lpbus.Frame:
+        """Send ``cmd`` and wait for the ``expect`` reply; a NACK or a time-out raises."""
+        if self._port is None:
+            raise DeviceError("LPMS-B2: not open")
+        frame_bytes = lpbus.encode_frame(cmd, data, self.sensor_id)
+        attempts = self.retries + 1
+        for attempt in range(attempts):
+            self._port.write(frame_bytes)
+            deadline = self._clock() + self.ack_timeout_s
+            while self._clock() < deadline:
+                for frame in self._frames():
+                    if frame.command == Command.NACK:
+                        raise ProtocolError(f"LPMS-B2 refused {cmd.name} (NACK)")
+                    if frame.command == expect:
+                        return frame
+                    self.stats.ignored_frames += 1  # streamed data while switching modes
+            log.info("LPMS-B2: no %s for %s (attempt %d/%d)", expect.name, cmd.name, attempt + 1, attempts)
+        raise ProtocolError(
+            f"LPMS-B2: no {expect.name} for {cmd.name} within {self.ack_timeout_s:g} s "
+            f"({attempts} attempts)"
+        )
+
+    def connect(self) -> None:
+        """Open the port (if given by name) and run the connect sequence."""
+        self._open()
+        self.connected = False
+        self.status = "connecting"
+        port = self._port
+        if self.port_name is None and hasattr(port, "timeout"):
+            port.timeout = self.read_timeout_s
+        reset = getattr(port, "reset_input_buffer", None)
+        if reset is not None:
+            reset()
+        self.decoder.reset()
+        mask = self.outputs | (lpbus.BIT_INT16 if self.int16 else 0)
+        mode = lpbus.DataMode.INT16 if self.int16 else lpbus.DataMode.FLOAT32
+        self.command(Command.GOTO_COMMAND_MODE)
+        self.command(Command.SET_LPBUS_DATA_MODE, lpbus.uint32(mode))
+        self.command(Command.SET_TRANSMIT_DATA, lpbus.uint32(mask))
+        self.command(Command.SET_STREAM_FREQ, lpbus.uint32(self.stream_hz))
+        reply = self.command(Command.GET_CONFIG, expect=Command.GET_CONFIG)
+        try:
+            config = reply.as_uint32()
+        except ValueError as exc:
+            raise ProtocolError(f"LPMS-B2: GET_CONFIG reply: {exc}") from exc
+        enabled = config & lpbus.OUTPUT_BITS
+        if not enabled & (lpbus.BIT_QUATERNION | lpbus.BIT_EULER):
+            raise ProtocolError(
+                f"LPMS-B2: configuration 0x{config:08x} enables neither quaternion nor Euler output"
+            )
+        if enabled != self.outputs:
+            log.warning(
+                "LPMS-B2: asked for outputs 0x%08x, the sensor reports 0x%08x; decoding what it sends",
+                self.outputs,
+                enabled,
+            )
+        if bool(config & lpbus.BIT_INT16) != self.int16:
+            log.warning("LPMS-B2: configuration word disagrees on the 16-bit data mode; using the mode set")
+        self.config_word = config
+        self.layout = lpbus.layout_for(enabled | (lpbus.BIT_INT16 if self.int16 else 0))
+        self.command(Command.GOTO_STREAM_MODE)
+        self.connected = True
+        self.status = "streaming"
+        self._last_sample_t = self._clock()
+        if self._connects:
+            self.stats.reconnects += 1
+        self._connects += 1
+        log.info("LPMS-B2 streaming at %d Hz (%s)", self.stream_hz, "int16" if self.int16 else "float32")
+
+    # ------------------------------------------------------------------------------------------
+    # streaming
+    def poll(self) -> list[ImuSample]:
+        """Read what the port holds and return the samples decoded from it (never blocks long)."""
+        if not self.connected or self.layout is None:
+            raise DeviceError("LPMS-B2: not streaming; call connect() first")
+        out: list[ImuSample] = []
+        for frame in self._frames():
+            if frame.command != Command.GET_SENSOR_DATA:
+                self.stats.ignored_frames += 1
+                continue
+            try:
+                data = self.layout.decode(frame.data)
+            except ValueError as exc:
+                self.stats.bad_payloads += 1
+                log.debug("LPMS-B2: %s", exc)
+                continue
+            now = self._clock()
+            sample = ImuSample(
+                t=now,
+                sensor_time_s=data.time_s,
+                quat_wxyz=data.quaternion,
+                euler_rad=data.euler,
+                gyro=data.angular_velocity,
+            )
+            out.append(sample)
+            self.stats.samples += 1
+            self._latest = sample
+            self._last_sample_t = now
+        return out
+
+    def latest(self) -> ImuSample | None:
+        return self._latest
+
+    def link_stale(self) -> bool:
+        last = self._last_sample_t
+        return last is None or self._clock() - last > self.stale_timeout_s
+
+    def _drop(self, reason: str) -> None:
+        log.warning("LPMS-B2 link lost: %s", reason)
+        self.stats.link_drops += 1
+        self.connected = False
+        self.status = "reconnecting"
+        self._close_port()
+
+    def run_once(self) -> None:
+        """One step of the reader thread: (re)connect when needed, else poll; never raises
+        device errors (they are logged and counted and the link is retried)."""
+        if not self.connected:
+            try:
+                self.connect()
+            except (DeviceError, OSError) as exc:
+                log.warning("LPMS-B2 connect failed: %s", exc)
+                self.connected = False
+                self.status = "reconnecting"
+                self._close_port()
+                self._stop.wait(self.reconnect_interval_s)
+            return
+        try:
+            self.poll()
+        except OSError as exc:  # pyserial's SerialException is an OSError
+            self._drop(str(exc))
+            return
+        if self.link_stale():
+            self._drop(f"no sample for {self.stale_timeout_s:g} s")
+
+    def start(self) -> None:
+        """Run the reader thread (connects first if needed)."""
+        if self._thread is not None:
+            return
+        self._stop.clear()
+        self._thread = threading.Thread(target=self._run, name="lpms-b2", daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        try:
+            while not self._stop.is_set():
+                self.run_once()
+        finally:
+            self.status = "stopped"
+
+    def stop(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=2.0)
+            self._thread = None
+
+    def close(self) -> None:
+        """Stop streaming (best effort), stop the thread and close a port opened by name."""
+        self.stop()
+        if self._port is not None and self.connected:
+            try:
+                self._port.write(lpbus.encode_frame(Command.GOTO_COMMAND_MODE, b"", self.sensor_id))
+            except OSError as exc:
+                log.debug("LPMS-B2: could not leave stream mode: %s", exc)
+        self.connected = False
+        self._close_port()
+        self.status = "closed"
+
+    def __enter__(self) -> LpmsB2:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+# ------------------------------------------------------------------------------------------------
+# Torso inclination
+
+_AXES = {"x": 0, "y": 1, "z": 2}
+
+
+def parse_axis(spec: str | tuple[float, float, float], field: str = "imu.forward_axis") -> np.ndarray:
+    """``"+x"``, ``"-z"`` ... or a vector, as a unit vector in the sensor frame."""
+    if isinstance(spec, str):
+        s = spec.strip().lower()
+        if len(s) != 2 or s[0] not in "+-" or s[1] not in _AXES:
+            raise ConfigError(field, f"expected one of +x, -x, +y, -y, +z, -z, got {spec!r}")
+        v = np.zeros(3)
+        v[_AXES[s[1]]] = 1.0 if s[0] == "+" else -1.0
+        return v
+    v = np.asarray(spec, dtype=float)
+    if v.shape != (3,) or not np.all(np.isfinite(v)) or np.linalg.norm(v) < 1e-9:
+        raise ConfigError(field, f"expected a non-zero 3-vector, got {spec!r}")
+    return v / np.linalg.norm(v)
+
+
+def rotation_from_wxyz(q: tuple[float, float, float, float] | np.ndarray) -> Rotation:
+    w, x, y, z = (float(v) for v in q)
+    if not math.isfinite(w + x + y + z) or w * w + x * x + y * y + z * z < 1e-12:
+        raise ValueError(f"not a usable quaternion: {tuple(q)}")
+    return Rotation.from_quat([x, y, z, w])
+
+
+def wxyz(rot: Rotation) -> tuple[float, float, float, float]:
+    x, y, z, w = rot.as_quat()
+    return (float(w), float(x), float(y), float(z))
+
+
+def sample_rotation(sample: ImuSample) -> Rotation:
+    """The sensor-to-world rotation of a sample (quaternion, else Euler x-y-z extrinsic)."""
+    if sample.quat_wxyz is not None:
+        return rotation_from_wxyz(sample.quat_wxyz)
+    if sample.euler_rad is not None:
+        return Rotation.from_euler("xyz", sample.euler_rad)
+    raise ValueError("IMU sample carries no orientation")
+
+
+class TorsoInclination:
+    """Sagittal (theta, + forward) and lateral (phi, + right) torso inclination in degrees.
+
+    At the neutral orientation the torso is upright: the spine direction in the sensor frame is
+    the world's up axis seen from the sensor. ``forward_axis`` is the sensor axis that points out
+    of the chest (default ``+z``: an LPMS-B2 strapped flat on the sternum, label outwards); its
+    part perpendicular to the spine gives the forward direction, and right = forward x up. For a
+    sensor orientation R the spine is ``u = R u_s`` in the world frame and
+
+        theta = atan2(u . f0, u . z),  phi = atan2(u . r0, u . z)
+
+    with ``f0``, ``r0`` the horizontal forward and right directions at neutral (the chair stays
+    fixed, paper section II-C). :meth:`orientation` is the exact inverse for |angles| < 90 deg.
+    """
+
+    def __init__(
+        self,
+        neutral: Rotation | tuple[float, float, float, float],
+        forward_axis: str | tuple[float, float, float] = "+z",
+    ) -> None:
+        rn = neutral if isinstance(neutral, Rotation) else rotation_from_wxyz(neutral)
+        self.neutral = rn
+        self.forward_axis = forward_axis
+        up_s = rn.inv().apply([0.0, 0.0, 1.0])
+        f_s = parse_axis(forward_axis)
+        f_s = f_s - (f_s @ up_s) * up_s
+        norm = float(np.linalg.norm(f_s))
+        if norm < 0.3:
+            raise ConfigError(
+                "imu.forward_axis",
+                f"{forward_axis!r} is nearly vertical at the neutral pose; name the sensor axis "
+                "that points out of the chest",
+            )
+        f_s /= norm
+        self._up_s = up_s
+        f0 = rn.apply(f_s)
+        f0[2] = 0.0  # already horizontal up to rounding
+        self._f0 = f0 / np.linalg.norm(f0)
+        self._z = np.array([0.0, 0.0, 1.0])
+        self._r0 = np.cross(self._f0, self._z)
+
+    def spine(self, rot: Rotation) -> np.ndarray:
+        return rot.apply(self._up_s)
+
+    def __call__(self, rot: Rotation | tuple[float, float, float, float]) -> tuple[float, float]:
+        r = rot if isinstance(rot, Rotation) else rotation_from_wxyz(rot)
+        u = r.apply(self._up_s)
+        uz = float(u[2])
+        theta = math.degrees(math.atan2(float(u @ self._f0), uz))
+        phi = math.degrees(math.atan2(float(u @ self._r0), uz))
+        return theta, phi
+
+    def of_sample(self, sample: ImuSample) -> tuple[float, float]:
+        return self(sample_rotation(sample))
+
+    def orientation(self, theta_deg: float, phi_deg: float, twist_deg: float = 0.0) -> Rotation:
+        """A sensor orientation with these inclinations (``twist`` turns about the spine)."""
+        if not (abs(theta_deg) < 89.0 and abs(phi_deg) < 89.0):
+            raise ValueError("inclinations must be within +-89 degrees")
+        u = (
+            math.tan(math.radians(theta_deg)) * self._f0
+            + math.tan(math.radians(phi_deg)) * self._r0
+            + self._z
+        )
+        u /= np.linalg.norm(u)
+        axis = np.cross(self._z, u)
+        s = float(np.linalg.norm(axis))
+        tilt = Rotation.identity() if s < 1e-12 else Rotation.from_rotvec(axis / s * math.asin(min(1.0, s)))
+        twist = Rotation.from_rotvec(self._z * math.radians(twist_deg))
+        return tilt * twist * self.neutral
+
+    def total_tilt_deg(self, theta_deg: float, phi_deg: float) -> float:
+        """The spine's angle from vertical for these inclinations."""
+        t = math.tan(math.radians(theta_deg)) ** 2 + math.tan(math.radians(phi_deg)) ** 2
+        return math.degrees(math.atan(math.sqrt(t)))

@@ -1,0 +1,89 @@
+"""Body sample assembly (paper section II-B): theta, phi from the IMU, psi from the headset,
+h and s from the two controllers, each with the time of its own newest sample.
+
+:class:`BodySampleAssembler` is an :class:`~devices.base.InputSource`: it polls the newest
+sample of each of its three sources and combines them. The assembled sample's ``t`` is the time
+of its *oldest* part, so the run loop's staleness check trips as soon as any one source stops
+delivering; :meth:`BodySampleAssembler.ages` tells which one.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+
+from devices.base import BodySample, ControllerSample, HeadSample, ImuSample, InputSource
+from devices.lpms import TorsoInclination
+
+
+def hand_signals(hands: ControllerSample) -> tuple[float, float]:
+    """Mean controller height h and controller separation s (z-up world frame, m)."""
+    (lx, ly, lz), (rx, ry, rz) = hands.left, hands.right
+    h = 0.5 * (lz + rz)
+    s = math.sqrt((rx - lx) ** 2 + (ry - ly) ** 2 + (rz - lz) ** 2)
+    return h, s
+
+
+class BodySampleAssembler:
+    """Combines IMU, headset and controller sources into :class:`~devices.base.BodySample`."""
+
+    name = "body"
+
+    def __init__(
+        self,
+        imu: InputSource,
+        head: InputSource,
+        hands: InputSource,
+        inclination: TorsoInclination,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        self.imu, self.head, self.hands = imu, head, hands
+        self.inclination = inclination
+        self._clock = clock
+        self._cache_imu: ImuSample | None = None
+        self._cache_incl = (0.0, 0.0)
+        self._last_valid_hands: ControllerSample | None = None
+
+    def _parts(self) -> tuple[ImuSample | None, HeadSample | None, ControllerSample | None]:
+        imu, head, hands = self.imu.latest(), self.head.latest(), self.hands.latest()
+        return imu, head, hands  # type: ignore[return-value]
+
+    def latest(self) -> BodySample | None:
+        """The newest combined sample; None until every source has delivered once.
+
+        While a controller has lost tracking the last sample with both controllers tracked
+        stands in, with its own (ageing) time, so the staleness check decides when to stop.
+        """
+        imu, head, hands = self._parts()
+        if hands is not None and hands.left_valid and hands.right_valid:
+            self._last_valid_hands = hands
+        else:
+            hands = self._last_valid_hands
+        if imu is None or head is None or hands is None:
+            return None
+        if imu is not self._cache_imu:  # the IMU runs at 100 Hz: compute once per sample
+            self._cache_incl = self.inclination.of_sample(imu)
+            self._cache_imu = imu
+        theta, phi = self._cache_incl
+        h, s = hand_signals(hands)
+        return BodySample(
+            t=min(imu.t, head.t, hands.t),
+            theta_deg=theta,
+            phi_deg=phi,
+            psi_deg=head.yaw_deg,
+            h_m=h,
+            s_m=s,
+            t_imu=imu.t,
+            t_head=head.t,
+            t_hands=hands.t,
+        )
+
+    def ages(self, now: float | None = None) -> dict[str, float]:
+        """Seconds since the newest sample of each source (inf where none has arrived)."""
+        now = self._clock() if now is None else now
+        out = {}
+        for key, src in (("imu", self.imu), ("head", self.head), ("hands", self.hands)):
+            s = src.latest()
+            out[key] = math.inf if s is None else now - s.t  # type: ignore[attr-defined]
+        return out

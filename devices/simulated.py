@@ -1,0 +1,521 @@
+"""Simulated devices: virtual sticks for a person on a laptop, and synthetic participants.
+
+* :class:`VirtualSticks` is a transmitter twin whose controls the GUI sets from the keyboard and
+  the mouse. It produces :class:`~devices.base.TransmitterSample` through the same channel map as
+  the Taranis, so the transmitter mapping applies unchanged.
+* :class:`SyntheticBodyParticipant` and :class:`SyntheticTransmitterParticipant` turn the command
+  a pilot wants (``pilot.command(state)``, e.g. :class:`sim.pilot.AutoPilot`) into raw device
+  signals through the inverse of the mapping: postures (an IMU orientation, a head yaw, two
+  controller positions) for the body, stick positions packed into HID reports for the
+  transmitter. They add what a person adds: a reaction delay (``lag_s``), a first-order motor
+  response (``motor_tau_s``), slowly wandering noise, and, for the body, the coupling the paper
+  reports (section V): leaning forward lowers the hands, partly uncorrected (``coupling``). A
+  synthetic run therefore goes through the full device -> mapping -> sim pipeline.
+* :func:`synthetic_ranges` draws a participant's calibration from the spans of the paper's
+  Table I; :func:`synthetic_calibration` captures the 13 poses from synthetic sample windows.
+
+Synthetic participants observe the swarm like a person watching the FPV: the run loop calls
+``observe(state)`` after every tick.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from devices.base import ControllerSample, HeadSample, ImuSample, TransmitterSample
+from devices.calibration import TABLE_I, Calibration, CalibrationRanges
+from devices.lpms import rotation_from_wxyz, wxyz
+from devices.mapping import (
+    BodyMappingConfig,
+    TransmitterMappingConfig,
+    denormalize,
+    torso_hand_drop,
+    wrap_deg,
+)
+from devices.samples import BodySampleAssembler
+from devices.taranis import ChannelMap, Sticks, decode_report, encode_report
+from sim.config import RHO_MAX, RHO_MIN
+from sim.errors import ConfigError
+
+# The default IMU mounting of synthetic participants: sensor +x along the spine, +z out of the
+# chest (facing -y of the tracking space at neutral).
+DEFAULT_NEUTRAL_WXYZ = (0.5, 0.5, -0.5, 0.5)
+
+
+class VirtualClock:
+    """A clock that the free-running run loop advances by one tick at a time."""
+
+    def __init__(self, t0: float = 0.0) -> None:
+        self.t = t0
+
+    def __call__(self) -> float:
+        return self.t
+
+    def advance(self, dt: float) -> None:
+        self.t += dt
+
+
+class CommandPilot(Protocol):
+    def command(self, state: Any) -> np.ndarray: ...
+
+    def reset(self) -> None: ...
+
+
+# ------------------------------------------------------------------------------------------------
+# Virtual sticks
+
+
+@dataclass(frozen=True)
+class KeyBindings:
+    """Keyboard keys (names as the GUI reports them) for each control direction."""
+
+    forward: tuple[str, str] = ("W", "S")  # +, -
+    lateral: tuple[str, str] = ("D", "A")
+    yaw: tuple[str, str] = ("Right", "Left")
+    throttle: tuple[str, str] = ("Up", "Down")
+    knob: tuple[str, str] = ("E", "Q")
+    centre_throttle: str = "Space"
+
+
+class VirtualSticks:
+    """Transmitter controls set by keyboard and mouse; thread-safe, never blocks.
+
+    Self-centering controls (forward, lateral, yaw) move towards full deflection at
+    ``stick_rate`` per second while a key is held and spring back to centre when released; the
+    throttle and the knob are non-self-centering and move at their own rates while held. The
+    mouse (or a GUI widget) sets controls directly with :meth:`set`.
+    """
+
+    name = "virtual-sticks"
+
+    def __init__(
+        self,
+        channels: ChannelMap | None = None,
+        bindings: KeyBindings | None = None,
+        stick_rate: float = 4.0,
+        throttle_rate: float = 0.6,
+        knob_rate: float = 0.5,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        self.channels = channels or ChannelMap()
+        self.bindings = bindings or KeyBindings()
+        self.stick_rate, self.throttle_rate, self.knob_rate = stick_rate, throttle_rate, knob_rate
+        self._clock = clock
+        self._lock = threading.Lock()
+        self._values = {"forward": 0.0, "lateral": 0.0, "throttle": 0.0, "yaw": 0.0, "knob": 0.0}
+        self._held: set[str] = set()
+        self._mouse: set[str] = set()  # controls the mouse holds (no spring-back)
+        self._t_last = clock()
+
+    def set(self, **controls: float) -> None:
+        """Set controls directly, e.g. ``set(forward=0.5, lateral=-0.2)``; values clip to [-1, 1].
+        A self-centering control set this way stays put until :meth:`release` is called."""
+        with self._lock:
+            self._integrate(self._clock())
+            for name, v in controls.items():
+                if name not in self._values:
+                    raise ValueError(f"unknown control {name!r}")
+                self._values[name] = max(-1.0, min(1.0, float(v)))
+                self._mouse.add(name)
+
+    def release(self, *controls: str) -> None:
+        with self._lock:
+            self._mouse.difference_update(controls or tuple(self._values))
+
+    def key_down(self, key: str) -> None:
+        with self._lock:
+            self._integrate(self._clock())
+            if key == self.bindings.centre_throttle:
+                self._values["throttle"] = 0.0
+            else:
+                self._held.add(key)
+
+    def key_up(self, key: str) -> None:
+        with self._lock:
+            self._integrate(self._clock())
+            self._held.discard(key)
+
+    def _direction(self, name: str) -> int:
+        plus, minus = getattr(self.bindings, name)
+        return (plus in self._held) - (minus in self._held)
+
+    def _integrate(self, now: float) -> None:
+        dt = max(0.0, now - self._t_last)
+        self._t_last = now
+        if dt == 0.0:
+            return
+        v = self._values
+        for name in ("forward", "lateral", "yaw"):
+            d = self._direction(name)
+            if d:
+                v[name] = max(-1.0, min(1.0, v[name] + d * self.stick_rate * dt))
+            elif name not in self._mouse:  # spring back to centre
+                step = self.stick_rate * dt
+                v[name] = 0.0 if abs(v[name]) <= step else v[name] - math.copysign(step, v[name])
+        for name, rate in (("throttle", self.throttle_rate), ("knob", self.knob_rate)):
+            d = self._direction(name)
+            if d:
+                v[name] = max(-1.0, min(1.0, v[name] + d * rate * dt))
+
+    def sticks(self) -> Sticks:
+        with self._lock:
+            self._integrate(self._clock())
+            v = self._values
+            return Sticks(v["forward"], v["lateral"], v["throttle"], v["yaw"], v["knob"])
+
+    def latest(self) -> TransmitterSample:
+        s = self.sticks()
+        return TransmitterSample(self._clock(), self.channels.axes(s))
+
+
+# ------------------------------------------------------------------------------------------------
+# Synthetic calibration
+
+
+def _draw_span(rng: np.random.Generator, key: str) -> float:
+    mean, sd, lo, hi = TABLE_I[key]
+    for _ in range(100):
+        v = float(rng.normal(mean, sd))
+        if lo <= v <= hi:
+            return v
+    return float(np.clip(mean, lo, hi))
+
+
+def synthetic_ranges(seed: int | np.random.Generator = 0) -> CalibrationRanges:
+    """A plausible participant: each span of Table I drawn from a normal with the paper's mean
+    and SD truncated to its range, split asymmetrically around the neutral."""
+    rng = seed if isinstance(seed, np.random.Generator) else np.random.default_rng(seed)
+    sag = _draw_span(rng, "sagittal_torso_deg")
+    lat = _draw_span(rng, "lateral_torso_deg")
+    head = _draw_span(rng, "head_yaw_deg")
+    sep = _draw_span(rng, "controller_separation_m")
+    hgt = _draw_span(rng, "controller_height_m")
+    f_fwd = float(rng.uniform(0.5, 0.7))  # seated people lean further forward than back
+    f_left = float(rng.uniform(0.4, 0.6))
+    f_hl = float(rng.uniform(0.4, 0.6))
+    f_down = float(rng.uniform(0.35, 0.6))
+    h0 = float(rng.uniform(0.9, 1.1))
+    s_min = float(rng.uniform(0.15, 0.35))
+    yaw0 = float(rng.uniform(-180.0, 180.0))
+    neutral = Rotation.from_rotvec([0.0, 0.0, math.radians(yaw0)]) * rotation_from_wxyz(
+        DEFAULT_NEUTRAL_WXYZ
+    )
+    return CalibrationRanges(
+        theta_minus=-(1 - f_fwd) * sag,
+        theta_plus=f_fwd * sag,
+        phi_minus=-f_left * lat,
+        phi_plus=(1 - f_left) * lat,
+        psi0=yaw0,
+        psi_left=-f_hl * head,
+        psi_right=(1 - f_hl) * head,
+        s_min=s_min,
+        s_max=s_min + sep,
+        h_min=h0 - f_down * hgt,
+        h0=h0,
+        h_max=h0 + (1 - f_down) * hgt,
+        neutral_wxyz=wxyz(neutral),
+        forward_axis="+z",
+    )
+
+
+def synthetic_calibration(
+    ranges: CalibrationRanges, seed: int = 0, rate_hz: float = 90.0, noise: float = 1.0
+) -> Calibration:
+    """Capture all 13 poses from synthetic one-second windows of a participant with ``ranges``."""
+    rng = np.random.default_rng(seed)
+    incl = ranges.inclination()
+    cal = Calibration(forward_axis=ranges.forward_axis)
+    n = round(cal.settings.window_s * rate_hz) + 1
+    ts = np.arange(n) / rate_hz
+    r = ranges
+    torso = {
+        "torso_neutral": (0.0, 0.0),
+        "torso_forward": (r.theta_plus, 0.0),
+        "torso_backward": (r.theta_minus, 0.0),
+        "torso_left": (0.0, r.phi_minus),
+        "torso_right": (0.0, r.phi_plus),
+    }
+    head = {
+        "head_neutral": r.psi0,
+        "head_left": wrap_deg(r.psi0 - r.psi_left),
+        "head_right": wrap_deg(r.psi0 - r.psi_right),
+    }
+    for pose, (th, ph) in torso.items():
+        samples = [
+            ImuSample(
+                t=float(t),
+                sensor_time_s=float(t),
+                quat_wxyz=wxyz(
+                    incl.orientation(
+                        th + noise * rng.normal(0, 0.3), ph + noise * rng.normal(0, 0.3)
+                    )
+                ),
+            )
+            for t in ts
+        ]
+        cal.capture(pose, samples)
+    for pose, yaw in head.items():
+        cal.capture(pose, [HeadSample(float(t), yaw + noise * rng.normal(0, 0.4)) for t in ts])
+
+    def hands(h: float, s: float) -> list[ControllerSample]:
+        out = []
+        for t in ts:
+            hh = h + noise * rng.normal(0, 0.002)
+            ss = s + noise * rng.normal(0, 0.002)
+            out.append(ControllerSample(float(t), (0.3, ss / 2, hh), (0.3, -ss / 2, hh)))
+        return out
+
+    s_mid = 0.5 * (r.s_min + r.s_max)
+    cal.capture("separation_min", hands(r.h0, r.s_min))
+    cal.capture("separation_max", hands(r.h0, r.s_max))
+    cal.capture("height_min", hands(r.h_min, s_mid))
+    cal.capture("height_neutral", hands(r.h0, s_mid))
+    cal.capture("height_max", hands(r.h_max, s_mid))
+    return cal
+
+
+# ------------------------------------------------------------------------------------------------
+# Synthetic participants
+
+
+class _Latest:
+    """A device twin that holds the newest sample; ``paused`` freezes it (the device went
+    silent: its newest sample then ages, as a real dropped link does)."""
+
+    def __init__(self, name: str) -> None:
+        self.name = name
+        self.sample: Any = None
+        self.paused = False
+
+    def put(self, sample: Any) -> None:
+        if not self.paused:
+            self.sample = sample
+
+    def latest(self) -> Any:
+        return self.sample
+
+
+class _Wander:
+    """Gauss-Markov noise: a slowly wandering offset with standard deviation ``sd``."""
+
+    def __init__(self, rng: np.random.Generator, n: int, sd: np.ndarray, tau_s: float) -> None:
+        self._rng, self._sd, self._tau = rng, np.asarray(sd, float), tau_s
+        self.x = np.zeros(n)
+
+    def step(self, dt: float) -> np.ndarray:
+        a = math.exp(-dt / self._tau)
+        self.x = a * self.x + math.sqrt(1 - a * a) * self._sd * self._rng.normal(size=len(self.x))
+        return self.x
+
+
+class _Human:
+    """Reaction delay and first-order motor response shared by both participants."""
+
+    def __init__(self, lag_s: float, motor_tau_s: float, dt: float) -> None:
+        if lag_s < 0 or motor_tau_s < 0:
+            raise ConfigError("participant.lag_s", "lag and motor time constant must be >= 0")
+        self.lag_ticks = max(0, round(lag_s / dt))
+        self.motor_tau_s = motor_tau_s
+        self.reset()
+
+    def reset(self) -> None:
+        self._queue: deque[np.ndarray] = deque(maxlen=self.lag_ticks + 1)
+        self._y: np.ndarray | None = None
+
+    def step(self, target: np.ndarray, dt: float) -> np.ndarray:
+        self._queue.append(np.asarray(target, float))
+        x = self._queue[0]
+        if self._y is None or self.motor_tau_s <= 0:
+            self._y = x.copy()
+        else:
+            self._y = self._y + (1.0 - math.exp(-dt / self.motor_tau_s)) * (x - self._y)
+        return self._y
+
+
+class SyntheticBodyParticipant:
+    """A synthetic participant wearing the IMU, the headset and the two controllers.
+
+    Each :meth:`observe` asks the pilot for the wanted command, inverts the body mapping into
+    the wanted signals (theta, phi, head-yaw deviation, hand height, hand separation), passes
+    them through the human model and publishes device samples: an IMU orientation (a quaternion
+    that the real :class:`~devices.lpms.TorsoInclination` turns back into inclinations), a head
+    yaw and two controller positions. :meth:`latest` assembles them with the real
+    :class:`~devices.samples.BodySampleAssembler`.
+    """
+
+    name = "synthetic-body"
+
+    def __init__(
+        self,
+        pilot: CommandPilot,
+        ranges: CalibrationRanges,
+        *,
+        mapping: BodyMappingConfig | None = None,
+        seed: int = 0,
+        noise: float = 1.0,
+        lag_s: float = 0.15,
+        motor_tau_s: float = 0.1,
+        coupling: float = 0.5,
+        dt: float = 0.01,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        if not 0.0 <= coupling <= 1.0:
+            raise ConfigError("participant.coupling", f"must be in [0, 1], got {coupling!r}")
+        if noise < 0:
+            raise ConfigError("participant.noise", "must be >= 0")
+        self.pilot = pilot
+        self.ranges = ranges
+        self.mapping = mapping or BodyMappingConfig()
+        ranges.check(self.mapping)
+        self.seed, self.noise, self.coupling, self.dt = seed, noise, coupling, dt
+        self.lag_s, self.motor_tau_s = lag_s, motor_tau_s
+        self._clock = clock
+        self.incl = ranges.inclination()
+        self.imu = _Latest("imu")
+        self.head = _Latest("head")
+        self.hands = _Latest("hands")
+        self.body = BodySampleAssembler(self.imu, self.head, self.hands, self.incl, clock)
+        self._human = _Human(lag_s, motor_tau_s, dt)
+        self.reset()
+
+    def reset(self) -> None:
+        self.pilot.reset()
+        self._human.reset()
+        rng = np.random.default_rng(self.seed)
+        # theta, phi (deg), head deviation (deg), hand height, separation (m)
+        self._noise = _Wander(rng, 5, np.array([0.6, 0.6, 1.0, 0.006, 0.006]) * self.noise, 0.6)
+
+    def describe(self) -> dict[str, Any]:
+        return {
+            "kind": self.name,
+            "seed": self.seed,
+            "noise": self.noise,
+            "lag_s": self.lag_s,
+            "motor_tau_s": self.motor_tau_s,
+            "coupling": self.coupling,
+            "ranges": self.ranges.to_dict(),
+        }
+
+    def wanted_signals(self, u: np.ndarray) -> np.ndarray:
+        """The inverse of the body mapping (before smoothing) for command ``u``."""
+        r, m = self.ranges, self.mapping
+        g, gy = m.gain_velocity, m.gain_yaw
+        dz = m.deadzone_torso_deg
+        theta = denormalize(float(u[0]) / g, r.theta_minus, 0.0, r.theta_plus, dz)
+        phi = denormalize(float(u[1]) / g, r.phi_minus, 0.0, r.phi_plus, dz)
+        h = denormalize(float(u[2]) / g, r.h_min, r.h0, r.h_max, m.deadzone_height_m)
+        dpsi = denormalize(float(u[3]) / gy, r.psi_left, 0.0, r.psi_right, m.deadzone_yaw_deg)
+        x = (min(RHO_MAX, max(RHO_MIN, float(u[4]))) - RHO_MIN) / (RHO_MAX - RHO_MIN)
+        s = r.s_min + x * (r.s_max - r.s_min)
+        return np.array([theta, phi, dpsi, h, s])
+
+    def observe(self, state: Any) -> None:
+        u = self.pilot.command(state)
+        sig = self._human.step(self.wanted_signals(u), self.dt) + self._noise.step(self.dt)
+        theta = float(np.clip(sig[0], -85.0, 85.0))
+        phi = float(np.clip(sig[1], -85.0, 85.0))
+        dpsi, h, s = float(sig[2]), float(sig[3]), max(0.0, float(sig[4]))
+        drop = torso_hand_drop(theta, phi, self.mapping.torso_length_m)
+        if self.mapping.hand_height_relative_to_torso:
+            h -= drop  # the arms follow the torso; the mapping adds the drop back
+        else:
+            h -= self.coupling * drop  # leaning lowers the hands, partly uncorrected
+        t = self._clock()
+        self.imu.put(ImuSample(t, t, quat_wxyz=wxyz(self.incl.orientation(theta, phi))))
+        self.head.put(HeadSample(t, wrap_deg(self.ranges.psi0 - dpsi)))
+        self.hands.put(ControllerSample(t, (0.3, s / 2, h), (0.3, -s / 2, h)))
+
+    def latest(self) -> Any:
+        return self.body.latest()
+
+
+class SyntheticTransmitterParticipant:
+    """A synthetic participant holding the transmitter: sticks and knob from the wanted command
+    through the inverse of the transmitter mapping, sent as HID reports and decoded again."""
+
+    name = "synthetic-transmitter"
+
+    def __init__(
+        self,
+        pilot: CommandPilot,
+        *,
+        mapping: TransmitterMappingConfig | None = None,
+        channels: ChannelMap | None = None,
+        seed: int = 0,
+        noise: float = 1.0,
+        lag_s: float = 0.2,
+        motor_tau_s: float = 0.08,
+        report_length: int = 19,
+        dt: float = 0.01,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        if noise < 0:
+            raise ConfigError("participant.noise", "must be >= 0")
+        self.pilot = pilot
+        self.mapping = mapping or TransmitterMappingConfig()
+        self.channels = channels or ChannelMap()
+        self.seed, self.noise, self.dt = seed, noise, dt
+        self.lag_s, self.motor_tau_s = lag_s, motor_tau_s
+        self.report_length = report_length
+        encode_report([0.0] * 8, length=report_length)  # validates the length
+        self._clock = clock
+        self._human = _Human(lag_s, motor_tau_s, dt)
+        self.reports = 0
+        self._latest: TransmitterSample | None = None
+        self.paused = False
+        self.reset()
+
+    def reset(self) -> None:
+        self.pilot.reset()
+        self._human.reset()
+        rng = np.random.default_rng(self.seed)
+        self._noise = _Wander(rng, 5, np.full(5, 0.01 * self.noise), 0.3)
+
+    def describe(self) -> dict[str, Any]:
+        return {
+            "kind": self.name,
+            "seed": self.seed,
+            "noise": self.noise,
+            "lag_s": self.lag_s,
+            "motor_tau_s": self.motor_tau_s,
+            "report_length": self.report_length,
+            "channels": self.channels.to_dict(),
+        }
+
+    def wanted_sticks(self, u: np.ndarray) -> np.ndarray:
+        m = self.mapping
+        g, gy, d = m.gain_velocity, m.gain_yaw, m.deadzone
+        x = (min(RHO_MAX, max(RHO_MIN, float(u[4]))) - RHO_MIN) / (RHO_MAX - RHO_MIN)
+        return np.array(
+            [
+                denormalize(float(u[0]) / g, -1.0, 0.0, 1.0, d),
+                denormalize(float(u[1]) / g, -1.0, 0.0, 1.0, d),
+                denormalize(float(u[2]) / g, -1.0, 0.0, 1.0, m.throttle_deadzone),
+                denormalize(float(u[3]) / gy, -1.0, 0.0, 1.0, d),
+                2.0 * x - 1.0,
+            ]
+        )
+
+    def observe(self, state: Any) -> None:
+        u = self.pilot.command(state)
+        st = self._human.step(self.wanted_sticks(u), self.dt) + self._noise.step(self.dt)
+        st = np.clip(st, -1.0, 1.0)
+        sticks = Sticks(*(float(v) for v in st))
+        report = encode_report(self.channels.axes(sticks), length=self.report_length)
+        decoded = decode_report(report)
+        assert decoded is not None  # encode_report only makes lengths the decoder accepts
+        self.reports += 1
+        if not self.paused:
+            self._latest = TransmitterSample(self._clock(), decoded.axes, decoded.buttons, decoded.raw)
+
+    def latest(self) -> TransmitterSample | None:
+        return self._latest

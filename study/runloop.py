@@ -1,0 +1,470 @@
+"""The run loop (DESIGN.md section 3): input source -> mapping -> :meth:`Simulation.tick`.
+
+Each tick reads the newest sample of the input source, maps it to the command vector and steps
+the simulation, which appends one log row. The loop is a plain object with a start-up, a step
+and a shutdown that always runs (STYLE.md 3); the console runs it on a worker thread.
+
+* **Pacing.** Paced to wall-clock time with a drift-free schedule (tick ``k`` is due at
+  ``t0 + k dt``; the wait is computed from that deadline each time, never accumulated), or
+  free-running for synthetic runs, tests and the demo. A paced loop that falls more than
+  ``max_lag_s`` behind (the machine stalled) restarts its schedule instead of racing to catch up.
+* **Faults.** When the newest sample is older than ``stale_after_s`` (the source stopped
+  delivering), is missing, or cannot be mapped, the delivered command has zero velocities and
+  yaw rate (the spacing holds), and a ``fault`` event is logged once. ``stale_after_s`` is at
+  most 90 ms, so the swarm stops within 100 ms of the last sample. When samples come back the
+  mapping restarts from the delivered command (no jump) and the interval is recorded in the
+  run's ``meta.json`` (``input_faults``).
+* **Logs.** The delivered command goes to ``u_*``; the raw device signals and the command the
+  mapping produced (before the fault gate) go to the ``raw_*`` columns: create the run logger
+  with ``raw_columns=RunLoop.raw_columns(mapping)``.
+* **Threads.** :meth:`RunLoop.request_stop` (or the ``threading.Event`` passed in) stops the
+  loop at the next tick. :meth:`RunLoop.snapshot` returns the newest immutable
+  :class:`Snapshot` from any thread without blocking the loop.
+* **Lab streaming layer.** Optional pylsl outlets (off by default): the delivered commands, the
+  centroid and focal agent, and an event-marker stream, each with a stable ``source_id``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import math
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from devices.mapping import Mapping, command_unit
+from sim.errors import ConfigError
+from sim.events import Event
+from sim.simulation import RunSummary, Simulation
+from sim.swarm import SwarmState
+
+log = logging.getLogger(__name__)
+
+COMMAND_COLUMNS = ("u_fwd", "u_lat", "u_vert", "u_yaw", "u_rho")
+STALE_LIMIT_S = 0.09  # stale_after_s + one 10 ms tick stays within the 100 ms bar
+_LATENESS_RING = 1 << 16
+
+
+@dataclass(frozen=True)
+class LslConfig:
+    """Lab-streaming-layer outlets. ``source_id`` of each stream: ``{source_prefix}/{stream}``."""
+
+    enabled: bool = False
+    name_prefix: str = "SwarmStudy"
+    source_prefix: str = "swarm-study"
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.enabled, bool):
+            raise ConfigError("lsl.enabled", "must be true or false")
+        for name in ("name_prefix", "source_prefix"):
+            v = getattr(self, name)
+            if not isinstance(v, str) or not v.strip():
+                raise ConfigError(f"lsl.{name}", "must be a non-empty string")
+
+    def source_id(self, stream: str) -> str:
+        return f"{self.source_prefix}/{stream}"
+
+
+@dataclass(frozen=True)
+class RunLoopConfig:
+    paced: bool = True  # False: free-running (as fast as possible)
+    stale_after_s: float = 0.08  # a sample older than this is no sample
+    max_lag_s: float = 0.25  # paced: restart the schedule when this far behind
+    spin_s: float = 0.0005  # paced: the last part of each wait is spent spinning
+    startup_timeout_s: float = 2.0  # paced: wait this long for a first fresh sample
+    lsl: LslConfig = field(default_factory=LslConfig)
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.paced, bool):
+            raise ConfigError("runloop.paced", "must be true or false")
+        if not 0.0 < self.stale_after_s <= STALE_LIMIT_S:
+            raise ConfigError(
+                "runloop.stale_after_s",
+                f"must be in (0, {STALE_LIMIT_S}] s so the swarm stops within 100 ms, "
+                f"got {self.stale_after_s!r}",
+            )
+        for name in ("max_lag_s", "spin_s", "startup_timeout_s"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or v < 0:
+                raise ConfigError(f"runloop.{name}", f"must be a number >= 0, got {v!r}")
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> RunLoopConfig:
+        data = dict(data)
+        known = {f.name for f in dataclasses.fields(cls)}
+        bad = set(data) - known
+        if bad:
+            raise ConfigError(f"runloop.{sorted(bad)[0]}", "unknown setting")
+        lsl = data.pop("lsl", None)
+        if lsl is not None:
+            lknown = {f.name for f in dataclasses.fields(LslConfig)}
+            lbad = set(lsl) - lknown
+            if lbad:
+                raise ConfigError(f"runloop.lsl.{sorted(lbad)[0]}", "unknown setting")
+            data["lsl"] = LslConfig(**lsl)
+        return cls(**data)
+
+
+@dataclass(frozen=True)
+class Snapshot:
+    """The newest tick, for views on other threads. Never mutated after creation."""
+
+    tick: int
+    t: float
+    state: SwarmState
+    u: np.ndarray  # delivered command
+    q: np.ndarray  # delivered command normalised to [0, 1]
+    u_mapped: np.ndarray | None  # what the mapping produced (None during a fault)
+    fault: bool
+    source_age_s: float
+    events: tuple[Event, ...]
+    late_ticks: int
+    done: bool
+
+
+@dataclass
+class LoopStats:
+    ticks: int = 0
+    paced_ticks: int = 0
+    faults: int = 0
+    fault_ticks: int = 0
+    late_ticks: int = 0  # paced ticks that started more than 1 ms after their deadline
+    resyncs: int = 0  # schedule restarts after falling more than max_lag_s behind
+    lateness: np.ndarray = field(default_factory=lambda: np.zeros(_LATENESS_RING))
+
+    def lateness_values(self) -> np.ndarray:
+        """Start time minus deadline of the paced ticks (s), oldest first (the last 65536)."""
+        n = self.paced_ticks
+        if n <= _LATENESS_RING:
+            return self.lateness[:n].copy()
+        k = n % _LATENESS_RING
+        return np.concatenate([self.lateness[k:], self.lateness[:k]])
+
+    def as_dict(self) -> dict[str, Any]:
+        d: dict[str, Any] = {
+            "ticks": self.ticks,
+            "faults": self.faults,
+            "fault_ticks": self.fault_ticks,
+            "late_ticks": self.late_ticks,
+            "resyncs": self.resyncs,
+        }
+        lat = self.lateness_values()
+        if len(lat):
+            d["lateness_p50_ms"] = round(float(np.percentile(lat, 50)) * 1e3, 3)
+            d["lateness_p99_ms"] = round(float(np.percentile(lat, 99)) * 1e3, 3)
+            d["lateness_max_ms"] = round(float(lat.max()) * 1e3, 3)
+        return d
+
+
+class _FreeClock:
+    """The free-running loop's time: advances one tick per step."""
+
+    def __init__(self) -> None:
+        self.t = 0.0
+
+    def __call__(self) -> float:
+        return self.t
+
+    def advance(self, dt: float) -> None:
+        self.t += dt
+
+
+class LslOutlets:
+    """Three pylsl outlets; created only when enabled (pylsl is imported here)."""
+
+    def __init__(self, config: LslConfig, rate_hz: float, n_agents: int) -> None:
+        import pylsl
+
+        self._pylsl = pylsl
+        p = config.name_prefix
+
+        def info(stream: str, kind: str, labels: list[str], rate: float, fmt: int) -> Any:
+            inf = pylsl.StreamInfo(
+                f"{p}{stream}", kind, len(labels), rate, fmt, config.source_id(stream.lower())
+            )
+            chans = inf.desc().append_child("channels")
+            for label in labels:
+                chans.append_child("channel").append_child_value("label", label)
+            inf.desc().append_child_value("n_agents", str(n_agents))
+            return inf
+
+        self.commands = pylsl.StreamOutlet(
+            info("Commands", "Control", list(COMMAND_COLUMNS), rate_hz, pylsl.cf_float32)
+        )
+        self.swarm = pylsl.StreamOutlet(
+            info(
+                "Swarm",
+                "Position",
+                ["cx", "cy", "cz", "focal", "fx", "fy", "fz"],
+                rate_hz,
+                pylsl.cf_float32,
+            )
+        )
+        self.markers = pylsl.StreamOutlet(
+            info("Markers", "Markers", ["event"], pylsl.IRREGULAR_RATE, pylsl.cf_string)
+        )
+
+    def push(self, state: SwarmState, u: np.ndarray, events: list[Event]) -> None:
+        ts = self._pylsl.local_clock()
+        self.commands.push_sample([float(v) for v in u], ts)
+        c = state.centroid()
+        f = state.focal
+        fp = state.pos[f] if f >= 0 else (math.nan, math.nan, math.nan)
+        self.swarm.push_sample(
+            [
+                float(c[0]),
+                float(c[1]),
+                float(c[2]),
+                float(f),
+                float(fp[0]),
+                float(fp[1]),
+                float(fp[2]),
+            ],
+            ts,
+        )
+        for e in events:
+            self.markers.push_sample([marker_text(e)], ts)
+
+    def close(self) -> None:
+        # pylsl outlets unregister when destroyed; drop the references now.
+        self.commands = self.swarm = self.markers = None
+
+
+def marker_text(e: Event) -> str:
+    """An event as a marker string: ``gate:3``, ``star:120``, ``crash:agent=4``, ``fault:...``."""
+    if e.event == "gate":
+        return f"gate:{e.gate}"
+    if e.event == "star":
+        return f"star:{e.star}"
+    if e.agent >= 0 and e.event in ("crash", "disconnect", "reconnect", "focal"):
+        return f"{e.event}:agent={e.agent}"
+    return f"{e.event}:{e.detail}" if e.detail else e.event
+
+
+class RunLoop:
+    """Drives one :class:`~sim.simulation.Simulation` from one input source through a mapping.
+
+    ``clock``: where sample ages are measured; defaults to ``time.monotonic`` when paced and to
+    an internal tick clock when free-running. A clock with an ``advance(dt)`` method (e.g.
+    :class:`devices.simulated.VirtualClock`, shared with a synthetic participant) is advanced by
+    one tick per step in free-running mode.
+    """
+
+    def __init__(
+        self,
+        sim: Simulation,
+        source: Any,
+        mapping: Mapping,
+        config: RunLoopConfig | None = None,
+        *,
+        clock: Callable[[], float] | None = None,
+        sleep: Callable[[float], None] = time.sleep,
+        stop: threading.Event | None = None,
+    ) -> None:
+        self.sim = sim
+        self.source = source
+        self.mapping = mapping
+        self.config = config or RunLoopConfig()
+        self.dt = sim.config.dt
+        if clock is None:
+            clock = time.monotonic if self.config.paced else _FreeClock()
+        self._clock = clock
+        self._advance = None if self.config.paced else getattr(clock, "advance", None)
+        self._sleep = sleep
+        self.stop_event = stop or threading.Event()
+        self.stats = LoopStats()
+        self.fault_intervals: list[dict[str, Any]] = []
+        self._faulted = False
+        self._fault_start: float | None = None
+        self._observe = getattr(source, "observe", None)
+        self._snapshot: Snapshot | None = None
+        self._lsl: LslOutlets | None = None
+        n_cols = len(self.raw_columns(mapping))
+        logger = sim.logger
+        self._log_raw = logger is not None and logger.n_raw > 0
+        if logger is not None and logger.n_raw not in (0, n_cols):
+            raise ConfigError(
+                "runloop.raw_columns",
+                f"the run logger has {logger.n_raw} raw columns; this mapping logs {n_cols}: "
+                f"{', '.join(self.raw_columns(mapping))}",
+            )
+        self._nan_u = [math.nan] * 5
+        self._nan_signals = [math.nan] * len(mapping.signal_columns)
+
+    @staticmethod
+    def raw_columns(mapping: Mapping) -> list[str]:
+        """The ``raw_*`` columns this loop logs for ``mapping`` (give them to the RunLogger)."""
+        return [f"raw_{c}" for c in (*mapping.signal_columns, *COMMAND_COLUMNS)]
+
+    # ------------------------------------------------------------------------------------------
+    def snapshot(self) -> Snapshot | None:
+        return self._snapshot
+
+    def request_stop(self) -> None:
+        self.stop_event.set()
+
+    def start(self) -> None:
+        """Start-up: LSL outlets, the mapping's state, a first look at the swarm."""
+        if self.config.lsl.enabled:
+            self._lsl = LslOutlets(self.config.lsl, 1.0 / self.dt, self.sim.config.n_agents)
+        self.mapping.reset()
+        if self._observe is not None:
+            self._observe(self.sim.state)
+
+    def shutdown(self) -> None:
+        """Always runs: closes the outlets and records the input faults in the run's meta."""
+        if self._faulted and self._fault_start is not None:
+            self._end_fault(self.sim.t, "run ended")
+        if self._lsl is not None:
+            self._lsl.close()
+            self._lsl = None
+        logger = self.sim.logger
+        if logger is not None and not logger.closed:
+            logger.update_meta(input_faults=self.fault_intervals, runloop=self.stats.as_dict())
+
+    def _end_fault(self, t: float, how: str) -> None:
+        self.fault_intervals.append(
+            {"start": round(self._fault_start or 0.0, 3), "end": round(t, 3), "ended_by": how}
+        )
+        self._fault_start = None
+
+    def step(self) -> SwarmState:
+        """One tick: newest sample -> mapping (or the fault gate) -> sim -> observers."""
+        sim = self.sim
+        now = self._clock()
+        sample = self.source.latest()
+        age = math.inf if sample is None else now - sample.t
+        mapped = None
+        problem = ""
+        if sample is None:
+            problem = "no sample yet"
+        elif age > self.config.stale_after_s:
+            problem = f"no sample for {age * 1000:.0f} ms"
+        else:
+            try:
+                mapped = self.mapping.map(sample, self.dt)
+            except (ValueError, TypeError) as exc:
+                problem = f"unusable sample: {exc}"
+            else:
+                if not np.all(np.isfinite(mapped.u)):
+                    problem, mapped = "mapping gave a non-finite command", None
+        t_next = sim.t + self.dt
+        events: list[Event] = []
+        if mapped is not None:
+            u = mapped.u
+            if self._faulted:
+                self._faulted = False
+                self._end_fault(t_next, "input restored")
+                log.info("%s: input restored at t=%.2f s", self.source.name, t_next)
+            raw = [*mapped.signals, *u.tolist()] if self._log_raw else None
+        else:
+            u = np.array([0.0, 0.0, 0.0, 0.0, sim.state.rho])
+            self.stats.fault_ticks += 1
+            if not self._faulted:
+                self._faulted = True
+                self._fault_start = t_next
+                self.stats.faults += 1
+                detail = f"{self.source.name}: {problem}"
+                events.append(Event(t_next, "fault", detail=detail))
+                log.warning("input fault at t=%.2f s: %s", t_next, detail)
+                # Restart the mapping's filter from the delivered command: no jump on recovery.
+                self.mapping.reset(u)
+            raw = None
+            if self._log_raw:
+                sig = list(mapped.signals) if mapped is not None else self._signals_of(sample)
+                raw = [*sig, *self._nan_u]
+        state = sim.tick(u, raw=raw, extra_events=events or None)
+        if self._observe is not None and not sim.done:
+            self._observe(state)
+        tick_events = sim.events
+        if self._lsl is not None:
+            self._lsl.push(state, state.u, tick_events)
+        self.stats.ticks += 1
+        self._snapshot = Snapshot(
+            tick=state.tick,
+            t=state.t,
+            state=state,
+            u=state.u,
+            q=command_unit(state.u),
+            u_mapped=None if mapped is None else mapped.u,
+            fault=self._faulted,
+            source_age_s=age,
+            events=tuple(tick_events),
+            late_ticks=self.stats.late_ticks,
+            done=sim.done,
+        )
+        if self._advance is not None:
+            self._advance(self.dt)
+        return state
+
+    def _signals_of(self, sample: Any) -> list[float]:
+        """Raw signals of a sample the loop did not map (stale): still worth logging."""
+        if sample is None:
+            return self._nan_signals
+        try:
+            return list(self.mapping.signals(sample))
+        except (ValueError, TypeError):
+            return self._nan_signals
+
+    # ------------------------------------------------------------------------------------------
+    def _wait_for_source(self) -> None:
+        """Paced start-up: give a real device up to ``startup_timeout_s`` to deliver."""
+        deadline = self._clock() + self.config.startup_timeout_s
+        while not self.stop_event.is_set() and self._clock() < deadline:
+            s = self.source.latest()
+            if s is not None and self._clock() - s.t <= self.config.stale_after_s:
+                return
+            self._sleep(0.005)
+        log.warning("%s delivered nothing fresh before the run started", self.source.name)
+
+    def _wait_until(self, deadline: float) -> None:
+        clock = self._clock
+        remaining = deadline - clock() - self.config.spin_s
+        if remaining > 0:
+            self._sleep(remaining)
+        while clock() < deadline:
+            pass
+
+    def run(self, max_ticks: int | None = None) -> RunSummary:
+        """Run until the simulation is done, a stop is requested or ``max_ticks`` have run.
+
+        A requested stop aborts the simulation (``aborted``, reason ``stop requested``). The
+        simulation stays open: the caller closes it (and so its logger) afterwards.
+        """
+        self.start()
+        try:
+            if self.config.paced:
+                self._wait_for_source()
+            clock, dt, cfg, stats = self._clock, self.dt, self.config, self.stats
+            t0 = clock()
+            k = 0
+            while not self.sim.done and not self.stop_event.is_set():
+                if max_ticks is not None and k >= max_ticks:
+                    break
+                if cfg.paced:
+                    deadline = t0 + k * dt
+                    self._wait_until(deadline)
+                    late = clock() - deadline
+                    stats.lateness[stats.paced_ticks % _LATENESS_RING] = late
+                    stats.paced_ticks += 1
+                    if late > 0.001:
+                        stats.late_ticks += 1
+                    if late > cfg.max_lag_s:
+                        stats.resyncs += 1
+                        log.warning("run loop %.0f ms behind; restarting the schedule", late * 1e3)
+                        t0, k = clock(), 0
+                self.step()
+                k += 1
+            if self.stop_event.is_set() and not self.sim.done:
+                self.sim.abort("stop requested")
+        finally:
+            self.shutdown()
+        return self.sim.summary()
