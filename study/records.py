@@ -30,14 +30,12 @@ from __future__ import annotations
 
 import contextlib
 import csv
-import functools
 import hashlib
 import io
 import logging
 import os
 import re
 import secrets
-import subprocess
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 from datetime import UTC, datetime
@@ -49,6 +47,7 @@ import numpy as np
 from sim.errors import SwarmStudyError
 from sim.fsio import atomic_write_json, fsync_dir, new_unique_dir, write_new_json
 from sim.logger import read_meta, utc_now
+from sim.provenance import software_info
 from study.protocol import (
     CALIBRATION,
     CONSENT,
@@ -100,43 +99,6 @@ def validate_participant_id(pid: Any) -> str:
 
 def _id_number(pid: str) -> int:
     return int(pid[1:])
-
-
-@functools.lru_cache(maxsize=1)
-def software_info() -> dict[str, Any]:
-    """Package name, version and the git commit the code runs from (None outside a checkout)."""
-    from importlib import metadata
-
-    try:
-        version = metadata.version("swarm-study")
-    except metadata.PackageNotFoundError:
-        version = "unknown"
-    repo = Path(__file__).resolve().parent.parent
-    sha: str | None = None
-    dirty: bool | None = None
-    try:
-        out = subprocess.run(
-            ["git", "rev-parse", "HEAD"],
-            cwd=repo,
-            capture_output=True,
-            text=True,
-            timeout=5,
-            check=False,
-        )
-        if out.returncode == 0:
-            sha = out.stdout.strip()
-            st = subprocess.run(
-                ["git", "status", "--porcelain", "--untracked-files=no"],
-                cwd=repo,
-                capture_output=True,
-                text=True,
-                timeout=10,
-                check=False,
-            )
-            dirty = bool(st.stdout.strip()) if st.returncode == 0 else None
-    except (OSError, subprocess.SubprocessError) as exc:
-        log.debug("git not available: %s", exc)
-    return {"name": "swarm-study", "version": version, "git_sha": sha, "git_dirty": dirty}
 
 
 def _compact_utc() -> str:

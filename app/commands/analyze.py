@@ -1,0 +1,72 @@
+"""``swarm-study analyze ROOT --out DIR``: the study's tables, figures and report."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+from study.report import analyze
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "analyze",
+        help="turn a results root into runs.csv, participants.csv, stats.csv, figures, report.md",
+    )
+    p.add_argument("root", type=Path, help="results root (the folder with ledger.csv)")
+    p.add_argument("--out", required=True, type=Path, help="output folder (created)")
+    p.add_argument(
+        "--course",
+        default="course2",
+        help="course of the trajectory figure (default course2, as in the paper)",
+    )
+    p.add_argument("--participant", help="participant of the trajectory figure (default: first)")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
+    p.set_defaults(func=run)
+
+
+class _Progress:
+    """One updating line on stderr per phase (a new line per phase when not a terminal)."""
+
+    def __init__(self) -> None:
+        self.tty = sys.stderr.isatty()
+        self.phase = ""
+        self.last = 0.0
+
+    def __call__(self, phase: str, i: int, n: int) -> None:
+        now = time.monotonic()
+        if phase != self.phase:
+            if self.phase and self.tty:
+                sys.stderr.write("\n")
+            self.phase = phase
+            self.last = 0.0
+        if i == n or now - self.last >= (0.2 if self.tty else 2.0):
+            self.last = now
+            line = f"{phase}: {i}/{n}"
+            sys.stderr.write(("\r" + line) if self.tty else (line + "\n"))
+            if i == n and self.tty:
+                sys.stderr.write("\n")
+                self.phase = ""
+            sys.stderr.flush()
+
+
+def run(args: argparse.Namespace) -> int:
+    t0 = time.perf_counter()
+    rep = analyze(
+        args.root,
+        args.out,
+        progress=None if args.quiet else _Progress(),
+        trajectory_course=args.course,
+        trajectory_participant=args.participant,
+    )
+    n = len(rep.data.sessions)
+    print(
+        f"{n} participants, {len(rep.data.runs)} runs analysed in {time.perf_counter() - t0:.1f} s"
+    )
+    for problem in rep.data.problems:
+        print(f"warning: {problem}", file=sys.stderr)
+    for name, path in rep.files.items():
+        print(f"  {name:24s} {path}")
+    return 0

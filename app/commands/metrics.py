@@ -1,0 +1,67 @@
+"""``swarm-study metrics RUN_DIR [--json]``: the per-run metrics of one run folder."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from study.metrics import COMMANDS, compute_metrics
+
+_LINES = (
+    ("completion_time_s", "Completion time", "s", 2),
+    ("path_length_m", "Centroid path length", "m", 2),
+    ("mean_speed_mps", "Mean speed", "m/s", 3),
+    ("path_directness", "Path directness", "", 4),
+    ("excess_horizontal_m", "Excess horizontal travel", "m", 2),
+    ("excess_vertical_m", "Excess vertical travel", "m", 2),
+    ("gate_error_m", "Gate-centering error", "m", 3),
+    ("collection_yield", "Collection yield", "", 4),
+    ("crashes", "Crashes", "", 0),
+    ("disconnections", "Disconnection events", "", 0),
+    ("command_variation", "Command variation E_cmd", "", 2),
+    ("multi_dof_pct", "Multi-DOF coordination", "%", 1),
+)
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("metrics", help="print the per-run metrics of a run folder")
+    p.add_argument(
+        "run_dir", type=Path, help="run folder (with meta.json, samples.csv, events.csv)"
+    )
+    p.add_argument("--json", action="store_true", help="print JSON")
+    p.set_defaults(func=run)
+
+
+def _fmt(v: object, digits: int) -> str:
+    if v is None:
+        return "n/a"
+    if digits == 0:
+        return str(v)
+    return f"{float(v):.{digits}f}"  # type: ignore[arg-type]
+
+
+def run(args: argparse.Namespace) -> int:
+    m = compute_metrics(args.run_dir)
+    if args.json:
+        print(json.dumps(m.to_dict(), indent=2))
+        return 0
+    info = m.run
+    print(
+        f"{args.run_dir}: {info.get('interface')} on {info.get('course')}, "
+        f"outcome {info.get('outcome')}, {info.get('gates_crossed')} gates, "
+        f"{info.get('stars_collected')}/{info.get('stars_total')} stars"
+    )
+    for key, label, unit, digits in _LINES:
+        print(f"  {label:28s} {_fmt(getattr(m, key), digits)} {unit}".rstrip())
+    names = {"fwd": "fwd", "lat": "lat", "vert": "vert", "yaw": "yaw", "rho": "rho"}
+    print("  Co-change (% of active control time):")
+    for key, v in m.co_change_pct.items():
+        print(f"    {key:10s} {_fmt(v, 1)}")
+    print(
+        "  Single-command activity (%): "
+        + ", ".join(f"{names[c]} {_fmt(m.change_pct.get(c), 1)}" for c in COMMANDS)
+    )
+    if info.get("truncated"):
+        print("  note: a torn last line was dropped (the writer was killed)")
+    return 0
