@@ -1,0 +1,989 @@
+"""The headset over OpenXR (pyopenxr): one session for the stereo FPV display and for tracking.
+
+DESIGN.md section 10: head yaw comes from the VIEW space located in the STAGE (or LOCAL) space,
+the two controllers' grip poses from an action set bound to
+``/interaction_profiles/oculus/touch_controller``; the display uses one swapchain per eye with the
+OpenGL binding. Without a runtime, :class:`HeadsetUnavailable` says so and the console falls back
+to the desktop mirror (``widgets.fpv_mirror``) and simulated inputs.
+
+Layers
+------
+``XrAdapter``        the OpenXR calls the session needs, in plain Python types (a protocol), so
+                     tests drive the session with a fake. ``PyOpenXrAdapter`` implements it on
+                     pyopenxr (``import xr``) with a hidden GLFW window as the OpenGL context.
+``HeadsetSession``   the frame loop in its own thread and the session state machine:
+                     READY -> ``xrBeginSession``; STOPPING -> ``xrEndSession``; EXITING,
+                     LOSS_PENDING or an instance-loss event -> teardown. Each frame: wait, begin,
+                     publish head and controller poses, locate the eyes, render both eyes into the
+                     acquired swapchain images (acquire, wait, render, release per eye), end the
+                     frame with a projection layer in VIEW space (the FPV is head-locked: the head
+                     yaw steers the swarm, it does not turn the picture).
+``session.head``, ``session.controllers``
+                     InputSource-like publishers: ``latest()`` returns the newest
+                     :class:`~devices.base.HeadSample` / :class:`~devices.base.ControllerSample`.
+``open_headset(course, frames, settings)``  the production wiring with the FPV renderer.
+``runtime_status()`` one human line about the OpenXR runtime (for ``swarm-study devices``).
+
+Frames: positions convert from OpenXR's y-up frame to the project's z-up frame as ``(x, -z, y)``.
+Head yaw is measured in that z-up frame, counter-clockwise seen from above, so looking along the
+tracking space's initial forward direction (OpenXR -z, our +y) is 90 degrees; only deviations from
+the calibrated neutral matter to the mapping.
+
+Threads: ``open()``/``start()``/``stop()`` are called from the owner (GUI) thread, which also owns
+the GLFW window; everything else runs in the frame-loop thread. ``stop()`` always tears down.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import logging
+import math
+import os
+import sys
+import threading
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+from devices.base import ControllerSample, DeviceError, DeviceUnavailable, HeadSample
+from sim.camera import EyeFov, EyePose
+
+log = logging.getLogger(__name__)
+
+Vec3 = tuple[float, float, float]
+Quat = tuple[float, float, float, float]  # x, y, z, w
+
+SESSION_STATES = (
+    "UNKNOWN",
+    "IDLE",
+    "READY",
+    "SYNCHRONIZED",
+    "VISIBLE",
+    "FOCUSED",
+    "STOPPING",
+    "LOSS_PENDING",
+    "EXITING",
+)
+_RUNNING_STATES = ("READY", "SYNCHRONIZED", "VISIBLE", "FOCUSED")
+TOUCH_PROFILE = "/interaction_profiles/oculus/touch_controller"
+
+
+class HeadsetUnavailable(DeviceUnavailable):
+    """No OpenXR runtime, no headset, or the runtime lacks what the study needs."""
+
+
+# ----------------------------------------------------------------------------------------------
+# Plain data exchanged with an adapter
+
+
+@dataclass(frozen=True)
+class Pose:
+    """A pose in an OpenXR space (y up): position (m) and orientation quaternion (x, y, z, w)."""
+
+    position: Vec3
+    orientation: Quat = (0.0, 0.0, 0.0, 1.0)
+
+
+@dataclass(frozen=True)
+class EyeView:
+    """One located view, relative to the head (VIEW space), and its field of view."""
+
+    pose: EyePose
+    fov: EyeFov
+
+
+@dataclass(frozen=True)
+class FrameTiming:
+    display_time: int  # predicted display time (ns, the runtime's clock)
+    period_ns: int
+    should_render: bool
+
+
+@dataclass(frozen=True)
+class XrEvent:
+    """``kind``: ``session_state`` (with ``state``), ``instance_loss_pending`` or ``other``."""
+
+    kind: str
+    state: str = ""
+
+
+@dataclass(frozen=True)
+class RuntimeInfo:
+    runtime: str  # "<name> <version>"
+    system: str  # the headset's name
+    eye_sizes: tuple[tuple[int, int], ...]  # recommended swapchain size per eye
+
+
+class XrAdapter(Protocol):
+    """The OpenXR operations of a headset session (see the module docstring for threads).
+
+    Call order: ``open`` (owner thread), then in the frame thread ``make_current``,
+    ``create_session`` and the per-frame calls, ``destroy_session``; finally ``close`` (owner).
+    """
+
+    def open(self, app_name: str) -> RuntimeInfo:
+        """Instance, system, graphics requirements, GL context. Raises HeadsetUnavailable."""
+        ...
+
+    def make_current(self) -> None:
+        """Make the session's OpenGL context current in the calling thread."""
+        ...
+
+    def create_session(self, reference_space: str) -> list[tuple[int, int]]:
+        """Session, spaces, controller actions and one swapchain per eye; returns their sizes."""
+        ...
+
+    def swapchain_images(self, eye: int) -> list[int]:
+        """The GL texture names of an eye's swapchain images."""
+        ...
+
+    def poll_events(self) -> list[XrEvent]: ...
+
+    def begin_session(self) -> None: ...
+
+    def end_session(self) -> None: ...
+
+    def request_exit(self) -> None: ...
+
+    def wait_frame(self) -> FrameTiming: ...
+
+    def begin_frame(self) -> None: ...
+
+    def locate_views(self, display_time: int) -> list[EyeView] | None:
+        """Eye poses in VIEW space and their fields of view; None while tracking is invalid."""
+        ...
+
+    def locate_head(self, display_time: int) -> Pose | None:
+        """The VIEW space located in the reference space; None while invalid."""
+        ...
+
+    def locate_controllers(self, display_time: int) -> tuple[Pose | None, Pose | None]:
+        """Sync the actions and locate both grip poses (left, right); None where invalid."""
+        ...
+
+    def acquire_image(self, eye: int) -> int: ...
+
+    def wait_image(self, eye: int) -> None: ...
+
+    def release_image(self, eye: int) -> None: ...
+
+    def end_frame(self, display_time: int, views: Sequence[EyeView] | None) -> None:
+        """End the frame: a projection layer of the views, or no layer when ``views`` is None."""
+        ...
+
+    def destroy_session(self) -> None:
+        """Destroy swapchains, spaces, actions and the session (frame thread). Idempotent."""
+        ...
+
+    def close(self) -> None:
+        """Destroy the instance and the GL context (owner thread). Idempotent."""
+        ...
+
+
+class EyeRenderer(Protocol):
+    """What the frame loop renders with (``sim.render.FpvRenderer`` implements it)."""
+
+    def begin_frame(self, frame: Any) -> None: ...
+
+    def render_to_texture(
+        self, texture: int, size: tuple[int, int], fov: EyeFov, eye: EyePose
+    ) -> None: ...
+
+    def release(self) -> None: ...
+
+
+# ----------------------------------------------------------------------------------------------
+# Frame conversions
+
+
+def xr_to_world(p: Sequence[float]) -> Vec3:
+    """OpenXR (x right, y up, z back) to the project's z-up frame: (x, -z, y)."""
+    return (float(p[0]), -float(p[2]), float(p[1]))
+
+
+def head_yaw_deg(orientation: Quat) -> float:
+    """Yaw of a head orientation in the z-up frame, counter-clockwise from +x, in [-180, 180)."""
+    x, y, z, w = orientation
+    # forward = R @ (0, 0, -1) in OpenXR coordinates
+    fx = -(2 * (x * z + y * w))
+    fz = -(1 - 2 * (x * x + y * y))
+    yaw = math.degrees(math.atan2(-fz, fx))  # z-up: (fx, -fz, fy)
+    return (yaw + 180.0) % 360.0 - 180.0
+
+
+class _Publisher:
+    """The newest sample of one tracking source; ``latest()`` never blocks."""
+
+    def __init__(self, name: str) -> None:
+        self.name = name
+        self._sample: Any = None
+        self.count = 0
+
+    def latest(self) -> Any:
+        return self._sample
+
+    def _publish(self, sample: Any) -> None:
+        self._sample = sample  # a single reference assignment: atomic for readers
+        self.count += 1
+
+
+class HeadTrackingSource(_Publisher):
+    """Head yaw (and position) from the headset; ``latest() -> HeadSample | None``."""
+
+    def latest(self) -> HeadSample | None:
+        return self._sample
+
+
+class ControllerTrackingSource(_Publisher):
+    """Both grip positions; ``latest() -> ControllerSample | None``. A controller that loses
+    tracking keeps its last position with ``*_valid = False``."""
+
+    def latest(self) -> ControllerSample | None:
+        return self._sample
+
+
+# ----------------------------------------------------------------------------------------------
+
+
+class HeadsetSession:
+    """One OpenXR session: the frame-loop thread, the state machine and the tracking sources.
+
+    ``frames`` returns the newest :class:`sim.render.FrameInput` snapshot (or None) and is called
+    once per displayed frame from the frame thread. ``renderer_factory`` is called in the frame
+    thread once the session's GL context is current.
+    """
+
+    def __init__(
+        self,
+        adapter: XrAdapter,
+        frames: Callable[[], Any],
+        renderer_factory: Callable[[], EyeRenderer],
+        *,
+        reference_space: str = "stage",
+        app_name: str = "swarm-study",
+        exit_timeout_s: float = 3.0,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        if reference_space not in ("stage", "local"):
+            raise ValueError(f"reference_space must be 'stage' or 'local', got {reference_space!r}")
+        self._adapter = adapter
+        self._frames = frames
+        self._renderer_factory = renderer_factory
+        self._reference_space = reference_space
+        self._app_name = app_name
+        self._exit_timeout_s = exit_timeout_s
+        self._clock = clock
+        self.head = HeadTrackingSource("headset-head")
+        self.controllers = ControllerTrackingSource("headset-controllers")
+        self.info: RuntimeInfo | None = None
+        self.state = "UNKNOWN"
+        self.states_seen: list[str] = []
+        self.session_running = False
+        self.lost = False
+        self.error: BaseException | None = None
+        self.frames_rendered = 0
+        self.frames_submitted = 0
+        self._exit_loop = False
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._opened = False
+        self._closed = False
+        self._left: Vec3 = (0.0, 0.0, 0.0)
+        self._right: Vec3 = (0.0, 0.0, 0.0)
+
+    # -- owner thread --------------------------------------------------------------------------
+    def open(self) -> RuntimeInfo:
+        """Create the instance and find the headset. Raises :class:`HeadsetUnavailable`."""
+        if not self._opened:
+            self.info = self._adapter.open(self._app_name)
+            self._opened = True
+            log.info("OpenXR %s, headset %s", self.info.runtime, self.info.system)
+        assert self.info is not None
+        return self.info
+
+    def start(self) -> None:
+        """Open (if needed) and start the frame loop thread."""
+        if self._thread is not None:
+            raise RuntimeError("the headset session has already been started")
+        self.open()
+        self._thread = threading.Thread(target=self._run, name="openxr-frame-loop", daemon=True)
+        self._thread.start()
+
+    @property
+    def alive(self) -> bool:
+        """True while the frame loop thread runs."""
+        return self._thread is not None and self._thread.is_alive()
+
+    def stop(self, timeout_s: float = 5.0) -> None:
+        """Ask the runtime to end the session, wait for the loop, then close. Idempotent."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout_s)
+            if self._thread.is_alive():
+                log.error("the OpenXR frame loop did not stop within %.1f s", timeout_s)
+                return
+        if self._opened and not self._closed:
+            self._closed = True
+            self._adapter.close()
+
+    def wait(self, timeout_s: float | None = None) -> bool:
+        """Wait for the frame loop to end by itself; True when it has."""
+        if self._thread is None:
+            return True
+        self._thread.join(timeout_s)
+        return not self._thread.is_alive()
+
+    @property
+    def status(self) -> str:
+        """One line for the console's status bar."""
+        if self.error is not None:
+            return f"headset error: {self.error}"
+        if self.lost:
+            return "headset lost (runtime session loss)"
+        if self.info is None:
+            return "headset not opened"
+        return f"{self.info.system}: {self.state.lower()}"
+
+    # -- frame thread --------------------------------------------------------------------------
+    def _run(self) -> None:
+        renderer: EyeRenderer | None = None
+        adapter = self._adapter
+        try:
+            adapter.make_current()
+            sizes = adapter.create_session(self._reference_space)
+            images = [adapter.swapchain_images(eye) for eye in range(len(sizes))]
+            renderer = self._renderer_factory()
+            exit_requested_at: float | None = None
+            while True:
+                for event in adapter.poll_events():
+                    self._handle(event)
+                if self._exit_loop:
+                    break
+                if self._stop.is_set():
+                    if exit_requested_at is None:
+                        if not self.session_running:
+                            break  # never began: nothing to end
+                        adapter.request_exit()  # the runtime answers STOPPING, then EXITING
+                        exit_requested_at = self._clock()
+                    elif self._clock() - exit_requested_at > self._exit_timeout_s:
+                        log.warning("the runtime did not end the session; tearing down")
+                        break
+                if self.session_running:
+                    self._frame(renderer, sizes, images)
+                else:
+                    self._stop.wait(0.05)  # xrWaitFrame is not called: throttle the polling
+        except Exception as exc:
+            self.error = exc
+            log.exception("the OpenXR frame loop failed")
+        finally:
+            self.session_running = False
+            if renderer is not None:
+                try:
+                    renderer.release()
+                except Exception:
+                    log.exception("releasing the headset renderer failed")
+            try:
+                adapter.destroy_session()
+            except Exception:
+                log.exception("destroying the OpenXR session failed")
+
+    def _handle(self, event: XrEvent) -> None:
+        if event.kind == "instance_loss_pending":
+            log.warning("OpenXR instance loss pending: the runtime is going away")
+            self.lost = True
+            self._exit_loop = True
+            return
+        if event.kind != "session_state":
+            return
+        state = event.state if event.state in SESSION_STATES else "UNKNOWN"
+        self.state = state
+        self.states_seen.append(state)
+        log.info("OpenXR session state %s", state)
+        if state == "READY":
+            self._adapter.begin_session()
+            self.session_running = True
+        elif state == "STOPPING":
+            self.session_running = False
+            self._adapter.end_session()
+        elif state == "LOSS_PENDING":
+            self.lost = True
+            self._exit_loop = True
+        elif state == "EXITING":
+            self._exit_loop = True
+
+    def _frame(
+        self, renderer: EyeRenderer, sizes: list[tuple[int, int]], images: list[list[int]]
+    ) -> None:
+        adapter = self._adapter
+        timing = adapter.wait_frame()
+        adapter.begin_frame()
+        self._publish_tracking(timing.display_time)
+        views: list[EyeView] | None = None
+        if timing.should_render:
+            views = adapter.locate_views(timing.display_time)
+            if views is not None:
+                renderer.begin_frame(self._frames())
+                for eye, view in enumerate(views):
+                    index = adapter.acquire_image(eye)
+                    adapter.wait_image(eye)
+                    try:
+                        renderer.render_to_texture(
+                            images[eye][index], sizes[eye], view.fov, view.pose
+                        )
+                    finally:
+                        adapter.release_image(eye)
+                self.frames_rendered += 1
+        adapter.end_frame(timing.display_time, views)
+        self.frames_submitted += 1
+
+    def _publish_tracking(self, display_time: int) -> None:
+        now = self._clock()
+        head = self._adapter.locate_head(display_time)
+        if head is not None:
+            self.head._publish(
+                HeadSample(
+                    t=now,
+                    yaw_deg=head_yaw_deg(head.orientation),
+                    position=xr_to_world(head.position),
+                )
+            )
+        if self.state != "FOCUSED":
+            return  # actions only sync while the session has input focus
+        left, right = self._adapter.locate_controllers(display_time)
+        if left is not None:
+            self._left = xr_to_world(left.position)
+        if right is not None:
+            self._right = xr_to_world(right.position)
+        self.controllers._publish(
+            ControllerSample(
+                t=now,
+                left=self._left,
+                right=self._right,
+                left_valid=left is not None,
+                right_valid=right is not None,
+            )
+        )
+
+
+# ----------------------------------------------------------------------------------------------
+# pyopenxr
+
+
+def _import_xr() -> Any:
+    os.environ.setdefault("XR_LOADER_DEBUG", "none")  # the loader's stderr chatter; we raise
+    try:
+        import xr
+    except ImportError as exc:
+        raise HeadsetUnavailable(f"pyopenxr is not installed ({exc})") from exc
+    return xr
+
+
+def _instance_create_info(xr: Any, extensions: list[str], app_name: str) -> Any:
+    return xr.InstanceCreateInfo(
+        application_info=xr.ApplicationInfo(
+            application_name=app_name,
+            application_version=1,
+            engine_name="swarm-study",
+            engine_version=1,
+            api_version=xr.Version(1, 0, xr.XR_VERSION_PATCH),
+        ),
+        enabled_extension_names=extensions,
+    )
+
+
+def _no_runtime_message(step: str, exc: BaseException) -> str:
+    return (
+        f"no OpenXR runtime ({step}: {exc}); start the headset's OpenXR runtime "
+        "(Meta Quest Link or SteamVR, set as the active runtime) or use the desktop mirror"
+    )
+
+
+def runtime_status() -> str:
+    """A short line about the OpenXR runtime and headset, e.g. ``runtime: Oculus 1.0.34;
+    headset: Meta Quest 3S`` or ``no OpenXR runtime (xrCreateInstance: ...)``."""
+    try:
+        xr = _import_xr()
+    except HeadsetUnavailable as exc:
+        return str(exc)
+    try:
+        instance = xr.create_instance(_instance_create_info(xr, [], "swarm-study"))
+    except xr.XrException as exc:
+        return f"no OpenXR runtime (xrCreateInstance: {exc})"
+    try:
+        props = xr.get_instance_properties(instance)
+        runtime = f"{props.runtime_name.decode(errors='replace')} {props.runtime_version}"
+        try:
+            system = xr.get_system(
+                instance, xr.SystemGetInfo(form_factor=xr.FormFactor.HEAD_MOUNTED_DISPLAY)
+            )
+            sysprops = xr.get_system_properties(instance, system)
+            headset = f"headset: {sysprops.system_name.decode(errors='replace')}"
+        except xr.FormFactorUnavailableError:
+            headset = "no headset connected"
+        except xr.XrException as exc:
+            headset = f"headset: unknown (xrGetSystem: {exc})"
+        return f"runtime: {runtime}; {headset}"
+    except xr.XrException as exc:
+        return f"OpenXR runtime present but failing ({exc})"
+    finally:
+        try:
+            xr.destroy_instance(instance)
+        except xr.XrException:
+            log.warning("xrDestroyInstance failed", exc_info=True)
+
+
+GL_SRGB8_ALPHA8 = 0x8C43
+GL_RGBA8 = 0x8058
+
+
+class _GlfwContext:
+    """A hidden GLFW window: the OpenGL context handed to the runtime (owner thread creates it;
+    the frame thread makes it current)."""
+
+    def __init__(self, major: int, minor: int) -> None:
+        import glfw
+
+        self._glfw = glfw
+        if not glfw.init():
+            raise HeadsetUnavailable("cannot initialise GLFW for the headset's OpenGL context")
+        glfw.window_hint(glfw.VISIBLE, glfw.FALSE)
+        glfw.window_hint(glfw.DOUBLEBUFFER, glfw.FALSE)
+        glfw.window_hint(glfw.CONTEXT_VERSION_MAJOR, major)
+        glfw.window_hint(glfw.CONTEXT_VERSION_MINOR, minor)
+        glfw.window_hint(glfw.OPENGL_PROFILE, glfw.OPENGL_CORE_PROFILE)
+        self.window = glfw.create_window(64, 64, "swarm-study headset", None, None)
+        if not self.window:
+            glfw.terminate()
+            raise HeadsetUnavailable(
+                f"cannot create an OpenGL {major}.{minor} context for the headset"
+            )
+
+    def make_current(self) -> None:
+        self._glfw.make_context_current(self.window)
+
+    def done_current(self) -> None:
+        self._glfw.make_context_current(None)
+
+    def binding(self, xr: Any) -> Any:
+        """The platform's XrGraphicsBindingOpenGL*KHR for the current context."""
+        if sys.platform == "win32":
+            from OpenGL import WGL
+
+            return xr.GraphicsBindingOpenGLWin32KHR(
+                h_dc=WGL.wglGetCurrentDC(), h_glrc=WGL.wglGetCurrentContext()
+            )
+        from OpenGL import GLX
+
+        return xr.GraphicsBindingOpenGLXlibKHR(
+            x_display=GLX.glXGetCurrentDisplay(),
+            glx_drawable=GLX.glXGetCurrentDrawable(),
+            glx_context=GLX.glXGetCurrentContext(),
+        )
+
+    def destroy(self) -> None:
+        if self.window:
+            self._glfw.destroy_window(self.window)
+            self.window = None
+            self._glfw.terminate()
+
+
+class PyOpenXrAdapter:
+    """:class:`XrAdapter` on pyopenxr with the OpenGL binding (``XR_KHR_opengl_enable``)."""
+
+    def __init__(self) -> None:
+        self._xr: Any = None
+        self.instance: Any = None
+        self.system: Any = None
+        self._gl: _GlfwContext | None = None
+        self.session: Any = None
+        self._spaces: list[Any] = []
+        self._base_space: Any = None
+        self._view_space: Any = None
+        self._action_set: Any = None
+        self._hand_spaces: list[Any] = []
+        self._swapchains: list[Any] = []
+        self._sizes: list[tuple[int, int]] = []
+        self._images: list[Any] = []  # keep the enumerated image arrays alive
+        self._binding: Any = None
+
+    def open(self, app_name: str) -> RuntimeInfo:
+        xr = self._xr = _import_xr()
+        try:
+            self.instance = xr.create_instance(
+                _instance_create_info(xr, [xr.KHR_OPENGL_ENABLE_EXTENSION_NAME], app_name)
+            )
+        except xr.ExtensionNotPresentError as exc:
+            raise HeadsetUnavailable(
+                f"the OpenXR runtime has no OpenGL support ({xr.KHR_OPENGL_ENABLE_EXTENSION_NAME}:"
+                f" {exc})"
+            ) from exc
+        except xr.XrException as exc:
+            raise HeadsetUnavailable(_no_runtime_message("xrCreateInstance", exc)) from exc
+        try:
+            props = xr.get_instance_properties(self.instance)
+            runtime = f"{props.runtime_name.decode(errors='replace')} {props.runtime_version}"
+            try:
+                self.system = xr.get_system(
+                    self.instance,
+                    xr.SystemGetInfo(form_factor=xr.FormFactor.HEAD_MOUNTED_DISPLAY),
+                )
+            except xr.XrException as exc:
+                raise HeadsetUnavailable(
+                    f"no headset connected to the OpenXR runtime {runtime} (xrGetSystem: {exc})"
+                ) from exc
+            sysprops = xr.get_system_properties(self.instance, self.system)
+            views = xr.enumerate_view_configuration_views(
+                self.instance, self.system, xr.ViewConfigurationType.PRIMARY_STEREO
+            )
+            sizes = tuple(
+                (int(v.recommended_image_rect_width), int(v.recommended_image_rect_height))
+                for v in views
+            )
+            requirements = self._graphics_requirements()
+            major = max(3, requirements[0])
+            minor = 3 if major == 3 and requirements[1] <= 3 else requirements[1]
+            self._gl = _GlfwContext(major, minor)
+        except BaseException:
+            self.close()
+            raise
+        return RuntimeInfo(
+            runtime=runtime,
+            system=sysprops.system_name.decode(errors="replace"),
+            eye_sizes=sizes,
+        )
+
+    def _graphics_requirements(self) -> tuple[int, int]:
+        """xrGetOpenGLGraphicsRequirementsKHR (mandatory before xrCreateSession)."""
+        xr = self._xr
+        fn = ctypes.cast(
+            xr.get_instance_proc_addr(self.instance, "xrGetOpenGLGraphicsRequirementsKHR"),
+            xr.PFN_xrGetOpenGLGraphicsRequirementsKHR,
+        )
+        req = xr.GraphicsRequirementsOpenGLKHR()
+        result = xr.check_result(xr.Result(fn(self.instance, self.system, ctypes.byref(req))))
+        if result.is_exception():
+            raise result
+        v = req.min_api_version_supported
+        return int(v.major), int(v.minor)
+
+    def make_current(self) -> None:
+        if self._gl is None:
+            raise DeviceError("the headset adapter is not open")
+        self._gl.make_current()
+
+    def create_session(self, reference_space: str) -> list[tuple[int, int]]:
+        xr = self._xr
+        assert self._gl is not None
+        self._binding = self._gl.binding(xr)
+        self.session = xr.create_session(
+            self.instance,
+            xr.SessionCreateInfo(
+                system_id=self.system,
+                next=ctypes.cast(ctypes.pointer(self._binding), ctypes.c_void_p),
+            ),
+        )
+        available = list(xr.enumerate_reference_spaces(self.session))
+        kind = xr.ReferenceSpaceType.STAGE
+        if reference_space == "local" or kind.value not in [
+            int(getattr(s, "value", s)) for s in available
+        ]:
+            if reference_space == "stage":
+                log.warning("the runtime has no STAGE space; head poses are in LOCAL space")
+            kind = xr.ReferenceSpaceType.LOCAL
+        self._base_space = xr.create_reference_space(
+            self.session, xr.ReferenceSpaceCreateInfo(reference_space_type=kind)
+        )
+        self._view_space = xr.create_reference_space(
+            self.session,
+            xr.ReferenceSpaceCreateInfo(reference_space_type=xr.ReferenceSpaceType.VIEW),
+        )
+        self._spaces = [self._base_space, self._view_space]
+        self._create_actions()
+        self._create_swapchains()
+        return list(self._sizes)
+
+    def _create_actions(self) -> None:
+        xr = self._xr
+        inst = self.instance
+        self._action_set = xr.create_action_set(
+            inst,
+            xr.ActionSetCreateInfo(
+                action_set_name="swarm_tracking",
+                localized_action_set_name="Swarm study tracking",
+                priority=0,
+            ),
+        )
+        hands = (xr.Path * 2)(
+            xr.string_to_path(inst, "/user/hand/left"), xr.string_to_path(inst, "/user/hand/right")
+        )
+        grip = xr.create_action(
+            self._action_set,
+            xr.ActionCreateInfo(
+                action_type=xr.ActionType.POSE_INPUT,
+                action_name="hand_grip",
+                localized_action_name="Hand grip pose",
+                count_subaction_paths=2,
+                subaction_paths=hands,
+            ),
+        )
+        bindings = (xr.ActionSuggestedBinding * 2)(
+            xr.ActionSuggestedBinding(
+                grip, xr.string_to_path(inst, "/user/hand/left/input/grip/pose")
+            ),
+            xr.ActionSuggestedBinding(
+                grip, xr.string_to_path(inst, "/user/hand/right/input/grip/pose")
+            ),
+        )
+        xr.suggest_interaction_profile_bindings(
+            inst,
+            xr.InteractionProfileSuggestedBinding(
+                interaction_profile=xr.string_to_path(inst, TOUCH_PROFILE),
+                count_suggested_bindings=2,
+                suggested_bindings=bindings,
+            ),
+        )
+        self._hand_spaces = [
+            xr.create_action_space(
+                self.session, xr.ActionSpaceCreateInfo(action=grip, subaction_path=hands[i])
+            )
+            for i in range(2)
+        ]
+        xr.attach_session_action_sets(
+            self.session, xr.SessionActionSetsAttachInfo(action_sets=[self._action_set])
+        )
+
+    def _create_swapchains(self) -> None:
+        xr = self._xr
+        formats = [int(f) for f in xr.enumerate_swapchain_formats(self.session)]
+        fmt = next((f for f in (GL_SRGB8_ALPHA8, GL_RGBA8) if f in formats), None)
+        if fmt is None:
+            raise DeviceError(f"the runtime offers no 8-bit RGBA swapchain format ({formats})")
+        views = xr.enumerate_view_configuration_views(
+            self.instance, self.system, xr.ViewConfigurationType.PRIMARY_STEREO
+        )
+        for v in views:
+            w, h = int(v.recommended_image_rect_width), int(v.recommended_image_rect_height)
+            sc = xr.create_swapchain(
+                self.session,
+                xr.SwapchainCreateInfo(
+                    usage_flags=xr.SwapchainUsageFlags.SAMPLED_BIT
+                    | xr.SwapchainUsageFlags.COLOR_ATTACHMENT_BIT,
+                    format=fmt,
+                    sample_count=1,
+                    width=w,
+                    height=h,
+                    face_count=1,
+                    array_size=1,
+                    mip_count=1,
+                ),
+            )
+            self._swapchains.append(sc)
+            self._sizes.append((w, h))
+            self._images.append(xr.enumerate_swapchain_images(sc, xr.SwapchainImageOpenGLKHR))
+
+    def swapchain_images(self, eye: int) -> list[int]:
+        return [int(img.image) for img in self._images[eye]]
+
+    def poll_events(self) -> list[XrEvent]:
+        xr = self._xr
+        out: list[XrEvent] = []
+        while True:
+            try:
+                buf = xr.poll_event(self.instance)
+            except xr.EventUnavailable:
+                return out
+            kind = xr.StructureType(buf.type)
+            if kind == xr.StructureType.EVENT_DATA_SESSION_STATE_CHANGED:
+                ev = ctypes.cast(
+                    ctypes.byref(buf), ctypes.POINTER(xr.EventDataSessionStateChanged)
+                ).contents
+                out.append(XrEvent("session_state", xr.SessionState(ev.state).name))
+            elif kind == xr.StructureType.EVENT_DATA_INSTANCE_LOSS_PENDING:
+                out.append(XrEvent("instance_loss_pending"))
+            else:
+                out.append(XrEvent("other", kind.name))
+
+    def begin_session(self) -> None:
+        xr = self._xr
+        xr.begin_session(
+            self.session,
+            xr.SessionBeginInfo(
+                primary_view_configuration_type=xr.ViewConfigurationType.PRIMARY_STEREO
+            ),
+        )
+
+    def end_session(self) -> None:
+        self._xr.end_session(self.session)
+
+    def request_exit(self) -> None:
+        xr = self._xr
+        try:
+            xr.request_exit_session(self.session)
+        except xr.SessionNotRunningError:
+            log.info("xrRequestExitSession: the session is not running")
+
+    def wait_frame(self) -> FrameTiming:
+        fs = self._xr.wait_frame(self.session)
+        return FrameTiming(
+            int(fs.predicted_display_time), int(fs.predicted_display_period), bool(fs.should_render)
+        )
+
+    def begin_frame(self) -> None:
+        self._xr.begin_frame(self.session)
+
+    def locate_views(self, display_time: int) -> list[EyeView] | None:
+        xr = self._xr
+        state, views = xr.locate_views(
+            self.session,
+            xr.ViewLocateInfo(
+                view_configuration_type=xr.ViewConfigurationType.PRIMARY_STEREO,
+                display_time=display_time,
+                space=self._view_space,
+            ),
+        )
+        need = xr.VIEW_STATE_POSITION_VALID_BIT | xr.VIEW_STATE_ORIENTATION_VALID_BIT
+        if int(state.view_state_flags) & int(need) != int(need):
+            return None
+        out = []
+        for v in views:
+            p, q, f = v.pose.position, v.pose.orientation, v.fov
+            out.append(
+                EyeView(
+                    EyePose((p.x, p.y, p.z), (q.x, q.y, q.z, q.w)),
+                    EyeFov(f.angle_left, f.angle_right, f.angle_up, f.angle_down),
+                )
+            )
+        return out
+
+    def _locate(self, space: Any, display_time: int) -> Pose | None:
+        xr = self._xr
+        loc = xr.locate_space(space, self._base_space, display_time)
+        need = xr.SPACE_LOCATION_POSITION_VALID_BIT | xr.SPACE_LOCATION_ORIENTATION_VALID_BIT
+        if int(loc.location_flags) & int(need) != int(need):
+            return None
+        p, q = loc.pose.position, loc.pose.orientation
+        return Pose((p.x, p.y, p.z), (q.x, q.y, q.z, q.w))
+
+    def locate_head(self, display_time: int) -> Pose | None:
+        return self._locate(self._view_space, display_time)
+
+    def locate_controllers(self, display_time: int) -> tuple[Pose | None, Pose | None]:
+        xr = self._xr
+        try:
+            xr.sync_actions(
+                self.session,
+                xr.ActionsSyncInfo(
+                    active_action_sets=[xr.ActiveActionSet(self._action_set, xr.NULL_PATH)]
+                ),
+            )
+        except xr.SessionNotFocused:
+            return None, None
+        left, right = (self._locate(s, display_time) for s in self._hand_spaces)
+        return left, right
+
+    def acquire_image(self, eye: int) -> int:
+        xr = self._xr
+        return int(
+            xr.acquire_swapchain_image(self._swapchains[eye], xr.SwapchainImageAcquireInfo())
+        )
+
+    def wait_image(self, eye: int) -> None:
+        xr = self._xr
+        xr.wait_swapchain_image(
+            self._swapchains[eye], xr.SwapchainImageWaitInfo(timeout=xr.INFINITE_DURATION)
+        )
+
+    def release_image(self, eye: int) -> None:
+        xr = self._xr
+        xr.release_swapchain_image(self._swapchains[eye], xr.SwapchainImageReleaseInfo())
+
+    def end_frame(self, display_time: int, views: Sequence[EyeView] | None) -> None:
+        xr = self._xr
+        layers: list[Any] = []
+        keep: list[Any] = []
+        if views:
+            proj_views = (xr.CompositionLayerProjectionView * len(views))()
+            for i, v in enumerate(views):
+                w, h = self._sizes[i]
+                pv = proj_views[i]
+                pv.pose = xr.Posef(
+                    orientation=xr.Quaternionf(*v.pose.orientation),
+                    position=xr.Vector3f(*v.pose.position),
+                )
+                pv.fov = xr.Fovf(
+                    v.fov.angle_left, v.fov.angle_right, v.fov.angle_up, v.fov.angle_down
+                )
+                pv.sub_image.swapchain = self._swapchains[i]
+                pv.sub_image.image_rect.offset[:] = [0, 0]
+                pv.sub_image.image_rect.extent[:] = [w, h]
+                pv.sub_image.image_array_index = 0
+            layer = xr.CompositionLayerProjection(space=self._view_space, views=proj_views)
+            keep += [proj_views, layer]
+            layers.append(ctypes.byref(layer))
+        xr.end_frame(
+            self.session,
+            xr.FrameEndInfo(
+                display_time=display_time,
+                environment_blend_mode=xr.EnvironmentBlendMode.OPAQUE,
+                layers=layers,
+            ),
+        )
+        del keep
+
+    def destroy_session(self) -> None:
+        xr = self._xr
+        if xr is None:
+            return
+        for sc in self._swapchains:
+            xr.destroy_swapchain(sc)
+        self._swapchains.clear()
+        self._images.clear()
+        for space in self._hand_spaces + self._spaces:
+            xr.destroy_space(space)
+        self._hand_spaces.clear()
+        self._spaces.clear()
+        if self._action_set is not None:
+            xr.destroy_action_set(self._action_set)
+            self._action_set = None
+        if self.session is not None:
+            xr.destroy_session(self.session)
+            self.session = None
+        if self._gl is not None:
+            self._gl.done_current()
+
+    def close(self) -> None:
+        xr = self._xr
+        if self._gl is not None:
+            self._gl.destroy()
+            self._gl = None
+        if self.instance is not None and xr is not None:
+            try:
+                xr.destroy_instance(self.instance)
+            finally:
+                self.instance = None
+
+
+def open_headset(
+    course: Any,
+    frames: Callable[[], Any],
+    settings: Any = None,
+    *,
+    reference_space: str = "stage",
+    adapter: XrAdapter | None = None,
+) -> HeadsetSession:
+    """Open the headset and start its frame loop with the FPV renderer of ``course``.
+
+    Raises :class:`HeadsetUnavailable` (the console then shows the desktop mirror). The caller
+    owns the session and calls ``stop()`` when done.
+    """
+    from sim.render import FpvRenderer
+
+    session = HeadsetSession(
+        adapter or PyOpenXrAdapter(),
+        frames,
+        lambda: FpvRenderer.attach_current(course, settings),
+        reference_space=reference_space,
+    )
+    session.start()
+    return session
