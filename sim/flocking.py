@@ -35,7 +35,7 @@ import numpy as np
 
 from sim.config import FlockingParams
 
-_jit = numba.njit(cache=True, nogil=True, fastmath=False)
+_jit = numba.njit(cache=True, nogil=True, error_model="numpy")
 
 
 @_jit
@@ -333,11 +333,27 @@ def stars_entered(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Uncollected stars that an alive agent is inside now, with the lowest such agent index."""
     n = pos.shape[0]
-    hits = []
-    agents = []
-    for s in range(stars.shape[0]):
+    lo = np.full(3, np.inf)
+    hi = np.full(3, -np.inf)
+    for i in range(n):
+        if alive[i]:
+            for k in range(3):
+                lo[k] = min(lo[k], pos[i, k])
+                hi[k] = max(hi[k], pos[i, k])
+    m = stars.shape[0]
+    hits = np.empty(m, dtype=np.int64)
+    agents = np.empty(m, dtype=np.int64)
+    count = 0
+    for s in range(m):
         if collected[s]:
             continue
+        r = math.sqrt(r2[s])
+        if (
+            stars[s, 0] < lo[0] - r or stars[s, 0] > hi[0] + r
+            or stars[s, 1] < lo[1] - r or stars[s, 1] > hi[1] + r
+            or stars[s, 2] < lo[2] - r or stars[s, 2] > hi[2] + r
+        ):  # fmt: skip
+            continue  # outside the swarm's bounding box
         for i in range(n):
             if not alive[i]:
                 continue
@@ -345,10 +361,11 @@ def stars_entered(
             dy = pos[i, 1] - stars[s, 1]
             dz = pos[i, 2] - stars[s, 2]
             if dx * dx + dy * dy + dz * dz < r2[s]:
-                hits.append(s)
-                agents.append(i)
+                hits[count] = s
+                agents[count] = i
+                count += 1
                 break
-    return np.array(hits, dtype=np.int64), np.array(agents, dtype=np.int64)
+    return hits[:count], agents[:count]
 
 
 @_jit
@@ -466,9 +483,11 @@ def plane_crossings(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Planes (point, normal) not yet ``done`` whose positive side the segment prev_c -> c
     entered this tick, with the interpolation fraction of the crossing."""
-    idx = []
-    frac = []
-    for i in range(centres.shape[0]):
+    m = centres.shape[0]
+    idx = np.empty(m, dtype=np.int64)
+    frac = np.empty(m)
+    count = 0
+    for i in range(m):
         if done[i]:
             continue
         d0 = 0.0
@@ -477,9 +496,10 @@ def plane_crossings(
             d0 += (prev_c[k] - centres[i, k]) * normals[i, k]
             d1 += (c[k] - centres[i, k]) * normals[i, k]
         if d0 < 0.0 <= d1:
-            idx.append(i)
-            frac.append(d0 / (d0 - d1))
-    return np.array(idx, dtype=np.int64), np.array(frac, dtype=np.float64)
+            idx[count] = i
+            frac[count] = d0 / (d0 - d1)
+            count += 1
+    return idx[:count], frac[:count]
 
 
 @_jit

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from sim.course import Course
@@ -18,13 +20,13 @@ class CourseProgress:
         self.gate_passed = np.zeros(len(course.gates), dtype=bool)
         self.gate_points: list[np.ndarray | None] = [None] * len(course.gates)
         self.finished = False
-        self._centres = np.array([g.center for g in course.gates])
-        self._normals = np.array([g.normal for g in course.gates])
+        # The gate planes, then the finish plane as the last row.
+        n_gates = len(course.gates)
+        self._centres = np.array([*(g.center for g in course.gates), course.finish_point], float)
+        self._normals = np.array([*(g.normal for g in course.gates), course.finish_normal], float)
+        self._done = np.zeros(n_gates + 1, dtype=bool)  # gates passed, finish crossed
         self._r2 = np.ascontiguousarray(course.star_radius**2)
         self._stars = np.ascontiguousarray(course.stars)
-        self._finish_p = np.array([course.finish_point], dtype=float)
-        self._finish_n = np.array([course.finish_normal], dtype=float)
-        self._no = np.zeros(1, dtype=bool)
 
     @property
     def stars_collected(self) -> int:
@@ -54,25 +56,22 @@ class CourseProgress:
             events.append(
                 Event(t, "star", agent=agent, gate=g + 1 if g >= 0 else -1, star=s, x=x, y=y, z=z)
             )
-        if np.isnan(prev_c[0]) or np.isnan(c[0]):
+        if math.isnan(prev_c[0]) or math.isnan(c[0]):
             return events
-        idx, frac = plane_crossings(prev_c, c, self._centres, self._normals, self.gate_passed)
+        n_gates = len(self.course.gates)
+        idx, frac = plane_crossings(prev_c, c, self._centres, self._normals, self._done)
         for i, a in zip(idx.tolist(), frac.tolist(), strict=True):
-            gate = self.course.gates[i]
             x = prev_c + a * (c - prev_c)
+            tc = t_prev + a * (t - t_prev)
+            if i == n_gates:
+                self._done[i] = self.finished = True
+                events.append(Event(tc, "finish", x=x[0], y=x[1], z=x[2]))
+                continue
+            gate = self.course.gates[i]
             lat, vert = gate.in_plane_offset(x)
             pl, pz = gate.in_plane_offset(np.asarray(gate.panel_center))
             if abs(lat - pl) <= gate.panel_width / 2 and abs(vert - pz) <= gate.panel_height / 2:
-                self.gate_passed[i] = True
+                self._done[i] = self.gate_passed[i] = True
                 self.gate_points[i] = x
-                tc = t_prev + a * (t - t_prev)
                 events.append(Event(tc, "gate", gate=i + 1, x=x[0], y=x[1], z=x[2]))
-        if not self.finished:
-            idx, frac = plane_crossings(prev_c, c, self._finish_p, self._finish_n, self._no)
-            if len(idx):
-                a = float(frac[0])
-                x = prev_c + a * (c - prev_c)
-                self.finished = True
-                tc = t_prev + a * (t - t_prev)
-                events.append(Event(tc, "finish", x=x[0], y=x[1], z=x[2]))
         return events
