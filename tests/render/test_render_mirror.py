@@ -1,0 +1,128 @@
+"""The desktop FPV mirror widget, driven with pytest-qt on the offscreen platform."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from sim.course import load_course
+from sim.render import FpvRenderer, FrameInput, RenderSettings
+from widgets.fpv_mirror import FpvMirror, FpvMirrorWindow, choose_screen
+
+pytestmark = [pytest.mark.gui, pytest.mark.gl]
+
+SETTINGS = RenderSettings(width=160, height=120)
+
+
+@pytest.fixture(scope="module")
+def course():
+    return load_course("course1")
+
+
+def snapshot(course, dx: float = 0.0) -> FrameInput:
+    pos = np.asarray(course.start_position) + np.array([[dx, 0, 0], [4, 0.5, 0], [6, -1, 0.5]])
+    return FrameInput(pos, np.zeros(3, np.int8), 0, 0.0, np.zeros(len(course.stars), bool))
+
+
+def test_mirror_shows_the_left_eye(qtbot, course) -> None:
+    frame = snapshot(course)
+    mirror = FpvMirror(course, lambda: frame, SETTINGS)
+    qtbot.addWidget(mirror)
+    mirror.resize(320, 240)
+    mirror.show()
+    qtbot.waitUntil(lambda: mirror.frames_shown >= 1, timeout=5000)
+    with FpvRenderer(course, SETTINGS) as ref:
+        expected = ref.render_eye_image(frame, eye=0)
+    assert np.array_equal(mirror.last_image, expected)
+    # what is painted is that image, scaled to the widget
+    shot = mirror.grab().toImage()
+    rect = mirror.image_rect()
+    assert (rect.width(), rect.height()) == (320, 240)
+    c = shot.pixelColor(rect.center())
+    want = expected[60, 80]
+    assert abs(c.red() - int(want[0])) < 40 and abs(c.blue() - int(want[2])) < 40
+    mirror.release()
+
+
+def test_side_by_side_mode_and_letterboxing(qtbot, course) -> None:
+    frame = snapshot(course)
+    mirror = FpvMirror(course, lambda: frame, SETTINGS, mode="side_by_side")
+    qtbot.addWidget(mirror)
+    mirror.resize(640, 480)
+    assert mirror.refresh()
+    assert mirror.last_image.shape == (120, 320, 3)
+    left, right = mirror.last_image[:, :160], mirror.last_image[:, 160:]
+    assert not np.array_equal(left, right)  # two eye views
+    rect = mirror.image_rect()
+    assert (rect.width(), rect.height()) == (640, 240) and rect.top() == 120
+    mirror.set_mode("left")
+    assert mirror.refresh()  # the same snapshot is re-rendered in the new layout
+    assert mirror.last_image.shape == (120, 160, 3)
+    with pytest.raises(ValueError, match="mode must be one of"):
+        mirror.set_mode("anaglyph")
+    mirror.release()
+
+
+def test_polls_on_a_timer_and_skips_unchanged_snapshots(qtbot, course) -> None:
+    frames = [snapshot(course), snapshot(course, dx=1.0)]
+    current = {"frame": None}
+    calls = []
+
+    def provider() -> FrameInput | None:
+        calls.append(1)
+        return current["frame"]
+
+    mirror = FpvMirror(course, provider, SETTINGS)
+    qtbot.addWidget(mirror)
+    assert mirror.timer.interval() == round(1000 / SETTINGS.fps)
+    assert not mirror.timer.isActive()  # hidden: no polling
+    assert not mirror.refresh() and mirror.frames_shown == 0  # nothing to show yet
+    current["frame"] = frames[0]
+    assert mirror.refresh()
+    assert not mirror.refresh()  # the very same snapshot is not rendered again
+    assert mirror.frames_shown == 1
+    first = mirror.last_image
+    current["frame"] = frames[1]
+    assert mirror.refresh() and mirror.frames_shown == 2
+    assert not np.array_equal(first, mirror.last_image)
+    mirror.show()
+    assert mirror.timer.isActive()
+    qtbot.waitUntil(lambda: len(calls) >= 6, timeout=5000)
+    mirror.hide()
+    assert not mirror.timer.isActive()
+    mirror.release()
+
+
+def test_without_opengl_the_mirror_says_so(qtbot, course, caplog) -> None:
+    def no_gl() -> FpvRenderer:
+        raise RuntimeError("cannot create an OpenGL 3.3 context (egl: no display)")
+
+    mirror = FpvMirror(course, lambda: snapshot(course), SETTINGS, renderer_factory=no_gl)
+    qtbot.addWidget(mirror)
+    mirror.show()
+    assert not mirror.refresh()
+    assert mirror.error is not None and "OpenGL" in mirror.error
+    assert not mirror.timer.isActive()
+    assert not mirror.refresh()  # said once, not retried per tick
+    assert caplog.text.count("FPV mirror unavailable") == 1
+    mirror.grab()  # paints the message without raising
+
+
+def test_window_goes_to_a_screen(qtbot, course) -> None:
+    mirror = FpvMirror(course, lambda: snapshot(course), SETTINGS)
+    window = FpvMirrorWindow(mirror)
+    qtbot.addWidget(window)
+    screen = window.show_on_screen(prefer_secondary=True)
+    assert window.isVisible()
+    assert screen.availableGeometry().contains(window.geometry().topLeft())
+    qtbot.waitUntil(lambda: mirror.frames_shown >= 1, timeout=5000)
+    window.close()
+    assert mirror._renderer is None  # closing the window frees the GL context
+
+
+def test_choose_screen_prefers_a_secondary_one() -> None:
+    a, b, c = object(), object(), object()
+    assert choose_screen([a, b, c], a) is b
+    assert choose_screen([b, a], a) is b
+    assert choose_screen([a], a) is a
+    assert choose_screen([a, b], a, prefer_secondary=False) is a
