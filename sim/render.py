@@ -522,10 +522,14 @@ class FpvRenderer:
         self._depth = 0
         with self.activate():
             self._build()
+            info = self.ctx.info
+            #: GL_RENDERER and GL_VERSION of the context, e.g. "llvmpipe (LLVM 15.0.6, 256 bits)"
+            self.gl_renderer = str(info.get("GL_RENDERER", "?"))
+            self.gl_version = str(info.get("GL_VERSION", "?"))
         log.debug(
             "FPV renderer on %s (%s): %d boxes, %d stars",
-            self.ctx.info.get("GL_RENDERER", "?"),
-            self.ctx.info.get("GL_VERSION", "?"),
+            self.gl_renderer,
+            self.gl_version,
             self._n_boxes,
             self._n_stars,
         )
