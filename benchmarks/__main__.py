@@ -10,7 +10,7 @@ import importlib
 import sys
 import time
 
-BENCHES = ["bench_sim"]
+BENCHES = ["bench_sim", "bench_render"]
 
 
 def main(argv: list[str]) -> int:

@@ -229,39 +229,21 @@ def _icosphere(subdivisions: int = 1) -> tuple[np.ndarray, np.ndarray]:
     return np.hstack([v, v]).astype("f4"), np.array(faces, dtype="i4").ravel()
 
 
-def _star(points: int = 5, inner: float = 0.45, depth: float = 0.25) -> np.ndarray:
-    """A star prism in the x-z plane (radius 1, y = depth), as a flat triangle list
-    (position, normal) with outward faces. Local +y faces the camera."""
+def _star(points: int = 5, inner: float = 0.45) -> np.ndarray:
+    """A flat star of radius 1 in the local x-z plane, facing local +y (stars are billboards
+    turned towards the camera), as a triangle list (position, normal)."""
     outline = []
     for k in range(2 * points):
         r = 1.0 if k % 2 == 0 else inner
         a = math.pi / 2 + k * math.pi / points
         outline.append((r * math.cos(a), r * math.sin(a)))
-    h = depth / 2
     tris: list[list[float]] = []
     m = len(outline)
     for k in range(m):
         (x0, z0), (x1, z1) = outline[k], outline[(k + 1) % m]
-        # front (+y) and back (-y) fans around the centre, counter-clockwise seen from outside
-        tris += [[0, h, 0, 0, 1, 0], [x1, h, z1, 0, 1, 0], [x0, h, z0, 0, 1, 0]]
-        tris += [[0, -h, 0, 0, -1, 0], [x0, -h, z0, 0, -1, 0], [x1, -h, z1, 0, -1, 0]]
-        # side quad, normal pointing away from the centre
-        nx, nz = z1 - z0, -(x1 - x0)
-        ln = math.hypot(nx, nz) or 1.0
-        nx, nz = nx / ln, nz / ln
-        if nx * (x0 + x1) + nz * (z0 + z1) < 0:
-            nx, nz = -nx, -nz
-        a, b, c, d = (x0, -h, z0), (x1, -h, z1), (x1, h, z1), (x0, h, z0)
-        for p in (a, b, c, a, c, d):
-            tris.append([*p, nx, 0.0, nz])
-    arr = np.array(tris, dtype="f4")
-    # make every triangle wind counter-clockwise seen from its normal's side
-    tri = arr.reshape(-1, 3, 6)
-    e1 = tri[:, 1, :3] - tri[:, 0, :3]
-    e2 = tri[:, 2, :3] - tri[:, 0, :3]
-    flip = np.einsum("ij,ij->i", np.cross(e1, e2), tri[:, 0, 3:]) < 0
-    tri[flip] = tri[flip][:, [0, 2, 1]]
-    return tri.reshape(-1, 6)
+        # on screen local x is right and local z up: counter-clockwise in the x-z plane
+        tris += [[0, 0, 0, 0, 1, 0], [x0, 0, z0, 0, 1, 0], [x1, 0, z1, 0, 1, 0]]
+    return np.array(tris, dtype="f4")
 
 
 # ----------------------------------------------------------------------------------------------
@@ -359,7 +341,7 @@ void main() {
         return;
     }
     vec3 up = vec3(0.0, 0.0, 1.0);
-    vec3 toward = cross(up, u_right);  // towards the camera
+    vec3 toward = cross(u_right, up);  // horizontal, towards the camera
     vec3 p = in_pos * i_star.w * u_scale;
     vec3 w = i_star.xyz + p.x * u_right + p.y * toward + p.z * up;
     v_normal = in_normal.x * u_right + in_normal.y * toward + in_normal.z * up;
@@ -575,6 +557,8 @@ class FpvRenderer:
             color, grid = _material(b)
             yaw = math.radians(b.yaw_deg)
             inst[i] = [*b.center, *b.half_extents, math.cos(yaw), math.sin(yaw), *color, grid]
+        self._box_data = inst
+        self._box_order: np.ndarray | None = None
         cube_v, cube_i = _cube()
         self._cube_vbo = ctx.buffer(cube_v.tobytes())
         self._cube_ibo = ctx.buffer(cube_i.tobytes())
@@ -608,7 +592,7 @@ class FpvRenderer:
         )
 
         # Agents: a per-frame (position, visible) buffer, grown when needed.
-        sph_v, sph_i = _icosphere(1)
+        sph_v, sph_i = _icosphere(0)
         self._sphere_vbo = ctx.buffer(sph_v.tobytes())
         self._sphere_ibo = ctx.buffer(sph_i.tobytes())
         self._agent_capacity = 0
@@ -709,8 +693,26 @@ class FpvRenderer:
             self._n_agents = n
             if self._n_stars:
                 self._star_vis.write((~collected).astype("f4").tobytes())
+            self._sort_boxes()
         self.stats.agents_drawn = int(visible.sum())
         self.stats.stars_drawn = int((~collected).sum())
+
+    def _sort_boxes(self) -> None:
+        """Order the box instances near to far from the camera (distance to the closest point of
+        each box), so the depth test rejects hidden fragments before they are shaded."""
+        if self._n_boxes < 2:
+            return
+        d = self._box_data
+        rel = self._camera - d[:, 0:3]
+        c, s = d[:, 6], d[:, 7]
+        local = np.column_stack(
+            [c * rel[:, 0] + s * rel[:, 1], -s * rel[:, 0] + c * rel[:, 1], rel[:, 2]]
+        )
+        outside = np.maximum(np.abs(local) - d[:, 3:6], 0.0)
+        order = np.argsort(np.einsum("ij,ij->i", outside, outside), kind="stable")
+        if self._box_order is None or not np.array_equal(order, self._box_order):
+            self._box_inst.write(np.ascontiguousarray(d[order]).tobytes())
+            self._box_order = order
 
     @property
     def camera_position(self) -> np.ndarray:
