@@ -1,0 +1,261 @@
+"""One run of a session step, Qt-free: record -> run folder -> simulation -> run loop -> record.
+
+:class:`RunJob` is the plain worker object of STYLE.md 3: it is built on the GUI thread (which
+owns the participant record), :meth:`RunJob.run` runs on the worker thread and its shutdown always
+runs (the simulation and its logger are closed whatever happens), and :meth:`RunJob.finish`, back
+on the GUI thread, tells the participant record how the run ended so it completes the step or
+records the failed attempt (the step is then repeated under a new run id).
+
+While the run goes, :meth:`RunJob.snapshot` is the run loop's newest snapshot and
+:meth:`RunJob.tally` the newest :class:`RunTally` (gates, stars, crashes, disconnections and the
+collected-star mask), both immutable and readable from any thread without blocking the loop.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import zlib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from app.devices import DeviceRig, RunInput
+from devices.calibration import Calibration, CalibrationRanges
+from devices.mapping import BodyMappingConfig
+from sim.config import SimConfig
+from sim.course import Course, load_course
+from sim.errors import ConfigError, SwarmStudyError
+from sim.logger import RunLogger
+from sim.simulation import RunSummary, Simulation
+from study.protocol import CALIBRATION, FREE_PRACTICE, Step
+from study.records import Participant, RecordError
+from study.runloop import RunLoop, RunLoopConfig, Snapshot
+
+log = logging.getLogger(__name__)
+
+FREE_PRACTICE_END = "free practice ended by the experimenter"
+
+
+@dataclass(frozen=True)
+class RunTally:
+    """What the run has achieved so far (cumulative, unlike a snapshot's per-tick events)."""
+
+    t: float = 0.0
+    gates: int = 0
+    gates_total: int = 0
+    stars: int = 0
+    stars_total: int = 0
+    crashes: int = 0
+    disconnections: int = 0
+    faults: int = 0
+    collected: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
+
+
+@dataclass(frozen=True)
+class RunResult:
+    run_id: str
+    step_id: str
+    outcome: str
+    summary: RunSummary | None
+    abort_reason: str | None = None
+    error: str | None = None
+
+
+def participant_ranges(
+    participant: Participant, body_mapping: BodyMappingConfig | None = None
+) -> CalibrationRanges:
+    """The calibrated ranges of the participant's completed calibration step (recomputed from the
+    13 stored poses and checked usable)."""
+    data = participant.completed_file(CALIBRATION)
+    if data is None:
+        raise RecordError(f"{participant.id}: no completed calibration")
+    try:
+        cal = Calibration.from_dict(data)
+    except ConfigError as exc:
+        raise RecordError(f"{participant.id}: calibration.json: {exc}") from exc
+    return cal.validate(body_mapping)
+
+
+def run_seed(participant_id: str, run_id: str) -> int:
+    """The simulation seed of a run: stable for the run id, recorded in ``meta.json``."""
+    return zlib.crc32(f"{participant_id}/{run_id}".encode()) & 0x7FFFFFFF
+
+
+class RunJob:
+    """The next run step of ``participant``, flown with the devices of ``rig``."""
+
+    def __init__(
+        self,
+        participant: Participant,
+        rig: DeviceRig,
+        *,
+        sim_config: SimConfig | None = None,
+        loop_config: RunLoopConfig | None = None,
+        body_mapping: BodyMappingConfig | None = None,
+        course: Course | None = None,
+    ) -> None:
+        step = participant.next_step()
+        if step is None or not step.is_run:
+            raise RecordError(
+                f"{participant.id}: the next step is {getattr(step, 'id', None)!r}, not a run"
+            )
+        self.participant = participant
+        self.step: Step = step
+        self.rig = rig
+        self.sim_config = sim_config or SimConfig()
+        assert step.course is not None
+        self.course = course or load_course(step.course)
+        ranges = participant_ranges(participant, body_mapping) if step.interface == "body" else None
+        self._stop = threading.Event()
+        self._abort_reason: str | None = None
+        self._tally = RunTally(
+            gates_total=len(self.course.gates),
+            stars_total=len(self.course.stars),
+            collected=np.zeros(len(self.course.stars), dtype=bool),
+        )
+        self.result: RunResult | None = None
+        self._ran = False
+        # The seed depends on the run id, which the record chooses: take the slot first.
+        slot = participant.begin_run()
+        self.run_id = slot.run_id
+        self.run_dir: Path = slot.path
+        self.seed = run_seed(participant.id, slot.run_id)
+        self.input: RunInput = rig.run_input(
+            step.interface or "",
+            self.course,
+            ranges=ranges,
+            seed=self.seed,
+            n_agents=self.sim_config.n_agents,
+        )
+        try:
+            base = loop_config or RunLoopConfig()
+            self.loop_config = RunLoopConfig.from_dict(
+                {**base.to_dict(), "paced": self.input.paced}
+            )
+            meta = {
+                **slot.meta,
+                "course": self.course.id,
+                "course_file": str(Path(self.course.source).resolve()),
+                "course_version": self.course.version,
+                "course_sha256": self.course.sha256,
+                "seed": self.seed,
+                "config": self.sim_config.to_dict(),
+                "runloop": self.loop_config.to_dict(),
+                "mapping": self.input.mapping.describe(),
+                "input": self.input.describe(),
+            }
+            self.logger = RunLogger(
+                self.run_dir,
+                self.sim_config.n_agents,
+                meta,
+                raw_columns=RunLoop.raw_columns(self.input.mapping),
+            )
+            self.sim = Simulation(self.course, self.sim_config, seed=self.seed, logger=self.logger)
+            self.input.on_tick = self._on_tick
+            self.loop = RunLoop(
+                self.sim,
+                self.input,
+                self.input.mapping,
+                self.loop_config,
+                clock=self.input.clock,
+                stop=self._stop,
+            )
+        except BaseException:
+            rig.end_run()
+            raise
+        log.info(
+            "%s: run %s (%s on %s, seed %d)",
+            participant.id,
+            self.run_id,
+            step.id,
+            self.course.id,
+            self.seed,
+        )
+
+    # ---- any thread ------------------------------------------------------------------------
+    def snapshot(self) -> Snapshot | None:
+        return self.loop.snapshot()
+
+    def tally(self) -> RunTally:
+        return self._tally
+
+    def request_stop(self, reason: str) -> None:
+        """Stop at the next tick; the run ends ``aborted`` with ``reason`` in its meta.json."""
+        if self._abort_reason is None:
+            self._abort_reason = reason.strip() or "stopped by the experimenter"
+        self._stop.set()
+
+    @property
+    def stop_requested(self) -> bool:
+        return self._stop.is_set()
+
+    @property
+    def free_practice(self) -> bool:
+        return self.step.kind == FREE_PRACTICE
+
+    # ---- worker thread ---------------------------------------------------------------------
+    def _on_tick(self, state: Any) -> None:
+        sim = self.sim
+        prog = sim.progress
+        prev = self._tally
+        stars = prog.stars_collected
+        collected = prev.collected if stars == prev.stars else prog.collected.copy()
+        self._tally = RunTally(
+            t=state.t,
+            gates=prog.gates_passed,
+            gates_total=prev.gates_total,
+            stars=stars,
+            stars_total=prev.stars_total,
+            crashes=sim.crashes,
+            disconnections=sim.disconnections,
+            faults=self.loop.stats.faults,
+            collected=collected,
+        )
+
+    def run(self) -> RunResult:
+        """Run to the end (or the stop request); the simulation and its logger always close."""
+        if self._ran:
+            raise RuntimeError("a run job runs once; start a new job to repeat the step")
+        self._ran = True
+        error: str | None = None
+        summary: RunSummary | None = None
+        try:
+            self.loop.run()
+        except (SwarmStudyError, OSError, ValueError, RuntimeError) as exc:
+            error = f"{type(exc).__name__}: {exc}"
+            log.exception("run %s failed", self.run_id)
+        finally:
+            try:
+                self._on_tick(self.sim.state)
+                extra: dict[str, Any] = {}
+                if self._abort_reason is not None and self.sim.outcome == "aborted":
+                    extra["abort_reason"] = self._abort_reason
+                    extra["ended_by"] = "experimenter"
+                if error is not None:
+                    extra["error"] = error
+                summary = self.sim.close(**extra)
+            finally:
+                self.rig.end_run()
+        outcome = summary.outcome if summary is not None else "interrupted"
+        if outcome == "running":
+            outcome = "interrupted"
+        self.result = RunResult(
+            run_id=self.run_id,
+            step_id=self.step.id,
+            outcome=outcome,
+            summary=summary,
+            abort_reason=self._abort_reason if outcome == "aborted" else None,
+            error=error,
+        )
+        log.info("%s: run %s ended %s", self.participant.id, self.run_id, outcome)
+        return self.result
+
+    # ---- GUI thread ------------------------------------------------------------------------
+    def finish(self) -> bool:
+        """Record the outcome with the participant: True when it completed the step."""
+        if self.result is None:
+            raise RuntimeError("the run has not ended")
+        return self.participant.finish_run(self.run_id)

@@ -1,0 +1,482 @@
+"""The Qt wiring of a session: the protocol model -> the page of the next step -> the record.
+
+:class:`SessionController` shows, for the participant on screen, the page of the step the
+protocol says comes next (consent, demographics, calibration wizard, a run, a questionnaire, the
+final page) and stores what the page submits the moment it is submitted, through
+:class:`study.records.Participant` (which completes the step and replaces ``session.json``
+atomically). After a crash or a close, opening the participant again recovers interrupted runs
+and shows the interrupted step.
+
+:class:`RunController` runs a run step: a :class:`app.runs.RunJob` on a
+:class:`app.workers.RunThread`, the monitor (and the FPV mirror) fed from the job's newest
+snapshot on a 30 Hz timer, stop requests through the job's event, and the outcome recorded with
+the participant when the worker has finished.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from PySide6.QtCore import QCoreApplication, QEventLoop, QObject, QTimer, Signal, Slot
+from PySide6.QtWidgets import QLabel, QPushButton, QVBoxLayout, QWidget
+
+from app.consent import ConsentText, load_consent
+from app.devices import DeviceRig
+from app.runs import RunJob, RunResult
+from app.workers import RunThread
+from devices.calibration import Calibration
+from devices.mapping import BodyMappingConfig
+from sim.config import SimConfig
+from sim.course import Course, load_course
+from sim.errors import SwarmStudyError
+from study.protocol import (
+    CALIBRATION,
+    CONSENT,
+    DEMOGRAPHICS,
+    FINAL,
+    INTERFACE_LABELS,
+    SUS,
+    TLX,
+    Step,
+)
+from study.records import Participant
+from study.runloop import RunLoopConfig
+from widgets import style
+from widgets.calibration import CalibrationWizard
+from widgets.models import SessionModel
+from widgets.monitor import MonitorFrame
+from widgets.questionnaires import ConsentPage, DemographicsPage, FinalPage, SUSPage, TLXPage
+from widgets.runpage import ENDED, RUNNING, STOPPING, RunPage, RunStepInfo
+
+log = logging.getLogger(__name__)
+
+POLL_HZ = 30
+SIGNAL_DEVICE = {"torso": "imu", "head": "head", "separation": "hands", "height": "hands"}
+
+
+@dataclass
+class ConsoleSettings:
+    """What a console session runs with (the CLI builds it; tests shorten it)."""
+
+    root: Path = Path("participants")
+    sim: SimConfig = field(default_factory=SimConfig)
+    runloop: RunLoopConfig = field(default_factory=RunLoopConfig)
+    body_mapping: BodyMappingConfig = field(default_factory=BodyMappingConfig)
+    consent_file: Path | None = None
+    fpv_mirror: bool = True  # show the participant's FPV in a desktop window during runs
+    capture_timeout_s: float = 20.0
+
+    def snapshot(self, rig: DeviceRig, consent: ConsentText) -> dict[str, Any]:
+        """The configuration stored in ``session.json`` at registration."""
+        return {
+            "devices": rig.describe(),
+            "sim": self.sim.to_dict(),
+            "runloop": self.runloop.to_dict(),
+            "body_mapping": self.body_mapping.to_dict(),
+            "consent_version": consent.version,
+        }
+
+
+class RigFeed:
+    """The calibration wizard's sample feed over the rig's device histories."""
+
+    def __init__(self, rig: DeviceRig) -> None:
+        self.rig = rig
+
+    def samples(self, signal: str, seconds: float) -> list[Any]:
+        return self.rig.history(SIGNAL_DEVICE[signal]).window(seconds)
+
+
+def monitor_frame(snapshot: Any, tally: Any) -> MonitorFrame:
+    st = snapshot.state
+    return MonitorFrame(
+        t=snapshot.t,
+        positions=st.pos,
+        status=st.status,
+        focal=int(st.focal),
+        heading_deg=float(st.heading_deg),
+        centroid=st.centroid(),
+        u=np.asarray(snapshot.u, dtype=float),
+        gates=tally.gates,
+        gates_total=tally.gates_total,
+        stars=tally.stars,
+        stars_total=tally.stars_total,
+        crashes=tally.crashes,
+        disconnections=tally.disconnections,
+        faults=tally.faults,
+        fault=bool(snapshot.fault),
+        done=bool(snapshot.done),
+        collected=tally.collected,
+    )
+
+
+class DonePage(QWidget):
+    back_requested = Signal()
+
+    def __init__(self, participant: Participant, parent: QWidget | None = None) -> None:
+        super().__init__(parent)
+        style.make_participant_facing(self)
+        layout = QVBoxLayout(self)
+        layout.addWidget(style.title_label("Thank you! The session is complete."))
+        files = sorted(
+            p.relative_to(participant.folder).as_posix() for p in participant.folder.rglob("*.json")
+        )
+        n_runs = len(participant.run_dirs())
+        info = QLabel(
+            f"{participant.id}: all {len(participant.protocol)} steps done. "
+            f"{n_runs} run folders and {len(files)} records are in {participant.folder}."
+        )
+        info.setWordWrap(True)
+        layout.addWidget(info)
+        layout.addStretch(1)
+        back = QPushButton("Back to the start screen")
+        back.clicked.connect(self.back_requested.emit)
+        layout.addWidget(back)
+
+
+class MirrorHost:
+    """The desktop FPV mirror window for one course at a time (created on demand)."""
+
+    def __init__(self, enabled: bool) -> None:
+        self.enabled = enabled
+        self.window: Any = None
+        self.course_sha: str | None = None
+
+    def show(self, course: Course, frames: Callable[[], Any]) -> None:
+        if not self.enabled:
+            return
+        if self.window is not None and self.course_sha == course.sha256:
+            self.window.mirror._frames = frames
+            self.window.show()
+            return
+        self.close()
+        from widgets.fpv_mirror import FpvMirror, FpvMirrorWindow
+
+        self.window = FpvMirrorWindow(FpvMirror(course, frames))
+        self.course_sha = course.sha256
+        self.window.show_on_screen(prefer_secondary=True)
+
+    def close(self) -> None:
+        if self.window is not None:
+            self.window.close()
+            self.window.deleteLater()
+            self.window = None
+            self.course_sha = None
+
+
+class RunController(QObject):
+    """Runs the run steps of the page it drives; see the module docstring."""
+
+    run_ended = Signal(bool)  # the step was completed
+
+    def __init__(
+        self,
+        page: RunPage,
+        participant: Participant,
+        rig: DeviceRig,
+        settings: ConsoleSettings,
+        model: SessionModel,
+        mirror: MirrorHost,
+    ) -> None:
+        super().__init__()
+        self.page = page
+        self.participant = participant
+        self.rig = rig
+        self.settings = settings
+        self.model = model
+        self.mirror = mirror
+        self.job: RunJob | None = None
+        self.thread: RunThread | None = None
+        self.last_result: RunResult | None = None
+        self.last_completed = False
+        self._last_snapshot: Any = None
+        self._fpv_frame: Any = None
+        self._fpv_snapshot: Any = None
+        self.frames_polled = 0
+        self.timer = QTimer(self)
+        self.timer.setInterval(int(1000 / POLL_HZ))
+        self.timer.timeout.connect(self.poll)
+        page.start_requested.connect(self.start)
+        page.stop_requested.connect(self.stop)
+
+    @property
+    def running(self) -> bool:
+        return self.thread is not None
+
+    @Slot()
+    def start(self) -> None:
+        if self.running:
+            return
+        try:
+            job = RunJob(
+                self.participant,
+                self.rig,
+                sim_config=self.settings.sim,
+                loop_config=self.settings.runloop,
+                body_mapping=self.settings.body_mapping,
+            )
+        except SwarmStudyError as exc:
+            log.error("cannot start the run: %s", exc)
+            self.page.set_state(ENDED, f"Cannot start the run: {exc}", completed=False)
+            return
+        self.job = job
+        self._last_snapshot = None
+        self.page.monitor.reset_trail()
+        self.thread = RunThread(job)
+        self.thread.finished.connect(self._finished)
+        self.page.set_state(RUNNING)
+        self.mirror.show(job.course, self.fpv_frame)
+        self.rig.frames = self.fpv_frame
+        self.model.refresh()
+        self.timer.start()
+        self.thread.start()
+
+    @Slot(str)
+    def stop(self, reason: str) -> None:
+        if self.thread is None:
+            return
+        self.thread.request_stop(reason)
+        self.page.set_state(STOPPING)
+
+    def fpv_frame(self) -> Any:
+        """The newest swarm state as the FPV renderer's input (the same object until it changes)."""
+        job = self.job
+        if job is None:
+            return self._fpv_frame
+        snap = job.snapshot()
+        if snap is None or snap is self._fpv_snapshot:
+            return self._fpv_frame
+        from sim.render import FrameInput
+
+        self._fpv_snapshot = snap
+        self._fpv_frame = FrameInput.from_state(snap.state, job.tally().collected)
+        return self._fpv_frame
+
+    @Slot()
+    def poll(self) -> None:
+        """30 Hz: the newest snapshot to the monitor (nothing when the loop has not moved)."""
+        job = self.job
+        if job is None:
+            return
+        snap = job.snapshot()
+        if snap is None or snap is self._last_snapshot:
+            return
+        self._last_snapshot = snap
+        self.page.show_frame(monitor_frame(snap, job.tally()))
+        self.frames_polled += 1
+
+    @Slot(object)
+    def _finished(self, result: RunResult | None) -> None:
+        self.timer.stop()
+        job, thread = self.job, self.thread
+        assert job is not None and thread is not None
+        thread.wait()
+        self.poll()
+        self.thread = None
+        self.last_result = result
+        try:
+            completed = job.finish()
+        except SwarmStudyError as exc:
+            log.error("recording the run's end failed: %s", exc)
+            completed = False
+        self.last_completed = completed
+        self.model.refresh()
+        if result is None:
+            text = f"The run failed; its log is kept in {job.run_dir.name}."
+        else:
+            s = result.summary
+            line = s.line() if s is not None else result.outcome
+            text = f"{result.run_id}: {line}"
+            if result.abort_reason:
+                text += f" (abort reason: {result.abort_reason})"
+            if result.error:
+                text += f" [{result.error}]"
+            if not completed:
+                text += ". This did not complete the step: repeat it."
+        self.page.set_state(ENDED, text, completed=completed)
+        self.run_ended.emit(completed)
+
+    def shutdown(self, reason: str, timeout_s: float = 15.0) -> bool:
+        """Stop a running run and wait (processing events) until its end is recorded."""
+        if self.thread is None:
+            return True
+        self.stop(reason)
+        deadline = time.monotonic() + timeout_s
+        while self.thread is not None and time.monotonic() < deadline:
+            QCoreApplication.processEvents(QEventLoop.ProcessEventsFlag.AllEvents, 50)
+            if self.thread is not None and not self.thread.is_running():
+                # The finished signal is queued; deliver it.
+                QCoreApplication.processEvents()
+        return self.thread is None
+
+
+class SessionController(QObject):
+    """Shows and records the steps of the participant on screen."""
+
+    page_changed = Signal(object)  # the new page widget
+    back_to_start = Signal()
+
+    def __init__(
+        self,
+        rig: DeviceRig,
+        settings: ConsoleSettings,
+        model: SessionModel,
+        show_page: Callable[[QWidget], None],
+        mirror: MirrorHost,
+    ) -> None:
+        super().__init__()
+        self.rig = rig
+        self.settings = settings
+        self.model = model
+        self._show_page = show_page
+        self.mirror = mirror
+        self.consent: ConsentText = load_consent(settings.consent_file)
+        self.page: QWidget | None = None
+        self.step: Step | None = None
+        self.runs: RunController | None = None
+        self._courses: dict[str, Course] = {}
+
+    @property
+    def participant(self) -> Participant | None:
+        return self.model.participant
+
+    @property
+    def run_active(self) -> bool:
+        return self.runs is not None and self.runs.running
+
+    def open(self, participant: Participant) -> None:
+        """Resume ``participant``: interrupted runs are recorded, then the next step shows."""
+        lost = participant.recover()
+        if lost:
+            log.warning("%s: interrupted runs recorded: %s", participant.id, ", ".join(lost))
+        self.model.set_participant(participant)
+        self.show_current()
+
+    def close_participant(self) -> None:
+        self.rig.assume_pose(None)
+        self._drop_runs()
+        self.model.set_participant(None)
+        self.page = None
+        self.step = None
+
+    def _drop_runs(self) -> None:
+        if self.runs is not None:
+            self.runs.timer.stop()
+            self.runs.deleteLater()
+            self.runs = None
+
+    def course(self, course_id: str) -> Course:
+        if course_id not in self._courses:
+            self._courses[course_id] = load_course(course_id)
+        return self._courses[course_id]
+
+    # ------------------------------------------------------------------------------------------
+    def show_current(self) -> None:
+        p = self.participant
+        if p is None:
+            return
+        self._drop_runs()
+        self.rig.assume_pose(None)
+        step = p.next_step()
+        self.step = step
+        page = self._page_for(p, step)
+        self.page = page
+        self._show_page(page)
+        self.model.refresh()
+        self.page_changed.emit(page)
+
+    def _page_for(self, p: Participant, step: Step | None) -> QWidget:
+        if step is None:
+            page = DonePage(p)
+            page.back_requested.connect(self.back_to_start.emit)
+            return page
+        label = INTERFACE_LABELS.get(step.interface or "", "")
+        if step.kind == CONSENT:
+            c = self.consent
+            page = ConsentPage(c.text, c.version, c.sha256)
+            page.accepted.connect(lambda initials: self._consent(initials, True))
+            page.declined.connect(lambda initials: self._consent(initials, False))
+            return page
+        if step.kind == DEMOGRAPHICS:
+            page = DemographicsPage()
+            page.submitted.connect(lambda r: self._submit(p.submit_demographics, r))
+            return page
+        if step.kind == CALIBRATION:
+            cal = Calibration(forward_axis=self.rig.config.imu_forward_axis)
+            page = CalibrationWizard(
+                cal,
+                RigFeed(self.rig),
+                self.settings.body_mapping,
+                capture_timeout_s=self.settings.capture_timeout_s,
+            )
+            page.pose_shown.connect(lambda pose: self.rig.assume_pose(pose or None))
+            page.saved.connect(lambda data: self._submit(p.submit_calibration, data))
+            return page
+        if step.kind == TLX:
+            page = TLXPage(label, np.random.default_rng())
+            page.submitted.connect(lambda r: self._submit(p.submit_tlx, r))
+            return page
+        if step.kind == SUS:
+            page = SUSPage(label)
+            page.submitted.connect(lambda r: self._submit(p.submit_sus, r))
+            return page
+        if step.kind == FINAL:
+            page = FinalPage()
+            page.submitted.connect(lambda r: self._submit(p.submit_final, r))
+            return page
+        # A run step.
+        assert step.course is not None and step.interface is not None and step.block is not None
+        run_page = RunPage()
+        info = RunStepInfo(
+            step_id=step.id,
+            title=step.title,
+            kind=step.kind,
+            interface=step.interface,
+            interface_label=label,
+            course_id=step.course,
+            block=step.block,
+            recorded=step.recorded,
+            failed_attempts=len(self.model.failed_attempts(step.id)),
+            free_practice_s=p.protocol.settings.free_practice_s,
+            keyboard=self.rig.uses_keyboard,
+        )
+        run_page.show_step(info, self.course(step.course))
+        self.runs = RunController(run_page, p, self.rig, self.settings, self.model, self.mirror)
+        run_page.continue_requested.connect(self.show_current)
+        return run_page
+
+    def _consent(self, initials: str, accepted: bool) -> None:
+        p = self.participant
+        assert p is not None
+        c = self.consent
+        try:
+            p.submit_consent(c.text, c.version, initials, accepted)
+        except SwarmStudyError as exc:
+            self._report(exc)
+            return
+        if accepted:
+            self.show_current()
+        else:
+            self.model.refresh()
+            self.back_to_start.emit()
+
+    def _submit(self, submit: Callable[[Any], Any], response: Any) -> None:
+        try:
+            submit(response)
+        except SwarmStudyError as exc:
+            self._report(exc)
+            return
+        self.show_current()
+
+    def _report(self, exc: Exception) -> None:
+        log.error("%s", exc)
+        page = self.page
+        error = getattr(page, "error", None)
+        if isinstance(error, QLabel):
+            style.show_error(error, f"Not saved: {exc}")

@@ -1,0 +1,646 @@
+"""The calibration wizard: the 13 poses of paper section II-C, one page each, and a summary.
+
+The wizard takes the calibration model (:class:`devices.calibration.Calibration`) and a sample
+feed (anything with ``samples(signal, seconds)``: the newest samples of the device a pose
+concerns, oldest first). It never talks to a driver.
+
+Each pose page shows the instruction, a live plot of the signals that pose concerns over the last
+seconds (redrawn at 30 Hz from the feed, only the new samples converted), the deadzone and the
+neutral/limit lines captured so far, a steadiness hint, **Capture** (from then on every new window
+is tried until one is steady: the capture is recorded when the signal is steady, or the attempt
+gives up with the reason after ``capture_timeout_s``) and **Redo** for a pose captured already.
+Any pose can be redone from the list at the left. The summary page shows the spans of the
+paper's Table I for this participant next to the paper's figures, the derived ranges and the
+validation error (naming the pose to redo); **Save** emits ``saved(dict)`` with the calibration
+as it goes into ``calibration.json``.
+
+``pose_shown(str)`` tells the console which pose is on screen ("" for the summary), so a
+simulated participant can take it.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from collections import deque
+from collections.abc import Callable
+from typing import Any, Protocol
+
+import numpy as np
+from PySide6.QtCore import Qt, QTimer, Signal
+from PySide6.QtWidgets import (
+    QGridLayout,
+    QHBoxLayout,
+    QLabel,
+    QListWidget,
+    QListWidgetItem,
+    QPushButton,
+    QStackedWidget,
+    QTableWidget,
+    QTableWidgetItem,
+    QVBoxLayout,
+    QWidget,
+)
+
+from devices.calibration import (
+    POSES,
+    TABLE_I,
+    Calibration,
+    CalibrationError,
+    CalibrationRanges,
+    Pose,
+    capture_pose,
+    wrap_deg,
+)
+from devices.lpms import TorsoInclination, rotation_from_wxyz, sample_rotation
+from devices.mapping import BodyMappingConfig
+from devices.samples import hand_signals
+from sim.errors import ConfigError
+from widgets import style
+from widgets.liveplot import ScrollingPlot
+
+log = logging.getLogger(__name__)
+
+PLOT_HZ = 30
+PLOT_WINDOW_S = 6.0
+HINT_EVERY = 6  # steadiness hint every 6th frame (5 Hz)
+CAPTURE_TRY_EVERY = 3  # capture attempts at 10 Hz
+
+SIGNAL_CURVES = {
+    "torso": (("θ sagittal (+ forward)", "#1b6ac9"), ("φ lateral (+ right)", "#c93c1b")),
+    "head": (("head yaw deviation (+ right)", "#1b6ac9"),),
+    "separation": (("controller separation", "#1b6ac9"),),
+    "height": (("mean controller height", "#1b6ac9"),),
+}
+SIGNAL_UNITS = {"torso": "deg", "head": "deg", "separation": "m", "height": "m"}
+SPAN_LABELS = {
+    "sagittal_torso_deg": ("Sagittal torso", "°"),
+    "lateral_torso_deg": ("Lateral torso", "°"),
+    "head_yaw_deg": ("Head yaw", "°"),
+    "controller_separation_m": ("Controller separation", "m"),
+    "controller_height_m": ("Controller height", "m"),
+}
+POSE_TITLES = {
+    "torso_neutral": "Torso: neutral",
+    "torso_forward": "Torso: maximum forward",
+    "torso_backward": "Torso: maximum backward",
+    "torso_left": "Torso: maximum left",
+    "torso_right": "Torso: maximum right",
+    "head_neutral": "Head: neutral",
+    "head_left": "Head: maximum left",
+    "head_right": "Head: maximum right",
+    "separation_min": "Controllers: minimum separation",
+    "separation_max": "Controllers: maximum separation",
+    "height_min": "Controllers: minimum height",
+    "height_neutral": "Controllers: neutral height",
+    "height_max": "Controllers: maximum height",
+}
+
+
+class CalibrationFeed(Protocol):
+    def samples(self, signal: str, seconds: float) -> list[Any]:
+        """The samples of the last ``seconds`` of the device behind ``signal`` (torso, head,
+        separation or height), oldest first."""
+        ...
+
+
+class _Converted:
+    """Signal values of the samples seen so far, converting each new sample once."""
+
+    def __init__(self, convert: Callable[[Any], tuple[float, ...]], maxlen: int = 4096) -> None:
+        self.convert = convert
+        self.t: deque[float] = deque(maxlen=maxlen)
+        self.v: deque[tuple[float, ...]] = deque(maxlen=maxlen)
+
+    def update(self, samples: list[Any]) -> None:
+        last = self.t[-1] if self.t else -math.inf
+        for s in samples:
+            if s.t > last:
+                try:
+                    vals = self.convert(s)
+                except (ValueError, TypeError):
+                    continue
+                self.t.append(float(s.t))
+                self.v.append(vals)
+
+    def arrays(self, seconds: float) -> tuple[np.ndarray, np.ndarray]:
+        if not self.t:
+            return np.zeros(0), np.zeros((0, 0))
+        t = np.fromiter(self.t, dtype=float)
+        v = np.asarray(self.v, dtype=float)
+        keep = t >= t[-1] - seconds
+        return t[keep], v[keep]
+
+
+class PosePage(QWidget):
+    """One pose: instruction, live plot, steadiness, Capture/Redo."""
+
+    capture_clicked = Signal()
+
+    def __init__(self, pose: Pose, number: int, parent: QWidget | None = None) -> None:
+        super().__init__(parent)
+        self.pose = pose
+        title = style.title_label(f"Pose {number} of {len(POSES)}: {POSE_TITLES[pose.id]}", 20)
+        instruction = style.wrap_label(pose.instruction, point_size=16)
+        self.plot = ScrollingPlot(
+            SIGNAL_CURVES[pose.signal], units=SIGNAL_UNITS[pose.signal], window_s=PLOT_WINDOW_S
+        )
+        self.plot.setMinimumHeight(260)
+        self.reference_note = QLabel("")
+        self.reference_note.setStyleSheet(f"color: {style.MUTED_COLOR};")
+        self.hint = QLabel("waiting for samples…")
+        self.status = QLabel("not captured yet")
+        self.status.setWordWrap(True)
+        self.status.setStyleSheet("font-weight: bold;")
+        self.capture_button = QPushButton("Capture")
+        self.capture_button.setMinimumHeight(40)
+        self.capture_button.setDefault(True)
+        self.redo_button = QPushButton("Redo this pose")
+        self.redo_button.setVisible(False)
+        row = QHBoxLayout()
+        row.addWidget(self.hint, 1)
+        row.addWidget(self.redo_button)
+        row.addWidget(self.capture_button)
+        layout = QVBoxLayout(self)
+        layout.addWidget(title)
+        layout.addWidget(instruction)
+        layout.addWidget(self.plot, 1)
+        layout.addWidget(self.reference_note)
+        layout.addLayout(row)
+        layout.addWidget(self.status)
+        self.capture_button.clicked.connect(self.capture_clicked.emit)
+        self.redo_button.clicked.connect(self.capture_clicked.emit)
+
+
+class SummaryPage(QWidget):
+    save_clicked = Signal()
+    redo_clicked = Signal(str)
+
+    def __init__(self, parent: QWidget | None = None) -> None:
+        super().__init__(parent)
+        self.table = QTableWidget(len(SPAN_LABELS), 4)
+        self.table.setHorizontalHeaderLabels(
+            ["Input span", "This participant", "Paper mean ± SD (N = 14)", "Paper range"]
+        )
+        self.table.verticalHeader().setVisible(False)
+        self.table.setEditTriggers(QTableWidget.EditTrigger.NoEditTriggers)
+        self.table.horizontalHeader().setStretchLastSection(True)
+        for row, key in enumerate(SPAN_LABELS):
+            name, unit = SPAN_LABELS[key]
+            mean, sd, lo, hi = TABLE_I[key]
+            d = 2 if unit == "m" else 1
+            cells = [
+                f"{name} ({unit})",
+                "–",
+                f"{mean:.{d}f} ± {sd:.{d}f}",
+                f"{lo:.{d}f}–{hi:.{d}f}",
+            ]
+            for col, text in enumerate(cells):
+                self.table.setItem(row, col, QTableWidgetItem(text))
+        self.table.resizeColumnsToContents()
+        self.table.setMinimumHeight(190)
+        self.ranges_label = QLabel("")
+        self.ranges_label.setWordWrap(True)
+        self.ranges_label.setStyleSheet("font-family: monospace;")
+        self.error = style.error_label()
+        self.redo_button = QPushButton("Redo")
+        self.redo_button.setVisible(False)
+        self.save_button = QPushButton("Save calibration")
+        self.save_button.setMinimumHeight(40)
+        self.save_button.setEnabled(False)
+        self._redo_pose = ""
+        row = QHBoxLayout()
+        row.addWidget(self.redo_button)
+        row.addStretch(1)
+        row.addWidget(self.save_button)
+        layout = QVBoxLayout(self)
+        layout.addWidget(style.title_label("Calibration summary (paper Table I)", 20))
+        layout.addWidget(self.table)
+        layout.addWidget(self.ranges_label)
+        layout.addWidget(self.error)
+        layout.addStretch(1)
+        layout.addLayout(row)
+        self.save_button.clicked.connect(self.save_clicked.emit)
+        self.redo_button.clicked.connect(lambda: self.redo_clicked.emit(self._redo_pose))
+
+    def show_result(
+        self,
+        spans: dict[str, float] | None,
+        ranges: CalibrationRanges | None,
+        error: str,
+        pose: str,
+    ) -> None:
+        for row, key in enumerate(SPAN_LABELS):
+            _name, unit = SPAN_LABELS[key]
+            d = 2 if unit == "m" else 1
+            item = self.table.item(row, 1)
+            if spans is None or key not in spans:
+                item.setText("–")
+                item.setForeground(style.qcolor("#000000"))
+                continue
+            v = spans[key]
+            _mean, _sd, lo, hi = TABLE_I[key]
+            item.setText(f"{v:.{d}f}" + ("" if lo <= v <= hi else "  (outside the paper's range)"))
+            item.setForeground(style.qcolor("#000000" if lo <= v <= hi else "#a05a00"))
+        self.table.resizeColumnsToContents()
+        if ranges is not None:
+            r = ranges
+            self.ranges_label.setText(
+                f"θ− {r.theta_minus:+.1f}°  θ+ {r.theta_plus:+.1f}°   φ− {r.phi_minus:+.1f}°  "
+                f"φ+ {r.phi_plus:+.1f}°   ψ0 {r.psi0:.1f}°  ψL {r.psi_left:+.1f}°  "
+                f"ψR {r.psi_right:+.1f}°\ns {r.s_min:.3f}–{r.s_max:.3f} m   "
+                f"h {r.h_min:.3f} / {r.h0:.3f} / {r.h_max:.3f} m"
+            )
+        else:
+            self.ranges_label.setText("")
+        style.show_error(self.error, error)
+        self._redo_pose = pose
+        self.redo_button.setVisible(bool(pose))
+        if pose:
+            self.redo_button.setText(f"Redo {POSE_TITLES.get(pose, pose).lower()}")
+        self.save_button.setEnabled(not error and spans is not None)
+
+
+class CalibrationWizard(QWidget):
+    """The 13 pose pages and the summary; see the module docstring."""
+
+    saved = Signal(object)  # dict: Calibration.to_dict()
+    pose_shown = Signal(str)
+    captured = Signal(str)
+
+    def __init__(
+        self,
+        calibration: Calibration,
+        feed: CalibrationFeed,
+        mapping_config: BodyMappingConfig | None = None,
+        *,
+        capture_timeout_s: float = 20.0,
+        parent: QWidget | None = None,
+    ) -> None:
+        super().__init__(parent)
+        self.calibration = calibration
+        self.feed = feed
+        self.mapping_config = mapping_config or BodyMappingConfig()
+        self.capture_timeout_s = capture_timeout_s
+        self._capturing: str | None = None
+        self._capture_started = 0.0
+        self._last_capture_error = ""
+        self._frame = 0
+        self._provisional: tuple[float, float, float, float] | None = None
+        self._converted: dict[str, _Converted] = {}
+
+        self.list = QListWidget()
+        self.list.setMaximumWidth(290)
+        for i, p in enumerate(POSES, start=1):
+            self.list.addItem(QListWidgetItem(f"{i:2d}. {POSE_TITLES[p.id]}"))
+        self.list.addItem(QListWidgetItem("Summary"))
+        self.stack = QStackedWidget()
+        self.pages: dict[str, PosePage] = {}
+        for i, p in enumerate(POSES, start=1):
+            page = PosePage(p, i)
+            page.capture_clicked.connect(lambda pid=p.id: self.start_capture(pid))
+            self.pages[p.id] = page
+            self.stack.addWidget(page)
+        self.summary = SummaryPage()
+        self.summary.save_clicked.connect(self._save)
+        self.summary.redo_clicked.connect(self.show_pose)
+        self.stack.addWidget(self.summary)
+        self.back_button = QPushButton("◀ Previous")
+        self.next_button = QPushButton("Next ▶")
+        nav = QHBoxLayout()
+        nav.addWidget(self.back_button)
+        nav.addStretch(1)
+        nav.addWidget(self.next_button)
+        right = QVBoxLayout()
+        right.addWidget(self.stack, 1)
+        right.addLayout(nav)
+        layout = QHBoxLayout(self)
+        layout.addWidget(self.list)
+        layout.addLayout(right, 1)
+        self.list.currentRowChanged.connect(self._row_changed)
+        self.back_button.clicked.connect(lambda: self._step(-1))
+        self.next_button.clicked.connect(lambda: self._step(+1))
+        self.timer = QTimer(self)
+        self.timer.setInterval(int(1000 / PLOT_HZ))
+        self.timer.timeout.connect(self.tick)
+        self._refresh_marks()
+        first = calibration.next_pose()
+        self.show_pose(first.id if first is not None else "")
+
+    # ---- navigation ---------------------------------------------------------------------------
+    @property
+    def current_pose(self) -> str:
+        """The pose on screen ("" for the summary)."""
+        w = self.stack.currentWidget()
+        return w.pose.id if isinstance(w, PosePage) else ""
+
+    def show_pose(self, pose_id: str) -> None:
+        """Show ``pose_id`` ("" or "summary": the summary page)."""
+        row = len(POSES) if pose_id in ("", "summary") else [p.id for p in POSES].index(pose_id)
+        if self.list.currentRow() != row:
+            self.list.setCurrentRow(row)
+        else:
+            self._row_changed(row)
+
+    def _step(self, d: int) -> None:
+        row = min(max(self.list.currentRow() + d, 0), len(POSES))
+        self.show_pose(POSES[row].id if row < len(POSES) else "")
+
+    def _row_changed(self, row: int) -> None:
+        if row < 0:
+            return
+        self._capturing = None
+        self.stack.setCurrentIndex(row)
+        self.back_button.setEnabled(row > 0)
+        self.next_button.setEnabled(row < len(POSES))
+        pose = self.current_pose
+        self._provisional = None
+        if pose:
+            page = self.pages[pose]
+            page.plot.clear_data()
+            self._converted.pop(page.pose.signal, None)
+            self._update_page_status(pose)
+        else:
+            self._update_summary()
+        self.pose_shown.emit(pose)
+
+    # ---- capture ------------------------------------------------------------------------------
+    def start_capture(self, pose_id: str) -> None:
+        """Record ``pose_id`` from the first steady window from now on."""
+        if self.current_pose != pose_id:
+            self.show_pose(pose_id)
+        self._capturing = pose_id
+        self._capture_started = time.monotonic()
+        self._last_capture_error = ""
+        page = self.pages[pose_id]
+        page.capture_button.setEnabled(False)
+        page.redo_button.setEnabled(False)
+        page.status.setText("Capturing: hold the pose still…")
+        page.status.setStyleSheet("font-weight: bold; color: #1f5fbf;")
+
+    def _try_capture(self) -> None:
+        pose_id = self._capturing
+        assert pose_id is not None
+        pose = self.pages[pose_id].pose
+        window = self.feed.samples(pose.signal, self.calibration.settings.window_s)
+        try:
+            cap = self.calibration.capture(pose_id, window)
+        except CalibrationError as exc:
+            self._last_capture_error = str(exc)
+            if time.monotonic() - self._capture_started > self.capture_timeout_s:
+                self._capturing = None
+                page = self.pages[pose_id]
+                page.status.setText(
+                    f"No steady window in {self.capture_timeout_s:g} s: {self._last_capture_error}"
+                )
+                page.status.setStyleSheet(f"font-weight: bold; color: {style.STALE_COLOR};")
+                page.capture_button.setEnabled(True)
+            return
+        self._capturing = None
+        log.info("captured %s (spread %.3g, %d samples)", pose_id, cap.spread, cap.n)
+        if pose_id == "torso_neutral":
+            self._converted.pop("torso", None)
+        if pose_id == "head_neutral":
+            self._converted.pop("head", None)
+        self._refresh_marks()
+        self.captured.emit(pose_id)
+        nxt = self.calibration.next_pose()
+        self.show_pose(nxt.id if nxt is not None else "")
+
+    def _update_page_status(self, pose_id: str) -> None:
+        page = self.pages[pose_id]
+        cap = self.calibration.captures.get(pose_id)
+        page.capture_button.setEnabled(True)
+        page.redo_button.setEnabled(True)
+        if cap is None:
+            page.status.setText("Not captured yet: ask for the pose, then press Capture.")
+            page.status.setStyleSheet("font-weight: bold;")
+            page.capture_button.setVisible(True)
+            page.redo_button.setVisible(False)
+        else:
+            unit = "°" if page.pose.signal in ("torso", "head") else " m"
+            page.status.setText(
+                f"Captured: {cap.n} samples over {cap.t_end - cap.t_start:.2f} s, "
+                f"spread {cap.spread:.3g}{unit}."
+            )
+            page.status.setStyleSheet(f"font-weight: bold; color: {style.OK_COLOR};")
+            page.capture_button.setVisible(False)
+            page.redo_button.setVisible(True)
+
+    def _refresh_marks(self) -> None:
+        for i, p in enumerate(POSES):
+            mark = "✓" if p.id in self.calibration.captures else "  "
+            self.list.item(i).setText(f"{mark} {i + 1:2d}. {POSE_TITLES[p.id]}")
+        done = self.calibration.complete
+        self.list.item(len(POSES)).setText(("✓ " if done else "   ") + "Summary")
+
+    # ---- summary ------------------------------------------------------------------------------
+    def validation(self) -> tuple[CalibrationRanges | None, str, str]:
+        """(ranges, error text, pose to redo) of the calibration as it stands."""
+        try:
+            ranges = self.calibration.validate(self.mapping_config)
+        except CalibrationError as exc:
+            ranges = None
+            try:
+                ranges = self.calibration.ranges()
+            except CalibrationError:
+                ranges = None
+            return ranges, str(exc), exc.pose
+        except ConfigError as exc:
+            return None, str(exc), "torso_neutral"
+        return ranges, "", ""
+
+    def _update_summary(self) -> None:
+        ranges, error, pose = self.validation()
+        spans = ranges.spans() if ranges is not None else None
+        if self.calibration.missing:
+            missing = self.calibration.missing
+            error = f"{len(missing)} pose(s) not captured yet: " + ", ".join(missing)
+            pose = missing[0]
+        self.summary.show_result(spans, ranges, error, pose)
+
+    def _save(self) -> None:
+        ranges, error, _pose = self.validation()
+        if error or ranges is None or not self.calibration.complete:
+            self._update_summary()
+            return
+        self.saved.emit(self.calibration.to_dict())
+
+    # ---- live plots ---------------------------------------------------------------------------
+    def showEvent(self, event: Any) -> None:
+        super().showEvent(event)
+        self.timer.start()
+
+    def hideEvent(self, event: Any) -> None:
+        self.timer.stop()
+        super().hideEvent(event)
+
+    def _torso_reference(self) -> TorsoInclination | None:
+        neutral = self.calibration.captures.get("torso_neutral")
+        q = neutral.value if neutral is not None else self._provisional
+        if q is None:
+            return None
+        try:
+            return TorsoInclination(q, self.calibration.forward_axis)  # type: ignore[arg-type]
+        except ConfigError:
+            return None
+
+    def _converter(self, signal: str, samples: list[Any]) -> _Converted | None:
+        conv = self._converted.get(signal)
+        if conv is not None:
+            return conv
+        if signal == "torso":
+            if "torso_neutral" not in self.calibration.captures and self._provisional is None:
+                if not samples:
+                    return None
+                try:
+                    rot = sample_rotation(samples[-1])
+                except ValueError:
+                    return None
+                q = rot.as_quat()  # x, y, z, w
+                self._provisional = (float(q[3]), float(q[0]), float(q[1]), float(q[2]))
+            incl = self._torso_reference()
+            if incl is None:
+                return None
+            conv = _Converted(lambda s, incl=incl: incl.of_sample(s))
+        elif signal == "head":
+            neutral = self.calibration.captures.get("head_neutral")
+            if neutral is None:
+                conv = _Converted(lambda s: (float(s.yaw_deg),))
+            else:
+                psi0 = float(neutral.value)  # type: ignore[arg-type]
+                conv = _Converted(lambda s, psi0=psi0: (wrap_deg(psi0 - float(s.yaw_deg)),))
+        elif signal == "separation":
+            conv = _Converted(lambda s: (hand_signals(s)[1],))
+        else:
+            conv = _Converted(lambda s: (hand_signals(s)[0],))
+        self._converted[signal] = conv
+        return conv
+
+    def tick(self) -> None:
+        """One redraw (30 Hz while shown): the plot, the steadiness hint, a capture attempt."""
+        self._frame += 1
+        pose = self.current_pose
+        if not pose:
+            return
+        page = self.pages[pose]
+        signal = page.pose.signal
+        samples = self.feed.samples(signal, PLOT_WINDOW_S)
+        conv = self._converter(signal, samples)
+        if conv is None:
+            page.hint.setText("waiting for samples…")
+            return
+        conv.update(samples)
+        t, v = conv.arrays(PLOT_WINDOW_S)
+        if len(t):
+            names = [name for name, _c in SIGNAL_CURVES[signal]]
+            page.plot.set_data(t, {n: v[:, i] for i, n in enumerate(names)})
+        self._draw_lines(page)
+        if self._frame % HINT_EVERY == 0:
+            self._hint(page, samples)
+        if self._capturing == pose and self._frame % CAPTURE_TRY_EVERY == 0:
+            self._try_capture()
+
+    def _hint(self, page: PosePage, samples: list[Any]) -> None:
+        window_s = self.calibration.settings.window_s
+        window = [s for s in samples if samples and s.t >= samples[-1].t - window_s]
+        try:
+            cap = capture_pose(page.pose.id, window, self.calibration.settings)
+        except CalibrationError as exc:
+            page.hint.setText(f"not steady: {str(exc).split(': ', 1)[-1]}")
+            page.hint.setStyleSheet(f"color: {style.STALE_COLOR};")
+            return
+        unit = "°" if page.pose.signal in ("torso", "head") else " m"
+        limit = self.calibration.settings.max_spread(page.pose.signal)
+        page.hint.setText(f"steady: spread {cap.spread:.3g}{unit} (limit {limit:g}{unit})")
+        page.hint.setStyleSheet(f"color: {style.OK_COLOR};")
+
+    def _draw_lines(self, page: PosePage) -> None:
+        caps = self.calibration.captures
+        plot = page.plot
+        cfg = self.mapping_config
+        signal = page.pose.signal
+        if signal == "torso":
+            incl = self._torso_reference()
+            real = "torso_neutral" in caps
+            page.reference_note.setText(
+                "relative to the captured neutral posture"
+                if real
+                else "no neutral yet: relative to the posture when this page opened"
+            )
+            dz = cfg.deadzone_torso_deg
+            plot.set_line("dz+", dz if real else None, "#999999", f"deadzone +{dz:g}°", dashed=True)
+            plot.set_line("dz-", -dz if real else None, "#999999", f"−{dz:g}°", dashed=True)
+            for pid, idx, label, color in (
+                ("torso_forward", 0, "θ+", "#1b6ac9"),
+                ("torso_backward", 0, "θ−", "#1b6ac9"),
+                ("torso_left", 1, "φ−", "#c93c1b"),
+                ("torso_right", 1, "φ+", "#c93c1b"),
+            ):
+                cap = caps.get(pid)
+                value = None
+                if real and cap is not None and incl is not None:
+                    value = incl(rotation_from_wxyz(cap.value))[idx]  # type: ignore[arg-type]
+                plot.set_line(
+                    pid, value, color, f"{label} {value:+.1f}°" if value is not None else ""
+                )
+        elif signal == "head":
+            neutral = caps.get("head_neutral")
+            if neutral is None:
+                page.reference_note.setText("no neutral yet: raw headset yaw (counter-clockwise)")
+                plot.hide_lines()
+                return
+            psi0 = float(neutral.value)  # type: ignore[arg-type]
+            page.reference_note.setText(
+                f"deviation from the neutral yaw ψ0 = {psi0:.1f}° (+ = right)"
+            )
+            dz = cfg.deadzone_yaw_deg
+            plot.set_line("dz+", dz, "#999999", f"deadzone +{dz:g}°", dashed=True)
+            plot.set_line("dz-", -dz, "#999999", f"−{dz:g}°", dashed=True)
+            for pid, label in (("head_left", "ψL"), ("head_right", "ψR")):
+                cap = caps.get(pid)
+                value = None if cap is None else wrap_deg(psi0 - float(cap.value))  # type: ignore[arg-type]
+                plot.set_line(
+                    pid, value, "#1b6ac9", f"{label} {value:+.1f}°" if value is not None else ""
+                )
+        elif signal == "separation":
+            page.reference_note.setText("distance between the two controllers")
+            for pid, label in (("separation_min", "s min"), ("separation_max", "s max")):
+                cap = caps.get(pid)
+                value = None if cap is None else float(cap.value)  # type: ignore[arg-type]
+                plot.set_line(
+                    pid, value, "#1b6ac9", f"{label} {value:.3f} m" if value is not None else ""
+                )
+        else:
+            page.reference_note.setText("mean height of the two controllers")
+            h0 = caps.get("height_neutral")
+            dz = cfg.deadzone_height_m
+            h0v = None if h0 is None else float(h0.value)  # type: ignore[arg-type]
+            plot.set_line(
+                "dz+", None if h0v is None else h0v + dz, "#999999", "deadzone", dashed=True
+            )
+            plot.set_line("dz-", None if h0v is None else h0v - dz, "#999999", "", dashed=True)
+            for pid, label in (
+                ("height_min", "h min"),
+                ("height_neutral", "h0"),
+                ("height_max", "h max"),
+            ):
+                cap = caps.get(pid)
+                value = None if cap is None else float(cap.value)  # type: ignore[arg-type]
+                plot.set_line(
+                    pid, value, "#1b6ac9", f"{label} {value:.3f} m" if value is not None else ""
+                )
+
+
+def summary_grid(spans: dict[str, float]) -> QGridLayout:
+    """A small read-only grid of spans (used by the session's calibration step summary)."""
+    grid = QGridLayout()
+    for row, key in enumerate(SPAN_LABELS):
+        name, unit = SPAN_LABELS[key]
+        grid.addWidget(QLabel(f"{name}:"), row, 0)
+        v = spans.get(key)
+        value = QLabel("–" if v is None else f"{v:.2f} {unit}")
+        value.setAlignment(Qt.AlignmentFlag.AlignRight)
+        grid.addWidget(value, row, 1)
+    return grid

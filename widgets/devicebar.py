@@ -1,0 +1,92 @@
+"""The device status bar: each input device with its sample rate and the age of its newest
+sample, red when the device has gone stale.
+
+:class:`DeviceStatusBar` polls a status provider (a callable returning objects with ``key``,
+``label``, ``simulated``, ``rate_hz``, ``age_s``, ``stale`` and ``detail``) on its own timer at
+5 Hz; it never touches a device.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Sequence
+from typing import Any, Protocol
+
+from PySide6.QtCore import QTimer
+from PySide6.QtWidgets import QHBoxLayout, QLabel, QWidget
+
+from widgets import style
+
+REFRESH_HZ = 5
+
+
+class DeviceStatusLike(Protocol):
+    key: str
+    label: str
+    simulated: bool
+    rate_hz: float
+    age_s: float
+    stale: bool
+    detail: str
+
+
+def age_text(age_s: float) -> str:
+    if not math.isfinite(age_s):
+        return "no sample"
+    if age_s < 1.0:
+        return f"{age_s * 1000:.0f} ms"
+    return f"{age_s:.1f} s"
+
+
+class DeviceStatusBar(QWidget):
+    def __init__(
+        self,
+        provider: Callable[[], Sequence[DeviceStatusLike]] | None = None,
+        parent: QWidget | None = None,
+    ) -> None:
+        super().__init__(parent)
+        self.provider = provider
+        self.labels: dict[str, QLabel] = {}
+        self.layout_ = QHBoxLayout(self)
+        self.layout_.setContentsMargins(2, 0, 2, 0)
+        self.note = QLabel("")
+        self.note.setStyleSheet(f"color: {style.MUTED_COLOR};")
+        self.layout_.addWidget(self.note)
+        self.timer = QTimer(self)
+        self.timer.setInterval(int(1000 / REFRESH_HZ))
+        self.timer.timeout.connect(self.refresh)
+        self.timer.start()
+
+    def set_provider(self, provider: Callable[[], Sequence[DeviceStatusLike]] | None) -> None:
+        self.provider = provider
+        for label in self.labels.values():
+            self.layout_.removeWidget(label)
+            label.deleteLater()
+        self.labels = {}
+        self.refresh()
+
+    def set_note(self, text: str) -> None:
+        self.note.setText(text)
+
+    def refresh(self) -> None:
+        if self.provider is None:
+            return
+        for st in self.provider():
+            label = self.labels.get(st.key)
+            if label is None:
+                label = QLabel("")
+                label.setContentsMargins(6, 1, 6, 1)
+                self.layout_.insertWidget(self.layout_.count() - 1, label)
+                self.labels[st.key] = label
+            label.setText(f"{st.label}: {st.rate_hz:.0f} Hz, {age_text(st.age_s)}")
+            tip = st.detail or ("simulated twin" if st.simulated else "")
+            label.setToolTip(tip)
+            bg = style.STALE_COLOR if st.stale else style.OK_COLOR
+            label.setStyleSheet(f"background: {bg}; color: white; border-radius: 3px;")
+            label.setProperty("stale", bool(st.stale))
+
+    def stale_keys(self) -> list[str]:
+        return [k for k, label in self.labels.items() if label.property("stale")]
+
+    def texts(self) -> dict[str, Any]:
+        return {k: label.text() for k, label in self.labels.items()}

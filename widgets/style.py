@@ -1,0 +1,75 @@
+"""Shared look of the console: colours, the participant-facing large type, small helpers."""
+
+from __future__ import annotations
+
+from PySide6.QtGui import QColor, QFont
+from PySide6.QtWidgets import QLabel, QWidget
+
+# Interface colours as in the report: teal body motion, orange transmitter.
+INTERFACE_COLORS = {"body": "#1b9e9e", "transmitter": "#e6831a"}
+# Agent states: 0 connected, 1 disconnected, 2 crashed.
+AGENT_COLORS = ("#2b7bff", "#ff9f1c", "#d62828")
+FOCAL_COLOR = "#111111"
+STAR_COLOR = "#f2c200"
+STAR_DONE_COLOR = "#c8c8c8"
+WALL_COLOR = "#555555"
+GATE_COLOR = "#e25d12"
+TRAIL_COLOR = "#7a3db8"
+OK_COLOR = "#1e8a3c"
+STALE_COLOR = "#c62828"
+MUTED_COLOR = "#777777"
+COMMAND_LABELS = ("fwd", "lat", "vert", "yaw", "ρ*")
+COMMAND_UNITS = ("m/s", "m/s", "m/s", "°/s", "m")
+
+PARTICIPANT_FONT_PT = 17  # questionnaires and consent: large type
+PARTICIPANT_TITLE_PT = 24
+
+
+def participant_font(point_size: int = PARTICIPANT_FONT_PT, bold: bool = False) -> QFont:
+    f = QFont()
+    f.setPointSize(point_size)
+    f.setBold(bold)
+    return f
+
+
+def make_participant_facing(widget: QWidget) -> None:
+    """Large type for a page the participant reads and answers."""
+    widget.setFont(participant_font())
+    widget.setProperty("participantFacing", True)
+
+
+def title_label(text: str, point_size: int = PARTICIPANT_TITLE_PT) -> QLabel:
+    label = QLabel(text)
+    label.setFont(participant_font(point_size, bold=True))
+    label.setWordWrap(True)
+    return label
+
+
+def wrap_label(text: str, point_size: int | None = None, color: str | None = None) -> QLabel:
+    label = QLabel(text)
+    label.setWordWrap(True)
+    if point_size is not None:
+        label.setFont(participant_font(point_size))
+    if color is not None:
+        label.setStyleSheet(f"color: {color};")
+    return label
+
+
+def error_label() -> QLabel:
+    """A label for validation messages (red, hidden while empty)."""
+    label = QLabel("")
+    label.setWordWrap(True)
+    label.setStyleSheet(f"color: {STALE_COLOR}; font-weight: bold;")
+    label.setVisible(False)
+    return label
+
+
+def show_error(label: QLabel, text: str) -> None:
+    label.setText(text)
+    label.setVisible(bool(text))
+
+
+def qcolor(hex_color: str, alpha: int = 255) -> QColor:
+    c = QColor(hex_color)
+    c.setAlpha(alpha)
+    return c
