@@ -86,6 +86,11 @@ class ScriptedSession:
         self.capture_timeout_s = capture_timeout_s
         self.done_steps: list[str] = []
         self.before_step: Callable[[str, QWidget], None] | None = None
+        # on_event(name, page): "pose:<id>" before a capture, "calibration-summary" before the
+        # save, "run-mid" once the run has flown ``mid_run_s`` seconds, "run-end" when it has
+        # ended, "tlx-pairs" before the TLX is submitted. Screenshots hook in here.
+        self.on_event: Callable[[str, QWidget], None] | None = None
+        self.mid_run_s = 20.0
 
     @property
     def page(self) -> QWidget:
@@ -154,6 +159,10 @@ class ScriptedSession:
                 return
             self.do_step()
 
+    def _event(self, name: str, page: QWidget) -> None:
+        if self.on_event is not None:
+            self.on_event(name, page)
+
     def consent(self, page: ConsentPage) -> None:
         assert isinstance(page, ConsentPage), type(page)
         page.check.setChecked(True)
@@ -171,6 +180,7 @@ class ScriptedSession:
         while page.calibration.missing:
             pose = page.current_pose or page.calibration.missing[0]
             page.show_pose(pose)
+            self._event(f"pose:{pose}", page)
             page.pages[pose].capture_button.click()
             wait_until(
                 lambda pose=pose: pose in page.calibration.captures,
@@ -179,6 +189,7 @@ class ScriptedSession:
             )
         wait_until(lambda: page.current_pose == "", 5, "the calibration summary")
         wait_until(lambda: page.summary.save_button.isEnabled(), 5, "a valid calibration")
+        self._event("calibration-summary", page)
         page.summary.save_button.click()
 
     def run(self, page: RunPage, *, free: bool, abort_reason: str | None = None) -> None:
@@ -206,7 +217,19 @@ class ScriptedSession:
                     page.abort_button.click()
                 finally:
                     runpage.ask_abort_reason = saved
+        if self.on_event is not None and page.state != ENDED:
+            try:
+                wait_until(
+                    lambda: page.state == ENDED or _elapsed(ctrl) >= self.mid_run_s,
+                    self.run_timeout_s,
+                    "the middle of the run",
+                )
+            finally:
+                if page.state != ENDED:
+                    pump(0.1)  # let the monitor draw the newest snapshot
+                    self._event("run-mid", page)
         wait_until(lambda: page.state == ENDED, self.run_timeout_s, "the run to end")
+        self._event("run-end", page)
         if page.continue_button.isVisible():
             page.continue_button.click()
 
@@ -217,6 +240,7 @@ class ScriptedSession:
         page.next_button.click()
         for i, (a, b) in enumerate(page.pairs):
             page.choose_pair(i, a if self.rng.random() < 0.5 else b)
+        self._event("tlx-pairs", page)
         page.submit_button.click()
 
     def sus(self, page: SUSPage) -> None:
