@@ -202,7 +202,9 @@ def capture_pose(
     signal = _POSE_BY_ID[pose].signal
     n = len(samples)
     if n < settings.min_samples:
-        raise CalibrationError(pose, f"only {n} samples in the window (need {settings.min_samples})")
+        raise CalibrationError(
+            pose, f"only {n} samples in the window (need {settings.min_samples})"
+        )
     t0, t1 = float(samples[0].t), float(samples[-1].t)
     if t1 - t0 < 0.8 * settings.window_s:
         raise CalibrationError(
@@ -227,7 +229,8 @@ def capture_pose(
     limit = settings.max_spread(signal)
     if not spread <= limit:
         raise CalibrationError(
-            pose, f"not steady: spread {spread:.3g} {unit} > {limit:g} {unit}; hold still and capture again"
+            pose,
+            f"not steady: spread {spread:.3g} {unit} > {limit:g} {unit}; hold still and capture again",
         )
     return PoseCapture(pose, value, spread, n, t0, t1)
 
@@ -263,7 +266,9 @@ class CalibrationRanges:
         for name in (f.name for f in dataclasses.fields(self)):
             v = getattr(self, name)
             if isinstance(v, float) and not math.isfinite(v):
-                raise CalibrationError(_RANGE_POSE.get(name, "torso_neutral"), f"{name} is not finite")
+                raise CalibrationError(
+                    _RANGE_POSE.get(name, "torso_neutral"), f"{name} is not finite"
+                )
         dz, m = config.deadzone_torso_deg, MARGIN_TORSO_DEG
         torso = (
             ("torso_forward", self.theta_plus, +1, "forward lean"),

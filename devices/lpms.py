@@ -5,7 +5,7 @@ The driver takes a transport (STYLE.md 5): a port name or URL that it opens with
 ``write(data)`` and optionally ``in_waiting`` and ``close()``. :meth:`LpmsB2.connect` runs the
 connect sequence, each step waiting for the sensor's reply with a time-out:
 
-1. ``GOTO_COMMAND_MODE`` -> ACK
+1. ``GOTO_COMMAND_MODE`` -> ACK, then ``settle_s`` of discarding what still arrives
 2. ``SET_LPBUS_DATA_MODE`` (float32 or int16) -> ACK
 3. ``SET_TRANSMIT_DATA`` (the output mask) -> ACK
 4. ``SET_STREAM_FREQ`` (100 Hz by default) -> ACK
@@ -105,6 +105,7 @@ class LpmsB2:
         read_timeout_s: float = 0.02,
         stale_timeout_s: float = 1.0,
         reconnect_interval_s: float = 1.0,
+        settle_s: float = 0.05,
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
         if not lpbus.STREAM_FREQ_MIN <= stream_hz <= lpbus.STREAM_FREQ_MAX:
@@ -115,7 +116,9 @@ class LpmsB2:
         if not outputs & (lpbus.BIT_QUATERNION | lpbus.BIT_EULER):
             raise ConfigError("imu.outputs", "must enable the quaternion or the Euler output")
         if outputs & ~lpbus.OUTPUT_BITS:
-            raise ConfigError("imu.outputs", f"unknown output bits 0x{outputs & ~lpbus.OUTPUT_BITS:x}")
+            raise ConfigError(
+                "imu.outputs", f"unknown output bits 0x{outputs & ~lpbus.OUTPUT_BITS:x}"
+            )
         for fname, value in (
             ("imu.ack_timeout_s", ack_timeout_s),
             ("imu.read_timeout_s", read_timeout_s),
@@ -136,6 +139,7 @@ class LpmsB2:
         self.read_timeout_s = read_timeout_s
         self.stale_timeout_s = stale_timeout_s
         self.reconnect_interval_s = reconnect_interval_s
+        self.settle_s = settle_s
         self._clock = clock
         if isinstance(port, str):
             self.port_name: str | None = port
@@ -217,11 +221,25 @@ class LpmsB2:
                     if frame.command == expect:
                         return frame
                     self.stats.ignored_frames += 1  # streamed data while switching modes
-            log.info("LPMS-B2: no %s for %s (attempt %d/%d)", expect.name, cmd.name, attempt + 1, attempts)
+            log.info(
+                "LPMS-B2: no %s for %s (attempt %d/%d)",
+                expect.name,
+                cmd.name,
+                attempt + 1,
+                attempts,
+            )
         raise ProtocolError(
             f"LPMS-B2: no {expect.name} for {cmd.name} within {self.ack_timeout_s:g} s "
             f"({attempts} attempts)"
         )
+
+    def _drain(self, seconds: float) -> None:
+        """Discard what arrives for ``seconds``: stream frames still in flight and any late
+        reply to an earlier attempt, which would otherwise be taken for the next ACK."""
+        deadline = self._clock() + seconds
+        while self._clock() < deadline:
+            self.stats.ignored_frames += len(self._frames())
+        self.decoder.reset()
 
     def connect(self) -> None:
         """Open the port (if given by name) and run the connect sequence."""
@@ -238,6 +256,7 @@ class LpmsB2:
         mask = self.outputs | (lpbus.BIT_INT16 if self.int16 else 0)
         mode = lpbus.DataMode.INT16 if self.int16 else lpbus.DataMode.FLOAT32
         self.command(Command.GOTO_COMMAND_MODE)
+        self._drain(self.settle_s)
         self.command(Command.SET_LPBUS_DATA_MODE, lpbus.uint32(mode))
         self.command(Command.SET_TRANSMIT_DATA, lpbus.uint32(mask))
         self.command(Command.SET_STREAM_FREQ, lpbus.uint32(self.stream_hz))
@@ -258,7 +277,9 @@ class LpmsB2:
                 enabled,
             )
         if bool(config & lpbus.BIT_INT16) != self.int16:
-            log.warning("LPMS-B2: configuration word disagrees on the 16-bit data mode; using the mode set")
+            log.warning(
+                "LPMS-B2: configuration word disagrees on the 16-bit data mode; using the mode set"
+            )
         self.config_word = config
         self.layout = lpbus.layout_for(enabled | (lpbus.BIT_INT16 if self.int16 else 0))
         self.command(Command.GOTO_STREAM_MODE)
@@ -268,7 +289,9 @@ class LpmsB2:
         if self._connects:
             self.stats.reconnects += 1
         self._connects += 1
-        log.info("LPMS-B2 streaming at %d Hz (%s)", self.stream_hz, "int16" if self.int16 else "float32")
+        log.info(
+            "LPMS-B2 streaming at %d Hz (%s)", self.stream_hz, "int16" if self.int16 else "float32"
+        )
 
     # ------------------------------------------------------------------------------------------
     # streaming
@@ -382,7 +405,9 @@ class LpmsB2:
 _AXES = {"x": 0, "y": 1, "z": 2}
 
 
-def parse_axis(spec: str | tuple[float, float, float], field: str = "imu.forward_axis") -> np.ndarray:
+def parse_axis(
+    spec: str | tuple[float, float, float], field: str = "imu.forward_axis"
+) -> np.ndarray:
     """``"+x"``, ``"-z"`` ... or a vector, as a unit vector in the sensor frame."""
     if isinstance(spec, str):
         s = spec.strip().lower()
@@ -407,6 +432,20 @@ def rotation_from_wxyz(q: tuple[float, float, float, float] | np.ndarray) -> Rot
 def wxyz(rot: Rotation) -> tuple[float, float, float, float]:
     x, y, z, w = rot.as_quat()
     return (float(w), float(x), float(y), float(z))
+
+
+def euler_xyz(rot: Rotation) -> tuple[float, float, float]:
+    """Extrinsic x-y-z Euler angles (rad) of ``rot``, without scipy's gimbal-lock warning: at
+    +-90 deg about y the first angle is set to zero (any split gives the same rotation)."""
+    m = rot.as_matrix()
+    s = -float(m[2, 0])
+    if abs(s) > 1.0 - 1e-12:
+        return 0.0, math.copysign(math.pi / 2, s), math.atan2(-float(m[0, 1]), float(m[1, 1]))
+    return (
+        math.atan2(float(m[2, 1]), float(m[2, 2])),
+        math.asin(s),
+        math.atan2(float(m[1, 0]), float(m[0, 0])),
+    )
 
 
 def sample_rotation(sample: ImuSample) -> Rotation:
@@ -458,6 +497,7 @@ class TorsoInclination:
         self._f0 = f0 / np.linalg.norm(f0)
         self._z = np.array([0.0, 0.0, 1.0])
         self._r0 = np.cross(self._f0, self._z)
+        self._neutral_wxyz = wxyz(rn)
 
     def spine(self, rot: Rotation) -> np.ndarray:
         return rot.apply(self._up_s)
@@ -473,23 +513,43 @@ class TorsoInclination:
     def of_sample(self, sample: ImuSample) -> tuple[float, float]:
         return self(sample_rotation(sample))
 
-    def orientation(self, theta_deg: float, phi_deg: float, twist_deg: float = 0.0) -> Rotation:
-        """A sensor orientation with these inclinations (``twist`` turns about the spine)."""
+    def orientation_wxyz(
+        self, theta_deg: float, phi_deg: float, twist_deg: float = 0.0
+    ) -> tuple[float, float, float, float]:
+        """The quaternion (w, x, y, z) of :meth:`orientation`, computed without building
+        Rotation objects (synthetic participants call it every tick)."""
         if not (abs(theta_deg) < 89.0 and abs(phi_deg) < 89.0):
             raise ValueError("inclinations must be within +-89 degrees")
-        u = (
-            math.tan(math.radians(theta_deg)) * self._f0
-            + math.tan(math.radians(phi_deg)) * self._r0
-            + self._z
-        )
-        u /= np.linalg.norm(u)
-        axis = np.cross(self._z, u)
-        s = float(np.linalg.norm(axis))
-        tilt = Rotation.identity() if s < 1e-12 else Rotation.from_rotvec(axis / s * math.asin(min(1.0, s)))
-        twist = Rotation.from_rotvec(self._z * math.radians(twist_deg))
-        return tilt * twist * self.neutral
+        tt, tp = math.tan(math.radians(theta_deg)), math.tan(math.radians(phi_deg))
+        f0, r0 = self._f0, self._r0
+        ux, uy = tt * f0[0] + tp * r0[0], tt * f0[1] + tp * r0[1]  # f0, r0 are horizontal
+        norm = math.sqrt(ux * ux + uy * uy + 1.0)
+        ux, uy = ux / norm, uy / norm
+        s = math.hypot(ux, uy)  # |z x u| = sin(tilt); the axis z x u = (-uy, ux, 0) / s
+        if s < 1e-12:
+            tilt = (1.0, 0.0, 0.0, 0.0)
+        else:
+            half = 0.5 * math.asin(min(1.0, s))
+            k = math.sin(half) / s
+            tilt = (math.cos(half), -uy * k, ux * k, 0.0)
+        half_twist = 0.5 * math.radians(twist_deg)
+        twist = (math.cos(half_twist), 0.0, 0.0, math.sin(half_twist))
+        return _qmul(_qmul(tilt, twist), self._neutral_wxyz)
 
-    def total_tilt_deg(self, theta_deg: float, phi_deg: float) -> float:
-        """The spine's angle from vertical for these inclinations."""
-        t = math.tan(math.radians(theta_deg)) ** 2 + math.tan(math.radians(phi_deg)) ** 2
-        return math.degrees(math.atan(math.sqrt(t)))
+    def orientation(self, theta_deg: float, phi_deg: float, twist_deg: float = 0.0) -> Rotation:
+        """A sensor orientation with these inclinations (``twist`` turns about the spine)."""
+        return rotation_from_wxyz(self.orientation_wxyz(theta_deg, phi_deg, twist_deg))
+
+
+def _qmul(
+    a: tuple[float, float, float, float], b: tuple[float, float, float, float]
+) -> tuple[float, float, float, float]:
+    """Hamilton product of two (w, x, y, z) quaternions: the rotation ``a`` after ``b``."""
+    aw, ax, ay, az = a
+    bw, bx, by, bz = b
+    return (
+        aw * bw - ax * bx - ay * by - az * bz,
+        aw * bx + ax * bw + ay * bz - az * by,
+        aw * by - ax * bz + ay * bw + az * bx,
+        aw * bz + ax * by - ay * bx + az * bw,
+    )

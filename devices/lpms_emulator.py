@@ -33,7 +33,7 @@ import numpy as np
 
 from devices import lpbus
 from devices.lpbus import Command
-from devices.lpms import TorsoInclination, wxyz
+from devices.lpms import TorsoInclination, euler_xyz, wxyz
 
 log = logging.getLogger(__name__)
 
@@ -166,7 +166,7 @@ class LpmsDevice:
             theta += float(self._rng.normal(0.0, self.noise_deg))
             phi += float(self._rng.normal(0.0, self.noise_deg))
         rot = self.incl.orientation(theta, phi)
-        ex, ey, ez = rot.as_euler("xyz")
+        ex, ey, ez = euler_xyz(rot)
         # finite-difference angular velocity in the sensor frame (rad/s)
         later = self.incl.orientation(*self.motion(t + 0.01))
         w = (rot.inv() * later).as_rotvec() / 0.01
@@ -182,8 +182,9 @@ class LpmsDevice:
     def sample_frame(self, t: float) -> bytes:
         mask = self.config_word
         layout = lpbus.layout_for(mask)
-        ticks = round(t * lpbus.TICKS_PER_SECOND)
-        return self._frame(Command.GET_SENSOR_DATA, layout.encode(ticks, self.sample_values(t)))
+        ticks = round(t * lpbus.TICKS_PER_SECOND)  # the pose at the time the sensor reports
+        values = self.sample_values(ticks / lpbus.TICKS_PER_SECOND)
+        return self._frame(Command.GET_SENSOR_DATA, layout.encode(ticks, values))
 
 
 class PtyEmulator:
@@ -203,6 +204,7 @@ class PtyEmulator:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._t0 = time.monotonic()
+        self._sensor_t = 0.0
         self.frames_streamed = 0
         self.frames_dropped = 0
 
@@ -260,8 +262,10 @@ class PtyEmulator:
                             self._outbox += reply
             now = time.monotonic()
             if now >= next_t:
+                sensor_t = self._sensor_t  # the sensor's own clock ticks regularly
+                self._sensor_t += 1.0 / dev.stream_hz
                 if dev.streaming and not dev.silent:
-                    frame = dev.sample_frame(now - self._t0)
+                    frame = dev.sample_frame(sensor_t)
                     with self._lock:
                         if len(self._outbox) + len(frame) <= self.OUTBOX_LIMIT:
                             self._outbox += frame
@@ -303,7 +307,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seconds", type=float, default=0.0, help="stop after N s (0: never)")
     parser.add_argument("--sensor-id", type=int, default=lpbus.DEFAULT_SENSOR_ID)
     args = parser.parse_args(argv)
-    motion: Motion = SineMotion() if args.motion == "sine" else ScriptedMotion.from_csv(Path(args.motion))
+    motion: Motion = (
+        SineMotion() if args.motion == "sine" else ScriptedMotion.from_csv(Path(args.motion))
+    )
     device = LpmsDevice(motion, sensor_id=args.sensor_id, noise_deg=args.noise)
     with PtyEmulator(device) as emu:
         sys.stdout.write(f"{emu.port_name}\n")

@@ -35,7 +35,9 @@ from devices.base import ControllerSample, HeadSample, ImuSample, TransmitterSam
 from devices.calibration import TABLE_I, Calibration, CalibrationRanges
 from devices.lpms import rotation_from_wxyz, wxyz
 from devices.mapping import (
+    BodyMapping,
     BodyMappingConfig,
+    TransmitterMapping,
     TransmitterMappingConfig,
     denormalize,
     torso_hand_drop,
@@ -430,7 +432,7 @@ class SyntheticBodyParticipant:
         else:
             h -= self.coupling * drop  # leaning lowers the hands, partly uncorrected
         t = self._clock()
-        self.imu.put(ImuSample(t, t, quat_wxyz=wxyz(self.incl.orientation(theta, phi))))
+        self.imu.put(ImuSample(t, t, quat_wxyz=self.incl.orientation_wxyz(theta, phi)))
         self.head.put(HeadSample(t, wrap_deg(self.ranges.psi0 - dpsi)))
         self.hands.put(ControllerSample(t, (0.3, s / 2, h), (0.3, -s / 2, h)))
 
@@ -515,7 +517,37 @@ class SyntheticTransmitterParticipant:
         assert decoded is not None  # encode_report only makes lengths the decoder accepts
         self.reports += 1
         if not self.paused:
-            self._latest = TransmitterSample(self._clock(), decoded.axes, decoded.buttons, decoded.raw)
+            self._latest = TransmitterSample(
+                self._clock(), decoded.axes, decoded.buttons, decoded.raw
+            )
 
     def latest(self) -> TransmitterSample | None:
         return self._latest
+
+
+INTERFACES = ("body", "transmitter")
+
+
+def synthetic_pipeline(
+    interface: str,
+    pilot: CommandPilot,
+    *,
+    seed: int = 0,
+    clock: Callable[[], float] = time.monotonic,
+    dt: float = 0.01,
+) -> tuple[Any, BodyMapping | TransmitterMapping]:
+    """A synthetic participant for ``interface`` and the mapping that reads its devices.
+
+    For the body a participant is drawn from Table I (:func:`synthetic_ranges`) and calibrated
+    through the 13 captured poses (:func:`synthetic_calibration`); the mapping uses the captured
+    ranges, the participant moves within its true ones, as with a person.
+    """
+    if interface == "body":
+        true_ranges = synthetic_ranges(seed)
+        captured = synthetic_calibration(true_ranges, seed=seed).validate()
+        source: Any = SyntheticBodyParticipant(pilot, true_ranges, seed=seed, clock=clock, dt=dt)
+        return source, BodyMapping(captured)
+    if interface == "transmitter":
+        source = SyntheticTransmitterParticipant(pilot, seed=seed, clock=clock, dt=dt)
+        return source, TransmitterMapping()
+    raise ConfigError("interface", f"must be one of {', '.join(INTERFACES)}, got {interface!r}")

@@ -210,7 +210,9 @@ def open_taranis() -> Any:
             errors.append(f"{vid:04x}:{pid:04x}: {exc}")
             continue
         return dev
-    raise DeviceUnavailable(f"no Taranis transmitter found (looked for {ids_text()}): " + "; ".join(errors))
+    raise DeviceUnavailable(
+        f"no Taranis transmitter found (looked for {ids_text()}): " + "; ".join(errors)
+    )
 
 
 class TaranisTransmitter:

@@ -283,6 +283,7 @@ class RunLoop:
         self.stats = LoopStats()
         self.fault_intervals: list[dict[str, Any]] = []
         self._faulted = False
+        self._started = False
         self._fault_start: float | None = None
         self._observe = getattr(source, "observe", None)
         self._snapshot: Snapshot | None = None
@@ -312,23 +313,28 @@ class RunLoop:
         self.stop_event.set()
 
     def start(self) -> None:
-        """Start-up: LSL outlets, the mapping's state, a first look at the swarm."""
-        if self.config.lsl.enabled:
+        """Start-up: LSL outlets; the first time also the mapping's state and a first look at
+        the swarm (a run stopped by ``max_ticks`` resumes where it was)."""
+        if self.config.lsl.enabled and self._lsl is None:
             self._lsl = LslOutlets(self.config.lsl, 1.0 / self.dt, self.sim.config.n_agents)
-        self.mapping.reset()
-        if self._observe is not None:
-            self._observe(self.sim.state)
+        if not self._started:
+            self._started = True
+            self.mapping.reset()
+            if self._observe is not None:
+                self._observe(self.sim.state)
 
     def shutdown(self) -> None:
-        """Always runs: closes the outlets and records the input faults in the run's meta."""
-        if self._faulted and self._fault_start is not None:
-            self._end_fault(self.sim.t, "run ended")
+        """Always runs: closes the outlets and records the input faults in the run's meta
+        (a fault still open at the end is recorded with ``end`` null)."""
         if self._lsl is not None:
             self._lsl.close()
             self._lsl = None
         logger = self.sim.logger
         if logger is not None and not logger.closed:
-            logger.update_meta(input_faults=self.fault_intervals, runloop=self.stats.as_dict())
+            faults = list(self.fault_intervals)
+            if self._faulted:
+                faults.append({"start": round(self._fault_start or 0.0, 3), "end": None})
+            logger.update_meta(input_faults=faults, runloop=self.stats.as_dict())
 
     def _end_fault(self, t: float, how: str) -> None:
         self.fault_intervals.append(

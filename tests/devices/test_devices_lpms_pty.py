@@ -1,0 +1,149 @@
+"""The real pyserial driver against the LPMS-B2 emulator on a pseudo-terminal: the connect
+sequence, streaming in both data modes, junk mid-stream, and reconnection after the radio link
+goes silent. Waits poll for a condition with a generous limit; nothing asserts on timing."""
+
+from __future__ import annotations
+
+import itertools
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+
+import pytest
+import serial
+
+from devices.lpbus import Command
+from devices.lpms import LpmsB2, TorsoInclination
+from devices.lpms_emulator import LpmsDevice, PtyEmulator, ScriptedMotion, SineMotion
+
+NEUTRAL = (0.5, 0.5, -0.5, 0.5)
+SEQUENCE = [
+    Command.GOTO_COMMAND_MODE,
+    Command.SET_LPBUS_DATA_MODE,
+    Command.SET_TRANSMIT_DATA,
+    Command.SET_STREAM_FREQ,
+    Command.GET_CONFIG,
+    Command.GOTO_STREAM_MODE,
+]
+
+
+def wait_for(cond: Callable[[], bool], limit_s: float = 10.0) -> bool:
+    end = time.monotonic() + limit_s
+    while time.monotonic() < end:
+        if cond():
+            return True
+        time.sleep(0.01)
+    return cond()
+
+
+def collect(dev: LpmsB2, n: int, limit_s: float = 10.0) -> list:
+    out: list = []
+    end = time.monotonic() + limit_s
+    while len(out) < n and time.monotonic() < end:
+        out += dev.poll()
+    return out
+
+
+@pytest.mark.parametrize("int16", [False, True])
+def test_connect_and_stream_over_a_pty(int16: bool) -> None:
+    device = LpmsDevice(SineMotion(), neutral_wxyz=NEUTRAL)
+    with PtyEmulator(device) as emu:
+        dev = LpmsB2(emu.port_name, int16=int16)
+        try:
+            dev.connect()
+            assert isinstance(dev._port, serial.SerialBase)  # the real pyserial port
+            assert device.commands == SEQUENCE
+            assert device.int16 is int16 and device.stream_hz == 100 and device.streaming
+            samples = collect(dev, 50)
+        finally:
+            dev.close()
+        assert wait_for(
+            lambda: device.commands[-1] == Command.GOTO_COMMAND_MODE
+        )  # left stream mode
+    assert len(samples) >= 50
+    incl = TorsoInclination(NEUTRAL)
+    tol = 0.05 if int16 else 1e-3
+    for s in samples:
+        want = device.motion(s.sensor_time_s)  # the emulator's pose at the sample's timestamp
+        assert incl.of_sample(s) == pytest.approx(want, abs=tol)
+    times = [s.sensor_time_s for s in samples]
+    assert all(b > a for a, b in itertools.pairwise(times))
+    assert dev.stats.bad_frames == 0
+
+
+def test_a_ready_pyserial_port_object_works_too() -> None:
+    with PtyEmulator(LpmsDevice(neutral_wxyz=NEUTRAL)) as emu:
+        port = serial.Serial(emu.port_name, timeout=0.02)
+        try:
+            dev = LpmsB2(port)
+            dev.connect()
+            assert len(collect(dev, 10)) >= 10
+            dev.close()
+            assert port.is_open  # handed in, so not ours to close
+        finally:
+            port.close()
+
+
+def test_junk_in_the_stream_is_counted_and_streaming_goes_on() -> None:
+    with PtyEmulator(LpmsDevice(neutral_wxyz=NEUTRAL)) as emu:
+        dev = LpmsB2(emu.port_name)
+        try:
+            dev.connect()
+            collect(dev, 5)
+            emu.inject(b"\x3a\x01\x00\x09\x00\x02\x00\xff\xff\x00\x00\r\n" + b"\x00\x3a" * 8)
+            after = collect(dev, 30)
+        finally:
+            dev.close()
+    assert len(after) >= 30
+    assert dev.stats.bad_frames >= 1
+
+
+def test_reader_thread_reconnects_after_the_link_goes_silent() -> None:
+    device = LpmsDevice(neutral_wxyz=NEUTRAL)
+    with PtyEmulator(device) as emu:
+        dev = LpmsB2(
+            emu.port_name,
+            stale_timeout_s=0.5,
+            ack_timeout_s=0.3,
+            retries=0,
+            reconnect_interval_s=0.05,
+        )
+        dev.start()
+        try:
+            assert wait_for(lambda: dev.stats.samples >= 20)
+            device.silent = True  # out of radio range: no replies, no stream
+            assert wait_for(lambda: dev.stats.link_drops >= 1)
+            assert dev.status in ("reconnecting", "connecting")
+            before = dev.stats.samples
+            device.silent = False
+            assert wait_for(lambda: dev.stats.reconnects >= 1 and dev.stats.samples > before + 20)
+            assert dev.status == "streaming"
+            assert dev.latest() is not None
+        finally:
+            dev.close()
+    # the connect sequence ran in full again after the drop
+    n = len(SEQUENCE)
+    starts = [i for i in range(len(device.commands)) if device.commands[i : i + n] == SEQUENCE]
+    assert len(starts) >= 2
+
+
+def test_scripted_motion_interpolates_and_loops() -> None:
+    m = ScriptedMotion([(0.0, 0.0, 0.0), (1.0, 10.0, -4.0), (2.0, 0.0, 0.0)])
+    assert m(0.5) == pytest.approx((5.0, -2.0))
+    assert m(2.5) == pytest.approx((5.0, -2.0))  # loops every 2 s
+    with pytest.raises(ValueError, match="increase"):
+        ScriptedMotion([(1.0, 0, 0), (0.5, 0, 0)])
+
+
+def test_emulator_runs_as_a_program_and_prints_its_port() -> None:
+    proc = subprocess.run(
+        [sys.executable, "-m", "devices.lpms_emulator", "--seconds", "0.3"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=True,
+    )
+    lines = proc.stdout.splitlines()
+    assert lines[0].startswith("/dev/pts/")
+    assert "streamed" in lines[-1]

@@ -1,0 +1,179 @@
+"""Simulated devices: virtual sticks, and synthetic participants whose device signals map back
+through the real mappings to the command they wanted."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from devices_fakes import FakeClock
+
+from devices.mapping import BodyMapping, BodyMappingConfig, TransmitterMapping
+from devices.simulated import (
+    SyntheticBodyParticipant,
+    SyntheticTransmitterParticipant,
+    VirtualSticks,
+    synthetic_ranges,
+)
+from devices.taranis import ChannelMap
+from sim.errors import ConfigError
+
+
+class ConstantPilot:
+    def __init__(self, u: list[float]) -> None:
+        self.u = np.array(u, dtype=float)
+        self.resets = 0
+
+    def command(self, state: object) -> np.ndarray:
+        return self.u.copy()
+
+    def reset(self) -> None:
+        self.resets += 1
+
+
+def test_held_keys_deflect_sticks_that_spring_back_when_released() -> None:
+    clock = FakeClock(t=0.0)
+    vs = VirtualSticks(clock=clock)
+    vs.key_down("W")
+    vs.key_down("A")
+    clock.advance(0.125)
+    assert vs.sticks().forward == pytest.approx(0.5) and vs.sticks().lateral == pytest.approx(-0.5)
+    clock.advance(1.0)
+    assert vs.sticks().forward == 1.0
+    vs.key_up("W")
+    clock.advance(0.1)
+    assert vs.sticks().forward == pytest.approx(0.6)
+    clock.advance(1.0)
+    assert vs.sticks().forward == 0.0
+
+
+def test_throttle_and_knob_do_not_self_centre() -> None:
+    clock = FakeClock(t=0.0)
+    vs = VirtualSticks(clock=clock)
+    vs.key_down("Up")
+    vs.key_down("E")
+    clock.advance(0.5)
+    vs.key_up("Up")
+    vs.key_up("E")
+    clock.advance(5.0)
+    s = vs.sticks()
+    assert s.throttle == pytest.approx(0.3) and s.knob == pytest.approx(0.25)
+    vs.key_down("Space")
+    assert vs.sticks().throttle == 0.0
+
+
+def test_mouse_set_controls_feed_the_transmitter_mapping() -> None:
+    vs = VirtualSticks(channels=ChannelMap(forward="Rz"), clock=FakeClock())
+    vs.set(forward=1.0, yaw=-1.0, knob=1.0)
+    m = TransmitterMapping(channels=ChannelMap(forward="Rz"))
+    u = m.map(vs.latest(), 0.01).u
+    assert u.tolist() == pytest.approx([10.0, 0.0, 0.0, -48.0, 5.0])
+    vs.release("forward")
+    with pytest.raises(ValueError, match="unknown control"):
+        vs.set(pitch=1.0)
+
+
+WANTED = [
+    [6.0, -2.5, 1.5, 20.0, 2.2],
+    [-4.0, 3.0, -7.0, -40.0, 4.6],
+    [0.0, 0.0, 0.0, 0.0, 3.0],
+    [10.0, 10.0, -10.0, 48.0, 1.0],
+]
+
+
+@pytest.mark.parametrize("u", WANTED)
+def test_synthetic_body_signals_map_back_to_the_wanted_command(u: list[float]) -> None:
+    ranges = synthetic_ranges(4)
+    cfg = BodyMappingConfig(smoothing_tau_s=0.0)
+    p = SyntheticBodyParticipant(
+        ConstantPilot(u), ranges, mapping=cfg, noise=0.0, lag_s=0.0, motor_tau_s=0.0,
+        coupling=0.0, clock=FakeClock(),
+    )  # fmt: skip
+    p.observe(None)
+    sample = p.latest()
+    assert sample is not None
+    got = BodyMapping(ranges, cfg).map(sample, 0.01).u
+    assert got == pytest.approx(u, abs=1e-6)
+
+
+@pytest.mark.parametrize("u", WANTED)
+def test_synthetic_transmitter_sticks_map_back_to_the_wanted_command(u: list[float]) -> None:
+    p = SyntheticTransmitterParticipant(
+        ConstantPilot(u), noise=0.0, lag_s=0.0, motor_tau_s=0.0, clock=FakeClock()
+    )
+    p.observe(None)
+    sample = p.latest()
+    assert sample is not None and len(sample.raw) == 8  # decoded from a 19-byte HID report
+    got = TransmitterMapping().map(sample, 0.01).u
+    # 11-bit axes: one count is 1/1024 of half travel
+    tol = np.array([10, 10, 10, 48, 2]) * (1 / 1024) / 0.95 * 1.01
+    assert np.all(np.abs(got - np.array(u)) <= tol)
+
+
+def test_leaning_forward_lowers_the_hands_by_the_coupling() -> None:
+    ranges = dataclasses.replace(synthetic_ranges(4), theta_plus=40.0)
+    cfg = BodyMappingConfig(smoothing_tau_s=0.0)
+    lean = [10.0, 0.0, 0.0, 0.0, 3.0]  # a full forward lean: 40 deg drops the hands 0.117 m
+
+    def vertical(coupling: float, config: BodyMappingConfig) -> float:
+        p = SyntheticBodyParticipant(
+            ConstantPilot(lean), ranges, mapping=config, noise=0.0, lag_s=0.0,
+            motor_tau_s=0.0, coupling=coupling, clock=FakeClock(),
+        )  # fmt: skip
+        p.observe(None)
+        return float(BodyMapping(ranges, config).map(p.latest(), 0.01).u[2])
+
+    assert vertical(0.0, cfg) == 0.0
+    assert vertical(1.0, cfg) < vertical(0.5, cfg) < 0.0  # an unintended descent
+    relative = BodyMappingConfig(smoothing_tau_s=0.0, hand_height_relative_to_torso=True)
+    assert vertical(1.0, relative) == pytest.approx(0.0, abs=1e-9)
+
+
+def test_lag_delays_the_command_by_whole_ticks() -> None:
+    pilot = ConstantPilot([0.0, 0.0, 0.0, 0.0, 3.0])
+    p = SyntheticTransmitterParticipant(
+        pilot, noise=0.0, lag_s=0.05, motor_tau_s=0.0, clock=FakeClock()
+    )
+    m = TransmitterMapping()
+    p.observe(None)
+    pilot.u = np.array([10.0, 0.0, 0.0, 0.0, 3.0])
+    seen = []
+    for _ in range(7):
+        p.observe(None)
+        seen.append(m.map(p.latest(), 0.01).u[0])
+    assert seen[:5] == [0.0] * 5 and seen[5] == pytest.approx(10.0, abs=0.02)
+
+
+def test_noise_wanders_but_stays_small_and_is_seeded() -> None:
+    def run(seed: int) -> np.ndarray:
+        p = SyntheticTransmitterParticipant(
+            ConstantPilot([5.0, 0, 0, 0, 3.0]), seed=seed, clock=FakeClock()
+        )
+        out = []
+        for _ in range(300):
+            p.observe(None)
+            out.append(p.latest().axes[1])  # type: ignore[union-attr]
+        return np.array(out)
+
+    a, b, c = run(1), run(1), run(2)
+    assert np.array_equal(a, b) and not np.array_equal(a, c)
+    assert 0.0 < a.std() < 0.05
+
+
+def test_a_paused_device_stops_refreshing_its_sample() -> None:
+    clock = FakeClock(t=0.0)
+    p = SyntheticBodyParticipant(ConstantPilot([0, 0, 0, 0, 3.0]), synthetic_ranges(0), clock=clock)
+    p.observe(None)
+    p.imu.paused = True
+    clock.advance(0.5)
+    p.observe(None)
+    s = p.latest()
+    assert s is not None and s.t_imu == 0.0 and s.t_head == 0.5 and s.t == 0.0
+
+
+def test_participant_settings_are_validated() -> None:
+    with pytest.raises(ConfigError, match=r"participant\.coupling"):
+        SyntheticBodyParticipant(ConstantPilot([0, 0, 0, 0, 3]), synthetic_ranges(0), coupling=2.0)
+    with pytest.raises(ValueError, match="report length"):
+        SyntheticTransmitterParticipant(ConstantPilot([0, 0, 0, 0, 3]), report_length=12)
