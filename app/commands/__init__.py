@@ -5,4 +5,4 @@ the parsed ``argparse.Namespace`` and returns the process exit code.
 """
 
 # Subcommand modules, in the order ``swarm-study --help`` lists them.
-COMMANDS = ["simulate", "course", "metrics", "analyze", "render", "demo", "gui"]
+COMMANDS = ["simulate", "course", "metrics", "analyze", "render", "demo", "gui", "devices"]

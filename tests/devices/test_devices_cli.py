@@ -1,0 +1,121 @@
+"""``swarm-study devices``: the listing, the IMU against the pty emulator, the transmitter
+against an injected HID device."""
+
+from __future__ import annotations
+
+import json
+from types import SimpleNamespace
+
+import pytest
+from devices_fakes import FakeHid
+
+import devices.taranis
+from app.cli import main
+from app.commands import devices as devices_cmd
+from devices.lpms_emulator import LpmsDevice, PtyEmulator, ScriptedMotion
+from devices.taranis import encode_report
+
+
+def test_listing_shows_ports_radios_and_the_openxr_status(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from serial.tools import list_ports
+
+    fake = [SimpleNamespace(device="/dev/rfcomm0", description="LPMS-B2", hwid="BT")]
+    monkeypatch.setattr(list_ports, "comports", lambda: fake)
+    radio = {
+        "path": b"1-2:1.0",
+        "vendor_id": 0x1209,
+        "product_id": 0x4F54,
+        "product_string": "EdgeTX",
+        "manufacturer_string": "FrSky",
+    }
+    monkeypatch.setattr(devices_cmd, "enumerate_taranis", lambda: [radio])
+    monkeypatch.setattr(devices_cmd, "_openxr_status", lambda: "no OpenXR runtime (test)")
+    assert main(["devices"]) == 0
+    out = capsys.readouterr().out
+    assert "/dev/rfcomm0" in out and "LPMS-B2" in out
+    assert "1209:4f54  FrSky EdgeTX  1-2:1.0" in out
+    assert "OpenXR: no OpenXR runtime (test)" in out
+    assert main(["devices", "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert (
+        data["taranis"][0]["vid_pid"] == "1209:4f54"
+        and data["serial_ports"][0]["device"] == "/dev/rfcomm0"
+    )
+
+
+def test_openxr_status_comes_from_the_adapter() -> None:
+    status = devices_cmd._openxr_status()
+    assert isinstance(status, str) and status
+
+
+def test_imu_prints_one_line_per_sample_relative_to_the_first(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    motion = ScriptedMotion(
+        [(0.0, 0.0, 0.0), (100.0, 1000.0 / 12, 0.0)], loop=False
+    )  # 0.833 deg/s forward
+    device = LpmsDevice(motion, neutral_wxyz=(0.5, 0.5, -0.5, 0.5))
+    with PtyEmulator(device) as emu:
+        rc = main(["devices", "imu", "--port", emu.port_name, "--seconds", "0.6", "--json"])
+    captured = capsys.readouterr()
+    assert rc == 0
+    rows = [json.loads(line) for line in captured.out.splitlines()]
+    assert len(rows) >= 20
+    assert rows[0]["sagittal_deg"] == 0.0 and rows[0]["lateral_deg"] == 0.0
+    for r in rows:
+        want = motion(r["sensor_t"])[0] - motion(rows[0]["sensor_t"])[0]
+        assert r["sagittal_deg"] == pytest.approx(want, abs=0.01)
+        assert r["lateral_deg"] == pytest.approx(0.0, abs=0.01)
+    assert '"samples"' in captured.err
+
+
+def test_imu_text_output(capsys: pytest.CaptureFixture[str]) -> None:
+    with PtyEmulator(LpmsDevice(neutral_wxyz=(0.5, 0.5, -0.5, 0.5))) as emu:
+        assert main(["devices", "imu", "--port", emu.port_name, "--seconds", "0.3", "--int16"]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    assert lines and "sagittal" in lines[0] and "lateral" in lines[0]
+
+
+def test_imu_on_a_missing_port_is_a_clear_error(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["devices", "imu", "--port", "/dev/no-such-rfcomm", "--seconds", "0.1"]) == 1
+    assert "cannot open /dev/no-such-rfcomm" in capsys.readouterr().err
+
+
+def test_transmitter_prints_sticks_and_knob(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    axes = [
+        0.25,
+        1.0,
+        -0.5,
+        0.0,
+        0.75,
+        0.0,
+        0.0,
+        0.0,
+    ]  # X lateral, Y forward, Z throttle, Rx yaw, Ry knob
+    hid = FakeHid([encode_report(axes, buttons=3), bytes(7)])
+    monkeypatch.setattr(devices.taranis, "open_taranis", lambda: hid)
+    assert main(["devices", "transmitter", "--seconds", "0.1", "--json"]) == 0
+    captured = capsys.readouterr()
+    (row,) = [json.loads(line) for line in captured.out.splitlines()]
+    assert row["forward"] == pytest.approx(1023 / 1024, abs=1e-4) and row["lateral"] == 0.25
+    assert row["throttle"] == -0.5 and row["yaw"] == 0.0 and row["knob"] == 0.75
+    assert row["buttons"] == 3
+    assert '"rejected": 1' in captured.err  # the 7-byte report
+    assert hid.closed
+
+
+def test_no_transmitter_is_a_clear_error(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from devices.base import DeviceUnavailable
+
+    def none() -> None:
+        raise DeviceUnavailable("no Taranis transmitter found (looked for 0483:5710, 1209:4f54)")
+
+    monkeypatch.setattr(devices.taranis, "open_taranis", none)
+    assert main(["devices", "transmitter", "--seconds", "0.1"]) == 1
+    assert "0483:5710, 1209:4f54" in capsys.readouterr().err
