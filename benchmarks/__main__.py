@@ -10,7 +10,7 @@ import importlib
 import sys
 import time
 
-BENCHES = ["bench_sim", "bench_render"]
+BENCHES = ["bench_sim", "bench_render", "bench_demo"]
 
 
 def main(argv: list[str]) -> int:

@@ -361,7 +361,9 @@ class RunMetrics:
     def flat(self) -> dict[str, Any]:
         """One flat row (for runs.csv): co-change pairs as ``co_<a>_<b>``, diagonal as
         ``change_<a>``."""
-        row: dict[str, Any] = dict(self.run)
+        row: dict[str, Any] = {k: v for k, v in self.run.items() if k != "gate_errors_m"}
+        for g, err in self.run.get("gate_errors_m", {}).items():
+            row[f"gate_error_g{g}_m"] = err
         for k in METRIC_KEYS:
             if k != "co_change_pct":
                 row[k] = getattr(self, k)

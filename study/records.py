@@ -563,7 +563,9 @@ class Participant:
         return rel
 
     def begin_run(self, extra_meta: Mapping[str, Any] | None = None) -> RunSlot:
-        """A new, never-used run folder for the next step (which must be a run step)."""
+        """A new, never-used run folder for the next step (which must be a run step). The
+        identity fields (participant, run id, step, interface, recorded...) always come from the
+        protocol; ``extra_meta`` adds the rest (course, seed, configuration, device models)."""
         step = self.next_step()
         if step is None or not step.is_run:
             raise RecordError(
@@ -573,6 +575,7 @@ class Participant:
         path = new_unique_dir(self.folder / "runs", stem)
         run_id = path.name
         meta = {
+            **dict(extra_meta or {}),
             "participant": self.id,
             "run_id": run_id,
             "step": step.id,
@@ -584,7 +587,6 @@ class Participant:
             "run_number": step.run,
             "synthetic": self.synthetic,
             "software": software_info(),
-            **dict(extra_meta or {}),
         }
         self.record_attempt(step.id, run_id=run_id, outcome="started")
         return RunSlot(step, run_id, path, meta)

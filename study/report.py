@@ -22,7 +22,11 @@ from __future__ import annotations
 
 import logging
 import math
+import multiprocessing
+import sys
+import threading
 from collections.abc import Callable, Sequence
+from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -155,8 +159,41 @@ def _questionnaire_scores(p: Participant, iface: str, problems: list[str]) -> di
     return out
 
 
-def collect(root: Path | str, progress: Progress | None = None) -> StudyData:
-    """Read every participant of ``root``: run metrics, questionnaires, calibration, final."""
+def mp_start_method() -> str:
+    """``fork`` where it is cheap and safe (Linux, and this process runs a single thread: the
+    children inherit the imported modules), ``spawn`` otherwise."""
+    if sys.platform.startswith("linux") and threading.active_count() == 1:
+        return "fork"
+    return "spawn"
+
+
+def _metrics_row(run_dir: str) -> tuple[dict[str, Any], str]:
+    """One runs.csv row for a run folder, and the error text if its metrics failed."""
+    d = Path(run_dir)
+    try:
+        row = compute_metrics(d).flat()
+        row["error"] = ""
+        return row, ""
+    except (LogError, SwarmStudyError, ValueError) as exc:
+        try:
+            meta = read_meta(d)
+        except LogError:
+            meta = {}
+        row = {k: meta.get(k) for k in ("interface", "step", "kind", "recorded", "outcome")}
+        row["error"] = str(exc)
+        return row, str(exc)
+
+
+def _report_progress(progress: Progress | None, i: int, n: int) -> None:
+    if progress is not None:
+        progress("metrics", i, n)
+    if i == 1 or i % 20 == 0 or i == n:
+        log.info("metrics: run %d of %d", i, n)
+
+
+def collect(root: Path | str, progress: Progress | None = None, workers: int = 1) -> StudyData:
+    """Read every participant of ``root``: run metrics (in ``workers`` processes),
+    questionnaires, calibration, final questions."""
     results = ResultsRoot(root)
     participants = results.participants()
     problems: list[str] = []
@@ -182,24 +219,22 @@ def collect(root: Path | str, progress: Progress | None = None) -> StudyData:
                 "next_step": getattr(p.next_step(), "id", ""),
             }
         )
+    dirs = [str(d) for _, d, _ in jobs]
+    results: list[tuple[dict[str, Any], str]] = []
+    if workers > 1 and len(dirs) > 8:
+        ctx = multiprocessing.get_context(mp_start_method())
+        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+            for i, res in enumerate(pool.map(_metrics_row, dirs, chunksize=4), start=1):
+                results.append(res)
+                _report_progress(progress, i, len(dirs))
+    else:
+        for i, d in enumerate(dirs, start=1):
+            results.append(_metrics_row(d))
+            _report_progress(progress, i, len(dirs))
     rows = []
-    for i, (p, d, used) in enumerate(jobs, start=1):
-        if progress is not None:
-            progress("metrics", i, len(jobs))
-        if i == 1 or i % 20 == 0 or i == len(jobs):
-            log.info("metrics: run %d of %d", i, len(jobs))
-        try:
-            m = compute_metrics(d)
-            row = m.flat()
-            row["error"] = ""
-        except (LogError, SwarmStudyError, ValueError) as exc:
-            problems.append(f"{p.id} {d.name}: {exc}")
-            try:
-                meta = read_meta(d)
-            except LogError:
-                meta = {}
-            row = {k: meta.get(k) for k in ("interface", "step", "kind", "recorded", "outcome")}
-            row["error"] = str(exc)
+    for (p, d, used), (row, error) in zip(jobs, results, strict=True):
+        if error:
+            problems.append(f"{p.id} {d.name}: {error}")
         row["participant"] = p.id
         row["run_id"] = d.name
         row["run_dir"] = str(d)
@@ -773,6 +808,7 @@ def analyze(
     progress: Progress | None = None,
     trajectory_course: str = "course2",
     trajectory_participant: str | None = None,
+    workers: int = 1,
 ) -> Report:
     """Analyse the results root ``root`` into the folder ``out`` (created; files in it are
     replaced: it holds derived data only, never participant data)."""
@@ -784,7 +820,7 @@ def analyze(
     out.mkdir(parents=True, exist_ok=True)
     figdir = out / "figures"
     figdir.mkdir(exist_ok=True)
-    data = collect(root, progress)
+    data = collect(root, progress, workers)
     stats = compare(data.participants)
     files: dict[str, Path] = {}
     data.runs.to_csv(out / "runs.csv", index=False)

@@ -23,6 +23,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="course of the trajectory figure (default course2, as in the paper)",
     )
     p.add_argument("--participant", help="participant of the trajectory figure (default: first)")
+    p.add_argument(
+        "--workers", type=int, default=1, help="processes computing run metrics (default 1)"
+    )
     p.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
     p.set_defaults(func=run)
 
@@ -60,6 +63,7 @@ def run(args: argparse.Namespace) -> int:
         progress=None if args.quiet else _Progress(),
         trajectory_course=args.course,
         trajectory_participant=args.participant,
+        workers=max(1, args.workers),
     )
     n = len(rep.data.sessions)
     print(

@@ -1,0 +1,41 @@
+"""``swarm-study demo [--participants 14] [--seed S] --out DIR``: a whole synthetic study."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from app.commands.analyze import _Progress
+from study.demo import DemoSettings, run_demo
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "demo",
+        help="run the whole protocol with synthetic participants, then analyse it",
+        description=(
+            "Registers synthetic participants in DIR/participants, runs the whole protocol "
+            "through the synthetic body and transmitter participants (calibration, practice, "
+            "recorded runs, questionnaires; every file marked synthetic) and writes the "
+            "analysis to DIR/report."
+        ),
+    )
+    p.add_argument("--participants", type=int, default=14, help="how many (default 14)")
+    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
+    p.add_argument("--workers", type=int, default=0, help="worker processes (default: CPUs)")
+    p.add_argument("--out", required=True, type=Path, help="output folder (new or empty)")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
+    p.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    settings = DemoSettings(participants=args.participants, seed=args.seed, workers=args.workers)
+    res = run_demo(args.out, settings, progress=None if args.quiet else _Progress())
+    outcomes = ", ".join(f"{k} {v}" for k, v in sorted(res.run_outcomes.items()))
+    print(
+        f"{len(res.participants)} synthetic participants, {res.runs} runs ({outcomes}) in "
+        f"{res.study_s:.1f} s; analysis {res.analysis_s:.1f} s; total {res.wall_s:.1f} s"
+    )
+    print(f"results root: {res.root}")
+    print(f"report:       {res.report.files['report']}")
+    return 0
