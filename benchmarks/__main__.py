@@ -10,7 +10,7 @@ import importlib
 import sys
 import time
 
-BENCHES = ["bench_sim", "bench_render", "bench_demo"]
+BENCHES = ["bench_sim", "bench_render", "bench_demo", "bench_runloop"]
 
 
 def main(argv: list[str]) -> int:

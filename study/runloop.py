@@ -75,7 +75,10 @@ class RunLoopConfig:
     paced: bool = True  # False: free-running (as fast as possible)
     stale_after_s: float = 0.08  # a sample older than this is no sample
     max_lag_s: float = 0.25  # paced: restart the schedule when this far behind
-    spin_s: float = 0.0005  # paced: the last part of each wait is spent spinning
+    # paced: the last part of each wait is spent spinning. Sleep overshoots by up to ~1.5 ms on
+    # a loaded machine; spinning the last 2 ms keeps the tick jitter p99 far below 1 ms at the
+    # cost of about a fifth of a core (benchmarks/bench_runloop.py).
+    spin_s: float = 0.002
     startup_timeout_s: float = 2.0  # paced: wait this long for a first fresh sample
     lsl: LslConfig = field(default_factory=LslConfig)
 
