@@ -250,6 +250,12 @@ def collect(root: Path | str, progress: Progress | None = None, workers: int = 1
     lead += ["course", "run_id"]
     if not runs.empty:
         runs = runs[[c for c in lead if c in runs.columns] + [c for c in runs if c not in lead]]
+        if "finished" in runs:
+            for r in runs[runs.used & (runs["finished"] != True)].itertuples():  # noqa: E712
+                problems.append(
+                    f"{r.participant} {r.step}: the recorded run ended {r.outcome}; its traversal "
+                    "measures are missing, so the participant drops out of those comparisons"
+                )
         for p in participants:
             n_used = int(runs[(runs.participant == p.id) & runs.used].shape[0])
             if p.done and n_used != 4:

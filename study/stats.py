@@ -194,13 +194,15 @@ def stars(p: float | None) -> str:
 def participant_means(runs: pd.DataFrame, keys: Sequence[str] = RUN_OUTCOME_KEYS) -> pd.DataFrame:
     """Mean of the recorded runs per participant and interface. ``runs`` needs ``participant``,
     ``interface`` and the outcome columns; only rows with ``used`` true are averaged (all rows
-    if there is no ``used`` column)."""
+    if there is no ``used`` column). A run without a value (a run that timed out has no
+    completion time) makes that participant's mean missing rather than the mean of the other
+    run, so the participant drops out of that one comparison (its ``n`` says so)."""
     df = runs
     if "used" in df.columns:
         df = df[df["used"].astype(bool)]
     cols = [k for k in keys if k in df.columns]
     grouped = df.groupby(["participant", "interface"], sort=True)
-    means = grouped[cols].mean(numeric_only=False).astype(float)
+    means = grouped[cols].agg(lambda v: v.astype(float).mean(skipna=False)).astype(float)
     means["n_runs"] = grouped.size()
     return means.reset_index()
 

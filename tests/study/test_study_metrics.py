@@ -312,3 +312,32 @@ def test_killed_writer_leaves_a_readable_run(tmp_path):
     m = compute_metrics(run)
     assert m.completion_time_s is None
     assert m.run["flown_length_m"] == pytest.approx(data.t[-1], rel=1e-3)
+
+
+def test_metrics_agree_with_the_simulation_summary(tmp_path):
+    from sim.config import SimConfig
+    from sim.pilot import AutoPilot
+    from sim.simulation import Simulation
+
+    course = load_course("practice")
+    cfg = SimConfig(max_duration=120)
+    meta = {"course": course.id, "course_file": course.source, "course_sha256": course.sha256}
+    log = RunLogger(tmp_path / "sim", cfg.n_agents, meta)
+    sim = Simulation(course, cfg, seed=3, logger=log)
+    pilot = AutoPilot(course, seed=3, n_agents=cfg.n_agents)
+    while not sim.done:
+        sim.tick(pilot.command(sim.state))
+    s = sim.close()
+    m = compute_metrics(tmp_path / "sim")
+    assert s.outcome == "finished"
+    assert m.completion_time_s == pytest.approx(s.completion_time_s, abs=1e-3)
+    assert m.crashes == s.crashes and m.disconnections == s.disconnections
+    assert m.collection_yield == pytest.approx(s.stars / s.stars_total)
+    assert m.run["gates_crossed"] == len(course.gates) == s.gates_passed
+    assert 0.5 < m.path_directness <= 1.0
+    assert m.path_length_m >= course.length_m * 0.9
+    assert m.mean_speed_mps == pytest.approx(m.path_length_m / m.completion_time_s)
+    assert m.excess_horizontal_m >= -1e-9 and m.excess_vertical_m >= -1e-9
+    assert m.gate_error_m is not None and m.gate_error_m < 2.0
+    assert 0 <= m.multi_dof_pct <= 100
+    assert all(0 <= v <= m.multi_dof_pct + 1e-9 for v in m.co_change_pct.values())

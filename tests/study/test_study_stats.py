@@ -177,3 +177,15 @@ def test_outcome_families_cover_the_paper():
     fams = {o.family for o in OUTCOMES}
     assert fams == {"efficiency", "trajectory", "command", "co_change", "task", "subjective"}
     assert sum(o.family == "co_change" for o in OUTCOMES) == 10
+
+
+def test_a_missing_run_value_makes_the_participant_mean_missing():
+    runs = _table(n=3)
+    sel = (runs.participant == "P02") & (runs.interface == "body") & runs.used
+    runs.loc[runs.index[sel][0], "completion_time_s"] = np.nan  # a run that timed out
+    means = participant_means(runs)
+    row = means[(means.participant == "P02") & (means.interface == "body")]
+    assert np.isnan(row["completion_time_s"].item())
+    assert row["gate_error_m"].notna().item()
+    table = compare(means)
+    assert table.set_index("outcome").loc["completion_time_s", "n"] == 2
