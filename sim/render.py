@@ -508,6 +508,7 @@ class FpvRenderer:
             #: GL_RENDERER and GL_VERSION of the context, e.g. "llvmpipe (LLVM 15.0.6, 256 bits)"
             self.gl_renderer = str(info.get("GL_RENDERER", "?"))
             self.gl_version = str(info.get("GL_VERSION", "?"))
+        self.stats.stars_drawn = self._n_stars  # every star is up until a snapshot says otherwise
         log.debug(
             "FPV renderer on %s (%s): %d boxes, %d stars",
             self.gl_renderer,
@@ -581,7 +582,7 @@ class FpvRenderer:
             star_inst[:, 3] = self.course.star_radius
         self._star_vbo = ctx.buffer(_star().tobytes())
         self._star_inst = ctx.buffer(star_inst.tobytes())
-        self._star_vis = ctx.buffer(np.zeros(m, dtype="f4").tobytes())
+        self._star_vis = ctx.buffer(np.ones(m, dtype="f4").tobytes())  # all up at the start
         self._star_vao = ctx.vertex_array(
             self._star_prog,
             [
@@ -669,7 +670,8 @@ class FpvRenderer:
         """Upload one snapshot (once for both eyes) and reset :attr:`stats`.
 
         ``None`` keeps the scene of the previous frame (or the course start)."""
-        self.stats = RenderStats()
+        prev = self.stats
+        self.stats = RenderStats(agents_drawn=prev.agents_drawn, stars_drawn=prev.stars_drawn)
         if frame is None:
             return
         pos, status, collected = self._validate(frame)

@@ -341,3 +341,16 @@ def test_png_encoding_round_trips() -> None:
     raw = np.frombuffer(zlib.decompress(png[41 : 41 + idat_len]), np.uint8).reshape(7, 16)
     assert np.all(raw[:, 0] == 0)
     assert np.array_equal(raw[:, 1:].reshape(7, 5, 3), img)
+
+
+def test_no_snapshot_yet_shows_the_course_from_its_start() -> None:
+    course = load_course("course1")
+    with FpvRenderer(course, RenderSettings(width=W, height=H)) as r:
+        img = r.render_eye_image(None, eye=0)
+        assert r.camera_position.tolist() == list(course.start_position)
+        assert r.stats.agents_drawn == 0 and r.stats.stars_drawn == 316
+        r.render_eye_image(frame(swarm_ahead(15), n_stars=316), eye=0)
+        r.render_eye_image(None, eye=0)  # the previous snapshot stays on screen
+        assert r.stats.agents_drawn == 14 and r.stats.draw_calls == DRAW_CALLS_PER_EYE
+    assert gate_mask(img).mean() > 0.05
+    assert star_mask(img).sum() > 200  # every star is still up
