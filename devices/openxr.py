@@ -21,7 +21,8 @@ Layers
 ``session.head``, ``session.controllers``
                      InputSource-like publishers: ``latest()`` returns the newest
                      :class:`~devices.base.HeadSample` / :class:`~devices.base.ControllerSample`.
-``open_headset(course, frames, settings)``  the production wiring with the FPV renderer.
+``open_headset(course, frames, settings)``  the production wiring with the FPV renderer;
+                     ``session.set_course(course)`` shows another course from the next frame.
 ``runtime_status()`` one human line about the OpenXR runtime (for ``swarm-study devices``).
 
 Frames: positions convert from OpenXR's y-up frame to the project's z-up frame as ``(x, -z, y)``.
@@ -291,6 +292,8 @@ class HeadsetSession:
         self._closed = False
         self._left: Vec3 = (0.0, 0.0, 0.0)
         self._right: Vec3 = (0.0, 0.0, 0.0)
+        self._pending_factory: Callable[[], EyeRenderer] | None = None
+        self.snapshot_errors = 0
 
     # -- owner thread --------------------------------------------------------------------------
     def open(self) -> RuntimeInfo:
@@ -326,6 +329,17 @@ class HeadsetSession:
         if self._opened and not self._closed:
             self._closed = True
             self._adapter.close()
+
+    def set_renderer_factory(self, factory: Callable[[], EyeRenderer]) -> None:
+        """Swap the renderer (another course): the frame thread releases the current one and
+        calls ``factory`` before its next frame. Safe to call from any thread."""
+        self._pending_factory = factory
+
+    def set_course(self, course: Any, settings: Any = None) -> None:
+        """Show ``course`` from the next frame on (an FPV renderer for it replaces the current)."""
+        from sim.render import FpvRenderer
+
+        self.set_renderer_factory(lambda: FpvRenderer.attach_current(course, settings))
 
     def wait(self, timeout_s: float | None = None) -> bool:
         """Wait for the frame loop to end by itself; True when it has."""
@@ -369,6 +383,11 @@ class HeadsetSession:
                     elif self._clock() - exit_requested_at > self._exit_timeout_s:
                         log.warning("the runtime did not end the session; tearing down")
                         break
+                factory, self._pending_factory = self._pending_factory, None
+                if factory is not None:
+                    old, renderer = renderer, None
+                    old.release()
+                    renderer = factory()
                 if self.session_running:
                     self._frame(renderer, sizes, images)
                 else:
@@ -423,7 +442,15 @@ class HeadsetSession:
         if timing.should_render:
             views = adapter.locate_views(timing.display_time)
             if views is not None:
-                renderer.begin_frame(self._frames())
+                try:
+                    renderer.begin_frame(self._frames())
+                except ValueError as exc:
+                    # a snapshot of another course while the renderer is being swapped: keep
+                    # showing the previous scene rather than blanking the participant's view
+                    self.snapshot_errors += 1
+                    if self.snapshot_errors == 1:
+                        log.warning("headset: snapshot not shown (%s)", exc)
+                    renderer.begin_frame(None)
                 for eye, view in enumerate(views):
                     index = adapter.acquire_image(eye)
                     adapter.wait_image(eye)

@@ -12,7 +12,9 @@ Public API
     :class:`sim.render.FrameInput` (or None before a run). The widget polls it on a QTimer at
     ``settings.fps`` (30 Hz by default) while it is visible, never per sim tick; a provider that
     returns the very same object again is not re-rendered. ``set_mode("left" | "side_by_side")``,
-    ``refresh()`` (one poll, returns True when a new image was shown), ``release()``.
+    ``refresh()`` (one poll, returns True when a new image was shown), ``set_frames(provider)``
+    (another provider, e.g. the next run's), ``release()``. A snapshot that does not fit the
+    mirror's course (a run of another course) is skipped with one warning.
     ``last_image`` holds the newest (H, W, 3) RGB image; ``error`` a message when no OpenGL
     context could be created (the widget then shows the message instead).
 ``FpvMirrorWindow(mirror)``   a top-level window around a mirror;
@@ -73,6 +75,7 @@ class FpvMirror(QWidget):
         self.frames_shown = 0
         self.polls = 0
         self.error: str | None = None
+        self.snapshot_errors = 0
         self.mode = "left"
         self.set_mode(mode)
         self.timer = QTimer(self)
@@ -110,6 +113,11 @@ class FpvMirror(QWidget):
             self._renderer.release()
             self._renderer = None
 
+    def set_frames(self, frames: Callable[[], FrameInput | None]) -> None:
+        """Poll another snapshot provider from now on."""
+        self._frames = frames
+        self._last_frame = None
+
     # ------------------------------------------------------------------------------------------
     def refresh(self) -> bool:
         """Poll the provider once; render and repaint when it has a new snapshot."""
@@ -128,10 +136,17 @@ class FpvMirror(QWidget):
                 self.timer.stop()
                 self.update()
                 return False
-        if self.mode == "left":
-            img = self._renderer.render_eye_image(frame, eye=0)
-        else:
-            img = self._renderer.render_side_by_side(frame)
+        try:
+            if self.mode == "left":
+                img = self._renderer.render_eye_image(frame, eye=0)
+            else:
+                img = self._renderer.render_side_by_side(frame)
+        except ValueError as exc:  # a snapshot of another course: skip it, say so once
+            self._last_frame = frame
+            self.snapshot_errors += 1
+            if self.snapshot_errors == 1:
+                log.warning("FPV mirror: snapshot not shown (%s)", exc)
+            return False
         self._last_frame = frame
         self._show(img)
         return True

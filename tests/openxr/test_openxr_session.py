@@ -487,3 +487,52 @@ def test_frame_loop_renders_the_fpv_into_the_swapchain_textures() -> None:
     assert np.array_equal(got[0], want[0]) and np.array_equal(got[1], want[1])
     assert not np.array_equal(got[0], got[1])
     ctx.release()
+
+
+def test_renderer_swap_happens_on_the_frame_thread_between_frames() -> None:
+    xr = FakeXr([[state("READY")], [state("FOCUSED")]])
+    session, first, _ = make_session(xr)
+    session.start()
+    wait_until(lambda: session.frames_rendered >= 2)
+    second = FakeRenderer(xr)
+    session.set_renderer_factory(lambda: second)
+    wait_until(lambda: len(second.frames) >= 2)
+    session.stop()
+    names = xr.names()
+    swap = names.index("renderer_release")  # the first renderer goes before the second starts
+    assert names.count("renderer_release") == 2  # the swapped-out one and, at the end, the new one
+    first_frames = len(first.frames)
+    assert first_frames >= 2 and len(second.frames) >= 2
+    # no frame was rendered half with one renderer and half with the other
+    begins = [i for i, c in enumerate(xr.calls) if c[0] == "render_begin"]
+    assert swap > begins[first_frames - 1] and swap < begins[first_frames]
+
+
+def test_a_snapshot_the_renderer_rejects_keeps_the_previous_scene(
+    caplog: pytest.LogCaptureFixture,
+) -> None:
+    xr = FakeXr(
+        [[state("READY")], [state("FOCUSED")], [], [], [state("STOPPING")], [state("EXITING")]]
+    )
+
+    class Picky(FakeRenderer):
+        def begin_frame(self, frame: Any) -> None:
+            if frame is not None and frame[1] % 2 == 0:
+                raise ValueError("collected must have shape (316,) for course 'course1'")
+            super().begin_frame(frame)
+
+    renderer = Picky(xr)
+    counter = [0]
+
+    def frames() -> Any:
+        counter[0] += 1
+        return ("snapshot", counter[0])
+
+    session = HeadsetSession(xr, frames, lambda: renderer)
+    session.start()
+    assert session.wait(5.0)
+    session.stop()
+    assert session.error is None and session.frames_rendered == 4
+    assert session.snapshot_errors == 2
+    assert renderer.frames == [("snapshot", 1), None, ("snapshot", 3), None]
+    assert caplog.text.count("snapshot not shown") == 1

@@ -126,3 +126,24 @@ def test_choose_screen_prefers_a_secondary_one() -> None:
     assert choose_screen([b, a], a) is b
     assert choose_screen([a], a) is a
     assert choose_screen([a, b], a, prefer_secondary=False) is a
+
+
+def test_snapshots_of_another_course_are_skipped(qtbot, course, caplog) -> None:
+    other = load_course("practice")
+    wrong = FrameInput(
+        np.asarray([other.start_position]),
+        np.zeros(1, np.int8),
+        0,
+        0.0,
+        np.zeros(len(other.stars), bool),
+    )
+    current = {"frame": wrong}
+    mirror = FpvMirror(course, lambda: current["frame"], SETTINGS)
+    qtbot.addWidget(mirror)
+    assert not mirror.refresh() and not mirror.refresh()
+    assert mirror.snapshot_errors == 1 and mirror.frames_shown == 0
+    assert caplog.text.count("snapshot not shown") == 1
+    right = snapshot(course)
+    mirror.set_frames(lambda: right)
+    assert mirror.refresh() and mirror.frames_shown == 1
+    mirror.release()
