@@ -87,7 +87,12 @@ class LpmsStats:
 
 
 class LpmsB2:
-    """LPMS-B2 over LPBUS. ``name`` labels it in the console and in ``fault`` events."""
+    """LPMS-B2 over LPBUS. ``name`` labels it in the console and in ``fault`` events.
+
+    A port object handed in is used as it is, except that its ``timeout`` (when it has one) is
+    set to ``read_timeout_s`` so reads return often enough to keep the reply deadlines; it is
+    never closed here.
+    """
 
     name = "imu"
 
@@ -498,9 +503,6 @@ class TorsoInclination:
         self._z = np.array([0.0, 0.0, 1.0])
         self._r0 = np.cross(self._f0, self._z)
         self._neutral_wxyz = wxyz(rn)
-
-    def spine(self, rot: Rotation) -> np.ndarray:
-        return rot.apply(self._up_s)
 
     def __call__(self, rot: Rotation | tuple[float, float, float, float]) -> tuple[float, float]:
         r = rot if isinstance(rot, Rotation) else rotation_from_wxyz(rot)

@@ -45,17 +45,15 @@ class BodySampleAssembler:
         self._cache_incl = (0.0, 0.0)
         self._last_valid_hands: ControllerSample | None = None
 
-    def _parts(self) -> tuple[ImuSample | None, HeadSample | None, ControllerSample | None]:
-        imu, head, hands = self.imu.latest(), self.head.latest(), self.hands.latest()
-        return imu, head, hands  # type: ignore[return-value]
-
     def latest(self) -> BodySample | None:
         """The newest combined sample; None until every source has delivered once.
 
         While a controller has lost tracking the last sample with both controllers tracked
         stands in, with its own (ageing) time, so the staleness check decides when to stop.
         """
-        imu, head, hands = self._parts()
+        imu: ImuSample | None = self.imu.latest()  # type: ignore[assignment]
+        head: HeadSample | None = self.head.latest()  # type: ignore[assignment]
+        hands: ControllerSample | None = self.hands.latest()  # type: ignore[assignment]
         if hands is not None and hands.left_valid and hands.right_valid:
             self._last_valid_hands = hands
         else:
