@@ -272,10 +272,10 @@ def collect(root: Path | str, progress: Progress | None = None, workers: int = 1
         for iface in INTERFACES:
             q = _questionnaire_scores(p, iface, problems)
             qrows.append({"participant": p.id, "interface": iface, **q})
-    qdf = pd.DataFrame(qrows)
+    qdf = pd.DataFrame(qrows) if qrows else pd.DataFrame(columns=["participant", "interface"])
     table = qdf.merge(table, on=["participant", "interface"], how="left")
     if "n_runs" in table:
-        table["n_runs"] = table["n_runs"].fillna(0).astype(int)
+        table["n_runs"] = pd.to_numeric(table["n_runs"], errors="coerce").fillna(0).astype(int)
     order = {p.id: p.condition_order for p in participants}
     table.insert(
         2, "block", [order[r.participant].index(r.interface) + 1 for r in table.itertuples()]
@@ -840,9 +840,22 @@ def analyze(
         stats=out / "stats.csv",
         calibration_spans=out / "calibration_spans.csv",
     )
+    has_runs = bool(len(data.participants)) and int(data.participants["n_runs"].sum()) > 0
     steps: list[tuple[str, Callable[[], Path | None]]] = [
-        ("paired", lambda: figure_paired(data.participants, stats, figdir / "paired_outcomes.png")),
-        ("co_change", lambda: figure_co_change(data.participants, figdir / "co_change.png")),
+        (
+            "paired",
+            lambda: (
+                figure_paired(data.participants, stats, figdir / "paired_outcomes.png")
+                if has_runs
+                else None
+            ),
+        ),
+        (
+            "co_change",
+            lambda: (
+                figure_co_change(data.participants, figdir / "co_change.png") if has_runs else None
+            ),
+        ),
         (
             "trajectories",
             lambda: figure_trajectories(

@@ -268,3 +268,20 @@ def test_metrics_cli(study, capsys):
     assert main(["metrics", str(run)]) == 0
     assert "completion time" in capsys.readouterr().out.lower()
     assert main(["metrics", str(study / "missing")]) == 1
+
+
+def test_analyze_a_study_that_has_not_started(tmp_path):
+    root = ResultsRoot(tmp_path / "participants")
+    root.register("P01", seed=1)
+    p = root.register("P02")
+    p.submit_consent("text", "v1", "E", True)
+    rep = analyze(tmp_path / "participants", tmp_path / "out")
+    assert rep.stats.empty or (rep.stats["n"] == 0).all()
+    assert not (tmp_path / "out" / "figures").exists() or not any(
+        (tmp_path / "out" / "figures").iterdir()
+    )
+    md = (tmp_path / "out" / "report.md").read_text()
+    assert "not drawn: no data" in md and "consent" not in md.split("## Sessions")[0]
+    assert "| P02 | " in md and "demographics" in md
+    with pytest.raises(Exception, match="outside the results root"):
+        analyze(tmp_path / "participants", tmp_path / "participants" / "report")
