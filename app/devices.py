@@ -161,6 +161,7 @@ class DeviceStatus:
     age_s: float  # seconds since the newest sample (inf: none yet)
     stale: bool
     detail: str = ""
+    paused: bool = False  # a simulated twin the device thread does not step (a fast run)
 
 
 class SampleHistory:
@@ -559,8 +560,11 @@ class DeviceRig:
     def status(self) -> list[DeviceStatus]:
         now = self.clock()
         out = []
+        fast_run = self.config.free_running and self._in_run
+        run_sources = self._run_sources()
         for key in self.keys:
             dev = self._devices[key]
+            paused = fast_run and dev.simulated and dev.source not in run_sources
             newest = dev.source.latest()
             age = math.inf if newest is None else max(0.0, now - newest.t)
             detail = dev.detail
@@ -574,11 +578,21 @@ class DeviceRig:
                     simulated=dev.simulated,
                     rate_hz=dev.history.rate_hz(now),
                     age_s=age,
-                    stale=age > self.stale_after_s,
+                    stale=age > self.stale_after_s and not paused,
                     detail=detail,
+                    paused=paused,
                 )
             )
         return out
+
+    def _run_sources(self) -> list[Any]:
+        """The device sources the current run reads (the twin the run loop steps)."""
+        twin = self._run_twin
+        if twin is None:
+            return []
+        if twin is self.person:
+            return [twin.imu, twin.head, twin.hands]
+        return [twin]
 
     def describe(self) -> dict[str, Any]:
         d: dict[str, Any] = {

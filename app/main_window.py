@@ -10,6 +10,7 @@ In laptop mode the keyboard drives the virtual sticks while a run is on screen.
 from __future__ import annotations
 
 import logging
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -35,6 +36,10 @@ from widgets.replay import ReplayView
 from widgets.start import StartPage
 
 log = logging.getLogger(__name__)
+
+# While the console runs, the interpreter hands the GIL over after 0.5 ms instead of 5 ms, so the
+# run-loop thread waking at a tick deadline gets it back promptly while the GUI thread redraws.
+GIL_SWITCH_INTERVAL_S = 0.0005
 
 
 def confirm_close_during_run(parent: QWidget) -> bool:
@@ -103,6 +108,8 @@ class MainWindow(QMainWindow):
     ) -> None:
         super().__init__()
         self.settings = settings or ConsoleSettings()
+        self._switch_interval = sys.getswitchinterval()
+        sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
         self.setWindowTitle("swarm-study console")
         self.resize(1400, 900)
         self.root = ResultsRoot(self.settings.root)
@@ -287,3 +294,4 @@ class MainWindow(QMainWindow):
         self.replay.stop()
         self.mirror.close()
         self.rig.close()
+        sys.setswitchinterval(self._switch_interval)

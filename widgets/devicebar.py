@@ -28,6 +28,7 @@ class DeviceStatusLike(Protocol):
     age_s: float
     stale: bool
     detail: str
+    paused: bool  # a simulated twin not stepped at the moment (shown grey)
 
 
 def age_text(age_s: float) -> str:
@@ -78,12 +79,25 @@ class DeviceStatusBar(QWidget):
                 label.setContentsMargins(6, 1, 6, 1)
                 self.layout_.insertWidget(self.layout_.count() - 1, label)
                 self.labels[st.key] = label
-            label.setText(f"{st.label}: {st.rate_hz:.0f} Hz, {age_text(st.age_s)}")
+            paused = bool(getattr(st, "paused", False))
+            text = (
+                f"{st.label}: paused during the fast run"
+                if paused
+                else f"{st.label}: {st.rate_hz:.0f} Hz, {age_text(st.age_s)}"
+            )
+            if label.text() != text:
+                label.setText(text)
             tip = st.detail or ("simulated twin" if st.simulated else "")
-            label.setToolTip(tip)
-            bg = style.STALE_COLOR if st.stale else style.OK_COLOR
-            label.setStyleSheet(f"background: {bg}; color: white; border-radius: 3px;")
-            label.setProperty("stale", bool(st.stale))
+            if label.toolTip() != tip:
+                label.setToolTip(tip)
+            look = "paused" if paused else ("stale" if st.stale else "ok")
+            if label.property("look") != look:
+                bg = {"paused": style.MUTED_COLOR, "stale": style.STALE_COLOR}.get(
+                    look, style.OK_COLOR
+                )
+                label.setStyleSheet(f"background: {bg}; color: white; border-radius: 3px;")
+                label.setProperty("look", look)
+                label.setProperty("stale", bool(st.stale))
 
     def stale_keys(self) -> list[str]:
         return [k for k, label in self.labels.items() if label.property("stale")]

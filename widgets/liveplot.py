@@ -14,7 +14,7 @@ from collections.abc import Sequence
 import numpy as np
 import pyqtgraph as pg
 from PySide6.QtCore import Qt
-from PySide6.QtWidgets import QVBoxLayout, QWidget
+from PySide6.QtWidgets import QGraphicsItem, QVBoxLayout, QWidget
 
 pg.setConfigOptions(antialias=False, background="w", foreground="k")
 
@@ -44,6 +44,8 @@ class ScrollingPlot(QWidget):
             self.plot.setLabel("left", units)
         if title:
             self.plot.setTitle(title)
+        for name in ("left", "bottom"):  # cached pixmaps: not re-rendered on every frame
+            self.plot.getAxis(name).setCacheMode(QGraphicsItem.CacheMode.DeviceCoordinateCache)
         self.legend = self.plot.addLegend(offset=(10, 10))
         self.curves: dict[str, pg.PlotDataItem] = {}
         for name, color in curves:

@@ -2,18 +2,24 @@
 
 :class:`MonitorView` is built for one course (``set_course``) and redrawn from a
 :class:`MonitorFrame` (plain data; the console makes one from the run loop's newest snapshot at
-about 30 Hz, the replay view from a logged sample). Every pyqtgraph item is created once; a frame
-only calls ``setData``/``setOpts`` on them:
+about 30 Hz, the replay view from a logged sample):
 
-* walls and gate panels as outlines (static), gate openings as thick segments with their numbers;
-* stars not yet collected (gold) and collected (grey; the two sets change only when a star is
-  collected);
-* agents coloured by state (blue connected, orange disconnected, red crashed), the focal agent
-  ringed, with an arrow along the FPV heading;
-* the centroid trail (a preallocated buffer);
+* walls and gate panels as outlines, gate openings as thick segments with their numbers, a 10 m
+  grid;
+* stars not yet collected (gold) and collected (grey);
+* agents coloured by state (blue connected, orange disconnected, red crosses crashed), the focal
+  agent ringed, with a line along the FPV heading;
+* the centroid trail;
 * elapsed time, gates passed, stars, crashes, disconnections, connected agents, input faults;
 * the five delivered commands as bars normalised to their limits (velocities and yaw rate on
   [-1, 1], the spacing from 1 to 5 m on [0, 1]).
+
+Why the top view is a QPainter widget and not a pyqtgraph plot: Qt paints on the GUI thread while
+holding Python's GIL, and the run loop's worker thread needs the GIL at every 10 ms tick. So the
+view paints as little as possible per frame: the course, the stars and the trail live in a
+cached pixmap (a collected star or a new trail segment is drawn into it once), and a frame only
+repaints the small rectangles the agents left and entered. Counters change their text only when
+it changes. ``benchmarks/bench_loop.py`` measures the tick jitter this leaves.
 """
 
 from __future__ import annotations
@@ -22,15 +28,29 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
-import pyqtgraph as pg
-from PySide6.QtCore import Qt
-from PySide6.QtWidgets import QGridLayout, QHBoxLayout, QLabel, QVBoxLayout, QWidget
+from PySide6.QtCore import QPointF, QRect, QRectF, Qt
+from PySide6.QtGui import (
+    QColor,
+    QFont,
+    QPainter,
+    QPaintEvent,
+    QPen,
+    QPixmap,
+    QPolygonF,
+    QResizeEvent,
+)
+from PySide6.QtWidgets import QGridLayout, QHBoxLayout, QLabel, QSizePolicy, QVBoxLayout, QWidget
 
 from sim.config import RHO_MAX, RHO_MIN, V_MAX, YAW_RATE_MAX
 from sim.course import Box, Course
 from widgets import style
 
-TRAIL_CAPACITY = 120_000  # 20 min at 100 Hz, far more at the 30 Hz display rate
+TRAIL_CAPACITY = 120_000  # points; at TRAIL_STEP_M apart, far more than a course
+TRAIL_STEP_M = 0.25
+AGENT_R_PX = 4.5
+FOCAL_R_PX = 9.0
+HEADING_M = 5.0
+MARGIN_PX = 28
 
 
 @dataclass(frozen=True)
@@ -75,16 +95,378 @@ def box_outline(box: Box) -> np.ndarray:
     return corners @ rot.T + np.asarray(box.center[:2])
 
 
-def _polylines(shapes: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-    """Concatenate polylines with NaN breaks (one item draws them all)."""
-    if not shapes:
-        return np.zeros(0), np.zeros(0)
-    parts = []
-    for s in shapes:
-        parts.append(s)
-        parts.append(np.full((1, 2), np.nan))
-    pts = np.vstack(parts)
-    return pts[:, 0], pts[:, 1]
+def _pen(color: str, width: float = 1.0) -> QPen:
+    pen = QPen(QColor(color))
+    pen.setWidthF(width)
+    return pen
+
+
+class TopView(QWidget):
+    """The course from above with the swarm; paints only what changed (see the module docstring)."""
+
+    def __init__(self, parent: QWidget | None = None) -> None:
+        super().__init__(parent)
+        self.setAttribute(Qt.WidgetAttribute.WA_OpaquePaintEvent)
+        self.setSizePolicy(QSizePolicy.Policy.Expanding, QSizePolicy.Policy.Expanding)
+        self.setMinimumSize(320, 240)
+        self.course: Course | None = None
+        self._bounds = (0.0, 1.0, 0.0, 1.0)  # world x0, x1, y0, y1
+        self._scale = 1.0
+        self._origin = (0.0, 0.0)
+        self._static: QPixmap | None = None
+        self.collected = np.zeros(0, dtype=bool)
+        self.trail = np.full((TRAIL_CAPACITY, 2), np.nan)
+        self.trail_n = 0
+        self._trail_drawn = 0
+        self.positions = np.zeros((0, 2))
+        self.status = np.zeros(0, dtype=int)
+        self.focal = -1
+        self.heading_deg = 0.0
+        self._dirty = QRect()
+        self._agent_pens = [_pen(c, 1.0) for c in style.AGENT_COLORS]
+        self._agent_brushes = [QColor(c) for c in style.AGENT_COLORS]
+        self._crash_pen = _pen(style.AGENT_COLORS[2], 2.0)
+        self._focal_pen = _pen(style.FOCAL_COLOR, 2.0)
+        self._trail_pen = _pen(style.TRAIL_COLOR, 2.0)
+        self.static_renders = 0
+
+    # ---- geometry ---------------------------------------------------------------------------
+    def set_course(self, course: Course) -> None:
+        self.course = course
+        pts = np.vstack(
+            [box_outline(b) for b in course.walls if b.name not in ("floor", "ceiling")]
+            or [np.zeros((1, 2)), np.ones((1, 2))]
+        )
+        self._bounds = (pts[:, 0].min(), pts[:, 0].max(), pts[:, 1].min(), pts[:, 1].max())
+        self.collected = np.zeros(len(course.stars), dtype=bool)
+        self.positions = np.zeros((0, 2))
+        self.status = np.zeros(0, dtype=int)
+        self.focal = -1
+        self.trail[: self.trail_n] = np.nan
+        self.trail_n = 0
+        self._render_static()
+        self.update()
+
+    def _fit(self) -> None:
+        x0, x1, y0, y1 = self._bounds
+        w = max(1, self.width() - 2 * MARGIN_PX)
+        h = max(1, self.height() - 2 * MARGIN_PX)
+        s = min(w / max(x1 - x0, 1e-6), h / max(y1 - y0, 1e-6))
+        self._scale = s
+        cx, cy = (x0 + x1) / 2, (y0 + y1) / 2
+        self._origin = (self.width() / 2 - s * cx, self.height() / 2 + s * cy)
+
+    def to_px(self, x: float, y: float) -> QPointF:
+        ox, oy = self._origin
+        return QPointF(ox + self._scale * x, oy - self._scale * y)
+
+    def _poly(self, pts: np.ndarray) -> QPolygonF:
+        return QPolygonF([self.to_px(float(x), float(y)) for x, y in pts])
+
+    def resizeEvent(self, event: QResizeEvent) -> None:
+        super().resizeEvent(event)
+        self._render_static()
+
+    # ---- the cached layer: course, stars, trail ---------------------------------------------------
+    def _render_static(self) -> None:
+        self._fit()
+        pm = QPixmap(max(1, self.width()), max(1, self.height()))
+        pm.fill(QColor("#ffffff"))
+        p = QPainter(pm)
+        course = self.course
+        if course is not None:
+            x0, x1, y0, y1 = self._bounds
+            p.setPen(_pen("#ececec"))
+            font = QFont()
+            font.setPointSize(8)
+            p.setFont(font)
+            for gx in np.arange(math.floor(x0 / 10) * 10, x1 + 1e-9, 10.0):
+                a, b = self.to_px(gx, y0), self.to_px(gx, y1)
+                p.drawLine(a, b)
+            for gy in np.arange(math.floor(y0 / 10) * 10, y1 + 1e-9, 10.0):
+                p.drawLine(self.to_px(x0, gy), self.to_px(x1, gy))
+            p.setPen(_pen(style.MUTED_COLOR))
+            for gx in np.arange(math.ceil(x0 / 20) * 20, x1 + 1e-9, 20.0):
+                q = self.to_px(gx, y0)
+                p.drawText(
+                    QRectF(q.x() - 20, q.y() + 4, 40, 14), Qt.AlignmentFlag.AlignCenter, f"{gx:.0f}"
+                )
+            for gy in np.arange(math.ceil(y0 / 20) * 20, y1 + 1e-9, 20.0):
+                q = self.to_px(x0, gy)
+                p.drawText(
+                    QRectF(q.x() - 26, q.y() - 7, 22, 14), Qt.AlignmentFlag.AlignRight, f"{gy:.0f}"
+                )
+            p.drawText(QRectF(4, 2, 200, 14), Qt.AlignmentFlag.AlignLeft, "x, y in m (grid 10 m)")
+            p.setPen(_pen(style.WALL_COLOR, 2.0))
+            for b in course.walls:
+                if b.name not in ("floor", "ceiling"):
+                    p.drawPolyline(self._poly(box_outline(b)))
+            p.setPen(_pen(style.GATE_COLOR, 1.0))
+            for g in course.gates:
+                for b in g.panel_boxes():
+                    p.drawPolyline(self._poly(box_outline(b)))
+            p.setPen(_pen(style.GATE_COLOR, 4.0))
+            bold = QFont()
+            bold.setBold(True)
+            for g in course.gates:
+                c = np.asarray(g.center[:2])
+                lat = g.lateral[:2]
+                p.setPen(_pen(style.GATE_COLOR, 4.0))
+                p.drawLine(
+                    self.to_px(*(c - lat * g.width / 2)), self.to_px(*(c + lat * g.width / 2))
+                )
+                p.setFont(bold)
+                q = self.to_px(*(c + lat * (g.width / 2 + 1.5)))
+                p.drawText(
+                    QRectF(q.x() - 16, q.y() - 16, 32, 14),
+                    Qt.AlignmentFlag.AlignCenter,
+                    f"G{g.index + 1}",
+                )
+            p.setPen(Qt.PenStyle.NoPen)
+            for i, (x, y, _z) in enumerate(course.stars):
+                self._paint_star(p, float(x), float(y), bool(self.collected[i]))
+            self._paint_trail(p, 0, self.trail_n)
+        p.end()
+        self._static = pm
+        self._trail_drawn = self.trail_n
+        self.static_renders += 1
+
+    def _paint_star(self, p: QPainter, x: float, y: float, done: bool) -> QRect:
+        q = self.to_px(x, y)
+        if done:
+            p.setBrush(QColor(style.STAR_DONE_COLOR))
+            r = 1.5
+        else:
+            p.setBrush(QColor(style.STAR_COLOR))
+            r = 2.5
+        p.drawEllipse(q, r, r)
+        return QRect(int(q.x() - 4), int(q.y() - 4), 9, 9)
+
+    def _paint_trail(self, p: QPainter, start: int, stop: int) -> QRect:
+        """Draw trail segments start-1 .. stop-1 into ``p``; returns their pixel bounds."""
+        a = max(start - 1, 0)
+        if stop - a < 2:
+            return QRect()
+        pts = self.trail[a:stop]
+        p.setPen(self._trail_pen)
+        p.setBrush(Qt.BrushStyle.NoBrush)
+        p.drawPolyline(self._poly(pts))
+        ox, oy = self._origin
+        xs = ox + self._scale * pts[:, 0]
+        ys = oy - self._scale * pts[:, 1]
+        return QRect(
+            int(xs.min()) - 3,
+            int(ys.min()) - 3,
+            int(xs.max() - xs.min()) + 7,
+            int(ys.max() - ys.min()) + 7,
+        )
+
+    def set_collected(self, collected: np.ndarray) -> None:
+        """Stars collected (bool per star): new ones are drawn into the cached layer."""
+        if self.course is None or self._static is None:
+            return
+        collected = np.asarray(collected, dtype=bool)
+        if len(collected) != len(self.collected):
+            collected = np.zeros(len(self.collected), dtype=bool)
+        new = collected & ~self.collected
+        if (self.collected & ~collected).any():  # stars un-collected (replay went back)
+            self.collected = collected.copy()
+            self._render_static()
+            self.update()
+            return
+        if not new.any():
+            return
+        self.collected = collected.copy()
+        p = QPainter(self._static)
+        p.setPen(Qt.PenStyle.NoPen)
+        p.setBrush(QColor("#ffffff"))
+        for i in np.flatnonzero(new):
+            x, y, _z = self.course.stars[i]
+            q = self.to_px(float(x), float(y))
+            p.setBrush(QColor("#ffffff"))
+            p.drawEllipse(q, 3.0, 3.0)
+            self._dirty = self._dirty.united(self._paint_star(p, float(x), float(y), True))
+        p.end()
+
+    def reset_trail(self) -> None:
+        had = self.trail_n > 0
+        self.trail[: self.trail_n] = np.nan
+        self.trail_n = 0
+        if had:
+            self._render_static()
+            self.update()
+
+    def set_trail(self, points: np.ndarray) -> None:
+        pts = np.asarray(points, dtype=float)[:, :2]
+        pts = pts[np.all(np.isfinite(pts), axis=1)][-TRAIL_CAPACITY:]
+        self.trail[: self.trail_n] = np.nan
+        self.trail_n = len(pts)
+        self.trail[: self.trail_n] = pts
+        self._render_static()
+        self.update()
+
+    def append_trail(self, c: np.ndarray) -> None:
+        if not np.all(np.isfinite(c[:2])):
+            return
+        n = self.trail_n
+        if n and float(np.hypot(*(self.trail[n - 1] - c[:2]))) < TRAIL_STEP_M:
+            return  # points closer than TRAIL_STEP_M are not kept
+        if n >= TRAIL_CAPACITY:
+            keep = TRAIL_CAPACITY // 2
+            self.trail[:keep] = self.trail[n - keep : n]
+            self.trail[keep:] = np.nan
+            self.trail_n = keep
+            self.trail[self.trail_n] = c[:2]
+            self.trail_n += 1
+            self._render_static()
+            self.update()
+            return
+        self.trail[n] = c[:2]
+        self.trail_n = n + 1
+        if self._static is not None:
+            p = QPainter(self._static)
+            self._dirty = self._dirty.united(self._paint_trail(p, self._trail_drawn, self.trail_n))
+            p.end()
+            self._trail_drawn = self.trail_n
+
+    # ---- the moving layer: agents -------------------------------------------------------------
+    def _agents_rect(self) -> QRect:
+        if len(self.positions) == 0:
+            return QRect()
+        ox, oy = self._origin
+        xs = ox + self._scale * self.positions[:, 0]
+        ys = oy - self._scale * self.positions[:, 1]
+        pad = FOCAL_R_PX + 3
+        if 0 <= self.focal < len(self.positions):
+            h = math.radians(self.heading_deg)
+            hx = xs[self.focal] + self._scale * HEADING_M * math.cos(h)
+            hy = ys[self.focal] - self._scale * HEADING_M * math.sin(h)
+            xs = np.append(xs, hx)
+            ys = np.append(ys, hy)
+        return QRect(
+            int(xs.min() - pad),
+            int(ys.min() - pad),
+            int(xs.max() - xs.min() + 2 * pad + 1),
+            int(ys.max() - ys.min() + 2 * pad + 1),
+        )
+
+    def set_agents(
+        self, positions: np.ndarray, status: np.ndarray, focal: int, heading_deg: float
+    ) -> None:
+        before = self._agents_rect()
+        self.positions = np.asarray(positions, dtype=float)[:, :2].copy()
+        self.status = np.asarray(status, dtype=int).copy()
+        self.focal = int(focal)
+        self.heading_deg = float(heading_deg)
+        self._dirty = self._dirty.united(before).united(self._agents_rect())
+
+    def flush(self) -> None:
+        """Schedule the repaint of what changed since the last flush."""
+        if not self._dirty.isEmpty():
+            self.update(self._dirty)
+            self._dirty = QRect()
+
+    def paintEvent(self, event: QPaintEvent) -> None:
+        p = QPainter(self)
+        r = event.rect()
+        if self._static is not None:
+            p.drawPixmap(r, self._static, r)
+        else:
+            p.fillRect(r, QColor("#ffffff"))
+        pos, status = self.positions, self.status
+        if len(pos):
+            ox, oy = self._origin
+            s = self._scale
+            for state in (2, 1, 0):
+                idx = np.flatnonzero(status == state)
+                if not len(idx):
+                    continue
+                if state == 2:
+                    p.setPen(self._crash_pen)
+                    for i in idx:
+                        x, y = ox + s * pos[i, 0], oy - s * pos[i, 1]
+                        p.drawLine(QPointF(x - 3.5, y - 3.5), QPointF(x + 3.5, y + 3.5))
+                        p.drawLine(QPointF(x - 3.5, y + 3.5), QPointF(x + 3.5, y - 3.5))
+                    continue
+                p.setPen(self._agent_pens[state])
+                p.setBrush(self._agent_brushes[state])
+                for i in idx:
+                    p.drawEllipse(
+                        QPointF(ox + s * pos[i, 0], oy - s * pos[i, 1]), AGENT_R_PX, AGENT_R_PX
+                    )
+            f = self.focal
+            if 0 <= f < len(pos):
+                c = QPointF(ox + s * pos[f, 0], oy - s * pos[f, 1])
+                p.setPen(self._focal_pen)
+                p.setBrush(Qt.BrushStyle.NoBrush)
+                p.drawEllipse(c, FOCAL_R_PX, FOCAL_R_PX)
+                h = math.radians(self.heading_deg)
+                p.drawLine(
+                    c,
+                    QPointF(
+                        c.x() + s * HEADING_M * math.cos(h), c.y() - s * HEADING_M * math.sin(h)
+                    ),
+                )
+        p.end()
+
+
+class CommandBars(QWidget):
+    """The five delivered commands as bars around zero (spacing from the bottom), with values."""
+
+    def __init__(self, parent: QWidget | None = None) -> None:
+        super().__init__(parent)
+        self.setAttribute(Qt.WidgetAttribute.WA_OpaquePaintEvent)
+        self.values = np.zeros(5)
+        self.u = np.zeros(5)
+        self.setMinimumHeight(170)
+        self.setMaximumHeight(200)
+
+    def set_values(self, bars: np.ndarray, u: np.ndarray) -> None:
+        bars = np.round(np.asarray(bars, dtype=float), 3)
+        u = np.asarray(u, dtype=float)
+        if np.array_equal(bars, self.values) and np.array_equal(
+            np.round(u, 1), np.round(self.u, 1)
+        ):
+            return
+        self.values = bars
+        self.u = u.copy()
+        self.update()
+
+    def paintEvent(self, event: QPaintEvent) -> None:
+        p = QPainter(self)
+        w, h = self.width(), self.height()
+        top, bottom = 6, h - 40
+        mid = (top + bottom) / 2
+        half = (bottom - top) / 2
+        p.fillRect(self.rect(), QColor("#ffffff"))
+        p.setPen(_pen("#dddddd"))
+        for frac in (-1.0, -0.5, 0.5, 1.0):
+            y = int(mid - frac * half)
+            p.drawLine(0, y, w, y)
+        p.setPen(_pen("#444444"))
+        p.drawLine(0, int(mid), w, int(mid))
+        slot = w / 5
+        bar_w = slot * 0.55
+        fill = QColor("#4a6fa5")
+        for i, v in enumerate(self.values):
+            x = slot * i + (slot - bar_w) / 2
+            if i == 4:  # spacing: 0..1 from the bottom line
+                y0, y1 = bottom, bottom - v * (bottom - top)
+            else:
+                y0, y1 = mid, mid - v * half
+            p.fillRect(QRectF(x, min(y0, y1), bar_w, abs(y1 - y0)), fill)
+            p.setPen(_pen("#222222"))
+            p.drawText(
+                QRectF(slot * i, bottom + 2, slot, 16),
+                Qt.AlignmentFlag.AlignCenter,
+                style.COMMAND_LABELS[i],
+            )
+            p.drawText(
+                QRectF(slot * i, bottom + 18, slot, 16),
+                Qt.AlignmentFlag.AlignCenter,
+                f"{self.u[i]:+.1f}" if i < 4 else f"{self.u[i]:.1f}",
+            )
+        p.end()
 
 
 class MonitorView(QWidget):
@@ -94,68 +476,11 @@ class MonitorView(QWidget):
         super().__init__(parent)
         self.course: Course | None = None
         self.frames_shown = 0
-        self._stars_shown = -1
-        self._trail = np.full((TRAIL_CAPACITY, 2), np.nan)
-        self._trail_n = 0
         self._last_t = -math.inf
-        self._brushes = [pg.mkBrush(c) for c in style.AGENT_COLORS]
-        self._pens = [pg.mkPen(c) for c in style.AGENT_COLORS]
-
-        self.view = pg.PlotWidget()
-        self.view.setAspectLocked(True)
-        self.view.setMenuEnabled(False)
-        self.view.hideButtons()
-        self.view.showGrid(x=True, y=True, alpha=0.15)
-        self.view.setLabel("bottom", "x", units="m")
-        self.view.setLabel("left", "y", units="m")
-        wall_pen = pg.mkPen(style.WALL_COLOR, width=2)
-        self.walls_item = self.view.plot(
-            [], [], pen=wall_pen, connect="finite", skipFiniteCheck=True
-        )
-        self.panels_item = self.view.plot(
-            [], [], pen=pg.mkPen(style.GATE_COLOR, width=1), connect="finite", skipFiniteCheck=True
-        )
-        self.openings_item = self.view.plot(
-            [], [], pen=pg.mkPen(style.GATE_COLOR, width=4), connect="finite", skipFiniteCheck=True
-        )
-        self.stars_item = pg.ScatterPlotItem(
-            size=7, pen=None, brush=pg.mkBrush(style.STAR_COLOR), symbol="star", pxMode=True
-        )
-        self.stars_done_item = pg.ScatterPlotItem(
-            size=3, pen=None, brush=pg.mkBrush(style.STAR_DONE_COLOR), symbol="o", pxMode=True
-        )
-        self.trail_item = self.view.plot(
-            [], [], pen=pg.mkPen(style.TRAIL_COLOR, width=2), connect="finite", skipFiniteCheck=True
-        )
-        self.agents_item = pg.ScatterPlotItem(size=9, pxMode=True)
-        self.focal_item = pg.ScatterPlotItem(
-            size=18, pen=pg.mkPen(style.FOCAL_COLOR, width=2), brush=None, symbol="o", pxMode=True
-        )
-        self.heading_item = self.view.plot(
-            [], [], pen=pg.mkPen(style.FOCAL_COLOR, width=2), skipFiniteCheck=True
-        )
-        for item in (self.stars_done_item, self.stars_item, self.agents_item, self.focal_item):
-            self.view.addItem(item)
-        self._gate_labels: list[pg.TextItem] = []
-
-        # Commands as bars.
-        self.bars_plot = pg.PlotWidget()
-        self.bars_plot.setMenuEnabled(False)
-        self.bars_plot.hideButtons()
-        self.bars_plot.setMouseEnabled(x=False, y=False)
-        self.bars_plot.setYRange(-1.05, 1.05, padding=0)
-        self.bars_plot.setXRange(-0.6, 4.6, padding=0)
-        self.bars_plot.showGrid(y=True, alpha=0.25)
-        self.bars_plot.setMaximumHeight(190)
-        ax = self.bars_plot.getAxis("bottom")
-        ax.setTicks([list(enumerate(style.COMMAND_LABELS))])
-        self.bars_item = pg.BarGraphItem(
-            x=np.arange(5), height=np.zeros(5), width=0.6, brush=pg.mkBrush("#4a6fa5")
-        )
-        self.bars_plot.addItem(self.bars_item)
-        self.bars_plot.addLine(y=0, pen=pg.mkPen("#444444"))
-
-        # Counters.
+        self._texts: dict[str, str] = {}
+        self._fault_style: bool | None = None
+        self.view = TopView()
+        self.bars = CommandBars()
         self.labels: dict[str, QLabel] = {}
         grid = QGridLayout()
         names = (
@@ -174,23 +499,29 @@ class MonitorView(QWidget):
             value = QLabel("–")
             value.setAlignment(Qt.AlignmentFlag.AlignRight | Qt.AlignmentFlag.AlignVCenter)
             value.setStyleSheet("font-size: 15px; font-weight: bold;")
+            value.setMinimumWidth(90)
             grid.addWidget(name, i, 0)
             grid.addWidget(value, i, 1)
             self.labels[key] = value
-        self.command_text = QLabel("")
-        self.command_text.setStyleSheet("font-family: monospace;")
         self.fault_banner = QLabel("INPUT FAULT: the swarm is held (zero velocity)")
+        self.fault_banner.setWordWrap(True)
         self.fault_banner.setStyleSheet(
             f"background: {style.STALE_COLOR}; color: white; font-weight: bold; padding: 4px;"
         )
         self.fault_banner.setVisible(False)
-
+        legend = QLabel(
+            f"<span style='color:{style.AGENT_COLORS[0]}'>●</span> connected  "
+            f"<span style='color:{style.AGENT_COLORS[1]}'>●</span> disconnected  "
+            f"<span style='color:{style.AGENT_COLORS[2]}'>✕</span> crashed  "
+            f"◯ focal  <span style='color:{style.TRAIL_COLOR}'>—</span> centroid"
+        )
+        legend.setWordWrap(True)
         side = QVBoxLayout()
         side.addLayout(grid)
         side.addWidget(self.fault_banner)
-        side.addWidget(QLabel("Delivered commands (normalised)"))
-        side.addWidget(self.bars_plot)
-        side.addWidget(self.command_text)
+        side.addWidget(QLabel("Delivered commands (m/s, m/s, m/s, °/s, m)"))
+        side.addWidget(self.bars)
+        side.addWidget(legend)
         side.addStretch(1)
         side_w = QWidget()
         side_w.setLayout(side)
@@ -207,138 +538,70 @@ class MonitorView(QWidget):
     def set_course(self, course: Course) -> None:
         """Draw the static course (walls, gate panels and openings, stars); clear the trail."""
         self.course = course
-        walls = [box_outline(b) for b in course.walls if b.name not in ("floor", "ceiling")]
-        self.walls_item.setData(*_polylines(walls))
-        panels = []
-        openings = []
-        for g in course.gates:
-            panels += [box_outline(b) for b in g.panel_boxes()]
-            c = np.asarray(g.center[:2])
-            lat = g.lateral[:2]
-            openings.append(np.vstack([c - lat * g.width / 2, c + lat * g.width / 2]))
-        self.panels_item.setData(*_polylines(panels))
-        self.openings_item.setData(*_polylines(openings))
-        for item in self._gate_labels:
-            self.view.removeItem(item)
-        self._gate_labels = []
-        for g in course.gates:
-            label = pg.TextItem(f"G{g.index + 1}", color=style.GATE_COLOR, anchor=(0.5, 1.2))
-            label.setPos(g.center[0], g.center[1])
-            self.view.addItem(label)
-            self._gate_labels.append(label)
-        self._stars_shown = -1
-        self._show_stars(np.zeros(len(course.stars), dtype=bool))
-        self.reset_trail()
-        self.agents_item.setData([], [])
-        self.focal_item.setData([], [])
-        self.heading_item.setData([], [])
-        xs = [p[0] for w in walls for p in w] or [0.0, 1.0]
-        ys = [p[1] for w in walls for p in w] or [0.0, 1.0]
-        self.view.setRange(xRange=(min(xs), max(xs)), yRange=(min(ys), max(ys)), padding=0.03)
+        self.view.set_course(course)
+        self._last_t = -math.inf
         for key in self.labels:
-            self.labels[key].setText("–")
+            self._set_text(key, "–")
 
     def reset_trail(self) -> None:
-        self._trail[: self._trail_n] = np.nan
-        self._trail_n = 0
         self._last_t = -math.inf
-        self.trail_item.setData([], [])
+        self.view.reset_trail()
 
     def set_trail(self, points: np.ndarray) -> None:
         """Replace the trail with ``points`` (K, 2+) (replay: the centroid up to the shown time)."""
-        pts = np.asarray(points, dtype=float)[-TRAIL_CAPACITY:, :2]
-        self._trail[: self._trail_n] = np.nan
-        self._trail_n = len(pts)
-        self._trail[: self._trail_n] = pts
-        self.trail_item.setData(self._trail[: self._trail_n, 0], self._trail[: self._trail_n, 1])
+        self.view.set_trail(points)
 
-    def _append_trail(self, t: float, c: np.ndarray) -> None:
-        if t < self._last_t:  # a new run started
-            self.reset_trail()
-        self._last_t = t
-        if not np.all(np.isfinite(c[:2])):
-            return
-        if self._trail_n >= TRAIL_CAPACITY:
-            keep = TRAIL_CAPACITY // 2
-            self._trail[:keep] = self._trail[self._trail_n - keep : self._trail_n]
-            self._trail[keep:] = np.nan
-            self._trail_n = keep
-        self._trail[self._trail_n] = c[:2]
-        self._trail_n += 1
-        n = self._trail_n
-        self.trail_item.setData(self._trail[:n, 0], self._trail[:n, 1])
-
-    def _show_stars(self, collected: np.ndarray) -> None:
-        if self.course is None:
-            return
-        stars = self.course.stars
-        if len(collected) != len(stars):
-            collected = np.zeros(len(stars), dtype=bool)
-        n = int(collected.sum())
-        if n == self._stars_shown:
-            return
-        self._stars_shown = n
-        todo = stars[~collected]
-        done = stars[collected]
-        self.stars_item.setData(todo[:, 0], todo[:, 1])
-        self.stars_done_item.setData(done[:, 0], done[:, 1])
+    def _set_text(self, key: str, text: str) -> None:
+        if self._texts.get(key) != text:
+            self._texts[key] = text
+            self.labels[key].setText(text)
 
     def show_frame(self, frame: MonitorFrame, *, trail: bool = True) -> None:
-        """Redraw the moving parts from ``frame``."""
-        pos = np.asarray(frame.positions, dtype=float)
-        status = np.asarray(frame.status, dtype=int)
-        alive = status != 2
-        shown = np.ones(len(pos), dtype=bool)
-        brushes = [self._brushes[min(max(int(s), 0), 2)] for s in status]
-        symbols = ["o" if a else "x" for a in alive]
-        self.agents_item.setData(
-            x=pos[shown, 0],
-            y=pos[shown, 1],
-            brush=brushes,
-            pen=None,
-            symbol=symbols,
-        )
-        f = frame.focal
-        if 0 <= f < len(pos):
-            fx, fy = pos[f, 0], pos[f, 1]
-            self.focal_item.setData([fx], [fy])
-            h = math.radians(frame.heading_deg)
-            self.heading_item.setData([fx, fx + 4.0 * math.cos(h)], [fy, fy + 4.0 * math.sin(h)])
-        else:
-            self.focal_item.setData([], [])
-            self.heading_item.setData([], [])
+        """Redraw the moving parts from ``frame`` (texts and styles only where they changed)."""
+        v = self.view
         if trail:
-            self._append_trail(frame.t, np.asarray(frame.centroid, dtype=float))
-        self._show_stars(np.asarray(frame.collected, dtype=bool))
+            if frame.t < self._last_t:  # a new run started
+                v.reset_trail()
+            self._last_t = frame.t
+            v.append_trail(np.asarray(frame.centroid, dtype=float))
+        v.set_collected(frame.collected)
+        v.set_agents(frame.positions, frame.status, frame.focal, frame.heading_deg)
+        v.flush()
+        status = np.asarray(frame.status, dtype=int)
         minutes, seconds = divmod(max(frame.t, 0.0), 60.0)
-        lab = self.labels
-        lab["time"].setText(f"{int(minutes):d}:{seconds:05.2f}")
-        lab["gates"].setText(f"{frame.gates}/{frame.gates_total}")
-        lab["stars"].setText(f"{frame.stars}/{frame.stars_total}")
-        lab["crashes"].setText(str(frame.crashes))
-        lab["disconnections"].setText(str(frame.disconnections))
-        n_conn = int((status == 0).sum())
-        lab["agents"].setText(f"{n_conn}/{len(status)}")
+        self._set_text("time", f"{int(minutes):d}:{seconds:04.1f}")
+        self._set_text("gates", f"{frame.gates}/{frame.gates_total}")
+        self._set_text("stars", f"{frame.stars}/{frame.stars_total}")
+        self._set_text("crashes", str(frame.crashes))
+        self._set_text("disconnections", str(frame.disconnections))
+        self._set_text("agents", f"{int((status == 0).sum())}/{len(status)}")
         u = np.asarray(frame.u, dtype=float)
-        lab["spacing"].setText(f"{u[4]:.2f} m")
-        lab["faults"].setText(str(frame.faults))
-        lab["faults"].setStyleSheet(
-            "font-size: 15px; font-weight: bold;"
-            + (f" color: {style.STALE_COLOR};" if frame.faults else "")
-        )
-        self.fault_banner.setVisible(bool(frame.fault))
-        self.bars_item.setOpts(height=command_bars(u))
-        self.command_text.setText(
-            "\n".join(
-                f"{name:>4} {v:+7.2f} {unit}"
-                for name, v, unit in zip(style.COMMAND_LABELS, u, style.COMMAND_UNITS, strict=True)
+        self._set_text("spacing", f"{u[4]:.2f} m")
+        self._set_text("faults", str(frame.faults))
+        faulty = frame.faults > 0
+        if faulty != self._fault_style:
+            self._fault_style = faulty
+            self.labels["faults"].setStyleSheet(
+                "font-size: 15px; font-weight: bold;"
+                + (f" color: {style.STALE_COLOR};" if faulty else "")
             )
-        )
+        if self.fault_banner.isVisibleTo(self) != bool(frame.fault):
+            self.fault_banner.setVisible(bool(frame.fault))
+        self.bars.set_values(command_bars(u), u)
         self.frames_shown += 1
 
     # ---- for tests and screenshots ------------------------------------------------------------
     def trail_points(self) -> np.ndarray:
-        return self._trail[: self._trail_n].copy()
+        return self.view.trail[: self.view.trail_n].copy()
 
     def counter(self, key: str) -> str:
         return self.labels[key].text()
+
+    def agents_shown(self) -> tuple[np.ndarray, np.ndarray]:
+        """x, y of every agent drawn."""
+        return self.view.positions[:, 0].copy(), self.view.positions[:, 1].copy()
+
+    def stars_shown(self) -> tuple[int, int]:
+        """(not collected, collected) stars drawn."""
+        c = self.view.collected
+        return int((~c).sum()), int(c.sum())

@@ -1,0 +1,188 @@
+"""Run-loop tick jitter in a console session (DESIGN.md section 11).
+
+Bar: tick jitter p99 under 1 ms at 100 Hz while the GUI updates its live plots.
+
+The console itself runs a recorded run paced at 100 Hz (a synthetic participant on the
+transmitter, the run loop on its QThread worker), while the GUI thread redraws the experimenter
+monitor (top view, counters, command bars) from the newest snapshot at 30 Hz and the device bar
+at 5 Hz: what the console does during a run; the bar is checked on this case. A second case adds
+a pyqtgraph scrolling plot of the last six seconds of two commands redrawn at 30 Hz (the
+calibration wizard's kind of plot, which the console does not show during runs), to show what a
+pyqtgraph redraw costs the loop. Jitter is the lateness of each tick's start after its deadline
+(the run loop's own record). For comparison the same paced run without any GUI (the job on a
+plain thread) is measured first. The machine's other load shows in all three.
+
+``BENCH_LOOP_S`` sets the seconds measured per case (default 20).
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+import threading
+import time
+from collections import deque
+from pathlib import Path
+
+import numpy as np
+
+os.environ.setdefault("QT_QPA_PLATFORM", "offscreen")
+
+BAR_P99_S = 0.001
+
+
+def _prepare(root: Path) -> str:
+    """A synthetic participant whose next step is a recorded transmitter run."""
+    from app.devices import DeviceConfig, DeviceRig
+    from app.runs import RunJob
+    from study.protocol import RECORDED_RUN
+    from study.questionnaires import Demographics
+    from study.records import ResultsRoot
+
+    p = ResultsRoot(root).register("P01", seed=5, synthetic=True)  # seed 5: transmitter first
+    p.submit_consent("benchmark", "bench", "EX", True)
+    p.submit_demographics(
+        Demographics(
+            30,
+            {
+                "gender": "prefer not to say",
+                "handedness": "right",
+                "vr_experience": "none",
+                "drone_experience": "none",
+                "gaming_experience": "none",
+            },
+        )
+    )
+    with DeviceRig(DeviceConfig(mode="synthetic", free_running=True, time_scale=10.0)) as rig:
+        while (step := p.next_step()) is not None and step.kind != RECORDED_RUN:
+            job = RunJob(p, rig)
+            job.run()
+            job.finish()
+    return p.id
+
+
+def _stats(lateness: np.ndarray) -> dict[str, float]:
+    return {
+        "ticks": float(len(lateness)),
+        "p50_ms": float(np.percentile(lateness, 50)) * 1e3,
+        "p99_ms": float(np.percentile(lateness, 99)) * 1e3,
+        "max_ms": float(lateness.max()) * 1e3,
+        "late_frac": float((lateness > 0.001).mean()),
+    }
+
+
+def measure_headless(root: Path, pid: str, seconds: float) -> dict[str, float]:
+    from app.devices import DeviceConfig, DeviceRig
+    from app.runs import RunJob
+    from study.records import ResultsRoot
+
+    p = ResultsRoot(root).open(pid)
+    with DeviceRig(DeviceConfig(mode="synthetic")) as rig:
+        job = RunJob(p, rig)
+        worker = threading.Thread(target=job.run, name="bench-run")
+        worker.start()
+        time.sleep(seconds)
+        job.request_stop("benchmark over")
+        worker.join(30)
+        job.finish()
+    return _stats(job.loop.stats.lateness_values())
+
+
+def measure_gui(root: Path, pid: str, seconds: float, extra_plot: bool) -> dict[str, float]:
+    from PySide6.QtCore import QTimer
+    from PySide6.QtWidgets import QApplication
+
+    from app.devices import DeviceConfig
+    from app.main_window import MainWindow
+    from app.scripted import ScriptedSession, pump, wait_until
+    from app.session import ConsoleSettings
+    from widgets.liveplot import ScrollingPlot
+
+    app = QApplication.instance() or QApplication([])
+    window = MainWindow(
+        ConsoleSettings(root=root, fpv_mirror=False), DeviceConfig(mode="synthetic")
+    )
+    window.resize(1400, 900)
+    window.show()
+    plot = ScrollingPlot([("fwd", "#1b6ac9"), ("yaw", "#c93c1b")], window_s=6.0)
+    plot.resize(800, 300)
+    if extra_plot:
+        plot.show()
+    try:
+        ScriptedSession(window).resume(pid)
+        page = window.current_page()
+        page.start_button.click()
+        runs = window.session.runs
+        job = runs.job
+        wait_until(lambda: job.snapshot() is not None, 20, "the first tick")
+        hist_t: deque[float] = deque(maxlen=600)
+        hist_u: deque[np.ndarray] = deque(maxlen=600)
+        redraws = [0]
+
+        def redraw() -> None:
+            snap = job.snapshot()
+            if snap is None:
+                return
+            hist_t.append(snap.t)
+            hist_u.append(snap.u)
+            u = np.asarray(hist_u)
+            plot.set_data(np.asarray(hist_t), {"fwd": u[:, 0], "yaw": u[:, 3]})
+            redraws[0] += 1
+
+        timer = QTimer()
+        timer.setInterval(33)
+        timer.timeout.connect(redraw)
+        if extra_plot:
+            timer.start()
+        pump(seconds)
+        timer.stop()
+        runs.stop("benchmark over")
+        wait_until(lambda: not runs.running, 30, "the run to stop")
+        out = _stats(job.loop.stats.lateness_values())
+        out["monitor_frames"] = float(page.monitor.frames_shown)
+        out["plot_redraws"] = float(redraws[0])
+        out["resyncs"] = float(job.loop.stats.resyncs)
+        return out
+    finally:
+        plot.close()
+        window.close()
+        window.shutdown()
+        del app
+
+
+def _line(name: str, s: dict[str, float]) -> str:
+    return (
+        f"{name:<28} ticks {s['ticks']:6.0f}  p50 {s['p50_ms']:6.3f} ms  "
+        f"p99 {s['p99_ms']:6.3f} ms  max {s['max_ms']:7.3f} ms  "
+        f"late(>1 ms) {100 * s['late_frac']:5.2f} %"
+    )
+
+
+def main() -> None:
+    seconds = float(os.environ.get("BENCH_LOOP_S", "20"))
+    with tempfile.TemporaryDirectory(prefix="bench-loop-") as tmp:
+        root = Path(tmp) / "participants"
+        pid = _prepare(root)
+        headless = measure_headless(root, pid, seconds)
+        print(_line("paced loop, no GUI", headless))
+        gui = measure_gui(root, pid, seconds, extra_plot=False)
+        print(_line("paced loop + console GUI", gui))
+        print(
+            f"  {gui['monitor_frames']:.0f} monitor frames in {seconds:g} s; "
+            f"schedule restarts {gui['resyncs']:.0f}"
+        )
+        extra = measure_gui(root, pid, seconds, extra_plot=True)
+        print(_line("  ... + a pyqtgraph plot", extra))
+        print(
+            f"  {extra['monitor_frames']:.0f} monitor frames, {extra['plot_redraws']:.0f} "
+            f"pyqtgraph redraws in {seconds:g} s; schedule restarts {extra['resyncs']:.0f}"
+        )
+        ratio = gui["p99_ms"] / (BAR_P99_S * 1e3)
+        print(
+            f"tick jitter p99 with the GUI: {gui['p99_ms']:.3f} ms; bar < 1 ms: "
+            f"{ratio:.2f} of the bar ({'meets' if ratio < 1 else 'MISSES'} it)"
+        )
+
+
+if __name__ == "__main__":
+    main()
