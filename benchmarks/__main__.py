@@ -10,7 +10,7 @@ import importlib
 import sys
 import time
 
-BENCHES = ["bench_sim", "bench_render", "bench_demo", "bench_runloop"]
+BENCHES = ["bench_sim", "bench_render", "bench_demo", "bench_runloop", "bench_loop"]
 
 
 def main(argv: list[str]) -> int:
