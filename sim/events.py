@@ -15,6 +15,7 @@ EVENT_KINDS = (
     "reconnect",
     "focal",
     "fault",
+    "resume",
     "timeout",
     "abort",
 )

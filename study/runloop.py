@@ -372,6 +372,7 @@ class RunLoop:
             if self._faulted:
                 self._faulted = False
                 self._end_fault(t_next, "input restored")
+                events.append(Event(t_next, "resume", detail=f"{self.source.name}: input restored"))
                 log.info("%s: input restored at t=%.2f s", self.source.name, t_next)
             raw = [*mapped.signals, *u.tolist()] if self._log_raw else None
         else:

@@ -122,6 +122,10 @@ def test_fault_stops_the_swarm_within_100_ms_and_recovers(tmp_path: Path) -> Non
     events = read_csv(tmp_path / "run" / "events.csv")
     faults = [e for e in events if e["event"] == "fault"]
     assert len(faults) == 1 and float(faults[0]["t"]) == pytest.approx(t[stopped[0]])
+    resumes = [e for e in events if e["event"] == "resume"]
+    (resume,) = resumes
+    assert float(resume["t"]) > float(faults[0]["t"])
+    assert fwd[np.flatnonzero(t == float(resume["t"]))[0]] != 0.0  # moving again from then on
     meta = json.loads((tmp_path / "run" / "meta.json").read_text())
     (interval,) = meta["input_faults"]
     assert (
