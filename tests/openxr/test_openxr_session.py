@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from devices.base import ControllerSample, DeviceUnavailable, HeadSample
+from devices.base import ControllerSample, DeviceUnavailable, HeadSample, InputSource
 from devices.openxr import (
     EyeView,
     FrameTiming,
@@ -377,6 +377,7 @@ def test_head_and_controller_poses_are_published_in_the_z_up_frame() -> None:
     assert c.right == pytest.approx((0.25, 0.35, 0.8))  # the last valid position is kept
     assert not c.right_valid
     assert session.head.name == "headset-head" and session.controllers.name == "headset-controllers"
+    assert isinstance(session.head, InputSource) and isinstance(session.controllers, InputSource)
     assert "locate_controllers" not in xr.names()[: xr.names().index("poll", 3)]
 
 
