@@ -109,7 +109,11 @@ def main() -> None:
         res = run_demo(Path(tmp) / "demo", DemoSettings(participants=14, seed=0, workers=0))
         outcomes = ", ".join(f"{k} {v}" for k, v in sorted(res.run_outcomes.items()))
         print(f"demo: 14 participants, {res.runs} runs ({outcomes})")
-        print(f"  study     {res.study_s:6.1f} s")
+        print(f"  study     {res.study_s:6.1f} s on {res.workers} worker(s)")
+        print(
+            f"  CPU time of the participants' protocols {res.participant_cpu_s:.1f} s "
+            f"(= {res.participant_cpu_s / res.workers:.1f} s per worker on idle cores)"
+        )
         print(f"  analysis  {res.analysis_s:6.1f} s")
         print(
             f"  total     {res.wall_s:6.1f} s   bar {BAR_S:.0f} s   ratio {res.wall_s / BAR_S:.2f}"

@@ -123,6 +123,8 @@ class DemoResult:
     study_s: float
     analysis_s: float
     run_outcomes: dict[str, int]
+    participant_cpu_s: float = 0.0  # CPU time of all participants' protocols, all workers
+    workers: int = 1
 
 
 # ----------------------------------------------------------------------------------------------
@@ -346,6 +348,7 @@ class _Metered:
 
 def run_participant(root: str, pid: str, seed: int, number: int, settings: DemoSettings) -> dict:
     """Walk one registered synthetic participant through the whole protocol (worker process)."""
+    cpu0 = time.process_time()
     p = ResultsRoot(root).open(pid)
     p.recover()
     traits = draw_traits(seed, number)
@@ -382,7 +385,12 @@ def run_participant(root: str, pid: str, seed: int, number: int, settings: DemoS
             p.submit_final(responder.final())
         else:  # pragma: no cover - the protocol has no other kinds
             raise RecordError(f"{pid}: the demo cannot do step {step.id}")
-    return {"participant": pid, "runs": n_runs, "outcomes": outcomes}
+    return {
+        "participant": pid,
+        "runs": n_runs,
+        "outcomes": outcomes,
+        "cpu_s": time.process_time() - cpu0,
+    }
 
 
 # ----------------------------------------------------------------------------------------------
@@ -458,4 +466,6 @@ def run_demo(
         study_s=t1 - t0,
         analysis_s=t2 - t1,
         run_outcomes=outcomes,
+        participant_cpu_s=sum(d["cpu_s"] for d in done),
+        workers=workers,
     )
