@@ -23,11 +23,12 @@ import math
 from collections import deque
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from sim.config import RHO_MAX, RHO_MIN, V_MAX, YAW_RATE_MAX
 from sim.course import Course
-from sim.swarm import SwarmState, wrap_deg
+from sim.swarm import SwarmState
 
 # How wide 15 agents spread, per metre of target spacing (measured in open space; see
 # tests/test_pilot.py). The pilot sizes the spacing with it.
@@ -66,6 +67,103 @@ def _axis_intersection(
     a, _ = np.linalg.solve(m, (p2 - p1)[:2])
     x = p1 + a * n1
     return np.array([x[0], x[1], 0.5 * (p1[2] + p2[2])])
+
+
+_NOISE_SCALE = np.array([V_MAX, V_MAX, V_MAX, YAW_RATE_MAX, (RHO_MAX - RHO_MIN) / 2])
+_LOWER = np.array([-V_MAX, -V_MAX, -V_MAX, -YAW_RATE_MAX, RHO_MIN])
+_UPPER = np.array([V_MAX, V_MAX, V_MAX, YAW_RATE_MAX, RHO_MAX])
+_jit = numba.njit(cache=True, nogil=True, error_model="numpy")
+
+
+@_jit
+def _locate(cum: np.ndarray, seg_len: np.ndarray, s: float) -> tuple[int, float]:
+    """Segment index and fraction of arc length ``s`` (clamped to the path)."""
+    s = min(max(s, 0.0), cum[-1])
+    k = np.searchsorted(cum, s, side="right") - 1
+    k = min(max(k, 0), seg_len.shape[0] - 1)
+    return k, (s - cum[k]) / seg_len[k]
+
+
+@_jit
+def _wanted_rho(s: float, gate_s: np.ndarray, gate_rho: np.ndarray, prm: np.ndarray) -> float:
+    cruise, shrink, exit_ = prm[4], prm[5], prm[6]
+    rho = cruise
+    for i in range(gate_s.shape[0]):
+        ahead = gate_s[i] - s
+        if -exit_ - 1.0 <= ahead <= shrink:
+            # Full shrink from half the shrink distance on; linear before that.
+            w = min(max((shrink - ahead) / (shrink / 2.0), 0.0), 1.0)
+            rho = min(rho, cruise + w * (gate_rho[i] - cruise))
+    return min(max(rho, RHO_MIN), RHO_MAX)
+
+
+@_jit
+def _guide(
+    c: np.ndarray,
+    heading_deg: float,
+    progress: float,
+    path: np.ndarray,
+    seg: np.ndarray,
+    seg_len: np.ndarray,
+    cum: np.ndarray,
+    inv_len2: np.ndarray,
+    dirs: np.ndarray,
+    speed: np.ndarray,
+    gate_s: np.ndarray,
+    gate_rho: np.ndarray,
+    prm: np.ndarray,
+) -> tuple[np.ndarray, float]:
+    """One pure-pursuit step; returns the command and the new progress along the path."""
+    lookahead, cross_gain, z_gain, yaw_gain = prm[0], prm[1], prm[2], prm[3]
+    # Project the centroid on the path within a window around the progress so far, so that a
+    # path passing near itself (as at a corner) is never short-cut.
+    lo = max(0, np.searchsorted(cum, progress - 2.0) - 1)
+    hi = min(seg.shape[0], np.searchsorted(cum, progress + 40.0) + 1)
+    best_d, best_s = np.inf, progress
+    for k in range(lo, hi):
+        a = 0.0
+        for j in range(3):
+            a += (c[j] - path[k, j]) * seg[k, j]
+        a = min(max(a * inv_len2[k], 0.0), 1.0)
+        d2 = 0.0
+        for j in range(3):
+            e = c[j] - (path[k, j] + a * seg[k, j])
+            d2 += e * e
+        if d2 < best_d:
+            best_d, best_s = d2, cum[k] + a * seg_len[k]
+    progress = max(best_s, progress - 2.0)
+    kt, at = _locate(cum, seg_len, progress + lookahead)
+    kh, ah = _locate(cum, seg_len, progress)
+    v = min(speed[kh + 1], speed[kt + 1])
+    tx = path[kt, 0] + at * seg[kt, 0] - c[0]
+    ty = path[kt, 1] + at * seg[kt, 1] - c[1]
+    tz = path[kt, 2] + at * seg[kt, 2] - c[2]
+    dist = math.sqrt(tx * tx + ty * ty)
+    if dist > 1e-6:
+        vx, vy = tx / dist * v, ty / dist * v
+    else:
+        vx, vy = dirs[kh, 0] * v, dirs[kh, 1] * v
+    # Cross-track correction towards the path, so the swarm lines up before a gate.
+    hx = path[kh, 0] + ah * seg[kh, 0] - c[0]
+    hy = path[kh, 1] + ah * seg[kh, 1] - c[1]
+    hz = path[kh, 2] + ah * seg[kh, 2] - c[2]
+    along = hx * dirs[kh, 0] + hy * dirs[kh, 1] + hz * dirs[kh, 2]
+    vx += cross_gain * (hx - along * dirs[kh, 0])
+    vy += cross_gain * (hy - along * dirs[kh, 1])
+    vz = z_gain * tz
+    # Heading towards the path direction at the look-ahead point.
+    want = math.degrees(math.atan2(dirs[kt, 1], dirs[kt, 0]))
+    err = (heading_deg - want + 180.0) % 360.0 - 180.0
+    yaw = min(max(yaw_gain * err, -YAW_RATE_MAX), YAW_RATE_MAX)
+    h = math.radians(heading_deg)
+    fx, fy = math.cos(h), math.sin(h)
+    u = np.empty(5)
+    u[0] = min(max(vx * fx + vy * fy, -V_MAX), V_MAX)
+    u[1] = min(max(vx * fy - vy * fx, -V_MAX), V_MAX)
+    u[2] = min(max(vz, -V_MAX), V_MAX)
+    u[3] = yaw
+    u[4] = _wanted_rho(progress, gate_s, gate_rho, prm)
+    return u, progress
 
 
 class AutoPilot:
@@ -132,10 +230,15 @@ class AutoPilot:
         self._cum = np.concatenate([[0.0], np.cumsum(self._seg_len)])
         self._inv_len2 = 1.0 / self._seg_len**2
         self._dir = seg / self._seg_len[:, None]
-        self._gate_rho = [_gate_rho(g.width, g.height, s, self.n_agents) for g in c.gates]
-        self._gate_s = [
-            float(self._cum[np.flatnonzero(self.path_gate == g.index)[1]]) for g in c.gates
-        ]
+        self._gate_rho = np.array([_gate_rho(g.width, g.height, s, self.n_agents) for g in c.gates])
+        self._gate_s = np.array(
+            [float(self._cum[np.flatnonzero(self.path_gate == g.index)[1]]) for g in c.gates]
+        )
+        self._params = np.array(
+            [s.lookahead, s.cross_gain, s.z_gain, s.yaw_gain, s.cruise_rho, s.shrink_distance,
+             s.exit],
+            dtype=float,
+        )  # fmt: skip
 
     def reset(self) -> None:
         self._rng = np.random.default_rng(self.seed)
@@ -143,71 +246,25 @@ class AutoPilot:
         self._history: deque[np.ndarray] = deque(maxlen=self.lag_ticks + 1)
 
     # ------------------------------------------------------------------------------------------
-    def _project(self, c: np.ndarray) -> float:
-        """Arc length of the closest path point to ``c`` within a window around the progress so
-        far (so a path that passes near itself, as at a corner, is never short-cut)."""
-        lo = max(0, int(np.searchsorted(self._cum, self._progress - 2.0)) - 1)
-        hi = min(len(self._seg), int(np.searchsorted(self._cum, self._progress + 40.0)) + 1)
-        seg, start = self._seg[lo:hi], self.path[lo:hi]
-        a = np.clip(np.einsum("ij,ij->i", c - start, seg) * self._inv_len2[lo:hi], 0.0, 1.0)
-        d = c - (start + a[:, None] * seg)
-        k = int(np.argmin(np.einsum("ij,ij->i", d, d)))
-        s = float(self._cum[lo + k] + a[k] * self._seg_len[lo + k])
-        return max(s, self._progress - 2.0)
-
     def point_at(self, s: float) -> tuple[np.ndarray, np.ndarray, float]:
         """Path point, unit direction and speed at arc length ``s``."""
-        s = min(max(s, 0.0), float(self._cum[-1]))
-        k = min(max(int(np.searchsorted(self._cum, s, side="right")) - 1, 0), len(self._seg) - 1)
-        a = (s - self._cum[k]) / self._seg_len[k]
+        k, a = _locate(self._cum, self._seg_len, s)
         return self.path[k] + a * self._seg[k], self._dir[k], float(self.path_speed[k + 1])
 
     def wanted_rho(self, s: float) -> float:
         """Spacing for arc length ``s``: shrink towards each gate's fit, reopen after it."""
-        st = self.settings
-        rho = st.cruise_rho
-        for g_s, g_rho in zip(self._gate_s, self._gate_rho, strict=True):
-            ahead = g_s - s
-            if -st.exit - 1.0 <= ahead <= st.shrink_distance:
-                # Full shrink from half the shrink distance on; linear before that.
-                w = float(
-                    np.clip((st.shrink_distance - ahead) / (st.shrink_distance / 2), 0.0, 1.0)
-                )
-                rho = min(rho, st.cruise_rho + w * (g_rho - st.cruise_rho))
-        return float(np.clip(rho, RHO_MIN, RHO_MAX))
+        return _wanted_rho(s, self._gate_s, self._gate_rho, self._params)
 
     def ideal_command(self, state: SwarmState) -> np.ndarray:
         """The noise- and lag-free command for ``state``."""
-        st = self.settings
         c = state.centroid()
         if np.isnan(c).any():
             return np.array([0.0, 0.0, 0.0, 0.0, state.rho])
-        self._progress = self._project(c)
-        target, d_next, v_next = self.point_at(self._progress + st.lookahead)
-        here, d_here, v_here = self.point_at(self._progress)
-        speed = min(v_here, v_next)
-        # Pure pursuit in the horizontal plane, separate altitude tracking.
-        aim = target - c
-        aim[2] = 0.0
-        dist = float(np.linalg.norm(aim))
-        v_world = aim / dist * speed if dist > 1e-6 else d_here * speed
-        # Cross-track correction towards the path, so the swarm lines up before a gate.
-        cross = here - c
-        cross -= (cross @ d_here) * d_here
-        cross[2] = 0.0
-        v_world = v_world + st.cross_gain * cross
-        v_world[2] = st.z_gain * (target[2] - c[2])
-        # Heading towards the path direction at the look-ahead point.
-        want = math.degrees(math.atan2(d_next[1], d_next[0]))
-        err = wrap_deg(state.heading_deg - want)
-        yaw = min(max(st.yaw_gain * err, -YAW_RATE_MAX), YAW_RATE_MAX)
-        h = math.radians(state.heading_deg)
-        fx, fy = math.cos(h), math.sin(h)
-        vx, vy, vz = v_world.tolist()
-        u = np.array(
-            [vx * fx + vy * fy, vx * fy - vy * fx, vz, yaw, self.wanted_rho(self._progress)]
-        )
-        np.clip(u[:3], -V_MAX, V_MAX, out=u[:3])
+        u, self._progress = _guide(
+            c, state.heading_deg, self._progress, self.path, self._seg, self._seg_len,
+            self._cum, self._inv_len2, self._dir, self.path_speed, self._gate_s,
+            self._gate_rho, self._params,
+        )  # fmt: skip
         return u
 
     def command(self, state: SwarmState) -> np.ndarray:
@@ -215,11 +272,8 @@ class AutoPilot:
         self._history.append(self.ideal_command(state))
         u = self._history[0].copy()
         if self.noise > 0:
-            scale = np.array([V_MAX, V_MAX, V_MAX, YAW_RATE_MAX, (RHO_MAX - RHO_MIN) / 2])
-            u += self._rng.normal(0.0, self.noise, 5) * scale
-        u[:3] = np.clip(u[:3], -V_MAX, V_MAX)
-        u[3] = float(np.clip(u[3], -YAW_RATE_MAX, YAW_RATE_MAX))
-        u[4] = float(np.clip(u[4], RHO_MIN, RHO_MAX))
+            u += self._rng.normal(0.0, self.noise, 5) * _NOISE_SCALE
+            np.clip(u, _LOWER, _UPPER, out=u)
         return u
 
     @property
