@@ -505,14 +505,20 @@ class TorsoInclination:
         self._neutral_wxyz = wxyz(rn)
 
     def __call__(self, rot: Rotation | tuple[float, float, float, float]) -> tuple[float, float]:
-        r = rot if isinstance(rot, Rotation) else rotation_from_wxyz(rot)
-        u = r.apply(self._up_s)
-        uz = float(u[2])
-        theta = math.degrees(math.atan2(float(u @ self._f0), uz))
-        phi = math.degrees(math.atan2(float(u @ self._r0), uz))
+        if isinstance(rot, Rotation):
+            ux, uy, uz = (float(v) for v in rot.apply(self._up_s))
+        else:
+            # The per-sample path (100 Hz): rotate the spine axis by the quaternion directly,
+            # the same result as Rotation.apply without building a Rotation object.
+            ux, uy, uz = _qrotate(rot, self._up_s)
+        f0, r0 = self._f0, self._r0
+        theta = math.degrees(math.atan2(ux * f0[0] + uy * f0[1] + uz * f0[2], uz))
+        phi = math.degrees(math.atan2(ux * r0[0] + uy * r0[1] + uz * r0[2], uz))
         return theta, phi
 
     def of_sample(self, sample: ImuSample) -> tuple[float, float]:
+        if sample.quat_wxyz is not None:
+            return self(sample.quat_wxyz)
         return self(sample_rotation(sample))
 
     def orientation_wxyz(
@@ -541,6 +547,26 @@ class TorsoInclination:
     def orientation(self, theta_deg: float, phi_deg: float, twist_deg: float = 0.0) -> Rotation:
         """A sensor orientation with these inclinations (``twist`` turns about the spine)."""
         return rotation_from_wxyz(self.orientation_wxyz(theta_deg, phi_deg, twist_deg))
+
+
+def _qrotate(
+    q: tuple[float, float, float, float] | np.ndarray, v: np.ndarray
+) -> tuple[float, float, float]:
+    """Rotate vector ``v`` by the (w, x, y, z) quaternion ``q`` (normalised here)."""
+    w, x, y, z = (float(c) for c in q)
+    n2 = w * w + x * x + y * y + z * z
+    if not math.isfinite(n2) or n2 < 1e-12:
+        raise ValueError(f"not a usable quaternion: {tuple(q)}")
+    inv = 1.0 / math.sqrt(n2)
+    w, x, y, z = w * inv, x * inv, y * inv, z * inv
+    vx, vy, vz = float(v[0]), float(v[1]), float(v[2])
+    # v' = v + w t + q_vec x t, with t = 2 q_vec x v
+    tx, ty, tz = 2.0 * (y * vz - z * vy), 2.0 * (z * vx - x * vz), 2.0 * (x * vy - y * vx)
+    return (
+        vx + w * tx + (y * tz - z * ty),
+        vy + w * ty + (z * tx - x * tz),
+        vz + w * tz + (x * ty - y * tx),
+    )
 
 
 def _qmul(

@@ -33,6 +33,7 @@ from sim.config import RHO_MAX, RHO_MIN, V_MAX, YAW_RATE_MAX
 from sim.errors import ConfigError
 
 _LIMITS = np.array([V_MAX, V_MAX, V_MAX, YAW_RATE_MAX])
+_LIMITS_T = (V_MAX, V_MAX, V_MAX, YAW_RATE_MAX)
 
 
 def normalize(q: float, lower: float, neutral: float, upper: float, deadzone: float) -> float:
@@ -77,11 +78,12 @@ def spacing_from_unit(x: float) -> float:
 
 def command_unit(u: np.ndarray) -> np.ndarray:
     """The normalised [0, 1] form of a command vector (clipped to the limits first)."""
-    u = np.asarray(u, dtype=float)
-    q = np.empty(5)
-    q[:4] = (np.clip(u[:4], -_LIMITS, _LIMITS) + _LIMITS) / (2.0 * _LIMITS)
-    q[4] = (min(RHO_MAX, max(RHO_MIN, float(u[4]))) - RHO_MIN) / (RHO_MAX - RHO_MIN)
-    return q
+    q = []
+    for v, lim in zip(u[:4], _LIMITS_T, strict=True):
+        v = float(v)
+        q.append((min(lim, max(-lim, v)) + lim) / (2.0 * lim))
+    q.append((min(RHO_MAX, max(RHO_MIN, float(u[4]))) - RHO_MIN) / (RHO_MAX - RHO_MIN))
+    return np.array(q)
 
 
 @dataclass(frozen=True)
