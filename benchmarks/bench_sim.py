@@ -35,49 +35,76 @@ class _TimedLogger(RunLogger):
         self.spent += time.perf_counter() - t0
 
 
-def measure(n_agents: int, max_sim_s: float | None, seed: int = 1) -> dict[str, float]:
+def _fly(n_agents: int, max_sim_s: float | None, seed: int, timed: bool) -> tuple:
+    """One logged run with the autopilot; returns (sim, seconds inside tick, logger, timings).
+
+    Without ``timed`` nothing but the whole tick is timed (the real-time factor); with it the
+    step and the logger are instrumented (the split, which the instrumentation slows a little).
+    """
     course = load_course("course1")
     cfg = SimConfig(n_agents=n_agents)
     with tempfile.TemporaryDirectory() as tmp:
-        logger = _TimedLogger(Path(tmp) / "run", n_agents, {"bench": True})
+        cls = _TimedLogger if timed else RunLogger
+        logger = cls(Path(tmp) / "run", n_agents, {"bench": True})
         sim = Simulation(course, cfg, seed=seed, logger=logger)
         pilot = AutoPilot(course, seed=seed, n_agents=n_agents)
-        sim.swarm.timings = timings = StepTimings()
-        in_tick = 0.0
+        timings = StepTimings()
+        if timed:
+            sim.swarm.timings = timings
+        in_tick = cpu = 0.0
+        clock, cpu_clock = time.perf_counter, time.thread_time
         while not sim.done and (max_sim_s is None or sim.t < max_sim_s):
             u = pilot.command(sim.state)
-            t0 = time.perf_counter()
+            t0, c0 = clock(), cpu_clock()
             sim.tick(u)
-            in_tick += time.perf_counter() - t0
-        summary = sim.close()
+            in_tick += clock() - t0
+            cpu += cpu_clock() - c0
+        sim.close()
+    return sim, (in_tick, cpu), logger, timings
+
+
+def measure(n_agents: int, max_sim_s: float | None, seed: int = 1) -> dict[str, float]:
+    sim, (in_tick, cpu), _, _ = _fly(n_agents, max_sim_s, seed, timed=False)
+    _, _, logger, timings = _fly(n_agents, max_sim_s, seed, timed=True)
     ticks = max(timings.ticks, 1)
     us = 1e6 / ticks
     return {
         "agents": n_agents,
         "sim_s": sim.t,
         "rtf": sim.t / in_tick,
-        "tick_us": in_tick * us,
+        "rtf_cpu": sim.t / max(cpu, 1e-9),
+        "tick_us": in_tick * 1e6 / max(sim.state.tick, 1),
         "controller_us": timings.controller * us,
         "obstacles_us": timings.obstacles * us,
         "graph_events_us": timings.graph * us,
         "logging_us": logger.spent * us,
-        "outcome": summary.outcome,
+        "outcome": sim.outcome or "running",
     }
 
 
 def main() -> None:
     measure(15, 1.0)  # compile and warm the caches
-    print("agents  sim_s    RTF   tick_us  controller  obstacles  graph+events  logging  outcome")
+    print("RTF and tick_us from an uninstrumented run; the split from an instrumented one.")
+    print("RTF = simulated s per wall s; RTF_cpu per CPU s of this thread (robust to other load).")
+    print(
+        "agents  sim_s    RTF  RTF_cpu  tick_us  controller  obstacles  graph+events  logging  outcome"
+    )
     rows = [measure(15, None), measure(50, 30.0), measure(200, 20.0), measure(500, 10.0)]
     for r in rows:
         print(
-            f"{r['agents']:6d} {r['sim_s']:6.1f} {r['rtf']:6.0f}x {r['tick_us']:8.1f} "
+            f"{r['agents']:6d} {r['sim_s']:6.1f} {r['rtf']:6.0f}x {r['rtf_cpu']:7.0f}x {r['tick_us']:8.1f} "
             f"{r['controller_us']:11.1f} {r['obstacles_us']:10.1f} {r['graph_events_us']:13.1f} "
             f"{r['logging_us']:8.1f}  {r['outcome']}"
         )
     r15, r500 = rows[0], rows[-1]
-    print(f"bar 15 agents >= 200x real time: {r15['rtf']:.0f}x  (ratio {r15['rtf'] / 200:.2f})")
-    print(f"bar 500 agents >= 1x real time:  {r500['rtf']:.2f}x (ratio {r500['rtf'] / 1:.2f})")
+    print(
+        f"bar 15 agents >= 200x real time: {r15['rtf']:.0f}x wall, {r15['rtf_cpu']:.0f}x CPU "
+        f"(ratio {r15['rtf'] / 200:.2f} / {r15['rtf_cpu'] / 200:.2f})"
+    )
+    print(
+        f"bar 500 agents >= 1x real time:  {r500['rtf']:.2f}x wall, {r500['rtf_cpu']:.2f}x CPU "
+        f"(ratio {r500['rtf']:.2f} / {r500['rtf_cpu']:.2f})"
+    )
 
 
 if __name__ == "__main__":

@@ -566,3 +566,36 @@ def assess(
     new_focal, behind = focal_rule(pos, new, fx, fy, focal, behind_ticks, margin, hold_ticks)
     changed = np.flatnonzero(new != status)
     return new, new_focal, behind, changed
+
+
+@_jit
+def course_events(
+    pos: np.ndarray,
+    status: np.ndarray,
+    stars: np.ndarray,
+    r2: np.ndarray,
+    collected: np.ndarray,
+    prev_c: np.ndarray,
+    c: np.ndarray,
+    centres: np.ndarray,
+    normals: np.ndarray,
+    done: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Stars entered by alive agents and planes crossed by the centroid, in one call per tick."""
+    star, agent = stars_entered(pos, status != 2, stars, r2, collected)
+    if math.isnan(prev_c[0]) or math.isnan(c[0]):
+        return star, agent, np.empty(0, dtype=np.int64), np.empty(0)
+    plane, frac = plane_crossings(prev_c, c, centres, normals, done)
+    return star, agent, plane, frac
+
+
+@_jit
+def clip_command(u: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
+    """Clip a 5-command vector to [lower, upper]; NaN or infinite entries give an empty array."""
+    out = np.empty(5)
+    for k in range(5):
+        v = u[k]
+        if not math.isfinite(v):
+            return np.empty(0)
+        out[k] = min(max(v, lower[k]), upper[k])
+    return out

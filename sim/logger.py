@@ -83,7 +83,8 @@ class RunLogger:
         if samples.exists() or events.exists():
             raise LogError(f"{self.run_dir} already holds a run; logs are never overwritten")
         self._clock = clock
-        self._samples = open(samples, "xb")  # noqa: SIM115
+        self._samples = open(samples, "xb", buffering=0)  # noqa: SIM115
+        self._samples_fd = self._samples.fileno()
         self._events = open(events, "x", encoding="utf-8", newline="")  # noqa: SIM115
         self._samples.write((",".join(self.columns) + "\n").encode("ascii"))
         self._events.write(",".join(EVENT_COLUMNS) + "\n")
@@ -142,8 +143,11 @@ class RunLogger:
             self._row, t, u, heading, focal, centroid, pos, status, raw_arr, self._decimals,
             self._buf,
         )  # fmt: skip
-        self._samples.write(self._buf[:n].tobytes())
-        self._samples.flush()
+        # One write(2) per tick straight to the file: the row is with the OS at once.
+        data = self._buf[:n].tobytes()
+        done = os.write(self._samples_fd, data)
+        while done < len(data):  # a short write (rare on regular files): write the rest
+            done += os.write(self._samples_fd, data[done:])
         self.rows += 1
         self._maybe_sync()
 

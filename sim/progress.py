@@ -2,13 +2,11 @@
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from sim.course import Course
 from sim.events import Event
-from sim.flocking import plane_crossings, stars_entered
+from sim.flocking import course_events
 
 
 class CourseProgress:
@@ -41,14 +39,19 @@ class CourseProgress:
         t_prev: float,
         t: float,
         pos: np.ndarray,
-        alive: np.ndarray,
+        status: np.ndarray,
         prev_c: np.ndarray,
         c: np.ndarray,
     ) -> list[Event]:
         """Events of the tick from ``t_prev`` to ``t``: stars entered by any alive agent, and
         gate and finish crossings of the centroid (time and point linearly interpolated)."""
+        stars, agents, planes, fracs = course_events(
+            pos, status, self._stars, self._r2, self.collected, prev_c, c, self._centres,
+            self._normals, self._done,
+        )  # fmt: skip
+        if not (len(stars) or len(planes)):
+            return []
         events: list[Event] = []
-        stars, agents = stars_entered(pos, alive, self._stars, self._r2, self.collected)
         for s, agent in zip(stars.tolist(), agents.tolist(), strict=True):
             self.collected[s] = True
             x, y, z = self._stars[s]
@@ -56,11 +59,8 @@ class CourseProgress:
             events.append(
                 Event(t, "star", agent=agent, gate=g + 1 if g >= 0 else -1, star=s, x=x, y=y, z=z)
             )
-        if math.isnan(prev_c[0]) or math.isnan(c[0]):
-            return events
         n_gates = len(self.course.gates)
-        idx, frac = plane_crossings(prev_c, c, self._centres, self._normals, self._done)
-        for i, a in zip(idx.tolist(), frac.tolist(), strict=True):
+        for i, a in zip(planes.tolist(), fracs.tolist(), strict=True):
             x = prev_c + a * (c - prev_c)
             tc = t_prev + a * (t - t_prev)
             if i == n_gates:

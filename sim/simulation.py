@@ -110,9 +110,7 @@ class Simulation:
         prev = self.state
         state, events = self.swarm.step(prev, u)
         c = state.centroid()
-        events += self.progress.update(
-            prev.t, state.t, state.pos, state.status != CRASHED, self._centroid, c
-        )
+        events += self.progress.update(prev.t, state.t, state.pos, state.status, self._centroid, c)
         if extra_events:
             events = list(extra_events) + events
         self._centroid = c
@@ -126,7 +124,7 @@ class Simulation:
                 self.finish_time = e.t
         if self.progress.finished:
             self.outcome = "finished"
-        elif not (state.status != CRASHED).any():
+        elif state.focal < 0 and not (state.status != CRASHED).any():
             self.outcome = "all_crashed"
         elif state.t >= self.config.max_duration - 1e-9:
             self.outcome = "timeout"

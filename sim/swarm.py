@@ -32,21 +32,19 @@ _TRANSITIONS = {
 }
 
 
-_LOWER = (-V_MAX, -V_MAX, -V_MAX, -YAW_RATE_MAX, RHO_MIN)
-_UPPER = (V_MAX, V_MAX, V_MAX, YAW_RATE_MAX, RHO_MAX)
+_LOWER = np.array([-V_MAX, -V_MAX, -V_MAX, -YAW_RATE_MAX, RHO_MIN])
+_UPPER = np.array([V_MAX, V_MAX, V_MAX, YAW_RATE_MAX, RHO_MAX])
 
 
 def clip_command(u: np.ndarray) -> np.ndarray:
     """Clip a command vector to the limits of the shared command space."""
-    vals = [float(v) for v in u]
-    if len(vals) != 5:
-        raise ValueError(f"command vector must have 5 components, got {len(vals)}")
-    out = []
-    for v, lo, hi in zip(vals, _LOWER, _UPPER, strict=True):
-        if not math.isfinite(v):
-            raise ValueError(f"command vector must be finite, got {vals}")
-        out.append(lo if v < lo else hi if v > hi else v)
-    return np.array(out)
+    arr = np.asarray(u, dtype=np.float64)
+    if arr.shape != (5,):
+        raise ValueError(f"command vector must have 5 components, got shape {arr.shape}")
+    out = flocking.clip_command(arr, _LOWER, _UPPER)
+    if len(out) != 5:
+        raise ValueError(f"command vector must be finite, got {arr.tolist()}")
+    return out
 
 
 def heading_vectors(heading_deg: float) -> tuple[np.ndarray, np.ndarray]:
@@ -157,7 +155,7 @@ class Swarm:
             focal=flocking.rearmost(pos, status, fwd[0], fwd[1]),
             behind_ticks=np.zeros(n, dtype=np.int64),
             u=np.array([0.0, 0.0, 0.0, 0.0, cfg.start_spacing]),
-            obstacles=self.world.query(pos, alive),
+            obstacles=self.world.query(pos),
         )
 
     # ------------------------------------------------------------------------------------------
@@ -186,7 +184,7 @@ class Swarm:
             t1 = time.perf_counter()
         # The obstacle query at the new positions finds wall crashes now and gives the
         # beta-agents of the next tick.
-        obstacles = self.world.query(pos, state.status != CRASHED)
+        obstacles = self.world.query(pos)
         if timing is not None:
             t2 = time.perf_counter()
         status, focal, behind, changed = flocking.assess(

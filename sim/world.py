@@ -97,12 +97,12 @@ class BulletWorld:
                 body, _PARKED, (0, 0, 0, 1), physicsClientId=self.client
             )
 
-    def _broad_phase(self, pos: np.ndarray, alive: np.ndarray) -> None:
+    def _broad_phase(self, pos: np.ndarray) -> None:
         c = self.client
         reset = pb.resetBasePositionAndOrientation
         ident = (0.0, 0.0, 0.0, 1.0)
         bodies = self.agent_bodies
-        active = alive & self._active
+        active = self._active
         for i in np.flatnonzero(active).tolist():
             reset(bodies[i], pos[i].tolist(), ident, physicsClientId=c)
         pb.performCollisionDetection(physicsClientId=c)
@@ -120,11 +120,11 @@ class BulletWorld:
         self._anchor = np.where(active[:, None], pos, np.inf)
         self.broad_phases += 1
 
-    def query(self, pos: np.ndarray, alive: np.ndarray) -> ObstacleContacts:
-        """Nearest points on every box within ``beta_range`` of each alive agent."""
-        active = alive & self._active
+    def query(self, pos: np.ndarray) -> ObstacleContacts:
+        """Nearest points on every box within ``beta_range`` of each agent not removed."""
+        active = self._active
         if moved_beyond(pos, self._anchor, active, self.margin):
-            self._broad_phase(pos, alive)
+            self._broad_phase(pos)
         agent, box, surface, normal, distance = closest_on_boxes(
             pos, active, self._cand_agent, self._cand_box, self.centers, self.rotations,
             self.halves, self.beta_range,

@@ -159,7 +159,7 @@ def test_flying_into_a_wall_crashes_the_agent(open_space: Course) -> None:
     # The gate panel at x = 400 m is 40 x 40 m with a 20 x 20 m opening: aim beside the opening.
     pos = np.array([[390.0, 15.0, 50.0]])
     st = replace(st, pos=pos, vel=np.zeros((1, 3)), status=np.zeros(1, np.int8), focal=0)
-    st = replace(st, obstacles=swarm.world.query(pos, np.ones(1, bool)))
+    st = replace(st, obstacles=swarm.world.query(pos))
     crash = None
     for _ in range(600):
         st, events = swarm.step(st, np.array([8.0, 0, 0, 0, 1.0]))
