@@ -31,6 +31,7 @@ from devices.base import ControllerSample, HeadSample, ImuSample
 from devices.lpms import TorsoInclination, parse_axis, rotation_from_wxyz, sample_rotation, wxyz
 from sim.errors import ConfigError, SwarmStudyError
 from sim.fsio import atomic_write_json
+from sim.swarm import wrap_deg
 
 if TYPE_CHECKING:
     from devices.mapping import BodyMappingConfig
@@ -85,10 +86,6 @@ MARGIN_TORSO_DEG = 1.0
 MARGIN_YAW_DEG = 2.0
 MARGIN_HEIGHT_M = 0.01
 MIN_SEPARATION_SPAN_M = 0.05
-
-
-def wrap_deg(a: float) -> float:
-    return (a + 180.0) % 360.0 - 180.0
 
 
 @dataclass(frozen=True)

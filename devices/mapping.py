@@ -29,11 +29,9 @@ import numpy as np
 from devices.base import BodySample, TransmitterSample
 from devices.calibration import CalibrationRanges
 from devices.taranis import ChannelMap
-from sim.config import RHO_MAX, RHO_MIN, V_MAX, YAW_RATE_MAX
+from sim.config import RHO_MAX, RHO_MIN, V_MAX, YAW_RATE_MAX, command_unit
 from sim.errors import ConfigError
-
-_LIMITS = np.array([V_MAX, V_MAX, V_MAX, YAW_RATE_MAX])
-_LIMITS_T = (V_MAX, V_MAX, V_MAX, YAW_RATE_MAX)
+from sim.swarm import wrap_deg
 
 
 def normalize(q: float, lower: float, neutral: float, upper: float, deadzone: float) -> float:
@@ -66,24 +64,9 @@ def denormalize(c: float, lower: float, neutral: float, upper: float, deadzone: 
     return neutral
 
 
-def wrap_deg(a: float) -> float:
-    """Wrap an angle to [-180, 180)."""
-    return (a + 180.0) % 360.0 - 180.0
-
-
 def spacing_from_unit(x: float) -> float:
     """Map x in [0, 1] linearly to [RHO_MIN, RHO_MAX], clipped."""
     return min(RHO_MAX, max(RHO_MIN, RHO_MIN + (RHO_MAX - RHO_MIN) * x))
-
-
-def command_unit(u: np.ndarray) -> np.ndarray:
-    """The normalised [0, 1] form of a command vector (clipped to the limits first)."""
-    q = []
-    for v, lim in zip(u[:4], _LIMITS_T, strict=True):
-        v = float(v)
-        q.append((min(lim, max(-lim, v)) + lim) / (2.0 * lim))
-    q.append((min(RHO_MAX, max(RHO_MIN, float(u[4]))) - RHO_MIN) / (RHO_MAX - RHO_MIN))
-    return np.array(q)
 
 
 @dataclass(frozen=True)

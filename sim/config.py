@@ -6,6 +6,8 @@ import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+
 from sim.errors import ConfigError
 
 # Command limits of the shared command space (DESIGN.md section 4).
@@ -13,6 +15,17 @@ V_MAX = 10.0  # m/s per axis
 YAW_RATE_MAX = 48.0  # deg/s
 RHO_MIN = 1.0  # m
 RHO_MAX = 5.0  # m
+COMMAND_LOWER = np.array([-V_MAX, -V_MAX, -V_MAX, -YAW_RATE_MAX, RHO_MIN])
+COMMAND_UPPER = np.array([V_MAX, V_MAX, V_MAX, YAW_RATE_MAX, RHO_MAX])
+COMMAND_LOWER.setflags(write=False)
+COMMAND_UPPER.setflags(write=False)
+
+
+def command_unit(u: np.ndarray) -> np.ndarray:
+    """The [0, 1] form of command vectors over the limits (clipped first); ``u`` is (..., 5)
+    in the order fwd, lat, vert, yaw, rho. Used for E_cmd and co-change (paper III-C)."""
+    u = np.clip(np.asarray(u, dtype=float), COMMAND_LOWER, COMMAND_UPPER)
+    return (u - COMMAND_LOWER) / (COMMAND_UPPER - COMMAND_LOWER)
 
 
 @dataclass(frozen=True)

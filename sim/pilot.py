@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from sim.config import RHO_MAX, RHO_MIN, V_MAX, YAW_RATE_MAX
+from sim.config import COMMAND_LOWER, COMMAND_UPPER, RHO_MAX, RHO_MIN, V_MAX, YAW_RATE_MAX
 from sim.course import Course
 from sim.swarm import SwarmState
 
@@ -70,8 +70,6 @@ def _axis_intersection(
 
 
 _NOISE_SCALE = np.array([V_MAX, V_MAX, V_MAX, YAW_RATE_MAX, (RHO_MAX - RHO_MIN) / 2])
-_LOWER = np.array([-V_MAX, -V_MAX, -V_MAX, -YAW_RATE_MAX, RHO_MIN])
-_UPPER = np.array([V_MAX, V_MAX, V_MAX, YAW_RATE_MAX, RHO_MAX])
 _jit = numba.njit(cache=True, nogil=True, error_model="numpy")
 
 
@@ -273,7 +271,7 @@ class AutoPilot:
         u = self._history[0].copy()
         if self.noise > 0:
             u += self._rng.normal(0.0, self.noise, 5) * _NOISE_SCALE
-            np.clip(u, _LOWER, _UPPER, out=u)
+            np.clip(u, COMMAND_LOWER, COMMAND_UPPER, out=u)
         return u
 
     @property

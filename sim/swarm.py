@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from sim import flocking
-from sim.config import RHO_MAX, RHO_MIN, V_MAX, YAW_RATE_MAX, SimConfig
+from sim.config import COMMAND_LOWER, COMMAND_UPPER, SimConfig
 from sim.course import Course
 from sim.events import Event
 from sim.world import BulletWorld, ObstacleContacts
@@ -32,16 +32,12 @@ _TRANSITIONS = {
 }
 
 
-_LOWER = np.array([-V_MAX, -V_MAX, -V_MAX, -YAW_RATE_MAX, RHO_MIN])
-_UPPER = np.array([V_MAX, V_MAX, V_MAX, YAW_RATE_MAX, RHO_MAX])
-
-
 def clip_command(u: np.ndarray) -> np.ndarray:
     """Clip a command vector to the limits of the shared command space."""
     arr = np.asarray(u, dtype=np.float64)
     if arr.shape != (5,):
         raise ValueError(f"command vector must have 5 components, got shape {arr.shape}")
-    out = flocking.clip_command(arr, _LOWER, _UPPER)
+    out = flocking.clip_command(arr, COMMAND_LOWER, COMMAND_UPPER)
     if len(out) != 5:
         raise ValueError(f"command vector must be finite, got {arr.tolist()}")
     return out

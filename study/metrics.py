@@ -47,7 +47,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from sim.config import RHO_MAX, RHO_MIN, V_MAX, YAW_RATE_MAX
+from sim.config import command_unit
 from sim.course import COURSES_DIR, Course, load_course
 from sim.errors import CourseError, LogError
 from sim.events import EVENT_COLUMNS
@@ -57,8 +57,6 @@ log = logging.getLogger(__name__)
 
 COMMANDS = ("fwd", "lat", "vert", "yaw", "rho")
 COMMAND_COLUMNS = ("u_fwd", "u_lat", "u_vert", "u_yaw", "u_rho")
-COMMAND_LOWER = np.array([-V_MAX, -V_MAX, -V_MAX, -YAW_RATE_MAX, RHO_MIN])
-COMMAND_UPPER = np.array([V_MAX, V_MAX, V_MAX, YAW_RATE_MAX, RHO_MAX])
 CHANGE_THRESHOLD = 0.10  # 1/s on the normalised command
 PAIRS: tuple[tuple[str, str], ...] = tuple(combinations(COMMANDS, 2))
 PAIR_KEYS: tuple[str, ...] = tuple(f"{a}-{b}" for a, b in PAIRS)
@@ -207,8 +205,7 @@ def course_of(meta: dict[str, Any], run_dir: Path | None = None) -> Course | Non
 def normalise_commands(u: np.ndarray) -> np.ndarray:
     """Commands in physical units -> [0, 1] over their limits (column order fwd, lat, vert, yaw,
     rho)."""
-    u = np.asarray(u, dtype=float)
-    return (u - COMMAND_LOWER) / (COMMAND_UPPER - COMMAND_LOWER)
+    return command_unit(u)
 
 
 def command_variation(t: np.ndarray, q: np.ndarray) -> float:
