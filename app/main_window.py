@@ -147,6 +147,9 @@ class MainWindow(QMainWindow):
         self.start_page.root_change_requested.connect(self.set_root)
         self.start_page.devices_change_requested.connect(self._devices_requested)
         self.session.back_to_start.connect(self.show_start)
+        self.session.run_active_changed.connect(self._run_active_changed)
+        self.session.run_polled.connect(self._run_polled)
+        self._polls = 0
         self.replay.close_requested.connect(self.show_start)
         self.replay.frame_changed.connect(self._replay_frame)
         self._replay_fpv: Any = None
@@ -191,6 +194,20 @@ class MainWindow(QMainWindow):
             self._step_page = None
         self.start_page.refresh()
         self.stack.setCurrentWidget(self.start_page)
+
+    def _run_active_changed(self, active: bool) -> None:
+        """During a run the status bar refreshes in step with the monitor (just after a tick
+        end, every sixth poll: 5 Hz) instead of on its own timer."""
+        if active:
+            self.devicebar.timer.stop()
+            self._polls = 0
+        elif not self._closed:
+            self.devicebar.timer.start()
+
+    def _run_polled(self) -> None:
+        self._polls += 1
+        if self._polls % 6 == 0:
+            self.devicebar.refresh()
 
     # ---- start screen actions -----------------------------------------------------------------
     def register(self, pid: str, experimenter: str, seed: int | None) -> None:

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import logging
 import threading
+import time
 import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -52,6 +53,7 @@ class RunTally:
     disconnections: int = 0
     faults: int = 0
     collected: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
+    wall: float = 0.0  # time.monotonic() when the tick's work ended (0 before the first tick)
 
 
 @dataclass(frozen=True)
@@ -213,6 +215,7 @@ class RunJob:
             disconnections=sim.disconnections,
             faults=self.loop.stats.faults,
             collected=collected,
+            wall=time.monotonic(),
         )
 
     def run(self) -> RunResult:

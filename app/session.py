@@ -15,7 +15,9 @@ the participant when the worker has finished.
 
 from __future__ import annotations
 
+import gc
 import logging
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -23,7 +25,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-from PySide6.QtCore import QCoreApplication, QEventLoop, QObject, QTimer, Signal, Slot
+from PySide6.QtCore import QCoreApplication, QEventLoop, QObject, Qt, QTimer, Signal, Slot
 from PySide6.QtWidgets import QLabel, QPushButton, QVBoxLayout, QWidget
 
 from app.consent import ConsentText, load_consent
@@ -57,6 +59,7 @@ from widgets.runpage import ENDED, RUNNING, STOPPING, RunPage, RunStepInfo
 log = logging.getLogger(__name__)
 
 POLL_HZ = 30
+PHASE_MARGIN_S = 0.0015  # poll this long after a predicted tick end
 SIGNAL_DEVICE = {"torso": "imu", "head": "head", "separation": "hands", "height": "hands"}
 
 
@@ -116,6 +119,19 @@ def monitor_frame(snapshot: Any, tally: Any) -> MonitorFrame:
     )
 
 
+def preview_frame(course: Course) -> Any:
+    """The FPV input before a run: the view from the course's start pose."""
+    from sim.render import FrameInput
+
+    return FrameInput(
+        positions=np.array([course.start_position], dtype=float),
+        status=np.zeros(1, dtype=np.int8),
+        focal=0,
+        heading_deg=float(course.start_heading_deg),
+        collected=np.zeros(len(course.stars), dtype=bool),
+    )
+
+
 class DonePage(QWidget):
     back_requested = Signal()
 
@@ -162,6 +178,26 @@ class MirrorHost:
         self.course_sha = course.sha256
         self.window.show_on_screen(prefer_secondary=True)
 
+    @property
+    def mirror(self) -> Any:
+        return self.window.mirror if self.window is not None else None
+
+    def follow_polls(self, on: bool) -> None:
+        """During a paced run the mirror renders right after each monitor poll (after a tick
+        end, like the monitor) instead of on its own timer; ``on=False`` gives it back."""
+        m = self.mirror
+        if m is None:
+            return
+        if on:
+            m.timer.stop()
+        elif m.isVisible() and m.error is None:
+            m.timer.start()
+
+    def refresh(self) -> None:
+        m = self.mirror
+        if m is not None and m.isVisible():
+            m.refresh()
+
     def close(self) -> None:
         if self.window is not None:
             self.window.close()
@@ -174,6 +210,8 @@ class RunController(QObject):
     """Runs the run steps of the page it drives; see the module docstring."""
 
     run_ended = Signal(bool)  # the step was completed
+    polled = Signal()  # after every monitor poll (the status bar refreshes in step)
+    run_started = Signal()
 
     def __init__(
         self,
@@ -183,6 +221,7 @@ class RunController(QObject):
         settings: ConsoleSettings,
         model: SessionModel,
         mirror: MirrorHost,
+        course: Course | None = None,
     ) -> None:
         super().__init__()
         self.page = page
@@ -199,11 +238,21 @@ class RunController(QObject):
         self._fpv_frame: Any = None
         self._fpv_snapshot: Any = None
         self.frames_polled = 0
+        # A single-shot timer re-armed after each poll: in a paced run it fires just after a
+        # tick has ended, so the redraw (which holds the GIL while Qt paints) falls in the
+        # loop's idle time instead of on a tick deadline.
         self.timer = QTimer(self)
-        self.timer.setInterval(int(1000 / POLL_HZ))
-        self.timer.timeout.connect(self.poll)
+        self.timer.setSingleShot(True)
+        self.timer.setTimerType(Qt.TimerType.PreciseTimer)
+        self.timer.timeout.connect(self._poll_and_rearm)
         page.start_requested.connect(self.start)
         page.stop_requested.connect(self.stop)
+        if course is not None:
+            # The FPV shows the start pose until the run starts; its renderer (slow to create
+            # on software OpenGL) is made now, not in the first ticks of the run.
+            self._fpv_frame = preview_frame(course)
+            self.mirror.show(course, self.fpv_frame)
+            self.rig.frames = self.fpv_frame
 
     @property
     def running(self) -> bool:
@@ -231,11 +280,15 @@ class RunController(QObject):
         self.thread = RunThread(job)
         self.thread.finished.connect(self._finished)
         self.page.set_state(RUNNING)
-        self.mirror.show(job.course, self.fpv_frame)
         self.rig.frames = self.fpv_frame
         self.model.refresh()
-        self.timer.start()
+        # What exists now lives through the run: keep it out of the cyclic collector's full
+        # passes, which hold the GIL for tens of milliseconds on a heap this size.
+        gc.freeze()
+        self.mirror.follow_polls(True)
         self.thread.start()
+        self.timer.start(round(1000 / POLL_HZ))
+        self.run_started.emit()
 
     @Slot(str)
     def stop(self, reason: str) -> None:
@@ -258,6 +311,29 @@ class RunController(QObject):
         self._fpv_frame = FrameInput.from_state(snap.state, job.tally().collected)
         return self._fpv_frame
 
+    def next_poll_ms(self, now: float | None = None) -> int:
+        """Milliseconds to the next poll: about 1/POLL_HZ, aligned to just after a tick end."""
+        period = 1.0 / POLL_HZ
+        job = self.job
+        if job is None or not job.input.paced:
+            return round(period * 1000)
+        now = time.monotonic() if now is None else now
+        last = job.tally().wall
+        if last <= 0.0 or now - last > 0.5:
+            return round(period * 1000)
+        dt = job.sim_config.dt
+        k = math.ceil((now + period - last) / dt)
+        when = last + k * dt + PHASE_MARGIN_S
+        return max(0, round((when - now) * 1000))
+
+    @Slot()
+    def _poll_and_rearm(self) -> None:
+        self.poll()
+        self.mirror.refresh()
+        self.polled.emit()
+        if self.running:
+            self.timer.start(self.next_poll_ms())
+
     @Slot()
     def poll(self) -> None:
         """30 Hz: the newest snapshot to the monitor (nothing when the loop has not moved)."""
@@ -274,6 +350,8 @@ class RunController(QObject):
     @Slot(object)
     def _finished(self, result: RunResult | None) -> None:
         self.timer.stop()
+        gc.unfreeze()
+        self.mirror.follow_polls(False)
         job, thread = self.job, self.thread
         assert job is not None and thread is not None
         thread.wait()
@@ -321,6 +399,8 @@ class SessionController(QObject):
 
     page_changed = Signal(object)  # the new page widget
     back_to_start = Signal()
+    run_polled = Signal()  # the run page polled the run (about 30 Hz, after a tick end)
+    run_active_changed = Signal(bool)
 
     def __init__(
         self,
@@ -447,7 +527,12 @@ class SessionController(QObject):
             keyboard=self.rig.uses_keyboard,
         )
         run_page.show_step(info, self.course(step.course))
-        self.runs = RunController(run_page, p, self.rig, self.settings, self.model, self.mirror)
+        self.runs = RunController(
+            run_page, p, self.rig, self.settings, self.model, self.mirror, self.course(step.course)
+        )
+        self.runs.polled.connect(self.run_polled.emit)
+        self.runs.run_started.connect(lambda: self.run_active_changed.emit(True))
+        self.runs.run_ended.connect(lambda _completed: self.run_active_changed.emit(False))
         run_page.continue_requested.connect(self.show_current)
         return run_page
 

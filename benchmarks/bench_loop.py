@@ -9,8 +9,10 @@ at 5 Hz: what the console does during a run; the bar is checked on this case. A 
 a pyqtgraph scrolling plot of the last six seconds of two commands redrawn at 30 Hz (the
 calibration wizard's kind of plot, which the console does not show during runs), to show what a
 pyqtgraph redraw costs the loop. Jitter is the lateness of each tick's start after its deadline
-(the run loop's own record). For comparison the same paced run without any GUI (the job on a
-plain thread) is measured first. The machine's other load shows in all three.
+(the run loop's own record). The GUI runs a Qt event loop, as the console does. For comparison the same paced run without any GUI (the job on a
+plain thread) is measured first. A last case shows the desktop FPV mirror (rendered on the GUI
+thread with this machine's OpenGL; with a headset the FPV renders on the headset thread). The
+machine's other load shows in every case.
 
 ``BENCH_LOOP_S`` sets the seconds measured per case (default 20).
 """
@@ -88,19 +90,21 @@ def measure_headless(root: Path, pid: str, seconds: float) -> dict[str, float]:
     return _stats(job.loop.stats.lateness_values())
 
 
-def measure_gui(root: Path, pid: str, seconds: float, extra_plot: bool) -> dict[str, float]:
-    from PySide6.QtCore import QTimer
+def measure_gui(
+    root: Path, pid: str, seconds: float, extra_plot: bool, mirror: bool = False
+) -> dict[str, float]:
+    from PySide6.QtCore import QEventLoop, QTimer
     from PySide6.QtWidgets import QApplication
 
     from app.devices import DeviceConfig
     from app.main_window import MainWindow
-    from app.scripted import ScriptedSession, pump, wait_until
+    from app.scripted import ScriptedSession, wait_until
     from app.session import ConsoleSettings
     from widgets.liveplot import ScrollingPlot
 
     app = QApplication.instance() or QApplication([])
     window = MainWindow(
-        ConsoleSettings(root=root, fpv_mirror=False), DeviceConfig(mode="synthetic")
+        ConsoleSettings(root=root, fpv_mirror=mirror), DeviceConfig(mode="synthetic")
     )
     window.resize(1400, 900)
     window.show()
@@ -134,12 +138,18 @@ def measure_gui(root: Path, pid: str, seconds: float, extra_plot: bool) -> dict[
         timer.timeout.connect(redraw)
         if extra_plot:
             timer.start()
-        pump(seconds)
+        # A Qt event loop, as in a session (app.quit would ask the window to close), for the
+        # measured seconds.
+        loop = QEventLoop()
+        QTimer.singleShot(int(seconds * 1000), loop.quit)
+        loop.exec()
         timer.stop()
         runs.stop("benchmark over")
         wait_until(lambda: not runs.running, 30, "the run to stop")
         out = _stats(job.loop.stats.lateness_values())
         out["monitor_frames"] = float(page.monitor.frames_shown)
+        mw = window.mirror.window
+        out["mirror_frames"] = float(mw.mirror.frames_shown) if mw is not None else 0.0
         out["plot_redraws"] = float(redraws[0])
         out["resyncs"] = float(job.loop.stats.resyncs)
         return out
@@ -176,6 +186,12 @@ def main() -> None:
         print(
             f"  {extra['monitor_frames']:.0f} monitor frames, {extra['plot_redraws']:.0f} "
             f"pyqtgraph redraws in {seconds:g} s; schedule restarts {extra['resyncs']:.0f}"
+        )
+        fpv = measure_gui(root, pid, seconds, extra_plot=False, mirror=True)
+        print(_line("  ... + the FPV mirror", fpv))
+        print(
+            f"  {fpv['monitor_frames']:.0f} monitor frames, {fpv['mirror_frames']:.0f} FPV "
+            f"frames rendered on the GUI thread in {seconds:g} s (this machine's OpenGL)"
         )
         ratio = gui["p99_ms"] / (BAR_P99_S * 1e3)
         print(
