@@ -364,6 +364,7 @@ class DeviceRig:
         self._body_pilot: _SwitchPilot | None = None
         self._tx_pilot: _SwitchPilot | None = None
         self.headset: Any = None
+        self._headset_course: str | None = None
         self._headset_factory = headset_factory
         self.frames: Callable[[], Any] = lambda: None  # the FPV frame source (set by the app)
         cfg = self.config
@@ -418,8 +419,12 @@ class DeviceRig:
             body_ok = False
             self.notes.append("no IMU port configured: the body block uses the simulated person")
         if cfg.headset and body_ok:
+            from sim.course import load_course
+
+            practice = load_course("practice")
             try:
-                self.headset = self._open_headset(None)
+                self.headset = self._open_headset(practice)
+                self._headset_course = practice.sha256
             except DeviceUnavailable as exc:
                 body_ok = False
                 self.notes.append(
@@ -464,13 +469,34 @@ class DeviceRig:
         for note in self.notes:
             log.warning("devices: %s", note)
 
-    def _open_headset(self, course: Course | None) -> Any:
+    def _open_headset(self, course: Course) -> Any:
         if self._headset_factory is not None:
             return self._headset_factory(course)
         from devices.openxr import open_headset
-        from sim.course import load_course
 
-        return open_headset(course or load_course("practice"), lambda: self.frames())
+        return open_headset(course, lambda: self.frames())
+
+    def prepare_course(self, course: Course) -> None:
+        """Hardware: the headset shows ``course`` (its session is reopened for a new course,
+        between runs; the tracking space, and so the calibration, stays the same)."""
+        if self.headset is None or self._in_run:
+            return
+        if self._headset_course == course.sha256:
+            return
+        try:
+            self.headset.stop()
+        except DeviceError as exc:
+            log.warning("headset stop: %s", exc)
+        try:
+            self.headset = self._open_headset(course)
+        except DeviceUnavailable as exc:
+            self.headset = None
+            self.notes.append(f"headset lost when switching to {course.id}: {exc}")
+            log.error("headset unavailable: %s", exc)
+            return
+        self._headset_course = course.sha256
+        self._devices["head"].source = self.headset.head
+        self._devices["hands"].source = self.headset.controllers
 
     def _add(self, key: str, label: str, source: Any, simulated: bool, detail: str = "") -> None:
         self._devices[key] = _Device(key, label, source, simulated, detail)
@@ -553,6 +579,10 @@ class DeviceRig:
 
     def history(self, key: str) -> SampleHistory:
         return self._devices[key].history
+
+    def source(self, key: str) -> Any:
+        """The device (driver or twin) behind ``key``."""
+        return self._devices[key].source
 
     def label(self, key: str) -> str:
         return self._devices[key].label

@@ -248,6 +248,7 @@ class RunController(QObject):
         page.start_requested.connect(self.start)
         page.stop_requested.connect(self.stop)
         if course is not None:
+            rig.prepare_course(course)
             # The FPV shows the start pose until the run starts; its renderer (slow to create
             # on software OpenGL) is made now, not in the first ticks of the run.
             self._fpv_frame = preview_frame(course)

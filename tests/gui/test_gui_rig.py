@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 import threading
+import time
 
 import numpy as np
 import pytest
@@ -188,3 +189,55 @@ def test_pose_commands_cover_the_thirteen_poses() -> None:
     assert np.allclose(pilot.command(None), [0, 0, 0, 0, 3.0])
     pilot.pose = "head_right"
     assert pilot.command(None)[3] > 0  # a right head turn is a positive yaw-rate command
+
+
+class _FakeHeadset:
+    """A headset session's surface as the rig uses it: two tracking publishers and stop()."""
+
+    def __init__(self, course: object) -> None:
+        from devices.base import ControllerSample
+
+        self.course = course
+        self.stopped = False
+        now = time.monotonic()
+        self.head = _Latest(HeadSample(now, 90.0))
+        self.controllers = _Latest(ControllerSample(now, (0.3, 0.2, 1.0), (0.3, -0.2, 1.0)))
+
+    def stop(self) -> None:
+        self.stopped = True
+
+
+class _Latest:
+    def __init__(self, sample: object) -> None:
+        self.sample = sample
+
+    def latest(self) -> object:
+        return self.sample
+
+
+def test_hardware_headset_follows_the_course_of_each_run(tmp_path) -> None:
+    opened: list[_FakeHeadset] = []
+
+    def factory(course: object) -> _FakeHeadset:
+        opened.append(_FakeHeadset(course))
+        return opened[-1]
+
+    port = tmp_path / "no-such-port"
+    rig = DeviceRig(DeviceConfig(mode="hardware", imu_port=str(port)), headset_factory=factory)
+    try:
+        assert [h.course.id for h in opened] == ["practice"]
+        labels = {s.key: s.label for s in rig.status()}
+        assert labels["imu"] == "IMU (LPMS-B2)" and labels["head"] == "Headset (OpenXR)"
+        assert not rig.body_simulated
+        rig.prepare_course(load_course("practice"))  # the same course: nothing reopened
+        assert len(opened) == 1
+        rig.prepare_course(load_course("course2"))
+        assert [h.course.id for h in opened] == ["practice", "course2"] and opened[0].stopped
+        assert rig.source("head") is opened[1].head
+        assert rig.source("hands") is opened[1].controllers
+        # The IMU port does not exist: the IMU is configured but stale.
+        st = {s.key: s for s in rig.status()}
+        assert st["imu"].stale and not st["imu"].simulated
+    finally:
+        rig.close()
+    assert opened[-1].stopped

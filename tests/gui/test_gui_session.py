@@ -211,8 +211,15 @@ def test_the_console_resumes_at_a_recorded_run_after_a_kill(make_console, prepar
         events = list(csv.reader(f))
     assert tuple(events[0]) == EVENT_COLUMNS and events[1][1] == "start"
 
-    # A new console on the same root: resuming shows the interrupted step with the attempt.
+    # A new console on the same root. The killed run can be replayed as far as it got...
     window = make_console(p.results.root)
+    window.open_replay(run_dir)
+    assert window.current_page() is window.replay
+    model = window.replay.model
+    assert model.outcome == "running" and len(model) >= last_tick + 1
+    window.replay.seek(1.0)
+    assert window.replay.monitor.counter("time") == "0:01.0"
+    # ... and resuming shows the interrupted step with the attempt.
     script = ScriptedSession(window)
     script.resume(p.id)
     page = window.current_page()

@@ -1,0 +1,55 @@
+"""``swarm-study gui``: the command starts the console and returns when the window closes."""
+
+from __future__ import annotations
+
+import argparse
+
+import pytest
+from PySide6.QtCore import QTimer
+from PySide6.QtWidgets import QApplication
+
+from app.cli import build_parser
+from app.commands import gui
+from app.main_window import MainWindow
+
+pytestmark = pytest.mark.gui
+
+
+def test_gui_is_a_subcommand_and_defaults_to_laptop_mode_without_hardware(monkeypatch) -> None:
+    args = build_parser().parse_args(["gui", "--root", "somewhere"])
+    assert args.func is gui.run and str(args.root) == "somewhere"
+    monkeypatch.setattr(gui, "hardware_found", lambda port: False)
+    assert gui.choose_mode(args) == "simulated"
+    monkeypatch.setattr(gui, "hardware_found", lambda port: True)
+    assert gui.choose_mode(args) == "hardware"
+    assert gui.choose_mode(build_parser().parse_args(["gui", "--synthetic"])) == "synthetic"
+    assert gui.choose_mode(build_parser().parse_args(["gui", "--simulated"])) == "simulated"
+
+
+def test_the_console_starts_and_closes_cleanly(qapp, tmp_path, monkeypatch) -> None:
+    monkeypatch.setattr(gui, "hardware_found", lambda port: False)
+    seen: list[MainWindow] = []
+
+    def close_it() -> None:
+        windows = [w for w in QApplication.topLevelWidgets() if isinstance(w, MainWindow)]
+        seen.extend(windows)
+        for w in windows:
+            assert w.start_page.root.root == tmp_path / "root"
+            assert w.rig.config.mode == "simulated" and w.rig.uses_keyboard
+            w.close()
+
+    QTimer.singleShot(300, close_it)
+    args = argparse.Namespace(
+        simulated=False,
+        synthetic=False,
+        hardware=False,
+        root=tmp_path / "root",
+        imu_port="",
+        imu_axis="+z",
+        no_headset=True,
+        no_mirror=True,
+        consent=None,
+        fast=False,
+    )
+    assert gui.run(args) == 0
+    assert len(seen) == 1 and seen[0]._closed  # devices and threads released
