@@ -93,10 +93,15 @@ class Shooter:
             step = self.window.session.step
             if step.recorded and "run_monitor" not in taken:
                 self.grab("run_monitor")
-                mirror = self.window.mirror.window
-                if mirror is not None:
-                    wait_until(lambda: mirror.mirror.frames_shown > 0, 20, "the FPV mirror")
-                    self.grab("fpv_mirror", mirror)
+                runs = self.window.session.runs
+                host = self.window.mirror
+                host.enabled = True  # the FPV mirror for this run only (GL on the GUI thread)
+                host.show(runs.job.course, runs.fpv_frame)
+                mirror = host.window.mirror
+                wait_until(lambda: mirror.frames_shown > 3, 30, "the FPV mirror")
+                self.grab("fpv_mirror", host.window)
+                host.close()
+                host.enabled = False
 
 
 def main(argv: list[str]) -> int:
@@ -117,15 +122,7 @@ def main(argv: list[str]) -> int:
         script.on_event = shooter.on_event
         try:
             script.register("P01")
-            # The FPV mirror for the first recorded run only (it renders on the GUI thread).
-            while window.session.step is not None:
-                step = window.session.step
-                window.mirror.enabled = step.recorded and "fpv_mirror" not in [
-                    p.stem for p in shooter.taken
-                ]
-                script.do_step()
-            window.mirror.enabled = False
-            window.mirror.close()
+            script.run_to_end()
             shooter.grab("done")
             participant = window.model.participant
             assert participant is not None

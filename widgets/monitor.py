@@ -448,13 +448,16 @@ class CommandBars(QWidget):
         slot = w / 5
         bar_w = slot * 0.55
         fill = QColor("#4a6fa5")
+        fill_rho = QColor("#6a9a5b")
         for i, v in enumerate(self.values):
             x = slot * i + (slot - bar_w) / 2
-            if i == 4:  # spacing: 0..1 from the bottom line
+            if i == 4:  # spacing: 1 m at the bottom line, 5 m at the top
                 y0, y1 = bottom, bottom - v * (bottom - top)
+                p.setPen(_pen("#6a9a5b"))
+                p.drawLine(QPointF(x - 3, bottom), QPointF(x + bar_w + 3, bottom))
             else:
                 y0, y1 = mid, mid - v * half
-            p.fillRect(QRectF(x, min(y0, y1), bar_w, abs(y1 - y0)), fill)
+            p.fillRect(QRectF(x, min(y0, y1), bar_w, abs(y1 - y0)), fill_rho if i == 4 else fill)
             p.setPen(_pen("#222222"))
             p.drawText(
                 QRectF(slot * i, bottom + 2, slot, 16),
