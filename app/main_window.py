@@ -228,7 +228,7 @@ class MainWindow(QMainWindow):
         try:
             p = self.root.open(pid)
         except SwarmStudyError as exc:
-            QMessageBox.warning(self, "Cannot resume", str(exc))
+            self.start_page.show_error(f"Cannot resume {pid}: {exc}")
             return
         self.session.open(p)
 
@@ -240,10 +240,13 @@ class MainWindow(QMainWindow):
         self.start_page.set_root(self.root)
 
     def _devices_requested(self, values: dict[str, Any]) -> None:
+        values = dict(values)
+        if values.get("mode", self.rig.config.mode) != "synthetic":
+            values.update(free_running=False, time_scale=1.0)  # only synthetic runs go faster
         try:
             config = self.rig.config.replace(**values)
         except SwarmStudyError as exc:
-            QMessageBox.warning(self, "Devices", str(exc))
+            self.start_page.show_error(f"Devices not changed: {exc}")
             return
         self.set_devices(config)
 
@@ -257,6 +260,8 @@ class MainWindow(QMainWindow):
         self.session.rig = self.rig
         self.devicebar.set_provider(self.rig.status)
         self._update_devices_text()
+        if self.model.participant is not None:
+            self.session.show_current()  # the step's page on the new devices
 
     def _update_devices_text(self) -> None:
         self.start_page.set_devices(self.rig.config.to_dict(), devices_text(self.rig))
@@ -267,7 +272,7 @@ class MainWindow(QMainWindow):
         try:
             model = self.replay.open(run_dir)
         except SwarmStudyError as exc:
-            QMessageBox.warning(self, "Cannot replay", str(exc))
+            self.start_page.show_error(f"Cannot replay {Path(run_dir).name}: {exc}")
             return
         self.stack.setCurrentWidget(self.replay)
         self.mirror.show(model.course, lambda: self._replay_fpv)

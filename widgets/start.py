@@ -311,6 +311,10 @@ class StartPage(QWidget):
     def show_register_error(self, text: str) -> None:
         style.show_error(self.register_error, text)
 
+    def show_error(self, text: str) -> None:
+        """A problem with resuming, replaying or the set-up (shown under the table)."""
+        style.show_error(self.table_error, text)
+
     def _resume(self) -> None:
         pid = self.selected_id()
         if pid is not None:
