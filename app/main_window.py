@@ -82,6 +82,8 @@ class _KeyboardSticks(QObject):
         rig = w.rig
         if rig.sticks is None or not rig.uses_keyboard or not w.session.run_active:
             return False
+        if QApplication.activeModalWidget() is not None:
+            return False  # typing in a dialog (e.g. the abort reason) does not fly the swarm
         assert isinstance(event, QKeyEvent)
         name = QKeySequence(event.key()).toString()
         b = rig.sticks.bindings

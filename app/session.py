@@ -163,18 +163,24 @@ class MirrorHost:
         self.enabled = enabled
         self.window: Any = None
         self.course_sha: str | None = None
+        self._provider: Callable[[], Any] = lambda: None
+
+    def _frames(self) -> Any:
+        return self._provider()
 
     def show(self, course: Course, frames: Callable[[], Any]) -> None:
+        """Show ``frames`` (the newest FrameInput) for ``course``; the window and its renderer
+        are kept while the course stays the same."""
         if not self.enabled:
             return
+        self._provider = frames
         if self.window is not None and self.course_sha == course.sha256:
-            self.window.mirror._frames = frames
             self.window.show()
             return
         self.close()
         from widgets.fpv_mirror import FpvMirror, FpvMirrorWindow
 
-        self.window = FpvMirrorWindow(FpvMirror(course, frames))
+        self.window = FpvMirrorWindow(FpvMirror(course, self._frames))
         self.course_sha = course.sha256
         self.window.show_on_screen(prefer_secondary=True)
 
@@ -271,7 +277,7 @@ class RunController(QObject):
                 loop_config=self.settings.runloop,
                 body_mapping=self.settings.body_mapping,
             )
-        except SwarmStudyError as exc:
+        except (SwarmStudyError, OSError) as exc:
             log.error("cannot start the run: %s", exc)
             self.page.set_state(ENDED, f"Cannot start the run: {exc}", completed=False)
             return

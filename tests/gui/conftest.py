@@ -37,7 +37,7 @@ def make_console(qtbot, monkeypatch) -> Iterator[Callable[..., object]]:
     windows = []
 
     def make(root: Path, devices: DeviceConfig = FAST, **settings: object) -> MainWindow:
-        s = ConsoleSettings(root=Path(root), fpv_mirror=False, **settings)
+        s = ConsoleSettings(root=Path(root), **{"fpv_mirror": False, **settings})
         w = MainWindow(s, devices)
         qtbot.addWidget(w)
         w.show()

@@ -56,3 +56,29 @@ def test_devices_and_root_can_be_changed_on_the_start_screen(make_console, tmp_p
     sp.experimenter_edit.setText("EX")
     sp.register_button.click()
     assert "same number" in sp.register_error.text()
+
+
+@pytest.mark.gl
+def test_the_fpv_mirror_shows_the_run_and_the_replay(make_console, prepared, qtbot):
+    p = prepared(lambda step: step.kind == "recorded_run")
+    step_id = p.next_step().id
+    window = make_console(p.results.root, fpv_mirror=True)
+    script = ScriptedSession(window)
+    script.resume(p.id)
+    host = window.mirror
+    assert host.window is not None and host.window.isVisible()  # shown with the run page
+    mirror = host.window.mirror
+    qtbot.waitUntil(lambda: mirror.frames_shown >= 1, timeout=20_000)  # the start pose
+    before = mirror.frames_shown
+    script.do_step()  # the recorded run, flown fast; the mirror follows the monitor's polls
+    assert mirror.frames_shown > before and mirror.error is None
+    assert mirror.last_image is not None and mirror.last_image.shape == (480, 640, 3)
+    run_dir = p.folder / "runs" / window.model.participant.step_record(step_id)["run_id"]
+    window.show_start()
+    assert host.window is None  # the start screen closes the mirror
+    window.open_replay(run_dir)
+    mirror = host.window.mirror
+    qtbot.waitUntil(lambda: mirror.frames_shown >= 1, timeout=20_000)
+    shown = mirror.frames_shown
+    window.replay.seek(20.0)
+    qtbot.waitUntil(lambda: mirror.frames_shown > shown, timeout=10_000)
