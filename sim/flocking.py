@@ -75,6 +75,15 @@ def phi_beta(z: float, d_beta: float, h: float) -> float:
     return bump(z / d_beta, h) * (sigma_1(z - d_beta) - 1.0)
 
 
+@_jit
+def _offset(pos: np.ndarray, i: int, j: int) -> tuple[float, float, float, float]:
+    """q_j - q_i and its squared norm."""
+    dx = pos[j, 0] - pos[i, 0]
+    dy = pos[j, 1] - pos[i, 1]
+    dz = pos[j, 2] - pos[i, 2]
+    return dx, dy, dz, dx * dx + dy * dy + dz * dz
+
+
 def interaction_radius(rho: float) -> float:
     """R_t = max(2 rho*, rho* + 2 m) (paper section II-A)."""
     return max(2.0 * rho, rho + 2.0)
@@ -121,10 +130,7 @@ def control(
         for j in range(i + 1, n):
             if not alive[j]:
                 continue
-            dx = pos[j, 0] - pos[i, 0]
-            dy = pos[j, 1] - pos[i, 1]
-            dz = pos[j, 2] - pos[i, 2]
-            d2 = dx * dx + dy * dy + dz * dz
+            dx, dy, dz, d2 = _offset(pos, i, j)
             if d2 >= r2:
                 continue
             d2 *= sc * sc
@@ -223,10 +229,7 @@ def graph(
         for j in range(i + 1, n):
             if not alive[j]:
                 continue
-            dx = pos[j, 0] - pos[i, 0]
-            dy = pos[j, 1] - pos[i, 1]
-            dz = pos[j, 2] - pos[i, 2]
-            d2 = dx * dx + dy * dy + dz * dz
+            d2 = _offset(pos, i, j)[3]
             if d2 < t2:
                 touching[i] = True
                 touching[j] = True
