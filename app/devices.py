@@ -61,7 +61,7 @@ from devices.simulated import (
     VirtualSticks,
     synthetic_ranges,
 )
-from sim.config import RHO_MAX, RHO_MIN, V_MAX, YAW_RATE_MAX
+from sim.config import RHO_MAX, RHO_MIN, V_MAX, YAW_RATE_MAX, config_from_dict
 from sim.course import Course
 from sim.errors import ConfigError
 from sim.pilot import AutoPilot
@@ -140,11 +140,7 @@ class DeviceConfig:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> DeviceConfig:
-        known = {f.name for f in dataclasses.fields(cls)}
-        bad = set(data) - known
-        if bad:
-            raise ConfigError(f"devices.{sorted(bad)[0]}", "unknown device setting")
-        return cls(**data)
+        return config_from_dict(cls, data, "devices")
 
     def replace(self, **changes: Any) -> DeviceConfig:
         return dataclasses.replace(self, **changes)

@@ -29,6 +29,7 @@ from scipy.spatial.transform import Rotation
 
 from devices.base import ControllerSample, HeadSample, ImuSample
 from devices.lpms import TorsoInclination, parse_axis, rotation_from_wxyz, sample_rotation, wxyz
+from sim.config import config_from_dict, reject_unknown
 from sim.errors import ConfigError, SwarmStudyError
 from sim.fsio import atomic_write_json
 from sim.swarm import wrap_deg
@@ -330,10 +331,7 @@ class CalibrationRanges:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> CalibrationRanges:
-        known = {f.name for f in dataclasses.fields(cls)}
-        bad = set(data) - known
-        if bad:
-            raise ConfigError(f"ranges.{sorted(bad)[0]}", "unknown field")
+        reject_unknown(cls, data, "ranges")
         kwargs: dict[str, Any] = {}
         for f in dataclasses.fields(cls):
             if f.name not in data:
@@ -466,13 +464,8 @@ class Calibration:
         settings_raw = data.get("settings", {})
         if not isinstance(settings_raw, dict):
             raise ConfigError("settings", "must be an object")
-        known = {f.name for f in dataclasses.fields(CaptureSettings)}
-        bad = set(settings_raw) - known
-        if bad:
-            raise ConfigError(f"settings.{sorted(bad)[0]}", "unknown setting")
-        cal = cls(
-            forward_axis=data.get("forward_axis", "+z"), settings=CaptureSettings(**settings_raw)
-        )
+        settings = config_from_dict(CaptureSettings, settings_raw, "settings")
+        cal = cls(forward_axis=data.get("forward_axis", "+z"), settings=settings)
         poses = data.get("poses", [])
         if not isinstance(poses, list):
             raise ConfigError("poses", "must be a list")

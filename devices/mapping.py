@@ -29,7 +29,7 @@ import numpy as np
 from devices.base import BodySample, TransmitterSample
 from devices.calibration import CalibrationRanges
 from devices.taranis import ChannelMap
-from sim.config import RHO_MAX, RHO_MIN, V_MAX, YAW_RATE_MAX, command_unit
+from sim.config import RHO_MAX, RHO_MIN, V_MAX, YAW_RATE_MAX, command_unit, config_from_dict
 from sim.errors import ConfigError
 from sim.swarm import wrap_deg
 
@@ -101,14 +101,6 @@ def _check_number(field: str, value: Any, *, positive: bool = False, nonneg: boo
         raise ConfigError(field, f"must be >= 0, got {value!r}")
 
 
-def _from_dict(cls: type, prefix: str, data: dict[str, Any]) -> Any:
-    known = {f.name for f in dataclasses.fields(cls)}
-    bad = set(data) - known
-    if bad:
-        raise ConfigError(f"{prefix}.{sorted(bad)[0]}", "unknown setting")
-    return cls(**data)
-
-
 # ------------------------------------------------------------------------------------------------
 # Body
 
@@ -143,7 +135,7 @@ class BodyMappingConfig:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> BodyMappingConfig:
-        return _from_dict(cls, "body_mapping", data)
+        return config_from_dict(cls, data, "body_mapping")
 
 
 def torso_hand_drop(theta_deg: float, phi_deg: float, torso_length_m: float) -> float:
@@ -238,7 +230,7 @@ class TransmitterMappingConfig:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> TransmitterMappingConfig:
-        return _from_dict(cls, "transmitter_mapping", data)
+        return config_from_dict(cls, data, "transmitter_mapping")
 
 
 class TransmitterMapping:

@@ -28,6 +28,30 @@ def command_unit(u: np.ndarray) -> np.ndarray:
     return (u - COMMAND_LOWER) / (COMMAND_UPPER - COMMAND_LOWER)
 
 
+def reject_unknown(cls: type, data: Any, prefix: str) -> None:
+    """Raise :class:`ConfigError` naming the first key of ``data`` that ``cls`` has no field for
+    (a typo in a settings file must never be ignored silently)."""
+    if not isinstance(data, dict):
+        raise ConfigError(prefix, f"must be a table of settings, got {type(data).__name__}")
+    known = {f.name for f in dataclasses.fields(cls)}
+    bad = sorted(set(data) - known)
+    if bad:
+        raise ConfigError(f"{prefix}.{bad[0]}" if prefix else bad[0], "unknown setting")
+
+
+def config_from_dict(
+    cls: type, data: Any, prefix: str, nested: dict[str, type] | None = None
+) -> Any:
+    """Build the settings dataclass ``cls`` from ``data``; ``nested`` names fields that are
+    settings dataclasses themselves (built from their own tables with the same checks)."""
+    reject_unknown(cls, data, prefix)
+    data = dict(data)
+    for name, sub in (nested or {}).items():
+        if name in data and not isinstance(data[name], sub):
+            data[name] = config_from_dict(sub, data[name], f"{prefix}.{name}" if prefix else name)
+    return cls(**data)
+
+
 @dataclass(frozen=True)
 class FlockingParams:
     """Gains of Olfati-Saber (2006) Algorithm 3 and the obstacle (beta) terms."""
@@ -112,16 +136,4 @@ class SimConfig:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> SimConfig:
-        data = dict(data)
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = set(data) - known
-        if unknown:
-            raise ConfigError(sorted(unknown)[0], "unknown simulation setting")
-        flock = data.pop("flocking", None)
-        if flock is not None:
-            fknown = {f.name for f in dataclasses.fields(FlockingParams)}
-            bad = set(flock) - fknown
-            if bad:
-                raise ConfigError(f"flocking.{sorted(bad)[0]}", "unknown flocking setting")
-            data["flocking"] = FlockingParams(**flock)
-        return cls(**data)
+        return config_from_dict(cls, data, "", nested={"flocking": FlockingParams})

@@ -34,7 +34,6 @@ another thread: it is made current around every call).
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import logging
 import math
 import sys
@@ -46,6 +45,7 @@ import moderngl
 import numpy as np
 
 from sim.camera import EyeFov, EyePose, head_to_world, projection_matrix, rigid_inverse
+from sim.config import config_from_dict
 from sim.course import Box, Course
 from sim.errors import ConfigError
 
@@ -116,11 +116,7 @@ class RenderSettings:
     @classmethod
     def from_mapping(cls, data: Mapping[str, Any]) -> RenderSettings:
         """Build from a config table; unknown keys raise ConfigError naming them."""
-        names = {f.name for f in dataclasses.fields(cls)}
-        for key in data:
-            if key not in names:
-                raise ConfigError(f"render.{key}", "unknown setting")
-        return cls(**dict(data))
+        return config_from_dict(cls, dict(data), "render")
 
     @property
     def size(self) -> tuple[int, int]:

@@ -28,6 +28,7 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
+from sim.config import reject_unknown
 from sim.errors import ConfigError, SwarmStudyError
 
 INTERFACES = ("body", "transmitter")
@@ -132,10 +133,7 @@ class ProtocolSettings:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> ProtocolSettings:
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = set(data) - known
-        if unknown:
-            raise ConfigError(f"protocol.{sorted(unknown)[0]}", "unknown protocol setting")
+        reject_unknown(cls, data, "protocol")
         data = dict(data)
         if "recorded_courses" in data:
             data["recorded_courses"] = tuple(data["recorded_courses"])

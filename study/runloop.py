@@ -38,6 +38,7 @@ from typing import Any
 import numpy as np
 
 from devices.mapping import Mapping, command_unit
+from sim.config import config_from_dict
 from sim.errors import ConfigError
 from sim.events import Event
 from sim.simulation import RunSummary, Simulation
@@ -101,19 +102,7 @@ class RunLoopConfig:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> RunLoopConfig:
-        data = dict(data)
-        known = {f.name for f in dataclasses.fields(cls)}
-        bad = set(data) - known
-        if bad:
-            raise ConfigError(f"runloop.{sorted(bad)[0]}", "unknown setting")
-        lsl = data.pop("lsl", None)
-        if lsl is not None:
-            lknown = {f.name for f in dataclasses.fields(LslConfig)}
-            lbad = set(lsl) - lknown
-            if lbad:
-                raise ConfigError(f"runloop.lsl.{sorted(lbad)[0]}", "unknown setting")
-            data["lsl"] = LslConfig(**lsl)
-        return cls(**data)
+        return config_from_dict(cls, data, "runloop", nested={"lsl": LslConfig})
 
 
 @dataclass(frozen=True)

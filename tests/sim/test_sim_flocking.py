@@ -182,3 +182,16 @@ def test_obstacle_repulsion_keeps_a_slow_agent_off_the_wall(open_space: Course) 
     assert st.status[0] == CONNECTED
     assert 397.5 < st.pos[0, 0] < 400.0 - 0.15 - 0.15  # held off the face at x = 399.85 m
     swarm.close()
+
+
+def test_settings_tables_name_the_unknown_or_nested_key() -> None:
+    from sim.config import ConfigError, config_from_dict
+
+    cfg = SimConfig.from_dict({"n_agents": 20, "flocking": {"c1_alpha": 4.0}})
+    assert cfg.n_agents == 20 and cfg.flocking.c1_alpha == 4.0
+    with pytest.raises(ConfigError, match=r"^n_agnets: unknown setting"):
+        SimConfig.from_dict({"n_agnets": 3})
+    with pytest.raises(ConfigError, match=r"^flocking\.c1: unknown setting"):
+        SimConfig.from_dict({"flocking": {"c1": 1.0}})
+    with pytest.raises(ConfigError, match=r"^x\.flocking: must be a table"):
+        config_from_dict(SimConfig, {"flocking": 3}, "x", nested={"flocking": FlockingParams})
