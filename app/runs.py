@@ -7,21 +7,19 @@ on the GUI thread, tells the participant record how the run ended so it complete
 records the failed attempt (the step is then repeated under a new run id).
 
 While the run goes, :meth:`RunJob.snapshot` is the run loop's newest snapshot and
-:meth:`RunJob.tally` the newest :class:`RunTally` (gates, stars, crashes, disconnections and the
-collected-star mask), both immutable and readable from any thread without blocking the loop.
+:meth:`RunJob.tally` the loop's newest :class:`~study.runloop.RunProgress` (gates, stars, crashes,
+disconnections and the collected-star mask), both immutable and readable from any thread
+without blocking the loop.
 """
 
 from __future__ import annotations
 
 import logging
 import threading
-import time
 import zlib
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
-
-import numpy as np
 
 from app.devices import DeviceRig, RunInput
 from devices.calibration import Calibration, CalibrationRanges
@@ -33,27 +31,11 @@ from sim.logger import RunLogger
 from sim.simulation import RunSummary, Simulation
 from study.protocol import CALIBRATION, FREE_PRACTICE, Step
 from study.records import Participant, RecordError
-from study.runloop import RunLoop, RunLoopConfig, Snapshot
+from study.runloop import RunLoop, RunLoopConfig, RunProgress, Snapshot
 
 log = logging.getLogger(__name__)
 
 FREE_PRACTICE_END = "free practice ended by the experimenter"
-
-
-@dataclass(frozen=True)
-class RunTally:
-    """What the run has achieved so far (cumulative, unlike a snapshot's per-tick events)."""
-
-    t: float = 0.0
-    gates: int = 0
-    gates_total: int = 0
-    stars: int = 0
-    stars_total: int = 0
-    crashes: int = 0
-    disconnections: int = 0
-    faults: int = 0
-    collected: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
-    wall: float = 0.0  # time.monotonic() when the tick's work ended (0 before the first tick)
 
 
 @dataclass(frozen=True)
@@ -113,11 +95,6 @@ class RunJob:
         ranges = participant_ranges(participant, body_mapping) if step.interface == "body" else None
         self._stop = threading.Event()
         self._abort_reason: str | None = None
-        self._tally = RunTally(
-            gates_total=len(self.course.gates),
-            stars_total=len(self.course.stars),
-            collected=np.zeros(len(self.course.stars), dtype=bool),
-        )
         self.result: RunResult | None = None
         self._ran = False
         # The seed depends on the run id, which the record chooses: take the slot first.
@@ -156,7 +133,6 @@ class RunJob:
                 raw_columns=RunLoop.raw_columns(self.input.mapping),
             )
             self.sim = Simulation(self.course, self.sim_config, seed=self.seed, logger=self.logger)
-            self.input.on_tick = self._on_tick
             self.loop = RunLoop(
                 self.sim,
                 self.input,
@@ -181,8 +157,8 @@ class RunJob:
     def snapshot(self) -> Snapshot | None:
         return self.loop.snapshot()
 
-    def tally(self) -> RunTally:
-        return self._tally
+    def tally(self) -> RunProgress:
+        return self.loop.progress()
 
     def request_stop(self, reason: str) -> None:
         """Stop at the next tick; the run ends ``aborted`` with ``reason`` in its meta.json."""
@@ -199,25 +175,6 @@ class RunJob:
         return self.step.kind == FREE_PRACTICE
 
     # ---- worker thread ---------------------------------------------------------------------
-    def _on_tick(self, state: Any) -> None:
-        sim = self.sim
-        prog = sim.progress
-        prev = self._tally
-        stars = prog.stars_collected
-        collected = prev.collected if stars == prev.stars else prog.collected.copy()
-        self._tally = RunTally(
-            t=state.t,
-            gates=prog.gates_passed,
-            gates_total=prev.gates_total,
-            stars=stars,
-            stars_total=prev.stars_total,
-            crashes=sim.crashes,
-            disconnections=sim.disconnections,
-            faults=self.loop.stats.faults,
-            collected=collected,
-            wall=time.monotonic(),
-        )
-
     def run(self) -> RunResult:
         """Run to the end (or the stop request); the simulation and its logger always close."""
         if self._ran:
@@ -232,7 +189,6 @@ class RunJob:
             log.exception("run %s failed", self.run_id)
         finally:
             try:
-                self._on_tick(self.sim.state)
                 extra: dict[str, Any] = {}
                 if self._abort_reason is not None and self.sim.outcome == "aborted":
                     extra["abort_reason"] = self._abort_reason

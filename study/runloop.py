@@ -106,6 +106,22 @@ class RunLoopConfig:
 
 
 @dataclass(frozen=True)
+class RunProgress:
+    """What the run has achieved so far (cumulative, unlike a snapshot's per-tick events)."""
+
+    t: float = 0.0
+    gates: int = 0
+    gates_total: int = 0
+    stars: int = 0
+    stars_total: int = 0
+    crashes: int = 0
+    disconnections: int = 0
+    faults: int = 0
+    collected: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
+    wall: float = 0.0  # time.monotonic() when the tick's work ended (0 before the first tick)
+
+
+@dataclass(frozen=True)
 class Snapshot:
     """The newest tick, for views on other threads. Never mutated after creation."""
 
@@ -279,6 +295,11 @@ class RunLoop:
         self._fault_start: float | None = None
         self._observe = getattr(source, "observe", None)
         self._snapshot: Snapshot | None = None
+        self._progress = RunProgress(
+            gates_total=len(sim.course.gates),
+            stars_total=len(sim.course.stars),
+            collected=sim.progress.collected.copy(),
+        )
         self._lsl: LslOutlets | None = None
         n_cols = len(self.raw_columns(mapping))
         logger = sim.logger
@@ -400,9 +421,31 @@ class RunLoop:
             late_ticks=self.stats.late_ticks,
             done=sim.done,
         )
+        self._update_progress()
         if self._advance is not None:
             self._advance(self.dt)
         return state
+
+    def _update_progress(self) -> None:
+        sim, prev = self.sim, self._progress
+        stars = sim.progress.stars_collected
+        self._progress = RunProgress(
+            t=sim.t,
+            gates=sim.progress.gates_passed,
+            gates_total=prev.gates_total,
+            stars=stars,
+            stars_total=prev.stars_total,
+            crashes=sim.crashes,
+            disconnections=sim.disconnections,
+            faults=self.stats.faults,
+            # A new mask only when a star was collected: readers share the old one otherwise.
+            collected=prev.collected if stars == prev.stars else sim.progress.collected.copy(),
+            wall=time.monotonic(),
+        )
+
+    def progress(self) -> RunProgress:
+        """The cumulative progress after the newest tick; safe to call from any thread."""
+        return self._progress
 
     def _signals_of(self, sample: Any) -> list[float]:
         """Raw signals of a sample the loop did not map (stale): still worth logging."""

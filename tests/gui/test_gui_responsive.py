@@ -36,8 +36,7 @@ def test_the_loop_ticks_on_its_worker_while_the_gui_polls(
     runs = window.session.runs
     job = runs.job
     tick_threads: set[int] = set()
-    inner = job.input.on_tick
-    job.input.on_tick = lambda state: (tick_threads.add(threading.get_ident()), inner(state))
+    job.input.on_tick = lambda state: tick_threads.add(threading.get_ident())
     ends = []
     runs.thread.finished.connect(lambda result: ends.append(result))
     qtbot.waitUntil(lambda: job.snapshot() is not None and job.snapshot().t > 1.5, timeout=20_000)

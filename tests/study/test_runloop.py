@@ -376,3 +376,29 @@ def test_lsl_outlets_carry_commands_swarm_and_markers_with_stable_ids() -> None:
             inlet.close_stream()
         loop.shutdown()
         sim.close()
+
+
+def test_progress_counts_what_the_run_achieved() -> None:
+    from devices.simulated import synthetic_pipeline
+    from sim.pilot import AutoPilot
+
+    clock = VirtualClock()
+    source, mapping = synthetic_pipeline("transmitter", AutoPilot(COURSE), clock=clock)
+    sim = Simulation(COURSE, SimConfig())
+    loop = RunLoop(sim, source, mapping, FREE, clock=clock)
+    before = loop.progress()
+    assert (before.gates, before.stars, before.wall) == (0, 0, 0.0)
+    assert (before.gates_total, before.stars_total) == (4, len(COURSE.stars))
+    loop.run()
+    summary = sim.close()
+    after = loop.progress()
+    assert summary.outcome == "finished"
+    assert after.t == pytest.approx(sim.t) and after.wall > 0.0
+    assert (after.gates, after.stars, after.crashes, after.disconnections) == (
+        summary.gates_passed,
+        summary.stars,
+        summary.crashes,
+        summary.disconnections,
+    )
+    assert after.stars == int(after.collected.sum()) > 0
+    assert not before.collected.any()  # earlier progress objects are never mutated
