@@ -416,8 +416,3 @@ def load_course(path: str | Path) -> Course:
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise CourseError(str(p), "<toml>", f"not valid TOML: {exc}") from exc
     return parse_course(data, source=str(p), sha256=hashlib.sha256(raw).hexdigest())
-
-
-def builtin_courses() -> dict[str, Path]:
-    """The course files shipped in ``courses/``, by id (file stem)."""
-    return {p.stem: p for p in sorted(COURSES_DIR.glob("*.toml"))}
