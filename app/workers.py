@@ -11,12 +11,20 @@ even while the worker's thread is busy in the loop.
 from __future__ import annotations
 
 import logging
+import weakref
 
 from PySide6.QtCore import QObject, QThread, Signal, Slot
 
 from app.runs import RunJob, RunResult
 
 log = logging.getLogger(__name__)
+
+_LIVE: weakref.WeakSet[RunThread] = weakref.WeakSet()
+
+
+def live_run_threads() -> list[RunThread]:
+    """The run threads that exist now (the tests' leak check asks this)."""
+    return list(_LIVE)
 
 
 class RunWorker(QObject):
@@ -56,6 +64,11 @@ class RunThread:
         self.thread.started.connect(self.worker.run)
         self.worker.finished.connect(self.thread.quit)
         self.finished = self.worker.finished
+        _LIVE.add(self)
+
+    @property
+    def name(self) -> str:
+        return self.thread.objectName()
 
     def start(self) -> None:
         self.thread.start()

@@ -1,12 +1,28 @@
-"""Shared fixtures. Tests run headless: Qt offscreen, OpenGL through EGL software rendering."""
+"""Shared fixtures. Tests run headless: Qt offscreen, OpenGL through EGL software rendering.
+
+Every test is checked for what it leaves behind (napari's ``conftest.py`` does the same): a
+Python thread it started that is still alive, a run QThread still running, or a top-level Qt
+widget that still exists after the test's own teardown (qtbot's included) fails the test.
+Garbage is collected right there, on the main thread and with no worker running, so that Qt
+objects held in reference cycles are destroyed at a known point, never later by a collection
+that another test's thread or event filter happens to trigger.
+"""
 
 from __future__ import annotations
 
+import gc
 import os
+import sys
+import threading
+import time
 
 os.environ.setdefault("QT_QPA_PLATFORM", "offscreen")
 
 import pytest
+
+# Threads of libraries that live as long as the process and are not a test's to stop.
+PROCESS_THREADS = ("pydevd", "ThreadPoolExecutor", "QDBus", "pylsl", "asyncio_", "lsl_")
+JOIN_GRACE_S = 3.0
 
 
 def pytest_addoption(parser: pytest.Parser) -> None:
@@ -20,3 +36,81 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
     for item in items:
         if "hardware" in item.keywords:
             item.add_marker(skip)
+
+
+def _qt_app():  # the QApplication if Qt was imported and one exists
+    if "PySide6.QtWidgets" not in sys.modules:
+        return None
+    from PySide6.QtWidgets import QApplication
+
+    return QApplication.instance()
+
+
+def _top_level_widgets() -> dict[int, str]:
+    app = _qt_app()
+    if app is None:
+        return {}
+    from PySide6.QtWidgets import QApplication
+
+    out = {}
+    for w in QApplication.topLevelWidgets():
+        # Qt's own helpers (tooltips, menus' shadows) are not a test's widgets.
+        if w.objectName().startswith("qt_") or type(w).__name__ in ("QTipLabel", "QMenu"):
+            continue
+        out[id(w)] = f"{type(w).__name__}({w.objectName() or w.windowTitle()!r})"
+    return out
+
+
+def _flush_qt_deletions() -> None:
+    app = _qt_app()
+    if app is None:
+        return
+    from PySide6.QtCore import QCoreApplication, QEvent
+
+    for _ in range(3):
+        QCoreApplication.sendPostedEvents(None, QEvent.Type.DeferredDelete)
+        QCoreApplication.processEvents()
+
+
+def _live_threads(before: set[int]) -> list[threading.Thread]:
+    return [
+        t
+        for t in threading.enumerate()
+        if t.ident not in before
+        and t is not threading.current_thread()
+        and t.is_alive()
+        and not t.name.startswith(PROCESS_THREADS)
+    ]
+
+
+def _running_run_threads() -> list[str]:
+    workers = sys.modules.get("app.workers")
+    if workers is None:
+        return []
+    return [t.name for t in workers.live_run_threads() if t.is_running()]
+
+
+@pytest.fixture(autouse=True)
+def no_leaks(request: pytest.FixtureRequest):
+    """Fail a test that leaves threads, run QThreads or top-level widgets alive."""
+    threads_before = {t.ident for t in threading.enumerate()}
+    widgets_before = set(_top_level_widgets())
+    yield
+    _flush_qt_deletions()
+    gc.collect()
+    _flush_qt_deletions()
+    deadline = time.monotonic() + JOIN_GRACE_S
+    while (_live_threads(threads_before) or _running_run_threads()) and time.monotonic() < deadline:
+        time.sleep(0.01)
+    problems = []
+    threads = _live_threads(threads_before)
+    if threads:
+        problems.append("threads still running: " + ", ".join(t.name for t in threads))
+    runs = _running_run_threads()
+    if runs:
+        problems.append("run QThreads still running: " + ", ".join(runs))
+    widgets = {k: v for k, v in _top_level_widgets().items() if k not in widgets_before}
+    if widgets:
+        problems.append("top-level widgets still alive: " + ", ".join(sorted(widgets.values())))
+    if problems:
+        pytest.fail(f"{request.node.nodeid} leaked: " + "; ".join(problems), pytrace=False)

@@ -13,6 +13,7 @@ import logging
 import os
 import sys
 from pathlib import Path
+from typing import Any
 
 from sim.config import SimConfig
 
@@ -75,6 +76,7 @@ def run(args: argparse.Namespace) -> int:
     from PySide6.QtWidgets import QApplication
 
     from app.devices import DeviceConfig
+    from app.gui_runtime import GuiRuntime
     from app.main_window import MainWindow
     from app.session import ConsoleSettings
 
@@ -98,10 +100,28 @@ def run(args: argparse.Namespace) -> int:
     )
     app = QApplication.instance() or QApplication(sys.argv[:1])
     app.setApplicationName("swarm-study")
-    window = MainWindow(settings, devices)
-    window.show()
-    if os.environ.get("QT_QPA_PLATFORM") == "offscreen":
-        log.info("offscreen platform: the console runs without a visible window")
-    code = app.exec()
-    window.shutdown()
+    runtime = GuiRuntime()
+    runtime.install()
+    try:
+        window = MainWindow(settings, devices)
+        window.session.run_active_changed.connect(runtime.set_run_active)
+        window.show()
+        if os.environ.get("QT_QPA_PLATFORM") == "offscreen":
+            log.info("offscreen platform: the console runs without a visible window")
+        code = app.exec()
+        close_window(window)
+        del window
+    finally:
+        runtime.uninstall()
     return int(code)
+
+
+def close_window(window: Any) -> None:
+    """Release and delete the window now, on this thread: its widget tree is destroyed here,
+    not later by whichever garbage collection finds its reference cycles."""
+    from PySide6.QtCore import QCoreApplication, QEvent
+
+    window.shutdown()
+    window.deleteLater()
+    QCoreApplication.sendPostedEvents(None, QEvent.Type.DeferredDelete)
+    QCoreApplication.processEvents()
