@@ -10,7 +10,10 @@ Both produce the command vector ``u = [v_fwd, v_lat, v_vert, yaw_rate, rho*]`` i
 * :class:`BodyMapping` (section II-B): torso inclinations to planar velocity, mean hand height to
   vertical velocity, head-yaw deviation (wrapped to [-180, 180)) to yaw rate, hand separation
   linearly from [s_min, s_max] to [1, 5] m then clipped; every command smoothed by a first-order
-  filter (time constant 0.25 s by default). The option ``hand_height_relative_to_torso`` (off by
+  filter (time constant 0.25 s by default) whose state is initialised to the first unsmoothed
+  command after construction or :meth:`BodyMapping.reset`: a filter started at zero would ramp
+  every run up from rest over the first second, a transient that no participant commanded and
+  that adds to every body run's E_cmd. The option ``hand_height_relative_to_torso`` (off by
   default, the decoupling the paper's discussion proposes) adds back the hand drop that a torso
   inclination causes: ``L (1 - cos tilt)`` for a torso of length ``L``.
 * :class:`TransmitterMapping` (section II-D): symmetric deadzones, fixed gains, the throttle's
@@ -158,7 +161,9 @@ class BodyMapping:
         self._y: list[float] | None = None
 
     def reset(self, u: np.ndarray | None = None) -> None:
-        """Forget the filter state; with ``u`` the filter restarts from that command."""
+        """Forget the filter state: the next command is the unsmoothed one (the filter starts
+        there, not at zero). With ``u`` the filter restarts from that command instead (the run
+        loop passes the delivered command after an input fault, so recovery has no jump)."""
         self._y = None if u is None else [float(v) for v in u]
 
     def describe(self) -> dict[str, Any]:
@@ -192,7 +197,7 @@ class BodyMapping:
         y = self._y
         tau = self.config.smoothing_tau_s
         if y is None or tau <= 0.0:
-            y = raw
+            y = raw  # no state yet: the filter is initialised to the first unsmoothed command
         else:
             a = 1.0 - math.exp(-dt / tau)
             y = [yi + a * (ri - yi) for yi, ri in zip(y, raw, strict=True)]

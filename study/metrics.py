@@ -18,15 +18,36 @@ with no connected agent (NaN centroid) are left out of the polyline.
   crossing point from the gate centre (the course file named in ``meta.json``).
 * ``collection_yield``: distinct stars collected / stars on the course (316 on courses 1 and 2).
 * ``crashes``: crash events (agents lost); ``disconnections``: disconnect events.
-* ``command_variation`` E_cmd (paper eq. 4) over the delivered commands of the samples from start
-  to finish, each command normalised to [0, 1] over its limits (velocities [-10, 10] m/s, yaw
-  rate [-48, 48] deg/s, spacing [1, 5] m): ``tau / 5 * sum ||q_{k+1} - q_k||^2 / (t_{k+1} - t_k)``.
+* The **control window** of the command measures: the samples logged strictly after the
+  ``start`` event, up to and including the first sample at or after the ``finish`` event (the
+  tick that logged the finish; the last sample of a run that did not finish). The sample logged
+  with the start event (t = 0) holds the swarm's initial state, logged before any input was
+  delivered: counting it would add the jump from rest to the first delivered command (about 39
+  on the mean E_cmd of the demo's runs, either interface). Every later sample holds the command
+  delivered on its tick; samples under an input fault are kept, as the fault gate's command
+  (zero velocities) is what the swarm received and the measures describe the whole
+  delivered-command pipeline.
+  ``samples.csv`` has no column saying whether input was delivered (``raw_*`` are optional).
+* ``command_variation`` E_cmd (paper eq. 4) over the delivered commands of the window, each
+  command normalised to [0, 1] over its limits (velocities [-10, 10] m/s, yaw rate [-48, 48]
+  deg/s, spacing [1, 5] m): ``tau / 5 * sum ||q_{k+1} - q_k||^2 / (t_{k+1} - t_k)``, ``tau =
+  t_M - t_1`` over the window.
 * A command is *changing* on the interval between samples k and k+1 when
   ``|q_{k+1} - q_k| / (t_{k+1} - t_k) >= 0.10 /s``. Active control time is the time with at least
   one changing command; ``multi_dof_pct`` is the percentage of active time with at least two;
   ``co_change_pct[a-b]`` the percentage of active time with both a and b changing;
   ``change_pct[a]`` (the diagonal of the co-change matrix) the percentage of active time with a
   changing. With no active time these are undefined (None).
+* **Intervals and the threshold, exactly.** ``t_{k+1} - t_k`` of two logged floats carries the
+  rounding error of t itself (~1e-13 s at t = 600 s, 1e-11 of a 10 ms tick), enough to flip a
+  rate that sits on the threshold (a 0.02 m/s step per 10 ms tick is exactly 0.10 /s) as t
+  grows. So interval lengths are counted in whole quanta of the log's time resolution
+  (``TIME_QUANTUM_S`` = 1 ms; the logger writes t in ms): ``dt = n * quantum`` with integer
+  ``n``, bitwise the same for every tick of a run; times that are not on that grid fall back to
+  float differences. The test is ``|dq| >= 0.10 * dt * (1 - RATE_TOLERANCE)`` (relative
+  tolerance 1e-9, far above float noise in ``dq`` (~1e-13 relative) and far below the log's
+  resolution of the commands (1e-4 in physical units, 5e-3 relative at the threshold)), and the
+  percentages are ratios of integer quanta.
 
 A run that did not finish has no completion time and no traversal measures (``None``); its
 counts, yield, gate errors and command measures cover what was flown. A killed writer leaves a
@@ -58,6 +79,8 @@ log = logging.getLogger(__name__)
 COMMANDS = ("fwd", "lat", "vert", "yaw", "rho")
 COMMAND_COLUMNS = ("u_fwd", "u_lat", "u_vert", "u_yaw", "u_rho")
 CHANGE_THRESHOLD = 0.10  # 1/s on the normalised command
+TIME_QUANTUM_S = 1e-3  # the run logger writes t in whole milliseconds
+RATE_TOLERANCE = 1e-9  # relative, on the changing threshold (see the module docstring)
 PAIRS: tuple[tuple[str, str], ...] = tuple(combinations(COMMANDS, 2))
 PAIR_KEYS: tuple[str, ...] = tuple(f"{a}-{b}" for a, b in PAIRS)
 DEFAULT_STARS = 316
@@ -208,16 +231,34 @@ def normalise_commands(u: np.ndarray) -> np.ndarray:
     return command_unit(u)
 
 
+def interval_quanta(t: np.ndarray, quantum: float = TIME_QUANTUM_S) -> np.ndarray | None:
+    """The sample intervals as integer counts of ``quantum``, or None if ``t`` is not on that
+    grid (then callers use float differences)."""
+    x = np.asarray(t, float) / quantum
+    k = np.rint(x)
+    if not len(x) or not np.all(np.abs(x - k) <= 1e-6):
+        return None
+    return np.diff(k.astype(np.int64))
+
+
+def _intervals(t: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+    """Interval lengths in seconds (from integer quanta where possible) and the quanta."""
+    n = interval_quanta(t)
+    if n is None:
+        return np.diff(np.asarray(t, float)), None
+    return n * TIME_QUANTUM_S, n
+
+
 def command_variation(t: np.ndarray, q: np.ndarray) -> float:
     """E_cmd of the paper's eq. 4 on normalised commands ``q`` (M, 5) at times ``t`` (M,)."""
     t = np.asarray(t, float)
     q = np.asarray(q, float)
     if len(t) < 2:
         return math.nan
-    dt = np.diff(t)
+    dt, _ = _intervals(t)
     dq2 = (np.diff(q, axis=0) ** 2).sum(axis=1)
     ok = dt > 0
-    tau = t[-1] - t[0]
+    tau = float(dt.sum())  # t_M - t_1
     return float(tau / 5.0 * (dq2[ok] / dt[ok]).sum())
 
 
@@ -229,26 +270,55 @@ class CoChange:
     change_pct: dict[str, float | None]
 
 
+def changing_mask(
+    dq: np.ndarray, dt: np.ndarray, threshold: float = CHANGE_THRESHOLD
+) -> np.ndarray:
+    """Which commands change on each interval: ``|dq| / dt >= threshold``, tested as
+    ``|dq| >= threshold * dt`` with a relative tolerance of ``RATE_TOLERANCE`` (see the module
+    docstring), so a rate exactly on the threshold counts however long the run is."""
+    limit = threshold * np.asarray(dt, float) * (1.0 - RATE_TOLERANCE)
+    return np.abs(np.asarray(dq, float)) >= limit[:, None]
+
+
 def co_change(t: np.ndarray, q: np.ndarray, threshold: float = CHANGE_THRESHOLD) -> CoChange:
     """Multi-DOF coordination and pairwise co-change (percent of active control time)."""
     t = np.asarray(t, float)
     q = np.asarray(q, float)
-    dt = np.diff(t)
+    empty = CoChange(0.0, None, dict.fromkeys(PAIR_KEYS), dict.fromkeys(COMMANDS))
+    if len(t) < 2:
+        return empty
+    dt, quanta = _intervals(t)
     ok = dt > 0
-    dt = dt[ok]
-    rate = np.abs(np.diff(q, axis=0))[ok] / dt[:, None]
-    changing = rate >= threshold - 1e-12
+    changing = changing_mask(np.diff(q, axis=0)[ok], dt[ok], threshold)
+    # Durations as integer quanta where possible: the percentages are then exact ratios.
+    weight = quanta[ok] if quanta is not None else dt[ok]
     n_changing = changing.sum(axis=1)
-    active = float(dt[n_changing >= 1].sum())
+    active = weight[n_changing >= 1].sum()
     if active <= 0:
-        return CoChange(0.0, None, dict.fromkeys(PAIR_KEYS), dict.fromkeys(COMMANDS))
-    multi = 100.0 * float(dt[n_changing >= 2].sum()) / active
+        return empty
+
+    def pct(mask: np.ndarray) -> float:
+        return float(100 * weight[mask].sum().item() / active.item())
+
     pairs = {}
     for (a, b), key in zip(PAIRS, PAIR_KEYS, strict=True):
         ia, ib = COMMANDS.index(a), COMMANDS.index(b)
-        pairs[key] = 100.0 * float(dt[changing[:, ia] & changing[:, ib]].sum()) / active
-    single = {c: 100.0 * float(dt[changing[:, i]].sum()) / active for i, c in enumerate(COMMANDS)}
-    return CoChange(active, multi, pairs, single)
+        pairs[key] = pct(changing[:, ia] & changing[:, ib])
+    single = {c: pct(changing[:, i]) for i, c in enumerate(COMMANDS)}
+    active_s = float(active) * (TIME_QUANTUM_S if quanta is not None else 1.0)
+    return CoChange(active_s, pct(n_changing >= 2), pairs, single)
+
+
+def control_window(t: np.ndarray, t_start: float, t_finish: float | None) -> np.ndarray:
+    """The samples of the command measures (see the module docstring): after the start event,
+    up to and including the first sample at or after the finish event."""
+    t = np.asarray(t, float)
+    window = t > t_start
+    if t_finish is not None:
+        at_or_after = np.flatnonzero(t >= t_finish)
+        if len(at_or_after):
+            window[at_or_after[0] + 1 :] = False
+    return window
 
 
 def _finite_rows(points: np.ndarray) -> np.ndarray:
@@ -391,8 +461,7 @@ def compute_metrics(run: RunData | Path | str, course: Course | None = None) -> 
     finishes = ev[ev["event"] == "finish"]
     finish = finishes.iloc[0] if not finishes.empty else None
     t0 = float(start.t)
-    t_end = float(finish.t) if finish is not None else float(data.t[-1])
-    window = (data.t >= t0 - 1e-9) & (data.t <= t_end + 1e-9)
+    window = control_window(data.t, t0, float(finish.t) if finish is not None else None)
     t_w = data.t[window]
     q_w = normalise_commands(data.u[window])
 

@@ -3,34 +3,64 @@
 * Per participant and interface, each outcome is the mean of the two recorded runs.
 * Interfaces are compared with the two-sided Wilcoxon signed-rank test on the paired differences
   ``d = body - transmitter``, computed **exactly** also with ties and zeros: zero differences are
-  dropped (Wilcoxon's convention), the absolute nonzero differences are ranked with average ranks
-  for ties, and the null distribution of ``W+`` (sum of the ranks of positive differences) is
-  obtained by enumerating all ``2^m`` sign assignments of the ``m`` nonzero ranks (vectorised;
-  m = 14 is 16 384 assignments). For m > 20 an equivalent exact count over the doubled
-  (integer) ranks is used. The p-value is ``P(|W+ - m(m+1)/4| >= |w+ - m(m+1)/4|)``. All-zero
-  differences give p = 1 (no evidence of a difference). scipy's ``method="exact"`` is not used:
+  dropped (Wilcoxon's convention, scipy's ``zero_method="wilcox"``), the absolute nonzero
+  differences are ranked with average ranks for ties, and the null distribution of ``W+`` (sum
+  of the ranks of positive differences) is obtained by enumerating all ``2^m`` sign assignments
+  of the ``m`` nonzero ranks (vectorised; m = 14 is 16 384 assignments). For m > 20 an
+  equivalent exact count over the doubled (integer) ranks is used. Ranks are handled as doubled
+  integers throughout, so no comparison needs a tolerance. The p-value is
+  ``P(|W+ - m(m+1)/4| >= |w+ - m(m+1)/4|)``. All-zero differences (or none at all) give p = 1
+  (no evidence of a difference) without enumerating. scipy's ``method="exact"`` is not used:
   it is not exact with ties or zeros.
+* **How the differences are formed.** Ties and zeros only work if equal differences are equal
+  numbers: float noise (45/316 is 0.14240506329113925, the mean of 44/316 and 46/316 is
+  ...922) splits a tie into two ranks, or turns a zero into a tiny nonzero difference, and
+  silently changes W+ and p (issue 9: collection yield W+ 48, p 0.795 instead of 49.5, 0.865).
+  So each participant value is first turned into an exact rational (:func:`exact_value`) and the
+  difference is taken in :class:`fractions.Fraction` arithmetic:
+
+  - outcomes that are counts or fractions of fixed totals declare a ``grid``: their participant
+    values are multiples of ``1 / grid`` (collection yield: stars / 316 averaged over up to 12
+    runs; crash and disconnection counts averaged over runs; weighted TLX sum(rating x weight)
+    / 15; SUS sum x 2.5; TLX ratings). The float is snapped to the nearest fraction with a
+    denominator of at most ``grid``, which recovers the exact value because float noise
+    (~1e-16) is far below the spacing of such fractions (>= 1 / grid^2). A value the snap does
+    not reproduce to ``SNAP_TOLERANCE`` (relative) is not on the grid (say a course with
+    another star total) and falls back to the rounding below;
+  - every other outcome (times, lengths, E_cmd, the multi-DOF and co-change percentages, whose
+    denominators are the run's tick counts) is rounded to ``SIGNIFICANT_DIGITS`` = 12
+    significant digits of the participant value (relative to its own magnitude, so a small
+    difference of large values keeps its digits) and the rounded decimals are subtracted
+    exactly. Values equal to 12 digits tie; measurement precision is far coarser than that.
 * Holm's step-down adjustment within each outcome family.
 * Effect size: the matched-pairs rank-biserial correlation ``(W+ - W-) / (W+ + W-)`` (positive
   when body motion gives larger values).
 * Descriptives as the paper reports them: means per interface, the mean difference, percent
-  change relative to the transmitter, and how many participants improved.
+  change relative to the transmitter, and how many participants improved (counted from the exact
+  differences, so a float-noise difference is not a participant who changed).
 """
 
 from __future__ import annotations
 
+import logging
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from fractions import Fraction
 
 import numpy as np
 import pandas as pd
-from scipy.stats import rankdata
 
-from study.metrics import COMMANDS, PAIR_KEYS
+from study.metrics import COMMANDS, DEFAULT_STARS, PAIR_KEYS
 from study.questionnaires import TLX_SUBSCALES
 
+log = logging.getLogger(__name__)
+
 ENUMERATION_LIMIT = 20  # up to this many nonzero differences, enumerate the sign flips
+SIGNIFICANT_DIGITS = 12  # rounding of participant values that have no exact grid
+SNAP_TOLERANCE = 1e-12  # relative: how close a float must be to its snapped grid fraction
+# Participant values are means of the recorded runs (two; the grids allow 1 to 4 runs).
+RUN_MEANS = 12  # lcm(1, 2, 3, 4)
 
 
 @dataclass(frozen=True)
@@ -40,6 +70,9 @@ class Outcome:
     unit: str
     family: str
     better: str | None  # "lower", "higher" or None (no direction is "better")
+    # Participant values are exact multiples of 1 / grid (counts, fractions of fixed totals);
+    # None for continuous outcomes. See "How the differences are formed" above.
+    grid: int | None = None
 
 
 FAMILIES = ("efficiency", "trajectory", "command", "co_change", "task", "subjective")
@@ -79,12 +112,17 @@ OUTCOMES: tuple[Outcome, ...] = (
         for k in PAIR_KEYS
     ),
     Outcome("gate_error_m", "Gate-centering error", "m", "task", "lower"),
-    Outcome("collection_yield", "Collection yield", "", "task", "higher"),
-    Outcome("crashes", "Crash count", "", "task", "lower"),
-    Outcome("disconnections", "Disconnection events", "", "task", "lower"),
-    Outcome("tlx_weighted", "NASA-TLX (weighted)", "", "subjective", "lower"),
-    Outcome("sus", "SUS", "", "subjective", "higher"),
-    *(Outcome(f"tlx_{s.key}", f"TLX {s.title}", "", "subjective", "lower") for s in TLX_SUBSCALES),
+    Outcome(
+        "collection_yield", "Collection yield", "", "task", "higher", RUN_MEANS * DEFAULT_STARS
+    ),
+    Outcome("crashes", "Crash count", "", "task", "lower", RUN_MEANS),
+    Outcome("disconnections", "Disconnection events", "", "task", "lower", RUN_MEANS),
+    Outcome("tlx_weighted", "NASA-TLX (weighted)", "", "subjective", "lower", 15),
+    Outcome("sus", "SUS", "", "subjective", "higher", 2),
+    *(
+        Outcome(f"tlx_{s.key}", f"TLX {s.title}", "", "subjective", "lower", 1)
+        for s in TLX_SUBSCALES
+    ),
 )
 OUTCOME_BY_KEY = {o.key: o for o in OUTCOMES}
 RUN_OUTCOME_KEYS = tuple(o.key for o in OUTCOMES if o.family not in ("subjective",))
@@ -93,6 +131,35 @@ CHANGE_KEYS = tuple(f"change_{c}" for c in COMMANDS)
 
 # ----------------------------------------------------------------------------------------------
 # The exact signed-rank test
+
+
+Number = float | int | Fraction
+
+
+def exact_value(x: float, grid: int | None = None) -> Fraction:
+    """The participant value ``x`` as an exact rational: snapped to the nearest fraction with a
+    denominator of at most ``grid`` when that reproduces ``x`` (counts and fractions of fixed
+    totals), otherwise ``x`` rounded to ``SIGNIFICANT_DIGITS`` significant digits."""
+    x = float(x)
+    if not math.isfinite(x):
+        raise ValueError(f"not a finite value: {x!r}")
+    if grid is not None:
+        snapped = Fraction(x).limit_denominator(grid)
+        if abs(float(snapped) - x) <= SNAP_TOLERANCE * max(1.0, abs(x)):
+            return snapped
+        log.debug("%r is not a multiple of 1/%d; rounded instead", x, grid)
+    return Fraction(f"{x:.{SIGNIFICANT_DIGITS - 1}e}")
+
+
+def paired_differences(
+    transmitter: Sequence[float], body: Sequence[float], grid: int | None = None
+) -> list[Fraction]:
+    """``body - transmitter`` per participant, exactly (see "How the differences are formed")."""
+    if len(transmitter) != len(body):
+        raise ValueError("transmitter and body need one value per participant each")
+    return [
+        exact_value(b, grid) - exact_value(t, grid) for t, b in zip(transmitter, body, strict=True)
+    ]
 
 
 @dataclass(frozen=True)
@@ -106,56 +173,86 @@ class SignedRankResult:
     rank_biserial: float
 
 
-def _null_wplus_enumerated(ranks: np.ndarray) -> np.ndarray:
-    """W+ of every one of the 2^m sign assignments (vectorised)."""
-    m = len(ranks)
-    codes = np.arange(2**m, dtype=np.int64)[:, None]
-    bits = (codes >> np.arange(m, dtype=np.int64)) & 1
-    return bits @ ranks
+def doubled_average_ranks(values: Sequence[Fraction]) -> list[int]:
+    """Twice the average rank (1-based, ties share the mean of their positions) of each value:
+    integers, so that sums and comparisons of ranks are exact."""
+    order = sorted(range(len(values)), key=values.__getitem__)
+    out = [0] * len(values)
+    i = 0
+    while i < len(order):
+        j = i
+        while j + 1 < len(order) and values[order[j + 1]] == values[order[i]]:
+            j += 1
+        for k in range(i, j + 1):
+            out[order[k]] = i + j + 2  # 2 x mean of the ranks i+1 .. j+1
+        i = j + 1
+    return out
 
 
-def _null_counts_doubled(ranks: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Exact null distribution of 2 W+ over the doubled ranks (integers): (values, counts)."""
-    w = np.rint(2 * ranks).astype(np.int64)
-    total = int(w.sum())
-    counts = [0] * (total + 1)  # Python ints: exact for any m
+def _null_enumerated(r2: np.ndarray) -> np.ndarray:
+    """2 W+ of every one of the 2^m sign assignments of the doubled ranks ``r2`` (vectorised in
+    blocks: the low 14 ranks as a table, each assignment of the others added to it)."""
+    m = len(r2)
+    lo = min(m, 14)
+    low_codes = np.arange(2**lo, dtype=np.int64)[:, None]
+    low = ((low_codes >> np.arange(lo, dtype=np.int64)) & 1) @ r2[:lo]
+    high_codes = np.arange(2 ** (m - lo), dtype=np.int64)[:, None]
+    high = ((high_codes >> np.arange(m - lo, dtype=np.int64)) & 1) @ r2[lo:]
+    return (high[:, None] + low[None, :]).ravel()
+
+
+def _null_counts(r2: np.ndarray) -> list[int]:
+    """Exact null distribution of 2 W+ over the doubled ranks: ``counts[s]`` assignments give
+    2 W+ = s (Python ints: exact for any m)."""
+    total = int(r2.sum())
+    counts = [0] * (total + 1)
     counts[0] = 1
     reach = 0
-    for wi in w.tolist():
+    for wi in r2.tolist():
         for s in range(reach, -1, -1):
             if counts[s]:
                 counts[s + wi] += counts[s]
         reach += wi
-    values = np.arange(total + 1)
-    return values, np.array(counts, dtype=object)
+    return counts
 
 
-def signed_rank_test(d: Sequence[float]) -> SignedRankResult:
-    """Exact two-sided Wilcoxon signed-rank test of the paired differences ``d``."""
-    d = np.asarray(d, dtype=float)
-    if d.ndim != 1:
+def signed_rank_test(d: Sequence[Number]) -> SignedRankResult:
+    """Exact two-sided Wilcoxon signed-rank test of the paired differences ``d``.
+
+    ``d`` may hold floats (taken at their exact binary value: equal bits tie), ints or
+    :class:`~fractions.Fraction` (from :func:`paired_differences`); non-finite floats are left
+    out. Zeros are dropped (``zero_method="wilcox"``)."""
+    if isinstance(d, np.ndarray) and d.ndim != 1:
         raise ValueError("expected a 1-D sequence of differences")
-    d = d[np.isfinite(d)]
-    n = len(d)
-    nz = d[d != 0]
+    exact: list[Fraction] = []
+    for v in d:
+        if isinstance(v, Fraction | int | np.integer):
+            exact.append(Fraction(v))
+        elif isinstance(v, float | np.floating):
+            if math.isfinite(v):
+                exact.append(Fraction(float(v)))
+        else:
+            raise ValueError(f"expected a 1-D sequence of numbers, got {type(v).__name__}")
+    n = len(exact)
+    nz = [v for v in exact if v != 0]
     m = len(nz)
     if m == 0:
         return SignedRankResult(n, 0, 0.0, 0.0, 0.0, 1.0, 0.0)
-    ranks = rankdata(np.abs(nz))  # average ranks for ties
-    w_plus = float(ranks[nz > 0].sum())
-    w_minus = float(ranks[nz < 0].sum())
-    centre = m * (m + 1) / 4.0
-    dev = abs(w_plus - centre)
+    r2 = np.array(doubled_average_ranks([abs(v) for v in nz]), dtype=np.int64)
+    positive = np.array([v > 0 for v in nz])
+    s_plus = int(r2[positive].sum())  # 2 W+
+    s_minus = int(r2[~positive].sum())
+    centre2 = m * (m + 1) // 2  # 2 x E[W+] = m(m+1)/2, an integer
+    dev2 = abs(s_plus - centre2)
     if m <= ENUMERATION_LIMIT:
-        null = _null_wplus_enumerated(ranks)
-        extreme = np.abs(null - centre) >= dev - 1e-9
-        p = float(extreme.mean())
+        null = _null_enumerated(r2)
+        extreme = int(np.count_nonzero(np.abs(null - centre2) >= dev2))
     else:
-        values, counts = _null_counts_doubled(ranks)
-        extreme = np.abs(values - 2 * centre) >= 2 * dev - 1e-9
-        p = float(sum(counts[extreme].tolist()) / 2**m)
-    p = min(1.0, p)
-    rbc = (w_plus - w_minus) / (w_plus + w_minus)
+        counts = _null_counts(r2)
+        extreme = sum(c for s, c in enumerate(counts) if c and abs(s - centre2) >= dev2)
+    p = min(1.0, extreme / 2**m)
+    w_plus, w_minus = s_plus / 2, s_minus / 2
+    rbc = (s_plus - s_minus) / (s_plus + s_minus)
     return SignedRankResult(n, m, w_plus, w_minus, min(w_plus, w_minus), p, rbc)
 
 
@@ -226,15 +323,15 @@ def compare(table: pd.DataFrame, outcomes: Sequence[Outcome] = OUTCOMES) -> pd.D
             continue
         pr = paired(table, o.key)
         tx, body = pr["transmitter"].to_numpy(), pr["body"].to_numpy()
-        d = body - tx
+        d = paired_differences(tx, body, o.grid)  # exact: equal differences tie
         res = signed_rank_test(d)
         n = len(d)
         mt = float(tx.mean()) if n else math.nan
         mb = float(body.mean()) if n else math.nan
         diff = mb - mt
         pct = 100.0 * diff / mt if n and mt != 0 else math.nan
-        lower = int((d < 0).sum())
-        higher = int((d > 0).sum())
+        lower = sum(1 for v in d if v < 0)
+        higher = sum(1 for v in d if v > 0)
         improved = lower if o.better == "lower" else higher if o.better == "higher" else None
         rows.append(
             {

@@ -192,6 +192,40 @@ def test_smoothing_is_first_order_with_the_configured_time_constant() -> None:
     assert m.map(body(theta=35.0), 0.01).u[0] == pytest.approx(10.0 * (1 - math.exp(-0.04)))
 
 
+def test_smoothing_starts_from_the_first_unsmoothed_command() -> None:
+    """The filter state is initialised to the first command, not to zero: a steady posture
+    gives a steady command from the first tick (no ramp up from rest)."""
+    m = BodyMapping(RANGES)  # tau 0.25 s
+    lean = body(theta=20.0, phi=-12.0, psi=150.0, h=1.2, s=1.1)
+    first = m.raw_command(lean)
+    assert first[0] == pytest.approx(5.0) and first[3] > 0  # far from zero on every axis
+    for _ in range(30):
+        assert m.map(lean, 0.01).u.tolist() == first
+    # From the first command the filter moves first-order towards a new posture.
+    a = 1 - math.exp(-0.01 / 0.25)
+    target = m.raw_command(body())
+    u = m.map(body(), 0.01).u
+    np.testing.assert_allclose(u, [f + a * (t - f) for f, t in zip(first, target, strict=True)])
+    m.reset()
+    assert m.map(lean, 0.01).u.tolist() == first  # and again after a reset
+
+
+@given(
+    theta=st.floats(-30, 40),
+    phi=st.floats(-30, 30),
+    psi=st.floats(100, 240),
+    h=st.floats(0.6, 1.5),
+    s=st.floats(0.2, 1.5),
+)
+def test_first_smoothed_command_is_the_unsmoothed_one(
+    theta: float, phi: float, psi: float, h: float, s: float
+) -> None:
+    sample = body(theta=theta, phi=phi, psi=psi, h=h, s=s)
+    assert (
+        BodyMapping(RANGES).map(sample, 0.01).u.tolist() == instant().map(sample, 0.01).u.tolist()
+    )
+
+
 def test_normalised_form() -> None:
     q = command_unit(np.array([-10.0, 0.0, 10.0, 48.0, 1.0]))
     assert q.tolist() == [0.0, 0.5, 1.0, 1.0, 0.0]

@@ -23,6 +23,8 @@ from study.metrics import (
     co_change,
     command_variation,
     compute_metrics,
+    control_window,
+    interval_quanta,
     load_run,
     normalise_commands,
 )
@@ -187,7 +189,7 @@ def test_command_step_known_variation(tmp_path):
     c = np.vstack([line([0, 0, 5], [10, 0, 5], n - 1), [[10, 0, 5]]])
     events = [ev_at("start", 0.0, c[0]), ev_at("finish", 5.0, c[-1])]
     m = compute_metrics(write_run(tmp_path / "step", c, u=u, events=events))
-    tau = 5.0
+    tau = 5.0 - DT  # the window starts at the first tick after the start row (t = 0.01)
     assert m.command_variation == pytest.approx(tau / 5 * 0.25**2 / DT)
     # One changing interval of 0.01 s: only forward changed.
     assert m.multi_dof_pct == pytest.approx(0.0)
@@ -341,3 +343,159 @@ def test_metrics_agree_with_the_simulation_summary(tmp_path):
     assert m.gate_error_m is not None and m.gate_error_m < 2.0
     assert 0 <= m.multi_dof_pct <= 100
     assert all(0 <= v <= m.multi_dof_pct + 1e-9 for v in m.co_change_pct.values())
+
+
+# ----------------------------------------------------------------------------------------------
+# The control window of the command measures, and the exact changing threshold
+
+
+CRUISE = np.array([5.0, -2.0, 1.0, 12.0, 2.0])  # every command away from the rest row's value
+
+
+def test_command_window_leaves_out_the_row_logged_before_input(tmp_path):
+    # The start row (t = 0) holds the swarm at rest; from the first tick on the command is steady.
+    n = 301
+    u = np.tile(CRUISE, (n, 1))
+    u[0] = REST
+    c = np.vstack([line([0, 0, 5], [10, 0, 5], n - 1), [[10, 0, 5]]])
+    events = [ev_at("start", 0.0, c[0]), ev_at("finish", 3.0, c[-1])]
+    m = compute_metrics(write_run(tmp_path / "steady", c, u=u, events=events))
+    assert m.command_variation == 0.0  # the jump from rest is not a delivered-command change
+    assert m.multi_dof_pct is None and m.run["active_control_s"] == 0.0
+    assert all(v is None for v in m.co_change_pct.values())
+    # Counting the rest row (the old window) would have added the jump from rest.
+    t = np.arange(n) * DT
+    q = normalise_commands(u)
+    jump = float(((q[1] - q[0]) ** 2).sum())
+    assert command_variation(t, q) == pytest.approx(3.0 / 5 * jump / DT)
+
+
+def test_command_window_runs_to_the_tick_that_logged_the_finish(tmp_path):
+    # The finish is crossed between two ticks (t = 2.005, logged on the tick at 2.01); a
+    # command step on that tick counts, the rows logged after it do not.
+    n = 401
+    t = np.arange(n) * DT
+    u = np.tile(CRUISE, (n, 1))
+    u[201:, 0] = 7.0  # the finish tick: forward 5 -> 7 m/s (normalised step 0.1)
+    u[202:, 1] = 9.0  # after the finish: a lateral jump that must not count
+    c = np.vstack([line([0, 0, 5], [10, 0, 5], n - 1), [[10, 0, 5]]])
+    events = [ev_at("start", 0.0, c[0]), ev_at("finish", 2.005, c[200])]
+    m = compute_metrics(write_run(tmp_path / "finish", c, u=u, events=events))
+    window = control_window(t, 0.0, 2.005)
+    assert np.flatnonzero(window).tolist() == list(range(1, 202))
+    tau = 2.01 - 0.01
+    assert m.command_variation == pytest.approx(tau / 5 * 0.1**2 / DT)
+    assert m.change_pct["fwd"] == 100.0 and m.change_pct["lat"] == 0.0
+    assert control_window(t, 0.0, None).sum() == n - 1  # no finish: to the last row
+
+
+class SteadyBody:
+    """A body source holding one posture: every tick a fresh sample of the same pose."""
+
+    name = "steady-body"
+
+    def __init__(self, clock, sample) -> None:
+        self.clock, self.sample = clock, sample
+
+    def latest(self):
+        from dataclasses import replace
+
+        return replace(self.sample, t=self.clock())
+
+
+def test_a_steady_body_run_has_no_start_up_transient(tmp_path):
+    """End to end through the run loop and the body mapping: a participant who holds one
+    posture from the start delivers one steady command, so E_cmd is zero (the smoothing starts
+    from the first command, and the t = 0 row before any input is outside the window)."""
+    from devices.base import BodySample
+    from devices.calibration import CalibrationRanges
+    from devices.mapping import BodyMapping
+    from devices.simulated import VirtualClock
+    from sim.config import SimConfig
+    from sim.simulation import Simulation
+    from study.runloop import RunLoop, RunLoopConfig
+
+    ranges = CalibrationRanges(
+        theta_minus=-20.0,
+        theta_plus=35.0,
+        phi_minus=-25.0,
+        phi_plus=22.0,
+        psi0=170.0,
+        psi_left=-55.0,
+        psi_right=60.0,
+        s_min=0.3,
+        s_max=1.3,
+        h_min=0.7,
+        h0=1.0,
+        h_max=1.4,
+    )
+    mapping = BodyMapping(ranges)  # default smoothing, tau 0.25 s
+    course = load_course("practice")
+    cfg = SimConfig()
+    log = RunLogger(
+        tmp_path / "body",
+        cfg.n_agents,
+        {"course": course.id, "course_file": course.source},
+        raw_columns=RunLoop.raw_columns(mapping),
+    )
+    sim = Simulation(course, cfg, seed=1, logger=log)
+    clock = VirtualClock()
+    lean = BodySample(0.0, 15.0, 0.0, 170.0, 1.0, 0.8)  # half forward, spacing 3 m
+    loop = RunLoop(sim, SteadyBody(clock, lean), mapping, RunLoopConfig(paced=False), clock=clock)
+    loop.run(max_ticks=150)
+    sim.close()
+    data = load_run(tmp_path / "body")
+    assert data.u[0].tolist() == [0.0, 0.0, 0.0, 0.0, 3.0]  # the rest row before any input
+    assert data.u[1, 0] == pytest.approx(10.0 * (15.0 - 5.0) / (35.0 - 5.0), abs=1e-4)
+    assert (data.u[1:] == data.u[1]).all()  # steady from the first tick: no ramp from zero
+    m = compute_metrics(tmp_path / "body", course)
+    assert m.command_variation == 0.0
+    assert m.multi_dof_pct is None
+
+
+def _on_the_threshold(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """``n`` ticks of 10 ms, t as the logger writes it (ms). Forward alternates by 0.02 m/s and
+    yaw by 0.096 deg/s per tick: a normalised rate of exactly 0.10 /s, on the threshold; lateral
+    alternates by 0.0199 m/s, just below it. The base values drift so float noise varies."""
+    k = np.arange(n)
+    t = np.round(k * DT, 3)
+    u = np.tile(REST, (n, 1))
+    base = np.round(np.sin(k // 1000) * 6.0, 2)  # a new base every 10 s
+    odd = k % 2
+    u[:, 0] = base + 0.02 * odd
+    u[:, 1] = base + 0.0199 * odd
+    u[:, 3] = np.round(base * 4.0, 3) + 0.096 * odd
+    return t, np.round(u, 4)
+
+
+def test_changing_threshold_is_exact_on_a_run_longer_than_600_s():
+    t, u = _on_the_threshold(72_001)  # 720 s
+    cc = co_change(t, normalise_commands(u))
+    assert cc.active_s == pytest.approx(720.0, abs=1e-9)
+    assert cc.change_pct["fwd"] == 100.0  # every interval, also past t = 512 s
+    assert cc.change_pct["yaw"] == 100.0
+    assert cc.pair_pct["fwd-yaw"] == 100.0
+    assert cc.multi_dof_pct == 100.0
+    # Lateral (0.0995 /s) only changes where the base value steps: 72 intervals of 72 000.
+    assert cc.change_pct["lat"] == 100 * 72 / 72_000
+    # The same intervals are counted whatever the time offset: late intervals as early ones.
+    late = co_change(t[60_000:], normalise_commands(u[60_000:]))
+    early = co_change(t[:12_001], normalise_commands(u[:12_001]))
+    assert late.change_pct["fwd"] == early.change_pct["fwd"] == 100.0
+
+
+def test_interval_quanta():
+    t = np.round(np.arange(70_001) * DT, 3)
+    n = interval_quanta(t)
+    assert n is not None and n.dtype == np.int64 and (n == 10).all()
+    assert interval_quanta(np.array([0.0, 0.0105])) is None  # not on the 1 ms grid
+
+
+def test_long_logged_run_counts_every_threshold_interval(tmp_path):
+    t, u = _on_the_threshold(65_001)  # 650 s, written and read back through the logger
+    c = np.vstack([line([0, 0, 5], [100, 0, 5], len(t) - 1), [[100, 0, 5]]])
+    events = [ev_at("start", 0.0, c[0]), ev_at("finish", float(t[-1]), c[-1])]
+    m = compute_metrics(write_run(tmp_path / "long", c, u=u, events=events))
+    assert m.change_pct["fwd"] == 100.0 and m.change_pct["yaw"] == 100.0
+    assert m.multi_dof_pct == 100.0
+    assert m.run["active_control_s"] == pytest.approx(650.0 - DT, abs=1e-9)

@@ -5,18 +5,22 @@ from __future__ import annotations
 
 import itertools
 import math
+from fractions import Fraction
 
 import numpy as np
 import pandas as pd
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from scipy.stats import wilcoxon
+from scipy.stats import PermutationMethod, wilcoxon
 
 from study.stats import (
+    OUTCOME_BY_KEY,
     OUTCOMES,
     compare,
+    exact_value,
     holm,
+    paired_differences,
     participant_means,
     signed_rank_test,
     stars,
@@ -189,3 +193,201 @@ def test_a_missing_run_value_makes_the_participant_mean_missing():
     assert row["gate_error_m"].notna().item()
     table = compare(means)
     assert table.set_index("outcome").loc["completion_time_s", "n"] == 2
+
+
+# ----------------------------------------------------------------------------------------------
+# Ties and zeros formed exactly (issue 9): brute force over all 2^n sign flips, and scipy's
+# permutation version of the test (zero_method "wilcox", the project's: zeros are dropped)
+
+
+def all_sign_flips(d):
+    """W+ and the two-sided p of ``d`` (exact numbers) by flipping the signs of all n
+    differences, zeros included (a flipped zero stays zero and keeps no rank), with its own
+    average ranking of the nonzero |d| on exact values: independent of the implementation."""
+    d = [Fraction(v) for v in d]
+    nz = [abs(v) for v in d if v != 0]
+    rank_of = {}
+    pos = 1
+    for mag in sorted(set(nz)):
+        k = nz.count(mag)
+        rank_of[mag] = Fraction(2 * pos + k - 1, 2)  # the mean of ranks pos .. pos + k - 1
+        pos += k
+    ranks = [rank_of[abs(v)] if v != 0 else Fraction(0) for v in d]  # fixed under sign flips
+    m = len(nz)
+    centre = Fraction(m * (m + 1), 4)
+    w_obs = sum((r for r, v in zip(ranks, d, strict=True) if v > 0), Fraction(0))
+    hits = 0
+    for signs in itertools.product((1, -1), repeat=len(d)):
+        w = sum((r for r, s, v in zip(ranks, signs, d, strict=True) if s * v > 0), Fraction(0))
+        hits += abs(w - centre) >= abs(w_obs - centre)
+    return w_obs, Fraction(hits, 2 ** len(d))
+
+
+def scipy_permutation_p(d):
+    """scipy's signed-rank p over all 2^n sign flips (``n_resamples=inf``); the differences are
+    exact numbers made floats, so equal ones are equal bits."""
+    x = np.array([float(v) for v in d])
+    res = wilcoxon(x, zero_method="wilcox", method=PermutationMethod(n_resamples=np.inf))
+    return float(res.pvalue)
+
+
+F = Fraction
+TIE_CASES = [
+    [F(1, 2), F(-1, 2), F(1, 2), F(1), 0, 0, F(3, 2), F(-1), F(1, 2), 2, -2, F(1, 2)],
+    [F(45, 316), F(-45, 316), F(45, 316), 0, F(2, 316), F(-2, 316), F(1, 632), 0, F(45, 316)],
+    [F(7, 15), F(7, 15), F(-7, 15), F(14, 15), 0, F(-1, 3), F(1, 3), F(1, 3)],
+    [3, 3, 3, 3, 3, -3, 0],
+    [0, 0, 0, 0, F(1, 10)],
+]
+
+
+@pytest.mark.parametrize("d", TIE_CASES)
+def test_ties_and_zeros_match_all_sign_flips_and_scipy(d):
+    res = signed_rank_test(d)
+    w, p = all_sign_flips(d)
+    assert res.w_plus == float(w)
+    assert res.p == float(p)
+    assert res.p == pytest.approx(scipy_permutation_p(d), abs=1e-12)
+    assert res.n == len(d) and res.n_nonzero == sum(1 for v in d if v != 0)
+
+
+def test_all_zero_differences_are_handled_explicitly():
+    d = [F(0)] * 10 + [0.0, -0.0]
+    res = signed_rank_test(d)
+    assert (res.p, res.n, res.n_nonzero, res.w_plus, res.statistic) == (1.0, 12, 0, 0.0, 0.0)
+    assert all_sign_flips(d[:8]) == (0, 1)  # every sign flip is as extreme as the data
+    table = pd.DataFrame(
+        [
+            {"participant": f"P{i:02d}", "interface": iface, "crashes": float(i % 3)}
+            for i in range(1, 9)
+            for iface in ("transmitter", "body")
+        ]
+    )
+    row = compare(table, [OUTCOME_BY_KEY["crashes"]]).iloc[0]
+    assert row["p"] == 1.0 and row["n_equal"] == 8 and row["W_plus"] == 0.0
+
+
+def test_exact_value_snaps_to_the_grid_or_rounds():
+    two_ways = (44 / 316 + 46 / 316) / 2
+    assert two_ways != 45 / 316  # float noise: the same yield reached two ways
+    assert exact_value(two_ways, 12 * 316) == exact_value(45 / 316, 12 * 316) == F(45, 316)
+    assert exact_value(sum([7, 9, 4]) / 15.0, 15) == F(4, 3)
+    assert exact_value(0.1 + 0.2) == F(3, 10)  # no grid: 12 significant digits
+    assert exact_value(123456.7890123456) == F("123456.789012")
+    assert exact_value(math.pi, 316) == F("3.14159265359")  # off the grid: rounded instead
+    assert exact_value(-0.0, 2) == 0
+    with pytest.raises(ValueError):
+        exact_value(math.nan)
+
+
+def _yield_runs(tx_stars, body_stars):
+    """runs.csv-like rows: the collection yield of each run as compute_metrics gives it
+    (stars collected / 316), two recorded runs per interface."""
+    rows = []
+    for i, (tx, body) in enumerate(zip(tx_stars, body_stars, strict=True), start=1):
+        for iface, counts in (("transmitter", tx), ("body", body)):
+            for run, n in enumerate(counts, start=1):
+                rows.append(
+                    {
+                        "participant": f"P{i:02d}",
+                        "interface": iface,
+                        "run_number": run,
+                        "used": True,
+                        "collection_yield": n / 316,
+                    }
+                )
+    return pd.DataFrame(rows)
+
+
+# Stars per run (transmitter, body) for 14 participants. Their mean yields differ by equal
+# fractions of 316 that float arithmetic splits into distinct numbers: W+ 48, p 0.795 from the
+# float differences, W+ 49.5, p 0.865 with the ties kept (the case of issue 9).
+YIELD_TX = [[46, 49], [42, 41], [42, 49], [47, 42], [43, 41], [42, 44], [48, 46]]
+YIELD_TX += [[47, 48], [43, 44], [43, 47], [46, 48], [42, 46], [47, 46], [41, 46]]
+YIELD_BODY = [[45, 42], [48, 40], [47, 45], [45, 40], [47, 46], [42, 42], [42, 47]]
+YIELD_BODY += [[46, 46], [48, 43], [49, 47], [42, 46], [43, 47], [42, 48], [49, 40]]
+
+
+def test_collection_yield_ties_are_kept():
+    means = participant_means(_yield_runs(YIELD_TX, YIELD_BODY), ["collection_yield"])
+    wide = means.pivot(index="participant", columns="interface", values="collection_yield")
+    float_d = (wide["body"] - wide["transmitter"]).to_numpy()
+    exact_d = [F(sum(b) - sum(t), 632) for t, b in zip(YIELD_TX, YIELD_BODY, strict=True)]
+    # The trap: the float differences split ties (fewer distinct magnitudes exactly).
+    assert len({abs(v) for v in float_d}) > len({abs(v) for v in exact_d})
+    assert signed_rank_test(float_d).w_plus == 48.0
+    assert signed_rank_test(float_d).p == pytest.approx(0.795, abs=5e-4)
+    row = compare(means, [OUTCOME_BY_KEY["collection_yield"]]).iloc[0]
+    w, p = all_sign_flips(exact_d)
+    assert row["W_plus"] == float(w) == 49.5
+    assert row["p"] == float(p) == pytest.approx(0.865, abs=5e-4)
+    assert row["p"] == pytest.approx(scipy_permutation_p(exact_d), abs=1e-12)
+    assert row["n_nonzero"] == sum(1 for v in exact_d if v != 0)
+    assert paired_differences(wide["transmitter"], wide["body"], 12 * 316) == exact_d
+
+
+def test_a_float_noise_difference_is_a_zero():
+    # P01: 45 and 45 stars under one interface, 44 and 46 under the other: the same mean.
+    tx = [[44, 46], [40, 41], [50, 52], [43, 45]]
+    body = [[45, 45], [44, 47], [47, 49], [49, 46]]
+    means = participant_means(_yield_runs(tx, body), ["collection_yield"])
+    row = compare(means, [OUTCOME_BY_KEY["collection_yield"]]).iloc[0]
+    assert row["n_nonzero"] == 3 and row["n_equal"] == 1
+    exact_d = [F(sum(b) - sum(t), 632) for t, b in zip(tx, body, strict=True)]
+    assert row["p"] == float(all_sign_flips(exact_d)[1])
+
+
+# Weighted TLX sums (sum of rating x weight) per participant; the score is sum / 15 as
+# TLXResponse.score computes it. Float differences give W+ 57, the exact ones 56.5.
+TLX_TX = [400, 680, 805, 480, 880, 455, 645, 865, 725, 350, 650, 975, 800, 785]
+TLX_BODY = [320, 725, 575, 650, 935, 605, 890, 995, 910, 435, 455, 655, 855, 635]
+
+
+def test_weighted_tlx_ties_are_kept():
+    table = pd.DataFrame(
+        [
+            {"participant": f"P{i:02d}", "interface": iface, "tlx_weighted": total / 15.0}
+            for i, (tx, body) in enumerate(zip(TLX_TX, TLX_BODY, strict=True), start=1)
+            for iface, total in (("transmitter", tx), ("body", body))
+        ]
+    )
+    wide = table.pivot(index="participant", columns="interface", values="tlx_weighted")
+    assert signed_rank_test((wide["body"] - wide["transmitter"]).to_numpy()).w_plus == 57.0
+    exact_d = [F(b - t, 15) for t, b in zip(TLX_TX, TLX_BODY, strict=True)]
+    row = compare(table, [OUTCOME_BY_KEY["tlx_weighted"]]).iloc[0]
+    w, p = all_sign_flips(exact_d)
+    assert row["W_plus"] == float(w) == 56.5
+    assert row["p"] == float(p)
+    assert row["p"] == pytest.approx(scipy_permutation_p(exact_d), abs=1e-12)
+
+
+def test_continuous_outcomes_tie_at_12_significant_digits():
+    # Completion times whose differences are equal in decimal but not in binary arithmetic.
+    tx = [100.1, 80.3, 95.7, 110.2, 70.9, 88.8]
+    body = [90.0, 70.2, 85.6, 100.1, 75.0, 80.0]
+    float_d = np.array(body) - np.array(tx)
+    assert len({abs(v) for v in float_d}) > 3  # 10.1 four times, split by float noise
+    d = paired_differences(tx, body)
+    assert d[:4] == [F("-10.1")] * 4
+    w, p = all_sign_flips(d)
+    res = signed_rank_test(d)
+    assert (res.w_plus, res.p) == (float(w), float(p))
+    assert res.p == pytest.approx(scipy_permutation_p(d), abs=1e-12)
+
+
+def test_grids_of_the_count_and_fraction_outcomes():
+    grids = {o.key: o.grid for o in OUTCOMES if o.grid is not None}
+    assert grids["collection_yield"] % 316 == 0 and grids["collection_yield"] % 2 == 0
+    assert grids["crashes"] % 2 == 0 and grids["disconnections"] % 2 == 0
+    assert grids["tlx_weighted"] == 15 and grids["sus"] == 2
+    assert OUTCOME_BY_KEY["completion_time_s"].grid is None
+    assert OUTCOME_BY_KEY["multi_dof_pct"].grid is None
+
+
+def test_random_tied_samples_match_all_sign_flips():
+    rng = np.random.default_rng(9)
+    for n in (6, 9, 12):
+        d = [F(int(k), 316) for k in rng.integers(-4, 5, size=n)]
+        w, p = all_sign_flips(d)
+        res = signed_rank_test(d)
+        assert (res.w_plus, res.p) == (float(w), float(p))
