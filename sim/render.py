@@ -2,14 +2,17 @@
 
 What it draws: the course obstacles (the ``floor`` box as grid-lined ground, the other walls,
 the ``ceiling``, gate panels around their openings: every box of :meth:`Course.obstacles`), the
-stars that have not been collected, every agent that has not crashed except the focal agent, and a
-sky with a ground plane behind everything. No timer, score or status overlay (paper II-C: the
+stars that have not been collected, every agent that has not crashed except the focal agent, the
+finish (a chequered band on the floor and under the ceiling with a faint translucent curtain
+between them, across the corridor at the finish plane: :func:`finish_span`), and a sky with a
+ground plane behind everything. No timer, score or status overlay (paper II-C: the
 participants saw only the FPV). The camera sits at the focal agent and looks along the FPV
 heading, z up (:mod:`sim.camera`).
 
 Draw calls per eye are constant (``DRAW_CALLS_PER_EYE``): one instanced call for all boxes, one for
 all stars (a per-instance visibility flag hides collected ones), one for all agents (a flag hides
-the crashed and the focal one) and one full-screen call for sky and ground. ``stats`` counts the
+the crashed and the focal one), one full-screen call for sky and ground, and one for the finish
+(static geometry, drawn last with blending because its curtain is translucent). ``stats`` counts the
 calls actually issued.
 
 Public API
@@ -51,7 +54,7 @@ from sim.errors import ConfigError
 
 log = logging.getLogger(__name__)
 
-DRAW_CALLS_PER_EYE = 4  # boxes, stars, agents, background
+DRAW_CALLS_PER_EYE = 5  # boxes, stars, agents, background, finish
 CRASHED = 2  # status code of a crashed agent (sim.swarm.CRASHED)
 
 # Colours (sRGB, as displayed). Hues are far apart so tests can tell the classes apart.
@@ -63,6 +66,13 @@ CEILING = (0.80, 0.85, 0.92)
 GATE = (0.90, 0.36, 0.10)
 STAR = (1.00, 0.84, 0.15)
 AGENT = (0.15, 0.55, 1.00)
+FINISH_LIGHT = (0.96, 0.96, 0.96)  # the chequer of the finish: grey-free, unlike walls and sky
+FINISH_DARK = (0.08, 0.08, 0.08)
+FINISH_CELL_M = 0.75  # chequer square
+FINISH_BAND_M = 1.5  # depth of the floor band, height of the band under the ceiling
+FINISH_CURTAIN_ALPHA = 0.16  # the curtain across the corridor: seen, but not hiding what is behind
+FINISH_FALLBACK_HALF_WIDTH_M = 10.0  # no wall beside the finish point (test courses)
+FINISH_FALLBACK_HEIGHT_M = 12.0  # no ceiling above it
 
 
 # ----------------------------------------------------------------------------------------------
@@ -165,6 +175,83 @@ class RenderStats:
     @property
     def draw_calls_per_eye(self) -> float:
         return self.draw_calls / self.eyes if self.eyes else 0.0
+
+
+# ----------------------------------------------------------------------------------------------
+# The finish
+
+
+def _ray_to_box(origin: np.ndarray, direction: np.ndarray, box: Box) -> float | None:
+    """Distance along ``direction`` (unit) from ``origin`` to ``box`` (slab test in the box's
+    axes); None when the ray misses it or starts inside it."""
+    rot = box.rotation()
+    o = rot.T @ (origin - np.asarray(box.center, dtype=float))
+    d = rot.T @ direction
+    h = np.asarray(box.half_extents, dtype=float)
+    t_near, t_far = -math.inf, math.inf
+    for k in range(3):
+        if abs(d[k]) < 1e-12:
+            if abs(o[k]) > h[k]:
+                return None
+            continue
+        t1, t2 = (-h[k] - o[k]) / d[k], (h[k] - o[k]) / d[k]
+        t_near, t_far = max(t_near, min(t1, t2)), min(t_far, max(t1, t2))
+    if t_far < t_near or t_near <= 0.0:
+        return None
+    return float(t_near)
+
+
+def _nearest_wall(course: Course, origin: np.ndarray, direction: np.ndarray) -> float | None:
+    hits = [t for b in course.walls if (t := _ray_to_box(origin, direction, b)) is not None]
+    return min(hits) if hits else None
+
+
+def finish_span(course: Course) -> tuple[np.ndarray, np.ndarray, float, float]:
+    """Where the finish plane crosses the corridor: the horizontal segment ``(a, b)`` (x, y of
+    each end) between the nearest walls either side of the finish point, and the heights
+    ``(z0, z1)`` of the floor and the ceiling above it. The course file gives only a point and a
+    normal (an infinite plane); the monitor and the FPV draw this finite piece of it."""
+    p = np.asarray(course.finish_point, dtype=float)
+    n = np.asarray(course.finish_normal, dtype=float)
+    lateral = np.array([-n[1], n[0], 0.0])
+    lateral /= max(float(np.linalg.norm(lateral)), 1e-12)
+    ends = []
+    for sign in (1.0, -1.0):
+        t = _nearest_wall(course, p, sign * lateral)
+        ends.append(p + sign * lateral * (FINISH_FALLBACK_HALF_WIDTH_M if t is None else t))
+    down = _nearest_wall(course, p, np.array([0.0, 0.0, -1.0]))
+    z0 = float(p[2] - down) if down is not None else 0.0
+    up = _nearest_wall(course, p, np.array([0.0, 0.0, 1.0]))
+    z1 = float(p[2] + up) if up is not None else z0 + FINISH_FALLBACK_HEIGHT_M
+    return ends[0][:2].copy(), ends[1][:2].copy(), z0, z1
+
+
+def _finish_mesh(course: Course) -> np.ndarray:
+    """The finish as a triangle list (position 3f, chequer uv 2f, alpha 1f): an opaque band on
+    the floor across the corridor, one under the ceiling, and a translucent curtain between."""
+    a2, b2, z0, z1 = finish_span(course)
+    n = np.asarray(course.finish_normal, dtype=float)
+    n = n / max(float(np.linalg.norm(n)), 1e-12)
+    a, b = np.array([*a2, 0.0]), np.array([*b2, 0.0])
+    lat = b - a
+    width = float(np.linalg.norm(lat))
+    lat = lat / max(width, 1e-12)
+    up = np.array([0.0, 0.0, 1.0])
+    band = min(FINISH_BAND_M, 0.25 * max(z1 - z0, 0.0))
+    lift = 0.02  # above the floor and below the ceiling: no depth fighting with them
+
+    def quad(origin: np.ndarray, du: np.ndarray, dv: np.ndarray, alpha: float) -> list[list[float]]:
+        lu, lv = float(np.linalg.norm(du)), float(np.linalg.norm(dv))
+        corners = [(0.0, 0.0), (1.0, 0.0), (1.0, 1.0), (0.0, 0.0), (1.0, 1.0), (0.0, 1.0)]
+        return [[*(origin + u * du + v * dv), u * lu, v * lv, alpha] for u, v in corners]
+
+    along = n * band
+    tris = quad(a + up * (z0 + lift) - along / 2, lat * width, along, 1.0)  # floor band
+    tris += quad(a + up * (z1 - lift - band), lat * width, up * band, 1.0)  # under the ceiling
+    tris += quad(
+        a + up * (z0 + lift), lat * width, up * (z1 - z0 - band - 2 * lift), FINISH_CURTAIN_ALPHA
+    )
+    return np.array(tris, dtype="f4")
 
 
 # ----------------------------------------------------------------------------------------------
@@ -405,6 +492,45 @@ void main() {
 """
 )
 
+_FINISH_VS = """
+#version 330
+uniform mat4 u_viewproj;
+in vec3 in_pos;
+in vec2 in_uv;
+in float in_alpha;
+out vec3 v_world;
+out vec2 v_uv;
+out float v_alpha;
+void main() {
+    v_world = in_pos;
+    v_uv = in_uv;
+    v_alpha = in_alpha;
+    gl_Position = u_viewproj * vec4(in_pos, 1.0);
+}
+"""
+
+_FINISH_FS = (
+    """
+#version 330
+"""
+    + _COMMON_FS
+    + """
+uniform vec3 u_light;
+uniform vec3 u_dark;
+uniform float u_cell;
+in vec3 v_world;
+in vec2 v_uv;
+in float v_alpha;
+out vec4 f_color;
+void main() {
+    vec2 c = floor(v_uv / u_cell);
+    float odd = mod(c.x + c.y, 2.0);
+    vec3 base = mix(u_light, u_dark, odd);
+    f_color = vec4(fogged(base, v_world), v_alpha);
+}
+"""
+)
+
 _BACKGROUND_VS = """
 #version 330
 uniform vec4 u_tan;        // tan of the left, right, up, down angles
@@ -545,6 +671,7 @@ class FpvRenderer:
         self._star_prog = ctx.program(vertex_shader=_STAR_VS, fragment_shader=_STAR_FS)
         self._agent_prog = ctx.program(vertex_shader=_AGENT_VS, fragment_shader=_AGENT_FS)
         self._bg_prog = ctx.program(vertex_shader=_BACKGROUND_VS, fragment_shader=_BACKGROUND_FS)
+        self._finish_prog = ctx.program(vertex_shader=_FINISH_VS, fragment_shader=_FINISH_FS)
 
         # Boxes: static instance data.
         boxes = self.course.obstacles()
@@ -603,10 +730,22 @@ class FpvRenderer:
         self._bg_vbo = ctx.buffer(tri.tobytes())
         self._bg_vao = ctx.vertex_array(self._bg_prog, [(self._bg_vbo, "2f", "in_ndc")])
 
+        # Finish: static bands and curtain, one non-instanced call.
+        self._finish_vbo = ctx.buffer(_finish_mesh(self.course).tobytes())
+        self._finish_vao = ctx.vertex_array(
+            self._finish_prog, [(self._finish_vbo, "3f 2f 1f", "in_pos", "in_uv", "in_alpha")]
+        )
+
         sun = np.array([0.35, 0.25, 0.9])
         sun /= np.linalg.norm(sun)
         fog_color = SKY_HORIZON
-        for prog in (self._box_prog, self._star_prog, self._agent_prog, self._bg_prog):
+        for prog in (
+            self._box_prog,
+            self._star_prog,
+            self._agent_prog,
+            self._bg_prog,
+            self._finish_prog,
+        ):
             self._set(prog, "u_sun", tuple(sun))
             self._set(prog, "u_fog_color", fog_color)
             self._set(prog, "u_fog", s.fog_density)
@@ -618,6 +757,9 @@ class FpvRenderer:
         self._set(self._bg_prog, "u_zenith", SKY_ZENITH)
         self._set(self._bg_prog, "u_horizon", SKY_HORIZON)
         self._set(self._bg_prog, "u_ground", GROUND)
+        self._set(self._finish_prog, "u_light", FINISH_LIGHT)
+        self._set(self._finish_prog, "u_dark", FINISH_DARK)
+        self._set(self._finish_prog, "u_cell", FINISH_CELL_M)
 
     @staticmethod
     def _set(prog: moderngl.Program, name: str, value: Any) -> None:
@@ -738,9 +880,10 @@ class FpvRenderer:
             ctx.enable(moderngl.DEPTH_TEST)
             ctx.depth_func = "<"
             ctx.clear(0.0, 0.0, 0.0, 1.0, depth=1.0)
-            for prog in (self._box_prog, self._star_prog, self._agent_prog, self._bg_prog):
+            progs = (self._box_prog, self._star_prog, self._agent_prog, self._finish_prog)
+            for prog in (*progs, self._bg_prog):
                 self._set(prog, "u_eye", eye_pos)
-            for prog in (self._box_prog, self._star_prog, self._agent_prog):
+            for prog in progs:
                 prog["u_viewproj"].write(viewproj)
             self._set(self._star_prog, "u_right", tuple(float(v) for v in eye_to_world[:3, 0]))
 
@@ -756,8 +899,14 @@ class FpvRenderer:
             self._bg_prog["u_tan"].value = fov.tangents
             self._bg_prog["u_eye_rot"].write(_f4(eye_to_world[:3, :3]))
             self._draw(self._bg_vao)
-            ctx.depth_mask = True
+            # The finish after the sky: its curtain is blended over whatever is behind it
+            # (depth-tested, not depth-written), so what lies beyond must be drawn already.
             ctx.depth_func = "<"
+            ctx.enable(moderngl.BLEND)
+            ctx.blend_func = moderngl.SRC_ALPHA, moderngl.ONE_MINUS_SRC_ALPHA
+            self._draw(self._finish_vao)
+            ctx.disable(moderngl.BLEND)
+            ctx.depth_mask = True
             self.stats.eyes += 1
 
     def framebuffer_for_texture(self, texture: int, size: tuple[int, int]) -> moderngl.Framebuffer:
@@ -873,6 +1022,8 @@ class FpvRenderer:
                 self._star_vao,
                 self._agent_vao,
                 self._bg_vao,
+                self._finish_vao,
+                self._finish_vbo,
                 self._cube_vbo,
                 self._cube_ibo,
                 self._box_inst,
@@ -887,6 +1038,7 @@ class FpvRenderer:
                 self._star_prog,
                 self._agent_prog,
                 self._bg_prog,
+                self._finish_prog,
             ):
                 if obj is not None:
                     obj.release()

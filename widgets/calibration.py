@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import logging
 import math
+import re
 import time
 from collections import deque
 from collections.abc import Callable
@@ -73,7 +74,8 @@ SIGNAL_CURVES = {
     "separation": (("controller separation", "#1b6ac9"),),
     "height": (("mean controller height", "#1b6ac9"),),
 }
-SIGNAL_UNITS = {"torso": "deg", "head": "deg", "separation": "m", "height": "m"}
+SIGNAL_UNITS = {"torso": "°", "head": "°", "separation": "m", "height": "m"}
+_DEG = re.compile(r"(?<=\d) ?deg\b")
 SPAN_LABELS = {
     "sagittal_torso_deg": ("Sagittal torso", "°"),
     "lateral_torso_deg": ("Lateral torso", "°"),
@@ -98,6 +100,29 @@ POSE_TITLES = {
 }
 
 
+def ui_text(message: str) -> str:
+    """A calibration message for the screen: the model writes plain-ASCII "deg" (log files,
+    exceptions), the wizard shows "°" everywhere else, so the two are unified here."""
+    return _DEG.sub("°", message)
+
+
+def capture_message(exc: CalibrationError) -> str:
+    """The reason a capture failed, without the pose id the exception starts with (the page
+    already names the pose) and in the wizard's units."""
+    text = str(exc)
+    prefix = f"{exc.pose}: "
+    if text.startswith(prefix):
+        text = text[len(prefix) :]
+    return ui_text(text)
+
+
+def steadiness_hint(exc: CalibrationError) -> str:
+    """The live hint for a window that cannot be captured. The model's own "not steady: ..."
+    message already says so; other reasons (too few samples, lost tracking) get the prefix."""
+    reason = capture_message(exc)
+    return reason if reason.startswith("not steady") else f"not steady: {reason}"
+
+
 class CalibrationFeed(Protocol):
     def samples(self, signal: str, seconds: float) -> list[Any]:
         """The samples of the last ``seconds`` of the device behind ``signal`` (torso, head,
@@ -108,8 +133,14 @@ class CalibrationFeed(Protocol):
 class _Converted:
     """Signal values of the samples seen so far, converting each new sample once."""
 
-    def __init__(self, convert: Callable[[Any], tuple[float, ...]], maxlen: int = 4096) -> None:
+    def __init__(
+        self,
+        convert: Callable[[Any], tuple[float, ...]],
+        maxlen: int = 4096,
+        unwrap_deg: bool = False,
+    ) -> None:
         self.convert = convert
+        self.unwrap_deg = unwrap_deg
         self.t: deque[float] = deque(maxlen=maxlen)
         self.v: deque[tuple[float, ...]] = deque(maxlen=maxlen)
 
@@ -121,6 +152,12 @@ class _Converted:
                     vals = self.convert(s)
                 except (ValueError, TypeError):
                     continue
+                if self.unwrap_deg and self.v:
+                    # Angles come wrapped to [-180, 180): continue from the previous value
+                    # instead, so a yaw near +-180 is a continuous trace (np.unwrap, sample by
+                    # sample), not a jump from +179 to -179 across the whole plot.
+                    prev = self.v[-1]
+                    vals = tuple(p + wrap_deg(v - p) for p, v in zip(prev, vals, strict=True))
                 self.t.append(float(s.t))
                 self.v.append(vals)
 
@@ -387,7 +424,7 @@ class CalibrationWizard(QWidget):
         try:
             cap = self.calibration.capture(pose_id, window)
         except CalibrationError as exc:
-            self._last_capture_error = str(exc)
+            self._last_capture_error = capture_message(exc)
             if time.monotonic() - self._capture_started > self.capture_timeout_s:
                 self._capturing = None
                 page = self.pages[pose_id]
@@ -446,9 +483,9 @@ class CalibrationWizard(QWidget):
                 ranges = self.calibration.ranges()
             except CalibrationError:
                 ranges = None
-            return ranges, str(exc), exc.pose
+            return ranges, ui_text(str(exc)), exc.pose
         except ConfigError as exc:
-            return None, str(exc), "torso_neutral"
+            return None, ui_text(str(exc)), "torso_neutral"
         return ranges, "", ""
 
     def _update_summary(self) -> None:
@@ -507,10 +544,12 @@ class CalibrationWizard(QWidget):
         elif signal == "head":
             neutral = self.calibration.captures.get("head_neutral")
             if neutral is None:
-                conv = _Converted(lambda s: (float(s.yaw_deg),))
+                conv = _Converted(lambda s: (float(s.yaw_deg),), unwrap_deg=True)
             else:
                 psi0 = float(neutral.value)  # type: ignore[arg-type]
-                conv = _Converted(lambda s, psi0=psi0: (wrap_deg(psi0 - float(s.yaw_deg)),))
+                conv = _Converted(
+                    lambda s, psi0=psi0: (wrap_deg(psi0 - float(s.yaw_deg)),), unwrap_deg=True
+                )
         elif signal == "separation":
             conv = _Converted(lambda s: (hand_signals(s)[1],))
         else:
@@ -548,7 +587,7 @@ class CalibrationWizard(QWidget):
         try:
             cap = capture_pose(page.pose.id, window, self.calibration.settings)
         except CalibrationError as exc:
-            page.hint.setText(f"not steady: {str(exc).split(': ', 1)[-1]}")
+            page.hint.setText(steadiness_hint(exc))
             page.hint.setStyleSheet(f"color: {style.STALE_COLOR};")
             return
         unit = "°" if page.pose.signal in ("torso", "head") else " m"
@@ -588,7 +627,9 @@ class CalibrationWizard(QWidget):
         elif signal == "head":
             neutral = caps.get("head_neutral")
             if neutral is None:
-                page.reference_note.setText("no neutral yet: raw headset yaw (counter-clockwise)")
+                page.reference_note.setText(
+                    "no neutral yet: raw headset yaw (counter-clockwise, unwrapped)"
+                )
                 plot.hide_lines()
                 return
             psi0 = float(neutral.value)  # type: ignore[arg-type]
@@ -640,7 +681,8 @@ def summary_grid(spans: dict[str, float]) -> QGridLayout:
         name, unit = SPAN_LABELS[key]
         grid.addWidget(QLabel(f"{name}:"), row, 0)
         v = spans.get(key)
-        value = QLabel("–" if v is None else f"{v:.2f} {unit}")
+        sep = "" if unit == "°" else " "  # 12.3°, 0.45 m
+        value = QLabel("–" if v is None else f"{v:.2f}{sep}{unit}")
         value.setAlignment(Qt.AlignmentFlag.AlignRight)
         grid.addWidget(value, row, 1)
     return grid

@@ -18,7 +18,10 @@ Public API
     ``last_image`` holds the newest (H, W, 3) RGB image; ``error`` a message when no OpenGL
     context could be created (the widget then shows the message instead).
 ``FpvMirrorWindow(mirror)``   a top-level window around a mirror;
-    ``show_on_screen(prefer_secondary=True, fullscreen=False)`` places it.
+    ``show_on_screen(prefer_secondary=True, fullscreen=False)`` places it: where the previous
+    mirror window was moved or resized to (``FpvMirrorWindow.remembered``, kept in memory for the
+    console's lifetime, since the console makes a new window per course), else on a secondary
+    screen, else out of the console's way on the shared screen (``default_geometry``).
 ``choose_screen(screens, primary, prefer_secondary)``   the screen rule, testable without Qt.
 """
 
@@ -26,12 +29,21 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Callable, Sequence
-from typing import Any, TypeVar
+from dataclasses import dataclass
+from typing import Any, ClassVar, TypeVar
 
 import numpy as np
-from PySide6.QtCore import QRect, Qt, QTimer
-from PySide6.QtGui import QColor, QGuiApplication, QImage, QPainter, QScreen
-from PySide6.QtWidgets import QVBoxLayout, QWidget
+from PySide6.QtCore import QRect, QSize, Qt, QTimer
+from PySide6.QtGui import (
+    QColor,
+    QGuiApplication,
+    QImage,
+    QMoveEvent,
+    QPainter,
+    QResizeEvent,
+    QScreen,
+)
+from PySide6.QtWidgets import QApplication, QVBoxLayout, QWidget
 
 from sim.course import Course
 from sim.render import FpvRenderer, FrameInput, RenderSettings
@@ -39,6 +51,7 @@ from sim.render import FpvRenderer, FrameInput, RenderSettings
 log = logging.getLogger(__name__)
 
 MODES = ("left", "side_by_side")
+SHARED_SCREEN_MARGIN_PX = 24  # gap to the screen edge when the mirror shares the console's screen
 T = TypeVar("T")
 
 
@@ -180,12 +193,78 @@ class FpvMirror(QWidget):
         p.end()
 
 
+@dataclass(frozen=True)
+class Placement:
+    """Where a mirror window was last: its geometry (client area) and the name of its screen."""
+
+    geometry: QRect
+    screen: str
+
+
+def _find_screen(screens: Sequence[Any], placement: Placement) -> Any | None:
+    """The connected screen of that name (None: it was unplugged). Some platforms name their
+    screens "" or alike; of several with the name, the one holding the window's centre."""
+    named = [s for s in screens if s.name() == placement.screen]
+    for s in named:
+        if s.geometry().contains(placement.geometry.center()):
+            return s
+    return named[0] if named else None
+
+
+def _clamped(rect: QRect, area: QRect) -> QRect:
+    """``rect`` moved (and if need be shrunk) so it lies inside ``area``."""
+    w, h = min(rect.width(), area.width()), min(rect.height(), area.height())
+    x = min(max(rect.x(), area.left()), area.left() + area.width() - w)
+    y = min(max(rect.y(), area.top()), area.top() + area.height() - h)
+    return QRect(x, y, w, h)
+
+
+def default_geometry(area: QRect, size: QSize, avoid: QRect | None, shared: bool) -> QRect:
+    """Where a mirror window goes when there is no remembered placement.
+
+    On a screen of its own (``shared`` False: the participant's monitor) it takes the top-left
+    corner at its natural size, as large as fits. On a screen it shares with the console it is
+    scaled down to at most half the screen each way (aspect ratio kept) and put in the corner
+    that covers least of the console's window ``avoid`` (bottom-right on a tie), so it never
+    hides the console's controls behind a 640x480 image at (0, 0).
+    """
+    w, h = max(1, size.width()), max(1, size.height())
+    if not shared:
+        return _clamped(QRect(area.topLeft(), QSize(w, h)), area)
+    scale = min(1.0, (area.width() // 2) / w, (area.height() // 2) / h)
+    w, h = max(160, int(w * scale)), max(120, int(h * scale))
+    m = SHARED_SCREEN_MARGIN_PX
+    left, top = area.left() + m, area.top() + m
+    right, bottom = area.left() + area.width() - m - w, area.top() + area.height() - m - h
+    corners = [(right, bottom), (left, bottom), (right, top), (left, top)]
+    best: QRect | None = None
+    best_overlap = -1
+    for x, y in corners:
+        r = _clamped(QRect(x, y, w, h), area)
+        common = r.intersected(avoid) if avoid is not None else QRect()
+        overlap = 0 if common.isEmpty() else common.width() * common.height()
+        if best is None or overlap < best_overlap:
+            best, best_overlap = r, overlap
+    assert best is not None
+    return best
+
+
 class FpvMirrorWindow(QWidget):
-    """A top-level window holding a mirror, for a second screen."""
+    """A top-level window holding a mirror, for a second screen.
+
+    The console makes a new window for every course, so the window's place is remembered at
+    class level (:attr:`remembered`, a :class:`Placement`): whenever the experimenter moves or
+    resizes a shown window, and when it closes, its geometry and screen are stored, and the next
+    window opens there. Only in memory, for the console's lifetime: nothing is written to the
+    user's settings (tests stay hermetic). :meth:`forget_placement` clears it.
+    """
+
+    remembered: ClassVar[Placement | None] = None
 
     def __init__(self, mirror: FpvMirror) -> None:
         super().__init__(None)
         self.mirror = mirror
+        self._placed = False  # placement events before show_on_screen are not the user's
         self.setWindowTitle("Swarm FPV")
         layout = QVBoxLayout(self)
         layout.setContentsMargins(0, 0, 0, 0)
@@ -195,24 +274,72 @@ class FpvMirrorWindow(QWidget):
             w *= 2
         self.resize(w, h)
 
+    @classmethod
+    def forget_placement(cls) -> None:
+        """Drop the remembered placement: the next window opens at the default place."""
+        cls.remembered = None
+
+    def _console_rect(self) -> QRect | None:
+        """The frame of the largest other visible top-level window (the console), if any."""
+        best: QRect | None = None
+        for w in QApplication.topLevelWidgets():
+            if w is self or not w.isVisible() or isinstance(w, FpvMirrorWindow):
+                continue
+            r = w.frameGeometry()
+            if best is None or r.width() * r.height() > best.width() * best.height():
+                best = r
+        return best
+
+    def placement_for(self, prefer_secondary: bool = True) -> tuple[QScreen, QRect]:
+        """The screen and geometry the window opens with: the remembered ones when that screen
+        is still connected (clamped to it), else :func:`choose_screen` and
+        :func:`default_geometry`."""
+        screens = QGuiApplication.screens()
+        primary = QGuiApplication.primaryScreen()
+        mem = FpvMirrorWindow.remembered
+        if mem is not None:
+            screen = _find_screen(screens, mem)
+            if screen is not None:
+                return screen, _clamped(QRect(mem.geometry), screen.availableGeometry())
+        screen = choose_screen(screens, primary, prefer_secondary)
+        console = self._console_rect()
+        shared = len(screens) < 2 or (console is not None and screen.geometry().intersects(console))
+        size = mem.geometry.size() if mem is not None else self.size()
+        return screen, default_geometry(screen.availableGeometry(), size, console, shared)
+
     def show_on_screen(self, prefer_secondary: bool = True, fullscreen: bool = False) -> QScreen:
-        """Show on the second screen when present (else the primary); returns the screen."""
-        screen = choose_screen(
-            QGuiApplication.screens(), QGuiApplication.primaryScreen(), prefer_secondary
-        )
+        """Show where the last mirror window was (see the class docstring), else on the second
+        screen when present (else the primary, out of the console's way); returns the screen."""
+        screen, geo = self.placement_for(prefer_secondary)
         self.winId()  # create the native window so it can be put on the screen first
         handle = self.windowHandle()
         if handle is not None:
             handle.setScreen(screen)
-        geo = screen.availableGeometry()
-        self.resize(min(self.width(), geo.width()), min(self.height(), geo.height()))
-        self.move(geo.topLeft())
+        self.setGeometry(geo)
         if fullscreen:
             self.showFullScreen()
         else:
             self.show()
+        self._placed = True
         return screen
 
+    def _remember(self) -> None:
+        if not self._placed or not self.isVisible() or self.isFullScreen() or self.isMinimized():
+            return
+        screen = self.screen()
+        FpvMirrorWindow.remembered = Placement(
+            QRect(self.geometry()), screen.name() if screen is not None else ""
+        )
+
+    def moveEvent(self, event: QMoveEvent) -> None:
+        super().moveEvent(event)
+        self._remember()
+
+    def resizeEvent(self, event: QResizeEvent) -> None:
+        super().resizeEvent(event)
+        self._remember()
+
     def closeEvent(self, event: Any) -> None:
+        self._remember()
         self.mirror.release()
         super().closeEvent(event)

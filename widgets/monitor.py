@@ -5,14 +5,15 @@
 about 30 Hz, the replay view from a logged sample):
 
 * walls and gate panels as outlines, gate openings as thick segments with their numbers, a 10 m
-  grid;
+  grid, the finish as a chequered line across the corridor (``sim.render.finish_span``);
 * stars not yet collected (gold) and collected (grey);
 * agents coloured by state (blue connected, orange disconnected, red crosses crashed), the focal
   agent ringed, with a line along the FPV heading;
 * the centroid trail;
 * elapsed time, gates passed, stars, crashes, disconnections, connected agents, input faults;
 * the five delivered commands as bars normalised to their limits (velocities and yaw rate on
-  [-1, 1], the spacing from 1 to 5 m on [0, 1]).
+  [-1, 1] around a shared zero line, the spacing on its own 1-5 m scale: a track that the bar
+  fills upward from 1 m at the bottom, so a spacing never reads as a negative command).
 
 Why the top view is a QPainter widget and not a pyqtgraph plot: Qt paints on the GUI thread while
 holding Python's GIL, and the run loop's worker thread needs the GIL at every 10 ms tick. So the
@@ -43,6 +44,7 @@ from PySide6.QtWidgets import QGridLayout, QHBoxLayout, QLabel, QSizePolicy, QVB
 
 from sim.config import RHO_MAX, RHO_MIN, V_MAX, YAW_RATE_MAX
 from sim.course import Box, Course
+from sim.render import finish_span
 from widgets import style
 
 TRAIL_CAPACITY = 120_000  # points; at TRAIL_STEP_M apart, far more than a course
@@ -51,6 +53,7 @@ AGENT_R_PX = 4.5
 FOCAL_R_PX = 9.0
 HEADING_M = 5.0
 MARGIN_PX = 28
+FINISH_LINE_PX = 6.0
 
 
 @dataclass(frozen=True)
@@ -129,6 +132,7 @@ class TopView(QWidget):
         self._focal_pen = _pen(style.FOCAL_COLOR, 2.0)
         self._trail_pen = _pen(style.TRAIL_COLOR, 2.0)
         self.static_renders = 0
+        self.finish_segment: np.ndarray | None = None  # (2, 2) x, y of the finish line's ends
 
     # ---- geometry ---------------------------------------------------------------------------
     def set_course(self, course: Course) -> None:
@@ -138,6 +142,8 @@ class TopView(QWidget):
             or [np.zeros((1, 2)), np.ones((1, 2))]
         )
         self._bounds = (pts[:, 0].min(), pts[:, 0].max(), pts[:, 1].min(), pts[:, 1].max())
+        a, b, _z0, _z1 = finish_span(course)
+        self.finish_segment = np.array([a, b])
         self.collected = np.zeros(len(course.stars), dtype=bool)
         self.positions = np.zeros((0, 2))
         self.status = np.zeros(0, dtype=int)
@@ -222,6 +228,7 @@ class TopView(QWidget):
                     Qt.AlignmentFlag.AlignCenter,
                     f"G{g.index + 1}",
                 )
+            self._paint_finish(p)
             p.setPen(Qt.PenStyle.NoPen)
             for i, (x, y, _z) in enumerate(course.stars):
                 self._paint_star(p, float(x), float(y), bool(self.collected[i]))
@@ -230,6 +237,29 @@ class TopView(QWidget):
         self._static = pm
         self._trail_drawn = self.trail_n
         self.static_renders += 1
+
+    def _paint_finish(self, p: QPainter) -> None:
+        """The finish line: a dark line with light dashes (a chequered flag's colours) and its
+        label beyond the line, on the far side of the finish plane."""
+        if self.finish_segment is None or self.course is None:
+            return
+        a, b = (self.to_px(float(x), float(y)) for x, y in self.finish_segment)
+        p.setPen(_pen(style.FINISH_COLOR, FINISH_LINE_PX))
+        p.drawLine(a, b)
+        dash = QPen(QColor(style.FINISH_DASH_COLOR))
+        dash.setWidthF(FINISH_LINE_PX - 3.0)
+        dash.setDashPattern([1.5, 1.5])
+        dash.setCapStyle(Qt.PenCapStyle.FlatCap)
+        p.setPen(dash)
+        p.drawLine(a, b)
+        n = np.asarray(self.course.finish_normal[:2], dtype=float)
+        mid = self.finish_segment.mean(axis=0) + n * 2.5
+        q = self.to_px(float(mid[0]), float(mid[1]))
+        bold = QFont()
+        bold.setBold(True)
+        p.setFont(bold)
+        p.setPen(_pen(style.FINISH_COLOR))
+        p.drawText(QRectF(q.x() - 30, q.y() - 8, 60, 16), Qt.AlignmentFlag.AlignCenter, "finish")
 
     def _paint_star(self, p: QPainter, x: float, y: float, done: bool) -> QRect:
         q = self.to_px(x, y)
@@ -411,7 +441,10 @@ class TopView(QWidget):
 
 
 class CommandBars(QWidget):
-    """The five delivered commands as bars around zero (spacing from the bottom), with values."""
+    """The five delivered commands as bars, with values: the four velocities and the yaw rate
+    around a shared zero line, the spacing ρ* in a slot of its own whose scale runs from 1 m at
+    the bottom to 5 m at the top (the zero line does not cross it, so its bar, which always
+    grows upward from the bottom, cannot be read as hanging below zero)."""
 
     def __init__(self, parent: QWidget | None = None) -> None:
         super().__init__(parent)
@@ -432,32 +465,61 @@ class CommandBars(QWidget):
         self.u = u.copy()
         self.update()
 
+    def _axes(self) -> tuple[float, float, float, float]:
+        """(top, bottom, mid, half) of the bar area in pixels."""
+        top, bottom = 6.0, float(self.height() - 40)
+        return top, bottom, (top + bottom) / 2, (bottom - top) / 2
+
+    def bar_rect(self, i: int) -> QRectF:
+        """Where bar ``i`` is filled: from the zero line for a command (up for positive, down
+        for negative), from the bottom of its track upward for the spacing."""
+        top, bottom, mid, half = self._axes()
+        slot = self.width() / 5
+        bar_w = slot * 0.55
+        x = slot * i + (slot - bar_w) / 2
+        v = float(self.values[i])
+        if i == 4:
+            return QRectF(x, bottom - v * (bottom - top), bar_w, v * (bottom - top))
+        y1 = mid - v * half
+        return QRectF(x, min(mid, y1), bar_w, abs(y1 - mid))
+
     def paintEvent(self, event: QPaintEvent) -> None:
         p = QPainter(self)
-        w, h = self.width(), self.height()
-        top, bottom = 6, h - 40
-        mid = (top + bottom) / 2
-        half = (bottom - top) / 2
+        w = self.width()
+        top, bottom, mid, half = self._axes()
+        slot = w / 5
+        cmd_w = 4 * slot  # the four commands share the zero line; the spacing has its own axis
         p.fillRect(self.rect(), QColor("#ffffff"))
         p.setPen(_pen("#dddddd"))
         for frac in (-1.0, -0.5, 0.5, 1.0):
-            y = int(mid - frac * half)
-            p.drawLine(0, y, w, y)
+            y = mid - frac * half
+            p.drawLine(QPointF(0, y), QPointF(cmd_w - 4, y))
         p.setPen(_pen("#444444"))
-        p.drawLine(0, int(mid), w, int(mid))
-        slot = w / 5
-        bar_w = slot * 0.55
+        p.drawLine(QPointF(0, mid), QPointF(cmd_w - 4, mid))
+        p.setPen(_pen("#cccccc"))
+        p.drawLine(QPointF(cmd_w, top), QPointF(cmd_w, bottom))  # separates the two scales
+        rho = self.bar_rect(4)
+        track = QRectF(rho.x(), top, rho.width(), bottom - top)
+        p.fillRect(track, QColor(style.RHO_TRACK_COLOR))
+        small = QFont()
+        small.setPointSize(7)
+        p.setFont(small)
+        for metres in range(int(RHO_MIN), int(RHO_MAX) + 1):  # a tick per metre, 1 m at the bottom
+            y = bottom - (metres - RHO_MIN) / (RHO_MAX - RHO_MIN) * (bottom - top)
+            p.setPen(_pen("#9fb898"))
+            p.drawLine(QPointF(track.left() - 3, y), QPointF(track.left(), y))
+            if metres in (RHO_MIN, RHO_MAX):
+                p.setPen(_pen(style.MUTED_COLOR))
+                p.drawText(
+                    QRectF(track.right() + 1, y - 7, w - track.right() - 1, 14),
+                    Qt.AlignmentFlag.AlignLeft | Qt.AlignmentFlag.AlignVCenter,
+                    f"{metres:g}",
+                )
+        p.setFont(QFont())
         fill = QColor("#4a6fa5")
-        fill_rho = QColor("#6a9a5b")
-        for i, v in enumerate(self.values):
-            x = slot * i + (slot - bar_w) / 2
-            if i == 4:  # spacing: 1 m at the bottom line, 5 m at the top
-                y0, y1 = bottom, bottom - v * (bottom - top)
-                p.setPen(_pen("#6a9a5b"))
-                p.drawLine(QPointF(x - 3, bottom), QPointF(x + bar_w + 3, bottom))
-            else:
-                y0, y1 = mid, mid - v * half
-            p.fillRect(QRectF(x, min(y0, y1), bar_w, abs(y1 - y0)), fill_rho if i == 4 else fill)
+        fill_rho = QColor(style.RHO_COLOR)
+        for i in range(5):
+            p.fillRect(self.bar_rect(i), fill_rho if i == 4 else fill)
             p.setPen(_pen("#222222"))
             p.drawText(
                 QRectF(slot * i, bottom + 2, slot, 16),

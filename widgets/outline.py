@@ -29,6 +29,14 @@ class SessionOutline(QWidget):
         self.list = QListWidget()
         self.list.setSelectionMode(QListWidget.SelectionMode.NoSelection)
         self.list.setFocusPolicy(Qt.FocusPolicy.NoFocus)
+        # The dock is narrow (290 px): long step names wrap onto a second line instead of
+        # running on behind a horizontal scrollbar; every item also carries its full name as a
+        # tooltip. Adjust re-lays the items out (new wrap points) when the dock is resized.
+        self.list.setWordWrap(True)
+        self.list.setTextElideMode(Qt.TextElideMode.ElideNone)
+        self.list.setHorizontalScrollBarPolicy(Qt.ScrollBarPolicy.ScrollBarAlwaysOff)
+        self.list.setResizeMode(QListWidget.ResizeMode.Adjust)
+        self.list.setUniformItemSizes(False)
         layout = QVBoxLayout(self)
         layout.setContentsMargins(4, 4, 4, 4)
         layout.addWidget(self.header)
@@ -71,6 +79,7 @@ class SessionOutline(QWidget):
                 f"  ({n_failed} failed attempt{'s' if n_failed != 1 else ''})" if n_failed else ""
             )
             item = QListWidgetItem(f"{MARKS[state]}  {step.title}{extra}")
+            item.setToolTip(f"{step.title}{extra}")
             item.setData(Qt.ItemDataRole.UserRole, step.id)
             item.setData(Qt.ItemDataRole.UserRole + 1, state)
             if state == DONE:

@@ -142,6 +142,7 @@ class ChoiceRow(QWidget):
         self._keys: dict[int, str] = {}
         layout = QVBoxLayout(self) if vertical else QHBoxLayout(self)
         layout.setContentsMargins(0, 0, 0, 0)
+        layout.setSpacing(8 if vertical else 22)  # large targets, far enough apart to hit
         for i, (key, label) in enumerate(options):
             b = QRadioButton(label)
             self.group.addButton(b, i)
@@ -196,7 +197,7 @@ class ConsentPage(QWidget):
         self.initials = QLineEdit()
         self.initials.setPlaceholderText("experimenter initials")
         self.initials.setMaxLength(8)
-        self.initials.setMaximumWidth(220)
+        self.initials.setMaximumWidth(320)
         self.accept_button = _big_button("Record consent")
         self.decline_button = QPushButton("Participant declines")
         self.accept_button.setEnabled(False)
@@ -374,8 +375,11 @@ class TLXPage(QWidget):
             for col, key in enumerate((a, b)):
                 btn = QPushButton(_TITLES[key])
                 btn.setCheckable(True)
-                btn.setMinimumHeight(40)
+                btn.setMinimumHeight(52)
+                btn.setMinimumWidth(270)
                 btn.setStyleSheet("QPushButton:checked { background: #1f5fbf; color: white; }")
+                # after the style sheet, which drops the page's inherited large type
+                btn.setFont(style.participant_font(style.PARTICIPANT_CHOICE_PT))
                 group.addButton(btn, col)
                 grid.addWidget(btn, i, 1 + 2 * col)
             grid.addWidget(QLabel(f"{i + 1}."), i, 0)
@@ -473,6 +477,7 @@ class SUSPage(QWidget):
         il.addLayout(grid)
         anchors = QLabel(f"1 = {SUS_ANCHORS[0]}   …   5 = {SUS_ANCHORS[1]}")
         anchors.setStyleSheet(f"color: {style.MUTED_COLOR};")
+        anchors.setFont(style.participant_font(14))  # its own style sheet drops the page's
         il.addWidget(anchors)
         self.submit_button = _big_button("Submit")
         self.submit_button.setEnabled(False)

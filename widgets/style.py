@@ -15,6 +15,10 @@ STAR_DONE_COLOR = "#c8c8c8"
 WALL_COLOR = "#555555"
 GATE_COLOR = "#e25d12"
 TRAIL_COLOR = "#7a3db8"
+FINISH_COLOR = "#111111"  # the finish line: dark with light dashes, like a chequered flag
+FINISH_DASH_COLOR = "#ffffff"
+RHO_COLOR = "#6a9a5b"  # the spacing bar of the monitor and its track
+RHO_TRACK_COLOR = "#eef4ec"
 OK_COLOR = "#1e8a3c"
 STALE_COLOR = "#c62828"
 MUTED_COLOR = "#777777"
@@ -23,6 +27,15 @@ COMMAND_UNITS = ("m/s", "m/s", "m/s", "°/s", "m")
 
 PARTICIPANT_FONT_PT = 17  # questionnaires and consent: large type
 PARTICIPANT_TITLE_PT = 24
+PARTICIPANT_CHOICE_PT = 18  # the TLX pair buttons: the whole answer is the button's text
+PARTICIPANT_INDICATOR_PX = 26  # check boxes and radio buttons a participant clicks
+# On the page, not on each button: a style sheet set on a widget itself drops the font it
+# inherits (the page's large type), one set on an ancestor does not.
+PARTICIPANT_STYLESHEET = (
+    "QCheckBox::indicator, QRadioButton::indicator {"
+    f" width: {PARTICIPANT_INDICATOR_PX}px; height: {PARTICIPANT_INDICATOR_PX}px; }}"
+    " QCheckBox, QRadioButton { spacing: 10px; }"
+)
 
 
 def participant_font(point_size: int = PARTICIPANT_FONT_PT, bold: bool = False) -> QFont:
@@ -33,8 +46,10 @@ def participant_font(point_size: int = PARTICIPANT_FONT_PT, bold: bool = False) 
 
 
 def make_participant_facing(widget: QWidget) -> None:
-    """Large type for a page the participant reads and answers."""
+    """Large type and large click targets (check boxes, radio buttons) for a page the
+    participant reads and answers."""
     widget.setFont(participant_font())
+    widget.setStyleSheet(PARTICIPANT_STYLESHEET)
     widget.setProperty("participantFacing", True)
 
 
