@@ -4,7 +4,7 @@ VENV   ?= .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: run test bench lint install clean demo screenshots
+.PHONY: run test test-repeat bench lint install clean demo screenshots
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -21,6 +21,15 @@ run: $(STAMP)
 
 test: $(STAMP)
 	QT_QPA_PLATFORM=offscreen $(BIN)/python -m pytest -q
+
+# The whole suite N times (default 10); prints the count and fails unless every pass passed.
+N ?= 10
+test-repeat: $(STAMP)
+	@passed=0; for i in $$(seq 1 $(N)); do \
+	  if QT_QPA_PLATFORM=offscreen $(BIN)/python -m pytest -q -p no:cacheprovider > .test-repeat-$$i.log 2>&1; \
+	  then passed=$$((passed + 1)); echo "pass $$i/$(N): ok ($$(tail -n 1 .test-repeat-$$i.log))"; rm -f .test-repeat-$$i.log; \
+	  else echo "pass $$i/$(N): FAILED, see .test-repeat-$$i.log ($$(tail -n 1 .test-repeat-$$i.log))"; fi; \
+	done; echo "test-repeat: $$passed of $(N) passes"; test $$passed -eq $(N)
 
 bench: $(STAMP)
 	QT_QPA_PLATFORM=offscreen $(BIN)/python -m benchmarks

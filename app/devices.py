@@ -82,6 +82,7 @@ DEVICE_LABELS = {
     "transmitter": "Transmitter",
 }
 HISTORY_S = 12.0  # seconds of samples kept per device
+DEGRADED_RATE = 0.9  # a device below this share of its nominal rate shows amber
 DEVICE_STEP_S = 0.01  # the simulated devices' sample period (100 Hz)
 HARDWARE_POLL_S = 0.004  # the history poller's period with real devices (250 Hz)
 REST_SPACING_M = 3.0
@@ -158,6 +159,46 @@ class DeviceStatus:
     stale: bool
     detail: str = ""
     paused: bool = False  # a simulated twin the device thread does not step (a fast run)
+    nominal_hz: float | None = None  # the rate the device should deliver (None: not known)
+    degraded: bool = False  # below DEGRADED_RATE of nominal, or older than two sample periods
+
+
+MOTION_NAMES = ("forward", "lateral", "vertical", "yaw rate")
+
+
+@dataclass(frozen=True)
+class InputPreview:
+    """What the input of an interface would deliver if a run started now: the RC-style
+    "throttle warning" a run start is checked against.
+
+    ``u`` is the command (unsmoothed, deadzones applied) or None when there is no usable sample;
+    ``signals`` the raw values it comes from, for the page to show.
+    """
+
+    interface: str
+    source: str
+    u: np.ndarray | None
+    signals: dict[str, float]
+    problem: str = ""
+
+    @property
+    def moving(self) -> list[str]:
+        """The motion commands (velocities, yaw rate) that are not zero."""
+        if self.u is None:
+            return []
+        return [n for n, v in zip(MOTION_NAMES, self.u[:4], strict=True) if v != 0.0]
+
+    @property
+    def blocking(self) -> str:
+        """Why a run must not start on this input now ("" when it may)."""
+        if self.problem:
+            return self.problem
+        if self.moving:
+            return (
+                f"the {self.interface} input is not neutral ({', '.join(self.moving)} non-zero): "
+                "centre the sticks and throttle, or have the participant sit in the neutral posture"
+            )
+        return ""
 
 
 class SampleHistory:
@@ -198,6 +239,13 @@ class SampleHistory:
     def newest(self) -> Any:
         with self._lock:
             return self._samples[-1] if self._samples else None
+
+    def span_s(self) -> float:
+        """Seconds between the oldest and the newest sample held."""
+        with self._lock:
+            if len(self._samples) < 2:
+                return 0.0
+            return float(self._samples[-1].t - self._samples[0].t)
 
     def rate_hz(self, now: float, span_s: float = 1.0) -> float:
         """Samples per second over the last ``span_s`` seconds before ``now``."""
@@ -305,6 +353,11 @@ class RunInput:
 
     def latest(self) -> Any:
         return self.source.latest()
+
+    def parts(self) -> dict[str, Any]:
+        """The devices behind the source, by name (one for the transmitter, three for the body)."""
+        parts = getattr(self.source, "parts", None)
+        return parts() if callable(parts) else {self.name: self.source}
 
     def observe(self, state: Any) -> None:
         if self._react is not None:
@@ -597,19 +650,37 @@ class DeviceRig:
             st = getattr(dev.source, "status", None)
             if isinstance(st, str) and st:
                 detail = f"{detail} {st}".strip()
+            nominal = self._nominal_hz(dev)
+            rate = dev.history.rate_hz(now)
+            stale = age > self.stale_after_s and not paused
+            degraded = False
+            if nominal and not paused and not stale and dev.history.span_s() >= 1.0:
+                degraded = rate < DEGRADED_RATE * nominal or age > 2.0 / nominal
+            if degraded:
+                detail = f"{detail} below its nominal {nominal:.0f} Hz".strip()
             out.append(
                 DeviceStatus(
                     key=key,
                     label=dev.label,
                     simulated=dev.simulated,
-                    rate_hz=dev.history.rate_hz(now),
+                    rate_hz=rate,
                     age_s=age,
-                    stale=age > self.stale_after_s and not paused,
+                    stale=stale,
                     detail=detail,
                     paused=paused,
+                    nominal_hz=nominal,
+                    degraded=degraded,
                 )
             )
         return out
+
+    def _nominal_hz(self, dev: _Device) -> float | None:
+        """The rate ``dev`` should show in its history: a driver's own nominal rate, else the
+        device thread's sampling rate for the simulated twins."""
+        nominal = getattr(dev.source, "nominal_hz", None)
+        if nominal:
+            return float(nominal)
+        return 1.0 / DEVICE_STEP_S if dev.simulated else None
 
     def _run_sources(self) -> list[Any]:
         """The device sources the current run reads (the twin the run loop steps)."""
@@ -728,6 +799,57 @@ class DeviceRig:
             paced=paced,
             describe=describe,
         )
+
+    def neutral_inputs(self) -> None:
+        """Let go of every keyboard control (run start and end, focus lost): see
+        :meth:`devices.simulated.VirtualSticks.neutral`."""
+        if self.sticks is not None:
+            self.sticks.neutral()
+
+    def preview(self, interface: str, ranges: CalibrationRanges | None = None) -> InputPreview:
+        """What a run of ``interface`` would be given now (see :class:`InputPreview`)."""
+        if interface == "transmitter":
+            dev = self._devices["transmitter"]
+            sample = dev.source.latest()
+            if sample is None:
+                return InputPreview(interface, dev.label, None, {}, f"{dev.label}: no sample yet")
+            tx = TransmitterMapping(channels=getattr(dev.source, "channels", None))
+            u = tx.map(sample, DEVICE_STEP_S).u
+            signals = dict(zip(tx.signal_columns, tx.signals(sample), strict=True))
+            return InputPreview(interface, dev.label, np.asarray(u, dtype=float), signals)
+        if interface != "body":
+            raise ConfigError("interface", f"unknown interface {interface!r}")
+        if self.person is not None and self.uses_keyboard and self.sticks is not None:
+            # Laptop mode: the simulated person will do what the keyboard says.
+            sticks = SticksPilot(self.sticks)
+            u = sticks.command(None)
+            names = ("forward", "lateral", "throttle", "yaw", "knob")
+            signals = dict(zip(names, self.sticks.sticks().as_tuple(), strict=True))
+            return InputPreview(interface, "keyboard (simulated person)", u, signals)
+        if ranges is None:
+            return InputPreview(interface, "body", None, {}, "no calibration yet")
+        dev = self._devices
+        assembler = BodySampleAssembler(
+            dev["imu"].source,
+            dev["head"].source,
+            dev["hands"].source,
+            ranges.inclination(),
+            self.clock,
+        )
+        sample = assembler.latest()
+        if sample is None:
+            return InputPreview(
+                interface, "body", None, {}, "body: no sample from every device yet"
+            )
+        body = BodyMapping(ranges, self.body_mapping)
+        try:
+            u = np.asarray(body.raw_command(sample), dtype=float)
+            signals = dict(zip(body.signal_columns, body.signals(sample), strict=True))
+        except (ValueError, TypeError) as exc:
+            return InputPreview(interface, "body", None, {}, f"body: unusable sample ({exc})")
+        if not np.all(np.isfinite(u)):
+            return InputPreview(interface, "body", None, signals, "body: non-finite command")
+        return InputPreview(interface, "body", u, signals)
 
     def end_run(self) -> None:
         """Back to calibration/idle behaviour: the simulated people sit relaxed."""

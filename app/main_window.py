@@ -4,13 +4,22 @@ the middle, the devices in the status bar.
 The window owns the device rig (started with the window, closed with it), the results root, the
 session model and controller, and the replay view. Closing the window during a run asks first,
 then stops the run cleanly (its log is closed and marked aborted) before the window closes.
-In laptop mode the keyboard drives the virtual sticks while a run is on screen.
+
+In laptop mode the keyboard drives the virtual sticks while a run page is on screen (before
+Start too, so the page's live input shows what a run would get). A key release always reaches
+the sticks, whatever is on screen, and the sticks let go of everything when a run starts or
+ends and when the console loses the keyboard (another window, a dialog): a key still down at
+such a moment never flies the next run. Stick keys are consumed on a run page, so they never
+press a button.
+
+Process-wide interpreter settings (GUI-thread garbage collection, the GIL switch interval, the
+heap freeze during runs) belong to the command that starts the GUI (:mod:`app.gui_runtime`).
 """
 
 from __future__ import annotations
 
 import logging
-import sys
+import weakref
 from pathlib import Path
 from typing import Any
 
@@ -18,10 +27,16 @@ from PySide6.QtCore import QEvent, QObject, Qt
 from PySide6.QtGui import QAction, QKeyEvent, QKeySequence
 from PySide6.QtWidgets import (
     QApplication,
+    QComboBox,
+    QDialog,
+    QDialogButtonBox,
     QDockWidget,
+    QLabel,
+    QLineEdit,
     QMainWindow,
     QMessageBox,
     QStackedWidget,
+    QVBoxLayout,
     QWidget,
 )
 
@@ -36,10 +51,6 @@ from widgets.replay import ReplayView
 from widgets.start import StartPage
 
 log = logging.getLogger(__name__)
-
-# While the console runs, the interpreter hands the GIL over after 0.5 ms instead of 5 ms, so the
-# run-loop thread waking at a tick deadline gets it back promptly while the GUI thread redraws.
-GIL_SWITCH_INTERVAL_S = 0.0005
 
 
 def confirm_close_during_run(parent: QWidget) -> bool:
@@ -68,36 +79,99 @@ def devices_text(rig: DeviceRig) -> str:
 
 
 class _KeyboardSticks(QObject):
-    """Application-wide key filter: the keyboard steers the virtual sticks during a run."""
+    """Application-wide key filter: the keyboard steers the virtual sticks on a run page.
+
+    It holds the window weakly: a filter that kept its window alive would put the whole window
+    in a reference cycle, destroyed by whichever garbage collection came next.
+    """
 
     def __init__(self, window: MainWindow) -> None:
         super().__init__(window)
-        self.window = window
+        self._window = weakref.ref(window)
+        self._keys: frozenset[str] = frozenset()
+
+    def _stick_keys(self, rig: DeviceRig) -> frozenset[str]:
+        if not self._keys and rig.sticks is not None:
+            b = rig.sticks.bindings
+            keys = {k for pair in (b.forward, b.lateral, b.yaw, b.throttle, b.knob) for k in pair}
+            keys.add(b.centre_throttle)
+            self._keys = frozenset(keys)
+        return self._keys
 
     def eventFilter(self, obj: QObject, event: QEvent) -> bool:
         t = event.type()
+        if t in (QEvent.Type.ApplicationDeactivate, QEvent.Type.WindowDeactivate):
+            w = self._window()
+            if w is not None and obj is w:
+                w.rig.neutral_inputs()  # the console lost the keyboard: let go of every key
+            elif w is not None and t == QEvent.Type.ApplicationDeactivate:
+                w.rig.neutral_inputs()
+            return False
         if t not in (QEvent.Type.KeyPress, QEvent.Type.KeyRelease):
             return False
-        w = self.window
+        w = self._window()
+        if w is None:
+            return False
         rig = w.rig
-        if rig.sticks is None or not rig.uses_keyboard or not w.session.run_active:
+        if rig.sticks is None or not rig.uses_keyboard:
             return False
-        if QApplication.activeModalWidget() is not None:
-            return False  # typing in a dialog (e.g. the abort reason) does not fly the swarm
         assert isinstance(event, QKeyEvent)
+        if event.modifiers() & (
+            Qt.KeyboardModifier.ControlModifier | Qt.KeyboardModifier.AltModifier
+        ):
+            return False  # the experimenter's shortcuts (Ctrl+Return...) are not stick keys
         name = QKeySequence(event.key()).toString()
-        b = rig.sticks.bindings
-        keys = {k for pair in (b.forward, b.lateral, b.yaw, b.throttle, b.knob) for k in pair}
-        keys.add(b.centre_throttle)
-        if name not in keys:
+        if name not in self._stick_keys(rig):
             return False
-        if event.isAutoRepeat():
-            return True
-        if t == QEvent.Type.KeyPress:
+        if t == QEvent.Type.KeyRelease:
+            if not event.isAutoRepeat():
+                rig.sticks.key_up(name)  # always: a key let go anywhere is let go
+            return w.flying_page_shown
+        if QApplication.activeModalWidget() is not None or not w.flying_page_shown:
+            return False  # typing in a dialog (e.g. the abort reason) does not fly the swarm
+        if not event.isAutoRepeat():
             rig.sticks.key_down(name)
-        else:
-            rig.sticks.key_up(name)
         return True
+
+
+class RedoDialog(QDialog):
+    """The experimenter picks a completed step to do again and says why."""
+
+    def __init__(self, steps: list[tuple[str, str]], parent: QWidget | None = None) -> None:
+        super().__init__(parent)
+        self.setWindowTitle("Redo a step")
+        self.step = QComboBox()
+        for sid, title in steps:
+            self.step.addItem(title, sid)
+        self.reason = QLineEdit()
+        self.reason.setPlaceholderText("why the step is done again (required)")
+        buttons = QDialogButtonBox(
+            QDialogButtonBox.StandardButton.Ok | QDialogButtonBox.StandardButton.Cancel
+        )
+        ok = buttons.button(QDialogButtonBox.StandardButton.Ok)
+        ok.setText("Redo")
+        ok.setEnabled(False)
+        self.reason.textChanged.connect(lambda text: ok.setEnabled(bool(text.strip())))
+        buttons.accepted.connect(self.accept)
+        buttons.rejected.connect(self.reject)
+        layout = QVBoxLayout(self)
+        layout.addWidget(
+            QLabel(
+                "The earlier record stays on disk, marked superseded; the new one counts.\n"
+                "Steps completed after it stay completed."
+            )
+        )
+        layout.addWidget(self.step)
+        layout.addWidget(self.reason)
+        layout.addWidget(buttons)
+
+
+def ask_redo(parent: QWidget, steps: list[tuple[str, str]]) -> tuple[str, str] | None:
+    """(step id, reason) of the step to redo, or None (tests replace this)."""
+    dialog = RedoDialog(steps, parent)
+    if dialog.exec() != QDialog.DialogCode.Accepted:
+        return None
+    return str(dialog.step.currentData()), dialog.reason.text().strip()
 
 
 class MainWindow(QMainWindow):
@@ -110,8 +184,6 @@ class MainWindow(QMainWindow):
     ) -> None:
         super().__init__()
         self.settings = settings or ConsoleSettings()
-        self._switch_interval = sys.getswitchinterval()
-        sys.setswitchinterval(GIL_SWITCH_INTERVAL_S)
         self.setWindowTitle("swarm-study console")
         self.resize(1400, 900)
         self.root = ResultsRoot(self.settings.root)
@@ -160,6 +232,9 @@ class MainWindow(QMainWindow):
         self.start_action = QAction("Start screen", self)
         self.start_action.triggered.connect(self.show_start)
         menu.addAction(self.start_action)
+        self.redo_action = QAction("Redo a step…", self)
+        self.redo_action.triggered.connect(self.redo_step)
+        menu.addAction(self.redo_action)
         quit_action = QAction("Quit", self)
         quit_action.setShortcut(QKeySequence.StandardKey.Quit)
         quit_action.triggered.connect(self.close)
@@ -182,6 +257,33 @@ class MainWindow(QMainWindow):
 
     def current_page(self) -> QWidget:
         return self.stack.currentWidget()
+
+    @property
+    def flying_page_shown(self) -> bool:
+        """A run page is on screen (the keyboard flies, before Start too)."""
+        from widgets.runpage import RunPage
+
+        return isinstance(self.stack.currentWidget(), RunPage)
+
+    def redo_step(self) -> None:
+        """Session menu: redo a completed step with a reason."""
+        p = self.model.participant
+        if p is None:
+            self.statusBar().showMessage("Open a participant first.", 5000)
+            return
+        if self.session.run_active:
+            self.statusBar().showMessage("A run is in progress: end or abort it first.", 5000)
+            return
+        steps = [(s.id, s.title) for s in p.redoable_steps()]
+        if not steps:
+            self.statusBar().showMessage("No completed step can be redone yet.", 5000)
+            return
+        choice = ask_redo(self, steps)
+        if choice is None:
+            return
+        error = self.session.redo(*choice)
+        if error:
+            self.statusBar().showMessage(f"Not redone: {error}", 10000)
 
     def show_start(self) -> None:
         if self.session.run_active:
@@ -218,12 +320,14 @@ class MainWindow(QMainWindow):
                 pid,
                 config=self.settings.snapshot(self.rig, self.session.consent),
                 seed=seed,
-                synthetic=self.rig.config.simulated,
+                # Laptop mode is a person at the keyboard: only the autopilot is synthetic.
+                synthetic=self.rig.config.mode == "synthetic",
                 experimenter=experimenter,
             )
         except SwarmStudyError as exc:
             self.start_page.show_register_error(str(exc))
             return
+        self.session.experimenter = experimenter
         self.session.open(p)
 
     def resume(self, pid: str) -> None:
@@ -317,5 +421,5 @@ class MainWindow(QMainWindow):
         self.devicebar.timer.stop()
         self.replay.stop()
         self.mirror.close()
+        self.session.close_participant()
         self.rig.close()
-        sys.setswitchinterval(self._switch_interval)

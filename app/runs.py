@@ -32,6 +32,7 @@ from sim.simulation import RunSummary, Simulation
 from study.protocol import CALIBRATION, FREE_PRACTICE, Step
 from study.records import Participant, RecordError
 from study.runloop import RunLoop, RunLoopConfig, RunProgress, Snapshot
+from study.validity import RunValidity
 
 log = logging.getLogger(__name__)
 
@@ -80,11 +81,19 @@ class RunJob:
         loop_config: RunLoopConfig | None = None,
         body_mapping: BodyMappingConfig | None = None,
         course: Course | None = None,
+        expected_step: str | None = None,
     ) -> None:
         step = participant.next_step()
         if step is None or not step.is_run:
             raise RecordError(
                 f"{participant.id}: the next step is {getattr(step, 'id', None)!r}, not a run"
+            )
+        if expected_step is not None and step.id != expected_step:
+            # A page acts only on the step it shows (issue 9: a stray key started the next run
+            # from the previous step's page).
+            raise RecordError(
+                f"{participant.id}: this page is for {expected_step!r}, but the next step is "
+                f"{step.id!r}"
             )
         self.participant = participant
         self.step: Step = step
@@ -132,7 +141,13 @@ class RunJob:
                 meta,
                 raw_columns=RunLoop.raw_columns(self.input.mapping),
             )
-            self.sim = Simulation(self.course, self.sim_config, seed=self.seed, logger=self.logger)
+            self.sim = Simulation(
+                self.course,
+                self.sim_config,
+                seed=self.seed,
+                logger=self.logger,
+                free=step.kind == FREE_PRACTICE,
+            )
             self.loop = RunLoop(
                 self.sim,
                 self.input,
@@ -166,6 +181,14 @@ class RunJob:
             self._abort_reason = reason.strip() or "stopped by the experimenter"
         self._stop.set()
 
+    def request_end(self, reason: str = FREE_PRACTICE_END) -> None:
+        """Free practice: end it normally at the next tick (outcome ``ended``)."""
+        if not self.free_practice:
+            raise RecordError(f"{self.step.id} is not free practice; abort it instead")
+        if self._abort_reason is None:
+            self.loop.end_reason = reason
+        self._stop.set()
+
     @property
     def stop_requested(self) -> bool:
         return self._stop.is_set()
@@ -175,15 +198,24 @@ class RunJob:
         return self.step.kind == FREE_PRACTICE
 
     # ---- worker thread ---------------------------------------------------------------------
-    def run(self) -> RunResult:
-        """Run to the end (or the stop request); the simulation and its logger always close."""
+    def run(self, practice_s: float | None = None) -> RunResult:
+        """Run to the end (or the stop request); the simulation and its logger always close.
+
+        ``practice_s`` (free practice, headless callers): the experimenter ends it after that
+        many simulated seconds."""
         if self._ran:
             raise RuntimeError("a run job runs once; start a new job to repeat the step")
         self._ran = True
         error: str | None = None
         summary: RunSummary | None = None
         try:
-            self.loop.run()
+            if practice_s is not None and self.free_practice:
+                self.loop.run(max_ticks=round(practice_s / self.sim_config.dt))
+                if not self.sim.done:
+                    self.loop.end_reason = FREE_PRACTICE_END
+                    self.sim.end(FREE_PRACTICE_END)
+            else:
+                self.loop.run()
         except (SwarmStudyError, OSError, ValueError, RuntimeError) as exc:
             error = f"{type(exc).__name__}: {exc}"
             log.exception("run %s failed", self.run_id)
@@ -193,6 +225,9 @@ class RunJob:
                 if self._abort_reason is not None and self.sim.outcome == "aborted":
                     extra["abort_reason"] = self._abort_reason
                     extra["ended_by"] = "experimenter"
+                elif self.sim.outcome == "ended":
+                    extra["ended_by"] = "experimenter"
+                    extra["end_reason"] = self.loop.end_reason
                 if error is not None:
                     extra["error"] = error
                 summary = self.sim.close(**extra)
@@ -214,7 +249,15 @@ class RunJob:
 
     # ---- GUI thread ------------------------------------------------------------------------
     def finish(self) -> bool:
-        """Record the outcome with the participant: True when it completed the step."""
+        """Record the outcome with the participant: True when the run was valid and completed
+        the step (:mod:`study.validity`); otherwise the step waits for a repeat or a keep."""
         if self.result is None:
             raise RuntimeError("the run has not ended")
         return self.participant.finish_run(self.run_id)
+
+    def validity(self) -> RunValidity:
+        return self.participant.run_validity(self.run_id)
+
+    def keep(self, reason: str) -> None:
+        """Keep this invalid run as recorded (the experimenter's ``reason``)."""
+        self.participant.keep_run(self.run_id, reason)

@@ -91,6 +91,7 @@ class ScriptedSession:
         # ended, "tlx-pairs" before the TLX is submitted. Screenshots hook in here.
         self.on_event: Callable[[str, QWidget], None] | None = None
         self.mid_run_s = 20.0
+        self.max_invalid = 3  # invalid attempts of a run step before the last one is kept
 
     @property
     def page(self) -> QWidget:
@@ -193,8 +194,26 @@ class ScriptedSession:
         page.summary.save_button.click()
 
     def run(self, page: RunPage, *, free: bool, abort_reason: str | None = None) -> None:
+        """Fly the run on ``page``; an invalid run is repeated (the console's default) and the
+        last of ``max_invalid`` invalid attempts is kept as recorded with a reason."""
+        for attempt in range(1, self.max_invalid + 1):
+            self._fly(page, free=free, abort_reason=abort_reason)
+            if abort_reason is not None or page.continue_button.isVisible():
+                break
+            if attempt == self.max_invalid and page.keep_button.isVisible():
+                saved = runpage.ask_keep_reason
+                runpage.ask_keep_reason = lambda _parent, _why: "scripted: kept after repeats"
+                try:
+                    page.keep_button.click()
+                finally:
+                    runpage.ask_keep_reason = saved
+        if page.continue_button.isVisible():
+            page.continue_button.click()
+
+    def _fly(self, page: RunPage, *, free: bool, abort_reason: str | None = None) -> None:
         assert isinstance(page, RunPage), type(page)
         ctrl = self.window.session.runs
+        wait_until(lambda: not page.start_blocked, 10, "the input to be neutral")
         if page.start_button.isVisible():
             page.start_button.click()
         else:
@@ -230,8 +249,6 @@ class ScriptedSession:
                     self._event("run-mid", page)
         wait_until(lambda: page.state == ENDED, self.run_timeout_s, "the run to end")
         self._event("run-end", page)
-        if page.continue_button.isVisible():
-            page.continue_button.click()
 
     def tlx(self, page: TLXPage) -> None:
         assert isinstance(page, TLXPage), type(page)

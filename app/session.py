@@ -15,7 +15,6 @@ the participant when the worker has finished.
 
 from __future__ import annotations
 
-import gc
 import logging
 import math
 import time
@@ -30,13 +29,14 @@ from PySide6.QtWidgets import QLabel, QPushButton, QVBoxLayout, QWidget
 
 from app.consent import ConsentText, load_consent
 from app.devices import DeviceRig
-from app.runs import RunJob, RunResult
+from app.runs import RunJob, RunResult, participant_ranges
 from app.workers import RunThread
 from devices.calibration import Calibration
 from devices.mapping import BodyMappingConfig
 from sim.config import SimConfig
 from sim.course import Course, load_course
 from sim.errors import SwarmStudyError
+from sim.logger import read_meta
 from study.protocol import (
     CALIBRATION,
     CONSENT,
@@ -49,16 +49,19 @@ from study.protocol import (
 )
 from study.records import Participant
 from study.runloop import RunLoopConfig
+from study.validity import quality_flags
 from widgets import style
 from widgets.calibration import CalibrationWizard
 from widgets.models import SessionModel
 from widgets.monitor import MonitorFrame
 from widgets.questionnaires import ConsentPage, DemographicsPage, FinalPage, SUSPage, TLXPage
-from widgets.runpage import ENDED, RUNNING, STOPPING, RunPage, RunStepInfo
+from widgets.runpage import ENDED, READY, RUNNING, STOPPING, RunPage, RunStepInfo
 
 log = logging.getLogger(__name__)
 
 POLL_HZ = 30
+PREVIEW_MS = 100  # the live input before a run: 10 Hz
+TIMING_WARN_LATE_SHARE = 0.01  # the live timing line turns red above 1 % late ticks
 PHASE_MARGIN_S = 0.0015  # poll this long after a predicted tick end
 SIGNAL_DEVICE = {"torso": "imu", "head": "head", "separation": "hands", "height": "hands"}
 
@@ -117,6 +120,19 @@ def monitor_frame(snapshot: Any, tally: Any) -> MonitorFrame:
         done=bool(snapshot.done),
         collected=tally.collected,
     )
+
+
+def timing_line(snapshot: Any, tally: Any, paced_ticks: int) -> tuple[str, bool]:
+    """The live timing line of a run and whether it warns (late ticks above 1 %, any fault)."""
+    share = snapshot.late_ticks / paced_ticks if paced_ticks else 0.0
+    warn = share > TIMING_WARN_LATE_SHARE or tally.faults > 0
+    age = snapshot.source_age_s
+    age_text = f"{age * 1e3:.0f} ms" if math.isfinite(age) else "none"
+    text = (
+        f"late ticks {snapshot.late_ticks} ({share:.1%}) · input faults {tally.faults} · "
+        f"input age {age_text}"
+    )
+    return text, warn
 
 
 def preview_frame(course: Course) -> Any:
@@ -212,6 +228,17 @@ class MirrorHost:
             self.course_sha = None
 
 
+def preview_text(preview: Any) -> str:
+    """One line of the live input before a run: the command it would deliver."""
+    if preview.u is None:
+        return f"Input ({preview.source}): {preview.problem}"
+    f, lat, v, y, rho = (float(x) for x in preview.u)
+    return (
+        f"Input ({preview.source}) would deliver: forward {f:+.1f} m/s, lateral {lat:+.1f} m/s, "
+        f"vertical {v:+.1f} m/s, yaw {y:+.0f} °/s, spacing {rho:.1f} m"
+    )
+
+
 class RunController(QObject):
     """Runs the run steps of the page it drives; see the module docstring."""
 
@@ -228,8 +255,10 @@ class RunController(QObject):
         model: SessionModel,
         mirror: MirrorHost,
         course: Course | None = None,
+        step: Step | None = None,
     ) -> None:
         super().__init__()
+        self.step = step or participant.next_step()
         self.page = page
         self.participant = participant
         self.rig = rig
@@ -240,6 +269,7 @@ class RunController(QObject):
         self.thread: RunThread | None = None
         self.last_result: RunResult | None = None
         self.last_completed = False
+        self.last_preview: Any = None
         self._last_snapshot: Any = None
         self._fpv_frame: Any = None
         self._fpv_snapshot: Any = None
@@ -253,6 +283,21 @@ class RunController(QObject):
         self.timer.timeout.connect(self._poll_and_rearm)
         page.start_requested.connect(self.start)
         page.stop_requested.connect(self.stop)
+        page.end_requested.connect(self.end_practice)
+        page.keep_requested.connect(self.keep)
+        # The body preview maps the live posture with the participant's calibration.
+        self._ranges: Any = None
+        if self.step is not None and self.step.interface == "body":
+            try:
+                self._ranges = participant_ranges(participant, settings.body_mapping)
+            except SwarmStudyError as exc:
+                log.warning("no calibration for the input preview: %s", exc)
+        self.preview_timer = QTimer(self)
+        self.preview_timer.setInterval(PREVIEW_MS)
+        self.preview_timer.timeout.connect(self.update_preview)
+        if self.step is not None and self.step.is_run:
+            self.preview_timer.start()
+            self.update_preview()
         if course is not None:
             rig.prepare_course(course)
             # The FPV shows the start pose until the run starts; its renderer (slow to create
@@ -266,8 +311,34 @@ class RunController(QObject):
         return self.thread is not None
 
     @Slot()
+    def update_preview(self) -> None:
+        """Before a run (and between attempts): the live input and whether Start may go."""
+        if self.running or self.step is None or self.step.interface is None:
+            return
+        try:
+            preview = self.rig.preview(self.step.interface, self._ranges)
+        except (SwarmStudyError, KeyError) as exc:
+            self.page.set_preview(f"Input: {exc}", str(exc))
+            return
+        self.last_preview = preview
+        self.page.set_preview(preview_text(preview), preview.blocking)
+
+    def _refuse(self, text: str) -> None:
+        log.error("cannot start the run: %s", text)
+        self.page.set_state(
+            self.page.state if self.page.state in (READY, ENDED) else ENDED,
+            f"Cannot start the run: {text}",
+            completed=False,
+            why_invalid=self.page.why_invalid,
+        )
+
+    @Slot()
     def start(self) -> None:
-        if self.running:
+        if self.running or self.step is None:
+            return
+        self.update_preview()
+        if self.page.start_blocked:
+            self._refuse(self.page.start_blocked)
             return
         try:
             job = RunJob(
@@ -276,22 +347,22 @@ class RunController(QObject):
                 sim_config=self.settings.sim,
                 loop_config=self.settings.runloop,
                 body_mapping=self.settings.body_mapping,
+                expected_step=self.step.id,
             )
         except (SwarmStudyError, OSError) as exc:
-            log.error("cannot start the run: %s", exc)
-            self.page.set_state(ENDED, f"Cannot start the run: {exc}", completed=False)
+            self._refuse(str(exc))
             return
+        self.preview_timer.stop()
+        self.rig.neutral_inputs()  # nothing held before Start flies the run
         self.job = job
         self._last_snapshot = None
         self.page.monitor.reset_trail()
         self.thread = RunThread(job)
         self.thread.finished.connect(self._finished)
         self.page.set_state(RUNNING)
+        self.page.set_timing("", False)
         self.rig.frames = self.fpv_frame
         self.model.refresh()
-        # What exists now lives through the run: keep it out of the cyclic collector's full
-        # passes, which hold the GIL for tens of milliseconds on a heap this size.
-        gc.freeze()
         self.mirror.follow_polls(True)
         self.thread.start()
         self.timer.start(round(1000 / POLL_HZ))
@@ -303,6 +374,34 @@ class RunController(QObject):
             return
         self.thread.request_stop(reason)
         self.page.set_state(STOPPING)
+
+    @Slot()
+    def end_practice(self) -> None:
+        """Free practice: its normal end (outcome ``ended``)."""
+        if self.thread is None or self.job is None or not self.job.free_practice:
+            return
+        self.job.request_end()
+        self.page.set_state(STOPPING)
+
+    @Slot(str)
+    def keep(self, reason: str) -> None:
+        """Keep the invalid run that just ended as recorded, for the experimenter's reason."""
+        job = self.job
+        if self.running or job is None or self.last_completed:
+            return
+        try:
+            job.keep(reason)
+        except SwarmStudyError as exc:
+            self._refuse(str(exc))
+            return
+        self.last_completed = True
+        self.model.refresh()
+        self.page.set_state(
+            ENDED,
+            f"{job.run_id}: kept as recorded although {job.validity().reason} ({reason}).",
+            completed=True,
+        )
+        self.run_ended.emit(True)
 
     def fpv_frame(self) -> Any:
         """The newest swarm state as the FPV renderer's input (the same object until it changes)."""
@@ -351,13 +450,16 @@ class RunController(QObject):
         if snap is None or snap is self._last_snapshot:
             return
         self._last_snapshot = snap
-        self.page.show_frame(monitor_frame(snap, job.tally()))
+        tally = job.tally()
+        self.page.show_frame(monitor_frame(snap, tally))
         self.frames_polled += 1
+        if self.frames_polled % 10 == 1:
+            self.page.set_timing(*timing_line(snap, tally, job.loop.stats.paced_ticks))
 
     @Slot(object)
     def _finished(self, result: RunResult | None) -> None:
         self.timer.stop()
-        gc.unfreeze()
+        self.rig.neutral_inputs()  # a key still down now must not fly the next run
         self.mirror.follow_polls(False)
         job, thread = self.job, self.thread
         assert job is not None and thread is not None
@@ -372,6 +474,15 @@ class RunController(QObject):
             completed = False
         self.last_completed = completed
         self.model.refresh()
+        why_invalid = ""
+        flags: list[str] = []
+        try:
+            meta = read_meta(job.run_dir)
+            flags = quality_flags(meta)
+            if not completed:
+                why_invalid = job.validity().reason
+        except SwarmStudyError as exc:
+            log.error("reading %s: %s", job.run_dir, exc)
         if result is None:
             text = f"The run failed; its log is kept in {job.run_dir.name}."
         else:
@@ -382,9 +493,14 @@ class RunController(QObject):
                 text += f" (abort reason: {result.abort_reason})"
             if result.error:
                 text += f" [{result.error}]"
-            if not completed:
-                text += ". This did not complete the step: repeat it."
-        self.page.set_state(ENDED, text, completed=completed)
+        if not completed:
+            text += (
+                f". Not valid ({why_invalid or 'the run did not end normally'}): repeat it "
+                "(default), or keep it as recorded with a reason."
+            )
+        self.page.set_state(ENDED, text, completed=completed, why_invalid=why_invalid, flags=flags)
+        if not completed:
+            self.preview_timer.start()
         self.run_ended.emit(completed)
 
     def shutdown(self, reason: str, timeout_s: float = 15.0) -> bool:
@@ -427,6 +543,7 @@ class SessionController(QObject):
         self.page: QWidget | None = None
         self.step: Step | None = None
         self.runs: RunController | None = None
+        self.experimenter = ""  # the initials typed on the start screen
         self._courses: dict[str, Course] = {}
 
     @property
@@ -445,6 +562,21 @@ class SessionController(QObject):
         self.model.set_participant(participant)
         self.show_current()
 
+    def redo(self, step_id: str, reason: str) -> str:
+        """Redo a completed step (see :meth:`Participant.redo_step`); "" or the error text."""
+        p = self.participant
+        if p is None:
+            return "no participant is open"
+        if self.run_active:
+            return "a run is in progress"
+        try:
+            p.redo_step(step_id, reason)
+        except SwarmStudyError as exc:
+            log.error("redo %s: %s", step_id, exc)
+            return str(exc)
+        self.show_current()
+        return ""
+
     def close_participant(self) -> None:
         self.rig.assume_pose(None)
         self._drop_runs()
@@ -455,6 +587,7 @@ class SessionController(QObject):
     def _drop_runs(self) -> None:
         if self.runs is not None:
             self.runs.timer.stop()
+            self.runs.preview_timer.stop()
             self.runs.deleteLater()
             self.runs = None
 
@@ -487,6 +620,9 @@ class SessionController(QObject):
         if step.kind == CONSENT:
             c = self.consent
             page = ConsentPage(c.text, c.version, c.sha256)
+            initials = self.experimenter or str(p.session.get("experimenter") or "")
+            if initials:
+                page.initials.setText(initials)
             page.accepted.connect(lambda initials: self._consent(initials, True))
             page.declined.connect(lambda initials: self._consent(initials, False))
             return page
@@ -535,7 +671,14 @@ class SessionController(QObject):
         )
         run_page.show_step(info, self.course(step.course))
         self.runs = RunController(
-            run_page, p, self.rig, self.settings, self.model, self.mirror, self.course(step.course)
+            run_page,
+            p,
+            self.rig,
+            self.settings,
+            self.model,
+            self.mirror,
+            self.course(step.course),
+            step=step,
         )
         self.runs.polled.connect(self.run_polled.emit)
         self.runs.run_started.connect(lambda: self.run_active_changed.emit(True))

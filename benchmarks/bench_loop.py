@@ -58,7 +58,7 @@ def _prepare(root: Path) -> str:
     with DeviceRig(DeviceConfig(mode="synthetic", free_running=True, time_scale=10.0)) as rig:
         while (step := p.next_step()) is not None and step.kind != RECORDED_RUN:
             job = RunJob(p, rig)
-            job.run()
+            job.run(practice_s=1.0)
             job.finish()
     return p.id
 
@@ -96,16 +96,21 @@ def measure_gui(
     from PySide6.QtCore import QEventLoop, QTimer
     from PySide6.QtWidgets import QApplication
 
+    from app.commands.gui import close_window
     from app.devices import DeviceConfig
+    from app.gui_runtime import GuiRuntime
     from app.main_window import MainWindow
     from app.scripted import ScriptedSession, wait_until
     from app.session import ConsoleSettings
     from widgets.liveplot import ScrollingPlot
 
     app = QApplication.instance() or QApplication([])
+    runtime = GuiRuntime()  # the console's process settings, as `swarm-study gui` has them
+    runtime.install()
     window = MainWindow(
         ConsoleSettings(root=root, fpv_mirror=mirror), DeviceConfig(mode="synthetic")
     )
+    window.session.run_active_changed.connect(runtime.set_run_active)
     window.resize(1400, 900)
     window.show()
     plot = ScrollingPlot([("fwd", "#1b6ac9"), ("yaw", "#c93c1b")], window_s=6.0)
@@ -156,7 +161,9 @@ def measure_gui(
     finally:
         plot.close()
         window.close()
-        window.shutdown()
+        close_window(window)
+        del window
+        runtime.uninstall()
         del app
 
 

@@ -136,6 +136,7 @@ class LpmsB2:
             raise ConfigError("imu.retries", "must be >= 0")
         self.sensor_id = sensor_id
         self.stream_hz = stream_hz
+        self.nominal_hz = float(stream_hz)  # the rate the run loop's quality block expects
         self.int16 = int16
         self.outputs = outputs
         self.baudrate = baudrate

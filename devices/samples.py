@@ -45,6 +45,10 @@ class BodySampleAssembler:
         self._cache_incl = (0.0, 0.0)
         self._last_valid_hands: ControllerSample | None = None
 
+    def parts(self) -> dict[str, InputSource]:
+        """The three devices this sample is assembled from (the run loop meters each)."""
+        return {"imu": self.imu, "head": self.head, "hands": self.hands}
+
     def latest(self) -> BodySample | None:
         """The newest combined sample; None until every source has delivered once.
 

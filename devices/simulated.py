@@ -92,9 +92,12 @@ class VirtualSticks:
     """Transmitter controls set by keyboard and mouse; thread-safe, never blocks.
 
     Self-centering controls (forward, lateral, yaw) move towards full deflection at
-    ``stick_rate`` per second while a key is held and spring back to centre when released; the
+    ``stick_rate`` per second while a key is held (a ramp: a key press is a thumb pushing the
+    stick, not a full-scale step) and spring back to centre at ``return_rate`` when released; the
     throttle and the knob are non-self-centering and move at their own rates while held. The
-    mouse (or a GUI widget) sets controls directly with :meth:`set`.
+    mouse (or a GUI widget) sets controls directly with :meth:`set`. :meth:`neutral` lets go of
+    everything: the console calls it at every run start and end and when its window loses the
+    keyboard, so a key still down then (its release never arrives) cannot fly the next run.
     """
 
     name = "virtual-sticks"
@@ -103,14 +106,16 @@ class VirtualSticks:
         self,
         channels: ChannelMap | None = None,
         bindings: KeyBindings | None = None,
-        stick_rate: float = 4.0,
+        stick_rate: float = 1.25,
         throttle_rate: float = 0.6,
         knob_rate: float = 0.5,
         clock: Callable[[], float] = time.monotonic,
+        return_rate: float = 4.0,
     ) -> None:
         self.channels = channels or ChannelMap()
         self.bindings = bindings or KeyBindings()
         self.stick_rate, self.throttle_rate, self.knob_rate = stick_rate, throttle_rate, knob_rate
+        self.return_rate = return_rate
         self._clock = clock
         self._lock = threading.Lock()
         self._values = {"forward": 0.0, "lateral": 0.0, "throttle": 0.0, "yaw": 0.0, "knob": 0.0}
@@ -132,6 +137,22 @@ class VirtualSticks:
     def release(self, *controls: str) -> None:
         with self._lock:
             self._mouse.difference_update(controls or tuple(self._values))
+
+    def neutral(self) -> None:
+        """Release every key and mouse hold; sticks and throttle back to centre (the knob, a
+        spacing setting rather than a motion, stays where it is)."""
+        with self._lock:
+            self._integrate(self._clock())
+            self._held.clear()
+            self._mouse.clear()
+            for name in ("forward", "lateral", "yaw", "throttle"):
+                self._values[name] = 0.0
+
+    @property
+    def held(self) -> frozenset[str]:
+        """The keys held down now."""
+        with self._lock:
+            return frozenset(self._held)
 
     def key_down(self, key: str) -> None:
         with self._lock:
@@ -161,7 +182,7 @@ class VirtualSticks:
             if d:
                 v[name] = max(-1.0, min(1.0, v[name] + d * self.stick_rate * dt))
             elif name not in self._mouse:  # spring back to centre
-                step = self.stick_rate * dt
+                step = self.return_rate * dt
                 v[name] = 0.0 if abs(v[name]) <= step else v[name] - math.copysign(step, v[name])
         for name, rate in (("throttle", self.throttle_rate), ("knob", self.knob_rate)):
             d = self._direction(name)
@@ -293,8 +314,9 @@ class _Latest:
     """A device twin that holds the newest sample; ``paused`` freezes it (the device went
     silent: its newest sample then ages, as a real dropped link does)."""
 
-    def __init__(self, name: str) -> None:
+    def __init__(self, name: str, nominal_hz: float | None = None) -> None:
         self.name = name
+        self.nominal_hz = nominal_hz  # one sample per step of the simulated person
         self.sample: Any = None
         self.paused = False
 
@@ -382,9 +404,9 @@ class SyntheticBodyParticipant:
         self.lag_s, self.motor_tau_s = lag_s, motor_tau_s
         self._clock = clock
         self.incl = ranges.inclination()
-        self.imu = _Latest("imu")
-        self.head = _Latest("head")
-        self.hands = _Latest("hands")
+        self.imu = _Latest("imu", 1.0 / dt)
+        self.head = _Latest("head", 1.0 / dt)
+        self.hands = _Latest("hands", 1.0 / dt)
         self.body = BodySampleAssembler(self.imu, self.head, self.hands, self.incl, clock)
         self._human = _Human(lag_s, motor_tau_s, dt)
         self.reset()

@@ -18,6 +18,8 @@ EVENT_KINDS = (
     "resume",
     "timeout",
     "abort",
+    "end",
+    "respawn",
 )
 EVENT_COLUMNS = ("t", "event", "agent", "gate", "star", "x", "y", "z")
 

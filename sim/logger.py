@@ -41,7 +41,16 @@ SAMPLE_HEAD = (
     "cz",
 )
 FSYNC_INTERVAL_S = 1.0
-OUTCOMES = ("running", "finished", "timeout", "all_crashed", "aborted", "fault", "interrupted")
+OUTCOMES = (
+    "running",
+    "finished",
+    "timeout",
+    "all_crashed",
+    "aborted",
+    "ended",  # free practice ended by the experimenter (its normal end)
+    "fault",
+    "interrupted",
+)
 
 
 def sample_columns(n_agents: int, raw_columns: Sequence[str] = ()) -> list[str]:

@@ -3,10 +3,17 @@
 :class:`Simulation` is the tick the run loops share: the headless ``simulate`` command, the
 study's paced run loop and the synthetic study all call :meth:`Simulation.tick` with the command
 vector of that tick. It never sleeps and never reads devices.
+
+A traversal ends by itself (``finished``, ``all_crashed``, ``timeout``). Free practice
+(``free=True``) does not: crossing the finish plane is logged and the swarm flies on, and when
+every agent has crashed the swarm is put back at the start pose (a ``respawn`` event) so the
+participant keeps practising; only the experimenter ends it (:meth:`Simulation.end`, outcome
+``ended``), or the safety limit ``FREE_PRACTICE_LIMIT_S``.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -18,6 +25,8 @@ from sim.events import Event
 from sim.logger import RunLogger
 from sim.progress import CourseProgress
 from sim.swarm import CRASHED, Swarm, SwarmState
+
+FREE_PRACTICE_LIMIT_S = 3600.0  # free practice that nobody ends stops here (as a timeout)
 
 
 @dataclass
@@ -54,8 +63,12 @@ class Simulation:
         config: SimConfig | None = None,
         seed: int = 0,
         logger: RunLogger | None = None,
+        *,
+        free: bool = False,
     ) -> None:
         self.course = course
+        self.free = free
+        self.respawns = 0
         self.config = config or SimConfig()
         self.seed = seed
         self.swarm = Swarm(course, self.config)
@@ -122,9 +135,17 @@ class Simulation:
                 self.disconnections += 1
             elif e.event == "finish":
                 self.finish_time = e.t
-        if self.progress.finished:
+        all_crashed = state.focal < 0 and not (state.status != CRASHED).any()
+        if self.free:
+            if all_crashed:
+                state = self._respawn(state)
+                events.append(Event(state.t, "respawn", agent=state.focal))
+            elif state.t >= FREE_PRACTICE_LIMIT_S - 1e-9:
+                self.outcome = "timeout"
+                events.append(Event(state.t, "timeout"))
+        elif self.progress.finished:
             self.outcome = "finished"
-        elif state.focal < 0 and not (state.status != CRASHED).any():
+        elif all_crashed:
             self.outcome = "all_crashed"
         elif state.t >= self.config.max_duration - 1e-9:
             self.outcome = "timeout"
@@ -132,6 +153,23 @@ class Simulation:
         self._emit(events)
         self._log_sample(state, raw)
         return state
+
+    def _respawn(self, crashed: SwarmState) -> SwarmState:
+        """Free practice: a fresh swarm at the start pose, the clock going on."""
+        self.respawns += 1
+        fresh = self.swarm.initial_state(self.seed + self.respawns)
+        state = dataclasses.replace(fresh, tick=crashed.tick, t=crashed.t)
+        self.progress = CourseProgress(self.course)
+        self._centroid = state.centroid()
+        self.state = state
+        return state
+
+    def end(self, reason: str) -> None:
+        """The normal end of free practice: the experimenter ends it (outcome ``ended``)."""
+        if self.done:
+            return
+        self._emit([Event(self.state.t, "end", detail=reason)])
+        self.outcome = "ended"
 
     def abort(self, reason: str) -> None:
         """End the run early (experimenter abort, a fault that cannot be recovered)."""

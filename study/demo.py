@@ -144,6 +144,9 @@ class Traits:
     demographics: dict[str, str]
 
 
+MAX_INVALID_ATTEMPTS = 3  # invalid runs of one step before the demo keeps the last one
+
+
 def draw_traits(seed: int, number: int) -> Traits:
     rng = np.random.default_rng(np.random.SeedSequence([seed, number]))
     answers = {}
@@ -301,20 +304,22 @@ def fly_run(
     logger = RunLogger(
         slot.path, config.n_agents, slot.meta, raw_columns=RunLoop.raw_columns(mapping)
     )
-    sim = Simulation(course, config, seed=run_seed, logger=logger)
+    sim = Simulation(course, config, seed=run_seed, logger=logger, free=step.kind == FREE_PRACTICE)
     try:
         metered = _Metered(source)
         loop = RunLoop(sim, metered, mapping, RunLoopConfig(paced=False), clock=clock)
         if step.kind == FREE_PRACTICE:
             loop.run(max_ticks=round(settings.free_practice_s / config.dt))
-            sim.abort("free practice ended by the experimenter")
+            sim.end("free practice ended by the experimenter")
         else:
             loop.run()
         usage = metered.usage
     finally:
         summary = sim.close()
-    p.finish_run(slot.run_id)
+    completed = p.finish_run(slot.run_id)
     return {
+        "run_id": slot.run_id,
+        "completed": completed,
         "outcome": summary.outcome,
         "usage": usage,
         "trouble": float(summary.crashes + summary.disconnections),
@@ -357,6 +362,7 @@ def run_participant(root: str, pid: str, seed: int, number: int, settings: DemoS
     captured: CalibrationRanges | None = None
     courses: dict[str, Course] = {}
     outcomes: dict[str, int] = {}
+    invalid: dict[str, int] = {}
     n_runs = 0
     while (step := p.next_step()) is not None:
         if step.kind == CONSENT:
@@ -375,6 +381,16 @@ def run_participant(root: str, pid: str, seed: int, number: int, settings: DemoS
             res = fly_run(p, step, traits, true_ranges, captured, courses, settings)
             n_runs += 1
             outcomes[res["outcome"]] = outcomes.get(res["outcome"], 0) + 1
+            if not res["completed"]:
+                # The synthetic experimenter repeats an invalid run (study.validity), as the
+                # console's default does, and keeps the last one after MAX_INVALID_ATTEMPTS.
+                invalid[step.id] = invalid.get(step.id, 0) + 1
+                if invalid[step.id] < MAX_INVALID_ATTEMPTS:
+                    continue
+                p.keep_run(
+                    res["run_id"],
+                    f"synthetic experimenter: kept after {MAX_INVALID_ATTEMPTS} invalid attempts",
+                )
             if step.recorded:
                 responder.note_run(step.interface, res)
         elif step.kind == TLX:

@@ -56,9 +56,6 @@ STEP_KINDS = (
     FINAL,
 )
 RUN_KINDS = (FREE_PRACTICE, PRACTICE_RUN, RECORDED_RUN)
-# Run outcomes (sim/logger.py OUTCOMES) that complete a traversal step. An aborted, faulted or
-# interrupted traversal is repeated under a new run id; the folder of the failed attempt stays.
-TRAVERSAL_COMPLETING_OUTCOMES = ("finished", "timeout", "all_crashed")
 
 
 class ProtocolError(SwarmStudyError):
@@ -84,16 +81,6 @@ class Step:
     @property
     def recorded(self) -> bool:
         return self.kind == RECORDED_RUN
-
-    def completes_with(self, outcome: str) -> bool:
-        """Whether a run that ended with ``outcome`` completes this step."""
-        if not self.is_run:
-            raise ProtocolError(f"{self.id} is not a run step")
-        if self.kind == FREE_PRACTICE:
-            # Free practice is ended by the experimenter (an abort is the normal end); only a
-            # device fault or a crash of the program means it has to be done again.
-            return outcome in (*TRAVERSAL_COMPLETING_OUTCOMES, "aborted")
-        return outcome in TRAVERSAL_COMPLETING_OUTCOMES
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -219,21 +206,27 @@ class Protocol:
             raise ProtocolError(f"no step {step_id!r} in this protocol") from None
 
     def check_progress(self, completed: Iterable[str]) -> list[str]:
-        """Check that ``completed`` is the protocol's steps in order, without gaps or repeats."""
+        """Check ``completed`` (the steps that count as done, in the order they were done).
+
+        Without a redo it is the protocol's first steps in order. A redone step no longer counts
+        until it is done again, so the steps after it may count while it does not: the rule is
+        then that every counted step is a protocol step, counted once; order is enforced when a
+        step is completed (:meth:`check_can_complete`: only the next step can be).
+        """
         done = list(completed)
-        for i, sid in enumerate(done):
-            if i >= len(self.steps):
-                raise ProtocolError(f"more completed steps than the protocol has ({sid!r})")
-            if sid != self.steps[i].id:
-                raise ProtocolError(
-                    f"completed step {i + 1} is {sid!r}, the protocol expects {self.steps[i].id!r}"
-                )
+        seen: set[str] = set()
+        for sid in done:
+            if sid not in self._by_id:
+                raise ProtocolError(f"completed step {sid!r} is not a step of this protocol")
+            if sid in seen:
+                raise ProtocolError(f"step {sid!r} is completed twice")
+            seen.add(sid)
         return done
 
     def next_step(self, completed: Iterable[str]) -> Step | None:
-        """The step that comes next after ``completed`` (None when the session is complete)."""
-        done = self.check_progress(completed)
-        return self.steps[len(done)] if len(done) < len(self.steps) else None
+        """The first step, in protocol order, that does not count as done (None: all do)."""
+        done = set(self.check_progress(completed))
+        return next((s for s in self.steps if s.id not in done), None)
 
     def check_can_complete(self, completed: Iterable[str], step_id: str) -> Step:
         nxt = self.next_step(completed)

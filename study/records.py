@@ -23,6 +23,11 @@ Rules kept here:
   (``write_new_json``) and never overwritten: a repeated questionnaire or calibration gets a new
   file name, a repeated run a new run id. The session manifest says which file or run completed
   each step, so analysis uses exactly those.
+* A run completes its step only when it is valid (:mod:`study.validity`); an invalid one is
+  recorded as an attempt and the step is repeated, unless the experimenter keeps it as recorded
+  with a reason (:meth:`Participant.keep_run`). Any completed step but consent can be redone with
+  a reason (:meth:`Participant.redo_step`): its completion entry stays in ``session.json``,
+  marked ``superseded``, and the step's next completion is the one that counts.
 * Every file written for a participant carries ``"synthetic": true/false``.
 """
 
@@ -62,6 +67,7 @@ from study.protocol import (
     Step,
 )
 from study.questionnaires import Demographics, FinalResponse, SUSResponse, TLXResponse
+from study.validity import RunValidity, meta_validity
 
 log = logging.getLogger(__name__)
 
@@ -417,7 +423,8 @@ class Participant:
 
     @property
     def completed_steps(self) -> list[str]:
-        return [s["step"] for s in self.session["steps_completed"]]
+        """The steps that count as done (a redone step's superseded completion does not)."""
+        return [s["step"] for s in self.session["steps_completed"] if "superseded" not in s]
 
     def check(self) -> None:
         if self.session.get("participant") != self.id:
@@ -432,8 +439,20 @@ class Participant:
         self.check()
 
     def step_record(self, step_id: str) -> dict[str, Any] | None:
-        """The completion entry of ``step_id`` (with the file or run that completed it)."""
-        return next((s for s in self.session["steps_completed"] if s["step"] == step_id), None)
+        """The completion entry of ``step_id`` that counts (with the file or run that completed
+        it); None while the step is not done."""
+        return next(
+            (
+                s
+                for s in self.session["steps_completed"]
+                if s["step"] == step_id and "superseded" not in s
+            ),
+            None,
+        )
+
+    def attempts_of(self, step_id: str) -> list[dict[str, Any]]:
+        """Every attempt entry of ``step_id`` (runs started, invalid runs, redos), oldest first."""
+        return [a for a in self.session["attempts"] if a.get("step") == step_id]
 
     def next_step(self) -> Step | None:
         """Where to resume: the first step not yet completed (None when the session is done)."""
@@ -591,26 +610,89 @@ class Participant:
         self.record_attempt(step.id, run_id=run_id, outcome="started")
         return RunSlot(step, run_id, path, meta)
 
-    def finish_run(self, run_id: str) -> bool:
-        """Read the run's outcome from its ``meta.json``; complete the step if the outcome
-        completes it, otherwise record the failed attempt (the step is repeated). Returns
-        whether the step was completed."""
+    def _pending_run_meta(self, run_id: str) -> tuple[Step, dict[str, Any]]:
         step = self.next_step()
         if step is None or not step.is_run:
             raise RecordError(f"{self.id}: no run step is pending")
-        run_dir = self.folder / "runs" / run_id
-        meta = read_meta(run_dir)
+        meta = read_meta(self.folder / "runs" / run_id)
         if meta.get("step") != step.id:
             raise RecordError(f"{run_id} belongs to step {meta.get('step')!r}, not {step.id!r}")
-        outcome = str(meta.get("outcome"))
-        if outcome == "running":
-            outcome = "interrupted"
-        if step.completes_with(outcome):
-            self.complete_step(step.id, run_id=run_id, outcome=outcome)
+        return step, meta
+
+    def run_validity(self, run_id: str) -> RunValidity:
+        """:func:`study.validity.meta_validity` of one of this participant's run folders."""
+        return meta_validity(read_meta(self.folder / "runs" / run_id))
+
+    def finish_run(self, run_id: str) -> bool:
+        """Read the run's outcome from its ``meta.json``; complete the step if the run is valid
+        (:mod:`study.validity`), otherwise record the invalid attempt with its reason (the step
+        is then repeated, or the run kept with :meth:`keep_run`). Returns whether the step was
+        completed."""
+        step, meta = self._pending_run_meta(run_id)
+        v = meta_validity(meta)
+        if v.valid:
+            self.complete_step(step.id, run_id=run_id, outcome=v.outcome)
             return True
-        self.record_attempt(step.id, run_id=run_id, outcome=outcome)
-        log.warning("%s: %s ended %s; the step will be repeated", self.id, run_id, outcome)
+        self.record_attempt(step.id, run_id=run_id, outcome=v.outcome, valid=False, reason=v.reason)
+        log.warning("%s: %s is not valid (%s)", self.id, run_id, v.reason)
         return False
+
+    def keep_run(self, run_id: str, reason: str) -> None:
+        """Complete the pending run step with an invalid run, kept as recorded for ``reason``
+        (the experimenter's; required). The analysis uses it and the report lists it."""
+        reason = reason.strip()
+        if not reason:
+            raise RecordError("keeping an invalid run as recorded needs the experimenter's reason")
+        step, meta = self._pending_run_meta(run_id)
+        v = meta_validity(meta)
+        if v.valid:
+            raise RecordError(f"{run_id} is valid; it completes {step.id} by itself")
+        if not any(
+            a.get("run_id") == run_id and a.get("valid") is False for a in self.attempts_of(step.id)
+        ):
+            self.record_attempt(
+                step.id, run_id=run_id, outcome=v.outcome, valid=False, reason=v.reason
+            )
+        self.complete_step(
+            step.id,
+            run_id=run_id,
+            outcome=v.outcome,
+            kept_invalid=True,
+            invalid_reason=v.reason,
+            keep_reason=reason,
+        )
+        log.warning("%s: %s kept as recorded although %s (%s)", self.id, run_id, v.reason, reason)
+
+    def redo_step(self, step_id: str, reason: str) -> None:
+        """Do a completed step again (the experimenter's ``reason`` is required). Its completion
+        entry is kept, marked superseded, and the step becomes the next one; its earlier file or
+        run folder stays where it is. Steps completed after it stay completed."""
+        reason = reason.strip()
+        if not reason:
+            raise RecordError("a redo needs the experimenter's reason")
+        step = self.protocol.step(step_id)
+        if step.kind == CONSENT:
+            raise RecordError("consent is not redone; register the person under a new id instead")
+        entry = self.step_record(step_id)
+        if entry is None:
+            raise RecordError(f"{self.id}: {step_id} is not completed; there is nothing to redo")
+        entry["superseded"] = {"at": utc_now(), "reason": reason}
+        self.session["attempts"].append(
+            {
+                "step": step_id,
+                "at": utc_now(),
+                "outcome": "redo",
+                "reason": reason,
+                "superseded": {k: entry[k] for k in ("run_id", "file") if k in entry},
+            }
+        )
+        self._save()
+        log.info("%s: %s is to be redone (%s)", self.id, step_id, reason)
+
+    def redoable_steps(self) -> list[Step]:
+        """The completed steps that :meth:`redo_step` accepts, in protocol order."""
+        done = set(self.completed_steps)
+        return [s for s in self.protocol.steps if s.id in done and s.kind != CONSENT]
 
     def recover(self) -> list[str]:
         """After a crash: run attempts that were started but never finished (the logger's

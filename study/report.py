@@ -49,7 +49,7 @@ from study.questionnaires import (
     SUSResponse,
     TLXResponse,
 )
-from study.records import Participant, RecordError, ResultsRoot
+from study.records import SESSION_NAME, Participant, RecordError, ResultsRoot
 from study.stats import (
     CHANGE_KEYS,
     COMMAND_LABELS,
@@ -60,6 +60,7 @@ from study.stats import (
     compare,
     participant_means,
 )
+from study.validity import LATENESS_P99_LIMIT_MS, meta_validity, quality_flags
 
 log = logging.getLogger(__name__)
 
@@ -129,9 +130,14 @@ class Report:
 def calibration_spans(data: dict[str, Any]) -> dict[str, float]:
     """The five Table I spans of one ``calibration.json``: its ``spans`` object, or derived from
     its ``ranges`` (devices.calibration)."""
+    if not isinstance(data, dict):
+        raise RecordError("calibration.json is not a JSON object")
     spans = data.get("spans")
     if isinstance(spans, dict) and all(k in spans for k, _ in SPAN_KEYS):
-        return {k: float(spans[k]) for k, _ in SPAN_KEYS}
+        try:
+            return {k: float(spans[k]) for k, _ in SPAN_KEYS}
+        except (TypeError, ValueError) as exc:
+            raise RecordError(f"calibration.json has a span that is not a number ({exc})") from None
     ranges = data.get("ranges")
     if isinstance(ranges, dict):
         from devices.calibration import CalibrationRanges
@@ -140,22 +146,92 @@ def calibration_spans(data: dict[str, Any]) -> dict[str, float]:
     raise RecordError("calibration.json has neither 'spans' nor 'ranges'")
 
 
-def _questionnaire_scores(p: Participant, iface: str, problems: list[str]) -> dict[str, float]:
-    out: dict[str, float] = {}
+# What reading one participant file can raise: missing or unreadable (OSError), corrupt JSON
+# (RecordError), undecodable text (UnicodeDecodeError, a ValueError), or content that does not
+# validate (ResponseError, ConfigError and the like). The analysis reports each as a problem
+# naming the file and leaves that part out instead of stopping with a traceback.
+_FILE_ERRORS = (SwarmStudyError, ResponseError, OSError, ValueError, KeyError, TypeError)
+
+
+def _file_problem(exc: BaseException, path: Path) -> str:
+    """One line naming the file (``path``, or the one an OSError names) and what is wrong."""
+    if isinstance(exc, OSError):
+        where = Path(exc.filename) if exc.filename else path
+        if isinstance(exc, FileNotFoundError):
+            return f"{where}: missing"
+        return f"{where}: {exc.strerror or exc}"
+    text = str(exc)
+    if str(path) in text or str(path.resolve()) in text:
+        return text
+    return f"{path}: {text}"
+
+
+def _parse_step_file(
+    p: Participant,
+    step_id: str,
+    what: str,
+    problems: list[str],
+    parse: Callable[[dict[str, Any]], dict[str, Any]],
+) -> dict[str, Any] | None:
+    """``parse`` applied to the JSON object of the file that completed ``step_id``. None if the
+    step is not done, or if the file is missing, corrupt or does not validate: then a problem
+    naming the file is recorded and that part of the participant is left out."""
+    rec = p.step_record(step_id)
+    if rec is None or "file" not in rec:
+        return None
+    path = p.folder / str(rec["file"])
     try:
-        tlx = p.completed_file(f"{iface}.tlx")
-        if tlx is not None:
-            score = TLXResponse.from_record(tlx).score()
-            out["tlx_weighted"] = score.weighted
-            out["tlx_raw"] = score.raw
-            for k in TLX_KEYS:
-                out[f"tlx_{k}"] = float(score.ratings[k])
-                out[f"tlx_weight_{k}"] = float(score.weights[k])
-        sus = p.completed_file(f"{iface}.sus")
-        if sus is not None:
-            out["sus"] = SUSResponse.from_record(sus).score()
-    except (ResponseError, RecordError) as exc:
-        problems.append(f"{p.id} {iface} questionnaire: {exc}")
+        data = p.completed_file(step_id)
+        if not isinstance(data, dict):
+            raise RecordError(f"{path}: not a JSON object")
+        return parse(data)
+    except _FILE_ERRORS as exc:
+        problems.append(f"{p.id} {what}: {_file_problem(exc, path)}; left out")
+        return None
+
+
+def _tlx_scores(data: dict[str, Any]) -> dict[str, Any]:
+    score = TLXResponse.from_record(data).score()
+    out: dict[str, Any] = {"tlx_weighted": score.weighted, "tlx_raw": score.raw}
+    for k in TLX_KEYS:
+        out[f"tlx_{k}"] = float(score.ratings[k])
+        out[f"tlx_weight_{k}"] = float(score.weights[k])
+    return out
+
+
+def _questionnaire_scores(p: Participant, iface: str, problems: list[str]) -> dict[str, float]:
+    """The TLX and SUS scores of one block; each questionnaire on its own, so a missing or
+    corrupt TLX file leaves the SUS score in (and the other way round)."""
+    out: dict[str, float] = {}
+    tlx = _parse_step_file(p, f"{iface}.tlx", f"{iface} TLX", problems, _tlx_scores)
+    if tlx is not None:
+        out.update(tlx)
+    sus = _parse_step_file(
+        p,
+        f"{iface}.sus",
+        f"{iface} SUS",
+        problems,
+        lambda d: {"sus": SUSResponse.from_record(d).score()},
+    )
+    if sus is not None:
+        out.update(sus)
+    return out
+
+
+def _open_participants(results: ResultsRoot, problems: list[str]) -> list[Participant]:
+    """Every participant of the ledger that has a session manifest, in ledger order (as
+    :meth:`ResultsRoot.participants`), except that one whose ``session.json`` cannot be read is a
+    problem and is skipped rather than stopping the analysis."""
+    out = []
+    for pid in results.participant_ids():
+        path = results.root / pid / SESSION_NAME
+        if not path.exists():
+            log.warning("%s: in the ledger but has no %s", pid, SESSION_NAME)
+            continue
+        try:
+            out.append(results.open(pid))
+        except _FILE_ERRORS as exc:
+            problems.append(f"{pid}: {_file_problem(exc, path)}; participant skipped")
     return out
 
 
@@ -168,20 +244,29 @@ def mp_start_method() -> str:
 
 
 def _metrics_row(run_dir: str) -> tuple[dict[str, Any], str]:
-    """One runs.csv row for a run folder, and the error text if its metrics failed."""
+    """One runs.csv row for a run folder, and the error text if its metrics failed: a missing
+    or corrupt ``meta.json``, ``samples.csv`` or ``events.csv`` is an error naming the file, not
+    an exception (the row keeps what ``meta.json`` says, if anything)."""
     d = Path(run_dir)
+    meta: Any = {}
     try:
+        meta = read_meta(d)
+        if not isinstance(meta, dict):
+            raise LogError(f"{d / 'meta.json'}: not a JSON object")
         row = compute_metrics(d).flat()
         row["error"] = ""
         return row, ""
-    except (LogError, SwarmStudyError, ValueError) as exc:
-        try:
-            meta = read_meta(d)
-        except LogError:
-            meta = {}
+    except (LogError, *_FILE_ERRORS) as exc:
+        error = _file_problem(exc, d / "meta.json") if isinstance(exc, OSError) else str(exc)
+        meta = meta if isinstance(meta, dict) else {}
         row = {k: meta.get(k) for k in ("interface", "step", "kind", "recorded", "outcome")}
-        row["error"] = str(exc)
-        return row, str(exc)
+        row["error"] = error
+        return row, error
+
+
+def _final_answers(data: dict[str, Any]) -> dict[str, Any]:
+    r = FinalResponse.from_record(data)
+    return {"preference": r.preference, "more_sickness": r.more_sickness, "comments": r.comments}
 
 
 def _report_progress(progress: Progress | None, i: int, n: int) -> None:
@@ -191,12 +276,59 @@ def _report_progress(progress: Progress | None, i: int, n: int) -> None:
         log.info("metrics: run %d of %d", i, n)
 
 
+def run_verdicts(p: Participant) -> dict[str, dict[str, Any]]:
+    """Per run folder of ``p``: whether it counts and why not (from ``session.json``).
+
+    ``status`` is ``used``, ``kept_invalid`` (used although invalid, with the experimenter's
+    ``keep_reason``), ``superseded`` (its step was redone: ``status_reason`` is the redo's
+    reason), ``invalid`` (repeated: ``status_reason`` says why it was not valid) or
+    ``not_counted`` (interrupted, or never finished).
+    """
+    out: dict[str, dict[str, Any]] = {}
+    for a in p.session.get("attempts", []):
+        rid = a.get("run_id")
+        if rid and a.get("valid") is False:
+            out[rid] = {"status": "invalid", "status_reason": a.get("reason", "")}
+        elif rid and a.get("outcome") == "interrupted":
+            out[rid] = {"status": "not_counted", "status_reason": "interrupted"}
+    for rec in p.session.get("steps_completed", []):
+        rid = rec.get("run_id")
+        if not rid:
+            continue
+        if "superseded" in rec:
+            reason = (rec["superseded"] or {}).get("reason", "")
+            out[rid] = {"status": "superseded", "status_reason": f"step redone: {reason}"}
+        elif rec.get("kept_invalid"):
+            out[rid] = {
+                "status": "kept_invalid",
+                "status_reason": rec.get("invalid_reason", ""),
+                "keep_reason": rec.get("keep_reason", ""),
+            }
+        else:
+            out[rid] = {"status": "used", "status_reason": ""}
+    return out
+
+
+def _run_quality(run_dir: Path) -> dict[str, Any]:
+    """The timing-quality flags of a run folder (study.validity), for runs.csv and the report."""
+    try:
+        meta = read_meta(run_dir)
+    except SwarmStudyError:
+        return {"quality_flags": "", "flagged": False}
+    flags = quality_flags(meta)
+    return {
+        "valid": meta_validity(meta).valid if meta.get("kind") else None,
+        "quality_flags": "; ".join(flags),
+        "flagged": bool(flags),
+    }
+
+
 def collect(root: Path | str, progress: Progress | None = None, workers: int = 1) -> StudyData:
     """Read every participant of ``root``: run metrics (in ``workers`` processes),
     questionnaires, calibration, final questions."""
     results = ResultsRoot(root)
-    participants = results.participants()
     problems: list[str] = []
+    participants = _open_participants(results, problems)
     jobs: list[tuple[Participant, Path, set[str]]] = []
     sessions = []
     for p in participants:
@@ -232,6 +364,7 @@ def collect(root: Path | str, progress: Progress | None = None, workers: int = 1
             results.append(_metrics_row(d))
             _report_progress(progress, i, len(dirs))
     rows = []
+    verdicts = {p.id: run_verdicts(p) for p in participants}
     for (p, d, used), (row, error) in zip(jobs, results, strict=True):
         if error:
             problems.append(f"{p.id} {d.name}: {error}")
@@ -239,6 +372,8 @@ def collect(root: Path | str, progress: Progress | None = None, workers: int = 1
         row["run_id"] = d.name
         row["run_dir"] = str(d)
         row["used"] = d.name in used
+        row.update(verdicts[p.id].get(d.name, {}))
+        row.update(_run_quality(d))
         row["block"] = (
             p.condition_order.index(row["interface"]) + 1
             if row.get("interface") in INTERFACES
@@ -246,12 +381,23 @@ def collect(root: Path | str, progress: Progress | None = None, workers: int = 1
         )
         rows.append(row)
     runs = pd.DataFrame(rows)
-    lead = ["participant", "interface", "block", "step", "kind", "recorded", "used", "outcome"]
+    lead = [
+        "participant",
+        "interface",
+        "block",
+        "step",
+        "kind",
+        "recorded",
+        "used",
+        "status",
+        "outcome",
+    ]
     lead += ["course", "run_id"]
     if not runs.empty:
         runs = runs[[c for c in lead if c in runs.columns] + [c for c in runs if c not in lead]]
         if "finished" in runs:
-            for r in runs[runs.used & (runs["finished"] != True)].itertuples():  # noqa: E712
+            ended = runs.used & (runs["finished"] != True) & (runs["error"] == "")  # noqa: E712
+            for r in runs[ended].itertuples():  # a run whose metrics failed has its problem
                 problems.append(
                     f"{r.participant} {r.step}: the recorded run ended {r.outcome}; its traversal "
                     "measures are missing, so the participant drops out of those comparisons"
@@ -286,26 +432,12 @@ def collect(root: Path | str, progress: Progress | None = None, workers: int = 1
     cal_rows = []
     final_rows = []
     for p in participants:
-        try:
-            cal = p.completed_file("calibration")
-            if cal is not None:
-                cal_rows.append({"participant": p.id, **calibration_spans(cal)})
-        except (RecordError, SwarmStudyError, ValueError) as exc:
-            problems.append(f"{p.id} calibration: {exc}")
-        try:
-            fin = p.completed_file("final")
-            if fin is not None:
-                r = FinalResponse.from_record(fin)
-                final_rows.append(
-                    {
-                        "participant": p.id,
-                        "preference": r.preference,
-                        "more_sickness": r.more_sickness,
-                        "comments": r.comments,
-                    }
-                )
-        except (RecordError, ResponseError) as exc:
-            problems.append(f"{p.id} final questions: {exc}")
+        cal = _parse_step_file(p, "calibration", "calibration", problems, calibration_spans)
+        if cal is not None:
+            cal_rows.append({"participant": p.id, **cal})
+        fin = _parse_step_file(p, "final", "final questions", problems, _final_answers)
+        if fin is not None:
+            final_rows.append({"participant": p.id, **fin})
     calibration = pd.DataFrame(cal_rows, columns=["participant", *(k for k, _ in SPAN_KEYS)])
     final = pd.DataFrame(
         final_rows, columns=["participant", "preference", "more_sickness", "comments"]
@@ -673,6 +805,46 @@ def _stats_rows(stats: pd.DataFrame, family: str) -> list[list[str]]:
     return rows
 
 
+def _run_status_lines(runs: pd.DataFrame) -> list[str]:
+    """The report's list of recorded runs that were excluded, kept although invalid, or flagged
+    for their timing or input quality (study.validity)."""
+    if runs.empty or "status" not in runs:
+        return []
+    rec = runs[runs["recorded"].astype(bool)] if "recorded" in runs else runs
+    lines: list[str] = []
+    for r in rec.sort_values(["participant", "run_id"]).itertuples():
+        status = getattr(r, "status", None)
+        where = f"{r.participant} `{r.step}` ({r.run_id})"
+        if status == "kept_invalid":
+            lines.append(
+                f"- {where}: **kept as recorded** although {r.status_reason}; "
+                f"the experimenter's reason: {r.keep_reason}"
+            )
+        elif status in ("invalid", "superseded", "not_counted"):
+            lines.append(f"- {where}: **excluded**: {r.status_reason or status}")
+        flags = getattr(r, "quality_flags", "")
+        if isinstance(flags, str) and flags:
+            used = "used" if bool(r.used) else "not used"
+            lines.append(f"- {where}: **flagged** ({used}): {flags}")
+    if not lines:
+        return [
+            "## Run validity and timing quality",
+            "",
+            "Every recorded run that counts was valid, and none was flagged for timing or input.",
+            "",
+        ]
+    return [
+        "## Run validity and timing quality",
+        "",
+        "Only valid runs count (the swarm finished the course), unless the experimenter kept an "
+        "invalid one as recorded; a run is flagged when it had input faults or its tick "
+        f"lateness p99 was above {LATENESS_P99_LIMIT_MS:g} ms.",
+        "",
+        *lines,
+        "",
+    ]
+
+
 def write_markdown(
     out: Path,
     data: StudyData,
@@ -711,6 +883,7 @@ def write_markdown(
     ]
     if data.problems:
         lines += ["## Problems found", ""] + [f"- {m}" for m in data.problems] + [""]
+    lines += _run_status_lines(data.runs)
     headers = [
         "Outcome",
         "n",

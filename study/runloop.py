@@ -20,6 +20,12 @@ and a shutdown that always runs (STYLE.md 3); the console runs it on a worker th
 * **Threads.** :meth:`RunLoop.request_stop` (or the ``threading.Event`` passed in) stops the
   loop at the next tick. :meth:`RunLoop.snapshot` returns the newest immutable
   :class:`Snapshot` from any thread without blocking the loop.
+* **Timing quality.** Every run's ``meta.json`` gets a ``quality`` block: tick lateness
+  p50/p99/max and the share of late ticks (paced runs), the input faults and their total length,
+  and the sample rate of each input device over the run (measured on the devices' own sample
+  times), flagged ``low`` below ``LOW_RATE_FRACTION`` of the device's nominal rate.
+  :func:`study.validity.quality_flags` turns it into the flags the console, replay and report
+  show.
 * **Lab streaming layer.** Optional pylsl outlets (off by default): the delivered commands, the
   centroid and focal agent, and an event-marker stream, each with a stable ``source_id``.
 """
@@ -49,6 +55,43 @@ log = logging.getLogger(__name__)
 COMMAND_COLUMNS = ("u_fwd", "u_lat", "u_vert", "u_yaw", "u_rho")
 STALE_LIMIT_S = 0.09  # stale_after_s + one 10 ms tick stays within the 100 ms bar
 _LATENESS_RING = 1 << 16
+LOW_RATE_FRACTION = 0.9  # a device delivering below this share of its nominal rate is "low"
+
+
+class _RateMeter:
+    """Counts the distinct samples of one device and the span of their own times."""
+
+    __slots__ = ("first_t", "last", "last_t", "n", "nominal_hz", "source")
+
+    def __init__(self, source: Any) -> None:
+        self.source = source
+        nominal = getattr(source, "nominal_hz", None)
+        self.nominal_hz = float(nominal) if nominal else None
+        self.last: Any = None
+        self.n = 0
+        self.first_t = math.nan
+        self.last_t = math.nan
+
+    def poll(self) -> None:
+        self.see(self.source.latest())
+
+    def see(self, s: Any) -> None:
+        if s is None or s is self.last:
+            return
+        self.last = s
+        if self.n == 0:
+            self.first_t = s.t
+        self.last_t = s.t
+        self.n += 1
+
+    def as_dict(self) -> dict[str, Any]:
+        span = self.last_t - self.first_t if self.n > 1 else 0.0
+        rate = (self.n - 1) / span if span > 0 else 0.0
+        d: dict[str, Any] = {"samples": self.n, "rate_hz": round(rate, 2)}
+        if self.nominal_hz:
+            d["nominal_hz"] = self.nominal_hz
+            d["low"] = bool(self.n > 1 and rate < LOW_RATE_FRACTION * self.nominal_hz)
+        return d
 
 
 @dataclass(frozen=True)
@@ -312,6 +355,18 @@ class RunLoop:
             )
         self._nan_u = [math.nan] * 5
         self._nan_signals = [math.nan] * len(mapping.signal_columns)
+        parts = getattr(source, "parts", None)
+        named = parts() if callable(parts) else {str(getattr(source, "name", "input")): source}
+        self._meters = {name: _RateMeter(src) for name, src in named.items()}
+        # One device: its sample is the one the tick reads (no second latest() call).
+        self._only_meter = (
+            next(iter(self._meters.values()))
+            if len(self._meters) == 1 and next(iter(named.values())) is source
+            else None
+        )
+        # Free practice: a stop with a reason set here ends the run normally (outcome
+        # ``ended``) instead of aborting it.
+        self.end_reason: str | None = None
 
     @staticmethod
     def raw_columns(mapping: Mapping) -> list[str]:
@@ -347,7 +402,29 @@ class RunLoop:
             faults = list(self.fault_intervals)
             if self._faulted:
                 faults.append({"start": round(self._fault_start or 0.0, 3), "end": None})
-            logger.update_meta(input_faults=faults, runloop=self.stats.as_dict())
+            logger.update_meta(
+                input_faults=faults, runloop=self.stats.as_dict(), quality=self.quality()
+            )
+
+    def quality(self) -> dict[str, Any]:
+        """The run's timing-quality block (see the module docstring)."""
+        st = self.stats
+        d: dict[str, Any] = {
+            "paced": self.config.paced,
+            "ticks": st.ticks,
+            "late_ticks": st.late_ticks,
+            "late_share": round(st.late_ticks / st.paced_ticks, 4) if st.paced_ticks else 0.0,
+            "resyncs": st.resyncs,
+            "faults": st.faults,
+            "fault_s": round(st.fault_ticks * self.dt, 3),
+        }
+        lat = st.lateness_values()
+        if len(lat):
+            d["lateness_p50_ms"] = round(float(np.percentile(lat, 50)) * 1e3, 3)
+            d["lateness_p99_ms"] = round(float(np.percentile(lat, 99)) * 1e3, 3)
+            d["lateness_max_ms"] = round(float(lat.max()) * 1e3, 3)
+        d["sources"] = {name: m.as_dict() for name, m in self._meters.items()}
+        return d
 
     def _end_fault(self, t: float, how: str) -> None:
         self.fault_intervals.append(
@@ -360,6 +437,11 @@ class RunLoop:
         sim = self.sim
         now = self._clock()
         sample = self.source.latest()
+        if self._only_meter is not None:
+            self._only_meter.see(sample)
+        else:
+            for meter in self._meters.values():
+                meter.poll()
         age = math.inf if sample is None else now - sample.t
         mapped = None
         problem = ""
@@ -487,9 +569,10 @@ class RunLoop:
                 self._wait_for_source()
             clock, dt, cfg, stats = self._clock, self.dt, self.config, self.stats
             t0 = clock()
-            k = 0
+            k = 0  # the schedule's tick index (a resync restarts it)
+            n = 0  # ticks run by this call
             while not self.sim.done and not self.stop_event.is_set():
-                if max_ticks is not None and k >= max_ticks:
+                if max_ticks is not None and n >= max_ticks:
                     break
                 if cfg.paced:
                     deadline = t0 + k * dt
@@ -505,8 +588,12 @@ class RunLoop:
                         t0, k = clock(), 0
                 self.step()
                 k += 1
+                n += 1
             if self.stop_event.is_set() and not self.sim.done:
-                self.sim.abort("stop requested")
+                if self.end_reason is not None:
+                    self.sim.end(self.end_reason)
+                else:
+                    self.sim.abort("stop requested")
         finally:
             self.shutdown()
         return self.sim.summary()

@@ -80,6 +80,9 @@ def _live_threads(before: set[int]) -> list[threading.Thread]:
         and t is not threading.current_thread()
         and t.is_alive()
         and not t.name.startswith(PROCESS_THREADS)
+        # Python's record of a foreign (Qt) thread that ran Python code stays "alive" for
+        # good; run QThreads are checked through app.workers instead.
+        and not isinstance(t, threading._DummyThread)
     ]
 
 

@@ -1,5 +1,6 @@
 """The device status bar: each input device with its sample rate and the age of its newest
-sample, red when the device has gone stale.
+sample: green when it delivers as it should, amber when it is degraded (below 90 % of its nominal
+rate, or its newest sample older than two sample periods), red when it has gone stale.
 
 :class:`DeviceStatusBar` polls a status provider (a callable returning objects with ``key``,
 ``label``, ``simulated``, ``rate_hz``, ``age_s``, ``stale`` and ``detail``) on its own timer at
@@ -18,6 +19,7 @@ from PySide6.QtWidgets import QHBoxLayout, QLabel, QWidget
 from widgets import style
 
 REFRESH_HZ = 5
+DEGRADED_COLOR = "#c77700"  # amber
 
 
 class DeviceStatusLike(Protocol):
@@ -29,6 +31,7 @@ class DeviceStatusLike(Protocol):
     stale: bool
     detail: str
     paused: bool  # a simulated twin not stepped at the moment (shown grey)
+    degraded: bool  # delivering, but below its nominal rate (shown amber)
 
 
 def age_text(age_s: float) -> str:
@@ -90,14 +93,23 @@ class DeviceStatusBar(QWidget):
             tip = st.detail or ("simulated twin" if st.simulated else "")
             if label.toolTip() != tip:
                 label.setToolTip(tip)
-            look = "paused" if paused else ("stale" if st.stale else "ok")
+            degraded = bool(getattr(st, "degraded", False))
+            look = (
+                "paused" if paused else ("stale" if st.stale else "degraded" if degraded else "ok")
+            )
             if label.property("look") != look:
-                bg = {"paused": style.MUTED_COLOR, "stale": style.STALE_COLOR}.get(
-                    look, style.OK_COLOR
-                )
+                bg = {
+                    "paused": style.MUTED_COLOR,
+                    "stale": style.STALE_COLOR,
+                    "degraded": DEGRADED_COLOR,
+                }.get(look, style.OK_COLOR)
                 label.setStyleSheet(f"background: {bg}; color: white; border-radius: 3px;")
                 label.setProperty("look", look)
                 label.setProperty("stale", bool(st.stale))
+
+    def looks(self) -> dict[str, str]:
+        """Each device's look now: ``ok``, ``degraded``, ``stale`` or ``paused``."""
+        return {k: str(label.property("look")) for k, label in self.labels.items()}
 
     def stale_keys(self) -> list[str]:
         return [k for k, label in self.labels.items() if label.property("stale")]

@@ -25,6 +25,7 @@ from PySide6.QtWidgets import (
     QLabel,
     QPushButton,
     QSlider,
+    QStyle,
     QVBoxLayout,
     QWidget,
 )
@@ -32,6 +33,7 @@ from PySide6.QtWidgets import (
 from sim.errors import LogError
 from sim.logger import read_meta
 from study.metrics import course_of, read_events, read_samples
+from study.validity import meta_validity, quality_flags
 from widgets import style
 from widgets.monitor import MonitorFrame, MonitorView
 
@@ -137,10 +139,18 @@ class ReplayModel:
         rec = "recorded" if m.get("recorded") else "not recorded"
         extra = f"; abort reason: {m['abort_reason']}" if m.get("abort_reason") else ""
         torn = "; log ends with a torn line (crashed)" if self.truncated else ""
+        valid = ""
+        if m.get("kind"):
+            v = meta_validity(m)
+            valid = " · valid" if v.valid else f" · not valid ({v.reason})"
         return (
             f"{m.get('participant', '?')} · {m.get('step', '?')} · {m.get('interface', '?')} · "
-            f"{self.course.id} · {rec} · outcome {self.outcome}{extra}{torn}"
+            f"{self.course.id} · {rec} · outcome {self.outcome}{valid}{extra}{torn}"
         )
+
+    def flags(self) -> list[str]:
+        """The run's timing and input quality flags (study.validity)."""
+        return quality_flags(self.meta)
 
 
 class ReplayView(QWidget):
@@ -153,10 +163,12 @@ class ReplayView(QWidget):
         self.title = style.title_label("Replay", 20)
         self.info = QLabel("")
         self.info.setWordWrap(True)
+        self.flags = style.wrap_label("", color="#a05a00")
         self.monitor = MonitorView()
         self.slider = QSlider(Qt.Orientation.Horizontal)
         self.slider.setMinimum(0)
-        self.play_button = QPushButton("▶ Play")
+        self.play_button = QPushButton()
+        self._show_playing(False)
         self.speed = QComboBox()
         for s in SPEEDS:
             self.speed.addItem(f"{s:g}×", s)
@@ -173,6 +185,7 @@ class ReplayView(QWidget):
         layout = QVBoxLayout(self)
         layout.addWidget(self.title)
         layout.addWidget(self.info)
+        layout.addWidget(self.flags)
         layout.addWidget(self.monitor, 1)
         layout.addLayout(row)
         self.timer = QTimer(self)
@@ -190,6 +203,9 @@ class ReplayView(QWidget):
         self.model = model
         self.title.setText(f"Replay: {model.run_dir.name}")
         self.info.setText(model.describe())
+        flags = model.flags()
+        self.flags.setText("Timing/input quality: " + "; ".join(flags) + "." if flags else "")
+        self.flags.setVisible(bool(flags))
         self.monitor.set_course(model.course)
         self.slider.blockSignals(True)
         self.slider.setMaximum(len(model) - 1)
@@ -228,12 +244,23 @@ class ReplayView(QWidget):
             self.show_index(0)
         self._play_t0 = float(self.model.t[self.slider.value()])
         self._play_start = time.monotonic()
-        self.play_button.setText("⏸ Pause")
         self.timer.start()
+        self._show_playing(True)
 
     def stop(self) -> None:
         self.timer.stop()
-        self.play_button.setText("▶ Play")
+        self._show_playing(False)
+
+    def _show_playing(self, playing: bool) -> None:
+        """Pause while playing, Play otherwise: the style's standard media icons and a plain
+        word, not the U+23F8 pause glyph, which the default fonts lack (it showed as nothing
+        or a missing-glyph box)."""
+        pixmap = (
+            QStyle.StandardPixmap.SP_MediaPause if playing else QStyle.StandardPixmap.SP_MediaPlay
+        )
+        self.play_button.setIcon(self.style().standardIcon(pixmap))
+        self.play_button.setText("Pause" if playing else "Play")
+        self.play_button.setToolTip("Pause the replay" if playing else "Play the replay")
 
     def _advance(self) -> None:
         if self.model is None:

@@ -2,17 +2,27 @@
 
 The page shows what the step is, the experimenter's instruction, the live monitor, and the
 buttons of the run's life cycle: **Start**; while running **End free practice** (free practice:
-the normal end) or **Abort run…** (asks for a reason, the partial log is kept and marked
-aborted); when it ended, the outcome and either **Continue** (the step is complete) or
-**Repeat run** (the step is flown again under a new run id). It emits requests and never runs
-anything itself; the console's run controller answers them and calls :meth:`RunPage.set_state`.
+its normal end) or **Abort run…** (asks for a reason, the partial log is kept and marked
+aborted); when it ended, the outcome and either **Continue** (the run was valid and completed
+the step) or **Repeat run** (the default) and **Keep as recorded…** (an invalid run kept with the
+experimenter's reason). It emits requests and never runs anything itself; the console's run
+controller answers them and calls :meth:`RunPage.set_state`.
+
+Participant keys never press these buttons: none takes the keyboard focus or is a default
+button, so Space or Return (which fly the swarm in laptop mode) cannot start or continue a run.
+The experimenter uses the mouse or the explicit shortcuts ``Ctrl+Return`` (Start, Repeat or
+Continue, whichever is offered) and ``Ctrl+.`` (End free practice).
+
+Before Start the page shows the live input and the command it would deliver, and Start is
+disabled, with the reason, while that command is not neutral (an RC-style throttle warning).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
-from PySide6.QtCore import Signal
+from PySide6.QtCore import Qt, Signal
+from PySide6.QtGui import QKeySequence, QShortcut
 from PySide6.QtWidgets import (
     QComboBox,
     QDialog,
@@ -86,6 +96,52 @@ class AbortDialog(QDialog):
         return self.reason.currentText() + (f": {d}" if d else "")
 
 
+class KeepDialog(QDialog):
+    """Asks why an invalid run is kept as recorded (required free text)."""
+
+    def __init__(self, why_invalid: str, parent: QWidget | None = None) -> None:
+        super().__init__(parent)
+        self.setWindowTitle("Keep the run as recorded")
+        self.reason = QLineEdit()
+        self.reason.setPlaceholderText("why this run counts although it is not valid (required)")
+        buttons = QDialogButtonBox(
+            QDialogButtonBox.StandardButton.Ok | QDialogButtonBox.StandardButton.Cancel
+        )
+        self.ok = buttons.button(QDialogButtonBox.StandardButton.Ok)
+        self.ok.setText("Keep as recorded")
+        self.ok.setEnabled(False)
+        self.reason.textChanged.connect(lambda t: self.ok.setEnabled(bool(t.strip())))
+        buttons.accepted.connect(self.accept)
+        buttons.rejected.connect(self.reject)
+        layout = QVBoxLayout(self)
+        layout.addWidget(
+            style.wrap_label(
+                f"This run is not valid ({why_invalid}). Kept as recorded, it completes the step "
+                "and the analysis uses it; the report lists it with your reason."
+            )
+        )
+        layout.addWidget(self.reason)
+        layout.addWidget(buttons)
+
+
+def ask_keep_reason(parent: QWidget | None, why_invalid: str) -> str | None:
+    """The experimenter's reason to keep an invalid run, or None (tests replace this)."""
+    dialog = KeepDialog(why_invalid, parent)
+    if dialog.exec() != QDialog.DialogCode.Accepted:
+        return None
+    return dialog.reason.text().strip() or None
+
+
+def experimenter_button(text: str) -> QPushButton:
+    """A button only the mouse (or an explicit shortcut) presses: it never takes the keyboard
+    focus and is never a default button, so participant keys cannot activate it."""
+    b = QPushButton(text)
+    b.setFocusPolicy(Qt.FocusPolicy.NoFocus)
+    b.setAutoDefault(False)
+    b.setDefault(False)
+    return b
+
+
 def ask_abort_reason(parent: QWidget | None) -> str | None:
     """The experimenter's reason for an abort, or None when they cancel (tests replace this)."""
     dialog = AbortDialog(parent)
@@ -114,42 +170,58 @@ KIND_HELP = {
 
 class RunPage(QWidget):
     start_requested = Signal()
-    stop_requested = Signal(str)  # reason
+    stop_requested = Signal(str)  # reason (abort)
+    end_requested = Signal()  # free practice: its normal end
     continue_requested = Signal()
+    keep_requested = Signal(str)  # the experimenter's reason
 
     def __init__(self, parent: QWidget | None = None) -> None:
         super().__init__(parent)
         self.info: RunStepInfo | None = None
         self.state = READY
+        self.completed = False
+        self.why_invalid = ""
+        self.start_blocked = ""
         self.title = style.title_label("", 20)
         self.badge = QLabel("")
         self.help = style.wrap_label("")
         self.keyboard_help = style.wrap_label(
             "Keyboard: W/S forward/back, A/D left/right, ←/→ turn the view, ↑/↓ throttle "
-            "(stays put; Space centres it), Q/E spacing.",
+            "(stays put; Space centres it), Q/E spacing. Experimenter: Ctrl+Return starts, "
+            "repeats or continues; Ctrl+. ends free practice.",
             color=style.MUTED_COLOR,
         )
         self.attempts = QLabel("")
         self.attempts.setStyleSheet("color: #a05a00;")
+        self.inputs = QLabel("")
+        self.inputs.setStyleSheet("font-family: monospace;")
+        self.blocked = style.wrap_label("", color="#b00020")
+        self.timing = QLabel("")
         self.monitor = MonitorView()
-        self.start_button = QPushButton("Start")
-        self.end_button = QPushButton("End free practice")
-        self.abort_button = QPushButton("Abort run…")
-        self.continue_button = QPushButton("Continue")
-        self.repeat_button = QPushButton("Repeat run (new run id)")
+        self.start_button = experimenter_button("Start")
+        self.end_button = experimenter_button("End free practice")
+        self.abort_button = experimenter_button("Abort run…")
+        self.continue_button = experimenter_button("Continue")
+        self.repeat_button = experimenter_button("Repeat run (new run id)")
+        self.keep_button = experimenter_button("Keep as recorded…")
         for b in (self.start_button, self.continue_button, self.repeat_button, self.end_button):
             b.setMinimumHeight(40)
         self.result = QLabel("")
         self.result.setWordWrap(True)
         self.result.setStyleSheet("font-weight: bold;")
+        self.flags = style.wrap_label("", color="#a05a00")
         head = QHBoxLayout()
         head.addWidget(self.title, 1)
         head.addWidget(self.badge)
+        status = QHBoxLayout()
+        status.addWidget(self.inputs, 1)
+        status.addWidget(self.timing)
         buttons = QHBoxLayout()
         buttons.addWidget(self.result, 1)
         for b in (
             self.abort_button,
             self.end_button,
+            self.keep_button,
             self.repeat_button,
             self.start_button,
             self.continue_button,
@@ -161,12 +233,22 @@ class RunPage(QWidget):
         layout.addWidget(self.keyboard_help)
         layout.addWidget(self.attempts)
         layout.addWidget(self.monitor, 1)
+        layout.addLayout(status)
+        layout.addWidget(self.blocked)
+        layout.addWidget(self.flags)
         layout.addLayout(buttons)
-        self.start_button.clicked.connect(self.start_requested.emit)
-        self.repeat_button.clicked.connect(self.start_requested.emit)
+        self.start_button.clicked.connect(self._start)
+        self.repeat_button.clicked.connect(self._start)
         self.continue_button.clicked.connect(self.continue_requested.emit)
         self.end_button.clicked.connect(self._end_practice)
         self.abort_button.clicked.connect(self._abort)
+        self.keep_button.clicked.connect(self._keep)
+        self.primary_shortcut = QShortcut(QKeySequence("Ctrl+Return"), self)
+        self.primary_shortcut.setContext(Qt.ShortcutContext.WindowShortcut)
+        self.primary_shortcut.activated.connect(self.primary_action)
+        self.end_shortcut = QShortcut(QKeySequence("Ctrl+."), self)
+        self.end_shortcut.setContext(Qt.ShortcutContext.WindowShortcut)
+        self.end_shortcut.activated.connect(self._end_practice)
         self.set_state(READY)
 
     def show_step(self, info: RunStepInfo, course: Course) -> None:
@@ -187,8 +269,8 @@ class RunPage(QWidget):
         self.keyboard_help.setVisible(info.keyboard)
         n = info.failed_attempts
         self.attempts.setText(
-            f"{n} earlier attempt(s) of this step did not complete it (aborted or interrupted); "
-            "their folders are kept."
+            f"{n} earlier attempt(s) of this step did not count (invalid, aborted or "
+            "interrupted); their folders are kept."
             if n
             else ""
         )
@@ -196,34 +278,91 @@ class RunPage(QWidget):
         self.result.setText("")
         self.set_state(READY)
 
-    def set_state(self, state: str, result: str = "", completed: bool = False) -> None:
+    # ---- what the controller tells the page -------------------------------------------------
+    def set_state(
+        self,
+        state: str,
+        result: str = "",
+        completed: bool = False,
+        *,
+        why_invalid: str = "",
+        flags: list[str] | None = None,
+    ) -> None:
         self.state = state
+        self.completed = completed
+        self.why_invalid = why_invalid
         free = self.info is not None and self.info.kind == "free_practice"
         self.start_button.setVisible(state == READY)
+        self.start_button.setEnabled(state == READY and not self.start_blocked)
         self.end_button.setVisible(state in (RUNNING, STOPPING) and free)
         self.abort_button.setVisible(state in (RUNNING, STOPPING))
         self.end_button.setEnabled(state == RUNNING)
         self.abort_button.setEnabled(state == RUNNING)
         self.continue_button.setVisible(state == ENDED and completed)
         self.repeat_button.setVisible(state == ENDED and not completed)
+        self.repeat_button.setEnabled(not self.start_blocked)
+        self.keep_button.setVisible(state == ENDED and not completed and bool(why_invalid))
+        self.blocked.setVisible(state in (READY, ENDED) and bool(self.start_blocked))
+        self.inputs.setVisible(state != RUNNING)
         if state == STOPPING:
             self.result.setText("Stopping the run…")
         elif state in (READY, RUNNING):
             self.result.setText("")
+            self.flags.setText("")
         if result:
             self.result.setText(result)
             self.result.setStyleSheet(
                 f"font-weight: bold; color: {style.OK_COLOR if completed else '#a05a00'};"
             )
+        if flags is not None:
+            self.flags.setText("Timing/input quality: " + "; ".join(flags) + "." if flags else "")
+
+    def set_preview(self, text: str, blocking: str) -> None:
+        """The live input before a run, and why Start is refused now ("" when it is not)."""
+        self.inputs.setText(text)
+        self.start_blocked = blocking
+        self.blocked.setText(f"Start is blocked: {blocking}." if blocking else "")
+        self.blocked.setVisible(self.state in (READY, ENDED) and bool(blocking))
+        self.start_button.setEnabled(self.state == READY and not blocking)
+        self.repeat_button.setEnabled(not blocking)
+
+    def set_timing(self, text: str, warn: bool) -> None:
+        """The run's live timing line (late ticks, faults)."""
+        self.timing.setText(text)
+        self.timing.setStyleSheet(f"color: {'#b00020' if warn else style.MUTED_COLOR};")
 
     def show_frame(self, frame: MonitorFrame) -> None:
         self.monitor.show_frame(frame)
 
+    # ---- the experimenter's actions ---------------------------------------------------------
+    def primary_action(self) -> None:
+        """Ctrl+Return: the button the page offers now (Start, Repeat or Continue)."""
+        for b in (self.start_button, self.repeat_button, self.continue_button):
+            if b.isVisible() and b.isEnabled():
+                b.click()
+                return
+
+    def _start(self) -> None:
+        if self.state not in (READY, ENDED) or self.start_blocked:
+            return
+        if self.state == ENDED and self.completed:
+            return
+        self.start_requested.emit()
+
     def _end_practice(self) -> None:
-        self.stop_requested.emit("free practice ended by the experimenter")
+        free = self.info is not None and self.info.kind == "free_practice"
+        if free and self.state == RUNNING:
+            self.end_requested.emit()
 
     def _abort(self) -> None:
         reason = ask_abort_reason(self)
         if reason is None:
             return
         self.stop_requested.emit(reason)
+
+    def _keep(self) -> None:
+        if self.state != ENDED or self.completed or not self.why_invalid:
+            return
+        reason = ask_keep_reason(self, self.why_invalid)
+        if reason:
+            self.keep_requested.emit(reason)

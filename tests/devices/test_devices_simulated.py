@@ -37,15 +37,34 @@ def test_held_keys_deflect_sticks_that_spring_back_when_released() -> None:
     vs = VirtualSticks(clock=clock)
     vs.key_down("W")
     vs.key_down("A")
-    clock.advance(0.125)
+    # A ramp, not a step: 0.4 s to half deflection, 0.8 s to full.
+    clock.advance(0.05)
+    assert vs.sticks().forward == pytest.approx(0.0625)
+    clock.advance(0.35)
     assert vs.sticks().forward == pytest.approx(0.5) and vs.sticks().lateral == pytest.approx(-0.5)
     clock.advance(1.0)
     assert vs.sticks().forward == 1.0
     vs.key_up("W")
     clock.advance(0.1)
-    assert vs.sticks().forward == pytest.approx(0.6)
+    assert vs.sticks().forward == pytest.approx(0.6)  # springs back at 4 /s
     clock.advance(1.0)
     assert vs.sticks().forward == 0.0
+
+
+def test_neutral_lets_go_of_every_key_and_centres_sticks_and_throttle() -> None:
+    clock = FakeClock(t=0.0)
+    vs = VirtualSticks(clock=clock)
+    for key in ("W", "Right", "Up", "E"):
+        vs.key_down(key)
+    clock.advance(2.0)
+    before = vs.sticks()
+    assert before.forward == 1.0 and before.throttle == 1.0 and before.yaw == 1.0
+    vs.neutral()
+    assert vs.held == frozenset()
+    clock.advance(1.0)  # the keys' releases never arrive: nothing moves any more
+    s = vs.sticks()
+    assert (s.forward, s.lateral, s.throttle, s.yaw) == (0.0, 0.0, 0.0, 0.0)
+    assert s.knob == before.knob  # a spacing setting, not a motion: it stays
 
 
 def test_throttle_and_knob_do_not_self_centre() -> None:

@@ -26,6 +26,18 @@ from study.records import Participant, ResultsRoot
 FAST = DeviceConfig(mode="synthetic", free_running=True, time_scale=10.0)
 
 
+@pytest.fixture(scope="session", autouse=True)
+def gui_thread_gc(qapp) -> Iterator[object]:
+    """The console tests collect garbage as the console does: on the GUI thread only
+    (app.gui_runtime), never in a run or device thread that happens to allocate."""
+    from app.gui_runtime import GuiThreadCollector
+
+    collector = GuiThreadCollector()
+    collector.install()
+    yield collector
+    collector.uninstall()
+
+
 @pytest.fixture
 def make_console(qtbot, monkeypatch) -> Iterator[Callable[..., object]]:
     """``make_console(root, devices=FAST)`` -> a shown MainWindow; closed (runs stopped, threads
@@ -79,7 +91,7 @@ def fast_forward(p: Participant, rig: DeviceRig, until: Callable[[object], bool]
             p.submit_calibration(synthetic_calibration(rig.person_ranges, seed=1).to_dict())
         elif step.is_run:
             job = RunJob(p, rig)
-            job.run()
+            job.run(practice_s=1.0)
             assert job.finish(), f"{step.id} did not complete"
         elif step.kind == TLX:
             pairs = tlx_pair_order(rng)

@@ -71,7 +71,8 @@ def test_a_whole_session_in_the_console_writes_the_data_contract(make_console, t
             page = window.current_page()
             assert isinstance(page, RunPage) and page.state == ENDED
             assert page.repeat_button.isVisible() and not page.continue_button.isVisible()
-            assert "did not complete" in page.result.text()
+            assert "Not valid (the run was aborted: participant asked to stop" in page.result.text()
+            assert page.keep_button.isVisible()  # or kept as recorded, with a reason
             assert window.outline.states()[step.id] == "current"
             continue
         script.do_step()
@@ -151,9 +152,13 @@ def test_a_whole_session_in_the_console_writes_the_data_contract(make_console, t
         rec = next(r for r in session["steps_completed"] if r["step"] == s.id)
         done_meta = read_meta(folder / "runs" / rec["run_id"])
         assert done_meta["recorded"] is s.recorded and done_meta["interface"] == s.interface
-        assert done_meta["outcome"] in ("finished", "timeout", "all_crashed", "aborted")
-        if s.kind != "free_practice":
-            assert done_meta["outcome"] != "aborted"
+        # Only valid runs complete a step (study.validity), unless kept with a reason.
+        if rec.get("kept_invalid"):
+            assert rec["keep_reason"] and rec["invalid_reason"]
+        elif s.kind == "free_practice":
+            assert done_meta["outcome"] == "ended" and done_meta["ended_by"] == "experimenter"
+        else:
+            assert done_meta["outcome"] == "finished"
     aborted = [m for m in by_step[aborted_step] if m["outcome"] == "aborted"]
     assert len(by_step[aborted_step]) == 2 and len(aborted) == 1
     assert aborted[0]["abort_reason"] == "participant asked to stop: test"

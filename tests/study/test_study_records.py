@@ -173,7 +173,7 @@ def drive(p, until=None):
             p.submit_calibration({"poses": [], "spans": {"head_yaw_deg": 100.0}})
         elif step.is_run:
             slot = p.begin_run()
-            _fly(slot)
+            _fly(slot, outcome="ended" if step.kind == "free_practice" else "finished")
             assert p.finish_run(slot.run_id)
         elif step.kind == "tlx":
             p.submit_tlx(_tlx())

@@ -13,7 +13,7 @@ import pytest
 from app.cli import main
 from sim.course import load_course
 from sim.events import Event
-from sim.logger import RunLogger
+from sim.logger import OUTCOMES, RunLogger
 from study.questionnaires import (
     TLX_KEYS,
     Demographics,
@@ -78,7 +78,10 @@ def fake_run(slot, course, speed, wobble, seed):
         p = wp[-1]
         log.write_events([Event(t_wp[-1], "finish", x=p[0], y=p[1], z=p[2])])
         log.write_sample(t_wp[-1], u[-1], 0.0, 0, p, p + offs, np.zeros(N_AGENTS))
-        log.close("finished")
+        # Free practice ends when the experimenter ends it (outcome "ended" where the logger
+        # knows it); traversals when the swarm finishes.
+        free = slot.step.kind == "free_practice" and "ended" in OUTCOMES
+        log.close("ended" if free else "finished")
 
 
 def build_study(root: Path, n=4, synthetic=True):
@@ -285,3 +288,106 @@ def test_analyze_a_study_that_has_not_started(tmp_path):
     assert "| P02 | " in md and "demographics" in md
     with pytest.raises(Exception, match="outside the results root"):
         analyze(tmp_path / "participants", tmp_path / "participants" / "report")
+
+
+def _step_path(root: Path, pid: str, step_id: str) -> Path:
+    p = ResultsRoot(root).open(pid)
+    rec = p.step_record(step_id)
+    return p.folder / (rec["file"] if "file" in rec else f"runs/{rec['run_id']}")
+
+
+def test_missing_and_corrupt_participant_files_are_problems_naming_them(tmp_path, capsys):
+    """A deleted calibration.json, a truncated final-questions file, a corrupt TLX file and a
+    recorded run without meta.json: analyze reports each as one problem line naming the file,
+    leaves that part out and goes on (issue 9, item 5)."""
+    root = tmp_path / "participants"
+    build_study(root, n=3)
+    cal = _step_path(root, "P01", "calibration")
+    cal.unlink()
+    final = _step_path(root, "P02", "final")
+    final.write_bytes(final.read_bytes()[:25])  # a torn write
+    tlx = _step_path(root, "P03", "body.tlx")
+    tlx.write_text('{"questionnaire": "nasa_tlx", "ratings": ', encoding="utf-8")
+    run = _step_path(root, "P03", "transmitter.run1")
+    (run / "meta.json").unlink()
+
+    rep = analyze(root, tmp_path / "out")
+    problems = rep.data.problems
+    assert any(f"{cal}: missing" in m and m.startswith("P01 calibration") for m in problems)
+    assert any(str(final) in m and "not valid JSON" in m for m in problems)
+    assert any(str(tlx) in m and m.startswith("P03 body TLX") for m in problems)
+    assert any(str(run / "meta.json") in m and "missing" in m for m in problems)
+    # Only that part is left out: the other participants' and the other files' data stay in.
+    assert rep.data.calibration["participant"].tolist() == ["P02", "P03"]
+    assert rep.data.final["participant"].tolist() == ["P01", "P03"]
+    table = rep.data.participants.set_index(["participant", "interface"])
+    assert np.isnan(table.loc[("P03", "body"), "tlx_weighted"])
+    assert table.loc[("P03", "body"), "sus"] == 75.0  # the SUS of that block is still read
+    assert table.loc[("P02", "body"), "tlx_weighted"] > 0
+    runs = rep.data.runs.set_index(["participant", "run_id"])
+    assert runs.loc[("P03", run.name), "error"] == f"{run / 'meta.json'}: missing; not a run folder"
+    assert runs.loc[("P03", run.name), "used"]  # a recorded run: P03 drops out of its outcomes
+    assert (tmp_path / "out" / "stats.csv").exists() and (tmp_path / "out" / "report.md").exists()
+    # The command line shows them as warnings and succeeds (no traceback).
+    assert main(["analyze", str(root), "--out", str(tmp_path / "out2"), "-q"]) == 0
+    err = capsys.readouterr().err
+    assert f"warning: P01 calibration: {cal}: missing" in err
+    assert "Traceback" not in err
+
+
+def test_a_participant_whose_session_cannot_be_read_is_skipped(tmp_path):
+    root = tmp_path / "participants"
+    build_study(root, n=2)
+    session = root / "P02" / "session.json"
+    session.write_bytes(session.read_bytes()[:40])
+    rep = analyze(root, tmp_path / "out")
+    assert any(m.startswith("P02:") and str(session) in m for m in rep.data.problems)
+    assert rep.data.sessions["participant"].tolist() == ["P01"]
+
+
+def test_the_report_uses_only_counting_runs_and_lists_excluded_kept_and_flagged(tmp_path):
+    """An all-crashed attempt repeated, a timeout kept as recorded with a reason, a redone run,
+    and a run with input faults: runs.csv and report.md say which counts and why."""
+    root = tmp_path / "participants"
+    results = build_study(root, n=2)
+    p = results.open("P01")
+    course1 = load_course("course1")
+    first = p.condition_order[0]
+    # Redo the first recorded run: an all-crashed attempt, then a timeout kept as recorded.
+    old_run = p.step_record(f"{first}.run1")["run_id"]
+    p.redo_step(f"{first}.run1", "participant was not ready")
+    crashed = p.begin_run()
+    with RunLogger(crashed.path, N_AGENTS, dict(crashed.meta, course="course1")) as log:
+        log.write_sample(0.0, np.zeros(5), 0.0, 0, np.zeros(3), np.zeros((3, 3)), np.zeros(3))
+        log.close("all_crashed")
+    assert not p.finish_run(crashed.run_id)
+    kept = p.begin_run()
+    fake_run(kept, course1, 5.0, 1.5, seed=99)
+    meta = json.loads((kept.path / "meta.json").read_text())
+    meta["outcome"] = "timeout"  # as if the swarm had not crossed the finish in time
+    meta["quality"] = {"faults": 2, "fault_s": 0.4, "lateness_p99_ms": 1.0, "sources": {}}
+    (kept.path / "meta.json").write_text(json.dumps(meta))
+    assert not p.finish_run(kept.run_id)
+    p.keep_run(kept.run_id, "software stopped the clock early")
+    assert p.done
+
+    out = tmp_path / "report"
+    analyze(root, out)
+    runs = pd.read_csv(out / "runs.csv")
+    by_id = runs[runs.participant == "P01"].set_index("run_id")  # run ids are per participant
+    assert by_id.loc[old_run, "status"] == "superseded" and not by_id.loc[old_run, "used"]
+    assert by_id.loc[crashed.run_id, "status"] == "invalid"
+    assert not by_id.loc[crashed.run_id, "used"]
+    assert by_id.loc[kept.run_id, "status"] == "kept_invalid" and by_id.loc[kept.run_id, "used"]
+    assert bool(by_id.loc[kept.run_id, "flagged"])
+    assert int(runs[(runs.participant == "P01") & runs.used].shape[0]) == 4
+    md = (out / "report.md").read_text()
+    section = md.split("## Run validity and timing quality", 1)[1].split("\n## ", 1)[0]
+    assert f"({old_run}): **excluded**: step redone: participant was not ready" in section
+    assert f"({crashed.run_id}): **excluded**: every agent crashed" in section
+    assert (
+        f"({kept.run_id}): **kept as recorded** although the run reached its time limit "
+        "without finishing; the experimenter's reason: software stopped the clock early"
+    ) in section
+    assert f"({kept.run_id}): **flagged** (used): 2 input fault(s)" in section
+    assert "P02" not in section  # nothing to say about a clean participant
