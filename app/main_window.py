@@ -123,11 +123,12 @@ class _KeyboardSticks(QObject):
         name = QKeySequence(event.key()).toString()
         if name not in self._stick_keys(rig):
             return False
+        modal = QApplication.activeModalWidget() is not None
         if t == QEvent.Type.KeyRelease:
             if not event.isAutoRepeat():
                 rig.sticks.key_up(name)  # always: a key let go anywhere is let go
-            return w.flying_page_shown
-        if QApplication.activeModalWidget() is not None or not w.flying_page_shown:
+            return w.flying_page_shown and not modal
+        if modal or not w.flying_page_shown:
             return False  # typing in a dialog (e.g. the abort reason) does not fly the swarm
         if not event.isAutoRepeat():
             rig.sticks.key_down(name)

@@ -374,6 +374,16 @@ def collect(root: Path | str, progress: Progress | None = None, workers: int = 1
         row["used"] = d.name in used
         row.update(verdicts[p.id].get(d.name, {}))
         row.update(_run_quality(d))
+        if row["used"] and row.get("valid") is False and row.get("status") != "kept_invalid":
+            # Completed its step under the rule of an earlier version (all-crashed and timed-out
+            # traversals used to count): not valid, and not kept by the experimenter.
+            why = meta_validity(read_meta(d)).reason
+            row.update(used=False, status="invalid", status_reason=why)
+            problems.append(
+                f"{p.id} {row.get('step')}: {d.name} completed the step but is not valid ({why}) "
+                "and was not kept as recorded; it is left out (redo the step, or keep the run "
+                "with a reason, to change that)"
+            )
         row["block"] = (
             p.condition_order.index(row["interface"]) + 1
             if row.get("interface") in INTERFACES

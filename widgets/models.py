@@ -82,7 +82,17 @@ class SessionModel:
         return [
             a
             for a in self.participant.session.get("attempts", [])
-            if a.get("step") == step_id and a.get("outcome") not in (None, "started")
+            if a.get("step") == step_id and a.get("outcome") not in (None, "started", "redo")
+        ]
+
+    def redos(self, step_id: str) -> list[dict[str, Any]]:
+        """The experimenter's redos of ``step_id`` (each with its reason)."""
+        if self.participant is None:
+            return []
+        return [
+            a
+            for a in self.participant.session.get("attempts", [])
+            if a.get("step") == step_id and a.get("outcome") == "redo"
         ]
 
     def progress_text(self) -> str:

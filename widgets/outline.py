@@ -75,9 +75,13 @@ class SessionOutline(QWidget):
                 block = None
             state = m.state(step)
             n_failed = len(m.failed_attempts(step.id))
-            extra = (
-                f"  ({n_failed} failed attempt{'s' if n_failed != 1 else ''})" if n_failed else ""
-            )
+            n_redo = len(m.redos(step.id))
+            notes = []
+            if n_failed:
+                notes.append(f"{n_failed} invalid attempt{'s' if n_failed != 1 else ''}")
+            if n_redo:
+                notes.append(f"redone{f' {n_redo}x' if n_redo > 1 else ''}")
+            extra = f"  ({', '.join(notes)})" if notes else ""
             item = QListWidgetItem(f"{MARKS[state]}  {step.title}{extra}")
             item.setToolTip(f"{step.title}{extra}")
             item.setData(Qt.ItemDataRole.UserRole, step.id)

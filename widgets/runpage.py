@@ -31,6 +31,7 @@ from PySide6.QtWidgets import (
     QLabel,
     QLineEdit,
     QPushButton,
+    QSizePolicy,
     QVBoxLayout,
     QWidget,
 )
@@ -102,6 +103,7 @@ class KeepDialog(QDialog):
     def __init__(self, why_invalid: str, parent: QWidget | None = None) -> None:
         super().__init__(parent)
         self.setWindowTitle("Keep the run as recorded")
+        self.setMinimumWidth(520)
         self.reason = QLineEdit()
         self.reason.setPlaceholderText("why this run counts although it is not valid (required)")
         buttons = QDialogButtonBox(
@@ -193,10 +195,13 @@ class RunPage(QWidget):
         )
         self.attempts = QLabel("")
         self.attempts.setStyleSheet("color: #a05a00;")
-        self.inputs = QLabel("")
+        # Both lines wrap and never widen the window (a long unwrapped label would).
+        self.inputs = style.wrap_label("")
         self.inputs.setStyleSheet("font-family: monospace;")
         self.blocked = style.wrap_label("", color="#b00020")
-        self.timing = QLabel("")
+        self.timing = style.wrap_label("")
+        for label in (self.inputs, self.blocked, self.timing):
+            label.setSizePolicy(QSizePolicy.Policy.Ignored, QSizePolicy.Policy.Preferred)
         self.monitor = MonitorView()
         self.start_button = experimenter_button("Start")
         self.end_button = experimenter_button("End free practice")
@@ -210,12 +215,10 @@ class RunPage(QWidget):
         self.result.setWordWrap(True)
         self.result.setStyleSheet("font-weight: bold;")
         self.flags = style.wrap_label("", color="#a05a00")
+        self.flags.setSizePolicy(QSizePolicy.Policy.Ignored, QSizePolicy.Policy.Preferred)
         head = QHBoxLayout()
         head.addWidget(self.title, 1)
         head.addWidget(self.badge)
-        status = QHBoxLayout()
-        status.addWidget(self.inputs, 1)
-        status.addWidget(self.timing)
         buttons = QHBoxLayout()
         buttons.addWidget(self.result, 1)
         for b in (
@@ -233,7 +236,8 @@ class RunPage(QWidget):
         layout.addWidget(self.keyboard_help)
         layout.addWidget(self.attempts)
         layout.addWidget(self.monitor, 1)
-        layout.addLayout(status)
+        layout.addWidget(self.inputs)
+        layout.addWidget(self.timing)
         layout.addWidget(self.blocked)
         layout.addWidget(self.flags)
         layout.addLayout(buttons)

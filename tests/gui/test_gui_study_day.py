@@ -210,6 +210,8 @@ def test_a_questionnaire_and_a_run_are_redone_with_a_reason(
     assert window.outline.states()["transmitter.tlx"] == "current"
     script.do_step()
     assert window.session.step.id == "body.free_practice"  # back where the session was
+    texts = [window.outline.list.item(i).text() for i in range(window.outline.list.count())]
+    assert any("NASA-TLX  (redone)" in t for t in texts if "Transmitter" in t), texts
     new_tlx = p.step_record("transmitter.tlx")["file"]
     assert new_tlx != old_tlx and (p.folder / old_tlx).exists()
 
@@ -288,3 +290,21 @@ def test_a_device_below_its_nominal_rate_shows_amber(qtbot) -> None:
         assert "#c77700" in bar.labels["imu"].styleSheet()
     finally:
         rig.close()
+
+
+def test_long_status_lines_wrap_instead_of_widening_the_window(qtbot) -> None:
+    page = RunPage()
+    qtbot.addWidget(page)
+    page.show()
+
+    def width() -> int:
+        QApplication.processEvents()
+        page.layout().activate()
+        return page.minimumSizeHint().width()
+
+    narrow = width()
+    long_line = "Input (keyboard) would deliver: forward +0.0 m/s, lateral +0.0 m/s " * 6
+    page.set_preview(long_line, "the transmitter input is not neutral " * 5)
+    page.set_timing("late ticks 136 (19.3%) · input faults 0 · input age 9 ms " * 4, True)
+    page.set_state(READY, flags=["tick lateness p99 13.1 ms > 5 ms " * 5])
+    assert width() <= max(narrow, 900)  # unwrapped, the input line alone was ~2900 px

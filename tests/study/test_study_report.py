@@ -391,3 +391,20 @@ def test_the_report_uses_only_counting_runs_and_lists_excluded_kept_and_flagged(
     ) in section
     assert f"({kept.run_id}): **flagged** (used): 2 input fault(s)" in section
     assert "P02" not in section  # nothing to say about a clean participant
+
+
+def test_an_invalid_run_that_completed_its_step_under_the_old_rule_is_left_out(tmp_path):
+    """Before run validity, an all-crashed recorded run completed its step: analyze of such a
+    results root leaves it out and says so, instead of averaging it in."""
+    root = tmp_path / "participants"
+    build_study(root, n=1)
+    p = ResultsRoot(root).open("P01")
+    run_dir = p.completed_run("body.run1")
+    meta = json.loads((run_dir / "meta.json").read_text())
+    meta["outcome"] = "all_crashed"
+    (run_dir / "meta.json").write_text(json.dumps(meta))
+    data = analyze(root, tmp_path / "report").data
+    row = data.runs.set_index("run_id").loc[run_dir.name]
+    assert not row["used"] and row["status"] == "invalid"
+    assert row["status_reason"] == "every agent crashed"
+    assert any("is not valid (every agent crashed)" in m for m in data.problems)
