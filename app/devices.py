@@ -654,7 +654,9 @@ class DeviceRig:
             rate = dev.history.rate_hz(now)
             stale = age > self.stale_after_s and not paused
             degraded = False
-            if nominal and not paused and not stale and dev.history.span_s() >= 1.0:
+            # A free-running run steps the devices on a virtual clock: no rate to judge then.
+            judged = nominal and not paused and not stale and not fast_run
+            if judged and dev.history.span_s() >= 1.0:
                 degraded = rate < DEGRADED_RATE * nominal or age > 2.0 / nominal
             if degraded:
                 detail = f"{detail} below its nominal {nominal:.0f} Hz".strip()
