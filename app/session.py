@@ -453,7 +453,7 @@ class RunController(QObject):
         tally = job.tally()
         self.page.show_frame(monitor_frame(snap, tally))
         self.frames_polled += 1
-        if self.frames_polled % 10 == 1:
+        if self.frames_polled % POLL_HZ == 1:  # once a second
             self.page.set_timing(*timing_line(snap, tally, job.loop.stats.paced_ticks))
 
     @Slot(object)

@@ -199,8 +199,12 @@ class RunPage(QWidget):
         self.inputs = style.wrap_label("")
         self.inputs.setStyleSheet("font-family: monospace;")
         self.blocked = style.wrap_label("", color="#b00020")
-        self.timing = style.wrap_label("")
-        for label in (self.inputs, self.blocked, self.timing):
+        # The timing line changes during a run: one line of fixed height, so a new text does
+        # not re-lay out the page (which holds the GIL on the GUI thread: tick jitter).
+        self.timing = QLabel("")
+        self.timing.setSizePolicy(QSizePolicy.Policy.Ignored, QSizePolicy.Policy.Fixed)
+        self.timing.setFixedHeight(self.timing.fontMetrics().height() + 4)
+        for label in (self.inputs, self.blocked):
             label.setSizePolicy(QSizePolicy.Policy.Ignored, QSizePolicy.Policy.Preferred)
         self.monitor = MonitorView()
         self.start_button = experimenter_button("Start")
@@ -331,9 +335,12 @@ class RunPage(QWidget):
         self.repeat_button.setEnabled(not blocking)
 
     def set_timing(self, text: str, warn: bool) -> None:
-        """The run's live timing line (late ticks, faults)."""
-        self.timing.setText(text)
-        self.timing.setStyleSheet(f"color: {'#b00020' if warn else style.MUTED_COLOR};")
+        """The run's live timing line (late ticks, faults); only what changed is touched."""
+        if self.timing.text() != text:
+            self.timing.setText(text)
+        sheet = f"color: {'#b00020' if warn else style.MUTED_COLOR};"
+        if self.timing.styleSheet() != sheet:
+            self.timing.setStyleSheet(sheet)
 
     def show_frame(self, frame: MonitorFrame) -> None:
         self.monitor.show_frame(frame)
