@@ -767,14 +767,7 @@ class DeviceRig:
                 react = p.observe
                 describe["person"] = p.describe()
             else:
-                dev = self._devices
-                source = BodySampleAssembler(
-                    dev["imu"].source,
-                    dev["head"].source,
-                    dev["hands"].source,
-                    ranges.inclination(),
-                    self.clock,
-                )
+                source = self._body_assembler(ranges)
         elif interface == "transmitter":
             tx_dev = self._devices["transmitter"]
             mapping = TransmitterMapping(channels=getattr(tx_dev.source, "channels", None))
@@ -800,6 +793,17 @@ class DeviceRig:
             clock=self.clock,
             paced=paced,
             describe=describe,
+        )
+
+    def _body_assembler(self, ranges: CalibrationRanges) -> BodySampleAssembler:
+        """The body sample of the rig's IMU, headset and controllers (hardware)."""
+        dev = self._devices
+        return BodySampleAssembler(
+            dev["imu"].source,
+            dev["head"].source,
+            dev["hands"].source,
+            ranges.inclination(),
+            self.clock,
         )
 
     def neutral_inputs(self) -> None:
@@ -830,15 +834,7 @@ class DeviceRig:
             return InputPreview(interface, "keyboard (simulated person)", u, signals)
         if ranges is None:
             return InputPreview(interface, "body", None, {}, "no calibration yet")
-        dev = self._devices
-        assembler = BodySampleAssembler(
-            dev["imu"].source,
-            dev["head"].source,
-            dev["hands"].source,
-            ranges.inclination(),
-            self.clock,
-        )
-        sample = assembler.latest()
+        sample = self._body_assembler(ranges).latest()
         if sample is None:
             return InputPreview(
                 interface, "body", None, {}, "body: no sample from every device yet"

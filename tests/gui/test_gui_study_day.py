@@ -308,3 +308,22 @@ def test_long_status_lines_wrap_instead_of_widening_the_window(qtbot) -> None:
     page.set_timing("late ticks 136 (19.3%) · input faults 0 · input age 9 ms " * 4, True)
     page.set_state(READY, flags=["tick lateness p99 13.1 ms > 5 ms " * 5])
     assert width() <= max(narrow, 900)  # unwrapped, the input line alone was ~2900 px
+
+
+def test_hardware_body_input_without_every_device_blocks_start(tmp_path) -> None:
+    """With real devices the preview assembles IMU, headset and controllers: an IMU that has
+    sent nothing (its port is missing) blocks Start, with the reason."""
+    from devices.simulated import synthetic_ranges
+    from tests.gui.test_gui_rig import _FakeHeadset
+
+    rig = DeviceRig(
+        DeviceConfig(mode="hardware", imu_port=str(tmp_path / "no-such-port")),
+        headset_factory=_FakeHeadset,
+    )
+    try:
+        assert not rig.body_simulated
+        preview = rig.preview("body", synthetic_ranges(0))
+        assert preview.u is None and "no sample from every device" in preview.blocking
+        assert rig.preview("body", None).blocking == "no calibration yet"
+    finally:
+        rig.close()
