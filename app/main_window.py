@@ -48,6 +48,7 @@ from widgets.devicebar import DeviceStatusBar
 from widgets.models import SessionModel
 from widgets.outline import SessionOutline
 from widgets.replay import ReplayView
+from widgets.runpage import RunPage
 from widgets.start import StartPage
 
 log = logging.getLogger(__name__)
@@ -88,24 +89,13 @@ class _KeyboardSticks(QObject):
     def __init__(self, window: MainWindow) -> None:
         super().__init__(window)
         self._window = weakref.ref(window)
-        self._keys: frozenset[str] = frozenset()
-
-    def _stick_keys(self, rig: DeviceRig) -> frozenset[str]:
-        if not self._keys and rig.sticks is not None:
-            b = rig.sticks.bindings
-            keys = {k for pair in (b.forward, b.lateral, b.yaw, b.throttle, b.knob) for k in pair}
-            keys.add(b.centre_throttle)
-            self._keys = frozenset(keys)
-        return self._keys
 
     def eventFilter(self, obj: QObject, event: QEvent) -> bool:
         t = event.type()
         if t in (QEvent.Type.ApplicationDeactivate, QEvent.Type.WindowDeactivate):
             w = self._window()
-            if w is not None and obj is w:
+            if w is not None and (t == QEvent.Type.ApplicationDeactivate or obj is w):
                 w.rig.neutral_inputs()  # the console lost the keyboard: let go of every key
-            elif w is not None and t == QEvent.Type.ApplicationDeactivate:
-                w.rig.neutral_inputs()
             return False
         if t not in (QEvent.Type.KeyPress, QEvent.Type.KeyRelease):
             return False
@@ -121,7 +111,7 @@ class _KeyboardSticks(QObject):
         ):
             return False  # the experimenter's shortcuts (Ctrl+Return...) are not stick keys
         name = QKeySequence(event.key()).toString()
-        if name not in self._stick_keys(rig):
+        if name not in rig.sticks.bindings.keys:
             return False
         modal = QApplication.activeModalWidget() is not None
         if t == QEvent.Type.KeyRelease:
@@ -262,8 +252,6 @@ class MainWindow(QMainWindow):
     @property
     def flying_page_shown(self) -> bool:
         """A run page is on screen (the keyboard flies, before Start too)."""
-        from widgets.runpage import RunPage
-
         return isinstance(self.stack.currentWidget(), RunPage)
 
     def redo_step(self) -> None:
@@ -328,7 +316,6 @@ class MainWindow(QMainWindow):
         except SwarmStudyError as exc:
             self.start_page.show_register_error(str(exc))
             return
-        self.session.experimenter = experimenter
         self.session.open(p)
 
     def resume(self, pid: str) -> None:

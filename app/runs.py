@@ -32,7 +32,6 @@ from sim.simulation import RunSummary, Simulation
 from study.protocol import CALIBRATION, FREE_PRACTICE, Step
 from study.records import Participant, RecordError
 from study.runloop import RunLoop, RunLoopConfig, RunProgress, Snapshot
-from study.validity import RunValidity
 
 log = logging.getLogger(__name__)
 
@@ -254,9 +253,6 @@ class RunJob:
         if self.result is None:
             raise RuntimeError("the run has not ended")
         return self.participant.finish_run(self.run_id)
-
-    def validity(self) -> RunValidity:
-        return self.participant.run_validity(self.run_id)
 
     def keep(self, reason: str) -> None:
         """Keep this invalid run as recorded (the experimenter's ``reason``)."""

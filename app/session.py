@@ -49,7 +49,7 @@ from study.protocol import (
 )
 from study.records import Participant
 from study.runloop import RunLoopConfig
-from study.validity import quality_flags
+from study.validity import meta_validity, quality_flags
 from widgets import style
 from widgets.calibration import CalibrationWizard
 from widgets.models import SessionModel
@@ -229,13 +229,15 @@ class MirrorHost:
 
 
 def preview_text(preview: Any) -> str:
-    """One line of the live input before a run: the command it would deliver."""
+    """The live input before a run: its raw signals and the command they would deliver."""
+    raw = "  ".join(f"{k} {v:+.2f}" for k, v in preview.signals.items())
+    raw_line = f"\nInput now ({preview.source}): {raw}" if raw else ""
     if preview.u is None:
-        return f"Input ({preview.source}): {preview.problem}"
+        return f"Input ({preview.source}): {preview.problem}{raw_line}"
     f, lat, v, y, rho = (float(x) for x in preview.u)
     return (
-        f"Input ({preview.source}) would deliver: forward {f:+.1f} m/s, lateral {lat:+.1f} m/s, "
-        f"vertical {v:+.1f} m/s, yaw {y:+.0f} °/s, spacing {rho:.1f} m"
+        f"Would deliver: forward {f:+.1f} m/s, lateral {lat:+.1f} m/s, "
+        f"vertical {v:+.1f} m/s, yaw {y:+.0f} °/s, spacing {rho:.1f} m{raw_line}"
     )
 
 
@@ -269,7 +271,6 @@ class RunController(QObject):
         self.thread: RunThread | None = None
         self.last_result: RunResult | None = None
         self.last_completed = False
-        self.last_preview: Any = None
         self._last_snapshot: Any = None
         self._fpv_frame: Any = None
         self._fpv_snapshot: Any = None
@@ -320,7 +321,6 @@ class RunController(QObject):
         except (SwarmStudyError, KeyError) as exc:
             self.page.set_preview(f"Input: {exc}", str(exc))
             return
-        self.last_preview = preview
         self.page.set_preview(preview_text(preview), preview.blocking)
 
     def _refuse(self, text: str) -> None:
@@ -398,7 +398,7 @@ class RunController(QObject):
         self.model.refresh()
         self.page.set_state(
             ENDED,
-            f"{job.run_id}: kept as recorded although {job.validity().reason} ({reason}).",
+            f"{job.run_id}: kept as recorded although {self.page.why_invalid} ({reason}).",
             completed=True,
         )
         self.run_ended.emit(True)
@@ -480,7 +480,7 @@ class RunController(QObject):
             meta = read_meta(job.run_dir)
             flags = quality_flags(meta)
             if not completed:
-                why_invalid = job.validity().reason
+                why_invalid = meta_validity(meta).reason
         except SwarmStudyError as exc:
             log.error("reading %s: %s", job.run_dir, exc)
         if result is None:
@@ -543,7 +543,6 @@ class SessionController(QObject):
         self.page: QWidget | None = None
         self.step: Step | None = None
         self.runs: RunController | None = None
-        self.experimenter = ""  # the initials typed on the start screen
         self._courses: dict[str, Course] = {}
 
     @property
@@ -620,7 +619,7 @@ class SessionController(QObject):
         if step.kind == CONSENT:
             c = self.consent
             page = ConsentPage(c.text, c.version, c.sha256)
-            initials = self.experimenter or str(p.session.get("experimenter") or "")
+            initials = str(p.session.get("experimenter") or "")  # typed at registration
             if initials:
                 page.initials.setText(initials)
             page.accepted.connect(lambda initials: self._consent(initials, True))

@@ -87,6 +87,12 @@ class KeyBindings:
     knob: tuple[str, str] = ("E", "Q")
     centre_throttle: str = "Space"
 
+    @property
+    def keys(self) -> frozenset[str]:
+        """Every key bound to a control."""
+        pairs = (self.forward, self.lateral, self.yaw, self.throttle, self.knob)
+        return frozenset({k for pair in pairs for k in pair} | {self.centre_throttle})
+
 
 class VirtualSticks:
     """Transmitter controls set by keyboard and mouse; thread-safe, never blocks.

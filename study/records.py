@@ -67,7 +67,7 @@ from study.protocol import (
     Step,
 )
 from study.questionnaires import Demographics, FinalResponse, SUSResponse, TLXResponse
-from study.validity import RunValidity, meta_validity
+from study.validity import meta_validity
 
 log = logging.getLogger(__name__)
 
@@ -618,10 +618,6 @@ class Participant:
         if meta.get("step") != step.id:
             raise RecordError(f"{run_id} belongs to step {meta.get('step')!r}, not {step.id!r}")
         return step, meta
-
-    def run_validity(self, run_id: str) -> RunValidity:
-        """:func:`study.validity.meta_validity` of one of this participant's run folders."""
-        return meta_validity(read_meta(self.folder / "runs" / run_id))
 
     def finish_run(self, run_id: str) -> bool:
         """Read the run's outcome from its ``meta.json``; complete the step if the run is valid

@@ -316,8 +316,10 @@ def _run_quality(run_dir: Path) -> dict[str, Any]:
     except SwarmStudyError:
         return {"quality_flags": "", "flagged": False}
     flags = quality_flags(meta)
+    v = meta_validity(meta) if meta.get("kind") else None
     return {
-        "valid": meta_validity(meta).valid if meta.get("kind") else None,
+        "valid": v.valid if v is not None else None,
+        "invalid_reason": v.reason if v is not None else "",
         "quality_flags": "; ".join(flags),
         "flagged": bool(flags),
     }
@@ -377,7 +379,7 @@ def collect(root: Path | str, progress: Progress | None = None, workers: int = 1
         if row["used"] and row.get("valid") is False and row.get("status") != "kept_invalid":
             # Completed its step under the rule of an earlier version (all-crashed and timed-out
             # traversals used to count): not valid, and not kept by the experimenter.
-            why = meta_validity(read_meta(d)).reason
+            why = row["invalid_reason"]
             row.update(used=False, status="invalid", status_reason=why)
             problems.append(
                 f"{p.id} {row.get('step')}: {d.name} completed the step but is not valid ({why}) "

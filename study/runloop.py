@@ -409,22 +409,13 @@ class RunLoop:
     def quality(self) -> dict[str, Any]:
         """The run's timing-quality block (see the module docstring)."""
         st = self.stats
-        d: dict[str, Any] = {
+        return {
             "paced": self.config.paced,
-            "ticks": st.ticks,
-            "late_ticks": st.late_ticks,
+            **st.as_dict(),  # ticks, faults, late ticks, resyncs, lateness p50/p99/max
             "late_share": round(st.late_ticks / st.paced_ticks, 4) if st.paced_ticks else 0.0,
-            "resyncs": st.resyncs,
-            "faults": st.faults,
             "fault_s": round(st.fault_ticks * self.dt, 3),
+            "sources": {name: m.as_dict() for name, m in self._meters.items()},
         }
-        lat = st.lateness_values()
-        if len(lat):
-            d["lateness_p50_ms"] = round(float(np.percentile(lat, 50)) * 1e3, 3)
-            d["lateness_p99_ms"] = round(float(np.percentile(lat, 99)) * 1e3, 3)
-            d["lateness_max_ms"] = round(float(lat.max()) * 1e3, 3)
-        d["sources"] = {name: m.as_dict() for name, m in self._meters.items()}
-        return d
 
     def _end_fault(self, t: float, how: str) -> None:
         self.fault_intervals.append(

@@ -12,6 +12,11 @@ import pytest
 from app.devices import DeviceConfig, DeviceRig
 from app.runs import RunJob
 from devices.simulated import synthetic_calibration
+from sim.config import SimConfig
+from sim.course import load_course
+from sim.logger import RunLogger
+from sim.pilot import AutoPilot
+from sim.simulation import Simulation
 from study.protocol import CALIBRATION, CONSENT, DEMOGRAPHICS, FINAL, SUS, TLX
 from study.questionnaires import (
     TLX_KEYS,
@@ -114,3 +119,27 @@ def prepared(tmp_path: Path) -> Callable[..., Participant]:
         return p
 
     return make
+
+
+@pytest.fixture(scope="module")
+def logged_run(tmp_path_factory) -> Path:
+    """A 12 s autopilot run on the practice course, logged, ended by an abort."""
+    course = load_course("practice")
+    run_dir = tmp_path_factory.mktemp("run") / "r1"
+    logger = RunLogger(
+        run_dir,
+        15,
+        {
+            "course": course.id,
+            "course_file": course.source,
+            "course_sha256": course.sha256,
+            "recorded": True,
+        },
+    )
+    sim = Simulation(course, SimConfig(), seed=2, logger=logger)
+    pilot = AutoPilot(course, seed=2)
+    while not sim.done and sim.t < 12.0:
+        sim.tick(pilot.command(sim.state))
+    sim.abort("test")
+    sim.close(abort_reason="test")
+    return run_dir

@@ -10,11 +10,8 @@ from PySide6.QtCore import QPoint, QRect, Qt
 from PySide6.QtGui import QFontMetrics
 from PySide6.QtWidgets import QStyle, QStyleOptionButton, QVBoxLayout, QWidget
 
-from sim.config import RHO_MAX, RHO_MIN, SimConfig
+from sim.config import RHO_MAX, RHO_MIN
 from sim.course import load_course
-from sim.logger import RunLogger
-from sim.pilot import AutoPilot
-from sim.simulation import Simulation
 from study.records import ResultsRoot
 from widgets import style
 from widgets.models import SessionModel
@@ -190,33 +187,10 @@ def test_the_monitor_draws_the_finish_line(qtbot) -> None:
 # ---- replay -------------------------------------------------------------------------------------
 
 
-@pytest.fixture(scope="module")
-def short_run(tmp_path_factory):
-    course = load_course("practice")
-    run_dir = tmp_path_factory.mktemp("run") / "r1"
-    logger = RunLogger(
-        run_dir,
-        15,
-        {
-            "course": course.id,
-            "course_file": course.source,
-            "course_sha256": course.sha256,
-            "recorded": True,
-        },
-    )
-    sim = Simulation(course, SimConfig(), seed=3, logger=logger)
-    pilot = AutoPilot(course, seed=3)
-    while not sim.done and sim.t < 3.0:
-        sim.tick(pilot.command(sim.state))
-    sim.abort("test")
-    sim.close(abort_reason="test")
-    return run_dir
-
-
-def test_the_play_pause_button_shows_an_icon_and_a_word_in_both_states(qtbot, short_run) -> None:
+def test_the_play_pause_button_shows_an_icon_and_a_word_in_both_states(qtbot, logged_run) -> None:
     view = ReplayView()
     qtbot.addWidget(view)
-    view.open(short_run)
+    view.open(logged_run)
     button = view.play_button
 
     def renders(text: str) -> bool:

@@ -73,7 +73,7 @@ def test_participant_keys_never_press_a_button_and_start_waits_for_neutral_input
     assert not runs.running and page.state == READY and runs.job is None
 
     # The live input before Start, and the throttle warning: the throttle is left up.
-    qtbot.waitUntil(lambda: "would deliver" in page.inputs.text(), timeout=3000)
+    qtbot.waitUntil(lambda: "Would deliver" in page.inputs.text(), timeout=3000)
     QTest.keyPress(window, Qt.Key.Key_Up)
     pump(0.5)
     QTest.keyRelease(window, Qt.Key.Key_Up)  # the throttle stays where it was left

@@ -17,11 +17,7 @@ from devices.calibration import POSE_IDS, POSES, Calibration
 from devices.lpms import wxyz
 from devices.mapping import wrap_deg
 from devices.simulated import synthetic_ranges
-from sim.config import SimConfig
 from sim.course import load_course
-from sim.logger import RunLogger
-from sim.pilot import AutoPilot
-from sim.simulation import Simulation
 from study.metrics import read_events
 from study.questionnaires import TLX_KEYS, TLX_PAIRS
 from study.records import ResultsRoot
@@ -302,29 +298,6 @@ def test_the_monitor_draws_agents_counters_trail_and_commands(qtbot) -> None:
     assert not view.fault_banner.isVisible()
     view.show_frame(_frame(fault=True, faults=1))
     assert view.fault_banner.isVisibleTo(view)
-
-
-@pytest.fixture(scope="module")
-def logged_run(tmp_path_factory):
-    course = load_course("practice")
-    run_dir = tmp_path_factory.mktemp("run") / "r1"
-    logger = RunLogger(
-        run_dir,
-        15,
-        {
-            "course": course.id,
-            "course_file": course.source,
-            "course_sha256": course.sha256,
-            "recorded": True,
-        },
-    )
-    sim = Simulation(course, SimConfig(), seed=2, logger=logger)
-    pilot = AutoPilot(course, seed=2)
-    while not sim.done and sim.t < 12.0:
-        sim.tick(pilot.command(sim.state))
-    sim.abort("test")
-    sim.close(abort_reason="test")
-    return run_dir
 
 
 def test_the_replay_model_reconstructs_counts_from_the_events(logged_run) -> None:

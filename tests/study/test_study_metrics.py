@@ -408,27 +408,14 @@ def test_a_steady_body_run_has_no_start_up_transient(tmp_path):
     posture from the start delivers one steady command, so E_cmd is zero (the smoothing starts
     from the first command, and the t = 0 row before any input is outside the window)."""
     from devices.base import BodySample
-    from devices.calibration import CalibrationRanges
     from devices.mapping import BodyMapping
     from devices.simulated import VirtualClock
     from sim.config import SimConfig
     from sim.simulation import Simulation
     from study.runloop import RunLoop, RunLoopConfig
+    from tests.devices.test_devices_mapping import RANGES
 
-    ranges = CalibrationRanges(
-        theta_minus=-20.0,
-        theta_plus=35.0,
-        phi_minus=-25.0,
-        phi_plus=22.0,
-        psi0=170.0,
-        psi_left=-55.0,
-        psi_right=60.0,
-        s_min=0.3,
-        s_max=1.3,
-        h_min=0.7,
-        h0=1.0,
-        h_max=1.4,
-    )
+    ranges = RANGES
     mapping = BodyMapping(ranges)  # default smoothing, tau 0.25 s
     course = load_course("practice")
     cfg = SimConfig()
