@@ -8,7 +8,7 @@ import logging
 import sys
 
 from app.commands import COMMANDS
-from sim.errors import SwarmStudyError
+from core.errors import SwarmStudyError
 
 
 def build_parser() -> argparse.ArgumentParser:

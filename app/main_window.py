@@ -40,9 +40,9 @@ from PySide6.QtWidgets import (
     QWidget,
 )
 
-from app.devices import MODE_LABELS, DeviceConfig, DeviceRig
 from app.session import ConsoleSettings, MirrorHost, SessionController
-from sim.errors import SwarmStudyError
+from core.errors import SwarmStudyError
+from devices.rig import MODE_LABELS, DeviceConfig, DeviceRig
 from study.records import ResultsRoot
 from widgets.devicebar import DeviceStatusBar
 from widgets.models import SessionModel

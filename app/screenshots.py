@@ -20,10 +20,10 @@ os.environ.setdefault("QT_QPA_PLATFORM", "offscreen")
 
 from PySide6.QtWidgets import QApplication, QWidget
 
-from app.devices import DeviceConfig
 from app.main_window import MainWindow
 from app.scripted import ScriptedSession, pump, wait_until
 from app.session import ConsoleSettings
+from devices.rig import DeviceConfig
 
 log = logging.getLogger(__name__)
 SIZE = (1400, 900)

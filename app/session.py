@@ -7,7 +7,7 @@ final page) and stores what the page submits the moment it is submitted, through
 atomically). After a crash or a close, opening the participant again recovers interrupted runs
 and shows the interrupted step.
 
-:class:`RunController` runs a run step: a :class:`app.runs.RunJob` on a
+:class:`RunController` runs a run step: a :class:`study.runs.RunJob` on a
 :class:`app.workers.RunThread`, the monitor (and the FPV mirror) fed from the job's newest
 snapshot on a 30 Hz timer, stop requests through the job's event, and the outcome recorded with
 the participant when the worker has finished.
@@ -27,16 +27,15 @@ import numpy as np
 from PySide6.QtCore import QCoreApplication, QEventLoop, QObject, Qt, QTimer, Signal, Slot
 from PySide6.QtWidgets import QLabel, QPushButton, QVBoxLayout, QWidget
 
-from app.consent import ConsentText, load_consent
-from app.devices import DeviceRig
-from app.runs import RunJob, RunResult, participant_ranges
 from app.workers import RunThread
+from core.errors import SwarmStudyError
 from devices.calibration import Calibration
 from devices.mapping import BodyMappingConfig
+from devices.rig import DeviceRig
 from sim.config import SimConfig
 from sim.course import Course, load_course
-from sim.errors import SwarmStudyError
 from sim.logger import read_meta
+from study.consent import ConsentText, load_consent
 from study.protocol import (
     CALIBRATION,
     CONSENT,
@@ -49,6 +48,7 @@ from study.protocol import (
 )
 from study.records import Participant
 from study.runloop import RunLoopConfig
+from study.runs import RunJob, RunResult, participant_ranges
 from study.validity import meta_validity, quality_flags
 from widgets import style
 from widgets.calibration import CalibrationWizard

@@ -35,11 +35,11 @@ BAR_P99_S = 0.001
 
 def _prepare(root: Path) -> str:
     """A synthetic participant whose next step is a recorded transmitter run."""
-    from app.devices import DeviceConfig, DeviceRig
-    from app.runs import RunJob
+    from devices.rig import DeviceConfig, DeviceRig
     from study.protocol import RECORDED_RUN
     from study.questionnaires import Demographics
     from study.records import ResultsRoot
+    from study.runs import RunJob
 
     p = ResultsRoot(root).register("P01", seed=5, synthetic=True)  # seed 5: transmitter first
     p.submit_consent("benchmark", "bench", "EX", True)
@@ -74,9 +74,9 @@ def _stats(lateness: np.ndarray) -> dict[str, float]:
 
 
 def measure_headless(root: Path, pid: str, seconds: float) -> dict[str, float]:
-    from app.devices import DeviceConfig, DeviceRig
-    from app.runs import RunJob
+    from devices.rig import DeviceConfig, DeviceRig
     from study.records import ResultsRoot
+    from study.runs import RunJob
 
     p = ResultsRoot(root).open(pid)
     with DeviceRig(DeviceConfig(mode="synthetic")) as rig:
@@ -97,11 +97,11 @@ def measure_gui(
     from PySide6.QtWidgets import QApplication
 
     from app.commands.gui import close_window
-    from app.devices import DeviceConfig
     from app.gui_runtime import GuiRuntime
     from app.main_window import MainWindow
     from app.scripted import ScriptedSession, wait_until
     from app.session import ConsoleSettings
+    from devices.rig import DeviceConfig
     from widgets.liveplot import ScrollingPlot
 
     app = QApplication.instance() or QApplication([])

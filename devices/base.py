@@ -12,7 +12,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from sim.errors import SwarmStudyError
+from core.errors import SwarmStudyError
 
 
 class DeviceError(SwarmStudyError):

@@ -22,20 +22,18 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from core.angles import wrap_deg
+from core.config import config_from_dict, reject_unknown
+from core.errors import ConfigError, SwarmStudyError
+from core.fsio import atomic_write_json
 from devices.base import ControllerSample, HeadSample, ImuSample
 from devices.lpms import TorsoInclination, parse_axis, rotation_from_wxyz, sample_rotation, wxyz
-from sim.config import config_from_dict, reject_unknown
-from sim.errors import ConfigError, SwarmStudyError
-from sim.fsio import atomic_write_json
-from sim.swarm import wrap_deg
-
-if TYPE_CHECKING:
-    from devices.mapping import BodyMappingConfig
+from devices.mapping_config import BodyMappingConfig
 
 SCHEMA = 1
 
@@ -258,8 +256,6 @@ class CalibrationRanges:
     def check(self, config: BodyMappingConfig | None = None) -> None:
         """Reject a calibration the mapping cannot use; the error names the pose to redo."""
         if config is None:
-            from devices.mapping import BodyMappingConfig
-
             config = BodyMappingConfig()
         for name in (f.name for f in dataclasses.fields(self)):
             v = getattr(self, name)

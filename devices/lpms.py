@@ -34,10 +34,10 @@ from typing import Any, Protocol
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from core.errors import ConfigError
 from devices import lpbus
 from devices.base import DeviceError, DeviceUnavailable, ImuSample, ProtocolError
 from devices.lpbus import Command
-from sim.errors import ConfigError
 
 log = logging.getLogger(__name__)
 

@@ -22,19 +22,18 @@ Both produce the command vector ``u = [v_fwd, v_lat, v_vert, yaw_rate, rho*]`` i
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass
 from typing import Any, Protocol
 
 import numpy as np
 
+from core.angles import wrap_deg
 from devices.base import BodySample, TransmitterSample
 from devices.calibration import CalibrationRanges
+from devices.mapping_config import BodyMappingConfig, TransmitterMappingConfig
 from devices.taranis import ChannelMap
-from sim.config import RHO_MAX, RHO_MIN, V_MAX, YAW_RATE_MAX, command_unit, config_from_dict
-from sim.errors import ConfigError
-from sim.swarm import wrap_deg
+from sim.config import RHO_MAX, RHO_MIN, command_unit
 
 
 def normalize(q: float, lower: float, neutral: float, upper: float, deadzone: float) -> float:
@@ -95,50 +94,8 @@ class Mapping(Protocol):
     def describe(self) -> dict[str, Any]: ...
 
 
-def _check_number(field: str, value: Any, *, positive: bool = False, nonneg: bool = False) -> None:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or value != value:
-        raise ConfigError(field, f"must be a number, got {value!r}")
-    if positive and not value > 0:
-        raise ConfigError(field, f"must be > 0, got {value!r}")
-    if nonneg and value < 0:
-        raise ConfigError(field, f"must be >= 0, got {value!r}")
-
-
 # ------------------------------------------------------------------------------------------------
 # Body
-
-
-@dataclass(frozen=True)
-class BodyMappingConfig:
-    gain_velocity: float = V_MAX  # m/s for a normalised command of 1
-    gain_yaw: float = YAW_RATE_MAX  # deg/s
-    deadzone_torso_deg: float = 5.0
-    deadzone_height_m: float = 0.05
-    deadzone_yaw_deg: float = 10.0
-    smoothing_tau_s: float = 0.25  # first-order time constant; 0 = no smoothing
-    hand_height_relative_to_torso: bool = False
-    torso_length_m: float = 0.5  # hip-to-shoulder, for the relative-height variant
-
-    def __post_init__(self) -> None:
-        p = "body_mapping"
-        for name in ("gain_velocity", "gain_yaw", "torso_length_m"):
-            _check_number(f"{p}.{name}", getattr(self, name), positive=True)
-        for name in (
-            "deadzone_torso_deg",
-            "deadzone_height_m",
-            "deadzone_yaw_deg",
-            "smoothing_tau_s",
-        ):
-            _check_number(f"{p}.{name}", getattr(self, name), nonneg=True)
-        if not isinstance(self.hand_height_relative_to_torso, bool):
-            raise ConfigError(f"{p}.hand_height_relative_to_torso", "must be true or false")
-
-    def to_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
-
-    @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> BodyMappingConfig:
-        return config_from_dict(cls, data, "body_mapping")
 
 
 def torso_hand_drop(theta_deg: float, phi_deg: float, torso_length_m: float) -> float:
@@ -212,30 +169,6 @@ class BodyMapping:
 
 # ------------------------------------------------------------------------------------------------
 # Transmitter
-
-
-@dataclass(frozen=True)
-class TransmitterMappingConfig:
-    gain_velocity: float = V_MAX
-    gain_yaw: float = YAW_RATE_MAX
-    deadzone: float = 0.05  # half-width on the [-1, 1] stick axes
-    throttle_deadzone: float = 0.05
-
-    def __post_init__(self) -> None:
-        p = "transmitter_mapping"
-        for name in ("gain_velocity", "gain_yaw"):
-            _check_number(f"{p}.{name}", getattr(self, name), positive=True)
-        for name in ("deadzone", "throttle_deadzone"):
-            _check_number(f"{p}.{name}", getattr(self, name), nonneg=True)
-            if getattr(self, name) >= 0.5:
-                raise ConfigError(f"{p}.{name}", "must be < 0.5 of the half travel")
-
-    def to_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
-
-    @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> TransmitterMappingConfig:
-        return config_from_dict(cls, data, "transmitter_mapping")
 
 
 class TransmitterMapping:

@@ -31,6 +31,9 @@ from typing import Any, Protocol
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from core.angles import wrap_deg
+from core.errors import ConfigError
+from core.kinds import INTERFACES
 from devices.base import ControllerSample, HeadSample, ImuSample, TransmitterSample
 from devices.calibration import TABLE_I, Calibration, CalibrationRanges
 from devices.lpms import rotation_from_wxyz, wxyz
@@ -41,12 +44,10 @@ from devices.mapping import (
     TransmitterMappingConfig,
     denormalize,
     torso_hand_drop,
-    wrap_deg,
 )
 from devices.samples import BodySampleAssembler
 from devices.taranis import ChannelMap, Sticks, decode_report, encode_report
 from sim.config import RHO_MAX, RHO_MIN
-from sim.errors import ConfigError
 
 # The default IMU mounting of synthetic participants: sensor +x along the spine, +z out of the
 # chest (facing -y of the tracking space at neutral).
@@ -551,9 +552,6 @@ class SyntheticTransmitterParticipant:
 
     def latest(self) -> TransmitterSample | None:
         return self._latest
-
-
-INTERFACES = ("body", "transmitter")
 
 
 def synthetic_pipeline(

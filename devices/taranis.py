@@ -27,8 +27,8 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
+from core.errors import ConfigError
 from devices.base import DeviceUnavailable, TransmitterSample
-from sim.errors import ConfigError
 
 log = logging.getLogger(__name__)
 

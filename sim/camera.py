@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from sim.errors import ConfigError
+from core.errors import ConfigError
 
 _HALF_PI = math.pi / 2
 

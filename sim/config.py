@@ -8,7 +8,8 @@ from typing import Any
 
 import numpy as np
 
-from sim.errors import ConfigError
+from core.config import config_from_dict
+from core.errors import ConfigError
 
 # Command limits of the shared command space (DESIGN.md section 4).
 V_MAX = 10.0  # m/s per axis
@@ -26,30 +27,6 @@ def command_unit(u: np.ndarray) -> np.ndarray:
     in the order fwd, lat, vert, yaw, rho. Used for E_cmd and co-change (paper III-C)."""
     u = np.clip(np.asarray(u, dtype=float), COMMAND_LOWER, COMMAND_UPPER)
     return (u - COMMAND_LOWER) / (COMMAND_UPPER - COMMAND_LOWER)
-
-
-def reject_unknown(cls: type, data: Any, prefix: str) -> None:
-    """Raise :class:`ConfigError` naming the first key of ``data`` that ``cls`` has no field for
-    (a typo in a settings file must never be ignored silently)."""
-    if not isinstance(data, dict):
-        raise ConfigError(prefix, f"must be a table of settings, got {type(data).__name__}")
-    known = {f.name for f in dataclasses.fields(cls)}
-    bad = sorted(set(data) - known)
-    if bad:
-        raise ConfigError(f"{prefix}.{bad[0]}" if prefix else bad[0], "unknown setting")
-
-
-def config_from_dict(
-    cls: type, data: Any, prefix: str, nested: dict[str, type] | None = None
-) -> Any:
-    """Build the settings dataclass ``cls`` from ``data``; ``nested`` names fields that are
-    settings dataclasses themselves (built from their own tables with the same checks)."""
-    reject_unknown(cls, data, prefix)
-    data = dict(data)
-    for name, sub in (nested or {}).items():
-        if name in data and not isinstance(data[name], sub):
-            data[name] = config_from_dict(sub, data[name], f"{prefix}.{name}" if prefix else name)
-    return cls(**data)
 
 
 @dataclass(frozen=True)

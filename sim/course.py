@@ -4,7 +4,7 @@ World frame: z up, x-y horizontal. Headings are degrees counter-clockwise from +
 the start pose, the finish plane, bounding walls (boxes), gates (a wall panel with a rectangular
 opening) and stars (trigger spheres, mostly laid out as a grid across each gate opening).
 
-Every problem in a course file raises :class:`~sim.errors.CourseError` naming the file and the
+Every problem in a course file raises :class:`~core.errors.CourseError` naming the file and the
 field, for example ``courses/course1.toml: gates[2].opening: expected 2 numbers, got 1``.
 """
 
@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from sim.errors import CourseError
+from core.errors import CourseError
 
 COURSES_DIR = Path(__file__).resolve().parent.parent / "courses"
 

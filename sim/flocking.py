@@ -33,9 +33,12 @@ import math
 import numba
 import numpy as np
 
+from core.kinds import AgentStatus
 from sim.config import FlockingParams
 
 _jit = numba.njit(cache=True, nogil=True, error_model="numpy")
+
+_CRASHED = int(AgentStatus.CRASHED)  # a plain int: numba compiles it in as a constant
 
 
 @_jit
@@ -522,7 +525,7 @@ def advance(
     max_speed: float,
 ) -> tuple[np.ndarray, np.ndarray]:
     """One tick of the control law and the double integrator for the alive agents."""
-    alive = status != 2
+    alive = status != _CRASHED
     acc = control(pos, vel, alive, v_ref, spacing, radius, g, b_agent, b_surface, b_normal)
     return integrate(pos, vel, acc, alive, dt, max_accel, max_speed)
 
@@ -550,7 +553,7 @@ def assess(
     the focal agent, the per-agent behind-counters and the indices whose status changed.
     """
     n = pos.shape[0]
-    alive = status != 2
+    alive = status != _CRASHED
     labels, touching = graph(pos, alive, radius, 2.0 * agent_radius)
     for k in range(b_agent.shape[0]):
         if b_distance[k] < agent_radius:
@@ -585,7 +588,7 @@ def course_events(
     done: np.ndarray,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Stars entered by alive agents and planes crossed by the centroid, in one call per tick."""
-    star, agent = stars_entered(pos, status != 2, stars, r2, collected)
+    star, agent = stars_entered(pos, status != _CRASHED, stars, r2, collected)
     if math.isnan(prev_c[0]) or math.isnan(c[0]):
         return star, agent, np.empty(0, dtype=np.int64), np.empty(0)
     plane, frac = plane_crossings(prev_c, c, centres, normals, done)

@@ -22,18 +22,15 @@ from typing import Any
 
 import numpy as np
 
+from core.errors import LogError
+from core.fsio import atomic_write_json
+from core.kinds import COMMAND_COLUMNS, OUTCOMES
 from sim.csvfast import format_sample
-from sim.errors import LogError
 from sim.events import EVENT_COLUMNS, Event
-from sim.fsio import atomic_write_json
 
 SAMPLE_HEAD = (
     "t",
-    "u_fwd",
-    "u_lat",
-    "u_vert",
-    "u_yaw",
-    "u_rho",
+    *COMMAND_COLUMNS,
     "heading",
     "focal",
     "cx",
@@ -41,16 +38,6 @@ SAMPLE_HEAD = (
     "cz",
 )
 FSYNC_INTERVAL_S = 1.0
-OUTCOMES = (
-    "running",
-    "finished",
-    "timeout",
-    "all_crashed",
-    "aborted",
-    "ended",  # free practice ended by the experimenter (its normal end)
-    "fault",
-    "interrupted",
-)
 
 
 def sample_columns(n_agents: int, raw_columns: Sequence[str] = ()) -> list[str]:

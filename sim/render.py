@@ -47,15 +47,15 @@ from typing import Any
 import moderngl
 import numpy as np
 
+from core.config import config_from_dict
+from core.errors import ConfigError
+from core.kinds import AgentStatus
 from sim.camera import EyeFov, EyePose, head_to_world, projection_matrix, rigid_inverse
-from sim.config import config_from_dict
 from sim.course import Box, Course
-from sim.errors import ConfigError
 
 log = logging.getLogger(__name__)
 
 DRAW_CALLS_PER_EYE = 5  # boxes, stars, agents, background, finish
-CRASHED = 2  # status code of a crashed agent (sim.swarm.CRASHED)
 
 # Colours (sRGB, as displayed). Hues are far apart so tests can tell the classes apart.
 SKY_ZENITH = (0.36, 0.56, 0.86)
@@ -814,11 +814,11 @@ class FpvRenderer:
             return
         pos, status, collected = self._validate(frame)
         focal = int(frame.focal)
-        visible = status != CRASHED
+        visible = status != AgentStatus.CRASHED
         if 0 <= focal < len(pos):
             visible = visible.copy()
             visible[focal] = False
-            if status[focal] != CRASHED and np.all(np.isfinite(pos[focal])):
+            if status[focal] != AgentStatus.CRASHED and np.all(np.isfinite(pos[focal])):
                 self._camera = pos[focal].copy()
         self._heading = float(frame.heading_deg)
         visible &= np.all(np.isfinite(pos), axis=1)

@@ -24,7 +24,7 @@ from sim.course import Course
 from sim.events import Event
 from sim.logger import RunLogger
 from sim.progress import CourseProgress
-from sim.swarm import CRASHED, Swarm, SwarmState
+from sim.swarm import CONNECTED, CRASHED, Swarm, SwarmState
 
 FREE_PRACTICE_LIMIT_S = 3600.0  # free practice that nobody ends stops here (as a timeout)
 
@@ -186,7 +186,7 @@ class Simulation:
             duration_s=st.t,
             crashes=self.crashes,
             survivors=int((st.status != CRASHED).sum()),
-            connected=int((st.status == 0).sum()),
+            connected=int((st.status == CONNECTED).sum()),
             gates_passed=self.progress.gates_passed,
             gates_total=len(self.course.gates),
             stars=self.progress.stars_collected,

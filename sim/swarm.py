@@ -17,13 +17,19 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from core.angles import wrap_deg
+from core.kinds import AgentStatus
 from sim import flocking
 from sim.config import COMMAND_LOWER, COMMAND_UPPER, SimConfig
 from sim.course import Course
 from sim.events import Event
 from sim.world import BulletWorld, ObstacleContacts
 
-CONNECTED, DISCONNECTED, CRASHED = 0, 1, 2
+CONNECTED, DISCONNECTED, CRASHED = (
+    AgentStatus.CONNECTED,
+    AgentStatus.DISCONNECTED,
+    AgentStatus.CRASHED,
+)
 _TRANSITIONS = {
     (CONNECTED, DISCONNECTED): "disconnect",
     (DISCONNECTED, CONNECTED): "reconnect",
@@ -48,11 +54,6 @@ def heading_vectors(heading_deg: float) -> tuple[np.ndarray, np.ndarray]:
     h = math.radians(heading_deg)
     c, s = math.cos(h), math.sin(h)
     return np.array([c, s, 0.0]), np.array([s, -c, 0.0])
-
-
-def wrap_deg(a: float) -> float:
-    """Wrap an angle to [-180, 180)."""
-    return (a + 180.0) % 360.0 - 180.0
 
 
 @dataclass(frozen=True)

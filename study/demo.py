@@ -45,6 +45,7 @@ from typing import Any
 
 import numpy as np
 
+from core.errors import ConfigError
 from devices.calibration import Calibration, CalibrationRanges
 from devices.mapping import BodyMapping, TransmitterMapping
 from devices.simulated import (
@@ -56,7 +57,6 @@ from devices.simulated import (
 )
 from sim.config import SimConfig
 from sim.course import Course, load_course
-from sim.errors import ConfigError
 from sim.logger import RunLogger
 from sim.pilot import AutoPilot, PilotSettings
 from sim.simulation import Simulation

@@ -68,16 +68,16 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from core.errors import CourseError, LogError
+from core.kinds import COMMAND_COLUMNS
 from sim.config import command_unit
 from sim.course import COURSES_DIR, Course, load_course
-from sim.errors import CourseError, LogError
 from sim.events import EVENT_COLUMNS
 from sim.logger import read_meta
 
 log = logging.getLogger(__name__)
 
 COMMANDS = ("fwd", "lat", "vert", "yaw", "rho")
-COMMAND_COLUMNS = ("u_fwd", "u_lat", "u_vert", "u_yaw", "u_rho")
 CHANGE_THRESHOLD = 0.10  # 1/s on the normalised command
 TIME_QUANTUM_S = 1e-3  # the run logger writes t in whole milliseconds
 RATE_TOLERANCE = 1e-9  # relative, on the changing threshold (see the module docstring)

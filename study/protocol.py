@@ -28,10 +28,10 @@ from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from sim.config import reject_unknown
-from sim.errors import ConfigError, SwarmStudyError
+from core.config import reject_unknown
+from core.errors import ConfigError, SwarmStudyError
+from core.kinds import INTERFACES
 
-INTERFACES = ("body", "transmitter")
 INTERFACE_LABELS = {"body": "Body motion", "transmitter": "Transmitter"}
 
 # Step kinds.

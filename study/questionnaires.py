@@ -28,9 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from sim.errors import SwarmStudyError
-
-INTERFACES = ("body", "transmitter")
+from core.errors import SwarmStudyError
 
 
 class ResponseError(SwarmStudyError):

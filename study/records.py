@@ -49,8 +49,8 @@ from typing import Any
 
 import numpy as np
 
-from sim.errors import SwarmStudyError
-from sim.fsio import atomic_write_json, fsync_dir, new_unique_dir, write_new_json
+from core.errors import SwarmStudyError
+from core.fsio import atomic_write_json, fsync_dir, new_unique_dir, write_new_json
 from sim.logger import read_meta, utc_now
 from sim.provenance import software_info
 from study.protocol import (

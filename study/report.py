@@ -36,8 +36,8 @@ import pandas as pd
 from matplotlib.figure import Figure
 from matplotlib.patches import Patch, Polygon
 
+from core.errors import LogError, SwarmStudyError
 from sim.course import Course
-from sim.errors import LogError, SwarmStudyError
 from sim.logger import read_meta
 from study.metrics import COMMANDS, PAIR_KEYS, compute_metrics, course_of, read_samples
 from study.protocol import INTERFACE_LABELS, INTERFACES

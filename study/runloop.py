@@ -43,16 +43,16 @@ from typing import Any
 
 import numpy as np
 
+from core.config import config_from_dict
+from core.errors import ConfigError
+from core.kinds import COMMAND_COLUMNS
 from devices.mapping import Mapping, command_unit
-from sim.config import config_from_dict
-from sim.errors import ConfigError
 from sim.events import Event
 from sim.simulation import RunSummary, Simulation
 from sim.swarm import SwarmState
 
 log = logging.getLogger(__name__)
 
-COMMAND_COLUMNS = ("u_fwd", "u_lat", "u_vert", "u_yaw", "u_rho")
 STALE_LIMIT_S = 0.09  # stale_after_s + one 10 ms tick stays within the 100 ms bar
 _LATENESS_RING = 1 << 16
 LOW_RATE_FRACTION = 0.9  # a device delivering below this share of its nominal rate is "low"

@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from app.cli import main
+from core.errors import CourseError
 from sim.course import COURSES_DIR, load_course, parse_course
-from sim.errors import CourseError
 
 
 @pytest.mark.parametrize(("cid", "turn"), [("course1", "left"), ("course2", "right")])

@@ -1,18 +1,33 @@
-"""The layering rules of DESIGN.md section 2, checked with import-linter's contracts."""
+"""The architecture's promises that the import linter cannot check: what an import costs."""
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
-from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
+import pytest
+
+HEAVY = ("numba", "pybullet", "PySide6", "pandas")
 
 
-def test_import_contracts_hold() -> None:
-    exe = Path(sys.executable).with_name("lint-imports")
-    result = subprocess.run(
-        [str(exe), "--no-cache"], cwd=ROOT, capture_output=True, text=True, check=False
+def _loaded_after(module: str) -> dict[str, bool]:
+    code = (
+        "import json, sys\n"
+        f"import {module}\n"
+        f"print(json.dumps({{m: m in sys.modules for m in {list(HEAVY)!r}}}))\n"
     )
-    assert result.returncode == 0, result.stdout + result.stderr
-    assert "broken" not in result.stdout.lower().replace("0 broken", "")
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=120
+    )
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+@pytest.mark.parametrize(
+    "module", ["core.kinds", "core.config", "core.fsio", "devices.mapping", "devices.calibration"]
+)
+def test_importing_does_not_load_the_simulation_or_qt(module: str) -> None:
+    loaded = _loaded_after(module)
+    assert not any(loaded.values()), (
+        f"importing {module} loads {[m for m, v in loaded.items() if v]}"
+    )

@@ -44,6 +44,7 @@ from PySide6.QtWidgets import (
     QWidget,
 )
 
+from core.errors import ConfigError
 from devices.calibration import (
     POSES,
     TABLE_I,
@@ -57,7 +58,6 @@ from devices.calibration import (
 from devices.lpms import TorsoInclination, rotation_from_wxyz, sample_rotation
 from devices.mapping import BodyMappingConfig
 from devices.samples import hand_signals
-from sim.errors import ConfigError
 from widgets import style
 from widgets.liveplot import ScrollingPlot
 

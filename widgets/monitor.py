@@ -42,6 +42,7 @@ from PySide6.QtGui import (
 )
 from PySide6.QtWidgets import QGridLayout, QHBoxLayout, QLabel, QSizePolicy, QVBoxLayout, QWidget
 
+from core.kinds import AgentStatus
 from sim.config import RHO_MAX, RHO_MIN, V_MAX, YAW_RATE_MAX
 from sim.course import Box, Course
 from sim.render import finish_span
@@ -411,7 +412,7 @@ class TopView(QWidget):
                 idx = np.flatnonzero(status == state)
                 if not len(idx):
                     continue
-                if state == 2:
+                if state == AgentStatus.CRASHED:
                     p.setPen(self._crash_pen)
                     for i in idx:
                         x, y = ox + s * pos[i, 0], oy - s * pos[i, 1]
@@ -639,7 +640,7 @@ class MonitorView(QWidget):
         self._set_text("stars", f"{frame.stars}/{frame.stars_total}")
         self._set_text("crashes", str(frame.crashes))
         self._set_text("disconnections", str(frame.disconnections))
-        self._set_text("agents", f"{int((status == 0).sum())}/{len(status)}")
+        self._set_text("agents", f"{int((status == AgentStatus.CONNECTED).sum())}/{len(status)}")
         u = np.asarray(frame.u, dtype=float)
         self._set_text("spacing", f"{u[4]:.2f} m")
         self._set_text("faults", str(frame.faults))

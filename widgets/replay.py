@@ -30,7 +30,7 @@ from PySide6.QtWidgets import (
     QWidget,
 )
 
-from sim.errors import LogError
+from core.errors import LogError
 from sim.logger import read_meta
 from study.metrics import course_of, read_events, read_samples
 from study.validity import meta_validity, quality_flags

@@ -32,7 +32,7 @@ from PySide6.QtWidgets import (
     QWidget,
 )
 
-from sim.errors import SwarmStudyError
+from core.errors import SwarmStudyError
 from study.protocol import INTERFACE_LABELS
 from study.records import Participant, RecordError, ResultsRoot, validate_participant_id
 from widgets import style

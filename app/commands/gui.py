@@ -75,10 +75,10 @@ def choose_mode(args: argparse.Namespace) -> str:
 def run(args: argparse.Namespace) -> int:
     from PySide6.QtWidgets import QApplication
 
-    from app.devices import DeviceConfig
     from app.gui_runtime import GuiRuntime
     from app.main_window import MainWindow
     from app.session import ConsoleSettings
+    from devices.rig import DeviceConfig
 
     mode = choose_mode(args)
     if args.fast and mode != "synthetic":

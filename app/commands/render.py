@@ -24,9 +24,10 @@ from typing import Any
 
 import numpy as np
 
+from core.errors import ConfigError, LogError
+from core.kinds import AgentStatus
 from sim.config import SimConfig
 from sim.course import Course, load_course
-from sim.errors import ConfigError, LogError
 from sim.logger import read_meta
 from sim.render import FpvRenderer, FrameInput, RenderSettings, encode_png
 
@@ -192,7 +193,7 @@ def run(args: argparse.Namespace) -> int:
     print(
         f"wrote {args.out}: 2 x {settings.width}x{settings.height} stereo at {where}; "
         f"focal agent {frame.focal}, heading {frame.heading_deg:.1f} deg, "
-        f"{int((frame.status != 2).sum())} agents flying, "
+        f"{int((frame.status != AgentStatus.CRASHED).sum())} agents flying, "
         f"{int(frame.collected.sum())}/{len(frame.collected)} stars collected [{info}]"
     )
     return 0

@@ -8,10 +8,10 @@ import time
 from datetime import UTC, datetime
 from pathlib import Path
 
+from core.fsio import new_unique_dir
 from devices.simulated import VirtualClock, synthetic_pipeline
 from sim.config import SimConfig
 from sim.course import Course, load_course
-from sim.fsio import new_unique_dir
 from sim.logger import RunLogger
 from sim.pilot import AutoPilot
 from sim.provenance import software_info

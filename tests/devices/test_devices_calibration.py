@@ -10,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from core.errors import ConfigError
 from devices.base import ControllerSample, HeadSample, ImuSample
 from devices.calibration import (
     POSE_IDS,
@@ -23,7 +24,6 @@ from devices.calibration import (
 )
 from devices.lpms import TorsoInclination, wxyz
 from devices.simulated import synthetic_calibration, synthetic_ranges
-from sim.errors import ConfigError
 
 NEUTRAL = (0.5, 0.5, -0.5, 0.5)
 

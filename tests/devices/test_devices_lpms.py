@@ -13,11 +13,11 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
+from core.errors import ConfigError
 from devices import lpbus
 from devices.base import ProtocolError
 from devices.lpbus import Command, encode_frame, layout_for
 from devices.lpms import LpmsB2, TorsoInclination, euler_xyz, rotation_from_wxyz, wxyz
-from sim.errors import ConfigError
 
 
 def h(text: str) -> bytes:

@@ -9,6 +9,7 @@ import pytest
 from hypothesis import assume, given
 from hypothesis import strategies as st
 
+from core.errors import ConfigError
 from devices.base import BodySample, TransmitterSample
 from devices.calibration import CalibrationError, CalibrationRanges
 from devices.mapping import (
@@ -22,7 +23,6 @@ from devices.mapping import (
     torso_hand_drop,
 )
 from devices.taranis import ChannelMap, Sticks
-from sim.errors import ConfigError
 
 finite = st.floats(-1e3, 1e3, allow_nan=False)
 

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from devices_fakes import FakeClock
 
+from core.errors import ConfigError
 from devices.mapping import BodyMapping, BodyMappingConfig, TransmitterMapping
 from devices.simulated import (
     SyntheticBodyParticipant,
@@ -17,7 +18,6 @@ from devices.simulated import (
     synthetic_ranges,
 )
 from devices.taranis import ChannelMap
-from sim.errors import ConfigError
 
 
 class ConstantPilot:

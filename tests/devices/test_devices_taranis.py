@@ -7,6 +7,7 @@ from devices_fakes import FakeClock, FakeHid
 from hypothesis import given
 from hypothesis import strategies as st
 
+from core.errors import ConfigError
 from devices.base import DeviceUnavailable
 from devices.taranis import (
     ChannelMap,
@@ -17,7 +18,6 @@ from devices.taranis import (
     enumerate_taranis,
     open_taranis,
 )
-from sim.errors import ConfigError
 
 
 def h(text: str) -> bytes:

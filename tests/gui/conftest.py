@@ -9,8 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from app.devices import DeviceConfig, DeviceRig
-from app.runs import RunJob
+from devices.rig import DeviceConfig, DeviceRig
 from devices.simulated import synthetic_calibration
 from sim.config import SimConfig
 from sim.course import load_course
@@ -27,6 +26,7 @@ from study.questionnaires import (
     tlx_pair_order,
 )
 from study.records import Participant, ResultsRoot
+from study.runs import RunJob
 
 FAST = DeviceConfig(mode="synthetic", free_running=True, time_scale=10.0)
 

@@ -16,10 +16,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 from PySide6.QtWidgets import QApplication
 
-from app.devices import DeviceConfig
 from app.main_window import MainWindow
 from app.scripted import ScriptedSession, pump, wait_until
 from app.session import ConsoleSettings
+from devices.rig import DeviceConfig
 
 
 def main(root: str, pid: str) -> None:

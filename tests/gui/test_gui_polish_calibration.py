@@ -9,9 +9,9 @@ import time
 import numpy as np
 import pytest
 
+from core.angles import wrap_deg
 from devices.base import HeadSample
 from devices.calibration import Calibration, CalibrationError, PoseCapture, capture_pose
-from devices.mapping import wrap_deg
 from widgets.calibration import (
     SIGNAL_UNITS,
     CalibrationWizard,

@@ -11,8 +11,8 @@ import pytest
 from PySide6.QtCore import Qt, QTimer
 from PySide6.QtTest import QTest
 
-from app.devices import DeviceConfig
 from app.scripted import ScriptedSession
+from devices.rig import DeviceConfig
 from study.protocol import RECORDED_RUN
 from widgets import runpage
 from widgets.runpage import ENDED

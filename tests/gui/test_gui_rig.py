@@ -11,16 +11,16 @@ import numpy as np
 import pytest
 from tests_gui_helpers import wait_for
 
-from app.consent import latest_consent_file, load_consent
-from app.devices import DeviceConfig, DeviceRig, PosePilot, SampleHistory
-from app.runs import RunJob, participant_ranges
+from core.errors import ConfigError
 from devices.base import DeviceUnavailable, HeadSample
 from devices.calibration import POSES, Calibration, CalibrationError
+from devices.rig import DeviceConfig, DeviceRig, PosePilot, SampleHistory
 from sim.course import load_course
-from sim.errors import ConfigError
 from sim.logger import read_meta
+from study.consent import latest_consent_file, load_consent
 from study.protocol import RECORDED_RUN
 from study.records import RecordError
+from study.runs import RunJob, participant_ranges
 
 
 def test_device_config_is_validated_naming_the_field() -> None:

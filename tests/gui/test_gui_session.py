@@ -16,11 +16,11 @@ from pathlib import Path
 import pytest
 
 from app import main_window
-from app.consent import load_consent
 from app.scripted import ScriptedSession, wait_until
 from devices.calibration import POSE_IDS, Calibration
 from sim.events import EVENT_COLUMNS
 from sim.logger import read_meta, sample_columns
+from study.consent import load_consent
 from study.protocol import RECORDED_RUN, Protocol
 from study.questionnaires import SUSResponse, TLXResponse
 from study.records import LEDGER_COLUMNS, ResultsRoot
@@ -244,7 +244,7 @@ def test_the_console_resumes_at_a_recorded_run_after_a_kill(make_console, prepar
 
 
 def test_closing_during_a_run_asks_then_stops_it_cleanly(make_console, prepared, monkeypatch):
-    from app.devices import DeviceConfig
+    from devices.rig import DeviceConfig
 
     p = prepared(lambda step: step.kind == RECORDED_RUN)
     window = make_console(p.results.root, DeviceConfig(mode="synthetic"))  # paced

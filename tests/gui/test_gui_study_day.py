@@ -17,9 +17,9 @@ from PySide6.QtTest import QTest
 from PySide6.QtWidgets import QApplication
 
 from app import main_window
-from app.devices import DeviceConfig, DeviceRig
 from app.scripted import ScriptedSession, pump
 from devices.base import ImuSample
+from devices.rig import DeviceConfig, DeviceRig
 from sim.logger import read_meta
 from study.runloop import RunLoop
 from widgets import runpage

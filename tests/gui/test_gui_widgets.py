@@ -12,10 +12,10 @@ import numpy as np
 import pytest
 from PySide6.QtWidgets import QPushButton
 
+from core.angles import wrap_deg
 from devices.base import ControllerSample, HeadSample, ImuSample
 from devices.calibration import POSE_IDS, POSES, Calibration
 from devices.lpms import wxyz
-from devices.mapping import wrap_deg
 from devices.simulated import synthetic_ranges
 from sim.course import load_course
 from study.metrics import read_events

@@ -8,9 +8,9 @@ from typing import Any
 import numpy as np
 import pytest
 
+from core.errors import ConfigError
 from sim.camera import EyeFov, EyePose
 from sim.course import load_course, parse_course
-from sim.errors import ConfigError
 from sim.render import (
     DRAW_CALLS_PER_EYE,
     FpvRenderer,

@@ -185,7 +185,8 @@ def test_obstacle_repulsion_keeps_a_slow_agent_off_the_wall(open_space: Course) 
 
 
 def test_settings_tables_name_the_unknown_or_nested_key() -> None:
-    from sim.config import ConfigError, config_from_dict
+    from core.config import config_from_dict
+    from core.errors import ConfigError
 
     cfg = SimConfig.from_dict({"n_agents": 20, "flocking": {"c1_alpha": 4.0}})
     assert cfg.n_agents == 20 and cfg.flocking.c1_alpha == 4.0

@@ -12,11 +12,11 @@ import numpy as np
 import pytest
 
 from app.cli import main
+from core.errors import LogError
 from sim import flocking
 from sim.config import SimConfig
 from sim.course import Course, load_course
 from sim.csvfast import format_line
-from sim.errors import LogError
 from sim.events import EVENT_COLUMNS, EVENT_KINDS
 from sim.logger import SAMPLE_HEAD, RunLogger, sample_columns
 from sim.pilot import AutoPilot

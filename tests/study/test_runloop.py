@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from core.errors import ConfigError
 from devices.base import TransmitterSample
 from devices.mapping import BodyMapping, TransmitterMapping
 from devices.simulated import (
@@ -25,7 +26,6 @@ from devices.simulated import (
 from devices.taranis import ChannelMap, Sticks
 from sim.config import SimConfig
 from sim.course import load_course
-from sim.errors import ConfigError
 from sim.logger import RunLogger
 from sim.simulation import Simulation
 from study.runloop import COMMAND_COLUMNS, LslConfig, RunLoop, RunLoopConfig, marker_text

@@ -55,12 +55,9 @@ def write_new_json(path: Path, data: Any) -> None:
 
 
 def _jsonable(obj: Any) -> Any:
-    import numpy as np
-
-    if isinstance(obj, np.ndarray):
+    """numpy arrays and scalars (anything with ``tolist``) and paths, as JSON values."""
+    if hasattr(obj, "tolist"):
         return obj.tolist()
-    if isinstance(obj, np.generic):
-        return obj.item()
     if isinstance(obj, Path):
         return str(obj)
     raise TypeError(f"cannot write {type(obj).__name__} as JSON")

@@ -11,7 +11,7 @@ import re
 from dataclasses import dataclass
 from pathlib import Path
 
-from sim.errors import ConfigError
+from core.errors import ConfigError
 from study.records import sha256_text
 
 CONSENT_DIR = Path(__file__).resolve().parent.parent / "consent"

@@ -21,12 +21,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from app.devices import DeviceRig, RunInput
+from core.errors import ConfigError, SwarmStudyError
 from devices.calibration import Calibration, CalibrationRanges
 from devices.mapping import BodyMappingConfig
+from devices.rig import DeviceRig, RunInput
 from sim.config import SimConfig
 from sim.course import Course, load_course
-from sim.errors import ConfigError, SwarmStudyError
 from sim.logger import RunLogger
 from sim.simulation import RunSummary, Simulation
 from study.protocol import CALIBRATION, FREE_PRACTICE, Step

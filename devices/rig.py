@@ -44,6 +44,8 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from core.config import config_from_dict
+from core.errors import ConfigError
 from devices.base import DeviceError, DeviceUnavailable
 from devices.calibration import CalibrationRanges
 from devices.lpms import parse_axis
@@ -61,9 +63,8 @@ from devices.simulated import (
     VirtualSticks,
     synthetic_ranges,
 )
-from sim.config import RHO_MAX, RHO_MIN, V_MAX, YAW_RATE_MAX, config_from_dict
+from sim.config import RHO_MAX, RHO_MIN, V_MAX, YAW_RATE_MAX
 from sim.course import Course
-from sim.errors import ConfigError
 from sim.pilot import AutoPilot
 
 log = logging.getLogger(__name__)
