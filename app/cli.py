@@ -1,4 +1,12 @@
-"""``swarm-study``: the command-line entry point. Each subcommand lives in ``app/commands``."""
+"""``swarm-study``: the command-line entry point. Each subcommand lives in ``app/commands``.
+
+Command modules import numpy, numba, pybullet, scipy or Qt at their top, which costs seconds, so
+this module imports one only when its command is asked for (DESIGN.md section 11: ``--help``
+under 0.3 s). ``main`` parses twice: first against a parser whose subcommands are stubs built
+from the table in :mod:`app.commands` (enough for the top-level help, an unknown command and
+finding which command was named), then against a parser where that one command is registered in
+full, which parses its arguments, prints its help and reports its errors exactly as before.
+"""
 
 from __future__ import annotations
 
@@ -6,25 +14,43 @@ import argparse
 import importlib
 import logging
 import sys
+from collections.abc import Iterable
 
 from app.commands import COMMANDS
 from core.errors import SwarmStudyError
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(commands: Iterable[str] | None = None) -> argparse.ArgumentParser:
+    """The ``swarm-study`` parser with ``commands`` registered in full (default: all of them).
+
+    Every other command gets a stub with its one-line help and no arguments of its own, so the
+    top-level help and the "invalid choice" error list every command without importing any.
+    """
+    full = None if commands is None else set(commands)
     parser = argparse.ArgumentParser(
         prog="swarm-study",
         description="Study console for body-motion vs. transmitter control of an FPV drone swarm.",
     )
     parser.add_argument("-v", "--verbose", action="count", default=0, help="more log output")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    for name in COMMANDS:
-        importlib.import_module(f"app.commands.{name}").register(sub)
+    for cmd in COMMANDS:
+        if full is None or cmd.name in full:
+            importlib.import_module(cmd.module).register(sub)
+        else:
+            sub.add_parser(cmd.name, help=cmd.help, add_help=False)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    # Stage 1: stubs only. Exits here for the top-level --help and an unknown command; the stub
+    # of the named command collects its arguments as extras, which stage 2 parses properly.
+    stubs = build_parser(())
+    named = stubs.parse_known_args(argv)[0].command
+    if named is None:
+        parser = stubs
+    else:
+        parser = build_parser([named])
     args = parser.parse_args(argv)
     level = logging.WARNING - 10 * min(args.verbose, 2)
     logging.basicConfig(level=level, format="%(levelname)s %(name)s: %(message)s")
