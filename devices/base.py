@@ -8,11 +8,24 @@ in the project's z-up world frame (OpenXR's y-up frame converts as ``(x, -z, y)`
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Protocol, runtime_checkable
 
 import numpy as np
 
 from core.errors import SwarmStudyError
+from devices.sources import InputSource
+
+__all__ = [
+    "BodySample",
+    "ControllerSample",
+    "DeviceError",
+    "DeviceSample",
+    "DeviceUnavailable",
+    "HeadSample",
+    "ImuSample",
+    "InputSource",  # defined in devices.sources, with the holder and the reader thread
+    "ProtocolError",
+    "TransmitterSample",
+]
 
 
 class DeviceError(SwarmStudyError):
@@ -78,14 +91,5 @@ class BodySample:
         return np.array([self.theta_deg, self.phi_deg, self.psi_deg, self.h_m, self.s_m])
 
 
-@runtime_checkable
-class InputSource(Protocol):
-    """Anything the run loop can poll: a driver, a simulated twin, a synthetic participant.
-
-    ``latest()`` returns the newest sample or None when nothing has arrived yet; it never blocks.
-    ``name`` labels the source in the status bar and in ``fault`` events.
-    """
-
-    name: str
-
-    def latest(self) -> object | None: ...
+DeviceSample = ImuSample | HeadSample | ControllerSample | TransmitterSample
+"""What one input device delivers (a :class:`BodySample` is assembled from three of them)."""

@@ -13,8 +13,8 @@ connect sequence, each step waiting for the sensor's reply with a time-out:
 6. ``GOTO_STREAM_MODE`` -> ACK
 
 Then :meth:`LpmsB2.poll` decodes the streamed ``GET_SENSOR_DATA`` frames into
-:class:`~devices.base.ImuSample`. :meth:`LpmsB2.start` runs a reader thread that keeps
-:meth:`LpmsB2.latest` fresh and reconnects (reopens the port when it can, then runs the connect
+:class:`~devices.base.ImuSample`. :meth:`LpmsB2.start` runs a reader thread
+(:class:`~devices.sources.ReaderThread`) that keeps :meth:`LpmsB2.latest` fresh and reconnects (reopens the port when it can, then runs the connect
 sequence again) when the link drops: a read error, or no sample for ``stale_timeout_s``.
 
 :class:`TorsoInclination` turns the sensor orientation into the sagittal and lateral torso
@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import logging
 import math
-import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -38,6 +37,7 @@ from core.errors import ConfigError
 from devices import lpbus
 from devices.base import DeviceError, DeviceUnavailable, ImuSample, ProtocolError
 from devices.lpbus import Command
+from devices.sources import Latest, ReaderThread
 
 log = logging.getLogger(__name__)
 
@@ -86,7 +86,7 @@ class LpmsStats:
         }
 
 
-class LpmsB2:
+class LpmsB2(ReaderThread):
     """LPMS-B2 over LPBUS. ``name`` labels it in the console and in ``fault`` events.
 
     A port object handed in is used as it is, except that its ``timeout`` (when it has one) is
@@ -113,6 +113,7 @@ class LpmsB2:
         settle_s: float = 0.05,
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
+        super().__init__("lpms-b2")
         if not lpbus.STREAM_FREQ_MIN <= stream_hz <= lpbus.STREAM_FREQ_MAX:
             raise ConfigError(
                 "imu.stream_hz",
@@ -159,10 +160,8 @@ class LpmsB2:
         self.config_word: int | None = None
         self.connected = False
         self._connects = 0
-        self._latest: ImuSample | None = None
+        self._newest: Latest[ImuSample] = Latest(self.name)
         self._last_sample_t: float | None = None
-        self._thread: threading.Thread | None = None
-        self._stop = threading.Event()
         self.status = "idle"
 
     # ------------------------------------------------------------------------------------------
@@ -326,12 +325,12 @@ class LpmsB2:
             )
             out.append(sample)
             self.stats.samples += 1
-            self._latest = sample
+            self._newest.put(sample)
             self._last_sample_t = now
         return out
 
     def latest(self) -> ImuSample | None:
-        return self._latest
+        return self._newest.latest()
 
     def link_stale(self) -> bool:
         last = self._last_sample_t
@@ -355,7 +354,7 @@ class LpmsB2:
                 self.connected = False
                 self.status = "reconnecting"
                 self._close_port()
-                self._stop.wait(self.reconnect_interval_s)
+                self.sleep(self.reconnect_interval_s)
             return
         try:
             self.poll()
@@ -365,26 +364,9 @@ class LpmsB2:
         if self.link_stale():
             self._drop(f"no sample for {self.stale_timeout_s:g} s")
 
-    def start(self) -> None:
-        """Run the reader thread (connects first if needed)."""
-        if self._thread is not None:
-            return
-        self._stop.clear()
-        self._thread = threading.Thread(target=self._run, name="lpms-b2", daemon=True)
-        self._thread.start()
-
-    def _run(self) -> None:
-        try:
-            while not self._stop.is_set():
-                self.run_once()
-        finally:
-            self.status = "stopped"
-
-    def stop(self) -> None:
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=2.0)
-            self._thread = None
+    def teardown(self) -> None:
+        """The reader thread has ended (``start()`` runs it, connecting first)."""
+        self.status = "stopped"
 
     def close(self) -> None:
         """Stop streaming (best effort), stop the thread and close a port opened by name."""

@@ -34,6 +34,7 @@ import numpy as np
 from devices import lpbus
 from devices.lpbus import Command
 from devices.lpms import TorsoInclination, euler_xyz, wxyz
+from devices.sources import ReaderThread
 
 log = logging.getLogger(__name__)
 
@@ -187,12 +188,13 @@ class LpmsDevice:
         return self._frame(Command.GET_SENSOR_DATA, layout.encode(ticks, values))
 
 
-class PtyEmulator:
+class PtyEmulator(ReaderThread):
     """Serves an :class:`LpmsDevice` on a pseudo-terminal; ``port_name`` is the path to open."""
 
     OUTBOX_LIMIT = 16384  # bytes; stream frames are dropped (never replies) beyond this
 
     def __init__(self, device: LpmsDevice | None = None) -> None:
+        super().__init__("lpms-emulator")
         self.device = device or LpmsDevice()
         self._master, self._slave = os.openpty()
         tty.setraw(self._slave)  # no line discipline: CR, LF and 0x03 pass unchanged
@@ -201,18 +203,12 @@ class PtyEmulator:
         self._decoder = lpbus.FrameDecoder()
         self._outbox = bytearray()
         self._lock = threading.Lock()
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
         self._t0 = time.monotonic()
+        self._k = 0  # stream frames scheduled since _t0
+        self._next_t = self._t0
         self._sensor_t = 0.0
         self.frames_streamed = 0
         self.frames_dropped = 0
-
-    def start(self) -> PtyEmulator:
-        self._t0 = time.monotonic()
-        self._thread = threading.Thread(target=self._run, name="lpms-emulator", daemon=True)
-        self._thread.start()
-        return self
 
     def inject(self, data: bytes) -> None:
         """Queue raw bytes (junk, corrupted frames) into the stream."""
@@ -232,58 +228,58 @@ class PtyEmulator:
                 return
             del self._outbox[:n]
 
-    def _run(self) -> None:
-        k = 0
-        next_t = self._t0
-        while not self._stop.is_set():
-            dev = self.device
-            now = time.monotonic()
-            timeout = max(0.0, min(0.05, next_t - now))
-            with self._lock:
-                want_write = bool(self._outbox)
+    def setup(self) -> None:
+        self._t0 = time.monotonic()
+        self._k, self._next_t = 0, self._t0
+
+    def run_once(self) -> bool:
+        """Serve for at most 50 ms: answer commands, stream the frames that are due."""
+        dev = self.device
+        now = time.monotonic()
+        timeout = max(0.0, min(0.05, self._next_t - now))
+        with self._lock:
+            want_write = bool(self._outbox)
+        try:
+            readable, writable, _ = select.select(
+                [self._master], [self._master] if want_write else [], [], timeout
+            )
+        except (OSError, ValueError):
+            return False
+        if readable:
             try:
-                readable, writable, _ = select.select(
-                    [self._master], [self._master] if want_write else [], [], timeout
-                )
-            except (OSError, ValueError):
-                break
-            if readable:
-                try:
-                    chunk = os.read(self._master, 4096)
-                except BlockingIOError:
-                    chunk = b""
-                except OSError:
-                    chunk = b""  # no client has the slave open
-                t = time.monotonic() - self._t0
-                for frame in self._decoder.feed(chunk):
-                    reply = dev.handle(frame, t)
-                    if reply:
-                        with self._lock:
-                            self._outbox += reply
-            now = time.monotonic()
-            if now >= next_t:
-                sensor_t = self._sensor_t  # the sensor's own clock ticks regularly
-                self._sensor_t += 1.0 / dev.stream_hz
-                if dev.streaming and not dev.silent:
-                    frame = dev.sample_frame(sensor_t)
+                chunk = os.read(self._master, 4096)
+            except BlockingIOError:
+                chunk = b""
+            except OSError:
+                chunk = b""  # no client has the slave open
+            t = time.monotonic() - self._t0
+            for frame in self._decoder.feed(chunk):
+                reply = dev.handle(frame, t)
+                if reply:
                     with self._lock:
-                        if len(self._outbox) + len(frame) <= self.OUTBOX_LIMIT:
-                            self._outbox += frame
-                            self.frames_streamed += 1
-                        else:
-                            self.frames_dropped += 1
-                k += 1
-                next_t = self._t0 + k / dev.stream_hz
-                if next_t < now - 0.5:  # far behind (suspended): restart the schedule
-                    self._t0, k, next_t = now, 0, now
-            if writable or want_write:
-                self._flush()
+                        self._outbox += reply
+        now = time.monotonic()
+        if now >= self._next_t:
+            sensor_t = self._sensor_t  # the sensor's own clock ticks regularly
+            self._sensor_t += 1.0 / dev.stream_hz
+            if dev.streaming and not dev.silent:
+                frame = dev.sample_frame(sensor_t)
+                with self._lock:
+                    if len(self._outbox) + len(frame) <= self.OUTBOX_LIMIT:
+                        self._outbox += frame
+                        self.frames_streamed += 1
+                    else:
+                        self.frames_dropped += 1
+            self._k += 1
+            self._next_t = self._t0 + self._k / dev.stream_hz
+            if self._next_t < now - 0.5:  # far behind (suspended): restart the schedule
+                self._t0, self._k, self._next_t = now, 0, now
+        if writable or want_write:
+            self._flush()
+        return True
 
     def close(self) -> None:
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=2.0)
-            self._thread = None
+        self.stop()
         for fd in (self._master, self._slave):
             try:
                 os.close(fd)
@@ -291,7 +287,8 @@ class PtyEmulator:
                 log.debug("closing pty fd: %s", exc)
 
     def __enter__(self) -> PtyEmulator:
-        return self.start()
+        self.start()
+        return self
 
     def __exit__(self, *exc: object) -> None:
         self.close()

@@ -11,7 +11,8 @@ Layers
 ``XrAdapter``        the OpenXR calls the session needs, in plain Python types (a protocol), so
                      tests drive the session with a fake. ``PyOpenXrAdapter`` implements it on
                      pyopenxr (``import xr``) with a hidden GLFW window as the OpenGL context.
-``HeadsetSession``   the frame loop in its own thread and the session state machine:
+``HeadsetSession``   the frame loop in its own thread (a :class:`~devices.sources.ReaderThread`
+                     that winds the session down before it ends) and the session state machine:
                      READY -> ``xrBeginSession``; STOPPING -> ``xrEndSession``; EXITING,
                      LOSS_PENDING or an instance-loss event -> teardown. Each frame: wait, begin,
                      publish head and controller poses, locate the eyes, render both eyes into the
@@ -19,8 +20,10 @@ Layers
                      frame with a projection layer in VIEW space (the FPV is head-locked: the head
                      yaw steers the swarm, it does not turn the picture).
 ``session.head``, ``session.controllers``
-                     InputSource-like publishers: ``latest()`` returns the newest
-                     :class:`~devices.base.HeadSample` / :class:`~devices.base.ControllerSample`.
+                     :class:`~devices.sources.Latest` holders: ``latest()`` returns the newest
+                     :class:`~devices.base.HeadSample` / :class:`~devices.base.ControllerSample`;
+                     a controller that loses tracking keeps its last position with
+                     ``*_valid = False``.
 ``open_headset(course, frames, settings)``  the production wiring with the FPV renderer;
                      ``session.set_course(course)`` shows another course from the next frame.
 ``runtime_status()`` one human line about the OpenXR runtime (for ``swarm-study devices``).
@@ -41,13 +44,13 @@ import logging
 import math
 import os
 import sys
-import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol
 
 from devices.base import ControllerSample, DeviceError, DeviceUnavailable, HeadSample
+from devices.sources import Latest, ReaderThread
 from sim.camera import EyeFov, EyePose
 
 log = logging.getLogger(__name__)
@@ -213,47 +216,22 @@ def head_yaw_deg(orientation: Quat) -> float:
     return (yaw + 180.0) % 360.0 - 180.0
 
 
-class _Publisher:
-    """The newest sample of one tracking source; ``latest()`` never blocks."""
-
-    def __init__(self, name: str) -> None:
-        self.name = name
-        self._sample: Any = None
-        self.count = 0
-
-    def latest(self) -> Any:
-        return self._sample
-
-    def _publish(self, sample: Any) -> None:
-        self._sample = sample  # a single reference assignment: atomic for readers
-        self.count += 1
-
-
-class HeadTrackingSource(_Publisher):
-    """Head yaw (and position) from the headset; ``latest() -> HeadSample | None``."""
-
-    def latest(self) -> HeadSample | None:
-        return self._sample
-
-
-class ControllerTrackingSource(_Publisher):
-    """Both grip positions; ``latest() -> ControllerSample | None``. A controller that loses
-    tracking keeps its last position with ``*_valid = False``."""
-
-    def latest(self) -> ControllerSample | None:
-        return self._sample
-
-
 # ----------------------------------------------------------------------------------------------
 
 
-class HeadsetSession:
+class HeadsetSession(ReaderThread):
     """One OpenXR session: the frame-loop thread, the state machine and the tracking sources.
 
     ``frames`` returns the newest :class:`sim.render.FrameInput` snapshot (or None) and is called
     once per displayed frame from the frame thread. ``renderer_factory`` is called in the frame
     thread once the session's GL context is current.
+
+    Unlike a plain reader, the frame loop does not end as soon as a stop is asked for: it asks the
+    runtime to end the session and keeps submitting frames until the runtime says EXITING (or
+    ``exit_timeout_s`` passes), because a session torn down mid-frame can hang the runtime.
     """
+
+    ends_on_stop = False
 
     def __init__(
         self,
@@ -268,6 +246,7 @@ class HeadsetSession:
     ) -> None:
         if reference_space not in ("stage", "local"):
             raise ValueError(f"reference_space must be 'stage' or 'local', got {reference_space!r}")
+        super().__init__("openxr-frame-loop", join_timeout_s=5.0)
         self._adapter = adapter
         self._frames = frames
         self._renderer_factory = renderer_factory
@@ -275,19 +254,20 @@ class HeadsetSession:
         self._app_name = app_name
         self._exit_timeout_s = exit_timeout_s
         self._clock = clock
-        self.head = HeadTrackingSource("headset-head")
-        self.controllers = ControllerTrackingSource("headset-controllers")
+        self.head: Latest[HeadSample] = Latest("headset-head")
+        self.controllers: Latest[ControllerSample] = Latest("headset-controllers")
         self.info: RuntimeInfo | None = None
         self.state = "UNKNOWN"
         self.states_seen: list[str] = []
         self.session_running = False
         self.lost = False
-        self.error: BaseException | None = None
         self.frames_rendered = 0
         self.frames_submitted = 0
         self._exit_loop = False
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
+        self._exit_requested_at: float | None = None
+        self._renderer: EyeRenderer | None = None
+        self._sizes: list[tuple[int, int]] = []
+        self._images: list[list[int]] = []
         self._opened = False
         self._closed = False
         self._left: Vec3 = (0.0, 0.0, 0.0)
@@ -306,29 +286,22 @@ class HeadsetSession:
         return self.info
 
     def start(self) -> None:
-        """Open (if needed) and start the frame loop thread."""
-        if self._thread is not None:
+        """Open (if needed) and start the frame loop thread; a session runs once (its adapter
+        is closed by :meth:`stop`), so a second start raises."""
+        if self.started:
             raise RuntimeError("the headset session has already been started")
         self.open()
-        self._thread = threading.Thread(target=self._run, name="openxr-frame-loop", daemon=True)
-        self._thread.start()
+        super().start()
 
-    @property
-    def alive(self) -> bool:
-        """True while the frame loop thread runs."""
-        return self._thread is not None and self._thread.is_alive()
-
-    def stop(self, timeout_s: float = 5.0) -> None:
-        """Ask the runtime to end the session, wait for the loop, then close. Idempotent."""
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout_s)
-            if self._thread.is_alive():
-                log.error("the OpenXR frame loop did not stop within %.1f s", timeout_s)
-                return
+    def stop(self, timeout_s: float | None = None) -> bool:
+        """Ask the runtime to end the session, wait for the loop (5 s by default), then close.
+        Idempotent; False (and nothing closed) when the loop did not end in time."""
+        if not super().stop(timeout_s):
+            return False
         if self._opened and not self._closed:
             self._closed = True
             self._adapter.close()
+        return True
 
     def set_renderer_factory(self, factory: Callable[[], EyeRenderer]) -> None:
         """Swap the renderer (another course): the frame thread releases the current one and
@@ -343,10 +316,7 @@ class HeadsetSession:
 
     def wait(self, timeout_s: float | None = None) -> bool:
         """Wait for the frame loop to end by itself; True when it has."""
-        if self._thread is None:
-            return True
-        self._thread.join(timeout_s)
-        return not self._thread.is_alive()
+        return self.join(timeout_s)
 
     @property
     def status(self) -> str:
@@ -360,52 +330,53 @@ class HeadsetSession:
         return f"{self.info.system}: {self.state.lower()}"
 
     # -- frame thread --------------------------------------------------------------------------
-    def _run(self) -> None:
-        renderer: EyeRenderer | None = None
+    def setup(self) -> None:
         adapter = self._adapter
-        try:
-            adapter.make_current()
-            sizes = adapter.create_session(self._reference_space)
-            images = [adapter.swapchain_images(eye) for eye in range(len(sizes))]
-            renderer = self._renderer_factory()
-            exit_requested_at: float | None = None
-            while True:
-                for event in adapter.poll_events():
-                    self._handle(event)
-                if self._exit_loop:
-                    break
-                if self._stop.is_set():
-                    if exit_requested_at is None:
-                        if not self.session_running:
-                            break  # never began: nothing to end
-                        adapter.request_exit()  # the runtime answers STOPPING, then EXITING
-                        exit_requested_at = self._clock()
-                    elif self._clock() - exit_requested_at > self._exit_timeout_s:
-                        log.warning("the runtime did not end the session; tearing down")
-                        break
-                factory, self._pending_factory = self._pending_factory, None
-                if factory is not None:
-                    old, renderer = renderer, None
-                    old.release()
-                    renderer = factory()
-                if self.session_running:
-                    self._frame(renderer, sizes, images)
-                else:
-                    self._stop.wait(0.05)  # xrWaitFrame is not called: throttle the polling
-        except Exception as exc:
-            self.error = exc
-            log.exception("the OpenXR frame loop failed")
-        finally:
-            self.session_running = False
-            if renderer is not None:
-                try:
-                    renderer.release()
-                except Exception:
-                    log.exception("releasing the headset renderer failed")
+        adapter.make_current()
+        self._sizes = adapter.create_session(self._reference_space)
+        self._images = [adapter.swapchain_images(eye) for eye in range(len(self._sizes))]
+        self._renderer = self._renderer_factory()
+
+    def run_once(self) -> bool:
+        """One turn of the frame loop: events, the stop handshake, a renderer swap, a frame."""
+        adapter = self._adapter
+        for event in adapter.poll_events():
+            self._handle(event)
+        if self._exit_loop:
+            return False
+        if self.stopping:
+            if self._exit_requested_at is None:
+                if not self.session_running:
+                    return False  # never began: nothing to end
+                adapter.request_exit()  # the runtime answers STOPPING, then EXITING
+                self._exit_requested_at = self._clock()
+            elif self._clock() - self._exit_requested_at > self._exit_timeout_s:
+                log.warning("the runtime did not end the session; tearing down")
+                return False
+        factory, self._pending_factory = self._pending_factory, None
+        if factory is not None:
+            old, self._renderer = self._renderer, None
+            if old is not None:
+                old.release()
+            self._renderer = factory()
+        if self.session_running and self._renderer is not None:
+            self._frame(self._renderer, self._sizes, self._images)
+        else:
+            self.sleep(0.05)  # xrWaitFrame is not called: throttle the polling
+        return True
+
+    def teardown(self) -> None:
+        self.session_running = False
+        renderer, self._renderer = self._renderer, None
+        if renderer is not None:
             try:
-                adapter.destroy_session()
+                renderer.release()
             except Exception:
-                log.exception("destroying the OpenXR session failed")
+                log.exception("releasing the headset renderer failed")
+        try:
+            self._adapter.destroy_session()
+        except Exception:
+            log.exception("destroying the OpenXR session failed")
 
     def _handle(self, event: XrEvent) -> None:
         if event.kind == "instance_loss_pending":
@@ -468,7 +439,7 @@ class HeadsetSession:
         now = self._clock()
         head = self._adapter.locate_head(display_time)
         if head is not None:
-            self.head._publish(
+            self.head.put(
                 HeadSample(
                     t=now,
                     yaw_deg=head_yaw_deg(head.orientation),
@@ -482,7 +453,7 @@ class HeadsetSession:
             self._left = xr_to_world(left.position)
         if right is not None:
             self._right = xr_to_world(right.position)
-        self.controllers._publish(
+        self.controllers.put(
             ControllerSample(
                 t=now,
                 left=self._left,

@@ -32,9 +32,9 @@ class BodySampleAssembler:
 
     def __init__(
         self,
-        imu: InputSource,
-        head: InputSource,
-        hands: InputSource,
+        imu: InputSource[ImuSample],
+        head: InputSource[HeadSample],
+        hands: InputSource[ControllerSample],
         inclination: TorsoInclination,
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
@@ -45,7 +45,7 @@ class BodySampleAssembler:
         self._cache_incl = (0.0, 0.0)
         self._last_valid_hands: ControllerSample | None = None
 
-    def parts(self) -> dict[str, InputSource]:
+    def parts(self) -> dict[str, InputSource[ImuSample | HeadSample | ControllerSample]]:
         """The three devices this sample is assembled from (the run loop meters each)."""
         return {"imu": self.imu, "head": self.head, "hands": self.hands}
 
@@ -55,9 +55,9 @@ class BodySampleAssembler:
         While a controller has lost tracking the last sample with both controllers tracked
         stands in, with its own (ageing) time, so the staleness check decides when to stop.
         """
-        imu: ImuSample | None = self.imu.latest()  # type: ignore[assignment]
-        head: HeadSample | None = self.head.latest()  # type: ignore[assignment]
-        hands: ControllerSample | None = self.hands.latest()  # type: ignore[assignment]
+        imu = self.imu.latest()
+        head = self.head.latest()
+        hands = self.hands.latest()
         if hands is not None and hands.left_valid and hands.right_valid:
             self._last_valid_hands = hands
         else:
@@ -85,7 +85,7 @@ class BodySampleAssembler:
         """Seconds since the newest sample of each source (inf where none has arrived)."""
         now = self._clock() if now is None else now
         out = {}
-        for key, src in (("imu", self.imu), ("head", self.head), ("hands", self.hands)):
+        for key, src in self.parts().items():
             s = src.latest()
-            out[key] = math.inf if s is None else now - s.t  # type: ignore[attr-defined]
+            out[key] = math.inf if s is None else now - s.t
         return out

@@ -33,8 +33,8 @@ from scipy.spatial.transform import Rotation
 
 from core.angles import wrap_deg
 from core.errors import ConfigError
-from core.kinds import INTERFACES
-from devices.base import ControllerSample, HeadSample, ImuSample, TransmitterSample
+from core.kinds import INTERFACES, Interface
+from devices.base import BodySample, ControllerSample, HeadSample, ImuSample, TransmitterSample
 from devices.calibration import TABLE_I, Calibration, CalibrationRanges
 from devices.lpms import rotation_from_wxyz, wxyz
 from devices.mapping import (
@@ -46,6 +46,7 @@ from devices.mapping import (
     torso_hand_drop,
 )
 from devices.samples import BodySampleAssembler
+from devices.sources import Latest, SampleT
 from devices.taranis import ChannelMap, Sticks, decode_report, encode_report
 from sim.config import RHO_MAX, RHO_MIN
 
@@ -317,22 +318,18 @@ def synthetic_calibration(
 # Synthetic participants
 
 
-class _Latest:
-    """A device twin that holds the newest sample; ``paused`` freezes it (the device went
-    silent: its newest sample then ages, as a real dropped link does)."""
+class TwinSource(Latest[SampleT]):
+    """A simulated device: the newest sample its simulated person published. ``paused`` freezes
+    it (the device went silent: its newest sample then ages, as a real dropped link does)."""
 
     def __init__(self, name: str, nominal_hz: float | None = None) -> None:
-        self.name = name
+        super().__init__(name)
         self.nominal_hz = nominal_hz  # one sample per step of the simulated person
-        self.sample: Any = None
         self.paused = False
 
-    def put(self, sample: Any) -> None:
+    def put(self, sample: SampleT) -> None:
         if not self.paused:
-            self.sample = sample
-
-    def latest(self) -> Any:
-        return self.sample
+            super().put(sample)
 
 
 class _Wander:
@@ -411,9 +408,9 @@ class SyntheticBodyParticipant:
         self.lag_s, self.motor_tau_s = lag_s, motor_tau_s
         self._clock = clock
         self.incl = ranges.inclination()
-        self.imu = _Latest("imu", 1.0 / dt)
-        self.head = _Latest("head", 1.0 / dt)
-        self.hands = _Latest("hands", 1.0 / dt)
+        self.imu: TwinSource[ImuSample] = TwinSource("imu", 1.0 / dt)
+        self.head: TwinSource[HeadSample] = TwinSource("head", 1.0 / dt)
+        self.hands: TwinSource[ControllerSample] = TwinSource("hands", 1.0 / dt)
         self.body = BodySampleAssembler(self.imu, self.head, self.hands, self.incl, clock)
         self._human = _Human(lag_s, motor_tau_s, dt)
         self.reset()
@@ -465,7 +462,7 @@ class SyntheticBodyParticipant:
         self.head.put(HeadSample(t, wrap_deg(self.ranges.psi0 - dpsi)))
         self.hands.put(ControllerSample(t, (0.3, s / 2, h), (0.3, -s / 2, h)))
 
-    def latest(self) -> Any:
+    def latest(self) -> BodySample | None:
         return self.body.latest()
 
 
@@ -501,8 +498,7 @@ class SyntheticTransmitterParticipant:
         self._clock = clock
         self._human = _Human(lag_s, motor_tau_s, dt)
         self.reports = 0
-        self._latest: TransmitterSample | None = None
-        self.paused = False
+        self._newest: TwinSource[TransmitterSample] = TwinSource(self.name)
         self.reset()
 
     def reset(self) -> None:
@@ -510,6 +506,15 @@ class SyntheticTransmitterParticipant:
         self._human.reset()
         rng = np.random.default_rng(self.seed)
         self._noise = _Wander(rng, 5, np.full(5, 0.01 * self.noise), 0.3)
+
+    @property
+    def paused(self) -> bool:
+        """True while the transmitter is silent (its newest sample ages)."""
+        return self._newest.paused
+
+    @paused.setter
+    def paused(self, value: bool) -> None:
+        self._newest.paused = value
 
     def describe(self) -> dict[str, Any]:
         return {
@@ -545,13 +550,12 @@ class SyntheticTransmitterParticipant:
         decoded = decode_report(report)
         assert decoded is not None  # encode_report only makes lengths the decoder accepts
         self.reports += 1
-        if not self.paused:
-            self._latest = TransmitterSample(
-                self._clock(), decoded.axes, decoded.buttons, decoded.raw
-            )
+        self._newest.put(
+            TransmitterSample(self._clock(), decoded.axes, decoded.buttons, decoded.raw)
+        )
 
     def latest(self) -> TransmitterSample | None:
-        return self._latest
+        return self._newest.latest()
 
 
 def synthetic_pipeline(
@@ -561,19 +565,21 @@ def synthetic_pipeline(
     seed: int = 0,
     clock: Callable[[], float] = time.monotonic,
     dt: float = 0.01,
-) -> tuple[Any, BodyMapping | TransmitterMapping]:
+) -> tuple[
+    SyntheticBodyParticipant | SyntheticTransmitterParticipant, BodyMapping | TransmitterMapping
+]:
     """A synthetic participant for ``interface`` and the mapping that reads its devices.
 
     For the body a participant is drawn from Table I (:func:`synthetic_ranges`) and calibrated
     through the 13 captured poses (:func:`synthetic_calibration`); the mapping uses the captured
     ranges, the participant moves within its true ones, as with a person.
     """
-    if interface == "body":
+    if interface == Interface.BODY:
         true_ranges = synthetic_ranges(seed)
         captured = synthetic_calibration(true_ranges, seed=seed).validate()
-        source: Any = SyntheticBodyParticipant(pilot, true_ranges, seed=seed, clock=clock, dt=dt)
-        return source, BodyMapping(captured)
-    if interface == "transmitter":
-        source = SyntheticTransmitterParticipant(pilot, seed=seed, clock=clock, dt=dt)
-        return source, TransmitterMapping()
+        body = SyntheticBodyParticipant(pilot, true_ranges, seed=seed, clock=clock, dt=dt)
+        return body, BodyMapping(captured)
+    if interface == Interface.TRANSMITTER:
+        tx = SyntheticTransmitterParticipant(pilot, seed=seed, clock=clock, dt=dt)
+        return tx, TransmitterMapping()
     raise ConfigError("interface", f"must be one of {', '.join(INTERFACES)}, got {interface!r}")

@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import logging
 import struct
-import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -29,6 +28,7 @@ from typing import Any, Protocol
 
 from core.errors import ConfigError
 from devices.base import DeviceUnavailable, TransmitterSample
+from devices.sources import Latest, ReaderThread
 
 log = logging.getLogger(__name__)
 
@@ -215,12 +215,13 @@ def open_taranis() -> Any:
     )
 
 
-class TaranisTransmitter:
+class TaranisTransmitter(ReaderThread):
     """Reads reports from a HID device object; ``latest()`` is the newest decoded sample.
 
     HID reports may arrive only when a control moves, so a read that times out without an error
     still proves the radio is attached: the newest sample is then re-stamped with the time of
-    that read, and the run loop's staleness check sees a live device.
+    that read, and the run loop's staleness check sees a live device. :meth:`start` runs
+    :meth:`run_once` in a reader thread (:class:`~devices.sources.ReaderThread`).
     """
 
     name = "transmitter"
@@ -235,6 +236,7 @@ class TaranisTransmitter:
         reopen_interval_s: float = 1.0,
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
+        super().__init__("taranis")
         self.channels = channels or ChannelMap()
         self._opener = opener if opener is not None else (open_taranis if device is None else None)
         self._device: Any = device
@@ -242,9 +244,7 @@ class TaranisTransmitter:
         self.reopen_interval_s = reopen_interval_s
         self._clock = clock
         self.stats = TaranisStats()
-        self._latest: TransmitterSample | None = None
-        self._thread: threading.Thread | None = None
-        self._stop = threading.Event()
+        self._newest: Latest[TransmitterSample] = Latest(self.name)
         self.status = "idle"
 
     def open(self) -> None:
@@ -263,9 +263,9 @@ class TaranisTransmitter:
             data = self._device.read(READ_SIZE, timeout)
             now = self._clock()
             if not data:
-                prev = self._latest
+                prev = self._newest.latest()
                 if prev is not None and not out:
-                    self._latest = TransmitterSample(now, prev.axes, prev.buttons, prev.raw)
+                    self._newest.put(TransmitterSample(now, prev.axes, prev.buttons, prev.raw))
                 return out
             report = decode_report(data)
             if report is None:
@@ -277,13 +277,13 @@ class TaranisTransmitter:
             else:
                 self.stats.reports += 1
                 sample = TransmitterSample(now, report.axes, report.buttons, report.raw)
-                self._latest = sample
+                self._newest.put(sample)
                 out.append(sample)
             timeout = 0
         return out
 
     def latest(self) -> TransmitterSample | None:
-        return self._latest
+        return self._newest.latest()
 
     def sticks(self, sample: TransmitterSample) -> Sticks:
         return self.channels.sticks(sample.axes)
@@ -299,24 +299,13 @@ class TaranisTransmitter:
             self.status = "reconnecting"
             if self._opener is not None:
                 self._close_device()
-            self._stop.wait(self.reopen_interval_s)
+            self.sleep(self.reopen_interval_s)
             if self._opener is not None:
                 try:
                     self.open()
                     self.stats.reopens += 1
                 except (OSError, DeviceUnavailable) as exc2:
                     log.info("Taranis: reopen failed: %s", exc2)
-
-    def start(self) -> None:
-        if self._thread is not None:
-            return
-        self._stop.clear()
-        self._thread = threading.Thread(target=self._run, name="taranis", daemon=True)
-        self._thread.start()
-
-    def _run(self) -> None:
-        while not self._stop.is_set():
-            self.run_once()
 
     def _close_device(self) -> None:
         dev, self._device = self._device, None
@@ -326,12 +315,6 @@ class TaranisTransmitter:
                 close()
             except OSError as exc:
                 log.debug("Taranis close: %s", exc)
-
-    def stop(self) -> None:
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=2.0)
-            self._thread = None
 
     def close(self) -> None:
         self.stop()
