@@ -47,7 +47,7 @@ from study.protocol import (
     Step,
 )
 from study.records import Participant
-from study.runloop import RunLoopConfig
+from study.runloop import RunLoopConfig, Snapshot
 from study.runs import RunJob, RunResult, participant_ranges
 from study.validity import meta_validity, quality_flags
 from widgets import style
@@ -99,37 +99,15 @@ class RigFeed:
         return self.rig.history(SIGNAL_DEVICE[signal]).window(seconds)
 
 
-def monitor_frame(snapshot: Any, tally: Any) -> MonitorFrame:
-    st = snapshot.state
-    return MonitorFrame(
-        t=snapshot.t,
-        positions=st.pos,
-        status=st.status,
-        focal=int(st.focal),
-        heading_deg=float(st.heading_deg),
-        centroid=st.centroid(),
-        u=np.asarray(snapshot.u, dtype=float),
-        gates=tally.gates,
-        gates_total=tally.gates_total,
-        stars=tally.stars,
-        stars_total=tally.stars_total,
-        crashes=tally.crashes,
-        disconnections=tally.disconnections,
-        faults=tally.faults,
-        fault=bool(snapshot.fault),
-        done=bool(snapshot.done),
-        collected=tally.collected,
-    )
-
-
-def timing_line(snapshot: Any, tally: Any, paced_ticks: int) -> tuple[str, bool]:
+def timing_line(snapshot: Snapshot, paced_ticks: int) -> tuple[str, bool]:
     """The live timing line of a run and whether it warns (late ticks above 1 %, any fault)."""
     share = snapshot.late_ticks / paced_ticks if paced_ticks else 0.0
-    warn = share > TIMING_WARN_LATE_SHARE or tally.faults > 0
+    faults = snapshot.progress.faults
+    warn = share > TIMING_WARN_LATE_SHARE or faults > 0
     age = snapshot.source_age_s
     age_text = f"{age * 1e3:.0f} ms" if math.isfinite(age) else "none"
     text = (
-        f"late ticks {snapshot.late_ticks} ({share:.1%}) · input faults {tally.faults} · "
+        f"late ticks {snapshot.late_ticks} ({share:.1%}) · input faults {faults} · "
         f"input age {age_text}"
     )
     return text, warn
@@ -414,7 +392,7 @@ class RunController(QObject):
         from sim.render import FrameInput
 
         self._fpv_snapshot = snap
-        self._fpv_frame = FrameInput.from_state(snap.state, job.tally().collected)
+        self._fpv_frame = FrameInput.from_state(snap.state, snap.progress.collected)
         return self._fpv_frame
 
     def next_poll_ms(self, now: float | None = None) -> int:
@@ -424,7 +402,8 @@ class RunController(QObject):
         if job is None or not job.input.paced:
             return round(period * 1000)
         now = time.monotonic() if now is None else now
-        last = job.tally().wall
+        snap = job.snapshot()
+        last = snap.wall if snap is not None else 0.0
         if last <= 0.0 or now - last > 0.5:
             return round(period * 1000)
         dt = job.sim_config.dt
@@ -450,11 +429,10 @@ class RunController(QObject):
         if snap is None or snap is self._last_snapshot:
             return
         self._last_snapshot = snap
-        tally = job.tally()
-        self.page.show_frame(monitor_frame(snap, tally))
+        self.page.show_frame(MonitorFrame.of_snapshot(snap))
         self.frames_polled += 1
         if self.frames_polled % POLL_HZ == 1:  # once a second
-            self.page.set_timing(*timing_line(snap, tally, job.loop.stats.paced_ticks))
+            self.page.set_timing(*timing_line(snap, job.loop.stats.paced_ticks))
 
     @Slot(object)
     def _finished(self, result: RunResult | None) -> None:

@@ -3,7 +3,7 @@
 The worker is the thin Qt adapter of STYLE.md 3: the job is a plain object (start-up, run,
 shutdown that always runs); the worker only calls it on its thread and turns the end into a
 ``finished`` signal (queued to the GUI thread). Nothing is signalled per tick: the GUI polls
-``job.snapshot()`` and ``job.tally()`` on a timer. Stopping goes through the job's
+``job.snapshot()`` (the loop's newest snapshot with the run's progress) on a timer. Stopping goes through the job's
 ``threading.Event`` (:meth:`RunThread.request_stop`), never through a queued signal, so it works
 even while the worker's thread is busy in the loop.
 """

@@ -52,6 +52,7 @@ def breakdown(interface: str, out: Path) -> dict[str, float]:
     from sim.pilot import AutoPilot
     from sim.simulation import Simulation
     from study.runloop import RunLoop, RunLoopConfig
+    from study.runs import Run
 
     course = load_course("course1")
     cfg = SimConfig()
@@ -71,8 +72,8 @@ def breakdown(interface: str, out: Path) -> dict[str, float]:
     logger = RunLogger(
         out / interface, cfg.n_agents, {"course": course.id}, RunLoop.raw_columns(mapping)
     )
-    sim = Simulation(course, cfg, seed=1, logger=logger)
-    sim.tick = t_sim.wrap(sim.tick)  # type: ignore[method-assign]
+    sim = Run(Simulation(course, cfg, seed=1), logger)
+    sim.step = t_sim.wrap(sim.step)  # type: ignore[method-assign]
     loop = RunLoop(sim, source, mapping, RunLoopConfig(paced=False), clock=clock)
     t0 = time.perf_counter()
     loop.run()

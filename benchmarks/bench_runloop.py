@@ -27,6 +27,7 @@ from sim.logger import RunLogger
 from sim.pilot import AutoPilot
 from sim.simulation import Simulation
 from study.runloop import RunLoop, RunLoopConfig
+from study.runs import Run
 
 JITTER_BAR_MS = 1.0
 
@@ -41,7 +42,7 @@ def _loop(
     clock = time.monotonic if paced else VirtualClock()
     source, mapping = synthetic_pipeline(interface, pilot, seed=3, clock=clock, dt=cfg.dt)
     logger = RunLogger(out, cfg.n_agents, {"bench": True}, raw_columns=RunLoop.raw_columns(mapping))
-    sim = Simulation(course, cfg, seed=3, logger=logger)
+    sim = Run(Simulation(course, cfg, seed=3), logger)
     loop = RunLoop(sim, source, mapping, RunLoopConfig(paced=paced), clock=clock)
     t0, c0 = time.perf_counter(), time.process_time()
     try:

@@ -19,6 +19,7 @@ from sim.logger import RunLogger
 from sim.pilot import AutoPilot
 from sim.simulation import Simulation
 from sim.swarm import StepTimings
+from study.runs import Run
 
 
 class _TimedLogger(RunLogger):
@@ -46,17 +47,17 @@ def _fly(n_agents: int, max_sim_s: float | None, seed: int, timed: bool) -> tupl
     with tempfile.TemporaryDirectory() as tmp:
         cls = _TimedLogger if timed else RunLogger
         logger = cls(Path(tmp) / "run", n_agents, {"bench": True})
-        sim = Simulation(course, cfg, seed=seed, logger=logger)
+        sim = Run(Simulation(course, cfg, seed=seed), logger)
         pilot = AutoPilot(course, seed=seed, n_agents=n_agents)
         timings = StepTimings()
         if timed:
-            sim.swarm.timings = timings
+            sim.sim.swarm.timings = timings
         in_tick = cpu = 0.0
         clock, cpu_clock = time.perf_counter, time.thread_time
         while not sim.done and (max_sim_s is None or sim.t < max_sim_s):
             u = pilot.command(sim.state)
             t0, c0 = clock(), cpu_clock()
-            sim.tick(u)
+            sim.step(u)
             in_tick += clock() - t0
             cpu += cpu_clock() - c0
         sim.close()

@@ -1,12 +1,85 @@
-"""Course progress: star collection, gate-plane crossings of the centroid, the finish plane."""
+"""Course progress: star collection, gate-plane crossings of the centroid, the finish plane.
+
+:class:`CourseProgress` is the simulation's own mutable tracker. :class:`RunProgress` is what
+everyone else reads: one frozen value that the simulation publishes after every tick and
+replaces only when something changed, so the run loop, the monitor, the run summary and a
+replay all read the same fields under the same names.
+"""
 
 from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from sim.course import Course
 from sim.events import Event
 from sim.flocking import course_events
+
+
+def _no_stars() -> np.ndarray:
+    a = np.zeros(0, dtype=bool)
+    a.setflags(write=False)
+    return a
+
+
+@dataclass(frozen=True)
+class RunProgress:
+    """What a run has achieved so far (cumulative). Never mutated: a changed run publishes a new
+    value, and an unchanged one shares the old (readers on other threads need no lock)."""
+
+    gates_passed: int = 0
+    gates_total: int = 0
+    stars_collected: int = 0
+    stars_total: int = 0
+    crashes: int = 0
+    disconnections: int = 0
+    faults: int = 0  # input faults (the run loop's ``fault`` events)
+    respawns: int = 0  # free practice: swarms put back at the start
+    finish_time: float | None = None  # when the centroid crossed the finish plane
+    collected: np.ndarray = field(default_factory=_no_stars)  # (n_stars,) read-only mask
+
+    @classmethod
+    def of_course(cls, course: Course) -> RunProgress:
+        mask = np.zeros(len(course.stars), dtype=bool)
+        mask.setflags(write=False)
+        return cls(gates_total=len(course.gates), stars_total=len(course.stars), collected=mask)
+
+    def after(self, events: list[Event], course: CourseProgress | None = None) -> RunProgress:
+        """The progress after a tick's ``events`` (``self`` itself when none counts); the star
+        mask and gate count come from the simulation's tracker ``course``."""
+        counts = {"crash": 0, "disconnect": 0, "fault": 0, "respawn": 0}
+        finish = self.finish_time
+        changed = False
+        for e in events:
+            if e.event in counts:
+                counts[e.event] += 1
+                changed = True
+            elif e.event == "finish":
+                finish = e.t
+                changed = True
+            elif e.event in ("star", "gate"):
+                changed = True
+        if not changed:
+            return self
+        collected, gates, stars = self.collected, self.gates_passed, self.stars_collected
+        if course is not None:
+            gates, stars = course.gates_passed, course.stars_collected
+            if stars != self.stars_collected:
+                collected = course.collected.copy()
+                collected.setflags(write=False)
+        return dataclasses.replace(
+            self,
+            gates_passed=gates,
+            stars_collected=stars,
+            crashes=self.crashes + counts["crash"],
+            disconnections=self.disconnections + counts["disconnect"],
+            faults=self.faults + counts["fault"],
+            respawns=self.respawns + counts["respawn"],
+            finish_time=finish,
+            collected=collected,
+        )
 
 
 class CourseProgress:

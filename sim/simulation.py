@@ -1,8 +1,10 @@
-"""One run on one course: the swarm, the course progress and (optionally) the run logger.
+"""One run on one course: the swarm, the course progress and the run's outcome.
 
-:class:`Simulation` is the tick the run loops share: the headless ``simulate`` command, the
-study's paced run loop and the synthetic study all call :meth:`Simulation.tick` with the command
-vector of that tick. It never sleeps and never reads devices.
+:class:`Simulation` is the tick every run shares. It never sleeps, reads devices or writes
+files: the run pipeline (:mod:`study.runs`) owns the run's logger and logs each tick's sample
+and events, and the run loop (:mod:`study.runloop`) paces it and feeds it commands. After each
+tick :attr:`Simulation.progress` is one frozen :class:`~sim.progress.RunProgress` that the loop,
+the monitor and the summary all read.
 
 A traversal ends by itself (``finished``, ``all_crashed``, ``timeout``). Free practice
 (``free=True``) does not: crossing the finish plane is logged and the swarm flies on, and when
@@ -19,18 +21,20 @@ from typing import Any
 
 import numpy as np
 
+from core.kinds import RunOutcome
 from sim.config import SimConfig
 from sim.course import Course
 from sim.events import Event
-from sim.logger import RunLogger
-from sim.progress import CourseProgress
+from sim.progress import CourseProgress, RunProgress
 from sim.swarm import CONNECTED, CRASHED, Swarm, SwarmState
 
 FREE_PRACTICE_LIMIT_S = 3600.0  # free practice that nobody ends stops here (as a timeout)
 
 
-@dataclass
+@dataclass(frozen=True)
 class RunSummary:
+    """How a run ended, as ``meta.json``'s ``summary`` block records it."""
+
     outcome: str
     completion_time_s: float | None
     duration_s: float
@@ -53,6 +57,10 @@ class RunSummary:
             f"disconnections {self.disconnections}"
         )
 
+    def as_meta(self) -> dict[str, Any]:
+        """The fields written to ``meta.json`` (all but ``extra``)."""
+        return {k: v for k, v in dataclasses.asdict(self).items() if k != "extra"}
+
 
 class Simulation:
     """A run in progress. Call :meth:`tick` until :attr:`done`; then :meth:`close`."""
@@ -62,30 +70,24 @@ class Simulation:
         course: Course,
         config: SimConfig | None = None,
         seed: int = 0,
-        logger: RunLogger | None = None,
         *,
         free: bool = False,
     ) -> None:
         self.course = course
         self.free = free
-        self.respawns = 0
         self.config = config or SimConfig()
         self.seed = seed
         self.swarm = Swarm(course, self.config)
         self.state: SwarmState = self.swarm.initial_state(seed)
-        self.progress = CourseProgress(course)
-        self.logger = logger
-        self.outcome: str | None = None
-        self.finish_time: float | None = None
-        self.crashes = 0
-        self.disconnections = 0
-        self.events: list[Event] = []  # events of the most recent tick
-        self._centroid = self.state.centroid()
-        start = self.state.centroid()
-        self._emit(
-            [Event(0.0, "start", agent=self.state.focal, x=start[0], y=start[1], z=start[2])]
-        )
-        self._log_sample(self.state, raw=None)
+        self._course_progress = CourseProgress(course)
+        self.progress: RunProgress = RunProgress.of_course(course)
+        self.outcome: RunOutcome | None = None
+        self.centroid = self.state.centroid()
+        start = self.centroid
+        # Events of the most recent tick (the start event before the first one).
+        self.events: list[Event] = [
+            Event(0.0, "start", agent=self.state.focal, x=start[0], y=start[1], z=start[2])
+        ]
 
     @property
     def done(self) -> bool:
@@ -95,72 +97,46 @@ class Simulation:
     def t(self) -> float:
         return self.state.t
 
-    def _emit(self, events: list[Event]) -> None:
-        self.events = events
-        if self.logger is not None and events:
-            self.logger.write_events(events)
-
-    def _log_sample(self, state: SwarmState, raw: Any) -> None:
-        if self.logger is None:
-            return
-        self.logger.write_sample(
-            state.t,
-            state.u,
-            state.heading_deg,
-            state.focal,
-            self._centroid,
-            state.pos,
-            state.status,
-            raw if raw is not None else [float("nan")] * self.logger.n_raw,
-        )
-
-    def tick(
-        self, u: np.ndarray, raw: Any = None, extra_events: list[Event] | None = None
-    ) -> SwarmState:
-        """Advance one tick under command ``u``; ``raw`` device values go to the ``raw_*`` columns."""
+    def tick(self, u: np.ndarray, extra_events: list[Event] | None = None) -> SwarmState:
+        """Advance one tick under command ``u``. ``extra_events`` (the run loop's ``fault`` and
+        ``resume``) come first in the tick's :attr:`events` and count in :attr:`progress`."""
         if self.done:
             raise RuntimeError("the run has ended")
         prev = self.state
         state, events = self.swarm.step(prev, u)
         c = state.centroid()
-        events += self.progress.update(prev.t, state.t, state.pos, state.status, self._centroid, c)
+        events += self._course_progress.update(
+            prev.t, state.t, state.pos, state.status, self.centroid, c
+        )
         if extra_events:
             events = list(extra_events) + events
-        self._centroid = c
+        self.centroid = c
         self.state = state
-        for e in events:
-            if e.event == "crash":
-                self.crashes += 1
-            elif e.event == "disconnect":
-                self.disconnections += 1
-            elif e.event == "finish":
-                self.finish_time = e.t
         all_crashed = state.focal < 0 and not (state.status != CRASHED).any()
         if self.free:
             if all_crashed:
                 state = self._respawn(state)
                 events.append(Event(state.t, "respawn", agent=state.focal))
             elif state.t >= FREE_PRACTICE_LIMIT_S - 1e-9:
-                self.outcome = "timeout"
+                self.outcome = RunOutcome.TIMEOUT
                 events.append(Event(state.t, "timeout"))
-        elif self.progress.finished:
-            self.outcome = "finished"
+        elif self._course_progress.finished:
+            self.outcome = RunOutcome.FINISHED
         elif all_crashed:
-            self.outcome = "all_crashed"
+            self.outcome = RunOutcome.ALL_CRASHED
         elif state.t >= self.config.max_duration - 1e-9:
-            self.outcome = "timeout"
+            self.outcome = RunOutcome.TIMEOUT
             events.append(Event(state.t, "timeout"))
-        self._emit(events)
-        self._log_sample(state, raw)
+        self.events = events
+        self.progress = self.progress.after(events, self._course_progress)
         return state
 
     def _respawn(self, crashed: SwarmState) -> SwarmState:
         """Free practice: a fresh swarm at the start pose, the clock going on."""
-        self.respawns += 1
-        fresh = self.swarm.initial_state(self.seed + self.respawns)
+        fresh = self.swarm.initial_state(self.seed + self.progress.respawns + 1)
         state = dataclasses.replace(fresh, tick=crashed.tick, t=crashed.t)
-        self.progress = CourseProgress(self.course)
-        self._centroid = state.centroid()
+        self._course_progress = CourseProgress(self.course)
+        self.centroid = state.centroid()
         self.state = state
         return state
 
@@ -168,40 +144,34 @@ class Simulation:
         """The normal end of free practice: the experimenter ends it (outcome ``ended``)."""
         if self.done:
             return
-        self._emit([Event(self.state.t, "end", detail=reason)])
-        self.outcome = "ended"
+        self.events = [Event(self.state.t, "end", detail=reason)]
+        self.outcome = RunOutcome.ENDED
 
     def abort(self, reason: str) -> None:
         """End the run early (experimenter abort, a fault that cannot be recovered)."""
         if self.done:
             return
-        self._emit([Event(self.state.t, "abort", detail=reason)])
-        self.outcome = "aborted"
+        self.events = [Event(self.state.t, "abort", detail=reason)]
+        self.outcome = RunOutcome.ABORTED
 
     def summary(self) -> RunSummary:
-        st = self.state
+        st, pr = self.state, self.progress
         return RunSummary(
-            outcome=self.outcome or "running",
-            completion_time_s=self.finish_time,
+            outcome=self.outcome or RunOutcome.RUNNING,
+            completion_time_s=pr.finish_time,
             duration_s=st.t,
-            crashes=self.crashes,
+            crashes=pr.crashes,
             survivors=int((st.status != CRASHED).sum()),
             connected=int((st.status == CONNECTED).sum()),
-            gates_passed=self.progress.gates_passed,
-            gates_total=len(self.course.gates),
-            stars=self.progress.stars_collected,
-            stars_total=len(self.course.stars),
-            disconnections=self.disconnections,
+            gates_passed=pr.gates_passed,
+            gates_total=pr.gates_total,
+            stars=pr.stars_collected,
+            stars_total=pr.stars_total,
+            disconnections=pr.disconnections,
         )
 
-    def close(self, **meta: Any) -> RunSummary:
-        """Close the logger (if any) with the outcome and the summary; release pybullet."""
+    def close(self) -> RunSummary:
+        """Release pybullet; the summary of how the run stands."""
         summary = self.summary()
-        if self.logger is not None and not self.logger.closed:
-            self.logger.close(
-                summary.outcome if summary.outcome != "running" else "interrupted",
-                summary={k: v for k, v in summary.__dict__.items() if k != "extra"},
-                **meta,
-            )
         self.swarm.close()
         return summary

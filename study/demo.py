@@ -57,9 +57,7 @@ from devices.simulated import (
 )
 from sim.config import SimConfig
 from sim.course import Course, load_course
-from sim.logger import RunLogger
 from sim.pilot import AutoPilot, PilotSettings
-from sim.simulation import Simulation
 from study.protocol import (
     CALIBRATION,
     CONSENT,
@@ -83,6 +81,7 @@ from study.questionnaires import (
 from study.records import Participant, RecordError, ResultsRoot
 from study.report import Report, analyze, mp_start_method
 from study.runloop import RunLoop, RunLoopConfig
+from study.runs import FREE_PRACTICE_END, Run
 
 log = logging.getLogger(__name__)
 
@@ -247,15 +246,6 @@ class SyntheticResponder:
 # Flying one run
 
 
-def _course_meta(course: Course) -> dict[str, Any]:
-    return {
-        "course": course.id,
-        "course_file": str(Path(course.source).resolve()),
-        "course_version": course.version,
-        "course_sha256": course.sha256,
-    }
-
-
 def fly_run(
     p: Participant,
     step: Step,
@@ -292,30 +282,30 @@ def fly_run(
         )
         mapping = TransmitterMapping()
     extra = {
-        **_course_meta(course),
-        "seed": run_seed,
-        "config": config.to_dict(),
         "participant_model": source.describe(),
         "mapping": mapping.describe(),
         "pilot": {"kind": "auto", "speed_factor": f, "seed": run_seed},
         "runloop": {"paced": False},
     }
     slot = p.begin_run(extra)
-    logger = RunLogger(
-        slot.path, config.n_agents, slot.meta, raw_columns=RunLoop.raw_columns(mapping)
-    )
-    sim = Simulation(course, config, seed=run_seed, logger=logger, free=step.kind == FREE_PRACTICE)
-    try:
-        metered = _Metered(source)
-        loop = RunLoop(sim, metered, mapping, RunLoopConfig(paced=False), clock=clock)
+    metered = _Metered(source)
+    with Run.open(
+        slot.path,
+        course,
+        config,
+        run_seed,
+        slot.meta,
+        kind=step.kind,
+        raw_columns=RunLoop.raw_columns(mapping),
+    ) as sim_run:
+        loop = RunLoop(sim_run, metered, mapping, RunLoopConfig(paced=False), clock=clock)
         if step.kind == FREE_PRACTICE:
             loop.run(max_ticks=round(settings.free_practice_s / config.dt))
-            sim.end("free practice ended by the experimenter")
+            sim_run.end(FREE_PRACTICE_END)
         else:
             loop.run()
-        usage = metered.usage
-    finally:
-        summary = sim.close()
+    summary = sim_run.summary()
+    usage = metered.usage
     completed = p.finish_run(slot.run_id)
     return {
         "run_id": slot.run_id,

@@ -1,7 +1,7 @@
-"""The run loop (DESIGN.md section 3): input source -> mapping -> :meth:`Simulation.tick`.
+"""The run loop (DESIGN.md section 3): input source -> mapping -> :meth:`study.runs.Run.step`.
 
 Each tick reads the newest sample of the input source, maps it to the command vector and steps
-the simulation, which appends one log row. The loop is a plain object with a start-up, a step
+the run (:class:`study.runs.Run`), which ticks the simulation and appends one log row. The loop is a plain object with a start-up, a step
 and a shutdown that always runs (STYLE.md 3); the console runs it on a worker thread.
 
 * **Pacing.** Paced to wall-clock time with a drift-free schedule (tick ``k`` is due at
@@ -39,7 +39,7 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -48,8 +48,12 @@ from core.errors import ConfigError
 from core.kinds import COMMAND_COLUMNS
 from devices.mapping import Mapping, command_unit
 from sim.events import Event
-from sim.simulation import RunSummary, Simulation
+from sim.progress import RunProgress
+from sim.simulation import RunSummary
 from sim.swarm import SwarmState
+
+if TYPE_CHECKING:
+    from study.runs import Run
 
 log = logging.getLogger(__name__)
 
@@ -149,22 +153,6 @@ class RunLoopConfig:
 
 
 @dataclass(frozen=True)
-class RunProgress:
-    """What the run has achieved so far (cumulative, unlike a snapshot's per-tick events)."""
-
-    t: float = 0.0
-    gates: int = 0
-    gates_total: int = 0
-    stars: int = 0
-    stars_total: int = 0
-    crashes: int = 0
-    disconnections: int = 0
-    faults: int = 0
-    collected: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
-    wall: float = 0.0  # time.monotonic() when the tick's work ended (0 before the first tick)
-
-
-@dataclass(frozen=True)
 class Snapshot:
     """The newest tick, for views on other threads. Never mutated after creation."""
 
@@ -179,6 +167,8 @@ class Snapshot:
     events: tuple[Event, ...]
     late_ticks: int
     done: bool
+    progress: RunProgress  # the simulation's cumulative progress after this tick
+    wall: float  # time.monotonic() when the tick's work ended
 
 
 @dataclass
@@ -301,7 +291,7 @@ def marker_text(e: Event) -> str:
 
 
 class RunLoop:
-    """Drives one :class:`~sim.simulation.Simulation` from one input source through a mapping.
+    """Drives one open run (:class:`study.runs.Run`) from one input source through a mapping.
 
     ``clock``: where sample ages are measured; defaults to ``time.monotonic`` when paced and to
     an internal tick clock when free-running. A clock with an ``advance(dt)`` method (e.g.
@@ -311,7 +301,7 @@ class RunLoop:
 
     def __init__(
         self,
-        sim: Simulation,
+        run: Run,
         source: Any,
         mapping: Mapping,
         config: RunLoopConfig | None = None,
@@ -320,11 +310,11 @@ class RunLoop:
         sleep: Callable[[float], None] = time.sleep,
         stop: threading.Event | None = None,
     ) -> None:
-        self.sim = sim
+        self.sim_run = run
         self.source = source
         self.mapping = mapping
         self.config = config or RunLoopConfig()
-        self.dt = sim.config.dt
+        self.dt = run.config.dt
         if clock is None:
             clock = time.monotonic if self.config.paced else _FreeClock()
         self._clock = clock
@@ -338,19 +328,13 @@ class RunLoop:
         self._fault_start: float | None = None
         self._observe = getattr(source, "observe", None)
         self._snapshot: Snapshot | None = None
-        self._progress = RunProgress(
-            gates_total=len(sim.course.gates),
-            stars_total=len(sim.course.stars),
-            collected=sim.progress.collected.copy(),
-        )
         self._lsl: LslOutlets | None = None
         n_cols = len(self.raw_columns(mapping))
-        logger = sim.logger
-        self._log_raw = logger is not None and logger.n_raw > 0
-        if logger is not None and logger.n_raw not in (0, n_cols):
+        self._log_raw = run.n_raw > 0
+        if run.n_raw not in (0, n_cols):
             raise ConfigError(
                 "runloop.raw_columns",
-                f"the run logger has {logger.n_raw} raw columns; this mapping logs {n_cols}: "
+                f"the run logger has {run.n_raw} raw columns; this mapping logs {n_cols}: "
                 f"{', '.join(self.raw_columns(mapping))}",
             )
         self._nan_u = [math.nan] * 5
@@ -384,12 +368,12 @@ class RunLoop:
         """Start-up: LSL outlets; the first time also the mapping's state and a first look at
         the swarm (a run stopped by ``max_ticks`` resumes where it was)."""
         if self.config.lsl.enabled and self._lsl is None:
-            self._lsl = LslOutlets(self.config.lsl, 1.0 / self.dt, self.sim.config.n_agents)
+            self._lsl = LslOutlets(self.config.lsl, 1.0 / self.dt, self.sim_run.config.n_agents)
         if not self._started:
             self._started = True
             self.mapping.reset()
             if self._observe is not None:
-                self._observe(self.sim.state)
+                self._observe(self.sim_run.state)
 
     def shutdown(self) -> None:
         """Always runs: closes the outlets and records the input faults in the run's meta
@@ -397,14 +381,12 @@ class RunLoop:
         if self._lsl is not None:
             self._lsl.close()
             self._lsl = None
-        logger = self.sim.logger
-        if logger is not None and not logger.closed:
-            faults = list(self.fault_intervals)
-            if self._faulted:
-                faults.append({"start": round(self._fault_start or 0.0, 3), "end": None})
-            logger.update_meta(
-                input_faults=faults, runloop=self.stats.as_dict(), quality=self.quality()
-            )
+        faults = list(self.fault_intervals)
+        if self._faulted:
+            faults.append({"start": round(self._fault_start or 0.0, 3), "end": None})
+        self.sim_run.update_meta(
+            input_faults=faults, runloop=self.stats.as_dict(), quality=self.quality()
+        )
 
     def quality(self) -> dict[str, Any]:
         """The run's timing-quality block (see the module docstring)."""
@@ -425,7 +407,7 @@ class RunLoop:
 
     def step(self) -> SwarmState:
         """One tick: newest sample -> mapping (or the fault gate) -> sim -> observers."""
-        sim = self.sim
+        run = self.sim_run
         now = self._clock()
         sample = self.source.latest()
         if self._only_meter is not None:
@@ -448,7 +430,7 @@ class RunLoop:
             else:
                 if not np.all(np.isfinite(mapped.u)):
                     problem, mapped = "mapping gave a non-finite command", None
-        t_next = sim.t + self.dt
+        t_next = run.t + self.dt
         events: list[Event] = []
         if mapped is not None:
             u = mapped.u
@@ -459,7 +441,7 @@ class RunLoop:
                 log.info("%s: input restored at t=%.2f s", self.source.name, t_next)
             raw = [*mapped.signals, *u.tolist()] if self._log_raw else None
         else:
-            u = np.array([0.0, 0.0, 0.0, 0.0, sim.state.rho])
+            u = np.array([0.0, 0.0, 0.0, 0.0, run.state.rho])
             self.stats.fault_ticks += 1
             if not self._faulted:
                 self._faulted = True
@@ -474,10 +456,10 @@ class RunLoop:
             if self._log_raw:
                 sig = list(mapped.signals) if mapped is not None else self._signals_of(sample)
                 raw = [*sig, *self._nan_u]
-        state = sim.tick(u, raw=raw, extra_events=events or None)
-        if self._observe is not None and not sim.done:
+        state = run.step(u, raw=raw, extra_events=events or None)
+        if self._observe is not None and not run.done:
             self._observe(state)
-        tick_events = sim.events
+        tick_events = run.events
         if self._lsl is not None:
             self._lsl.push(state, state.u, tick_events)
         self.stats.ticks += 1
@@ -492,33 +474,13 @@ class RunLoop:
             source_age_s=age,
             events=tuple(tick_events),
             late_ticks=self.stats.late_ticks,
-            done=sim.done,
+            done=run.done,
+            progress=run.progress,
+            wall=time.monotonic(),
         )
-        self._update_progress()
         if self._advance is not None:
             self._advance(self.dt)
         return state
-
-    def _update_progress(self) -> None:
-        sim, prev = self.sim, self._progress
-        stars = sim.progress.stars_collected
-        self._progress = RunProgress(
-            t=sim.t,
-            gates=sim.progress.gates_passed,
-            gates_total=prev.gates_total,
-            stars=stars,
-            stars_total=prev.stars_total,
-            crashes=sim.crashes,
-            disconnections=sim.disconnections,
-            faults=self.stats.faults,
-            # A new mask only when a star was collected: readers share the old one otherwise.
-            collected=prev.collected if stars == prev.stars else sim.progress.collected.copy(),
-            wall=time.monotonic(),
-        )
-
-    def progress(self) -> RunProgress:
-        """The cumulative progress after the newest tick; safe to call from any thread."""
-        return self._progress
 
     def _signals_of(self, sample: Any) -> list[float]:
         """Raw signals of a sample the loop did not map (stale): still worth logging."""
@@ -551,8 +513,8 @@ class RunLoop:
     def run(self, max_ticks: int | None = None) -> RunSummary:
         """Run until the simulation is done, a stop is requested or ``max_ticks`` have run.
 
-        A requested stop aborts the simulation (``aborted``, reason ``stop requested``). The
-        simulation stays open: the caller closes it (and so its logger) afterwards.
+        A requested stop aborts the run (``aborted``, reason ``stop requested``). The run stays
+        open: the caller closes it (and so its logger) afterwards.
         """
         self.start()
         try:
@@ -562,7 +524,8 @@ class RunLoop:
             t0 = clock()
             k = 0  # the schedule's tick index (a resync restarts it)
             n = 0  # ticks run by this call
-            while not self.sim.done and not self.stop_event.is_set():
+            run = self.sim_run
+            while not run.done and not self.stop_event.is_set():
                 if max_ticks is not None and n >= max_ticks:
                     break
                 if cfg.paced:
@@ -580,11 +543,11 @@ class RunLoop:
                 self.step()
                 k += 1
                 n += 1
-            if self.stop_event.is_set() and not self.sim.done:
+            if self.stop_event.is_set() and not run.done:
                 if self.end_reason is not None:
-                    self.sim.end(self.end_reason)
+                    run.end(self.end_reason)
                 else:
-                    self.sim.abort("stop requested")
+                    run.abort("stop requested")
         finally:
             self.shutdown()
-        return self.sim.summary()
+        return self.sim_run.summary()

@@ -1,15 +1,23 @@
-"""One run of a session step, Qt-free: record -> run folder -> simulation -> run loop -> record.
+"""The run pipeline, Qt-free: open a run, step it, judge it, close it.
 
-:class:`RunJob` is the plain worker object of STYLE.md 3: it is built on the GUI thread (which
-owns the participant record), :meth:`RunJob.run` runs on the worker thread and its shutdown always
-runs (the simulation and its logger are closed whatever happens), and :meth:`RunJob.finish`, back
-on the GUI thread, tells the participant record how the run ended so it completes the step or
-records the failed attempt (the step is then repeated under a new run id).
+Every run goes through here, whoever flies it: the headless ``simulate`` command, the synthetic
+study (``demo``) and the console's :class:`RunJob`.
 
-While the run goes, :meth:`RunJob.snapshot` is the run loop's newest snapshot and
-:meth:`RunJob.tally` the loop's newest :class:`~study.runloop.RunProgress` (gates, stars, crashes,
-disconnections and the collected-star mask), both immutable and readable from any thread
-without blocking the loop.
+* :class:`Run` is an open run: its :class:`~sim.simulation.Simulation` and the
+  :class:`~sim.logger.RunLogger` of its folder. :meth:`Run.open` writes ``meta.json`` (course,
+  its version and sha256, seed, settings and whatever the caller adds); :meth:`Run.step` ticks
+  the simulation and appends the tick's events and sample; :meth:`Run.validity` is the one
+  rule of :mod:`study.validity`; :meth:`Run.close` closes the logger with the outcome and the
+  summary and releases pybullet, whatever happened before.
+* :class:`RunJob` is the console's run of a session step (the plain worker object of STYLE.md
+  3): it is built on the GUI thread (which owns the participant record), :meth:`RunJob.run` runs
+  on the worker thread and its shutdown always runs, and :meth:`RunJob.finish`, back on the GUI
+  thread, tells the participant record how the run ended so it completes the step or records
+  the failed attempt (the step is then repeated under a new run id).
+
+While a run goes, :meth:`RunJob.snapshot` is the run loop's newest immutable
+:class:`~study.runloop.Snapshot` (the swarm state, the delivered command and the simulation's
+frozen :class:`~sim.progress.RunProgress`), readable from any thread without blocking the loop.
 """
 
 from __future__ import annotations
@@ -17,25 +25,210 @@ from __future__ import annotations
 import logging
 import threading
 import zlib
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from types import TracebackType
 from typing import Any
 
+import numpy as np
+
 from core.errors import ConfigError, SwarmStudyError
+from core.kinds import Interface, RunOutcome
 from devices.calibration import Calibration, CalibrationRanges
 from devices.mapping import BodyMappingConfig
 from devices.rig import DeviceRig, RunInput
 from sim.config import SimConfig
 from sim.course import Course, load_course
+from sim.events import Event
 from sim.logger import RunLogger
+from sim.progress import RunProgress
 from sim.simulation import RunSummary, Simulation
-from study.protocol import CALIBRATION, FREE_PRACTICE, Step
+from sim.swarm import SwarmState
+from study.protocol import CALIBRATION, FREE_PRACTICE, RECORDED_RUN, Step
 from study.records import Participant, RecordError
-from study.runloop import RunLoop, RunLoopConfig, RunProgress, Snapshot
+from study.runloop import RunLoop, RunLoopConfig, Snapshot
+from study.validity import RunValidity, run_validity
 
 log = logging.getLogger(__name__)
 
 FREE_PRACTICE_END = "free practice ended by the experimenter"
+
+
+def course_meta(course: Course) -> dict[str, Any]:
+    """The course block of a run's ``meta.json``: which course file, exactly, was flown."""
+    return {
+        "course": course.id,
+        "course_file": str(Path(course.source).resolve()),
+        "course_version": course.version,
+        "course_sha256": course.sha256,
+    }
+
+
+class Run:
+    """An open run: a simulation and (optionally) the logger of its run folder.
+
+    Use :meth:`open` to create the folder's logger; a :class:`Run` built on a bare simulation
+    (``logger=None``) steps the same way without writing anything (tests, benchmarks)."""
+
+    def __init__(
+        self, sim: Simulation, logger: RunLogger | None = None, *, kind: str | None = None
+    ) -> None:
+        self.sim = sim
+        self.logger = logger
+        self.kind = kind
+        self._nan_raw = [float("nan")] * (logger.n_raw if logger is not None else 0)
+        self._log(sim.state, None)
+
+    @classmethod
+    def open(
+        cls,
+        run_dir: Path,
+        course: Course,
+        config: SimConfig,
+        seed: int,
+        meta: dict[str, Any],
+        *,
+        kind: str | None = None,
+        raw_columns: Sequence[str] = (),
+    ) -> Run:
+        """Create ``run_dir``'s logger (``meta.json`` with the course, seed and settings, then
+        ``meta``) and the simulation. ``kind`` is the protocol step kind: free practice flies
+        on past the finish, and :meth:`validity` judges the run by it."""
+        full = {**course_meta(course), "seed": seed, "config": config.to_dict(), **meta}
+        logger = RunLogger(run_dir, config.n_agents, full, raw_columns=raw_columns)
+        try:
+            sim = Simulation(course, config, seed=seed, free=kind == FREE_PRACTICE)
+        except BaseException:
+            logger.close(RunOutcome.INTERRUPTED, error="the simulation could not start")
+            raise
+        return cls(sim, logger, kind=kind)
+
+    # ---- the run's state --------------------------------------------------------------------
+    @property
+    def course(self) -> Course:
+        return self.sim.course
+
+    @property
+    def config(self) -> SimConfig:
+        return self.sim.config
+
+    @property
+    def state(self) -> SwarmState:
+        return self.sim.state
+
+    @property
+    def t(self) -> float:
+        return self.sim.state.t
+
+    @property
+    def done(self) -> bool:
+        return self.sim.done
+
+    @property
+    def outcome(self) -> RunOutcome | None:
+        return self.sim.outcome
+
+    @property
+    def progress(self) -> RunProgress:
+        return self.sim.progress
+
+    @property
+    def events(self) -> list[Event]:
+        """The events of the newest tick."""
+        return self.sim.events
+
+    @property
+    def n_raw(self) -> int:
+        """How many ``raw_*`` columns the log has (0 without a logger)."""
+        return len(self._nan_raw)
+
+    # ---- stepping ---------------------------------------------------------------------------
+    def step(
+        self,
+        u: np.ndarray,
+        raw: Sequence[float] | None = None,
+        extra_events: list[Event] | None = None,
+    ) -> SwarmState:
+        """One tick under command ``u``; logs its events and its sample (``raw``: the
+        ``raw_*`` values, NaN when None)."""
+        state = self.sim.tick(u, extra_events)
+        self._log(state, raw)
+        return state
+
+    def _log(self, state: SwarmState, raw: Sequence[float] | None) -> None:
+        logger = self.logger
+        if logger is None:
+            return
+        if self.sim.events:
+            logger.write_events(self.sim.events)
+        logger.write_sample(
+            state.t,
+            state.u,
+            state.heading_deg,
+            state.focal,
+            self.sim.centroid,
+            state.pos,
+            state.status,
+            raw if raw is not None else self._nan_raw,
+        )
+
+    def end(self, reason: str = FREE_PRACTICE_END) -> None:
+        """Free practice's normal end (outcome ``ended``)."""
+        if not self.done:
+            self.sim.end(reason)
+            self._log_events()
+
+    def abort(self, reason: str) -> None:
+        """End the run early (outcome ``aborted``)."""
+        if not self.done:
+            self.sim.abort(reason)
+            self._log_events()
+
+    def _log_events(self) -> None:
+        if self.logger is not None and self.sim.events:
+            self.logger.write_events(self.sim.events)
+
+    def update_meta(self, **fields: Any) -> None:
+        if self.logger is not None and not self.logger.closed:
+            self.logger.update_meta(**fields)
+
+    # ---- the end ----------------------------------------------------------------------------
+    def validity(self, abort_reason: str | None = None) -> RunValidity:
+        """The run judged by :mod:`study.validity` (a run without a step kind: as a recorded
+        run, which must finish)."""
+        return run_validity(
+            self.kind or RECORDED_RUN,
+            RunOutcome.closed(self.outcome or RunOutcome.RUNNING),
+            abort_reason,
+        )
+
+    def summary(self) -> RunSummary:
+        return self.sim.summary()
+
+    def close(self, **meta: Any) -> RunSummary:
+        """Close the logger with the outcome (``interrupted`` while still running), the summary
+        and ``meta``; release pybullet. Safe to call twice."""
+        summary = self.sim.summary()
+        try:
+            if self.logger is not None and not self.logger.closed:
+                self.logger.close(
+                    RunOutcome.closed(summary.outcome), summary=summary.as_meta(), **meta
+                )
+        finally:
+            self.sim.close()
+        return summary
+
+    def __enter__(self) -> Run:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close(**({"error": f"{type(exc).__name__}: {exc}"} if exc is not None else {}))
 
 
 @dataclass(frozen=True)
@@ -100,7 +293,11 @@ class RunJob:
         self.sim_config = sim_config or SimConfig()
         assert step.course is not None
         self.course = course or load_course(step.course)
-        ranges = participant_ranges(participant, body_mapping) if step.interface == "body" else None
+        ranges = (
+            participant_ranges(participant, body_mapping)
+            if step.interface == Interface.BODY
+            else None
+        )
         self._stop = threading.Event()
         self._abort_reason: str | None = None
         self.result: RunResult | None = None
@@ -122,33 +319,22 @@ class RunJob:
             self.loop_config = RunLoopConfig.from_dict(
                 {**base.to_dict(), "paced": self.input.paced}
             )
-            meta = {
-                **slot.meta,
-                "course": self.course.id,
-                "course_file": str(Path(self.course.source).resolve()),
-                "course_version": self.course.version,
-                "course_sha256": self.course.sha256,
-                "seed": self.seed,
-                "config": self.sim_config.to_dict(),
-                "runloop": self.loop_config.to_dict(),
-                "mapping": self.input.mapping.describe(),
-                "input": self.input.describe(),
-            }
-            self.logger = RunLogger(
+            self.sim_run = Run.open(
                 self.run_dir,
-                self.sim_config.n_agents,
-                meta,
-                raw_columns=RunLoop.raw_columns(self.input.mapping),
-            )
-            self.sim = Simulation(
                 self.course,
                 self.sim_config,
-                seed=self.seed,
-                logger=self.logger,
-                free=step.kind == FREE_PRACTICE,
+                self.seed,
+                {
+                    **slot.meta,
+                    "runloop": self.loop_config.to_dict(),
+                    "mapping": self.input.mapping.describe(),
+                    "input": self.input.describe(),
+                },
+                kind=step.kind,
+                raw_columns=RunLoop.raw_columns(self.input.mapping),
             )
             self.loop = RunLoop(
-                self.sim,
+                self.sim_run,
                 self.input,
                 self.input.mapping,
                 self.loop_config,
@@ -170,9 +356,6 @@ class RunJob:
     # ---- any thread ------------------------------------------------------------------------
     def snapshot(self) -> Snapshot | None:
         return self.loop.snapshot()
-
-    def tally(self) -> RunProgress:
-        return self.loop.progress()
 
     def request_stop(self, reason: str) -> None:
         """Stop at the next tick; the run ends ``aborted`` with ``reason`` in its meta.json."""
@@ -207,12 +390,13 @@ class RunJob:
         self._ran = True
         error: str | None = None
         summary: RunSummary | None = None
+        run = self.sim_run
         try:
             if practice_s is not None and self.free_practice:
                 self.loop.run(max_ticks=round(practice_s / self.sim_config.dt))
-                if not self.sim.done:
+                if not run.done:
                     self.loop.end_reason = FREE_PRACTICE_END
-                    self.sim.end(FREE_PRACTICE_END)
+                    run.end(FREE_PRACTICE_END)
             else:
                 self.loop.run()
         except (SwarmStudyError, OSError, ValueError, RuntimeError) as exc:
@@ -221,26 +405,26 @@ class RunJob:
         finally:
             try:
                 extra: dict[str, Any] = {}
-                if self._abort_reason is not None and self.sim.outcome == "aborted":
+                if self._abort_reason is not None and run.outcome == RunOutcome.ABORTED:
                     extra["abort_reason"] = self._abort_reason
                     extra["ended_by"] = "experimenter"
-                elif self.sim.outcome == "ended":
+                elif run.outcome == RunOutcome.ENDED:
                     extra["ended_by"] = "experimenter"
                     extra["end_reason"] = self.loop.end_reason
                 if error is not None:
                     extra["error"] = error
-                summary = self.sim.close(**extra)
+                summary = run.close(**extra)
             finally:
                 self.rig.end_run()
-        outcome = summary.outcome if summary is not None else "interrupted"
-        if outcome == "running":
-            outcome = "interrupted"
+        outcome = (
+            RunOutcome.closed(summary.outcome) if summary is not None else RunOutcome.INTERRUPTED
+        )
         self.result = RunResult(
             run_id=self.run_id,
             step_id=self.step.id,
             outcome=outcome,
             summary=summary,
-            abort_reason=self._abort_reason if outcome == "aborted" else None,
+            abort_reason=self._abort_reason if outcome == RunOutcome.ABORTED else None,
             error=error,
         )
         log.info("%s: run %s ended %s", self.participant.id, self.run_id, outcome)

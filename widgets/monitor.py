@@ -45,7 +45,9 @@ from PySide6.QtWidgets import QGridLayout, QHBoxLayout, QLabel, QSizePolicy, QVB
 from core.kinds import AgentStatus
 from sim.config import RHO_MAX, RHO_MIN, V_MAX, YAW_RATE_MAX
 from sim.course import Box, Course
+from sim.progress import RunProgress
 from sim.render import finish_span
+from study.runloop import Snapshot
 from widgets import style
 
 TRAIL_CAPACITY = 120_000  # points; at TRAIL_STEP_M apart, far more than a course
@@ -68,16 +70,30 @@ class MonitorFrame:
     heading_deg: float
     centroid: np.ndarray  # (3,), NaN when no agent is connected
     u: np.ndarray  # (5,) delivered command
-    gates: int = 0
-    gates_total: int = 0
-    stars: int = 0
-    stars_total: int = 0
-    crashes: int = 0
-    disconnections: int = 0
-    faults: int = 0
-    fault: bool = False
+    progress: RunProgress = field(default_factory=RunProgress)  # the run's cumulative counts
+    fault: bool = False  # the input is failing now
     done: bool = False
-    collected: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=bool))
+
+    @property
+    def collected(self) -> np.ndarray:
+        return self.progress.collected
+
+    @classmethod
+    def of_snapshot(cls, snapshot: Snapshot) -> MonitorFrame:
+        """The run loop's newest snapshot as the monitor shows it."""
+        st = snapshot.state
+        return cls(
+            t=snapshot.t,
+            positions=st.pos,
+            status=st.status,
+            focal=int(st.focal),
+            heading_deg=float(st.heading_deg),
+            centroid=st.centroid(),
+            u=np.asarray(snapshot.u, dtype=float),
+            progress=snapshot.progress,
+            fault=bool(snapshot.fault),
+            done=bool(snapshot.done),
+        )
 
 
 def command_bars(u: np.ndarray) -> np.ndarray:
@@ -636,15 +652,16 @@ class MonitorView(QWidget):
         status = np.asarray(frame.status, dtype=int)
         minutes, seconds = divmod(max(frame.t, 0.0), 60.0)
         self._set_text("time", f"{int(minutes):d}:{seconds:04.1f}")
-        self._set_text("gates", f"{frame.gates}/{frame.gates_total}")
-        self._set_text("stars", f"{frame.stars}/{frame.stars_total}")
-        self._set_text("crashes", str(frame.crashes))
-        self._set_text("disconnections", str(frame.disconnections))
+        pr = frame.progress
+        self._set_text("gates", f"{pr.gates_passed}/{pr.gates_total}")
+        self._set_text("stars", f"{pr.stars_collected}/{pr.stars_total}")
+        self._set_text("crashes", str(pr.crashes))
+        self._set_text("disconnections", str(pr.disconnections))
         self._set_text("agents", f"{int((status == AgentStatus.CONNECTED).sum())}/{len(status)}")
         u = np.asarray(frame.u, dtype=float)
         self._set_text("spacing", f"{u[4]:.2f} m")
-        self._set_text("faults", str(frame.faults))
-        faulty = frame.faults > 0
+        self._set_text("faults", str(pr.faults))
+        faulty = pr.faults > 0
         if faulty != self._fault_style:
             self._fault_style = faulty
             self.labels["faults"].setStyleSheet(

@@ -35,6 +35,7 @@ from sim.logger import read_meta
 from study.metrics import course_of, read_events, read_samples
 from study.validity import meta_validity, quality_flags
 from widgets import style
+from sim.progress import RunProgress
 from widgets.monitor import MonitorFrame, MonitorView
 
 log = logging.getLogger(__name__)
@@ -120,15 +121,17 @@ class ReplayModel:
             heading_deg=float(self.heading[i]),
             centroid=self.centroid[i],
             u=self.u[i],
-            gates=upto(self._gate_t),
-            gates_total=len(self.course.gates),
-            stars=int(collected.sum()),
-            stars_total=len(self.course.stars),
-            crashes=upto(self._crash_t),
-            disconnections=upto(self._disc_t),
-            faults=upto(self._fault_t),
+            progress=RunProgress(
+                gates_passed=upto(self._gate_t),
+                gates_total=len(self.course.gates),
+                stars_collected=int(collected.sum()),
+                stars_total=len(self.course.stars),
+                crashes=upto(self._crash_t),
+                disconnections=upto(self._disc_t),
+                faults=upto(self._fault_t),
+                collected=collected,
+            ),
             done=i == len(self.t) - 1,
-            collected=collected,
         )
 
     def trail(self, i: int) -> np.ndarray:

@@ -8,15 +8,7 @@ import time
 from datetime import UTC, datetime
 from pathlib import Path
 
-from core.fsio import new_unique_dir
-from devices.simulated import VirtualClock, synthetic_pipeline
-from sim.config import SimConfig
-from sim.course import Course, load_course
-from sim.logger import RunLogger
-from sim.pilot import AutoPilot
-from sim.provenance import software_info
-from sim.simulation import Simulation
-from study.runloop import RunLoop, RunLoopConfig
+from core.kinds import RunOutcome
 
 log = logging.getLogger(__name__)
 
@@ -42,64 +34,51 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    # Imported here: ``swarm-study --help`` must not pay for the simulation.
+    from core.fsio import new_unique_dir
+    from devices.simulated import VirtualClock, synthetic_pipeline
+    from sim.config import SimConfig
+    from sim.course import load_course
+    from sim.pilot import AutoPilot
+    from sim.provenance import software_info
+    from study.runloop import RunLoop, RunLoopConfig
+    from study.runs import Run
+
     course = load_course(args.course)
     config = SimConfig(n_agents=args.agents, max_duration=args.max_duration)
     stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%SZ")
-    who = args.pilot if args.interface == "direct" else args.interface
+    direct = args.interface == "direct"
+    who = args.pilot if direct else args.interface
     run_dir = new_unique_dir(args.out, f"{course.id}-{who}-s{args.seed}-{stamp}")
-    meta = {
+    meta: dict[str, object] = {
         "run_id": run_dir.name,
-        "interface": "autopilot" if args.interface == "direct" else args.interface,
+        "interface": "autopilot" if direct else args.interface,
         "pilot": {"kind": args.pilot, "noise": args.noise, "lag_s": args.lag, "seed": args.seed},
-        "course": course.id,
-        "course_file": str(Path(course.source).resolve()),
-        "course_version": course.version,
-        "course_sha256": course.sha256,
-        "seed": args.seed,
         "recorded": False,
         "synthetic": True,
-        "config": config.to_dict(),
         "software": software_info(),
     }
     pilot = AutoPilot(
         course, seed=args.seed, noise=args.noise, lag_s=args.lag, n_agents=config.n_agents
     )
-    if args.interface != "direct":
-        return _run_interface(args, course, config, pilot, run_dir, meta)
-    logger = RunLogger(run_dir, config.n_agents, meta)
-    sim = Simulation(course, config, seed=args.seed, logger=logger)
     t0 = time.perf_counter()
-    try:
-        while not sim.done:
-            sim.tick(pilot.command(sim.state))
-    finally:
-        summary = sim.close()
+    if direct:
+        # The pilot commands u_t itself: no devices, no mapping, no raw columns.
+        with Run.open(run_dir, course, config, args.seed, meta) as sim_run:
+            while not sim_run.done:
+                sim_run.step(pilot.command(sim_run.state))
+    else:
+        # A synthetic participant flies the pilot's commands: devices -> mapping -> run loop.
+        clock = VirtualClock()
+        source, mapping = synthetic_pipeline(
+            args.interface, pilot, seed=args.seed, clock=clock, dt=config.dt
+        )
+        meta |= {"participant_model": source.describe(), "mapping": mapping.describe()}
+        with Run.open(
+            run_dir, course, config, args.seed, meta, raw_columns=RunLoop.raw_columns(mapping)
+        ) as sim_run:
+            RunLoop(sim_run, source, mapping, RunLoopConfig(paced=False), clock=clock).run()
+    summary = sim_run.summary()
     wall = time.perf_counter() - t0
-    print(f"{run_dir}: {summary.line()} [{sim.t / max(wall, 1e-9):.0f}x real time]")
-    return 0 if summary.outcome == "finished" else 3
-
-
-def _run_interface(
-    args: argparse.Namespace,
-    course: Course,
-    config: SimConfig,
-    pilot: AutoPilot,
-    run_dir: Path,
-    meta: dict,
-) -> int:
-    """Fly through a synthetic participant: devices -> mapping -> run loop (free-running)."""
-    clock = VirtualClock()
-    source, mapping = synthetic_pipeline(
-        args.interface, pilot, seed=args.seed, clock=clock, dt=config.dt
-    )
-    meta = {**meta, "participant_model": source.describe(), "mapping": mapping.describe()}
-    logger = RunLogger(run_dir, config.n_agents, meta, raw_columns=RunLoop.raw_columns(mapping))
-    sim = Simulation(course, config, seed=args.seed, logger=logger)
-    t0 = time.perf_counter()
-    try:
-        RunLoop(sim, source, mapping, RunLoopConfig(paced=False), clock=clock).run()
-    finally:
-        summary = sim.close()
-    wall = time.perf_counter() - t0
-    print(f"{run_dir}: {summary.line()} [{sim.t / max(wall, 1e-9):.0f}x real time]")
-    return 0 if summary.outcome == "finished" else 3
+    print(f"{run_dir}: {summary.line()} [{sim_run.t / max(wall, 1e-9):.0f}x real time]")
+    return 0 if summary.outcome == RunOutcome.FINISHED else 3

@@ -26,7 +26,7 @@ from study.questionnaires import (
     tlx_pair_order,
 )
 from study.records import Participant, ResultsRoot
-from study.runs import RunJob
+from study.runs import Run, RunJob
 
 FAST = DeviceConfig(mode="synthetic", free_running=True, time_scale=10.0)
 
@@ -136,10 +136,10 @@ def logged_run(tmp_path_factory) -> Path:
             "recorded": True,
         },
     )
-    sim = Simulation(course, SimConfig(), seed=2, logger=logger)
+    sim = Run(Simulation(course, SimConfig(), seed=2), logger)
     pilot = AutoPilot(course, seed=2)
     while not sim.done and sim.t < 12.0:
-        sim.tick(pilot.command(sim.state))
+        sim.step(pilot.command(sim.state))
     sim.abort("test")
     sim.close(abort_reason="test")
     return run_dir

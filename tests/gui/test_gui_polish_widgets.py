@@ -12,6 +12,7 @@ from PySide6.QtWidgets import QStyle, QStyleOptionButton, QVBoxLayout, QWidget
 
 from sim.config import RHO_MAX, RHO_MIN
 from sim.course import load_course
+from sim.progress import RunProgress
 from study.records import ResultsRoot
 from widgets import style
 from widgets.models import SessionModel
@@ -130,7 +131,7 @@ def _frame(course, rho: float) -> MonitorFrame:
         heading_deg=course.start_heading_deg,
         centroid=st,
         u=np.array([5.0, -2.0, 1.0, 10.0, rho]),
-        collected=np.zeros(len(course.stars), bool),
+        progress=RunProgress.of_course(course),
     )
 
 

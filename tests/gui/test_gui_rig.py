@@ -151,9 +151,9 @@ def test_an_aborted_run_keeps_its_log_and_the_step_is_repeated(prepared) -> None
     assert p.step_record(step.id)["run_id"] == again.run_id
     outcomes = [a["outcome"] for a in p.session["attempts"] if a["step"] == step.id]
     assert outcomes == ["started", "aborted", "started"]
-    tally = again.tally()
-    assert tally.gates == tally.gates_total == 7
-    assert tally.stars == int(tally.collected.sum()) > 0
+    progress = again.snapshot().progress
+    assert progress.gates_passed == progress.gates_total == 7
+    assert progress.stars_collected == int(progress.collected.sum()) > 0
 
 
 def test_the_body_block_needs_the_calibration(prepared) -> None:

@@ -18,7 +18,8 @@ from devices.calibration import POSE_IDS, POSES, Calibration
 from devices.lpms import wxyz
 from devices.simulated import synthetic_ranges
 from sim.course import load_course
-from study.metrics import read_events
+from sim.progress import RunProgress
+from sim.runfolder import read_events
 from study.questionnaires import TLX_KEYS, TLX_PAIRS
 from study.records import ResultsRoot
 from widgets.calibration import CalibrationWizard
@@ -255,15 +256,16 @@ def _frame(**kw: object) -> MonitorFrame:
         heading_deg=90.0,
         centroid=np.array([2.0, 0.5, 5.0]),
         u=np.array([5.0, -10.0, 0.0, 24.0, 5.0]),
-        gates=2,
-        gates_total=7,
-        stars=3,
-        stars_total=316,
-        crashes=1,
-        disconnections=4,
     )
+    counts = dict(
+        gates_passed=2, gates_total=7, stars_collected=3, stars_total=316, crashes=1,
+        disconnections=4,
+    )  # fmt: skip
+    for key in ("collected", "faults"):
+        if key in kw:
+            counts[key] = kw.pop(key)
     base.update(kw)
-    return MonitorFrame(**base)  # type: ignore[arg-type]
+    return MonitorFrame(**base, progress=RunProgress(**counts))  # type: ignore[arg-type]
 
 
 def test_the_monitor_draws_agents_counters_trail_and_commands(qtbot) -> None:
@@ -307,11 +309,12 @@ def test_the_replay_model_reconstructs_counts_from_the_events(logged_run) -> Non
     for i in (0, len(model) // 3, len(model) - 1):
         f = model.frame(i)
         upto = events[events["t"] <= f.t + 1e-9]
-        assert f.stars == (upto["event"] == "star").sum() == int(f.collected.sum())
-        assert f.gates == (upto["event"] == "gate").sum()
-        assert f.crashes == (upto["event"] == "crash").sum()
+        pr = f.progress
+        assert pr.stars_collected == (upto["event"] == "star").sum() == int(f.collected.sum())
+        assert pr.gates_passed == (upto["event"] == "gate").sum()
+        assert pr.crashes == (upto["event"] == "crash").sum()
         assert f.positions.shape == (15, 3)
-    assert model.frame(len(model) - 1).gates >= 1
+    assert model.frame(len(model) - 1).progress.gates_passed >= 1
     assert model.index_at(5.0) == int(np.searchsorted(model.t, 5.0, side="right")) - 1
 
 

@@ -22,13 +22,14 @@ from sim.logger import SAMPLE_HEAD, RunLogger, sample_columns
 from sim.pilot import AutoPilot
 from sim.simulation import Simulation
 from sim.swarm import CONNECTED, Swarm
+from study.runs import Run
 
 
 def _fly(course: Course, seed: int = 1, logger: RunLogger | None = None, **pilot) -> Simulation:
-    sim = Simulation(course, SimConfig(), seed=seed, logger=logger)
+    sim = Run(Simulation(course, SimConfig(), seed=seed), logger)
     ap = AutoPilot(course, seed=seed, **pilot)
     while not sim.done:
-        sim.tick(ap.command(sim.state))
+        sim.step(ap.command(sim.state))
     return sim
 
 
@@ -142,9 +143,9 @@ def test_sample_log_schema(tmp_path: Path) -> None:
     course = load_course("practice")
     raw = ("imu_theta", "raw_head_yaw")
     logger = RunLogger(tmp_path / "run", 15, {"course": course.id}, raw_columns=raw)
-    sim = Simulation(course, SimConfig(), seed=2, logger=logger)
+    sim = Run(Simulation(course, SimConfig(), seed=2), logger)
     for k in range(120):
-        sim.tick(np.array([3.0, 0.0, 0.5, 5.0, 2.5]), raw=[k * 0.1, -k * 0.2])
+        sim.step(np.array([3.0, 0.0, 0.5, 5.0, 2.5]), raw=[k * 0.1, -k * 0.2])
     sim.close()
     lines = (tmp_path / "run" / "samples.csv").read_text().splitlines()
     header = lines[0].split(",")
@@ -166,9 +167,9 @@ def test_sample_log_schema(tmp_path: Path) -> None:
 def test_logs_are_appended_as_the_run_goes_and_never_overwritten(tmp_path: Path) -> None:
     course = load_course("practice")
     logger = RunLogger(tmp_path / "run", 15, {})
-    sim = Simulation(course, SimConfig(), seed=2, logger=logger)
+    sim = Run(Simulation(course, SimConfig(), seed=2), logger)
     for _ in range(30):
-        sim.tick(np.zeros(5) + [0, 0, 0, 0, 3])
+        sim.step(np.zeros(5) + [0, 0, 0, 0, 3])
     # Readable from another process before the run ends: every tick is already written.
     assert len((tmp_path / "run" / "samples.csv").read_text().splitlines()) == 32
     assert json.loads((tmp_path / "run" / "meta.json").read_text())["outcome"] == "running"

@@ -29,6 +29,7 @@ from sim.course import load_course
 from sim.logger import RunLogger
 from sim.simulation import Simulation
 from study.runloop import COMMAND_COLUMNS, LslConfig, RunLoop, RunLoopConfig, marker_text
+from study.runs import Run
 
 COURSE = load_course("practice")
 FREE = RunLoopConfig(paced=False)
@@ -61,7 +62,7 @@ def logged_sim(tmp_path: Path, mapping, seed: int = 0) -> Simulation:
     logger = RunLogger(
         tmp_path / "run", cfg.n_agents, {"run_id": "t"}, raw_columns=RunLoop.raw_columns(mapping)
     )
-    return Simulation(COURSE, cfg, seed=seed, logger=logger)
+    return Run(Simulation(COURSE, cfg, seed=seed), logger)
 
 
 def test_free_running_logs_raw_and_delivered_commands(tmp_path: Path) -> None:
@@ -137,7 +138,7 @@ def test_fault_stops_the_swarm_within_100_ms_and_recovers(tmp_path: Path) -> Non
 
 
 def test_no_sample_at_all_is_a_fault_from_the_first_tick() -> None:
-    sim = Simulation(COURSE, SimConfig())
+    sim = Run(Simulation(COURSE, SimConfig()))
 
     class Silent:
         name = "nothing"
@@ -170,7 +171,7 @@ def test_body_mapping_restarts_from_the_delivered_command_after_a_fault() -> Non
     p = SyntheticBodyParticipant(
         Pilot(), ranges, noise=0.0, lag_s=0.0, motor_tau_s=0.0, clock=clock
     )
-    sim = Simulation(COURSE, SimConfig())
+    sim = Run(Simulation(COURSE, SimConfig()))
     loop = RunLoop(sim, p, BodyMapping(ranges), FREE, clock=clock)
     loop.run(max_ticks=200)
     assert sim.state.u[0] == pytest.approx(8.0, abs=0.01)
@@ -202,7 +203,7 @@ def test_synthetic_participants_observe_every_state() -> None:
 
     pilot = Pilot()
     p = SyntheticTransmitterParticipant(pilot, clock=clock)
-    sim = Simulation(COURSE, SimConfig())
+    sim = Run(Simulation(COURSE, SimConfig()))
     RunLoop(sim, p, TransmitterMapping(), FREE, clock=clock).run(max_ticks=10)
     assert pilot.seen == list(range(11))  # the start state, then every tick
     sim.close()
@@ -235,7 +236,7 @@ def test_paced_schedule_is_drift_free() -> None:
             ft.t += float(rng.uniform(0.0, 0.006))  # the tick's own work takes up to 6 ms
             return super().latest()
 
-    sim = Simulation(COURSE, SimConfig())
+    sim = Run(Simulation(COURSE, SimConfig()))
     src = Worky(ft.clock, Sticks(0.5, 0, 0, 0, 0))
     cfg = RunLoopConfig(paced=True, startup_timeout_s=0.0, spin_s=0.0005)
     loop = RunLoop(sim, src, TransmitterMapping(), cfg, clock=ft.clock, sleep=ft.sleep)
@@ -262,7 +263,7 @@ def test_a_stall_restarts_the_schedule_instead_of_racing() -> None:
                 ft.t += 0.6  # the machine froze for 600 ms
             return super().latest()
 
-    sim = Simulation(COURSE, SimConfig())
+    sim = Run(Simulation(COURSE, SimConfig()))
     cfg = RunLoopConfig(paced=True, startup_timeout_s=0.0, stale_after_s=0.08)
     loop = RunLoop(
         sim,
@@ -320,7 +321,7 @@ def test_configuration_is_validated() -> None:
 def test_a_logger_with_other_raw_columns_is_refused(tmp_path: Path) -> None:
     cfg = SimConfig()
     logger = RunLogger(tmp_path / "r", cfg.n_agents, {}, raw_columns=["a", "b"])
-    sim = Simulation(COURSE, cfg, logger=logger)
+    sim = Run(Simulation(COURSE, cfg), logger)
     with pytest.raises(ConfigError, match="raw_fwd"):
         RunLoop(sim, StickSource(time.monotonic, Sticks(0, 0, 0, 0, 0)), TransmitterMapping(), FREE)
     sim.close()
@@ -339,7 +340,7 @@ def test_lsl_outlets_carry_commands_swarm_and_markers_with_stable_ids() -> None:
     pylsl = pytest.importorskip("pylsl")
     clock = VirtualClock()
     src = StickSource(clock, Sticks(1.0, 0.0, 0.0, 0.0, 0.0), stop_at=3)
-    sim = Simulation(COURSE, SimConfig())
+    sim = Run(Simulation(COURSE, SimConfig()))
     lsl = LslConfig(enabled=True, source_prefix="swarm-study-test-runloop")
     loop = RunLoop(sim, src, TransmitterMapping(), RunLoopConfig(paced=False, lsl=lsl), clock=clock)
     loop.start()
@@ -384,21 +385,25 @@ def test_progress_counts_what_the_run_achieved() -> None:
 
     clock = VirtualClock()
     source, mapping = synthetic_pipeline("transmitter", AutoPilot(COURSE), clock=clock)
-    sim = Simulation(COURSE, SimConfig())
+    sim = Run(Simulation(COURSE, SimConfig()))
     loop = RunLoop(sim, source, mapping, FREE, clock=clock)
-    before = loop.progress()
-    assert (before.gates, before.stars, before.wall) == (0, 0, 0.0)
+    assert loop.snapshot() is None
+    before = sim.progress
+    assert (before.gates_passed, before.stars_collected) == (0, 0)
     assert (before.gates_total, before.stars_total) == (4, len(COURSE.stars))
     loop.run()
     summary = sim.close()
-    after = loop.progress()
+    snap = loop.snapshot()
+    after = snap.progress
+    assert after is sim.progress  # the loop, the monitor and the summary read one value
     assert summary.outcome == "finished"
-    assert after.t == pytest.approx(sim.t) and after.wall > 0.0
-    assert (after.gates, after.stars, after.crashes, after.disconnections) == (
+    assert snap.t == pytest.approx(sim.t) and snap.wall > 0.0
+    assert (after.gates_passed, after.stars_collected, after.crashes, after.disconnections) == (
         summary.gates_passed,
         summary.stars,
         summary.crashes,
         summary.disconnections,
     )
-    assert after.stars == int(after.collected.sum()) > 0
+    assert after.stars_collected == int(after.collected.sum()) > 0
+    assert not after.collected.flags.writeable
     assert not before.collected.any()  # earlier progress objects are never mutated

@@ -320,15 +320,16 @@ def test_metrics_agree_with_the_simulation_summary(tmp_path):
     from sim.config import SimConfig
     from sim.pilot import AutoPilot
     from sim.simulation import Simulation
+    from study.runs import Run
 
     course = load_course("practice")
     cfg = SimConfig(max_duration=120)
     meta = {"course": course.id, "course_file": course.source, "course_sha256": course.sha256}
     log = RunLogger(tmp_path / "sim", cfg.n_agents, meta)
-    sim = Simulation(course, cfg, seed=3, logger=log)
+    sim = Run(Simulation(course, cfg, seed=3), log)
     pilot = AutoPilot(course, seed=3, n_agents=cfg.n_agents)
     while not sim.done:
-        sim.tick(pilot.command(sim.state))
+        sim.step(pilot.command(sim.state))
     s = sim.close()
     m = compute_metrics(tmp_path / "sim")
     assert s.outcome == "finished"
@@ -413,6 +414,7 @@ def test_a_steady_body_run_has_no_start_up_transient(tmp_path):
     from sim.config import SimConfig
     from sim.simulation import Simulation
     from study.runloop import RunLoop, RunLoopConfig
+    from study.runs import Run
     from tests.devices.test_devices_mapping import RANGES
 
     ranges = RANGES
@@ -425,7 +427,7 @@ def test_a_steady_body_run_has_no_start_up_transient(tmp_path):
         {"course": course.id, "course_file": course.source},
         raw_columns=RunLoop.raw_columns(mapping),
     )
-    sim = Simulation(course, cfg, seed=1, logger=log)
+    sim = Run(Simulation(course, cfg, seed=1), log)
     clock = VirtualClock()
     lean = BodySample(0.0, 15.0, 0.0, 170.0, 1.0, 0.8)  # half forward, spacing 3 m
     loop = RunLoop(sim, SteadyBody(clock, lean), mapping, RunLoopConfig(paced=False), clock=clock)

@@ -20,6 +20,7 @@ from study.protocol import FREE_PRACTICE, PRACTICE_RUN, RECORDED_RUN
 from study.questionnaires import FinalResponse, SUSResponse
 from study.records import RecordError, ResultsRoot
 from study.runloop import RunLoop, RunLoopConfig
+from study.runs import Run
 from study.validity import LATENESS_P99_LIMIT_MS, quality_flags, run_validity
 from tests.study.test_study_records import DEMO, _fly, _tlx, drive
 
@@ -154,12 +155,12 @@ def test_free_practice_respawns_after_all_crash_and_ends_only_by_the_experimente
     course = load_course("practice")
     cfg = SimConfig()
     logger = RunLogger(tmp_path / "run", cfg.n_agents, {"kind": FREE_PRACTICE})
-    sim = Simulation(course, cfg, seed=3, logger=logger, free=True)
+    sim = Run(Simulation(course, cfg, seed=3, free=True), logger)
     mapping = TransmitterMapping()
     for k in range(1500):  # full descent into the floor, then on
-        sim.tick(mapping.map(_sample(k * cfg.dt), cfg.dt).u)
+        sim.step(mapping.map(_sample(k * cfg.dt), cfg.dt).u)
         assert not sim.done
-    assert sim.respawns >= 1
+    assert sim.progress.respawns >= 1
     sim.end("free practice ended by the experimenter")
     summary = sim.close(ended_by="experimenter")
     assert summary.outcome == "ended"
@@ -206,7 +207,7 @@ def test_a_starved_run_loop_is_flagged_in_the_quality_block(tmp_path) -> None:
 
     cfg = SimConfig()
     logger = RunLogger(tmp_path / "run", cfg.n_agents, {"kind": RECORDED_RUN})
-    sim = Simulation(load_course("practice"), cfg, seed=1, logger=logger)
+    sim = Run(Simulation(load_course("practice"), cfg, seed=1), logger)
     loop_cfg = RunLoopConfig(paced=True, startup_timeout_s=0.0, spin_s=0.0)
     loop = RunLoop(sim, Slow(), TransmitterMapping(), loop_cfg, clock=ft.clock, sleep=ft.sleep)
     loop.run(max_ticks=300)
@@ -225,7 +226,7 @@ def test_a_starved_run_loop_is_flagged_in_the_quality_block(tmp_path) -> None:
 def test_a_run_on_time_with_no_fault_has_no_flags(tmp_path) -> None:
     cfg = SimConfig()
     logger = RunLogger(tmp_path / "run", cfg.n_agents, {"kind": RECORDED_RUN})
-    sim = Simulation(load_course("practice"), cfg, seed=1, logger=logger)
+    sim = Run(Simulation(load_course("practice"), cfg, seed=1), logger)
     clock = [0.0]
 
     class Fresh:
