@@ -10,15 +10,19 @@ field, for example ``courses/course1.toml: gates[2].opening: expected 2 numbers,
 
 from __future__ import annotations
 
+import logging
 import math
 import tomllib
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from core.errors import CourseError
+from core.errors import CourseError, LogError
+
+log = logging.getLogger(__name__)
 
 COURSES_DIR = Path(__file__).resolve().parent.parent / "courses"
 
@@ -416,3 +420,155 @@ def load_course(path: str | Path) -> Course:
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise CourseError(str(p), "<toml>", f"not valid TOML: {exc}") from exc
     return parse_course(data, source=str(p), sha256=hashlib.sha256(raw).hexdigest())
+
+
+# ----------------------------------------------------------------------------------------------
+# The course a recorded run was flown on
+
+
+class RunCourseError(LogError):
+    """The course of a recorded run cannot be used: not found, another course, or changed."""
+
+
+class RunCourseNotFound(RunCourseError):
+    """No course file named by the run's ``meta.json`` can be read."""
+
+
+class RunCourseChanged(RunCourseError):
+    """The course file differs from the one the run was flown on (another sha256)."""
+
+    def __init__(self, message: str, path: str, recorded_sha256: str, found_sha256: str) -> None:
+        self.path = path
+        self.recorded_sha256 = recorded_sha256
+        self.found_sha256 = found_sha256
+        super().__init__(message)
+
+
+def _meta_text(value: object) -> str | None:
+    return value if isinstance(value, str) and value else None
+
+
+def recorded_course(meta: Mapping[str, object]) -> tuple[str | None, str | None, list[str]]:
+    """What ``meta.json`` says about a run's course: its id, its sha256 and where to look for it
+    (files first, then ids). ``course`` is the id (``study.runs``, ``simulate``, ``demo``) or,
+    in older folders, a summary dict (``file``/``path``/``id``/``sha256``); ``course_file``,
+    ``course_path``, ``course_id`` and ``course_sha256`` sit beside it."""
+    ref = meta.get("course")
+    ref_d: Mapping[str, object] = ref if isinstance(ref, Mapping) else {}
+    ref_s = _meta_text(ref)
+    cid = _meta_text(ref_d.get("id")) or ref_s or _meta_text(meta.get("course_id"))
+    sha = _meta_text(ref_d.get("sha256")) or _meta_text(meta.get("course_sha256"))
+    files = [ref_d.get("file"), ref_d.get("path"), meta.get("course_file"), meta.get("course_path")]
+    ids = [ref_d.get("id"), ref_s, meta.get("course_id")]
+    where: list[str] = []
+    for c in (*files, *ids):
+        text = _meta_text(c)
+        if text is not None and text not in where:
+            where.append(text)
+    return cid, sha, where
+
+
+def _candidate_paths(where: str, run_dir: Path | None) -> list[str]:
+    paths = [where]
+    p = Path(where)
+    if not p.is_absolute():
+        paths += [str(COURSES_DIR.parent / p), str(COURSES_DIR / p.name)]
+        if run_dir is not None:
+            paths.append(str(Path(run_dir) / p))
+    return paths
+
+
+def _stored_copy(course_id: str | None, sha256: str) -> Course | None:
+    """A course file under ``courses/`` (subfolders included, say ``courses/archive/``) whose
+    sha256 is ``sha256`` and whose id is ``course_id``."""
+    import hashlib
+
+    for path in sorted(COURSES_DIR.rglob("*.toml")):
+        try:
+            if hashlib.sha256(path.read_bytes()).hexdigest() != sha256:
+                continue
+            course = load_course(path)
+        except (CourseError, OSError):
+            continue
+        if course_id is None or course.id == course_id:
+            return course
+    return None
+
+
+def find_run_course(
+    meta: Mapping[str, object],
+    run_dir: Path | str | None = None,
+    *,
+    course: str | Path | None = None,
+    allow_changed: bool = False,
+) -> Course:
+    """The course a recorded run was flown on, by the one rule every reader of a run follows
+    (render, replay, metrics, the report).
+
+    ``course`` is a course the caller names explicitly (``render --course``); otherwise the
+    files and ids in ``meta.json`` are tried (:func:`recorded_course`), files first. A course
+    with another id than the recorded one is never used. When ``meta.json`` records a sha256
+    (every run since the field was added does):
+
+    * a file with that sha256 is the course, wherever it was found;
+    * if the file found has changed since the run (another sha256), a copy under ``courses/``
+      with the recorded sha256 and id is used instead (keep the old version there, say in
+      ``courses/archive/``, when a course is edited);
+    * otherwise :class:`RunCourseChanged` is raised, naming the file and both hashes: metrics,
+      gate errors and replays of a run must not silently use geometry it was not flown on.
+      ``allow_changed`` (``render --allow-changed-course``, the replay's override, for an
+      exploratory look only; the metrics never pass it) uses the changed file with a warning.
+
+    A run whose ``meta.json`` records no sha256 gets the first course found. Raises
+    :class:`RunCourseNotFound` when no course can be read, and :class:`RunCourseError` when the
+    explicit ``course`` is another course than the run's."""
+    rd = Path(run_dir) if run_dir is not None else None
+    where_run = str(rd) if rd is not None else "the run"
+    cid, sha, where = recorded_course(meta)
+    changed: Course | None = None
+    if course is not None:
+        chosen = load_course(course)  # an explicit course that cannot be read is its own error
+        if cid is not None and chosen.id != cid:
+            raise RunCourseError(
+                f"{where_run}: the run was flown on course {cid!r}, not {chosen.id!r}"
+            )
+        if not sha or not chosen.sha256 or chosen.sha256 == sha:
+            return chosen
+        changed = chosen
+    else:
+        tried: list[str] = []
+        for cand in where:
+            for c in _candidate_paths(cand, rd):
+                try:
+                    found = load_course(c)
+                except (CourseError, OSError):
+                    continue
+                if cid is not None and found.id != cid:
+                    tried.append(f"{found.source} (course {found.id!r})")
+                    continue
+                if not sha or not found.sha256 or found.sha256 == sha:
+                    return found
+                changed = changed or found
+                break  # this name resolved to a file; try the next name
+        if changed is None:
+            looked = ", ".join(where) if where else "meta.json names no course"
+            other = f"; other courses: {', '.join(tried)}" if tried else ""
+            raise RunCourseNotFound(
+                f"{where_run}: the run's course cannot be found ({looked}){other}"
+            )
+    sha = sha or ""  # a changed course means a recorded sha256
+    stored = _stored_copy(cid or changed.id, sha)
+    if stored is not None:
+        log.info(
+            "%s: using %s, the copy of the course the run was flown on", where_run, stored.source
+        )
+        return stored
+    message = (
+        f"{where_run}: course file {changed.source} has changed since the run was flown "
+        f"(sha256 now {changed.sha256}, recorded {sha}) and courses/ holds no copy with the "
+        "recorded sha256"
+    )
+    if not allow_changed:
+        raise RunCourseChanged(message, changed.source, sha, changed.sha256)
+    log.warning("%s; using it anyway (allow_changed), for a look only", message)
+    return changed
