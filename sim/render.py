@@ -42,7 +42,7 @@ import math
 import sys
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, cast
 
 import moderngl
 import numpy as np
@@ -581,8 +581,9 @@ def create_offscreen_context() -> moderngl.Context:
     backends: list[str | None] = ["egl", None] if sys.platform.startswith("linux") else [None]
     for backend in backends:
         try:
-            kwargs = {"backend": backend} if backend else {}
-            return moderngl.create_standalone_context(require=330, **kwargs)
+            # Any: moderngl's stubs type each keyword setting as a dict.
+            settings: dict[str, Any] = {"backend": backend} if backend else {}
+            return moderngl.create_standalone_context(require=330, **settings)
         except Exception as exc:  # noqa: BLE001 - glcontext raises bare Exception types
             errors.append(f"{backend or 'default'}: {exc}")
     raise RuntimeError("cannot create an OpenGL 3.3 context (" + "; ".join(errors) + ")")
@@ -602,6 +603,17 @@ def _material(box: Box) -> tuple[tuple[float, float, float], float]:
 def _f4(m: np.ndarray) -> bytes:
     """A matrix as column-major float32 bytes (OpenGL's layout)."""
     return np.ascontiguousarray(m.T, dtype="f4").tobytes()
+
+
+def _uniform(prog: moderngl.Program, name: str) -> moderngl.Uniform:
+    """A program's uniform (moderngl's ``prog[name]`` is typed as any of its members)."""
+    return cast(moderngl.Uniform, prog[name])
+
+
+def _set_depth_mask(ctx: moderngl.Context, on: bool) -> None:
+    """Depth writes on or off (``Context.depth_mask`` exists since moderngl 5.9 but is missing
+    from its type stubs)."""
+    ctx.depth_mask = on  # type: ignore[attr-defined]
 
 
 class FpvRenderer:
@@ -765,7 +777,7 @@ class FpvRenderer:
     def _set(prog: moderngl.Program, name: str, value: Any) -> None:
         """Set a uniform if the linker kept it (unused uniforms are optimised away)."""
         if name in prog:
-            prog[name].value = value
+            _uniform(prog, name).value = value
 
     def _ensure_agent_capacity(self, n: int) -> None:
         if n <= self._agent_capacity:
@@ -884,7 +896,7 @@ class FpvRenderer:
             for prog in (*progs, self._bg_prog):
                 self._set(prog, "u_eye", eye_pos)
             for prog in progs:
-                prog["u_viewproj"].write(viewproj)
+                _uniform(prog, "u_viewproj").write(viewproj)
             self._set(self._star_prog, "u_right", tuple(float(v) for v in eye_to_world[:3, 0]))
 
             ctx.enable(moderngl.CULL_FACE)
@@ -895,9 +907,9 @@ class FpvRenderer:
             self._draw(self._agent_vao, self._n_agents)
             # Sky and ground last, on the far plane: only uncovered pixels are shaded.
             ctx.depth_func = "<="
-            ctx.depth_mask = False
-            self._bg_prog["u_tan"].value = fov.tangents
-            self._bg_prog["u_eye_rot"].write(_f4(eye_to_world[:3, :3]))
+            _set_depth_mask(ctx, False)
+            _uniform(self._bg_prog, "u_tan").value = fov.tangents
+            _uniform(self._bg_prog, "u_eye_rot").write(_f4(eye_to_world[:3, :3]))
             self._draw(self._bg_vao)
             # The finish after the sky: its curtain is blended over whatever is behind it
             # (depth-tested, not depth-written), so what lies beyond must be drawn already.
@@ -906,7 +918,7 @@ class FpvRenderer:
             ctx.blend_func = moderngl.SRC_ALPHA, moderngl.ONE_MINUS_SRC_ALPHA
             self._draw(self._finish_vao)
             ctx.disable(moderngl.BLEND)
-            ctx.depth_mask = True
+            _set_depth_mask(ctx, True)
             self.stats.eyes += 1
 
     def framebuffer_for_texture(self, texture: int, size: tuple[int, int]) -> moderngl.Framebuffer:
@@ -915,8 +927,9 @@ class FpvRenderer:
         fbo = self._fbos.get(key)
         if fbo is None:
             with self.activate():
-                tex = self.ctx.external_texture(int(texture), tuple(size), 4, 0, "f1")
-                depth = self.ctx.depth_renderbuffer(tuple(size))
+                wh = (int(size[0]), int(size[1]))
+                tex = self.ctx.external_texture(int(texture), wh, 4, 0, "f1")
+                depth = self.ctx.depth_renderbuffer(wh)
                 fbo = self.ctx.framebuffer(color_attachments=[tex], depth_attachment=depth)
             self._fbos[key] = fbo
         return fbo

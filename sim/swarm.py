@@ -193,7 +193,7 @@ class Swarm:
         if len(changed):
             was = state.status
             for i in changed.tolist():
-                kind = _TRANSITIONS.get((int(was[i]), int(status[i])))
+                kind = _TRANSITIONS.get((AgentStatus(int(was[i])), AgentStatus(int(status[i]))))
                 if kind == "crash":
                     self.world.remove_agent(i)
                 if kind:

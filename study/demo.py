@@ -135,8 +135,8 @@ class Traits:
     number: int
     seed: int
     pilot_speed: float  # factor on the autopilot's cruise, gate and corner speeds
-    body: dict[str, float]
-    transmitter: dict[str, float]
+    body: dict[str, Any]  # SyntheticBodyParticipant's keyword arguments
+    transmitter: dict[str, Any]  # SyntheticTransmitterParticipant's
     tlx_base: dict[str, float]
     sus_level: float
     age: int
@@ -256,8 +256,9 @@ def fly_run(
     settings: DemoSettings,
 ) -> dict[str, Any]:
     """One run step through the full device -> mapping -> sim pipeline; completes the step."""
-    course = courses[step.course] if step.course in courses else load_course(step.course)
-    courses.setdefault(step.course, course)
+    course_id = step.course_of()
+    course = courses[course_id] if course_id in courses else load_course(course_id)
+    courses.setdefault(course_id, course)
     config = SimConfig(max_duration=settings.max_duration_s)
     k = p.protocol.steps.index(step)
     run_seed = int(np.random.SeedSequence([traits.seed, k]).generate_state(1)[0] % (2**31 - 1))
@@ -382,11 +383,11 @@ def run_participant(root: str, pid: str, seed: int, number: int, settings: DemoS
                     f"synthetic experimenter: kept after {MAX_INVALID_ATTEMPTS} invalid attempts",
                 )
             if step.recorded:
-                responder.note_run(step.interface, res)
+                responder.note_run(step.interface_of(), res)
         elif step.kind == TLX:
-            p.submit_tlx(responder.tlx(step.interface))
+            p.submit_tlx(responder.tlx(step.interface_of()))
         elif step.kind == SUS:
-            p.submit_sus(responder.sus(step.interface))
+            p.submit_sus(responder.sus(step.interface_of()))
         elif step.kind == FINAL:
             p.submit_final(responder.final())
         else:  # pragma: no cover - the protocol has no other kinds

@@ -56,7 +56,6 @@ torn last line in ``samples.csv`` or ``events.csv``; it is dropped (``truncated`
 
 from __future__ import annotations
 
-import io
 import logging
 import math
 from collections.abc import Sequence
@@ -68,12 +67,11 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from core.errors import CourseError, LogError
+from core.errors import LogError
 from core.kinds import COMMAND_COLUMNS
 from sim.config import command_unit
-from sim.course import COURSES_DIR, Course, load_course
-from sim.events import EVENT_COLUMNS
-from sim.logger import read_meta
+from sim.course import Course, RunCourseNotFound
+from sim.runfolder import CENTROID_COLUMNS, RunFolder, read_run
 
 log = logging.getLogger(__name__)
 
@@ -103,122 +101,15 @@ METRIC_KEYS = (
 
 
 # ----------------------------------------------------------------------------------------------
-# Reading a run folder
+# Reading a run folder (sim.runfolder: one reader for render, replay, metrics and the report)
+
+METRIC_COLUMNS: tuple[str, ...] = ("t", *COMMAND_COLUMNS, *CENTROID_COLUMNS)
+"""The ``samples.csv`` columns the metrics read (the agents' columns are not needed)."""
 
 
-def _read_complete_lines(path: Path) -> tuple[str, bool]:
-    """The file's text up to its last newline, and whether a torn last line was dropped."""
-    try:
-        data = path.read_bytes()
-    except FileNotFoundError as exc:
-        raise LogError(f"{path}: missing") from exc
-    cut = data.rfind(b"\n")
-    truncated = cut != len(data) - 1
-    if truncated:
-        log.warning("%s: dropping a torn last line (%d bytes)", path, len(data) - cut - 1)
-    return data[: cut + 1].decode("utf-8", errors="strict"), truncated
-
-
-@dataclass
-class RunData:
-    """The logs of one run, as arrays."""
-
-    run_dir: Path
-    meta: dict[str, Any]
-    t: np.ndarray  # (M,)
-    u: np.ndarray  # (M, 5) delivered commands
-    centroid: np.ndarray  # (M, 3)
-    events: pd.DataFrame
-    truncated: bool = False
-    columns: list[str] = field(default_factory=list)
-
-    def events_of(self, kind: str) -> pd.DataFrame:
-        return self.events[self.events["event"] == kind]
-
-
-def read_samples(run_dir: Path, usecols: Sequence[str] | None = None) -> tuple[pd.DataFrame, bool]:
-    """``samples.csv`` as a DataFrame (floats; empty cells NaN) and whether it was truncated."""
-    path = Path(run_dir) / "samples.csv"
-    text, truncated = _read_complete_lines(path)
-    if not text.strip():
-        raise LogError(f"{path}: empty")
-    try:
-        df = pd.read_csv(io.StringIO(text), usecols=list(usecols) if usecols else None)
-    except (pd.errors.ParserError, ValueError) as exc:
-        raise LogError(f"{path}: cannot be parsed ({exc})") from exc
-    return df, truncated
-
-
-def read_events(run_dir: Path) -> tuple[pd.DataFrame, bool]:
-    path = Path(run_dir) / "events.csv"
-    text, truncated = _read_complete_lines(path)
-    if not text.strip():
-        raise LogError(f"{path}: empty")
-    try:
-        df = pd.read_csv(io.StringIO(text), dtype={"event": str})
-    except (pd.errors.ParserError, ValueError) as exc:
-        raise LogError(f"{path}: cannot be parsed ({exc})") from exc
-    if tuple(df.columns) != EVENT_COLUMNS:
-        raise LogError(f"{path}: unexpected columns {list(df.columns)}")
-    return df, truncated
-
-
-def load_run(run_dir: Path | str) -> RunData:
-    run_dir = Path(run_dir)
-    meta = read_meta(run_dir)
-    cols = ["t", *COMMAND_COLUMNS, "cx", "cy", "cz"]
-    samples, trunc_s = read_samples(run_dir, cols)
-    events, trunc_e = read_events(run_dir)
-    if samples.empty:
-        raise LogError(f"{run_dir}: samples.csv has no rows")
-    return RunData(
-        run_dir=run_dir,
-        meta=meta,
-        t=samples["t"].to_numpy(float),
-        u=samples[list(COMMAND_COLUMNS)].to_numpy(float),
-        centroid=samples[["cx", "cy", "cz"]].to_numpy(float),
-        events=events,
-        truncated=trunc_s or trunc_e,
-        columns=cols,
-    )
-
-
-def course_of(meta: dict[str, Any], run_dir: Path | None = None) -> Course | None:
-    """The course a run was flown on, from ``meta.json`` (``course`` as a summary dict with
-    ``file``/``id``, or a string; or ``course_file`` / ``course_id``). None if it cannot be
-    found; a sha256 in the metadata that differs from the file's is logged as a warning."""
-    candidates: list[str] = []
-    ref = meta.get("course")
-    expected_sha = None
-    if isinstance(ref, dict):
-        expected_sha = ref.get("sha256")
-        candidates += [str(ref[k]) for k in ("file", "path", "id") if ref.get(k)]
-    elif isinstance(ref, str) and ref:
-        candidates.append(ref)
-    for key in ("course_file", "course_path", "course_id"):
-        if meta.get(key):
-            candidates.append(str(meta[key]))
-    expected_sha = expected_sha or meta.get("course_sha256")
-    for cand in candidates:
-        paths = [cand]
-        p = Path(cand)
-        if not p.is_absolute():
-            paths += [str(COURSES_DIR.parent / p), str(COURSES_DIR / p.name)]
-            if run_dir is not None:
-                paths.append(str(Path(run_dir) / p))
-        for c in paths:
-            try:
-                course = load_course(c)
-            except (CourseError, FileNotFoundError, OSError):
-                continue
-            if expected_sha and course.sha256 and course.sha256 != expected_sha:
-                log.warning(
-                    "%s: course %s differs from the one the run was flown on (sha256)",
-                    run_dir,
-                    c,
-                )
-            return course
-    return None
+def load_run(run_dir: Path | str) -> RunFolder:
+    """The run folder with the sample columns the metrics need (:data:`METRIC_COLUMNS`)."""
+    return read_run(run_dir, METRIC_COLUMNS)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -445,18 +336,24 @@ def _event_point(row: Any) -> np.ndarray:
     return np.array([row.x, row.y, row.z], float)
 
 
-def compute_metrics(run: RunData | Path | str, course: Course | None = None) -> RunMetrics:
-    """Every per-run metric of one run folder (or loaded :class:`RunData`)."""
-    data = run if isinstance(run, RunData) else load_run(Path(run))
-    meta = data.meta
+def compute_metrics(run: RunFolder | Path | str, course: Course | None = None) -> RunMetrics:
+    """Every per-run metric of one run folder (or one read with :func:`load_run`).
+
+    Without ``course``, the run's course is found by :func:`sim.course.find_run_course`: a run
+    whose course cannot be found has no gate error (a warning), and a course file that changed
+    since the run was flown is a :class:`~sim.course.RunCourseChanged` error (metrics never
+    use geometry the run was not flown on)."""
+    data = run if isinstance(run, RunFolder) else load_run(run)
+    meta: dict[str, Any] = dict(data.meta)
     ev = data.events
     if course is None:
-        course = course_of(meta, data.run_dir)
-        if course is None:
-            log.warning("%s: course not found from meta.json; no gate error", data.run_dir)
+        try:
+            course = data.course()
+        except RunCourseNotFound as exc:
+            log.warning("%s; no gate error", exc)
     starts = ev[ev["event"] == "start"]
     if starts.empty:
-        raise LogError(f"{data.run_dir}: events.csv has no start event")
+        raise LogError(f"{data.path}: events.csv has no start event")
     start = starts.iloc[0]
     finishes = ev[ev["event"] == "finish"]
     finish = finishes.iloc[0] if not finishes.empty else None
@@ -489,7 +386,7 @@ def compute_metrics(run: RunData | Path | str, course: Course | None = None) -> 
         if traj.segments != n_expected:
             log.warning(
                 "%s: %d course segments instead of %d (a gate was not crossed)",
-                data.run_dir,
+                data.path,
                 traj.segments,
                 n_expected,
             )
@@ -524,7 +421,7 @@ def compute_metrics(run: RunData | Path | str, course: Course | None = None) -> 
     ident = {k: meta.get(k) for k in ident_keys}
     ident["course"] = course.id if course is not None else meta.get("course_id")
     ident.update(
-        run_dir=str(data.run_dir),
+        run_dir=str(data.path),
         finished=finish is not None,
         duration_s=float(data.t[-1] - data.t[0]) if len(data.t) else None,
         gates_crossed=len(gates),

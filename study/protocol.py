@@ -30,7 +30,7 @@ from typing import Any
 
 from core.config import reject_unknown
 from core.errors import ConfigError, SwarmStudyError
-from core.kinds import INTERFACES
+from core.kinds import INTERFACES, Interface
 
 INTERFACE_LABELS = {"body": "Body motion", "transmitter": "Transmitter"}
 
@@ -81,6 +81,18 @@ class Step:
     @property
     def recorded(self) -> bool:
         return self.kind == RECORDED_RUN
+
+    def interface_of(self) -> Interface:
+        """The interface of a block step (a run, TLX or SUS); an error for any other step."""
+        if self.interface is None:
+            raise ConfigError(f"step {self.id}", "has no interface")
+        return Interface(self.interface)
+
+    def course_of(self) -> str:
+        """The course id of a run step; an error for any other step."""
+        if self.course is None:
+            raise ConfigError(f"step {self.id}", "has no course")
+        return self.course
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)

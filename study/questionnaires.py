@@ -187,10 +187,10 @@ class TLXResponse:
             item = f"tlx.pair{i + 1}"
             if len(pair) != 2 or any(p not in TLX_KEYS for p in pair) or pair[0] == pair[1]:
                 raise ResponseError(item, f"not a pair of two different subscales: {pair!r}")
-            key = frozenset(pair)
-            if key in seen:
+            shown = frozenset(pair)
+            if shown in seen:
                 raise ResponseError(item, f"pair {pair[0]}/{pair[1]} shown twice")
-            seen.add(key)
+            seen.add(shown)
         if len(self.choices) != len(self.pairs_shown):
             missing = len(self.choices) + 1
             raise ResponseError(f"tlx.pair{missing}", "no choice made")

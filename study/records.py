@@ -41,6 +41,7 @@ import logging
 import os
 import re
 import secrets
+import sys
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 from datetime import UTC, datetime
@@ -51,6 +52,7 @@ import numpy as np
 
 from core.errors import SwarmStudyError
 from core.fsio import atomic_write_json, fsync_dir, new_unique_dir, write_new_json
+from core.kinds import RunOutcome
 from sim.logger import read_meta, utc_now
 from sim.provenance import software_info
 from study.protocol import (
@@ -116,9 +118,7 @@ def _exclusive_lock(path: Path) -> Iterator[None]:
     """An advisory lock on ``path`` across processes (fcntl on POSIX, msvcrt on Windows)."""
     fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
     try:
-        try:
-            import fcntl
-        except ImportError:  # Windows
+        if sys.platform == "win32":
             import msvcrt
 
             msvcrt.locking(fd, msvcrt.LK_LOCK, 1)
@@ -128,6 +128,8 @@ def _exclusive_lock(path: Path) -> Iterator[None]:
                 os.lseek(fd, 0, os.SEEK_SET)
                 msvcrt.locking(fd, msvcrt.LK_UNLCK, 1)
         else:
+            import fcntl
+
             fcntl.flock(fd, fcntl.LOCK_EX)
             try:
                 yield
@@ -709,13 +711,13 @@ class Participant:
             try:
                 outcome = read_meta(run_dir).get("outcome")
             except SwarmStudyError:
-                outcome = "running"
-            if outcome == "running":
+                outcome = RunOutcome.RUNNING
+            if outcome == RunOutcome.RUNNING:
                 lost.append(rid)
         for rid in lost:
             step = next(a["step"] for a in self.session["attempts"] if a.get("run_id") == rid)
             self.session["attempts"].append(
-                {"step": step, "at": utc_now(), "run_id": rid, "outcome": "interrupted"}
+                {"step": step, "at": utc_now(), "run_id": rid, "outcome": RunOutcome.INTERRUPTED}
             )
             finished.add(rid)
         if lost:

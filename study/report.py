@@ -37,9 +37,11 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Patch, Polygon
 
 from core.errors import LogError, SwarmStudyError
-from sim.course import Course
+from core.kinds import AgentStatus
+from sim.course import Course, RunCourseError
 from sim.logger import read_meta
-from study.metrics import COMMANDS, PAIR_KEYS, compute_metrics, course_of, read_samples
+from sim.runfolder import RunFolder, read_run
+from study.metrics import COMMANDS, PAIR_KEYS, compute_metrics
 from study.protocol import INTERFACE_LABELS, INTERFACES
 from study.questionnaires import (
     FINAL_OPTIONS,
@@ -640,6 +642,16 @@ def _choose_trajectory_runs(runs: pd.DataFrame, course_id: str, participant: str
     return None, {}
 
 
+def _figure_course(run: RunFolder) -> Course | None:
+    """The course of the trajectory figure; drawn without it when it cannot be used (not found,
+    or changed since the run: the figure never shows geometry the run was not flown on)."""
+    try:
+        return run.course()
+    except RunCourseError as exc:
+        log.warning("trajectory figure without the course: %s", exc)
+        return None
+
+
 def figure_trajectories(
     runs: pd.DataFrame, path: Path, course_id: str = "course2", participant: str | None = None
 ) -> Path | None:
@@ -652,7 +664,8 @@ def figure_trajectories(
     if not dirs:
         log.warning("no participant with recorded %s runs under both interfaces", course_id)
         return None
-    course = course_of(read_meta(next(iter(dirs.values()))), next(iter(dirs.values())))
+    runs_read = {iface: read_run(d) for iface, d in dirs.items()}
+    course = _figure_course(next(iter(runs_read.values())))
     fig = Figure(figsize=(12, 5.2), layout="constrained")
     ax_top, ax_h = fig.subplots(1, 2, width_ratios=[1.25, 1])
     if course is not None:
@@ -661,27 +674,23 @@ def figure_trajectories(
     else:
         wp = None
     for iface in PLOT_ORDER:
-        d = dirs[iface]
-        df, _ = read_samples(d)
-        n = int(read_meta(d).get("n_agents", 0)) or sum(
-            1 for c in df.columns if c.startswith("x") and c[1:].isdigit()
-        )
-        xs = df[[f"x{i}" for i in range(n)]].to_numpy(float)
-        ys = df[[f"y{i}" for i in range(n)]].to_numpy(float)
-        zs = df[[f"z{i}" for i in range(n)]].to_numpy(float)
-        status = df[[f"s{i}" for i in range(n)]].to_numpy(float)
+        run = runs_read[iface]
+        n = run.n_agents
+        pos = run.positions
+        xs, ys, zs = pos[:, :, 0], pos[:, :, 1], pos[:, :, 2]
+        status = run.status
         color = COLORS[iface]
         for i in range(n):
-            alive = status[:, i] < 2
+            alive = status[:, i] < AgentStatus.CRASHED
             ax_top.plot(xs[alive, i], ys[alive, i], color=color, lw=0.4, alpha=0.35)
-        focal = df["focal"].to_numpy(int)
-        rows = np.arange(len(df))
+        focal = run.focal
+        rows = np.arange(len(focal))
         ok = focal >= 0
         fx = np.where(ok, xs[rows, np.clip(focal, 0, n - 1)], np.nan)
         fy = np.where(ok, ys[rows, np.clip(focal, 0, n - 1)], np.nan)
         ls = "-" if iface == "body" else "--"
         ax_top.plot(fx, fy, color=color, lw=2.2, ls=ls, label=f"{INTERFACE_LABELS[iface]} (focal)")
-        c = df[["cx", "cy", "cz"]].to_numpy(float)
+        c = run.centroid
         good = np.isfinite(c).all(axis=1)
         if wp is not None and good.any():
             s = _along_track(c[good], wp)

@@ -25,22 +25,23 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
+from core.kinds import RunOutcome
 from study.protocol import FREE_PRACTICE, PRACTICE_RUN, RECORDED_RUN
 
-VALID_OUTCOMES: dict[str, tuple[str, ...]] = {
-    FREE_PRACTICE: ("ended",),
-    PRACTICE_RUN: ("finished",),
-    RECORDED_RUN: ("finished",),
+VALID_OUTCOMES: dict[str, tuple[RunOutcome, ...]] = {
+    FREE_PRACTICE: (RunOutcome.ENDED,),
+    PRACTICE_RUN: (RunOutcome.FINISHED,),
+    RECORDED_RUN: (RunOutcome.FINISHED,),
 }
-OUTCOME_REASONS = {
-    "all_crashed": "every agent crashed",
-    "timeout": "the run reached its time limit without finishing",
-    "aborted": "the run was aborted",
-    "fault": "the input failed and the run was stopped",
-    "interrupted": "the run was interrupted (the program stopped)",
-    "running": "the run was interrupted (the program stopped)",
-    "finished": "the swarm finished the course",
-    "ended": "free practice ended by the experimenter",
+OUTCOME_REASONS: dict[str, str] = {
+    RunOutcome.ALL_CRASHED: "every agent crashed",
+    RunOutcome.TIMEOUT: "the run reached its time limit without finishing",
+    RunOutcome.ABORTED: "the run was aborted",
+    RunOutcome.FAULT: "the input failed and the run was stopped",
+    RunOutcome.INTERRUPTED: "the run was interrupted (the program stopped)",
+    RunOutcome.RUNNING: "the run was interrupted (the program stopped)",
+    RunOutcome.FINISHED: "the swarm finished the course",
+    RunOutcome.ENDED: "free practice ended by the experimenter",
 }
 LATENESS_P99_LIMIT_MS = 5.0
 
@@ -59,15 +60,18 @@ def run_validity(kind: str, outcome: str, abort_reason: str | None = None) -> Ru
     """Whether a run of step kind ``kind`` that ended with ``outcome`` is valid."""
     if kind not in VALID_OUTCOMES:
         raise ValueError(f"{kind!r} is not a run step kind")
-    outcome = "interrupted" if outcome == "running" else outcome
-    if outcome in VALID_OUTCOMES[kind]:
-        return RunValidity(True, outcome, "")
-    reason = OUTCOME_REASONS.get(outcome, f"the run ended {outcome}")
-    if kind == FREE_PRACTICE and outcome == "finished":
+    try:
+        closed: str = RunOutcome.closed(outcome)
+    except ValueError:  # an outcome this version does not know: invalid, and said so
+        closed = str(outcome)
+    if closed in VALID_OUTCOMES[kind]:
+        return RunValidity(True, str(closed), "")
+    reason = OUTCOME_REASONS.get(closed, f"the run ended {closed}")
+    if kind == FREE_PRACTICE and closed == RunOutcome.FINISHED:
         reason = "free practice ended by itself"
-    if outcome == "aborted" and abort_reason:
+    if closed == RunOutcome.ABORTED and abort_reason:
         reason = f"{reason}: {abort_reason}"
-    return RunValidity(False, outcome, reason)
+    return RunValidity(False, str(closed), reason)
 
 
 def meta_validity(meta: Mapping[str, Any]) -> RunValidity:

@@ -1,7 +1,8 @@
 """Replay: open any recorded run and scrub through it in the monitor view.
 
-:class:`ReplayModel` (Qt-free) reads a run folder (``meta.json``, ``samples.csv``,
-``events.csv``; a torn last line of a crashed run is dropped) and gives the
+:class:`ReplayModel` (Qt-free) reads a run folder with :func:`sim.runfolder.read_run` (a torn
+last line of a crashed run is dropped; the course is found by the one rule of
+:func:`sim.course.find_run_course`) and gives the
 :class:`~widgets.monitor.MonitorFrame` of any sample: positions, states, focal agent, heading,
 centroid and commands from the sample row; gates, stars, crashes, disconnections, faults and the
 collected-star mask from the events up to that time.
@@ -30,12 +31,11 @@ from PySide6.QtWidgets import (
     QWidget,
 )
 
-from core.errors import LogError
-from sim.logger import read_meta
-from study.metrics import course_of, read_events, read_samples
+from sim.course import recorded_course
+from sim.progress import RunProgress
+from sim.runfolder import read_run
 from study.validity import meta_validity, quality_flags
 from widgets import style
-from sim.progress import RunProgress
 from widgets.monitor import MonitorFrame, MonitorView
 
 log = logging.getLogger(__name__)
@@ -44,52 +44,36 @@ SPEEDS = (0.25, 0.5, 1.0, 2.0, 4.0, 8.0)
 
 
 class ReplayModel:
-    """One logged run, indexable by sample."""
+    """One logged run, indexable by sample.
 
-    def __init__(self, run_dir: Path | str) -> None:
-        self.run_dir = Path(run_dir)
-        self.meta: dict[str, Any] = read_meta(self.run_dir)
-        samples, self.truncated = read_samples(self.run_dir)
-        events, trunc_e = read_events(self.run_dir)
-        self.truncated = self.truncated or trunc_e
-        if samples.empty:
-            raise LogError(f"{self.run_dir}: samples.csv has no rows")
-        course = course_of(self.meta, self.run_dir)
-        if course is None:
-            raise LogError(f"{self.run_dir}: the run's course cannot be found")
-        self.course = course
-        n = int(self.meta.get("n_agents", 0)) or sum(
-            1 for c in samples.columns if c.startswith("s") and c[1:].isdigit()
-        )
-        self.n_agents = n
-        self.t = samples["t"].to_numpy(float)
-        self.u = samples[["u_fwd", "u_lat", "u_vert", "u_yaw", "u_rho"]].to_numpy(float)
-        self.heading = samples["heading"].to_numpy(float)
-        self.focal = np.nan_to_num(samples["focal"].to_numpy(float), nan=-1).astype(int)
-        self.centroid = samples[["cx", "cy", "cz"]].to_numpy(float)
-        cols = [f"{a}{i}" for i in range(n) for a in ("x", "y", "z")]
-        self.pos = samples[cols].to_numpy(float).reshape(len(samples), n, 3)
-        self.status = np.nan_to_num(samples[[f"s{i}" for i in range(n)]].to_numpy(float)).astype(
-            int
-        )
-        ev = events
-        kind = ev["event"].astype(str).to_numpy()
-        et = ev["t"].to_numpy(float)
+    ``allow_changed_course`` opens a run whose course file changed since it was flown, with
+    the changed geometry (an exploratory look; :func:`sim.course.find_run_course`); without it
+    such a run is refused with a message naming both hashes, and :meth:`describe` says when the
+    override was used."""
 
-        def times(k: str) -> np.ndarray:
-            return np.sort(et[kind == k])
-
-        self._gate_t = times("gate")
-        self._crash_t = times("crash")
-        self._disc_t = times("disconnect")
-        self._fault_t = times("fault")
-        star_rows = kind == "star"
-        self._star_t = et[star_rows]
-        self._star_idx = ev["star"].to_numpy(float)[star_rows].astype(int)
-        order = np.argsort(self._star_t, kind="stable")
-        self._star_t = self._star_t[order]
-        self._star_idx = self._star_idx[order]
-        self.outcome = str(self.meta.get("outcome", "unknown"))
+    def __init__(self, run_dir: Path | str, allow_changed_course: bool = False) -> None:
+        run = read_run(run_dir)
+        self.run = run
+        self.run_dir = run.path
+        self.meta: dict[str, Any] = dict(run.meta)
+        self.truncated = run.truncated
+        self.course = run.course(allow_changed=allow_changed_course)
+        _, recorded_sha, _ = recorded_course(run.meta)
+        self.course_changed = bool(recorded_sha) and self.course.sha256 != recorded_sha
+        self.n_agents = run.n_agents
+        self.t = run.t
+        self.u = run.u
+        self.heading = run.heading
+        self.focal = run.focal
+        self.centroid = run.centroid
+        self.pos = run.positions
+        self.status = run.status
+        self._gate_t = run.event_times("gate")
+        self._crash_t = run.event_times("crash")
+        self._disc_t = run.event_times("disconnect")
+        self._fault_t = run.event_times("fault")
+        self._star_t, self._star_idx = run.star_events(len(self.course.stars))
+        self.outcome = run.outcome or "unknown"
 
     def __len__(self) -> int:
         return len(self.t)
@@ -109,10 +93,8 @@ class ReplayModel:
         def upto(arr: np.ndarray) -> int:
             return int(np.searchsorted(arr, t, side="right"))
 
-        n_stars = upto(self._star_t)
         collected = np.zeros(len(self.course.stars), dtype=bool)
-        idx = self._star_idx[:n_stars]
-        collected[idx[(idx >= 0) & (idx < len(collected))]] = True
+        collected[self._star_idx[: upto(self._star_t)]] = True
         return MonitorFrame(
             t=t,
             positions=self.pos[i],
@@ -142,6 +124,8 @@ class ReplayModel:
         rec = "recorded" if m.get("recorded") else "not recorded"
         extra = f"; abort reason: {m['abort_reason']}" if m.get("abort_reason") else ""
         torn = "; log ends with a torn line (crashed)" if self.truncated else ""
+        if self.course_changed:
+            torn += "; the course file has changed since this run (shown with the new geometry)"
         valid = ""
         if m.get("kind"):
             v = meta_validity(m)
@@ -200,9 +184,9 @@ class ReplayView(QWidget):
         self.play_button.clicked.connect(self.toggle_play)
         self.close_button.clicked.connect(self._close)
 
-    def open(self, run_dir: Path | str) -> ReplayModel:
+    def open(self, run_dir: Path | str, allow_changed_course: bool = False) -> ReplayModel:
         self.stop()
-        model = ReplayModel(run_dir)
+        model = ReplayModel(run_dir, allow_changed_course)
         self.model = model
         self.title.setText(f"Replay: {model.run_dir.name}")
         self.info.setText(model.describe())

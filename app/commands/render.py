@@ -6,30 +6,34 @@ At the course start (the swarm's initial state for ``--seed``) or at a moment of
     swarm-study render --course course1 --run participants/P01/runs/RUN --t 42.5 --out t42.png
 
 With ``--run``, the sample at or just before ``--t`` gives the agents, their status, the focal
-agent and the heading; the ``star`` events up to ``--t`` give the collected stars. The run's
-``meta.json`` must name the same course (id and file hash); ``--course`` may be left out when the
-run's course file is still where it was recorded.
+agent and the heading; the ``star`` events up to ``--t`` give the collected stars. The run folder
+is read by :func:`sim.runfolder.read_run` and its course found by the one rule of
+:func:`sim.course.find_run_course`: ``--course`` (or, left out, the course ``meta.json`` names)
+must be the course the run was flown on; a course file that changed since (another sha256) is
+refused unless ``courses/`` holds a copy with the recorded hash, or ``--allow-changed-course``
+asks for a look with the changed geometry.
 """
 
 from __future__ import annotations
 
 import argparse
 import contextlib
-import csv
 import math
 import os
 import tempfile
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from core.errors import ConfigError, LogError
 from core.kinds import AgentStatus
 from sim.config import SimConfig
-from sim.course import Course, load_course
-from sim.logger import read_meta
+from sim.course import Course, RunCourseChanged, load_course, recorded_course
 from sim.render import FpvRenderer, FrameInput, RenderSettings, encode_png
+
+if TYPE_CHECKING:
+    from sim.runfolder import RunFolder
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -44,93 +48,39 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--fov", type=float, default=90.0, help="horizontal field of view (deg)")
     p.add_argument("--out", required=True, type=Path, help="PNG file to write")
     p.add_argument("--force", action="store_true", help="replace --out if it exists")
+    p.add_argument(
+        "--allow-changed-course",
+        action="store_true",
+        help="render a run whose course file changed since it was flown, with the changed "
+        "geometry (a look only; refused otherwise)",
+    )
     p.set_defaults(func=run)
 
 
-def _course_for_run(args: argparse.Namespace, meta: dict[str, Any]) -> Course:
-    if args.course:
-        course = load_course(args.course)
-    elif meta.get("course_file"):
-        course = load_course(meta["course_file"])
-    else:
-        raise ConfigError("--course", "the run's meta.json names no course file; pass --course")
-    want_id, want_sha = meta.get("course"), meta.get("course_sha256")
-    if isinstance(want_id, str) and want_id != course.id:
-        raise LogError(f"{args.run}: the run was flown on course {want_id!r}, not {course.id!r}")
-    if isinstance(want_sha, str) and want_sha and course.sha256 and want_sha != course.sha256:
-        raise LogError(
-            f"{args.run}: course file {course.source} differs from the one the run was flown on "
-            f"(sha256 {course.sha256[:12]}... vs {want_sha[:12]}...)"
-        )
-    return course
-
-
-def _number(row: dict[str, str], key: str, where: str) -> float:
-    try:
-        return float(row[key])
-    except (KeyError, ValueError) as exc:
-        raise LogError(f"{where}: bad or missing {key!r}: {row.get(key)!r}") from exc
-
-
-def frame_at(run_dir: Path, t: float, course: Course, dt: float = 0.01) -> tuple[FrameInput, float]:
+def frame_at(
+    run: RunFolder | Path, t: float, course: Course, dt: float = 0.01
+) -> tuple[FrameInput, float]:
     """The FPV snapshot of a recorded run at time ``t``: the sample at or just before it (``t``
-    may lie up to one tick ``dt`` past the last sample)."""
-    samples = run_dir / "samples.csv"
-    try:
-        fh = open(samples, encoding="utf-8", newline="")  # noqa: SIM115 - closed below
-    except OSError as exc:
-        raise LogError(f"{samples}: cannot read ({exc.strerror or exc})") from exc
-    with fh:
-        reader = csv.DictReader(fh)
-        cols = reader.fieldnames or []
-        n = 0
-        while f"x{n}" in cols:
-            n += 1
-        for key in ("t", "heading", "focal"):
-            if key not in cols:
-                raise LogError(f"{samples}: no {key!r} column")
-        if n == 0:
-            raise LogError(f"{samples}: no agent columns (x0, y0, z0, s0, ...)")
-        chosen: dict[str, str] | None = None
-        first_t = last_t = math.nan
-        for row in reader:
-            rt = _number(row, "t", str(samples))
-            if math.isnan(first_t):
-                first_t = rt
-            last_t = rt
-            if rt <= t + 1e-9:
-                chosen = row
-            else:
-                break
-    if chosen is None:
-        if math.isnan(first_t):
-            raise LogError(f"{samples}: holds no samples")
-        raise LogError(f"{samples}: --t {t} is before the first sample (t = {first_t})")
-    sample_t = _number(chosen, "t", str(samples))
-    if t > last_t + dt + 1e-6 and sample_t == last_t:
+    may lie up to one tick ``dt`` past the last sample); the ``star`` events up to ``t`` give the
+    collected stars."""
+    from sim.runfolder import SAMPLES_NAME, RunFolder, read_run
+
+    if not isinstance(run, RunFolder):
+        run = read_run(run)
+    samples = run.path / SAMPLES_NAME
+    i = run.index_at(t)
+    if i is None:
+        raise LogError(f"{samples}: --t {t} is before the first sample (t = {run.t[0]})")
+    sample_t = float(run.t[i])
+    last_t = float(run.t[-1])
+    if t > last_t + dt + 1e-6:
         raise LogError(f"{samples}: the run ends at t = {last_t} s, before --t {t}")
-    where = f"{samples} at t = {sample_t}"
-    pos = np.array(
-        [[_number(chosen, f"{a}{i}", where) for a in "xyz"] for i in range(n)], dtype=float
-    )
-    status = np.array([int(_number(chosen, f"s{i}", where)) for i in range(n)], dtype=np.int8)
-    collected = np.zeros(len(course.stars), dtype=bool)
-    events = run_dir / "events.csv"
-    if events.exists():
-        with open(events, encoding="utf-8", newline="") as fh:
-            for row in csv.DictReader(fh):
-                if row.get("event") != "star" or _number(row, "t", str(events)) > t + 1e-9:
-                    continue
-                k = int(_number(row, "star", str(events)))
-                if not 0 <= k < len(collected):
-                    raise LogError(f"{events}: star {k} does not exist on course {course.id!r}")
-                collected[k] = True
     frame = FrameInput(
-        positions=pos,
-        status=status,
-        focal=int(_number(chosen, "focal", where)),
-        heading_deg=_number(chosen, "heading", where),
-        collected=collected,
+        positions=run.positions[i].copy(),
+        status=run.status[i].astype(np.int8),
+        focal=int(run.focal[i]),
+        heading_deg=float(run.heading[i]),
+        collected=run.collected_at(t, len(course.stars)),
     )
     return frame, sample_t
 
@@ -174,12 +124,25 @@ def run(args: argparse.Namespace) -> int:
         width=args.width, height=args.height, ipd_m=args.ipd, fov_h_deg=args.fov
     )
     if args.run is not None:
-        meta = read_meta(args.run)
-        course = _course_for_run(args, meta)
-        config = meta.get("config")
+        from sim.runfolder import read_run
+
+        run_folder = read_run(args.run)
+        try:
+            course = run_folder.course(args.course, allow_changed=args.allow_changed_course)
+        except RunCourseChanged as exc:
+            raise RunCourseChanged(
+                f"{exc}; pass --allow-changed-course for a look with the changed geometry",
+                exc.path,
+                exc.recorded_sha256,
+                exc.found_sha256,
+            ) from exc
+        config = run_folder.meta.get("config")
         dt = config.get("dt", 0.01) if isinstance(config, dict) else 0.01
-        frame, t = frame_at(args.run, args.t, course, float(dt))
+        frame, t = frame_at(run_folder, args.t, course, float(dt))
         where = f"{args.run.name} at t = {t:.3f} s"
+        recorded_sha = recorded_course(run_folder.meta)[1]
+        if recorded_sha and course.sha256 != recorded_sha:
+            where += " (with the changed course file)"
     else:
         if not args.course:
             raise ConfigError("--course", "give a course file or built-in id")

@@ -144,3 +144,32 @@ def test_render_needs_a_run_for_t(tmp_path: Path, capsys: pytest.CaptureFixture[
         == 1
     )
     assert "missing; not a run folder" in capsys.readouterr().err
+
+
+def test_render_refuses_a_changed_course_unless_asked(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A run's course file edited since the run is refused (both hashes named); the override
+    renders it for a look and says so."""
+    mine = tmp_path / "mine.toml"
+    text = Path(load_course("course1").source).read_text(encoding="utf-8")
+    mine.write_text(text.replace('id = "course1"', 'id = "mine"', 1), encoding="utf-8")
+    recorded = load_course(mine).sha256
+    run_dir = tmp_path / "run"
+    meta = {"course": "mine", "course_file": str(mine), "course_sha256": recorded}
+    with RunLogger(run_dir, 2, meta) as log:
+        pos = np.array([[0.0, 0, 5], [1, 0, 5]])
+        log.write_sample(0.0, np.zeros(5), 0.0, 0, pos.mean(axis=0), pos, np.zeros(2))
+    with open(mine, "a", encoding="utf-8") as f:
+        f.write("\n# edited after the run\n")
+    out = tmp_path / "x.png"
+    args = ["render", "--run", str(run_dir), "--t", "0", "--out", str(out)]
+    args += ["--width", "160", "--height", "120"]
+    assert main(args) == 1
+    err = capsys.readouterr().err
+    assert "has changed since the run was flown" in err and recorded in err
+    assert load_course(mine).sha256 in err and "--allow-changed-course" in err
+    assert not out.exists()
+    assert main([*args, "--allow-changed-course"]) == 0
+    assert "with the changed course file" in capsys.readouterr().out
+    assert read_png(out).shape == (120, 320, 3)

@@ -488,3 +488,26 @@ def test_long_logged_run_counts_every_threshold_interval(tmp_path):
     assert m.change_pct["fwd"] == 100.0 and m.change_pct["yaw"] == 100.0
     assert m.multi_dof_pct == 100.0
     assert m.run["active_control_s"] == pytest.approx(650.0 - DT, abs=1e-9)
+
+
+def test_a_run_whose_course_file_changed_is_not_measured(tmp_path):
+    """The gate errors of a run must come from the geometry it was flown on: a course file
+    edited since (another sha256, no copy with the recorded one in courses/) is an error naming
+    both hashes, with no override for the metrics (sim.course.find_run_course)."""
+    from sim.course import RunCourseChanged
+
+    mine = tmp_path / "mine.toml"
+    text = Path(load_course("course1").source).read_text(encoding="utf-8")
+    mine.write_text(text.replace('id = "course1"', 'id = "mine"', 1), encoding="utf-8")
+    course = load_course(mine)
+    meta = {"course": "mine", "course_file": str(mine), "course_sha256": course.sha256}
+    c = np.vstack([line([0, 0, 5], [10, 0, 5], 100), [[10, 0, 5]]])
+    events = [ev_at("start", 0.0, c[0]), ev_at("finish", 1.0, c[-1])]
+    run = write_run(tmp_path / "r", c, events=events, meta=meta)
+    assert compute_metrics(run).completion_time_s == pytest.approx(1.0)
+    with open(mine, "a", encoding="utf-8") as f:
+        f.write("\n# moved a gate after the run\n")
+    with pytest.raises(RunCourseChanged, match=course.sha256):
+        compute_metrics(run)
+    # A course given explicitly is the caller's choice (the study report passes none).
+    assert compute_metrics(run, course=course).completion_time_s == pytest.approx(1.0)
