@@ -1,12 +1,27 @@
-"""The architecture's promises that the import linter cannot check: what an import costs."""
+"""The layering rules of DESIGN.md section 2: import-linter's contracts (one ``layers`` contract
+with the order core < sim < devices < study < widgets < app, Qt only above study, nothing heavy
+in core), and what the linter cannot check: what an import costs."""
 
 from __future__ import annotations
 
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+
+
+def test_import_contracts_hold() -> None:
+    exe = Path(sys.executable).with_name("lint-imports")
+    result = subprocess.run(
+        [str(exe), "--no-cache"], cwd=ROOT, capture_output=True, text=True, check=False
+    )
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert "broken" not in result.stdout.lower().replace("0 broken", "")
+    assert "Layers: app > widgets > study > devices > sim > core KEPT" in result.stdout
 
 HEAVY = ("numba", "pybullet", "PySide6", "pandas")
 
