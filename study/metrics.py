@@ -83,21 +83,63 @@ PAIRS: tuple[tuple[str, str], ...] = tuple(combinations(COMMANDS, 2))
 PAIR_KEYS: tuple[str, ...] = tuple(f"{a}-{b}" for a, b in PAIRS)
 DEFAULT_STARS = 316
 
-METRIC_KEYS = (
-    "completion_time_s",
-    "path_length_m",
-    "mean_speed_mps",
-    "path_directness",
-    "excess_horizontal_m",
-    "excess_vertical_m",
-    "gate_error_m",
-    "collection_yield",
-    "crashes",
-    "disconnections",
-    "command_variation",
-    "multi_dof_pct",
-    "co_change_pct",
+
+@dataclass(frozen=True)
+class Metric:
+    """A per-run metric: ``key`` is its field of :class:`RunMetrics` and its column in
+    ``runs.csv`` and ``participants.csv``; ``label`` the one name every table, figure and
+    printout shows (the statistics' :class:`study.stats.Measure` takes it from here); ``unit``
+    and the decimals it is printed with."""
+
+    key: str
+    label: str
+    unit: str = ""
+    digits: int = 2
+
+
+COMMAND_LABELS: dict[str, str] = {
+    "fwd": "Forward",
+    "lat": "Lateral",
+    "vert": "Vertical",
+    "yaw": "Yaw",
+    "rho": "Spacing",
+}
+
+METRICS: tuple[Metric, ...] = (
+    Metric("completion_time_s", "Completion time", "s", 2),
+    Metric("path_length_m", "Centroid path length", "m", 2),
+    Metric("mean_speed_mps", "Mean speed", "m/s", 3),
+    Metric("path_directness", "Path directness", "", 4),
+    Metric("excess_horizontal_m", "Excess horizontal travel", "m", 2),
+    Metric("excess_vertical_m", "Excess vertical travel", "m", 2),
+    Metric("gate_error_m", "Gate-centering error", "m", 3),
+    Metric("collection_yield", "Collection yield", "", 4),
+    Metric("crashes", "Crash count", "", 0),
+    Metric("disconnections", "Disconnection events", "", 0),
+    Metric("command_variation", "Command variation E_cmd", "", 2),
+    Metric("multi_dof_pct", "Multi-DOF coordination", "%", 1),
 )
+"""The scalar per-run metrics, in the order of the paper's section III-C."""
+
+CO_CHANGE_COLUMNS: dict[str, str] = {k: "co_" + k.replace("-", "_") for k in PAIR_KEYS}
+"""The flat column (``runs.csv``, ``participants.csv``) of each co-change pair."""
+
+CO_CHANGE_METRICS: tuple[Metric, ...] = tuple(
+    Metric(
+        CO_CHANGE_COLUMNS[f"{a}-{b}"],
+        f"Co-change {COMMAND_LABELS[a]}-{COMMAND_LABELS[b]}",
+        "%",
+        1,
+    )
+    for a, b in PAIRS
+)
+"""The 10 pairwise co-change percentages, under their flat column names."""
+
+METRIC_BY_KEY: dict[str, Metric] = {m.key: m for m in (*METRICS, *CO_CHANGE_METRICS)}
+
+METRIC_KEYS: tuple[str, ...] = (*(m.key for m in METRICS), "co_change_pct")
+"""The keys of :meth:`RunMetrics.to_dict` (the data contract): the scalar metrics and the
+co-change pairs as one dict."""
 
 
 # ----------------------------------------------------------------------------------------------
@@ -325,8 +367,8 @@ class RunMetrics:
         for k in METRIC_KEYS:
             if k != "co_change_pct":
                 row[k] = getattr(self, k)
-        for key in PAIR_KEYS:
-            row["co_" + key.replace("-", "_")] = self.co_change_pct.get(key)
+        for key, column in CO_CHANGE_COLUMNS.items():
+            row[column] = self.co_change_pct.get(key)
         for c in COMMANDS:
             row["change_" + c] = self.change_pct.get(c)
         return row

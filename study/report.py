@@ -41,7 +41,13 @@ from core.kinds import AgentStatus
 from sim.course import Course, RunCourseError
 from sim.logger import read_meta
 from sim.runfolder import RunFolder, read_run
-from study.metrics import COMMANDS, PAIR_KEYS, compute_metrics
+from study.metrics import (
+    CO_CHANGE_COLUMNS,
+    COMMAND_LABELS,
+    COMMANDS,
+    PAIR_KEYS,
+    compute_metrics,
+)
 from study.protocol import INTERFACE_LABELS, INTERFACES
 from study.questionnaires import (
     FINAL_OPTIONS,
@@ -54,11 +60,10 @@ from study.questionnaires import (
 from study.records import SESSION_NAME, Participant, RecordError, ResultsRoot
 from study.stats import (
     CHANGE_KEYS,
-    COMMAND_LABELS,
     FAMILIES,
     FAMILY_LABELS,
-    OUTCOME_BY_KEY,
-    RUN_OUTCOME_KEYS,
+    MEASURE_BY_KEY,
+    RUN_MEASURE_KEYS,
     compare,
     participant_means,
 )
@@ -81,7 +86,7 @@ SPAN_KEYS: tuple[tuple[str, str], ...] = (
     ("controller_separation_m", "Controller separation (m)"),
     ("controller_height_m", "Controller height (m)"),
 )
-PAIRED_FIGURE_OUTCOMES = (
+PAIRED_FIGURE_MEASURES = (
     "completion_time_s",
     "path_length_m",
     "mean_speed_mps",
@@ -422,7 +427,7 @@ def collect(root: Path | str, progress: Progress | None = None, workers: int = 1
                 problems.append(f"{p.id}: {n_used} recorded runs instead of 4")
 
     # Per participant and interface: the means of the used runs plus the questionnaires.
-    keys = [k for k in (*RUN_OUTCOME_KEYS, *CHANGE_KEYS) if not runs.empty and k in runs]
+    keys = [k for k in (*RUN_MEASURE_KEYS, *CHANGE_KEYS) if not runs.empty and k in runs]
     if not runs.empty and runs["used"].any():
         table = participant_means(runs, keys)
     else:
@@ -480,14 +485,14 @@ def _p_text(p: float) -> str:
 def figure_paired(table: pd.DataFrame, stats: pd.DataFrame, path: Path) -> Path:
     """Participant-level outcomes per interface: boxes (IQR, median), mean diamonds, outlier
     circles, each participant's pair joined by a thin line, Holm-adjusted significance stars."""
-    keys = [k for k in PAIRED_FIGURE_OUTCOMES if k in table.columns]
+    keys = [k for k in PAIRED_FIGURE_MEASURES if k in table.columns]
     ncol = 5
     nrow = max(1, math.ceil(len(keys) / ncol))
     fig = Figure(figsize=(3.1 * ncol, 2.9 * nrow), layout="constrained")
     st = stats.set_index("outcome") if not stats.empty else pd.DataFrame()
     for i, key in enumerate(keys):
         ax = fig.add_subplot(nrow, ncol, i + 1)
-        o = OUTCOME_BY_KEY[key]
+        o = MEASURE_BY_KEY[key]
         wide = table.pivot(index="participant", columns="interface", values=key)
         series = [
             wide[iface].dropna().to_numpy(float) if iface in wide else np.zeros(0)
@@ -547,7 +552,7 @@ def co_change_matrices(table: pd.DataFrame) -> dict[str, np.ndarray]:
                 mat[i, i] = sub[col].mean()
         for key in PAIR_KEYS:
             a, b = key.split("-")
-            col = "co_" + key.replace("-", "_")
+            col = CO_CHANGE_COLUMNS[key]
             if col in sub:
                 ia, ib = COMMANDS.index(a), COMMANDS.index(b)
                 mat[ia, ib] = mat[ib, ia] = sub[col].mean()

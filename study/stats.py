@@ -51,7 +51,7 @@ from fractions import Fraction
 import numpy as np
 import pandas as pd
 
-from study.metrics import COMMANDS, DEFAULT_STARS, PAIR_KEYS
+from study.metrics import CO_CHANGE_METRICS, COMMANDS, DEFAULT_STARS, METRIC_BY_KEY
 from study.questionnaires import TLX_SUBSCALES
 
 log = logging.getLogger(__name__)
@@ -64,15 +64,25 @@ RUN_MEANS = 12  # lcm(1, 2, 3, 4)
 
 
 @dataclass(frozen=True)
-class Outcome:
+class Measure:
+    """One measure the study compares between the interfaces (a row of ``stats.csv``, whose
+    ``outcome`` column holds its key). Not :class:`core.kinds.RunOutcome`, how a run ended."""
+
     key: str  # column of participants.csv
     label: str
     unit: str
     family: str
     better: str | None  # "lower", "higher" or None (no direction is "better")
     # Participant values are exact multiples of 1 / grid (counts, fractions of fixed totals);
-    # None for continuous outcomes. See "How the differences are formed" above.
+    # None for continuous measures. See "How the differences are formed" above.
     grid: int | None = None
+
+    @classmethod
+    def of(cls, key: str, family: str, better: str | None, grid: int | None = None) -> Measure:
+        """The measure of the per-run metric ``key``, under the metric's own label and unit
+        (:data:`study.metrics.METRICS`: one label per metric everywhere)."""
+        m = METRIC_BY_KEY[key]
+        return cls(m.key, m.label, m.unit, family, better, grid)
 
 
 FAMILIES = ("efficiency", "trajectory", "command", "co_change", "task", "subjective")
@@ -84,48 +94,30 @@ FAMILY_LABELS = {
     "task": "Task performance and swarm integrity",
     "subjective": "Subjective experience",
 }
-COMMAND_LABELS = {
-    "fwd": "Forward",
-    "lat": "Lateral",
-    "vert": "Vertical",
-    "yaw": "Yaw",
-    "rho": "Spacing",
-}
 
-OUTCOMES: tuple[Outcome, ...] = (
-    Outcome("completion_time_s", "Completion time", "s", "efficiency", "lower"),
-    Outcome("path_length_m", "Centroid path length", "m", "efficiency", "lower"),
-    Outcome("mean_speed_mps", "Mean speed", "m/s", "efficiency", "higher"),
-    Outcome("path_directness", "Path directness", "", "trajectory", "higher"),
-    Outcome("excess_horizontal_m", "Excess horizontal travel", "m", "trajectory", "lower"),
-    Outcome("excess_vertical_m", "Excess vertical travel", "m", "trajectory", "lower"),
-    Outcome("command_variation", "Command variation E_cmd", "", "command", "lower"),
-    Outcome("multi_dof_pct", "Multi-DOF coordination", "%", "command", "higher"),
+MEASURES: tuple[Measure, ...] = (
+    Measure.of("completion_time_s", "efficiency", "lower"),
+    Measure.of("path_length_m", "efficiency", "lower"),
+    Measure.of("mean_speed_mps", "efficiency", "higher"),
+    Measure.of("path_directness", "trajectory", "higher"),
+    Measure.of("excess_horizontal_m", "trajectory", "lower"),
+    Measure.of("excess_vertical_m", "trajectory", "lower"),
+    Measure.of("command_variation", "command", "lower"),
+    Measure.of("multi_dof_pct", "command", "higher"),
+    *(Measure.of(m.key, "co_change", None) for m in CO_CHANGE_METRICS),
+    Measure.of("gate_error_m", "task", "lower"),
+    Measure.of("collection_yield", "task", "higher", RUN_MEANS * DEFAULT_STARS),
+    Measure.of("crashes", "task", "lower", RUN_MEANS),
+    Measure.of("disconnections", "task", "lower", RUN_MEANS),
+    Measure("tlx_weighted", "NASA-TLX (weighted)", "", "subjective", "lower", 15),
+    Measure("sus", "SUS", "", "subjective", "higher", 2),
     *(
-        Outcome(
-            "co_" + k.replace("-", "_"),
-            f"Co-change {COMMAND_LABELS[k.split('-')[0]]}-{COMMAND_LABELS[k.split('-')[1]]}",
-            "%",
-            "co_change",
-            None,
-        )
-        for k in PAIR_KEYS
-    ),
-    Outcome("gate_error_m", "Gate-centering error", "m", "task", "lower"),
-    Outcome(
-        "collection_yield", "Collection yield", "", "task", "higher", RUN_MEANS * DEFAULT_STARS
-    ),
-    Outcome("crashes", "Crash count", "", "task", "lower", RUN_MEANS),
-    Outcome("disconnections", "Disconnection events", "", "task", "lower", RUN_MEANS),
-    Outcome("tlx_weighted", "NASA-TLX (weighted)", "", "subjective", "lower", 15),
-    Outcome("sus", "SUS", "", "subjective", "higher", 2),
-    *(
-        Outcome(f"tlx_{s.key}", f"TLX {s.title}", "", "subjective", "lower", 1)
+        Measure(f"tlx_{s.key}", f"TLX {s.title}", "", "subjective", "lower", 1)
         for s in TLX_SUBSCALES
     ),
 )
-OUTCOME_BY_KEY = {o.key: o for o in OUTCOMES}
-RUN_OUTCOME_KEYS = tuple(o.key for o in OUTCOMES if o.family not in ("subjective",))
+MEASURE_BY_KEY = {o.key: o for o in MEASURES}
+RUN_MEASURE_KEYS = tuple(o.key for o in MEASURES if o.family not in ("subjective",))
 CHANGE_KEYS = tuple(f"change_{c}" for c in COMMANDS)
 
 
@@ -288,7 +280,7 @@ def stars(p: float | None) -> str:
 # Study-level comparison
 
 
-def participant_means(runs: pd.DataFrame, keys: Sequence[str] = RUN_OUTCOME_KEYS) -> pd.DataFrame:
+def participant_means(runs: pd.DataFrame, keys: Sequence[str] = RUN_MEASURE_KEYS) -> pd.DataFrame:
     """Mean of the recorded runs per participant and interface. ``runs`` needs ``participant``,
     ``interface`` and the outcome columns; only rows with ``used`` true are averaged (all rows
     if there is no ``used`` column). A run without a value (a run that timed out has no
@@ -314,11 +306,12 @@ def paired(table: pd.DataFrame, key: str) -> pd.DataFrame:
     return wide[["transmitter", "body"]].astype(float).dropna()
 
 
-def compare(table: pd.DataFrame, outcomes: Sequence[Outcome] = OUTCOMES) -> pd.DataFrame:
-    """One row per outcome: family, n, means, SDs, difference (body - transmitter), percent
-    change, counts of participants, W, p, Holm-adjusted p within the family, effect size."""
+def compare(table: pd.DataFrame, measures: Sequence[Measure] = MEASURES) -> pd.DataFrame:
+    """One row per measure (``stats.csv``; its ``outcome`` column holds the measure's key):
+    family, n, means, SDs, difference (body - transmitter), percent change, counts of
+    participants, W, p, Holm-adjusted p within the family, effect size."""
     rows = []
-    for o in outcomes:
+    for o in measures:
         if o.key not in table.columns:
             continue
         pr = paired(table, o.key)

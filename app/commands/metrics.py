@@ -6,22 +6,7 @@ import argparse
 import json
 from pathlib import Path
 
-from study.metrics import COMMANDS, compute_metrics
-
-_LINES = (
-    ("completion_time_s", "Completion time", "s", 2),
-    ("path_length_m", "Centroid path length", "m", 2),
-    ("mean_speed_mps", "Mean speed", "m/s", 3),
-    ("path_directness", "Path directness", "", 4),
-    ("excess_horizontal_m", "Excess horizontal travel", "m", 2),
-    ("excess_vertical_m", "Excess vertical travel", "m", 2),
-    ("gate_error_m", "Gate-centering error", "m", 3),
-    ("collection_yield", "Collection yield", "", 4),
-    ("crashes", "Crashes", "", 0),
-    ("disconnections", "Disconnection events", "", 0),
-    ("command_variation", "Command variation E_cmd", "", 2),
-    ("multi_dof_pct", "Multi-DOF coordination", "%", 1),
-)
+from study.metrics import COMMANDS, METRICS, compute_metrics
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -52,8 +37,9 @@ def run(args: argparse.Namespace) -> int:
         f"outcome {info.get('outcome')}, {info.get('gates_crossed')} gates, "
         f"{info.get('stars_collected')}/{info.get('stars_total')} stars"
     )
-    for key, label, unit, digits in _LINES:
-        print(f"  {label:28s} {_fmt(getattr(m, key), digits)} {unit}".rstrip())
+    for metric in METRICS:
+        value = _fmt(getattr(m, metric.key), metric.digits)
+        print(f"  {metric.label:28s} {value} {metric.unit}".rstrip())
     names = {"fwd": "fwd", "lat": "lat", "vert": "vert", "yaw": "yaw", "rho": "rho"}
     print("  Co-change (% of active control time):")
     for key, v in m.co_change_pct.items():

@@ -15,8 +15,8 @@ from hypothesis import strategies as st
 from scipy.stats import PermutationMethod, wilcoxon
 
 from study.stats import (
-    OUTCOME_BY_KEY,
-    OUTCOMES,
+    MEASURE_BY_KEY,
+    MEASURES,
     compare,
     exact_value,
     holm,
@@ -178,9 +178,9 @@ def test_participant_means_and_compare():
 
 
 def test_outcome_families_cover_the_paper():
-    fams = {o.family for o in OUTCOMES}
+    fams = {o.family for o in MEASURES}
     assert fams == {"efficiency", "trajectory", "command", "co_change", "task", "subjective"}
-    assert sum(o.family == "co_change" for o in OUTCOMES) == 10
+    assert sum(o.family == "co_change" for o in MEASURES) == 10
 
 
 def test_a_missing_run_value_makes_the_participant_mean_missing():
@@ -263,7 +263,7 @@ def test_all_zero_differences_are_handled_explicitly():
             for iface in ("transmitter", "body")
         ]
     )
-    row = compare(table, [OUTCOME_BY_KEY["crashes"]]).iloc[0]
+    row = compare(table, [MEASURE_BY_KEY["crashes"]]).iloc[0]
     assert row["p"] == 1.0 and row["n_equal"] == 8 and row["W_plus"] == 0.0
 
 
@@ -317,7 +317,7 @@ def test_collection_yield_ties_are_kept():
     assert len({abs(v) for v in float_d}) > len({abs(v) for v in exact_d})
     assert signed_rank_test(float_d).w_plus == 48.0
     assert signed_rank_test(float_d).p == pytest.approx(0.795, abs=5e-4)
-    row = compare(means, [OUTCOME_BY_KEY["collection_yield"]]).iloc[0]
+    row = compare(means, [MEASURE_BY_KEY["collection_yield"]]).iloc[0]
     w, p = all_sign_flips(exact_d)
     assert row["W_plus"] == float(w) == 49.5
     assert row["p"] == float(p) == pytest.approx(0.865, abs=5e-4)
@@ -331,7 +331,7 @@ def test_a_float_noise_difference_is_a_zero():
     tx = [[44, 46], [40, 41], [50, 52], [43, 45]]
     body = [[45, 45], [44, 47], [47, 49], [49, 46]]
     means = participant_means(_yield_runs(tx, body), ["collection_yield"])
-    row = compare(means, [OUTCOME_BY_KEY["collection_yield"]]).iloc[0]
+    row = compare(means, [MEASURE_BY_KEY["collection_yield"]]).iloc[0]
     assert row["n_nonzero"] == 3 and row["n_equal"] == 1
     exact_d = [F(sum(b) - sum(t), 632) for t, b in zip(tx, body, strict=True)]
     assert row["p"] == float(all_sign_flips(exact_d)[1])
@@ -354,7 +354,7 @@ def test_weighted_tlx_ties_are_kept():
     wide = table.pivot(index="participant", columns="interface", values="tlx_weighted")
     assert signed_rank_test((wide["body"] - wide["transmitter"]).to_numpy()).w_plus == 57.0
     exact_d = [F(b - t, 15) for t, b in zip(TLX_TX, TLX_BODY, strict=True)]
-    row = compare(table, [OUTCOME_BY_KEY["tlx_weighted"]]).iloc[0]
+    row = compare(table, [MEASURE_BY_KEY["tlx_weighted"]]).iloc[0]
     w, p = all_sign_flips(exact_d)
     assert row["W_plus"] == float(w) == 56.5
     assert row["p"] == float(p)
@@ -376,12 +376,12 @@ def test_continuous_outcomes_tie_at_12_significant_digits():
 
 
 def test_grids_of_the_count_and_fraction_outcomes():
-    grids = {o.key: o.grid for o in OUTCOMES if o.grid is not None}
+    grids = {o.key: o.grid for o in MEASURES if o.grid is not None}
     assert grids["collection_yield"] % 316 == 0 and grids["collection_yield"] % 2 == 0
     assert grids["crashes"] % 2 == 0 and grids["disconnections"] % 2 == 0
     assert grids["tlx_weighted"] == 15 and grids["sus"] == 2
-    assert OUTCOME_BY_KEY["completion_time_s"].grid is None
-    assert OUTCOME_BY_KEY["multi_dof_pct"].grid is None
+    assert MEASURE_BY_KEY["completion_time_s"].grid is None
+    assert MEASURE_BY_KEY["multi_dof_pct"].grid is None
 
 
 def test_random_tied_samples_match_all_sign_flips():
