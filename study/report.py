@@ -37,7 +37,7 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Patch, Polygon
 
 from core.errors import LogError, SwarmStudyError
-from core.kinds import AgentStatus
+from core.kinds import INTERFACES, AgentStatus, Interface, RunOutcome
 from sim.course import Course, RunCourseError
 from sim.logger import read_meta
 from sim.runfolder import RunFolder, read_run
@@ -48,7 +48,7 @@ from study.metrics import (
     PAIR_KEYS,
     compute_metrics,
 )
-from study.protocol import INTERFACE_LABELS, INTERFACES
+from study.protocol import INTERFACE_LABELS
 from study.questionnaires import (
     FINAL_OPTIONS,
     TLX_KEYS,
@@ -74,8 +74,9 @@ log = logging.getLogger(__name__)
 ORANGE = "#E69F00"  # transmitter
 TEAL = "#009E8C"  # body motion
 GREY = "#9A9A9A"
-COLORS = {"transmitter": ORANGE, "body": TEAL}
-PLOT_ORDER = ("transmitter", "body")  # left to right in every paired plot, as in the paper
+COLORS = {Interface.TRANSMITTER: ORANGE, Interface.BODY: TEAL}
+# Left to right in every paired plot, as in the paper.
+PLOT_ORDER: tuple[Interface, ...] = (Interface.TRANSMITTER, Interface.BODY)
 
 # The five spans of the paper's Table I, as devices.calibration.CalibrationRanges.spans() names
 # them: opposing excursions combined for angles, max - min for positions.
@@ -296,7 +297,7 @@ def run_verdicts(p: Participant) -> dict[str, dict[str, Any]]:
         rid = a.get("run_id")
         if rid and a.get("valid") is False:
             out[rid] = {"status": "invalid", "status_reason": a.get("reason", "")}
-        elif rid and a.get("outcome") == "interrupted":
+        elif rid and a.get("outcome") == RunOutcome.INTERRUPTED:
             out[rid] = {"status": "not_counted", "status_reason": "interrupted"}
     for rec in p.session.get("steps_completed", []):
         rid = rec.get("run_id")
@@ -514,7 +515,9 @@ def figure_paired(table: pd.DataFrame, stats: pd.DataFrame, path: Path) -> Path:
                 patch.set_alpha(0.75)
         both = wide.reindex(columns=list(PLOT_ORDER)).dropna()
         for _, r in both.iterrows():
-            ax.plot([0, 1], [r["transmitter"], r["body"]], color=GREY, lw=0.6, alpha=0.6, zorder=1)
+            ax.plot(
+                [0, 1], [r[iface] for iface in PLOT_ORDER], color=GREY, lw=0.6, alpha=0.6, zorder=1
+            )
         ax.set_xticks([0, 1], ["Transmitter", "Body"])
         ax.set_title(o.label + (f" ({o.unit})" if o.unit else ""), fontsize=9)
         ax.tick_params(labelsize=8)
@@ -568,7 +571,8 @@ def figure_co_change(table: pd.DataFrame, path: Path) -> Path:
     axes = fig.subplots(1, 2)
     labels = [COMMAND_LABELS[c] for c in COMMANDS]
     im = None
-    for ax, iface, tag in zip(axes, ("body", "transmitter"), ("a", "b"), strict=True):
+    panels = (Interface.BODY, Interface.TRANSMITTER)
+    for ax, iface, tag in zip(axes, panels, ("a", "b"), strict=True):
         m = mats[iface]
         im = ax.imshow(m, vmin=0, vmax=vmax, cmap="viridis")
         ax.set_xticks(range(5), labels, rotation=30, fontsize=8)
@@ -693,7 +697,7 @@ def figure_trajectories(
         ok = focal >= 0
         fx = np.where(ok, xs[rows, np.clip(focal, 0, n - 1)], np.nan)
         fy = np.where(ok, ys[rows, np.clip(focal, 0, n - 1)], np.nan)
-        ls = "-" if iface == "body" else "--"
+        ls = "-" if iface == Interface.BODY else "--"
         ax_top.plot(fx, fy, color=color, lw=2.2, ls=ls, label=f"{INTERFACE_LABELS[iface]} (focal)")
         c = run.centroid
         good = np.isfinite(c).all(axis=1)

@@ -51,6 +51,7 @@ from fractions import Fraction
 import numpy as np
 import pandas as pd
 
+from core.kinds import Interface
 from study.metrics import CO_CHANGE_METRICS, COMMANDS, DEFAULT_STARS, METRIC_BY_KEY
 from study.questionnaires import TLX_SUBSCALES
 
@@ -300,10 +301,11 @@ def paired(table: pd.DataFrame, key: str) -> pd.DataFrame:
     """Participants with a finite value of ``key`` under both interfaces: columns transmitter,
     body (indexed by participant)."""
     wide = table.pivot(index="participant", columns="interface", values=key)
-    for iface in ("transmitter", "body"):
+    pair = [Interface.TRANSMITTER.value, Interface.BODY.value]
+    for iface in pair:
         if iface not in wide.columns:
             wide[iface] = np.nan
-    return wide[["transmitter", "body"]].astype(float).dropna()
+    return wide[pair].astype(float).dropna()
 
 
 def compare(table: pd.DataFrame, measures: Sequence[Measure] = MEASURES) -> pd.DataFrame:
@@ -315,7 +317,7 @@ def compare(table: pd.DataFrame, measures: Sequence[Measure] = MEASURES) -> pd.D
         if o.key not in table.columns:
             continue
         pr = paired(table, o.key)
-        tx, body = pr["transmitter"].to_numpy(), pr["body"].to_numpy()
+        tx, body = pr[Interface.TRANSMITTER].to_numpy(), pr[Interface.BODY].to_numpy()
         d = paired_differences(tx, body, o.grid)  # exact: equal differences tie
         res = signed_rank_test(d)
         n = len(d)
