@@ -1,20 +1,24 @@
 """The console's devices: hardware drivers or their simulated twins, one place that owns them.
 
 :class:`DeviceRig` is Qt-free. It builds the input devices a session needs from a
-:class:`DeviceConfig`, keeps a short history of every device's samples (for the calibration
-plots and the status bar), and hands each run the input source and mapping of its interface.
+:class:`DeviceConfig` and the table of device kinds (:data:`DEVICE_KINDS`: for each kind its
+hardware driver, its simulated twin, its label and its nominal rate, after qudi's hardware and
+dummy modules), keeps a short :class:`~devices.history.SampleHistory` of every device's samples
+(for the calibration plots and the status bar), and hands each run the input source and mapping
+of its interface (:class:`~devices.runinput.RunInput`).
 
 Modes
 -----
 ``hardware``   LPMS-B2 on a serial port (torso), the OpenXR headset (head yaw and the two
                controllers) and the Taranis over USB. A device that cannot be opened falls back
-               to its simulated twin, with a note the console shows.
+               to its simulated twin, with a note the console shows; the three body devices fall
+               back together, because the body sample is assembled from all three.
 ``simulated``  laptop mode: the keyboard sets :class:`~devices.simulated.VirtualSticks`; the
                transmitter block flies with them directly, and the body block flies a simulated
                person (:class:`~devices.simulated.SyntheticBodyParticipant`) whose postures follow
                the sticks, so the body block still goes device samples -> calibrated body
                mapping -> swarm. During calibration the simulated person holds each pose the
-               wizard asks for.
+               wizard asks for (:mod:`devices.pilots`).
 ``synthetic``  as ``simulated``, but the synthetic autopilot (:class:`sim.pilot.AutoPilot`) flies
                through the simulated person or the simulated transmitter: a whole session without
                anybody at the keyboard. With ``free_running`` the runs go as fast as the machine
@@ -23,38 +27,43 @@ Modes
 
 Threads
 -------
-One device thread per rig: it steps the simulated person (outside runs; during a run the run
-loop steps it after every tick) and copies each device's newest sample into a
-:class:`SampleHistory`. Hardware drivers run their own reader threads. ``close()`` stops all of
-them and always runs.
+One device thread per rig (a :class:`~devices.sources.ReaderThread`): it steps the simulated
+person (outside runs; during a run the run loop steps it after every tick) and copies each
+device's newest sample into its history. Hardware drivers run their own reader threads.
+``close()`` stops all of them and always runs.
 """
 
 from __future__ import annotations
 
-import bisect
 import dataclasses
 import logging
 import math
 import threading
 import time
-from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, ClassVar
+from typing import Any, Protocol, cast
 
 import numpy as np
 
 from core.config import config_from_dict
 from core.errors import ConfigError
-from devices.base import DeviceError, DeviceUnavailable
-from devices.calibration import CalibrationRanges
-from devices.lpms import parse_axis
-from devices.mapping import (
-    BodyMapping,
-    BodyMappingConfig,
-    Mapping,
-    TransmitterMapping,
+from core.kinds import Interface
+from devices.base import (
+    BodySample,
+    ControllerSample,
+    DeviceError,
+    DeviceSample,
+    DeviceUnavailable,
+    HeadSample,
+    ImuSample,
 )
+from devices.calibration import CalibrationRanges
+from devices.history import SampleHistory
+from devices.lpms import parse_axis
+from devices.mapping import BodyMapping, BodyMappingConfig, Mapping, TransmitterMapping
+from devices.pilots import DEVICE_STEP_S, PosePilot, SticksPilot, SwitchPilot, run_pilot
+from devices.runinput import InputPreview, RunInput
 from devices.samples import BodySampleAssembler
 from devices.simulated import (
     SyntheticBodyParticipant,
@@ -63,9 +72,19 @@ from devices.simulated import (
     VirtualSticks,
     synthetic_ranges,
 )
-from sim.config import RHO_MAX, RHO_MIN, V_MAX, YAW_RATE_MAX
+from devices.sources import InputSource, ReaderThread
+from devices.status import DEGRADED_RATE, DeviceStatus
 from sim.course import Course
-from sim.pilot import AutoPilot
+
+__all__ = [
+    "DEVICE_KINDS",
+    "MODES",
+    "MODE_LABELS",
+    "DeviceConfig",
+    "DeviceKind",
+    "DeviceRig",
+    "RunInput",  # the run job's input, built here (defined in devices.runinput)
+]
 
 log = logging.getLogger(__name__)
 
@@ -75,18 +94,7 @@ MODE_LABELS = {
     "simulated": "Simulated devices, keyboard flies (laptop mode)",
     "synthetic": "Synthetic participant (autopilot flies)",
 }
-DEVICE_KEYS = ("imu", "head", "hands", "transmitter")
-DEVICE_LABELS = {
-    "imu": "IMU",
-    "head": "Headset",
-    "hands": "Controllers",
-    "transmitter": "Transmitter",
-}
-HISTORY_S = 12.0  # seconds of samples kept per device
-DEGRADED_RATE = 0.9  # a device below this share of its nominal rate shows amber
-DEVICE_STEP_S = 0.01  # the simulated devices' sample period (100 Hz)
 HARDWARE_POLL_S = 0.004  # the history poller's period with real devices (250 Hz)
-REST_SPACING_M = 3.0
 
 
 @dataclass(frozen=True)
@@ -148,240 +156,143 @@ class DeviceConfig:
         return dataclasses.replace(self, **changes)
 
 
+class Tracking(Protocol):
+    """The headset session as the rig uses it (:class:`devices.openxr.HeadsetSession`)."""
+
+    @property
+    def head(self) -> InputSource[HeadSample]: ...
+
+    @property
+    def controllers(self) -> InputSource[ControllerSample]: ...
+
+    def stop(self) -> object: ...
+
+
 @dataclass(frozen=True)
-class DeviceStatus:
-    """One device as the status bar shows it."""
+class DeviceKind:
+    """One kind of input device: its hardware driver and the simulated twin that stands in for
+    it, chosen by :attr:`DeviceConfig.mode` (qudi's hardware module and its dummy).
+
+    ``open_driver`` opens the hardware or raises :class:`~devices.base.DeviceUnavailable` whose
+    message is the console's note; ``twin`` returns the twin, built on first use. Labels read
+    ``"<label> (<driver>)"`` for hardware and ``"<label> (<twin_kind>)"`` for a twin, where a
+    synthetic session's twins are ``synthetic``. ``nominal_hz`` is the rate the hardware should
+    deliver where its driver does not say (None: it varies, e.g. with the headset's display).
+    """
 
     key: str
     label: str
-    simulated: bool
-    rate_hz: float
-    age_s: float  # seconds since the newest sample (inf: none yet)
-    stale: bool
-    detail: str = ""
-    paused: bool = False  # a simulated twin the device thread does not step (a fast run)
-    nominal_hz: float | None = None  # the rate the device should deliver (None: not known)
-    degraded: bool = False  # below DEGRADED_RATE of nominal, or older than two sample periods
+    interface: Interface
+    driver: str
+    open_driver: Callable[[DeviceRig], InputSource[DeviceSample]]
+    twin_kind: str
+    twin: Callable[[DeviceRig], InputSource[DeviceSample]]
+    nominal_hz: float | None = None
 
 
-MOTION_NAMES = ("forward", "lateral", "vertical", "yaw rate")
-
-
-@dataclass(frozen=True)
-class InputPreview:
-    """What the input of an interface would deliver if a run started now: the RC-style
-    "throttle warning" a run start is checked against.
-
-    ``u`` is the command (unsmoothed, deadzones applied) or None when there is no usable sample;
-    ``signals`` the raw values it comes from, for the page to show.
-    """
-
-    interface: str
-    source: str
-    u: np.ndarray | None
-    signals: dict[str, float]
-    problem: str = ""
-
-    @property
-    def moving(self) -> list[str]:
-        """The motion commands (velocities, yaw rate) that are not zero."""
-        if self.u is None:
-            return []
-        return [n for n, v in zip(MOTION_NAMES, self.u[:4], strict=True) if v != 0.0]
-
-    @property
-    def blocking(self) -> str:
-        """Why a run must not start on this input now ("" when it may)."""
-        if self.problem:
-            return self.problem
-        if self.moving:
-            return (
-                f"the {self.interface} input is not neutral ({', '.join(self.moving)} non-zero): "
-                "centre the sticks and throttle, or have the participant sit in the neutral posture"
-            )
-        return ""
-
-
-class SampleHistory:
-    """The recent samples of one device, oldest first; appended by one thread, read by others."""
-
-    def __init__(self, seconds: float = HISTORY_S, maxlen: int = 8192) -> None:
-        self.seconds = seconds
-        self._samples: deque[Any] = deque(maxlen=maxlen)
-        self._lock = threading.Lock()
-        self.count = 0
-
-    def append(self, sample: Any) -> None:
-        with self._lock:
-            self._samples.append(sample)
-            self.count += 1
-            cutoff = sample.t - self.seconds
-            while self._samples and self._samples[0].t < cutoff:
-                self._samples.popleft()
-
-    def clear(self) -> None:
-        with self._lock:
-            self._samples.clear()
-
-    def samples(self) -> list[Any]:
-        with self._lock:
-            return list(self._samples)
-
-    def window(self, seconds: float) -> list[Any]:
-        """The samples of the last ``seconds`` before the newest one."""
-        with self._lock:
-            items = list(self._samples)
-        if not items:
-            return []
-        times = [s.t for s in items]
-        start = bisect.bisect_left(times, times[-1] - seconds)
-        return items[start:]
-
-    def newest(self) -> Any:
-        with self._lock:
-            return self._samples[-1] if self._samples else None
-
-    def span_s(self) -> float:
-        """Seconds between the oldest and the newest sample held."""
-        with self._lock:
-            if len(self._samples) < 2:
-                return 0.0
-            return float(self._samples[-1].t - self._samples[0].t)
-
-    def rate_hz(self, now: float, span_s: float = 1.0) -> float:
-        """Samples per second over the last ``span_s`` seconds before ``now``."""
-        with self._lock:
-            n = 0
-            for s in reversed(self._samples):
-                if s.t < now - span_s:
-                    break
-                n += 1
-        return n / span_s
-
-
-class PosePilot:
-    """The command whose inverse body mapping is a calibration pose: the simulated person leans,
-    turns or moves the hands to the extreme the pose asks for (``None``: sit relaxed)."""
-
-    COMMANDS: ClassVar[dict[str, tuple[float, float, float, float, float]]] = {
-        "torso_neutral": (0.0, 0.0, 0.0, 0.0, REST_SPACING_M),
-        "torso_forward": (V_MAX, 0.0, 0.0, 0.0, REST_SPACING_M),
-        "torso_backward": (-V_MAX, 0.0, 0.0, 0.0, REST_SPACING_M),
-        "torso_left": (0.0, -V_MAX, 0.0, 0.0, REST_SPACING_M),
-        "torso_right": (0.0, V_MAX, 0.0, 0.0, REST_SPACING_M),
-        "head_neutral": (0.0, 0.0, 0.0, 0.0, REST_SPACING_M),
-        "head_left": (0.0, 0.0, 0.0, -YAW_RATE_MAX, REST_SPACING_M),
-        "head_right": (0.0, 0.0, 0.0, YAW_RATE_MAX, REST_SPACING_M),
-        "separation_min": (0.0, 0.0, 0.0, 0.0, RHO_MIN),
-        "separation_max": (0.0, 0.0, 0.0, 0.0, RHO_MAX),
-        "height_min": (0.0, 0.0, -V_MAX, 0.0, REST_SPACING_M),
-        "height_neutral": (0.0, 0.0, 0.0, 0.0, REST_SPACING_M),
-        "height_max": (0.0, 0.0, V_MAX, 0.0, REST_SPACING_M),
-    }
-
-    def __init__(self) -> None:
-        self.pose: str | None = None
-
-    def command(self, state: Any) -> np.ndarray:
-        if self.pose is None:
-            return np.array([0.0, 0.0, 0.0, 0.0, REST_SPACING_M])
-        return np.array(self.COMMANDS[self.pose])
-
-    def reset(self) -> None:
-        """Nothing to forget: the pose is what the wizard shows."""
-
-
-class SticksPilot:
-    """What a person at the keyboard wants: the virtual sticks through the transmitter mapping.
-
-    The simulated person of the body block turns this command into postures, so the keyboard
-    flies the body interface through the calibrated body mapping.
-    """
-
-    def __init__(self, sticks: VirtualSticks, mapping: TransmitterMapping | None = None) -> None:
-        self.sticks = sticks
-        self.mapping = mapping or TransmitterMapping(channels=sticks.channels)
-
-    def command(self, state: Any) -> np.ndarray:
-        return self.mapping.map(self.sticks.latest(), DEVICE_STEP_S).u
-
-    def reset(self) -> None:
-        self.mapping.reset()
-
-
-class _SwitchPilot:
-    """The simulated person's current intention; the rig switches it between pose, sticks and
-    autopilot."""
-
-    def __init__(self, pilot: Any) -> None:
-        self.pilot = pilot
-
-    def command(self, state: Any) -> np.ndarray:
-        return self.pilot.command(state)
-
-    def reset(self) -> None:
-        self.pilot.reset()
-
-
-class RunInput:
-    """What the run loop polls during one run, and the mapping to apply.
-
-    ``latest()`` delegates to the source; ``observe(state)``, called by the run loop after every
-    tick, lets the simulated person react to the swarm (under the rig's device lock, so the
-    device thread never steps it at the same time) and then calls ``on_tick``.
-    """
-
-    def __init__(
-        self,
-        source: Any,
-        mapping: Mapping,
-        *,
-        react: Callable[[Any], None] | None,
-        lock: threading.Lock,
-        clock: Callable[[], float] | None,
-        paced: bool,
-        describe: dict[str, Any],
-    ) -> None:
-        self.source = source
-        self.name = str(getattr(source, "name", "input"))
-        self.mapping = mapping
-        self.clock = clock
-        self.paced = paced
-        self.on_tick: Callable[[Any], None] | None = None
-        self._react = react
-        self._lock = lock
-        self._describe = describe
-
-    def latest(self) -> Any:
-        return self.source.latest()
-
-    def parts(self) -> dict[str, Any]:
-        """The devices behind the source, by name (one for the transmitter, three for the body)."""
-        parts = getattr(self.source, "parts", None)
-        return parts() if callable(parts) else {self.name: self.source}
-
-    def observe(self, state: Any) -> None:
-        if self._react is not None:
-            with self._lock:
-                self._react(state)
-        if self.on_tick is not None:
-            self.on_tick(state)
-
-    def describe(self) -> dict[str, Any]:
-        return dict(self._describe)
+DEVICE_KINDS: dict[str, DeviceKind] = {
+    k.key: k
+    for k in (
+        DeviceKind(
+            "imu",
+            "IMU",
+            Interface.BODY,
+            "LPMS-B2",
+            lambda rig: rig.open_imu(),
+            "simulated",
+            lambda rig: rig.person_twin().imu,
+            nominal_hz=100.0,  # the LPMS-B2 reports its configured stream rate itself
+        ),
+        DeviceKind(
+            "head",
+            "Headset",
+            Interface.BODY,
+            "OpenXR",
+            lambda rig: rig.open_tracking().head,
+            "simulated",
+            lambda rig: rig.person_twin().head,
+        ),
+        DeviceKind(
+            "hands",
+            "Controllers",
+            Interface.BODY,
+            "OpenXR",
+            lambda rig: rig.open_tracking().controllers,
+            "simulated",
+            lambda rig: rig.person_twin().hands,
+        ),
+        DeviceKind(
+            "transmitter",
+            "Transmitter",
+            Interface.TRANSMITTER,
+            "Taranis",
+            lambda rig: rig.open_transmitter(),
+            "keyboard",
+            lambda rig: rig.transmitter_stand_in(),
+        ),
+    )
+}
+"""The device kinds, in the order the console lists them."""
 
 
 class _Device:
+    """One device of the rig: the source behind a kind, and what the rig keeps about it."""
+
     def __init__(
-        self, key: str, label: str, source: Any, simulated: bool, detail: str = ""
+        self,
+        kind: DeviceKind,
+        label: str,
+        source: InputSource[DeviceSample],
+        simulated: bool,
+        detail: str = "",
     ) -> None:
-        self.key = key
+        self.kind = kind
+        self.key = kind.key
         self.label = label
         self.source = source
         self.simulated = simulated
         self.detail = detail
-        self.history = SampleHistory()
-        self.last: Any = None
+        self.history: SampleHistory[DeviceSample] = SampleHistory()
+        self.last: DeviceSample | None = None
+
+
+class _DeviceThread(ReaderThread):
+    """The rig's device thread: steps the idle simulated people and fills the histories, on a
+    drift-free schedule (DEVICE_STEP_S with twins, HARDWARE_POLL_S with hardware only)."""
+
+    def __init__(self, rig: DeviceRig) -> None:
+        super().__init__("device-rig", join_timeout_s=5.0)
+        self._rig = rig
+        self._next_t = 0.0
+
+    def setup(self) -> None:
+        rig = self._rig
+        cfg = rig.config
+        self._twins = rig._twins()
+        step = DEVICE_STEP_S if self._twins else HARDWARE_POLL_S
+        self._period = step / cfg.time_scale if cfg.free_running else step
+        self._advance = getattr(rig.clock, "advance", None) if cfg.free_running else None
+        self._next_t = time.monotonic()
+
+    def run_once(self) -> None:
+        rig = self._rig
+        fast_run = self._advance is not None and rig.in_run
+        if self._twins and not fast_run:
+            # A free-running run owns the virtual clock; the idle twins wait for its end.
+            with rig._lock:
+                if not rig.in_run and self._advance is not None:
+                    self._advance(DEVICE_STEP_S)
+                for twin in self._twins:
+                    if twin is not rig._run_twin:
+                        twin.observe(None)
+        rig._collect()
+        self._next_t += DEVICE_STEP_S if fast_run else self._period
+        wait = self._next_t - time.monotonic()
+        if wait < -0.25:  # stalled (a slow machine): restart the schedule
+            self._next_t = time.monotonic()
+            wait = 0.0
+        if wait > 0:
+            self.sleep(wait)
 
 
 class DeviceRig:
@@ -393,17 +304,16 @@ class DeviceRig:
         *,
         body_mapping: BodyMappingConfig | None = None,
         stale_after_s: float = 0.08,
-        headset_factory: Callable[[Any], Any] | None = None,
+        headset_factory: Callable[[Course], Tracking] | None = None,
     ) -> None:
         self.config = config or DeviceConfig()
         self.body_mapping = body_mapping or BodyMappingConfig()
         self.stale_after_s = stale_after_s
         self.notes: list[str] = []
         self._lock = threading.Lock()  # steps of the simulated person
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
+        self._thread = _DeviceThread(self)
         self._in_run = False
-        self._run_twin: Any = None  # the simulated person the run loop steps
+        self._run_twin: SyntheticBodyParticipant | SyntheticTransmitterParticipant | None = None
         self._devices: dict[str, _Device] = {}
         self._closers: list[Callable[[], None]] = []
         self.sticks: VirtualSticks | None = None
@@ -411,115 +321,136 @@ class DeviceRig:
         self.transmitter_twin: SyntheticTransmitterParticipant | None = None
         self.person_ranges: CalibrationRanges | None = None
         self._pose_pilot = PosePilot()
-        self._body_pilot: _SwitchPilot | None = None
-        self._tx_pilot: _SwitchPilot | None = None
-        self.headset: Any = None
+        self._body_pilot: SwitchPilot | None = None
+        self._tx_pilot: SwitchPilot | None = None
+        self.headset: Tracking | None = None
         self._headset_course: str | None = None
         self._headset_factory = headset_factory
         self.frames: Callable[[], Any] = lambda: None  # the FPV frame source (set by the app)
-        cfg = self.config
-        if cfg.free_running:
+        if self.config.free_running:
             self.clock: Callable[[], float] = VirtualClock(0.0)
         else:
             self.clock = time.monotonic
-        if cfg.mode == "hardware":
-            self._build_hardware()
-        else:
-            self._build_simulated()
+        self._build()
 
     # ---- construction --------------------------------------------------------------------
-    def _build_simulated(self) -> None:
-        cfg = self.config
-        self.sticks = VirtualSticks(clock=self.clock)
-        self.person_ranges = synthetic_ranges(cfg.person_seed)
-        self._body_pilot = _SwitchPilot(self._pose_pilot)
-        self.person = SyntheticBodyParticipant(
-            self._body_pilot,
-            self.person_ranges,
-            mapping=self.body_mapping,
-            seed=cfg.person_seed,
-            clock=self.clock,
-        )
-        p = self.person
-        label = "simulated" if cfg.mode == "simulated" else "synthetic"
-        self._add("imu", f"IMU ({label})", p.imu, True)
-        self._add("head", f"Headset ({label})", p.head, True)
-        self._add("hands", f"Controllers ({label})", p.hands, True)
-        if cfg.mode == "synthetic":
-            self._tx_pilot = _SwitchPilot(PosePilot())
-            self.transmitter_twin = SyntheticTransmitterParticipant(
-                self._tx_pilot, seed=cfg.person_seed, clock=self.clock
-            )
-            self._add("transmitter", "Transmitter (synthetic)", self.transmitter_twin, True)
-        else:
-            self._add("transmitter", "Transmitter (keyboard)", self.sticks, True)
+    def _build(self) -> None:
+        """Each interface's devices from :data:`DEVICE_KINDS`: the hardware drivers in hardware
+        mode, falling back to the twins of the whole interface when one cannot be opened."""
+        hardware = self.config.mode == "hardware"
+        twin_word = "synthetic" if self.config.mode == "synthetic" else None
+        for interface in Interface:
+            kinds = [k for k in DEVICE_KINDS.values() if k.interface == interface]
+            drivers = self._open_drivers(kinds) if hardware else None
+            for kind in kinds:
+                if drivers is not None:
+                    driver = drivers[kind.key]
+                    detail = str(getattr(driver, "port_name", None) or "")  # the IMU's port
+                    self._add(kind, f"{kind.label} ({kind.driver})", driver, False, detail)
+                else:
+                    label = f"{kind.label} ({twin_word or kind.twin_kind})"
+                    self._add(kind, label, kind.twin(self), True)
+        for note in self.notes:
+            log.warning("devices: %s", note)
 
-    def _build_hardware(self) -> None:
+    def _open_drivers(self, kinds: list[DeviceKind]) -> dict[str, InputSource[DeviceSample]] | None:
+        """The drivers of one interface's devices, or None (with notes) when one is missing."""
+        opened: dict[str, InputSource[DeviceSample]] = {}
+        for kind in kinds:
+            try:
+                opened[kind.key] = kind.open_driver(self)
+            except DeviceUnavailable as exc:
+                self.notes.append(str(exc))
+                for key in opened:
+                    self.notes.append(
+                        f"the configured {DEVICE_KINDS[key].label} is not used without the "
+                        f"{kind.label.lower()}"
+                    )
+                return None
+        return opened
+
+    def open_imu(self) -> InputSource[DeviceSample]:
+        """The LPMS-B2 on the configured port, its reader running (closed by :meth:`close`)."""
         from devices.lpms import LpmsB2
+
+        cfg = self.config
+        if not cfg.imu_port:
+            raise DeviceUnavailable(
+                "no IMU port configured: the body block uses the simulated person"
+            )
+        imu = LpmsB2(cfg.imu_port, stream_hz=cfg.imu_stream_hz, clock=self.clock)
+        imu.start()
+        self._closers.append(imu.close)
+        return imu
+
+    def open_tracking(self) -> Tracking:
+        """The headset session behind the head and the controllers, opened once (on the practice
+        course; :meth:`prepare_course` shows another)."""
+        if self.headset is not None:
+            return self.headset
+        if not self.config.headset:
+            raise DeviceUnavailable("headset disabled: the body block uses the simulated person")
+        from sim.course import load_course
+
+        practice = load_course("practice")
+        try:
+            self.headset = self._open_headset(practice)
+        except DeviceUnavailable as exc:
+            raise DeviceUnavailable(
+                f"headset unavailable ({exc}): the body block uses the simulated person; FPV on the desktop mirror"
+            ) from exc
+        self._headset_course = practice.sha256
+        return self.headset
+
+    def open_transmitter(self) -> InputSource[DeviceSample]:
+        """The Taranis over USB, its reader running (closed by :meth:`close`)."""
         from devices.taranis import TaranisTransmitter
 
-        cfg = self.config
-        body_ok = True
-        if cfg.imu_port:
-            imu = LpmsB2(cfg.imu_port, stream_hz=cfg.imu_stream_hz, clock=self.clock)
-            imu.start()
-            self._closers.append(imu.close)
-            self._add("imu", "IMU (LPMS-B2)", imu, False, detail=cfg.imu_port)
-        else:
-            body_ok = False
-            self.notes.append("no IMU port configured: the body block uses the simulated person")
-        if cfg.headset and body_ok:
-            from sim.course import load_course
-
-            practice = load_course("practice")
-            try:
-                self.headset = self._open_headset(practice)
-                self._headset_course = practice.sha256
-            except DeviceUnavailable as exc:
-                body_ok = False
-                self.notes.append(
-                    f"headset unavailable ({exc}): the body block uses the simulated person; FPV on the desktop mirror"
-                )
-        elif body_ok:
-            body_ok = False
-            self.notes.append("headset disabled: the body block uses the simulated person")
-        if self.headset is not None:
-            self._add("head", "Headset (OpenXR)", self.headset.head, False)
-            self._add("hands", "Controllers (OpenXR)", self.headset.controllers, False)
         try:
             tx = TaranisTransmitter()
             tx.open()
         except (DeviceUnavailable, OSError) as exc:
-            self.notes.append(f"{exc}: the keyboard flies the transmitter block")
+            raise DeviceUnavailable(f"{exc}: the keyboard flies the transmitter block") from exc
+        tx.start()
+        self._closers.append(tx.close)
+        return tx
+
+    def keyboard(self) -> VirtualSticks:
+        """The virtual sticks, created with the first twin that needs them."""
+        if self.sticks is None:
             self.sticks = VirtualSticks(clock=self.clock)
-            self._add("transmitter", "Transmitter (keyboard)", self.sticks, True)
-        else:
-            tx.start()
-            self._closers.append(tx.close)
-            self._add("transmitter", "Transmitter (Taranis)", tx, False)
-        if not body_ok:
-            # The body block falls back to the simulated person, steered by the keyboard.
-            if self.sticks is None:
-                self.sticks = VirtualSticks(clock=self.clock)
-            imu_dev = self._devices.pop("imu", None)
-            if imu_dev is not None:
-                self.notes.append("the configured IMU is not used without the headset")
-            self.person_ranges = synthetic_ranges(self.config.person_seed)
-            self._body_pilot = _SwitchPilot(self._pose_pilot)
+        return self.sticks
+
+    def person_twin(self) -> SyntheticBodyParticipant:
+        """The simulated person wearing the three body devices (built once; the keyboard steers
+        it outside synthetic sessions)."""
+        if self.person is None:
+            cfg = self.config
+            self.keyboard()
+            self.person_ranges = synthetic_ranges(cfg.person_seed)
+            self._body_pilot = SwitchPilot(self._pose_pilot)
             self.person = SyntheticBodyParticipant(
                 self._body_pilot,
                 self.person_ranges,
                 mapping=self.body_mapping,
-                seed=self.config.person_seed,
+                seed=cfg.person_seed,
                 clock=self.clock,
             )
-            self._add("imu", "IMU (simulated)", self.person.imu, True)
-            self._add("head", "Headset (simulated)", self.person.head, True)
-            self._add("hands", "Controllers (simulated)", self.person.hands, True)
-        for note in self.notes:
-            log.warning("devices: %s", note)
+        return self.person
 
-    def _open_headset(self, course: Course) -> Any:
+    def transmitter_stand_in(self) -> InputSource[DeviceSample]:
+        """What flies the transmitter block without a radio: the synthetic participant in a
+        synthetic session, else the keyboard's sticks."""
+        if self.config.mode != "synthetic":
+            return self.keyboard()
+        if self.transmitter_twin is None:
+            self._tx_pilot = SwitchPilot(PosePilot())
+            self.transmitter_twin = SyntheticTransmitterParticipant(
+                self._tx_pilot, seed=self.config.person_seed, clock=self.clock
+            )
+        return self.transmitter_twin
+
+    def _open_headset(self, course: Course) -> Tracking:
         if self._headset_factory is not None:
             return self._headset_factory(course)
         from devices.openxr import open_headset
@@ -548,25 +479,24 @@ class DeviceRig:
         self._devices["head"].source = self.headset.head
         self._devices["hands"].source = self.headset.controllers
 
-    def _add(self, key: str, label: str, source: Any, simulated: bool, detail: str = "") -> None:
-        self._devices[key] = _Device(key, label, source, simulated, detail)
+    def _add(
+        self,
+        kind: DeviceKind,
+        label: str,
+        source: InputSource[DeviceSample],
+        simulated: bool,
+        detail: str = "",
+    ) -> None:
+        self._devices[kind.key] = _Device(kind, label, source, simulated, detail)
 
     # ---- life cycle ----------------------------------------------------------------------
     def start(self) -> None:
-        if self._thread is not None:
-            return
-        self._stop.clear()
-        self._thread = threading.Thread(target=self._run, name="device-rig", daemon=True)
+        """Run the device thread (nothing happens while it runs)."""
         self._thread.start()
 
     def close(self) -> None:
         """Stop the device thread and every driver (always safe to call again)."""
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=5.0)
-            if self._thread.is_alive():
-                log.error("the device thread did not stop")
-            self._thread = None
+        self._thread.stop()
         if self.headset is not None:
             try:
                 self.headset.stop()
@@ -587,33 +517,8 @@ class DeviceRig:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
-    def _twins(self) -> list[Any]:
+    def _twins(self) -> list[SyntheticBodyParticipant | SyntheticTransmitterParticipant]:
         return [p for p in (self.person, self.transmitter_twin) if p is not None]
-
-    def _run(self) -> None:
-        twins = self._twins()
-        step = DEVICE_STEP_S if twins else HARDWARE_POLL_S
-        period = step / self.config.time_scale if self.config.free_running else step
-        advance = getattr(self.clock, "advance", None) if self.config.free_running else None
-        next_t = time.monotonic()
-        while not self._stop.is_set():
-            fast_run = advance is not None and self._in_run
-            if twins and not fast_run:
-                # A free-running run owns the virtual clock; the idle twins wait for its end.
-                with self._lock:
-                    if not self._in_run and advance is not None:
-                        advance(DEVICE_STEP_S)
-                    for twin in twins:
-                        if twin is not self._run_twin:
-                            twin.observe(None)
-            self._collect()
-            next_t += DEVICE_STEP_S if fast_run else period
-            wait = next_t - time.monotonic()
-            if wait < -0.25:  # stalled (a slow machine): restart the schedule
-                next_t = time.monotonic()
-                wait = 0.0
-            if wait > 0:
-                self._stop.wait(wait)
 
     def _collect(self) -> None:
         for dev in self._devices.values():
@@ -625,12 +530,12 @@ class DeviceRig:
     # ---- what the console reads ---------------------------------------------------------------
     @property
     def keys(self) -> list[str]:
-        return [k for k in DEVICE_KEYS if k in self._devices]
+        return [k for k in DEVICE_KINDS if k in self._devices]
 
-    def history(self, key: str) -> SampleHistory:
+    def history(self, key: str) -> SampleHistory[DeviceSample]:
         return self._devices[key].history
 
-    def source(self, key: str) -> Any:
+    def source(self, key: str) -> InputSource[DeviceSample]:
         """The device (driver or twin) behind ``key``."""
         return self._devices[key].source
 
@@ -679,13 +584,13 @@ class DeviceRig:
 
     def _nominal_hz(self, dev: _Device) -> float | None:
         """The rate ``dev`` should show in its history: a driver's own nominal rate, else the
-        device thread's sampling rate for the simulated twins."""
+        device thread's sampling rate for the simulated twins, else the kind's."""
         nominal = getattr(dev.source, "nominal_hz", None)
         if nominal:
             return float(nominal)
-        return 1.0 / DEVICE_STEP_S if dev.simulated else None
+        return 1.0 / DEVICE_STEP_S if dev.simulated else dev.kind.nominal_hz
 
-    def _run_sources(self) -> list[Any]:
+    def _run_sources(self) -> list[object]:
         """The device sources the current run reads (the twin the run loop steps)."""
         twin = self._run_twin
         if twin is None:
@@ -733,58 +638,47 @@ class DeviceRig:
         n_agents: int = 15,
     ) -> RunInput:
         """The input source and mapping of a run of ``interface`` on ``course``; the rig is then
-        in a run until :meth:`end_run`."""
+        in a run until :meth:`end_run`. A simulated participant behind the interface gets the
+        run's pilot (:func:`devices.pilots.run_pilot`) and reacts to the swarm every tick."""
         if self._in_run:
             raise RuntimeError("a run is in progress")
         cfg = self.config
-        paced = not cfg.free_running
-        react = None
         describe: dict[str, Any] = {"devices": self.describe()}
-        if interface == "body":
+        source: InputSource[BodySample | DeviceSample]
+        mapping: Mapping
+        twin: SyntheticBodyParticipant | SyntheticTransmitterParticipant | None
+        if interface == Interface.BODY:
             if ranges is None:
                 raise ConfigError(
                     "calibration", "the body interface needs the participant's calibration"
                 )
-            mapping: Mapping = BodyMapping(ranges, self.body_mapping)
+            mapping = BodyMapping(ranges, self.body_mapping)
+            body = self._body_assembler(ranges)
             if self.person is not None:
-                p = self.person
-                pilot: Any
-                if cfg.mode == "synthetic":
-                    pilot = AutoPilot(course, seed=seed, noise=cfg.pilot_noise, n_agents=n_agents)
-                    describe["pilot"] = {"kind": "auto", "seed": seed, "noise": cfg.pilot_noise}
-                else:
-                    assert self.sticks is not None
-                    pilot = SticksPilot(self.sticks)
-                    describe["pilot"] = {"kind": "keyboard"}
-                assert self._body_pilot is not None
-                with self._lock:
-                    self._run_twin = p
-                    self._body_pilot.pilot = pilot
-                    p.reset()
-                source: Any = BodySampleAssembler(
-                    p.imu, p.head, p.hands, ranges.inclination(), self.clock
-                )
-                source.name = "body (simulated)"
-                react = p.observe
-                describe["person"] = p.describe()
-            else:
-                source = self._body_assembler(ranges)
-        elif interface == "transmitter":
-            tx_dev = self._devices["transmitter"]
-            mapping = TransmitterMapping(channels=getattr(tx_dev.source, "channels", None))
-            if self.transmitter_twin is not None:
-                pilot = AutoPilot(course, seed=seed, noise=cfg.pilot_noise, n_agents=n_agents)
-                assert self._tx_pilot is not None
-                with self._lock:
-                    self._run_twin = self.transmitter_twin
-                    self._tx_pilot.pilot = pilot
-                    self.transmitter_twin.reset()
-                react = self.transmitter_twin.observe
-                describe["pilot"] = {"kind": "auto", "seed": seed, "noise": cfg.pilot_noise}
-                describe["person"] = self.transmitter_twin.describe()
-            source = tx_dev.source
+                body.name = "body (simulated)"
+            source, twin, switch = body, self.person, self._body_pilot
+        elif interface == Interface.TRANSMITTER:
+            tx = self._devices["transmitter"].source
+            mapping = TransmitterMapping(channels=getattr(tx, "channels", None))
+            source, twin, switch = tx, self.transmitter_twin, self._tx_pilot
         else:
             raise ConfigError("interface", f"unknown interface {interface!r}")
+        react = None
+        if twin is not None and switch is not None:
+            pilot, describe["pilot"] = run_pilot(
+                cfg.mode == "synthetic",
+                course,
+                self.sticks,
+                seed=seed,
+                noise=cfg.pilot_noise,
+                n_agents=n_agents,
+            )
+            with self._lock:
+                self._run_twin = twin
+                switch.pilot = pilot
+                twin.reset()
+            react = twin.observe
+            describe["person"] = twin.describe()
         self._in_run = True
         return RunInput(
             source,
@@ -792,17 +686,17 @@ class DeviceRig:
             react=react,
             lock=self._lock,
             clock=self.clock,
-            paced=paced,
+            paced=not cfg.free_running,
             describe=describe,
         )
 
     def _body_assembler(self, ranges: CalibrationRanges) -> BodySampleAssembler:
-        """The body sample of the rig's IMU, headset and controllers (hardware)."""
-        dev = self._devices
+        """The body sample of the rig's IMU, headset and controllers (hardware or twins)."""
+        dev = self._devices  # each kind's source delivers that kind's samples (DEVICE_KINDS)
         return BodySampleAssembler(
-            dev["imu"].source,
-            dev["head"].source,
-            dev["hands"].source,
+            cast("InputSource[ImuSample]", dev["imu"].source),
+            cast("InputSource[HeadSample]", dev["head"].source),
+            cast("InputSource[ControllerSample]", dev["hands"].source),
             ranges.inclination(),
             self.clock,
         )
@@ -815,7 +709,7 @@ class DeviceRig:
 
     def preview(self, interface: str, ranges: CalibrationRanges | None = None) -> InputPreview:
         """What a run of ``interface`` would be given now (see :class:`InputPreview`)."""
-        if interface == "transmitter":
+        if interface == Interface.TRANSMITTER:
             dev = self._devices["transmitter"]
             sample = dev.source.latest()
             if sample is None:
@@ -824,7 +718,7 @@ class DeviceRig:
             u = tx.map(sample, DEVICE_STEP_S).u
             signals = dict(zip(tx.signal_columns, tx.signals(sample), strict=True))
             return InputPreview(interface, dev.label, np.asarray(u, dtype=float), signals)
-        if interface != "body":
+        if interface != Interface.BODY:
             raise ConfigError("interface", f"unknown interface {interface!r}")
         if self.person is not None and self.uses_keyboard and self.sticks is not None:
             # Laptop mode: the simulated person will do what the keyboard says.
@@ -835,15 +729,15 @@ class DeviceRig:
             return InputPreview(interface, "keyboard (simulated person)", u, signals)
         if ranges is None:
             return InputPreview(interface, "body", None, {}, "no calibration yet")
-        sample = self._body_assembler(ranges).latest()
-        if sample is None:
+        body_sample = self._body_assembler(ranges).latest()
+        if body_sample is None:
             return InputPreview(
                 interface, "body", None, {}, "body: no sample from every device yet"
             )
         body = BodyMapping(ranges, self.body_mapping)
         try:
-            u = np.asarray(body.raw_command(sample), dtype=float)
-            signals = dict(zip(body.signal_columns, body.signals(sample), strict=True))
+            u = np.asarray(body.raw_command(body_sample), dtype=float)
+            signals = dict(zip(body.signal_columns, body.signals(body_sample), strict=True))
         except (ValueError, TypeError) as exc:
             return InputPreview(interface, "body", None, {}, f"body: unusable sample ({exc})")
         if not np.all(np.isfinite(u)):

@@ -12,13 +12,14 @@ from __future__ import annotations
 
 import math
 
-import numba
 import numpy as np
+
+from sim.config import jit
 
 _COMMA, _NEWLINE, _MINUS, _DOT, _ZERO = 44, 10, 45, 46, 48
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy")
+@jit
 def _put_uint(out: np.ndarray, pos: int, v: int, min_digits: int) -> int:
     digits = np.empty(20, dtype=np.uint8)
     k = 0
@@ -32,7 +33,7 @@ def _put_uint(out: np.ndarray, pos: int, v: int, min_digits: int) -> int:
     return pos
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy")
+@jit
 def format_row(values: np.ndarray, decimals: np.ndarray, out: np.ndarray) -> int:
     """Write ``values`` as one CSV line into ``out``; returns the number of bytes written.
 
@@ -74,7 +75,7 @@ def format_line(values: np.ndarray, decimals: np.ndarray) -> str:
     return buf[:n].tobytes().decode("ascii")
 
 
-@numba.njit(cache=True, nogil=True, error_model="numpy")
+@jit
 def format_sample(
     row: np.ndarray,
     t: float,

@@ -30,24 +30,21 @@ from __future__ import annotations
 
 import math
 
-import numba
 import numpy as np
 
 from core.kinds import AgentStatus
-from sim.config import FlockingParams
-
-_jit = numba.njit(cache=True, nogil=True, error_model="numpy")
+from sim.config import FlockingParams, jit
 
 _CRASHED = int(AgentStatus.CRASHED)  # a plain int: numba compiles it in as a constant
 
 
-@_jit
+@jit
 def sigma_norm(z: float, eps: float) -> float:
     """Sigma-norm of a vector of Euclidean norm ``z``."""
     return (math.sqrt(1.0 + eps * z * z) - 1.0) / eps
 
 
-@_jit
+@jit
 def bump(z: float, h: float) -> float:
     """Smooth bump rho_h(z)."""
     if z < 0.0 or z > 1.0:
@@ -57,28 +54,28 @@ def bump(z: float, h: float) -> float:
     return 0.5 * (1.0 + math.cos(math.pi * (z - h) / (1.0 - h)))
 
 
-@_jit
+@jit
 def sigma_1(z: float) -> float:
     return z / math.sqrt(1.0 + z * z)
 
 
-@_jit
+@jit
 def phi(z: float, a: float, b: float) -> float:
     c = abs(a - b) / math.sqrt(4.0 * a * b)
     return 0.5 * ((a + b) * sigma_1(z + c) + (a - b))
 
 
-@_jit
+@jit
 def phi_alpha(z: float, r_alpha: float, d_alpha: float, h: float, a: float, b: float) -> float:
     return bump(z / r_alpha, h) * phi(z - d_alpha, a, b)
 
 
-@_jit
+@jit
 def phi_beta(z: float, d_beta: float, h: float) -> float:
     return bump(z / d_beta, h) * (sigma_1(z - d_beta) - 1.0)
 
 
-@_jit
+@jit
 def _offset(pos: np.ndarray, i: int, j: int) -> tuple[float, float, float, float]:
     """q_j - q_i and its squared norm."""
     dx = pos[j, 0] - pos[i, 0]
@@ -101,7 +98,7 @@ def gains(p: FlockingParams) -> np.ndarray:
     )  # fmt: skip
 
 
-@_jit
+@jit
 def control(
     pos: np.ndarray,
     vel: np.ndarray,
@@ -176,7 +173,7 @@ def control(
     return acc
 
 
-@_jit
+@jit
 def integrate(
     pos: np.ndarray,
     vel: np.ndarray,
@@ -212,7 +209,7 @@ def integrate(
     return new_pos, new_vel
 
 
-@_jit
+@jit
 def graph(
     pos: np.ndarray, alive: np.ndarray, radius: float, touch: float
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -258,7 +255,7 @@ def graph(
     return labels, touching
 
 
-@_jit
+@jit
 def closest_on_boxes(
     pos: np.ndarray,
     alive: np.ndarray,
@@ -333,7 +330,7 @@ def closest_on_boxes(
     return cand_agent[idx], cand_box[idx], surf[idx], norm[idx], dist[idx]
 
 
-@_jit
+@jit
 def stars_entered(
     pos: np.ndarray, alive: np.ndarray, stars: np.ndarray, r2: np.ndarray, collected: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -374,7 +371,7 @@ def stars_entered(
     return hits[:count], agents[:count]
 
 
-@_jit
+@jit
 def classify(labels: np.ndarray, focal: int) -> np.ndarray:
     """Status per agent from component labels: 0 connected (the largest component), 1
     disconnected, 2 crashed (label -1). A tie between equally large components keeps the one
@@ -403,7 +400,7 @@ def classify(labels: np.ndarray, focal: int) -> np.ndarray:
     return status
 
 
-@_jit
+@jit
 def rearmost(pos: np.ndarray, status: np.ndarray, fx: float, fy: float) -> int:
     """The connected agent farthest back along the horizontal view direction (fx, fy)."""
     best = 1e300
@@ -417,7 +414,7 @@ def rearmost(pos: np.ndarray, status: np.ndarray, fx: float, fy: float) -> int:
     return idx
 
 
-@_jit
+@jit
 def focal_rule(
     pos: np.ndarray,
     status: np.ndarray,
@@ -456,7 +453,7 @@ def focal_rule(
     return focal, ticks
 
 
-@_jit
+@jit
 def connected_centroid(pos: np.ndarray, status: np.ndarray) -> np.ndarray:
     c = np.zeros(3)
     m = 0
@@ -469,7 +466,7 @@ def connected_centroid(pos: np.ndarray, status: np.ndarray) -> np.ndarray:
     return c / m
 
 
-@_jit
+@jit
 def moved_beyond(pos: np.ndarray, anchor: np.ndarray, active: np.ndarray, margin: float) -> bool:
     """True when an active agent is ``margin`` or more away from its anchor position."""
     m2 = margin * margin
@@ -483,7 +480,7 @@ def moved_beyond(pos: np.ndarray, anchor: np.ndarray, active: np.ndarray, margin
     return False
 
 
-@_jit
+@jit
 def plane_crossings(
     prev_c: np.ndarray, c: np.ndarray, centres: np.ndarray, normals: np.ndarray, done: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
@@ -508,7 +505,7 @@ def plane_crossings(
     return idx[:count], frac[:count]
 
 
-@_jit
+@jit
 def advance(
     pos: np.ndarray,
     vel: np.ndarray,
@@ -530,7 +527,7 @@ def advance(
     return integrate(pos, vel, acc, alive, dt, max_accel, max_speed)
 
 
-@_jit
+@jit
 def assess(
     pos: np.ndarray,
     vel: np.ndarray,
@@ -574,7 +571,7 @@ def assess(
     return new, new_focal, behind, changed
 
 
-@_jit
+@jit
 def course_events(
     pos: np.ndarray,
     status: np.ndarray,
@@ -595,7 +592,7 @@ def course_events(
     return star, agent, plane, frac
 
 
-@_jit
+@jit
 def clip_command(u: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
     """Clip a 5-command vector to [lower, upper]; NaN or infinite entries give an empty array."""
     out = np.empty(5)

@@ -23,10 +23,17 @@ import math
 from collections import deque
 from dataclasses import dataclass
 
-import numba
 import numpy as np
 
-from sim.config import COMMAND_LOWER, COMMAND_UPPER, RHO_MAX, RHO_MIN, V_MAX, YAW_RATE_MAX
+from sim.config import (
+    COMMAND_LOWER,
+    COMMAND_UPPER,
+    RHO_MAX,
+    RHO_MIN,
+    V_MAX,
+    YAW_RATE_MAX,
+    jit,
+)
 from sim.course import Course
 from sim.swarm import SwarmState
 
@@ -70,10 +77,9 @@ def _axis_intersection(
 
 
 _NOISE_SCALE = np.array([V_MAX, V_MAX, V_MAX, YAW_RATE_MAX, (RHO_MAX - RHO_MIN) / 2])
-_jit = numba.njit(cache=True, nogil=True, error_model="numpy")
 
 
-@_jit
+@jit
 def _locate(cum: np.ndarray, seg_len: np.ndarray, s: float) -> tuple[int, float]:
     """Segment index and fraction of arc length ``s`` (clamped to the path)."""
     s = min(max(s, 0.0), cum[-1])
@@ -82,7 +88,7 @@ def _locate(cum: np.ndarray, seg_len: np.ndarray, s: float) -> tuple[int, float]
     return k, (s - cum[k]) / seg_len[k]
 
 
-@_jit
+@jit
 def _wanted_rho(s: float, gate_s: np.ndarray, gate_rho: np.ndarray, prm: np.ndarray) -> float:
     cruise, shrink, exit_ = prm[4], prm[5], prm[6]
     rho = cruise
@@ -95,7 +101,7 @@ def _wanted_rho(s: float, gate_s: np.ndarray, gate_rho: np.ndarray, prm: np.ndar
     return min(max(rho, RHO_MIN), RHO_MAX)
 
 
-@_jit
+@jit
 def _guide(
     c: np.ndarray,
     heading_deg: float,

@@ -7,8 +7,10 @@ how long it takes is a benchmark (``benchmarks/bench_cli.py``), never a test.
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -96,3 +98,61 @@ def test_a_missing_required_argument_is_reported_by_the_command(
     err = capsys.readouterr().err
     assert err.startswith("usage: swarm-study simulate")
     assert "--course" in err
+
+
+_CACHE_PROBE = """
+import contextlib, io, json, sys
+from numba.core.registry import CPUDispatcher
+from app.cli import main
+with contextlib.redirect_stdout(io.StringIO()):
+    main(["simulate", "--course", "course1", "--max-duration", "1", "--out", sys.argv[1]])
+import sim.csvfast, sim.flocking, sim.pilot
+used = {}
+for mod in (sim.csvfast, sim.flocking, sim.pilot):
+    for name, obj in vars(mod).items():
+        if isinstance(obj, CPUDispatcher) and obj.signatures:
+            used[f"{mod.__name__}.{name}"] = sum(obj.stats.cache_misses.values())
+print(json.dumps(used))
+"""
+
+
+def test_the_kernels_load_from_the_cache_in_a_fresh_process(tmp_path: Path) -> None:
+    """A second process compiles nothing: every kernel a run uses is cached on disk (the first
+    process compiles what changed since the cache was written)."""
+    for attempt in ("first", "second"):
+        res = subprocess.run(
+            [sys.executable, "-c", _CACHE_PROBE, str(tmp_path / attempt)],
+            capture_output=True,
+            text=True,
+            timeout=600,
+        )
+        assert res.returncode == 0, res.stderr
+    misses = json.loads(res.stdout.strip().splitlines()[-1])
+    assert len(misses) >= 10  # the run used the flocking, pilot and CSV kernels
+    assert {name: n for name, n in misses.items() if n} == {}
+
+
+def test_an_unwritable_cache_falls_back_to_the_temp_folder(tmp_path: Path) -> None:
+    """A read-only install whose user has no writable cache folder either still caches."""
+    not_a_dir = tmp_path / "cache-home-is-a-file"
+    not_a_dir.write_text("")
+    env = {
+        **os.environ,
+        # numba's own locators minus the one next to the source, which is writable here
+        "NUMBA_CACHE_LOCATOR_CLASSES": "UserProvidedCacheLocator,UserWideCacheLocator",
+        "XDG_CACHE_HOME": str(not_a_dir),
+        "TMPDIR": str(tmp_path),
+    }
+    env.pop("NUMBA_CACHE_DIR", None)
+    code = (
+        "import numpy as np, sim.csvfast as c;"
+        "print(c.format_line(np.array([1.25, -2.0]), np.array([2, 0])))"
+    )
+    res = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=600, env=env
+    )
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.strip() == "1.25,-2"
+    assert "no writable numba cache folder" in res.stderr
+    (fallback,) = tmp_path.glob("swarm-study-numba*")
+    assert list(fallback.rglob("*.nbi"))

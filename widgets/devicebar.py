@@ -2,36 +2,25 @@
 sample: green when it delivers as it should, amber when it is degraded (below 90 % of its nominal
 rate, or its newest sample older than two sample periods), red when it has gone stale.
 
-:class:`DeviceStatusBar` polls a status provider (a callable returning objects with ``key``,
-``label``, ``simulated``, ``rate_hz``, ``age_s``, ``stale`` and ``detail``) on its own timer at
-5 Hz; it never touches a device.
+:class:`DeviceStatusBar` polls a status provider (a callable returning
+:class:`~devices.status.DeviceStatus`, e.g. ``DeviceRig.status``) on its own timer at 5 Hz; it
+never touches a device.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from typing import Any, Protocol
+from typing import Any
 
 from PySide6.QtCore import QTimer
 from PySide6.QtWidgets import QHBoxLayout, QLabel, QWidget
 
+from devices.status import DeviceStatus
 from widgets import style
 
 REFRESH_HZ = 5
 DEGRADED_COLOR = "#c77700"  # amber
-
-
-class DeviceStatusLike(Protocol):
-    key: str
-    label: str
-    simulated: bool
-    rate_hz: float
-    age_s: float
-    stale: bool
-    detail: str
-    paused: bool  # a simulated twin not stepped at the moment (shown grey)
-    degraded: bool  # delivering, but below its nominal rate (shown amber)
 
 
 def age_text(age_s: float) -> str:
@@ -45,7 +34,7 @@ def age_text(age_s: float) -> str:
 class DeviceStatusBar(QWidget):
     def __init__(
         self,
-        provider: Callable[[], Sequence[DeviceStatusLike]] | None = None,
+        provider: Callable[[], Sequence[DeviceStatus]] | None = None,
         parent: QWidget | None = None,
     ) -> None:
         super().__init__(parent)
@@ -61,7 +50,7 @@ class DeviceStatusBar(QWidget):
         self.timer.timeout.connect(self.refresh)
         self.timer.start()
 
-    def set_provider(self, provider: Callable[[], Sequence[DeviceStatusLike]] | None) -> None:
+    def set_provider(self, provider: Callable[[], Sequence[DeviceStatus]] | None) -> None:
         self.provider = provider
         for label in self.labels.values():
             self.layout_.removeWidget(label)
@@ -82,7 +71,7 @@ class DeviceStatusBar(QWidget):
                 label.setContentsMargins(6, 1, 6, 1)
                 self.layout_.insertWidget(self.layout_.count() - 1, label)
                 self.labels[st.key] = label
-            paused = bool(getattr(st, "paused", False))
+            paused = st.paused  # a simulated twin not stepped at the moment (shown grey)
             text = (
                 f"{st.label}: paused during the fast run"
                 if paused
@@ -93,7 +82,7 @@ class DeviceStatusBar(QWidget):
             tip = st.detail or ("simulated twin" if st.simulated else "")
             if label.toolTip() != tip:
                 label.setToolTip(tip)
-            degraded = bool(getattr(st, "degraded", False))
+            degraded = st.degraded  # delivering, but below its nominal rate (shown amber)
             look = (
                 "paused" if paused else ("stale" if st.stale else "degraded" if degraded else "ok")
             )

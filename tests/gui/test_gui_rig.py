@@ -14,7 +14,9 @@ from tests_gui_helpers import wait_for
 from core.errors import ConfigError
 from devices.base import DeviceUnavailable, HeadSample
 from devices.calibration import POSES, Calibration, CalibrationError
-from devices.rig import DeviceConfig, DeviceRig, PosePilot, SampleHistory
+from devices.history import SampleHistory
+from devices.pilots import PosePilot
+from devices.rig import DeviceConfig, DeviceRig
 from sim.course import load_course
 from sim.logger import read_meta
 from study.consent import latest_consent_file, load_consent

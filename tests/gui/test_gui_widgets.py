@@ -17,6 +17,7 @@ from devices.base import ControllerSample, HeadSample, ImuSample
 from devices.calibration import POSE_IDS, POSES, Calibration
 from devices.lpms import wxyz
 from devices.simulated import synthetic_ranges
+from devices.status import DeviceStatus
 from sim.course import load_course
 from sim.progress import RunProgress
 from sim.runfolder import read_events
@@ -340,25 +341,13 @@ def test_the_replay_view_scrubs_and_plays(qtbot, logged_run) -> None:
 # ---- status bar, outline, start page ----------------------------------------------------------
 
 
-@dataclass
-class _Status:
-    key: str
-    label: str
-    simulated: bool
-    rate_hz: float
-    age_s: float
-    stale: bool
-    detail: str = ""
-    paused: bool = False
-
-
 def test_the_device_bar_shows_rate_age_and_turns_red_when_stale(qtbot) -> None:
     state = {"stale": False}
 
-    def provider() -> list[_Status]:
+    def provider() -> list[DeviceStatus]:
         return [
-            _Status("imu", "IMU", False, 100.0, 0.004, False),
-            _Status(
+            DeviceStatus("imu", "IMU", False, 100.0, 0.004, False),
+            DeviceStatus(
                 "head",
                 "Headset",
                 False,
