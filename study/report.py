@@ -298,7 +298,7 @@ def run_verdicts(p: Participant) -> dict[str, dict[str, Any]]:
         if rid and a.get("valid") is False:
             out[rid] = {"status": "invalid", "status_reason": a.get("reason", "")}
         elif rid and a.get("outcome") == RunOutcome.INTERRUPTED:
-            out[rid] = {"status": "not_counted", "status_reason": "interrupted"}
+            out[rid] = {"status": "not_counted", "status_reason": RunOutcome.INTERRUPTED.value}
     for rec in p.session.get("steps_completed", []):
         rid = rec.get("run_id")
         if not rid:
@@ -898,7 +898,8 @@ def write_markdown(
         f"Results root: `{data.root}`",
         "",
         f"- Participants: {n} ({complete} with a complete session); starting with body motion: "
-        f"{firsts.get('body', 0)}, with the transmitter: {firsts.get('transmitter', 0)}.",
+        f"{firsts.get(Interface.BODY, 0)}, with the transmitter: "
+        f"{firsts.get(Interface.TRANSMITTER, 0)}.",
         f"- Run folders: {len(data.runs)}; recorded runs used: {len(used)} "
         f"(the two recorded runs per interface are averaged per participant).",
         "- Tests: exact two-sided Wilcoxon signed-rank tests on body minus transmitter (all "
