@@ -47,6 +47,7 @@ from sim.config import RHO_MAX, RHO_MIN, V_MAX, YAW_RATE_MAX
 from sim.course import Box, Course
 from sim.progress import RunProgress
 from sim.render import finish_span
+from study.metrics import METRIC_BY_KEY
 from study.runloop import Snapshot
 from widgets import style
 
@@ -569,8 +570,9 @@ class MonitorView(QWidget):
             ("time", "Elapsed"),
             ("gates", "Gates"),
             ("stars", "Stars"),
-            ("crashes", "Crashes"),
-            ("disconnections", "Disconnections"),
+            # The run's counts under the labels of the metrics they become (one label each).
+            ("crashes", METRIC_BY_KEY["crashes"].label),
+            ("disconnections", METRIC_BY_KEY["disconnections"].label),
             ("agents", "Connected agents"),
             ("spacing", "Spacing ρ*"),
             ("faults", "Input faults"),
