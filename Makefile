@@ -4,7 +4,7 @@ VENV   ?= .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: run test test-repeat bench lint install clean demo screenshots
+.PHONY: run test test-repeat bench bench-check bench-baseline lint install clean demo screenshots
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -31,8 +31,24 @@ test-repeat: $(STAMP)
 	  else echo "pass $$i/$(N): FAILED, see .test-repeat-$$i.log ($$(tail -n 1 .test-repeat-$$i.log))"; fi; \
 	done; echo "test-repeat: $$passed of $(N) passes"; test $$passed -eq $(N)
 
+# Benchmarks (DESIGN.md section 11). Each run writes $(BENCH_RESULTS) and fails when a figure
+# misses its bar; bench-check also fails when a ratio got worse than the committed baseline by
+# more than BENCH_TOLERANCE (a fraction); bench-baseline stores this run's ratios as the
+# baseline. BENCH picks modules (default all), e.g. `make bench-check BENCH=bench_cli`.
+BENCH ?=
+BENCH_RESULTS ?= bench-results.json
+BENCH_BASELINE ?= benchmarks/baseline.json
+BENCH_TOLERANCE ?= 0.3
+BENCH_RUN = QT_QPA_PLATFORM=offscreen $(BIN)/python -m benchmarks --out $(BENCH_RESULTS)
+
 bench: $(STAMP)
-	QT_QPA_PLATFORM=offscreen $(BIN)/python -m benchmarks
+	$(BENCH_RUN) $(BENCH)
+
+bench-check: $(STAMP)
+	$(BENCH_RUN) --baseline $(BENCH_BASELINE) --tolerance $(BENCH_TOLERANCE) $(BENCH)
+
+bench-baseline: $(STAMP)
+	$(BENCH_RUN) --write-baseline $(BENCH_BASELINE) $(BENCH)
 
 lint: $(STAMP)
 	$(BIN)/ruff check .

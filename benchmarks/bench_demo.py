@@ -18,6 +18,8 @@ from typing import Any
 
 import numpy as np
 
+from benchmarks.results import Figure
+
 BAR_S = 60.0
 
 
@@ -92,7 +94,7 @@ def breakdown(interface: str, out: Path) -> dict[str, float]:
     }
 
 
-def main() -> None:
+def main() -> list[Figure]:
     from study.demo import DemoSettings, run_demo
 
     cpus = os.cpu_count() or 1
@@ -123,6 +125,11 @@ def main() -> None:
         print(f"  figures   {', '.join(figs)}")
         used = int(np.sum(res.report.data.runs["used"]))
         print(f"  recorded runs used in the statistics: {used}")
+    return [
+        Figure("demo.total_s", res.wall_s, "s", BAR_S, "lower"),
+        Figure("demo.study_s", res.study_s, "s"),
+        Figure("demo.analysis_s", res.analysis_s, "s"),
+    ]
 
 
 if __name__ == "__main__":

@@ -28,6 +28,8 @@ from pathlib import Path
 
 import numpy as np
 
+from benchmarks.results import Figure
+
 os.environ.setdefault("QT_QPA_PLATFORM", "offscreen")
 
 BAR_P99_S = 0.001
@@ -175,7 +177,7 @@ def _line(name: str, s: dict[str, float]) -> str:
     )
 
 
-def main() -> None:
+def main() -> list[Figure]:
     seconds = float(os.environ.get("BENCH_LOOP_S", "20"))
     with tempfile.TemporaryDirectory(prefix="bench-loop-") as tmp:
         root = Path(tmp) / "participants"
@@ -205,6 +207,12 @@ def main() -> None:
             f"tick jitter p99 with the GUI: {gui['p99_ms']:.3f} ms; bar < 1 ms: "
             f"{ratio:.2f} of the bar ({'meets' if ratio < 1 else 'MISSES'} it)"
         )
+    return [
+        Figure("loop.jitter_p99_gui_ms", gui["p99_ms"], "ms", BAR_P99_S * 1e3, "lower"),
+        Figure("loop.jitter_p99_headless_ms", headless["p99_ms"], "ms"),
+        Figure("loop.jitter_p99_gui_plot_ms", extra["p99_ms"], "ms"),
+        Figure("loop.jitter_p99_gui_mirror_ms", fpv["p99_ms"], "ms"),
+    ]
 
 
 if __name__ == "__main__":

@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from benchmarks.results import Figure
 from sim.course import Course, load_course
 from sim.render import FpvRenderer, FrameInput, RenderSettings
 
@@ -86,7 +87,7 @@ def measure(size: tuple[int, int], n_agents: int) -> dict[str, Any]:
     }
 
 
-def main() -> None:
+def main() -> list[Figure]:
     results = {}
     for size, n in CASES:
         m = measure(size, n)
@@ -106,6 +107,7 @@ def main() -> None:
     )
     calls = {m["calls"] for m in results.values()}
     print(f"draw calls per stereo frame: {sorted(calls)} (independent of agents and stars)")
+    figures = [Figure("render.distinct_draw_call_counts", float(len(calls)), "", 1.0, "lower")]
     for n in (15, 500):
         m = results[(640, 480), n]
         hz = 1 / m["read_s"]
@@ -113,3 +115,8 @@ def main() -> None:
             f"bar: >= {BAR_HZ:.0f} Hz stereo at 2 x 640x480 ({n} agents, with readback): "
             f"{hz:.1f} Hz = {hz / BAR_HZ:.2f}x the bar"
         )
+        figures.append(Figure(f"render.stereo_640x480_{n}_agents_hz", hz, "Hz", BAR_HZ, "higher"))
+    for n in (15, 500):
+        m = results[(1832, 1920), n]
+        figures.append(Figure(f"render.stereo_1832x1920_{n}_agents_hz", 1 / m["read_s"], "Hz"))
+    return figures

@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from benchmarks.results import Figure
 from devices import lpbus
 from devices.base import BodySample, TransmitterSample
 from devices.mapping import BodyMapping, TransmitterMapping
@@ -53,7 +54,7 @@ def _loop(
     return loop, wall, (time.process_time() - c0) / wall
 
 
-def bench_jitter(seconds: float = 10.0) -> None:
+def bench_jitter(seconds: float = 10.0) -> list[Figure]:
     with tempfile.TemporaryDirectory() as tmp:
         loop, _, cpu = _loop("body", True, Path(tmp) / "run", seconds)
     lat = loop.stats.lateness_values() * 1e3
@@ -65,9 +66,13 @@ def bench_jitter(seconds: float = 10.0) -> None:
         f"{cpu * 100:.0f}% of one core (spin {loop.config.spin_s * 1e3:g} ms)"
     )
     print(f"  jitter p99 / bar ({JITTER_BAR_MS:g} ms): {p99 / JITTER_BAR_MS:.2f} (<= 1 passes)")
+    return [
+        Figure("runloop.jitter_p99_ms", float(p99), "ms", JITTER_BAR_MS, "lower"),
+        Figure("runloop.jitter_max_ms", float(mx), "ms"),
+    ]
 
 
-def bench_mapping(n: int = 20000) -> None:
+def bench_mapping(n: int = 20000) -> list[Figure]:
     ranges = synthetic_ranges(0)
     body = BodyMapping(ranges)
     rng = np.random.default_rng(0)
@@ -88,9 +93,13 @@ def bench_mapping(n: int = 20000) -> None:
     t_tx = (time.perf_counter() - t0) / n
     print(f"mapping per sample: body {t_body * 1e6:.1f} us, transmitter {t_tx * 1e6:.1f} us "
           f"({t_body / 0.01 * 100:.2f}% of a 10 ms tick)")  # fmt: skip
+    return [
+        Figure("runloop.mapping_body_us", t_body * 1e6, "us"),
+        Figure("runloop.mapping_transmitter_us", t_tx * 1e6, "us"),
+    ]
 
 
-def bench_decoder(n: int = 20000) -> None:
+def bench_decoder(n: int = 20000) -> list[Figure]:
     mask = lpbus.BIT_QUATERNION | lpbus.BIT_EULER | lpbus.BIT_ANGULAR_VELOCITY
     layout = lpbus.layout_for(mask)
     values = {"quaternion": (1, 0, 0, 0), "euler": (0, 0, 0), "angular_velocity": (0, 0, 0)}
@@ -105,9 +114,12 @@ def bench_decoder(n: int = 20000) -> None:
     dt = time.perf_counter() - t0
     rate = got / dt
     print(f"LPBUS decode + payload: {rate:,.0f} frames/s ({rate / 100:,.0f}x the 100 Hz stream)")
+    # The decoder must keep up with the sensor's 100 Hz stream: that is its bar.
+    return [Figure("runloop.lpbus_decode_frames_per_s", rate, "1/s", 100.0, "higher")]
 
 
-def bench_pipeline() -> None:
+def bench_pipeline() -> list[Figure]:
+    figures = []
     with tempfile.TemporaryDirectory() as tmp:
         for interface in ("transmitter", "body"):
             loop, wall, _ = _loop(interface, False, Path(tmp) / interface, None)
@@ -116,13 +128,12 @@ def bench_pipeline() -> None:
                 f"free-running synthetic {interface} on course1 (logged): {sim_s:.1f} s simulated "
                 f"in {wall:.2f} s = {sim_s / wall:.0f}x real time"
             )
+            figures.append(Figure(f"runloop.pipeline_{interface}_x", sim_s / wall, "x"))
+    return figures
 
 
-def main() -> None:
-    bench_mapping()
-    bench_decoder()
-    bench_pipeline()
-    bench_jitter()
+def main() -> list[Figure]:
+    return [*bench_mapping(), *bench_decoder(), *bench_pipeline(), *bench_jitter()]
 
 
 if __name__ == "__main__":

@@ -13,6 +13,7 @@ import tempfile
 import time
 from pathlib import Path
 
+from benchmarks.results import Figure
 from sim.config import SimConfig
 from sim.course import load_course
 from sim.logger import RunLogger
@@ -90,7 +91,7 @@ def measure(
     }
 
 
-def main() -> None:
+def main() -> list[Figure]:
     measure(15, 1.0)  # compile and warm the caches
     print("RTF and tick_us from an uninstrumented run; the split from an instrumented one.")
     print("RTF = simulated s per wall s; RTF_cpu per CPU s of this thread (robust to other load).")
@@ -114,6 +115,14 @@ def main() -> None:
         f"bar 500 agents >= 1x real time:  {r500['rtf']:.2f}x wall, {r500['rtf_cpu']:.2f}x CPU "
         f"(ratio {r500['rtf']:.2f} / {r500['rtf_cpu']:.2f})"
     )
+    return [
+        Figure("sim.rtf_15_agents_x", r15["rtf"], "x", 200.0, "higher"),
+        Figure("sim.rtf_15_agents_median_x", r15["rtf_median"], "x"),
+        Figure("sim.rtf_15_agents_cpu_x", r15["rtf_cpu"], "x"),
+        Figure("sim.tick_15_agents_us", r15["tick_us"], "us"),
+        Figure("sim.rtf_500_agents_x", r500["rtf"], "x", 1.0, "higher"),
+        Figure("sim.rtf_500_agents_cpu_x", r500["rtf_cpu"], "x"),
+    ]
 
 
 if __name__ == "__main__":
