@@ -29,6 +29,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from core.angles import wrap_deg
+from core.kinds import Interface
 from devices.base import BodySample, TransmitterSample
 from devices.calibration import CalibrationRanges
 from devices.mapping_config import BodyMappingConfig, TransmitterMappingConfig
@@ -124,7 +125,11 @@ class BodyMapping:
         self._y = None if u is None else [float(v) for v in u]
 
     def describe(self) -> dict[str, Any]:
-        return {"kind": "body", "config": self.config.to_dict(), "ranges": self.ranges.to_dict()}
+        return {
+            "kind": Interface.BODY,
+            "config": self.config.to_dict(),
+            "ranges": self.ranges.to_dict(),
+        }
 
     def raw_command(self, sample: BodySample) -> list[float]:
         """The unsmoothed command for one sample."""
@@ -187,7 +192,7 @@ class TransmitterMapping:
 
     def describe(self) -> dict[str, Any]:
         return {
-            "kind": "transmitter",
+            "kind": Interface.TRANSMITTER,
             "config": self.config.to_dict(),
             "channels": self.channels.to_dict(),
         }

@@ -190,48 +190,22 @@ class DeviceKind:
     nominal_hz: float | None = None
 
 
-DEVICE_KINDS: dict[str, DeviceKind] = {
-    k.key: k
-    for k in (
-        DeviceKind(
-            "imu",
-            "IMU",
-            Interface.BODY,
-            "LPMS-B2",
-            lambda rig: rig.open_imu(),
-            "simulated",
-            lambda rig: rig.person_twin().imu,
-            nominal_hz=100.0,  # the LPMS-B2 reports its configured stream rate itself
-        ),
-        DeviceKind(
-            "head",
-            "Headset",
-            Interface.BODY,
-            "OpenXR",
-            lambda rig: rig.open_tracking().head,
-            "simulated",
-            lambda rig: rig.person_twin().head,
-        ),
-        DeviceKind(
-            "hands",
-            "Controllers",
-            Interface.BODY,
-            "OpenXR",
-            lambda rig: rig.open_tracking().controllers,
-            "simulated",
-            lambda rig: rig.person_twin().hands,
-        ),
-        DeviceKind(
-            "transmitter",
-            "Transmitter",
-            Interface.TRANSMITTER,
-            "Taranis",
-            lambda rig: rig.open_transmitter(),
-            "keyboard",
-            lambda rig: rig.transmitter_stand_in(),
-        ),
-    )
-}
+# fmt: off
+_BODY, _TX = Interface.BODY, Interface.TRANSMITTER
+DEVICE_KINDS: dict[str, DeviceKind] = {k.key: k for k in (
+    #          key            label          interface  driver     open the driver
+    #          twin_kind      the twin (built on first use)
+    DeviceKind("imu",         "IMU",         _BODY,     "LPMS-B2", lambda rig: rig.open_imu(),
+               "simulated",   lambda rig: rig.person_twin().imu,
+               nominal_hz=100.0),  # the default stream rate; the driver reports the one set
+    DeviceKind("head",        "Headset",     _BODY,     "OpenXR",  lambda rig: rig.open_tracking().head,
+               "simulated",   lambda rig: rig.person_twin().head),
+    DeviceKind("hands",       "Controllers", _BODY,     "OpenXR",  lambda rig: rig.open_tracking().controllers,
+               "simulated",   lambda rig: rig.person_twin().hands),
+    DeviceKind("transmitter", "Transmitter", _TX,       "Taranis", lambda rig: rig.open_transmitter(),
+               "keyboard",    lambda rig: rig.transmitter_stand_in()),
+)}
+# fmt: on
 """The device kinds, in the order the console lists them."""
 
 
@@ -247,7 +221,6 @@ class _Device:
         detail: str = "",
     ) -> None:
         self.kind = kind
-        self.key = kind.key
         self.label = label
         self.source = source
         self.simulated = simulated
@@ -346,10 +319,12 @@ class DeviceRig:
                 if drivers is not None:
                     driver = drivers[kind.key]
                     detail = str(getattr(driver, "port_name", None) or "")  # the IMU's port
-                    self._add(kind, f"{kind.label} ({kind.driver})", driver, False, detail)
+                    label = f"{kind.label} ({kind.driver})"
+                    device = _Device(kind, label, driver, False, detail)
                 else:
                     label = f"{kind.label} ({twin_word or kind.twin_kind})"
-                    self._add(kind, label, kind.twin(self), True)
+                    device = _Device(kind, label, kind.twin(self), True)
+                self._devices[kind.key] = device
         for note in self.notes:
             log.warning("devices: %s", note)
 
@@ -478,16 +453,6 @@ class DeviceRig:
         self._headset_course = course.sha256
         self._devices["head"].source = self.headset.head
         self._devices["hands"].source = self.headset.controllers
-
-    def _add(
-        self,
-        kind: DeviceKind,
-        label: str,
-        source: InputSource[DeviceSample],
-        simulated: bool,
-        detail: str = "",
-    ) -> None:
-        self._devices[kind.key] = _Device(kind, label, source, simulated, detail)
 
     # ---- life cycle ----------------------------------------------------------------------
     def start(self) -> None:
