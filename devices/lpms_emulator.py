@@ -263,10 +263,10 @@ class PtyEmulator(ReaderThread):
             sensor_t = self._sensor_t  # the sensor's own clock ticks regularly
             self._sensor_t += 1.0 / dev.stream_hz
             if dev.streaming and not dev.silent:
-                frame = dev.sample_frame(sensor_t)
+                data = dev.sample_frame(sensor_t)
                 with self._lock:
-                    if len(self._outbox) + len(frame) <= self.OUTBOX_LIMIT:
-                        self._outbox += frame
+                    if len(self._outbox) + len(data) <= self.OUTBOX_LIMIT:
+                        self._outbox += data
                         self.frames_streamed += 1
                     else:
                         self.frames_dropped += 1

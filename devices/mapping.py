@@ -84,7 +84,10 @@ class MappedCommand:
 class Mapping(Protocol):
     """What the run loop needs from a mapping."""
 
-    signal_columns: tuple[str, ...]
+    @property
+    def signal_columns(self) -> tuple[str, ...]:
+        """The names of :meth:`signals`' values (read-only: a mapping's are fixed)."""
+        ...
 
     def map(self, sample: Any, dt: float) -> MappedCommand: ...
 

@@ -57,6 +57,7 @@ from devices.base import (
     DeviceUnavailable,
     HeadSample,
     ImuSample,
+    TransmitterSample,
 )
 from devices.calibration import CalibrationRanges
 from devices.history import SampleHistory
@@ -526,8 +527,8 @@ class DeviceRig:
             stale = age > self.stale_after_s and not paused
             degraded = False
             # A free-running run steps the devices on a virtual clock: no rate to judge then.
-            judged = nominal and not paused and not stale and not fast_run
-            if judged and dev.history.span_s() >= 1.0:
+            judged = not paused and not stale and not fast_run
+            if nominal and judged and dev.history.span_s() >= 1.0:
                 degraded = rate < DEGRADED_RATE * nominal or age > 2.0 / nominal
             if degraded:
                 detail = f"{detail} below its nominal {nominal:.0f} Hz".strip()
@@ -677,7 +678,7 @@ class DeviceRig:
         if interface == Interface.TRANSMITTER:
             dev = self._devices["transmitter"]
             sample = dev.source.latest()
-            if sample is None:
+            if not isinstance(sample, TransmitterSample):  # None: nothing has arrived yet
                 return InputPreview(interface, dev.label, None, {}, f"{dev.label}: no sample yet")
             tx = TransmitterMapping(channels=getattr(dev.source, "channels", None))
             u = tx.map(sample, DEVICE_STEP_S).u
