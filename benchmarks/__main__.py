@@ -58,11 +58,18 @@ def run_benches(
 
 
 def write_baseline(path: Path, figures: Sequence[Figure]) -> None:
-    """Store the ratios of ``figures`` in ``path``, keeping those of benchmarks not run now."""
+    """Store the ratios of ``figures`` in ``path``, keeping those of benchmarks not run now,
+    each entry's own tolerance and the file's notes."""
     doc = baseline_of(figures)
     if path.exists():
         old = json.loads(path.read_text(encoding="utf-8"))
-        doc["ratios"] = {**old.get("ratios", {}), **doc["ratios"]}
+        ratios = old.get("ratios", {})
+        for name, entry in doc["ratios"].items():
+            if "tolerance" in ratios.get(name, {}):
+                entry["tolerance"] = ratios[name]["tolerance"]
+        doc["ratios"] = {**ratios, **doc["ratios"]}
+        if "notes" in old:
+            doc["notes"] = old["notes"]
     path.write_text(json.dumps(doc, indent=2, sort_keys=True) + "\n", encoding="utf-8")
 
 

@@ -9,7 +9,9 @@ to a committed baseline so that a slow drift fails before it crosses the bar.
 The ratio is the figure divided by its bar, as the printed lines give it. Which way is better
 depends on the figure (a real-time factor should be high, a wall time low), so each figure says
 so; "worse than the baseline by more than the tolerance" is ``ratio < base * (1 - tol)`` for a
-higher-is-better figure and ``ratio > base * (1 + tol)`` for a lower-is-better one.
+higher-is-better figure and ``ratio > base * (1 + tol)`` for a lower-is-better one. A baseline
+entry may carry its own, wider ``tolerance`` for a figure whose spread between runs on a shared
+machine is larger than the default (the loop's jitter p99 varies tenfold from run to run).
 """
 
 from __future__ import annotations
@@ -113,7 +115,9 @@ def baseline_of(figures: Iterable[Figure], info: dict[str, Any] | None = None) -
         "recorded": datetime.now(UTC).isoformat(timespec="seconds"),
         "machine": info if info is not None else machine(),
         "ratios": {
-            f.name: {"ratio": f.ratio, "better": f.better} for f in figures if f.ratio is not None
+            f.name: {"ratio": round(f.ratio, 4), "better": f.better}
+            for f in figures
+            if f.ratio is not None
         },
     }
 
@@ -163,6 +167,10 @@ def compare(
     With ``only_measured`` a baseline entry whose figure was not measured this time (a run of
     some benchmarks only) is left out; without it, it counts as missing, which fails."""
     base = baseline.get("ratios", {})
+
+    def tol(name: str) -> float:
+        return max(tolerance, float(base.get(name, {}).get("tolerance", 0.0)))
+
     out: list[Comparison] = []
     seen: set[str] = set()
     for f in figures:
@@ -170,13 +178,13 @@ def compare(
             continue
         seen.add(f.name)
         b = base.get(f.name)
-        out.append(
-            Comparison(f.name, f.ratio, None if b is None else b["ratio"], f.better, tolerance)
-        )
+        ratio = None if b is None else b["ratio"]
+        out.append(Comparison(f.name, f.ratio, ratio, f.better, tol(f.name)))
     if not only_measured:
         for name, b in base.items():
             if name not in seen:
-                out.append(Comparison(name, None, b["ratio"], b.get("better", "higher"), tolerance))
+                better = b.get("better", "higher")
+                out.append(Comparison(name, None, b["ratio"], better, tol(name)))
     return out
 
 
@@ -198,10 +206,12 @@ def figures_table(figures: Sequence[Figure]) -> str:
 
 
 def comparison_table(comparisons: Sequence[Comparison]) -> str:
-    lines = [f"{'figure':44s} {'baseline':>9s} {'now':>9s} {'change':>8s}  status"]
+    lines = [f"{'figure':44s} {'baseline':>9s} {'now':>9s} {'change':>8s} {'allowed':>8s}  status"]
     for c in comparisons:
         change = "-" if c.change is None else f"{100 * c.change:+7.1f}%"
+        allowed = f"-{100 * c.tolerance:.0f}%"
         lines.append(
-            f"{c.name:44s} {_num(c.base, '9.3f')} {_num(c.ratio, '9.3f')} {change:>8s}  {c.status}"
+            f"{c.name:44s} {_num(c.base, '9.3f')} {_num(c.ratio, '9.3f')} {change:>8s} "
+            f"{allowed:>8s}  {c.status}"
         )
     return "\n".join(lines)

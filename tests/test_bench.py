@@ -181,3 +181,26 @@ def test_unknown_benchmark_names_are_refused() -> None:
     with pytest.raises(SystemExit) as exc:
         bench_main.main(["bench_nope"])
     assert exc.value.code == 2
+
+
+def test_a_baseline_entry_may_allow_more_than_the_default_tolerance() -> None:
+    noisy = Figure("x.jitter_ms", 0.4, "ms", 1.0, "lower")  # four times the baseline's 0.1
+    base = {"ratios": {"x.jitter_ms": {"ratio": 0.1, "better": "lower", "tolerance": 10.0}}}
+    (c,) = compare([noisy], base, 0.3)
+    assert (c.tolerance, c.status) == (10.0, "ok")
+    (c,) = compare([noisy], {"ratios": {"x.jitter_ms": {"ratio": 0.1, "better": "lower"}}}, 0.3)
+    assert c.status == "WORSE"
+
+
+def test_rewriting_a_baseline_keeps_its_tolerances_and_notes(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    base = tmp_path / "baseline.json"
+    entry = {"ratio": 1.0, "better": "higher", "tolerance": 0.5}
+    base.write_text(json.dumps({"notes": "why", "ratios": {"x.rtf": entry}}))
+    _fake_benches(monkeypatch, {"bench_a": [FAST]})
+    out = str(tmp_path / "r.json")
+    assert bench_main.main(["bench_a", "--out", out, "--write-baseline", str(base)]) == 0
+    doc = json.loads(base.read_text())
+    assert doc["notes"] == "why"
+    assert doc["ratios"]["x.rtf"] == {"ratio": 1.25, "better": "higher", "tolerance": 0.5}
