@@ -62,6 +62,14 @@ def test_a_command_imports_only_its_own_module() -> None:
     assert loaded == {"app.commands.course"}
 
 
+@pytest.mark.parametrize("name", ["simulate", "analyze", "demo", "metrics"])
+def test_the_help_of_a_command_that_imports_its_work_late_is_light(name: str) -> None:
+    """These commands import the simulation or the statistics in their ``run``."""
+    code, modules = _modules_after(name, "--help")
+    assert code == 0
+    assert _heavy(modules) == []
+
+
 def test_the_table_agrees_with_every_register() -> None:
     """The stub listing (from the table) and the full one (from each ``register``) are equal."""
     assert build_parser(()).format_help() == build_parser().format_help()

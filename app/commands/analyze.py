@@ -7,8 +7,6 @@ import sys
 import time
 from pathlib import Path
 
-from study.report import analyze
-
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
@@ -56,6 +54,9 @@ class _Progress:
 
 
 def run(args: argparse.Namespace) -> int:
+    # Imported here: `swarm-study analyze --help` must not pay for scipy, pandas and matplotlib.
+    from study.report import analyze
+
     t0 = time.perf_counter()
     rep = analyze(
         args.root,

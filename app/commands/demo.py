@@ -6,7 +6,6 @@ import argparse
 from pathlib import Path
 
 from app.commands.analyze import _Progress
-from study.demo import DemoSettings, run_demo
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -29,6 +28,9 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    # Imported here: `swarm-study demo --help` must not pay for the study and its analysis.
+    from study.demo import DemoSettings, run_demo
+
     settings = DemoSettings(participants=args.participants, seed=args.seed, workers=args.workers)
     res = run_demo(args.out, settings, progress=None if args.quiet else _Progress())
     outcomes = ", ".join(f"{k} {v}" for k, v in sorted(res.run_outcomes.items()))

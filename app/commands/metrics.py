@@ -6,8 +6,6 @@ import argparse
 import json
 from pathlib import Path
 
-from study.metrics import COMMANDS, METRICS, compute_metrics
-
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("metrics", help="print the per-run metrics of a run folder")
@@ -27,6 +25,9 @@ def _fmt(v: object, digits: int) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    # Imported here: `swarm-study metrics --help` must not pay for pandas.
+    from study.metrics import COMMANDS, METRICS, compute_metrics
+
     m = compute_metrics(args.run_dir)
     if args.json:
         print(json.dumps(m.to_dict(), indent=2))
