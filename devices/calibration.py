@@ -149,14 +149,10 @@ class PoseCapture:
         if _POSE_BY_ID[pose].signal == "torso":
             if not isinstance(raw, list) or len(raw) != 4:
                 raise ConfigError(f"{where}.value", "a torso pose holds a quaternion [w, x, y, z]")
-            value: float | tuple[float, float, float, float] = (
-                float(raw[0]),
-                float(raw[1]),
-                float(raw[2]),
-                float(raw[3]),
-            )
+            quat = (float(raw[0]), float(raw[1]), float(raw[2]), float(raw[3]))
+            value: float | tuple[float, float, float, float] = quat
             try:
-                rotation_from_wxyz(value)
+                rotation_from_wxyz(quat)
             except ValueError as exc:
                 raise ConfigError(f"{where}.value", str(exc)) from None
         else:

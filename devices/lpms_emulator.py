@@ -73,13 +73,14 @@ class ScriptedMotion:
 
     @classmethod
     def from_csv(cls, path: Path, loop: bool = True) -> ScriptedMotion:
-        rows = []
+        rows: list[tuple[float, float, float]] = []
         with open(path, encoding="utf-8", newline="") as fh:
             for i, row in enumerate(csv.reader(fh)):
                 if not row or row[0].strip().startswith("#"):
                     continue
                 try:
-                    rows.append(tuple(float(v) for v in row[:3]))
+                    t, theta, phi = (float(v) for v in row[:3])
+                    rows.append((t, theta, phi))
                 except ValueError:
                     if i == 0:
                         continue  # a header line

@@ -542,7 +542,9 @@ class _GlfwContext:
     def __init__(self, major: int, minor: int) -> None:
         import glfw
 
-        self._glfw = glfw
+        # Any: glfw's stubs type the window as a non-optional pointer, but GLFW takes and
+        # returns NULL (no current context, no window).
+        self._glfw: Any = glfw
         if not glfw.init():
             raise HeadsetUnavailable("cannot initialise GLFW for the headset's OpenGL context")
         glfw.window_hint(glfw.VISIBLE, glfw.FALSE)
@@ -550,7 +552,7 @@ class _GlfwContext:
         glfw.window_hint(glfw.CONTEXT_VERSION_MAJOR, major)
         glfw.window_hint(glfw.CONTEXT_VERSION_MINOR, minor)
         glfw.window_hint(glfw.OPENGL_PROFILE, glfw.OPENGL_CORE_PROFILE)
-        self.window = glfw.create_window(64, 64, "swarm-study headset", None, None)
+        self.window: Any = glfw.create_window(64, 64, "swarm-study headset", None, None)
         if not self.window:
             glfw.terminate()
             raise HeadsetUnavailable(

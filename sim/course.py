@@ -106,7 +106,7 @@ class Gate:
             boxes.append(
                 Box(
                     name=f"gate{self.index + 1}.{name}",
-                    center=tuple(float(v) for v in centre),
+                    center=(float(centre[0]), float(centre[1]), float(centre[2])),
                     half_extents=(self.thickness / 2, (l1 - l0) / 2, (z1 - z0) / 2),
                     yaw_deg=self.yaw_deg,
                 )
@@ -260,6 +260,11 @@ class _Reader:
             out.append(float(x))
         return tuple(out)
 
+    def point(self, key: str) -> tuple[float, float, float]:
+        """A 3-vector (a position or a size)."""
+        x, y, z = self.vector(key, 3)
+        return (x, y, z)
+
     def table_list(self, key: str, required: bool = True) -> list[_Reader]:
         v = self.raw(key, ... if required else [])
         if not isinstance(v, list) or not all(isinstance(t, dict) for t in v):
@@ -299,25 +304,25 @@ def parse_course(data: dict[str, Any], source: str = "<memory>", sha256: str = "
     defaults.finish()
 
     start = r.sub("start")
-    start_pos = start.vector("position", 3)
+    start_pos = start.point("position")
     heading = start.number("heading_deg")
     start.finish()
 
     finish = r.sub("finish")
-    finish_point = finish.vector("point", 3)
+    finish_point = finish.point("point")
     finish_normal = _horizontal_unit(finish, "normal")
     finish.finish()
 
-    walls = []
+    walls: list[Box] = []
     for w in r.table_list("walls"):
-        size = w.vector("size", 3)
+        size = w.point("size")
         if min(size) <= 0:
             raise w.error("size", "every extent must be > 0")
         walls.append(
             Box(
                 name=w.string("name", f"wall{len(walls) + 1}"),
-                center=w.vector("center", 3),
-                half_extents=tuple(s / 2 for s in size),
+                center=w.point("center"),
+                half_extents=(size[0] / 2, size[1] / 2, size[2] / 2),
                 yaw_deg=w.number("yaw_deg", 0.0),
             )
         )
@@ -337,11 +342,11 @@ def parse_course(data: dict[str, Any], source: str = "<memory>", sha256: str = "
         panel_size = g.vector("panel_size", 2)
         gate = Gate(
             index=i,
-            center=g.vector("center", 3),
+            center=g.point("center"),
             normal=_horizontal_unit(g, "normal"),
             width=opening[0],
             height=opening[1],
-            panel_center=g.vector("panel_center", 3),
+            panel_center=g.point("panel_center"),
             panel_width=panel_size[0],
             panel_height=panel_size[1],
             thickness=g.number("thickness", thickness, positive=True),
@@ -372,7 +377,7 @@ def parse_course(data: dict[str, Any], source: str = "<memory>", sha256: str = "
         gates.append(gate)
 
     for s in r.table_list("stars", required=False):
-        star_pts.append(np.asarray(s.vector("position", 3)))
+        star_pts.append(np.asarray(s.point("position")))
         star_rad.append(s.number("radius", star_radius, positive=True))
         gi = s.integer("gate", 0, minimum=0) - 1 if "gate" in s.table else -1
         if gi >= len(gates):

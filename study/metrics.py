@@ -233,11 +233,11 @@ def co_change(t: np.ndarray, q: np.ndarray, threshold: float = CHANGE_THRESHOLD)
     def pct(mask: np.ndarray) -> float:
         return float(100 * weight[mask].sum().item() / active.item())
 
-    pairs = {}
+    pairs: dict[str, float | None] = {}
     for (a, b), key in zip(PAIRS, PAIR_KEYS, strict=True):
         ia, ib = COMMANDS.index(a), COMMANDS.index(b)
         pairs[key] = pct(changing[:, ia] & changing[:, ib])
-    single = {c: pct(changing[:, i]) for i, c in enumerate(COMMANDS)}
+    single: dict[str, float | None] = {c: pct(changing[:, i]) for i, c in enumerate(COMMANDS)}
     active_s = float(active) * (TIME_QUANTUM_S if quanta is not None else 1.0)
     return CoChange(active_s, pct(n_changing >= 2), pairs, single)
 

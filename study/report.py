@@ -362,20 +362,20 @@ def collect(root: Path | str, progress: Progress | None = None, workers: int = 1
             }
         )
     dirs = [str(d) for _, d, _ in jobs]
-    results: list[tuple[dict[str, Any], str]] = []
+    rows_of: list[tuple[dict[str, Any], str]] = []
     if workers > 1 and len(dirs) > 8:
         ctx = multiprocessing.get_context(mp_start_method())
         with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
             for i, res in enumerate(pool.map(_metrics_row, dirs, chunksize=4), start=1):
-                results.append(res)
+                rows_of.append(res)
                 _report_progress(progress, i, len(dirs))
     else:
-        for i, d in enumerate(dirs, start=1):
-            results.append(_metrics_row(d))
+        for i, d_str in enumerate(dirs, start=1):
+            rows_of.append(_metrics_row(d_str))
             _report_progress(progress, i, len(dirs))
     rows = []
     verdicts = {p.id: run_verdicts(p) for p in participants}
-    for (p, d, used), (row, error) in zip(jobs, results, strict=True):
+    for (p, d, used), (row, error) in zip(jobs, rows_of, strict=True):
         if error:
             problems.append(f"{p.id} {d.name}: {error}")
         row["participant"] = p.id
@@ -591,7 +591,8 @@ def figure_co_change(table: pd.DataFrame, path: Path) -> Path:
                         color="white" if v < 0.6 * vmax else "black",
                     )
         ax.set_title(f"({tag}) {INTERFACE_LABELS[iface]}", fontsize=10)
-    fig.colorbar(im, ax=list(axes), shrink=0.85, label="% of active control time")
+    if im is not None:  # two panels always draw; the check is for the type checker
+        fig.colorbar(im, ax=list(axes), shrink=0.85, label="% of active control time")
     fig.suptitle("Pairwise command co-change (diagonal: single-command activity)", fontsize=10)
     fig.savefig(path, dpi=110)
     return path
