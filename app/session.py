@@ -7,7 +7,7 @@ final page) and stores what the page submits the moment it is submitted, through
 atomically). After a crash or a close, opening the participant again recovers interrupted runs
 and shows the interrupted step.
 
-:class:`RunController` runs a run step: a :class:`study.runs.RunJob` on a
+:class:`RunController` runs a run step: a :class:`study.runjob.RunJob` on a
 :class:`app.workers.RunThread`, the monitor (and the FPV mirror) fed from the job's newest
 snapshot on a 30 Hz timer, stop requests through the job's event, and the outcome recorded with
 the participant when the worker has finished.
@@ -47,8 +47,8 @@ from study.protocol import (
     Step,
 )
 from study.records import Participant
+from study.runjob import RunJob, RunResult, participant_ranges
 from study.runloop import RunLoopConfig, Snapshot
-from study.runs import RunJob, RunResult, participant_ranges
 from study.validity import meta_validity, quality_flags
 from widgets import style
 from widgets.calibration import CalibrationWizard

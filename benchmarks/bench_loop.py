@@ -41,7 +41,7 @@ def _prepare(root: Path) -> str:
     from study.protocol import RECORDED_RUN
     from study.questionnaires import Demographics
     from study.records import ResultsRoot
-    from study.runs import RunJob
+    from study.runjob import RunJob
 
     p = ResultsRoot(root).register("P01", seed=5, synthetic=True)  # seed 5: transmitter first
     p.submit_consent("benchmark", "bench", "EX", True)
@@ -78,7 +78,7 @@ def _stats(lateness: np.ndarray) -> dict[str, float]:
 def measure_headless(root: Path, pid: str, seconds: float) -> dict[str, float]:
     from devices.rig import DeviceConfig, DeviceRig
     from study.records import ResultsRoot
-    from study.runs import RunJob
+    from study.runjob import RunJob
 
     p = ResultsRoot(root).open(pid)
     with DeviceRig(DeviceConfig(mode="synthetic")) as rig:

@@ -37,6 +37,8 @@ from devices.mapping_config import BodyMappingConfig
 
 SCHEMA = 1
 
+PoseSample = ImuSample | HeadSample | ControllerSample  # what a pose is captured from
+
 
 class CalibrationError(SwarmStudyError):
     """A pose capture or a whole calibration is unusable; ``pose`` names the pose to redo."""
@@ -185,7 +187,7 @@ def _signal_values(signal: str, samples: Sequence[Any], pose: str) -> list[Any]:
 
 
 def capture_pose(
-    pose: str, samples: Sequence[Any], settings: CaptureSettings | None = None
+    pose: str, samples: Sequence[PoseSample], settings: CaptureSettings | None = None
 ) -> PoseCapture:
     """Summarise one capture window; CalibrationError when it is too short or not steady."""
     settings = settings or CaptureSettings()
@@ -372,7 +374,7 @@ class Calibration:
     def __post_init__(self) -> None:
         parse_axis(self.forward_axis)
 
-    def capture(self, pose: str, samples: Sequence[Any]) -> PoseCapture:
+    def capture(self, pose: str, samples: Sequence[PoseSample]) -> PoseCapture:
         """Capture ``pose`` from a window of samples; replaces an earlier capture of that pose."""
         result = capture_pose(pose, samples, self.settings)
         self.captures[pose] = result

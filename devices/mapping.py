@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import Any, Protocol, TypeVar
 
 import numpy as np
 
@@ -33,6 +33,7 @@ from core.kinds import Interface
 from devices.base import BodySample, TransmitterSample
 from devices.calibration import CalibrationRanges
 from devices.mapping_config import BodyMappingConfig, TransmitterMappingConfig
+from devices.sources import Timestamped
 from devices.taranis import ChannelMap
 from sim.config import RHO_MAX, RHO_MIN, command_unit
 
@@ -81,17 +82,32 @@ class MappedCommand:
     signals: tuple[float, ...]
 
 
+_S = TypeVar("_S")
+
+
+def _sample_of(kind: type[_S], sample: object) -> _S:
+    """``sample`` as a ``kind``; a ``TypeError`` naming both when it is another kind."""
+    if not isinstance(sample, kind):
+        raise TypeError(f"expected a {kind.__name__}, got a {type(sample).__name__}")
+    return sample
+
+
 class Mapping(Protocol):
-    """What the run loop needs from a mapping."""
+    """What the run loop needs from a mapping.
+
+    A mapping takes any sample and refuses (``TypeError``, which the run loop turns into an
+    input fault) one of a kind it does not map: the run loop is typed once for every interface,
+    and a source wired to the wrong mapping stops the swarm instead of flying it on garbage.
+    """
 
     @property
     def signal_columns(self) -> tuple[str, ...]:
         """The names of :meth:`signals`' values (read-only: a mapping's are fixed)."""
         ...
 
-    def map(self, sample: Any, dt: float) -> MappedCommand: ...
+    def map(self, sample: Timestamped, dt: float) -> MappedCommand: ...
 
-    def signals(self, sample: Any) -> tuple[float, ...]: ...
+    def signals(self, sample: Timestamped) -> tuple[float, ...]: ...
 
     def reset(self, u: np.ndarray | None = None) -> None: ...
 
@@ -157,7 +173,8 @@ class BodyMapping:
         """
         return wrap_deg(self.ranges.psi0 - psi_deg)
 
-    def map(self, sample: BodySample, dt: float) -> MappedCommand:
+    def map(self, sample: Timestamped, dt: float) -> MappedCommand:
+        sample = _sample_of(BodySample, sample)
         raw = self.raw_command(sample)
         y = self._y
         tau = self.config.smoothing_tau_s
@@ -170,8 +187,9 @@ class BodyMapping:
         u = np.array(y)
         return MappedCommand(u, command_unit(u), self.signals(sample))
 
-    def signals(self, sample: BodySample) -> tuple[float, ...]:
+    def signals(self, sample: Timestamped) -> tuple[float, ...]:
         """The logged raw signals: theta, phi, psi (deg), h, s (m)."""
+        sample = _sample_of(BodySample, sample)
         return (sample.theta_deg, sample.phi_deg, sample.psi_deg, sample.h_m, sample.s_m)
 
 
@@ -200,8 +218,8 @@ class TransmitterMapping:
             "channels": self.channels.to_dict(),
         }
 
-    def map(self, sample: TransmitterSample, dt: float) -> MappedCommand:
-        s = self.channels.sticks(sample.axes)
+    def map(self, sample: Timestamped, dt: float) -> MappedCommand:
+        s = self.channels.sticks(_sample_of(TransmitterSample, sample).axes)
         c = self.config
         d, dt_ = c.deadzone, c.throttle_deadzone
         g = c.gain_velocity
@@ -216,6 +234,6 @@ class TransmitterMapping:
         )
         return MappedCommand(u, command_unit(u), s.as_tuple())
 
-    def signals(self, sample: TransmitterSample) -> tuple[float, ...]:
+    def signals(self, sample: Timestamped) -> tuple[float, ...]:
         """The logged raw signals: the five controls in [-1, 1]."""
-        return self.channels.sticks(sample.axes).as_tuple()
+        return self.channels.sticks(_sample_of(TransmitterSample, sample).axes).as_tuple()

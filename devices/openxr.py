@@ -47,11 +47,15 @@ import sys
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 from devices.base import ControllerSample, DeviceError, DeviceUnavailable, HeadSample
 from devices.sources import Latest, ReaderThread
 from sim.camera import EyeFov, EyePose
+
+if TYPE_CHECKING:
+    from sim.course import Course
+    from sim.render import RenderSettings
 
 log = logging.getLogger(__name__)
 
@@ -308,7 +312,7 @@ class HeadsetSession(ReaderThread):
         calls ``factory`` before its next frame. Safe to call from any thread."""
         self._pending_factory = factory
 
-    def set_course(self, course: Any, settings: Any = None) -> None:
+    def set_course(self, course: Course, settings: RenderSettings | None = None) -> None:
         """Show ``course`` from the next frame on (an FPV renderer for it replaces the current)."""
         from sim.render import FpvRenderer
 

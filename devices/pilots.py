@@ -11,7 +11,7 @@ the person keeps running.
 
 from __future__ import annotations
 
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
@@ -19,6 +19,9 @@ from devices.mapping import TransmitterMapping
 from devices.simulated import CommandPilot, VirtualSticks
 from sim.config import RHO_MAX, RHO_MIN, V_MAX, YAW_RATE_MAX
 from sim.course import Course
+
+if TYPE_CHECKING:
+    from sim.swarm import SwarmState
 
 DEVICE_STEP_S = 0.01  # the simulated devices' sample period (100 Hz)
 REST_SPACING_M = 3.0
@@ -47,7 +50,7 @@ class PosePilot:
     def __init__(self) -> None:
         self.pose: str | None = None
 
-    def command(self, state: Any) -> np.ndarray:
+    def command(self, state: SwarmState | None) -> np.ndarray:
         if self.pose is None:
             return np.array([0.0, 0.0, 0.0, 0.0, REST_SPACING_M])
         return np.array(self.COMMANDS[self.pose])
@@ -67,7 +70,7 @@ class SticksPilot:
         self.sticks = sticks
         self.mapping = mapping or TransmitterMapping(channels=sticks.channels)
 
-    def command(self, state: Any) -> np.ndarray:
+    def command(self, state: SwarmState | None) -> np.ndarray:
         return self.mapping.map(self.sticks.latest(), DEVICE_STEP_S).u
 
     def reset(self) -> None:
@@ -81,7 +84,7 @@ class SwitchPilot:
     def __init__(self, pilot: CommandPilot) -> None:
         self.pilot = pilot
 
-    def command(self, state: Any) -> np.ndarray:
+    def command(self, state: SwarmState | None) -> np.ndarray:
         return self.pilot.command(state)
 
     def reset(self) -> None:

@@ -11,13 +11,16 @@ from __future__ import annotations
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from devices.base import BodySample, DeviceSample
 from devices.mapping import Mapping
 from devices.sources import InputSource
+
+if TYPE_CHECKING:
+    from sim.swarm import SwarmState
 
 MOTION_NAMES = ("forward", "lateral", "vertical", "yaw rate")
 
@@ -94,7 +97,7 @@ class RunInput:
         parts = getattr(self.source, "parts", None)
         return parts() if callable(parts) else {self.name: self.source}
 
-    def observe(self, state: Any) -> None:
+    def observe(self, state: SwarmState | None) -> None:
         if self._react is not None:
             with self._lock:
                 self._react(state)

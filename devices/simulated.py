@@ -26,7 +26,7 @@ import time
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -50,6 +50,9 @@ from devices.sources import Latest, SampleT
 from devices.taranis import ChannelMap, Sticks, decode_report, encode_report
 from sim.config import RHO_MAX, RHO_MIN
 
+if TYPE_CHECKING:
+    from sim.swarm import SwarmState
+
 # The default IMU mounting of synthetic participants: sensor +x along the spine, +z out of the
 # chest (facing -y of the tracking space at neutral).
 DEFAULT_NEUTRAL_WXYZ = (0.5, 0.5, -0.5, 0.5)
@@ -69,7 +72,7 @@ class VirtualClock:
 
 
 class CommandPilot(Protocol):
-    def command(self, state: Any) -> np.ndarray: ...
+    def command(self, state: SwarmState | None) -> np.ndarray: ...
 
     def reset(self) -> None: ...
 
@@ -446,7 +449,7 @@ class SyntheticBodyParticipant:
         s = r.s_min + x * (r.s_max - r.s_min)
         return np.array([theta, phi, dpsi, h, s])
 
-    def observe(self, state: Any) -> None:
+    def observe(self, state: SwarmState | None) -> None:
         u = self.pilot.command(state)
         sig = self._human.step(self.wanted_signals(u), self.dt) + self._noise.step(self.dt)
         theta = float(np.clip(sig[0], -85.0, 85.0))
@@ -541,7 +544,7 @@ class SyntheticTransmitterParticipant:
             ]
         )
 
-    def observe(self, state: Any) -> None:
+    def observe(self, state: SwarmState | None) -> None:
         u = self.pilot.command(state)
         st = self._human.step(self.wanted_sticks(u), self.dt) + self._noise.step(self.dt)
         st = np.clip(st, -1.0, 1.0)

@@ -14,13 +14,13 @@ import math
 
 import numpy as np
 
-from sim.config import jit
+from sim.jit import jit
 
 _COMMA, _NEWLINE, _MINUS, _DOT, _ZERO = 44, 10, 45, 46, 48
 
 
 @jit
-def _put_uint(out: np.ndarray, pos: int, v: int, min_digits: int) -> int:
+def _put_uint(out: np.ndarray, pos: int, v: int | np.int64, min_digits: int) -> int:
     digits = np.empty(20, dtype=np.uint8)
     k = 0
     while v > 0 or k < min_digits:

@@ -33,7 +33,8 @@ import math
 import numpy as np
 
 from core.kinds import AgentStatus
-from sim.config import FlockingParams, jit
+from sim.config import FlockingParams
+from sim.jit import jit
 
 _CRASHED = int(AgentStatus.CRASHED)  # a plain int: numba compiles it in as a constant
 

@@ -32,9 +32,9 @@ from sim.config import (
     RHO_MIN,
     V_MAX,
     YAW_RATE_MAX,
-    jit,
 )
 from sim.course import Course
+from sim.jit import jit
 from sim.swarm import SwarmState
 
 # How wide 15 agents spread, per metre of target spacing (measured in open space; see
@@ -83,7 +83,7 @@ _NOISE_SCALE = np.array([V_MAX, V_MAX, V_MAX, YAW_RATE_MAX, (RHO_MAX - RHO_MIN) 
 def _locate(cum: np.ndarray, seg_len: np.ndarray, s: float) -> tuple[int, float]:
     """Segment index and fraction of arc length ``s`` (clamped to the path)."""
     s = min(max(s, 0.0), cum[-1])
-    k = np.searchsorted(cum, s, side="right") - 1
+    k = int(np.searchsorted(cum, s, side="right")) - 1
     k = min(max(k, 0), seg_len.shape[0] - 1)
     return k, (s - cum[k]) / seg_len[k]
 
@@ -121,8 +121,8 @@ def _guide(
     lookahead, cross_gain, z_gain, yaw_gain = prm[0], prm[1], prm[2], prm[3]
     # Project the centroid on the path within a window around the progress so far, so that a
     # path passing near itself (as at a corner) is never short-cut.
-    lo = max(0, np.searchsorted(cum, progress - 2.0) - 1)
-    hi = min(seg.shape[0], np.searchsorted(cum, progress + 40.0) + 1)
+    lo = max(0, int(np.searchsorted(cum, progress - 2.0)) - 1)
+    hi = min(seg.shape[0], int(np.searchsorted(cum, progress + 40.0)) + 1)
     best_d, best_s = np.inf, progress
     for k in range(lo, hi):
         a = 0.0
@@ -200,12 +200,12 @@ class AutoPilot:
         pts: list[np.ndarray] = [np.asarray(c.start_position, float)]
         speed: list[float] = [s.cruise_speed]
         gate_of: list[int] = [-1]  # the gate a path vertex belongs to
-        prev_centre, prev_n = None, None
+        prev: tuple[np.ndarray, np.ndarray] | None = None  # the previous gate's centre, normal
         for g in c.gates:
             centre = np.asarray(g.center, float)
             n = np.asarray(g.normal, float)
-            if prev_n is not None and float(prev_n @ n) < 0.7:
-                corner = _axis_intersection(prev_centre, prev_n, centre, n)
+            if prev is not None and float(prev[1] @ n) < 0.7:
+                corner = _axis_intersection(prev[0], prev[1], centre, n)
                 if corner is not None:
                     pts.append(corner)
                     speed.append(s.corner_speed)
@@ -218,7 +218,7 @@ class AutoPilot:
                 pts.append(p)
                 speed.append(v)
                 gate_of.append(g.index)
-            prev_centre, prev_n = centre, n
+            prev = (centre, n)
         fn = np.asarray(c.finish_normal, float)
         last = pts[-1]
         beyond = float((np.asarray(c.finish_point) - last) @ fn) + 6.0
@@ -271,8 +271,11 @@ class AutoPilot:
         )  # fmt: skip
         return u
 
-    def command(self, state: SwarmState) -> np.ndarray:
-        """The command for this tick, with lag and noise applied."""
+    def command(self, state: SwarmState | None) -> np.ndarray:
+        """The command for this tick, with lag and noise applied; with no swarm to fly
+        (``None``: a simulated participant stepped between runs) it holds still."""
+        if state is None:
+            return np.array([0.0, 0.0, 0.0, 0.0, self.settings.cruise_rho])
         self._history.append(self.ideal_command(state))
         u = self._history[0].copy()
         if self.noise > 0:

@@ -42,7 +42,7 @@ import math
 import sys
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
-from typing import Any, cast
+from typing import TYPE_CHECKING, Any, cast
 
 import moderngl
 import numpy as np
@@ -52,6 +52,9 @@ from core.errors import ConfigError
 from core.kinds import AgentStatus
 from sim.camera import EyeFov, EyePose, head_to_world, projection_matrix, rigid_inverse
 from sim.course import Box, Course
+
+if TYPE_CHECKING:
+    from sim.swarm import SwarmState
 
 log = logging.getLogger(__name__)
 
@@ -152,7 +155,7 @@ class FrameInput:
     collected: np.ndarray  # (M,) bool, True = collected (not drawn)
 
     @classmethod
-    def from_state(cls, state: Any, collected: np.ndarray) -> FrameInput:
+    def from_state(cls, state: SwarmState, collected: np.ndarray) -> FrameInput:
         """From a :class:`sim.swarm.SwarmState` and the collected-star mask."""
         return cls(
             positions=np.array(state.pos, dtype=float),

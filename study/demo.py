@@ -41,7 +41,7 @@ from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -82,6 +82,9 @@ from study.records import Participant, RecordError, ResultsRoot
 from study.report import Report, analyze, mp_start_method
 from study.runloop import RunLoop, RunLoopConfig
 from study.runs import FREE_PRACTICE_END, Run
+
+if TYPE_CHECKING:
+    from sim.swarm import SwarmState
 
 log = logging.getLogger(__name__)
 
@@ -331,7 +334,7 @@ class _Metered:
     def latest(self) -> Any:
         return self.source.latest()
 
-    def observe(self, state: Any) -> None:
+    def observe(self, state: SwarmState) -> None:
         f, lat, v, y, _ = state.u.tolist()
         self._sum += (abs(f) + abs(lat) + abs(v)) / 10.0 + abs(y) / 48.0
         self._n += 1

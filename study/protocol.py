@@ -24,7 +24,7 @@ console and the synthetic study both drive a session with ``next_step()`` /
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -143,7 +143,7 @@ def validate_order(order: Sequence[str]) -> tuple[str, str]:
     order = tuple(order)
     if len(order) != 2 or set(order) != set(INTERFACES):
         raise ConfigError("condition_order", f"must be a permutation of {INTERFACES}, got {order}")
-    return order  # type: ignore[return-value]
+    return order
 
 
 def build_steps(order: Sequence[str], settings: ProtocolSettings) -> tuple[Step, ...]:
@@ -208,7 +208,7 @@ class Protocol:
     def __len__(self) -> int:
         return len(self.steps)
 
-    def __iter__(self):  # type: ignore[no-untyped-def]
+    def __iter__(self) -> Iterator[Step]:
         return iter(self.steps)
 
     def step(self, step_id: str) -> Step:

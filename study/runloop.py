@@ -46,13 +46,15 @@ import numpy as np
 from core.config import config_from_dict
 from core.errors import ConfigError
 from core.kinds import COMMAND_COLUMNS
-from devices.mapping import Mapping, command_unit
+from devices.sources import InputSource, Timestamped
+from sim.config import command_unit
 from sim.events import Event
 from sim.progress import RunProgress
 from sim.simulation import RunSummary
 from sim.swarm import SwarmState
 
 if TYPE_CHECKING:
+    from devices.mapping import Mapping
     from study.runs import Run
 
 log = logging.getLogger(__name__)
@@ -67,11 +69,11 @@ class _RateMeter:
 
     __slots__ = ("first_t", "last", "last_t", "n", "nominal_hz", "source")
 
-    def __init__(self, source: Any) -> None:
+    def __init__(self, source: InputSource[Timestamped]) -> None:
         self.source = source
         nominal = getattr(source, "nominal_hz", None)
         self.nominal_hz = float(nominal) if nominal else None
-        self.last: Any = None
+        self.last: Timestamped | None = None
         self.n = 0
         self.first_t = math.nan
         self.last_t = math.nan
@@ -79,7 +81,7 @@ class _RateMeter:
     def poll(self) -> None:
         self.see(self.source.latest())
 
-    def see(self, s: Any) -> None:
+    def see(self, s: Timestamped | None) -> None:
         if s is None or s is self.last:
             return
         self.last = s
@@ -302,7 +304,7 @@ class RunLoop:
     def __init__(
         self,
         run: Run,
-        source: Any,
+        source: InputSource[Timestamped],
         mapping: Mapping,
         config: RunLoopConfig | None = None,
         *,
@@ -482,7 +484,7 @@ class RunLoop:
             self._advance(self.dt)
         return state
 
-    def _signals_of(self, sample: Any) -> list[float]:
+    def _signals_of(self, sample: Timestamped | None) -> list[float]:
         """Raw signals of a sample the loop did not map (stale): still worth logging."""
         if sample is None:
             return self._nan_signals

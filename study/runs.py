@@ -1,53 +1,37 @@
 """The run pipeline, Qt-free: open a run, step it, judge it, close it.
 
-Every run goes through here, whoever flies it: the headless ``simulate`` command, the synthetic
-study (``demo``) and the console's :class:`RunJob`.
+Every run goes through :class:`Run`, whoever flies it: the headless ``simulate`` command, the
+synthetic study (``demo``) and the console (:class:`study.runjob.RunJob`). A :class:`Run` is an
+open run: its :class:`~sim.simulation.Simulation` and the :class:`~sim.logger.RunLogger` of its
+folder. :meth:`Run.open` writes ``meta.json`` (course, its version and sha256, seed, settings and
+whatever the caller adds); :meth:`Run.step` ticks the simulation and appends the tick's events
+and sample; :meth:`Run.validity` is the one rule of :mod:`study.validity`; :meth:`Run.close`
+closes the logger with the outcome and the summary and releases pybullet, whatever happened
+before. After each step :attr:`Run.progress` is the simulation's frozen
+:class:`~sim.progress.RunProgress`.
 
-* :class:`Run` is an open run: its :class:`~sim.simulation.Simulation` and the
-  :class:`~sim.logger.RunLogger` of its folder. :meth:`Run.open` writes ``meta.json`` (course,
-  its version and sha256, seed, settings and whatever the caller adds); :meth:`Run.step` ticks
-  the simulation and appends the tick's events and sample; :meth:`Run.validity` is the one
-  rule of :mod:`study.validity`; :meth:`Run.close` closes the logger with the outcome and the
-  summary and releases pybullet, whatever happened before.
-* :class:`RunJob` is the console's run of a session step (the plain worker object of STYLE.md
-  3): it is built on the GUI thread (which owns the participant record), :meth:`RunJob.run` runs
-  on the worker thread and its shutdown always runs, and :meth:`RunJob.finish`, back on the GUI
-  thread, tells the participant record how the run ended so it completes the step or records
-  the failed attempt (the step is then repeated under a new run id).
-
-While a run goes, :meth:`RunJob.snapshot` is the run loop's newest immutable
-:class:`~study.runloop.Snapshot` (the swarm state, the delivered command and the simulation's
-frozen :class:`~sim.progress.RunProgress`), readable from any thread without blocking the loop.
+This module imports no device and no participant record, so the headless command starts fast.
 """
 
 from __future__ import annotations
 
 import logging
-import threading
-import zlib
 from collections.abc import Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from types import TracebackType
 from typing import Any
 
 import numpy as np
 
-from core.errors import ConfigError, SwarmStudyError
-from core.kinds import Interface, RunOutcome
-from devices.calibration import Calibration, CalibrationRanges
-from devices.mapping import BodyMappingConfig
-from devices.rig import DeviceRig, RunInput
+from core.kinds import RunOutcome
 from sim.config import SimConfig
-from sim.course import Course, load_course
+from sim.course import Course
 from sim.events import Event
 from sim.logger import RunLogger
 from sim.progress import RunProgress
 from sim.simulation import RunSummary, Simulation
 from sim.swarm import SwarmState
-from study.protocol import CALIBRATION, FREE_PRACTICE, RECORDED_RUN, Step
-from study.records import Participant, RecordError
-from study.runloop import RunLoop, RunLoopConfig, Snapshot
+from study.protocol import FREE_PRACTICE, RECORDED_RUN
 from study.validity import RunValidity, run_validity
 
 log = logging.getLogger(__name__)
@@ -229,215 +213,3 @@ class Run:
         tb: TracebackType | None,
     ) -> None:
         self.close(**({"error": f"{type(exc).__name__}: {exc}"} if exc is not None else {}))
-
-
-@dataclass(frozen=True)
-class RunResult:
-    run_id: str
-    step_id: str
-    outcome: str
-    summary: RunSummary | None
-    abort_reason: str | None = None
-    error: str | None = None
-
-
-def participant_ranges(
-    participant: Participant, body_mapping: BodyMappingConfig | None = None
-) -> CalibrationRanges:
-    """The calibrated ranges of the participant's completed calibration step (recomputed from the
-    13 stored poses and checked usable)."""
-    data = participant.completed_file(CALIBRATION)
-    if data is None:
-        raise RecordError(f"{participant.id}: no completed calibration")
-    try:
-        cal = Calibration.from_dict(data)
-    except ConfigError as exc:
-        raise RecordError(f"{participant.id}: calibration.json: {exc}") from exc
-    return cal.validate(body_mapping)
-
-
-def run_seed(participant_id: str, run_id: str) -> int:
-    """The simulation seed of a run: stable for the run id, recorded in ``meta.json``."""
-    return zlib.crc32(f"{participant_id}/{run_id}".encode()) & 0x7FFFFFFF
-
-
-class RunJob:
-    """The next run step of ``participant``, flown with the devices of ``rig``."""
-
-    def __init__(
-        self,
-        participant: Participant,
-        rig: DeviceRig,
-        *,
-        sim_config: SimConfig | None = None,
-        loop_config: RunLoopConfig | None = None,
-        body_mapping: BodyMappingConfig | None = None,
-        course: Course | None = None,
-        expected_step: str | None = None,
-    ) -> None:
-        step = participant.next_step()
-        if step is None or not step.is_run:
-            raise RecordError(
-                f"{participant.id}: the next step is {getattr(step, 'id', None)!r}, not a run"
-            )
-        if expected_step is not None and step.id != expected_step:
-            # A page acts only on the step it shows (issue 9: a stray key started the next run
-            # from the previous step's page).
-            raise RecordError(
-                f"{participant.id}: this page is for {expected_step!r}, but the next step is "
-                f"{step.id!r}"
-            )
-        self.participant = participant
-        self.step: Step = step
-        self.rig = rig
-        self.sim_config = sim_config or SimConfig()
-        assert step.course is not None
-        self.course = course or load_course(step.course)
-        ranges = (
-            participant_ranges(participant, body_mapping)
-            if step.interface == Interface.BODY
-            else None
-        )
-        self._stop = threading.Event()
-        self._abort_reason: str | None = None
-        self.result: RunResult | None = None
-        self._ran = False
-        # The seed depends on the run id, which the record chooses: take the slot first.
-        slot = participant.begin_run()
-        self.run_id = slot.run_id
-        self.run_dir: Path = slot.path
-        self.seed = run_seed(participant.id, slot.run_id)
-        self.input: RunInput = rig.run_input(
-            step.interface or "",
-            self.course,
-            ranges=ranges,
-            seed=self.seed,
-            n_agents=self.sim_config.n_agents,
-        )
-        try:
-            base = loop_config or RunLoopConfig()
-            self.loop_config = RunLoopConfig.from_dict(
-                {**base.to_dict(), "paced": self.input.paced}
-            )
-            self.sim_run = Run.open(
-                self.run_dir,
-                self.course,
-                self.sim_config,
-                self.seed,
-                {
-                    **slot.meta,
-                    "runloop": self.loop_config.to_dict(),
-                    "mapping": self.input.mapping.describe(),
-                    "input": self.input.describe(),
-                },
-                kind=step.kind,
-                raw_columns=RunLoop.raw_columns(self.input.mapping),
-            )
-            self.loop = RunLoop(
-                self.sim_run,
-                self.input,
-                self.input.mapping,
-                self.loop_config,
-                clock=self.input.clock,
-                stop=self._stop,
-            )
-        except BaseException:
-            rig.end_run()
-            raise
-        log.info(
-            "%s: run %s (%s on %s, seed %d)",
-            participant.id,
-            self.run_id,
-            step.id,
-            self.course.id,
-            self.seed,
-        )
-
-    # ---- any thread ------------------------------------------------------------------------
-    def snapshot(self) -> Snapshot | None:
-        return self.loop.snapshot()
-
-    def request_stop(self, reason: str) -> None:
-        """Stop at the next tick; the run ends ``aborted`` with ``reason`` in its meta.json."""
-        if self._abort_reason is None:
-            self._abort_reason = reason.strip() or "stopped by the experimenter"
-        self._stop.set()
-
-    def request_end(self, reason: str = FREE_PRACTICE_END) -> None:
-        """Free practice: end it normally at the next tick (outcome ``ended``)."""
-        if not self.free_practice:
-            raise RecordError(f"{self.step.id} is not free practice; abort it instead")
-        if self._abort_reason is None:
-            self.loop.end_reason = reason
-        self._stop.set()
-
-    @property
-    def stop_requested(self) -> bool:
-        return self._stop.is_set()
-
-    @property
-    def free_practice(self) -> bool:
-        return self.step.kind == FREE_PRACTICE
-
-    # ---- worker thread ---------------------------------------------------------------------
-    def run(self, practice_s: float | None = None) -> RunResult:
-        """Run to the end (or the stop request); the simulation and its logger always close.
-
-        ``practice_s`` (free practice, headless callers): the experimenter ends it after that
-        many simulated seconds."""
-        if self._ran:
-            raise RuntimeError("a run job runs once; start a new job to repeat the step")
-        self._ran = True
-        error: str | None = None
-        summary: RunSummary | None = None
-        run = self.sim_run
-        try:
-            if practice_s is not None and self.free_practice:
-                self.loop.run(max_ticks=round(practice_s / self.sim_config.dt))
-                if not run.done:
-                    self.loop.end_reason = FREE_PRACTICE_END
-                    run.end(FREE_PRACTICE_END)
-            else:
-                self.loop.run()
-        except (SwarmStudyError, OSError, ValueError, RuntimeError) as exc:
-            error = f"{type(exc).__name__}: {exc}"
-            log.exception("run %s failed", self.run_id)
-        finally:
-            try:
-                extra: dict[str, Any] = {}
-                if self._abort_reason is not None and run.outcome == RunOutcome.ABORTED:
-                    extra["abort_reason"] = self._abort_reason
-                    extra["ended_by"] = "experimenter"
-                elif run.outcome == RunOutcome.ENDED:
-                    extra["ended_by"] = "experimenter"
-                    extra["end_reason"] = self.loop.end_reason
-                if error is not None:
-                    extra["error"] = error
-                summary = run.close(**extra)
-            finally:
-                self.rig.end_run()
-        outcome = (
-            RunOutcome.closed(summary.outcome) if summary is not None else RunOutcome.INTERRUPTED
-        )
-        self.result = RunResult(
-            run_id=self.run_id,
-            step_id=self.step.id,
-            outcome=outcome,
-            summary=summary,
-            abort_reason=self._abort_reason if outcome == RunOutcome.ABORTED else None,
-            error=error,
-        )
-        log.info("%s: run %s ended %s", self.participant.id, self.run_id, outcome)
-        return self.result
-
-    # ---- GUI thread ------------------------------------------------------------------------
-    def finish(self) -> bool:
-        """Record the outcome with the participant: True when the run was valid and completed
-        the step (:mod:`study.validity`); otherwise the step waits for a repeat or a keep."""
-        if self.result is None:
-            raise RuntimeError("the run has not ended")
-        return self.participant.finish_run(self.run_id)
-
-    def keep(self, reason: str) -> None:
-        """Keep this invalid run as recorded (the experimenter's ``reason``)."""
-        self.participant.keep_run(self.run_id, reason)

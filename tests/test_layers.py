@@ -23,6 +23,7 @@ def test_import_contracts_hold() -> None:
     assert "broken" not in result.stdout.lower().replace("0 broken", "")
     assert "Layers: app > widgets > study > devices > sim > core KEPT" in result.stdout
 
+
 HEAVY = ("numba", "pybullet", "PySide6", "pandas")
 
 

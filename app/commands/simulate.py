@@ -36,12 +36,10 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     # Imported here: ``swarm-study --help`` must not pay for the simulation.
     from core.fsio import new_unique_dir
-    from devices.simulated import VirtualClock, synthetic_pipeline
     from sim.config import SimConfig
     from sim.course import load_course
     from sim.pilot import AutoPilot
     from sim.provenance import software_info
-    from study.runloop import RunLoop, RunLoopConfig
     from study.runs import Run
 
     course = load_course(args.course)
@@ -69,6 +67,9 @@ def run(args: argparse.Namespace) -> int:
                 sim_run.step(pilot.command(sim_run.state))
     else:
         # A synthetic participant flies the pilot's commands: devices -> mapping -> run loop.
+        from devices.simulated import VirtualClock, synthetic_pipeline
+        from study.runloop import RunLoop, RunLoopConfig
+
         clock = VirtualClock()
         source, mapping = synthetic_pipeline(
             args.interface, pilot, seed=args.seed, clock=clock, dt=config.dt

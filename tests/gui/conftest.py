@@ -26,7 +26,8 @@ from study.questionnaires import (
     tlx_pair_order,
 )
 from study.records import Participant, ResultsRoot
-from study.runs import Run, RunJob
+from study.runjob import RunJob
+from study.runs import Run
 
 FAST = DeviceConfig(mode="synthetic", free_running=True, time_scale=10.0)
 

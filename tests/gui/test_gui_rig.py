@@ -22,7 +22,7 @@ from sim.logger import read_meta
 from study.consent import latest_consent_file, load_consent
 from study.protocol import RECORDED_RUN
 from study.records import RecordError
-from study.runs import RunJob, participant_ranges
+from study.runjob import RunJob, participant_ranges
 
 
 def test_device_config_is_validated_naming_the_field() -> None:
