@@ -29,6 +29,7 @@ from PySide6.QtWidgets import QLabel, QPushButton, QVBoxLayout, QWidget
 
 from app.workers import RunThread
 from core.errors import SwarmStudyError
+from core.kinds import Interface
 from devices.calibration import Calibration
 from devices.mapping import BodyMappingConfig
 from devices.rig import DeviceRig
@@ -266,7 +267,7 @@ class RunController(QObject):
         page.keep_requested.connect(self.keep)
         # The body preview maps the live posture with the participant's calibration.
         self._ranges: Any = None
-        if self.step is not None and self.step.interface == "body":
+        if self.step is not None and self.step.interface == Interface.BODY:
             try:
                 self._ranges = participant_ranges(participant, settings.body_mapping)
             except SwarmStudyError as exc:

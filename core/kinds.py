@@ -39,6 +39,11 @@ class Interface(StrEnum):
 INTERFACES: tuple[str, ...] = tuple(i.value for i in Interface)
 
 
+def other_interface(interface: str) -> Interface:
+    """The interface of the other block (the within-subject design has two)."""
+    return Interface.TRANSMITTER if Interface(interface) is Interface.BODY else Interface.BODY
+
+
 class AgentStatus(IntEnum):
     """An agent's status code (``samples.csv``'s ``s{i}`` columns)."""
 

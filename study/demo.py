@@ -46,6 +46,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from core.errors import ConfigError
+from core.kinds import Interface
 from devices.calibration import Calibration, CalibrationRanges
 from devices.mapping import BodyMapping, TransmitterMapping
 from devices.simulated import (
@@ -205,7 +206,7 @@ class SyntheticResponder:
         usage = float(np.mean([r["usage"] for r in runs]))
         trouble = float(np.mean([r["trouble"] for r in runs]))
         missed = float(np.mean([r["missed"] for r in runs]))
-        cost = 1.0 if interface == "body" else 0.15
+        cost = 1.0 if interface == Interface.BODY else 0.15
         base = self.traits.tlx_base
         n = self.rng.normal
         ratings = {
@@ -273,7 +274,7 @@ def fly_run(
         corner_speed=ps.corner_speed * f,
     )  # fmt: skip
     pilot = AutoPilot(course, seed=run_seed, settings=ps, n_agents=config.n_agents, dt=config.dt)
-    if step.interface == "body":
+    if step.interface == Interface.BODY:
         if captured is None:
             raise RecordError(f"{p.id}: body run before calibration")
         source: Any = SyntheticBodyParticipant(
@@ -368,7 +369,7 @@ def run_participant(root: str, pid: str, seed: int, number: int, settings: DemoS
             rel = p.submit_calibration(cal.to_dict())
             captured = Calibration.from_dict(p.read_record(rel)).validate()
         elif step.is_run:
-            if step.interface == "body" and captured is None:
+            if step.interface == Interface.BODY and captured is None:
                 cal_file = p.completed_file("calibration")
                 if cal_file is not None:
                     captured = Calibration.from_dict(cal_file).validate()

@@ -154,7 +154,7 @@ def build_steps(order: Sequence[str], settings: ProtocolSettings) -> tuple[Step,
     ]
     for block, iface in enumerate(order, start=1):
         label = INTERFACE_LABELS[iface]
-        if iface == "body":
+        if iface == Interface.BODY:
             steps.append(
                 Step(CALIBRATION, CALIBRATION, "Body calibration (13 poses)", iface, block)
             )

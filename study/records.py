@@ -52,7 +52,7 @@ import numpy as np
 
 from core.errors import SwarmStudyError
 from core.fsio import atomic_write_json, fsync_dir, new_unique_dir, write_new_json
-from core.kinds import RunOutcome
+from core.kinds import RunOutcome, other_interface
 from sim.logger import read_meta, utc_now
 from sim.provenance import software_info
 from study.protocol import (
@@ -229,7 +229,7 @@ class ResultsRoot:
         entries = self.ledger()
         if entries:
             prev = entries[-1].starting_interface
-            return ("transmitter" if prev == "body" else "body"), "alternate", None
+            return other_interface(prev), "alternate", None
         if seed is None:
             seed = secrets.randbits(32)
         first = INTERFACES[int(np.random.default_rng(seed).integers(0, 2))]
@@ -305,7 +305,7 @@ class ResultsRoot:
             entry = LedgerEntry(pid, utc_now(), start, method, used_seed, synthetic)
             self._append_ledger(entry)
             folder.mkdir()
-            order = [start, "transmitter" if start == "body" else "body"]
+            order = [start, other_interface(start)]
             session = {
                 "schema": SESSION_SCHEMA,
                 "participant": pid,
@@ -342,7 +342,7 @@ class ResultsRoot:
             log.warning("%s: missing; recreating the manifest from the ledger row", path)
             order = [
                 entry.starting_interface,
-                "transmitter" if entry.starting_interface == "body" else "body",
+                other_interface(entry.starting_interface),
             ]
             session = {
                 "schema": SESSION_SCHEMA,

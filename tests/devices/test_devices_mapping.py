@@ -314,3 +314,17 @@ def test_transmitter_signals_and_inversion() -> None:
     assert m.describe()["channels"]["invert"] == ["yaw"]
     with pytest.raises(ConfigError, match=r"transmitter_mapping\.deadzone"):
         TransmitterMappingConfig(deadzone=0.7)
+
+
+def test_a_mapping_refuses_a_sample_of_another_kind() -> None:
+    """The run loop is typed once for both interfaces; a source wired to the wrong mapping is a
+    TypeError naming both kinds (the loop makes it an input fault), never a command."""
+    body = BodyMapping(RANGES)
+    tx = TransmitterMapping()
+    tx_sample = TransmitterSample(0.0, ChannelMap().axes(Sticks(0.5, 0, 0, 0, 0)))
+    body_sample = BodySample(0.0, 10.0, 0.0, 170.0, 1.0, 0.8)
+    with pytest.raises(TypeError, match="expected a BodySample, got a TransmitterSample"):
+        body.map(tx_sample, 0.01)
+    with pytest.raises(TypeError, match="expected a TransmitterSample, got a BodySample"):
+        tx.signals(body_sample)
+    assert tx.map(tx_sample, 0.01).u[0] > 0.0 and body.signals(body_sample)[0] == 10.0

@@ -30,6 +30,7 @@ from sim.logger import RunLogger
 from sim.simulation import Simulation
 from study.runloop import COMMAND_COLUMNS, LslConfig, RunLoop, RunLoopConfig, marker_text
 from study.runs import Run
+from tests.devices.test_devices_mapping import RANGES
 
 COURSE = load_course("practice")
 FREE = RunLoopConfig(paced=False)
@@ -154,6 +155,28 @@ def test_no_sample_at_all_is_a_fault_from_the_first_tick() -> None:
     assert (
         snap is not None and snap.fault and snap.u_mapped is None and snap.source_age_s == math.inf
     )
+    sim.close()
+
+
+def test_a_source_wired_to_the_wrong_mapping_is_a_fault_not_a_flight() -> None:
+    clock = VirtualClock()
+    sim = Run(Simulation(COURSE, SimConfig()))
+
+    class Transmitter:
+        name = "transmitter"
+
+        def latest(self) -> TransmitterSample:
+            return TransmitterSample(clock(), ChannelMap().axes(Sticks(1.0, 0, 0, 0, 0)))
+
+    loop = RunLoop(sim, Transmitter(), BodyMapping(RANGES), FREE, clock=clock)
+    loop.run(max_ticks=1)
+    snap = loop.snapshot()
+    assert snap is not None
+    (fault,) = [e for e in snap.events if e.event == "fault"]
+    assert "unusable sample: expected a BodySample, got a TransmitterSample" in fault.detail
+    loop.run(max_ticks=4)
+    assert loop.stats.faults == 1 and loop.stats.fault_ticks == 5
+    assert sim.state.u[:4].tolist() == [0.0, 0.0, 0.0, 0.0]
     sim.close()
 
 
