@@ -59,10 +59,10 @@ def run(args: argparse.Namespace) -> int:
     pilot = AutoPilot(
         course, seed=args.seed, noise=args.noise, lag_s=args.lag, n_agents=config.n_agents
     )
-    t0 = time.perf_counter()
     if direct:
         # The pilot commands u_t itself: no devices, no mapping, no raw columns.
         with Run.open(run_dir, course, config, args.seed, meta) as sim_run:
+            t0 = time.perf_counter()  # the flight, not the start-up (the first kernel loads)
             while not sim_run.done:
                 sim_run.step(pilot.command(sim_run.state))
     else:
@@ -78,7 +78,9 @@ def run(args: argparse.Namespace) -> int:
         with Run.open(
             run_dir, course, config, args.seed, meta, raw_columns=RunLoop.raw_columns(mapping)
         ) as sim_run:
-            RunLoop(sim_run, source, mapping, RunLoopConfig(paced=False), clock=clock).run()
+            loop = RunLoop(sim_run, source, mapping, RunLoopConfig(paced=False), clock=clock)
+            t0 = time.perf_counter()
+            loop.run()
     summary = sim_run.summary()
     wall = time.perf_counter() - t0
     print(f"{run_dir}: {summary.line()} [{sim_run.t / max(wall, 1e-9):.0f}x real time]")
