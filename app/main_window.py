@@ -378,7 +378,7 @@ class MainWindow(QMainWindow):
         from sim.render import FrameInput
 
         self._replay_fpv = FrameInput(
-            positions=frame.positions,
+            pos=frame.pos,
             status=frame.status,
             focal=frame.focal,
             heading_deg=frame.heading_deg,

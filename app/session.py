@@ -119,7 +119,7 @@ def preview_frame(course: Course) -> Any:
     from sim.render import FrameInput
 
     return FrameInput(
-        positions=np.array([course.start_position], dtype=float),
+        pos=np.array([course.start_position], dtype=float),
         status=np.zeros(1, dtype=np.int8),
         focal=0,
         heading_deg=float(course.start_heading_deg),

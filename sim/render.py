@@ -18,7 +18,7 @@ calls actually issued.
 Public API
 ----------
 ``RenderSettings``   validated resolution, frame rate, IPD, field of view, fog...
-``FrameInput``       one snapshot: positions (N, 3), status (N,), focal, heading_deg,
+``FrameInput``       one snapshot: pos (N, 3), status (N,), focal, heading_deg,
                      collected (M,) bool -- plain arrays, so threads can hand over a copy.
 ``FpvRenderer(course, settings, ctx=None)``
     ``ctx=None`` creates and owns an offscreen context (EGL on Linux, Mesa llvmpipe works);
@@ -148,7 +148,7 @@ class RenderSettings:
 class FrameInput:
     """One snapshot of what the FPV shows, as plain arrays (copied by the caller if shared)."""
 
-    positions: np.ndarray  # (N, 3) m
+    pos: np.ndarray  # (N, 3) m, as in sim.swarm.SwarmState
     status: np.ndarray  # (N,) 0 connected, 1 disconnected, 2 crashed (not drawn)
     focal: int  # the agent whose camera this is (not drawn); -1: keep the last camera
     heading_deg: float  # FPV heading, counter-clockwise from +x
@@ -158,7 +158,7 @@ class FrameInput:
     def from_state(cls, state: SwarmState, collected: np.ndarray) -> FrameInput:
         """From a :class:`sim.swarm.SwarmState` and the collected-star mask."""
         return cls(
-            positions=np.array(state.pos, dtype=float),
+            pos=np.array(state.pos, dtype=float),
             status=np.array(state.status),
             focal=int(state.focal),
             heading_deg=float(state.heading_deg),
@@ -803,9 +803,9 @@ class FpvRenderer:
 
     # ------------------------------------------------------------------------------------------
     def _validate(self, frame: FrameInput) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        pos = np.asarray(frame.positions, dtype=float)
+        pos = np.asarray(frame.pos, dtype=float)
         if pos.ndim != 2 or pos.shape[1] != 3:
-            raise ValueError(f"positions must have shape (N, 3), got {pos.shape}")
+            raise ValueError(f"pos must have shape (N, 3), got {pos.shape}")
         status = np.asarray(frame.status)
         if status.shape != (len(pos),):
             raise ValueError(f"status must have shape ({len(pos)},), got {status.shape}")

@@ -215,7 +215,7 @@ class RunFolder:
         return np.nan_to_num(self.column("focal"), nan=-1).astype(int)
 
     @cached_property
-    def positions(self) -> np.ndarray:
+    def pos(self) -> np.ndarray:
         """Agent positions (M, n_agents, 3)."""
         n = self.n_agents
         cols = [f"{a}{i}" for i in range(n) for a in ("x", "y", "z")]

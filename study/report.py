@@ -686,7 +686,7 @@ def figure_trajectories(
     for iface in PLOT_ORDER:
         run = runs_read[iface]
         n = run.n_agents
-        pos = run.positions
+        pos = run.pos
         xs, ys, zs = pos[:, :, 0], pos[:, :, 1], pos[:, :, 2]
         status = run.status
         color = COLORS[iface]

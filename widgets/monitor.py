@@ -65,7 +65,7 @@ class MonitorFrame:
     """What the monitor shows at one instant."""
 
     t: float
-    positions: np.ndarray  # (N, 3)
+    pos: np.ndarray  # (N, 3), as in sim.swarm.SwarmState
     status: np.ndarray  # (N,) 0 connected, 1 disconnected, 2 crashed
     focal: int
     heading_deg: float
@@ -85,7 +85,7 @@ class MonitorFrame:
         st = snapshot.state
         return cls(
             t=snapshot.t,
-            positions=st.pos,
+            pos=st.pos,
             status=st.status,
             focal=int(st.focal),
             heading_deg=float(st.heading_deg),
@@ -649,7 +649,7 @@ class MonitorView(QWidget):
             self._last_t = frame.t
             v.append_trail(np.asarray(frame.centroid, dtype=float))
         v.set_collected(frame.collected)
-        v.set_agents(frame.positions, frame.status, frame.focal, frame.heading_deg)
+        v.set_agents(frame.pos, frame.status, frame.focal, frame.heading_deg)
         v.flush()
         status = np.asarray(frame.status, dtype=int)
         minutes, seconds = divmod(max(frame.t, 0.0), 60.0)

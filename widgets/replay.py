@@ -66,7 +66,7 @@ class ReplayModel:
         self.heading = run.heading
         self.focal = run.focal
         self.centroid = run.centroid
-        self.pos = run.positions
+        self.pos = run.pos
         self.status = run.status
         self._gate_t = run.event_times("gate")
         self._crash_t = run.event_times("crash")
@@ -97,7 +97,7 @@ class ReplayModel:
         collected[self._star_idx[: upto(self._star_t)]] = True
         return MonitorFrame(
             t=t,
-            positions=self.pos[i],
+            pos=self.pos[i],
             status=self.status[i],
             focal=int(self.focal[i]),
             heading_deg=float(self.heading[i]),

@@ -76,7 +76,7 @@ def frame_at(
     if t > last_t + dt + 1e-6:
         raise LogError(f"{samples}: the run ends at t = {last_t} s, before --t {t}")
     frame = FrameInput(
-        positions=run.positions[i].copy(),
+        pos=run.pos[i].copy(),
         status=run.status[i].astype(np.int8),
         focal=int(run.focal[i]),
         heading_deg=float(run.heading[i]),

@@ -125,7 +125,7 @@ def _frame(course, rho: float) -> MonitorFrame:
     st = np.asarray(course.start_position)
     return MonitorFrame(
         t=1.0,
-        positions=st + np.array([[0.0, 0, 0], [2, 1, 0]]),
+        pos=st + np.array([[0.0, 0, 0], [2, 1, 0]]),
         status=np.zeros(2, int),
         focal=0,
         heading_deg=course.start_heading_deg,

@@ -251,7 +251,7 @@ def test_the_calibration_wizard_captures_steady_poses_and_validates(qtbot) -> No
 def _frame(**kw: object) -> MonitorFrame:
     base = dict(
         t=12.5,
-        positions=np.array([[1.0, 2.0, 5.0], [3.0, -1.0, 5.0], [5.0, 0.0, 4.0]]),
+        pos=np.array([[1.0, 2.0, 5.0], [3.0, -1.0, 5.0], [5.0, 0.0, 4.0]]),
         status=np.array([0, 1, 2]),
         focal=0,
         heading_deg=90.0,
@@ -314,7 +314,7 @@ def test_the_replay_model_reconstructs_counts_from_the_events(logged_run) -> Non
         assert pr.stars_collected == (upto["event"] == "star").sum() == int(f.collected.sum())
         assert pr.gates_passed == (upto["event"] == "gate").sum()
         assert pr.crashes == (upto["event"] == "crash").sum()
-        assert f.positions.shape == (15, 3)
+        assert f.pos.shape == (15, 3)
     assert model.frame(len(model) - 1).progress.gates_passed >= 1
     assert model.index_at(5.0) == int(np.searchsorted(model.t, 5.0, side="right")) - 1
 

@@ -78,7 +78,7 @@ def test_frame_at_picks_the_sample_at_or_before_t(recorded_run: Path) -> None:
     course = load_course("course1")
     frame, t = frame_at(recorded_run, 0.055, course)
     assert t == pytest.approx(0.05)
-    assert frame.positions[2].tolist() == [7.0, 0.0, 5.0]
+    assert frame.pos[2].tolist() == [7.0, 0.0, 5.0]
     assert frame.status.tolist() == [0, 1, 0, 2]
     assert frame.heading_deg == pytest.approx(-5.0)
     assert frame.focal == 0

@@ -51,7 +51,7 @@ def gate(center, normal, opening=(9.0, 7.0), panel=(16.0, 12.0)) -> dict[str, An
 def frame(positions, focal=0, heading=0.0, status=None, n_stars=0, collected=None) -> FrameInput:
     pos = np.asarray(positions, dtype=float).reshape(-1, 3)
     return FrameInput(
-        positions=pos,
+        pos=pos,
         status=np.zeros(len(pos), np.int8) if status is None else np.asarray(status, np.int8),
         focal=focal,
         heading_deg=heading,
@@ -293,7 +293,7 @@ def test_focal_minus_one_keeps_the_previous_camera(settings: RenderSettings) -> 
 def test_frame_input_is_validated(settings: RenderSettings) -> None:
     course = make_course([gate((20, 0, 5), (1, 0))], stars=[{"position": [10, 0, 5]}])
     with FpvRenderer(course, settings) as r:
-        with pytest.raises(ValueError, match=r"positions must have shape \(N, 3\)"):
+        with pytest.raises(ValueError, match=r"pos must have shape \(N, 3\)"):
             r.begin_frame(FrameInput(np.zeros((3, 2)), np.zeros(3), 0, 0.0, np.zeros(1, bool)))
         with pytest.raises(ValueError, match="status must have shape"):
             r.begin_frame(FrameInput(np.zeros((3, 3)), np.zeros(2), 0, 0.0, np.zeros(1, bool)))

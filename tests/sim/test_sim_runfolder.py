@@ -57,7 +57,7 @@ def test_a_run_folder_reads_as_arrays(tmp_path: Path) -> None:
     assert run.n_agents == N and not run.truncated and run.torn == ()
     np.testing.assert_allclose(run.t, [0.0, 0.01, 0.02, 0.03, 0.04])
     assert run.u.shape == (5, 5) and run.centroid.shape == (5, 3)
-    assert run.positions.shape == (5, N, 3) and run.positions[3, 1].tolist() == [3.0, 1.0, 5.0]
+    assert run.pos.shape == (5, N, 3) and run.pos[3, 1].tolist() == [3.0, 1.0, 5.0]
     assert run.status[:, 2].tolist() == [0, 0, 2, 2, 2]
     assert run.focal.tolist() == [1] * 5 and run.heading[4] == 40.0
     assert run.event_times("star").tolist() == [0.01, 0.03]
