@@ -36,6 +36,9 @@ from __future__ import annotations
 import logging
 import multiprocessing
 import os
+import signal
+import sys
+import threading
 import time
 from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -405,6 +408,53 @@ def run_participant(root: str, pid: str, seed: int, number: int, settings: DemoS
 
 
 # ----------------------------------------------------------------------------------------------
+# Workers die with the demo
+
+PARENT_POLL_S = 0.25  # how often a worker checks that the demo that started it is still there
+_PR_SET_PDEATHSIG = 1  # linux/prctl.h
+
+
+def _set_parent_death_signal() -> bool:
+    """Ask Linux to SIGKILL this process when its parent dies (prctl PR_SET_PDEATHSIG); False
+    where that is not available (other systems, no libc)."""
+    if not sys.platform.startswith("linux"):
+        return False
+    import ctypes
+    import ctypes.util
+
+    try:
+        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
+        return libc.prctl(_PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0) == 0
+    except (OSError, AttributeError):
+        return False
+
+
+def _watch_parent(parent_pid: int, poll_s: float = PARENT_POLL_S) -> None:
+    """Worker initializer: end this worker as soon as the demo process ``parent_pid`` is gone,
+    so a demo killed with SIGKILL leaves no worker writing participants into the root.
+
+    On Linux the kernel kills the worker when its parent dies (PR_SET_PDEATHSIG); on every
+    system a daemon thread also compares ``os.getppid()`` with ``parent_pid`` (an orphan is
+    re-parented) and ends the process when they differ. That thread also covers the parent
+    dying before the prctl call. Windows would need a job object, which the demo does not set
+    up: there a killed demo's workers still end, by the thread, within ``poll_s``.
+    """
+    _set_parent_death_signal()
+
+    def watch() -> None:
+        while True:
+            if os.getppid() != parent_pid:
+                log.warning("demo worker %d: the demo (pid %d) is gone; exiting", os.getpid(),
+                            parent_pid)  # fmt: skip
+                os._exit(70)
+            time.sleep(poll_s)
+
+    if os.getppid() != parent_pid:
+        os._exit(70)
+    threading.Thread(target=watch, name="watch-demo-parent", daemon=True).start()
+
+
+# ----------------------------------------------------------------------------------------------
 
 
 def run_demo(
@@ -452,7 +502,12 @@ def run_demo(
                 progress("participants", len(done), len(pids))
     else:
         ctx = multiprocessing.get_context(mp_start_method())
-        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+        with ProcessPoolExecutor(
+            max_workers=workers,
+            mp_context=ctx,
+            initializer=_watch_parent,
+            initargs=(os.getpid(),),
+        ) as pool:
             futures = [
                 pool.submit(run_participant, str(root), pid, settings.seed, i, settings)
                 for i, pid in enumerate(pids, start=1)
