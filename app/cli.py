@@ -6,6 +6,10 @@ under 0.3 s). ``main`` parses twice: first against a parser whose subcommands ar
 from the table in :mod:`app.commands` (enough for the top-level help, an unknown command and
 finding which command was named), then against a parser where that one command is registered in
 full, which parses its arguments, prints its help and reports its errors exactly as before.
+
+Every command ends a :class:`~core.errors.SwarmStudyError` or an ``OSError`` (a full or
+read-only disk, a missing folder) with one ``swarm-study COMMAND: error: ...`` line on stderr
+and exit status 1; the traceback is shown only with ``--debug`` or ``SWARM_STUDY_DEBUG=1``.
 """
 
 from __future__ import annotations
@@ -13,7 +17,9 @@ from __future__ import annotations
 import argparse
 import importlib
 import logging
+import os
 import sys
+import traceback
 from collections.abc import Iterable
 
 from app.commands import COMMANDS
@@ -32,6 +38,11 @@ def build_parser(commands: Iterable[str] | None = None) -> argparse.ArgumentPars
         description="Study console for body-motion vs. transmitter control of an FPV drone swarm.",
     )
     parser.add_argument("-v", "--verbose", action="count", default=0, help="more log output")
+    parser.add_argument(
+        "--debug",
+        action="store_true",
+        help="show the traceback of an error (also: SWARM_STUDY_DEBUG=1)",
+    )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     for cmd in COMMANDS:
         if full is None or cmd.name in full:
@@ -59,12 +70,31 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     try:
         return int(args.func(args) or 0)
-    except SwarmStudyError as exc:
-        print(f"swarm-study {args.command}: error: {exc}", file=sys.stderr)
+    except (SwarmStudyError, OSError) as exc:
+        if args.debug or _debug_env():
+            traceback.print_exc()
+        print(f"swarm-study {args.command}: error: {error_line(exc)}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
+
+
+def _debug_env() -> bool:
+    return os.environ.get("SWARM_STUDY_DEBUG", "").strip().lower() not in ("", "0", "false", "no")
+
+
+def error_line(exc: BaseException) -> str:
+    """The error as one line: the message (an ``OSError``'s reason and file), no chain."""
+    if isinstance(exc, OSError) and not isinstance(exc, SwarmStudyError) and exc.strerror:
+        text = exc.strerror
+        if exc.filename is not None:
+            text += f": {exc.filename}"
+        if exc.filename2 is not None:
+            text += f" -> {exc.filename2}"
+    else:
+        text = str(exc) or type(exc).__name__
+    return " ".join(text.split())
 
 
 if __name__ == "__main__":

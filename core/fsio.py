@@ -1,13 +1,32 @@
-"""File helpers that never lose data: atomic replacement and never-colliding folders."""
+"""File helpers that never lose data: atomic replacement and never-colliding folders.
+
+JSON is written strictly: NaN and infinity are refused (:class:`NonFiniteJSONError`, naming the
+field) instead of written as the bare ``NaN`` token that is not JSON. The data contract has no
+field where a missing number is silently a NaN: a value that may be missing is ``null`` in the
+data the caller builds, so a NaN reaching a writer is a bug upstream, and it fails loudly there.
+"""
 
 from __future__ import annotations
 
 import contextlib
 import json
+import math
 import os
+import shutil
 import tempfile
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
+
+from core.errors import SwarmStudyError
+
+
+class NonFiniteJSONError(SwarmStudyError, ValueError):
+    """A value to be written as JSON is NaN or infinite; names the file and the field."""
+
+    def __init__(self, what: str, field: str, value: float) -> None:
+        self.field = field
+        super().__init__(f"{what}: {field}: {value!r} cannot be written as JSON (not finite)")
 
 
 def fsync_dir(path: Path) -> None:
@@ -42,8 +61,50 @@ def atomic_write_text(path: Path, text: str) -> None:
     fsync_dir(path.parent)
 
 
+def dumps_json(data: Any, what: str = "<json>", **kw: Any) -> str:
+    """``json.dumps`` with NaN and infinity refused (:class:`NonFiniteJSONError` names the field)."""
+    try:
+        return json.dumps(data, allow_nan=False, default=_jsonable, **kw)
+    except ValueError:
+        check_json(data, what)
+        raise
+
+
+def check_json(data: Any, what: str = "<json>") -> None:
+    """Raise :class:`NonFiniteJSONError` naming the first NaN or infinite number in ``data``."""
+    bad = _first_non_finite(data, "")
+    if bad is not None:
+        raise NonFiniteJSONError(what, bad[0] or "<value>", bad[1])
+
+
+def _first_non_finite(obj: Any, path: str) -> tuple[str, float] | None:
+    if isinstance(obj, float):
+        return None if math.isfinite(obj) else (path, obj)
+    if isinstance(obj, (str, int, bool)) or obj is None:
+        return None
+    if isinstance(obj, dict):
+        for k, v in obj.items():
+            found = _first_non_finite(v, f"{path}.{k}" if path else str(k))
+            if found is not None:
+                return found
+        return None
+    if isinstance(obj, (list, tuple)):
+        for i, v in enumerate(obj):
+            found = _first_non_finite(v, f"{path}[{i}]")
+            if found is not None:
+                return found
+        return None
+    try:
+        converted = _jsonable(obj)
+    except TypeError:
+        return None  # json.dumps reports it
+    return _first_non_finite(converted, path)
+
+
 def atomic_write_json(path: Path, data: Any) -> None:
-    atomic_write_text(path, json.dumps(data, indent=2, sort_keys=False, default=_jsonable) + "\n")
+    """Replace ``path`` with ``data`` as JSON, atomically; NaN and infinity are refused."""
+    text = dumps_json(data, Path(path).name, indent=2, sort_keys=False)
+    atomic_write_text(path, text + "\n")
 
 
 def write_new_json(path: Path, data: Any) -> None:
@@ -78,3 +139,28 @@ def new_unique_dir(parent: Path, stem: str) -> Path:
             continue
         fsync_dir(parent)
         return candidate
+
+
+@contextlib.contextmanager
+def staged_dir(final: Path, last: tuple[str, ...] = ()) -> Iterator[Path]:
+    """A hidden folder beside ``final`` to write outputs into; on success each file is fsynced
+    and moved into ``final`` by ``os.replace`` (``last``: these names move after the others),
+    so every file in ``final`` is whole, the old one or absent, never half-written. On an
+    error the staging folder is removed and ``final`` keeps what it had."""
+    final = Path(final)
+    final.parent.mkdir(parents=True, exist_ok=True)
+    stage = Path(tempfile.mkdtemp(prefix=f".{final.name}.", suffix=".tmp", dir=final.parent))
+    try:
+        yield stage
+        files = sorted(p for p in stage.rglob("*") if p.is_file())
+        files.sort(key=lambda p: p.name in last)
+        final.mkdir(exist_ok=True)
+        for src in files:
+            dst = final / src.relative_to(stage)
+            dst.parent.mkdir(parents=True, exist_ok=True)
+            with open(src, "rb") as f:
+                os.fsync(f.fileno())
+            os.replace(src, dst)
+            fsync_dir(dst.parent)
+    finally:
+        shutil.rmtree(stage, ignore_errors=True)

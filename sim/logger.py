@@ -5,13 +5,22 @@ are fsynced at least once a second of wall time, so a killed process loses at mo
 second. ``meta.json`` is written when the run opens (outcome ``running``) and replaced
 atomically when it closes. Numbers are written with fixed precision so that the same run gives
 the same bytes.
+
+A write that fails (``OSError``: disk full, read-only, I/O error) raises :class:`LogWriteError`
+naming the file and the reason, and the logger is dead from then on: it writes no further row,
+and closing it records the outcome ``fault`` with the reason (``fault``) in ``meta.json`` when
+that can still be written; when even that fails, the reason is logged and ``close`` raises. The
+meta is refused before any file is created when it holds a value JSON cannot carry (NaN,
+infinity: :func:`core.fsio.check_json`).
 """
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
 import json
+import logging
 import math
 import os
 import time
@@ -23,8 +32,8 @@ from typing import Any
 import numpy as np
 
 from core.errors import LogError
-from core.fsio import atomic_write_json
-from core.kinds import COMMAND_COLUMNS, OUTCOMES
+from core.fsio import atomic_write_json, check_json
+from core.kinds import COMMAND_COLUMNS, OUTCOMES, RunOutcome
 from sim.csvfast import format_sample
 from sim.events import EVENT_COLUMNS, Event
 
@@ -38,6 +47,16 @@ SAMPLE_HEAD = (
     "cz",
 )
 FSYNC_INTERVAL_S = 1.0
+
+log = logging.getLogger(__name__)
+
+
+class LogWriteError(LogError):
+    """The run's logs could not be written (a full or read-only disk, an I/O error).
+
+    The logger that raised it is dead: it refuses every further row, and :meth:`RunLogger.close`
+    records the run as ``fault`` with this reason in ``meta.json`` (``fault``) if that file can
+    still be written."""
 
 
 def sample_columns(n_agents: int, raw_columns: Sequence[str] = ()) -> list[str]:
@@ -70,28 +89,9 @@ class RunLogger:
         clock: Any = time.monotonic,
     ) -> None:
         self.run_dir = Path(run_dir)
-        self.run_dir.mkdir(parents=True, exist_ok=True)
         self.n_agents = n_agents
         self.columns = sample_columns(n_agents, raw_columns)
         self.n_raw = len(raw_columns)
-        samples = self.run_dir / "samples.csv"
-        events = self.run_dir / "events.csv"
-        if samples.exists() or events.exists():
-            raise LogError(f"{self.run_dir} already holds a run; logs are never overwritten")
-        self._clock = clock
-        self._samples = open(samples, "xb", buffering=0)  # noqa: SIM115
-        self._samples_fd = self._samples.fileno()
-        self._events = open(events, "x", encoding="utf-8", newline="")  # noqa: SIM115
-        self._samples.write((",".join(self.columns) + "\n").encode("ascii"))
-        self._events.write(",".join(EVENT_COLUMNS) + "\n")
-        # Decimals per column: t in ms, commands and positions to 0.1 mm, integers as such.
-        decimals = [3, 4, 4, 4, 4, 4, 3, 0, 4, 4, 4] + [4, 4, 4, 0] * n_agents + [5] * self.n_raw
-        self._decimals = np.array(decimals, dtype=np.int64)
-        self._row = np.zeros(len(self.columns))
-        self._no_raw = np.zeros(0)
-        self._buf = np.empty(len(self.columns) * 24 + 1, dtype=np.uint8)
-        self._ev_buf = io.StringIO()
-        self._ev_writer = csv.writer(self._ev_buf, lineterminator="\n")
         self.meta: dict[str, Any] = {
             "schema": 1,
             "opened_at": utc_now(),
@@ -101,17 +101,66 @@ class RunLogger:
             "sample_columns": len(self.columns),
             **meta,
         }
+        check_json(self.meta, "meta.json")  # before any file exists
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        samples = self.run_dir / "samples.csv"
+        events = self.run_dir / "events.csv"
+        if samples.exists() or events.exists():
+            raise LogError(f"{self.run_dir} already holds a run; logs are never overwritten")
+        self._clock = clock
+        # Decimals per column: t in ms, commands and positions to 0.1 mm, integers as such.
+        decimals = [3, 4, 4, 4, 4, 4, 3, 0, 4, 4, 4] + [4, 4, 4, 0] * n_agents + [5] * self.n_raw
+        self._decimals = np.array(decimals, dtype=np.int64)
+        self._row = np.zeros(len(self.columns))
+        self._no_raw = np.zeros(0)
+        self._buf = np.empty(len(self.columns) * 24 + 1, dtype=np.uint8)
+        self._ev_buf = io.StringIO()
+        self._ev_writer = csv.writer(self._ev_buf, lineterminator="\n")
         self.notes: list[dict[str, Any]] = []
         self.rows = 0
         self.closed = False
-        atomic_write_json(self.run_dir / "meta.json", self.meta)
-        self._sync_all()
+        self.error: str | None = None  # why the logs could not be written (the logger is dead)
+        try:
+            self._samples = open(samples, "xb", buffering=0)  # noqa: SIM115
+            self._samples_fd = self._samples.fileno()
+            self._events = open(events, "x", encoding="utf-8", newline="")  # noqa: SIM115
+            self._samples.write((",".join(self.columns) + "\n").encode("ascii"))
+            self._events.write(",".join(EVENT_COLUMNS) + "\n")
+            atomic_write_json(self.run_dir / "meta.json", self.meta)
+            self._sync_all()
+        except BaseException as exc:
+            for f in (getattr(self, "_samples", None), getattr(self, "_events", None)):
+                if f is not None:
+                    with contextlib.suppress(OSError):
+                        f.close()
+            self.closed = True
+            if isinstance(exc, OSError):
+                raise LogWriteError(
+                    f"{self.run_dir}: cannot create the run log: {_reason(exc)}"
+                ) from exc
+            raise
 
     # ------------------------------------------------------------------------------------------
+    def _failed(self, name: str, exc: OSError) -> LogWriteError:
+        """The logger is dead from now on; the error to raise (the first reason is kept)."""
+        reason = f"cannot write {name} in {self.run_dir}: {_reason(exc)}"
+        if self.error is None:
+            self.error = reason
+        return LogWriteError(reason)
+
+    def _refuse_if_dead(self) -> None:
+        if self.closed:
+            raise LogError("the run log is closed")
+        if self.error is not None:
+            raise LogWriteError(self.error)
+
     def _sync_all(self) -> None:
-        for f in (self._samples, self._events):
-            f.flush()
-            os.fsync(f.fileno())
+        for name, f in (("samples.csv", self._samples), ("events.csv", self._events)):
+            try:
+                f.flush()
+                os.fsync(f.fileno())
+            except OSError as exc:
+                raise self._failed(name, exc) from exc
         self._last_sync = self._clock()
 
     def _maybe_sync(self) -> None:
@@ -130,8 +179,7 @@ class RunLogger:
         raw: Sequence[float] = (),
     ) -> None:
         """Append one tick. ``u`` is the command delivered to the swarm."""
-        if self.closed:
-            raise LogError("the run log is closed")
+        self._refuse_if_dead()
         if len(raw) != self.n_raw:
             raise LogError(f"expected {self.n_raw} raw values, got {len(raw)}")
         raw_arr = np.asarray(raw, dtype=np.float64) if self.n_raw else self._no_raw
@@ -141,17 +189,19 @@ class RunLogger:
         )  # fmt: skip
         # One write(2) per tick straight to the file: the row is with the OS at once.
         data = self._buf[:n].tobytes()
-        done = os.write(self._samples_fd, data)
-        while done < len(data):  # a short write (rare on regular files): write the rest
-            done += os.write(self._samples_fd, data[done:])
+        try:
+            done = os.write(self._samples_fd, data)
+            while done < len(data):  # a short write (rare on regular files): write the rest
+                done += os.write(self._samples_fd, data[done:])
+        except OSError as exc:
+            raise self._failed("samples.csv", exc) from exc
         self.rows += 1
         self._maybe_sync()
 
     def write_events(self, events: Sequence[Event]) -> None:
         if not events:
             return
-        if self.closed:
-            raise LogError("the run log is closed")
+        self._refuse_if_dead()
         w = self._ev_writer
         for e in events:
             w.writerow(
@@ -166,29 +216,58 @@ class RunLogger:
             )
             if e.detail:
                 self.notes.append({"t": round(e.t, 3), "event": e.event, "detail": e.detail})
-        self._events.write(self._ev_buf.getvalue())
+        text = self._ev_buf.getvalue()
         self._ev_buf.seek(0)
         self._ev_buf.truncate()
-        self._events.flush()
+        try:
+            self._events.write(text)
+            self._events.flush()
+        except OSError as exc:
+            raise self._failed("events.csv", exc) from exc
         self._maybe_sync()
 
     def update_meta(self, **fields: Any) -> None:
+        """Merge ``fields`` into ``meta.json`` (a dead logger only keeps them for :meth:`close`)."""
+        check_json(fields, "meta.json")
         self.meta.update(fields)
-        atomic_write_json(self.run_dir / "meta.json", self.meta)
+        if self.error is not None:
+            return
+        try:
+            atomic_write_json(self.run_dir / "meta.json", self.meta)
+        except OSError as exc:
+            raise self._failed("meta.json", exc) from exc
 
     def close(self, outcome: str, **fields: Any) -> None:
-        """Fsync the logs and record the outcome in ``meta.json``. Idempotent."""
+        """Fsync the logs and record the outcome in ``meta.json``. Idempotent.
+
+        A logger that could not write (:attr:`error`) closes as ``fault`` with the reason in
+        ``fault``; the files are closed whatever happens. Raises :class:`LogWriteError` when
+        ``meta.json`` cannot be written (the reason is logged too)."""
         if self.closed:
             return
         if outcome not in OUTCOMES:
             raise LogError(f"unknown outcome {outcome!r}")
-        self._sync_all()
-        self._samples.close()
-        self._events.close()
+        check_json(fields, "meta.json")
+        if self.error is None:
+            with contextlib.suppress(LogWriteError):  # recorded in self.error
+                self._sync_all()
+        for f in (self._samples, self._events):
+            with contextlib.suppress(OSError):  # a failed last flush: self.error says why
+                f.close()
         self.closed = True
         self.meta.update(fields)
+        if self.error is not None:
+            outcome = RunOutcome.FAULT
+            self.meta["fault"] = self.error
         self.meta.update(outcome=outcome, closed_at=utc_now(), samples=self.rows, notes=self.notes)
-        atomic_write_json(self.run_dir / "meta.json", self.meta)
+        try:
+            atomic_write_json(self.run_dir / "meta.json", self.meta)
+        except OSError as exc:
+            why = f"cannot write meta.json in {self.run_dir}: {_reason(exc)}"
+            log.error("%s; the run's outcome %r is not recorded (%s)", why, outcome, self.error)
+            if self.error is None:
+                self.error = why
+            raise LogWriteError(why) from exc
 
     def __enter__(self) -> RunLogger:
         return self
@@ -196,6 +275,13 @@ class RunLogger:
     def __exit__(self, exc_type: object, exc: object, tb: object) -> None:
         if not self.closed:
             self.close("interrupted" if exc_type else "finished")
+
+
+def _reason(exc: OSError) -> str:
+    """``No space left on device (errno 28)``: the OS's words, without the path repeated."""
+    if exc.strerror:
+        return f"{exc.strerror} (errno {exc.errno})" if exc.errno else exc.strerror
+    return str(exc) or type(exc).__name__
 
 
 def read_meta(run_dir: Path) -> dict[str, Any]:

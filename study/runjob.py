@@ -204,7 +204,12 @@ class RunJob:
                     run.end(FREE_PRACTICE_END)
             else:
                 self.loop.run()
-        except (SwarmStudyError, OSError, ValueError, RuntimeError) as exc:
+        except (SwarmStudyError, OSError) as exc:
+            # A log that cannot be written (disk full, read-only) ends here as a fault: the
+            # reason goes to the result, the page shows it, meta.json records it if it can.
+            error = f"{type(exc).__name__}: {exc}"
+            log.error("run %s failed: %s", self.run_id, error)
+        except (ValueError, RuntimeError) as exc:
             error = f"{type(exc).__name__}: {exc}"
             log.exception("run %s failed", self.run_id)
         finally:
@@ -218,9 +223,17 @@ class RunJob:
                     extra["end_reason"] = self.loop.end_reason
                 if error is not None:
                     extra["error"] = error
-                summary = run.close(**extra)
+                try:
+                    summary = run.close(**extra)
+                except (SwarmStudyError, OSError) as exc:
+                    # meta.json could not be written either: the result still says why.
+                    log.error("run %s: closing its log failed: %s", self.run_id, exc)
+                    error = f"{error}; {exc}" if error else f"{type(exc).__name__}: {exc}"
+                    summary = run.summary()
             finally:
                 self.rig.end_run()
+        if error is None and run.fault is not None:
+            error = f"LogWriteError: {run.fault}"  # found by the last write (meta, last flush)
         outcome = (
             RunOutcome.closed(summary.outcome) if summary is not None else RunOutcome.INTERRUPTED
         )

@@ -10,11 +10,18 @@ closes the logger with the outcome and the summary and releases pybullet, whatev
 before. After each step :attr:`Run.progress` is the simulation's frozen
 :class:`~sim.progress.RunProgress`.
 
+A log that cannot be written (disk full, read-only, I/O error) ends the run as a ``fault``:
+:meth:`Run.step` raises the logger's :class:`~sim.logger.LogWriteError` and the run is
+:attr:`~Run.done` from then on (it refuses further steps, so no loop flies on a dead logger),
+:attr:`Run.fault` holds the reason, and :meth:`Run.close` records outcome ``fault`` with the
+reason in ``meta.json`` if it can still be written (and raises when it cannot).
+
 This module imports no device and no participant record, so the headless command starts fast.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 from collections.abc import Sequence
 from pathlib import Path
@@ -27,7 +34,7 @@ from core.kinds import RunOutcome
 from sim.config import SimConfig
 from sim.course import Course
 from sim.events import Event
-from sim.logger import RunLogger
+from sim.logger import LogWriteError, RunLogger
 from sim.progress import RunProgress
 from sim.simulation import RunSummary, Simulation
 from sim.swarm import SwarmState
@@ -61,6 +68,7 @@ class Run:
         self.sim = sim
         self.logger = logger
         self.kind = kind
+        self.fault: str | None = None  # why the run's log could not be written
         self._nan_raw = [float("nan")] * (logger.n_raw if logger is not None else 0)
         self._log(sim.state, None)
 
@@ -107,11 +115,11 @@ class Run:
 
     @property
     def done(self) -> bool:
-        return self.sim.done
+        return self.sim.done or self.fault is not None
 
     @property
     def outcome(self) -> RunOutcome | None:
-        return self.sim.outcome
+        return RunOutcome.FAULT if self.fault is not None else self.sim.outcome
 
     @property
     def progress(self) -> RunProgress:
@@ -135,7 +143,10 @@ class Run:
         extra_events: list[Event] | None = None,
     ) -> SwarmState:
         """One tick under command ``u``; logs its events and its sample (``raw``: the
-        ``raw_*`` values, NaN when None)."""
+        ``raw_*`` values, NaN when None). Raises :class:`~sim.logger.LogWriteError` when the
+        log cannot be written (the run is then a ``fault``), and refuses to go on after that."""
+        if self.fault is not None:
+            raise LogWriteError(self.fault)
         state = self.sim.tick(u, extra_events)
         self._log(state, raw)
         return state
@@ -144,18 +155,27 @@ class Run:
         logger = self.logger
         if logger is None:
             return
-        if self.sim.events:
-            logger.write_events(self.sim.events)
-        logger.write_sample(
-            state.t,
-            state.u,
-            state.heading_deg,
-            state.focal,
-            self.sim.centroid,
-            state.pos,
-            state.status,
-            raw if raw is not None else self._nan_raw,
-        )
+        try:
+            if self.sim.events:
+                logger.write_events(self.sim.events)
+            logger.write_sample(
+                state.t,
+                state.u,
+                state.heading_deg,
+                state.focal,
+                self.sim.centroid,
+                state.pos,
+                state.status,
+                raw if raw is not None else self._nan_raw,
+            )
+        except LogWriteError as exc:
+            self._fail(exc)
+            raise
+
+    def _fail(self, exc: LogWriteError) -> None:
+        if self.fault is None:
+            self.fault = str(exc)
+            log.error("run log failed, the run ends as a fault: %s", exc)
 
     def end(self, reason: str = FREE_PRACTICE_END) -> None:
         """Free practice's normal end (outcome ``ended``)."""
@@ -170,12 +190,21 @@ class Run:
             self._log_events()
 
     def _log_events(self) -> None:
-        if self.logger is not None and self.sim.events:
-            self.logger.write_events(self.sim.events)
+        if self.logger is not None and self.sim.events and self.fault is None:
+            try:
+                self.logger.write_events(self.sim.events)
+            except LogWriteError as exc:
+                self._fail(exc)
+                raise
 
     def update_meta(self, **fields: Any) -> None:
+        """Merge ``fields`` into ``meta.json``. A write that fails makes the run a ``fault``
+        (:attr:`fault`) without raising: the fields are kept for :meth:`close`."""
         if self.logger is not None and not self.logger.closed:
-            self.logger.update_meta(**fields)
+            try:
+                self.logger.update_meta(**fields)
+            except LogWriteError as exc:
+                self._fail(exc)
 
     # ---- the end ----------------------------------------------------------------------------
     def validity(self, abort_reason: str | None = None) -> RunValidity:
@@ -188,20 +217,30 @@ class Run:
         )
 
     def summary(self) -> RunSummary:
-        return self.sim.summary()
+        summary = self.sim.summary()
+        if self.fault is not None:
+            summary = dataclasses.replace(summary, outcome=RunOutcome.FAULT)
+        return summary
 
     def close(self, **meta: Any) -> RunSummary:
-        """Close the logger with the outcome (``interrupted`` while still running), the summary
-        and ``meta``; release pybullet. Safe to call twice."""
-        summary = self.sim.summary()
+        """Close the logger with the outcome (``interrupted`` while still running; ``fault``
+        when the log could not be written), the summary and ``meta``; release pybullet. Safe to
+        call twice. Raises :class:`~sim.logger.LogWriteError` when ``meta.json`` cannot be
+        written (pybullet is released all the same)."""
+        summary = self.summary()
+        logger = self.logger
         try:
-            if self.logger is not None and not self.logger.closed:
-                self.logger.close(
-                    RunOutcome.closed(summary.outcome), summary=summary.as_meta(), **meta
-                )
+            if logger is not None and not logger.closed:
+                try:
+                    logger.close(
+                        RunOutcome.closed(summary.outcome), summary=summary.as_meta(), **meta
+                    )
+                finally:
+                    if logger.error is not None and self.fault is None:
+                        self.fault = logger.error  # the last flush at the close failed
         finally:
             self.sim.close()
-        return summary
+        return self.summary()
 
     def __enter__(self) -> Run:
         return self

@@ -55,23 +55,28 @@ class _Progress:
 
 def run(args: argparse.Namespace) -> int:
     # Imported here: `swarm-study analyze --help` must not pay for scipy, pandas and matplotlib.
-    from study.report import analyze
+    from core.fsio import staged_dir
+    from study import report
 
     t0 = time.perf_counter()
-    rep = analyze(
-        args.root,
-        args.out,
-        progress=None if args.quiet else _Progress(),
-        trajectory_course=args.course,
-        trajectory_participant=args.participant,
-        workers=max(1, args.workers),
-    )
+    # Written into a staging folder beside --out and moved in file by file (os.replace) when
+    # all is written: a full disk or a crash leaves no half-written table looking complete.
+    with staged_dir(args.out, last=("report.md",)) as stage:
+        rep = report.analyze(
+            args.root,
+            stage,
+            progress=None if args.quiet else _Progress(),
+            trajectory_course=args.course,
+            trajectory_participant=args.participant,
+            workers=args.workers,
+        )
+        files = {name: args.out / Path(path).relative_to(stage) for name, path in rep.files.items()}
     n = len(rep.data.sessions)
     print(
         f"{n} participants, {len(rep.data.runs)} runs analysed in {time.perf_counter() - t0:.1f} s"
     )
     for problem in rep.data.problems:
         print(f"warning: {problem}", file=sys.stderr)
-    for name, path in rep.files.items():
+    for name, path in files.items():
         print(f"  {name:24s} {path}")
     return 0
