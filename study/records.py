@@ -37,11 +37,15 @@ import contextlib
 import csv
 import hashlib
 import io
+import json
 import logging
 import os
 import re
 import secrets
+import socket
 import sys
+import threading
+import weakref
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 from datetime import UTC, datetime
@@ -50,17 +54,20 @@ from typing import Any
 
 import numpy as np
 
-from core.errors import SwarmStudyError
+from core.errors import ConfigError, SwarmStudyError
 from core.fsio import atomic_write_json, fsync_dir, new_unique_dir, write_new_json
 from core.kinds import RunOutcome, other_interface
-from sim.logger import read_meta, utc_now
+from sim.logger import utc_now
 from sim.provenance import software_info
 from study.protocol import (
     CALIBRATION,
     CONSENT,
     DEMOGRAPHICS,
     FINAL,
+    FREE_PRACTICE,
     INTERFACES,
+    PRACTICE_RUN,
+    RECORDED_RUN,
     SUS,
     TLX,
     Protocol,
@@ -85,6 +92,7 @@ LEDGER_COLUMNS = (
 )
 SESSION_NAME = "session.json"
 SESSION_SCHEMA = 1
+LOCK_NAME = ".writer.lock"
 _ID_RE = re.compile(r"P[0-9]{1,6}")
 
 
@@ -137,6 +145,162 @@ def _exclusive_lock(path: Path) -> Iterator[None]:
                 fcntl.flock(fd, fcntl.LOCK_UN)
     finally:
         os.close(fd)
+
+
+# ---- the single writer per participant -----------------------------------------------------
+# The OS lock sits on one byte far past the holder's JSON, so that on Windows (where a locked
+# range cannot be read by others) the holder can still be named; on POSIX flock locks the file.
+_WIN_LOCK_OFFSET = 1 << 20
+
+
+def _try_os_lock(fd: int) -> bool:
+    """Take the OS lock on ``fd`` without waiting; False when another open file holds it."""
+    if sys.platform == "win32":
+        import msvcrt
+
+        os.lseek(fd, _WIN_LOCK_OFFSET, os.SEEK_SET)
+        try:
+            msvcrt.locking(fd, msvcrt.LK_NBLCK, 1)
+        except OSError:
+            return False
+        return True
+    import fcntl
+
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        return False
+    return True
+
+
+def _os_unlock(fd: int) -> None:
+    if sys.platform == "win32":
+        import msvcrt
+
+        os.lseek(fd, _WIN_LOCK_OFFSET, os.SEEK_SET)
+        msvcrt.locking(fd, msvcrt.LK_UNLCK, 1)
+    else:
+        import fcntl
+
+        fcntl.flock(fd, fcntl.LOCK_UN)
+
+
+def _describe_holder(text: str) -> str:
+    """'host H, pid N, since T' from a lock file's JSON (or what the file holds instead)."""
+    try:
+        h = json.loads(text)
+    except ValueError:
+        h = None
+    if not isinstance(h, dict):
+        return (
+            "an unknown holder (the lock file has no holder yet)"
+            if not text.strip()
+            else (f"an unknown holder (the lock file holds {text[:80]!r})")
+        )
+    return f"host {h.get('host', '?')}, pid {h.get('pid', '?')}, since {h.get('since', '?')}"
+
+
+class _WriterLock:
+    """The OS lock on one participant's lock file, held by this process. Participants opened
+    twice in one process share it (counted); the last release unlocks. A forked child never
+    inherits it (see ``_forget_locks_in_child``)."""
+
+    def __init__(self, key: str, path: Path, fd: int) -> None:
+        self.key = key
+        self.path = path
+        self.fd = fd
+        self.owner = os.getpid()
+        self.refs = 1
+
+    @property
+    def held(self) -> bool:
+        return self.owner == os.getpid() and self.fd >= 0
+
+
+_HELD: dict[str, _WriterLock] = {}
+_HELD_GUARD = threading.Lock()
+
+
+def _acquire_writer_lock(folder: Path, pid: str) -> _WriterLock:
+    """Take ``folder``'s writer lock for this process or raise RecordError naming the holder."""
+    path = folder / LOCK_NAME
+    key = os.path.realpath(path)
+    with _HELD_GUARD:
+        lk = _HELD.get(key)
+        if lk is not None and lk.held:
+            lk.refs += 1
+            return lk
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            if not _try_os_lock(fd):
+                holder = _describe_holder(_read_lock_text(path))
+                raise RecordError(
+                    f"{pid} is open for writing by another process ({holder}); close it there "
+                    f"first (lock {path})"
+                )
+            old = _read_lock_text(path)
+            if old.strip():
+                # A clean release empties the file: a holder named here died holding it.
+                log.warning(
+                    "%s: stale writer lock of %s (its holder is gone); taken over",
+                    path,
+                    _describe_holder(old),
+                )
+            me = {"host": socket.gethostname(), "pid": os.getpid(), "since": utc_now()}
+            data = (json.dumps(me) + "\n").encode("utf-8")
+            os.ftruncate(fd, 0)
+            os.lseek(fd, 0, os.SEEK_SET)
+            os.write(fd, data)
+            os.fsync(fd)
+        except BaseException:
+            os.close(fd)
+            raise
+        lk = _WriterLock(key, path, fd)
+        _HELD[key] = lk
+        return lk
+
+
+def _read_lock_text(path: Path) -> str:
+    try:
+        return path.read_bytes().decode("utf-8", errors="replace")
+    except OSError:
+        return ""
+
+
+def _release_writer_lock(lk: _WriterLock) -> None:
+    with _HELD_GUARD:
+        if not lk.held:
+            return
+        lk.refs -= 1
+        if lk.refs > 0:
+            return
+        try:
+            os.ftruncate(lk.fd, 0)  # empty: released cleanly, not stale
+        except OSError as exc:
+            log.warning("%s: could not empty the lock file (%s)", lk.path, exc)
+        try:
+            _os_unlock(lk.fd)
+        finally:
+            os.close(lk.fd)
+            lk.fd = -1
+            if _HELD.get(lk.key) is lk:
+                del _HELD[lk.key]
+
+
+def _forget_locks_in_child() -> None:
+    # A forked child shares the parent's open lock files; closing its copies leaves the
+    # parent's locks in place, and the child holds none (it must open for itself).
+    global _HELD_GUARD
+    _HELD_GUARD = threading.Lock()
+    for lk in _HELD.values():
+        with contextlib.suppress(OSError):
+            os.close(lk.fd)
+        lk.fd = -1
+    _HELD.clear()
+
+
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(after_in_child=_forget_locks_in_child)
 
 
 @dataclass(frozen=True)
@@ -222,7 +386,23 @@ class ResultsRoot:
         return out
 
     def participant_ids(self) -> list[str]:
-        return [e.participant for e in self.ledger()]
+        """The ledger's participants in order (a duplicated row's id once)."""
+        return list(dict.fromkeys(e.participant for e in self.ledger()))
+
+    def ledger_problems(self, entries: list[LedgerEntry] | None = None) -> dict[str, str]:
+        """What is wrong with each participant's ledger rows ({} when nothing is): an id
+        registered twice cannot say which registration counts."""
+        entries = self.ledger() if entries is None else entries
+        count: dict[str, int] = {}
+        for e in entries:
+            count[e.participant] = count.get(e.participant, 0) + 1
+        return {
+            pid: f"{self.ledger_path}: {pid} has {n} rows (registered at "
+            + ", ".join(e.registered_at for e in entries if e.participant == pid)
+            + "); which registration counts is unknown, fix the ledger by hand"
+            for pid, n in count.items()
+            if n > 1
+        }
 
     def next_assignment(self, seed: int | None = None) -> tuple[str, str, int | None]:
         """(starting interface, method, seed) for the next registration."""
@@ -305,6 +485,7 @@ class ResultsRoot:
             entry = LedgerEntry(pid, utc_now(), start, method, used_seed, synthetic)
             self._append_ledger(entry)
             folder.mkdir()
+            lock = _acquire_writer_lock(folder, pid)
             order = [start, other_interface(start)]
             session = {
                 "schema": SESSION_SCHEMA,
@@ -321,74 +502,322 @@ class ResultsRoot:
                 "steps_completed": [],
                 "attempts": [],
             }
-            write_new_json(folder / SESSION_NAME, session)
-            fsync_dir(self.root)
+            try:
+                write_new_json(folder / SESSION_NAME, session)
+                fsync_dir(self.root)
+            except BaseException:
+                _release_writer_lock(lock)
+                raise
         log.info("registered %s starting with %s (%s)", pid, start, method)
-        return Participant(self, pid, session)
+        return Participant(self, pid, session, lock=lock)
 
-    def open(self, pid: str) -> Participant:
-        """Open a registered participant to resume (or analyse) the session."""
+    def open(self, pid: str, *, write: bool = True) -> Participant:
+        """Open a registered participant to resume the session (``write=True``: takes the
+        participant's writer lock, held until :meth:`Participant.close`; another process holding
+        it is a RecordError naming it) or only to read it (``write=False``: no lock, and the
+        participant refuses every write). A lost ``session.json`` is rebuilt from the records on
+        disk (written back only when writing) or refused when they are inconsistent."""
         validate_participant_id(pid)
-        entry = next((e for e in self.ledger() if e.participant == pid), None)
-        path = self.root / pid / SESSION_NAME
+        entries = self.ledger()
+        entry = next((e for e in entries if e.participant == pid), None)
+        folder = self.root / pid
+        path = folder / SESSION_NAME
         if entry is None:
             if path.exists():
                 raise RecordError(f"{pid} has a folder but no ledger row in {self.ledger_path}")
             raise RecordError(f"{pid} is not registered in {self.root}")
+        problem = self.ledger_problems(entries).get(pid)
+        if problem is not None:
+            raise RecordError(problem)
+        lock = None
+        if write:
+            folder.mkdir(exist_ok=True)  # a registration interrupted before the folder
+            lock = _acquire_writer_lock(folder, pid)
+        p: Participant | None = None
         try:
-            session = _read_json(path)
-        except FileNotFoundError:
-            # The registration was interrupted after the ledger row was written.
-            log.warning("%s: missing; recreating the manifest from the ledger row", path)
-            order = [
-                entry.starting_interface,
-                other_interface(entry.starting_interface),
-            ]
-            session = {
-                "schema": SESSION_SCHEMA,
-                "participant": pid,
-                "synthetic": entry.synthetic,
-                "created_at": entry.registered_at,
-                "updated_at": utc_now(),
-                "software": software_info(),
-                "experimenter": "",
-                "condition_order": order,
-                "assignment": {"method": entry.assignment, "seed": entry.seed},
-                "protocol": ProtocolSettings().to_dict(),
-                "config": {},
-                "steps_completed": [],
-                "attempts": [],
-                "recovered_from_ledger": True,
-            }
-            (self.root / pid).mkdir(exist_ok=True)
-            write_new_json(path, session)
-        p = Participant(self, pid, session)
-        p.check()
-        if p.condition_order[0] != entry.starting_interface:
-            raise RecordError(
-                f"{pid}: session.json starts with {p.condition_order[0]}, the ledger with "
-                f"{entry.starting_interface}"
-            )
+            try:
+                session = _read_json(path)
+            except FileNotFoundError:
+                session = self._rebuild_session(pid, entry)
+                if write:
+                    write_new_json(path, session)
+                    log.warning("%s: written (rebuilt)", path)
+            p = Participant(self, pid, session, lock=lock, read_only=not write)
+            lock = None  # the participant holds it now
+            p.check()
+            if p.condition_order[0] != entry.starting_interface:
+                raise RecordError(
+                    f"{pid}: session.json starts with {p.condition_order[0]}, the ledger with "
+                    f"{entry.starting_interface}"
+                )
+        except BaseException:
+            if p is not None:
+                p.close()
+            elif lock is not None:
+                _release_writer_lock(lock)
+            raise
         return p
 
-    def participants(self) -> list[Participant]:
-        """Every participant of the ledger that has a session manifest, in ledger order."""
-        out = []
-        for pid in self.participant_ids():
-            if (self.root / pid / SESSION_NAME).exists():
-                out.append(self.open(pid))
+    def resume(self, pid: str) -> Participant:
+        """:meth:`open` for writing, then :meth:`Participant.recover` (the console's resume)."""
+        p = self.open(pid)
+        try:
+            p.recover()
+        except BaseException:
+            p.close()
+            raise
+        return p
+
+    def listing(self) -> list[ParticipantListing]:
+        """Every participant of the ledger, in ledger order, opened read-only, each with the
+        problem that keeps it from being opened (None when there is none): one bad participant
+        is marked, never stops the others. A ledger that cannot be read at all raises."""
+        entries = self.ledger()
+        problems = self.ledger_problems(entries)
+        out: list[ParticipantListing] = []
+        seen: set[str] = set()
+        for e in entries:
+            pid = e.participant
+            if pid in seen:
+                continue
+            seen.add(pid)
+            if pid in problems:
+                out.append(ParticipantListing(pid, e, None, problems[pid]))
+                continue
+            try:
+                p = self.open(pid, write=False)
+            except (SwarmStudyError, OSError) as exc:
+                log.warning("%s: cannot be opened: %s", pid, exc)
+                out.append(ParticipantListing(pid, e, None, str(exc)))
             else:
-                log.warning("%s: in the ledger but has no %s", pid, SESSION_NAME)
+                out.append(ParticipantListing(pid, e, p, None))
         return out
+
+    def participants(self) -> list[Participant]:
+        """Every participant of the ledger that can be opened, read-only, in ledger order (those
+        that cannot are logged and left out; :meth:`listing` names their problems)."""
+        return [e.participant for e in self.listing() if e.participant is not None]
+
+    # ---- a lost session.json ----------------------------------------------------------------
+    def _rebuild_session(self, pid: str, entry: LedgerEntry) -> dict[str, Any]:
+        """The manifest of a participant whose ``session.json`` is gone, from the ledger row and
+        the records on disk (each record names its step; each run folder's ``meta.json`` its step
+        and outcome, judged by :mod:`study.validity`). Raises RecordError saying what is there
+        when the records do not make one session."""
+        folder = self.root / pid
+        path = folder / SESSION_NAME
+        order = [entry.starting_interface, other_interface(entry.starting_interface)]
+        session: dict[str, Any] = {
+            "schema": SESSION_SCHEMA,
+            "participant": pid,
+            "synthetic": entry.synthetic,
+            "created_at": entry.registered_at,
+            "updated_at": utc_now(),
+            "software": software_info(),
+            "experimenter": "",
+            "condition_order": order,
+            "assignment": {"method": entry.assignment, "seed": entry.seed},
+            "protocol": ProtocolSettings().to_dict(),
+            "config": {},
+            "steps_completed": [],
+            "attempts": [],
+        }
+        records: list[tuple[str, dict[str, Any]]] = []
+        if folder.is_dir():
+            files = sorted(folder.glob("*.json")) + sorted(
+                (folder / "questionnaires").glob("*.json")
+            )
+            for f in files:
+                if f.name != SESSION_NAME and f.is_file():
+                    records.append((f.relative_to(folder).as_posix(), _read_json(f)))
+        runs: list[tuple[str, dict[str, Any]]] = []
+        runs_dir = folder / "runs"
+        if runs_dir.is_dir():
+            for run_dir in sorted(q for q in runs_dir.iterdir() if q.is_dir()):
+                try:
+                    runs.append((run_dir.name, _read_json(run_dir / "meta.json")))
+                except FileNotFoundError:
+                    log.warning("%s: no meta.json (the run never opened); ignored", run_dir)
+        if not records and not runs:
+            # The registration was interrupted after the ledger row was written.
+            log.warning("%s: missing; recreating the manifest from the ledger row", path)
+            session["recovered_from_ledger"] = True
+            return session
+        on_disk = "; ".join(
+            [f"{rel} ({d.get('step')!r})" for rel, d in records]
+            + [f"runs/{rid} ({m.get('step')!r}, {m.get('outcome')!r})" for rid, m in runs]
+        )
+
+        def refuse(what: str) -> RecordError:
+            return RecordError(
+                f"{path} is missing and the records on disk do not make one session ({what}); "
+                f"on disk: {on_disk}. Restore session.json from a backup or repair it by hand"
+            )
+
+        settings = _settings_from_runs(runs)
+        session["protocol"] = settings.to_dict()
+        protocol = Protocol(order, settings)
+        by_step: dict[str, list[tuple[str, str, dict[str, Any]]]] = {}
+        for rel, d in records:
+            by_step.setdefault(str(d.get("step")), []).append(("file", rel, d))
+        for rid, m in runs:
+            by_step.setdefault(str(m.get("step")), []).append(("run_id", rid, m))
+        ids = {st.id for st in protocol.steps}
+        for sid, items in by_step.items():
+            if sid not in ids:
+                raise refuse(f"{items[0][1]} names step {sid!r}, not a step of this protocol")
+            for _kind, name, d in items:
+                if d.get("participant") not in (None, pid):
+                    raise refuse(f"{name} belongs to {d.get('participant')!r}")
+        plan: list[tuple[Step, list[dict[str, Any]], dict[str, Any] | None]] = []
+        for st in protocol.steps:
+            items = by_step.get(st.id, [])
+            done: list[dict[str, Any]] = []  # completions, oldest first (the last counts)
+            kept: dict[str, Any] | None = None  # an invalid run that may have been kept
+            for kind, name, d in items:
+                at = str(d.get("written_at") or d.get("closed_at") or d.get("started_at") or "")
+                if kind == "file":
+                    if st.kind == CONSENT and d.get("accepted") is not True:
+                        session["attempts"].append(
+                            {"step": st.id, "at": at, "file": name, "outcome": "declined"}
+                        )
+                        continue
+                    if st.kind == CONSENT:
+                        session["experimenter"] = str(d.get("experimenter", ""))
+                    done.append({"step": st.id, "at": at, "file": name})
+                    continue
+                if "software" in d and isinstance(d["software"], dict):
+                    session["software"] = d["software"]
+                v = meta_validity(d)
+                if v.valid:
+                    done.append({"step": st.id, "at": at, "run_id": name, "outcome": v.outcome})
+                    continue
+                outcome = RunOutcome.INTERRUPTED if v.outcome == RunOutcome.RUNNING else v.outcome
+                session["attempts"].append(
+                    {"step": st.id, "at": at, "run_id": name, "outcome": str(outcome)}
+                    | ({} if v.outcome == RunOutcome.RUNNING else {"valid": False})
+                    | {"reason": v.reason}
+                )
+                if v.outcome != RunOutcome.RUNNING:
+                    kept = {
+                        "step": st.id,
+                        "at": at,
+                        "run_id": name,
+                        "outcome": v.outcome,
+                        "kept_invalid": True,
+                        "invalid_reason": v.reason,
+                        "keep_reason": "rebuilt from disk: a later step is done, so this run "
+                        "was kept (the experimenter's reason was in the lost session.json)",
+                    }
+            plan.append((st, done, kept))
+        last = max((i for i, (_s, done, _k) in enumerate(plan) if done), default=-1)
+        rebuilt: list[str] = []
+        for st, done, kept in plan[: last + 1]:
+            if not done:
+                if kept is None:
+                    raise refuse(f"no record completes {st.id} but later steps have records")
+                done = [kept]
+            for earlier in done[:-1]:
+                earlier["superseded"] = {
+                    "at": utc_now(),
+                    "reason": "rebuilt from disk: a later record of this step exists",
+                }
+            session["steps_completed"].extend(done)
+            rebuilt.append(st.id)
+        session["rebuilt_from_disk"] = {
+            "at": utc_now(),
+            "steps": rebuilt,
+            "records": [rel for rel, _d in records],
+            "runs": [rid for rid, _m in runs],
+        }
+        log.warning(
+            "%s: missing; rebuilt from %d record(s) and %d run folder(s): completed %s",
+            path,
+            len(records),
+            len(runs),
+            ", ".join(rebuilt) or "nothing",
+        )
+        return session
+
+
+@dataclass(frozen=True)
+class ParticipantListing:
+    """One row of :meth:`ResultsRoot.listing`: the participant opened read-only, or None with
+    the problem that keeps it from being opened."""
+
+    pid: str
+    entry: LedgerEntry
+    participant: Participant | None
+    problem: str | None
+
+
+def _settings_from_runs(runs: list[tuple[str, dict[str, Any]]]) -> ProtocolSettings:
+    """The protocol settings the run folders show (their course ids), defaults for the rest."""
+    d = ProtocolSettings()
+    practice = d.practice_course
+    recorded = list(d.recorded_courses)
+    for _rid, m in runs:
+        course = m.get("course_id")
+        if not isinstance(course, str) or not course:
+            continue
+        if m.get("kind") in (PRACTICE_RUN, FREE_PRACTICE):
+            practice = course
+        elif m.get("kind") == RECORDED_RUN and m.get("run_number") in (1, 2):
+            recorded[int(m["run_number"]) - 1] = course
+    try:
+        return ProtocolSettings(practice, (recorded[0], recorded[1]), d.free_practice_s)
+    except ConfigError:
+        return d
 
 
 def _read_json(path: Path) -> dict[str, Any]:
-    import json
-
+    """A record's JSON object. A missing file raises FileNotFoundError (the caller says what it
+    means); unreadable, non-UTF-8, invalid JSON or JSON that is not an object raise RecordError
+    naming the file."""
     try:
-        return json.loads(path.read_text(encoding="utf-8"))
+        raw = path.read_bytes()
+    except FileNotFoundError:
+        raise
+    except OSError as exc:
+        raise RecordError(f"{path}: cannot be read ({exc.strerror or exc})") from exc
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise RecordError(
+            f"{path}: not UTF-8 text (byte 0x{raw[exc.start]:02x} at offset {exc.start})"
+        ) from exc
+    try:
+        data = json.loads(text)
     except json.JSONDecodeError as exc:
         raise RecordError(f"{path}: not valid JSON ({exc})") from exc
+    if not isinstance(data, dict):
+        raise RecordError(f"{path}: not a JSON object (a {type(data).__name__})")
+    return data
+
+
+def _check_session_shape(path: Path, pid: str, session: dict[str, Any]) -> None:
+    """The fields of ``session.json`` that resuming relies on have the right types."""
+
+    def bad(what: str) -> RecordError:
+        return RecordError(f"{path}: {what}")
+
+    if session.get("participant") != pid:
+        raise bad(f"participant field is {session.get('participant')!r}, not {pid}")
+    order = session.get("condition_order")
+    if not isinstance(order, list) or sorted(map(str, order)) != sorted(INTERFACES):
+        raise bad(f"condition_order must be a permutation of {list(INTERFACES)}, got {order!r}")
+    for key in ("steps_completed", "attempts"):
+        items = session.get(key)
+        if not isinstance(items, list):
+            raise bad(f"{key} must be a list, got {type(items).__name__}")
+        for n, item in enumerate(items):
+            if not isinstance(item, dict) or not isinstance(item.get("step"), str):
+                raise bad(f"{key}[{n}] must be an object with a step id, got {item!r}")
+            for field in ("file", "run_id"):
+                if field in item and not isinstance(item[field], str):
+                    raise bad(f"{key}[{n}].{field} must be text, got {item[field]!r}")
+    if not isinstance(session.get("protocol", {}), dict):
+        raise bad("protocol must be an object")
 
 
 def sha256_text(text: str) -> str:
@@ -400,13 +829,57 @@ class Participant:
     ``submit_*`` / :meth:`begin_run` + :meth:`finish_run` methods; each completes its step and
     replaces ``session.json`` atomically."""
 
-    def __init__(self, root: ResultsRoot, pid: str, session: dict[str, Any]) -> None:
+    def __init__(
+        self,
+        root: ResultsRoot,
+        pid: str,
+        session: dict[str, Any],
+        *,
+        lock: _WriterLock | None = None,
+        read_only: bool = False,
+    ) -> None:
+        # A failure here leaves ``lock`` to the caller; from the end of __init__ on, the
+        # participant releases it (close(), or when it is garbage-collected).
+        path = root.root / pid / SESSION_NAME
+        try:
+            _check_session_shape(path, pid, session)
+            protocol = Protocol(
+                session["condition_order"],
+                ProtocolSettings.from_dict(session.get("protocol", {})),
+            )
+        except (SwarmStudyError, TypeError, ValueError) as exc:
+            if isinstance(exc, RecordError):
+                raise
+            raise RecordError(f"{path}: {exc}") from exc
         self.results = root
         self.id = pid
         self.session = session
-        self.protocol = Protocol(
-            session["condition_order"], ProtocolSettings.from_dict(session.get("protocol", {}))
-        )
+        self.protocol = protocol
+        self.read_only = read_only
+        self._lock = lock
+        self._closed = False
+        self._finalizer = weakref.finalize(self, _release_writer_lock, lock) if lock else None
+
+    # ---- the writer lock -------------------------------------------------------------------
+    def close(self) -> None:
+        """Release the participant's writer lock (idempotent); later writes are refused."""
+        self._closed = True
+        if self._finalizer is not None:
+            self._finalizer()
+
+    def __enter__(self) -> Participant:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def _check_writable(self) -> None:
+        if self.read_only:
+            raise RecordError(f"{self.id} was opened read-only; open it for writing to change it")
+        if self._closed:
+            raise RecordError(f"{self.id} is closed; open it again to change it")
+        if self._lock is not None and not self._lock.held:
+            raise RecordError(f"{self.id}: this process does not hold its writer lock")
 
     def __repr__(self) -> str:
         return f"Participant({self.id!r}, next={getattr(self.next_step(), 'id', None)!r})"
@@ -429,15 +902,36 @@ class Participant:
         return [s["step"] for s in self.session["steps_completed"] if "superseded" not in s]
 
     def check(self) -> None:
-        if self.session.get("participant") != self.id:
-            raise RecordError(f"{self.folder / SESSION_NAME}: participant field is not {self.id}")
+        """The manifest is consistent with the protocol, and every file and run folder that
+        completed a step is there and readable (RecordError naming the file if not)."""
+        path = self.folder / SESSION_NAME
+        _check_session_shape(path, self.id, self.session)
         try:
             self.protocol.check_progress(self.completed_steps)
         except ProtocolError as exc:
-            raise RecordError(f"{self.folder / SESSION_NAME}: {exc}") from exc
+            raise RecordError(f"{path}: {exc}") from exc
+        for s in self.session["steps_completed"]:
+            if "superseded" in s:
+                continue
+            if "file" in s:
+                self.read_record(s["file"])
+            if "run_id" in s:
+                meta = self.folder / "runs" / s["run_id"] / "meta.json"
+                try:
+                    _read_json(meta)
+                except FileNotFoundError as exc:
+                    raise RecordError(
+                        f"{meta}: missing, but {SESSION_NAME} says run {s['run_id']} "
+                        f"completed {s['step']}"
+                    ) from exc
 
     def reload(self) -> None:
-        self.session = _read_json(self.folder / SESSION_NAME)
+        try:
+            session = _read_json(self.folder / SESSION_NAME)
+        except FileNotFoundError as exc:
+            raise RecordError(f"{self.folder / SESSION_NAME}: missing") from exc
+        _check_session_shape(self.folder / SESSION_NAME, self.id, session)
+        self.session = session
         self.check()
 
     def step_record(self, step_id: str) -> dict[str, Any] | None:
@@ -465,6 +959,7 @@ class Participant:
         return self.next_step() is None
 
     def _save(self) -> None:
+        self._check_writable()
         self.session["updated_at"] = utc_now()
         atomic_write_json(self.folder / SESSION_NAME, self.session)
 
@@ -494,6 +989,7 @@ class Participant:
     def write_record(self, relpath: str, data: Mapping[str, Any]) -> str:
         """Create ``relpath`` (or ``name-2.json``... if it exists); never overwrites. Returns the
         relative path written."""
+        self._check_writable()
         target = self.folder / relpath
         stem, suffix = target.stem, target.suffix
         n = 1
@@ -511,9 +1007,16 @@ class Participant:
         target = (self.folder / relpath).resolve()
         if self.folder.resolve() not in target.parents:
             raise RecordError(f"{relpath!r} is outside {self.folder}")
-        return _read_json(target)
+        try:
+            data = _read_json(target)
+        except FileNotFoundError as exc:
+            raise RecordError(f"{target}: missing, but {SESSION_NAME} names it") from exc
+        if data.get("participant") not in (None, self.id):
+            raise RecordError(f"{target}: belongs to {data.get('participant')!r}, not {self.id}")
+        return data
 
     def _expect(self, kind: str, step_id: str | None = None) -> Step:
+        self._check_writable()
         step = self.next_step()
         if step is None:
             raise RecordError(f"{self.id}: the session is complete")
@@ -587,6 +1090,7 @@ class Participant:
         """A new, never-used run folder for the next step (which must be a run step). The
         identity fields (participant, run id, step, interface, recorded...) always come from the
         protocol; ``extra_meta`` adds the rest (course, seed, configuration, device models)."""
+        self._check_writable()
         step = self.next_step()
         if step is None or not step.is_run:
             raise RecordError(
@@ -616,7 +1120,10 @@ class Participant:
         step = self.next_step()
         if step is None or not step.is_run:
             raise RecordError(f"{self.id}: no run step is pending")
-        meta = read_meta(self.folder / "runs" / run_id)
+        try:
+            meta = _read_json(self.folder / "runs" / run_id / "meta.json")
+        except FileNotFoundError as exc:
+            raise RecordError(f"{run_id}: no meta.json; not a run folder") from exc
         if meta.get("step") != step.id:
             raise RecordError(f"{run_id} belongs to step {meta.get('step')!r}, not {step.id!r}")
         return step, meta
@@ -693,35 +1200,66 @@ class Participant:
         return [s for s in self.protocol.steps if s.id in done and s.kind != CONSENT]
 
     def recover(self) -> list[str]:
-        """After a crash: run attempts that were started but never finished (the logger's
-        ``meta.json`` still says ``running``) are recorded as interrupted. Their folders are kept
-        as they are. Returns their run ids."""
+        """After a crash, credit every run attempt that was started but never finished from its
+        own ``meta.json``: a run whose log still says ``running`` (or has no readable meta) is
+        recorded as interrupted; a closed one goes through the validity rule as
+        :meth:`finish_run` does, so a valid run completes its pending step whatever the moment
+        of the crash, and an invalid one is recorded as an invalid attempt. Folders are kept as
+        they are. Returns the interrupted run ids."""
+        self._check_writable()
         finished = {
             a.get("run_id")
             for a in self.session["attempts"]
             if a.get("run_id") and a.get("outcome") != "started"
         }
         finished |= {s.get("run_id") for s in self.session["steps_completed"]}
-        lost = []
+        lost: list[str] = []
+        changed = False
         for a in list(self.session["attempts"]):
             rid = a.get("run_id")
-            if a.get("outcome") != "started" or rid in finished:
+            if a.get("outcome") != "started" or not rid or rid in finished:
                 continue
-            run_dir = self.folder / "runs" / rid
-            try:
-                outcome = read_meta(run_dir).get("outcome")
-            except SwarmStudyError:
-                outcome = RunOutcome.RUNNING
-            if outcome == RunOutcome.RUNNING:
-                lost.append(rid)
-        for rid in lost:
-            step = next(a["step"] for a in self.session["attempts"] if a.get("run_id") == rid)
-            self.session["attempts"].append(
-                {"step": step, "at": utc_now(), "run_id": rid, "outcome": RunOutcome.INTERRUPTED}
-            )
             finished.add(rid)
-        if lost:
+            step_id = a["step"]
+            entry = {"step": step_id, "at": utc_now(), "run_id": rid, "recovered": True}
+            try:
+                meta: dict[str, Any] | None = _read_json(self.folder / "runs" / rid / "meta.json")
+            except (FileNotFoundError, RecordError) as exc:
+                log.warning("%s: %s has no readable meta.json (%s)", self.id, rid, exc)
+                meta = None
+            if meta is None or meta.get("outcome") == RunOutcome.RUNNING:
+                del entry["recovered"]
+                self.session["attempts"].append({**entry, "outcome": RunOutcome.INTERRUPTED})
+                lost.append(rid)
+                changed = True
+                continue
+            v = meta_validity(meta)
+            nxt = self.next_step()
+            if meta.get("step") != step_id:
+                reason = f"its meta.json names step {meta.get('step')!r}, not {step_id!r}"
+                self.session["attempts"].append(
+                    {**entry, "outcome": v.outcome, "valid": False, "reason": reason}
+                )
+                log.warning("%s: %s not credited: %s", self.id, rid, reason)
+            elif v.valid and nxt is not None and nxt.id == step_id:
+                self.session["steps_completed"].append({**entry, "outcome": v.outcome})
+                log.warning(
+                    "%s: %s ended %s before a crash; credited to %s",
+                    self.id,
+                    rid,
+                    v.outcome,
+                    step_id,
+                )
+            else:
+                reason = v.reason or f"{step_id} is not the pending step"
+                self.session["attempts"].append(
+                    {**entry, "outcome": v.outcome, "valid": False, "reason": reason}
+                )
+                log.warning("%s: %s ended %s before a crash (%s)", self.id, rid, v.outcome, reason)
+            changed = True
+        if changed:
             self._save()
+        if lost:
             log.warning("%s: runs interrupted by a crash: %s", self.id, ", ".join(lost))
         return lost
 

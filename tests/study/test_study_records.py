@@ -29,6 +29,7 @@ from study.questionnaires import (
 )
 from study.records import (
     LEDGER_COLUMNS,
+    LOCK_NAME,
     RecordError,
     ResultsRoot,
     validate_participant_id,
@@ -140,7 +141,9 @@ def test_torn_ledger_row(tmp_path):
 def test_registration_interrupted_before_the_folder(tmp_path):
     root = ResultsRoot(tmp_path)
     p = root.register("P01", seed=0)
+    p.close()
     (p.folder / "session.json").unlink()
+    (p.folder / LOCK_NAME).unlink()
     p.folder.rmdir()
     again = root.open("P01")  # recreated from the ledger row
     assert again.condition_order == p.condition_order
@@ -271,6 +274,7 @@ def test_resume_after_a_killed_recorded_run(tmp_path):
     p = root.register("P01", seed=0)
     first = p.condition_order[0]
     drive(p, until=f"{first}.run2")
+    p.close()  # the child is the writer now
     env = dict(os.environ, PYTHONPATH=str(Path(__file__).resolve().parents[2]))
     proc = subprocess.Popen(
         [sys.executable, "-c", CHILD, str(tmp_path)], stdout=subprocess.PIPE, text=True, env=env

@@ -1,0 +1,210 @@
+"""Recovery after a crash and reading damaged participant folders (issue 11, findings 1, 3, 10):
+a finished run is credited from its own ``meta.json`` whatever the moment of the crash, a lost
+``session.json`` is rebuilt from the records on disk (or refused, saying what is there), and a
+malformed record is one clear RecordError naming the file, while listing goes on for the others.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import shutil
+
+import pytest
+from test_study_records import _fly, drive
+
+from study.records import SESSION_NAME, RecordError, ResultsRoot
+
+
+def _crash_after_the_log_closed(p, outcome):
+    """Begin the next run, fly it to ``outcome`` (meta.json closed) and 'crash' before the
+    session is updated: the attempt stays ``started``."""
+    slot = p.begin_run()
+    _fly(slot, outcome=outcome)
+    p.close()
+    return slot
+
+
+# ---- finding 1: a finished run is credited on resume --------------------------------------------
+def test_a_finished_run_is_credited_after_a_crash_before_the_session_update(tmp_path, caplog):
+    root = ResultsRoot(tmp_path)
+    p = root.register("P01", seed=0)
+    step_id = f"{p.condition_order[0]}.run1"
+    drive(p, until=step_id)
+    slot = _crash_after_the_log_closed(p, "finished")
+    resumed = root.open("P01")
+    with caplog.at_level(logging.WARNING, logger="study.records"):
+        assert resumed.recover() == []  # nothing was lost
+    rec = resumed.step_record(step_id)
+    assert rec is not None and rec["run_id"] == slot.run_id and rec["outcome"] == "finished"
+    assert rec.get("recovered") is True
+    assert resumed.next_step().id != step_id
+    assert slot.run_id in caplog.text
+    # Idempotent, and saved: a second open sees the same.
+    assert resumed.recover() == []
+    resumed.close()
+    again = root.open("P01")
+    assert again.step_record(step_id)["run_id"] == slot.run_id
+    again.close()
+
+
+def test_an_invalid_finished_run_is_recorded_as_an_invalid_attempt_after_a_crash(tmp_path):
+    root = ResultsRoot(tmp_path)
+    p = root.register("P01", seed=0)
+    step_id = f"{p.condition_order[0]}.run1"
+    drive(p, until=step_id)
+    slot = _crash_after_the_log_closed(p, "all_crashed")
+    resumed = root.open("P01")
+    assert resumed.recover() == []
+    assert resumed.next_step().id == step_id
+    att = [a for a in resumed.attempts_of(step_id) if a.get("run_id") == slot.run_id]
+    assert [a["outcome"] for a in att] == ["started", "all_crashed"]
+    assert att[1]["valid"] is False and att[1]["reason"] == "every agent crashed"
+    # The invalid run can still be kept as recorded by the experimenter.
+    resumed.keep_run(slot.run_id, "kept for the test")
+    assert resumed.step_record(step_id)["kept_invalid"] is True
+    resumed.close()
+
+
+def test_a_still_running_meta_is_interrupted_as_before(tmp_path):
+    root = ResultsRoot(tmp_path)
+    p = root.register("P01", seed=0)
+    drive(p, until=f"{p.condition_order[0]}.run1")
+    slot = p.begin_run()  # the logger never closed
+    (slot.path).mkdir(parents=True, exist_ok=True)
+    (slot.path / "meta.json").write_text(json.dumps({**slot.meta, "outcome": "running"}))
+    p.close()
+    resumed = root.open("P01")
+    assert resumed.recover() == [slot.run_id]
+    resumed.close()
+
+
+# ---- finding 3: a lost session.json is rebuilt --------------------------------------------------
+def _session_without_manifest(tmp_path, until):
+    root = ResultsRoot(tmp_path)
+    p = root.register("P01", seed=0, experimenter="E1")
+    drive(p, until=until)
+    expected = list(p.completed_steps)
+    order = p.condition_order
+    p.close()
+    (tmp_path / "P01" / SESSION_NAME).unlink()
+    return root, expected, order
+
+
+def test_a_lost_session_json_is_rebuilt_from_the_records(tmp_path, caplog):
+    root, expected, order = _session_without_manifest(tmp_path, "transmitter.sus")
+    assert len(expected) > 6
+    with caplog.at_level(logging.WARNING, logger="study.records"):
+        p = root.open("P01")
+    assert p.completed_steps == expected
+    assert p.condition_order == order
+    assert p.next_step().id == "transmitter.sus"
+    assert "rebuilt" in caplog.text
+    assert p.session["rebuilt_from_disk"]["steps"] == expected
+    assert (tmp_path / "P01" / SESSION_NAME).exists()  # written back
+    for s in p.session["steps_completed"]:
+        assert ("file" in s) or ("run_id" in s)
+    p.close()
+    # Read-only access (the analysis) sees the rebuilt participant too.
+    ro = root.open("P01", write=False)
+    assert ro.completed_steps == expected
+
+
+def test_a_lost_session_json_rebuilt_read_only_is_not_written(tmp_path):
+    root, expected, _ = _session_without_manifest(tmp_path, "body.tlx")
+    ro = root.open("P01", write=False)
+    assert ro.completed_steps == expected
+    assert not (tmp_path / "P01" / SESSION_NAME).exists()
+
+
+def test_an_inconsistent_folder_without_session_json_is_refused_saying_what_is_there(tmp_path):
+    root, _done, _ = _session_without_manifest(tmp_path, "transmitter.sus")
+    (tmp_path / "P01" / "demographics.json").unlink()  # a gap: consent, then calibration...
+    with pytest.raises(RecordError) as err:
+        root.open("P01")
+    msg = str(err.value)
+    assert "session.json" in msg and "demographics" in msg and "consent.json" in msg
+    assert not (tmp_path / "P01" / SESSION_NAME).exists()
+
+
+def test_a_registration_interrupted_before_any_record_still_recovers_from_the_ledger(tmp_path):
+    root = ResultsRoot(tmp_path)
+    p = root.register("P01", seed=0)
+    p.close()
+    (tmp_path / "P01" / SESSION_NAME).unlink()
+    again = root.open("P01")
+    assert again.session["recovered_from_ledger"] is True
+    assert again.next_step().id == "consent"
+    again.close()
+
+
+# ---- finding 10: malformed records -------------------------------------------------------------
+def _done_participant(tmp_path, pid="P01", until="final"):
+    root = ResultsRoot(tmp_path)
+    p = root.register(pid, seed=0)
+    drive(p, until=until)
+    p.close()
+    return root
+
+
+@pytest.mark.parametrize(
+    ("name", "damage", "what"),
+    [
+        (SESSION_NAME, b"[1, 2, 3]", "not a JSON object"),
+        (
+            SESSION_NAME,
+            b'{"participant": "P01", "condition_order": ["body", "transmitter"], '
+            b'"steps_completed": 7}',
+            "steps_completed",
+        ),
+        (SESSION_NAME, b'{"participant": "P01", "condition_order": ["a", "b"]}', "condition_order"),
+        (SESSION_NAME, b'{"participant": "P\xff01"}', "UTF-8"),
+        ("demographics.json", b'["not", "an", "object"]', "not a JSON object"),
+        ("demographics.json", b"\xff\xfe\x00", "UTF-8"),
+        ("demographics.json", None, "missing"),
+    ],
+)
+def test_a_malformed_record_is_one_clear_error_and_listing_goes_on(tmp_path, name, damage, what):
+    root = _done_participant(tmp_path, "P01")
+    p2 = root.register("P02")
+    drive(p2, until="calibration")
+    p2.close()
+    path = tmp_path / "P01" / name
+    if damage is None:
+        path.unlink()
+    else:
+        path.write_bytes(damage)
+    with pytest.raises(RecordError) as err:
+        root.open("P01")
+    assert name in str(err.value) and what in str(err.value)
+    listing = root.listing()
+    assert [e.pid for e in listing] == ["P01", "P02"]
+    assert listing[0].participant is None and name in listing[0].problem
+    assert listing[1].problem is None and listing[1].participant.next_step().id == "calibration"
+    assert [q.id for q in root.participants()] == ["P02"]  # the bad one is left out
+
+
+def test_a_duplicated_ledger_row_refuses_that_participant_only(tmp_path):
+    root = _done_participant(tmp_path, "P01", until="calibration")
+    root.register("P02").close()
+    ledger = tmp_path / "ledger.csv"
+    lines = ledger.read_text().splitlines(keepends=True)
+    ledger.write_text("".join([*lines, lines[1]]))  # P01's row again
+    with pytest.raises(RecordError, match=r"ledger\.csv.*P01.*2 rows"):
+        root.open("P01")
+    listing = root.listing()
+    assert [e.pid for e in listing] == ["P01", "P02"]
+    assert "2 rows" in listing[0].problem and listing[1].problem is None
+    root.open("P02").close()
+    # Registering others goes on.
+    root.register("P03").close()
+
+
+def test_a_run_folder_named_by_the_session_that_is_gone_is_a_clear_error(tmp_path):
+    root = _done_participant(tmp_path, "P01", until="body.tlx")
+    p = root.open("P01", write=False)
+    run_dir = p.completed_run("body.run2")
+    shutil.rmtree(run_dir)
+    with pytest.raises(RecordError, match=run_dir.name):
+        root.open("P01")
+    assert root.listing()[0].problem is not None
