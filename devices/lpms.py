@@ -36,6 +36,7 @@ from scipy.spatial.transform import Rotation
 from core.errors import ConfigError
 from devices import lpbus
 from devices.base import DeviceError, DeviceUnavailable, ImuSample, ProtocolError
+from devices.drops import Drops, all_finite, quaternion_problem
 from devices.lpbus import Command
 from devices.sources import Latest, ReaderThread
 
@@ -62,17 +63,29 @@ class LpmsStats:
     reconnects: int = 0  # completed connect sequences after the first
     link_drops: int = 0
     decoder: lpbus.DecoderStats | None = None
+    drops: Drops | None = None  # well-formed samples with an unusable value, never published
+    last_link_error: str = ""  # why the link last dropped
+
+    @property
+    def dropped(self) -> int:
+        return self.drops.count if self.drops is not None else 0
+
+    @property
+    def last_drop(self) -> str:
+        return self.drops.last_reason if self.drops is not None else ""
 
     @property
     def bad_frames(self) -> int:
         dec = self.decoder.bad_frames if self.decoder is not None else 0
         return dec + self.bad_payloads
 
-    def as_dict(self) -> dict[str, int]:
+    def as_dict(self) -> dict[str, int | str]:
         dec = self.decoder or lpbus.DecoderStats()
         return {
             "frames": self.frames,
             "samples": self.samples,
+            "dropped": self.dropped,
+            "last_drop": self.last_drop,
             "bad_frames": self.bad_frames,
             "bad_lrc": dec.bad_lrc,
             "bad_end": dec.bad_end,
@@ -155,13 +168,14 @@ class LpmsB2(ReaderThread):
             self.port_name = None
             self._port = port
         self.decoder = lpbus.FrameDecoder()
-        self.stats = LpmsStats(decoder=self.decoder.stats)
+        self.stats = LpmsStats(decoder=self.decoder.stats, drops=Drops("LPMS-B2", clock=clock))
         self.layout: lpbus.PayloadLayout | None = None
         self.config_word: int | None = None
         self.connected = False
         self._connects = 0
         self._newest: Latest[ImuSample] = Latest(self.name)
         self._last_sample_t: float | None = None
+        self.last_connect_error = ""
         self.status = "idle"
 
     # ------------------------------------------------------------------------------------------
@@ -315,6 +329,11 @@ class LpmsB2(ReaderThread):
                 self.stats.bad_payloads += 1
                 log.debug("LPMS-B2: %s", exc)
                 continue
+            problem = sample_problem(data)
+            if problem is not None:
+                assert self.stats.drops is not None
+                self.stats.drops.drop(problem)
+                continue
             now = self._clock()
             sample = ImuSample(
                 t=now,
@@ -339,30 +358,40 @@ class LpmsB2(ReaderThread):
     def _drop(self, reason: str) -> None:
         log.warning("LPMS-B2 link lost: %s", reason)
         self.stats.link_drops += 1
+        self.stats.last_link_error = reason
         self.connected = False
         self.status = "reconnecting"
         self._close_port()
 
-    def run_once(self) -> None:
-        """One step of the reader thread: (re)connect when needed, else poll; never raises
-        device errors (they are logged and counted and the link is retried)."""
+    def step(self) -> list[ImuSample]:
+        """One step of the reader loop, returning the samples it decoded: (re)connect when
+        needed, else poll. Never raises device or link errors: they are logged and counted
+        (``stats.link_drops``, ``stats.reconnects``, ``last_connect_error``) and the link is
+        retried every ``reconnect_interval_s``. ``swarm-study devices imu`` calls it directly
+        to print every sample; the reader thread (:meth:`run_once`) keeps only the newest."""
         if not self.connected:
             try:
                 self.connect()
             except (DeviceError, OSError) as exc:
                 log.warning("LPMS-B2 connect failed: %s", exc)
+                self.last_connect_error = str(exc)
                 self.connected = False
                 self.status = "reconnecting"
                 self._close_port()
                 self.sleep(self.reconnect_interval_s)
-            return
+            return []
         try:
-            self.poll()
+            samples = self.poll()
         except OSError as exc:  # pyserial's SerialException is an OSError
             self._drop(str(exc))
-            return
+            return []
         if self.link_stale():
             self._drop(f"no sample for {self.stale_timeout_s:g} s")
+        return samples
+
+    def run_once(self) -> None:
+        """One step of the reader thread (:meth:`step`)."""
+        self.step()
 
     def teardown(self) -> None:
         """The reader thread has ended (``start()`` runs it, connecting first)."""
@@ -385,6 +414,20 @@ class LpmsB2(ReaderThread):
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+def sample_problem(data: lpbus.SensorData) -> str | None:
+    """Why a decoded sample cannot be used (None when it can): a quaternion that is not a
+    unit quaternion, or a non-finite value in any field."""
+    q = data.quaternion
+    if q is not None:
+        problem = quaternion_problem(q)
+        if problem is not None:
+            return problem
+    for name, values in data.values.items():
+        if not all_finite(values):
+            return f"{name} is not finite: {values}"
+    return None
 
 
 # ------------------------------------------------------------------------------------------------

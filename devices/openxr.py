@@ -50,6 +50,7 @@ from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Protocol
 
 from devices.base import ControllerSample, DeviceError, DeviceUnavailable, HeadSample
+from devices.drops import Drops, all_finite, quaternion_problem
 from devices.sources import Latest, ReaderThread
 from sim.camera import EyeFov, EyePose
 
@@ -278,6 +279,7 @@ class HeadsetSession(ReaderThread):
         self._right: Vec3 = (0.0, 0.0, 0.0)
         self._pending_factory: Callable[[], EyeRenderer] | None = None
         self.snapshot_errors = 0
+        self.drops = Drops("headset", clock=clock)  # poses with a non-finite or zero value
 
     # -- owner thread --------------------------------------------------------------------------
     def open(self) -> RuntimeInfo:
@@ -439,9 +441,23 @@ class HeadsetSession(ReaderThread):
         adapter.end_frame(timing.display_time, views)
         self.frames_submitted += 1
 
+    def _usable(self, pose: Pose | None, what: str) -> Pose | None:
+        """``pose`` when its position is finite and its orientation a unit quaternion; else
+        None, counted as a dropped sample."""
+        if pose is None:
+            return None
+        if not all_finite(pose.position):
+            self.drops.drop(f"{what} position is not finite: {pose.position}")
+            return None
+        problem = quaternion_problem(pose.orientation)
+        if problem is not None:
+            self.drops.drop(f"{what} orientation: {problem}")
+            return None
+        return pose
+
     def _publish_tracking(self, display_time: int) -> None:
         now = self._clock()
-        head = self._adapter.locate_head(display_time)
+        head = self._usable(self._adapter.locate_head(display_time), "head")
         if head is not None:
             self.head.put(
                 HeadSample(
@@ -452,7 +468,9 @@ class HeadsetSession(ReaderThread):
             )
         if self.state != "FOCUSED":
             return  # actions only sync while the session has input focus
-        left, right = self._adapter.locate_controllers(display_time)
+        located = self._adapter.locate_controllers(display_time)
+        left = self._usable(located[0], "left controller")
+        right = self._usable(located[1], "right controller")
         if left is not None:
             self._left = xr_to_world(left.position)
         if right is not None:

@@ -5,6 +5,10 @@ h and s from the two controllers, each with the time of its own newest sample.
 sample of each of its three sources and combines them. The assembled sample's ``t`` is the time
 of its *oldest* part, so the run loop's staleness check trips as soon as any one source stops
 delivering; :meth:`BodySampleAssembler.ages` tells which one.
+
+A part it cannot use (an IMU sample without a usable orientation, a non-finite yaw) gives no
+sample (None), never an exception: the run loop's fault gate then stops the swarm until good
+samples return. Non-finite controller positions count as lost tracking.
 """
 
 from __future__ import annotations
@@ -25,6 +29,10 @@ def hand_signals(hands: ControllerSample) -> tuple[float, float]:
     return h, s
 
 
+def _finite_hands(hands: ControllerSample) -> bool:
+    return all(math.isfinite(v) for v in (*hands.left, *hands.right))
+
+
 class BodySampleAssembler:
     """Combines IMU, headset and controller sources into :class:`~devices.base.BodySample`."""
 
@@ -42,7 +50,8 @@ class BodySampleAssembler:
         self.inclination = inclination
         self._clock = clock
         self._cache_imu: ImuSample | None = None
-        self._cache_incl = (0.0, 0.0)
+        self._cache_incl: tuple[float, float] | None = None
+        self.unusable = 0  # IMU samples whose orientation gave no inclination
         self._last_valid_hands: ControllerSample | None = None
 
     def parts(self) -> dict[str, InputSource[ImuSample | HeadSample | ControllerSample]]:
@@ -58,15 +67,17 @@ class BodySampleAssembler:
         imu = self.imu.latest()
         head = self.head.latest()
         hands = self.hands.latest()
-        if hands is not None and hands.left_valid and hands.right_valid:
+        if hands is not None and hands.left_valid and hands.right_valid and _finite_hands(hands):
             self._last_valid_hands = hands
         else:
             hands = self._last_valid_hands
         if imu is None or head is None or hands is None:
             return None
         if imu is not self._cache_imu:  # the IMU runs at 100 Hz: compute once per sample
-            self._cache_incl = self.inclination.of_sample(imu)
+            self._cache_incl = self._inclination_of(imu)
             self._cache_imu = imu
+        if self._cache_incl is None or not math.isfinite(head.yaw_deg):
+            return None
         theta, phi = self._cache_incl
         h, s = hand_signals(hands)
         return BodySample(
@@ -80,6 +91,16 @@ class BodySampleAssembler:
             t_head=head.t,
             t_hands=hands.t,
         )
+
+    def _inclination_of(self, imu: ImuSample) -> tuple[float, float] | None:
+        try:
+            theta, phi = self.inclination.of_sample(imu)
+        except ValueError:  # no orientation, or a zero or non-finite quaternion
+            theta = phi = math.nan
+        if math.isfinite(theta) and math.isfinite(phi):
+            return theta, phi
+        self.unusable += 1
+        return None
 
     def ages(self, now: float | None = None) -> dict[str, float]:
         """Seconds since the newest sample of each source (inf where none has arrived)."""

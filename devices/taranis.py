@@ -7,7 +7,8 @@ Reports carry no report id: 3 bytes of buttons (24 buttons, little-endian bit or
 * 20 bytes: the same and one trailing byte (battery on some EdgeTX builds), ignored;
 * 11 bytes: axes as int8 -127..127 (OpenTX 2.2).
 
-Any other length is rejected and counted, never raised. The radio outputs its mixer channels, so
+Any other length, or an axis beyond what the radio sends (0..2047, or -127..127), makes the report
+a dropped sample: counted with its reason (``stats.dropped``, ``stats.last_drop``), never raised. The radio outputs its mixer channels, so
 with OpenTX's default AETR order the axes carry aileron, elevator, throttle, rudder, then whatever
 the model's mixer puts on channels 5-8. :class:`ChannelMap` assigns axes to the paper's controls
 (section II-D, mode 2: right stick planar velocity, left stick horizontal yaw rate, throttle
@@ -28,6 +29,7 @@ from typing import Any, Protocol
 
 from core.errors import ConfigError
 from devices.base import DeviceUnavailable, TransmitterSample
+from devices.drops import Drops
 from devices.sources import Latest, ReaderThread
 
 log = logging.getLogger(__name__)
@@ -54,6 +56,28 @@ class Report:
     buttons: int
     raw: tuple[int, ...]  # axis values as sent
     axes: tuple[float, ...]  # normalised to [-1, 1]
+
+
+AXIS16_MAX = 2047
+AXIS8_MAX = 127
+
+
+def report_problem(data: bytes | Sequence[int]) -> str | None:
+    """Why a report cannot be used (None when it can): a length this radio never sends, or an
+    axis value outside the range it sends."""
+    b = bytes(data)
+    n = len(b)
+    if n not in REPORT_LENGTHS:
+        return f"{n}-byte report (expected 11, 19 or 20)"
+    if n == 11:
+        for name, v in zip(AXIS_NAMES, _AXES8.unpack_from(b, 3), strict=True):
+            if not -AXIS8_MAX <= v <= AXIS8_MAX:
+                return f"axis {name} is {v}, beyond -{AXIS8_MAX}..{AXIS8_MAX}"
+        return None
+    for name, v in zip(AXIS_NAMES, _AXES16.unpack_from(b, 3), strict=True):
+        if v > AXIS16_MAX:
+            return f"axis {name} is {v}, beyond 0..{AXIS16_MAX}"
+    return None
 
 
 def decode_report(data: bytes | Sequence[int]) -> Report | None:
@@ -169,14 +193,29 @@ class TaranisStats:
     reports: int = 0
     rejected: int = 0  # reports of a length the radio never sends
     rejected_lengths: dict[int, int] = field(default_factory=dict)
+    out_of_range: int = 0  # reports with an axis beyond what the radio sends
     read_errors: int = 0
     reopens: int = 0
+    last_error: str = ""  # the last read or open error
+    drops: Drops = field(default_factory=lambda: Drops("Taranis"))
+
+    @property
+    def dropped(self) -> int:
+        """Reports not delivered: a wrong length or an axis out of range."""
+        return self.drops.count
+
+    @property
+    def last_drop(self) -> str:
+        return self.drops.last_reason
 
     def as_dict(self) -> dict[str, Any]:
         return {
             "reports": self.reports,
+            "dropped": self.dropped,
+            "last_drop": self.last_drop,
             "rejected": self.rejected,
             "rejected_lengths": dict(self.rejected_lengths),
+            "out_of_range": self.out_of_range,
             "read_errors": self.read_errors,
             "reopens": self.reopens,
         }
@@ -243,7 +282,7 @@ class TaranisTransmitter(ReaderThread):
         self.read_timeout_ms = read_timeout_ms
         self.reopen_interval_s = reopen_interval_s
         self._clock = clock
-        self.stats = TaranisStats()
+        self.stats = TaranisStats(drops=Drops("Taranis", clock=clock))
         self._newest: Latest[TransmitterSample] = Latest(self.name)
         self.status = "idle"
 
@@ -267,13 +306,16 @@ class TaranisTransmitter(ReaderThread):
                 if prev is not None and not out:
                     self._newest.put(TransmitterSample(now, prev.axes, prev.buttons, prev.raw))
                 return out
-            report = decode_report(data)
+            problem = report_problem(data)
+            report = None if problem is not None else decode_report(data)
             if report is None:
                 n = len(data)
-                self.stats.rejected += 1
-                self.stats.rejected_lengths[n] = self.stats.rejected_lengths.get(n, 0) + 1
-                if self.stats.rejected_lengths[n] == 1:
-                    log.warning("Taranis: ignoring %d-byte reports (expected 11, 19 or 20)", n)
+                if n in REPORT_LENGTHS:
+                    self.stats.out_of_range += 1
+                else:
+                    self.stats.rejected += 1
+                    self.stats.rejected_lengths[n] = self.stats.rejected_lengths.get(n, 0) + 1
+                self.stats.drops.drop(problem or f"{n}-byte report")
             else:
                 self.stats.reports += 1
                 sample = TransmitterSample(now, report.axes, report.buttons, report.raw)
@@ -288,13 +330,19 @@ class TaranisTransmitter(ReaderThread):
     def sticks(self, sample: TransmitterSample) -> Sticks:
         return self.channels.sticks(sample.axes)
 
-    def run_once(self) -> None:
-        """One reader-thread step: poll, or after an error close and retry opening."""
+    def step(self) -> list[TransmitterSample]:
+        """One reader-loop step, returning the samples read: poll, or after a read error close
+        the device, wait ``reopen_interval_s`` and try to open it again. Never raises a read or
+        open error: it is counted (``stats.read_errors``, ``stats.reopens``) and kept in
+        ``stats.last_error``. ``swarm-study devices transmitter`` calls it directly to print
+        every report; the reader thread (:meth:`run_once`) keeps only the newest."""
         try:
-            self.poll()
+            samples = self.poll()
             self.status = "streaming"
+            return samples
         except (OSError, DeviceUnavailable) as exc:
             self.stats.read_errors += 1
+            self.stats.last_error = str(exc)
             log.warning("Taranis: %s", exc)
             self.status = "reconnecting"
             if self._opener is not None:
@@ -305,7 +353,13 @@ class TaranisTransmitter(ReaderThread):
                     self.open()
                     self.stats.reopens += 1
                 except (OSError, DeviceUnavailable) as exc2:
+                    self.stats.last_error = str(exc2)
                     log.info("Taranis: reopen failed: %s", exc2)
+            return []
+
+    def run_once(self) -> None:
+        """One reader-thread step (:meth:`step`)."""
+        self.step()
 
     def _close_device(self) -> None:
         dev, self._device = self._device, None
