@@ -313,8 +313,8 @@ class MainWindow(QMainWindow):
                 synthetic=self.rig.config.mode == "synthetic",
                 experimenter=experimenter,
             )
-        except SwarmStudyError as exc:
-            self.start_page.show_register_error(str(exc))
+        except (SwarmStudyError, OSError) as exc:  # OSError: a read-only or full root
+            self.start_page.show_register_error(f"Not registered: {exc}")
             return
         self.session.open(p)
 

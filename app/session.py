@@ -446,11 +446,14 @@ class RunController(QObject):
         self.poll()
         self.thread = None
         self.last_result = result
+        record_error = ""
         try:
             completed = job.finish()
-        except SwarmStudyError as exc:
+        except (SwarmStudyError, OSError) as exc:
+            # A full or read-only disk: the page still leaves "running" and says why.
             log.error("recording the run's end failed: %s", exc)
             completed = False
+            record_error = f"the run's end could not be recorded: {exc}"
         self.last_completed = completed
         self.model.refresh()
         why_invalid = ""
@@ -460,7 +463,7 @@ class RunController(QObject):
             flags = quality_flags(meta)
             if not completed:
                 why_invalid = meta_validity(meta).reason
-        except SwarmStudyError as exc:
+        except (SwarmStudyError, OSError) as exc:
             log.error("reading %s: %s", job.run_dir, exc)
         if result is None:
             text = f"The run failed; its log is kept in {job.run_dir.name}."
@@ -472,6 +475,8 @@ class RunController(QObject):
                 text += f" (abort reason: {result.abort_reason})"
             if result.error:
                 text += f" [{result.error}]"
+        if record_error:
+            text += f" [{record_error}]"
         if not completed:
             text += (
                 f". Not valid ({why_invalid or 'the run did not end normally'}): repeat it "
@@ -670,7 +675,7 @@ class SessionController(QObject):
         c = self.consent
         try:
             p.submit_consent(c.text, c.version, initials, accepted)
-        except SwarmStudyError as exc:
+        except (SwarmStudyError, OSError) as exc:
             self._report(exc)
             return
         if accepted:
@@ -682,7 +687,7 @@ class SessionController(QObject):
     def _submit(self, submit: Callable[[Any], Any], response: Any) -> None:
         try:
             submit(response)
-        except SwarmStudyError as exc:
+        except (SwarmStudyError, OSError) as exc:  # OSError: a full or read-only disk
             self._report(exc)
             return
         self.show_current()

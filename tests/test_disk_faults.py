@@ -217,3 +217,76 @@ def test_analyze_leaves_nothing_half_written(
     assert "error:" in capsys.readouterr().err
     assert not (out / "runs.csv").exists()
     assert [p for p in tmp_path.iterdir() if p.name != "out"] == []  # no staging left behind
+
+
+# ---- the console ------------------------------------------------------------------------------
+# The console fixtures of tests/gui (a window on a temporary root, a fast-forwarded participant).
+from tests.gui.conftest import *  # noqa: E402, F403 (the fixtures make_console, prepared)
+
+
+@pytest.mark.gui
+def test_a_full_disk_during_a_console_run_shows_the_reason_and_leaves_running(
+    make_console,
+    prepared,
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    from app.scripted import ScriptedSession, wait_until
+    from widgets.runpage import ENDED, RunPage
+
+    p = prepared(lambda step: step.kind == "recorded_run")
+    window = make_console(p.results.root)
+    ScriptedSession(window).resume(p.id)
+    page = window.current_page()
+    assert isinstance(page, RunPage)
+    wait_until(lambda: not page.start_blocked, 10, "the input to be neutral")
+    monkeypatch.setattr(logger_mod.os, "write", FullDisk(ok=50))
+    import study.records as records
+
+    def read_only(*_a: object, **_k: object) -> None:
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+    page.start_button.click()
+    wait_until(lambda: window.session.run_active, 10, "the run to start")
+    monkeypatch.setattr(records, "atomic_write_json", read_only)  # session.json too
+    wait_until(lambda: page.state == ENDED, 20, "the run to end")
+    monkeypatch.undo()
+    text = page.result.text()
+    assert "No space left" in text
+    assert not window.session.run_active
+
+
+@pytest.mark.gui
+def test_a_read_only_root_refuses_register_and_saves_with_a_message(
+    make_console,
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    from app.scripted import ScriptedSession
+    from study.records import ResultsRoot
+    from widgets.questionnaires import ConsentPage
+
+    window = make_console(tmp_path / "root")
+    ScriptedSession(window).register("P01")
+    page = window.current_page()
+    assert isinstance(page, ConsentPage)
+
+    def read_only(*_a: object, **_k: object) -> None:
+        raise OSError(errno.EROFS, os.strerror(errno.EROFS))
+
+    import study.records as records
+
+    monkeypatch.setattr(records, "write_new_json", read_only)
+    monkeypatch.setattr(records, "atomic_write_json", read_only)
+    page.check.setChecked(True)
+    page.initials.setText("EX")
+    page.accept_button.click()
+    assert "Read-only file system" in page.error.text()
+    assert window.current_page() is page  # not on to the next step
+
+    monkeypatch.setattr(ResultsRoot, "register", read_only)
+    window.show_start()
+    sp = window.start_page
+    sp.id_edit.setText("P02")
+    sp.experimenter_edit.setText("EX")
+    sp.register_button.click()
+    assert "Read-only file system" in sp.register_error.text()
