@@ -161,6 +161,11 @@ def calibration_spans(data: dict[str, Any]) -> dict[str, float]:
 _FILE_ERRORS = (SwarmStudyError, ResponseError, OSError, ValueError, KeyError, TypeError)
 
 
+# A session.json that parses but is not shaped as the records module writes it can fail
+# anywhere it is read: those too are a problem for that participant, not a traceback.
+_SESSION_ERRORS = (*_FILE_ERRORS, AttributeError, LookupError)
+
+
 def _file_problem(exc: BaseException, path: Path) -> str:
     """One line naming the file (``path``, or the one an OSError names) and what is wrong."""
     if isinstance(exc, OSError):
@@ -237,8 +242,8 @@ def _open_participants(results: ResultsRoot, problems: list[str]) -> list[Partic
             log.warning("%s: in the ledger but has no %s", pid, SESSION_NAME)
             continue
         try:
-            out.append(results.open(pid))
-        except _FILE_ERRORS as exc:
+            out.append(results.open(pid, write=False))  # reading takes no writer lock
+        except _SESSION_ERRORS as exc:
             problems.append(f"{pid}: {_file_problem(exc, path)}; participant skipped")
     return out
 
@@ -333,34 +338,64 @@ def _run_quality(run_dir: Path) -> dict[str, Any]:
     }
 
 
+@dataclass(frozen=True)
+class _Plan:
+    """What :func:`collect` needs of one participant's ``session.json``."""
+
+    session: dict[str, Any]  # the participant's row of the sessions table
+    used: set[str]  # the run ids that completed a recorded step
+    run_dirs: list[Path]
+    verdicts: dict[str, dict[str, Any]]  # run_verdicts(p)
+
+
+def _participant_plan(p: Participant) -> _Plan:
+    """Everything :func:`collect` reads from ``p``'s manifest, read at once, so a manifest of
+    the wrong shape (a list where an object belongs, a run id that is not text) is one problem
+    for that participant, found before any of it enters the tables."""
+    used: set[str] = set()
+    for step in p.protocol.recorded_steps():
+        rec = p.step_record(step.id)
+        if rec and rec.get("run_id"):
+            rid = rec["run_id"]
+            if not isinstance(rid, str):
+                raise RecordError(f"step {step.id}: run_id {rid!r} is not text")
+            used.add(rid)
+    order = p.condition_order
+    session = {
+        "participant": p.id,
+        "synthetic": p.synthetic,
+        "first": order[0],
+        "second": order[1],
+        "steps_completed": len(p.completed_steps),
+        "steps_total": len(p.protocol),
+        "complete": p.done,
+        "next_step": getattr(p.next_step(), "id", ""),
+    }
+    return _Plan(session, used, p.run_dirs(), run_verdicts(p))
+
+
 def collect(root: Path | str, progress: Progress | None = None, workers: int = 1) -> StudyData:
     """Read every participant of ``root``: run metrics (in ``workers`` processes),
     questionnaires, calibration, final questions."""
     results = ResultsRoot(root)
     problems: list[str] = []
-    participants = _open_participants(results, problems)
+    participants = []
     jobs: list[tuple[Participant, Path, set[str]]] = []
     sessions = []
-    for p in participants:
-        used = set()
-        for step in p.protocol.recorded_steps():
-            rec = p.step_record(step.id)
-            if rec and rec.get("run_id"):
-                used.add(rec["run_id"])
-        for d in p.run_dirs():
-            jobs.append((p, d, used))
-        sessions.append(
-            {
-                "participant": p.id,
-                "synthetic": p.synthetic,
-                "first": p.condition_order[0],
-                "second": p.condition_order[1],
-                "steps_completed": len(p.completed_steps),
-                "steps_total": len(p.protocol),
-                "complete": p.done,
-                "next_step": getattr(p.next_step(), "id", ""),
-            }
-        )
+    verdicts: dict[str, dict[str, dict[str, Any]]] = {}
+    for p in _open_participants(results, problems):
+        try:
+            plan = _participant_plan(p)
+        except _SESSION_ERRORS as exc:
+            # A session.json that reads but whose content is not what it should be.
+            problems.append(
+                f"{p.id}: {_file_problem(exc, p.folder / SESSION_NAME)}; participant skipped"
+            )
+            continue
+        participants.append(p)
+        sessions.append(plan.session)
+        verdicts[p.id] = plan.verdicts
+        jobs += [(p, d, plan.used) for d in plan.run_dirs]
     dirs = [str(d) for _, d, _ in jobs]
     rows_of: list[tuple[dict[str, Any], str]] = []
     if workers > 1 and len(dirs) > 8:
@@ -374,7 +409,6 @@ def collect(root: Path | str, progress: Progress | None = None, workers: int = 1
             rows_of.append(_metrics_row(d_str))
             _report_progress(progress, i, len(dirs))
     rows = []
-    verdicts = {p.id: run_verdicts(p) for p in participants}
     for (p, d, used), (row, error) in zip(jobs, rows_of, strict=True):
         if error:
             problems.append(f"{p.id} {d.name}: {error}")

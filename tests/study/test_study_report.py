@@ -408,3 +408,66 @@ def test_an_invalid_run_that_completed_its_step_under_the_old_rule_is_left_out(t
     assert not row["used"] and row["status"] == "invalid"
     assert row["status_reason"] == "every agent crashed"
     assert any("is not valid (every agent crashed)" in m for m in data.problems)
+
+
+def _edit_session(root: Path, pid: str, edit) -> Path:
+    path = root / pid / "session.json"
+    session = json.loads(path.read_text(encoding="utf-8"))
+    edit(session)
+    path.write_text(json.dumps(session), encoding="utf-8")
+    return path
+
+
+def test_records_of_the_wrong_shape_undecodable_or_missing_are_one_problem_each(tmp_path, capsys):
+    """Valid JSON of the wrong shape, non-UTF-8 bytes and a file named by session.json that is
+    not there: analyze names each bad file in one problem line (also in report.md), leaves out
+    what it holds, and analyses every other participant (issue 11, finding 10)."""
+    root = tmp_path / "participants"
+    build_study(root, n=7)
+    bad: dict[str, Path] = {}
+    # Whole participants that cannot be read: their session.json.
+    bad["P01"] = _edit_session(root, "P01", lambda s: s.update(protocol="fast"))
+    session2 = root / "P02" / "session.json"
+    session2.write_bytes(b"\xff\xfe" + session2.read_bytes())
+    bad["P02"] = session2
+    bad["P05"] = _edit_session(root, "P05", lambda s: s.update(attempts={"body.run1": 1}))
+
+    def run_id_as_list(s):
+        rec = next(r for r in s["steps_completed"] if r["step"] == "body.run1")
+        rec["run_id"] = [rec["run_id"]]
+
+    bad["P06"] = _edit_session(root, "P06", run_id_as_list)
+    # Single records of participants who are otherwise fine.
+    sus = _step_path(root, "P03", "body.sus")
+    sus.write_text('["not", "a", "SUS", "record"]', encoding="utf-8")
+    tlx = _step_path(root, "P04", "transmitter.tlx")
+    tlx.write_bytes(b"\x80" + tlx.read_bytes())
+    final = _step_path(root, "P04", "final")
+    final.unlink()
+    spans = _step_path(root, "P03", "calibration")
+    spans.write_text('{"spans": [1, 2, 3]}', encoding="utf-8")
+
+    rep = analyze(root, tmp_path / "out")
+    problems = rep.data.problems
+    for path in [*bad.values(), sus, tlx, final, spans]:
+        lines = [m for m in problems if str(path) in m]
+        assert len(lines) == 1, (path, problems)
+    for pid, path in bad.items():
+        assert any(m.startswith(f"{pid}") and "skipped" in m for m in problems if str(path) in m)
+    assert rep.data.sessions["participant"].tolist() == ["P03", "P04", "P07"]
+    table = rep.data.participants.set_index(["participant", "interface"])
+    assert sorted(set(table.index.get_level_values(0))) == ["P03", "P04", "P07"]
+    assert (table["n_runs"] == 2).all()  # every run of the readable participants is in
+    assert np.isnan(table.loc[("P03", "body"), "sus"]) and table.loc[("P03", "body"), "tlx_raw"]
+    assert np.isnan(table.loc[("P04", "transmitter"), "tlx_weighted"])
+    assert table.loc[("P04", "transmitter"), "sus"] == 75.0
+    assert rep.data.final["participant"].tolist() == ["P03", "P07"]
+    assert rep.data.calibration["participant"].tolist() == ["P04", "P07"]
+    md = (tmp_path / "out" / "report.md").read_text(encoding="utf-8")
+    listed = md.split("## Problems found", 1)[1].split("\n## ", 1)[0]
+    for path in [*bad.values(), sus, tlx, final, spans]:
+        assert str(path) in listed
+    # The command line: warnings, exit 0, no traceback.
+    assert main(["analyze", str(root), "--out", str(tmp_path / "out2"), "-q"]) == 0
+    err = capsys.readouterr().err
+    assert "Traceback" not in err and f"{bad['P05']}" in err
