@@ -196,7 +196,8 @@ class TaranisStats:
     out_of_range: int = 0  # reports with an axis beyond what the radio sends
     read_errors: int = 0
     reopens: int = 0
-    last_error: str = ""  # the last read or open error
+    last_error: str = ""  # the last read error
+    last_open_error: str = ""  # the last failed reopen after it
     drops: Drops = field(default_factory=lambda: Drops("Taranis"))
 
     @property
@@ -334,7 +335,7 @@ class TaranisTransmitter(ReaderThread):
         """One reader-loop step, returning the samples read: poll, or after a read error close
         the device, wait ``reopen_interval_s`` and try to open it again. Never raises a read or
         open error: it is counted (``stats.read_errors``, ``stats.reopens``) and kept in
-        ``stats.last_error``. ``swarm-study devices transmitter`` calls it directly to print
+        ``stats.last_error`` (``stats.last_open_error`` for a failed reopen). ``swarm-study devices transmitter`` calls it directly to print
         every report; the reader thread (:meth:`run_once`) keeps only the newest."""
         try:
             samples = self.poll()
@@ -353,7 +354,7 @@ class TaranisTransmitter(ReaderThread):
                     self.open()
                     self.stats.reopens += 1
                 except (OSError, DeviceUnavailable) as exc2:
-                    self.stats.last_error = str(exc2)
+                    self.stats.last_open_error = str(exc2)
                     log.info("Taranis: reopen failed: %s", exc2)
             return []
 

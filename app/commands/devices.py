@@ -8,6 +8,13 @@
 * ``swarm-study devices transmitter [--seconds N] [--json]`` prints the decoded sticks and knob.
 
 ``--seconds 0`` (the default for the live readings) runs until Ctrl-C.
+
+The live readings never end in a traceback. What the driver drops (an unusable sample: a zero
+quaternion, a NaN, an axis out of range, a report of the wrong length) is reported on stderr as
+``imu: dropped N bad sample(s) ...`` at most once a second; a link that drops as
+``imu: link lost: ...; reconnecting`` and ``imu: reconnected``, the driver reconnecting on its own.
+A device that stays away for ``--reconnect-s`` seconds (10 by default) ends the command with one
+``error:`` line and exit status 1, as a device that cannot be opened at all does.
 """
 
 from __future__ import annotations
@@ -19,6 +26,7 @@ import sys
 import time
 from typing import Any
 
+from devices.base import DeviceError, DeviceUnavailable
 from devices.lpms import LpmsB2, TorsoInclination, sample_rotation
 from devices.taranis import CONTROLS, TARANIS_IDS, ChannelMap, TaranisTransmitter, enumerate_taranis
 
@@ -38,12 +46,82 @@ def register(sub: argparse._SubParsersAction) -> None:
     imu.add_argument(
         "--forward-axis", default="+z", help="sensor axis out of the chest (default +z)"
     )
+    _reconnect_option(imu)
     imu.set_defaults(func=run_imu)
 
     tx = dsub.add_parser("transmitter", help="read the Taranis: sticks and knob")
     tx.add_argument("--seconds", type=float, default=0.0, help="stop after N s (0: Ctrl-C)")
     tx.add_argument("--json", action="store_true", help="one JSON object per line")
+    _reconnect_option(tx)
     tx.set_defaults(func=run_transmitter)
+
+
+RETRY_S = 0.25  # how often a live reading retries a lost device
+DROP_REPORT_S = 1.0  # at most one "dropped" line a second
+
+
+def _reconnect_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--reconnect-s",
+        type=_positive_seconds,
+        default=10.0,
+        metavar="S",
+        help="give up when the device stays away this long after a drop (default 10)",
+    )
+
+
+def _positive_seconds(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not (math.isfinite(v) and v > 0):
+        raise argparse.ArgumentTypeError(f"must be a positive number of seconds, got {text!r}")
+    return v
+
+
+def _say(device: str, text: str) -> None:
+    print(f"{device}: {text}", file=sys.stderr, flush=True)
+
+
+class _Watch:
+    """Turns a driver's counters into lines on stderr: drops (at most once a second), link
+    losses and recoveries, and the time the device has been away."""
+
+    def __init__(self, device: str, reconnect_s: float) -> None:
+        self.device = device
+        self.reconnect_s = reconnect_s
+        self._dropped = 0
+        self._drop_said = -math.inf
+        self._away_since: float | None = None
+
+    def drops(self, count: int, reason: str) -> None:
+        now = time.monotonic()
+        if count > self._dropped and now - self._drop_said >= DROP_REPORT_S:
+            _say(
+                self.device,
+                f"dropped {count - self._dropped} bad sample(s) ({count} in all): {reason}",
+            )
+            self._dropped, self._drop_said = count, now
+
+    def lost(self, reason: str) -> None:
+        _say(self.device, f"{reason}; reconnecting")
+        if self._away_since is None:
+            self._away_since = time.monotonic()
+
+    def back(self) -> None:
+        if self._away_since is not None:
+            _say(self.device, f"reconnected after {time.monotonic() - self._away_since:.1f} s")
+            self._away_since = None
+
+    @property
+    def away(self) -> bool:
+        return self._away_since is not None
+
+    def gone(self) -> bool:
+        """True when the device has been away for ``reconnect_s``."""
+        away = self._away_since
+        return away is not None and time.monotonic() - away >= self.reconnect_s
 
 
 def _serial_ports() -> list[dict[str, str]]:
@@ -102,15 +180,20 @@ def _until(seconds: float) -> float:
 
 
 def run_imu(args: argparse.Namespace) -> int:
-    dev = LpmsB2(args.port, int16=args.int16, stream_hz=args.rate)
+    dev = LpmsB2(args.port, int16=args.int16, stream_hz=args.rate, reconnect_interval_s=RETRY_S)
+    watch = _Watch("imu", args.reconnect_s)
     incl: TorsoInclination | None = None
     t0 = time.monotonic()
     end = _until(args.seconds)
     try:
-        dev.connect()
+        try:
+            dev.connect()  # the first connect must succeed: a wrong port is an error at once
+        except OSError as exc:
+            raise DeviceUnavailable(f"LPMS-B2 {args.port}: {exc}") from exc
+        link_drops = reconnects = 0
         while time.monotonic() < end:
-            for s in dev.poll():
-                rot = sample_rotation(s)
+            for s in dev.step():
+                rot = sample_rotation(s)  # the driver delivers usable orientations only
                 if incl is None:
                     incl = TorsoInclination(rot, args.forward_axis)
                 theta, phi = incl(rot)
@@ -125,6 +208,19 @@ def run_imu(args: argparse.Namespace) -> int:
                     print(json.dumps(row), flush=True)
                 else:
                     print(f"{t:9.3f}  sagittal {theta:+7.2f}  lateral {phi:+7.2f}", flush=True)
+            st = dev.stats
+            watch.drops(st.dropped, st.last_drop)
+            if st.link_drops > link_drops:
+                link_drops = st.link_drops
+                watch.lost(f"link lost: {st.last_link_error}")
+            if st.reconnects > reconnects:
+                reconnects = st.reconnects
+                watch.back()
+            if watch.gone():
+                why = dev.last_connect_error or st.last_link_error
+                raise DeviceError(
+                    f"LPMS-B2 {args.port} is gone: no link for {args.reconnect_s:g} s ({why})"
+                )
     finally:  # also after Ctrl-C, the way a reading without --seconds ends
         dev.close()
         print(f"LPMS-B2 {args.port}: {json.dumps(dev.stats.as_dict())}", file=sys.stderr)
@@ -140,19 +236,32 @@ def _sticks_row(t: float, tx: TaranisTransmitter, sample: Any) -> dict[str, Any]
 
 
 def run_transmitter(args: argparse.Namespace) -> int:
-    tx = TaranisTransmitter(channels=ChannelMap())
+    tx = TaranisTransmitter(channels=ChannelMap(), reopen_interval_s=RETRY_S)
+    watch = _Watch("transmitter", args.reconnect_s)
     t0 = time.monotonic()
     end = _until(args.seconds)
     try:
-        tx.open()
+        tx.open()  # the first open must succeed: no radio is an error at once
+        read_errors = 0
         while time.monotonic() < end:
-            for s in tx.poll():
+            for s in tx.step():
                 row = _sticks_row(s.t - t0, tx, s)
                 if args.json:
                     print(json.dumps(row), flush=True)
                 else:
                     text = "  ".join(f"{k} {row[k]:+.3f}" for k in CONTROLS)
                     print(f"{row['t']:9.3f}  {text}  buttons 0x{row['buttons']:06x}", flush=True)
+            st = tx.stats
+            watch.drops(st.dropped, st.last_drop)
+            if st.read_errors > read_errors:
+                read_errors = st.read_errors
+                if not watch.away:  # later errors are the retries of this loss
+                    watch.lost(f"read error: {st.last_error}")
+            elif tx.status == "streaming":
+                watch.back()
+            if watch.gone():
+                why = st.last_open_error or st.last_error
+                raise DeviceError(f"Taranis is gone: no reports for {args.reconnect_s:g} s ({why})")
     finally:  # also after Ctrl-C, the way a reading without --seconds ends
         tx.close()
         print(f"Taranis: {json.dumps(tx.stats.as_dict())}", file=sys.stderr)

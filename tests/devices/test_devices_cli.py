@@ -4,6 +4,8 @@ against an injected HID device."""
 from __future__ import annotations
 
 import json
+import threading
+import time
 from types import SimpleNamespace
 
 import pytest
@@ -119,3 +121,119 @@ def test_no_transmitter_is_a_clear_error(
     monkeypatch.setattr(devices.taranis, "open_taranis", none)
     assert main(["devices", "transmitter", "--seconds", "0.1"]) == 1
     assert "0483:5710, 1209:4f54" in capsys.readouterr().err
+
+
+# ---- drops, link drops and a device gone for good (issue 11, finding 8) -----------------------
+
+
+def _zero_quaternion_frame(device: LpmsDevice) -> bytes:
+    from devices import lpbus
+    from devices.lpbus import Command
+
+    values = device.sample_values(0.0)
+    values["quaternion"] = (0.0, 0.0, 0.0, 0.0)
+    payload = lpbus.layout_for(device.config_word).encode(40_000, values)
+    return lpbus.encode_frame(Command.GET_SENSOR_DATA, payload, device.sensor_id)
+
+
+def test_imu_reports_a_zero_quaternion_frame_as_a_drop_and_streams_on(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    device = LpmsDevice(neutral_wxyz=(0.5, 0.5, -0.5, 0.5))
+    with PtyEmulator(device) as emu:
+        timer = threading.Timer(0.3, lambda: emu.inject(_zero_quaternion_frame(device)))
+        timer.start()
+        try:
+            rc = main(["devices", "imu", "--port", emu.port_name, "--seconds", "0.8", "--json"])
+        finally:
+            timer.cancel()
+    captured = capsys.readouterr()
+    assert rc == 0, captured.err
+    assert "Traceback" not in captured.err
+    rows = [json.loads(line) for line in captured.out.splitlines()]
+    assert len(rows) >= 40
+    assert all(r["sensor_t"] != 100.0 for r in rows)  # 40000 ticks: the bad frame
+    assert rows[-1]["sensor_t"] > 0.5  # samples after the bad one were printed
+    (drop,) = [line for line in captured.err.splitlines() if line.startswith("imu: dropped")]
+    assert "quaternion is zero" in drop
+    assert '"dropped": 1' in captured.err
+
+
+def test_imu_reports_a_link_drop_and_ends_with_one_error_when_the_port_is_gone(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    emu = PtyEmulator(LpmsDevice(neutral_wxyz=(0.5, 0.5, -0.5, 0.5)))
+    emu.start()
+    timer = threading.Timer(0.4, emu.close)  # the other end of the pty goes away mid-stream
+    timer.start()
+    try:
+        t0 = time.monotonic()
+        rc = main(
+            ["devices", "imu", "--port", emu.port_name, "--seconds", "20", "--reconnect-s", "0.8"]
+        )
+        took = time.monotonic() - t0
+    finally:
+        timer.cancel()
+        timer.join()
+    captured = capsys.readouterr()
+    assert rc == 1
+    assert "Traceback" not in captured.err
+    assert len(captured.out.splitlines()) >= 10  # it streamed before the drop
+    err = captured.err.splitlines()
+    lost = [line for line in err if line.startswith("imu: link lost")]
+    assert len(lost) == 1 and "reconnecting" in lost[0]
+    errors = [line for line in err if "error:" in line]
+    assert len(errors) == 1 and "gone" in errors[0] and emu.port_name in errors[0]
+    assert took < 10.0
+
+
+def test_transmitter_reports_read_errors_and_ends_with_one_error_when_gone(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    from devices.base import DeviceUnavailable
+
+    hid = FakeHid([encode_report([0.5, 0, 0, 0, 0, 0, 0, 0])])
+    opened = []
+
+    def opener() -> FakeHid:
+        if opened:
+            raise DeviceUnavailable("no Taranis transmitter found (unplugged)")
+        opened.append(hid)
+        return hid
+
+    monkeypatch.setattr(devices.taranis, "open_taranis", opener)
+
+    def unplug() -> None:
+        hid.error = OSError("read error")
+
+    timer = threading.Timer(0.3, unplug)
+    timer.start()
+    try:
+        rc = main(["devices", "transmitter", "--seconds", "20", "--reconnect-s", "0.6"])
+    finally:
+        timer.cancel()
+        timer.join()
+    captured = capsys.readouterr()
+    assert rc == 1
+    assert "Traceback" not in captured.err
+    assert len(captured.out.splitlines()) == 1  # the one report
+    err = captured.err.splitlines()
+    lost = [line for line in err if line.startswith("transmitter: read error")]
+    assert lost and "reconnecting" in lost[0]
+    errors = [line for line in err if "error:" in line and not line.startswith("transmitter:")]
+    assert len(errors) == 1 and "gone" in errors[0] and "unplugged" in errors[0]
+
+
+def test_transmitter_reports_dropped_reports(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    good = encode_report([0.5, 0, 0, 0, 0, 0, 0, 0])
+    beyond = good[:3] + bytes([0xFF, 0xFF]) + good[5:]  # X = 65535
+    monkeypatch.setattr(devices.taranis, "open_taranis", lambda: FakeHid([beyond, good]))
+    assert main(["devices", "transmitter", "--seconds", "0.1"]) == 0
+    captured = capsys.readouterr()
+    assert len(captured.out.splitlines()) == 1
+    (drop,) = [
+        line for line in captured.err.splitlines() if line.startswith("transmitter: dropped")
+    ]
+    assert "axis X is 65535" in drop
