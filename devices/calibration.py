@@ -8,7 +8,9 @@ right), three head-yaw poses (neutral, maximum left, right), two controller-sepa
 Capturing a pose takes a window of device samples and accepts it only when it is steady: the
 spread of the captured signal over the window stays below a threshold (the angle of each torso
 orientation from the window's mean orientation; the peak-to-peak head yaw, separation or
-height). The neutral torso pose defines the IMU orientation offset, the neutral head pose the
+height). A capture runs from the press of Capture on (:class:`CaptureAttempt`): the first steady
+window whose samples all come at or after the press, so a pose asked for and captured at once
+is the new posture, not the one held before it. The neutral torso pose defines the IMU orientation offset, the neutral head pose the
 yaw reference psi0. :meth:`Calibration.ranges` derives the extremes and neutrals,
 :meth:`CalibrationRanges.check` rejects an unusable calibration with a message naming the pose,
 and :meth:`CalibrationRanges.spans` gives the spans of the paper's Table I. A calibration goes
@@ -17,6 +19,7 @@ to and from JSON (``P01/calibration.json``).
 
 from __future__ import annotations
 
+import bisect
 import dataclasses
 import math
 from collections.abc import Sequence
@@ -229,6 +232,57 @@ def capture_pose(
     return PoseCapture(pose, value, spread, n, t0, t1)
 
 
+WINDOW_SLIDE_S = 0.1  # a window that is not steady: the next one starts this much later
+MAX_WINDOWS_PER_OFFER = 40  # bounds the work of one offer (a backlog is worked off in turns)
+
+
+class CaptureAttempt:
+    """One press of Capture: the first steady window of samples all at or after ``since``.
+
+    Feed it the recent samples of the pose's device (oldest first, any overlap with earlier
+    offers) with :meth:`offer` as they arrive. The first window starts at the first sample at
+    or after ``since`` and is complete once a sample ``window_s`` later has arrived; if it is not
+    steady, the next one starts ``WINDOW_SLIDE_S`` later, and so on. :meth:`offer` returns the
+    capture of the first steady window, or None while there is none yet; it never raises for a
+    window that fails: the reason is kept in :attr:`last_error`, and :attr:`progress_s` says how
+    much of the window under way has arrived.
+    """
+
+    def __init__(self, pose: str, since: float, settings: CaptureSettings | None = None) -> None:
+        if pose not in _POSE_BY_ID:
+            raise CalibrationError(pose, "unknown pose")
+        self.pose = pose
+        self.since = since
+        self.settings = settings or CaptureSettings()
+        self.start = since  # the earliest time of the window tried next
+        self.last_error: CalibrationError | None = None
+        self.progress_s = 0.0
+        self.windows = 0  # windows tried
+        self.seen = False  # a sample at or after ``since`` has arrived
+
+    def offer(self, samples: Sequence[PoseSample]) -> PoseCapture | None:
+        window_s = self.settings.window_s
+        times = [float(s.t) for s in samples]
+        for _ in range(MAX_WINDOWS_PER_OFFER):
+            i = bisect.bisect_left(times, self.start)
+            if i >= len(times):
+                self.progress_s = 0.0
+                return None
+            self.seen = True
+            t0 = times[i]
+            if times[-1] < t0 + window_s:  # the window is not complete yet
+                self.progress_s = times[-1] - t0
+                return None
+            j = bisect.bisect_right(times, t0 + window_s)
+            self.windows += 1
+            try:
+                return capture_pose(self.pose, samples[i:j], self.settings)
+            except CalibrationError as exc:
+                self.last_error = exc
+                self.start = t0 + WINDOW_SLIDE_S
+        return None
+
+
 @dataclass(frozen=True)
 class CalibrationRanges:
     """The derived extremes and neutrals (paper notation in the comments)."""
@@ -379,6 +433,12 @@ class Calibration:
         result = capture_pose(pose, samples, self.settings)
         self.captures[pose] = result
         return result
+
+    def record(self, capture: PoseCapture) -> None:
+        """Keep a capture made elsewhere (a :class:`CaptureAttempt`); replaces an earlier one."""
+        if capture.pose not in _POSE_BY_ID:
+            raise CalibrationError(capture.pose, "unknown pose")
+        self.captures[capture.pose] = capture
 
     @property
     def missing(self) -> list[str]:

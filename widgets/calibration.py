@@ -6,9 +6,12 @@ concerns, oldest first). It never talks to a driver.
 
 Each pose page shows the instruction, a live plot of the signals that pose concerns over the last
 seconds (redrawn at 30 Hz from the feed, only the new samples converted), the deadzone and the
-neutral/limit lines captured so far, a steadiness hint, **Capture** (from then on every new window
-is tried until one is steady: the capture is recorded when the signal is steady, or the attempt
-gives up with the reason after ``capture_timeout_s``) and **Redo** for a pose captured already.
+neutral/limit lines captured so far, a steadiness hint, **Capture** and **Redo** for a pose
+captured already. A capture runs from the press on (:class:`devices.calibration.CaptureAttempt`):
+only samples at or after the press count, windows are tried in turn from there until one is
+steady, and the page says "Capturing" with the part of the window gathered until it is recorded,
+or gives up with the reason after ``capture_timeout_s``. The press time is the feed's ``now()``
+when it has one (the clock of its samples), else just after its newest sample at the press.
 Any pose can be redone from the list at the left. The summary page shows the spans of the
 paper's Table I for this participant next to the paper's figures, the derived ranges and the
 validation error (naming the pose to redo); **Save** emits ``saved(dict)`` with the calibration
@@ -51,10 +54,12 @@ from devices.calibration import (
     Calibration,
     CalibrationError,
     CalibrationRanges,
+    CaptureAttempt,
     Pose,
     capture_pose,
     wrap_deg,
 )
+from devices.history import HISTORY_S
 from devices.lpms import TorsoInclination, rotation_from_wxyz, sample_rotation
 from devices.mapping import BodyMappingConfig
 from devices.samples import hand_signals
@@ -321,8 +326,8 @@ class CalibrationWizard(QWidget):
         self.mapping_config = mapping_config or BodyMappingConfig()
         self.capture_timeout_s = capture_timeout_s
         self._capturing: str | None = None
+        self._attempt: CaptureAttempt | None = None
         self._capture_started = 0.0
-        self._last_capture_error = ""
         self._frame = 0
         self._provisional: tuple[float, float, float, float] | None = None
         self._converted: dict[str, _Converted] = {}
@@ -388,6 +393,7 @@ class CalibrationWizard(QWidget):
         if row < 0:
             return
         self._capturing = None
+        self._attempt = None
         self.stack.setCurrentIndex(row)
         self.back_button.setEnabled(row > 0)
         self.next_button.setEnabled(row < len(POSES))
@@ -404,38 +410,76 @@ class CalibrationWizard(QWidget):
 
     # ---- capture ------------------------------------------------------------------------------
     def start_capture(self, pose_id: str) -> None:
-        """Record ``pose_id`` from the first steady window from now on."""
+        """Record ``pose_id`` from the first steady window of samples taken from now on."""
         if self.current_pose != pose_id:
             self.show_pose(pose_id)
-        self._capturing = pose_id
-        self._capture_started = time.monotonic()
-        self._last_capture_error = ""
         page = self.pages[pose_id]
+        self._capturing = pose_id
+        self._attempt = CaptureAttempt(
+            pose_id, self._press_time(page.pose.signal), self.calibration.settings
+        )
+        self._capture_started = time.monotonic()
         page.capture_button.setEnabled(False)
         page.redo_button.setEnabled(False)
-        page.status.setText("Capturing: hold the pose still…")
+        self._show_capturing(page, self._attempt)
+
+    def _press_time(self, signal: str) -> float:
+        """The press, on the clock of the samples: the feed's ``now()``, else just after the
+        newest sample it holds (every later sample arrived after the press)."""
+        now = getattr(self.feed, "now", None)
+        if callable(now):
+            return float(now())
+        recent = self.feed.samples(signal, self.calibration.settings.window_s)
+        return math.nextafter(float(recent[-1].t), math.inf) if recent else -math.inf
+
+    def _show_capturing(self, page: PosePage, attempt: CaptureAttempt) -> None:
+        window_s = self.calibration.settings.window_s
+        text = (
+            f"Capturing: hold the pose still… {min(attempt.progress_s, window_s):.1f} of "
+            f"{window_s:g} s"
+        )
+        if attempt.last_error is not None:
+            text += f" (the last window: {steadiness_hint(attempt.last_error)})"
+        page.status.setText(text)
         page.status.setStyleSheet("font-weight: bold; color: #1f5fbf;")
 
+    def _give_up_reason(self, attempt: CaptureAttempt) -> str:
+        if attempt.last_error is not None:
+            return capture_message(attempt.last_error)
+        if not attempt.seen:
+            return "no samples since Capture was pressed; check the device"
+        return (
+            f"only {attempt.progress_s:.1f} s of samples since Capture was pressed "
+            f"(a window is {self.calibration.settings.window_s:g} s)"
+        )
+
     def _try_capture(self) -> None:
-        pose_id = self._capturing
-        assert pose_id is not None
-        pose = self.pages[pose_id].pose
-        window = self.feed.samples(pose.signal, self.calibration.settings.window_s)
-        try:
-            cap = self.calibration.capture(pose_id, window)
-        except CalibrationError as exc:
-            self._last_capture_error = capture_message(exc)
+        pose_id, attempt = self._capturing, self._attempt
+        assert pose_id is not None and attempt is not None
+        page = self.pages[pose_id]
+        cap = attempt.offer(self.feed.samples(page.pose.signal, HISTORY_S))
+        if cap is None:
             if time.monotonic() - self._capture_started > self.capture_timeout_s:
-                self._capturing = None
-                page = self.pages[pose_id]
+                self._capturing = self._attempt = None
                 page.status.setText(
-                    f"No steady window in {self.capture_timeout_s:g} s: {self._last_capture_error}"
+                    f"No steady window in {self.capture_timeout_s:g} s after Capture: "
+                    f"{self._give_up_reason(attempt)}"
                 )
                 page.status.setStyleSheet(f"font-weight: bold; color: {style.STALE_COLOR};")
                 page.capture_button.setEnabled(True)
+                page.redo_button.setEnabled(True)
+            else:
+                self._show_capturing(page, attempt)
             return
-        self._capturing = None
-        log.info("captured %s (spread %.3g, %d samples)", pose_id, cap.spread, cap.n)
+        self._capturing = self._attempt = None
+        self.calibration.record(cap)
+        log.info(
+            "captured %s (spread %.3g, %d samples, %d window(s) tried)",
+            pose_id,
+            cap.spread,
+            cap.n,
+            attempt.windows,
+        )
         if pose_id == "torso_neutral":
             self._converted.pop("torso", None)
         if pose_id == "head_neutral":
@@ -564,6 +608,10 @@ class CalibrationWizard(QWidget):
         if not pose:
             return
         page = self.pages[pose]
+        if self._capturing == pose and self._frame % CAPTURE_TRY_EVERY == 0:
+            self._try_capture()  # may move on to the next page
+            if self.current_pose != pose:
+                return
         signal = page.pose.signal
         samples = self.feed.samples(signal, PLOT_WINDOW_S)
         conv = self._converter(signal, samples)
@@ -578,8 +626,6 @@ class CalibrationWizard(QWidget):
         self._draw_lines(page)
         if self._frame % HINT_EVERY == 0:
             self._hint(page, samples)
-        if self._capturing == pose and self._frame % CAPTURE_TRY_EVERY == 0:
-            self._try_capture()
 
     def _hint(self, page: PosePage, samples: list[Any]) -> None:
         window_s = self.calibration.settings.window_s

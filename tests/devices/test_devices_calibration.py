@@ -205,3 +205,42 @@ def test_malformed_json_names_the_field(mutate, field: str) -> None:
 def test_capture_settings_are_validated() -> None:
     with pytest.raises(ConfigError, match=r"calibration\.window_s"):
         CaptureSettings(window_s=0)
+
+
+# ---- capture from the press on (issue 11, finding 5) -------------------------------------------
+
+
+def _heights(t0: float, t1: float, height) -> list[ControllerSample]:
+    ts = np.arange(round(t0 * 100), round(t1 * 100) + 1) / 100.0
+    return [ControllerSample(float(t), (0.3, 0.2, height(t)), (0.3, -0.2, height(t))) for t in ts]
+
+
+def test_a_capture_attempt_takes_the_first_steady_window_after_the_press() -> None:
+    from devices.calibration import CaptureAttempt
+
+    def height(t: float) -> float:  # held at 1.0 m, pressed at 10.0, lowered from 10.3 to 10.6
+        return 1.0 if t < 10.3 else max(0.6, 1.0 - (t - 10.3) * (0.4 / 0.3))
+
+    history = _heights(8.0, 12.5, height)
+    # The window before the press is steady and would be the old posture.
+    assert capture_pose("height_min", [s for s in history if 9.0 <= s.t <= 10.0]).value == 1.0
+    attempt = CaptureAttempt("height_min", since=10.0)
+    assert attempt.offer([s for s in history if s.t <= 10.5]) is None  # window not complete
+    assert attempt.progress_s == pytest.approx(0.5) and attempt.last_error is None
+    cap = attempt.offer(history)
+    assert cap is not None
+    assert cap.value == pytest.approx(0.6)  # the new posture
+    assert cap.t_start >= 10.6 - 1e-9 and cap.t_end - cap.t_start == pytest.approx(1.0)
+    assert attempt.windows > 1 and attempt.last_error is not None  # earlier windows moved
+
+
+def test_a_capture_attempt_that_never_steadies_keeps_the_reason() -> None:
+    from devices.calibration import CaptureAttempt
+
+    history = _heights(0.0, 5.0, lambda t: 1.0 + 0.1 * math.sin(2 * math.pi * t))
+    attempt = CaptureAttempt("height_min", since=1.0)
+    assert attempt.offer(history) is None
+    assert attempt.last_error is not None and "not steady" in str(attempt.last_error)
+    assert attempt.offer([]) is None and attempt.progress_s == 0.0
+    with pytest.raises(CalibrationError, match="unknown pose"):
+        CaptureAttempt("elbow", since=0.0)

@@ -39,7 +39,7 @@ class HeadFeed:
 
 
 def _head_page(qtbot, feed: HeadFeed, cal: Calibration | None = None):
-    wizard = CalibrationWizard(cal or Calibration(forward_axis="+z"), feed, capture_timeout_s=0.6)
+    wizard = CalibrationWizard(cal or Calibration(forward_axis="+z"), feed, capture_timeout_s=1.6)
     qtbot.addWidget(wizard)
     wizard.show()
     wizard.resize(1100, 750)
