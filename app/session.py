@@ -563,6 +563,8 @@ class SessionController(QObject):
     def close_participant(self) -> None:
         self.rig.assume_pose(None)
         self._drop_runs()
+        if self.model.participant is not None:
+            self.model.participant.close()  # release its writer lock (study.records)
         self.model.set_participant(None)
         self.page = None
         self.step = None

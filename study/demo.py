@@ -399,6 +399,7 @@ def run_participant(root: str, pid: str, seed: int, number: int, settings: DemoS
             p.submit_final(responder.final())
         else:  # pragma: no cover - the protocol has no other kinds
             raise RecordError(f"{pid}: the demo cannot do step {step.id}")
+    p.close()  # release the writer lock
     return {
         "participant": pid,
         "runs": n_runs,
@@ -489,7 +490,7 @@ def run_demo(
             seed=settings.seed,
             synthetic=True,
             experimenter="swarm-study demo",
-        )
+        ).close()  # release the writer lock: a worker resumes it
         pids.append(pid)
     workers = settings.workers or (os.cpu_count() or 1)
     workers = max(1, min(workers, len(pids)))

@@ -511,12 +511,18 @@ class ResultsRoot:
         log.info("registered %s starting with %s (%s)", pid, start, method)
         return Participant(self, pid, session, lock=lock)
 
-    def open(self, pid: str, *, write: bool = True) -> Participant:
+    def open(
+        self, pid: str, *, write: bool = True, check_records: bool | None = None
+    ) -> Participant:
         """Open a registered participant to resume the session (``write=True``: takes the
         participant's writer lock, held until :meth:`Participant.close`; another process holding
         it is a RecordError naming it) or only to read it (``write=False``: no lock, and the
         participant refuses every write). A lost ``session.json`` is rebuilt from the records on
-        disk (written back only when writing) or refused when they are inconsistent."""
+        disk (written back only when writing) or refused when they are inconsistent.
+
+        ``check_records`` (default: when writing) also reads every file and run folder that
+        completed a step (:meth:`Participant.check_records`), so that a resume refuses a bad
+        record up front; the analysis reads records one by one and reports each bad one."""
         validate_participant_id(pid)
         entries = self.ledger()
         entry = next((e for e in entries if e.participant == pid), None)
@@ -545,6 +551,8 @@ class ResultsRoot:
             p = Participant(self, pid, session, lock=lock, read_only=not write)
             lock = None  # the participant holds it now
             p.check()
+            if write if check_records is None else check_records:
+                p.check_records()
             if p.condition_order[0] != entry.starting_interface:
                 raise RecordError(
                     f"{pid}: session.json starts with {p.condition_order[0]}, the ledger with "
@@ -585,7 +593,7 @@ class ResultsRoot:
                 out.append(ParticipantListing(pid, e, None, problems[pid]))
                 continue
             try:
-                p = self.open(pid, write=False)
+                p = self.open(pid, write=False, check_records=True)
             except (SwarmStudyError, OSError) as exc:
                 log.warning("%s: cannot be opened: %s", pid, exc)
                 out.append(ParticipantListing(pid, e, None, str(exc)))
@@ -902,14 +910,17 @@ class Participant:
         return [s["step"] for s in self.session["steps_completed"] if "superseded" not in s]
 
     def check(self) -> None:
-        """The manifest is consistent with the protocol, and every file and run folder that
-        completed a step is there and readable (RecordError naming the file if not)."""
+        """The manifest has the fields resuming relies on and is consistent with the protocol."""
         path = self.folder / SESSION_NAME
         _check_session_shape(path, self.id, self.session)
         try:
             self.protocol.check_progress(self.completed_steps)
         except ProtocolError as exc:
             raise RecordError(f"{path}: {exc}") from exc
+
+    def check_records(self) -> None:
+        """Every file and run folder that completed a step is there and a readable JSON object
+        of this participant (RecordError naming the first one that is not)."""
         for s in self.session["steps_completed"]:
             if "superseded" in s:
                 continue

@@ -213,7 +213,8 @@ class StartPage(QWidget):
         self.root_edit.setText(str(self.root.root.resolve()))
         style.show_error(self.table_error, "")
         try:
-            self.participants = self.root.participants()
+            listing = self.root.listing()  # a bad participant is a row with its problem
+            self.participants = [x.participant for x in listing if x.participant is not None]
             entries = {e.participant: e for e in self.root.ledger()}
             self.id_edit.setText(next_free_id(self.root))
             if not entries and self._seed is None:
@@ -240,21 +241,26 @@ class StartPage(QWidget):
                 f"{INTERFACE_LABELS[prev.starting_interface].lower()})"
             )
         self.assignment = (start, method, seed)
-        self.table.setRowCount(len(self.participants))
-        for row, p in enumerate(self.participants):
-            e = entries.get(p.id)
-            nxt = p.next_step()
-            cells = [
-                p.id,
-                e.registered_at if e is not None else "",
-                " → ".join(p.condition_order),
-                f"{len(p.completed_steps)}/{len(p.protocol)}",
-                "complete" if nxt is None else nxt.title,
-                "synthetic" if p.synthetic else "",
-            ]
+        self.table.setRowCount(len(listing))
+        for row, x in enumerate(listing):
+            p = x.participant
+            if p is None:
+                cells = [x.pid, x.entry.registered_at, "", "", f"cannot be opened: {x.problem}", ""]
+            else:
+                nxt = p.next_step()
+                cells = [
+                    p.id,
+                    x.entry.registered_at,
+                    " → ".join(p.condition_order),
+                    f"{len(p.completed_steps)}/{len(p.protocol)}",
+                    "complete" if nxt is None else nxt.title,
+                    "synthetic" if p.synthetic else "",
+                ]
             for col, text in enumerate(cells):
                 item = QTableWidgetItem(text)
-                item.setData(Qt.ItemDataRole.UserRole, p.id)
+                item.setData(Qt.ItemDataRole.UserRole, x.pid)
+                if x.problem:
+                    item.setToolTip(x.problem)
                 self.table.setItem(row, col, item)
         self.table.resizeColumnsToContents()
         self._selection_changed()

@@ -117,6 +117,7 @@ def prepared(tmp_path: Path) -> Callable[..., Participant]:
         p = root.register("P01", seed=seed, synthetic=True)
         with DeviceRig(FAST) as rig:
             fast_forward(p, rig, until)
+        p.close()  # release the writer lock: the test's console or child process resumes it
         return p
 
     return make
