@@ -6,12 +6,18 @@ opening) and stars (trigger spheres, mostly laid out as a grid across each gate 
 
 Every problem in a course file raises :class:`~core.errors.CourseError` naming the file and the
 field, for example ``courses/course1.toml: gates[2].opening: expected 2 numbers, got 1``.
+
+The course ``id`` is a name, never a path (it names run folders and stored copies): ASCII
+letters, digits, ``-``, ``_`` and ``.``, not leading with ``.``, no ``..``, at most 64 characters.
+Every count and size has an upper bound (``MAX_*`` below), far above any real course and far below
+what would exhaust memory or numpy: a course file is input, and input is checked.
 """
 
 from __future__ import annotations
 
 import logging
 import math
+import re
 import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -25,6 +31,24 @@ from core.errors import CourseError, LogError
 log = logging.getLogger(__name__)
 
 COURSES_DIR = Path(__file__).resolve().parent.parent / "courses"
+
+# Upper bounds of a course file (issue 11): generous for any lab, small enough to be harmless.
+MAX_COORD_M = 10_000.0  # |x|, |y|, |z| of every position
+MAX_SIZE_M = 10_000.0  # every extent: wall sizes, gate openings and panels, star insets
+MAX_RADIUS_M = 50.0  # star radii and gate thickness
+MAX_ANGLE_DEG = 360.0  # |heading|, |yaw|
+MAX_GATES = 100
+MAX_WALLS = 500
+MAX_GRID = 100  # star grid columns, and rows, per gate
+MAX_STARS = 10_000  # all stars of a course
+MAX_VERSION = 1_000_000
+MAX_TEXT = 200  # characters of a name
+COURSE_ID_RE = re.compile(r"[A-Za-z0-9_-][A-Za-z0-9._-]{0,63}")
+
+
+def valid_course_id(cid: str) -> bool:
+    """A course id is a name (see the module docstring), safe as a folder name."""
+    return bool(COURSE_ID_RE.fullmatch(cid)) and ".." not in cid
 
 
 @dataclass(frozen=True)
@@ -226,29 +250,43 @@ class _Reader:
             return default
         return self.table[key]
 
-    def number(self, key: str, default: Any = ..., positive: bool = False) -> float:
+    def number(
+        self, key: str, default: Any = ..., positive: bool = False, maximum: float = MAX_COORD_M
+    ) -> float:
+        """A finite number with ``|v| <= maximum`` (``positive``: > 0 too)."""
         v = self.raw(key, default)
         if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
             raise self.error(key, f"expected a number, got {v!r}")
         if positive and v <= 0:
             raise self.error(key, f"must be > 0, got {v!r}")
+        if abs(v) > maximum:
+            raise self.error(key, f"must be within ±{maximum:g}, got {v!r}")
         return float(v)
 
-    def integer(self, key: str, default: Any = ..., minimum: int | None = None) -> int:
+    def integer(
+        self, key: str, default: Any = ..., minimum: int | None = None, maximum: int = MAX_VERSION
+    ) -> int:
         v = self.raw(key, default)
         if isinstance(v, bool) or not isinstance(v, int):
             raise self.error(key, f"expected an integer, got {v!r}")
         if minimum is not None and v < minimum:
             raise self.error(key, f"must be >= {minimum}, got {v!r}")
+        if v > maximum:
+            raise self.error(key, f"must be <= {maximum}, got {v!r}")
         return v
 
     def string(self, key: str, default: Any = ...) -> str:
         v = self.raw(key, default)
         if not isinstance(v, str) or not v.strip():
             raise self.error(key, f"expected a non-empty string, got {v!r}")
+        if len(v) > MAX_TEXT:
+            raise self.error(key, f"at most {MAX_TEXT} characters, got {len(v)}")
         return v
 
-    def vector(self, key: str, n: int, default: Any = ...) -> tuple[float, ...]:
+    def vector(
+        self, key: str, n: int, default: Any = ..., maximum: float = MAX_COORD_M
+    ) -> tuple[float, ...]:
+        """``n`` finite numbers, each with ``|x| <= maximum``."""
         v = self.raw(key, default)
         if not isinstance(v, list) or len(v) != n:
             got = len(v) if isinstance(v, list) else type(v).__name__
@@ -257,18 +295,22 @@ class _Reader:
         for i, x in enumerate(v):
             if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x):
                 raise self.error(f"{key}[{i}]", f"expected a number, got {x!r}")
+            if abs(x) > maximum:
+                raise self.error(key, f"every number must be within ±{maximum:g}, got {x!r}")
             out.append(float(x))
         return tuple(out)
 
-    def point(self, key: str) -> tuple[float, float, float]:
+    def point(self, key: str, maximum: float = MAX_COORD_M) -> tuple[float, float, float]:
         """A 3-vector (a position or a size)."""
-        x, y, z = self.vector(key, 3)
+        x, y, z = self.vector(key, 3, maximum=maximum)
         return (x, y, z)
 
-    def table_list(self, key: str, required: bool = True) -> list[_Reader]:
+    def table_list(self, key: str, maximum: int, required: bool = True) -> list[_Reader]:
         v = self.raw(key, ... if required else [])
         if not isinstance(v, list) or not all(isinstance(t, dict) for t in v):
             raise self.error(key, "expected an array of tables ([[...]])")
+        if len(v) > maximum:
+            raise self.error(key, f"at most {maximum} entries, got {len(v)}")
         return [_Reader(self.path, t, f"{self._name(key)}[{i}].") for i, t in enumerate(v)]
 
     def sub(self, key: str, required: bool = True) -> _Reader:
@@ -295,17 +337,23 @@ def parse_course(data: dict[str, Any], source: str = "<memory>", sha256: str = "
     """Validate a parsed TOML document and build the :class:`Course`."""
     r = _Reader(source, data)
     cid = r.string("id")
-    version = r.integer("version", minimum=1)
+    if not valid_course_id(cid):
+        raise r.error(
+            "id",
+            f"must be a name (letters, digits, '-', '_', '.' not first; no '/', no '..'), "
+            f"got {cid!r}",
+        )
+    version = r.integer("version", minimum=1, maximum=MAX_VERSION)
     name = r.string("name", cid)
     defaults = r.sub("defaults", required=False)
-    star_radius = defaults.number("star_radius", 0.5, positive=True)
-    thickness = defaults.number("gate_thickness", 0.3, positive=True)
-    inset = defaults.number("star_inset", 0.6)
+    star_radius = defaults.number("star_radius", 0.5, positive=True, maximum=MAX_RADIUS_M)
+    thickness = defaults.number("gate_thickness", 0.3, positive=True, maximum=MAX_RADIUS_M)
+    inset = defaults.number("star_inset", 0.6, maximum=MAX_SIZE_M)
     defaults.finish()
 
     start = r.sub("start")
     start_pos = start.point("position")
-    heading = start.number("heading_deg")
+    heading = start.number("heading_deg", maximum=MAX_ANGLE_DEG)
     start.finish()
 
     finish = r.sub("finish")
@@ -314,8 +362,8 @@ def parse_course(data: dict[str, Any], source: str = "<memory>", sha256: str = "
     finish.finish()
 
     walls: list[Box] = []
-    for w in r.table_list("walls"):
-        size = w.point("size")
+    for w in r.table_list("walls", MAX_WALLS):
+        size = w.point("size", maximum=MAX_SIZE_M)
         if min(size) <= 0:
             raise w.error("size", "every extent must be > 0")
         walls.append(
@@ -323,7 +371,7 @@ def parse_course(data: dict[str, Any], source: str = "<memory>", sha256: str = "
                 name=w.string("name", f"wall{len(walls) + 1}"),
                 center=w.point("center"),
                 half_extents=(size[0] / 2, size[1] / 2, size[2] / 2),
-                yaw_deg=w.number("yaw_deg", 0.0),
+                yaw_deg=w.number("yaw_deg", 0.0, maximum=MAX_ANGLE_DEG),
             )
         )
         w.finish()
@@ -332,14 +380,14 @@ def parse_course(data: dict[str, Any], source: str = "<memory>", sha256: str = "
     star_pts: list[np.ndarray] = []
     star_rad: list[float] = []
     star_gate: list[int] = []
-    gate_tables = r.table_list("gates")
+    gate_tables = r.table_list("gates", MAX_GATES)
     if not gate_tables:
         raise r.error("gates", "a course needs at least one gate")
     for i, g in enumerate(gate_tables):
-        opening = g.vector("opening", 2)
+        opening = g.vector("opening", 2, maximum=MAX_SIZE_M)
         if min(opening) <= 0:
             raise g.error("opening", "width and height must be > 0")
-        panel_size = g.vector("panel_size", 2)
+        panel_size = g.vector("panel_size", 2, maximum=MAX_SIZE_M)
         gate = Gate(
             index=i,
             center=g.point("center"),
@@ -349,7 +397,7 @@ def parse_course(data: dict[str, Any], source: str = "<memory>", sha256: str = "
             panel_center=g.point("panel_center"),
             panel_width=panel_size[0],
             panel_height=panel_size[1],
-            thickness=g.number("thickness", thickness, positive=True),
+            thickness=g.number("thickness", thickness, positive=True, maximum=MAX_RADIUS_M),
         )
         pl, pz = gate.in_plane_offset(np.asarray(gate.panel_center))
         if (
@@ -364,11 +412,13 @@ def parse_course(data: dict[str, Any], source: str = "<memory>", sha256: str = "
         grid = g.raw("stars", None)
         if grid is not None:
             sg = g.sub("stars")
-            cols = sg.integer("columns", minimum=1)
-            rows = sg.integer("rows", minimum=1)
-            g_inset = sg.number("inset", inset)
-            rad = sg.number("radius", star_radius, positive=True)
+            cols = sg.integer("columns", minimum=1, maximum=MAX_GRID)
+            rows = sg.integer("rows", minimum=1, maximum=MAX_GRID)
+            g_inset = sg.number("inset", inset, maximum=MAX_SIZE_M)
+            rad = sg.number("radius", star_radius, positive=True, maximum=MAX_RADIUS_M)
             sg.finish()
+            if len(star_pts) + cols * rows > MAX_STARS:
+                raise g.error("stars", f"a course holds at most {MAX_STARS} stars")
             pts = gate.star_grid(cols, rows, g_inset)
             star_pts.extend(pts)
             star_rad.extend([rad] * len(pts))
@@ -376,9 +426,12 @@ def parse_course(data: dict[str, Any], source: str = "<memory>", sha256: str = "
         g.finish()
         gates.append(gate)
 
-    for s in r.table_list("stars", required=False):
+    listed = r.table_list("stars", MAX_STARS, required=False)
+    if len(star_pts) + len(listed) > MAX_STARS:
+        raise r.error("stars", f"a course holds at most {MAX_STARS} stars")
+    for s in listed:
         star_pts.append(np.asarray(s.point("position")))
-        star_rad.append(s.number("radius", star_radius, positive=True))
+        star_rad.append(s.number("radius", star_radius, positive=True, maximum=MAX_RADIUS_M))
         gi = s.integer("gate", 0, minimum=0) - 1 if "gate" in s.table else -1
         if gi >= len(gates):
             raise s.error("gate", f"no gate {gi + 1} in this course")

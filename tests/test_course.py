@@ -104,3 +104,66 @@ def test_course_check_cli_reports_bad_file(
     assert main(["course", "check", str(f)]) == 1
     err = capsys.readouterr().err
     assert "start.heading_deg" in err and str(f) in err
+
+
+# ---- issue 11, finding 11: ids are names, every count and size has an upper bound -------------
+def _gate_with(d: dict, i: int, **fields: object) -> dict:
+    d["gates"][i].update(fields)
+    return d
+
+
+@pytest.mark.parametrize(
+    "cid", ["../escape", "../../tmp/x", "/abs/path", "a/b", "a\\b", "..", ".hidden", "", "a b", "é"]
+)
+def test_a_course_id_must_be_a_name(cid: str) -> None:
+    d = _doc()
+    d["id"] = cid
+    with pytest.raises(CourseError) as info:
+        parse_course(d, source="bad.toml")
+    assert info.value.field == "id"
+
+
+@pytest.mark.parametrize("cid", ["course1", "my-course_2", "c.v2", "A1"])
+def test_a_course_id_that_is_a_name_is_accepted(cid: str) -> None:
+    d = _doc()
+    d["id"] = cid
+    assert parse_course(d).id == cid
+
+
+@pytest.mark.parametrize(
+    ("mutate", "field"),
+    [
+        (
+            lambda d: d["gates"][4]["stars"].__setitem__("columns", 2_000_000_000),
+            "gates[4].stars.columns",
+        ),
+        (lambda d: d["gates"][4]["stars"].__setitem__("rows", 10**6), "gates[4].stars.rows"),
+        (lambda d: d.__setitem__("gates", d["gates"] * 200), "gates"),
+        (lambda d: d.__setitem__("walls", d["walls"] * 1000), "walls"),
+        (lambda d: d["walls"][1].__setitem__("size", [1, 1e9, 3]), "walls[1].size"),
+        (lambda d: d["walls"][1].__setitem__("center", [1e12, 0, 3]), "walls[1].center"),
+        (lambda d: d["start"].__setitem__("position", [0, 0, 1e300]), "start.position"),
+        (lambda d: _gate_with(d, 0, opening=[1e8, 4.0], panel_size=[2e8, 8.0]), "gates[0].opening"),
+        (lambda d: d.__setitem__("version", 10**30), "version"),
+        (lambda d: d["defaults"].__setitem__("star_radius", 1e9), "defaults.star_radius"),
+        (lambda d: d.__setitem__("stars", [{"position": [1, 2, 3]}] * 20_000), "stars"),
+    ],
+)
+def test_every_count_and_size_has_an_upper_bound(mutate, field: str) -> None:
+    d = _doc()
+    mutate(d)
+    with pytest.raises(CourseError) as info:
+        parse_course(d, source="bad.toml")
+    assert info.value.field == field
+
+
+def test_simulate_refuses_a_course_whose_id_leaves_out(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    text = (COURSES_DIR / "practice.toml").read_text().replace('id = "practice"', 'id = "../../x"')
+    f = tmp_path / "c.toml"
+    f.write_text(text)
+    out = tmp_path / "a" / "b" / "out"
+    assert main(["simulate", "--course", str(f), "--agents", "3", "--out", str(out)]) == 1
+    assert "id" in capsys.readouterr().err
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["c.toml"]  # nothing written anywhere
