@@ -72,6 +72,7 @@ from core.kinds import COMMAND_COLUMNS
 from sim.config import command_unit
 from sim.course import Course, RunCourseNotFound
 from sim.runfolder import CENTROID_COLUMNS, RunFolder, read_run
+from study.validity import log_plausibility
 
 log = logging.getLogger(__name__)
 
@@ -435,11 +436,14 @@ def compute_metrics(run: RunFolder | Path | str, course: Course | None = None) -
     else:
         flown = polyline_length(np.vstack([start_pt[None], data.centroid[window]]))
 
+    implausible = log_plausibility(data, course, speed)
     gate_err = None
     per_gate: dict[int, float] = {}
     if course is not None and not gates.empty:
-        per_gate = gate_errors(gates, course)
-        gate_err = float(np.mean(list(per_gate.values())))
+        on_course = gates[(gates["gate"] >= 1) & (gates["gate"] <= len(course.gates))]
+        if not on_course.empty:  # a gate the course does not have is in ``implausible``
+            per_gate = gate_errors(on_course, course)
+            gate_err = float(np.mean(list(per_gate.values())))
 
     stars = ev[ev["event"] == "star"]
     n_stars = int(stars["star"].nunique())
@@ -473,6 +477,7 @@ def compute_metrics(run: RunFolder | Path | str, course: Course | None = None) -
         active_control_s=cc.active_s,
         truncated=data.truncated,
         gate_errors_m={str(k): v for k, v in sorted(per_gate.items())},
+        implausible="; ".join(implausible),
     )
     return RunMetrics(
         completion_time_s=_num(completion),

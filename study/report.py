@@ -418,6 +418,14 @@ def collect(root: Path | str, progress: Progress | None = None, workers: int = 1
         row["used"] = d.name in used
         row.update(verdicts[p.id].get(d.name, {}))
         row.update(_run_quality(d))
+        implausible = row.get("implausible")
+        if isinstance(implausible, str) and implausible:
+            # A log that cannot be what a run wrote (study.validity.log_plausibility): its
+            # numbers are wrong, so it counts for nothing, kept as recorded or not.
+            why = f"implausible log: {implausible}"
+            row.update(valid=False, used=False, status="invalid", status_reason=why)
+            row["invalid_reason"] = why
+            problems.append(f"{p.id} {row.get('step')}: {d.name}: {why}; left out")
         if row["used"] and row.get("valid") is False and row.get("status") != "kept_invalid":
             # Completed its step under the rule of an earlier version (all-crashed and timed-out
             # traversals used to count): not valid, and not kept by the experimenter.
