@@ -291,7 +291,7 @@ def test_analyze_a_study_that_has_not_started(tmp_path):
 
 
 def _step_path(root: Path, pid: str, step_id: str) -> Path:
-    p = ResultsRoot(root).open(pid)
+    p = ResultsRoot(root).open(pid, write=False)
     rec = p.step_record(step_id)
     return p.folder / (rec["file"] if "file" in rec else f"runs/{rec['run_id']}")
 
@@ -471,3 +471,27 @@ def test_records_of_the_wrong_shape_undecodable_or_missing_are_one_problem_each(
     assert main(["analyze", str(root), "--out", str(tmp_path / "out2"), "-q"]) == 0
     err = capsys.readouterr().err
     assert "Traceback" not in err and f"{bad['P05']}" in err
+
+
+def test_an_invalid_tlx_leaves_the_same_blocks_valid_sus_in(tmp_path):
+    """A TLX record with a rating of 150 is one problem naming its file; the SUS of that block
+    is read on its own and stays in participants.csv and the statistics (issue 11, finding 6)."""
+    root = tmp_path / "participants"
+    build_study(root, n=2)
+    tlx = _step_path(root, "P01", "body.tlx")
+    record = json.loads(tlx.read_text(encoding="utf-8"))
+    record["ratings"]["mental"] = 150
+    tlx.write_text(json.dumps(record), encoding="utf-8")
+    out = tmp_path / "out"
+    rep = analyze(root, out)
+    lines = [m for m in rep.data.problems if str(tlx) in m]
+    assert len(lines) == 1 and lines[0].startswith("P01 body TLX") and "150" in lines[0]
+    assert not any("SUS" in m for m in rep.data.problems)
+    table = pd.read_csv(out / "participants.csv").set_index(["participant", "interface"])
+    assert np.isnan(table.loc[("P01", "body"), "tlx_weighted"])
+    assert table.loc[("P01", "body"), "sus"] == 75.0
+    assert table.loc[("P01", "transmitter"), "tlx_weighted"] > 0  # the other block is whole
+    stats = pd.read_csv(out / "stats.csv").set_index("outcome")
+    assert stats.loc["sus", "n"] == 2 and stats.loc["tlx_weighted", "n"] == 1
+    md = (out / "report.md").read_text(encoding="utf-8")
+    assert str(tlx) in md.split("## Problems found", 1)[1].split("\n## ", 1)[0]
