@@ -7,6 +7,8 @@ import sys
 import time
 from pathlib import Path
 
+from app.commands.argtypes import integer
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
@@ -22,7 +24,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--participant", help="participant of the trajectory figure (default: first)")
     p.add_argument(
-        "--workers", type=int, default=1, help="processes computing run metrics (default 1)"
+        "--workers",
+        type=integer(1, 256),
+        default=1,
+        help="processes computing run metrics (default 1)",
     )
     p.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
     p.set_defaults(func=run)

@@ -6,6 +6,7 @@ import argparse
 from pathlib import Path
 
 from app.commands.analyze import _Progress
+from app.commands.argtypes import integer, seed
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -19,9 +20,11 @@ def register(sub: argparse._SubParsersAction) -> None:
             "analysis to DIR/report."
         ),
     )
-    p.add_argument("--participants", type=int, default=14, help="how many (default 14)")
-    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
-    p.add_argument("--workers", type=int, default=0, help="worker processes (default: CPUs)")
+    p.add_argument("--participants", type=integer(1, 999), default=14, help="how many (default 14)")
+    p.add_argument("--seed", type=seed, default=0, help="random seed, 0..2**32-1 (default 0)")
+    p.add_argument(
+        "--workers", type=integer(0, 256), default=0, help="worker processes (default: CPUs)"
+    )
     p.add_argument("--out", required=True, type=Path, help="output folder (new or empty)")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
     p.set_defaults(func=run)

@@ -26,6 +26,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from app.commands.argtypes import integer, number, seed
 from core.errors import ConfigError, LogError
 from core.kinds import AgentStatus
 from sim.config import SimConfig
@@ -40,12 +41,27 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("render", help="render the stereo FPV (side by side) to a PNG")
     p.add_argument("--course", help="course file or built-in id (default: the run's course)")
     p.add_argument("--run", type=Path, help="a recorded run folder (samples.csv, events.csv)")
-    p.add_argument("--t", type=float, help="time in the run (s since its start); needs --run")
-    p.add_argument("--seed", type=int, default=0, help="seed of the start formation (default 0)")
-    p.add_argument("--width", type=int, default=640, help="pixels per eye (default 640)")
-    p.add_argument("--height", type=int, default=480, help="pixels per eye (default 480)")
-    p.add_argument("--ipd", type=float, default=0.063, help="interpupillary distance (m)")
-    p.add_argument("--fov", type=float, default=90.0, help="horizontal field of view (deg)")
+    p.add_argument(
+        "--t",
+        type=number(0, 86_400),
+        help="time in the run (s since its start); needs --run",
+    )
+    p.add_argument("--seed", type=seed, default=0, help="seed of the start formation (default 0)")
+    p.add_argument(
+        "--width", type=integer(16, 8192), default=640, help="pixels per eye (default 640)"
+    )
+    p.add_argument(
+        "--height", type=integer(16, 8192), default=480, help="pixels per eye (default 480)"
+    )
+    p.add_argument(
+        "--ipd",
+        type=number(0, 0.5, lo_open=True),
+        default=0.063,
+        help="interpupillary distance (m)",
+    )
+    p.add_argument(
+        "--fov", type=number(1, 179), default=90.0, help="horizontal field of view (deg)"
+    )
     p.add_argument("--out", required=True, type=Path, help="PNG file to write")
     p.add_argument("--force", action="store_true", help="replace --out if it exists")
     p.add_argument(

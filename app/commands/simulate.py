@@ -8,6 +8,7 @@ import time
 from datetime import UTC, datetime
 from pathlib import Path
 
+from app.commands.argtypes import integer, number, seed
 from core.kinds import RunOutcome
 
 log = logging.getLogger(__name__)
@@ -24,48 +25,46 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="direct: the pilot commands u_t; body or transmitter: a synthetic participant flies "
         "the pilot's commands through that interface's devices and mapping (default direct)",
     )
-    p.add_argument("--agents", type=int, default=15, help="number of agents (default 15)")
-    p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
-    p.add_argument("--noise", type=float, default=0.0, help="pilot command noise (fraction)")
-    p.add_argument("--lag", type=float, default=0.0, help="pilot reaction lag (s)")
-    p.add_argument("--max-duration", type=float, default=600.0, help="time-out (s of sim time)")
+    p.add_argument(
+        "--agents", type=integer(1, 5000), default=15, help="number of agents (default 15)"
+    )
+    p.add_argument("--seed", type=seed, default=0, help="random seed, 0..2**32-1 (default 0)")
+    p.add_argument(
+        "--noise", type=number(0, 1), default=0.0, help="pilot command noise (fraction, 0..1)"
+    )
+    p.add_argument("--lag", type=number(0, 10), default=0.0, help="pilot reaction lag (s, 0..10)")
+    p.add_argument(
+        "--max-duration",
+        type=number(0, 86_400, lo_open=True),
+        default=600.0,
+        help="time-out (s of sim time, at most a day)",
+    )
     p.add_argument("--out", required=True, type=Path, help="folder that receives the run folder")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
     # Imported here: ``swarm-study --help`` must not pay for the simulation.
+    from core.errors import ConfigError
     from core.fsio import new_unique_dir
     from sim.config import SimConfig
-    from sim.course import load_course
+    from sim.course import load_course, valid_course_id
     from sim.pilot import AutoPilot
     from sim.provenance import software_info
     from study.runs import Run
 
+    # Everything is checked before the run folder exists: the arguments (argparse types), the
+    # course (its id is a name, sim.course), the config and the pilot. A failure leaves no
+    # empty folder behind.
     course = load_course(args.course)
     config = SimConfig(n_agents=args.agents, max_duration=args.max_duration)
     stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%SZ")
     direct = args.interface == "direct"
     who = args.pilot if direct else args.interface
-    run_dir = new_unique_dir(args.out, f"{course.id}-{who}-s{args.seed}-{stamp}")
-    meta: dict[str, object] = {
-        "run_id": run_dir.name,
-        "interface": "autopilot" if direct else args.interface,
-        "pilot": {"kind": args.pilot, "noise": args.noise, "lag_s": args.lag, "seed": args.seed},
-        "recorded": False,
-        "synthetic": True,
-        "software": software_info(),
-    }
     pilot = AutoPilot(
         course, seed=args.seed, noise=args.noise, lag_s=args.lag, n_agents=config.n_agents
     )
-    if direct:
-        # The pilot commands u_t itself: no devices, no mapping, no raw columns.
-        with Run.open(run_dir, course, config, args.seed, meta) as sim_run:
-            t0 = time.perf_counter()  # the flight, not the start-up (the first kernel loads)
-            while not sim_run.done:
-                sim_run.step(pilot.command(sim_run.state))
-    else:
+    if not direct:
         # A synthetic participant flies the pilot's commands: devices -> mapping -> run loop.
         from devices.simulated import VirtualClock, synthetic_pipeline
         from study.runloop import RunLoop, RunLoopConfig
@@ -74,6 +73,25 @@ def run(args: argparse.Namespace) -> int:
         source, mapping = synthetic_pipeline(
             args.interface, pilot, seed=args.seed, clock=clock, dt=config.dt
         )
+    name = f"{course.id}-{who}-s{args.seed}-{stamp}"  # validated parts only
+    if not valid_course_id(name):
+        raise ConfigError("simulate", f"{name!r} is not a run-folder name")
+    run_dir = new_unique_dir(args.out, name)
+    meta: dict[str, object] = {
+        "run_id": run_dir.name,
+        "interface": "autopilot" if direct else args.interface,
+        "pilot": {"kind": args.pilot, "noise": args.noise, "lag_s": args.lag, "seed": args.seed},
+        "recorded": False,
+        "synthetic": True,
+        "software": software_info(),
+    }
+    if direct:
+        # The pilot commands u_t itself: no devices, no mapping, no raw columns.
+        with Run.open(run_dir, course, config, args.seed, meta) as sim_run:
+            t0 = time.perf_counter()  # the flight, not the start-up (the first kernel loads)
+            while not sim_run.done:
+                sim_run.step(pilot.command(sim_run.state))
+    else:
         meta |= {"participant_model": source.describe(), "mapping": mapping.describe()}
         with Run.open(
             run_dir, course, config, args.seed, meta, raw_columns=RunLoop.raw_columns(mapping)
