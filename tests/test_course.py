@@ -167,3 +167,59 @@ def test_simulate_refuses_a_course_whose_id_leaves_out(
     assert main(["simulate", "--course", str(f), "--agents", "3", "--out", str(out)]) == 1
     assert "id" in capsys.readouterr().err
     assert sorted(p.name for p in tmp_path.iterdir()) == ["c.toml"]  # nothing written anywhere
+
+
+# ---- fuzz: no exception but CourseError, whatever the file holds --------------------------------
+from hypothesis import HealthCheck, given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+_LEAF = st.one_of(
+    st.none(),
+    st.booleans(),
+    st.integers(min_value=-(10**40), max_value=10**40),
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.text(max_size=12),
+)
+_VALUE = st.recursive(
+    _LEAF,
+    lambda inner: (
+        st.lists(inner, max_size=4) | st.dictionaries(st.text(max_size=8), inner, max_size=4)
+    ),
+    max_leaves=12,
+)
+
+
+def _paths(obj: object, prefix: tuple = ()) -> list[tuple]:
+    out = [prefix]
+    if isinstance(obj, dict):
+        for k, v in obj.items():
+            out += _paths(v, (*prefix, k))
+    elif isinstance(obj, list):
+        for i, v in enumerate(obj):
+            out += _paths(v, (*prefix, i))
+    return out
+
+
+_DOC_PATHS = [p for p in _paths(_doc()) if p]
+# Numbers most of the time (the counts and sizes), anything else the rest.
+_NUMBER = st.integers(min_value=-(10**12), max_value=10**12) | st.floats(allow_nan=True)
+_CHANGE = _NUMBER | _NUMBER | _VALUE
+
+
+@settings(max_examples=500, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.lists(st.tuples(st.sampled_from(_DOC_PATHS), _CHANGE), min_size=1, max_size=6))
+def test_fuzzed_courses_raise_only_course_errors(changes: list[tuple[tuple, object]]) -> None:
+    d = _doc()
+    for path, value in changes:
+        node: object = d
+        try:
+            for k in path[:-1]:
+                node = node[k]  # type: ignore[index]
+            node[path[-1]] = value  # type: ignore[index]
+        except (KeyError, IndexError, TypeError):
+            continue  # an earlier change replaced the way there
+    try:
+        course = parse_course(d, source="fuzz.toml")
+    except CourseError:
+        return
+    assert len(course.stars) <= 10_000 and len(course.gates) <= 100
