@@ -247,7 +247,6 @@ class RunLogger:
             return
         if outcome not in OUTCOMES:
             raise LogError(f"unknown outcome {outcome!r}")
-        check_json(fields, "meta.json")
         if self.error is None:
             with contextlib.suppress(LogWriteError):  # recorded in self.error
                 self._sync_all()
