@@ -165,6 +165,14 @@ def ask_redo(parent: QWidget, steps: list[tuple[str, str]]) -> tuple[str, str] |
     return str(dialog.step.currentData()), dialog.reason.text().strip()
 
 
+def _release(page: QWidget) -> None:
+    """Let a replaced page give back its buffers at once: its deletion is deferred to the event
+    loop, which a long session (or a scripted one) may not reach between pages."""
+    release = getattr(page, "release", None)
+    if callable(release):
+        release()
+
+
 class MainWindow(QMainWindow):
     def __init__(
         self,
@@ -244,6 +252,7 @@ class MainWindow(QMainWindow):
         self._step_page = page
         if old is not None and old is not page:
             self.stack.removeWidget(old)
+            _release(old)
             old.deleteLater()
 
     def current_page(self) -> QWidget:
@@ -283,6 +292,7 @@ class MainWindow(QMainWindow):
         self.session.close_participant()
         if self._step_page is not None:
             self.stack.removeWidget(self._step_page)
+            _release(self._step_page)
             self._step_page.deleteLater()
             self._step_page = None
         self.start_page.refresh()

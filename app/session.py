@@ -290,6 +290,18 @@ class RunController(QObject):
     def running(self) -> bool:
         return self.thread is not None
 
+    def release(self) -> None:
+        """The step's page is being replaced: stop the timers and let go of the run (its loop,
+        simulation and logger) and the page now, not when Qt gets round to deleting this object
+        (a whole study day in one console must not keep every run alive)."""
+        self.timer.stop()
+        self.preview_timer.stop()
+        if self.thread is not None:  # never while a run goes; the session refuses that
+            log.warning("releasing the run controller of a running run; it keeps running")
+            return
+        self.job = None
+        self._last_snapshot = self._fpv_snapshot = self._fpv_frame = None
+
     @Slot()
     def update_preview(self) -> None:
         """Before a run (and between attempts): the live input and whether Start may go."""
@@ -571,8 +583,7 @@ class SessionController(QObject):
 
     def _drop_runs(self) -> None:
         if self.runs is not None:
-            self.runs.timer.stop()
-            self.runs.preview_timer.stop()
+            self.runs.release()
             self.runs.deleteLater()
             self.runs = None
 

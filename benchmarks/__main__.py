@@ -32,7 +32,15 @@ from benchmarks.results import (
     write_results,
 )
 
-BENCHES = ["bench_cli", "bench_sim", "bench_render", "bench_demo", "bench_runloop", "bench_loop"]
+BENCHES = [
+    "bench_cli",
+    "bench_sim",
+    "bench_render",
+    "bench_demo",
+    "bench_runloop",
+    "bench_loop",
+    "bench_memory",
+]
 
 
 def run_benches(

@@ -52,6 +52,7 @@ from study.runloop import Snapshot
 from widgets import style
 
 TRAIL_CAPACITY = 120_000  # points; at TRAIL_STEP_M apart, far more than a course
+TRAIL_INITIAL = 4096  # the trail grows (doubling) from this: a run page costs kilobytes, not MB
 TRAIL_STEP_M = 0.25
 AGENT_R_PX = 4.5
 FOCAL_R_PX = 9.0
@@ -136,7 +137,7 @@ class TopView(QWidget):
         self._origin = (0.0, 0.0)
         self._static: QPixmap | None = None
         self.collected = np.zeros(0, dtype=bool)
-        self.trail = np.full((TRAIL_CAPACITY, 2), np.nan)
+        self.trail = np.full((TRAIL_INITIAL, 2), np.nan)
         self.trail_n = 0
         self._trail_drawn = 0
         self.positions = np.zeros((0, 2))
@@ -344,10 +345,31 @@ class TopView(QWidget):
             self._render_static()
             self.update()
 
+    def _trail_room(self, n: int) -> None:
+        """Grow the trail buffer (doubling, up to TRAIL_CAPACITY) to hold ``n`` points."""
+        size = len(self.trail)
+        if n <= size or size >= TRAIL_CAPACITY:
+            return
+        while size < n:
+            size *= 2
+        grown = np.full((min(size, TRAIL_CAPACITY), 2), np.nan)
+        grown[: self.trail_n] = self.trail[: self.trail_n]
+        self.trail = grown
+
+    def release(self) -> None:
+        """Give back what a finished page holds (the trail buffer, the cached course picture):
+        the console calls it when the page is replaced, before Qt deletes the widget."""
+        self.trail = np.full((TRAIL_INITIAL, 2), np.nan)
+        self.trail_n = self._trail_drawn = 0
+        self._static = None
+        self.positions = np.zeros((0, 2))
+        self.status = np.zeros(0, dtype=int)
+
     def set_trail(self, points: np.ndarray) -> None:
         pts = np.asarray(points, dtype=float)[:, :2]
         pts = pts[np.all(np.isfinite(pts), axis=1)][-TRAIL_CAPACITY:]
         self.trail[: self.trail_n] = np.nan
+        self._trail_room(len(pts))
         self.trail_n = len(pts)
         self.trail[: self.trail_n] = pts
         self._render_static()
@@ -359,6 +381,7 @@ class TopView(QWidget):
         n = self.trail_n
         if n and float(np.hypot(*(self.trail[n - 1] - c[:2]))) < TRAIL_STEP_M:
             return  # points closer than TRAIL_STEP_M are not kept
+        self._trail_room(n + 1)
         if n >= TRAIL_CAPACITY:
             keep = TRAIL_CAPACITY // 2
             self.trail[:keep] = self.trail[n - keep : n]
@@ -630,6 +653,10 @@ class MonitorView(QWidget):
     def reset_trail(self) -> None:
         self._last_t = -math.inf
         self.view.reset_trail()
+
+    def release(self) -> None:
+        """See :meth:`TopView.release`."""
+        self.view.release()
 
     def set_trail(self, points: np.ndarray) -> None:
         """Replace the trail with ``points`` (K, 2+) (replay: the centroid up to the shown time)."""

@@ -342,6 +342,11 @@ class RunPage(QWidget):
         if self.timing.styleSheet() != sheet:
             self.timing.setStyleSheet(sheet)
 
+    def release(self) -> None:
+        """The page is being replaced: give back the monitor's buffers now (Qt deletes the
+        widget later, when control returns to the event loop)."""
+        self.monitor.release()
+
     def show_frame(self, frame: MonitorFrame) -> None:
         self.monitor.show_frame(frame)
 

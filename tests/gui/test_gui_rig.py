@@ -125,6 +125,7 @@ def test_hardware_mode_falls_back_to_simulated_twins_with_notes() -> None:
 
 def test_an_aborted_run_keeps_its_log_and_the_step_is_repeated(prepared) -> None:
     p = prepared(lambda step: step.kind == RECORDED_RUN)
+    p = p.results.open(p.id)  # prepared() released the writer lock; this test writes itself
     step = p.next_step()
     with DeviceRig(DeviceConfig(mode="synthetic", free_running=True, time_scale=10.0)) as rig:
         job = RunJob(p, rig)
@@ -160,6 +161,7 @@ def test_an_aborted_run_keeps_its_log_and_the_step_is_repeated(prepared) -> None
 
 def test_the_body_block_needs_the_calibration(prepared) -> None:
     p = prepared(lambda step: step.kind == "calibration", seed=1)  # body first
+    p = p.results.open(p.id)  # prepared() released the writer lock; this test writes itself
     assert p.condition_order[0] == "body"
     with pytest.raises(RecordError, match="no completed calibration"):
         participant_ranges(p)

@@ -254,6 +254,7 @@ def test_closing_during_a_run_asks_then_stops_it_cleanly(make_console, prepared,
     page.start_button.click()
     runs = window.session.runs
     wait_until(lambda: runs.job is not None and runs.job.snapshot() is not None, 20, "ticks")
+    job = runs.job  # the console lets go of it when the window closes (issue 11, finding 13)
     asked = []
     monkeypatch.setattr(
         main_window, "confirm_close_during_run", lambda parent: asked.append(1) or False
@@ -263,9 +264,9 @@ def test_closing_during_a_run_asks_then_stops_it_cleanly(make_console, prepared,
     monkeypatch.setattr(main_window, "confirm_close_during_run", lambda parent: True)
     window.close()
     assert not window.isVisible() and not runs.running
-    meta = read_meta(runs.job.run_dir)
+    meta = read_meta(job.run_dir)
     assert meta["outcome"] == "aborted"
     assert meta["abort_reason"] == "console closed by the experimenter during the run"
     p.reload()
-    assert p.next_step().id == runs.job.step.id  # the step is repeated after a restart
+    assert p.next_step().id == job.step.id  # the step is repeated after a restart
     assert p.session["attempts"][-1]["outcome"] == "aborted"
