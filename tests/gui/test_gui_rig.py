@@ -101,7 +101,8 @@ def test_a_device_that_stops_delivering_goes_stale() -> None:
     # The device thread has stopped: time goes on (the virtual clock), nothing arrives.
     rig.clock.advance(0.5)  # type: ignore[attr-defined]
     st = {s.key: s for s in rig.status()}
-    assert all(s.stale and s.age_s >= 0.5 for s in st.values())
+    # (clock + 0.5) - t can come out one ulp below 0.5 when a sample is stamped at the clock.
+    assert all(s.stale and s.age_s >= 0.5 - 1e-9 for s in st.values()), st
 
 
 def test_hardware_mode_falls_back_to_simulated_twins_with_notes() -> None:
