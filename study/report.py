@@ -238,13 +238,20 @@ def _open_participants(results: ResultsRoot, problems: list[str]) -> list[Partic
     out = []
     for pid in results.participant_ids():
         path = results.root / pid / SESSION_NAME
-        if not path.exists():
-            log.warning("%s: in the ledger but has no %s", pid, SESSION_NAME)
-            continue
+        missing = not path.exists()
         try:
-            out.append(results.open(pid, write=False))  # reading takes no writer lock
+            # Reading takes no writer lock; a lost session.json is rebuilt (in memory) from the
+            # records and run folders on disk, or refused saying what is there.
+            p = results.open(pid, write=False)
         except _SESSION_ERRORS as exc:
             problems.append(f"{pid}: {_file_problem(exc, path)}; participant skipped")
+            continue
+        if missing:
+            problems.append(
+                f"{pid}: {SESSION_NAME} is missing; the session was rebuilt from the records "
+                "and run folders on disk for this analysis"
+            )
+        out.append(p)
     return out
 
 

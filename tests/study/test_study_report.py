@@ -495,3 +495,20 @@ def test_an_invalid_tlx_leaves_the_same_blocks_valid_sus_in(tmp_path):
     assert stats.loc["sus", "n"] == 2 and stats.loc["tlx_weighted", "n"] == 1
     md = (out / "report.md").read_text(encoding="utf-8")
     assert str(tlx) in md.split("## Problems found", 1)[1].split("\n## ", 1)[0]
+
+
+def test_a_participant_whose_session_json_is_lost_is_rebuilt_not_dropped(tmp_path):
+    """Issue 11, finding 3: the analysis used to drop such a participant with a log line."""
+    from study.report import collect
+
+    results = ResultsRoot(tmp_path)
+    p = results.register("P01", seed=5, synthetic=True)
+    p.submit_consent("text", "v1", "EX", True)
+    p.submit_demographics(DEMO)
+    p.close()
+    (tmp_path / "P01" / "session.json").unlink()
+    data = collect(tmp_path)
+    assert data.sessions["participant"].tolist() == ["P01"]
+    (problem,) = data.problems
+    assert problem.startswith("P01: session.json is missing; the session was rebuilt")
+    assert not (tmp_path / "P01" / "session.json").exists()  # the analysis writes nothing
