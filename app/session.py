@@ -99,6 +99,10 @@ class RigFeed:
     def samples(self, signal: str, seconds: float) -> list[Any]:
         return self.rig.history(SIGNAL_DEVICE[signal]).window(seconds)
 
+    def now(self) -> float:
+        """The rig's clock (a capture counts from the press at this time)."""
+        return self.rig.clock()
+
 
 def timing_line(snapshot: Snapshot, paced_ticks: int) -> tuple[str, bool]:
     """The live timing line of a run and whether it warns (late ticks above 1 %, any fault)."""

@@ -16,7 +16,7 @@ class RunOutcome(StrEnum):
     ALL_CRASHED = "all_crashed"  # every agent crashed
     ABORTED = "aborted"  # stopped early: the experimenter, or a fault that cannot recover
     ENDED = "ended"  # free practice ended by the experimenter (its normal end)
-    FAULT = "fault"  # the input failed and the run was stopped
+    FAULT = "fault"  # stopped by a fault: the input failed, or the log could not be written
     INTERRUPTED = "interrupted"  # the program stopped before the run was closed
 
     @classmethod

@@ -50,7 +50,8 @@ OUTCOME_REASONS: dict[str, str] = {
     RunOutcome.ALL_CRASHED: "every agent crashed",
     RunOutcome.TIMEOUT: "the run reached its time limit without finishing",
     RunOutcome.ABORTED: "the run was aborted",
-    RunOutcome.FAULT: "the input failed and the run was stopped",
+    RunOutcome.FAULT: "the run was stopped by a fault (its input failed or its log could not be "
+    "written)",
     RunOutcome.INTERRUPTED: "the run was interrupted (the program stopped)",
     RunOutcome.RUNNING: "the run was interrupted (the program stopped)",
     RunOutcome.FINISHED: "the swarm finished the course",
