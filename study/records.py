@@ -76,7 +76,7 @@ from study.protocol import (
     Step,
 )
 from study.questionnaires import Demographics, FinalResponse, SUSResponse, TLXResponse
-from study.validity import meta_validity
+from study.validity import RunValidity, meta_validity
 
 log = logging.getLogger(__name__)
 
@@ -356,6 +356,8 @@ class ResultsRoot:
             text = path.read_text(encoding="utf-8")
         except FileNotFoundError:
             return []
+        except UnicodeDecodeError as exc:
+            raise RecordError(f"{path}: not UTF-8 text (offset {exc.start})") from exc
         lines = text.split("\n")
         torn = lines[-1] if lines and lines[-1] else None
         if torn is not None:
@@ -696,7 +698,10 @@ class ResultsRoot:
                     continue
                 if "software" in d and isinstance(d["software"], dict):
                     session["software"] = d["software"]
-                v = meta_validity(d)
+                try:
+                    v = _run_validity(folder / "runs" / name / "meta.json", d)
+                except RecordError as exc:
+                    raise refuse(str(exc)) from exc
                 if v.valid:
                     done.append({"step": st.id, "at": at, "run_id": name, "outcome": v.outcome})
                     continue
@@ -801,6 +806,15 @@ def _read_json(path: Path) -> dict[str, Any]:
     if not isinstance(data, dict):
         raise RecordError(f"{path}: not a JSON object (a {type(data).__name__})")
     return data
+
+
+def _run_validity(path: Path, meta: Mapping[str, Any]) -> RunValidity:
+    """:func:`meta_validity` of the ``meta.json`` at ``path``; a ``kind`` that is no run step
+    kind is a RecordError naming the file."""
+    try:
+        return meta_validity(meta)
+    except ValueError as exc:
+        raise RecordError(f"{path}: {exc}") from exc
 
 
 def _check_session_shape(path: Path, pid: str, session: dict[str, Any]) -> None:
@@ -1145,7 +1159,7 @@ class Participant:
         is then repeated, or the run kept with :meth:`keep_run`). Returns whether the step was
         completed."""
         step, meta = self._pending_run_meta(run_id)
-        v = meta_validity(meta)
+        v = _run_validity(self.folder / "runs" / run_id / "meta.json", meta)
         if v.valid:
             self.complete_step(step.id, run_id=run_id, outcome=v.outcome)
             return True
@@ -1160,7 +1174,7 @@ class Participant:
         if not reason:
             raise RecordError("keeping an invalid run as recorded needs the experimenter's reason")
         step, meta = self._pending_run_meta(run_id)
-        v = meta_validity(meta)
+        v = _run_validity(self.folder / "runs" / run_id / "meta.json", meta)
         if v.valid:
             raise RecordError(f"{run_id} is valid; it completes {step.id} by itself")
         if not any(
@@ -1233,8 +1247,11 @@ class Participant:
             finished.add(rid)
             step_id = a["step"]
             entry = {"step": step_id, "at": utc_now(), "run_id": rid, "recovered": True}
+            meta_path = self.folder / "runs" / rid / "meta.json"
+            meta: dict[str, Any] | None
             try:
-                meta: dict[str, Any] | None = _read_json(self.folder / "runs" / rid / "meta.json")
+                meta = _read_json(meta_path)
+                v = _run_validity(meta_path, meta)
             except (FileNotFoundError, RecordError) as exc:
                 log.warning("%s: %s has no readable meta.json (%s)", self.id, rid, exc)
                 meta = None
@@ -1244,7 +1261,6 @@ class Participant:
                 lost.append(rid)
                 changed = True
                 continue
-            v = meta_validity(meta)
             nxt = self.next_step()
             if meta.get("step") != step_id:
                 reason = f"its meta.json names step {meta.get('step')!r}, not {step_id!r}"
