@@ -333,10 +333,18 @@ def _run_quality(run_dir: Path) -> dict[str, Any]:
     """The timing-quality flags of a run folder (study.validity), for runs.csv and the report."""
     try:
         meta = read_meta(run_dir)
-    except SwarmStudyError:
+    except (SwarmStudyError, OSError, ValueError):  # ValueError: a meta.json not UTF-8 text
+        meta = None
+    if not isinstance(meta, dict):  # the run's metrics row reports what is wrong with it
         return {"quality_flags": "", "flagged": False}
-    flags = quality_flags(meta)
-    v = meta_validity(meta) if meta.get("kind") else None
+    try:
+        flags = quality_flags(meta)
+    except (TypeError, ValueError):  # a quality field that is not a number
+        flags = ["meta.json quality fields are not numbers"]
+    try:
+        v = meta_validity(meta) if meta.get("kind") else None
+    except ValueError:  # a kind that is no run step kind: the row cannot be judged
+        v = None
     return {
         "valid": v.valid if v is not None else None,
         "invalid_reason": v.reason if v is not None else "",
