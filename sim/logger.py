@@ -291,3 +291,5 @@ def read_meta(run_dir: Path) -> dict[str, Any]:
         raise LogError(f"{path}: missing; not a run folder") from exc
     except json.JSONDecodeError as exc:
         raise LogError(f"{path}: not valid JSON ({exc})") from exc
+    except UnicodeDecodeError as exc:
+        raise LogError(f"{path}: not UTF-8 text ({exc.reason} at byte {exc.start})") from exc

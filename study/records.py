@@ -817,6 +817,18 @@ def _run_validity(path: Path, meta: Mapping[str, Any]) -> RunValidity:
         raise RecordError(f"{path}: {exc}") from exc
 
 
+def _inside_name(name: str, *, subfolders: bool = False) -> bool:
+    """``name`` stays inside the participant's folder: a plain name (a run id), or with
+    ``subfolders`` a relative path of plain names (``questionnaires/body_tlx.json``); never
+    absolute, never ``..``, no backslash or drive colon."""
+    if not name or "\\" in name or ":" in name:
+        return False
+    parts = name.split("/")
+    if len(parts) > 1 and not subfolders:
+        return False
+    return all(part not in ("", ".", "..") for part in parts)
+
+
 def _check_session_shape(path: Path, pid: str, session: dict[str, Any]) -> None:
     """The fields of ``session.json`` that resuming relies on have the right types."""
 
@@ -838,6 +850,10 @@ def _check_session_shape(path: Path, pid: str, session: dict[str, Any]) -> None:
             for field in ("file", "run_id"):
                 if field in item and not isinstance(item[field], str):
                     raise bad(f"{key}[{n}].{field} must be text, got {item[field]!r}")
+                # A name inside the participant's folder: never a path that leads out of it.
+                value = item.get(field)
+                if isinstance(value, str) and not _inside_name(value, subfolders=field == "file"):
+                    raise bad(f"{key}[{n}].{field} must name a file in the folder, got {value!r}")
     if not isinstance(session.get("protocol", {}), dict):
         raise bad("protocol must be an object")
 

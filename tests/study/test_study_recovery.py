@@ -208,3 +208,19 @@ def test_a_run_folder_named_by_the_session_that_is_gone_is_a_clear_error(tmp_pat
     with pytest.raises(RecordError, match=run_dir.name):
         root.open("P01")
     assert root.listing()[0].problem is not None
+
+
+@pytest.mark.parametrize("field, value", [("run_id", "../P02/runs/x"), ("run_id", "/abs"),
+                                          ("file", "../../etc/passwd"), ("file", "/abs.json")])  # fmt: skip
+def test_a_session_naming_a_file_outside_the_folder_is_refused(tmp_path, field, value) -> None:
+    """A session.json whose record or run id leads out of the participant's folder is one error
+    naming the field, never a read elsewhere (found by the records fuzz)."""
+    results = ResultsRoot(tmp_path)
+    p = results.register("P01", seed=5, synthetic=True)
+    p.close()
+    path = tmp_path / "P01" / "session.json"
+    session = json.loads(path.read_text())
+    session["attempts"].append({"step": "consent", "at": "2026-01-01T00:00:00Z", field: value})
+    path.write_text(json.dumps(session))
+    with pytest.raises(RecordError, match=f"attempts.*{field} must name a file in the folder"):
+        results.open("P01", write=False)
