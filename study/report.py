@@ -273,15 +273,27 @@ def _metrics_row(run_dir: str) -> tuple[dict[str, Any], str]:
         meta = read_meta(d)
         if not isinstance(meta, dict):
             raise LogError(f"{d / 'meta.json'}: not a JSON object")
+        for key in _IDENTITY_TEXT:
+            if meta.get(key) is not None and not isinstance(meta[key], str):
+                raise LogError(f"{d / 'meta.json'}: {key} must be text, got {meta[key]!r}")
         row = compute_metrics(d).flat()
         row["error"] = ""
         return row, ""
     except (LogError, *_FILE_ERRORS) as exc:
         error = _file_problem(exc, d / "meta.json") if isinstance(exc, OSError) else str(exc)
         meta = meta if isinstance(meta, dict) else {}
-        row = {k: meta.get(k) for k in ("interface", "step", "kind", "recorded", "outcome")}
+        row = {k: _text_or_none(meta.get(k)) for k in _IDENTITY_TEXT}
+        row["recorded"] = meta.get("recorded") if isinstance(meta.get("recorded"), bool) else None
         row["error"] = error
         return row, error
+
+
+# The fields of a run's meta.json that identify it in runs.csv (grouped on, so text or absent).
+_IDENTITY_TEXT = ("interface", "step", "kind", "outcome")
+
+
+def _text_or_none(value: object) -> str | None:
+    return value if isinstance(value, str) else None
 
 
 def _final_answers(data: dict[str, Any]) -> dict[str, Any]:

@@ -27,6 +27,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from test_study_records import DEMO, _fly, _tlx
@@ -341,3 +342,17 @@ def test_truncated_or_removed(rel: str, data: st.DataObject) -> None:
         return None if n is None else old[:n]
 
     _corrupted(rel, cut)
+
+
+@pytest.mark.parametrize("field", ["interface", "step", "kind", "outcome"])
+def test_a_run_meta_whose_identity_is_not_text_is_a_problem_not_a_crash(field: str) -> None:
+    """Found by the fuzz in a test-repeat pass: ``"interface": []`` in a run's meta.json made the
+    analysis's group-by raise TypeError (unhashable list)."""
+    rel = next(t for t in _targets() if t.endswith("_run2/meta.json"))  # a recorded run, used
+
+    def change(raw: bytes) -> bytes:
+        meta = json.loads(raw)
+        meta[field] = []
+        return json.dumps(meta).encode()
+
+    _corrupted(rel, change)
