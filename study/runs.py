@@ -1,13 +1,12 @@
-"""The run pipeline, Qt-free: open a run, step it, judge it, close it.
+"""The run pipeline, Qt-free: open a run, step it, close it.
 
 Every run goes through :class:`Run`, whoever flies it: the headless ``simulate`` command, the
 synthetic study (``demo``) and the console (:class:`study.runjob.RunJob`). A :class:`Run` is an
 open run: its :class:`~sim.simulation.Simulation` and the :class:`~sim.logger.RunLogger` of its
 folder. :meth:`Run.open` writes ``meta.json`` (course, its version and sha256, seed, settings and
 whatever the caller adds); :meth:`Run.step` ticks the simulation and appends the tick's events
-and sample; :meth:`Run.validity` is the one rule of :mod:`study.validity`; :meth:`Run.close`
-closes the logger with the outcome and the summary and releases pybullet, whatever happened
-before. After each step :attr:`Run.progress` is the simulation's frozen
+and sample; :meth:`Run.close` closes the logger with the outcome and the summary and releases
+pybullet, whatever happened before. After each step :attr:`Run.progress` is the simulation's frozen
 :class:`~sim.progress.RunProgress`.
 
 A log that cannot be written (disk full, read-only, I/O error) ends the run as a ``fault``:
@@ -38,8 +37,7 @@ from sim.logger import LogWriteError, RunLogger
 from sim.progress import RunProgress
 from sim.simulation import RunSummary, Simulation
 from sim.swarm import SwarmState
-from study.protocol import FREE_PRACTICE, RECORDED_RUN
-from study.validity import RunValidity, run_validity
+from study.protocol import FREE_PRACTICE
 
 log = logging.getLogger(__name__)
 
@@ -62,12 +60,9 @@ class Run:
     Use :meth:`open` to create the folder's logger; a :class:`Run` built on a bare simulation
     (``logger=None``) steps the same way without writing anything (tests, benchmarks)."""
 
-    def __init__(
-        self, sim: Simulation, logger: RunLogger | None = None, *, kind: str | None = None
-    ) -> None:
+    def __init__(self, sim: Simulation, logger: RunLogger | None = None) -> None:
         self.sim = sim
         self.logger = logger
-        self.kind = kind
         self.fault: str | None = None  # why the run's log could not be written
         self._nan_raw = [float("nan")] * (logger.n_raw if logger is not None else 0)
         self._log(sim.state, None)
@@ -86,7 +81,9 @@ class Run:
     ) -> Run:
         """Create ``run_dir``'s logger (``meta.json`` with the course, seed and settings, then
         ``meta``) and the simulation. ``kind`` is the protocol step kind: free practice flies
-        on past the finish, and :meth:`validity` judges the run by it."""
+        on past the finish (a protocol run is judged later, by the participant record's
+        :meth:`~study.records.Participant.finish_run` with the one rule of
+        :mod:`study.validity`)."""
         full = {**course_meta(course), "seed": seed, "config": config.to_dict(), **meta}
         logger = RunLogger(run_dir, config.n_agents, full, raw_columns=raw_columns)
         try:
@@ -94,7 +91,7 @@ class Run:
         except BaseException:
             logger.close(RunOutcome.INTERRUPTED, error="the simulation could not start")
             raise
-        return cls(sim, logger, kind=kind)
+        return cls(sim, logger)
 
     # ---- the run's state --------------------------------------------------------------------
     @property
@@ -207,15 +204,6 @@ class Run:
                 self._fail(exc)
 
     # ---- the end ----------------------------------------------------------------------------
-    def validity(self, abort_reason: str | None = None) -> RunValidity:
-        """The run judged by :mod:`study.validity` (a run without a step kind: as a recorded
-        run, which must finish)."""
-        return run_validity(
-            self.kind or RECORDED_RUN,
-            RunOutcome.closed(self.outcome or RunOutcome.RUNNING),
-            abort_reason,
-        )
-
     def summary(self) -> RunSummary:
         summary = self.sim.summary()
         if self.fault is not None:

@@ -165,15 +165,16 @@ def _fly(slot, outcome="finished", seconds=0.2):
         log.close(outcome)
 
 
-def drive(p, until=None):
-    """Drive a participant through the protocol like the console does."""
+def drive(p, until=None, calibration=None):
+    """Drive a participant through the protocol like the console does (``calibration``: the
+    record to submit; a minimal placeholder by default)."""
     while (step := p.next_step()) is not None and step.id != until:
         if step.kind == "consent":
             p.submit_consent("I agree.", "v1", "E1", True)
         elif step.kind == "demographics":
             p.submit_demographics(DEMO)
         elif step.kind == "calibration":
-            p.submit_calibration({"poses": [], "spans": {"head_yaw_deg": 100.0}})
+            p.submit_calibration(calibration or {"poses": [], "spans": {"head_yaw_deg": 100.0}})
         elif step.is_run:
             slot = p.begin_run()
             _fly(slot, outcome="ended" if step.kind == "free_practice" else "finished")

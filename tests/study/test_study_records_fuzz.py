@@ -30,14 +30,14 @@ from typing import Any
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from test_study_records import DEMO, _fly, _tlx
+from test_study_records import _fly, drive
 
 from core.errors import SwarmStudyError
 from devices.simulated import synthetic_calibration, synthetic_ranges
 from study import records
-from study.questionnaires import SUSResponse
 from study.records import LEDGER_NAME, SESSION_NAME, Participant, ResultsRoot
 from study.report import collect
+from tests.test_course import _paths
 
 PID = "P01"
 
@@ -51,22 +51,8 @@ def _template() -> Path:
     atexit.register(shutil.rmtree, base, ignore_errors=True)
     root = base / "root"
     p = ResultsRoot(root).register(PID, seed=5, synthetic=True)
-    second = p.condition_order[1]
-    while (step := p.next_step()) is not None and step.id != f"{second}.free_practice":
-        if step.kind == "consent":
-            p.submit_consent("I agree.", "v1", "E1", True)
-        elif step.kind == "demographics":
-            p.submit_demographics(DEMO)
-        elif step.kind == "calibration":
-            p.submit_calibration(synthetic_calibration(synthetic_ranges(5), seed=5).to_dict())
-        elif step.is_run:
-            slot = p.begin_run()
-            _fly(slot, outcome="ended" if step.kind == "free_practice" else "finished")
-            assert p.finish_run(slot.run_id)
-        elif step.kind == "tlx":
-            p.submit_tlx(_tlx())
-        elif step.kind == "sus":
-            p.submit_sus(SUSResponse([4, 2] * 5))
+    cal = synthetic_calibration(synthetic_ranges(5), seed=5).to_dict()
+    drive(p, until=f"{p.condition_order[1]}.free_practice", calibration=cal)
     slot = p.begin_run()  # flown to its end, then a crash before the session update
     _fly(slot, outcome="ended")
     p.close()
@@ -162,17 +148,6 @@ _FUZZ = settings(
     deadline=None,
     suppress_health_check=[HealthCheck.too_slow, HealthCheck.function_scoped_fixture],
 )
-
-
-def _paths(obj: Any, prefix: tuple = ()) -> list[tuple]:
-    out = [prefix]
-    if isinstance(obj, dict):
-        for k, v in obj.items():
-            out += _paths(v, (*prefix, k))
-    elif isinstance(obj, list):
-        for i, v in enumerate(obj):
-            out += _paths(v, (*prefix, i))
-    return out
 
 
 def _one_field_changed(raw: bytes, rel: str, data: st.DataObject) -> bytes:
