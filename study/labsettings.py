@@ -1,0 +1,290 @@
+"""The lab settings file (``--settings lab.toml``): every lab-specific value in one validated file.
+
+A lab's values differ from the code defaults in a handful of places (the IMU's serial port and
+sensor id, the transmitter's channel map found by the set-up page, the results folder, LSL), and
+the study's protocol constants must be the same for every participant. Both live in one TOML file
+so that they are written down, versioned with the study and recorded with each session (its
+sha256 and the resolved values go into ``session.json``), instead of being flags typed anew each
+day. Tables (all optional; a missing table or key takes the paper's value)::
+
+    results_root = "participants"        # relative to this file's folder
+
+    [devices.imu]                        # LPMS-B2
+    port = "COM5"                        # or /dev/rfcomm0
+    sensor_id = "auto"                   # or the sensor's id, 1-255
+    forward_axis = "+z"                  # the sensor axis out of the chest
+    stream_hz = 100                      # 5, 10, 25, 50, 100, 200 or 400
+
+    [devices.transmitter.channels]       # written by the transmitter set-up page
+    forward = "Y"                        # HID axis names X Y Z Rx Ry Rz Slider Dial
+    lateral = "Rx"
+    throttle = "Z"
+    yaw = "X"
+    knob = "Ry"
+    invert = []
+    mode = 2
+
+    [devices.headset]
+    enabled = true
+
+    [lsl]
+    enabled = false
+
+    [protocol]                           # study.protocol.ProtocolSettings
+    [body_mapping]                       # devices.mapping_config.BodyMappingConfig
+    [transmitter_mapping]                # devices.mapping_config.TransmitterMappingConfig
+    [sim]                                # sim.config.SimConfig (focal_margin, focal_hold, ...)
+
+Every unknown key and bad value is a :class:`~core.errors.ConfigError` whose field names the file,
+the table and the key (``lab.toml: devices.imu.sensor_id: must be 'auto' or 1-255``): a typo in a
+settings file must never be ignored and silently replaced by a default.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import logging
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import tomli_w
+
+from core.config import config_from_dict, reject_unknown
+from core.errors import ConfigError
+from core.fsio import atomic_write_text
+from devices.mapping_config import BodyMappingConfig, TransmitterMappingConfig
+from devices.taranis import ChannelMap
+from sim.config import SimConfig
+from study.protocol import ProtocolSettings
+
+log = logging.getLogger(__name__)
+
+IMU_STREAM_RATES_HZ = (5, 10, 25, 50, 100, 200, 400)  # the LPMS-B2's selectable rates
+
+
+@dataclass(frozen=True)
+class ImuSettings:
+    port: str = ""
+    sensor_id: int | str = "auto"
+    forward_axis: str = "+z"
+    stream_hz: int = 100
+
+    def __post_init__(self) -> None:
+        p = "devices.imu"
+        if not isinstance(self.port, str):
+            raise ConfigError(f"{p}.port", "must be text, e.g. 'COM5' or '/dev/rfcomm0'")
+        sid = self.sensor_id
+        if sid != "auto" and (
+            isinstance(sid, bool) or not isinstance(sid, int) or not 1 <= sid <= 255
+        ):
+            raise ConfigError(f"{p}.sensor_id", f"must be 'auto' or 1-255, got {sid!r}")
+        from devices.lpms import parse_axis
+
+        parse_axis(self.forward_axis, f"{p}.forward_axis")
+        if isinstance(self.stream_hz, bool) or self.stream_hz not in IMU_STREAM_RATES_HZ:
+            rates = ", ".join(str(r) for r in IMU_STREAM_RATES_HZ)
+            raise ConfigError(
+                f"{p}.stream_hz", f"must be one of {rates} Hz, got {self.stream_hz!r}"
+            )
+
+
+@dataclass(frozen=True)
+class TransmitterSettings:
+    channels: ChannelMap = field(default_factory=ChannelMap)
+
+
+@dataclass(frozen=True)
+class HeadsetSettings:
+    enabled: bool = True
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.enabled, bool):
+            raise ConfigError("devices.headset.enabled", "must be true or false")
+
+
+@dataclass(frozen=True)
+class DeviceSettings:
+    imu: ImuSettings = field(default_factory=ImuSettings)
+    transmitter: TransmitterSettings = field(default_factory=TransmitterSettings)
+    headset: HeadsetSettings = field(default_factory=HeadsetSettings)
+
+
+@dataclass(frozen=True)
+class LslSettings:
+    enabled: bool = False
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.enabled, bool):
+            raise ConfigError("lsl.enabled", "must be true or false")
+
+
+@dataclass(frozen=True)
+class LabSettings:
+    """The resolved lab settings (code defaults where the file is silent)."""
+
+    results_root: str = "participants"
+    devices: DeviceSettings = field(default_factory=DeviceSettings)
+    lsl: LslSettings = field(default_factory=LslSettings)
+    protocol: ProtocolSettings = field(default_factory=ProtocolSettings)
+    body_mapping: BodyMappingConfig = field(default_factory=BodyMappingConfig)
+    transmitter_mapping: TransmitterMappingConfig = field(default_factory=TransmitterMappingConfig)
+    sim: SimConfig = field(default_factory=SimConfig)
+    source: str = ""  # the file read ("" = code defaults)
+    sha256: str = ""  # of the file's bytes
+
+    def results_path(self) -> Path:
+        """The results root; a relative one is taken from the settings file's folder."""
+        p = Path(self.results_root)
+        if not p.is_absolute() and self.source:
+            p = Path(self.source).parent / p
+        return p
+
+    def to_dict(self) -> dict[str, Any]:
+        """The resolved values as plain tables (what ``session.json`` records)."""
+        return {
+            "results_root": self.results_root,
+            "devices": {
+                "imu": dataclasses.asdict(self.devices.imu),
+                "transmitter": {"channels": self.devices.transmitter.channels.to_dict()},
+                "headset": dataclasses.asdict(self.devices.headset),
+            },
+            "lsl": dataclasses.asdict(self.lsl),
+            "protocol": self.protocol.to_dict(),
+            "body_mapping": self.body_mapping.to_dict(),
+            "transmitter_mapping": self.transmitter_mapping.to_dict(),
+            "sim": self.sim.to_dict(),
+        }
+
+    def provenance(self) -> dict[str, Any]:
+        """What a session records: the file, its sha256 and the resolved values."""
+        return {"file": self.source, "sha256": self.sha256, "resolved": self.to_dict()}
+
+
+def _section(data: dict[str, Any], key: str, prefix: str) -> dict[str, Any]:
+    value = data.get(key, {})
+    if not isinstance(value, dict):
+        raise ConfigError(f"{prefix}{key}", f"must be a table, got {type(value).__name__}")
+    return value
+
+
+def settings_from_dict(data: dict[str, Any], source: str = "", sha256: str = "") -> LabSettings:
+    """Validate plain tables (a parsed TOML file) into :class:`LabSettings`."""
+    tables = {
+        "results_root",
+        "devices",
+        "lsl",
+        "protocol",
+        "body_mapping",
+        "transmitter_mapping",
+        "sim",
+    }
+    bad = sorted(set(data) - tables)
+    if bad:
+        raise ConfigError(bad[0], "unknown setting")
+    root = data.get("results_root", "participants")
+    if not isinstance(root, str) or not root:
+        raise ConfigError("results_root", "must be a folder name or path")
+    dev = _section(data, "devices", "")
+    reject_unknown(DeviceSettings, dev, "devices")
+    tx = _section(dev, "transmitter", "devices.")
+    reject_unknown(TransmitterSettings, tx, "devices.transmitter")
+    channels = _section(tx, "channels", "devices.transmitter.")
+    devices = DeviceSettings(
+        imu=config_from_dict(ImuSettings, _section(dev, "imu", "devices."), "devices.imu"),
+        transmitter=TransmitterSettings(channels=ChannelMap.from_dict(channels)),
+        headset=config_from_dict(
+            HeadsetSettings, _section(dev, "headset", "devices."), "devices.headset"
+        ),
+    )
+    sim_table = _section(data, "sim", "")
+    return LabSettings(
+        results_root=root,
+        devices=devices,
+        lsl=config_from_dict(LslSettings, _section(data, "lsl", ""), "lsl"),
+        protocol=ProtocolSettings.from_dict(_section(data, "protocol", "")),
+        body_mapping=BodyMappingConfig.from_dict(_section(data, "body_mapping", "")),
+        transmitter_mapping=TransmitterMappingConfig.from_dict(
+            _section(data, "transmitter_mapping", "")
+        ),
+        sim=_sim_config(sim_table),
+        source=source,
+        sha256=sha256,
+    )
+
+
+def _sim_config(table: dict[str, Any]) -> SimConfig:
+    try:
+        return SimConfig.from_dict(table)
+    except ConfigError as exc:
+        if exc.field.startswith("sim."):
+            raise
+        raise ConfigError(f"sim.{exc.field}", str(exc).split(": ", 1)[-1]) from exc
+    except TypeError as exc:  # a key SimConfig has no field for
+        raise ConfigError("sim", f"unknown setting ({exc})") from exc
+
+
+def _read_tables(path: Path) -> tuple[dict[str, Any], bytes]:
+    try:
+        raw = path.read_bytes()
+    except FileNotFoundError as exc:
+        raise ConfigError(str(path), "settings file not found") from exc
+    except OSError as exc:
+        raise ConfigError(str(path), f"cannot read the settings file ({exc})") from exc
+    try:
+        return tomllib.loads(raw.decode("utf-8")), raw
+    except UnicodeDecodeError as exc:
+        raise ConfigError(str(path), f"is not UTF-8 text ({exc})") from exc
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(str(path), f"is not valid TOML ({exc})") from exc
+
+
+def load(path: Path | str) -> LabSettings:
+    """Read and validate a lab settings file; errors name the file, the table and the key."""
+    p = Path(path)
+    data, raw = _read_tables(p)
+    try:
+        return settings_from_dict(data, source=str(p), sha256=hashlib.sha256(raw).hexdigest())
+    except ConfigError as exc:
+        message = str(exc).split(": ", 1)[-1]
+        raise ConfigError(f"{p.name}: {exc.field}", message) from exc
+
+
+def load_or_default(path: Path | str | None) -> LabSettings:
+    """The file's settings, or the code defaults when no file is named."""
+    return LabSettings() if path is None else load(path)
+
+
+def save_section(path: Path | str, section: tuple[str, ...], table: dict[str, Any]) -> None:
+    """Replace one table of the settings file (creating the file and its parents as needed),
+    keeping every other table; the result is validated before it replaces the file atomically,
+    so a bad table never lands on disk. Comments in the file are not kept (TOML writers drop
+    them), which is why :func:`save_section` logs what it replaced."""
+    if not section:
+        raise ValueError("save_section needs a section name")
+    p = Path(path)
+    data: dict[str, Any] = _read_tables(p)[0] if p.exists() else {}
+    node = data
+    for name in section[:-1]:
+        child = node.setdefault(name, {})
+        if not isinstance(child, dict):
+            raise ConfigError(f"{p.name}: {name}", "is not a table")
+        node = child
+    node[section[-1]] = table
+    text = tomli_w.dumps(data)
+    try:
+        settings_from_dict(tomllib.loads(text))
+    except ConfigError as exc:
+        message = str(exc).split(": ", 1)[-1]
+        raise ConfigError(f"{p.name}: {exc.field}", message) from exc
+    atomic_write_text(p, text)
+    log.info("settings %s: wrote [%s]", p, ".".join(section))
+
+
+def save(path: Path | str, settings: LabSettings) -> None:
+    """Write the whole resolved settings (the console's settings page)."""
+    text = tomli_w.dumps(settings.to_dict())
+    settings_from_dict(tomllib.loads(text))
+    atomic_write_text(Path(path), text)
