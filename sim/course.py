@@ -5,7 +5,11 @@ the start pose, the finish plane, bounding walls (boxes), gates (a wall panel wi
 opening) and stars (trigger spheres, mostly laid out as a grid across each gate opening).
 
 Every problem in a course file raises :class:`~core.errors.CourseError` naming the file and the
-field, for example ``courses/course1.toml: gates[2].opening: expected 2 numbers, got 1``.
+field, for example ``course1.toml: gates[2].opening: expected 2 numbers, got 1``.
+
+The shipped courses are package data in ``sim/courses/`` (found through
+:mod:`importlib.resources`, so an installed wheel has them too); a lab's own course is any file
+passed by path.
 
 The course ``id`` is a name, never a path (it names run folders and stored copies): ASCII
 letters, digits, ``-``, ``_`` and ``.``, not leading with ``.``, no ``..``, at most 64 characters.
@@ -27,10 +31,13 @@ from typing import Any
 import numpy as np
 
 from core.errors import CourseError, LogError
+from core.resources import shipped_dir
 
 log = logging.getLogger(__name__)
 
-COURSES_DIR = Path(__file__).resolve().parent.parent / "courses"
+# The shipped courses (package data, DESIGN.md section 6): a bare id like ``course1`` and the
+# stored copies of edited courses (``archive/``) are looked up here.
+COURSES_DIR: Path = shipped_dir("sim", "courses")
 
 # Upper bounds of a course file (issue 11): generous for any lab, small enough to be harmless.
 MAX_COORD_M = 10_000.0  # |x|, |y|, |z| of every position
@@ -463,7 +470,8 @@ def parse_course(data: dict[str, Any], source: str = "<memory>", sha256: str = "
 
 
 def load_course(path: str | Path) -> Course:
-    """Load and validate a course file; a bare name like ``course1`` looks in ``courses/``."""
+    """Load and validate a course file; a bare name like ``course1`` is a shipped course
+    (:data:`COURSES_DIR`) unless a file of that name exists."""
     import hashlib
 
     p = Path(path)
@@ -530,14 +538,20 @@ def _candidate_paths(where: str, run_dir: Path | None) -> list[str]:
     paths = [where]
     p = Path(where)
     if not p.is_absolute():
-        paths += [str(COURSES_DIR.parent / p), str(COURSES_DIR / p.name)]
+        # Relative names are relative to the checkout: ``sim/courses/course1.toml`` now, and
+        # ``courses/course1.toml`` (subfolders kept) in folders recorded before the courses
+        # moved into the package; last, the bare file name among the shipped courses.
+        paths.append(str(COURSES_DIR.parent.parent / p))
+        if len(p.parts) > 1 and p.parts[0] == "courses":
+            paths.append(str(COURSES_DIR.joinpath(*p.parts[1:])))
+        paths.append(str(COURSES_DIR / p.name))
         if run_dir is not None:
             paths.append(str(Path(run_dir) / p))
     return paths
 
 
 def _stored_copy(course_id: str | None, sha256: str) -> Course | None:
-    """A course file under ``courses/`` (subfolders included, say ``courses/archive/``) whose
+    """A shipped course file (:data:`COURSES_DIR`, subfolders included, say ``archive/``) whose
     sha256 is ``sha256`` and whose id is ``course_id``."""
     import hashlib
 
@@ -569,9 +583,10 @@ def find_run_course(
     (every run since the field was added does):
 
     * a file with that sha256 is the course, wherever it was found;
-    * if the file found has changed since the run (another sha256), a copy under ``courses/``
-      with the recorded sha256 and id is used instead (keep the old version there, say in
-      ``courses/archive/``, when a course is edited);
+    * if the file found has changed since the run (another sha256), a copy among the shipped
+      courses (``sim/courses/``, subfolders included) with the recorded sha256 and id is used
+      instead (keep the old version there, say in ``sim/courses/archive/``, when a course is
+      edited);
     * otherwise :class:`RunCourseChanged` is raised, naming the file and both hashes: metrics,
       gate errors and replays of a run must not silently use geometry it was not flown on.
       ``allow_changed`` (``render --allow-changed-course``, the replay's override, for an
@@ -623,7 +638,7 @@ def find_run_course(
         return stored
     message = (
         f"{where_run}: course file {changed.source} has changed since the run was flown "
-        f"(sha256 now {changed.sha256}, recorded {sha}) and courses/ holds no copy with the "
+        f"(sha256 now {changed.sha256}, recorded {sha}) and {COURSES_DIR} holds no copy with the "
         "recorded sha256"
     )
     if not allow_changed:

@@ -1,8 +1,12 @@
-"""The consent text: versioned files ``consent/consent_v<N>.md`` (the version is the file name).
+"""The consent text: versioned files ``consent_v<N>.md`` (the version is the file name).
 
 A lab adds its ethics-approved text as a new version file; every consent record stores the
 version and the sha256 of the exact text shown (``study.records.Participant.submit_consent``),
 so earlier records keep pointing at the text their participants read.
+
+The shipped text is package data in ``study/consent/`` (found through :mod:`importlib.resources`,
+so an installed wheel has it too); a lab's approved text can also live in a folder of its own,
+passed to :func:`latest_consent_file`, or as a file passed to :func:`load_consent`.
 """
 
 from __future__ import annotations
@@ -12,9 +16,10 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from core.errors import ConfigError
+from core.resources import shipped_dir
 from study.records import sha256_text
 
-CONSENT_DIR = Path(__file__).resolve().parent.parent / "consent"
+CONSENT_DIR: Path = shipped_dir("study", "consent")
 _VERSION_RE = re.compile(r"consent_v(\d+)")
 
 

@@ -1,4 +1,5 @@
-"""Regenerate the shipped course files in ``courses/`` (a developer tool, not used at run time).
+"""Regenerate the shipped course files in ``sim/courses/`` (a developer tool, not used at run
+time: it writes the checkout's files, the package data that ``sim.course`` reads).
 
 Each course is an L-shaped corridor: a straight leg along +x, one 90-degree turn, a second leg.
 Gates are given in the traversal frame of their leg (offset to the right of the direction of
@@ -11,7 +12,7 @@ from __future__ import annotations
 import logging
 from pathlib import Path
 
-OUT = Path(__file__).resolve().parent.parent / "courses"
+OUT = Path(__file__).resolve().parents[1] / "sim" / "courses"
 W, H = 16.0, 12.0  # corridor width and height (m)
 T = 1.0  # wall thickness (m)
 
@@ -160,7 +161,8 @@ def main() -> None:
     }
     OUT.mkdir(exist_ok=True)
     for cid, text in files.items():
-        (OUT / f"{cid}.toml").write_text(text)
+        # LF on every system: a course is identified by the sha256 of its bytes.
+        (OUT / f"{cid}.toml").write_text(text, encoding="utf-8", newline="\n")
         log.info("wrote %s", OUT / f"{cid}.toml")
 
 

@@ -1,0 +1,50 @@
+"""Shipped data through importlib.resources (core/resources.py): a folder on disk as it is, a
+package imported from a zip archive copied out, a missing data folder a ConfigError."""
+
+from __future__ import annotations
+
+import sys
+import zipfile
+from pathlib import Path
+
+import pytest
+
+from core.errors import ConfigError
+from core.resources import shipped_dir
+from sim.course import COURSES_DIR, load_course
+from study.consent import CONSENT_DIR, latest_consent_file
+
+
+def test_shipped_data_lives_inside_the_packages() -> None:
+    import sim
+    import study
+
+    assert Path(sim.__file__).parent / "courses" == COURSES_DIR
+    assert Path(study.__file__).parent / "consent" == CONSENT_DIR
+    assert {p.stem for p in COURSES_DIR.glob("*.toml")} >= {"practice", "course1", "course2"}
+    assert load_course("course2").source == str(COURSES_DIR / "course2.toml")
+    assert latest_consent_file().parent == CONSENT_DIR
+
+
+def test_a_zipped_package_is_copied_out(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    archive = tmp_path / "lib.zip"
+    with zipfile.ZipFile(archive, "w") as z:
+        z.writestr("zpkg_data/__init__.py", "")
+        z.writestr("zpkg_data/data/a.toml", b"x = 1\n")
+        z.writestr("zpkg_data/data/archive/b.toml", b"y = 2\r\n")
+    monkeypatch.syspath_prepend(str(archive))
+    try:
+        folder = shipped_dir("zpkg_data", "data")
+        assert folder.is_dir() and archive not in folder.parents
+        assert (folder / "a.toml").read_bytes() == b"x = 1\n"
+        assert (folder / "archive" / "b.toml").read_bytes() == b"y = 2\r\n"  # bytes kept
+    finally:
+        sys.modules.pop("zpkg_data", None)
+        shipped_dir.cache_clear()
+
+
+def test_a_missing_data_folder_names_it() -> None:
+    with pytest.raises(ConfigError, match=r"sim/nope: the data folder is not installed"):
+        shipped_dir("sim", "nope")
+    with pytest.raises(ConfigError, match=r"no_such_pkg_xyz/data: package"):
+        shipped_dir("no_such_pkg_xyz", "data")
