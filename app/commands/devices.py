@@ -55,6 +55,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     _reconnect_option(tx)
     tx.set_defaults(func=run_transmitter)
 
+    from app.commands import devices_check
+
+    devices_check.register(dsub)
+
 
 RETRY_S = 0.25  # how often a live reading retries a lost device
 DROP_REPORT_S = 1.0  # at most one "dropped" line a second
