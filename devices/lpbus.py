@@ -8,7 +8,34 @@ order, as ``float32`` or, in the 16-bit data mode, as ``int16`` scaled by a per-
 
 Sources checked: LP-Research OpenZen ``src/communication/Modbus.cpp`` (the LP frame format and its
 checksum), ``src/components/ImuComponent.cpp`` and ``src/properties/LegacyImuProperties.cpp`` (the
-payload order, the int16 scale factors, the output bits).
+payload order, the int16 scale factors, the output bits), ``src/InternalTypes.h``
+(``EDevicePropertyV0``: the command ids), ``src/properties/ImuSensorPropertiesV0.h`` (the stream
+rates) (repository witted-research/openzen, a mirror of LP-Research's OpenZen); and OpenMAT's
+``LpSensor/LpmsIoInterface.cpp`` and ``LpSensor/LpmsRegisterDefinitions.h`` (repository
+xkh500/openmat, a mirror of LP-Research's OpenMAT), for the firmware version reply and the
+firmware-dependent int16 scale.
+
+The sensor id. Every frame carries a 16-bit id. OpenZen addresses every command to a legacy
+sensor (LPMS-B2, -CU2) with id 0 (``ConnectionNegotiator.cpp``, ``LegacyCoreProperties.cpp``:
+``send(0, ...)``) and never looks at the id of a reply (``Sensor::processReceivedData`` ignores
+its address argument); LpSensor addresses its ``imuId`` (1 until ``GET_IMU_ID``, command 21,
+returns the sensor's id as a uint32) and also parses replies from any id
+(``LpmsBBluetooth::parseModbusByte``). Neither source documents a broadcast id as such: id 0 is
+what OpenZen, which drives the B2, sends. :mod:`devices.lpms` discovers the id from the first
+reply.
+
+The firmware version. ``GET_FIRMWARE_VERSION`` (command 47) answers three uint32, least
+significant part first: ``patch, minor, major`` (LpSensor reads ``i0, i1, i2`` and prints
+``i2.i1.i0``; OpenZen reverses the int[3] for ``ZenSensorProperty_FirmwareVersion``).
+
+The int16 scale. In the 16-bit data mode OpenZen divides quaternion and Euler by 10000 and heave
+by 1000 for every legacy sensor (``ImuComponent::parseSensorData``). LpSensor divides them by
+10000 (heave 1000) only when ``quaternionPrecisionFix`` is set, which its ``GET_FIRMWARE_VERSION``
+handler sets for firmware 2.0.x with x >= 5 and 1.3.x with x >= 5, and by 1000 (heave 100)
+otherwise. Read as version ranges: 10000 from 1.3.5 up to 2.0.0, 1000 on 2.0.0-2.0.4, 10000 from
+2.0.5 on (LpSensor's literal test would also give 1000 for 2.1 and later, which OpenZen, its
+successor, does not: see :func:`precise_int16`). The other fields keep the same divisor on every
+firmware.
 
 :class:`FrameDecoder` takes bytes in chunks of any size, finds frames, checks them and resyncs after
 junk or a corrupted frame by rescanning from the byte after the false start, so a good frame that
@@ -42,6 +69,8 @@ class Command(IntEnum):
     GET_SENSOR_DATA = 9  # also the command id of streamed samples
     SET_TRANSMIT_DATA = 10
     SET_STREAM_FREQ = 11
+    GET_IMU_ID = 21  # uint32: the sensor's id (LpSensor LpmsRegisterDefinitions.h)
+    GET_FIRMWARE_VERSION = 47  # 3 x uint32: patch, minor, major
     SET_LPBUS_DATA_MODE = 75
 
 
@@ -66,8 +95,84 @@ BIT_ALTITUDE = 1 << 19
 BIT_LINEAR_ACC = 1 << 21
 BIT_INT16 = 1 << 22
 
-STREAM_FREQ_MIN = 5
-STREAM_FREQ_MAX = 400
+# The stream rates a legacy sensor accepts, in Hz; SET_STREAM_FREQ carries the rate itself as a
+# uint32 (OpenZen ImuSensorPropertiesV0.h supportedSamplingRates; LpSensor
+# LpmsRegisterDefinitions.h LPMS_STREAM_FREQ_5HZ .. _400HZ). OpenZen rounds any other request up
+# to the next of these; this driver refuses it instead, so the configured rate is the real one.
+STREAM_RATES_HZ: tuple[int, ...] = (5, 10, 25, 50, 100, 200, 400)
+STREAM_FREQ_MIN = STREAM_RATES_HZ[0]
+STREAM_FREQ_MAX = STREAM_RATES_HZ[-1]
+# Bits 0-2 of the GET_CONFIG word give the rate the sensor runs at (OpenZen
+# LegacyImuProperties.cpp getOutputDataSamplingRate; LpSensor LPMS_STREAM_FREQ_MASK): code 0 is
+# 5 Hz ... 6 is 400 Hz, 7 is 800 Hz (other LPMS models).
+STREAM_FREQ_MASK = 0x7
+_RATE_CODES: tuple[int, ...] = (*STREAM_RATES_HZ, 800)
+
+
+def stream_rate_code(hz: int) -> int:
+    """The GET_CONFIG rate code of ``hz`` (a value of :data:`STREAM_RATES_HZ` or 800)."""
+    try:
+        return _RATE_CODES.index(hz)
+    except ValueError:
+        raise ValueError(f"{hz} Hz is not an LPMS stream rate") from None
+
+
+def config_stream_hz(config: int) -> int:
+    """The stream rate a GET_CONFIG word reports, in Hz."""
+    return _RATE_CODES[config & STREAM_FREQ_MASK]
+
+
+@dataclass(frozen=True, order=True)
+class FirmwareVersion:
+    """A sensor firmware version, ``major.minor.patch``."""
+
+    major: int
+    minor: int
+    patch: int
+
+    def __str__(self) -> str:
+        return f"{self.major}.{self.minor}.{self.patch}"
+
+    @classmethod
+    def parse(cls, text: str) -> FirmwareVersion:
+        """``"2.0.5"`` -> FirmwareVersion(2, 0, 5); ValueError for anything else."""
+        parts = text.strip().split(".")
+        if len(parts) != 3 or not all(p.isdigit() for p in parts):
+            raise ValueError(f"expected a firmware version like 2.0.5, got {text!r}")
+        major, minor, patch = (int(p) for p in parts)
+        return cls(major, minor, patch)
+
+    @classmethod
+    def from_payload(cls, data: bytes) -> FirmwareVersion:
+        """Decode a ``GET_FIRMWARE_VERSION`` reply: uint32 patch, minor, major."""
+        if len(data) != 12:
+            raise ValueError(f"expected a 12-byte firmware version, got {len(data)} bytes")
+        patch, minor, major = struct.unpack("<III", data)
+        return cls(major, minor, patch)
+
+    def payload(self) -> bytes:
+        """The ``GET_FIRMWARE_VERSION`` reply payload (the emulator's side)."""
+        return struct.pack("<III", self.patch, self.minor, self.major)
+
+
+PRECISION_FIX_FROM = FirmwareVersion(2, 0, 5)  # and 1.3.5 .. 1.x on first-generation sensors
+_PRECISION_FIX_OLD = (FirmwareVersion(1, 3, 5), FirmwareVersion(2, 0, 0))
+
+
+def precise_int16(firmware: FirmwareVersion) -> bool:
+    """Whether ``firmware`` sends int16 quaternion and Euler values scaled by 10000 (True) or by
+    1000 (False), heave by 1000 or 100. LpSensor ``LpmsIoInterface.cpp`` (GET_FIRMWARE_VERSION)
+    sets its ``quaternionPrecisionFix`` for 2.0.x, x >= 5, and 1.3.x, x >= 5; versions after
+    2.0.x are taken as fixed too, since OpenZen ``ImuComponent.cpp`` uses 10000 for every legacy
+    sensor."""
+    if firmware >= PRECISION_FIX_FROM:
+        return True
+    lo, hi = _PRECISION_FIX_OLD
+    return lo <= firmware < hi
+
+
+# int16 divisors that differ on firmware without the precision fix (LpSensor parseSensorData).
+LEGACY_INT16_DIVISORS: dict[str, float] = {"quaternion": 1000.0, "euler": 1000.0, "heave": 100.0}
 
 
 @dataclass(frozen=True)
@@ -238,12 +343,26 @@ class SensorData:
 
 
 class PayloadLayout:
-    """The payload layout a transmit-data mask implies (the int16 bit selects the number format)."""
+    """The payload layout a transmit-data mask implies (the int16 bit selects the number format).
 
-    def __init__(self, mask: int) -> None:
+    ``precise`` picks the int16 divisors of quaternion, Euler and heave: True for firmware with
+    LP-Research's precision fix (10000, 10000, 1000), False for older firmware (1000, 1000, 100);
+    see :func:`precise_int16`. It does not matter in the float32 mode.
+    """
+
+    def __init__(self, mask: int, precise: bool = True) -> None:
         self.mask = mask
         self.int16 = bool(mask & BIT_INT16)
-        self.fields = tuple(f for f in FIELDS if mask & f.bit)
+        self.precise = precise
+        fields = tuple(f for f in FIELDS if mask & f.bit)
+        if not precise:
+            fields = tuple(
+                _Field(f.name, f.bit, f.count, LEGACY_INT16_DIVISORS[f.name])
+                if f.name in LEGACY_INT16_DIVISORS
+                else f
+                for f in fields
+            )
+        self.fields = fields
         n = sum(f.count for f in self.fields)
         self._struct = struct.Struct("<I" + ("h" if self.int16 else "f") * n)
 
@@ -283,13 +402,15 @@ class PayloadLayout:
         return self._struct.pack(*flat)
 
 
-_LAYOUTS: dict[int, PayloadLayout] = {}
+_LAYOUTS: dict[tuple[int, bool], PayloadLayout] = {}
 
 
-def layout_for(mask: int) -> PayloadLayout:
-    """A cached :class:`PayloadLayout` for the output bits of ``mask``."""
-    key = mask & (OUTPUT_BITS | BIT_INT16)
+def layout_for(mask: int, precise: bool = True) -> PayloadLayout:
+    """A cached :class:`PayloadLayout` for the output bits of ``mask`` (``precise``: the int16
+    scale of firmware with the precision fix, :func:`precise_int16`)."""
+    bits = mask & (OUTPUT_BITS | BIT_INT16)
+    key = (bits, precise)
     layout = _LAYOUTS.get(key)
     if layout is None:
-        layout = _LAYOUTS[key] = PayloadLayout(key)
+        layout = _LAYOUTS[key] = PayloadLayout(bits, precise)
     return layout

@@ -184,3 +184,76 @@ def test_int16_values_saturate_instead_of_wrapping() -> None:
 def test_encode_refuses_out_of_range_fields() -> None:
     with pytest.raises(ValueError, match="sensor_id"):
         encode_frame(1, b"", sensor_id=70000)
+
+
+# ------------------------------------------------------------------------------------------------
+# Firmware version, int16 scale by firmware, stream rates
+
+# GET_FIRMWARE_VERSION (47 = 0x2F), empty request: LRC = 1 + 47 = 48 = 0x30
+GET_FIRMWARE = h("3A 0100 2F00 0000 3000 0D0A")
+# its reply for firmware 2.0.5: uint32 patch 5, minor 0, major 2; LRC = 1 + 47 + 12 + 7 = 67
+FIRMWARE_2_0_5 = h("3A 0100 2F00 0C00 05000000 00000000 02000000 4300 0D0A")
+
+
+def test_firmware_version_request_and_reply_golden_bytes() -> None:
+    assert encode_frame(Command.GET_FIRMWARE_VERSION) == GET_FIRMWARE
+    (frame,) = FrameDecoder().feed(FIRMWARE_2_0_5)
+    assert frame.command == Command.GET_FIRMWARE_VERSION == 47
+    fw = lpbus.FirmwareVersion.from_payload(frame.data)
+    assert fw == lpbus.FirmwareVersion(2, 0, 5) and str(fw) == "2.0.5"
+    assert encode_frame(Command.GET_FIRMWARE_VERSION, fw.payload()) == FIRMWARE_2_0_5
+    with pytest.raises(ValueError, match="12-byte"):
+        lpbus.FirmwareVersion.from_payload(b"\x00" * 4)
+
+
+@pytest.mark.parametrize(
+    ("version", "precise"),
+    [
+        ("1.3.4", False),
+        ("1.3.5", True),  # LpSensor: 1.3.x, x >= 5
+        ("1.3.9", True),
+        ("2.0.0", False),
+        ("2.0.4", False),
+        ("2.0.5", True),  # LpSensor: 2.0.x, x >= 5
+        ("2.0.12", True),
+        ("2.1.0", True),  # after 2.0.x: OpenZen's 10000
+        ("0.9.0", False),
+    ],
+)
+def test_int16_precision_by_firmware_version(version: str, precise: bool) -> None:
+    assert lpbus.precise_int16(lpbus.FirmwareVersion.parse(version)) is precise
+
+
+def test_firmware_version_text_is_checked() -> None:
+    for bad in ("2.0", "2.0.x", "", "2.0.5.1", "-1.0.0"):
+        with pytest.raises(ValueError, match="firmware version"):
+            lpbus.FirmwareVersion.parse(bad)
+
+
+def test_old_firmware_divides_quaternion_euler_and_heave_by_less() -> None:
+    """The same int16 bytes read with the pre-2.0.5 scale are ten times larger (heave too); the
+    other fields keep their divisor."""
+    (frame,) = FrameDecoder().feed(DATA_I16)
+    mask = lpbus.BIT_QUATERNION | lpbus.BIT_EULER | lpbus.BIT_INT16
+    old = layout_for(mask, precise=False).decode(frame.data)
+    assert old.quaternion == pytest.approx((7.071, 0.0, 7.071, 0.0), abs=1e-12)
+    assert old.euler == pytest.approx((0.0, 15.708, 0.0), abs=1e-12)
+    full = lpbus.OUTPUT_BITS | lpbus.BIT_INT16
+    by_name = {f.name: f.int16_divisor for f in layout_for(full, precise=False).fields}
+    new = {f.name: f.int16_divisor for f in layout_for(full).fields}
+    changed = {k for k in new if new[k] != by_name[k]}
+    assert changed == {"quaternion", "euler", "heave"}
+    assert (by_name["quaternion"], by_name["euler"], by_name["heave"]) == (1000, 1000, 100)
+    assert layout_for(mask, precise=False) is layout_for(mask, precise=False)  # cached
+    assert layout_for(mask, precise=False) is not layout_for(mask)
+
+
+def test_stream_rates_and_their_config_codes() -> None:
+    assert lpbus.STREAM_RATES_HZ == (5, 10, 25, 50, 100, 200, 400)
+    assert [lpbus.stream_rate_code(hz) for hz in lpbus.STREAM_RATES_HZ] == list(range(7))
+    # GET_CONFIG bits 0-2 carry the rate; the output bits above do not disturb it
+    assert lpbus.config_stream_hz(0x00070004) == 100
+    assert lpbus.config_stream_hz(lpbus.BIT_INT16 | 6) == 400
+    assert lpbus.config_stream_hz(7) == 800
+    with pytest.raises(ValueError, match="120 Hz"):
+        lpbus.stream_rate_code(120)
