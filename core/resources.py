@@ -32,21 +32,25 @@ log = logging.getLogger(__name__)
 def shipped_dir(package: str, name: str) -> Path:
     """The folder ``name`` shipped inside ``package`` (``shipped_dir("sim", "courses")``).
 
-    Raises :class:`~core.errors.ConfigError` when the package has no such folder: an install
-    that lost its package data should fail naming what is missing, not later with an empty
-    list of courses."""
+    The modules call this at import, so an install that lost its package data does not fail
+    there, with a traceback before any command can report it: the folder's path is returned
+    anyway, a warning is logged, and the first read of a file in it fails naming the path.
+    Raises :class:`~core.errors.ConfigError` when ``package`` is not importable, or when it is
+    imported from an archive that lacks the folder."""
     try:
         root = resources.files(package)
     except ModuleNotFoundError as exc:
         raise ConfigError(f"{package}/{name}", f"package {package!r} not found") from exc
     node = root / name
+    if isinstance(node, Path):
+        if not node.is_dir():
+            log.warning("%s: the data folder is not installed (check package-data)", node)
+        return node
     if not node.is_dir():
         raise ConfigError(
             f"{package}/{name}",
             f"the data folder is not installed with package {package!r} (check package-data)",
         )
-    if isinstance(node, Path):
-        return node
     tmp = Path(tempfile.mkdtemp(prefix=f"swarm-study-{package}-{name}-"))
     atexit.register(shutil.rmtree, tmp, True)
     _copy_tree(node, tmp)

@@ -16,7 +16,12 @@ _ROOT = Path(__file__).resolve().parent.parent
 
 @functools.cache
 def git_sha() -> str | None:
-    """The commit of the source tree (with ``-dirty`` when it has uncommitted changes)."""
+    """The commit of the source tree (with ``-dirty`` when it has uncommitted changes), or None
+    for an installed wheel: its packages sit in site-packages, which may well be inside some
+    git work tree (a ``.venv`` in a checkout) whose commit says nothing about the installed
+    code. Only a source checkout, the folder holding ``pyproject.toml``, is asked."""
+    if not (_ROOT / "pyproject.toml").is_file():
+        return None
     try:
         sha = subprocess.run(
             ["git", "rev-parse", "HEAD"], cwd=_ROOT, capture_output=True, text=True, timeout=5

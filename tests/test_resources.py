@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from core.errors import ConfigError
+from core.errors import ConfigError, CourseError
 from core.resources import shipped_dir
 from sim.course import COURSES_DIR, load_course
 from study.consent import CONSENT_DIR, latest_consent_file
@@ -43,8 +43,27 @@ def test_a_zipped_package_is_copied_out(tmp_path: Path, monkeypatch: pytest.Monk
         shipped_dir.cache_clear()
 
 
-def test_a_missing_data_folder_names_it() -> None:
-    with pytest.raises(ConfigError, match=r"sim/nope: the data folder is not installed"):
-        shipped_dir("sim", "nope")
+def test_a_missing_data_folder_is_named_when_read(caplog: pytest.LogCaptureFixture) -> None:
+    import sim
+
+    folder = shipped_dir("sim", "nope")  # at import: no traceback before a command can report
+    assert folder == Path(sim.__file__).parent / "nope" and not folder.exists()
+    assert "nope: the data folder is not installed" in caplog.text
+    with pytest.raises(CourseError, match=r"nope.x\.toml: <file>: cannot read"):
+        load_course(folder / "x.toml")
     with pytest.raises(ConfigError, match=r"no_such_pkg_xyz/data: package"):
         shipped_dir("no_such_pkg_xyz", "data")
+
+
+def test_a_zipped_package_without_the_folder_is_a_config_error(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    archive = tmp_path / "lib.zip"
+    with zipfile.ZipFile(archive, "w") as z:
+        z.writestr("zpkg_nodata/__init__.py", "")
+    monkeypatch.syspath_prepend(str(archive))
+    try:
+        with pytest.raises(ConfigError, match=r"zpkg_nodata/data: the data folder is not"):
+            shipped_dir("zpkg_nodata", "data")
+    finally:
+        sys.modules.pop("zpkg_nodata", None)
