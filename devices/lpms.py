@@ -6,11 +6,27 @@ The driver takes a transport (STYLE.md 5): a port name or URL that it opens with
 connect sequence, each step waiting for the sensor's reply with a time-out:
 
 1. ``GOTO_COMMAND_MODE`` -> ACK, then ``settle_s`` of discarding what still arrives
-2. ``SET_LPBUS_DATA_MODE`` (float32 or int16) -> ACK
-3. ``SET_TRANSMIT_DATA`` (the output mask) -> ACK
-4. ``SET_STREAM_FREQ`` (100 Hz by default) -> ACK
-5. ``GET_CONFIG`` -> the configuration word, whose output bits fix the payload layout
-6. ``GOTO_STREAM_MODE`` -> ACK
+2. ``GET_FIRMWARE_VERSION`` -> patch, minor, major (fixes the int16 scale)
+3. ``SET_LPBUS_DATA_MODE`` (float32 or int16) -> ACK
+4. ``SET_TRANSMIT_DATA`` (the output mask) -> ACK
+5. ``SET_STREAM_FREQ`` (100 Hz by default; 5, 10, 25, 50, 100, 200 or 400) -> ACK
+6. ``GET_CONFIG`` -> the configuration word, whose output bits fix the payload layout
+7. ``GOTO_STREAM_MODE`` -> ACK
+
+The sensor id. With ``sensor_id=None`` (the default) the driver discovers it: the first
+``GOTO_COMMAND_MODE`` goes to id 0, as OpenZen addresses every command to a legacy sensor
+(``src/communication/ConnectionNegotiator.cpp``, repository witted-research/openzen), a retry to
+id 1 (LpSensor's starting ``imuId``, ``LpSensor/LpmsIoInterface.cpp``, repository
+xkh500/openmat), alternately; the reply is taken from whatever id it carries, and from then on
+the driver addresses that id and ignores frames from any other (counted as ``foreign_frames``).
+Discovery runs again on every reconnect. With ``sensor_id=N`` it addresses and accepts only N.
+
+The int16 scale. In the 16-bit data mode quaternion and Euler arrive divided by 10000 on firmware
+with LP-Research's precision fix and by 1000 before it (:func:`devices.lpbus.precise_int16`:
+2.0.5 and later, and 1.3.5-1.x); the firmware version read in step 2 picks it, or
+``int16_divisor`` (1000 or 10000) forces it. In the float32 mode a firmware version that cannot
+be read is only a warning; in the int16 mode without ``int16_divisor`` it fails the connect,
+since guessing would scale every angle by ten.
 
 Then :meth:`LpmsB2.poll` decodes the streamed ``GET_SENSOR_DATA`` frames into
 :class:`~devices.base.ImuSample`. :meth:`LpmsB2.start` runs a reader thread
@@ -43,6 +59,10 @@ from devices.sources import Latest, ReaderThread
 log = logging.getLogger(__name__)
 
 DEFAULT_OUTPUTS = lpbus.BIT_QUATERNION | lpbus.BIT_EULER | lpbus.BIT_ANGULAR_VELOCITY
+# Ids tried, in turn, while the sensor id is unknown: 0 as OpenZen sends to every legacy sensor,
+# 1 as LpSensor starts with (and the factory default).
+DISCOVERY_IDS: tuple[int, ...] = (0, lpbus.DEFAULT_SENSOR_ID)
+INT16_DIVISORS: tuple[int | None, ...] = (None, 1000, 10000)
 
 
 class SerialLike(Protocol):
@@ -113,9 +133,10 @@ class LpmsB2(ReaderThread):
         self,
         port: str | SerialLike,
         *,
-        sensor_id: int = lpbus.DEFAULT_SENSOR_ID,
+        sensor_id: int | None = None,
         stream_hz: int = 100,
         int16: bool = False,
+        int16_divisor: int | None = None,
         outputs: int = DEFAULT_OUTPUTS,
         baudrate: int = 115200,
         ack_timeout_s: float = 1.0,
@@ -127,10 +148,25 @@ class LpmsB2(ReaderThread):
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
         super().__init__("lpms-b2")
-        if not lpbus.STREAM_FREQ_MIN <= stream_hz <= lpbus.STREAM_FREQ_MAX:
+        if isinstance(stream_hz, bool) or stream_hz not in lpbus.STREAM_RATES_HZ:
+            rates = ", ".join(str(r) for r in lpbus.STREAM_RATES_HZ)
             raise ConfigError(
                 "imu.stream_hz",
-                f"must be in [{lpbus.STREAM_FREQ_MIN}, {lpbus.STREAM_FREQ_MAX}] Hz, got {stream_hz}",
+                f"must be one of {rates} Hz (the sensor's rates), got {stream_hz!r}",
+            )
+        if sensor_id is not None and (
+            isinstance(sensor_id, bool)
+            or not isinstance(sensor_id, int)
+            or not 0 <= sensor_id <= 0xFFFF
+        ):
+            raise ConfigError(
+                "imu.sensor_id",
+                f"must be None (discover) or an id in [0, 65535], got {sensor_id!r}",
+            )
+        if int16_divisor not in INT16_DIVISORS:
+            raise ConfigError(
+                "imu.int16_divisor",
+                f"must be None (from the firmware version), 1000 or 10000, got {int16_divisor!r}",
             )
         if not outputs & (lpbus.BIT_QUATERNION | lpbus.BIT_EULER):
             raise ConfigError("imu.outputs", "must enable the quaternion or the Euler output")
@@ -148,10 +184,15 @@ class LpmsB2(ReaderThread):
                 raise ConfigError(fname, f"must be > 0, got {value!r}")
         if retries < 0:
             raise ConfigError("imu.retries", "must be >= 0")
-        self.sensor_id = sensor_id
+        self.sensor_id = sensor_id  # as configured: None discovers it on every connect
+        self.active_id: int | None = sensor_id  # the id addressed and accepted now
         self.stream_hz = stream_hz
         self.nominal_hz = float(stream_hz)  # the rate the run loop's quality block expects
         self.int16 = int16
+        self.int16_divisor = int16_divisor
+        self.firmware: lpbus.FirmwareVersion | None = None  # read on connect
+        self.precise_int16 = True  # the int16 scale in use (see lpbus.precise_int16)
+        self.reported_hz: int | None = None  # the stream rate of the last GET_CONFIG word
         self.outputs = outputs
         self.baudrate = baudrate
         self.ack_timeout_s = ack_timeout_s
@@ -212,45 +253,119 @@ class LpmsB2(ReaderThread):
         if not chunk:
             return []
         frames = []
+        active = self.active_id
         for frame in self.decoder.feed(chunk):
             self.stats.frames += 1
-            if frame.sensor_id != self.sensor_id:
+            if active is not None and frame.sensor_id != active:
                 self.stats.foreign_frames += 1
                 continue
             frames.append(frame)
         return frames
+
+    @property
+    def int16_scale(self) -> float:
+        """The divisor of int16 quaternion and Euler values in use (10000 or 1000)."""
+        return 10000.0 if self.precise_int16 else 1000.0
+
+    def link_info(self) -> dict[str, int | str | None]:
+        """What the last connect learnt, for the console and a run's metadata."""
+        return {
+            "sensor_id": self.active_id,
+            "sensor_id_configured": "auto" if self.sensor_id is None else self.sensor_id,
+            "firmware": None if self.firmware is None else str(self.firmware),
+            "data_mode": "int16" if self.int16 else "float32",
+            "int16_divisor": int(self.int16_scale) if self.int16 else None,
+            "stream_hz": self.stream_hz,
+            "reported_hz": self.reported_hz,
+        }
 
     # ------------------------------------------------------------------------------------------
     # commands
     def command(
         self, cmd: Command, data: bytes = b"", expect: Command = Command.ACK
     ) -> lpbus.Frame:
-        """Send ``cmd`` and wait for the ``expect`` reply; a NACK or a time-out raises."""
+        """Send ``cmd`` and wait for the ``expect`` reply; a NACK or a time-out raises.
+
+        While the sensor id is unknown (``active_id`` None) the attempts go to the ids of
+        :data:`DISCOVERY_IDS` in turn and the first reply, from any id, fixes ``active_id``."""
         if self._port is None:
             raise DeviceError("LPMS-B2: not open")
-        frame_bytes = lpbus.encode_frame(cmd, data, self.sensor_id)
         attempts = self.retries + 1
+        discovering = self.active_id is None
         for attempt in range(attempts):
-            self._port.write(frame_bytes)
+            target = self.active_id
+            if target is None:
+                target = DISCOVERY_IDS[attempt % len(DISCOVERY_IDS)]
+            self._port.write(lpbus.encode_frame(cmd, data, target))
             deadline = self._clock() + self.ack_timeout_s
             while self._clock() < deadline:
                 for frame in self._frames():
+                    if frame.command not in (Command.NACK, expect):
+                        self.stats.ignored_frames += 1  # streamed data while switching modes
+                        continue
+                    if self.active_id is None:
+                        self.active_id = frame.sensor_id
+                        log.info(
+                            "LPMS-B2: sensor id %d (answered %s sent to id %d)",
+                            frame.sensor_id,
+                            cmd.name,
+                            target,
+                        )
                     if frame.command == Command.NACK:
                         raise ProtocolError(f"LPMS-B2 refused {cmd.name} (NACK)")
-                    if frame.command == expect:
-                        return frame
-                    self.stats.ignored_frames += 1  # streamed data while switching modes
+                    return frame
             log.info(
-                "LPMS-B2: no %s for %s (attempt %d/%d)",
+                "LPMS-B2: no %s for %s (attempt %d/%d, id %d)",
                 expect.name,
                 cmd.name,
                 attempt + 1,
                 attempts,
+                target,
+            )
+        hint = ""
+        if discovering:
+            ids = " and ".join(str(i) for i in DISCOVERY_IDS[:attempts])
+            hint = (
+                f"; sent to id {ids}: if the sensor has another id, set it "
+                "(--sensor-id, devices.imu.sensor_id)"
             )
         raise ProtocolError(
             f"LPMS-B2: no {expect.name} for {cmd.name} within {self.ack_timeout_s:g} s "
-            f"({attempts} attempts)"
+            f"({attempts} attempts){hint}"
         )
+
+    def _read_firmware(self) -> lpbus.FirmwareVersion | None:
+        """Step 2 of the connect sequence: the firmware version, or None where the sensor does
+        not give it and the data mode does not need it."""
+        try:
+            reply = self.command(Command.GET_FIRMWARE_VERSION, expect=Command.GET_FIRMWARE_VERSION)
+            return lpbus.FirmwareVersion.from_payload(reply.data)
+        except (ProtocolError, ValueError) as exc:
+            if self.int16 and self.int16_divisor is None:
+                raise ProtocolError(
+                    f"LPMS-B2: cannot read the firmware version ({exc}); it fixes the int16 "
+                    "scale, so set the int16 divisor (1000 before firmware 2.0.5, else 10000) "
+                    "or use the float32 data mode"
+                ) from exc
+            log.warning("LPMS-B2: firmware version unknown (%s)", exc)
+            return None
+
+    def _pick_int16_scale(self) -> bool:
+        """Whether int16 values use the 10000 scale: forced by ``int16_divisor``, else from the
+        firmware version."""
+        fw = self.firmware
+        by_firmware = None if fw is None else lpbus.precise_int16(fw)
+        if self.int16_divisor is not None:
+            forced = self.int16_divisor == 10000
+            if self.int16 and by_firmware is not None and by_firmware != forced:
+                log.warning(
+                    "LPMS-B2: int16 divisor %d forced; firmware %s implies %d",
+                    self.int16_divisor,
+                    fw,
+                    10000 if by_firmware else 1000,
+                )
+            return forced
+        return True if by_firmware is None else by_firmware
 
     def _drain(self, seconds: float) -> None:
         """Discard what arrives for ``seconds``: stream frames still in flight and any late
@@ -272,10 +387,13 @@ class LpmsB2(ReaderThread):
         if reset is not None:
             reset()
         self.decoder.reset()
+        self.active_id = self.sensor_id  # rediscovered on every connect: the sensor may differ
         mask = self.outputs | (lpbus.BIT_INT16 if self.int16 else 0)
         mode = lpbus.DataMode.INT16 if self.int16 else lpbus.DataMode.FLOAT32
         self.command(Command.GOTO_COMMAND_MODE)
         self._drain(self.settle_s)
+        self.firmware = self._read_firmware()
+        self.precise_int16 = self._pick_int16_scale()
         self.command(Command.SET_LPBUS_DATA_MODE, lpbus.uint32(mode))
         self.command(Command.SET_TRANSMIT_DATA, lpbus.uint32(mask))
         self.command(Command.SET_STREAM_FREQ, lpbus.uint32(self.stream_hz))
@@ -299,8 +417,17 @@ class LpmsB2(ReaderThread):
             log.warning(
                 "LPMS-B2: configuration word disagrees on the 16-bit data mode; using the mode set"
             )
+        self.reported_hz = lpbus.config_stream_hz(config)
+        if self.reported_hz != self.stream_hz:
+            log.warning(
+                "LPMS-B2: asked for %d Hz, the configuration word reports %d Hz",
+                self.stream_hz,
+                self.reported_hz,
+            )
         self.config_word = config
-        self.layout = lpbus.layout_for(enabled | (lpbus.BIT_INT16 if self.int16 else 0))
+        self.layout = lpbus.layout_for(
+            enabled | (lpbus.BIT_INT16 if self.int16 else 0), self.precise_int16
+        )
         self.command(Command.GOTO_STREAM_MODE)
         self.connected = True
         self.status = "streaming"
@@ -309,7 +436,11 @@ class LpmsB2(ReaderThread):
             self.stats.reconnects += 1
         self._connects += 1
         log.info(
-            "LPMS-B2 streaming at %d Hz (%s)", self.stream_hz, "int16" if self.int16 else "float32"
+            "LPMS-B2 id %s, firmware %s, streaming at %d Hz (%s)",
+            self.active_id,
+            self.firmware or "unknown",
+            self.stream_hz,
+            f"int16 / {self.int16_scale:g}" if self.int16 else "float32",
         )
 
     # ------------------------------------------------------------------------------------------
@@ -402,7 +533,8 @@ class LpmsB2(ReaderThread):
         self.stop()
         if self._port is not None and self.connected:
             try:
-                self._port.write(lpbus.encode_frame(Command.GOTO_COMMAND_MODE, b"", self.sensor_id))
+                target = DISCOVERY_IDS[0] if self.active_id is None else self.active_id
+                self._port.write(lpbus.encode_frame(Command.GOTO_COMMAND_MODE, b"", target))
             except OSError as exc:
                 log.debug("LPMS-B2: could not leave stream mode: %s", exc)
         self.connected = False

@@ -11,6 +11,18 @@ the data mode, the stream frequency) and produces sensor-data payloads for a tor
 as sagittal and lateral inclination over time. :class:`PtyEmulator` serves a device on a pty with
 a drift-free streaming schedule. Fault injection for tests: ``silent`` (the radio link is gone:
 no replies, no stream), ``nack`` (commands to refuse) and :meth:`PtyEmulator.inject` (raw bytes).
+
+Its sensor id and firmware version are settings, so tests exercise the driver's id discovery and
+its firmware-dependent int16 scale through a real pty: replies and streamed frames carry the
+device's own id; it answers frames addressed to that id and, unless ``answers_id_zero`` is off,
+to id 0 (OpenZen addresses every command to a legacy sensor with id 0 and drives the B2 that way,
+``src/communication/ConnectionNegotiator.cpp``, witted-research/openzen; whether a real B2 answers
+id 0 because it ignores the id or because 0 is special is not documented). ``GET_FIRMWARE_VERSION``
+answers ``patch, minor, major`` as uint32 and ``GET_IMU_ID`` the id as a uint32 (LpSensor
+``LpmsIoInterface.cpp``, xkh500/openmat); int16 quaternion and Euler values are scaled by 10000 or,
+before firmware 2.0.5, by 1000 (:func:`devices.lpbus.precise_int16`). A stream rate outside the
+sensor's set is refused with a NACK (OpenZen rounds such a request up before sending it, so what
+a real sensor does with one is not known).
 """
 
 from __future__ import annotations
@@ -39,6 +51,7 @@ from devices.sources import ReaderThread
 log = logging.getLogger(__name__)
 
 Motion = Callable[[float], tuple[float, float]]  # t (s) -> (theta_deg, phi_deg)
+DEFAULT_FIRMWARE = lpbus.FirmwareVersion(2, 0, 5)  # the first B2 firmware with 10000 scaling
 
 
 @dataclass(frozen=True)
@@ -102,6 +115,8 @@ class LpmsDevice:
         motion: Motion | None = None,
         *,
         sensor_id: int = lpbus.DEFAULT_SENSOR_ID,
+        firmware: lpbus.FirmwareVersion | str = DEFAULT_FIRMWARE,
+        answers_id_zero: bool = True,
         neutral_wxyz: tuple[float, float, float, float] = (0.5, 0.5, -0.5, 0.5),
         forward_axis: str = "+z",
         noise_deg: float = 0.0,
@@ -109,6 +124,12 @@ class LpmsDevice:
     ) -> None:
         self.motion: Motion = motion or SineMotion()
         self.sensor_id = sensor_id
+        self.firmware = (
+            firmware
+            if isinstance(firmware, lpbus.FirmwareVersion)
+            else lpbus.FirmwareVersion.parse(firmware)
+        )
+        self.answers_id_zero = answers_id_zero
         self.incl = TorsoInclination(neutral_wxyz, forward_axis)
         self.noise_deg = noise_deg
         self._rng = np.random.default_rng(seed)
@@ -122,14 +143,27 @@ class LpmsDevice:
 
     @property
     def config_word(self) -> int:
-        return (self.mask & lpbus.OUTPUT_BITS) | (lpbus.BIT_INT16 if self.int16 else 0)
+        return (
+            (self.mask & lpbus.OUTPUT_BITS)
+            | (lpbus.BIT_INT16 if self.int16 else 0)
+            | lpbus.stream_rate_code(self.stream_hz)
+        )
+
+    @property
+    def precise_int16(self) -> bool:
+        """The int16 scale this firmware sends (10000 when True, else 1000)."""
+        return lpbus.precise_int16(self.firmware)
+
+    def addressed(self, frame: lpbus.Frame) -> bool:
+        """Whether this device answers ``frame``: its own id, or 0 when it answers id 0."""
+        return frame.sensor_id == self.sensor_id or (frame.sensor_id == 0 and self.answers_id_zero)
 
     def _frame(self, command: int, data: bytes = b"") -> bytes:
         return lpbus.encode_frame(command, data, self.sensor_id)
 
     def handle(self, frame: lpbus.Frame, t: float) -> bytes:
         """The reply bytes to one received frame (empty when silent or not addressed to us)."""
-        if self.silent or frame.sensor_id != self.sensor_id:
+        if self.silent or not self.addressed(frame):
             return b""
         cmd = frame.command
         self.commands.append(cmd)
@@ -149,7 +183,7 @@ class LpmsDevice:
             self.mask = value & (lpbus.OUTPUT_BITS | lpbus.BIT_INT16)
             return ack
         if cmd == Command.SET_STREAM_FREQ and value is not None:
-            if not lpbus.STREAM_FREQ_MIN <= value <= lpbus.STREAM_FREQ_MAX:
+            if value not in lpbus.STREAM_RATES_HZ:
                 return nack
             self.stream_hz = value
             return ack
@@ -158,6 +192,10 @@ class LpmsDevice:
             return ack
         if cmd == Command.GET_CONFIG and not frame.data:
             return self._frame(Command.GET_CONFIG, lpbus.uint32(self.config_word))
+        if cmd == Command.GET_FIRMWARE_VERSION and not frame.data:
+            return self._frame(Command.GET_FIRMWARE_VERSION, self.firmware.payload())
+        if cmd == Command.GET_IMU_ID and not frame.data:
+            return self._frame(Command.GET_IMU_ID, lpbus.uint32(self.sensor_id))
         if cmd == Command.GET_SENSOR_DATA and not frame.data:
             return self.sample_frame(t)
         return nack
@@ -183,7 +221,7 @@ class LpmsDevice:
 
     def sample_frame(self, t: float) -> bytes:
         mask = self.config_word
-        layout = lpbus.layout_for(mask)
+        layout = lpbus.layout_for(mask, self.precise_int16)
         ticks = round(t * lpbus.TICKS_PER_SECOND)  # the pose at the time the sensor reports
         values = self.sample_values(ticks / lpbus.TICKS_PER_SECOND)
         return self._frame(Command.GET_SENSOR_DATA, layout.encode(ticks, values))
@@ -295,6 +333,13 @@ class PtyEmulator(ReaderThread):
         self.close()
 
 
+def _firmware(text: str) -> lpbus.FirmwareVersion:
+    try:
+        return lpbus.FirmwareVersion.parse(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog="python -m devices.lpms_emulator",
@@ -304,13 +349,32 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--noise", type=float, default=0.2, help="inclination noise (deg, SD)")
     parser.add_argument("--seconds", type=float, default=0.0, help="stop after N s (0: never)")
     parser.add_argument("--sensor-id", type=int, default=lpbus.DEFAULT_SENSOR_ID)
+    parser.add_argument(
+        "--firmware",
+        type=_firmware,
+        default=DEFAULT_FIRMWARE,
+        help=f"firmware version to report (default {DEFAULT_FIRMWARE}; before 2.0.5 int16 "
+        "quaternion and Euler are scaled by 1000)",
+    )
+    parser.add_argument(
+        "--own-id-only",
+        action="store_true",
+        help="answer only frames addressed to --sensor-id, not to id 0",
+    )
     args = parser.parse_args(argv)
     motion: Motion = (
         SineMotion() if args.motion == "sine" else ScriptedMotion.from_csv(Path(args.motion))
     )
-    device = LpmsDevice(motion, sensor_id=args.sensor_id, noise_deg=args.noise)
+    device = LpmsDevice(
+        motion,
+        sensor_id=args.sensor_id,
+        firmware=args.firmware,
+        answers_id_zero=not args.own_id_only,
+        noise_deg=args.noise,
+    )
     with PtyEmulator(device) as emu:
         sys.stdout.write(f"{emu.port_name}\n")
+        log.info("emulating sensor id %d, firmware %s", device.sensor_id, device.firmware)
         sys.stdout.flush()
         t_end = time.monotonic() + args.seconds if args.seconds > 0 else math.inf
         try:

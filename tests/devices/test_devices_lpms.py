@@ -1,4 +1,5 @@
-"""The LPMS-B2 driver through a scripted port: the connect sequence byte for byte, streaming,
+"""The LPMS-B2 driver through a scripted port: the connect sequence byte for byte (with a fixed
+sensor id, and discovering it), the firmware version and the int16 scale it picks, streaming,
 bad-frame counters, NACKs, time-outs and reconnection; and the torso inclination."""
 
 from __future__ import annotations
@@ -35,12 +36,20 @@ SET_TRANSMIT = h("3A 0100 0A00 0400 00000700 1600 0D0A")
 SET_TRANSMIT_I16 = h("3A 0100 0A00 0400 00004700 5600 0D0A")
 SET_FREQ_100 = h("3A 0100 0B00 0400 64000000 7400 0D0A")
 GET_CONFIG = h("3A 0100 0400 0000 0500 0D0A")
-CONFIG_REPLY = h("3A 0100 0400 0400 00000700 1000 0D0A")  # config word 0x00070000
-CONFIG_REPLY_I16 = h("3A 0100 0400 0400 00004700 5000 0D0A")
+# config word 0x00070004: the three outputs, rate code 4 (100 Hz); LRC = 1 + 4 + 4 + 4 + 7 = 20
+CONFIG_REPLY = h("3A 0100 0400 0400 04000700 1400 0D0A")
+# ... with the int16 bit: 0x00470004; LRC = 1 + 4 + 4 + 4 + 0x47 = 84
+CONFIG_REPLY_I16 = h("3A 0100 0400 0400 04004700 5400 0D0A")
 GOTO_STREAM = h("3A 0100 0700 0000 0800 0D0A")
+# GET_FIRMWARE_VERSION = 47; LRC = 1 + 47 = 48
+GET_FIRMWARE = h("3A 0100 2F00 0000 3000 0D0A")
+# uint32 patch, minor, major: 2.0.5 (LRC = 1 + 47 + 12 + 5 + 2 = 67) and 2.0.4 (66)
+FIRMWARE_2_0_5 = h("3A 0100 2F00 0C00 05000000 00000000 02000000 4300 0D0A")
+FIRMWARE_2_0_4 = h("3A 0100 2F00 0C00 04000000 00000000 02000000 4200 0D0A")
 
 SEQUENCE = [
     (GOTO_COMMAND, ACK),
+    (GET_FIRMWARE, FIRMWARE_2_0_5),
     (SET_MODE_F32, ACK),
     (SET_TRANSMIT, ACK),
     (SET_FREQ_100, ACK),
@@ -57,6 +66,8 @@ def sample_frame(ticks: int, q: tuple[float, float, float, float], int16: bool =
 
 
 def driver(port: ScriptedPort, clock: FakeClock, **kw: object) -> LpmsB2:
+    """A driver with the sensor id fixed at 1 unless ``sensor_id`` is given (None: discover)."""
+    kw.setdefault("sensor_id", 1)
     return LpmsB2(port, clock=clock, **kw)  # type: ignore[arg-type]
 
 
@@ -67,29 +78,170 @@ def test_connect_sequence_byte_for_byte() -> None:
     dev.connect()
     port.assert_consumed()
     assert dev.connected and dev.status == "streaming"
-    assert dev.config_word == 0x00070000
+    assert dev.config_word == 0x00070004 and dev.reported_hz == 100
     assert dev.layout is not None and dev.layout.mask == MASK
+    assert dev.firmware == lpbus.FirmwareVersion(2, 0, 5) and dev.active_id == 1
 
 
 def test_connect_sequence_in_int16_mode() -> None:
     clock = FakeClock()
-    seq = [
+    port = ScriptedPort(int16_sequence(FIRMWARE_2_0_5), clock)
+    dev = driver(port, clock, int16=True)
+    dev.connect()
+    port.assert_consumed()
+    assert dev.int16_scale == 10000
+    port.feed(sample_frame(800, (0.7071, 0.0, 0.7071, 0.0), int16=True))
+    (s,) = dev.poll()
+    assert s.sensor_time_s == 2.0
+    assert s.quat_wxyz == pytest.approx((0.7071, 0.0, 0.7071, 0.0))
+    assert s.gyro == pytest.approx((0.1, 0.2, 0.3))
+
+
+def int16_sequence(firmware_reply: bytes | None) -> list[tuple[bytes, bytes]]:
+    """The int16 connect sequence; ``firmware_reply`` None: the sensor NACKs the version."""
+    return [
         (GOTO_COMMAND, ACK),
+        (GET_FIRMWARE, NACK if firmware_reply is None else firmware_reply),
         (SET_MODE_I16, ACK),
         (SET_TRANSMIT_I16, ACK),
         (SET_FREQ_100, ACK),
         (GET_CONFIG, CONFIG_REPLY_I16),
         (GOTO_STREAM, ACK),
     ]
-    port = ScriptedPort(seq, clock)
+
+
+# int16 quaternion (0.7071, 0, 0.7071, 0) as firmware before 2.0.5 sends it: 707 = 0x02C3, and
+# Euler (0, 0, 0.5) rad as 500 = 0x01F4; angular velocity (0.1, 0.2, 0.3) rad/s as 100, 200, 300.
+# Payload: ticks 800 = 0x320, then w, q, Euler: 4 + 10 x 2 = 24 bytes; their byte sum is 1019,
+# so LRC = 1 + 9 + 24 + 1019 = 1053 = 0x041D.
+OLD_FW_SAMPLE = h(
+    "3A 0100 0900 1800 20030000 6400 C800 2C01 C302 0000 C302 0000 0000 0000 F401 1D04 0D0A"
+)
+
+
+def test_firmware_before_2_0_5_reads_int16_orientation_divided_by_1000() -> None:
+    clock = FakeClock()
+    port = ScriptedPort(int16_sequence(FIRMWARE_2_0_4), clock)
     dev = driver(port, clock, int16=True)
     dev.connect()
     port.assert_consumed()
-    port.feed(sample_frame(800, (0.7071, 0.0, 0.7071, 0.0), int16=True))
+    assert dev.firmware == lpbus.FirmwareVersion(2, 0, 4) and dev.int16_scale == 1000
+    assert dev.link_info()["int16_divisor"] == 1000
+    port.feed(OLD_FW_SAMPLE)
     (s,) = dev.poll()
     assert s.sensor_time_s == 2.0
-    assert s.quat_wxyz == pytest.approx((0.7071, 0.0, 0.7071, 0.0))
-    assert s.gyro == pytest.approx((0.1, 0.2, 0.3))
+    assert s.quat_wxyz == pytest.approx((0.707, 0.0, 0.707, 0.0), abs=1e-12)
+    assert s.euler_rad == pytest.approx((0.0, 0.0, 0.5), abs=1e-12)
+    assert s.gyro == pytest.approx((0.1, 0.2, 0.3), abs=1e-12)  # the gyro scale is the same
+
+
+def test_the_same_old_firmware_bytes_with_the_new_scale_are_no_unit_quaternion() -> None:
+    """Forcing the 10000 divisor on 2.0.4 bytes gives |q| = 0.1: every sample is dropped, which is
+    what reading the scale from the firmware version prevents."""
+    clock = FakeClock()
+    port = ScriptedPort(int16_sequence(FIRMWARE_2_0_4), clock)
+    dev = driver(port, clock, int16=True, int16_divisor=10000)
+    dev.connect()
+    assert dev.int16_scale == 10000
+    port.feed(OLD_FW_SAMPLE)
+    assert dev.poll() == [] and dev.stats.dropped == 1
+
+
+def test_int16_without_a_firmware_version_fails_unless_the_divisor_is_set() -> None:
+    clock = FakeClock()
+    port = ScriptedPort(int16_sequence(None)[:2], clock)
+    with pytest.raises(ProtocolError, match="int16 divisor"):
+        driver(port, clock, int16=True).connect()
+    port.assert_consumed()
+    port = ScriptedPort(int16_sequence(None), clock)
+    dev = driver(port, clock, int16=True, int16_divisor=1000)
+    dev.connect()
+    port.assert_consumed()
+    assert dev.firmware is None and dev.int16_scale == 1000
+
+
+def test_float32_mode_goes_on_without_a_firmware_version() -> None:
+    clock = FakeClock()
+    port = ScriptedPort([SEQUENCE[0], (GET_FIRMWARE, NACK), *SEQUENCE[2:]], clock)
+    dev = driver(port, clock)
+    dev.connect()
+    port.assert_consumed()
+    assert dev.connected and dev.firmware is None
+
+
+# Discovery: GOTO_COMMAND_MODE to id 0 (LRC = 0 + 6 = 6), to id 1 on the retry; the ACK of a
+# sensor with id 7 (LRC = 7); then every command goes to id 7.
+GOTO_COMMAND_ID0 = h("3A 0000 0600 0000 0600 0D0A")
+ACK_ID7 = h("3A 0700 0000 0000 0700 0D0A")
+GET_FIRMWARE_ID7 = h("3A 0700 2F00 0000 3600 0D0A")
+
+
+def id7_sequence(first: list[tuple[bytes, bytes]]) -> list[tuple[bytes, bytes]]:
+    ack = ACK_ID7
+    fw = encode_frame(Command.GET_FIRMWARE_VERSION, lpbus.FirmwareVersion(2, 0, 5).payload(), 7)
+    config = encode_frame(Command.GET_CONFIG, lpbus.uint32(0x00070004), 7)
+    return [
+        *first,
+        (GET_FIRMWARE_ID7, fw),
+        (encode_frame(Command.SET_LPBUS_DATA_MODE, lpbus.uint32(0), 7), ack),
+        (encode_frame(Command.SET_TRANSMIT_DATA, lpbus.uint32(MASK), 7), ack),
+        (encode_frame(Command.SET_STREAM_FREQ, lpbus.uint32(100), 7), ack),
+        (encode_frame(Command.GET_CONFIG, b"", 7), config),
+        (encode_frame(Command.GOTO_STREAM_MODE, b"", 7), ack),
+    ]
+
+
+def test_discovery_takes_the_id_of_the_first_reply() -> None:
+    clock = FakeClock()
+    port = ScriptedPort(id7_sequence([(GOTO_COMMAND_ID0, ACK_ID7)]), clock)
+    dev = driver(port, clock, sensor_id=None)
+    dev.connect()
+    port.assert_consumed()
+    assert dev.active_id == 7 and dev.sensor_id is None
+    assert dev.link_info()["sensor_id"] == 7 and dev.link_info()["sensor_id_configured"] == "auto"
+    port.feed(
+        sample_frame(4, (1, 0, 0, 0)) + encode_frame(9, sample_frame(4, (1, 0, 0, 0))[7:-4], 7)
+    )
+    samples = dev.poll()
+    assert len(samples) == 1 and dev.stats.foreign_frames == 1  # id 1 is foreign now
+
+
+def test_discovery_retries_with_id_1_when_id_0_gets_no_answer() -> None:
+    clock = FakeClock()
+    first = [(GOTO_COMMAND_ID0, b""), (GOTO_COMMAND, ACK_ID7)]
+    port = ScriptedPort(id7_sequence(first), clock)
+    dev = driver(port, clock, sensor_id=None, ack_timeout_s=0.2)
+    dev.connect()
+    port.assert_consumed()
+    assert dev.active_id == 7
+
+
+def test_discovery_that_finds_nothing_says_how_to_set_the_id() -> None:
+    clock = FakeClock()
+    seq = [(GOTO_COMMAND_ID0, b""), (GOTO_COMMAND, b""), (GOTO_COMMAND_ID0, b"")]
+    port = ScriptedPort(seq, clock)
+    with pytest.raises(ProtocolError, match=r"3 attempts\); sent to id 0 and 1: .*--sensor-id"):
+        driver(port, clock, sensor_id=None, ack_timeout_s=0.1).connect()
+    port.assert_consumed()
+
+
+def test_a_fixed_id_ignores_replies_from_another_id() -> None:
+    clock = FakeClock()
+    seq = [(GOTO_COMMAND, ACK_ID7), (GOTO_COMMAND, ACK_ID7)]
+    port = ScriptedPort(seq, clock)
+    with pytest.raises(ProtocolError, match=r"no ACK for GOTO_COMMAND_MODE .*\(2 attempts\)$"):
+        driver(port, clock, ack_timeout_s=0.1, retries=1).connect()
+    port.assert_consumed()
+    assert port.written == [GOTO_COMMAND, GOTO_COMMAND]
+
+
+def test_a_config_word_with_another_rate_is_reported() -> None:
+    clock = FakeClock()
+    at_50 = encode_frame(Command.GET_CONFIG, lpbus.uint32(0x00070003))
+    port = ScriptedPort([*SEQUENCE[:5], (GET_CONFIG, at_50), SEQUENCE[6]], clock)
+    dev = driver(port, clock)
+    dev.connect()
+    assert dev.reported_hz == 50 and dev.link_info()["reported_hz"] == 50
 
 
 def test_streamed_data_before_the_command_mode_ack_is_ignored() -> None:
@@ -128,7 +280,7 @@ def test_streaming_decodes_samples_and_counts_bad_frames() -> None:
 
 def test_a_nack_names_the_command() -> None:
     clock = FakeClock()
-    port = ScriptedPort([(GOTO_COMMAND, ACK), (SET_MODE_F32, NACK)], clock)
+    port = ScriptedPort([*SEQUENCE[:2], (SET_MODE_F32, NACK)], clock)
     with pytest.raises(ProtocolError, match="refused SET_LPBUS_DATA_MODE"):
         driver(port, clock).connect()
     port.assert_consumed()
@@ -157,7 +309,7 @@ def test_a_retry_that_gets_its_ack_goes_on() -> None:
 def test_config_without_orientation_output_is_refused() -> None:
     clock = FakeClock()
     gyro_only = encode_frame(Command.GET_CONFIG, lpbus.uint32(lpbus.BIT_ANGULAR_VELOCITY))
-    seq = [*SEQUENCE[:4], (GET_CONFIG, gyro_only)]
+    seq = [*SEQUENCE[:5], (GET_CONFIG, gyro_only)]
     port = ScriptedPort(seq, clock)
     with pytest.raises(ProtocolError, match="neither quaternion nor Euler"):
         driver(port, clock).connect()
@@ -168,7 +320,7 @@ def test_layout_follows_the_sensors_config_word() -> None:
     """The sensor reports quaternion only: the driver decodes what it really sends."""
     clock = FakeClock()
     quat_only = encode_frame(Command.GET_CONFIG, lpbus.uint32(lpbus.BIT_QUATERNION))
-    port = ScriptedPort([*SEQUENCE[:4], (GET_CONFIG, quat_only), SEQUENCE[5]], clock)
+    port = ScriptedPort([*SEQUENCE[:5], (GET_CONFIG, quat_only), SEQUENCE[6]], clock)
     dev = driver(port, clock)
     dev.connect()
     port.feed(
@@ -243,6 +395,16 @@ def test_driver_configuration_is_validated() -> None:
     port = ScriptedPort()
     with pytest.raises(ConfigError, match=r"imu.stream_hz"):
         LpmsB2(port, stream_hz=1000)  # type: ignore[arg-type]
+    for hz in (120, 30, 800, 0):  # inside the old [5, 400] range too: only the sensor's rates
+        with pytest.raises(ConfigError, match=r"imu.stream_hz: must be one of 5, 10, 25, 50, 100"):
+            LpmsB2(port, stream_hz=hz)  # type: ignore[arg-type]
+    for hz in (5, 10, 25, 50, 100, 200, 400):
+        assert LpmsB2(port, stream_hz=hz).stream_hz == hz  # type: ignore[arg-type]
+    for bad_id in (-1, 70000, True, "7"):
+        with pytest.raises(ConfigError, match=r"imu.sensor_id"):
+            LpmsB2(port, sensor_id=bad_id)  # type: ignore[arg-type]
+    with pytest.raises(ConfigError, match=r"imu.int16_divisor"):
+        LpmsB2(port, int16_divisor=100)  # type: ignore[arg-type]
     with pytest.raises(ConfigError, match=r"imu.outputs"):
         LpmsB2(port, outputs=lpbus.BIT_ANGULAR_VELOCITY)  # type: ignore[arg-type]
     with pytest.raises(ConfigError, match=r"imu.ack_timeout_s"):

@@ -1,6 +1,7 @@
 """The real pyserial driver against the LPMS-B2 emulator on a pseudo-terminal: the connect
-sequence, streaming in both data modes, junk mid-stream, and reconnection after the radio link
-goes silent. Waits poll for a condition with a generous limit; nothing asserts on timing."""
+sequence, streaming in both data modes, sensor-id discovery, the int16 scale picked from the
+firmware version, junk mid-stream, and reconnection after the radio link goes silent. Waits poll
+for a condition with a generous limit; nothing asserts on timing."""
 
 from __future__ import annotations
 
@@ -13,13 +14,15 @@ from collections.abc import Callable
 import pytest
 import serial
 
-from devices.lpbus import Command
+from devices.base import ProtocolError
+from devices.lpbus import Command, FirmwareVersion
 from devices.lpms import LpmsB2, TorsoInclination
 from devices.lpms_emulator import LpmsDevice, PtyEmulator, ScriptedMotion, SineMotion
 
 NEUTRAL = (0.5, 0.5, -0.5, 0.5)
 SEQUENCE = [
     Command.GOTO_COMMAND_MODE,
+    Command.GET_FIRMWARE_VERSION,
     Command.SET_LPBUS_DATA_MODE,
     Command.SET_TRANSMIT_DATA,
     Command.SET_STREAM_FREQ,
@@ -70,6 +73,52 @@ def test_connect_and_stream_over_a_pty(int16: bool) -> None:
     times = [s.sensor_time_s for s in samples]
     assert all(b > a for a, b in itertools.pairwise(times))
     assert dev.stats.bad_frames == 0
+
+
+def check_inclinations(device: LpmsDevice, samples: list, tol: float) -> None:
+    incl = TorsoInclination(NEUTRAL)
+    for s in samples:
+        assert incl.of_sample(s) == pytest.approx(device.motion(s.sensor_time_s), abs=tol)
+
+
+@pytest.mark.parametrize("firmware", ["2.0.4", "2.0.5"])
+def test_discovers_the_sensor_id_and_the_int16_scale_over_a_pty(firmware: str) -> None:
+    """A sensor with id 7 and either firmware: the default driver finds both on its own and
+    reads the right angles (an int16 scale off by ten would leave no unit quaternion)."""
+    device = LpmsDevice(SineMotion(), sensor_id=7, firmware=firmware, neutral_wxyz=NEUTRAL)
+    with PtyEmulator(device) as emu:
+        dev = LpmsB2(emu.port_name, int16=True)
+        try:
+            dev.connect()
+            assert dev.active_id == 7 and dev.firmware == FirmwareVersion.parse(firmware)
+            assert dev.int16_scale == (1000 if firmware == "2.0.4" else 10000)
+            samples = collect(dev, 30)
+        finally:
+            dev.close()
+    assert device.commands == [*SEQUENCE, Command.GOTO_COMMAND_MODE]
+    assert len(samples) >= 30 and dev.stats.dropped == 0 and dev.stats.foreign_frames == 0
+    check_inclinations(device, samples, 0.5 if firmware == "2.0.4" else 0.05)
+
+
+def test_a_sensor_that_answers_only_its_own_id_needs_it_configured() -> None:
+    device = LpmsDevice(sensor_id=7, answers_id_zero=False, neutral_wxyz=NEUTRAL)
+    with PtyEmulator(device) as emu:
+        auto = LpmsB2(emu.port_name, ack_timeout_s=0.2, retries=1)
+        try:
+            with pytest.raises(ProtocolError, match=r"sent to id 0 and 1: .*--sensor-id"):
+                auto.connect()
+        finally:
+            auto.close()
+        assert device.commands == []  # it never heard a frame for itself
+        dev = LpmsB2(emu.port_name, sensor_id=7, stream_hz=200)
+        try:
+            dev.connect()
+            assert dev.reported_hz == 200 and device.stream_hz == 200
+            samples = collect(dev, 20)
+        finally:
+            dev.close()
+    assert len(samples) >= 20
+    check_inclinations(device, samples, 1e-3)
 
 
 def test_a_ready_pyserial_port_object_works_too() -> None:
