@@ -42,8 +42,9 @@ from PySide6.QtWidgets import (
 
 from app.session import ConsoleSettings, MirrorHost, SessionController
 from core.errors import SwarmStudyError
+from devices.check import CheckReport, start_check
 from devices.rig import MODE_LABELS, DeviceConfig, DeviceRig
-from study.records import ResultsRoot
+from study.records import Participant, ResultsRoot
 from widgets.devicebar import DeviceStatusBar
 from widgets.models import SessionModel
 from widgets.outline import SessionOutline
@@ -219,6 +220,10 @@ class MainWindow(QMainWindow):
         self.start_page.replay_requested.connect(self.open_replay)
         self.start_page.root_change_requested.connect(self.set_root)
         self.start_page.devices_change_requested.connect(self._devices_requested)
+        self.start_page.device_check.set_starter(lambda: start_check(self.rig))
+        self.start_page.device_check.checked.connect(self._device_checked)
+        self.device_check: CheckReport | None = None
+        self._device_check_saved: set[str] = set()  # participants the latest check went to
         self.session.back_to_start.connect(self.show_start)
         self.session.run_active_changed.connect(self._run_active_changed)
         self.session.run_polled.connect(self._run_polled)
@@ -326,6 +331,7 @@ class MainWindow(QMainWindow):
         except (SwarmStudyError, OSError) as exc:  # OSError: a read-only or full root
             self.start_page.show_register_error(f"Not registered: {exc}")
             return
+        self._save_device_check(p)
         self.session.open(p)
 
     def resume(self, pid: str) -> None:
@@ -334,7 +340,27 @@ class MainWindow(QMainWindow):
         except SwarmStudyError as exc:
             self.start_page.show_error(f"Cannot resume {pid}: {exc}")
             return
+        self._save_device_check(p)
         self.session.open(p)
+
+    def _device_checked(self, report: CheckReport) -> None:
+        self.device_check = report
+        self._device_check_saved = set()
+
+    def _save_device_check(self, p: Participant) -> None:
+        """The latest pre-session check goes with the participant it preceded (once each), in
+        ``checks/device-check.json`` (``-2``, ``-3``... on later days; never overwritten)."""
+        report = self.device_check
+        if report is None or p.id in self._device_check_saved:
+            return
+        data = report.to_dict() | {"devices": self.rig.describe()}
+        try:
+            rel = p.write_record("checks/device-check.json", data)
+        except (SwarmStudyError, OSError) as exc:
+            log.error("%s: the device check was not saved: %s", p.id, exc)
+            return
+        self._device_check_saved.add(p.id)
+        log.info("%s: device check saved as %s", p.id, rel)
 
     def set_root(self, path: Path) -> None:
         if self.session.run_active:
@@ -358,6 +384,7 @@ class MainWindow(QMainWindow):
         """Replace the rig (not during a run): the old devices are closed first."""
         if self.session.run_active:
             return
+        self.start_page.device_check.cancel()
         self.rig.close()
         self.rig = DeviceRig(config, body_mapping=self.settings.body_mapping)
         self.rig.start()

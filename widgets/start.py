@@ -36,6 +36,7 @@ from core.errors import SwarmStudyError
 from study.protocol import INTERFACE_LABELS
 from study.records import Participant, RecordError, ResultsRoot, validate_participant_id
 from widgets import style
+from widgets.devicecheck import DeviceCheckPanel
 
 log = logging.getLogger(__name__)
 
@@ -180,9 +181,13 @@ class StartPage(QWidget):
         rsl.addLayout(row)
         rsl.addWidget(self.table_error)
 
+        # The pre-session check (the main window gives it the rig).
+        self.device_check = DeviceCheckPanel()
+
         layout = QVBoxLayout(self)
         layout.addWidget(style.title_label("Swarm FPV study console", 22))
         layout.addWidget(setup)
+        layout.addWidget(self.device_check)
         top = QHBoxLayout()
         top.addWidget(reg, 1)
         layout.addLayout(top)

@@ -1,0 +1,53 @@
+"""The start screen's pre-session check: click, wait the window, read the table; the report
+goes with the next participant registered or resumed."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+from PySide6.QtCore import Qt
+
+from app.scripted import ScriptedSession
+from devices.rig import DeviceConfig
+from study.records import ResultsRoot
+
+pytestmark = pytest.mark.gui
+
+
+def test_the_check_runs_from_the_start_screen_and_is_saved_with_the_participant(
+    make_console, tmp_path, qtbot
+):
+    window = make_console(tmp_path / "root", devices=DeviceConfig(mode="simulated"))
+    panel = window.start_page.device_check
+    panel.duration_s = 0.6
+    reports = []
+    panel.checked.connect(reports.append)
+    qtbot.mouseClick(panel.button, Qt.MouseButton.LeftButton)
+    assert panel.running and not panel.button.isEnabled()
+    qtbot.waitUntil(lambda: bool(reports), timeout=15_000)
+    report = reports[0]
+    assert report.passed, report.table_text()
+    assert panel.table.rowCount() == len(report.items) and not panel.table.isHidden()
+    assert panel.table.item(1, 1).text() == "rate" and panel.table.item(1, 4).text() == "pass"
+    assert "passed" in panel.verdict.text()
+    ScriptedSession(window).register("P01")
+    p = ResultsRoot(tmp_path / "root").open("P01")
+    saved = json.loads((p.folder / "checks" / "device-check.json").read_text())
+    assert saved["passed"] is True and saved["mode"] == "simulated"
+    assert saved["devices"]["config"]["mode"] == "simulated"
+    # Resuming the same participant with the same check adds nothing; a new check does.
+    window.show_start()
+    ScriptedSession(window).resume("P01")
+    assert not (p.folder / "checks" / "device-check-2.json").exists()
+
+
+def test_a_failed_row_is_shown_in_the_verdict(make_console, tmp_path):
+    from devices.check import CheckItem, CheckReport
+
+    window = make_console(tmp_path / "root")
+    panel = window.start_page.device_check
+    bad = CheckItem("IMU (LPMS-B2)", "rate", "41.0 Hz", ">= 90 Hz (nominal 100)", False)
+    panel.show_report(CheckReport("2026-12-16T09:00:00+00:00", 3.0, "hardware", (bad,)))
+    assert "1 check(s) failed" in panel.verdict.text() and "41.0 Hz" in panel.verdict.text()
+    assert panel.table.item(0, 4).text() == "FAIL"
