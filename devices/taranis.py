@@ -1,46 +1,94 @@
 """FrSky Taranis X9D Plus as a USB joystick (OpenTX / EdgeTX), read with ``hidapi``.
 
-Reports carry no report id: 3 bytes of buttons (24 buttons, little-endian bit order) and then the
-8 axes X, Y, Z, Rx, Ry, Rz, Slider, Dial (DESIGN.md section 10):
+The driver decodes each input report from the radio's HID report descriptor, read once when the
+device is opened (``device.get_report_descriptor()``, hidapi >= 0.14; parsed by
+:mod:`devices.hid_descriptor`), because the layout depends on the firmware and its joystick mode:
 
-* 19 bytes: axes as uint16 little-endian 0..2047, centre 1024 (OpenTX >= 2.3, EdgeTX);
-* 20 bytes: the same and one trailing byte (battery on some EdgeTX builds), ignored;
-* 11 bytes: axes as int8 -127..127 (OpenTX 2.2).
+* OpenTX 2.2: 3 button bytes (24 buttons), 8 axes int8 -127..127 (11 bytes);
+* OpenTX 2.3 and EdgeTX <= 2.10 (and EdgeTX's classic mode since the 2.12 line again): 3 button
+  bytes, 8 axes uint16 0..2047, centre 1024 (19 bytes);
+* EdgeTX 2.11/2.12 classic: the same and a battery byte (20 bytes, axes 0..2048);
+* EdgeTX "advanced" mode: the axes the model's USB joystick page assigns, 16-bit. EdgeTX
+  2.9/2.10 (``radio/src/usb_joystick.cpp``, ``button_ix = 0``, ``axis_ix = 4``) send 32 button
+  bits first and the axes after them (20 bytes for 8 axes, the length of a 2.11 classic report:
+  decoded by length it is garbage); EdgeTX 2.11 and later send the axes first, then 32 button
+  bits and the battery byte (21 bytes for 8 axes).
 
-Any other length, or an axis beyond what the radio sends (0..2047, or -127..127), makes the report
-a dropped sample: counted with its reason (``stats.dropped``, ``stats.last_drop``), never raised. The radio outputs its mixer channels, so
-with OpenTX's default AETR order the axes carry aileron, elevator, throttle, rudder, then whatever
-the model's mixer puts on channels 5-8. :class:`ChannelMap` assigns axes to the paper's controls
-(section II-D, mode 2: right stick planar velocity, left stick horizontal yaw rate, throttle
-vertical velocity, right knob spacing); the defaults assume the knob (S2) is mixed to channel 5.
+None of them declares a report id; a descriptor that does (another firmware, or hidapi's
+reconstruction on Windows) is decoded with the id byte hidapi puts first. Without a descriptor
+(an old hidapi, a read that fails, a descriptor without axes) the report length picks one of the
+published layouts above (11, 19 or 20 bytes, :data:`FALLBACK_LAYOUTS`), with a logged warning.
 
-The driver takes a device object with ``read(n, timeout_ms) -> list[int]`` (``hid.device``
-opened on the radio, or a test double).
+Any report that is not the joystick's (its length or id), or an axis beyond the logical range,
+is a dropped sample: counted with its reason (``stats.dropped``, ``stats.last_drop``), never
+raised. Sources: OpenTX ``radio/src/targets/common/arm/stm32/usbd_hid_joystick.c``
+(``HID_JOYSTICK_ReportDesc``, tags 2.2.4 and release/2.3.15) and ``usb_driver.cpp``
+(``usbJoystickUpdate``: axis i carries channel output i + 1); EdgeTX ``radio/src/usb_joystick.cpp``
+(tags v2.10.6, v2.11.7, main).
+
+The axes carry the radio's mixer channels 1-8. The default model template of OpenTX and EdgeTX is
+RETA (``radio/src/CMakeLists.txt``: ``DEFAULT_TEMPLATE_SETUP 0``; ``opentx.cpp`` /
+``edgetx.cpp``: ``bchout_ar[0] = 0x1B`` gives channel order 1, 2, 3, 4 = Rud, Ele, Thr, Ail;
+``applyDefaultTemplate`` mixes input i to channel i for the 4 sticks only), so on a factory
+radio X is the rudder, Y the elevator, Z the throttle and Rx the aileron, and channels 5-8 stay
+centred until the lab mixes a control there. :class:`ChannelMap` assigns axes to the paper's
+controls (section II-D, mode 2); its default is RETA with the knob (S2) on channel 5 (Ry), which
+the lab must mix there. The set-up (:mod:`devices.tx_setup`) finds the real assignment.
+
+The driver takes a device object with ``read(n, timeout_ms) -> list[int]`` and optionally
+``get_report_descriptor() -> list[int]`` (``hid.device`` opened on the radio, or a test double).
 """
 
 from __future__ import annotations
 
 import logging
-import struct
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 from core.errors import ConfigError
-from devices.base import DeviceUnavailable, TransmitterSample
+from devices.base import DeviceError, DeviceUnavailable, TransmitterSample
 from devices.drops import Drops
+from devices.hid_descriptor import AXIS_NAMES, JoystickLayout
 from devices.sources import Latest, ReaderThread
 
 log = logging.getLogger(__name__)
 
 TARANIS_IDS: tuple[tuple[int, int], ...] = ((0x0483, 0x5710), (0x1209, 0x4F54))
-AXIS_NAMES = ("X", "Y", "Z", "Rx", "Ry", "Rz", "Slider", "Dial")
-REPORT_LENGTHS = (11, 19, 20)
 READ_SIZE = 64
 MAX_REPORTS_PER_POLL = 64
-_AXES16 = struct.Struct("<8H")
-_AXES8 = struct.Struct("<8b")
+
+# The published report descriptors (see the module docstring for the files), used when the radio's
+# own cannot be read. The button and axis items are the same in all three; they differ in the
+# axis size and range, OpenTX's second Slider (EdgeTX: Dial) and EdgeTX 2.11's battery byte.
+_BUTTONS_24 = bytes.fromhex("05 09 19 01 29 18 15 00 25 01 95 18 75 01 81 02")
+_AXES_8 = bytes.fromhex("05 01 09 30 09 31 09 32 09 33 09 34 09 35 09 36 09 36")
+OPENTX_2_2_DESCRIPTOR = (
+    bytes.fromhex("05 01 09 05 a1 01 a1 00")
+    + _BUTTONS_24
+    + _AXES_8
+    + bytes.fromhex("15 81 25 7f 75 08 95 08 81 02 c0 c0")
+)
+OPENTX_2_3_DESCRIPTOR = (
+    bytes.fromhex("05 01 09 05 a1 01 a1 00")
+    + _BUTTONS_24
+    + _AXES_8
+    + bytes.fromhex("16 00 00 26 ff 07 75 10 95 08 81 02 c0 c0")
+)
+EDGETX_2_11_DESCRIPTOR = bytes.fromhex(
+    "05 01 09 05 a1 01 09 01 a1 00 05 09 75 01 14 25 01 19 01 29 18 95 18 81 02"
+    " 05 01 09 30 09 31 09 32 09 33 09 34 09 35 09 36 09 37 14 26 00 08 75 10 95 08 81 02 c0"
+    " 05 06 09 20 14 25 64 75 08 95 01 81 02 c0"
+)
+FALLBACK_LAYOUTS: dict[int, JoystickLayout] = {
+    11: JoystickLayout.from_descriptor(OPENTX_2_2_DESCRIPTOR, "length table: OpenTX 2.2"),
+    19: JoystickLayout.from_descriptor(OPENTX_2_3_DESCRIPTOR, "length table: OpenTX 2.3"),
+    20: JoystickLayout.from_descriptor(EDGETX_2_11_DESCRIPTOR, "length table: EdgeTX 2.11"),
+}
+REPORT_LENGTHS = tuple(sorted(FALLBACK_LAYOUTS))
+AXIS16_MAX = 2047
+AXIS8_MAX = 127
 
 
 def ids_text() -> str:
@@ -54,59 +102,51 @@ class HidDevice(Protocol):
 @dataclass(frozen=True)
 class Report:
     buttons: int
-    raw: tuple[int, ...]  # axis values as sent
+    raw: tuple[int, ...]  # axis values as sent, in the 8 slots X..Dial
     axes: tuple[float, ...]  # normalised to [-1, 1]
 
 
-AXIS16_MAX = 2047
-AXIS8_MAX = 127
+def _problem(data: bytes, layout: JoystickLayout | None) -> tuple[str, str] | None:
+    if layout is None:
+        layout = FALLBACK_LAYOUTS.get(len(data))
+        if layout is None:
+            return "length", f"{len(data)}-byte report (expected 11, 19 or 20)"
+    return layout.problem(data)
 
 
-def report_problem(data: bytes | Sequence[int]) -> str | None:
-    """Why a report cannot be used (None when it can): a length this radio never sends, or an
-    axis value outside the range it sends."""
+def report_problem(data: bytes | Sequence[int], layout: JoystickLayout | None = None) -> str | None:
+    """Why a report cannot be used (None when it can): not the report ``layout`` describes (by
+    default: a length the length table does not know), or an axis beyond its logical range."""
+    p = _problem(bytes(data), layout)
+    return None if p is None else p[1]
+
+
+def decode_report(
+    data: bytes | Sequence[int], layout: JoystickLayout | None = None
+) -> Report | None:
+    """Decode one joystick report with ``layout`` (default: the layout its length names in
+    :data:`FALLBACK_LAYOUTS`); None for a report that is not that layout's."""
     b = bytes(data)
-    n = len(b)
-    if n not in REPORT_LENGTHS:
-        return f"{n}-byte report (expected 11, 19 or 20)"
-    if n == 11:
-        for name, v in zip(AXIS_NAMES, _AXES8.unpack_from(b, 3), strict=True):
-            if not -AXIS8_MAX <= v <= AXIS8_MAX:
-                return f"axis {name} is {v}, beyond -{AXIS8_MAX}..{AXIS8_MAX}"
-        return None
-    for name, v in zip(AXIS_NAMES, _AXES16.unpack_from(b, 3), strict=True):
-        if v > AXIS16_MAX:
-            return f"axis {name} is {v}, beyond 0..{AXIS16_MAX}"
-    return None
+    lay = layout if layout is not None else FALLBACK_LAYOUTS.get(len(b))
+    d = None if lay is None else lay.decode(b)
+    return None if d is None else Report(d.buttons, d.raw, d.axes)
 
 
-def decode_report(data: bytes | Sequence[int]) -> Report | None:
-    """Decode one joystick report; None for a length this radio never sends."""
-    b = bytes(data)
-    n = len(b)
-    if n not in REPORT_LENGTHS:
-        return None
-    buttons = b[0] | (b[1] << 8) | (b[2] << 16)
-    if n == 11:
-        raw = _AXES8.unpack_from(b, 3)
-        axes = tuple(max(-1.0, min(1.0, v / 127.0)) for v in raw)
-    else:
-        raw = _AXES16.unpack_from(b, 3)
-        axes = tuple(max(-1.0, min(1.0, (v - 1024) / 1024.0)) for v in raw)
-    return Report(buttons, tuple(raw), axes)
-
-
-def encode_report(axes: Sequence[float], buttons: int = 0, length: int = 19) -> bytes:
-    """The report the radio sends for normalised ``axes`` (for simulated transmitters and tests)."""
+def encode_report(
+    axes: Sequence[float],
+    buttons: int = 0,
+    length: int = 19,
+    layout: JoystickLayout | None = None,
+) -> bytes:
+    """The report the radio sends for normalised ``axes`` (simulated transmitters and tests):
+    with ``layout``, that layout's; else the published layout of ``length`` bytes."""
     if len(axes) != 8:
         raise ValueError("a report has 8 axes")
-    head = bytes([buttons & 0xFF, (buttons >> 8) & 0xFF, (buttons >> 16) & 0xFF])
-    if length == 11:
-        return head + _AXES8.pack(*(max(-127, min(127, round(a * 127))) for a in axes))
-    if length not in (19, 20):
-        raise ValueError(f"report length must be 11, 19 or 20, got {length}")
-    body = _AXES16.pack(*(max(0, min(2047, round(a * 1024 + 1024))) for a in axes))
-    return head + body + (b"\x00" if length == 20 else b"")
+    if layout is None:
+        layout = FALLBACK_LAYOUTS.get(length)
+        if layout is None:
+            raise ValueError(f"report length must be 11, 19 or 20, got {length}")
+    return layout.encode(axes, buttons)
 
 
 @dataclass(frozen=True)
@@ -128,13 +168,16 @@ CONTROLS = ("forward", "lateral", "throttle", "yaw", "knob")
 
 @dataclass(frozen=True)
 class ChannelMap:
-    """Which HID axis (0-7 or its name) drives each control, and which are inverted."""
+    """Which HID axis (0-7 or its name) drives each control, and which are inverted.
+
+    The default is the radio's default model template, RETA (see the module docstring): axis i
+    carries channel i + 1. The knob default assumes S2 is mixed onto channel 5."""
 
     forward: int = 1  # Y  = channel 2, elevator
-    lateral: int = 0  # X  = channel 1, aileron
+    lateral: int = 3  # Rx = channel 4, aileron
     throttle: int = 2  # Z  = channel 3, throttle
-    yaw: int = 3  # Rx = channel 4, rudder
-    knob: int = 4  # Ry = channel 5, S2 mixed there
+    yaw: int = 0  # X  = channel 1, rudder
+    knob: int = 4  # Ry = channel 5, S2 once the lab mixes it there
     invert: tuple[str, ...] = ()
     mode: int = 2  # stick mode, recorded with the run; the channel outputs follow the mixer
 
@@ -191,7 +234,7 @@ class ChannelMap:
 @dataclass
 class TaranisStats:
     reports: int = 0
-    rejected: int = 0  # reports of a length the radio never sends
+    rejected: int = 0  # reports that are not the joystick report (length, report id)
     rejected_lengths: dict[int, int] = field(default_factory=dict)
     out_of_range: int = 0  # reports with an axis beyond what the radio sends
     read_errors: int = 0
@@ -199,6 +242,7 @@ class TaranisStats:
     last_error: str = ""  # the last read error
     last_open_error: str = ""  # the last failed reopen after it
     drops: Drops = field(default_factory=lambda: Drops("Taranis"))
+    layout: str = ""  # where the decoder layout came from: "descriptor: ..." or "length table ..."
 
     @property
     def dropped(self) -> int:
@@ -219,6 +263,7 @@ class TaranisStats:
             "out_of_range": self.out_of_range,
             "read_errors": self.read_errors,
             "reopens": self.reopens,
+            "layout": self.layout,
         }
 
 
@@ -258,6 +303,12 @@ def open_taranis() -> Any:
 class TaranisTransmitter(ReaderThread):
     """Reads reports from a HID device object; ``latest()`` is the newest decoded sample.
 
+    On open the driver asks the device for its report descriptor (``get_report_descriptor()``,
+    when the object has it) and decodes every report with the layout it declares; without one
+    it decodes by report length (:data:`FALLBACK_LAYOUTS`) and logs a warning once per device.
+    A ``layout`` passed in is used as it is. A device opened again after a read error is asked
+    again: a radio re-plugged in another joystick mode sends another layout.
+
     HID reports may arrive only when a control moves, so a read that times out without an error
     still proves the radio is attached: the newest sample is then re-stamped with the time of
     that read, and the run loop's staleness check sees a live device. :meth:`start` runs
@@ -271,6 +322,7 @@ class TaranisTransmitter(ReaderThread):
         device: HidDevice | None = None,
         *,
         channels: ChannelMap | None = None,
+        layout: JoystickLayout | None = None,
         opener: Callable[[], HidDevice] | None = None,
         read_timeout_ms: int = 10,
         reopen_interval_s: float = 1.0,
@@ -280,10 +332,15 @@ class TaranisTransmitter(ReaderThread):
         self.channels = channels or ChannelMap()
         self._opener = opener if opener is not None else (open_taranis if device is None else None)
         self._device: Any = device
+        self._fixed_layout = layout
+        self.layout: JoystickLayout | None = layout  # None: by report length
+        self._described = layout is not None
         self.read_timeout_ms = read_timeout_ms
         self.reopen_interval_s = reopen_interval_s
         self._clock = clock
         self.stats = TaranisStats(drops=Drops("Taranis", clock=clock))
+        if layout is not None:
+            self.stats.layout = f"given: {layout.describe()}"
         self._newest: Latest[TransmitterSample] = Latest(self.name)
         self.status = "idle"
 
@@ -293,6 +350,31 @@ class TaranisTransmitter(ReaderThread):
                 raise DeviceUnavailable("Taranis: no device and no way to open one")
             self._device = self._opener()
             self.status = "open"
+        if not self._described:
+            self._described = True
+            self.layout = self._read_layout(self._device)
+
+    def _read_layout(self, device: Any) -> JoystickLayout | None:
+        """The layout the device's report descriptor declares; None (decode by length) when it
+        has none, with a warning saying why."""
+        get = getattr(device, "get_report_descriptor", None)
+        if get is None:
+            why = "this hidapi cannot read report descriptors (hidapi >= 0.14 can)"
+        else:
+            try:
+                desc = bytes(get())
+                if not desc:
+                    raise DeviceError("HID descriptor: empty")
+                layout = JoystickLayout.from_descriptor(desc, "descriptor")
+            except (OSError, ValueError, DeviceError) as exc:
+                why = f"its report descriptor is unusable ({exc})"
+            else:
+                self.stats.layout = f"descriptor: {layout.describe()}"
+                log.info("Taranis: %s", self.stats.layout)
+                return layout
+        self.stats.layout = f"length table ({why})"
+        log.warning("Taranis: decoding reports by their length: %s", why)
+        return None
 
     def poll(self) -> list[TransmitterSample]:
         """Read the reports available now (waits at most ``read_timeout_ms`` for the first)."""
@@ -307,16 +389,18 @@ class TaranisTransmitter(ReaderThread):
                 if prev is not None and not out:
                     self._newest.put(TransmitterSample(now, prev.axes, prev.buttons, prev.raw))
                 return out
-            problem = report_problem(data)
-            report = None if problem is not None else decode_report(data)
+            b = bytes(data)
+            problem = _problem(b, self.layout)
+            report = None if problem is not None else decode_report(b, self.layout)
             if report is None:
-                n = len(data)
-                if n in REPORT_LENGTHS:
+                kind, why = problem or ("length", f"{len(b)}-byte report")
+                if kind == "range":
                     self.stats.out_of_range += 1
                 else:
+                    n = len(b)
                     self.stats.rejected += 1
                     self.stats.rejected_lengths[n] = self.stats.rejected_lengths.get(n, 0) + 1
-                self.stats.drops.drop(problem or f"{n}-byte report")
+                self.stats.drops.drop(why)
             else:
                 self.stats.reports += 1
                 sample = TransmitterSample(now, report.axes, report.buttons, report.raw)
@@ -364,6 +448,8 @@ class TaranisTransmitter(ReaderThread):
 
     def _close_device(self) -> None:
         dev, self._device = self._device, None
+        if self._fixed_layout is None:
+            self._described = False  # the next device is asked for its descriptor again
         close = getattr(dev, "close", None)
         if close is not None:
             try:

@@ -89,15 +89,15 @@ def test_transmitter_prints_sticks_and_knob(
     monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:
     axes = [
-        0.25,
+        0.0,
         1.0,
         -0.5,
-        0.0,
+        0.25,
         0.75,
         0.0,
         0.0,
         0.0,
-    ]  # X lateral, Y forward, Z throttle, Rx yaw, Ry knob
+    ]  # RETA: X yaw, Y forward, Z throttle, Rx lateral, Ry knob
     hid = FakeHid([encode_report(axes, buttons=3), bytes(7)])
     monkeypatch.setattr(devices.taranis, "open_taranis", lambda: hid)
     assert main(["devices", "transmitter", "--seconds", "0.1", "--json"]) == 0

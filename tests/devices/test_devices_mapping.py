@@ -307,7 +307,7 @@ def test_transmitter_signals_and_inversion() -> None:
     cm = ChannelMap(invert=("yaw",))
     m = TransmitterMapping(channels=cm)
     axes = cm.axes(Sticks(0.0, 0.0, 0.0, 1.0, 0.0))
-    assert axes[3] == -1.0  # a radio whose rudder axis runs the other way
+    assert axes[cm.yaw] == -1.0  # a radio whose rudder axis runs the other way
     out = m.map(TransmitterSample(0.0, axes), 0.01)
     assert out.u[3] == pytest.approx(48.0)
     assert out.signals == pytest.approx((0.0, 0.0, 0.0, 1.0, 0.0))

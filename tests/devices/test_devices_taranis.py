@@ -90,12 +90,31 @@ def test_a_quiet_but_attached_radio_restamps_its_newest_sample() -> None:
     assert again is not None and again.t == 5.5 and again.axes == first.axes
 
 
-def test_default_channel_map_is_mode_2_aetr() -> None:
+def test_default_channel_map_is_the_radios_reta_template() -> None:
+    """OpenTX/EdgeTX template 0 is RETA: CH1 rudder (X), CH2 elevator (Y), CH3 throttle (Z),
+    CH4 aileron (Rx); the knob is assumed mixed onto CH5 (Ry)."""
     tx = TaranisTransmitter(FakeHid([R19]))
     (s,) = tx.poll()
     sticks = tx.sticks(s)
-    # Y (elevator) forward, X (aileron) lateral, Z (throttle), Rx (rudder) yaw, Ry knob
-    assert sticks == Sticks(forward=1023 / 1024, lateral=0.0, throttle=-1.0, yaw=0.5, knob=-0.5)
+    # X=1024 yaw, Y=2047 forward, Z=0 throttle, Rx=1536 lateral, Ry=512 knob
+    assert sticks == Sticks(forward=1023 / 1024, lateral=0.5, throttle=-1.0, yaw=0.0, knob=-0.5)
+    assert ChannelMap().to_dict() == {
+        "forward": "Y",
+        "lateral": "Rx",
+        "throttle": "Z",
+        "yaw": "X",
+        "knob": "Ry",
+        "invert": [],
+        "mode": 2,
+    }
+
+
+def test_an_aetr_map_is_still_configurable() -> None:
+    aetr = ChannelMap.from_dict({"lateral": "X", "yaw": "Rx"})
+    r = decode_report(R19)
+    assert r is not None
+    s = aetr.sticks(r.axes)
+    assert (s.lateral, s.yaw) == (0.0, 0.5)
 
 
 def test_channel_map_from_configuration() -> None:
