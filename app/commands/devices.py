@@ -26,8 +26,7 @@ import sys
 import time
 from typing import Any
 
-from devices.base import DeviceError, DeviceUnavailable
-from devices.lpms import LpmsB2, TorsoInclination, sample_rotation
+from devices.base import DeviceError
 from devices.taranis import CONTROLS, TARANIS_IDS, ChannelMap, TaranisTransmitter, enumerate_taranis
 
 
@@ -37,17 +36,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run_list)
     dsub = p.add_subparsers(dest="devices_command", metavar="DEVICE")
 
-    imu = dsub.add_parser("imu", help="stream an LPMS-B2: time, sagittal and lateral inclination")
-    imu.add_argument("--port", required=True, help="serial port (/dev/rfcomm0, COM5, a pty...)")
-    imu.add_argument("--seconds", type=float, default=0.0, help="stop after N s (0: Ctrl-C)")
-    imu.add_argument("--json", action="store_true", help="one JSON object per line")
-    imu.add_argument("--int16", action="store_true", help="use the sensor's 16-bit data mode")
-    imu.add_argument("--rate", type=int, default=100, help="stream frequency in Hz (default 100)")
-    imu.add_argument(
-        "--forward-axis", default="+z", help="sensor axis out of the chest (default +z)"
-    )
-    _reconnect_option(imu)
-    imu.set_defaults(func=run_imu)
+    from app.commands.devices_imu import register_imu
+
+    register_imu(dsub)
 
     tx = dsub.add_parser("transmitter", help="read the Taranis: sticks and knob")
     tx.add_argument("--seconds", type=float, default=0.0, help="stop after N s (0: Ctrl-C)")
@@ -181,54 +172,6 @@ def run_list(args: argparse.Namespace) -> int:
 
 def _until(seconds: float) -> float:
     return time.monotonic() + seconds if seconds > 0 else math.inf
-
-
-def run_imu(args: argparse.Namespace) -> int:
-    dev = LpmsB2(args.port, int16=args.int16, stream_hz=args.rate, reconnect_interval_s=RETRY_S)
-    watch = _Watch("imu", args.reconnect_s)
-    incl: TorsoInclination | None = None
-    t0 = time.monotonic()
-    end = _until(args.seconds)
-    try:
-        try:
-            dev.connect()  # the first connect must succeed: a wrong port is an error at once
-        except OSError as exc:
-            raise DeviceUnavailable(f"LPMS-B2 {args.port}: {exc}") from exc
-        link_drops = reconnects = 0
-        while time.monotonic() < end:
-            for s in dev.step():
-                rot = sample_rotation(s)  # the driver delivers usable orientations only
-                if incl is None:
-                    incl = TorsoInclination(rot, args.forward_axis)
-                theta, phi = incl(rot)
-                t = s.t - t0
-                if args.json:
-                    row = {
-                        "t": round(t, 4),
-                        "sensor_t": round(s.sensor_time_s, 4),
-                        "sagittal_deg": round(theta, 3),
-                        "lateral_deg": round(phi, 3),
-                    }
-                    print(json.dumps(row), flush=True)
-                else:
-                    print(f"{t:9.3f}  sagittal {theta:+7.2f}  lateral {phi:+7.2f}", flush=True)
-            st = dev.stats
-            watch.drops(st.dropped, st.last_drop)
-            if st.link_drops > link_drops:
-                link_drops = st.link_drops
-                watch.lost(f"link lost: {st.last_link_error}")
-            if st.reconnects > reconnects:
-                reconnects = st.reconnects
-                watch.back()
-            if watch.gone():
-                why = dev.last_connect_error or st.last_link_error
-                raise DeviceError(
-                    f"LPMS-B2 {args.port} is gone: no link for {args.reconnect_s:g} s ({why})"
-                )
-    finally:  # also after Ctrl-C, the way a reading without --seconds ends
-        dev.close()
-        print(f"LPMS-B2 {args.port}: {json.dumps(dev.stats.as_dict())}", file=sys.stderr)
-    return 0
 
 
 def _sticks_row(t: float, tx: TaranisTransmitter, sample: Any) -> dict[str, Any]:

@@ -1,0 +1,172 @@
+"""``swarm-study devices imu``: live readings from an LPMS-B2.
+
+``swarm-study devices imu --port PORT [--sensor-id N|auto] [--rate HZ] [--int16
+[--int16-divisor auto|1000|10000]] [--seconds N] [--json]`` connects to the sensor and prints one
+line per sample: time, sagittal and lateral inclination in degrees, relative to the orientation
+of the first sample (sit upright when it starts).
+
+* ``--sensor-id auto`` (the default) discovers the sensor's id on connect (the driver addresses id
+  0, then id 1, and takes the id of the reply); a number addresses that id only, for a sensor that
+  answers nothing else.
+* ``--rate`` takes only the sensor's own rates (5, 10, 25, 50, 100, 200, 400 Hz): argparse refuses
+  another before anything is opened, so the rate asked for is the rate streamed.
+* ``--int16`` uses the 16-bit data mode, whose quaternion and Euler scale the driver picks from
+  the firmware version it reads (1000 before 2.0.5, else 10000); ``--int16-divisor`` forces it.
+
+Once connected, one line on stderr names what the connect learnt (``imu: sensor id 7
+(discovered), firmware 2.0.5, ...``). Drops, link losses and the give-up after ``--reconnect-s``
+are reported as for the transmitter (see :mod:`app.commands.devices`); the command never ends in
+a traceback. Pairing the sensor so that it has a port at all: ``docs/imu-pairing.md``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+
+from app.commands.devices import RETRY_S, _reconnect_option, _say, _until, _Watch
+from devices import lpbus
+from devices.base import DeviceError, DeviceUnavailable
+from devices.lpms import LpmsB2, TorsoInclination, sample_rotation
+
+SENSOR_ID_MAX = 0xFFFF  # the LPBUS id field is 16 bits
+
+
+def sensor_id(text: str) -> int | None:
+    """``auto`` -> None (discover), else an id in [0, 65535]."""
+    t = text.strip().lower()
+    if t == "auto":
+        return None
+    try:
+        v = int(t, 10)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"must be 'auto' or a sensor id in [0, {SENSOR_ID_MAX}], got {text!r}"
+        ) from None
+    if not 0 <= v <= SENSOR_ID_MAX:
+        raise argparse.ArgumentTypeError(
+            f"must be 'auto' or a sensor id in [0, {SENSOR_ID_MAX}], got {text!r}"
+        )
+    return v
+
+
+def int16_divisor(text: str) -> int | None:
+    """``auto`` -> None (from the firmware version), ``1000`` or ``10000``."""
+    t = text.strip().lower()
+    if t == "auto":
+        return None
+    if t in ("1000", "10000"):
+        return int(t)
+    raise argparse.ArgumentTypeError(f"must be auto, 1000 or 10000, got {text!r}")
+
+
+def register_imu(dsub: argparse._SubParsersAction) -> None:
+    """Add ``imu`` to the ``devices`` subcommands."""
+    imu = dsub.add_parser(
+        "imu",
+        help="stream an LPMS-B2: time, sagittal and lateral inclination",
+        description="Stream an LPMS-B2: time, sagittal and lateral inclination (degrees, relative "
+        "to the first sample). Pair the sensor first: docs/imu-pairing.md.",
+    )
+    imu.add_argument("--port", required=True, help="serial port (/dev/rfcomm0, COM5, a pty...)")
+    imu.add_argument("--seconds", type=float, default=0.0, help="stop after N s (0: Ctrl-C)")
+    imu.add_argument("--json", action="store_true", help="one JSON object per line")
+    imu.add_argument(
+        "--sensor-id",
+        type=sensor_id,
+        default=None,
+        metavar="N|auto",
+        help="the sensor's LPBUS id (default auto: discovered on connect)",
+    )
+    rates = ", ".join(str(r) for r in lpbus.STREAM_RATES_HZ)
+    imu.add_argument(
+        "--rate",
+        type=int,
+        choices=lpbus.STREAM_RATES_HZ,
+        default=100,
+        metavar="HZ",
+        help=f"stream frequency in Hz, one of {rates} (default 100)",
+    )
+    imu.add_argument("--int16", action="store_true", help="use the sensor's 16-bit data mode")
+    imu.add_argument(
+        "--int16-divisor",
+        type=int16_divisor,
+        default=None,
+        metavar="auto|1000|10000",
+        help="int16 quaternion/Euler divisor (default auto: from the firmware version)",
+    )
+    imu.add_argument(
+        "--forward-axis", default="+z", help="sensor axis out of the chest (default +z)"
+    )
+    _reconnect_option(imu)
+    imu.set_defaults(func=run_imu)
+
+
+def describe_link(dev: LpmsB2) -> str:
+    """One line on what the connect learnt: id (and how), firmware, data mode, rate."""
+    info = dev.link_info()
+    how = "discovered" if dev.sensor_id is None else "configured"
+    fw = info["firmware"] or "unknown"
+    mode = f"int16 / {info['int16_divisor']}" if dev.int16 else "float32"
+    rate = f"{dev.stream_hz} Hz"
+    if info["reported_hz"] not in (None, dev.stream_hz):
+        rate += f" (the sensor reports {info['reported_hz']} Hz)"
+    return f"sensor id {info['sensor_id']} ({how}), firmware {fw}, {mode}, {rate}"
+
+
+def run_imu(args: argparse.Namespace) -> int:
+    dev = LpmsB2(
+        args.port,
+        sensor_id=args.sensor_id,
+        int16=args.int16,
+        int16_divisor=args.int16_divisor,
+        stream_hz=args.rate,
+        reconnect_interval_s=RETRY_S,
+    )
+    watch = _Watch("imu", args.reconnect_s)
+    incl: TorsoInclination | None = None
+    t0 = time.monotonic()
+    end = _until(args.seconds)
+    try:
+        try:
+            dev.connect()  # the first connect must succeed: a wrong port is an error at once
+        except OSError as exc:
+            raise DeviceUnavailable(f"LPMS-B2 {args.port}: {exc}") from exc
+        _say("imu", describe_link(dev))
+        link_drops = reconnects = 0
+        while time.monotonic() < end:
+            for s in dev.step():
+                rot = sample_rotation(s)  # the driver delivers usable orientations only
+                if incl is None:
+                    incl = TorsoInclination(rot, args.forward_axis)
+                theta, phi = incl(rot)
+                t = s.t - t0
+                if args.json:
+                    row = {
+                        "t": round(t, 4),
+                        "sensor_t": round(s.sensor_time_s, 4),
+                        "sagittal_deg": round(theta, 3),
+                        "lateral_deg": round(phi, 3),
+                    }
+                    print(json.dumps(row), flush=True)
+                else:
+                    print(f"{t:9.3f}  sagittal {theta:+7.2f}  lateral {phi:+7.2f}", flush=True)
+            st = dev.stats
+            watch.drops(st.dropped, st.last_drop)
+            if st.link_drops > link_drops:
+                link_drops = st.link_drops
+                watch.lost(f"link lost: {st.last_link_error}")
+            if st.reconnects > reconnects:
+                reconnects = st.reconnects
+                watch.back()
+            if watch.gone():
+                why = dev.last_connect_error or st.last_link_error
+                raise DeviceError(
+                    f"LPMS-B2 {args.port} is gone: no link for {args.reconnect_s:g} s ({why})"
+                )
+    finally:  # also after Ctrl-C, the way a reading without --seconds ends
+        dev.close()
+        print(f"LPMS-B2 {args.port}: {json.dumps(dev.stats.as_dict())}", file=sys.stderr)
+    return 0
