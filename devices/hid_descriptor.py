@@ -31,6 +31,7 @@ from the centre to an end, clipped to [-1, 1].
 from __future__ import annotations
 
 import logging
+import struct
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 
@@ -304,10 +305,12 @@ class Axis:
 
 
 @dataclass(frozen=True)
-class Decoded:
+class Report:
+    """One decoded joystick report."""
+
     buttons: int
-    raw: tuple[int, ...]
-    axes: tuple[float, ...]
+    raw: tuple[int, ...]  # axis values as sent, in the 8 slots X..Dial
+    axes: tuple[float, ...]  # normalised to [-1, 1]
 
 
 class JoystickLayout:
@@ -348,6 +351,62 @@ class JoystickLayout:
         self.axes: tuple[Axis | None, ...] = tuple(slots)
         present = [a for a in slots if a is not None]
         self._fill = present[0].centre if present else 0
+        self._compile(present)
+
+    def _compile(self, present: list[Axis]) -> None:
+        """A struct for byte-aligned 8/16/32-bit axes and one mask for contiguous button bits:
+        the reader and the simulated twins decode every report, hundreds a second."""
+        self._present = tuple(present)
+        self._all_slots = [a.slot for a in present] == list(range(len(AXIS_NAMES)))
+        self._centres = tuple(a.centre for a in present)
+        self._halves = tuple(a.half for a in present)
+        b = self.buttons
+        n = len(b)
+        self._button_shift: int | None = None
+        if n and all(f.offset == b[0].offset + i for i, f in enumerate(b)):
+            self._button_shift = b[0].offset
+        self._struct: struct.Struct | None = None
+        self._struct_order: tuple[int, ...] = ()
+        self._struct_identity = False
+        codes = {8: "b", 16: "h", 32: "i"}
+        by_offset = sorted(range(len(present)), key=lambda i: present[i].field.offset)
+        fmt, pos = "<", 0
+        for i in by_offset:
+            f = present[i].field
+            if f.offset % 8 or f.size not in codes or f.offset // 8 < pos:
+                return
+            c = codes[f.size]
+            fmt += "x" * (f.offset // 8 - pos) + (c if f.signed else c.upper())
+            pos = f.offset // 8 + f.size // 8
+        self._struct = struct.Struct(fmt)
+        order = [0] * len(present)
+        for k, i in enumerate(by_offset):
+            order[i] = k
+        self._struct_order = tuple(order)
+        self._struct_identity = self._struct_order == tuple(range(len(order)))
+
+    def _axis_values(self, body: bytes) -> tuple[int, ...]:
+        """The present axes' values, in slot order."""
+        if self._struct is not None:
+            vals = self._struct.unpack_from(body)
+            if self._struct_identity:
+                return vals
+            return tuple(vals[k] for k in self._struct_order)
+        value = int.from_bytes(body, "little")
+        return tuple(a.field.extract(value) for a in self._present)
+
+    def _button_bits(self, body: bytes) -> int:
+        n = len(self.buttons)
+        if not n:
+            return 0
+        value = int.from_bytes(body, "little")
+        if self._button_shift is not None:
+            return (value >> self._button_shift) & ((1 << n) - 1)
+        out = 0
+        for i, f in enumerate(self.buttons):
+            if (value >> f.offset) & 1:
+                out |= 1 << i
+        return out
 
     @classmethod
     def from_descriptor(cls, descriptor: bytes | Sequence[int], source: str = "") -> JoystickLayout:
@@ -394,44 +453,53 @@ class JoystickLayout:
         body, why = self._body(bytes(data))
         if body is None:
             return "length", why
-        value = int.from_bytes(body, "little")
-        for a in self.axes:
-            if a is None:
-                continue
-            v = a.field.extract(value)
+        for a, v in zip(self._present, self._axis_values(body), strict=True):
             if not a.field.logical_min <= v <= a.field.logical_max:
                 lo, hi = a.field.logical_min, a.field.logical_max
                 return "range", f"axis {AXIS_NAMES[a.slot]} is {v}, beyond {lo}..{hi}"
         return None
 
-    def decode(self, data: bytes | Sequence[int]) -> Decoded | None:
+    def decode(self, data: bytes | Sequence[int]) -> Report | None:
         """Buttons, the 8 slots' raw values and normalised axes; None when the report is not
         this layout's (its length or id). An absent slot reads as the centre count and 0.0."""
         body, _ = self._body(bytes(data))
         if body is None:
             return None
-        value = int.from_bytes(body, "little")
-        buttons = 0
-        for i, f in enumerate(self.buttons):
-            if (value >> f.offset) & 1:
-                buttons |= 1 << i
-        raw: list[int] = []
-        axes: list[float] = []
-        for a in self.axes:
-            if a is None:
-                raw.append(self._fill)
-                axes.append(0.0)
-                continue
-            v = a.field.extract(value)
-            raw.append(v)
-            axes.append(a.normalise(v))
-        return Decoded(buttons, tuple(raw), tuple(axes))
+        vals = self._axis_values(body)
+        buttons = self._button_bits(body)
+        if self._all_slots:  # every slot present, in slot order: the classic layouts
+            norm = [
+                (v - c) / hf for v, c, hf in zip(vals, self._centres, self._halves, strict=True)
+            ]
+            if not all(-1.0 <= x <= 1.0 for x in norm):
+                norm = [max(-1.0, min(1.0, x)) for x in norm]
+            return Report(buttons, vals, tuple(norm))
+        raw = [self._fill] * len(self.axes)
+        norm = [0.0] * len(self.axes)
+        for a, v in zip(self._present, vals, strict=True):
+            raw[a.slot] = v
+            norm[a.slot] = max(-1.0, min(1.0, (v - a.centre) / a.half))
+        return Report(buttons, tuple(raw), tuple(norm))
 
     def encode(self, axes: Sequence[float], buttons: int = 0) -> bytes:
         """The report the radio sends for 8 normalised slot values (simulated radios, tests);
         other fields (padding, battery) are 0."""
         if len(axes) != len(AXIS_NAMES):
             raise ValueError("a report has 8 axes")
+        if self._struct is not None and self._button_shift is not None:
+            out = bytearray(self.length)
+            vals = [a.counts(float(axes[a.slot])) for a in self._present]
+            if self._struct_identity:
+                self._struct.pack_into(out, 0, *vals)
+            else:
+                ordered = [0] * len(vals)
+                for i, k in enumerate(self._struct_order):
+                    ordered[k] = vals[i]
+                self._struct.pack_into(out, 0, *ordered)
+            bits = (buttons & ((1 << len(self.buttons)) - 1)) << self._button_shift
+            merged = int.from_bytes(out, "little") | bits
+            body = merged.to_bytes(self.length, "little")
+            return body if self.report_id is None else bytes([self.report_id]) + body
         value = 0
         for i, f in enumerate(self.buttons):
             if (buttons >> i) & 1:

@@ -50,7 +50,7 @@ from typing import Any, Protocol
 from core.errors import ConfigError
 from devices.base import DeviceError, DeviceUnavailable, TransmitterSample
 from devices.drops import Drops
-from devices.hid_descriptor import AXIS_NAMES, JoystickLayout
+from devices.hid_descriptor import AXIS_NAMES, JoystickLayout, Report
 from devices.sources import Latest, ReaderThread
 
 log = logging.getLogger(__name__)
@@ -99,13 +99,6 @@ class HidDevice(Protocol):
     def read(self, max_length: int, timeout_ms: int = 0) -> list[int]: ...
 
 
-@dataclass(frozen=True)
-class Report:
-    buttons: int
-    raw: tuple[int, ...]  # axis values as sent, in the 8 slots X..Dial
-    axes: tuple[float, ...]  # normalised to [-1, 1]
-
-
 def _problem(data: bytes, layout: JoystickLayout | None) -> tuple[str, str] | None:
     if layout is None:
         layout = FALLBACK_LAYOUTS.get(len(data))
@@ -128,8 +121,7 @@ def decode_report(
     :data:`FALLBACK_LAYOUTS`); None for a report that is not that layout's."""
     b = bytes(data)
     lay = layout if layout is not None else FALLBACK_LAYOUTS.get(len(b))
-    d = None if lay is None else lay.decode(b)
-    return None if d is None else Report(d.buttons, d.raw, d.axes)
+    return None if lay is None else lay.decode(b)
 
 
 def encode_report(
