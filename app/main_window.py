@@ -44,8 +44,10 @@ from app.session import ConsoleSettings, MirrorHost, SessionController
 from core.errors import SwarmStudyError
 from devices.check import CheckReport, start_check
 from devices.rig import MODE_LABELS, DeviceConfig, DeviceRig
+from study.labsettings import LabSettings
 from study.records import Participant, ResultsRoot
 from widgets.devicebar import DeviceStatusBar
+from widgets.labsettings import LabSettingsDialog
 from widgets.models import SessionModel
 from widgets.outline import SessionOutline
 from widgets.replay import ReplayView
@@ -239,6 +241,9 @@ class MainWindow(QMainWindow):
         self.redo_action = QAction("Redo a step…", self)
         self.redo_action.triggered.connect(self.redo_step)
         menu.addAction(self.redo_action)
+        self.settings_action = QAction("Lab settings…", self)
+        self.settings_action.triggered.connect(self.edit_lab_settings)
+        menu.addAction(self.settings_action)
         quit_action = QAction("Quit", self)
         quit_action.setShortcut(QKeySequence.StandardKey.Quit)
         quit_action.triggered.connect(self.close)
@@ -323,6 +328,7 @@ class MainWindow(QMainWindow):
             p = self.root.register(
                 pid,
                 config=self.settings.snapshot(self.rig, self.session.consent),
+                protocol=self.settings.lab.protocol,
                 seed=seed,
                 # Laptop mode is a person at the keyboard: only the autopilot is synthetic.
                 synthetic=self.rig.config.mode == "synthetic",
@@ -393,6 +399,31 @@ class MainWindow(QMainWindow):
         self._update_devices_text()
         if self.model.participant is not None:
             self.session.show_current()  # the step's page on the new devices
+
+    def edit_lab_settings(self) -> LabSettingsDialog:
+        """The lab settings page (non-modal); saving applies the settings to the console."""
+        lab = self.settings.lab
+        dialog = LabSettingsDialog(lab, Path(lab.source) if lab.source else None, parent=self)
+        dialog.saved.connect(self.apply_lab_settings)
+        dialog.show()
+        return dialog
+
+    def apply_lab_settings(self, lab: LabSettings) -> None:
+        """Use saved lab settings from now on: the next registration records them; the devices
+        are rebuilt when their settings changed (never during a run)."""
+        if self.session.run_active:
+            self.start_page.show_error("Lab settings saved; they apply after this run.")
+            return
+        self.settings.lab = lab
+        self.settings.sim = lab.sim
+        self.settings.body_mapping = lab.body_mapping
+        if lab.results_path() != self.settings.root:
+            self.set_root(lab.results_path())
+        current = self.rig.config
+        keep = {"person_seed", "pilot_noise", "free_running", "time_scale"}
+        config = lab.device_config(current.mode, **{k: getattr(current, k) for k in keep})
+        if config != current or self.rig.body_mapping != lab.body_mapping:
+            self.set_devices(config)
 
     def _update_devices_text(self) -> None:
         self.start_page.set_devices(self.rig.config.to_dict(), devices_text(self.rig))

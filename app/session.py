@@ -37,6 +37,7 @@ from sim.config import SimConfig
 from sim.course import Course, load_course
 from sim.logger import read_meta
 from study.consent import ConsentText, load_consent
+from study.labsettings import LabSettings
 from study.protocol import (
     CALIBRATION,
     CONSENT,
@@ -78,10 +79,23 @@ class ConsoleSettings:
     consent_file: Path | None = None
     fpv_mirror: bool = True  # show the participant's FPV in a desktop window during runs
     capture_timeout_s: float = 20.0
+    lab: LabSettings = field(default_factory=LabSettings)  # the lab settings file read
+
+    @classmethod
+    def from_lab(cls, lab: LabSettings, **changes: Any) -> ConsoleSettings:
+        """The console's settings from a lab settings file (``changes``: command-line flags)."""
+        values: dict[str, Any] = {
+            "root": lab.results_path(),
+            "sim": lab.sim,
+            "body_mapping": lab.body_mapping,
+            "lab": lab,
+        }
+        return cls(**(values | changes))
 
     def snapshot(self, rig: DeviceRig, consent: ConsentText) -> dict[str, Any]:
         """The configuration stored in ``session.json`` at registration."""
         return {
+            "lab_settings": self.lab.provenance(),
             "devices": rig.describe(),
             "sim": self.sim.to_dict(),
             "runloop": self.runloop.to_dict(),

@@ -56,6 +56,7 @@ from core.config import config_from_dict, reject_unknown
 from core.errors import ConfigError
 from core.fsio import atomic_write_text
 from devices.mapping_config import BodyMappingConfig, TransmitterMappingConfig
+from devices.rig import DeviceConfig
 from devices.taranis import ChannelMap
 from sim.config import SimConfig
 from study.protocol import ProtocolSettings
@@ -157,6 +158,19 @@ class LabSettings:
             "transmitter_mapping": self.transmitter_mapping.to_dict(),
             "sim": self.sim.to_dict(),
         }
+
+    def device_config(self, mode: str, **overrides: Any) -> DeviceConfig:
+        """The rig's :class:`~devices.rig.DeviceConfig` for ``mode`` from the devices tables;
+        ``overrides`` (command-line flags) win."""
+        imu = self.devices.imu
+        values: dict[str, Any] = {
+            "mode": mode,
+            "imu_port": imu.port,
+            "imu_forward_axis": imu.forward_axis,
+            "imu_stream_hz": imu.stream_hz,
+            "headset": self.devices.headset.enabled,
+        }
+        return DeviceConfig(**(values | overrides))
 
     def provenance(self) -> dict[str, Any]:
         """What a session records: the file, its sha256 and the resolved values."""

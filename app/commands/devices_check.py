@@ -44,19 +44,13 @@ def register(dsub: argparse._SubParsersAction) -> None:
 def run_check_command(args: argparse.Namespace) -> int:
     from core.fsio import atomic_write_json
     from devices.check import XrProber, run_check
-    from devices.rig import DeviceConfig, DeviceRig
+    from devices.rig import DeviceRig
     from study.labsettings import load_or_default
 
     lab = load_or_default(args.settings)
-    imu = lab.devices.imu
     headset = lab.devices.headset.enabled and not args.no_headset
-    config = DeviceConfig(
-        mode=args.mode,
-        imu_port=args.imu_port if args.imu_port is not None else imu.port,
-        imu_forward_axis=imu.forward_axis,
-        imu_stream_hz=imu.stream_hz,
-        headset=headset,
-    )
+    flags = {"headset": headset} | ({"imu_port": args.imu_port} if args.imu_port else {})
+    config = lab.device_config(args.mode, **flags)
     rig = DeviceRig(config)
     try:
         rig.start()

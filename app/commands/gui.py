@@ -4,6 +4,7 @@ swarm-study gui                  # hardware when any is found, else laptop mode
 swarm-study gui --simulated      # laptop mode: simulated devices, the keyboard flies
 swarm-study gui --synthetic      # a synthetic participant (autopilot) flies every run
 swarm-study gui --root DIR       # results root (default participants/)
+swarm-study gui --settings lab.toml   # the lab's devices, results root and protocol constants
 """
 
 from __future__ import annotations
@@ -14,8 +15,6 @@ import os
 import sys
 from pathlib import Path
 from typing import Any
-
-from sim.config import SimConfig
 
 log = logging.getLogger(__name__)
 
@@ -32,9 +31,16 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--synthetic", action="store_true", help="a synthetic participant (autopilot) flies"
     )
     mode.add_argument("--hardware", action="store_true", help="real devices (fall back per device)")
-    p.add_argument("--root", type=Path, default=Path("participants"), help="results root")
-    p.add_argument("--imu-port", default="", help="LPMS-B2 serial port (hardware)")
-    p.add_argument("--imu-axis", default="+z", help="IMU axis out of the chest (default +z)")
+    p.add_argument(
+        "--settings",
+        type=Path,
+        help="lab settings file (TOML: devices, results root, LSL, protocol constants)",
+    )
+    p.add_argument(
+        "--root", type=Path, help="results root (default: the settings' or participants/)"
+    )
+    p.add_argument("--imu-port", help="LPMS-B2 serial port (hardware; overrides the settings)")
+    p.add_argument("--imu-axis", help="IMU axis out of the chest (default: the settings' or +z)")
     p.add_argument("--no-headset", action="store_true", help="do not use the OpenXR headset")
     p.add_argument("--no-mirror", action="store_true", help="no desktop FPV mirror window")
     p.add_argument("--consent", type=Path, help="consent text file (default: newest shipped)")
@@ -59,14 +65,14 @@ def hardware_found(imu_port: str) -> bool:
     return runtime_status().startswith("runtime:")
 
 
-def choose_mode(args: argparse.Namespace) -> str:
+def choose_mode(args: argparse.Namespace, imu_port: str = "") -> str:
     if args.simulated:
         return "simulated"
     if args.synthetic:
         return "synthetic"
     if args.hardware:
         return "hardware"
-    if hardware_found(args.imu_port):
+    if hardware_found(imu_port):
         return "hardware"
     print("no study hardware found: starting in laptop mode (simulated devices)", file=sys.stderr)
     return "simulated"
@@ -78,26 +84,27 @@ def run(args: argparse.Namespace) -> int:
     from app.gui_runtime import GuiRuntime
     from app.main_window import MainWindow
     from app.session import ConsoleSettings
-    from devices.rig import DeviceConfig
+    from study.labsettings import load_or_default
 
-    mode = choose_mode(args)
+    lab = load_or_default(args.settings)
+    flags: dict[str, Any] = {}
+    if args.imu_port is not None:
+        flags["imu_port"] = args.imu_port
+    if args.imu_axis is not None:
+        flags["imu_forward_axis"] = args.imu_axis
+    if args.no_headset:
+        flags["headset"] = False
+    mode = choose_mode(args, flags.get("imu_port", lab.devices.imu.port))
     if args.fast and mode != "synthetic":
         print("swarm-study gui: --fast needs --synthetic", file=sys.stderr)
         return 2
-    devices = DeviceConfig(
-        mode=mode,
-        imu_port=args.imu_port,
-        imu_forward_axis=args.imu_axis,
-        headset=not args.no_headset,
-        free_running=bool(args.fast),
-        time_scale=5.0 if args.fast else 1.0,
+    devices = lab.device_config(
+        mode, free_running=bool(args.fast), time_scale=5.0 if args.fast else 1.0, **flags
     )
-    settings = ConsoleSettings(
-        root=args.root,
-        sim=SimConfig(),
-        consent_file=args.consent,
-        fpv_mirror=not args.no_mirror,
-    )
+    console: dict[str, Any] = {"consent_file": args.consent, "fpv_mirror": not args.no_mirror}
+    if args.root is not None:
+        console["root"] = args.root
+    settings = ConsoleSettings.from_lab(lab, **console)
     app = QApplication.instance() or QApplication(sys.argv[:1])
     app.setApplicationName("swarm-study")
     runtime = GuiRuntime()

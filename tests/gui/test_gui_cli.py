@@ -43,6 +43,7 @@ def test_the_console_starts_and_closes_cleanly(qapp, tmp_path, monkeypatch) -> N
         simulated=False,
         synthetic=False,
         hardware=False,
+        settings=None,
         root=tmp_path / "root",
         imu_port="",
         imu_axis="+z",
