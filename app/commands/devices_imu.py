@@ -26,6 +26,7 @@ import json
 import sys
 import time
 
+from app.commands.argtypes import serial_port
 from app.commands.devices import RETRY_S, _reconnect_option, _say, _until, _Watch
 from devices import lpbus
 from devices.base import DeviceError, DeviceUnavailable
@@ -70,7 +71,12 @@ def register_imu(dsub: argparse._SubParsersAction) -> None:
         description="Stream an LPMS-B2: time, sagittal and lateral inclination (degrees, relative "
         "to the first sample). Pair the sensor first: docs/imu-pairing.md.",
     )
-    imu.add_argument("--port", required=True, help="serial port (/dev/rfcomm0, COM5, a pty...)")
+    imu.add_argument(
+        "--port",
+        required=True,
+        type=serial_port,
+        help="serial port (/dev/rfcomm0, COM5, a pty, a pyserial URL)",
+    )
     imu.add_argument("--seconds", type=float, default=0.0, help="stop after N s (0: Ctrl-C)")
     imu.add_argument("--json", action="store_true", help="one JSON object per line")
     imu.add_argument(
