@@ -61,6 +61,7 @@ from devices.base import (
 )
 from devices.calibration import CalibrationRanges
 from devices.history import SampleHistory
+from devices.lpbus import STREAM_RATES_HZ
 from devices.lpms import parse_axis
 from devices.mapping import BodyMapping, BodyMappingConfig, Mapping, TransmitterMapping
 from devices.pilots import DEVICE_STEP_S, PosePilot, SticksPilot, SwitchPilot, run_pilot
@@ -75,6 +76,7 @@ from devices.simulated import (
 )
 from devices.sources import InputSource, ReaderThread
 from devices.status import DEGRADED_RATE, DeviceStatus
+from devices.taranis import ChannelMap
 from sim.course import Course
 
 __all__ = [
@@ -106,6 +108,8 @@ class DeviceConfig:
     imu_port: str = ""  # hardware: the LPMS-B2's serial port (e.g. /dev/rfcomm0 or COM5)
     imu_forward_axis: str = "+z"  # the sensor axis out of the chest
     imu_stream_hz: int = 100
+    imu_sensor_id: int | None = None  # hardware: the LPMS-B2's id (None: found on connect)
+    transmitter_channels: dict[str, Any] | None = None  # ChannelMap.to_dict() (None: RETA)
     headset: bool = True  # hardware: track head and hands (and show the FPV) with OpenXR
     person_seed: int = 0  # simulated/synthetic: the simulated person's body (Table I draw)
     pilot_noise: float = 0.02  # synthetic: autopilot command noise (fraction of each range)
@@ -122,8 +126,16 @@ class DeviceConfig:
         parse_axis(self.imu_forward_axis, "devices.imu_forward_axis")
         if isinstance(self.imu_stream_hz, bool) or not isinstance(self.imu_stream_hz, int):
             raise ConfigError("devices.imu_stream_hz", "must be a whole number of Hz")
-        if not 5 <= self.imu_stream_hz <= 400:
-            raise ConfigError("devices.imu_stream_hz", "must be in [5, 400] Hz")
+        if self.imu_stream_hz not in STREAM_RATES_HZ:
+            rates = ", ".join(str(r) for r in STREAM_RATES_HZ)
+            raise ConfigError("devices.imu_stream_hz", f"must be one of {rates} Hz")
+        sid = self.imu_sensor_id
+        if sid is not None and (
+            isinstance(sid, bool) or not isinstance(sid, int) or not 0 <= sid <= 255
+        ):
+            raise ConfigError("devices.imu_sensor_id", f"must be 0-255 or none, got {sid!r}")
+        if self.transmitter_channels is not None:
+            self.channel_map()  # validates
         for name in ("headset", "free_running"):
             if not isinstance(getattr(self, name), bool):
                 raise ConfigError(f"devices.{name}", "must be true or false")
@@ -145,6 +157,12 @@ class DeviceConfig:
     @property
     def simulated(self) -> bool:
         return self.mode != "hardware"
+
+    def channel_map(self) -> ChannelMap:
+        """The transmitter's channel map (the radio's RETA default when none is set)."""
+        if self.transmitter_channels is None:
+            return ChannelMap()
+        return ChannelMap.from_dict(dict(self.transmitter_channels))
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -354,7 +372,9 @@ class DeviceRig:
             raise DeviceUnavailable(
                 "no IMU port configured: the body block uses the simulated person"
             )
-        imu = LpmsB2(cfg.imu_port, stream_hz=cfg.imu_stream_hz, clock=self.clock)
+        imu = LpmsB2(
+            cfg.imu_port, sensor_id=cfg.imu_sensor_id, stream_hz=cfg.imu_stream_hz, clock=self.clock
+        )
         imu.start()
         self._closers.append(imu.close)
         return imu
@@ -383,7 +403,7 @@ class DeviceRig:
         from devices.taranis import TaranisTransmitter
 
         try:
-            tx = TaranisTransmitter()
+            tx = TaranisTransmitter(channels=self.config.channel_map())
             tx.open()
         except (DeviceUnavailable, OSError) as exc:
             raise DeviceUnavailable(f"{exc}: the keyboard flies the transmitter block") from exc

@@ -168,6 +168,8 @@ class LabSettings:
             "imu_port": imu.port,
             "imu_forward_axis": imu.forward_axis,
             "imu_stream_hz": imu.stream_hz,
+            "imu_sensor_id": None if imu.sensor_id == "auto" else imu.sensor_id,
+            "transmitter_channels": self.devices.transmitter.channels.to_dict(),
             "headset": self.devices.headset.enabled,
         }
         return DeviceConfig(**(values | overrides))

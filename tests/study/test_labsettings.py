@@ -91,3 +91,22 @@ def test_provenance_records_file_hash_and_values(tmp_path: Path) -> None:
     prov = s.provenance()
     assert prov["sha256"] == s.sha256 and prov["resolved"]["lsl"] == {"enabled": True}
     assert labsettings.load_or_default(None).source == ""
+
+
+def test_the_device_tables_become_the_rigs_config(tmp_path: Path) -> None:
+    text = (
+        "[devices.imu]\nport = 'COM5'\nsensor_id = 9\nstream_hz = 50\n"
+        "[devices.transmitter.channels]\nforward = 'Y'\nlateral = 'X'\nthrottle = 'Z'\n"
+        "yaw = 'Rx'\nknob = 'Ry'\n[devices.headset]\nenabled = false\n"
+    )
+    cfg = load(_write(tmp_path, text)).device_config("hardware")
+    assert (cfg.imu_port, cfg.imu_sensor_id, cfg.imu_stream_hz, cfg.headset) == (
+        "COM5",
+        9,
+        50,
+        False,
+    )
+    aetr = cfg.channel_map()
+    assert (aetr.lateral, aetr.yaw) == (0, 3)  # X, Rx: the AETR order the lab set up
+    assert LabSettings().device_config("simulated").imu_sensor_id is None  # auto
+    assert cfg.replace(imu_port="COM9").imu_port == "COM9"
