@@ -656,8 +656,17 @@ class FpvRenderer:
 
     @classmethod
     def attach_current(cls, course: Course, settings: RenderSettings | None = None) -> FpvRenderer:
-        """A renderer on the OpenGL context current in this thread (Qt, an OpenXR session)."""
-        return cls(course, settings, ctx=moderngl.create_context(require=330))
+        """A renderer on the OpenGL context current in this thread (Qt, an OpenXR session).
+
+        Each call wraps the current context afresh with moderngl's own loader (WGL, EGL or GLX):
+        a plain ``create_context()`` returns moderngl's process-wide default context after the
+        first call, and on an EGL context (the headset's, Qt on Wayland) falls back to GLX
+        detection, which fails ("glXGetCurrentContext: cannot detect OpenGL context")."""
+        from _moderngl import DefaultLoader  # type: ignore[import-untyped]
+
+        return cls(
+            course, settings, ctx=moderngl.create_context(require=330, context=DefaultLoader())
+        )
 
     # ------------------------------------------------------------------------------------------
     @contextlib.contextmanager
