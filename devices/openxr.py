@@ -44,8 +44,9 @@ import logging
 import math
 import os
 import sys
+import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Collection, Mapping, MutableMapping, Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, Protocol
 
@@ -76,6 +77,14 @@ SESSION_STATES = (
 )
 _RUNNING_STATES = ("READY", "SYNCHRONIZED", "VISIBLE", "FOCUSED")
 TOUCH_PROFILE = "/interaction_profiles/oculus/touch_controller"
+# The grip pose is also suggested for these, so that controllers a runtime presents under another
+# profile (Index controllers through SteamVR, Monado's simulated ones) are tracked too; the study's
+# Quest controllers are Touch controllers under Quest Link, WiVRn and ALVR.
+CONTROLLER_PROFILES = (
+    TOUCH_PROFILE,
+    "/interaction_profiles/valve/index_controller",
+    "/interaction_profiles/khr/simple_controller",
+)
 
 
 class HeadsetUnavailable(DeviceUnavailable):
@@ -512,24 +521,84 @@ def _instance_create_info(xr: Any, extensions: list[str], app_name: str) -> Any:
     )
 
 
-def _no_runtime_message(step: str, exc: BaseException) -> str:
+def runtime_hint(platform: str | None = None) -> str:
+    """What to start so that a headset appears, for the lab's platforms: Meta Quest Link on
+    Windows; WiVRn, or ALVR with SteamVR (Monado for a desk test) on Linux."""
+    platform = sys.platform if platform is None else platform
+    if platform == "win32":
+        return (
+            "start Meta Quest Link (or SteamVR) and set it as the active OpenXR runtime "
+            "(Quest Link: Settings > General > OpenXR Runtime)"
+        )
     return (
-        f"no OpenXR runtime ({step}: {exc}); start the headset's OpenXR runtime "
-        "(Meta Quest Link or SteamVR, set as the active runtime) or use the desktop mirror"
+        "start WiVRn (the Quest over Wi-Fi), or ALVR with SteamVR, or Monado, and make it the "
+        "active OpenXR runtime (~/.config/openxr/1/active_runtime.json, or XR_RUNTIME_JSON)"
     )
 
 
-def runtime_status() -> str:
+def _no_runtime_message(step: str, exc: BaseException) -> str:
+    return f"no OpenXR runtime ({step}: {exc}); {runtime_hint()}, or use the desktop mirror"
+
+
+RUNTIME_STATUS_TIMEOUT_S = 5.0
+DESTROY_INSTANCE_TIMEOUT_S = 3.0
+
+
+def runtime_status(
+    timeout_s: float = RUNTIME_STATUS_TIMEOUT_S,
+    *,
+    probe: Callable[[Callable[[str], None]], None] | None = None,
+) -> str:
     """A short line about the OpenXR runtime and headset, e.g. ``runtime: Oculus 1.0.34;
-    headset: Meta Quest 3S`` or ``no OpenXR runtime (xrCreateInstance: ...)``."""
+    headset: Meta Quest 3S`` or ``no OpenXR runtime (xrCreateInstance: ...)``.
+
+    Bounded in time: the probe runs in a daemon thread and this returns after ``timeout_s`` at
+    the latest, because a runtime can hang in any call (SteamVR on Linux in xrDestroyInstance;
+    a half-started runtime in xrCreateInstance), and ``swarm-study devices`` and the console's
+    start-up must not hang with it. The probe reports its line as soon as it has it, before it
+    destroys the instance, so a hang there costs nothing. ``probe`` (for tests) takes the
+    ``report`` callback; the default is the pyopenxr probe.
+    """
+    lock = threading.Lock()
+    answer: list[str] = []
+    answered = threading.Event()
+
+    def report(line: str) -> None:
+        with lock:
+            if not answer:
+                answer.append(line)
+                answered.set()
+
+    def work() -> None:
+        try:
+            (probe or _probe_runtime)(report)
+        except Exception as exc:
+            log.warning("the OpenXR runtime probe failed", exc_info=True)
+            report(f"OpenXR runtime probe failed ({type(exc).__name__}: {exc})")
+        report("OpenXR runtime probe ended without an answer")
+
+    threading.Thread(target=work, name="openxr-runtime-probe", daemon=True).start()
+    if not answered.wait(timeout_s):
+        log.warning("the OpenXR runtime did not answer within %g s", timeout_s)
+        return (
+            f"OpenXR runtime not answering (no reply within {timeout_s:g} s); restart it: "
+            f"{runtime_hint()}"
+        )
+    return answer[0]
+
+
+def _probe_runtime(report: Callable[[str], None]) -> None:
+    """runtime_status's probe (in its worker thread): instance, properties, system."""
     try:
         xr = _import_xr()
     except HeadsetUnavailable as exc:
-        return str(exc)
+        report(str(exc))
+        return
     try:
         instance = xr.create_instance(_instance_create_info(xr, [], "swarm-study"))
     except xr.XrException as exc:
-        return f"no OpenXR runtime (xrCreateInstance: {exc})"
+        report(f"no OpenXR runtime (xrCreateInstance: {exc}); {runtime_hint()}")
+        return
     try:
         props = xr.get_instance_properties(instance)
         runtime = f"{props.runtime_name.decode(errors='replace')} {props.runtime_version}"
@@ -543,9 +612,9 @@ def runtime_status() -> str:
             headset = "no headset connected"
         except xr.XrException as exc:
             headset = f"headset: unknown (xrGetSystem: {exc})"
-        return f"runtime: {runtime}; {headset}"
+        report(f"runtime: {runtime}; {headset}")
     except xr.XrException as exc:
-        return f"OpenXR runtime present but failing ({exc})"
+        report(f"OpenXR runtime present but failing ({exc})")
     finally:
         try:
             xr.destroy_instance(instance)
@@ -553,22 +622,152 @@ def runtime_status() -> str:
             log.warning("xrDestroyInstance failed", exc_info=True)
 
 
+def call_bounded(fn: Callable[[], None], timeout_s: float, what: str) -> bool:
+    """Run ``fn`` in a daemon thread and wait at most ``timeout_s``; True when it returned.
+
+    For teardown calls that a runtime may never return from (SteamVR on Linux can hang in
+    xrDestroyInstance): the caller goes on and the stuck thread is left to the process's exit.
+    An exception from ``fn`` is logged, not raised: teardown goes on either way.
+    """
+    finished = threading.Event()
+
+    def work() -> None:
+        try:
+            fn()
+        except Exception:
+            log.exception("%s failed", what)
+        finally:
+            finished.set()
+
+    threading.Thread(target=work, name=f"openxr-{what}", daemon=True).start()
+    if finished.wait(timeout_s):
+        return True
+    log.warning("%s did not return within %g s; leaving it behind", what, timeout_s)
+    return False
+
+
+# ----------------------------------------------------------------------------------------------
+# The OpenGL binding
+
+KHR_OPENGL_ENABLE = "XR_KHR_opengl_enable"
+MNDX_EGL_ENABLE = "XR_MNDX_egl_enable"
+GRAPHICS_ENV = "SWARM_STUDY_XR_GL"  # "egl" or "glx" overrides the choice (Linux)
+
+
+def choose_graphics(
+    extensions: Collection[str],
+    *,
+    platform: str | None = None,
+    environ: Mapping[str, str] | None = None,
+    prefer: str | None = None,
+) -> str:
+    """The OpenGL binding for this runtime: ``"wgl"`` (Windows), ``"egl"`` or ``"glx"``.
+
+    On Linux EGL is taken whenever the runtime offers ``XR_MNDX_egl_enable`` (Monado, WiVRn):
+    it needs no X server, so it works headless and on a Wayland desktop. Otherwise GLX through
+    an X11 window (XWayland on a Wayland desktop); without ``DISPLAY`` that cannot work, which
+    is said here rather than as NULL handles at xrCreateSession. ``prefer`` (or the
+    ``SWARM_STUDY_XR_GL`` variable) forces ``"egl"`` or ``"glx"``.
+    """
+    platform = sys.platform if platform is None else platform
+    environ = os.environ if environ is None else environ
+    names = set(extensions)
+    if KHR_OPENGL_ENABLE not in names:
+        raise HeadsetUnavailable(
+            f"the OpenXR runtime has no OpenGL support ({KHR_OPENGL_ENABLE} is not offered)"
+        )
+    if platform == "win32":
+        return "wgl"
+    prefer = (prefer or environ.get(GRAPHICS_ENV, "") or "auto").lower()
+    if prefer not in ("auto", "egl", "glx"):
+        raise HeadsetUnavailable(f"{GRAPHICS_ENV} must be 'egl' or 'glx', not {prefer!r}")
+    has_egl = MNDX_EGL_ENABLE in names
+    if prefer == "egl" and not has_egl:
+        raise HeadsetUnavailable(
+            f"EGL was asked for ({GRAPHICS_ENV}=egl) but the OpenXR runtime does not offer "
+            f"{MNDX_EGL_ENABLE}"
+        )
+    if prefer == "egl" or (prefer == "auto" and has_egl):
+        return "egl"
+    if not environ.get("DISPLAY"):
+        raise HeadsetUnavailable(
+            "the OpenXR runtime takes only a GLX (X11) OpenGL context and no X display is set "
+            "(DISPLAY); run the console in an X11 or XWayland session, or use a runtime with "
+            f"{MNDX_EGL_ENABLE} (Monado, WiVRn)"
+        )
+    return "glx"
+
+
 GL_SRGB8_ALPHA8 = 0x8C43
 GL_RGBA8 = 0x8058
 
 
+def _is_null(handle: Any) -> bool:
+    """True for a NULL handle as PyOpenGL returns them: None, 0, or a NULL ctypes pointer."""
+    if handle is None:
+        return True
+    if isinstance(handle, int):
+        return handle == 0
+    if isinstance(handle, ctypes.c_void_p):
+        return not handle.value
+    try:
+        return not ctypes.cast(handle, ctypes.c_void_p).value
+    except (TypeError, ctypes.ArgumentError):
+        return not handle
+
+
+def prefer_x11_glfw(
+    environ: MutableMapping[str, str] | None = None,
+    modules: Mapping[str, Any] | None = None,
+    platform: str | None = None,
+) -> bool:
+    """Make pyGLFW load its X11 build on Linux (True when the variable was set or changed).
+
+    pyGLFW picks its Wayland build when ``XDG_SESSION_TYPE`` is ``wayland``; that GLFW has no
+    GLX, so glXGetCurrentContext() gives NULL and xrCreateSession gets NULL handles. The X11
+    build runs on XWayland. Only effective before glfw's first import; the platform check after
+    glfwInit catches a GLFW that was loaded earlier."""
+    environ = os.environ if environ is None else environ
+    modules = sys.modules if modules is None else modules
+    platform = sys.platform if platform is None else platform
+    if not platform.startswith("linux") or "glfw" in modules:
+        return False
+    if environ.get("PYGLFW_LIBRARY_VARIANT", "").lower() == "x11":
+        return False
+    if environ.get("PYGLFW_LIBRARY_VARIANT"):
+        log.info(
+            "PYGLFW_LIBRARY_VARIANT=%s replaced by x11 (GLX)", environ["PYGLFW_LIBRARY_VARIANT"]
+        )
+    environ["PYGLFW_LIBRARY_VARIANT"] = "x11"
+    return True
+
+
 class _GlfwContext:
     """A hidden GLFW window: the OpenGL context handed to the runtime (owner thread creates it;
-    the frame thread makes it current)."""
+    the frame thread makes it current). On Linux it is always an X11 window (GLX): the OpenXR
+    Xlib binding needs GLX handles, which a Wayland GLFW does not have."""
 
     def __init__(self, major: int, minor: int) -> None:
+        prefer_x11_glfw()
         import glfw
 
         # Any: glfw's stubs type the window as a non-optional pointer, but GLFW takes and
         # returns NULL (no current context, no window).
         self._glfw: Any = glfw
+        linux = sys.platform.startswith("linux")
+        if linux and glfw.get_version() >= (3, 4, 0):
+            glfw.init_hint(glfw.PLATFORM, glfw.PLATFORM_X11)
         if not glfw.init():
-            raise HeadsetUnavailable("cannot initialise GLFW for the headset's OpenGL context")
+            raise HeadsetUnavailable(
+                "cannot initialise GLFW for the headset's OpenGL context"
+                + (" (no X11 display: DISPLAY, XWayland)" if linux else "")
+            )
+        if linux and glfw.get_version() >= (3, 4, 0) and glfw.get_platform() != glfw.PLATFORM_X11:
+            glfw.terminate()
+            raise HeadsetUnavailable(
+                "GLFW is not on X11 (a Wayland GLFW has no GLX context for the OpenXR binding); "
+                "set PYGLFW_LIBRARY_VARIANT=x11 before starting the console"
+            )
         glfw.window_hint(glfw.VISIBLE, glfw.FALSE)
         glfw.window_hint(glfw.DOUBLEBUFFER, glfw.FALSE)
         glfw.window_hint(glfw.CONTEXT_VERSION_MAJOR, major)
@@ -588,19 +787,32 @@ class _GlfwContext:
         self._glfw.make_context_current(None)
 
     def binding(self, xr: Any) -> Any:
-        """The platform's XrGraphicsBindingOpenGL*KHR for the current context."""
+        """The platform's XrGraphicsBindingOpenGL*KHR for the current context; raises
+        :class:`HeadsetUnavailable` rather than hand the runtime a NULL handle."""
         if sys.platform == "win32":
             from OpenGL import WGL
 
-            return xr.GraphicsBindingOpenGLWin32KHR(
-                h_dc=WGL.wglGetCurrentDC(), h_glrc=WGL.wglGetCurrentContext()
-            )
+            h_dc, h_glrc = WGL.wglGetCurrentDC(), WGL.wglGetCurrentContext()
+            if _is_null(h_dc) or _is_null(h_glrc):
+                raise HeadsetUnavailable("no current WGL context for the OpenXR binding")
+            return xr.GraphicsBindingOpenGLWin32KHR(h_dc=h_dc, h_glrc=h_glrc)
         from OpenGL import GLX
 
+        display = GLX.glXGetCurrentDisplay()
+        drawable = GLX.glXGetCurrentDrawable()
+        context = GLX.glXGetCurrentContext()
+        missing = [
+            name
+            for name, h in (("display", display), ("drawable", drawable), ("context", context))
+            if _is_null(h)
+        ]
+        if missing:
+            raise HeadsetUnavailable(
+                f"no current GLX {', '.join(missing)} for the OpenXR binding (a Wayland GLFW or "
+                "no X server); run under X11/XWayland or use a runtime with XR_MNDX_egl_enable"
+            )
         return xr.GraphicsBindingOpenGLXlibKHR(
-            x_display=GLX.glXGetCurrentDisplay(),
-            glx_drawable=GLX.glXGetCurrentDrawable(),
-            glx_context=GLX.glXGetCurrentContext(),
+            x_display=display, glx_drawable=drawable, glx_context=context
         )
 
     def destroy(self) -> None:
@@ -610,14 +822,148 @@ class _GlfwContext:
             self._glfw.terminate()
 
 
-class PyOpenXrAdapter:
-    """:class:`XrAdapter` on pyopenxr with the OpenGL binding (``XR_KHR_opengl_enable``)."""
+EGL_PLATFORM_SURFACELESS_MESA = 0x31DD
 
-    def __init__(self) -> None:
+
+class _EglContext:
+    """An EGL OpenGL context on a 1x1 pbuffer, for runtimes with ``XR_MNDX_egl_enable``.
+
+    No window and no X server: the display is the desktop's (X11 or Wayland) when one is set,
+    else Mesa's surfaceless platform, so the same code runs on a Wayland desktop and headless.
+    The owner thread creates it; the frame thread makes it current.
+    """
+
+    def __init__(self, major: int, minor: int) -> None:
+        from OpenGL import EGL
+        from OpenGL.error import Error as GlError
+
+        self._egl: Any = EGL
+        self.display: Any = None
+        self.surface: Any = None
+        self.context: Any = None
+        try:
+            self.display = self._open_display(EGL)
+            attrs = [
+                EGL.EGL_RED_SIZE, 8, EGL.EGL_GREEN_SIZE, 8, EGL.EGL_BLUE_SIZE, 8,
+                EGL.EGL_ALPHA_SIZE, 8, EGL.EGL_DEPTH_SIZE, 24,
+                EGL.EGL_RENDERABLE_TYPE, EGL.EGL_OPENGL_BIT,
+                EGL.EGL_SURFACE_TYPE, EGL.EGL_PBUFFER_BIT,
+                EGL.EGL_NONE,
+            ]  # fmt: skip
+            configs = (EGL.EGLConfig * 1)()
+            count = EGL.EGLint()
+            if not EGL.eglChooseConfig(self.display, attrs, configs, 1, count) or not count.value:
+                raise HeadsetUnavailable("EGL has no RGBA8 pbuffer config with OpenGL")
+            self.config = configs[0]
+            self.surface = EGL.eglCreatePbufferSurface(
+                self.display, self.config, [EGL.EGL_WIDTH, 1, EGL.EGL_HEIGHT, 1, EGL.EGL_NONE]
+            )
+            if not EGL.eglBindAPI(EGL.EGL_OPENGL_API):
+                raise HeadsetUnavailable("EGL cannot bind the desktop OpenGL API")
+            self.context = EGL.eglCreateContext(
+                self.display,
+                self.config,
+                EGL.EGL_NO_CONTEXT,
+                [
+                    EGL.EGL_CONTEXT_MAJOR_VERSION, major,
+                    EGL.EGL_CONTEXT_MINOR_VERSION, minor,
+                    EGL.EGL_CONTEXT_OPENGL_PROFILE_MASK, EGL.EGL_CONTEXT_OPENGL_CORE_PROFILE_BIT,
+                    EGL.EGL_NONE,
+                ],
+            )  # fmt: skip
+            if _is_null(self.context):
+                raise HeadsetUnavailable(f"EGL cannot create an OpenGL {major}.{minor} context")
+        except HeadsetUnavailable:
+            self.destroy()
+            raise
+        except GlError as exc:  # PyOpenGL's EGLError, not a project error
+            self.destroy()
+            raise HeadsetUnavailable(f"cannot create the headset's EGL context ({exc})") from exc
+
+    @staticmethod
+    def _open_display(EGL: Any) -> Any:
+        from OpenGL.error import Error as GlError
+
+        tried = []
+        if os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"):
+            display = EGL.eglGetDisplay(EGL.EGL_DEFAULT_DISPLAY)
+            try:
+                if not _is_null(display) and EGL.eglInitialize(display, None, None):
+                    return display
+            except GlError as exc:  # EGL_NOT_INITIALIZED and the like: try the next platform
+                tried.append(f"default display: {exc}")
+        from OpenGL.EGL.EXT.platform_base import eglGetPlatformDisplayEXT
+
+        display = eglGetPlatformDisplayEXT(
+            EGL_PLATFORM_SURFACELESS_MESA, EGL.EGL_DEFAULT_DISPLAY, None
+        )
+        try:
+            if not _is_null(display) and EGL.eglInitialize(display, None, None):
+                return display
+        except GlError as exc:
+            tried.append(f"surfaceless: {exc}")
+        raise HeadsetUnavailable("cannot open an EGL display (" + "; ".join(tried) + ")")
+
+    def make_current(self) -> None:
+        EGL = self._egl
+        if not EGL.eglMakeCurrent(self.display, self.surface, self.surface, self.context):
+            raise DeviceError("eglMakeCurrent failed for the headset's context")
+
+    def done_current(self) -> None:
+        EGL = self._egl
+        EGL.eglMakeCurrent(self.display, EGL.EGL_NO_SURFACE, EGL.EGL_NO_SURFACE, EGL.EGL_NO_CONTEXT)
+
+    def binding(self, xr: Any) -> Any:
+        """XrGraphicsBindingEGLMNDX for this context (XR_MNDX_egl_enable)."""
+        EGL = self._egl
+        return xr.GraphicsBindingEGLMNDX(
+            get_proc_address=ctypes.cast(
+                EGL.eglGetProcAddress.load(), xr.PFN_xrEglGetProcAddressMNDX
+            ),
+            display=self.display,  # PyOpenGL's handle types are pyopenxr's too
+            config=self.config,
+            context=self.context,
+        )
+
+    def destroy(self) -> None:
+        EGL = self._egl
+        if self.display is None:
+            return
+        try:
+            if self.context is not None and not _is_null(self.context):
+                EGL.eglDestroyContext(self.display, self.context)
+            if self.surface is not None and not _is_null(self.surface):
+                EGL.eglDestroySurface(self.display, self.surface)
+            EGL.eglTerminate(self.display)
+        except Exception:
+            log.warning("releasing the headset's EGL context failed", exc_info=True)
+        self.display = self.surface = self.context = None
+
+
+class PyOpenXrAdapter:
+    """:class:`XrAdapter` on pyopenxr with the OpenGL binding (``XR_KHR_opengl_enable``).
+
+    The context is a hidden GLFW window (WGL on Windows, GLX on Linux) or, when the runtime
+    offers ``XR_MNDX_egl_enable``, an EGL pbuffer context (see :func:`choose_graphics`;
+    ``graphics`` forces ``"egl"`` or ``"glx"``). Two runtime quirks are handled here: GL errors
+    a runtime leaves in the application's context during xrEndFrame (SteamVR on Linux) are
+    cleared after each frame so the renderer does not take them for its own, and
+    xrDestroyInstance runs with a time limit (SteamVR on Linux can hang in it).
+    """
+
+    def __init__(
+        self,
+        graphics: str | None = None,
+        *,
+        destroy_timeout_s: float = DESTROY_INSTANCE_TIMEOUT_S,
+    ) -> None:
         self._xr: Any = None
+        self._prefer = graphics
+        self.graphics = ""  # "wgl", "glx" or "egl" once open
+        self.destroy_timeout_s = destroy_timeout_s
         self.instance: Any = None
         self.system: Any = None
-        self._gl: _GlfwContext | None = None
+        self._gl: _GlfwContext | _EglContext | None = None
         self.session: Any = None
         self._spaces: list[Any] = []
         self._base_space: Any = None
@@ -628,18 +974,24 @@ class PyOpenXrAdapter:
         self._sizes: list[tuple[int, int]] = []
         self._images: list[Any] = []  # keep the enumerated image arrays alive
         self._binding: Any = None
+        self._gl_get_error: Callable[[], int] | None = None
+        self.gl_errors_cleared = 0  # GL errors found (and cleared) after xrEndFrame
 
     def open(self, app_name: str) -> RuntimeInfo:
         xr = self._xr = _import_xr()
         try:
-            self.instance = xr.create_instance(
-                _instance_create_info(xr, [xr.KHR_OPENGL_ENABLE_EXTENSION_NAME], app_name)
-            )
-        except xr.ExtensionNotPresentError as exc:
+            offered = [
+                e.extension_name.decode(errors="replace")
+                for e in xr.enumerate_instance_extension_properties()
+            ]
+        except xr.XrException as exc:
             raise HeadsetUnavailable(
-                f"the OpenXR runtime has no OpenGL support ({xr.KHR_OPENGL_ENABLE_EXTENSION_NAME}:"
-                f" {exc})"
+                _no_runtime_message("xrEnumerateInstanceExtensionProperties", exc)
             ) from exc
+        self.graphics = choose_graphics(offered, prefer=self._prefer)
+        extensions = [KHR_OPENGL_ENABLE] + ([MNDX_EGL_ENABLE] if self.graphics == "egl" else [])
+        try:
+            self.instance = xr.create_instance(_instance_create_info(xr, extensions, app_name))
         except xr.XrException as exc:
             raise HeadsetUnavailable(_no_runtime_message("xrCreateInstance", exc)) from exc
         try:
@@ -665,10 +1017,14 @@ class PyOpenXrAdapter:
             requirements = self._graphics_requirements()
             major = max(3, requirements[0])
             minor = 3 if major == 3 and requirements[1] <= 3 else requirements[1]
-            self._gl = _GlfwContext(major, minor)
+            if self.graphics == "egl":
+                self._gl = _EglContext(major, minor)
+            else:
+                self._gl = _GlfwContext(major, minor)
         except BaseException:
             self.close()
             raise
+        log.info("OpenXR runtime %s: OpenGL through %s", runtime, self.graphics.upper())
         return RuntimeInfo(
             runtime=runtime,
             system=sysprops.system_name.decode(errors="replace"),
@@ -757,14 +1113,20 @@ class PyOpenXrAdapter:
                 grip, xr.string_to_path(inst, "/user/hand/right/input/grip/pose")
             ),
         )
-        xr.suggest_interaction_profile_bindings(
-            inst,
-            xr.InteractionProfileSuggestedBinding(
-                interaction_profile=xr.string_to_path(inst, TOUCH_PROFILE),
-                count_suggested_bindings=2,
-                suggested_bindings=bindings,
-            ),
-        )
+        for profile in CONTROLLER_PROFILES:
+            try:
+                xr.suggest_interaction_profile_bindings(
+                    inst,
+                    xr.InteractionProfileSuggestedBinding(
+                        interaction_profile=xr.string_to_path(inst, profile),
+                        count_suggested_bindings=2,
+                        suggested_bindings=bindings,
+                    ),
+                )
+            except xr.XrException as exc:
+                if profile == TOUCH_PROFILE:
+                    raise
+                log.info("the runtime takes no bindings for %s (%s)", profile, exc)
         self._hand_spaces = [
             xr.create_action_space(
                 self.session, xr.ActionSpaceCreateInfo(action=grip, subaction_path=hands[i])
@@ -925,21 +1287,27 @@ class PyOpenXrAdapter:
         layers: list[Any] = []
         keep: list[Any] = []
         if views:
-            proj_views = (xr.CompositionLayerProjectionView * len(views))()
-            for i, v in enumerate(views):
-                w, h = self._sizes[i]
-                pv = proj_views[i]
-                pv.pose = xr.Posef(
-                    orientation=xr.Quaternionf(*v.pose.orientation),
-                    position=xr.Vector3f(*v.pose.position),
+            # Each view a real XrCompositionLayerProjectionView (its constructor sets ``type``;
+            # a zeroed ctypes array leaves it 0, which the spec forbids and runtimes may reject).
+            proj_views = [
+                xr.CompositionLayerProjectionView(
+                    pose=xr.Posef(
+                        orientation=xr.Quaternionf(*v.pose.orientation),
+                        position=xr.Vector3f(*v.pose.position),
+                    ),
+                    fov=xr.Fovf(
+                        v.fov.angle_left, v.fov.angle_right, v.fov.angle_up, v.fov.angle_down
+                    ),
+                    sub_image=xr.SwapchainSubImage(
+                        swapchain=self._swapchains[i],
+                        image_rect=xr.Rect2Di(
+                            offset=xr.Offset2Di(0, 0), extent=xr.Extent2Di(*self._sizes[i])
+                        ),
+                        image_array_index=0,
+                    ),
                 )
-                pv.fov = xr.Fovf(
-                    v.fov.angle_left, v.fov.angle_right, v.fov.angle_up, v.fov.angle_down
-                )
-                pv.sub_image.swapchain = self._swapchains[i]
-                pv.sub_image.image_rect.offset[:] = [0, 0]
-                pv.sub_image.image_rect.extent[:] = [w, h]
-                pv.sub_image.image_array_index = 0
+                for i, v in enumerate(views)
+            ]
             layer = xr.CompositionLayerProjection(space=self._view_space, views=proj_views)
             keep += [proj_views, layer]
             layers.append(ctypes.byref(layer))
@@ -952,6 +1320,32 @@ class PyOpenXrAdapter:
             ),
         )
         del keep
+        self.clear_gl_errors()
+
+    def clear_gl_errors(self, limit: int = 16) -> list[int]:
+        """Read and drop pending GL errors (at most ``limit``: a context without a current
+        context can report one forever). SteamVR on Linux leaves GL_INVALID_* errors in the
+        application's context after xrEndFrame; the renderer checks glGetError after its own
+        calls and would fail a frame for them."""
+        get_error = self._gl_get_error
+        if get_error is None:
+            from OpenGL import GL
+
+            get_error = self._gl_get_error = GL.glGetError
+        found: list[int] = []
+        for _ in range(limit):
+            code = int(get_error())
+            if code == 0:
+                break
+            found.append(code)
+        if found:
+            if not self.gl_errors_cleared:
+                log.info(
+                    "GL errors after xrEndFrame (the runtime's), cleared: %s",
+                    ", ".join(f"0x{c:04x}" for c in found),
+                )
+            self.gl_errors_cleared += len(found)
+        return found
 
     def destroy_session(self) -> None:
         xr = self._xr
@@ -975,15 +1369,20 @@ class PyOpenXrAdapter:
             self._gl.done_current()
 
     def close(self) -> None:
+        """Destroy the instance (with a time limit), then the GL context. Idempotent."""
         xr = self._xr
+        instance, self.instance = self.instance, None
+        destroyed = True
+        if instance is not None and xr is not None:
+            destroyed = call_bounded(
+                lambda: xr.destroy_instance(instance), self.destroy_timeout_s, "xrDestroyInstance"
+            )
         if self._gl is not None:
-            self._gl.destroy()
+            if destroyed:
+                self._gl.destroy()
+            else:  # the runtime may still use the context; leave it to the process's exit
+                log.warning("the headset's GL context is left alive with the stuck instance")
             self._gl = None
-        if self.instance is not None and xr is not None:
-            try:
-                xr.destroy_instance(self.instance)
-            finally:
-                self.instance = None
 
 
 def open_headset(

@@ -9,16 +9,23 @@ locations) is checked field by field.
 from __future__ import annotations
 
 import ctypes
+import logging
 import math
+import threading
 from typing import Any
 
 import pytest
 import xr
 
 from devices.openxr import (
+    CONTROLLER_PROFILES,
     GL_RGBA8,
     GL_SRGB8_ALPHA8,
+    KHR_OPENGL_ENABLE,
+    MNDX_EGL_ENABLE,
+    TOUCH_PROFILE,
     EyeView,
+    HeadsetUnavailable,
     Pose,
     PyOpenXrAdapter,
     XrEvent,
@@ -34,6 +41,7 @@ def adapter() -> PyOpenXrAdapter:
     a.instance = object()
     a.system = 7
     a._base_space, a._view_space = xr.Space(), xr.Space()
+    a._gl_get_error = lambda: 0  # no GL context here
     return a
 
 
@@ -153,6 +161,7 @@ def test_end_frame_submits_a_projection_layer_in_view_space(
             ).contents
             got["type"] = layer.type
             got["space"] = layer.space
+            got["view_types"] = [(v.type, v.next) for v in layer.views[: layer.view_count]]
             got["views"] = [
                 (
                     (v.pose.position.x, v.pose.position.y, v.pose.position.z),
@@ -171,6 +180,9 @@ def test_end_frame_submits_a_projection_layer_in_view_space(
     assert got["time"] == 987_654_321 and got["count"] == 1
     assert got["blend"] == xr.EnvironmentBlendMode.OPAQUE
     assert got["type"] == xr.StructureType.COMPOSITION_LAYER_PROJECTION
+    # every view is a typed XrCompositionLayerProjectionView (a zeroed ctypes array left the
+    # type 0: VUID-XrCompositionLayerProjectionView-type-type), with no next chain
+    assert got["view_types"] == [(xr.StructureType.COMPOSITION_LAYER_PROJECTION_VIEW, None)] * 2
     assert len(got["views"]) == 2
     for (pos, angles, offset, extent, index), size, x in zip(
         got["views"], adapter._sizes, (-0.032, 0.032), strict=True
@@ -269,10 +281,14 @@ def test_controller_actions_bind_the_touch_grip_poses(
 
     def suggest(instance: Any, suggested_bindings: Any) -> None:
         b = suggested_bindings
-        got["profile"] = b.interaction_profile
-        got["bindings"] = [
-            b.suggested_bindings[i].binding for i in range(b.count_suggested_bindings)
-        ]
+        got.setdefault("profiles", []).append(b.interaction_profile)
+        got.setdefault("bindings", []).append(
+            [b.suggested_bindings[i].binding for i in range(b.count_suggested_bindings)]
+        )
+        if b.interaction_profile == paths.get(refused["profile"]):
+            raise xr.PathUnsupportedError()
+
+    refused = {"profile": ""}
 
     def action_space(session: Any, create_info: Any) -> Any:
         got["spaces"].append(create_info.subaction_path)
@@ -291,11 +307,133 @@ def test_controller_actions_bind_the_touch_grip_poses(
     assert got["action"].action_type == xr.ActionType.POSE_INPUT
     left, right = paths["/user/hand/left"], paths["/user/hand/right"]
     assert got["subactions"] == [left, right]
-    assert got["profile"] == paths["/interaction_profiles/oculus/touch_controller"]
-    assert got["bindings"] == [
-        paths["/user/hand/left/input/grip/pose"],
-        paths["/user/hand/right/input/grip/pose"],
-    ]
+    # the Touch profile first, then the fallbacks, each with both grip poses
+    assert got["profiles"] == [paths[p] for p in CONTROLLER_PROFILES]
+    assert CONTROLLER_PROFILES[0] == "/interaction_profiles/oculus/touch_controller"
+    grips = [paths["/user/hand/left/input/grip/pose"], paths["/user/hand/right/input/grip/pose"]]
+    assert got["bindings"] == [grips] * len(CONTROLLER_PROFILES)
     assert got["spaces"] == [left, right]  # one action space per hand, left first
     assert got["attached"] == 1
     assert len(adapter._hand_spaces) == 2
+
+    # a runtime that refuses a fallback profile is fine; one that refuses Touch is not
+    refused["profile"] = "/interaction_profiles/khr/simple_controller"
+    got.clear()
+    got["spaces"] = []
+    adapter._create_actions()
+    assert len(got["profiles"]) == len(CONTROLLER_PROFILES)
+    refused["profile"] = TOUCH_PROFILE
+    with pytest.raises(xr.PathUnsupportedError):
+        adapter._create_actions()
+
+
+def test_end_frame_clears_gl_errors_the_runtime_left(
+    adapter: PyOpenXrAdapter, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """SteamVR on Linux leaves GL errors in the app's context during xrEndFrame: they are read
+    off after every frame (and counted), so the renderer's own error checks do not trip."""
+    order: list[str] = []
+    pending = [0x0502, 0x0500]
+
+    def get_error() -> int:
+        order.append("glGetError")
+        return pending.pop(0) if pending else 0
+
+    monkeypatch.setattr(xr, "end_frame", lambda session, frame_end_info: order.append("end"))
+    adapter._gl_get_error = get_error
+    adapter.end_frame(1, None)
+    assert order == ["end", "glGetError", "glGetError", "glGetError"]
+    assert adapter.gl_errors_cleared == 2
+    order.clear()
+    adapter.end_frame(2, None)
+    assert order == ["end", "glGetError"]  # nothing pending: one read
+    # a context that reports an error forever (none current) costs a bounded number of reads
+    adapter._gl_get_error = lambda: 0x0502
+    assert adapter.clear_gl_errors(limit=5) == [0x0502] * 5
+
+
+def test_close_does_not_hang_in_xr_destroy_instance(
+    adapter: PyOpenXrAdapter, monkeypatch: pytest.MonkeyPatch, caplog: pytest.LogCaptureFixture
+) -> None:
+    """xrDestroyInstance that never returns (SteamVR on Linux) is left behind after the time
+    limit; the GL context is then kept (the runtime may still use it)."""
+    release = threading.Event()
+    entered = threading.Event()
+
+    def destroy_instance(instance: Any) -> None:
+        entered.set()
+        release.wait(10)
+
+    class Gl:
+        destroyed = 0
+
+        def destroy(self) -> None:
+            Gl.destroyed += 1
+
+    monkeypatch.setattr(xr, "destroy_instance", destroy_instance)
+    adapter.destroy_timeout_s = 0.05
+    adapter._gl = Gl()  # type: ignore[assignment]
+    try:
+        with caplog.at_level(logging.WARNING, logger="devices.openxr"):
+            adapter.close()
+        assert entered.is_set()
+        assert adapter.instance is None and adapter._gl is None
+        assert Gl.destroyed == 0
+        assert "xrDestroyInstance did not return within 0.05 s" in caplog.text
+    finally:
+        release.set()
+        _join("openxr-xrDestroyInstance")
+    # a destroy that returns: the GL context goes too; a second close does nothing
+    monkeypatch.setattr(xr, "destroy_instance", lambda instance: None)
+    adapter.instance, adapter._gl = object(), Gl()  # type: ignore[assignment]
+    adapter.close()
+    adapter.close()
+    assert Gl.destroyed == 1
+
+
+def _join(name: str) -> None:
+    for t in threading.enumerate():
+        if t.name == name:
+            t.join(5)
+
+
+@pytest.mark.parametrize(
+    ("offered", "graphics", "enabled"),
+    [
+        ([KHR_OPENGL_ENABLE, MNDX_EGL_ENABLE], "egl", [KHR_OPENGL_ENABLE, MNDX_EGL_ENABLE]),
+        ([KHR_OPENGL_ENABLE, "XR_KHR_vulkan_enable"], "glx", [KHR_OPENGL_ENABLE]),
+    ],
+)
+def test_open_enables_the_egl_extension_only_when_it_binds_with_egl(
+    monkeypatch: pytest.MonkeyPatch, offered: list[str], graphics: str, enabled: list[str]
+) -> None:
+    monkeypatch.setenv("DISPLAY", ":0")
+    monkeypatch.delenv("SWARM_STUDY_XR_GL", raising=False)
+    monkeypatch.setattr(
+        xr,
+        "enumerate_instance_extension_properties",
+        lambda: [xr.ExtensionProperties(extension_name=n) for n in offered],
+    )
+    seen: dict[str, Any] = {}
+
+    def create_instance(create_info: Any) -> Any:
+        n = create_info.enabled_extension_count
+        seen["ext"] = [create_info.enabled_extension_names[i].decode() for i in range(n)]
+        raise xr.RuntimeFailureError("stop here")
+
+    monkeypatch.setattr(xr, "create_instance", create_instance)
+    a = PyOpenXrAdapter()
+    with pytest.raises(HeadsetUnavailable, match="xrCreateInstance"):
+        a.open("test")
+    assert a.graphics == graphics
+    assert seen["ext"] == enabled
+
+
+def test_open_without_opengl_support_is_unavailable(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(
+        xr,
+        "enumerate_instance_extension_properties",
+        lambda: [xr.ExtensionProperties(extension_name="XR_KHR_vulkan_enable2")],
+    )
+    with pytest.raises(HeadsetUnavailable, match="no OpenGL support"):
+        PyOpenXrAdapter().open("test")
