@@ -131,9 +131,9 @@ class DeviceConfig:
             raise ConfigError("devices.imu_stream_hz", f"must be one of {rates} Hz")
         sid = self.imu_sensor_id
         if sid is not None and (
-            isinstance(sid, bool) or not isinstance(sid, int) or not 0 <= sid <= 255
+            isinstance(sid, bool) or not isinstance(sid, int) or not 0 <= sid <= 0xFFFF
         ):
-            raise ConfigError("devices.imu_sensor_id", f"must be 0-255 or none, got {sid!r}")
+            raise ConfigError("devices.imu_sensor_id", f"must be 0-65535 or none, got {sid!r}")
         if self.transmitter_channels is not None:
             self.channel_map()  # validates
         for name in ("headset", "free_running"):

@@ -11,7 +11,7 @@ day. Tables (all optional; a missing table or key takes the paper's value)::
 
     [devices.imu]                        # LPMS-B2
     port = "COM5"                        # or /dev/rfcomm0
-    sensor_id = "auto"                   # or the sensor's id, 1-255
+    sensor_id = "auto"                   # or the sensor's id (LPMS-Control shows it)
     forward_axis = "+z"                  # the sensor axis out of the chest
     stream_hz = 100                      # 5, 10, 25, 50, 100, 200 or 400
 
@@ -78,10 +78,9 @@ class ImuSettings:
         if not isinstance(self.port, str):
             raise ConfigError(f"{p}.port", "must be text, e.g. 'COM5' or '/dev/rfcomm0'")
         sid = self.sensor_id
-        if sid != "auto" and (
-            isinstance(sid, bool) or not isinstance(sid, int) or not 1 <= sid <= 255
-        ):
-            raise ConfigError(f"{p}.sensor_id", f"must be 'auto' or 1-255, got {sid!r}")
+        bad = isinstance(sid, bool) or not isinstance(sid, int) or not 0 <= sid <= 0xFFFF
+        if sid != "auto" and bad:
+            raise ConfigError(f"{p}.sensor_id", f"must be 'auto' or 0-65535, got {sid!r}")
         from devices.lpms import parse_axis
 
         parse_axis(self.forward_axis, f"{p}.forward_axis")

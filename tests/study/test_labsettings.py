@@ -31,7 +31,7 @@ def test_an_empty_file_is_the_papers_defaults(tmp_path: Path) -> None:
     ("text", "field"),
     [
         ("colour = 1\n", "lab.toml: colour"),
-        ("[devices.imu]\nsensor_id = 0\n", "lab.toml: devices.imu.sensor_id"),
+        ("[devices.imu]\nsensor_id = 70000\n", "lab.toml: devices.imu.sensor_id"),
         ("[devices.imu]\nstream_hz = 120\n", "lab.toml: devices.imu.stream_hz"),
         ("[devices.imu]\nbaud = 9600\n", "lab.toml: devices.imu.baud"),
         ("[devices.imu]\nforward_axis = 'up'\n", "lab.toml: devices.imu.forward_axis"),
