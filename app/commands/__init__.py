@@ -39,6 +39,11 @@ COMMANDS: tuple[Command, ...] = (
         "run the whole protocol with synthetic participants, then analyse it",
         "app.commands.demo",
     ),
+    Command(
+        "power",
+        "estimate the power of the study's tests from a pool of synthetic participants",
+        "app.commands.power",
+    ),
     Command("gui", "the experimenter console", "app.commands.gui"),
     Command(
         "devices",

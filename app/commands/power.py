@@ -1,0 +1,168 @@
+"""``swarm-study power --participants 8,10,14,20 --studies 200 --out DIR``: a power analysis.
+
+Simulates (or reuses) a pool of synthetic participants, resamples studies of each size from it
+and writes ``power.csv``, ``power.png``/``.pdf`` and ``power.json`` to DIR (study.power says
+how, and how the pool size bounds the estimate).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+from typing import TextIO
+
+from app.commands.argtypes import integer, number, seed
+
+HELP = "estimate the power of the study's tests from a pool of synthetic participants"
+
+
+def sizes(text: str) -> tuple[int, ...]:
+    """A comma-separated list of sample sizes, each 2..999 (``8,10,14,20``)."""
+    parse = integer(2, 999)
+    parts = [t for t in text.split(",") if t.strip()]
+    if not parts:
+        raise argparse.ArgumentTypeError(f"expected sizes such as 8,10,14,20, got {text!r}")
+    return tuple(sorted(set(parse(t) for t in parts)))
+
+
+def courses(text: str) -> tuple[str, str]:
+    parts = tuple(t.strip() for t in text.split(","))
+    if len(parts) != 2 or not all(parts):
+        raise argparse.ArgumentTypeError(f"expected two course ids A,B, got {text!r}")
+    return parts[0], parts[1]
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "power",
+        help=HELP,
+        description=(
+            "Simulates a pool of synthetic participants once (cached in --pool), then resamples "
+            "studies of each size from it and runs the exact Wilcoxon + Holm pipeline on each: "
+            "per outcome and size, the fraction of studies that detect the planted effect, its "
+            "Wilson 95 % interval, and the interval the pool size allows."
+        ),
+    )
+    p.add_argument(
+        "--participants", type=sizes, default=(8, 10, 14, 20),
+        help="study sizes, comma-separated (default 8,10,14,20)",
+    )  # fmt: skip
+    p.add_argument("--studies", type=integer(1, 100_000), default=200,
+                   help="studies per size (default 200)")  # fmt: skip
+    p.add_argument("--pool-size", type=integer(2, 999), default=20,
+                   help="synthetic participants in the pool (default 20)")  # fmt: skip
+    p.add_argument(
+        "--pool", type=Path, help="pool folder, reused when it matches (default OUT/pool)"
+    )
+    p.add_argument("--seed", type=seed, default=0, help="random seed, 0..2**32-1 (default 0)")
+    p.add_argument("--alpha", type=number(0, 1, lo_open=True, hi_open=True), default=0.05,
+                   help="significance level of the Holm-adjusted p (default 0.05)")  # fmt: skip
+    p.add_argument("--effects", help="planted effects: paper, none or FILE.toml (study.effects)")
+    p.add_argument("--courses", type=courses, default=("course1", "course2"),
+                   help="the two recorded courses (default course1,course2)")  # fmt: skip
+    p.add_argument(
+        "--practice-course", default="practice", help="practice course (default practice)"
+    )
+    p.add_argument("--workers", type=integer(0, 256), default=0,
+                   help="worker processes for the pool (default: CPUs)")  # fmt: skip
+    p.add_argument("--verify", type=integer(0, 1000), default=1,
+                   help="studies per size also checked against the report's statistics (default 1)")  # fmt: skip
+    p.add_argument("--keep-runs", action="store_true", help="keep the pool's run folders (large)")
+    p.add_argument("--out", required=True, type=Path, help="output folder (created)")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar on stderr")
+    p.set_defaults(func=run)
+
+
+class ProgressBar:
+    """A progress bar on stderr, one per phase: redrawn in place on a terminal (at most every
+    0.1 s), otherwise a line every 2 s and at the end of the phase (logs stay readable)."""
+
+    WIDTH = 30
+
+    def __init__(self, stream: TextIO | None = None) -> None:
+        self.stream = stream if stream is not None else sys.stderr
+        self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
+        self.phase = ""
+        self.t0 = time.monotonic()
+        self.last = 0.0
+
+    def __call__(self, phase: str, i: int, n: int) -> None:
+        now = time.monotonic()
+        if phase != self.phase:
+            if self.phase and self.tty:
+                self.stream.write("\n")
+            self.phase, self.t0, self.last = phase, now, 0.0
+        if i < n and now - self.last < (0.1 if self.tty else 2.0):
+            return
+        self.last = now
+        frac = i / n if n else 1.0
+        fill = round(self.WIDTH * frac)
+        line = (
+            f"{phase:>22s} [{'#' * fill}{'.' * (self.WIDTH - fill)}] {i}/{n} {now - self.t0:.1f} s"
+        )
+        self.stream.write(("\r" + line) if self.tty else (line + "\n"))
+        if i >= n:
+            if self.tty:
+                self.stream.write("\n")
+            self.phase = ""
+        self.stream.flush()
+
+
+def run(args: argparse.Namespace) -> int:
+    # Imported here: `swarm-study power --help` must not pay for the simulation and pandas.
+    from core.fsio import dumps_json, staged_dir
+    from study import power
+
+    progress = None if args.quiet else ProgressBar()
+    pool_dir = args.pool if args.pool is not None else args.out / "pool"
+    pool_settings = power.PoolSettings(
+        size=args.pool_size, seed=args.seed, recorded_courses=args.courses,
+        practice_course=args.practice_course, effects=args.effects, workers=args.workers,
+    )  # fmt: skip
+    settings = power.PowerSettings(
+        sizes=args.participants, studies=args.studies, seed=args.seed, alpha=args.alpha,
+        verify=args.verify,
+    )  # fmt: skip
+    t0 = time.perf_counter()
+    pool = power.ensure_pool(pool_dir, pool_settings, progress, keep_runs=args.keep_runs)
+    t1 = time.perf_counter()
+    planted, source = power.planted_from_effects(args.effects)
+    result = power.estimate_power(pool.table, settings, planted, source, progress=progress)
+    t2 = time.perf_counter()
+    title = f"{args.studies} studies per size from a pool of {pool.size} synthetic participants"
+    with staged_dir(args.out) as stage:
+        (stage / "power.csv").write_text(
+            result.to_csv(index=False, lineterminator="\n"), encoding="utf-8"
+        )
+        power.figure_power(result, stage / "power.png", title)
+        doc = {
+            "synthetic": True,
+            "pool": str(pool_dir),
+            "pool_manifest": pool.manifest,
+            "settings": {
+                "sizes": list(settings.sizes),
+                "studies": settings.studies,
+                "seed": settings.seed,
+                "alpha": settings.alpha,
+                "verify": settings.verify,
+            },
+            "pool_s": round(t1 - t0, 3),
+            "power_s": round(t2 - t1, 3),
+            "caveat": power.caveat(result),
+        }
+        (stage / "power.json").write_text(dumps_json(doc, "power.json", indent=2) + "\n", "utf-8")
+    wide = result.pivot(index="outcome", columns="participants", values="power")
+    wide = wide.reindex(list(dict.fromkeys(result["outcome"])))
+    print(f"power (detections in the planted direction, alpha {args.alpha:g}, Holm within family)")
+    print(f"{'outcome':28s}" + "".join(f"{'N=' + str(n):>8s}" for n in wide.columns))
+    for key, row in wide.iterrows():
+        print(f"{key:28s}" + "".join(f"{v:8.2f}" for v in row))
+    print(power.caveat(result))
+    built = f"built in {t1 - t0:.1f} s" if pool.built else "reused from its cache"
+    print(f"pool: {pool_dir} ({pool.size} participants; {built}); "
+          f"{args.studies} studies x {len(settings.sizes)} sizes in {t2 - t1:.1f} s")  # fmt: skip
+    for name in ("power.csv", "power.png", "power.pdf", "power.json"):
+        print(f"  {args.out / name}")
+    return 0

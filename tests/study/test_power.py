@@ -1,0 +1,427 @@
+"""The power analysis (study.power, ``swarm-study power``; issue 13 part 3).
+
+Most tests run on participant tables constructed here (known effects, ties, zeros, missing
+values), where the right answer is known; one runs the whole command on a small simulated pool.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from app.cli import main
+from app.commands.power import ProgressBar, sizes
+from core.errors import ConfigError
+from study import power
+from study.stats import MEASURES, Measure, compare, paired_differences, signed_rank_test
+
+
+def constructed_table(
+    n: int,
+    shifts: dict[str, float] | None = None,
+    seed: int = 0,
+    measures: tuple[Measure, ...] = MEASURES,
+    missing: float = 0.0,
+) -> pd.DataFrame:
+    """Two rows (transmitter, body) per participant. Continuous measures: a person level plus
+    noise, body shifted by ``shifts[key]`` (in SDs of the paired difference). Grid measures:
+    counts on their grid, so ties and zero differences are common. ``missing``: fraction of
+    values left NaN (a timed-out run)."""
+    shifts = shifts or {}
+    rng = np.random.default_rng(seed)
+    rows = []
+    for i in range(n):
+        tx: dict[str, float] = {}
+        body: dict[str, float] = {}
+        for o in measures:
+            if o.grid is not None and o.grid <= 30:
+                tx[o.key] = float(rng.integers(0, 4))
+                body[o.key] = float(rng.integers(0, 4)) + shifts.get(o.key, 0.0)
+            elif o.grid is not None:
+                tx[o.key] = int(rng.integers(40, 60)) / 316
+                body[o.key] = int(rng.integers(40, 60)) / 316 + shifts.get(o.key, 0.0) / 316
+            else:
+                level = rng.normal(10, 3)
+                tx[o.key] = level + rng.normal(0, 1 / math.sqrt(2))
+                body[o.key] = level + rng.normal(0, 1 / math.sqrt(2)) + shifts.get(o.key, 0.0)
+            for d in (tx, body):
+                if missing and rng.random() < missing:
+                    d[o.key] = math.nan
+        rows.append({"participant": f"P{i:03d}", "interface": "transmitter", **tx})
+        rows.append({"participant": f"P{i:03d}", "interface": "body", **body})
+    return pd.DataFrame(rows)
+
+
+# Measures of our own: two in one Holm family, a null alone in another.
+STRONG = Measure("strong", "Strong", "", "fam_a", None)
+MODERATE = Measure("moderate", "Moderate", "", "fam_a", None)
+NULL = Measure("null", "Null", "", "fam_null", None)
+OWN = (STRONG, MODERATE, NULL)
+
+
+# ----------------------------------------------------------------------------------------------
+# Intervals and the pool bound
+
+
+def test_wilson_interval_matches_the_textbook_values() -> None:
+    # Wilson (1927) score interval, z = 1.96: 5 of 10 -> [0.2366, 0.7634]; 0 of 10 -> upper
+    # 0.2775; 10 of 10 -> lower 0.7225 (e.g. Newcombe 1998, Table I).
+    lo, hi = power.wilson(5, 10)
+    assert (round(lo, 4), round(hi, 4)) == (0.2366, 0.7634)
+    assert power.wilson(0, 10)[0] == 0.0 and round(power.wilson(0, 10)[1], 4) == 0.2775
+    assert round(power.wilson(10, 10)[0], 4) == 0.7225 and power.wilson(10, 10)[1] == 1.0
+    # Fewer (effective) trials: a wider interval around the same estimate.
+    wide, narrow = power.wilson(0.8 * 2.5, 2.5), power.wilson(160, 200)
+    assert wide[0] < narrow[0] < 0.8 < narrow[1] < wide[1]
+    assert all(math.isnan(v) for v in power.wilson(0, 0))
+
+
+def test_effective_studies_are_bounded_by_the_pool() -> None:
+    assert power.effective_studies(200, 8, 20) == pytest.approx(1 / (1 / 200 + 8 / 20))
+    for s in (10, 200, 10_000):
+        for n in (4, 8, 20):
+            assert power.effective_studies(s, n, 20) < min(s, 20 / n)
+    # A bigger pool, not more studies, is what narrows it.
+    assert power.effective_studies(10_000, 8, 20) < 2.5 < power.effective_studies(200, 8, 400)
+
+
+# ----------------------------------------------------------------------------------------------
+# The fast test is the study's test
+
+
+def test_resampled_tests_equal_signed_rank_test_and_compare() -> None:
+    table = constructed_table(30, {"completion_time_s": 0.8, "crashes": 1.0}, seed=3, missing=0.05)
+    pool = power.PairedPool(table)
+    rng = np.random.default_rng(11)
+    for trial in range(12):
+        n = int(rng.integers(3, 40))
+        idx = rng.choice(pool.size, n, replace=n > pool.size or trial % 3 == 0)
+        p, p_holm, direction, pairs = pool.test(idx)
+        for j, md in enumerate(pool.measures):
+            chosen = [i for i in idx.tolist() if md.diffs[i] is not None]
+            assert pairs[j] == len(chosen)
+            if not chosen:
+                assert math.isnan(p[j])
+                continue
+            ref = signed_rank_test([md.diffs[i] for i in chosen])
+            assert p[j] == ref.p
+            assert direction[j] == np.sign(ref.w_plus - ref.w_minus)
+        pool.verify(idx)  # p and Holm p equal to study.stats.compare on the resampled table
+        assert np.isfinite(p_holm[np.isfinite(p)]).all()
+
+
+def test_large_studies_fall_back_to_signed_rank_test() -> None:
+    """Beyond FAST_M_LIMIT nonzero differences the int64 null could overflow: the study's own
+    test is used, and the answer is still the report's."""
+    table = constructed_table(power.FAST_M_LIMIT + 10, {"strong": 0.3}, seed=8, measures=OWN)
+    pool = power.PairedPool(table, OWN)
+    idx = np.arange(pool.size)
+    p, _, direction, pairs = pool.test(idx)
+    assert (pairs == pool.size).all()
+    for j, md in enumerate(pool.measures):
+        ref = signed_rank_test(md.diffs)
+        assert p[j] == ref.p and direction[j] == np.sign(ref.w_plus - ref.w_minus)
+    pool.verify(idx)
+
+
+def test_the_differences_are_the_reports_exact_ones() -> None:
+    """Yield values k/316 whose float means differ in the last bit still tie and cancel."""
+    table = constructed_table(6, seed=1)
+    table.loc[table.interface == "body", "collection_yield"] = (44 / 316 + 46 / 316) / 2
+    table.loc[table.interface == "transmitter", "collection_yield"] = 45 / 316
+    pool = power.PairedPool(table)
+    j = pool.keys.index("collection_yield")
+    assert (pool.measures[j].sign == 0).all()
+    p, _, direction, _ = pool.test(np.arange(6))
+    assert p[j] == 1.0 and direction[j] == 0
+    tx = table[table.interface == "transmitter"]["collection_yield"].to_numpy()
+    body = table[table.interface == "body"]["collection_yield"].to_numpy()
+    assert paired_differences(tx, body, 12 * 316) == [0] * 6
+
+
+def test_verify_catches_a_test_that_drifted_from_the_statistics() -> None:
+    table = constructed_table(12, {"completion_time_s": 1.0}, seed=2)
+    pool = power.PairedPool(table)
+    pool.verify(np.arange(12))
+    j = pool.keys.index("completion_time_s")
+    pool.measures[j].sign[:6] *= -1  # the fast path now sees other differences than compare
+    with pytest.raises(power.PowerCheckError, match="completion_time_s"):
+        pool.verify(np.arange(12))
+
+
+def test_families_are_the_ones_compare_uses() -> None:
+    table = constructed_table(5, seed=0)
+    pool = power.PairedPool(table)
+    ref = compare(table).set_index("outcome")["family"]
+    assert pool.families == [ref[k] for k in pool.keys]
+
+
+# ----------------------------------------------------------------------------------------------
+# Power on constructed pools
+
+
+def test_power_of_planted_effects_and_of_a_planted_null() -> None:
+    table = constructed_table(300, {"strong": 2.0, "moderate": 0.6}, seed=5, measures=OWN)
+    settings = power.PowerSettings(sizes=(8, 14, 20), studies=400, seed=1, alpha=0.05)
+    res = power.estimate_power(
+        table, settings, {"strong": 1, "moderate": 1, "null": 0}, "test", measures=OWN
+    )
+    assert list(res.columns) == list(power.POWER_COLUMNS)
+    by = res.set_index(["outcome", "participants"])
+    assert by.loc[("strong", 14), "power"] >= 0.95
+    moderate = [by.loc[("moderate", n), "power"] for n in (8, 14, 20)]
+    assert moderate[0] < moderate[1] < moderate[2] < 0.95
+    # A null alone in its family: Holm p = p, so the rejection rate is the exact test's size
+    # (at most alpha; 0.039 and 0.049 attainable at n = 8 and 20), within sampling error.
+    for n in (8, 14, 20):
+        row = by.loc[("null", n)]
+        assert row["planted"] == 0 and row["planted_source"] == "test"
+        assert row["power"] == row["rejections"] / 400
+        assert 0.01 <= row["power"] <= 0.09
+        assert row["ci_low"] <= 0.05 <= row["ci_high"]
+    assert (res["wrong_direction"][res.outcome == "strong"] == 0).all()
+
+
+def test_detections_count_only_the_planted_direction() -> None:
+    table = constructed_table(100, {"strong": 2.0}, seed=6, measures=OWN)
+    settings = power.PowerSettings(sizes=(10,), studies=100, seed=0)
+    right = power.estimate_power(table, settings, {"strong": 1}, measures=OWN)
+    wrong = power.estimate_power(table, settings, {"strong": -1}, measures=OWN)
+    r = right.set_index("outcome").loc["strong"]
+    w = wrong.set_index("outcome").loc["strong"]
+    assert r["detections"] == r["rejections"] == w["rejections"] > 90
+    assert w["detections"] == 0 and w["wrong_direction"] == w["rejections"]
+    # Without a planted direction, the pool's own direction is the one detected.
+    own = power.estimate_power(table, settings, None, measures=OWN).set_index("outcome")
+    assert own.loc["strong", "planted"] == 1 and own.loc["strong", "planted_source"] == "pool"
+    assert own.loc["strong", "power"] == r["power"]
+
+
+def test_resampling_is_determined_by_the_seed() -> None:
+    table = constructed_table(20, {"completion_time_s": 0.7}, seed=4)
+    a = power.estimate_power(table, power.PowerSettings(sizes=(6, 10), studies=30, seed=7))
+    b = power.estimate_power(table, power.PowerSettings(sizes=(6, 10), studies=30, seed=7))
+    pd.testing.assert_frame_equal(a, b)
+    # One size's studies do not depend on the other sizes asked for.
+    c = power.estimate_power(table, power.PowerSettings(sizes=(10,), studies=30, seed=7))
+    pd.testing.assert_frame_equal(
+        a[a.participants == 10].reset_index(drop=True), c.reset_index(drop=True)
+    )
+    assert not np.array_equal(power.study_indices(20, 6, 30, 7), power.study_indices(20, 6, 30, 8))
+
+
+def test_studies_resample_without_replacement_up_to_the_pool_size() -> None:
+    within = power.study_indices(20, 14, 50, 0)
+    assert within.shape == (50, 14)
+    assert all(len(set(row)) == 14 for row in within.tolist())
+    beyond = power.study_indices(10, 14, 50, 0)
+    assert beyond.max() < 10 and any(len(set(row)) < 14 for row in beyond.tolist())
+    table = constructed_table(10, seed=0)
+    res = power.estimate_power(table, power.PowerSettings(sizes=(8, 14), studies=5))
+    assert res.groupby("participants")["with_replacement"].first().to_dict() == {8: False, 14: True}
+    assert (res[res.participants == 14]["n_eff"] < 1).all()
+    assert "with replacement" in power.caveat(res)
+
+
+def test_power_settings_and_planted_values_are_checked() -> None:
+    with pytest.raises(ConfigError, match="participants"):
+        power.PowerSettings(sizes=(1, 8))
+    with pytest.raises(ConfigError, match="alpha"):
+        power.PowerSettings(alpha=1.0)
+    table = constructed_table(6, seed=0)
+    with pytest.raises(ConfigError, match=r"planted\.sus"):
+        power.estimate_power(table, power.PowerSettings(sizes=(4,), studies=2), {"sus": 2})
+    with pytest.raises(ConfigError, match="both interfaces"):
+        power.PairedPool(table[table.interface == "body"])
+
+
+def test_figure_has_a_panel_per_family(tmp_path: Path) -> None:
+    table = constructed_table(12, {"completion_time_s": 1.0}, seed=0)
+    res = power.estimate_power(table, power.PowerSettings(sizes=(6, 10), studies=10))
+    files = power.figure_power(res, tmp_path / "power.png", "t")
+    assert [f.name for f in files] == ["power.png", "power.pdf"]
+    assert files[0].read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert files[1].read_bytes()[:5] == b"%PDF-"
+
+
+# ----------------------------------------------------------------------------------------------
+# The pool cache
+
+
+def _fake_simulation(monkeypatch: pytest.MonkeyPatch) -> list[power.PoolSettings]:
+    calls: list[power.PoolSettings] = []
+
+    def simulate(settings, work, progress=None):  # type: ignore[no-untyped-def]
+        calls.append(settings)
+        (work / "participants").mkdir()
+        return constructed_table(settings.size, seed=settings.seed), {"runs": 0}
+
+    monkeypatch.setattr(power, "simulate_pool_table", simulate)
+    return calls
+
+
+def test_the_pool_is_cached_and_never_overwritten(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    calls = _fake_simulation(monkeypatch)
+    folder = tmp_path / "pool"
+    settings = power.PoolSettings(size=6, seed=3)
+    first = power.ensure_pool(folder, settings)
+    assert first.built and first.size == 6 and len(calls) == 1
+    assert sorted(p.name for p in folder.iterdir()) == ["manifest.json", "pool.csv"]
+    manifest = json.loads((folder / "manifest.json").read_text(encoding="utf-8"))
+    assert manifest["settings"]["seed"] == 3 and manifest["settings"]["size"] == 6
+    assert manifest["synthetic"] is True and manifest["version"]
+    again = power.ensure_pool(folder, power.PoolSettings(size=6, seed=3, workers=2))
+    assert not again.built and len(calls) == 1
+    pd.testing.assert_frame_equal(again.table, first.table)
+    with pytest.raises(ConfigError, match="seed 3"):
+        power.ensure_pool(folder, power.PoolSettings(size=6, seed=4))
+    # A changed pool.csv no longer matches its manifest.
+    csv = folder / "pool.csv"
+    csv.write_text(csv.read_text(encoding="utf-8").replace("P000", "P999"), encoding="utf-8")
+    with pytest.raises(ConfigError, match="does not match its manifest"):
+        power.load_pool(folder)
+    other = tmp_path / "other"
+    other.mkdir()
+    (other / "notes.txt").write_text("mine", encoding="utf-8")
+    with pytest.raises(ConfigError, match="not empty"):
+        power.ensure_pool(other, settings)
+    assert (other / "notes.txt").read_text(encoding="utf-8") == "mine"
+
+
+# ----------------------------------------------------------------------------------------------
+# The command
+
+
+def test_sizes_argument() -> None:
+    assert sizes("20,8, 10,8") == (8, 10, 20)
+    import argparse
+
+    for bad in ("", "1,8", "8,x", "1000"):
+        with pytest.raises(argparse.ArgumentTypeError):
+            sizes(bad)
+
+
+def test_progress_bar_lines_when_not_a_terminal() -> None:
+    out = io.StringIO()
+    bar = ProgressBar(out)
+    for i in range(1, 6):
+        bar("studies", i, 5)
+    lines = out.getvalue().splitlines()
+    assert lines[0].strip().startswith("studies [######")  # first update drawn
+    assert "[" + "#" * ProgressBar.WIDTH + "] 5/5" in lines[-1]
+    assert len(lines) == 2  # throttled: the first and the last
+
+
+SPRINT = """
+# A short straight course for a fast test: one gate, the finish 30 m from the start.
+id = "sprint"
+version = 1
+name = "Sprint (test course)"
+
+[defaults]
+star_radius = 0.5
+gate_thickness = 0.3
+star_inset = 0.6
+
+[start]
+position = [0, 0, 5]
+heading_deg = 0
+
+[finish]
+point = [30, 0, 5]
+normal = [1, 0]
+
+[[walls]]
+name = "floor"
+center = [15, 0, -0.5]
+size = [44, 18, 1]
+
+[[walls]]
+name = "ceiling"
+center = [15, 0, 12.5]
+size = [44, 18, 1]
+
+[[walls]]
+name = "left"
+center = [15, 8.5, 6]
+size = [44, 1, 12]
+
+[[walls]]
+name = "right"
+center = [15, -8.5, 6]
+size = [44, 1, 12]
+
+[[gates]]
+center = [15, 1.5, 5.5]
+normal = [1, 0]
+opening = [8, 6]
+panel_center = [15, 0, 6]
+panel_size = [16, 12]
+stars = { columns = 6, rows = 4 }
+"""
+
+
+def test_power_command_on_a_small_simulated_pool(tmp_path: Path, capsys) -> None:  # type: ignore[no-untyped-def]
+    """Must show: ``swarm-study power`` on a pool of 4 synthetic participants who walk the
+    whole protocol on a short course (both interfaces, questionnaires), then again on the
+    cached pool."""
+    course = tmp_path / "sprint.toml"
+    course.write_text(SPRINT, encoding="utf-8")
+    out = tmp_path / "out"
+    argv = [
+        "power", "--participants", "3,4,6", "--studies", "20", "--pool-size", "4",
+        "--courses", f"{course},{course}", "--practice-course", str(course), "--workers", "2",
+        "--out", str(out), "-q",
+    ]  # fmt: skip
+    assert main(argv) == 0
+    printed = capsys.readouterr().out
+    assert "built in" in printed and "at most 1/(1/S + N/P)" in printed
+    res = pd.read_csv(out / "power.csv")
+    assert list(res.columns) == list(power.POWER_COLUMNS)
+    assert sorted(res["participants"].unique()) == [3, 4, 6]
+    assert set(res["outcome"]) >= {"completion_time_s", "command_variation", "sus", "tlx_weighted"}
+    assert (res["pool_size"] == 4).all() and (res["studies"] == 20).all()
+    assert res["power"].between(0, 1).all()
+    assert (res[res.participants == 6]["with_replacement"]).all()
+    for name in ("power.png", "power.pdf", "power.json"):
+        assert (out / name).stat().st_size > 0
+    pool = power.load_pool(out / "pool")
+    assert pool.size == 4 and len(pool.table) == 8
+    assert pool.table["completion_time_s"].notna().all()
+    assert pool.manifest["settings"]["recorded_courses"] == [str(course), str(course)]
+    assert pool.manifest["runs"] >= 4 * 8
+    assert not any(p.name.startswith(".build-") for p in (out / "pool").iterdir())
+    # Again on the cached pool: not simulated again, the same numbers.
+    out2 = tmp_path / "out2"
+    assert main([*argv[:-3], "--pool", str(out / "pool"), "--out", str(out2), "-q"]) == 0
+    assert "reused from its cache" in capsys.readouterr().out
+    pd.testing.assert_frame_equal(pd.read_csv(out2 / "power.csv"), res)
+
+
+def test_power_help_imports_nothing_heavy() -> None:
+    """``swarm-study power --help`` stays fast: the simulation and pandas load in ``run``."""
+    import subprocess
+    import sys
+
+    probe = (
+        "import contextlib, io, sys\n"
+        "from app.cli import main\n"
+        "with contextlib.redirect_stdout(io.StringIO()):\n"
+        "    try:\n"
+        "        main(['power', '--help'])\n"
+        "    except SystemExit:\n"
+        "        pass\n"
+        "print(','.join(sorted(m for m in sys.modules if m.split('.')[0] in "
+        "('numpy', 'pandas', 'scipy', 'numba', 'pybullet', 'matplotlib', 'study'))))\n"
+    )
+    res = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=60)
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.strip() == ""
