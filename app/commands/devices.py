@@ -5,7 +5,8 @@
 * ``swarm-study devices imu --port PORT [--seconds N] [--json]`` connects to an LPMS-B2 and
   prints one line per sample: time, sagittal and lateral inclination in degrees, relative to the
   orientation of the first sample (sit upright when it starts);
-* ``swarm-study devices transmitter [--seconds N] [--json]`` prints the decoded sticks and knob.
+* ``swarm-study devices transmitter [--seconds N] [--json]`` prints the decoded sticks and knob;
+  ``--setup`` finds the radio's channel map (:mod:`app.commands.devices_transmitter`).
 
 ``--seconds 0`` (the default for the live readings) runs until Ctrl-C.
 
@@ -26,8 +27,7 @@ import sys
 import time
 from typing import Any
 
-from devices.base import DeviceError
-from devices.taranis import CONTROLS, TARANIS_IDS, ChannelMap, TaranisTransmitter, enumerate_taranis
+from devices.taranis import TARANIS_IDS, enumerate_taranis
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -40,11 +40,9 @@ def register(sub: argparse._SubParsersAction) -> None:
 
     register_imu(dsub)
 
-    tx = dsub.add_parser("transmitter", help="read the Taranis: sticks and knob")
-    tx.add_argument("--seconds", type=float, default=0.0, help="stop after N s (0: Ctrl-C)")
-    tx.add_argument("--json", action="store_true", help="one JSON object per line")
-    _reconnect_option(tx)
-    tx.set_defaults(func=run_transmitter)
+    from app.commands import devices_transmitter  # here: it imports this module's helpers
+
+    devices_transmitter.register(dsub)
 
     from app.commands import devices_check
 
@@ -172,44 +170,3 @@ def run_list(args: argparse.Namespace) -> int:
 
 def _until(seconds: float) -> float:
     return time.monotonic() + seconds if seconds > 0 else math.inf
-
-
-def _sticks_row(t: float, tx: TaranisTransmitter, sample: Any) -> dict[str, Any]:
-    sticks = tx.sticks(sample)
-    row: dict[str, Any] = {"t": round(t, 4)}
-    row.update({name: round(v, 4) for name, v in zip(CONTROLS, sticks.as_tuple(), strict=True)})
-    row["buttons"] = sample.buttons
-    return row
-
-
-def run_transmitter(args: argparse.Namespace) -> int:
-    tx = TaranisTransmitter(channels=ChannelMap(), reopen_interval_s=RETRY_S)
-    watch = _Watch("transmitter", args.reconnect_s)
-    t0 = time.monotonic()
-    end = _until(args.seconds)
-    try:
-        tx.open()  # the first open must succeed: no radio is an error at once
-        read_errors = 0
-        while time.monotonic() < end:
-            for s in tx.step():
-                row = _sticks_row(s.t - t0, tx, s)
-                if args.json:
-                    print(json.dumps(row), flush=True)
-                else:
-                    text = "  ".join(f"{k} {row[k]:+.3f}" for k in CONTROLS)
-                    print(f"{row['t']:9.3f}  {text}  buttons 0x{row['buttons']:06x}", flush=True)
-            st = tx.stats
-            watch.drops(st.dropped, st.last_drop)
-            if st.read_errors > read_errors:
-                read_errors = st.read_errors
-                if not watch.away:  # later errors are the retries of this loss
-                    watch.lost(f"read error: {st.last_error}")
-            elif tx.status == "streaming":
-                watch.back()
-            if watch.gone():
-                why = st.last_open_error or st.last_error
-                raise DeviceError(f"Taranis is gone: no reports for {args.reconnect_s:g} s ({why})")
-    finally:  # also after Ctrl-C, the way a reading without --seconds ends
-        tx.close()
-        print(f"Taranis: {json.dumps(tx.stats.as_dict())}", file=sys.stderr)
-    return 0

@@ -3,6 +3,7 @@ reports go through the real driver as bytes (issue 12: a RETA radio flies like a
 
 from __future__ import annotations
 
+import json
 import random
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -246,3 +247,108 @@ def test_bad_parameters_name_the_field(kw: dict, field: str) -> None:
 def test_a_sample_must_have_8_axes() -> None:
     with pytest.raises(ValueError, match="8 axes"):
         TxSetup().feed(0.0, [0.0] * 5)
+
+
+class TimedRadio(FakeHid):
+    """A radio whose controls follow a script in time (a FakeClock the CLI reads): one second
+    of rest, then each control of ``order`` moved in turn for a second; every report read
+    advances the clock by 10 ms, and every other read is empty (so each poll ends)."""
+
+    def __init__(
+        self,
+        clock: FakeClock,
+        order: dict[str, tuple[int, int] | None],
+        script: tuple[str, ...] = CONTROLS,
+    ) -> None:
+        super().__init__()
+        self.clock = clock
+        self.radio = Radio(order)
+        self.script = script
+        self.flip = False
+
+    def get_report_descriptor(self) -> list[int]:
+        return list(self.radio.descriptor)
+
+    def read(self, max_length: int, timeout_ms: int = 0) -> list[int]:
+        self.flip = not self.flip
+        if self.flip:
+            return []
+        self.clock.advance(DT)
+        phase = int(self.clock.t)  # 0 rest, then one control of the script a second
+        pose = {name: 0.0 for name in CONTROLS}
+        done = self.script[: max(0, phase - 1)]
+        if "throttle" in done:
+            pose["throttle"] = 1.0  # stays up
+        if 1 <= phase <= len(self.script):
+            pose[self.script[phase - 1]] = 1.0
+        return list(self.radio.report(pose))
+
+
+def test_cli_setup_prints_the_map_and_saves_it_keeping_the_rest_of_the_file(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str], tmp_path
+) -> None:
+    import devices.taranis
+    from app.cli import main
+    from app.commands import devices_transmitter
+    from study.labsettings import load
+
+    clock = FakeClock(t=0.0)
+    monkeypatch.setattr(devices_transmitter, "_now", clock)
+    monkeypatch.setattr(devices.taranis, "open_taranis", lambda: TimedRadio(clock, RETA))
+    lab = tmp_path / "lab.toml"
+    lab.write_text('results_root = "data"\n\n[devices.imu]\nport = "COM5"\n')
+    assert main(["devices", "transmitter", "--setup", "--save", str(lab)]) == 0
+    out, err = capsys.readouterr()
+    assert "[2/6] Push the right stick fully forward" in out
+    assert "-> Y (channel 2), normal" in out and "-> X (channel 1), normal" in out
+    assert "yaw       axis X      (channel 1)" in out
+    assert "descriptor: 20 bytes, 32 buttons" in err and "saved to" in err
+    settings = load(lab)
+    assert settings.devices.transmitter.channels.to_dict() == {
+        "forward": "Y",
+        "lateral": "Rx",
+        "throttle": "Z",
+        "yaw": "X",
+        "knob": "Ry",
+        "invert": [],
+        "mode": 2,
+    }
+    assert settings.results_root == "data" and settings.devices.imu.port == "COM5"
+    # a reading through the saved map: the RETA radio's right stick pushed right
+    pose = dict.fromkeys(CONTROLS, 0.0)
+    pose["lateral"] = 0.5
+    report = Radio(RETA, OPENTX_2_3_DESCRIPTOR).report(pose)
+    monkeypatch.setattr(devices.taranis, "open_taranis", lambda: FakeHid([report]))
+    argv = ["devices", "transmitter", "--settings", str(lab), "--seconds", "0.05", "--json"]
+    assert main(argv) == 0
+    (row,) = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
+    assert (row["lateral"], row["yaw"], row["forward"]) == (0.5, 0.0, 0.0)
+
+
+def test_cli_setup_names_a_knob_that_never_moves_and_fails_on_a_dead_stick(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str], tmp_path
+) -> None:
+    import devices.taranis
+    from app.cli import main
+    from app.commands import devices_transmitter
+
+    clock = FakeClock(t=0.0)
+    monkeypatch.setattr(devices_transmitter, "_now", clock)
+    monkeypatch.setattr(
+        devices.taranis, "open_taranis", lambda: TimedRadio(clock, dict(RETA, knob=None))
+    )
+    args = ["devices", "transmitter", "--setup", "--step-timeout", "2", "--json"]
+    assert main(args) == 0
+    doc = json.loads(capsys.readouterr().out.splitlines()[-1])
+    assert doc["knob_moved"] is False and "knob (S2) never moved" in doc["problems"][0]
+    clock.t = 0.0
+    monkeypatch.setattr(  # the experimenter pushes forward, then nothing more
+        devices.taranis, "open_taranis", lambda: TimedRadio(clock, RETA, ("forward",))
+    )
+    lab = tmp_path / "lab.toml"
+    assert main([*args, "--save", str(lab)]) == 1
+    err = capsys.readouterr().err
+    assert "error: transmitter set-up, lateral: No channel moved" in err
+    assert not lab.exists()  # nothing saved
+    assert main(["devices", "transmitter", "--save", str(lab)]) == 1
+    assert "--save needs --setup" in capsys.readouterr().err
