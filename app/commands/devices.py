@@ -44,6 +44,10 @@ def register(sub: argparse._SubParsersAction) -> None:
 
     devices_transmitter.register(dsub)
 
+    from app.commands import devices_udev
+
+    devices_udev.register(dsub)
+
     from app.commands import devices_check
 
     devices_check.register(dsub)
