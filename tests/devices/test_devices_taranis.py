@@ -9,7 +9,9 @@ from hypothesis import strategies as st
 
 from core.errors import ConfigError
 from devices.base import DeviceUnavailable
+from devices.hid_descriptor import JoystickLayout
 from devices.taranis import (
+    FALLBACK_LAYOUTS,
     ChannelMap,
     Sticks,
     TaranisTransmitter,
@@ -17,6 +19,7 @@ from devices.taranis import (
     encode_report,
     enumerate_taranis,
     open_taranis,
+    report_problem,
 )
 
 
@@ -189,3 +192,37 @@ def test_read_errors_reopen_the_device() -> None:
 def test_no_radio_is_a_clear_device_unavailable() -> None:
     with pytest.raises(DeviceUnavailable, match=r"0483:5710, 1209:4f54"):
         open_taranis()
+
+
+def test_encode_and_decode_with_a_layout_from_a_descriptor() -> None:
+    # EdgeTX 2.10 advanced mode: 32 button bits, then 8 16-bit axes (see test_hid_descriptor.py)
+    advanced = JoystickLayout.from_descriptor(
+        h(
+            "05 01 09 04 a1 01 a1 00 05 09 19 01 29 08 15 00 25 01 95 20 75 01 81 02"
+            " 05 01 09 30 09 31 09 32 09 33 09 34 09 35 09 36 09 37"
+            " 16 00 00 26 ff 07 75 10 95 08 81 02 c0 c0"
+        )
+    )
+    axes = (0.0, 1023 / 1024, -1.0, 0.5, -0.5, 0.0, 0.0, 1023 / 1024)
+    data = encode_report(axes, buttons=5, layout=advanced)
+    assert data == h("05 00 00 00") + R19[3:]
+    r = decode_report(data, advanced)
+    assert r is not None and r.buttons == 5 and r.axes == pytest.approx(axes)
+    assert report_problem(data, advanced) is None
+    assert report_problem(R19, advanced) == "19-byte report (expected 20)"
+
+
+def test_a_given_layout_is_used_without_asking_the_device() -> None:
+    class Asked(FakeHid):
+        def get_report_descriptor(self) -> list[int]:
+            raise AssertionError("the layout was given")
+
+    tx = TaranisTransmitter(Asked([R11]), layout=FALLBACK_LAYOUTS[11])
+    (s,) = tx.poll()
+    assert s.raw == (0, 127, -127, 64, -64, 0, 0, 127)
+    assert tx.stats.as_dict()["layout"].startswith("given: 11 bytes")
+
+
+def test_the_20_byte_fallback_is_edgetx_211s_battery_layout() -> None:
+    r = decode_report(R19[:3] + h("0004 0008 0000 0006 0002 0004 0004 0008") + h("5A"))
+    assert r is not None and r.raw[1] == 2048 and r.axes[1] == 1.0  # 2.11 axes reach 2048
