@@ -47,7 +47,7 @@ import sys
 import threading
 import weakref
 from collections.abc import Iterator, Mapping
-from dataclasses import dataclass
+from dataclasses import astuple, dataclass
 from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
@@ -93,6 +93,8 @@ LEDGER_COLUMNS = (
 SESSION_NAME = "session.json"
 SESSION_SCHEMA = 1
 LOCK_NAME = ".writer.lock"
+WITHDRAWALS_NAME = "withdrawals.csv"  # appended beside the ledger; the ledger itself never changes
+WITHDRAWAL_COLUMNS = ("participant", "withdrawn_at", "reason", "experimenter")
 _ID_RE = re.compile(r"P[0-9]{1,6}")
 
 
@@ -314,6 +316,17 @@ class LedgerEntry:
 
 
 @dataclass(frozen=True)
+class Withdrawal:
+    """A participant who left the study (or was excluded): kept, never deleted, and left out of
+    the analysis and of the counterbalancing."""
+
+    participant: str
+    withdrawn_at: str
+    reason: str
+    experimenter: str = ""
+
+
+@dataclass(frozen=True)
 class RunSlot:
     """A new run folder for a run step, and the metadata the run logger should record."""
 
@@ -327,11 +340,34 @@ def _complete_row(row: list[str]) -> bool:
     _pid, at, start, method, seed, synth = row
     return (
         start in INTERFACES
-        and method in ("random", "alternate")
+        and method in ("random", "alternate", "balance")
         and (seed.isdigit() if method == "random" else seed == "")
         and synth in ("true", "false")
         and at.endswith("Z")
     )
+
+
+def _append_csv_row(path: Path, header: tuple[str, ...], row: list[Any]) -> None:
+    """Append one row (and the header to a new file), durably; a torn last row left by a killed
+    writer is ended first so the new row stays intact."""
+    new = not path.exists() or path.stat().st_size == 0
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    if new:
+        w.writerow(header)
+    w.writerow(row)
+    with open(path, "a+b") as f:
+        if not new:
+            f.seek(0, os.SEEK_END)
+            if f.tell() > 0:
+                f.seek(-1, os.SEEK_END)
+                if f.read(1) != b"\n":
+                    f.write(b"\n")
+        f.write(buf.getvalue().encode("utf-8"))
+        f.flush()
+        os.fsync(f.fileno())
+    if new:
+        fsync_dir(path.parent)
 
 
 class ResultsRoot:
@@ -407,47 +443,95 @@ class ResultsRoot:
         }
 
     def next_assignment(self, seed: int | None = None) -> tuple[str, str, int | None]:
-        """(starting interface, method, seed) for the next registration."""
+        """(starting interface, method, seed) for the next registration.
+
+        The first participant's order is drawn at random; after that the orders alternate. A
+        withdrawn participant does not count: the next registration takes the order that is
+        short among the participants who stay (``"balance"``), so one dropout does not shift
+        the alternation for everyone after it and the two sequences stay balanced."""
         entries = self.ledger()
-        if entries:
-            prev = entries[-1].starting_interface
-            return other_interface(prev), "alternate", None
+        gone = set(self.withdrawals())
+        staying = [e for e in entries if e.participant not in gone]
+        if staying:
+            counts = {i: 0 for i in INTERFACES}
+            for e in staying:
+                counts[e.starting_interface] += 1
+            alternate = other_interface(staying[-1].starting_interface)
+            short = min(INTERFACES, key=lambda i: (counts[i], i != alternate))
+            plain = other_interface(entries[-1].starting_interface)
+            return short, "alternate" if short == plain else "balance", None
+        if entries:  # every participant so far withdrew: start the sequence again, alternating
+            return other_interface(entries[-1].starting_interface), "balance", None
         if seed is None:
             seed = secrets.randbits(32)
         first = INTERFACES[int(np.random.default_rng(seed).integers(0, 2))]
         return first, "random", int(seed)
 
     def _append_ledger(self, entry: LedgerEntry) -> None:
-        path = self.ledger_path
-        new = not path.exists() or path.stat().st_size == 0
-        buf = io.StringIO()
-        w = csv.writer(buf, lineterminator="\n")
-        if new:
-            w.writerow(LEDGER_COLUMNS)
-        w.writerow(
-            [
-                entry.participant,
-                entry.registered_at,
-                entry.starting_interface,
-                entry.assignment,
-                "" if entry.seed is None else entry.seed,
-                "true" if entry.synthetic else "false",
-            ]
-        )
-        text = buf.getvalue()
-        with open(path, "a+b") as f:
-            if not new:
-                f.seek(0, os.SEEK_END)
-                if f.tell() > 0:
-                    f.seek(-1, os.SEEK_END)
-                    if f.read(1) != b"\n":
-                        # A torn row from a killed writer: end it so the new row stays intact.
-                        f.write(b"\n")
-            f.write(text.encode("utf-8"))
-            f.flush()
-            os.fsync(f.fileno())
-        if new:
-            fsync_dir(path.parent)
+        row = [
+            entry.participant,
+            entry.registered_at,
+            entry.starting_interface,
+            entry.assignment,
+            "" if entry.seed is None else entry.seed,
+            "true" if entry.synthetic else "false",
+        ]
+        _append_csv_row(self.ledger_path, LEDGER_COLUMNS, row)
+
+    # ---- withdrawals ----------------------------------------------------------------------
+    @property
+    def withdrawals_path(self) -> Path:
+        return self.root / WITHDRAWALS_NAME
+
+    def withdrawals(self) -> dict[str, Withdrawal]:
+        """The withdrawn participants (the first withdrawal of each counts)."""
+        path = self.withdrawals_path
+        try:
+            text = path.read_text(encoding="utf-8")
+        except FileNotFoundError:
+            return {}
+        except UnicodeDecodeError as exc:
+            raise RecordError(f"{path}: not UTF-8 text (offset {exc.start})") from exc
+        lines = text.split("\n")
+        if lines and lines[-1]:
+            log.warning("%s: ignoring an incomplete last row %r", path, lines[-1])
+        rows = list(csv.reader(io.StringIO("\n".join(lines[:-1]))))
+        if not rows:
+            return {}
+        if tuple(rows[0]) != WITHDRAWAL_COLUMNS:
+            raise RecordError(f"{path}: unexpected header {rows[0]!r}")
+        out: dict[str, Withdrawal] = {}
+        for n, row in enumerate(rows[1:], start=2):
+            if len(row) > len(WITHDRAWAL_COLUMNS):
+                raise RecordError(f"{path}: line {n} has {len(row)} fields, expected 4")
+            if len(row) < len(WITHDRAWAL_COLUMNS) or not row[1].endswith("Z"):
+                # Only appends happen: a short row is a withdrawal whose writer died mid-row.
+                log.warning("%s: line %d is an incomplete withdrawal %r; ignored", path, n, row)
+                continue
+            try:
+                validate_participant_id(row[0])
+            except RecordError as exc:
+                raise RecordError(f"{path}: line {n}: {exc}") from exc
+            out.setdefault(row[0], Withdrawal(*row))
+        return out
+
+    def withdraw(self, pid: str, reason: str, experimenter: str = "") -> Withdrawal:
+        """Record that ``pid`` withdrew (or was excluded) and why. Nothing is deleted: the
+        participant's folder stays as it is, and resuming it is refused."""
+        validate_participant_id(pid)
+        reason = " ".join(str(reason).split())
+        if not reason:
+            raise RecordError(f"{pid}: a withdrawal needs a reason")
+        with _exclusive_lock(self.root / ".ledger.lock"):
+            if pid not in self.participant_ids():
+                raise RecordError(f"{pid} is not registered in {self.ledger_path}")
+            done = self.withdrawals().get(pid)
+            if done is not None:
+                raise RecordError(f"{pid} withdrew already ({done.withdrawn_at}: {done.reason})")
+            entry = Withdrawal(pid, utc_now(), reason, experimenter)
+            _append_csv_row(self.withdrawals_path, WITHDRAWAL_COLUMNS, list(astuple(entry)))
+        log.info("withdrew %s: %s", pid, reason)
+        return entry
 
     # ---- participants ---------------------------------------------------------------------
     def register(
@@ -537,6 +621,13 @@ class ResultsRoot:
         problem = self.ledger_problems(entries).get(pid)
         if problem is not None:
             raise RecordError(problem)
+        if write:
+            gone = self.withdrawals().get(pid)
+            if gone is not None:
+                raise RecordError(
+                    f"{pid} withdrew ({gone.withdrawn_at}: {gone.reason}); the data are kept, "
+                    "the session cannot be resumed"
+                )
         lock = None
         if write:
             folder.mkdir(exist_ok=True)  # a registration interrupted before the folder
@@ -584,6 +675,7 @@ class ResultsRoot:
         is marked, never stops the others. A ledger that cannot be read at all raises."""
         entries = self.ledger()
         problems = self.ledger_problems(entries)
+        gone = self.withdrawals()
         out: list[ParticipantListing] = []
         seen: set[str] = set()
         for e in entries:
@@ -591,16 +683,35 @@ class ResultsRoot:
             if pid in seen:
                 continue
             seen.add(pid)
+            w = gone.get(pid)
             if pid in problems:
-                out.append(ParticipantListing(pid, e, None, problems[pid]))
+                out.append(ParticipantListing(pid, e, None, problems[pid], w))
                 continue
             try:
                 p = self.open(pid, write=False, check_records=True)
             except (SwarmStudyError, OSError) as exc:
                 log.warning("%s: cannot be opened: %s", pid, exc)
-                out.append(ParticipantListing(pid, e, None, str(exc)))
+                out.append(ParticipantListing(pid, e, None, str(exc), w))
             else:
-                out.append(ParticipantListing(pid, e, p, None))
+                out.append(ParticipantListing(pid, e, p, None, w))
+        return out
+
+    def balance(self) -> dict[str, dict[str, int]]:
+        """Per starting interface: how many participants registered with it, withdrew, stay,
+        and completed the session among those who stay (the counterbalancing's state)."""
+        gone = self.withdrawals()
+        out = {
+            i: {"registered": 0, "withdrawn": 0, "staying": 0, "completed": 0} for i in INTERFACES
+        }
+        for row in self.listing():
+            counts = out[row.entry.starting_interface]
+            counts["registered"] += 1
+            if row.pid in gone:
+                counts["withdrawn"] += 1
+                continue
+            counts["staying"] += 1
+            if row.participant is not None and row.participant.done:
+                counts["completed"] += 1
         return out
 
     def participants(self) -> list[Participant]:
@@ -762,6 +873,7 @@ class ParticipantListing:
     entry: LedgerEntry
     participant: Participant | None
     problem: str | None
+    withdrawal: Withdrawal | None = None
 
 
 def _settings_from_runs(runs: list[tuple[str, dict[str, Any]]]) -> ProtocolSettings:
