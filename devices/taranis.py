@@ -5,9 +5,9 @@ device is opened (``device.get_report_descriptor()``, hidapi >= 0.14; parsed by
 :mod:`devices.hid_descriptor`), because the layout depends on the firmware and its joystick mode:
 
 * OpenTX 2.2: 3 button bytes (24 buttons), 8 axes int8 -127..127 (11 bytes);
-* OpenTX 2.3 and EdgeTX <= 2.10 (and EdgeTX's classic mode since the 2.12 line again): 3 button
-  bytes, 8 axes uint16 0..2047, centre 1024 (19 bytes);
-* EdgeTX 2.11/2.12 classic: the same and a battery byte (20 bytes, axes 0..2048);
+* OpenTX 2.3 and EdgeTX <= 2.10 (and EdgeTX's classic mode again on main after v2.12.2, commit
+  68873e2955): 3 button bytes, 8 axes uint16 0..2047, centre 1024 (19 bytes);
+* EdgeTX 2.11/2.12 classic: the same with axes 0..2048 and a battery byte (20 bytes);
 * EdgeTX "advanced" mode: the axes the model's USB joystick page assigns, 16-bit. EdgeTX
   2.9/2.10 (``radio/src/usb_joystick.cpp``, ``button_ix = 0``, ``axis_ix = 4``) send 32 button
   bits first and the axes after them (20 bytes for 8 axes, the length of a 2.11 classic report:
@@ -27,9 +27,11 @@ raised. Sources: OpenTX ``radio/src/targets/common/arm/stm32/usbd_hid_joystick.c
 (tags v2.10.6, v2.11.7, main).
 
 The axes carry the radio's mixer channels 1-8. The default model template of OpenTX and EdgeTX is
-RETA (``radio/src/CMakeLists.txt``: ``DEFAULT_TEMPLATE_SETUP 0``; ``opentx.cpp`` /
-``edgetx.cpp``: ``bchout_ar[0] = 0x1B`` gives channel order 1, 2, 3, 4 = Rud, Ele, Thr, Ail;
-``applyDefaultTemplate`` mixes input i to channel i for the 4 sticks only), so on a factory
+RETA (``radio/src/CMakeLists.txt``: ``DEFAULT_TEMPLATE_SETUP 0`` unless the radio has an internal
+multi-protocol module, which the X9D Plus has not; OpenTX ``opentx.cpp``: ``bchout_ar[0] = 0x1B``,
+``channelOrder`` 1, 2, 3, 4 = Rud, Ele, Thr, Ail, and ``applyDefaultTemplate`` mixes input i to
+channel i for the 4 sticks only; EdgeTX ``input_mapping.cpp``: ``_channel_order_lut[0] =
+_CHANNEL_ORDER(RUD,ELE,THR,AIL)``, ``model_init.cpp`` ``setDefaultMixes`` the same), so on a factory
 radio X is the rudder, Y the elevator, Z the throttle and Rx the aileron, and channels 5-8 stay
 centred until the lab mixes a control there. :class:`ChannelMap` assigns axes to the paper's
 controls (section II-D, mode 2); its default is RETA with the knob (S2) on channel 5 (Ry), which
