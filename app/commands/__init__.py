@@ -45,6 +45,7 @@ COMMANDS: tuple[Command, ...] = (
         "app.commands.power",
     ),
     Command("gui", "the experimenter console", "app.commands.gui"),
+    Command("participants", "list participants; record a withdrawal", "app.commands.participants"),
     Command(
         "devices",
         "list attached devices; live IMU and transmitter readings",
