@@ -80,3 +80,21 @@ def test_a_torn_withdrawal_row_is_ignored_and_a_bad_one_is_named(tmp_path: Path)
     root.withdrawals_path.write_text("who,when\n", encoding="utf-8")
     with pytest.raises(RecordError, match="unexpected header"):
         root.withdrawals()
+
+
+def test_the_participants_command_withdraws_and_lists(tmp_path: Path, capsys) -> None:
+    from app.cli import main
+
+    root = ResultsRoot(tmp_path)
+    _register(root, "P01", "P02", "P03")
+    assert main(["participants", "--root", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "P03" in out and "next: consent" in out and "2 staying" in out
+    code = main(["participants", "withdraw", "P03", "--reason", "no time", "--root", str(tmp_path)])
+    assert code == 0
+    out = capsys.readouterr().out
+    assert "P03 withdrawn" in out and "(balance)" in out
+    main(["participants", "--root", str(tmp_path)])
+    assert "WITHDRAWN" in capsys.readouterr().out
+    assert main(["participants", "withdraw", "P09", "--reason", "x", "--root", str(tmp_path)]) == 1
+    assert "P09 is not registered" in capsys.readouterr().err
