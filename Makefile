@@ -4,7 +4,7 @@ VENV   ?= .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: run test test-repeat bench bench-check bench-baseline lint install clean demo screenshots
+.PHONY: run test test-hardware test-repeat bench bench-check bench-baseline lint install clean demo screenshots
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -21,6 +21,12 @@ run: $(STAMP)
 
 test: $(STAMP)
 	QT_QPA_PLATFORM=offscreen $(BIN)/python -m pytest -q
+
+# Opt-in tests against real devices and runtimes (tests/hardware): the OpenXR session against
+# the runtime XR_RUNTIME_JSON names, with the core validation layer (docs/openxr-runtime.md).
+# Each test skips with its reason when what it needs is missing.
+test-hardware: $(STAMP)
+	QT_QPA_PLATFORM=offscreen $(BIN)/python -m pytest -q --hardware tests/hardware
 
 # The whole suite N times (default 10); prints the count and fails unless every pass passed.
 N ?= 10
