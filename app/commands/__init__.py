@@ -40,6 +40,11 @@ COMMANDS: tuple[Command, ...] = (
         "app.commands.demo",
     ),
     Command(
+        "export-bids",
+        "export a results root as a BIDS dataset (beh, motion, phenotype)",
+        "app.commands.export_bids",
+    ),
+    Command(
         "power",
         "estimate the power of the study's tests from a pool of synthetic participants",
         "app.commands.power",
