@@ -23,6 +23,7 @@ from PySide6.QtWidgets import (
     QFormLayout,
     QGroupBox,
     QHBoxLayout,
+    QInputDialog,
     QLabel,
     QLineEdit,
     QPushButton,
@@ -34,7 +35,13 @@ from PySide6.QtWidgets import (
 
 from core.errors import SwarmStudyError
 from study.protocol import INTERFACE_LABELS
-from study.records import Participant, RecordError, ResultsRoot, validate_participant_id
+from study.records import (
+    Participant,
+    ParticipantListing,
+    RecordError,
+    ResultsRoot,
+    validate_participant_id,
+)
 from widgets import style
 from widgets.devicecheck import DeviceCheckPanel
 
@@ -164,6 +171,13 @@ class StartPage(QWidget):
         self.table.horizontalHeader().setStretchLastSection(True)
         self.resume_button = QPushButton("Resume selected")
         self.resume_button.setEnabled(False)
+        self.withdraw_button = QPushButton("Withdraw…")
+        self.withdraw_button.setToolTip(
+            "Record that the selected participant withdrew; the data are kept, the analysis "
+            "leaves them out and the next participant takes their order"
+        )
+        self.withdraw_button.setEnabled(False)
+        self._listing: list[ParticipantListing] = []
         self.runs_combo = QComboBox()
         self.runs_combo.setMinimumWidth(320)
         self.replay_button = QPushButton("Replay run")
@@ -174,6 +188,7 @@ class StartPage(QWidget):
         rsl.addWidget(self.table, 1)
         row = QHBoxLayout()
         row.addWidget(self.resume_button)
+        row.addWidget(self.withdraw_button)
         row.addStretch(1)
         row.addWidget(QLabel("Run:"))
         row.addWidget(self.runs_combo)
@@ -197,6 +212,7 @@ class StartPage(QWidget):
         self.devices_button.clicked.connect(self._choose_devices)
         self.register_button.clicked.connect(self._register)
         self.resume_button.clicked.connect(self._resume)
+        self.withdraw_button.clicked.connect(self._ask_withdraw)
         self.replay_button.clicked.connect(self._replay)
         self.table.itemSelectionChanged.connect(self._selection_changed)
         self.table.cellDoubleClicked.connect(lambda _r, _c: self._resume())
@@ -227,6 +243,7 @@ class StartPage(QWidget):
             start, method, seed = self.root.next_assignment(self._seed if not entries else None)
         except (RecordError, OSError) as exc:
             self.participants = []
+            self._listing = []
             entries = {}
             style.show_error(self.table_error, f"Cannot read {self.root.root}: {exc}")
             self.assignment_label.setText("–")
@@ -239,6 +256,10 @@ class StartPage(QWidget):
             self.assignment_label.setText(
                 f"{label} first (first participant: drawn at random, seed {seed})"
             )
+        elif method == "balance":
+            self.assignment_label.setText(
+                f"{label} first (balancing: the order a withdrawn participant left open)"
+            )
         else:
             prev = list(entries.values())[-1]
             self.assignment_label.setText(
@@ -246,6 +267,7 @@ class StartPage(QWidget):
                 f"{INTERFACE_LABELS[prev.starting_interface].lower()})"
             )
         self.assignment = (start, method, seed)
+        self._listing = listing
         self.table.setRowCount(len(listing))
         for row, x in enumerate(listing):
             p = x.participant
@@ -253,12 +275,15 @@ class StartPage(QWidget):
                 cells = [x.pid, x.entry.registered_at, "", "", f"cannot be opened: {x.problem}", ""]
             else:
                 nxt = p.next_step()
+                state = "complete" if nxt is None else nxt.title
+                if x.withdrawal is not None:
+                    state = f"withdrawn: {x.withdrawal.reason}"
                 cells = [
                     p.id,
                     x.entry.registered_at,
                     " → ".join(p.condition_order),
                     f"{len(p.completed_steps)}/{len(p.protocol)}",
-                    "complete" if nxt is None else nxt.title,
+                    state,
                     "synthetic" if p.synthetic else "",
                 ]
             for col, text in enumerate(cells):
@@ -286,7 +311,10 @@ class StartPage(QWidget):
 
     def _selection_changed(self) -> None:
         pid = self.selected_id()
-        self.resume_button.setEnabled(pid is not None)
+        row = next((x for x in self._listing if x.pid == pid), None)
+        withdrawn = row is not None and row.withdrawal is not None
+        self.resume_button.setEnabled(pid is not None and not withdrawn)
+        self.withdraw_button.setEnabled(pid is not None and not withdrawn)
         self.runs_combo.clear()
         p = next((q for q in self.participants if q.id == pid), None)
         if p is not None:
@@ -325,6 +353,26 @@ class StartPage(QWidget):
     def show_error(self, text: str) -> None:
         """A problem with resuming, replaying or the set-up (shown under the table)."""
         style.show_error(self.table_error, text)
+
+    def _ask_withdraw(self) -> None:
+        pid = self.selected_id()
+        if pid is None:
+            return
+        reason, ok = QInputDialog.getText(
+            self, f"Withdraw {pid}", f"Why does {pid} leave the study? (stored with the record)"
+        )
+        if ok:
+            self.withdraw(pid, reason)
+
+    def withdraw(self, pid: str, reason: str) -> bool:
+        """Record the withdrawal (the experimenter's initials from the register form)."""
+        try:
+            self.root.withdraw(pid, reason, self.experimenter_edit.text().strip())
+        except (SwarmStudyError, OSError) as exc:
+            self.show_error(f"{pid} not withdrawn: {exc}")
+            return False
+        self.refresh()
+        return True
 
     def _resume(self) -> None:
         pid = self.selected_id()
