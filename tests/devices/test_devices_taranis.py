@@ -226,3 +226,21 @@ def test_a_given_layout_is_used_without_asking_the_device() -> None:
 def test_the_20_byte_fallback_is_edgetx_211s_battery_layout() -> None:
     r = decode_report(R19[:3] + h("0004 0008 0000 0006 0002 0004 0004 0008") + h("5A"))
     assert r is not None and r.raw[1] == 2048 and r.axes[1] == 1.0  # 2.11 axes reach 2048
+
+
+@pytest.mark.hardware
+def test_a_real_radio_declares_a_descriptor_the_driver_decodes() -> None:
+    """With a Taranis in USB joystick mode attached (``pytest --hardware``): its descriptor
+    parses, and half a second of reports decodes without a drop."""
+    import time
+
+    tx = TaranisTransmitter(read_timeout_ms=50)
+    try:
+        tx.open()
+        assert tx.stats.layout.startswith("descriptor:"), tx.stats.layout
+        end = time.monotonic() + 0.5
+        while time.monotonic() < end:
+            tx.poll()
+        assert tx.stats.reports > 0 and tx.stats.dropped == 0, tx.stats.as_dict()
+    finally:
+        tx.close()
