@@ -13,6 +13,7 @@ import json
 import math
 import os
 import shutil
+import sys
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
@@ -29,8 +30,20 @@ class NonFiniteJSONError(SwarmStudyError, ValueError):
         super().__init__(f"{what}: {field}: {value!r} cannot be written as JSON (not finite)")
 
 
+# MoveFileExW flags (winbase.h): replace an existing file; return only when the move is on disk.
+MOVEFILE_REPLACE_EXISTING = 0x1
+MOVEFILE_WRITE_THROUGH = 0x8
+
+
 def fsync_dir(path: Path) -> None:
-    """Make a rename or a new file in ``path`` durable (no-op where directories can't be opened)."""
+    """Make a rename or a new file in ``path`` durable, on POSIX: fsync the directory.
+
+    A no-op on Windows, where a directory can be neither opened by ``os.open`` nor flushed by
+    ``os.fsync`` (it refuses a descriptor open for reading only); there :func:`replace` writes
+    each rename through instead, and a new directory entry is left to the NTFS journal. Also a
+    no-op where a directory cannot be opened or flushed (some network file systems)."""
+    if sys.platform == "win32":
+        return
     try:
         fd = os.open(path, os.O_RDONLY)
     except OSError:
@@ -43,6 +56,48 @@ def fsync_dir(path: Path) -> None:
         os.close(fd)
 
 
+def replace(src: str | os.PathLike[str], dst: str | os.PathLike[str]) -> None:
+    """``os.replace`` made durable: when it returns, ``dst`` is the new file even after a power
+    cut. POSIX: the rename, then an fsync of the directory. Windows: ``MoveFileExW`` with
+    ``MOVEFILE_WRITE_THROUGH`` (what ``os.replace`` calls, without that flag), which returns
+    only when the move has been flushed to disk."""
+    if sys.platform == "win32":
+        _move_write_through(src, dst)
+    else:
+        os.replace(src, dst)
+        fsync_dir(Path(dst).parent)
+
+
+def _move_write_through(
+    src: str | os.PathLike[str],
+    dst: str | os.PathLike[str],
+    move: Any = None,
+    last_error: Any = None,
+) -> None:
+    """Windows' durable rename; ``move``/``last_error`` (MoveFileExW and GetLastError) are
+    loaded from kernel32 unless given (a test passes stand-ins)."""
+    if move is None:
+        move, last_error = _kernel32_move()
+    a, b = os.fspath(src), os.fspath(dst)
+    if not move(a, b, MOVEFILE_REPLACE_EXISTING | MOVEFILE_WRITE_THROUGH):
+        code = int(last_error())
+        # On Windows OSError derives errno (and the subclass) from the Windows error code.
+        raise OSError(0, f"cannot replace {b} (Windows error {code})", a, code, b)
+
+
+def _kernel32_move() -> tuple[Any, Any]:
+    if sys.platform != "win32":
+        raise OSError("MoveFileExW is a Windows function")
+    import ctypes
+    from ctypes import wintypes
+
+    kernel32 = ctypes.WinDLL("kernel32", use_last_error=True)
+    move = kernel32.MoveFileExW
+    move.argtypes = (wintypes.LPCWSTR, wintypes.LPCWSTR, wintypes.DWORD)
+    move.restype = wintypes.BOOL
+    return move, ctypes.get_last_error
+
+
 def atomic_write_text(path: Path, text: str) -> None:
     """Replace ``path`` with ``text`` atomically: a reader sees the old or the new file, never half."""
     path = Path(path)
@@ -53,12 +108,11 @@ def atomic_write_text(path: Path, text: str) -> None:
             f.write(text)
             f.flush()
             os.fsync(f.fileno())
-        os.replace(tmp, path)
+        replace(tmp, path)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
         raise
-    fsync_dir(path.parent)
 
 
 def dumps_json(data: Any, what: str = "<json>", **kw: Any) -> str:
@@ -158,9 +212,8 @@ def staged_dir(final: Path, last: tuple[str, ...] = ()) -> Iterator[Path]:
         for src in files:
             dst = final / src.relative_to(stage)
             dst.parent.mkdir(parents=True, exist_ok=True)
-            with open(src, "rb") as f:
+            with open(src, "r+b") as f:  # Windows flushes only a descriptor open for writing
                 os.fsync(f.fileno())
-            os.replace(src, dst)
-            fsync_dir(dst.parent)
+            replace(src, dst)
     finally:
         shutil.rmtree(stage, ignore_errors=True)

@@ -20,8 +20,10 @@ kill the trial checks what is on disk:
 written after that, that every JSON file parses, and that every participant it registered opens
 and recovers (or is listed with its problem).
 
-Prints one line per trial and a summary; exits 1 when any trial found a problem. Linux only
-(it reads /proc to find the demo's workers).
+Prints one line per trial and a summary; exits 1 when any trial found a problem. The kill is
+``Popen.kill()``: SIGKILL on POSIX, TerminateProcess on Windows (neither lets the process clean
+up). ``console`` runs on every system; ``demo`` is Linux only, because it finds the demo's worker
+processes in /proc (elsewhere it says so and exits 1).
 """
 
 from __future__ import annotations
@@ -151,7 +153,7 @@ def console_trials(n: int, rng: random.Random, root: Path) -> list[str]:
             cwd=ROOT,
         )
         time.sleep(delay)
-        proc.send_signal(signal.SIGKILL)
+        proc.kill()
         proc.wait(30)
         after = _digest(root) if root.exists() else {}
         problems = _overwritten(before, after) + _bad_json(root) if root.exists() else []
@@ -171,9 +173,19 @@ def console_trials(n: int, rng: random.Random, root: Path) -> list[str]:
 
 
 # ---- demo ---------------------------------------------------------------------------------------
+LINUX_ONLY = "kill_trials demo: Linux only (it finds the demo's workers in /proc)"
+
+
+def _proc() -> Path:
+    """/proc, where the demo's workers are found (Linux only: elsewhere exit with the reason)."""
+    if not sys.platform.startswith("linux"):
+        raise SystemExit(LINUX_ONLY)
+    return Path("/proc")
+
+
 def _children(pid: int) -> set[int]:
     out = set()
-    for stat in Path("/proc").glob("[0-9]*/stat"):
+    for stat in _proc().glob("[0-9]*/stat"):
         try:
             fields = stat.read_text().rsplit(")", 1)[1].split()
         except OSError:
@@ -187,7 +199,7 @@ def _alive(pids: set[int]) -> set[int]:
     alive = set()
     for pid in pids:
         try:
-            state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+            state = (_proc() / str(pid) / "stat").read_text().rsplit(")", 1)[1].split()[0]
         except OSError:
             continue
         if state != "Z":
@@ -196,6 +208,8 @@ def _alive(pids: set[int]) -> set[int]:
 
 
 def demo_trials(n: int, rng: random.Random) -> list[str]:
+    if not sys.platform.startswith("linux"):
+        raise SystemExit(LINUX_ONLY)
     lines = []
     failures = 0
     exe = Path(sys.executable).with_name("swarm-study")
@@ -214,7 +228,7 @@ def demo_trials(n: int, rng: random.Random) -> list[str]:
                 children |= _children(proc.pid)
                 time.sleep(0.05)
             finished = proc.poll() is not None
-            proc.send_signal(signal.SIGKILL)
+            proc.kill()
             proc.wait(30)
             t_kill = time.monotonic()
             while _alive(children) and time.monotonic() - t_kill < 5.0:
