@@ -556,8 +556,10 @@ def runtime_status(
     the latest, because a runtime can hang in any call (SteamVR on Linux in xrDestroyInstance;
     a half-started runtime in xrCreateInstance), and ``swarm-study devices`` and the console's
     start-up must not hang with it. The probe reports its line as soon as it has it, before it
-    destroys the instance, so a hang there costs nothing. ``probe`` (for tests) takes the
-    ``report`` callback; the default is the pyopenxr probe.
+    destroys the instance; that teardown is then awaited within the same limit (so the caller
+    does not create its instance while the probe's is being destroyed), and a hang there costs
+    the rest of the limit, not the answer. ``probe`` (for tests) takes the ``report`` callback;
+    the default is the pyopenxr probe.
     """
     lock = threading.Lock()
     answer: list[str] = []
@@ -577,13 +579,20 @@ def runtime_status(
             report(f"OpenXR runtime probe failed ({type(exc).__name__}: {exc})")
         report("OpenXR runtime probe ended without an answer")
 
-    threading.Thread(target=work, name="openxr-runtime-probe", daemon=True).start()
+    deadline = time.monotonic() + timeout_s
+    worker = threading.Thread(target=work, name="openxr-runtime-probe", daemon=True)
+    worker.start()
     if not answered.wait(timeout_s):
         log.warning("the OpenXR runtime did not answer within %g s", timeout_s)
         return (
             f"OpenXR runtime not answering (no reply within {timeout_s:g} s); restart it: "
             f"{runtime_hint()}"
         )
+    # Let the probe destroy its instance before the caller creates one (the console opens the
+    # headset right after), unless that is what hangs.
+    worker.join(max(0.0, deadline - time.monotonic()))
+    if worker.is_alive():
+        log.warning("the OpenXR runtime probe is still tearing down (xrDestroyInstance?)")
     return answer[0]
 
 

@@ -116,10 +116,24 @@ def test_runtime_status_answers_before_a_hanging_xr_destroy_instance() -> None:
         release.wait(10)  # "xrDestroyInstance"
 
     try:
-        status = runtime_status(5.0, probe=reports_then_hangs)
+        status = runtime_status(0.1, probe=reports_then_hangs)
         assert status == "runtime: SteamVR/OpenXR 2.5.1; headset: Quest 3S"
     finally:
         _release_probe(release)
+
+
+def test_runtime_status_waits_for_the_probe_teardown_within_its_limit() -> None:
+    """A teardown that returns is awaited: the caller never creates its instance while the
+    probe's is still being destroyed."""
+    events: list[str] = []
+
+    def reports_then_tears_down(report: Callable[[str], None]) -> None:
+        report("runtime: Monado 21.0.0; headset: Simulated HMD")
+        threading.Event().wait(0.05)
+        events.append("destroyed")
+
+    assert runtime_status(5.0, probe=reports_then_tears_down).startswith("runtime: Monado")
+    assert events == ["destroyed"]
 
 
 def test_runtime_status_turns_a_failing_probe_into_a_line() -> None:
