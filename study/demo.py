@@ -437,20 +437,26 @@ def _watch_parent(parent_pid: int, poll_s: float = PARENT_POLL_S) -> None:
     On Linux the kernel kills the worker when its parent dies (PR_SET_PDEATHSIG); on every
     system a daemon thread also compares ``os.getppid()`` with ``parent_pid`` (an orphan is
     re-parented) and ends the process when they differ. That thread also covers the parent
-    dying before the prctl call. Windows would need a job object, which the demo does not set
-    up: there a killed demo's workers still end, by the thread, within ``poll_s``.
+    dying before the prctl call. Windows re-parents nobody (``os.getppid()`` keeps the dead
+    parent's pid), so there the thread asks multiprocessing's sentinel of the parent, a handle
+    on the demo process that is signalled when it ends: a killed demo's workers end within
+    ``poll_s`` there too (unverified on Windows; a job object would make it the kernel's job).
     """
     _set_parent_death_signal()
+    parent = multiprocessing.parent_process() if sys.platform == "win32" else None
+
+    def gone() -> bool:
+        return os.getppid() != parent_pid or (parent is not None and not parent.is_alive())
 
     def watch() -> None:
         while True:
-            if os.getppid() != parent_pid:
+            if gone():
                 log.warning("demo worker %d: the demo (pid %d) is gone; exiting", os.getpid(),
                             parent_pid)  # fmt: skip
                 os._exit(70)
             time.sleep(poll_s)
 
-    if os.getppid() != parent_pid:
+    if gone():
         os._exit(70)
     threading.Thread(target=watch, name="watch-demo-parent", daemon=True).start()
 
