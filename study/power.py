@@ -3,9 +3,10 @@ effect the synthetic participants carry, with the study's own exact Wilcoxon + H
 
 Why a pool. Simulating a whole study per replicate (200 studies x 4 sizes x 14 participants x 8
 runs) would take hours. Instead a **pool** of ``P`` synthetic participants is simulated once
-(:func:`build_pool`): each walks the whole protocol through :func:`study.demo.run_demo` (the same
-device -> mapping -> sim pipeline, the recorded runs of both interfaces on the recorded courses,
-and the synthetic responder's NASA-TLX and SUS), and the analysis's per-participant table
+(:func:`build_pool`): each walks the whole protocol as in ``swarm-study demo``
+(:func:`study.demo.run_participant`: the same device -> mapping -> sim pipeline, the recorded
+runs of both interfaces on the recorded courses, and the synthetic responder's NASA-TLX and
+SUS), and the analysis's per-participant table
 (``participants.csv``: the mean of the two recorded runs per interface, and the questionnaire
 scores) is cached on disk as ``pool.csv`` beside a ``manifest.json`` (seed, effects, pool size,
 protocol, software version). Each study replicate then **resamples** N of the P participants
@@ -146,14 +147,17 @@ class PoolSettings:
             raise ConfigError("seed", f"must be 0..2**32-1, got {self.seed!r}")
 
     def identity(self) -> dict[str, Any]:
-        """The fields a cached pool must match (``workers`` does not change the data)."""
+        """The fields a cached pool must match (``workers`` does not change the data). The
+        effects are compared by their resolved parameters, so an edited effects file (or a
+        changed preset) is a different pool."""
+        _, params = resolve_effects(self.effects)
         return {
             "size": self.size,
             "seed": self.seed,
             "recorded_courses": list(self.recorded_courses),
             "practice_course": self.practice_course,
             "free_practice_s": self.free_practice_s,
-            "effects": self.effects,
+            "effects": params,
         }
 
 
@@ -171,24 +175,52 @@ class Pool:
         return int(self.table["participant"].nunique())
 
 
+# The adapter to the synthetic participants (study.demo, study.effects): the only code here
+# that knows how they are made.
+
+
+def resolve_effects(spec: str | None) -> tuple[Any, dict[str, Any] | None]:
+    """The demo's effects object for ``spec`` (``paper``, ``none``, an effects file; None: the
+    demo's default) and its parameters as data, or (None, None) when the synthetic
+    participants of this version take no effects."""
+    from study.demo import DemoSettings
+
+    if "effects" not in DemoSettings.__dataclass_fields__:
+        if spec is not None:
+            raise ConfigError("effects", "this version's synthetic participants take no effects")
+        return None, None
+    from study import effects as fx
+
+    eff = fx.load(spec) if spec is not None else DemoSettings().effects
+    return eff, eff.to_dict()
+
+
 def simulate_pool_table(
     settings: PoolSettings, work: Path, progress: Progress | None = None
 ) -> tuple[pd.DataFrame, dict[str, Any]]:
-    """The one adapter to the synthetic participants: walk ``settings.size`` of them through
-    the whole protocol with :func:`study.demo.run_demo` into ``work`` and return the analysis's
-    per-participant table and a summary. Everything about how synthetic people behave stays in
-    study.demo (and the operator models it uses); switching models changes only this function."""
-    from study.demo import DemoSettings, run_demo
+    """Walk ``settings.size`` synthetic participants through the whole protocol into the
+    results root ``work/participants`` and return the analysis's per-participant table
+    (:func:`study.report.collect`) and a summary.
+
+    Registration and the per-participant walk are the demo's (:func:`study.demo.run_participant`
+    in worker processes, seeded by ``(seed, participant number)`` as in ``swarm-study demo``,
+    so pool participant k is demo participant k and the data do not depend on the workers);
+    the demo's report figures are skipped (they would cost more than the simulation of a small
+    pool). Everything about how synthetic people behave stays in study.demo and study.effects."""
+    import multiprocessing
+    import os
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    from study.demo import DemoSettings, run_participant
     from study.protocol import ProtocolSettings
+    from study.records import ResultsRoot
+    from study.report import collect, mp_start_method
 
     protocol = ProtocolSettings(
         practice_course=settings.practice_course, recorded_courses=settings.recorded_courses
     )
-    kwargs: dict[str, Any] = {}
-    if settings.effects is not None:
-        if "effects" not in DemoSettings.__dataclass_fields__:
-            raise ConfigError("effects", "this version's synthetic participants take no effects")
-        kwargs["effects"] = settings.effects
+    effects, _ = resolve_effects(settings.effects)
+    kwargs: dict[str, Any] = {} if effects is None else {"effects": effects}
     demo = DemoSettings(
         participants=settings.size,
         seed=settings.seed,
@@ -197,21 +229,63 @@ def simulate_pool_table(
         protocol=protocol,
         **kwargs,
     )
+    t0 = time.perf_counter()
+    root = work / "participants"
+    results = ResultsRoot(root)
+    config = {"power_pool": settings.identity()}
+    pids = [f"P{i:02d}" for i in range(1, settings.size + 1)]
+    for pid in pids:  # each closed at once: its worker resumes it (the writer lock)
+        results.register(
+            pid, config=config, protocol=protocol, seed=settings.seed, synthetic=True,
+            experimenter="swarm-study power",
+        ).close()  # fmt: skip
+    workers = max(1, min(settings.workers or (os.cpu_count() or 1), len(pids)))
+    done: list[dict[str, Any]] = []
+
+    def finished(res: dict[str, Any]) -> None:
+        done.append(res)
+        if progress is not None:
+            progress("pool participants", len(done), len(pids))
+
+    if workers == 1:
+        for i, pid in enumerate(pids, start=1):
+            finished(run_participant(str(root), pid, settings.seed, i, demo))
+    else:
+        ctx = multiprocessing.get_context(mp_start_method())
+        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+            futures = [
+                pool.submit(run_participant, str(root), pid, settings.seed, i, demo)
+                for i, pid in enumerate(pids, start=1)
+            ]
+            for fut in as_completed(futures):
+                finished(fut.result())
+    t1 = time.perf_counter()
 
     def relay(phase: str, i: int, n: int) -> None:
         if progress is not None:
             progress(f"pool {phase}", i, n)
 
-    res = run_demo(work, demo, progress=relay)
-    table = res.report.data.participants.copy()
+    data = collect(root, progress=relay, workers=workers)
+    outcomes: dict[str, int] = {}
+    for d in done:
+        for k, v in d["outcomes"].items():
+            key = str(getattr(k, "value", k))
+            outcomes[key] = outcomes.get(key, 0) + v
     summary = {
-        "runs": res.runs,
-        "run_outcomes": {str(getattr(k, "value", k)): v for k, v in res.run_outcomes.items()},
-        "problems": list(res.report.data.problems),
-        "study_s": round(res.study_s, 3),
-        "analysis_s": round(res.analysis_s, 3),
+        "runs": sum(int(d["runs"]) for d in done),
+        "run_outcomes": outcomes,
+        "problems": list(data.problems),
+        "simulate_s": round(t1 - t0, 3),
+        "participant_cpu_s": round(sum(float(d["cpu_s"]) for d in done), 3),
+        "collect_s": round(time.perf_counter() - t1, 3),
+        "workers": workers,
     }
-    return table, summary
+    return data.participants.copy(), summary
+
+
+def _short(value: Any, limit: int = 60) -> str:
+    text = repr(value)
+    return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
 def _sha256(path: Path) -> str:
@@ -262,11 +336,12 @@ def ensure_pool(
     folder = Path(folder)
     if (folder / MANIFEST).exists():
         pool = load_pool(folder)
-        want = {**settings.identity(), "version": version()}
+        # Compared as JSON values (the manifest's tuples came back as lists).
+        want = json.loads(json.dumps({**settings.identity(), "version": version()}))
         have = {**pool.manifest.get("settings", {}), "version": pool.manifest.get("version")}
         diff = sorted(k for k in want if want[k] != have.get(k))
         if diff:
-            shown = ", ".join(f"{k} {have.get(k)!r} (asked {want[k]!r})" for k in diff)
+            shown = ", ".join(f"{k} {_short(have.get(k))} (asked {_short(want[k])})" for k in diff)
             raise ConfigError("pool", f"{folder} holds a pool built with {shown}; use another "
                               "--pool folder (a pool is never overwritten)")  # fmt: skip
         log.info("power: reusing the pool in %s", folder)
@@ -534,15 +609,48 @@ def study_indices(pool_size: int, participants: int, studies: int, seed: int) ->
     return np.stack([rng.choice(pool_size, participants, replace=replace) for _ in range(studies)])
 
 
+# The directions the paper reports (body motion relative to the transmitter; paper section V),
+# which the ``paper`` effects are built to reproduce (study.effects): +1 higher with body
+# motion, -1 lower, 0 no difference detected and none planted. Measures the paper gives no
+# direction for (three co-change pairs, five TLX subscales) are left to the pool.
+PAPER_DIRECTIONS: dict[str, int] = {
+    "completion_time_s": -1,  # 19.4 % lower, p = 0.001
+    "path_length_m": -1,  # 7.0 % shorter, p = 0.011
+    "mean_speed_mps": 1,  # 12.5 % higher, p = 0.001
+    "path_directness": 1,  # +0.052, p = 0.032
+    "excess_horizontal_m": -1,  # 14.2 % lower, not detected (p = 0.153): a small effect
+    "excess_vertical_m": -1,  # 44.0 % lower, p = 0.049
+    "command_variation": -1,  # 88.8 % lower, p < 0.001
+    "multi_dof_pct": 1,  # +22.5 points, p < 0.001
+    "co_fwd_vert": 1,  # 19.3 vs 5.5 %, p = 0.001
+    "co_fwd_rho": 1,  # 10.5 vs 0.3 %, p = 0.001
+    "co_vert_rho": 1,  # 10.0 vs 0.1 %, p = 0.001
+    "co_lat_rho": 1,  # 8.1 vs 0.5 %, "likewise higher"
+    "co_fwd_yaw": 0,  # the three translation-yaw pairs "did not differ"
+    "co_lat_yaw": 0,
+    "co_vert_yaw": 0,
+    "gate_error_m": 0,  # task measures: Holm p = 1.000 for all four
+    "collection_yield": 0,
+    "crashes": 0,
+    "disconnections": 0,
+    "tlx_weighted": 0,  # p = 0.482, a null of the paper preset
+    "sus": 0,  # p = 0.491
+    "tlx_physical": 1,  # all 14 higher, p < 0.001
+}
+
+
 def planted_from_effects(effects: str | None) -> tuple[dict[str, int], str]:
     """The planted direction per measure that ``--effects`` implies, and where it comes from.
 
-    Without effects (or effects that do not state directions) the planted direction is the
-    pool's own (an empty mapping, source "pool"); ``none`` plants no effect anywhere (every
-    measure 0: power is then the familywise type I error)."""
-    if effects is None:
-        return {}, "pool"
-    if effects == "none":
+    ``paper`` (also the demo's default when ``effects`` is None) plants the paper's directions
+    (:data:`PAPER_DIRECTIONS`); ``none`` plants no effect anywhere (every measure 0: power is
+    then the familywise type I error); an effects file states no directions, so, like the
+    measures the paper leaves open, it takes the pool's own (an empty mapping)."""
+    eff, _ = resolve_effects(effects)
+    name = getattr(eff, "name", None) if effects is None else effects
+    if name == "paper":
+        return dict(PAPER_DIRECTIONS), "paper"
+    if name == "none":
         return {o.key: 0 for o in MEASURES}, "effects none"
     return {}, "pool"
 

@@ -250,6 +250,26 @@ def test_figure_has_a_panel_per_family(tmp_path: Path) -> None:
     assert files[1].read_bytes()[:5] == b"%PDF-"
 
 
+def test_planted_directions_follow_the_effects(tmp_path: Path) -> None:
+    keys = {o.key for o in MEASURES}
+    assert set(power.PAPER_DIRECTIONS) <= keys  # no misspelt measure
+    planted, source = power.planted_from_effects("paper")
+    assert source == "paper" and planted == power.PAPER_DIRECTIONS
+    assert planted["completion_time_s"] == -1 and planted["crashes"] == 0
+    assert power.planted_from_effects(None) == (planted, "paper")  # the demo's default
+    planted, source = power.planted_from_effects("none")
+    assert source == "effects none" and set(planted) == keys and set(planted.values()) == {0}
+    custom = tmp_path / "slow_thumbs.toml"
+    custom.write_text('base = "paper"\n[transmitter]\nspeed = 0.4\n', encoding="utf-8")
+    assert power.planted_from_effects(str(custom)) == ({}, "pool")
+    # The pool's identity holds the effects' parameters, not just their name.
+    paper_id = power.PoolSettings(effects="paper").identity()["effects"]
+    custom_id = power.PoolSettings(effects=str(custom)).identity()["effects"]
+    assert paper_id["transmitter"]["speed"] != custom_id["transmitter"]["speed"] == 0.4
+    with pytest.raises(ConfigError):
+        power.PoolSettings(effects=str(tmp_path / "missing.toml")).identity()
+
+
 # ----------------------------------------------------------------------------------------------
 # The pool cache
 
@@ -283,6 +303,8 @@ def test_the_pool_is_cached_and_never_overwritten(
     pd.testing.assert_frame_equal(again.table, first.table)
     with pytest.raises(ConfigError, match="seed 3"):
         power.ensure_pool(folder, power.PoolSettings(size=6, seed=4))
+    with pytest.raises(ConfigError, match="effects"):
+        power.ensure_pool(folder, power.PoolSettings(size=6, seed=3, effects="none"))
     # A changed pool.csv no longer matches its manifest.
     csv = folder / "pool.csv"
     csv.write_text(csv.read_text(encoding="utf-8").replace("P000", "P999"), encoding="utf-8")
@@ -391,6 +413,9 @@ def test_power_command_on_a_small_simulated_pool(tmp_path: Path, capsys) -> None
     assert (res["pool_size"] == 4).all() and (res["studies"] == 20).all()
     assert res["power"].between(0, 1).all()
     assert (res[res.participants == 6]["with_replacement"]).all()
+    planted = res.drop_duplicates("outcome").set_index("outcome")
+    assert planted.loc["completion_time_s", "planted_source"] == "paper"
+    assert planted.loc["completion_time_s", "planted"] == -1
     for name in ("power.png", "power.pdf", "power.json"):
         assert (out / name).stat().st_size > 0
     pool = power.load_pool(out / "pool")
