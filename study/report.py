@@ -6,16 +6,14 @@
   the recorded runs that completed a protocol step and enter the statistics);
 * ``participants.csv``: one row per participant and interface: the mean of the two recorded runs
   of every run outcome, the co-change diagonal, and the questionnaire scores of that block;
-* ``stats.csv``: one row per outcome: family, n, means, SDs, difference (body - transmitter),
-  percent change, participant counts, W, exact p, Holm-adjusted p within the family, effect size;
+* ``stats.csv``: one row per outcome: Holm family (name, label, size m), n, means, SDs,
+  difference (body - transmitter), percent change, participant counts, W, exact p,
+  Holm-adjusted p within the family, effect size, and the sentence the paper would write;
 * ``calibration_spans.csv``: the five calibrated spans per participant (the paper's Table I);
-* ``figures/*.png``: paired box plots with significance stars, the two co-change matrices on a
-  shared colour scale, a top-view trajectory overlay of one course, the calibration-span table,
-  the preference and motion-sickness bars;
-* ``report.md`` tying them together.
-
-Figures are drawn with matplotlib's object API on the Agg canvas (no pyplot, no GUI backend).
-Orange is the transmitter, teal body motion, as in the paper.
+* ``figures/``: the paper's Figs. 3-8 and Table I, each as PNG (300 dpi), PDF and SVG
+  (:mod:`study.report_figures`);
+* ``report.md`` tying them together: the Holm families, each family's table and sentences
+  (:mod:`study.report_text`), every figure with its caption and how its runs were chosen.
 """
 
 from __future__ import annotations
@@ -25,7 +23,7 @@ import math
 import multiprocessing
 import sys
 import threading
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Collection, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -33,21 +31,11 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
-from matplotlib.figure import Figure
-from matplotlib.patches import Patch, Polygon
 
 from core.errors import LogError, SwarmStudyError
-from core.kinds import INTERFACES, AgentStatus, Interface, RunOutcome
-from sim.course import Course, RunCourseError
+from core.kinds import INTERFACES, Interface, RunOutcome
 from sim.logger import read_meta
-from sim.runfolder import RunFolder, read_run
-from study.metrics import (
-    CO_CHANGE_COLUMNS,
-    COMMAND_LABELS,
-    COMMANDS,
-    PAIR_KEYS,
-    compute_metrics,
-)
+from study.metrics import compute_metrics
 from study.protocol import INTERFACE_LABELS
 from study.questionnaires import (
     FINAL_OPTIONS,
@@ -58,11 +46,35 @@ from study.questionnaires import (
     TLXResponse,
 )
 from study.records import SESSION_NAME, Participant, RecordError, ResultsRoot
+from study.report_figures import (
+    COLORS,
+    PAIRED_FIGURE_MEASURES,
+    PLOT_ORDER,
+    REPRESENTATIVE_RULE,
+    TURN_LEAD_S,
+    Chosen,
+    _RunCache,
+    _span_digits,
+    choose_runs,
+    co_change_matrices,
+    figure_calibration_table,
+    figure_co_change,
+    figure_course_layouts,
+    figure_files,
+    figure_paired,
+    figure_subjective,
+    figure_trajectories,
+    figure_turn,
+    layout_courses,
+    representative_order,
+    turn_gates,
+)
+from study.report_text import display_unit, display_value, md_label, outcome_sentence
 from study.stats import (
     CHANGE_KEYS,
     FAMILIES,
     FAMILY_LABELS,
-    MEASURE_BY_KEY,
+    MEASURES,
     RUN_MEASURE_KEYS,
     compare,
     participant_means,
@@ -71,12 +83,22 @@ from study.validity import LATENESS_P99_LIMIT_MS, meta_validity, quality_flags
 
 log = logging.getLogger(__name__)
 
-ORANGE = "#E69F00"  # transmitter
-TEAL = "#009E8C"  # body motion
-GREY = "#9A9A9A"
-COLORS = {Interface.TRANSMITTER: ORANGE, Interface.BODY: TEAL}
-# Left to right in every paired plot, as in the paper.
-PLOT_ORDER: tuple[Interface, ...] = (Interface.TRANSMITTER, Interface.BODY)
+# Re-exported: the report's public names from before the figures had their own module.
+__all__ = [
+    "COLORS",
+    "PAIRED_FIGURE_MEASURES",
+    "PLOT_ORDER",
+    "REPRESENTATIVE_RULE",
+    "Report",
+    "StudyData",
+    "analyze",
+    "calibration_spans",
+    "co_change_matrices",
+    "collect",
+    "mp_start_method",
+    "representative_order",
+    "run_verdicts",
+]
 
 # The five spans of the paper's Table I, as devices.calibration.CalibrationRanges.spans() names
 # them: opposing excursions combined for angles, max - min for positions.
@@ -86,23 +108,6 @@ SPAN_KEYS: tuple[tuple[str, str], ...] = (
     ("head_yaw_deg", "Head yaw (°)"),
     ("controller_separation_m", "Controller separation (m)"),
     ("controller_height_m", "Controller height (m)"),
-)
-PAIRED_FIGURE_MEASURES = (
-    "completion_time_s",
-    "path_length_m",
-    "mean_speed_mps",
-    "path_directness",
-    "excess_horizontal_m",
-    "excess_vertical_m",
-    "command_variation",
-    "multi_dof_pct",
-    "gate_error_m",
-    "collection_yield",
-    "crashes",
-    "disconnections",
-    "tlx_weighted",
-    "sus",
-    "tlx_physical",
 )
 
 Progress = Callable[[str, int, int], None]
@@ -537,7 +542,7 @@ def collect(root: Path | str, progress: Progress | None = None, workers: int = 1
 
 
 # ----------------------------------------------------------------------------------------------
-# Figures
+# Tables of the report
 
 
 def _fmt(v: float, digits: int = 2) -> str:
@@ -550,249 +555,6 @@ def _p_text(p: float) -> str:
     if p is None or not math.isfinite(p):
         return "n/a"
     return "<0.001" if p < 0.001 else f"{p:.3f}"
-
-
-def figure_paired(table: pd.DataFrame, stats: pd.DataFrame, path: Path) -> Path:
-    """Participant-level outcomes per interface: boxes (IQR, median), mean diamonds, outlier
-    circles, each participant's pair joined by a thin line, Holm-adjusted significance stars."""
-    keys = [k for k in PAIRED_FIGURE_MEASURES if k in table.columns]
-    ncol = 5
-    nrow = max(1, math.ceil(len(keys) / ncol))
-    fig = Figure(figsize=(3.1 * ncol, 2.9 * nrow), layout="constrained")
-    st = stats.set_index("outcome") if not stats.empty else pd.DataFrame()
-    for i, key in enumerate(keys):
-        ax = fig.add_subplot(nrow, ncol, i + 1)
-        o = MEASURE_BY_KEY[key]
-        wide = table.pivot(index="participant", columns="interface", values=key)
-        series = [
-            wide[iface].dropna().to_numpy(float) if iface in wide else np.zeros(0)
-            for iface in PLOT_ORDER
-        ]
-        if all(len(s) for s in series):
-            bp = ax.boxplot(
-                series,
-                positions=[0, 1],
-                widths=0.5,
-                patch_artist=True,
-                showmeans=True,
-                meanprops={"marker": "D", "markerfacecolor": "white", "markeredgecolor": "k"},
-                flierprops={"marker": "o", "markersize": 4, "markerfacecolor": "none"},
-                medianprops={"color": "k"},
-            )
-            for patch, iface in zip(bp["boxes"], PLOT_ORDER, strict=True):
-                patch.set_facecolor(COLORS[iface])
-                patch.set_alpha(0.75)
-        both = wide.reindex(columns=list(PLOT_ORDER)).dropna()
-        for _, r in both.iterrows():
-            ax.plot(
-                [0, 1], [r[iface] for iface in PLOT_ORDER], color=GREY, lw=0.6, alpha=0.6, zorder=1
-            )
-        ax.set_xticks([0, 1], ["Transmitter", "Body"])
-        ax.set_title(o.label + (f" ({o.unit})" if o.unit else ""), fontsize=9)
-        ax.tick_params(labelsize=8)
-        if key in st.index:
-            sig = st.loc[key, "significance"]
-            if sig:
-                vals = np.concatenate([s for s in series if len(s)])
-                top = float(np.nanmax(vals)) if len(vals) else 1.0
-                lo = float(np.nanmin(vals)) if len(vals) else 0.0
-                h = (top - lo) * 0.06 or 0.05 * max(abs(top), 1.0)
-                ax.plot(
-                    [0, 0, 1, 1], [top + h, top + 2 * h, top + 2 * h, top + h], color="k", lw=0.8
-                )
-                ax.text(0.5, top + 2.2 * h, sig, ha="center", va="bottom", fontsize=11)
-                ax.set_ylim(top=top + 4.5 * h)
-    fig.suptitle(
-        f"Participant-level outcomes (n = {table['participant'].nunique()}); "
-        "orange transmitter, teal body; stars: Holm-adjusted p",
-        fontsize=10,
-    )
-    fig.savefig(path, dpi=110)
-    return path
-
-
-def co_change_matrices(table: pd.DataFrame) -> dict[str, np.ndarray]:
-    """5 x 5 matrices per interface: off-diagonal the mean pairwise co-change, diagonal the mean
-    single-command activity (percent of active control time), averaged over participants."""
-    out = {}
-    for iface in INTERFACES:
-        sub = table[table["interface"] == iface]
-        mat = np.full((5, 5), np.nan)
-        for i, c in enumerate(COMMANDS):
-            col = f"change_{c}"
-            if col in sub:
-                mat[i, i] = sub[col].mean()
-        for key in PAIR_KEYS:
-            a, b = key.split("-")
-            col = CO_CHANGE_COLUMNS[key]
-            if col in sub:
-                ia, ib = COMMANDS.index(a), COMMANDS.index(b)
-                mat[ia, ib] = mat[ib, ia] = sub[col].mean()
-        out[iface] = mat
-    return out
-
-
-def figure_co_change(table: pd.DataFrame, path: Path) -> Path:
-    mats = co_change_matrices(table)
-    vmax = max(float(np.nanmax(m)) if np.isfinite(m).any() else 0.0 for m in mats.values())
-    vmax = vmax if vmax > 0 else 1.0
-    fig = Figure(figsize=(10, 4.4), layout="constrained")
-    axes = fig.subplots(1, 2)
-    labels = [COMMAND_LABELS[c] for c in COMMANDS]
-    im = None
-    panels = (Interface.BODY, Interface.TRANSMITTER)
-    for ax, iface, tag in zip(axes, panels, ("a", "b"), strict=True):
-        m = mats[iface]
-        im = ax.imshow(m, vmin=0, vmax=vmax, cmap="viridis")
-        ax.set_xticks(range(5), labels, rotation=30, fontsize=8)
-        ax.set_yticks(range(5), labels, fontsize=8)
-        for i in range(5):
-            for j in range(5):
-                v = m[i, j]
-                if np.isfinite(v):
-                    ax.text(
-                        j,
-                        i,
-                        f"{v:.1f}",
-                        ha="center",
-                        va="center",
-                        fontsize=8,
-                        color="white" if v < 0.6 * vmax else "black",
-                    )
-        ax.set_title(f"({tag}) {INTERFACE_LABELS[iface]}", fontsize=10)
-    if im is not None:  # two panels always draw; the check is for the type checker
-        fig.colorbar(im, ax=list(axes), shrink=0.85, label="% of active control time")
-    fig.suptitle("Pairwise command co-change (diagonal: single-command activity)", fontsize=10)
-    fig.savefig(path, dpi=110)
-    return path
-
-
-def _along_track(points: np.ndarray, polyline: np.ndarray) -> np.ndarray:
-    """Arc length along ``polyline`` (horizontal) of each point's nearest projection."""
-    p = points[:, :2]
-    a = polyline[:-1, :2]
-    b = polyline[1:, :2]
-    ab = b - a
-    seg_len = np.linalg.norm(ab, axis=1)
-    cum = np.concatenate([[0.0], np.cumsum(seg_len)])
-    ap = p[:, None, :] - a[None, :, :]
-    s = np.clip((ap * ab[None]).sum(-1) / np.maximum(seg_len**2, 1e-12)[None], 0, 1)
-    proj = a[None] + s[..., None] * ab[None]
-    d = np.linalg.norm(p[:, None, :] - proj, axis=-1)
-    k = np.argmin(d, axis=1)
-    return cum[k] + s[np.arange(len(p)), k] * seg_len[k]
-
-
-def _draw_course_top(ax: Any, course: Course) -> None:
-    for box in course.obstacles():
-        hx, hy, hz = box.half_extents
-        if 4 * hz < min(hx, hy):
-            continue  # floor and ceiling slabs would hide everything in a top view
-        corners = np.array([[-hx, -hy, 0], [hx, -hy, 0], [hx, hy, 0], [-hx, hy, 0]])
-        world = corners @ box.rotation().T + np.asarray(box.center)
-        is_gate = box.name.startswith("gate")
-        ax.add_patch(
-            Polygon(
-                world[:, :2],
-                closed=True,
-                facecolor="0.2" if is_gate else "0.6",
-                edgecolor="none",
-                zorder=0,
-            )
-        )
-    for g in course.gates:
-        c = np.asarray(g.center)
-        ax.plot(c[0], c[1], "k+", ms=6, zorder=5)
-        ax.annotate(f"G{g.index + 1}", c[:2], textcoords="offset points", xytext=(4, 4), fontsize=7)
-
-
-def _choose_trajectory_runs(runs: pd.DataFrame, course_id: str, participant: str | None):
-    sel = runs[runs["used"].astype(bool) & (runs["course"] == course_id)]
-    if sel.empty:
-        return None, {}
-    pids = [participant] if participant else sorted(sel["participant"].unique())
-    for pid in pids:
-        mine = sel[sel["participant"] == pid]
-        if set(mine["interface"]) >= set(INTERFACES):
-            return pid, {
-                iface: Path(mine[mine["interface"] == iface].iloc[0]["run_dir"])
-                for iface in INTERFACES
-            }
-    return None, {}
-
-
-def _figure_course(run: RunFolder) -> Course | None:
-    """The course of the trajectory figure; drawn without it when it cannot be used (not found,
-    or changed since the run: the figure never shows geometry the run was not flown on)."""
-    try:
-        return run.course()
-    except RunCourseError as exc:
-        log.warning("trajectory figure without the course: %s", exc)
-        return None
-
-
-def figure_trajectories(
-    runs: pd.DataFrame, path: Path, course_id: str = "course2", participant: str | None = None
-) -> Path | None:
-    """One participant's recorded runs of one course under both interfaces: (a) top view, thin
-    lines for every agent, thick for the focal agent; (b) the centroid's height along the course
-    with the gates' vertical openings."""
-    if runs.empty or "course" not in runs:
-        return None
-    pid, dirs = _choose_trajectory_runs(runs, course_id, participant)
-    if not dirs:
-        log.warning("no participant with recorded %s runs under both interfaces", course_id)
-        return None
-    runs_read = {iface: read_run(d) for iface, d in dirs.items()}
-    course = _figure_course(next(iter(runs_read.values())))
-    fig = Figure(figsize=(12, 5.2), layout="constrained")
-    ax_top, ax_h = fig.subplots(1, 2, width_ratios=[1.25, 1])
-    if course is not None:
-        _draw_course_top(ax_top, course)
-        wp = course.waypoints()
-    else:
-        wp = None
-    for iface in PLOT_ORDER:
-        run = runs_read[iface]
-        n = run.n_agents
-        pos = run.pos
-        xs, ys, zs = pos[:, :, 0], pos[:, :, 1], pos[:, :, 2]
-        status = run.status
-        color = COLORS[iface]
-        for i in range(n):
-            alive = status[:, i] < AgentStatus.CRASHED
-            ax_top.plot(xs[alive, i], ys[alive, i], color=color, lw=0.4, alpha=0.35)
-        focal = run.focal
-        rows = np.arange(len(focal))
-        ok = focal >= 0
-        fx = np.where(ok, xs[rows, np.clip(focal, 0, n - 1)], np.nan)
-        fy = np.where(ok, ys[rows, np.clip(focal, 0, n - 1)], np.nan)
-        ls = "-" if iface == Interface.BODY else "--"
-        ax_top.plot(fx, fy, color=color, lw=2.2, ls=ls, label=f"{INTERFACE_LABELS[iface]} (focal)")
-        c = run.centroid
-        good = np.isfinite(c).all(axis=1)
-        if wp is not None and good.any():
-            s = _along_track(c[good], wp)
-            ax_h.plot(s, c[good, 2], color=color, lw=1.8, ls=ls, label=INTERFACE_LABELS[iface])
-            fz = np.where(ok, zs[rows, np.clip(focal, 0, n - 1)], np.nan)
-            ax_h.plot(s, fz[good], color=color, lw=0.6, alpha=0.6)
-    if course is not None and wp is not None:
-        s_g = _along_track(np.array([g.center for g in course.gates]), wp)
-        for g, sg in zip(course.gates, s_g, strict=True):
-            z0, z1 = g.center[2] - g.height / 2, g.center[2] + g.height / 2
-            ax_h.plot([sg, sg], [z0, z1], color="k", lw=3, solid_capstyle="butt")
-            ax_h.text(sg, z1 + 0.2, f"G{g.index + 1}", ha="center", fontsize=7)
-    ax_top.set_aspect("equal", adjustable="datalim")
-    ax_top.set_xlabel("x (m)")
-    ax_top.set_ylabel("y (m)")
-    ax_top.set_title(f"(a) {course_id}, {pid}: horizontal paths (top view)", fontsize=10)
-    ax_top.legend(fontsize=8, loc="best")
-    ax_h.set_xlabel("distance along the course (m)")
-    ax_h.set_ylabel("height (m)")
-    ax_h.set_title("(b) centroid height (thick), focal agent (thin), gate openings", fontsize=10)
-    ax_h.legend(fontsize=8)
-    fig.savefig(path, dpi=110)
-    return path
 
 
 def calibration_summary(cal: pd.DataFrame) -> pd.DataFrame:
@@ -813,64 +575,14 @@ def calibration_summary(cal: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows)
 
 
-def _span_digits(key: str) -> int:
-    return 1 if key.endswith("_deg") else 2
-
-
-def figure_calibration_table(summary: pd.DataFrame, path: Path) -> Path:
-    n = int(summary["n"].max()) if len(summary) else 0
-    cells = [
-        [
-            r.label,
-            f"{_fmt(r.mean, _span_digits(r.span))} ± {_fmt(r.sd, _span_digits(r.span))}",
-            f"{_fmt(r.min, _span_digits(r.span))}–{_fmt(r.max, _span_digits(r.span))}",
-        ]
-        for r in summary.itertuples()
-    ]
-    fig = Figure(figsize=(6.4, 2.3), layout="constrained")
-    ax = fig.add_subplot()
-    ax.axis("off")
-    tab = ax.table(
-        cellText=cells,
-        colLabels=["Input span", "Mean ± SD", "Range"],
-        loc="center",
-        cellLoc="center",
-        colLoc="center",
-    )
-    tab.auto_set_font_size(False)
-    tab.set_fontsize(9)
-    tab.scale(1, 1.35)
-    ax.set_title(f"Calibrated input spans across participants (N = {n})", fontsize=10)
-    fig.savefig(path, dpi=120)
-    return path
-
-
-def figure_subjective(final: pd.DataFrame, path: Path) -> Path:
-    fig = Figure(figsize=(7.5, 2.6), layout="constrained")
-    ax = fig.add_subplot()
-    questions = (("preference", "Preference"), ("more_sickness", "More motion sickness"))
-    seg_colors = {"body": TEAL, "neutral": GREY, "transmitter": ORANGE}
-    seg_order = ("body", "neutral", "transmitter")
-    n = len(final)
-    for y, (col, _label) in enumerate(questions):
-        counts = final[col].value_counts() if n else pd.Series(dtype=int)
-        left = 0
-        for opt in seg_order:
-            k = int(counts.get(opt, 0))
-            if k:
-                ax.barh(y, k, left=left, color=seg_colors[opt], edgecolor="white", height=0.6)
-                ax.text(left + k / 2, y, str(k), ha="center", va="center", color="white")
-            left += k
-    ax.set_yticks(range(len(questions)), [q[1] for q in questions])
-    ax.invert_yaxis()
-    ax.set_xlim(0, max(n, 1))
-    ax.set_xlabel("participants")
-    names = {"body": "Body motion", "neutral": "Neutral", "transmitter": "Transmitter"}
-    handles = [Patch(color=seg_colors[o], label=names[o]) for o in seg_order]
-    fig.legend(handles=handles, ncol=3, fontsize=8, loc="outside lower center")
-    ax.set_title(f"Comparative responses after both blocks (n = {n})", fontsize=10)
-    fig.savefig(path, dpi=110)
-    return path
+def add_sentences(stats: pd.DataFrame) -> pd.DataFrame:
+    """``stats`` with a ``sentence`` column: each outcome as the paper would state it
+    (:func:`study.report_text.outcome_sentence`)."""
+    if stats.empty:
+        return stats
+    out = stats.copy()
+    out["sentence"] = [outcome_sentence(r) for r in out.to_dict("records")]
+    return out
 
 
 # ----------------------------------------------------------------------------------------------
@@ -887,13 +599,15 @@ def _stats_rows(stats: pd.DataFrame, family: str) -> list[list[str]]:
     rows = []
     for r in stats[stats["family"] == family].itertuples():
         improved = "" if r.n_improved is None or pd.isna(r.n_improved) else f"{int(r.n_improved)}"
+        scale = display_value(r.outcome, 1.0)
+        unit = display_unit(r.outcome, r.unit)
         rows.append(
             [
-                r.label + (f" ({r.unit})" if r.unit else ""),
+                md_label(r.label) + (f" ({unit})" if unit else ""),
                 str(r.n),
-                _fmt(r.mean_transmitter),
-                _fmt(r.mean_body),
-                _fmt(r.difference),
+                _fmt(scale * r.mean_transmitter),
+                _fmt(scale * r.mean_body),
+                _fmt(scale * r.difference),
                 _fmt(r.percent_change, 1),
                 improved,
                 _fmt(r.W, 1),
@@ -945,12 +659,57 @@ def _run_status_lines(runs: pd.DataFrame) -> list[str]:
     ]
 
 
+def _family_lines(stats: pd.DataFrame) -> list[str]:
+    """The Holm families: name, label, members and size, as the statistics used them."""
+    lines = [
+        "## Holm families",
+        "",
+        "Holm's adjustment runs within each family (`family` in stats.csv); the families are "
+        "those the paper's adjusted p-values imply (study/stats.py states the check).",
+        "",
+    ]
+    rows = []
+    for fam in FAMILIES:
+        members = [m for m in MEASURES if m.family == fam]
+        tested = int((stats["family"] == fam).sum()) if not stats.empty else 0
+        rows.append(
+            [
+                f"`{fam}`",
+                FAMILY_LABELS[fam],
+                ", ".join(md_label(m.label) for m in members),
+                f"{tested} of {len(members)}",
+            ]
+        )
+    lines += [_md_table(["Family", "Label", "Outcomes", "m (tested)"], rows), ""]
+    return lines
+
+
+@dataclass(frozen=True)
+class FigureInfo:
+    """One figure of the report: its PNG (the PDF and SVG beside it), caption and notes."""
+
+    png: Path
+    caption: str
+    notes: tuple[str, ...] = ()
+
+
+FIGURE_TITLES = {
+    "course_layouts": "Fig. 3: obstacle course layouts",
+    "paired": "Fig. 4: participant-level outcomes",
+    "subjective": "Fig. 5: comparative responses",
+    "co_change": "Fig. 6: pairwise command co-change",
+    "turn": "Fig. 7: representative 90° turn",
+    "trajectories": "Fig. 8: example trajectories",
+    "calibration": "Table I: calibrated input spans",
+}
+
+
 def write_markdown(
     out: Path,
     data: StudyData,
     stats: pd.DataFrame,
     cal_summary: pd.DataFrame,
-    figures: dict[str, Path | None],
+    figures: dict[str, FigureInfo | None],
 ) -> Path:
     s = data.sessions
     n = len(s)
@@ -978,13 +737,14 @@ def write_markdown(
         "body motion). Stars: Holm-adjusted * p < 0.05, ** p < 0.01, *** p < 0.001.",
         "",
         "Tables: [runs.csv](runs.csv) (one row per run), [participants.csv](participants.csv) "
-        "(one row per participant and interface), [stats.csv](stats.csv) (one row per outcome), "
-        "[calibration_spans.csv](calibration_spans.csv).",
+        "(one row per participant and interface), [stats.csv](stats.csv) (one row per outcome, "
+        "with its family and sentence), [calibration_spans.csv](calibration_spans.csv).",
         "",
     ]
     if data.problems:
         lines += ["## Problems found", ""] + [f"- {m}" for m in data.problems] + [""]
     lines += _run_status_lines(data.runs)
+    lines += _family_lines(stats)
     headers = [
         "Outcome",
         "n",
@@ -998,39 +758,47 @@ def write_markdown(
         "Holm p",
         "r",
     ]
-    lines += ["## Results by outcome family", ""]
+    lines += [
+        "## Results by outcome family",
+        "",
+        "Each family's table, then each outcome as the paper's results section would state it "
+        "(means as body motion versus transmitter; p Holm-adjusted within the family).",
+        "",
+    ]
     for fam in FAMILIES:
         if stats.empty or not (stats["family"] == fam).any():
             continue
-        lines += [f"### {FAMILY_LABELS[fam]}", "", _md_table(headers, _stats_rows(stats, fam)), ""]
+        m = int((stats["family"] == fam).sum())
+        lines += [
+            f"### {FAMILY_LABELS[fam]} (family `{fam}`, m = {m})",
+            "",
+            _md_table(headers, _stats_rows(stats, fam)),
+            "",
+        ]
+        sentences = stats.loc[stats["family"] == fam, "sentence"]
+        lines += [f"- {md_label(t)}" for t in sentences] + [""]
     lines += [
         "*Improved*: participants whose mean was better with body motion (lower or higher, as "
         "the outcome's direction says); blank where no direction is better.",
         "",
         "## Figures",
         "",
+        "Each figure as PNG (300 dpi), PDF and SVG in `figures/`.",
+        "",
     ]
-    captions = {
-        "paired": "Participant-level outcomes for transmitter (orange) and body motion (teal). "
-        "Boxes show interquartile ranges with median lines, diamonds means, circles outliers; "
-        "grey lines join each participant's pair.",
-        "co_change": "Pairwise command co-change for (a) body motion and (b) the transmitter. "
-        "Off-diagonal cells: percentage of active control time with both commands changing; "
-        "diagonal: single-command activity; averaged across participants on a shared colour "
-        "scale.",
-        "trajectories": "Example course trajectories of one participant under each interface: "
-        "(a) horizontal paths (thin: agents, thick: focal agent), (b) centroid height along "
-        "the course with the gates' vertical openings.",
-        "calibration": "Calibrated input spans across participants (the paper's Table I).",
-        "subjective": "Interface preference and the interface associated with more motion "
-        "sickness.",
-    }
-    for key, cap in captions.items():
-        f = figures.get(key)
-        if f is None:
-            lines += [f"*{cap}* — not drawn: no data for it.", ""]
+    for key, title in FIGURE_TITLES.items():
+        info = figures.get(key)
+        lines += [f"### {title}", ""]
+        if key not in figures:
+            lines += ["Not drawn: left out of this analysis.", ""]
             continue
-        lines += [f"![{key}](figures/{f.name})", "", f"*{cap}*", ""]
+        if info is None:
+            lines += ["Not drawn: no data for it.", ""]
+            continue
+        f = info.png
+        links = ", ".join(f"[{p.suffix[1:].upper()}](figures/{p.name})" for p in figure_files(f))
+        lines += [f"![{key}](figures/{f.name})", "", f"*{info.caption}* ({links})", ""]
+        lines += [*info.notes, ""] if info.notes else []
     lines += ["## Calibrated input spans (Table I)", ""]
     from devices.calibration import TABLE_I
 
@@ -1080,6 +848,161 @@ def write_markdown(
 
 
 # ----------------------------------------------------------------------------------------------
+# The figures and their captions
+
+
+def _chosen_note(chosen: Chosen) -> str:
+    if chosen.difference_s is None:
+        return f"Participant {chosen.participant}, {chosen.rule}."
+    return (
+        f"Participant {chosen.participant}, chosen as {chosen.rule} (its difference: "
+        f"{chosen.difference_s:+.1f} s)."
+    )
+
+
+def _draw_figures(
+    data: StudyData,
+    stats: pd.DataFrame,
+    cal_summary: pd.DataFrame,
+    figdir: Path,
+    course_id: str,
+    participant: str | None,
+    progress: Progress | None,
+    only: Collection[str] | None = None,
+) -> dict[str, FigureInfo | None]:
+    """Every figure of the report (those named in ``only``, if given), with its caption; None
+    for one that has no data."""
+    has_runs = bool(len(data.participants)) and int(data.participants["n_runs"].sum()) > 0
+    cache = _RunCache()
+    state: dict[str, Any] = {}
+
+    def courses() -> FigureInfo | None:
+        found = layout_courses(data.runs)
+        state["courses"] = {c.id: c for c in found}
+        if not found:
+            return None
+        png = figure_course_layouts(found, figdir / "fig3_course_layouts.png")
+        names = ", ".join(f"{c.id} ({c.turn or 'no'} turn)" for c in found)
+        return FigureInfo(
+            png,
+            "Obstacle course layouts. Labels G1–G7 mark the gate sequence; dashed arrows show "
+            f"traversal direction; black bars are the gate openings. Courses: {names}.",
+        )
+
+    def paired() -> FigureInfo | None:
+        if not has_runs:
+            return None
+        png = figure_paired(data.participants, stats, figdir / "fig4_paired_outcomes.png")
+        return FigureInfo(
+            png,
+            f"Participant-level outcomes for transmitter and body-motion control (n = "
+            f"{data.participants['participant'].nunique()}). Boxes show interquartile ranges "
+            "with median lines; diamonds indicate means and circles outliers; grey lines join "
+            "each participant's pair. Orange denotes transmitter and teal body motion. Stars "
+            "mark Holm-adjusted paired comparisons (* p < 0.05, ** p < 0.01, *** p < 0.001). "
+            "Collection yield in %.",
+        )
+
+    def subjective() -> FigureInfo | None:
+        if not len(data.final):
+            return None
+        png = figure_subjective(data.final, figdir / "fig5_subjective_responses.png")
+        return FigureInfo(
+            png,
+            f"Comparative responses after both interface blocks (n = {len(data.final)}): "
+            "interface preference, and the interface associated with greater motion sickness.",
+        )
+
+    def co_change() -> FigureInfo | None:
+        if not has_runs:
+            return None
+        png = figure_co_change(data.participants, figdir / "fig6_co_change.png")
+        return FigureInfo(
+            png,
+            "Pairwise command co-change for (a) body-motion and (b) transmitter control. "
+            "Off-diagonal cells: percentage of active control time with both commands "
+            "changing; diagonal: single-command activity; averaged across participants on a "
+            "shared colour scale.",
+        )
+
+    def turn() -> FigureInfo | None:
+        course = state.get("courses", {}).get(course_id)
+        gates = turn_gates(course)
+        chosen = choose_runs(data.runs, course_id, participant, cache, gates)
+        state["chosen"] = chosen
+        if chosen is None:
+            return None
+        drawn = figure_turn(chosen, figdir / f"fig7_turn_{course_id}.png", course_id)
+        if drawn is None:
+            return None
+        png, summary = drawn
+        ga, gb = gates
+        b, t = summary[Interface.BODY], summary[Interface.TRANSMITTER]
+        notes = [
+            f"- {INTERFACE_LABELS[i]}: interval {s.window.start:.2f}–{s.window.end:.2f} s of the "
+            f"run (G{ga} at {s.window.gate_a:.2f} s), {s.window.end - s.window.gate_a:.2f} s "
+            f"from G{ga} to G{gb}; forward command positive for {100 * s.forward_positive:.1f} % "
+            "of it."
+            for i, s in summary.items()
+        ]
+        return FigureInfo(
+            png,
+            f"Representative 90° turn on {course_id}, shown from {TURN_LEAD_S:g} s before "
+            f"G{ga} to the G{gb} crossing. (a) Top-view swarm-centroid trajectories. (b) "
+            f"Delivered commands in physical units, aligned to G{ga} (t = 0); solid teal "
+            "indicates body motion and dashed orange the transmitter. Vertical lines mark the "
+            f"G{gb} crossings. The delivered forward command was positive for "
+            f"{100 * b.forward_positive:.1f} % of the displayed body-motion interval and "
+            f"{100 * t.forward_positive:.1f} % of the displayed transmitter interval.",
+            (_chosen_note(chosen), "", *notes),
+        )
+
+    def trajectories() -> FigureInfo | None:
+        chosen = state.get("chosen")
+        if chosen is None:  # no turn figure (no run crossed both turn gates): any runs
+            chosen = choose_runs(data.runs, course_id, participant, cache)
+        if chosen is None:
+            return None
+        png = figure_trajectories(chosen, figdir / f"fig8_trajectories_{course_id}.png", course_id)
+        return FigureInfo(
+            png,
+            f"Example {course_id} trajectories for one participant: (a) horizontal paths and "
+            "(b) gate-aligned heights under each interface. Thin lines show non-focal agents, "
+            "thick lines the focal agent, and black markers gate locations and openings "
+            "(horizontal width in (a), vertical extent in (b)).",
+            (_chosen_note(chosen),),
+        )
+
+    def calibration() -> FigureInfo | None:
+        if not len(data.calibration):
+            return None
+        png = figure_calibration_table(cal_summary, figdir / "table1_calibration_spans.png")
+        return FigureInfo(png, "Calibrated input spans across participants (Table I).")
+
+    steps: list[tuple[str, Callable[[], FigureInfo | None]]] = [
+        ("course_layouts", courses),
+        ("paired", paired),
+        ("subjective", subjective),
+        ("co_change", co_change),
+        ("turn", turn),
+        ("trajectories", trajectories),
+        ("calibration", calibration),
+    ]
+    if only is not None:
+        unknown = set(only) - {name for name, _ in steps}
+        if unknown:
+            raise ValueError(f"no such figure: {', '.join(sorted(unknown))}")
+        steps = [(name, draw) for name, draw in steps if name in only]
+    figures: dict[str, FigureInfo | None] = {}
+    for i, (name, draw) in enumerate(steps, start=1):
+        if progress is not None:
+            progress("figures", i, len(steps))
+        log.info("figure %d of %d: %s", i, len(steps), name)
+        figures[name] = draw()
+    return figures
+
+
+# ----------------------------------------------------------------------------------------------
 
 
 def analyze(
@@ -1089,9 +1012,15 @@ def analyze(
     trajectory_course: str = "course2",
     trajectory_participant: str | None = None,
     workers: int = 1,
+    figures: Collection[str] | None = None,
 ) -> Report:
     """Analyse the results root ``root`` into the folder ``out`` (created; files in it are
-    replaced: it holds derived data only, never participant data)."""
+    replaced: it holds derived data only, never participant data). ``trajectory_course`` and
+    ``trajectory_participant`` pick the runs of Figs. 7 and 8 (the participant by
+    :data:`study.report_figures.REPRESENTATIVE_RULE` unless named). ``figures`` names the
+    figures to draw (keys of :data:`FIGURE_TITLES`; all by default, none with an empty
+    collection): drawing all seven in three formats is most of the analysis time of a small
+    study, and a table-only analysis needs none."""
     root, out = Path(root), Path(out)
     if not (root / "ledger.csv").exists():
         raise RecordError(f"{root} is not a results root (no ledger.csv)")
@@ -1101,7 +1030,7 @@ def analyze(
     figdir = out / "figures"
     figdir.mkdir(exist_ok=True)
     data = collect(root, progress, workers)
-    stats = compare(data.participants)
+    stats = add_sentences(compare(data.participants))
     files: dict[str, Path] = {}
     data.runs.to_csv(out / "runs.csv", index=False)
     data.participants.to_csv(out / "participants.csv", index=False)
@@ -1114,55 +1043,19 @@ def analyze(
         stats=out / "stats.csv",
         calibration_spans=out / "calibration_spans.csv",
     )
-    has_runs = bool(len(data.participants)) and int(data.participants["n_runs"].sum()) > 0
-    steps: list[tuple[str, Callable[[], Path | None]]] = [
-        (
-            "paired",
-            lambda: (
-                figure_paired(data.participants, stats, figdir / "paired_outcomes.png")
-                if has_runs
-                else None
-            ),
-        ),
-        (
-            "co_change",
-            lambda: (
-                figure_co_change(data.participants, figdir / "co_change.png") if has_runs else None
-            ),
-        ),
-        (
-            "trajectories",
-            lambda: figure_trajectories(
-                data.runs,
-                figdir / f"trajectories_{trajectory_course}.png",
-                trajectory_course,
-                trajectory_participant,
-            ),
-        ),
-        (
-            "calibration",
-            lambda: (
-                figure_calibration_table(cal_summary, figdir / "calibration_spans.png")
-                if len(data.calibration)
-                else None
-            ),
-        ),
-        (
-            "subjective",
-            lambda: (
-                figure_subjective(data.final, figdir / "subjective_responses.png")
-                if len(data.final)
-                else None
-            ),
-        ),
-    ]
-    figures: dict[str, Path | None] = {}
-    for i, (name, draw) in enumerate(steps, start=1):
-        if progress is not None:
-            progress("figures", i, len(steps))
-        log.info("figure %d of %d: %s", i, len(steps), name)
-        figures[name] = draw()
-        if figures[name] is not None:
-            files[f"figure_{name}"] = figures[name]  # type: ignore[assignment]
-    files["report"] = write_markdown(out, data, stats, cal_summary, figures)
+    drawn = _draw_figures(
+        data,
+        stats,
+        cal_summary,
+        figdir,
+        trajectory_course,
+        trajectory_participant,
+        progress,
+        figures,
+    )
+    for name, info in drawn.items():
+        if info is not None:
+            for f in figure_files(info.png):
+                files[f"figure_{name}" + ("" if f.suffix == ".png" else f"_{f.suffix[1:]}")] = f
+    files["report"] = write_markdown(out, data, stats, cal_summary, drawn)
     return Report(out, files, stats, data)

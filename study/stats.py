@@ -32,7 +32,32 @@
     significant digits of the participant value (relative to its own magnitude, so a small
     difference of large values keeps its digits) and the rounded decimals are subtracted
     exactly. Values equal to 12 digits tie; measurement precision is far coarser than that.
-* Holm's step-down adjustment within each outcome family.
+* Holm's step-down adjustment within each outcome family (:data:`FAMILIES`). The families are
+  the ones the paper's adjusted p-values imply; checked against every number the paper gives
+  (n = 14 without ties, the exact two-sided p of W = min(W+, W-) is P(W) below):
+
+  - *trajectory* (D_path, H_exc, V_exc; m = 3): D_path's Holm p 0.032 = 3 x P(13) = 3 x 0.01074,
+    V_exc's 0.049 = 2 x P(17) = 2 x 0.02454, H_exc's 0.153 = 1 x P(29) = 0.15308: the three
+    reported values are exactly the step-down of one family of three.
+  - *subjective* (weighted TLX, SUS; m = 2): raw 0.241 = P(33) and 0.491 give the reported
+    0.482 (2 x 0.241) and 0.491 (max(0.482, 1 x 0.491)), as DESIGN.md section 8 says.
+  - *tlx_subscales* (the six ratings; m = 6): physical demand, all 14 higher, P(0) = 0.000122;
+    6 x 0.000122 = 0.00073, the reported "< 0.001". The paper gives no other subscale p, so
+    one family of eight (TLX, SUS and the subscales) is not ruled out by its numbers alone (it
+    would need all six subscale p below 0.241 to leave TLX at 0.482); the subscales are the
+    components of the weighted score, so they are tested as their own family, as the issue and
+    DESIGN.md say.
+  - *command* (E_cmd, multi-DOF; m = 2): both "< 0.001" with every participant in the same
+    direction: 2 x 0.000122 = 0.00024. With the 10 co-change pairs in the same family (m = 12)
+    they would be 0.0015, reported as 0.001, not "< 0.001"; so the pairs are a family of their own.
+  - *co_change* (the 10 pairs; m = 10): vertical-forward, forward-spacing and vertical-spacing
+    "p = 0.001 each": 10 x 0.000122 = 0.00122 for the smallest, and the step-down keeps the
+    next two at that value.
+  - *traversal* (T, L, mean speed; m = 3): T 0.001 (13 of 14 faster: 3 x P(2) = 0.0011),
+    L 0.011 = 1 x P(13) (the largest of the three), mean speed 0.001 (2 x P(2) = 0.0007).
+  - *task* (gate error, yield, crashes, disconnections; m = 4): all four 1.000.
+
+  ``tests/study/test_report_families.py`` rebuilds these numbers from constructed differences.
 * Effect size: the matched-pairs rank-biserial correlation ``(W+ - W-) / (W+ + W-)`` (positive
   when body motion gives larger values).
 * Descriptives as the paper reports them: means per interface, the mean difference, percent
@@ -86,20 +111,32 @@ class Measure:
         return cls(m.key, m.label, m.unit, family, better, grid)
 
 
-FAMILIES = ("efficiency", "trajectory", "command", "co_change", "task", "subjective")
+FAMILIES = (
+    "traversal",
+    "trajectory",
+    "command",
+    "co_change",
+    "task",
+    "subjective",
+    "tlx_subscales",
+)
+"""The Holm families, in the order of the paper's results section (see the module docstring for
+the check against the paper's adjusted p-values). ``stats.csv``'s ``family`` column holds these
+names and ``report.md`` heads each table with the family's name and label."""
 FAMILY_LABELS = {
-    "efficiency": "Traversal efficiency",
+    "traversal": "Traversal efficiency",
     "trajectory": "Trajectory characteristics",
     "command": "Delivered-command behaviour",
     "co_change": "Pairwise command co-change",
     "task": "Task performance and swarm integrity",
     "subjective": "Subjective experience",
+    "tlx_subscales": "NASA-TLX subscales",
 }
 
 MEASURES: tuple[Measure, ...] = (
-    Measure.of("completion_time_s", "efficiency", "lower"),
-    Measure.of("path_length_m", "efficiency", "lower"),
-    Measure.of("mean_speed_mps", "efficiency", "higher"),
+    Measure.of("completion_time_s", "traversal", "lower"),
+    Measure.of("path_length_m", "traversal", "lower"),
+    Measure.of("mean_speed_mps", "traversal", "higher"),
     Measure.of("path_directness", "trajectory", "higher"),
     Measure.of("excess_horizontal_m", "trajectory", "lower"),
     Measure.of("excess_vertical_m", "trajectory", "lower"),
@@ -113,12 +150,12 @@ MEASURES: tuple[Measure, ...] = (
     Measure("tlx_weighted", "NASA-TLX (weighted)", "", "subjective", "lower", 15),
     Measure("sus", "SUS", "", "subjective", "higher", 2),
     *(
-        Measure(f"tlx_{s.key}", f"TLX {s.title}", "", "subjective", "lower", 1)
+        Measure(f"tlx_{s.key}", f"TLX {s.title}", "", "tlx_subscales", "lower", 1)
         for s in TLX_SUBSCALES
     ),
 )
 MEASURE_BY_KEY = {o.key: o for o in MEASURES}
-RUN_MEASURE_KEYS = tuple(o.key for o in MEASURES if o.family not in ("subjective",))
+RUN_MEASURE_KEYS = tuple(o.key for o in MEASURES if o.family not in ("subjective", "tlx_subscales"))
 CHANGE_KEYS = tuple(f"change_{c}" for c in COMMANDS)
 
 
@@ -310,7 +347,7 @@ def paired(table: pd.DataFrame, key: str) -> pd.DataFrame:
 
 def compare(table: pd.DataFrame, measures: Sequence[Measure] = MEASURES) -> pd.DataFrame:
     """One row per measure (``stats.csv``; its ``outcome`` column holds the measure's key):
-    family, n, means, SDs, difference (body - transmitter), percent change, counts of
+    family (its name, label and Holm's m: the outcomes of the family with a p), n, means, SDs, difference (body - transmitter), percent change, counts of
     participants, W, p, Holm-adjusted p within the family, effect size."""
     rows = []
     for o in measures:
@@ -356,9 +393,13 @@ def compare(table: pd.DataFrame, measures: Sequence[Measure] = MEASURES) -> pd.D
     out = pd.DataFrame(rows)
     if out.empty:
         return out
+    out.insert(out.columns.get_loc("family") + 1, "family_label", out["family"].map(FAMILY_LABELS))
+    out.insert(out.columns.get_loc("family") + 2, "family_m", 0)
     out["p_holm"] = np.nan
     for fam in out["family"].unique():
         sel = out["family"] == fam
-        out.loc[sel, "p_holm"] = holm(out.loc[sel, "p"].to_numpy())
+        p = out.loc[sel, "p"].to_numpy()
+        out.loc[sel, "p_holm"] = holm(p)
+        out.loc[sel, "family_m"] = int(np.isfinite(p).sum())  # Holm's m: the tested outcomes
     out["significance"] = [stars(p) for p in out["p_holm"]]
     return out

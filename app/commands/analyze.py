@@ -20,14 +20,23 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--course",
         default="course2",
-        help="course of the trajectory figure (default course2, as in the paper)",
+        help="course of the turn and trajectory figures (default course2, as in the paper)",
     )
-    p.add_argument("--participant", help="participant of the trajectory figure (default: first)")
+    p.add_argument(
+        "--participant",
+        help="participant of the turn and trajectory figures (default: the representative "
+        "one, closest to the median completion-time difference)",
+    )
     p.add_argument(
         "--workers",
         type=integer(1, 256),
         default=1,
         help="processes computing run metrics (default 1)",
+    )
+    p.add_argument(
+        "--no-figures",
+        action="store_true",
+        help="tables and report.md only (the figures are most of the time of a small study)",
     )
     p.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
     p.set_defaults(func=run)
@@ -74,6 +83,7 @@ def run(args: argparse.Namespace) -> int:
             trajectory_course=args.course,
             trajectory_participant=args.participant,
             workers=args.workers,
+            figures=() if args.no_figures else None,
         )
         files = {name: args.out / Path(path).relative_to(stage) for name, path in rep.files.items()}
     n = len(rep.data.sessions)

@@ -136,7 +136,13 @@ def study(tmp_path_factory):
 def test_analyze_writes_every_table_and_figure(study):
     out = study / "report"
     progress = []
-    rep = analyze(study / "participants", out, progress=lambda *a: progress.append(a))
+    # The figures are tested in test_report_figures.py; here only the one cheap to draw.
+    rep = analyze(
+        study / "participants",
+        out,
+        progress=lambda *a: progress.append(a),
+        figures=["subjective"],
+    )
     assert progress and progress[-1][0] == "figures"
     runs = pd.read_csv(out / "runs.csv")
     assert len(runs) == 4 * 8  # 4 participants x 2 interfaces x (free, practice, 2 recorded)
@@ -170,15 +176,7 @@ def test_analyze_writes_every_table_and_figure(study):
     assert phys["difference"] == pytest.approx(50.0)
     assert (stats["family"] == "co_change").sum() == 10
     figs = {p.name for p in (out / "figures").iterdir()}
-    assert figs == {
-        "paired_outcomes.png",
-        "co_change.png",
-        "trajectories_course2.png",
-        "calibration_spans.png",
-        "subjective_responses.png",
-    }
-    for f in (out / "figures").iterdir():
-        assert f.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and f.stat().st_size > 5000
+    assert figs == {f"fig5_subjective_responses.{ext}" for ext in ("png", "pdf", "svg")}
     md = (out / "report.md").read_text()
     for f in figs:
         assert f"figures/{f}" in md
@@ -190,7 +188,7 @@ def test_analyze_writes_every_table_and_figure(study):
 
 
 def test_co_change_matrix_is_symmetric(study):
-    rep = analyze(study / "participants", study / "report2")
+    rep = analyze(study / "participants", study / "report2", figures=())
     mats = co_change_matrices(rep.data.participants)
     for m in mats.values():
         np.testing.assert_allclose(m, m.T)
@@ -228,7 +226,7 @@ def test_calibration_spans_from_ranges():
 
 def test_analyze_cli(study, capsys):
     out = study / "cli-report"
-    assert main(["analyze", str(study / "participants"), "--out", str(out)]) == 0
+    assert main(["analyze", str(study / "participants"), "--out", str(out), "--no-figures"]) == 0
     text = capsys.readouterr()
     assert "report.md" in text.out
     assert (out / "stats.csv").exists()
@@ -284,7 +282,7 @@ def test_analyze_a_study_that_has_not_started(tmp_path):
         (tmp_path / "out" / "figures").iterdir()
     )
     md = (tmp_path / "out" / "report.md").read_text()
-    assert "not drawn: no data" in md and "consent" not in md.split("## Sessions")[0]
+    assert "Not drawn: no data for it." in md and "consent" not in md.split("## Sessions")[0]
     assert "| P02 | " in md and "demographics" in md
     with pytest.raises(Exception, match="outside the results root"):
         analyze(tmp_path / "participants", tmp_path / "participants" / "report")
@@ -311,7 +309,7 @@ def test_missing_and_corrupt_participant_files_are_problems_naming_them(tmp_path
     run = _step_path(root, "P03", "transmitter.run1")
     (run / "meta.json").unlink()
 
-    rep = analyze(root, tmp_path / "out")
+    rep = analyze(root, tmp_path / "out", figures=())
     problems = rep.data.problems
     assert any(f"{cal}: missing" in m and m.startswith("P01 calibration") for m in problems)
     assert any(str(final) in m and "not valid JSON" in m for m in problems)
@@ -329,7 +327,7 @@ def test_missing_and_corrupt_participant_files_are_problems_naming_them(tmp_path
     assert runs.loc[("P03", run.name), "used"]  # a recorded run: P03 drops out of its outcomes
     assert (tmp_path / "out" / "stats.csv").exists() and (tmp_path / "out" / "report.md").exists()
     # The command line shows them as warnings and succeeds (no traceback).
-    assert main(["analyze", str(root), "--out", str(tmp_path / "out2"), "-q"]) == 0
+    assert main(["analyze", str(root), "--out", str(tmp_path / "out2"), "-q", "--no-figures"]) == 0
     err = capsys.readouterr().err
     assert f"warning: P01 calibration: {cal}: missing" in err
     assert "Traceback" not in err
@@ -340,7 +338,7 @@ def test_a_participant_whose_session_cannot_be_read_is_skipped(tmp_path):
     build_study(root, n=2)
     session = root / "P02" / "session.json"
     session.write_bytes(session.read_bytes()[:40])
-    rep = analyze(root, tmp_path / "out")
+    rep = analyze(root, tmp_path / "out", figures=())
     assert any(m.startswith("P02:") and str(session) in m for m in rep.data.problems)
     assert rep.data.sessions["participant"].tolist() == ["P01"]
 
@@ -372,7 +370,7 @@ def test_the_report_uses_only_counting_runs_and_lists_excluded_kept_and_flagged(
     assert p.done
 
     out = tmp_path / "report"
-    analyze(root, out)
+    analyze(root, out, figures=())
     runs = pd.read_csv(out / "runs.csv")
     by_id = runs[runs.participant == "P01"].set_index("run_id")  # run ids are per participant
     assert by_id.loc[old_run, "status"] == "superseded" and not by_id.loc[old_run, "used"]
@@ -403,7 +401,7 @@ def test_an_invalid_run_that_completed_its_step_under_the_old_rule_is_left_out(t
     meta = json.loads((run_dir / "meta.json").read_text())
     meta["outcome"] = "all_crashed"
     (run_dir / "meta.json").write_text(json.dumps(meta))
-    data = analyze(root, tmp_path / "report").data
+    data = analyze(root, tmp_path / "report", figures=()).data
     row = data.runs.set_index("run_id").loc[run_dir.name]
     assert not row["used"] and row["status"] == "invalid"
     assert row["status_reason"] == "every agent crashed"
@@ -447,7 +445,7 @@ def test_records_of_the_wrong_shape_undecodable_or_missing_are_one_problem_each(
     spans = _step_path(root, "P03", "calibration")
     spans.write_text('{"spans": [1, 2, 3]}', encoding="utf-8")
 
-    rep = analyze(root, tmp_path / "out")
+    rep = analyze(root, tmp_path / "out", figures=())
     problems = rep.data.problems
     for path in [*bad.values(), sus, tlx, final, spans]:
         lines = [m for m in problems if str(path) in m]
@@ -468,7 +466,7 @@ def test_records_of_the_wrong_shape_undecodable_or_missing_are_one_problem_each(
     for path in [*bad.values(), sus, tlx, final, spans]:
         assert str(path) in listed
     # The command line: warnings, exit 0, no traceback.
-    assert main(["analyze", str(root), "--out", str(tmp_path / "out2"), "-q"]) == 0
+    assert main(["analyze", str(root), "--out", str(tmp_path / "out2"), "-q", "--no-figures"]) == 0
     err = capsys.readouterr().err
     assert "Traceback" not in err and f"{bad['P05']}" in err
 
@@ -483,7 +481,7 @@ def test_an_invalid_tlx_leaves_the_same_blocks_valid_sus_in(tmp_path):
     record["ratings"]["mental"] = 150
     tlx.write_text(json.dumps(record), encoding="utf-8")
     out = tmp_path / "out"
-    rep = analyze(root, out)
+    rep = analyze(root, out, figures=())
     lines = [m for m in rep.data.problems if str(tlx) in m]
     assert len(lines) == 1 and lines[0].startswith("P01 body TLX") and "150" in lines[0]
     assert not any("SUS" in m for m in rep.data.problems)

@@ -168,7 +168,7 @@ def test_participant_means_and_compare():
     assert row["n"] == 14 and row["n_improved"] == 14 and row["n_body_lower"] == 14
     assert row["percent_change"] == pytest.approx(-20, abs=3)
     assert row["p"] == pytest.approx(2 / 2**14)
-    # Holm within the efficiency family: only completion time present -> unchanged.
+    # Holm within the traversal family: only completion time present -> unchanged.
     assert row["p_holm"] == pytest.approx(row["p"])
     assert row["significance"] == "***"
     crash = table.set_index("outcome").loc["crashes"]
@@ -179,7 +179,15 @@ def test_participant_means_and_compare():
 
 def test_outcome_families_cover_the_paper():
     fams = {o.family for o in MEASURES}
-    assert fams == {"efficiency", "trajectory", "command", "co_change", "task", "subjective"}
+    assert fams == {
+        "traversal",
+        "trajectory",
+        "command",
+        "co_change",
+        "task",
+        "subjective",
+        "tlx_subscales",
+    }
     assert sum(o.family == "co_change" for o in MEASURES) == 10
 
 
