@@ -142,3 +142,31 @@ def test_egl_context_and_its_binding(monkeypatch: pytest.MonkeyPatch) -> None:
         gl.destroy()
     gl.destroy()  # idempotent
     assert gl.display is None
+
+
+@pytest.mark.gl
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="Mesa's surfaceless EGL")
+def test_renderer_swap_on_the_headsets_egl_context(monkeypatch: pytest.MonkeyPatch) -> None:
+    """set_course builds a second renderer on the headset's context: on EGL the second
+    ``attach_current`` used to fall back to GLX detection and fail."""
+    from sim.course import load_course
+    from sim.render import FpvRenderer
+
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    try:
+        gl = openxr._EglContext(3, 3)
+    except HeadsetUnavailable as exc:
+        pytest.skip(f"no EGL OpenGL here: {exc}")
+    course = load_course("practice")
+    try:
+        gl.make_current()
+        first = FpvRenderer.attach_current(course)
+        first.release()
+        second = FpvRenderer.attach_current(course)
+        assert second.ctx is not first.ctx
+        assert second.gl_renderer == first.gl_renderer != "?"
+        second.release()
+        gl.done_current()
+    finally:
+        gl.destroy()
