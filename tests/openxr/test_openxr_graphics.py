@@ -170,3 +170,44 @@ def test_renderer_swap_on_the_headsets_egl_context(monkeypatch: pytest.MonkeyPat
         gl.done_current()
     finally:
         gl.destroy()
+
+
+class FakeGlfw:
+    """The few GLFW calls _GlfwContext makes before its window, recorded."""
+
+    PLATFORM, PLATFORM_X11, PLATFORM_WAYLAND = 0x50003, 0x60004, 0x60003
+
+    def __init__(self, platform: int) -> None:
+        self.platform = platform
+        self.calls: list[tuple[str, Any]] = []
+
+    def get_version(self) -> tuple[int, int, int]:
+        return (3, 4, 0)
+
+    def init_hint(self, hint: int, value: int) -> None:
+        self.calls.append(("init_hint", (hint, value)))
+
+    def init(self) -> bool:
+        self.calls.append(("init", None))
+        return True
+
+    def get_platform(self) -> int:
+        return self.platform
+
+    def terminate(self) -> None:
+        self.calls.append(("terminate", None))
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="X11 is forced on Linux")
+def test_glfw_is_asked_for_x11_and_a_wayland_glfw_is_refused(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    fake = FakeGlfw(FakeGlfw.PLATFORM_WAYLAND)
+    monkeypatch.setitem(sys.modules, "glfw", fake)
+    with pytest.raises(HeadsetUnavailable, match="GLFW is not on X11"):
+        openxr._GlfwContext(3, 3)
+    assert fake.calls == [
+        ("init_hint", (FakeGlfw.PLATFORM, FakeGlfw.PLATFORM_X11)),  # before glfwInit
+        ("init", None),
+        ("terminate", None),
+    ]
