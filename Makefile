@@ -1,16 +1,25 @@
 # Two commands on a fresh machine: `make run` and `make test`.
-PYTHON ?= python3
 VENV   ?= .venv
+# Windows (make from Git for Windows or MSYS2): a venv keeps its programs in Scripts, as .exe.
+# Without make there, see the README's "Windows without make".
+ifeq ($(OS),Windows_NT)
+PYTHON ?= py -3.11
+BIN    := $(VENV)/Scripts
+EXE    := .exe
+else
+PYTHON ?= python3
 BIN    := $(VENV)/bin
+EXE    :=
+endif
 STAMP  := $(VENV)/.installed
 
 .PHONY: run test test-hardware test-repeat bench bench-check bench-baseline lint install clean demo screenshots
 
-$(BIN)/python:
+$(BIN)/python$(EXE):
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --upgrade pip
 
-$(STAMP): pyproject.toml | $(BIN)/python
+$(STAMP): pyproject.toml | $(BIN)/python$(EXE)
 	$(BIN)/python -m pip install -e '.[test,dev]'
 	touch $(STAMP)
 
