@@ -11,7 +11,7 @@ import pytest
 
 from core.errors import ConfigError, CourseError
 from core.resources import shipped_dir
-from sim.course import COURSES_DIR, load_course
+from sim.course import COURSES_DIR, find_run_course, load_course
 from study.consent import CONSENT_DIR, latest_consent_file
 
 
@@ -67,3 +67,25 @@ def test_a_zipped_package_without_the_folder_is_a_config_error(
             shipped_dir("zpkg_nodata", "data")
     finally:
         sys.modules.pop("zpkg_nodata", None)
+
+
+@pytest.mark.parametrize(
+    "recorded",
+    [
+        "courses/course2.toml",
+        "courses/archive/course2.toml",
+        "sim/courses/course2.toml",
+        "x/c.toml",
+    ],
+)
+def test_a_run_folder_names_its_course_by_an_old_or_new_relative_path(
+    recorded: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Folders recorded before the move name ``courses/...`` relative to the checkout; newer
+    ones ``sim/courses/...``; either finds the shipped file (for the last, by the id), from any
+    working directory."""
+    monkeypatch.chdir(tmp_path)
+    sha = load_course("course2").sha256
+    meta = {"course": {"file": recorded, "id": "course2", "sha256": sha}}
+    found = find_run_course(meta)
+    assert Path(found.source) == COURSES_DIR / "course2.toml" and found.sha256 == sha

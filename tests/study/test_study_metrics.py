@@ -492,7 +492,7 @@ def test_long_logged_run_counts_every_threshold_interval(tmp_path):
 
 def test_a_run_whose_course_file_changed_is_not_measured(tmp_path):
     """The gate errors of a run must come from the geometry it was flown on: a course file
-    edited since (another sha256, no copy with the recorded one in courses/) is an error naming
+    edited since (another sha256, no copy with the recorded one in sim/courses/) is an error naming
     both hashes, with no override for the metrics (sim.course.find_run_course)."""
     from sim.course import RunCourseChanged
 
