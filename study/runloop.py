@@ -26,8 +26,12 @@ and a shutdown that always runs (STYLE.md 3); the console runs it on a worker th
   times), flagged ``low`` below ``LOW_RATE_FRACTION`` of the device's nominal rate.
   :func:`study.validity.quality_flags` turns it into the flags the console, replay and report
   show.
-* **Lab streaming layer.** Optional pylsl outlets (off by default): the delivered commands, the
-  centroid and focal agent, and an event-marker stream, each with a stable ``source_id``.
+* **Lab streaming layer.** Optional pylsl outlets (off by default, :mod:`study.lsl`): every
+  samples.csv row (commands, raw signals, swarm) stamped ``lsl.clock_at_t0 + t``, the input
+  devices' samples and the markers (run start/stop, every event). ``meta.json`` gets the ``lsl``
+  block (the clock at ``t = 0`` and at the end, the offset, the streams); a
+  :class:`study.lsl.StreamRecorder` (LabRecorder, :mod:`study.labrecorder`) is started once the
+  outlets exist and stopped before they close, and its ``xdf`` block goes into ``meta.json``.
 """
 
 from __future__ import annotations
@@ -52,10 +56,24 @@ from sim.events import Event
 from sim.progress import RunProgress
 from sim.simulation import RunSummary
 from sim.swarm import SwarmState
+from study.lsl import (
+    LslClock,
+    LslConfig,
+    LslOutlets,
+    MarkerOutlet,
+    StreamContext,
+    StreamRecorder,
+    device_parts,
+    lsl_clock,
+    marker_text,
+    run_marker,
+)
 
 if TYPE_CHECKING:
     from devices.mapping import Mapping
     from study.runs import Run
+
+__all__ = ["LslConfig", "LslOutlets", "RunLoop", "RunLoopConfig", "Snapshot", "marker_text"]
 
 log = logging.getLogger(__name__)
 
@@ -98,26 +116,6 @@ class _RateMeter:
             d["nominal_hz"] = self.nominal_hz
             d["low"] = bool(self.n > 1 and rate < LOW_RATE_FRACTION * self.nominal_hz)
         return d
-
-
-@dataclass(frozen=True)
-class LslConfig:
-    """Lab-streaming-layer outlets. ``source_id`` of each stream: ``{source_prefix}/{stream}``."""
-
-    enabled: bool = False
-    name_prefix: str = "SwarmStudy"
-    source_prefix: str = "swarm-study"
-
-    def __post_init__(self) -> None:
-        if not isinstance(self.enabled, bool):
-            raise ConfigError("lsl.enabled", "must be true or false")
-        for name in ("name_prefix", "source_prefix"):
-            v = getattr(self, name)
-            if not isinstance(v, str) or not v.strip():
-                raise ConfigError(f"lsl.{name}", "must be a non-empty string")
-
-    def source_id(self, stream: str) -> str:
-        return f"{self.source_prefix}/{stream}"
 
 
 @dataclass(frozen=True)
@@ -220,78 +218,6 @@ class _FreeClock:
         self.t += dt
 
 
-class LslOutlets:
-    """Three pylsl outlets; created only when enabled (pylsl is imported here)."""
-
-    def __init__(self, config: LslConfig, rate_hz: float, n_agents: int) -> None:
-        import pylsl
-
-        self._pylsl = pylsl
-        p = config.name_prefix
-
-        def info(stream: str, kind: str, labels: list[str], rate: float, fmt: int) -> Any:
-            inf = pylsl.StreamInfo(
-                f"{p}{stream}", kind, len(labels), rate, fmt, config.source_id(stream.lower())
-            )
-            chans = inf.desc().append_child("channels")
-            for label in labels:
-                chans.append_child("channel").append_child_value("label", label)
-            inf.desc().append_child_value("n_agents", str(n_agents))
-            return inf
-
-        self.commands = pylsl.StreamOutlet(
-            info("Commands", "Control", list(COMMAND_COLUMNS), rate_hz, pylsl.cf_float32)
-        )
-        self.swarm = pylsl.StreamOutlet(
-            info(
-                "Swarm",
-                "Position",
-                ["cx", "cy", "cz", "focal", "fx", "fy", "fz"],
-                rate_hz,
-                pylsl.cf_float32,
-            )
-        )
-        self.markers = pylsl.StreamOutlet(
-            info("Markers", "Markers", ["event"], pylsl.IRREGULAR_RATE, pylsl.cf_string)
-        )
-
-    def push(self, state: SwarmState, u: np.ndarray, events: list[Event]) -> None:
-        ts = self._pylsl.local_clock()
-        self.commands.push_sample([float(v) for v in u], ts)
-        c = state.centroid()
-        f = state.focal
-        fp = state.pos[f] if f >= 0 else (math.nan, math.nan, math.nan)
-        self.swarm.push_sample(
-            [
-                float(c[0]),
-                float(c[1]),
-                float(c[2]),
-                float(f),
-                float(fp[0]),
-                float(fp[1]),
-                float(fp[2]),
-            ],
-            ts,
-        )
-        for e in events:
-            self.markers.push_sample([marker_text(e)], ts)
-
-    def close(self) -> None:
-        # pylsl outlets unregister when destroyed; drop the references now.
-        self.commands = self.swarm = self.markers = None
-
-
-def marker_text(e: Event) -> str:
-    """An event as a marker string: ``gate:3``, ``star:120``, ``crash:agent=4``, ``fault:...``."""
-    if e.event == "gate":
-        return f"gate:{e.gate}"
-    if e.event == "star":
-        return f"star:{e.star}"
-    if e.agent >= 0 and e.event in ("crash", "disconnect", "reconnect", "focal"):
-        return f"{e.event}:agent={e.agent}"
-    return f"{e.event}:{e.detail}" if e.detail else e.event
-
-
 class RunLoop:
     """Drives one open run (:class:`study.runs.Run`) from one input source through a mapping.
 
@@ -311,6 +237,8 @@ class RunLoop:
         clock: Callable[[], float] | None = None,
         sleep: Callable[[float], None] = time.sleep,
         stop: threading.Event | None = None,
+        markers: MarkerOutlet | None = None,
+        recorder: StreamRecorder | None = None,
     ) -> None:
         self.sim_run = run
         self.source = source
@@ -331,6 +259,11 @@ class RunLoop:
         self._observe = getattr(source, "observe", None)
         self._snapshot: Snapshot | None = None
         self._lsl: LslOutlets | None = None
+        self._lsl_context = StreamContext()
+        self._lsl_markers = markers  # the console's marker outlet (it outlives the run)
+        self.recorder = recorder
+        self._lsl_meta: dict[str, Any] = {}
+        self._lsl_row0 = False  # the t = 0 row (written by Run.open) has been pushed
         n_cols = len(self.raw_columns(mapping))
         self._log_raw = run.n_raw > 0
         if run.n_raw not in (0, n_cols):
@@ -370,7 +303,10 @@ class RunLoop:
         """Start-up: LSL outlets; the first time also the mapping's state and a first look at
         the swarm (a run stopped by ``max_ticks`` resumes where it was)."""
         if self.config.lsl.enabled and self._lsl is None:
-            self._lsl = LslOutlets(self.config.lsl, 1.0 / self.dt, self.sim_run.config.n_agents)
+            self._start_lsl()
+        elif self.recorder is not None and not self.config.lsl.enabled:
+            log.warning("a LabRecorder recording needs lsl.enabled; this run is not recorded")
+            self.recorder = None
         if not self._started:
             self._started = True
             self.mapping.reset()
@@ -380,15 +316,68 @@ class RunLoop:
     def shutdown(self) -> None:
         """Always runs: closes the outlets and records the input faults in the run's meta
         (a fault still open at the end is recorded with ``end`` null)."""
-        if self._lsl is not None:
-            self._lsl.close()
-            self._lsl = None
+        lsl_fields = self._stop_lsl()
         faults = list(self.fault_intervals)
         if self._faulted:
             faults.append({"start": round(self._fault_start or 0.0, 3), "end": None})
         self.sim_run.update_meta(
-            input_faults=faults, runloop=self.stats.as_dict(), quality=self.quality()
+            input_faults=faults, runloop=self.stats.as_dict(), quality=self.quality(), **lsl_fields
         )
+
+    # ---- lab streaming layer ----------------------------------------------------------------
+    def _start_lsl(self) -> None:
+        """The run's outlets, then the recorder (which must see them before the first row)."""
+        run = self.sim_run
+        meta = run.logger.meta if run.logger is not None else {}
+        context = StreamContext.from_meta(meta)
+        self._lsl_context = context
+        mapping_columns = tuple(self.mapping.signal_columns)
+        self._lsl = LslOutlets(
+            self.config.lsl,
+            1.0 / self.dt,
+            run.config.n_agents,
+            context=context,
+            signal_columns=mapping_columns,
+            devices=device_parts(self.source, mapping_columns),
+            markers=self._lsl_markers,
+            clock=LslClock.measure(self._clock),
+        )
+        if self.recorder is not None:
+            self.recorder.start(self._lsl)
+
+    def _lsl_anchor(self, loop_t: float) -> None:
+        """The schedule (re)starts: the simulation's current time is loop time ``loop_t``."""
+        if self._lsl is None:
+            return
+        self._lsl.clock.anchor(self.sim_run.t, loop_t)
+        if not self._lsl_row0 and self.sim_run.t == 0.0:
+            # The row Run.open logged at t = 0, its start event and the run_start marker.
+            self._lsl_row0 = True
+            lsl = self._lsl
+            lsl.push_marker(run_marker("run_start", self._lsl_context), 0.0)
+            lsl.push_row(self.sim_run.state, None, None)  # its raw_* are empty
+            lsl.push_events(self.sim_run.events)
+
+    def _stop_lsl(self) -> dict[str, Any]:
+        """Close the outlets (after the run_stop marker and the recorder's stop); the ``lsl``
+        and ``xdf`` blocks of meta.json."""
+        lsl = self._lsl
+        if lsl is None:
+            return self._lsl_meta
+        self._lsl = None
+        run = self.sim_run
+        try:
+            if lsl.clock.anchored:
+                outcome = str(run.outcome) if run.outcome is not None else None
+                lsl.push_marker(run_marker("run_stop", self._lsl_context, outcome=outcome), run.t)
+            if self.recorder is not None:
+                self.recorder.stop()
+        finally:
+            lsl.close()
+        self._lsl_meta = {"lsl": {**lsl.describe(), "clock_at_end": lsl_clock()}}
+        if self.recorder is not None:
+            self._lsl_meta["xdf"] = self.recorder.describe()
+        return self._lsl_meta
 
     def quality(self) -> dict[str, Any]:
         """The run's timing-quality block (see the module docstring)."""
@@ -462,8 +451,16 @@ class RunLoop:
         if self._observe is not None and not run.done:
             self._observe(state)
         tick_events = run.events
-        if self._lsl is not None:
-            self._lsl.push(state, state.u, tick_events)
+        lsl = self._lsl
+        if lsl is not None:
+            if not lsl.clock.anchored:  # stepped without run(): the schedule starts now
+                lsl.clock.anchor(run.t - self.dt, now)
+            lsl.poll_devices()
+            signals = raw[: len(raw) - 5] if raw is not None else None
+            if signals is None:
+                signals = list(mapped.signals) if mapped is not None else self._signals_of(sample)
+            lsl.push_row(state, signals, run.progress)
+            lsl.push_events(tick_events)
         self.stats.ticks += 1
         self._snapshot = Snapshot(
             tick=state.tick,
@@ -524,6 +521,7 @@ class RunLoop:
                 self._wait_for_source()
             clock, dt, cfg, stats = self._clock, self.dt, self.config, self.stats
             t0 = clock()
+            self._lsl_anchor(t0)
             k = 0  # the schedule's tick index (a resync restarts it)
             n = 0  # ticks run by this call
             run = self.sim_run
@@ -542,6 +540,7 @@ class RunLoop:
                         stats.resyncs += 1
                         log.warning("run loop %.0f ms behind; restarting the schedule", late * 1e3)
                         t0, k = clock(), 0
+                        self._lsl_anchor(t0)
                 self.step()
                 k += 1
                 n += 1
@@ -550,6 +549,8 @@ class RunLoop:
                     run.end(self.end_reason)
                 else:
                     run.abort("stop requested")
+                if self._lsl is not None:
+                    self._lsl.push_events(run.events)
         finally:
             self.shutdown()
         return self.sim_run.summary()

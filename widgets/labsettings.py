@@ -40,6 +40,7 @@ TAB_LABELS = {
     "devices": "Devices",
     "results_root": "Results",
     "lsl": "Lab streaming",
+    "labrecorder": "LabRecorder",
     "protocol": "Protocol",
     "body_mapping": "Body mapping",
     "transmitter_mapping": "Transmitter mapping",

@@ -89,7 +89,7 @@ def test_save_section_keeps_the_other_tables_and_refuses_a_bad_table(tmp_path: P
 def test_provenance_records_file_hash_and_values(tmp_path: Path) -> None:
     s = load(_write(tmp_path, "[lsl]\nenabled = true\n"))
     prov = s.provenance()
-    assert prov["sha256"] == s.sha256 and prov["resolved"]["lsl"] == {"enabled": True}
+    assert prov["sha256"] == s.sha256 and prov["resolved"]["lsl"]["enabled"] is True
     assert labsettings.load_or_default(None).source == ""
 
 
