@@ -29,6 +29,21 @@ from typing import Any
 import numpy as np
 
 from core.errors import SwarmStudyError
+from study.questionnaire_texts import (
+    DEFAULT_LANGUAGE,
+    FINAL_OPTIONS,
+    ChoiceItem,
+    Subscale,
+    load_texts,
+)
+
+__all__ = ["ChoiceItem", "Subscale"]  # defined with the texts, used here and by the pages
+
+
+def _text_ref(data: Mapping[str, Any]) -> dict[str, str] | None:
+    """The text an answer was given with (None for records from before texts were files)."""
+    ref = data.get("text")
+    return dict(ref) if isinstance(ref, Mapping) else None
 
 
 class ResponseError(SwarmStudyError):
@@ -43,79 +58,14 @@ class ResponseError(SwarmStudyError):
 # NASA-TLX
 
 
-@dataclass(frozen=True)
-class Subscale:
-    key: str
-    title: str
-    question: str
-    description: str
-    low_anchor: str
-    high_anchor: str
-
-
-TLX_SUBSCALES: tuple[Subscale, ...] = (
-    Subscale(
-        "mental",
-        "Mental Demand",
-        "How mentally demanding was the task?",
-        "How much mental and perceptual activity was required (e.g. thinking, deciding, "
-        "calculating, remembering, looking, searching)? Was the task easy or demanding, simple "
-        "or complex, exacting or forgiving?",
-        "Low",
-        "High",
-    ),
-    Subscale(
-        "physical",
-        "Physical Demand",
-        "How physically demanding was the task?",
-        "How much physical activity was required (e.g. pushing, pulling, turning, controlling, "
-        "activating)? Was the task easy or demanding, slow or brisk, slack or strenuous, restful "
-        "or laborious?",
-        "Low",
-        "High",
-    ),
-    Subscale(
-        "temporal",
-        "Temporal Demand",
-        "How hurried or rushed was the pace of the task?",
-        "How much time pressure did you feel due to the rate or pace at which the task or task "
-        "elements occurred? Was the pace slow and leisurely or rapid and frantic?",
-        "Low",
-        "High",
-    ),
-    Subscale(
-        "performance",
-        "Performance",
-        "How successful were you in accomplishing what you were asked to do?",
-        "How successful do you think you were in accomplishing the goals of the task set by the "
-        "experimenter? How satisfied were you with your performance in accomplishing these "
-        "goals?",
-        "Good",
-        "Poor",
-    ),
-    Subscale(
-        "effort",
-        "Effort",
-        "How hard did you have to work to accomplish your level of performance?",
-        "How hard did you have to work (mentally and physically) to accomplish your level of "
-        "performance?",
-        "Low",
-        "High",
-    ),
-    Subscale(
-        "frustration",
-        "Frustration",
-        "How insecure, discouraged, irritated, stressed and annoyed were you?",
-        "How insecure, discouraged, irritated, stressed and annoyed versus secure, gratified, "
-        "content, relaxed and complacent did you feel during the task?",
-        "Low",
-        "High",
-    ),
-)
+# The wording comes from the versioned text files (study.questionnaire_texts); these module
+# constants are the shipped English texts, for code that shows or scripts answers.
+_EN = load_texts(DEFAULT_LANGUAGE)
+TLX_SUBSCALES: tuple[Subscale, ...] = _EN.tlx.subscales
 TLX_KEYS: tuple[str, ...] = tuple(s.key for s in TLX_SUBSCALES)
 TLX_MARKS: tuple[int, ...] = tuple(range(0, 101, 5))  # the 21 marks of each scale
 TLX_PAIRS: tuple[tuple[str, str], ...] = tuple(itertools.combinations(TLX_KEYS, 2))  # 15 pairs
-TLX_PAIR_PROMPT = "Which of the two contributed more to the workload of the task?"
+TLX_PAIR_PROMPT = _EN.tlx.pair_prompt
 
 
 def tlx_pair_order(rng: np.random.Generator) -> list[tuple[str, str]]:
@@ -165,6 +115,7 @@ class TLXResponse:
     ratings: Mapping[str, Any]
     pairs_shown: Sequence[Sequence[str]]
     choices: Sequence[str]
+    text: Mapping[str, str] | None = field(default=None, compare=False)  # TextRef.as_dict
 
     def validate(self) -> None:
         ratings = dict(self.ratings)
@@ -216,6 +167,7 @@ class TLXResponse:
         return {
             "questionnaire": "nasa_tlx",
             "version": 1,
+            "text": dict(self.text or _EN.tlx.ref.as_dict()),
             "ratings": score.ratings,
             "pairs_shown": [list(p) for p in self.pairs_shown],
             "choices": list(self.choices),
@@ -230,6 +182,7 @@ class TLXResponse:
             ratings=dict(data.get("ratings") or {}),
             pairs_shown=[tuple(p) for p in data.get("pairs_shown") or []],
             choices=list(data.get("choices") or []),
+            text=_text_ref(data),
         )
         resp.validate()
         return resp
@@ -238,19 +191,8 @@ class TLXResponse:
 # ----------------------------------------------------------------------------------------------
 # SUS
 
-SUS_ITEMS: tuple[str, ...] = (
-    "I think that I would like to use this system frequently.",
-    "I found the system unnecessarily complex.",
-    "I thought the system was easy to use.",
-    "I think that I would need the support of a technical person to be able to use this system.",
-    "I found the various functions in this system were well integrated.",
-    "I thought there was too much inconsistency in this system.",
-    "I would imagine that most people would learn to use this system very quickly.",
-    "I found the system very cumbersome to use.",
-    "I felt very confident using the system.",
-    "I needed to learn a lot of things before I could get going with this system.",
-)
-SUS_ANCHORS = ("Strongly disagree", "Strongly agree")  # answer 1 and answer 5
+SUS_ITEMS: tuple[str, ...] = _EN.sus.items
+SUS_ANCHORS = _EN.sus.anchors  # answer 1 and answer 5
 
 
 @dataclass(frozen=True)
@@ -258,6 +200,7 @@ class SUSResponse:
     """The ten answers in item order, each 1..5."""
 
     answers: Sequence[Any]
+    text: Mapping[str, str] | None = field(default=None, compare=False)
 
     def validate(self) -> None:
         answers = list(self.answers)
@@ -284,6 +227,7 @@ class SUSResponse:
         return {
             "questionnaire": "sus",
             "version": 1,
+            "text": dict(self.text or _EN.sus.ref.as_dict()),
             "answers": [int(a) for a in self.answers],
             "scores": {"sus": score},
         }
@@ -292,7 +236,7 @@ class SUSResponse:
     def from_record(cls, data: Mapping[str, Any]) -> SUSResponse:
         if data.get("questionnaire") != "sus":
             raise ResponseError("sus", "not a SUS record")
-        resp = cls(list(data.get("answers") or []))
+        resp = cls(list(data.get("answers") or []), text=_text_ref(data))
         resp.validate()
         return resp
 
@@ -300,17 +244,8 @@ class SUSResponse:
 # ----------------------------------------------------------------------------------------------
 # Final questions
 
-FINAL_OPTIONS = ("body", "transmitter", "neutral")
-FINAL_QUESTIONS: dict[str, str] = {
-    "preference": "Which interface did you prefer?",
-    "more_sickness": "Which interface caused more motion sickness?",
-    "comments": "Any comments (optional)?",
-}
-FINAL_OPTION_LABELS = {
-    "body": "Body motion",
-    "transmitter": "Transmitter",
-    "neutral": "Neutral / no difference",
-}
+FINAL_QUESTIONS: dict[str, str] = _EN.final.questions
+FINAL_OPTION_LABELS = _EN.final.options
 MAX_COMMENT_CHARS = 10_000
 
 
@@ -319,6 +254,7 @@ class FinalResponse:
     preference: str | None
     more_sickness: str | None
     comments: str = ""
+    text: Mapping[str, str] | None = field(default=None, compare=False)
 
     def validate(self) -> None:
         for item in ("preference", "more_sickness"):
@@ -339,6 +275,7 @@ class FinalResponse:
         return {
             "questionnaire": "final",
             "version": 1,
+            "text": dict(self.text or _EN.final.ref.as_dict()),
             "preference": self.preference,
             "more_sickness": self.more_sickness,
             "comments": self.comments,
@@ -348,7 +285,12 @@ class FinalResponse:
     def from_record(cls, data: Mapping[str, Any]) -> FinalResponse:
         if data.get("questionnaire") != "final":
             raise ResponseError("final", "not a final-questions record")
-        resp = cls(data.get("preference"), data.get("more_sickness"), data.get("comments") or "")
+        resp = cls(
+            data.get("preference"),
+            data.get("more_sickness"),
+            data.get("comments") or "",
+            text=_text_ref(data),
+        )
         resp.validate()
         return resp
 
@@ -357,33 +299,15 @@ class FinalResponse:
 # Demographics
 
 
-@dataclass(frozen=True)
-class ChoiceItem:
-    key: str
-    question: str
-    options: tuple[str, ...]
-
-
 AGE_RANGE = (18, 99)
-DEMOGRAPHIC_CHOICES: tuple[ChoiceItem, ...] = (
-    ChoiceItem("gender", "Gender", ("woman", "man", "non-binary", "prefer not to say")),
-    ChoiceItem("handedness", "Handedness", ("right", "left", "ambidextrous")),
-    ChoiceItem("vr_experience", "Experience with VR headsets", ("none", "occasional", "regular")),
-    ChoiceItem(
-        "drone_experience",
-        "Experience flying drones or RC models",
-        ("none", "occasional", "regular"),
-    ),
-    ChoiceItem(
-        "gaming_experience", "Experience with video games", ("none", "occasional", "regular")
-    ),
-)
+DEMOGRAPHIC_CHOICES: tuple[ChoiceItem, ...] = _EN.demographics.choices
 
 
 @dataclass(frozen=True)
 class Demographics:
     age: Any
     answers: Mapping[str, str] = field(default_factory=dict)
+    text: Mapping[str, str] | None = field(default=None, compare=False)
 
     def validate(self) -> None:
         age = _int_answer("demographics.age", self.age)
@@ -409,6 +333,7 @@ class Demographics:
         return {
             "questionnaire": "demographics",
             "version": 1,
+            "text": dict(self.text or _EN.demographics.ref.as_dict()),
             "age": int(self.age),
             **{c.key: self.answers[c.key] for c in DEMOGRAPHIC_CHOICES},
         }

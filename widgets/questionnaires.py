@@ -38,17 +38,11 @@ from PySide6.QtWidgets import (
     QWidget,
 )
 
+from study.questionnaire_texts import QuestionnaireTexts, load_texts
 from study.questionnaires import (
     AGE_RANGE,
-    DEMOGRAPHIC_CHOICES,
-    FINAL_OPTION_LABELS,
     FINAL_OPTIONS,
-    FINAL_QUESTIONS,
-    SUS_ANCHORS,
-    SUS_ITEMS,
     TLX_MARKS,
-    TLX_PAIR_PROMPT,
-    TLX_SUBSCALES,
     Demographics,
     FinalResponse,
     ResponseError,
@@ -58,7 +52,10 @@ from study.questionnaires import (
 )
 from widgets import style
 
-_TITLES = {s.key: s.title for s in TLX_SUBSCALES}
+
+def _texts(texts: QuestionnaireTexts | None) -> QuestionnaireTexts:
+    """The texts a page shows: the session's language, else the shipped English."""
+    return texts if texts is not None else load_texts()
 
 
 def _scrolled(inner: QWidget) -> QScrollArea:
@@ -243,9 +240,12 @@ class ConsentPage(QWidget):
 class DemographicsPage(QWidget):
     submitted = Signal(object)  # Demographics
 
-    def __init__(self, parent: QWidget | None = None) -> None:
+    def __init__(
+        self, parent: QWidget | None = None, *, texts: QuestionnaireTexts | None = None
+    ) -> None:
         super().__init__(parent)
         style.make_participant_facing(self)
+        self.text = _texts(texts).demographics
         self.age = QSpinBox()
         self.age.setRange(AGE_RANGE[0] - 1, AGE_RANGE[1])
         self.age.setSpecialValueText("–")
@@ -253,13 +253,13 @@ class DemographicsPage(QWidget):
         self.age.setMinimumWidth(120)
         self.choices: dict[str, QComboBox] = {}
         form = QGridLayout()
-        form.addWidget(QLabel("Age (years)"), 0, 0)
+        form.addWidget(QLabel(self.text.age), 0, 0)
         form.addWidget(self.age, 0, 1, Qt.AlignmentFlag.AlignLeft)
-        for row, item in enumerate(DEMOGRAPHIC_CHOICES, start=1):
+        for row, item in enumerate(self.text.choices, start=1):
             box = QComboBox()
-            box.addItem("– choose –", None)
+            box.addItem("–", None)
             for opt in item.options:
-                box.addItem(opt, opt)
+                box.addItem(item.label(opt), opt)
             box.setMinimumWidth(280)
             self.choices[item.key] = box
             form.addWidget(QLabel(item.question), row, 0)
@@ -283,6 +283,7 @@ class DemographicsPage(QWidget):
         return Demographics(
             None if age < AGE_RANGE[0] else age,
             {k: v for k, v in answers.items() if v is not None},
+            text=self.text.ref.as_dict(),
         )
 
     def _update(self) -> None:
@@ -325,9 +326,13 @@ class TLXPage(QWidget):
         interface_label: str,
         rng: np.random.Generator | None = None,
         parent: QWidget | None = None,
+        *,
+        texts: QuestionnaireTexts | None = None,
     ) -> None:
         super().__init__(parent)
         style.make_participant_facing(self)
+        self.text = _texts(texts).tlx
+        titles = {s.key: s.title for s in self.text.subscales}
         rng = rng if rng is not None else np.random.default_rng()
         self.pairs: list[tuple[str, str]] = tlx_pair_order(rng)
         self.stack = QStackedWidget()
@@ -343,7 +348,7 @@ class TLXPage(QWidget):
             )
         )
         self.scales: dict[str, MarkScale] = {}
-        for s in TLX_SUBSCALES:
+        for s in self.text.subscales:
             box = QFrame()
             box.setFrameShape(QFrame.Shape.StyledPanel)
             bl = QVBoxLayout(box)
@@ -367,13 +372,13 @@ class TLXPage(QWidget):
         pairs_w = QWidget()
         pl = QVBoxLayout(pairs_w)
         pl.addWidget(style.title_label(f"Workload: {interface_label}"))
-        pl.addWidget(style.wrap_label(TLX_PAIR_PROMPT + " Choose one of each pair."))
+        pl.addWidget(style.wrap_label(f"{self.text.pair_prompt} {self.text.pair_instruction}"))
         grid = QGridLayout()
         self.pair_groups: list[QButtonGroup] = []
         for i, (a, b) in enumerate(self.pairs):
             group = QButtonGroup(self)
             for col, key in enumerate((a, b)):
-                btn = QPushButton(_TITLES[key])
+                btn = QPushButton(titles[key])
                 btn.setCheckable(True)
                 btn.setMinimumHeight(52)
                 btn.setMinimumWidth(270)
@@ -428,6 +433,7 @@ class TLXPage(QWidget):
             ratings=self.ratings(),
             pairs_shown=[tuple(p) for p in self.pairs],
             choices=[c for c in chosen if c is not None],
+            text=self.text.ref.as_dict(),
         )
 
     def _submit(self) -> None:
@@ -451,22 +457,27 @@ class TLXPage(QWidget):
 class SUSPage(QWidget):
     submitted = Signal(object)  # SUSResponse
 
-    def __init__(self, interface_label: str, parent: QWidget | None = None) -> None:
+    def __init__(
+        self,
+        interface_label: str,
+        parent: QWidget | None = None,
+        *,
+        texts: QuestionnaireTexts | None = None,
+    ) -> None:
         super().__init__(parent)
+        self.text = _texts(texts).sus
+        low, high = self.text.anchors
         style.make_participant_facing(self)
         inner = QWidget()
         il = QVBoxLayout(inner)
         il.addWidget(style.title_label(f"Usability: {interface_label}"))
         il.addWidget(
-            style.wrap_label(
-                f"For each statement, choose from 1 ({SUS_ANCHORS[0].lower()}) to 5 "
-                f"({SUS_ANCHORS[1].lower()})."
-            )
+            style.wrap_label(self.text.instruction.format(low=low.lower(), high=high.lower()))
         )
         self.items: list[ChoiceRow] = []
         grid = QGridLayout()
         grid.setColumnStretch(1, 1)
-        for i, text in enumerate(SUS_ITEMS):
+        for i, text in enumerate(self.text.items):
             label = QLabel(f"{i + 1}. {text}")
             label.setWordWrap(True)
             row = ChoiceRow([(str(v), str(v)) for v in range(1, 6)])
@@ -475,7 +486,7 @@ class SUSPage(QWidget):
             grid.addWidget(label, i, 0)
             grid.addWidget(row, i, 1)
         il.addLayout(grid)
-        anchors = QLabel(f"1 = {SUS_ANCHORS[0]}   …   5 = {SUS_ANCHORS[1]}")
+        anchors = QLabel(f"1 = {low}   …   5 = {high}")
         anchors.setStyleSheet(f"color: {style.MUTED_COLOR};")
         anchors.setFont(style.participant_font(14))  # its own style sheet drops the page's
         il.addWidget(anchors)
@@ -497,7 +508,7 @@ class SUSPage(QWidget):
         self.submit_button.setEnabled(all(a is not None for a in self.answers()))
 
     def _submit(self) -> None:
-        resp = SUSResponse(self.answers())
+        resp = SUSResponse(self.answers(), text=self.text.ref.as_dict())
         try:
             resp.validate()
         except ResponseError as exc:
@@ -516,10 +527,13 @@ class SUSPage(QWidget):
 class FinalPage(QWidget):
     submitted = Signal(object)  # FinalResponse
 
-    def __init__(self, parent: QWidget | None = None) -> None:
+    def __init__(
+        self, parent: QWidget | None = None, *, texts: QuestionnaireTexts | None = None
+    ) -> None:
         super().__init__(parent)
         style.make_participant_facing(self)
-        options = [(k, FINAL_OPTION_LABELS[k]) for k in FINAL_OPTIONS]
+        self.text = _texts(texts).final
+        options = [(k, self.text.options[k]) for k in FINAL_OPTIONS]
         self.preference = ChoiceRow(options, vertical=True)
         self.sickness = ChoiceRow(options, vertical=True)
         self.comments = QPlainTextEdit()
@@ -530,11 +544,11 @@ class FinalPage(QWidget):
         self.error = style.error_label()
         layout = QVBoxLayout(self)
         layout.addWidget(style.title_label("Last questions"))
-        layout.addWidget(QLabel(f"<b>{FINAL_QUESTIONS['preference']}</b>"))
+        layout.addWidget(QLabel(f"<b>{self.text.questions['preference']}</b>"))
         layout.addWidget(self.preference)
-        layout.addWidget(QLabel(f"<b>{FINAL_QUESTIONS['more_sickness']}</b>"))
+        layout.addWidget(QLabel(f"<b>{self.text.questions['more_sickness']}</b>"))
         layout.addWidget(self.sickness)
-        layout.addWidget(QLabel(f"<b>{FINAL_QUESTIONS['comments']}</b>"))
+        layout.addWidget(QLabel(f"<b>{self.text.questions['comments']}</b>"))
         layout.addWidget(self.comments, 1)
         layout.addWidget(self.error)
         layout.addWidget(self.submit_button, 0, Qt.AlignmentFlag.AlignRight)
@@ -544,7 +558,10 @@ class FinalPage(QWidget):
 
     def response(self) -> FinalResponse:
         return FinalResponse(
-            self.preference.value(), self.sickness.value(), self.comments.toPlainText().strip()
+            self.preference.value(),
+            self.sickness.value(),
+            self.comments.toPlainText().strip(),
+            text=self.text.ref.as_dict(),
         )
 
     def _update(self) -> None:
