@@ -40,6 +40,7 @@ BENCHES = [
     "bench_runloop",
     "bench_loop",
     "bench_memory",
+    "bench_power",
 ]
 
 

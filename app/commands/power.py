@@ -85,7 +85,9 @@ class ProgressBar:
         self.stream = stream if stream is not None else sys.stderr
         self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
         self.phase = ""
-        self.t0 = time.monotonic()
+        # A phase's clock starts when the previous one ended (or the bar was made): its first
+        # update may come only when its first item is done.
+        self.mark = self.t0 = time.monotonic()
         self.last = 0.0
 
     def __call__(self, phase: str, i: int, n: int) -> None:
@@ -93,7 +95,7 @@ class ProgressBar:
         if phase != self.phase:
             if self.phase and self.tty:
                 self.stream.write("\n")
-            self.phase, self.t0, self.last = phase, now, 0.0
+            self.phase, self.t0, self.last = phase, self.mark, 0.0
         if i < n and now - self.last < (0.1 if self.tty else 2.0):
             return
         self.last = now
@@ -106,7 +108,7 @@ class ProgressBar:
         if i >= n:
             if self.tty:
                 self.stream.write("\n")
-            self.phase = ""
+            self.phase, self.mark = "", now
         self.stream.flush()
 
 

@@ -342,6 +342,24 @@ def test_progress_bar_lines_when_not_a_terminal() -> None:
     assert len(lines) == 2  # throttled: the first and the last
 
 
+class _Terminal(io.StringIO):
+    def isatty(self) -> bool:
+        return True
+
+
+def test_progress_bar_redraws_in_place_on_a_terminal() -> None:
+    out = _Terminal()
+    bar = ProgressBar(out)
+    bar("pool participants", 1, 2)
+    bar("pool participants", 2, 2)
+    bar("studies", 3, 3)
+    text = out.getvalue()
+    assert text.startswith("\r") and text.count("\n") == 2  # one line per finished phase
+    first, second, _ = text.split("\n")
+    assert first.count("\r") == 2  # 1/2 drawn, then redrawn over by 2/2
+    assert "[" + "#" * ProgressBar.WIDTH + "] 2/2" in first and "3/3" in second
+
+
 SPRINT = """
 # A short straight course for a fast test: one gate, the finish 30 m from the start.
 id = "sprint"
