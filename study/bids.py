@@ -581,7 +581,8 @@ def _export_run(
     beh = f"{sub}/{ses}/beh/{stem}_{tail}"
     header, rows = _sample_lines(rf)
     software = software_info()
-    summary = rf.meta.get("summary") if isinstance(rf.meta.get("summary"), Mapping) else {}
+    summary = rf.meta.get("summary")
+    completion = summary.get("completion_time_s") if isinstance(summary, Mapping) else None
     task_info = {
         "TaskName": task,
         "TaskDescription": _task_description(step, iface, task),
@@ -598,7 +599,7 @@ def _export_run(
         "CourseVersion": rf.meta.get("course_version"),
         "CourseSha256": rf.meta.get("course_sha256"),
         "AgentCount": rf.n_agents,
-        "CompletionTime": (summary or {}).get("completion_time_s"),
+        "CompletionTime": completion,
         "Synthetic": synthetic,
     }
     run_info = {k: v for k, v in run_info.items() if v is not None}
