@@ -44,7 +44,9 @@ from app.session import ConsoleSettings, MirrorHost, SessionController
 from core.errors import SwarmStudyError
 from devices.check import CheckReport, start_check
 from devices.rig import MODE_LABELS, DeviceConfig, DeviceRig
+from devices.taranis import ChannelMap
 from study.labsettings import LabSettings
+from study.labsettings import load as load_lab_settings
 from study.records import Participant, ResultsRoot
 from widgets.devicebar import DeviceStatusBar
 from widgets.labsettings import LabSettingsDialog
@@ -53,6 +55,7 @@ from widgets.outline import SessionOutline
 from widgets.replay import ReplayView
 from widgets.runpage import RunPage
 from widgets.start import StartPage
+from widgets.tx_setup import TxSetupPage
 
 log = logging.getLogger(__name__)
 
@@ -222,9 +225,12 @@ class MainWindow(QMainWindow):
         self.start_page.replay_requested.connect(self.open_replay)
         self.start_page.root_change_requested.connect(self.set_root)
         self.start_page.devices_change_requested.connect(self._devices_requested)
+        self.start_page.transmitter_setup_requested.connect(self.open_transmitter_setup)
         self.start_page.device_check.set_starter(lambda: start_check(self.rig))
         self.start_page.device_check.checked.connect(self._device_checked)
         self.device_check: CheckReport | None = None
+        self.transmitter_map: ChannelMap | None = None  # the last set-up's result
+        self.tx_setup_page: TxSetupPage | None = None
         self._device_check_saved: set[str] = set()  # participants the latest check went to
         self.session.back_to_start.connect(self.show_start)
         self.session.run_active_changed.connect(self._run_active_changed)
@@ -403,10 +409,53 @@ class MainWindow(QMainWindow):
     def edit_lab_settings(self) -> LabSettingsDialog:
         """The lab settings page (non-modal); saving applies the settings to the console."""
         lab = self.settings.lab
-        dialog = LabSettingsDialog(lab, Path(lab.source) if lab.source else None, parent=self)
+        dialog = LabSettingsDialog(
+            lab,
+            Path(lab.source) if lab.source else None,
+            transmitter_setup=self._transmitter_map_for_settings,
+            parent=self,
+        )
         dialog.saved.connect(self.apply_lab_settings)
         dialog.show()
         return dialog
+
+    def open_transmitter_setup(self, *, modal: bool = False) -> QDialog:
+        """The transmitter set-up page in a dialog, on the rig's transmitter; the map found is
+        saved into the lab settings file (when the console has one) and flies from then on."""
+        dialog = QDialog(self)
+        dialog.setWindowTitle("Transmitter set-up")
+        dialog.resize(760, 560)
+        lab = self.settings.lab
+        page = TxSetupPage(
+            self.rig.source("transmitter"), settings_path=lab.source or None, parent=dialog
+        )
+        QVBoxLayout(dialog).addWidget(page)
+        page.finished.connect(lambda channels: self._transmitter_mapped(channels, dialog))
+        page.cancelled.connect(dialog.reject)
+        self.tx_setup_page = page
+        if modal:
+            dialog.exec()
+        else:
+            dialog.show()
+        return dialog
+
+    def _transmitter_mapped(self, channels: ChannelMap, dialog: QDialog) -> None:
+        self.transmitter_map = channels
+        dialog.accept()
+        lab = self.settings.lab
+        if lab.source:
+            try:
+                self.settings.lab = load_lab_settings(lab.source)
+            except SwarmStudyError as exc:
+                self.start_page.show_error(f"Lab settings not reloaded: {exc}")
+        config = self.rig.config.replace(transmitter_channels=channels.to_dict())
+        if config != self.rig.config:
+            self.set_devices(config)
+
+    def _transmitter_map_for_settings(self) -> dict[str, Any] | None:
+        self.transmitter_map = None
+        self.open_transmitter_setup(modal=True)
+        return None if self.transmitter_map is None else self.transmitter_map.to_dict()
 
     def apply_lab_settings(self, lab: LabSettings) -> None:
         """Use saved lab settings from now on: the next registration records them; the devices

@@ -106,6 +106,7 @@ class StartPage(QWidget):
     replay_requested = Signal(object)  # Path of a run folder
     root_change_requested = Signal(object)  # Path
     devices_change_requested = Signal(object)  # dict of DeviceConfig fields
+    transmitter_setup_requested = Signal()
 
     def __init__(
         self,
@@ -128,6 +129,10 @@ class StartPage(QWidget):
         self.devices_label = QLabel("")
         self.devices_label.setWordWrap(True)
         self.devices_button = QPushButton("Change…")
+        self.transmitter_button = QPushButton("Transmitter set-up…")
+        self.transmitter_button.setToolTip(
+            "Find which channel carries each stick and the knob (saved in the lab settings)"
+        )
         setup = QGroupBox("Set-up")
         sl = QFormLayout(setup)
         r1 = QHBoxLayout()
@@ -136,6 +141,7 @@ class StartPage(QWidget):
         r2 = QHBoxLayout()
         r2.addWidget(self.devices_label, 1)
         r2.addWidget(self.devices_button)
+        r2.addWidget(self.transmitter_button)
         sl.addRow("Results root", r1)
         sl.addRow("Devices", r2)
 
@@ -210,6 +216,7 @@ class StartPage(QWidget):
 
         self.root_button.clicked.connect(self._choose_root)
         self.devices_button.clicked.connect(self._choose_devices)
+        self.transmitter_button.clicked.connect(self.transmitter_setup_requested)
         self.register_button.clicked.connect(self._register)
         self.resume_button.clicked.connect(self._resume)
         self.withdraw_button.clicked.connect(self._ask_withdraw)
