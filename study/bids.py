@@ -506,7 +506,14 @@ def _label(text: str) -> str:
     return label
 
 
-_EMPTY_CELL = re.compile(r"(?:(?<=\t)|^)(?=\t|$)", re.MULTILINE)
+def _csv_to_tsv(text: str) -> str:
+    """Comma-separated lines (no quoting, as the logger writes them) as tab-separated ones with
+    ``n/a`` in every empty cell. Plain ``str.replace`` passes: a regex over a run's megabytes
+    takes a second. Two passes over ``,,`` fill runs of empty cells (the first pass fills every
+    other one)."""
+    text = f"\n{text}\n".replace(",,", ",n/a,").replace(",,", ",n/a,")
+    text = text.replace("\n,", "\nn/a,").replace(",\n", ",n/a\n")
+    return text[1:-1].replace(",", "\t")
 
 
 def _sample_lines(rf: RunFolder) -> tuple[list[str], list[str]]:
@@ -530,8 +537,7 @@ def _sample_lines(rf: RunFolder) -> tuple[list[str], list[str]]:
     lines = body.split("\n", n)[:n]
     if len(lines) < n:
         raise LogError(f"{path}: changed while it was exported")
-    tsv = _EMPTY_CELL.sub(NA, "\n".join(lines).replace(",", "\t"))
-    rows = tsv.split("\n")
+    rows = _csv_to_tsv("\n".join(lines)).split("\n")
     width = len(header) - 1
     if any(r.count("\t") != width for r in rows):
         raise LogError(f"{path}: a row has the wrong number of fields")

@@ -422,3 +422,19 @@ def test_demo_export_validates_with_no_errors(demo_root, tmp_path, capsys):
     for pid in pids:  # run ids hold the time of day; none is written
         for run_dir in results.open(pid, write=False).run_dirs():
             assert run_dir.name not in text
+
+
+@pytest.mark.parametrize(
+    ("csv_text", "tsv"),
+    [
+        ("a,b", "a\tb"),
+        ("a,,b", "a\tn/a\tb"),
+        (",a,", "n/a\ta\tn/a"),
+        (",,,,", "\t".join(["n/a"] * 5)),
+        ("x,y\n,\n1,,,2", "x\ty\nn/a\tn/a\n1\tn/a\tn/a\t2"),
+    ],
+)
+def test_empty_cells_become_na(csv_text, tsv):
+    from study.bids import _csv_to_tsv
+
+    assert _csv_to_tsv(csv_text) == tsv
