@@ -828,6 +828,50 @@ def _readme(n: int, synthetic: bool) -> str:
     )
 
 
+def _export_runs(
+    w: _Writer, p: Participant, sub: str, kinds: set[str], problems: list[str]
+) -> list[ExportedRun]:
+    """The runs that completed ``p``'s run steps of ``kinds``, in protocol order; ``run``
+    counts them per course and interface. A run that cannot be read is named in ``problems``
+    and left out (its number is not used)."""
+    out: list[ExportedRun] = []
+    counter: dict[tuple[str, str], int] = {}
+    for step in p.protocol.steps:
+        if step.kind not in kinds:
+            continue
+        path = p.completed_run(step.id)
+        if path is None:
+            continue
+        try:
+            rf = read_run(path)
+            key = (_course_label(rf, step), str(rf.meta.get("interface") or step.interface))
+            run = counter.get(key, 0) + 1
+            exported = _export_run(w, sub, step, rf, run, p.synthetic)
+        except (SwarmStudyError, OSError) as exc:
+            problems.append(f"{p.id}: {step.id}: not exported: {exc}")
+            continue
+        counter[key] = run
+        out.append(exported)
+    return out
+
+
+def _dataset_description(people: Sequence[Participant]) -> dict[str, Any]:
+    all_synthetic = bool(people) and all(p.synthetic for p in people)
+    return {
+        "Name": "Body motion vs. RC transmitter control of a simulated drone swarm"
+        + (" (synthetic)" if all_synthetic else ""),
+        "BIDSVersion": BIDS_VERSION,
+        "DatasetType": "raw",
+        "GeneratedBy": [
+            {
+                "Name": "swarm-study",
+                "Version": str(software_info()["version"]),
+                "Description": "swarm-study export-bids: the study console's results root as BIDS",
+            }
+        ],
+    }
+
+
 def export_bids(
     root: Path | str,
     out: Path | str,
@@ -863,64 +907,36 @@ def export_bids(
     subjects = {p.id: f"sub-{i:0{width}d}" for i, p in enumerate(people, start=1)}
     kinds = {RECORDED_RUN} | ({PRACTICE_RUN, FREE_PRACTICE} if include_practice else set())
     result = BidsExport(out=out, subjects=subjects, problems=problems)
-    with staged_dir(out, last=("dataset_description.json",)) as stage:
-        w = _Writer(stage)
-        part_rows, tlx_rows, sus_rows, final_rows = [], [], [], []
-        for n, p in enumerate(people, start=1):
-            sub = subjects[p.id]
-            part_rows.append(_participant_row(p, sub, problems))
-            ids = {"participant_id": sub, "session_id": f"ses-{SESSION}"}
-            tlx_rows.append({**ids, **_tlx_row(p, problems)})
-            sus_rows.append({**ids, **_sus_row(p, problems)})
-            final_rows.append({**ids, **_final_row(p, problems, include_comments)})
-            counter: dict[tuple[str, str], int] = {}
-            for step in p.protocol.steps:
-                if step.kind not in kinds:
-                    continue
-                path = p.completed_run(step.id)
-                if path is None:
-                    continue
-                try:
-                    rf = read_run(path)
-                    key = (_course_label(rf, step), str(rf.meta.get("interface") or step.interface))
-                    run = counter.get(key, 0) + 1
-                    exported = _export_run(w, sub, step, rf, run, p.synthetic)
-                except (SwarmStudyError, OSError) as exc:
-                    problems.append(f"{p.id}: {step.id}: not exported: {exc}")
-                    continue
-                counter[key] = run
-                result.runs.append(exported)
-            if progress:
-                progress("participants", n, len(people))
-        _write_table(w, "participants.tsv", participants_dictionary(), part_rows)
-        _write_table(w, "phenotype/nasa_tlx.tsv", phenotype_dictionary("nasa_tlx"), tlx_rows)
-        _write_table(w, "phenotype/sus.tsv", phenotype_dictionary("sus"), sus_rows)
-        _write_table(
-            w, "phenotype/final.tsv", phenotype_dictionary("final", include_comments), final_rows
-        )
-        synthetic = any(p.synthetic for p in people)
-        w.text("README.md", _readme(len(people), synthetic))
-        software = software_info()
-        w.json(
-            "dataset_description.json",
-            {
-                "Name": "Body motion vs. RC transmitter control of a simulated drone swarm"
-                + (" (synthetic)" if synthetic and all(p.synthetic for p in people) else ""),
-                "BIDSVersion": BIDS_VERSION,
-                "DatasetType": "raw",
-                "GeneratedBy": [
-                    {
-                        "Name": "swarm-study",
-                        "Version": str(software["version"]),
-                        "Description": "swarm-study export-bids: the study console's results "
-                        "root as BIDS",
-                    }
-                ],
-            },
-        )
-        result.files = sorted(w.files)
-    for p in people:
-        p.close()
+    try:
+        with staged_dir(out, last=("dataset_description.json",)) as stage:
+            w = _Writer(stage)
+            part_rows, tlx_rows, sus_rows, final_rows = [], [], [], []
+            for n, p in enumerate(people, start=1):
+                sub = subjects[p.id]
+                part_rows.append(_participant_row(p, sub, problems))
+                ids = {"participant_id": sub, "session_id": f"ses-{SESSION}"}
+                tlx_rows.append({**ids, **_tlx_row(p, problems)})
+                sus_rows.append({**ids, **_sus_row(p, problems)})
+                final_rows.append({**ids, **_final_row(p, problems, include_comments)})
+                result.runs += _export_runs(w, p, sub, kinds, problems)
+                if progress:
+                    progress("participants", n, len(people))
+            _write_table(w, "participants.tsv", participants_dictionary(), part_rows)
+            _write_table(w, "phenotype/nasa_tlx.tsv", phenotype_dictionary("nasa_tlx"), tlx_rows)
+            _write_table(w, "phenotype/sus.tsv", phenotype_dictionary("sus"), sus_rows)
+            _write_table(
+                w,
+                "phenotype/final.tsv",
+                phenotype_dictionary("final", include_comments),
+                final_rows,
+            )
+            synthetic = any(p.synthetic for p in people)
+            w.text("README.md", _readme(len(people), synthetic))
+            w.json("dataset_description.json", _dataset_description(people))
+            result.files = sorted(w.files)
+    finally:
+        for p in people:
+            p.close()  # read-only: no lock, but a closed participant refuses any use
     for problem in problems:
         log.warning("export-bids: %s", problem)
     return result
