@@ -37,7 +37,9 @@ from sim.config import SimConfig
 from sim.course import Course, load_course
 from sim.logger import read_meta
 from study.consent import ConsentText, load_consent
+from study.labrecorder import LabRecorderSettings
 from study.labsettings import LabSettings
+from study.lsl import MarkerOutlet, StreamContext
 from study.protocol import (
     CALIBRATION,
     CONSENT,
@@ -48,6 +50,7 @@ from study.protocol import (
     TLX,
     Step,
 )
+from study.questionnaire_texts import QuestionnaireTexts
 from study.records import Participant
 from study.runjob import RunJob, RunResult, participant_ranges
 from study.runloop import RunLoopConfig, Snapshot
@@ -80,6 +83,7 @@ class ConsoleSettings:
     fpv_mirror: bool = True  # show the participant's FPV in a desktop window during runs
     capture_timeout_s: float = 20.0
     lab: LabSettings = field(default_factory=LabSettings)  # the lab settings file read
+    labrecorder: LabRecorderSettings = field(default_factory=LabRecorderSettings)
 
     @classmethod
     def from_lab(cls, lab: LabSettings, **changes: Any) -> ConsoleSettings:
@@ -89,6 +93,8 @@ class ConsoleSettings:
             "sim": lab.sim,
             "body_mapping": lab.body_mapping,
             "lab": lab,
+            "runloop": RunLoopConfig(lsl=lab.lsl),
+            "labrecorder": lab.labrecorder,
         }
         return cls(**(values | changes))
 
@@ -255,8 +261,10 @@ class RunController(QObject):
         mirror: MirrorHost,
         course: Course | None = None,
         step: Step | None = None,
+        markers: MarkerOutlet | None = None,
     ) -> None:
         super().__init__()
+        self.markers = markers  # the session's LSL marker outlet (runs put their events on it)
         self.step = step or participant.next_step()
         self.page = page
         self.participant = participant
@@ -357,6 +365,8 @@ class RunController(QObject):
                 loop_config=self.settings.runloop,
                 body_mapping=self.settings.body_mapping,
                 expected_step=self.step.id,
+                markers=self.markers,
+                recorder=self.settings.labrecorder,
             )
         except (SwarmStudyError, OSError) as exc:
             self._refuse(str(exc))
@@ -558,6 +568,7 @@ class SessionController(QObject):
         self.step: Step | None = None
         self.runs: RunController | None = None
         self._courses: dict[str, Course] = {}
+        self.markers: MarkerOutlet | None = None  # LSL markers while a participant is open
 
     @property
     def participant(self) -> Participant | None:
@@ -573,7 +584,32 @@ class SessionController(QObject):
         if lost:
             log.warning("%s: interrupted runs recorded: %s", participant.id, ", ".join(lost))
         self.model.set_participant(participant)
+        self._open_markers(participant)
         self.show_current()
+
+    def _open_markers(self, participant: Participant) -> None:
+        """With LSL on, one marker stream while the participant is open (study.lsl)."""
+        self._close_markers()
+        lsl = self.settings.runloop.lsl
+        if not lsl.enabled:
+            return
+        from sim.provenance import software_info
+
+        sw = software_info()
+        context = StreamContext(
+            participant=participant.id,
+            software_version=str(sw.get("version") or ""),
+            git_sha=str(sw.get("git_sha") or ""),
+        )
+        try:
+            self.markers = MarkerOutlet(lsl, context)
+        except (RuntimeError, OSError) as exc:  # liblsl could not open the outlet
+            log.error("LSL marker stream not available: %s", exc)
+
+    def _close_markers(self) -> None:
+        if self.markers is not None:
+            self.markers.close()
+            self.markers = None
 
     def redo(self, step_id: str, reason: str) -> str:
         """Redo a completed step (see :meth:`Participant.redo_step`); "" or the error text."""
@@ -596,6 +632,7 @@ class SessionController(QObject):
         if self.model.participant is not None:
             self.model.participant.close()  # release its writer lock (study.records)
         self.model.set_participant(None)
+        self._close_markers()
         self.page = None
         self.step = None
 
@@ -604,6 +641,10 @@ class SessionController(QObject):
             self.runs.release()
             self.runs.deleteLater()
             self.runs = None
+
+    def texts(self) -> QuestionnaireTexts:
+        """The questionnaire texts of the lab settings' language (read once, then cached)."""
+        return self.settings.lab.questionnaire_texts()
 
     def course(self, course_id: str) -> Course:
         if course_id not in self._courses:
@@ -641,7 +682,7 @@ class SessionController(QObject):
             page.declined.connect(lambda initials: self._consent(initials, False))
             return page
         if step.kind == DEMOGRAPHICS:
-            page = DemographicsPage()
+            page = DemographicsPage(texts=self.texts())
             page.submitted.connect(lambda r: self._submit(p.submit_demographics, r))
             return page
         if step.kind == CALIBRATION:
@@ -656,15 +697,15 @@ class SessionController(QObject):
             page.saved.connect(lambda data: self._submit(p.submit_calibration, data))
             return page
         if step.kind == TLX:
-            page = TLXPage(label, np.random.default_rng())
+            page = TLXPage(label, np.random.default_rng(), texts=self.texts())
             page.submitted.connect(lambda r: self._submit(p.submit_tlx, r))
             return page
         if step.kind == SUS:
-            page = SUSPage(label)
+            page = SUSPage(label, texts=self.texts())
             page.submitted.connect(lambda r: self._submit(p.submit_sus, r))
             return page
         if step.kind == FINAL:
-            page = FinalPage()
+            page = FinalPage(texts=self.texts())
             page.submitted.connect(lambda r: self._submit(p.submit_final, r))
             return page
         # A run step.
@@ -693,6 +734,7 @@ class SessionController(QObject):
             self.mirror,
             self.course(step.course),
             step=step,
+            markers=self.markers,
         )
         self.runs.polled.connect(self.run_polled.emit)
         self.runs.run_started.connect(lambda: self.run_active_changed.emit(True))
@@ -721,6 +763,8 @@ class SessionController(QObject):
         except (SwarmStudyError, OSError) as exc:  # OSError: a full or read-only disk
             self._report(exc)
             return
+        if self.markers is not None and self.step is not None:
+            self.markers.submitted(self.step.kind, self.step.id)  # after it is on disk
         self.show_current()
 
     def _report(self, exc: Exception) -> None:

@@ -39,6 +39,7 @@ import string
 import subprocess
 import threading
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 from importlib.resources import files
 from pathlib import Path, PurePosixPath
@@ -169,8 +170,11 @@ def bundled_cli() -> Path:
 class BundledRecorder:
     """One ``LabRecorderCLI`` process recording one XDF file (module docstring)."""
 
-    def __init__(self, cli: Path | None = None, *, env: dict[str, str] | None = None) -> None:
-        self.cli = Path(cli) if cli is not None else bundled_cli()
+    def __init__(
+        self, command: Sequence[str] | None = None, *, env: dict[str, str] | None = None
+    ) -> None:
+        # ``command``: the program and any leading arguments (default: the bundled CLI).
+        self.command = [str(c) for c in command] if command else [str(bundled_cli())]
         self.env = env
         self.process: subprocess.Popen[str] | None = None
         self.lines: list[str] = []
@@ -195,7 +199,7 @@ class BundledRecorder:
         path.parent.mkdir(parents=True, exist_ok=True)
         self.path = path
         self.process = subprocess.Popen(
-            [str(self.cli), str(path), "true()"],
+            [*self.command, str(path), "true()"],
             stdin=subprocess.PIPE,
             stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT,
@@ -205,7 +209,8 @@ class BundledRecorder:
         self._reader = threading.Thread(target=self._read, name="labrecorder-stdout", daemon=True)
         self._reader.start()
         deadline = time.monotonic() + timeout_s
-        with self._changed:
+        problem = ""
+        with self._changed:  # never close the process holding it: the reader needs it
             while True:
                 started = {
                     ln[len(STARTED) :].rstrip(".") for ln in self.lines if ln.startswith(STARTED)
@@ -213,20 +218,20 @@ class BundledRecorder:
                 if all(name in started for name in expect):
                     break
                 if self.process.poll() is not None and not self._reader.is_alive():
-                    out = " | ".join(self.lines[-5:])
-                    self.close()
-                    raise RecorderError(
-                        f"labrecorder: LabRecorderCLI exited with {self.returncode} before "
-                        f"recording: {out}"
+                    problem = (
+                        f"LabRecorderCLI exited with {self.process.returncode} before "
+                        f"recording: {' | '.join(self.lines[-5:])}"
                     )
+                    break
                 left = deadline - time.monotonic()
                 if left <= 0:
-                    missing = sorted(set(expect) - started)
-                    self.close()
-                    raise RecorderError(
-                        f"labrecorder: no recording of {', '.join(missing)} after {timeout_s:g} s"
-                    )
+                    missing = ", ".join(sorted(set(expect) - started))
+                    problem = f"no recording of {missing} after {timeout_s:g} s"
+                    break
                 self._changed.wait(min(left, 0.2))
+        if problem:
+            self.close()
+            raise RecorderError(f"labrecorder: {problem}")
         log.info("LabRecorderCLI records %s (%d streams)", path, len(started))
 
     def _read(self) -> None:
@@ -403,9 +408,10 @@ class RunRecording:
                     s.wait_s,
                     self.path,
                 )
-        except RecorderError as exc:
+        except (RecorderError, OSError) as exc:
             self.error = str(exc)
             log.error("%s; the run goes on without the XDF recording", exc)
+            self.close()
 
     def stop(self) -> None:
         if not self.started or self.stopped:

@@ -33,7 +33,8 @@ late tick actually ran (the ``quality`` block says how late ticks were). This ma
 stream and the log the same data: ``stamp - clock_at_t0 == t`` exactly, which a lab can check
 (tests/study/test_labrecorder_xdf.py does, after pyxdf applies LabRecorder's clock offsets). When
 a stalled paced loop restarts its schedule the sim falls behind the wall clock: the mapping is
-re-anchored there and ``lsl.rebases`` records from which ``t`` which ``clock_at_t0`` holds.
+re-anchored there: ``lsl.rebases`` lists each ``clock_at_t0`` that holds for the rows with
+``t > after_t``.
 Device samples are stamped from their own host time (``sample.t``) through the offset between the
 loop's clock and the LSL clock measured at start (``lsl.clock_offset``), so they line up with the
 rows. A free-running (synthetic) run maps simulated time the same way; its stamps then run ahead
@@ -189,7 +190,7 @@ class LslClock:
         if self.clock_at_t0 is None:
             self.clock_at_t0 = base
         elif base != self.base:
-            self.rebases.append({"from_t": round(sim_t, 6), "clock_at_t0": base})
+            self.rebases.append({"after_t": round(sim_t, 6), "clock_at_t0": base})
         self.base = base
 
     @property
@@ -461,14 +462,14 @@ class LslOutlets:
         self.markers = markers if markers is not None else MarkerOutlet(config, ctx)
         self.rows = 0
         self.device_samples = dict.fromkeys(self._devices, 0)
+        names = ["commands", "swarm", *(["signals"] if self.signals is not None else [])]
+        names += list(self._devices)
+        self._streams = {config.stream_name(n): config.source_id(n) for n in names}
+        self._streams[self.markers.name] = self.markers.source_id
 
     def streams(self) -> dict[str, str]:
         """Stream name -> source_id of every outlet of this run (the marker stream included)."""
-        names = ["commands", "swarm", *(["signals"] if self.signals is not None else [])]
-        names += list(self._devices)
-        out = {self.config.stream_name(n): self.config.source_id(n) for n in names}
-        out[self.markers.name] = self.markers.source_id
-        return out
+        return dict(self._streams)
 
     def wait_for_consumers(self, timeout_s: float) -> list[str]:
         """Wait until every outlet has a consumer (a recorder subscribed); the stream names that

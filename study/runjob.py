@@ -28,6 +28,8 @@ from devices.rig import DeviceRig, RunInput
 from sim.config import SimConfig
 from sim.course import Course, load_course
 from sim.simulation import RunSummary
+from study.labrecorder import LabRecorderSettings, RunRecording, plan_recording
+from study.lsl import MarkerOutlet
 from study.protocol import CALIBRATION, FREE_PRACTICE, Step
 from study.records import Participant, RecordError
 from study.runloop import RunLoop, RunLoopConfig, Snapshot
@@ -79,6 +81,8 @@ class RunJob:
         body_mapping: BodyMappingConfig | None = None,
         course: Course | None = None,
         expected_step: str | None = None,
+        markers: MarkerOutlet | None = None,
+        recorder: LabRecorderSettings | None = None,
     ) -> None:
         step = participant.next_step()
         if step is None or not step.is_run:
@@ -124,6 +128,19 @@ class RunJob:
             self.loop_config = RunLoopConfig.from_dict(
                 {**base.to_dict(), "paced": self.input.paced}
             )
+            # The lab's XDF recording of this run (LabRecorder), when LSL is on.
+            self.recording: RunRecording | None = None
+            if recorder is not None and recorder.enabled and self.loop_config.lsl.enabled:
+                self.recording = plan_recording(
+                    recorder,
+                    participant=participant.id,
+                    participant_folder=participant.folder,
+                    results_root=participant.folder.parent,
+                    run_dir=self.run_dir,
+                    course=self.course.id,
+                    interface=step.interface or "",
+                )
+            xdf = {"xdf": self.recording.describe()} if self.recording is not None else {}
             self.sim_run = Run.open(
                 self.run_dir,
                 self.course,
@@ -134,6 +151,7 @@ class RunJob:
                     "runloop": self.loop_config.to_dict(),
                     "mapping": self.input.mapping.describe(),
                     "input": self.input.describe(),
+                    **xdf,
                 },
                 kind=step.kind,
                 raw_columns=RunLoop.raw_columns(self.input.mapping),
@@ -145,6 +163,8 @@ class RunJob:
                 self.loop_config,
                 clock=self.input.clock,
                 stop=self._stop,
+                markers=markers,
+                recorder=self.recording,
             )
         except BaseException:
             rig.end_run()

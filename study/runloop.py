@@ -515,8 +515,8 @@ class RunLoop:
         A requested stop aborts the run (``aborted``, reason ``stop requested``). The run stays
         open: the caller closes it (and so its logger) afterwards.
         """
-        self.start()
         try:
+            self.start()  # inside: a recorder that fails to start still gets its shutdown
             if self.config.paced:
                 self._wait_for_source()
             clock, dt, cfg, stats = self._clock, self.dt, self.config, self.stats

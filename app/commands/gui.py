@@ -5,11 +5,13 @@ swarm-study gui --simulated      # laptop mode: simulated devices, the keyboard 
 swarm-study gui --synthetic      # a synthetic participant (autopilot) flies every run
 swarm-study gui --root DIR       # results root (default participants/)
 swarm-study gui --settings lab.toml   # the lab's devices, results root and protocol constants
+swarm-study gui --lsl            # LSL outlets on (lsl.enabled); --labrecorder bundled|remote
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import logging
 import os
 import sys
@@ -44,6 +46,15 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--no-headset", action="store_true", help="do not use the OpenXR headset")
     p.add_argument("--no-mirror", action="store_true", help="no desktop FPV mirror window")
     p.add_argument("--consent", type=Path, help="consent text file (default: newest shipped)")
+    p.add_argument(
+        "--lsl", action="store_true", help="lab streaming layer outlets on (overrides lsl.enabled)"
+    )
+    p.add_argument(
+        "--labrecorder",
+        choices=["off", "bundled", "remote"],
+        help="an XDF recording per run: the bundled LabRecorderCLI or the lab's LabRecorder "
+        "through its remote-control socket (overrides labrecorder.mode; turns LSL on)",
+    )
     p.add_argument(
         "--fast",
         action="store_true",
@@ -104,6 +115,12 @@ def run(args: argparse.Namespace) -> int:
     console: dict[str, Any] = {"consent_file": args.consent, "fpv_mirror": not args.no_mirror}
     if args.root is not None:
         console["root"] = args.root
+    if args.lsl or args.labrecorder in ("bundled", "remote"):
+        from study.runloop import RunLoopConfig
+
+        console["runloop"] = RunLoopConfig(lsl=dataclasses.replace(lab.lsl, enabled=True))
+    if args.labrecorder is not None:
+        console["labrecorder"] = dataclasses.replace(lab.labrecorder, mode=args.labrecorder)
     settings = ConsoleSettings.from_lab(lab, **console)
     app = QApplication.instance() or QApplication(sys.argv[:1])
     app.setApplicationName("swarm-study")

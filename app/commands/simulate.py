@@ -40,6 +40,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="time-out (s of sim time, at most a day)",
     )
     p.add_argument("--out", required=True, type=Path, help="folder that receives the run folder")
+    p.add_argument(
+        "--lsl",
+        action="store_true",
+        help="publish the run on lab streaming layer outlets (study.lsl; needs --interface body "
+        "or transmitter)",
+    )
     p.set_defaults(func=run)
 
 
@@ -60,6 +66,8 @@ def run(args: argparse.Namespace) -> int:
     config = SimConfig(n_agents=args.agents, max_duration=args.max_duration)
     stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%SZ")
     direct = args.interface == "direct"
+    if args.lsl and direct:
+        raise ConfigError("simulate --lsl", "needs --interface body or transmitter (the run loop)")
     who = args.pilot if direct else args.interface
     pilot = AutoPilot(
         course, seed=args.seed, noise=args.noise, lag_s=args.lag, n_agents=config.n_agents
@@ -96,7 +104,10 @@ def run(args: argparse.Namespace) -> int:
         with Run.open(
             run_dir, course, config, args.seed, meta, raw_columns=RunLoop.raw_columns(mapping)
         ) as sim_run:
-            loop = RunLoop(sim_run, source, mapping, RunLoopConfig(paced=False), clock=clock)
+            from study.lsl import LslConfig
+
+            loop_config = RunLoopConfig(paced=False, lsl=LslConfig(enabled=bool(args.lsl)))
+            loop = RunLoop(sim_run, source, mapping, loop_config, clock=clock)
             t0 = time.perf_counter()
             loop.run()
     summary = sim_run.summary()
