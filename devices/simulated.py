@@ -11,6 +11,11 @@
   response (``motor_tau_s``), slowly wandering noise, and, for the body, the coupling the paper
   reports (section V): leaning forward lowers the hands, partly uncorrected (``coupling``). A
   synthetic run therefore goes through the full device -> mapping -> sim pipeline.
+  Given an ``operator`` (:mod:`devices.operators`: the study's synthetic people, integral body
+  motion or separable thumbs), a twin takes the controls from it instead, in command space,
+  and inverts the device pipeline with :func:`device_value`; the body twin's coupling is then
+  :func:`lean_hand_drop` (hands held in front of the hip pivot), large enough at the paper's
+  lean angles to pass the hand-height deadzone.
 * :func:`synthetic_ranges` draws a participant's calibration from the spans of the paper's
   Table I; :func:`synthetic_calibration` captures the 13 poses from synthetic sample windows.
 
@@ -45,6 +50,7 @@ from devices.mapping import (
     denormalize,
     torso_hand_drop,
 )
+from devices.operators import Operator
 from devices.samples import BodySampleAssembler
 from devices.sources import Latest, SampleT
 from devices.taranis import ChannelMap, Sticks, decode_report, encode_report
@@ -372,6 +378,35 @@ class _Human:
         return self._y
 
 
+# Wishes smaller than this (in command units) a person does not act on: inside it the posture
+# or stick moves only within the device's deadzone, from neutral to the deadzone's edge, and the
+# delivered command rises from 0 at HUMAN_DEADBAND to the wish at twice it. The law is in command
+# space, so one operator delivers the same command through every device pipeline.
+HUMAN_DEADBAND = 0.04
+
+
+def device_value(c: float, lower: float, neutral: float, upper: float, deadzone: float) -> float:
+    """The raw device value (a posture or a stick position) a person holds for command ``c``
+    (in [-1, 1]) given the device's calibrated ``lower``/``neutral``/``upper`` and deadzone:
+    continuous in ``c``, and :func:`~devices.mapping.normalize` of it is 0 for
+    ``|c| <= HUMAN_DEADBAND``, ``2 (|c| - HUMAN_DEADBAND)`` up to twice that, and ``c`` beyond."""
+    a = abs(c)
+    if a <= HUMAN_DEADBAND:
+        return neutral + (c / HUMAN_DEADBAND) * deadzone
+    out = min(1.0, 2.0 * (a - HUMAN_DEADBAND) if a < 2 * HUMAN_DEADBAND else a)
+    return denormalize(math.copysign(out, c), lower, neutral, upper, deadzone)
+
+
+def lean_hand_drop(theta_deg: float, phi_deg: float, reach_m: float, torso_m: float) -> float:
+    """How far a lean lowers hands held ``reach_m`` in front of the hip pivot: the forward
+    lean swings them down by ``reach sin(theta)`` (leaning back raises them) and the shoulders
+    drop ``torso (1 - cos tilt)`` (:func:`~devices.mapping.torso_hand_drop`). At the paper's
+    lean angles (tens of degrees) this is several centimetres to decimetres: past the 0.05 m
+    deadzone of the hand-height command, the coupling the paper's participants reported."""
+    t = math.radians(max(-89.0, min(89.0, theta_deg)))
+    return reach_m * math.sin(t) + torso_hand_drop(theta_deg, phi_deg, torso_m)
+
+
 class SyntheticBodyParticipant:
     """A synthetic participant wearing the IMU, the headset and the two controllers.
 
@@ -398,6 +433,7 @@ class SyntheticBodyParticipant:
         coupling: float = 0.5,
         dt: float = 0.01,
         clock: Callable[[], float] = time.monotonic,
+        operator: Operator | None = None,
     ) -> None:
         if not 0.0 <= coupling <= 1.0:
             raise ConfigError("participant.coupling", f"must be in [0, 1], got {coupling!r}")
@@ -416,16 +452,28 @@ class SyntheticBodyParticipant:
         self.hands: TwinSource[ControllerSample] = TwinSource("hands", 1.0 / dt)
         self.body = BodySampleAssembler(self.imu, self.head, self.hands, self.incl, clock)
         self._human = _Human(lag_s, motor_tau_s, dt)
+        self.operator = operator
+        if operator is not None:
+            self.coupling = operator.model.coupling
         self.reset()
 
     def reset(self) -> None:
-        self.pilot.reset()
+        if self.operator is not None:
+            self.operator.reset()
+        else:
+            self.pilot.reset()
         self._human.reset()
         rng = np.random.default_rng(self.seed)
         # theta, phi (deg), head deviation (deg), hand height, separation (m)
         self._noise = _Wander(rng, 5, np.array([0.6, 0.6, 1.0, 0.006, 0.006]) * self.noise, 0.6)
 
     def describe(self) -> dict[str, Any]:
+        if self.operator is not None:
+            return {
+                "kind": self.name,
+                "operator": self.operator.describe(),
+                "ranges": self.ranges.to_dict(),
+            }
         return {
             "kind": self.name,
             "seed": self.seed,
@@ -435,6 +483,36 @@ class SyntheticBodyParticipant:
             "coupling": self.coupling,
             "ranges": self.ranges.to_dict(),
         }
+
+    def signals_from_command(self, c: list[float]) -> tuple[float, float, float, float, float]:
+        """The postures a person holds for command-space ``c`` (devices.operators): theta,
+        phi, head-yaw deviation, hand height (before the lean coupling) and separation."""
+        r, m = self.ranges, self.mapping
+        dz = m.deadzone_torso_deg
+        theta = device_value(c[0], r.theta_minus, 0.0, r.theta_plus, dz)
+        phi = device_value(c[1], r.phi_minus, 0.0, r.phi_plus, dz)
+        h = device_value(c[2], r.h_min, r.h0, r.h_max, m.deadzone_height_m)
+        dpsi = device_value(c[3], r.psi_left, 0.0, r.psi_right, m.deadzone_yaw_deg)
+        x = min(1.0, max(0.0, c[4]))
+        return theta, phi, dpsi, h, r.s_min + x * (r.s_max - r.s_min)
+
+    def _observe_operator(self, op: Operator, state: SwarmState | None) -> None:
+        c = op.step(state)
+        w = op.wander
+        theta, phi, dpsi, h, s = self.signals_from_command(
+            [c[0] + w[0], c[1] + w[1], c[2] + w[2], c[3] + w[3], c[4] + 0.5 * w[4]]
+        )
+        theta = min(85.0, max(-85.0, theta))
+        phi = min(85.0, max(-85.0, phi))
+        if self.mapping.hand_height_relative_to_torso:
+            h -= torso_hand_drop(theta, phi, self.mapping.torso_length_m)
+        else:
+            drop = lean_hand_drop(theta, phi, op.model.hand_reach_m, self.mapping.torso_length_m)
+            h -= self.coupling * drop
+        t = self._clock()
+        self.imu.put(ImuSample(t, t, quat_wxyz=self.incl.orientation_wxyz(theta, phi)))
+        self.head.put(HeadSample(t, wrap_deg(self.ranges.psi0 - dpsi)))
+        self.hands.put(ControllerSample(t, (0.3, s / 2, h), (0.3, -s / 2, h)))
 
     def wanted_signals(self, u: np.ndarray) -> np.ndarray:
         """The inverse of the body mapping (before smoothing) for command ``u``."""
@@ -450,6 +528,9 @@ class SyntheticBodyParticipant:
         return np.array([theta, phi, dpsi, h, s])
 
     def observe(self, state: SwarmState | None) -> None:
+        if self.operator is not None:
+            self._observe_operator(self.operator, state)
+            return
         u = self.pilot.command(state)
         sig = self._human.step(self.wanted_signals(u), self.dt) + self._noise.step(self.dt)
         theta = float(np.clip(sig[0], -85.0, 85.0))
@@ -488,10 +569,17 @@ class SyntheticTransmitterParticipant:
         report_length: int = 19,
         dt: float = 0.01,
         clock: Callable[[], float] = time.monotonic,
+        operator: Operator | None = None,
+        hand_smoothing_s: float = 0.0,
     ) -> None:
         if noise < 0:
             raise ConfigError("participant.noise", "must be >= 0")
+        if not 0.0 <= hand_smoothing_s <= 5.0:
+            raise ConfigError("participant.hand_smoothing_s", "must be in [0, 5] s")
         self.pilot = pilot
+        self.operator = operator
+        self.hand_smoothing_s = hand_smoothing_s
+        self._smooth_a = 1.0 - math.exp(-dt / hand_smoothing_s) if hand_smoothing_s > 0 else 1.0
         self.mapping = mapping or TransmitterMappingConfig()
         self.channels = channels or ChannelMap()
         self.seed, self.noise, self.dt = seed, noise, dt
@@ -505,10 +593,14 @@ class SyntheticTransmitterParticipant:
         self.reset()
 
     def reset(self) -> None:
-        self.pilot.reset()
+        if self.operator is not None:
+            self.operator.reset()
+        else:
+            self.pilot.reset()
         self._human.reset()
         rng = np.random.default_rng(self.seed)
         self._noise = _Wander(rng, 5, np.full(5, 0.01 * self.noise), 0.3)
+        self._held: list[float] | None = None
 
     @property
     def paused(self) -> bool:
@@ -520,6 +612,14 @@ class SyntheticTransmitterParticipant:
         self._newest.paused = value
 
     def describe(self) -> dict[str, Any]:
+        if self.operator is not None:
+            return {
+                "kind": self.name,
+                "operator": self.operator.describe(),
+                "hand_smoothing_s": self.hand_smoothing_s,
+                "report_length": self.report_length,
+                "channels": self.channels.to_dict(),
+            }
         return {
             "kind": self.name,
             "seed": self.seed,
@@ -529,6 +629,36 @@ class SyntheticTransmitterParticipant:
             "report_length": self.report_length,
             "channels": self.channels.to_dict(),
         }
+
+    def sticks_from_command(self, c: list[float]) -> Sticks:
+        """The stick and knob positions a person holds for command-space ``c``
+        (devices.operators): forward, lateral, throttle, yaw, knob."""
+        m = self.mapping
+        d = m.deadzone
+        return Sticks(
+            device_value(c[0], -1.0, 0.0, 1.0, d),
+            device_value(c[1], -1.0, 0.0, 1.0, d),
+            device_value(c[2], -1.0, 0.0, 1.0, m.throttle_deadzone),
+            device_value(c[3], -1.0, 0.0, 1.0, d),
+            2.0 * min(1.0, max(0.0, c[4])) - 1.0,
+        )
+
+    def _operator_sticks(self, op: Operator, state: SwarmState | None) -> Sticks:
+        c = op.step(state)
+        w = op.wander
+        want = [c[0] + w[0], c[1] + w[1], c[2] + w[2], c[3] + w[3], c[4] + 0.5 * w[4]]
+        if self.hand_smoothing_s > 0:
+            # An integral operator on sticks moves them through the body mapping's filter
+            # (see synthetic_participant): the same person, the same delivered commands.
+            held = self._held
+            if held is None:
+                held = list(want)
+            else:
+                a = self._smooth_a
+                held = [held[k] + a * (want[k] - held[k]) for k in range(5)]
+            self._held = held
+            want = held
+        return self.sticks_from_command(want)
 
     def wanted_sticks(self, u: np.ndarray) -> np.ndarray:
         m = self.mapping
@@ -545,10 +675,13 @@ class SyntheticTransmitterParticipant:
         )
 
     def observe(self, state: SwarmState | None) -> None:
-        u = self.pilot.command(state)
-        st = self._human.step(self.wanted_sticks(u), self.dt) + self._noise.step(self.dt)
-        st = np.clip(st, -1.0, 1.0)
-        sticks = Sticks(*(float(v) for v in st))
+        if self.operator is not None:
+            sticks = self._operator_sticks(self.operator, state)
+        else:
+            u = self.pilot.command(state)
+            st = self._human.step(self.wanted_sticks(u), self.dt) + self._noise.step(self.dt)
+            st = np.clip(st, -1.0, 1.0)
+            sticks = Sticks(*(float(v) for v in st))
         report = encode_report(self.channels.axes(sticks), length=self.report_length)
         decoded = decode_report(report)
         assert decoded is not None  # encode_report only makes lengths the decoder accepts

@@ -9,26 +9,36 @@ For each of ``n`` synthetic participants the demo
    synthetic sample windows of ranges drawn from the paper's Table I, then per block free
    practice, the unrecorded practice traversal, the two recorded runs, NASA-TLX and SUS, and
    finally the final questions;
-3. flies every run through the full pipeline: :class:`sim.pilot.AutoPilot` -> the synthetic
-   participant of the interface (postures or stick positions, with reaction lag, motor response,
-   wandering noise and, for the body, the lean-lowers-hands coupling) -> the real device
-   mapping (the body mapping uses the *captured* calibration) -> the free-running
+3. flies every run through the full pipeline (:func:`fly_synthetic_run`, the public entry
+   point for one run): the planner :class:`sim.pilot.AutoPilot` at the person's speed -> the
+   person's operator for the interface (:mod:`devices.operators`: integral body motion with the
+   lean-lowers-hands coupling, or two thumbs and a finger that correct in bursts and switch
+   between controls) -> the device twin (postures, or stick positions in HID reports) -> the
+   real device mapping (the body mapping uses the *captured* calibration) -> the free-running
    :class:`~study.runloop.RunLoop` -> :class:`~sim.simulation.Simulation` -> the run logger;
 
 and then runs the analysis into ``DIR/report``. Every file carries ``"synthetic": true``.
+
+The known truth is ``DemoSettings.effects`` (:mod:`study.effects`, ``--effects paper|none|
+FILE.toml``): every difference between the interfaces comes from its named parameters. A
+participant has a skill shared by both interfaces, learns across the runs flown (whatever the
+interface; the condition order is counterbalanced) and tires within a block.
 
 Participants run in parallel worker processes (``workers``, default the number of CPUs, at most
 2 per core pair); everything a participant does is seeded from ``(seed, participant number)``,
 so the data do not depend on the number of workers or their scheduling (only wall-clock
 timestamps and the run ids built from them differ between two demos).
 
-The synthetic responder is a toy model, stated here so nobody mistakes it for a finding: TLX
-ratings scatter around a per-participant base; physical demand grows with how much the delivered
-commands were used times an interface cost (moving the torso and arms = 1, thumbs = 0.15);
-effort, frustration and (poor) performance grow with crashes and disconnections; pairwise choices
-favour the higher-rated subscale with probability 0.8; SUS scatters around a per-participant
-level; the preferred interface is the one with the better SUS minus TLX balance (neutral when
-close), the motion-sickness answer is random.
+The questionnaire answers follow from the operator's state (:class:`SyntheticResponder` with
+the effects' :class:`~study.effects.ResponderModel`): physical demand from the fatigue of the
+postures held, mental and temporal demand from corrections and control switches per minute,
+frustration and (poor) performance from crashes, disconnections and missed stars; SUS from the
+same state; pairwise TLX choices favour the higher-rated subscale; the preferred interface is
+the one with the better SUS minus TLX balance (neutral when close); the motion-sickness answer
+is random. It is a model, stated here so nobody mistakes it for a finding.
+
+:func:`quick_outcomes` is the cut-down study (recorded runs straight into the participant
+table, no records or report) for tests and planning.
 """
 
 from __future__ import annotations
@@ -52,6 +62,8 @@ from core.errors import ConfigError
 from core.kinds import Interface
 from devices.calibration import Calibration, CalibrationRanges
 from devices.mapping import BodyMapping, TransmitterMapping
+from devices.mapping_config import BodyMappingConfig
+from devices.operators import Operator
 from devices.simulated import (
     SyntheticBodyParticipant,
     SyntheticTransmitterParticipant,
@@ -62,12 +74,15 @@ from devices.simulated import (
 from sim.config import SimConfig
 from sim.course import Course, load_course
 from sim.pilot import AutoPilot, PilotSettings
+from study.effects import Effects, ResponderModel
+from study.effects import paper as paper_effects
 from study.protocol import (
     CALIBRATION,
     CONSENT,
     DEMOGRAPHICS,
     FINAL,
     FREE_PRACTICE,
+    RECORDED_RUN,
     SUS,
     TLX,
     ProtocolSettings,
@@ -88,7 +103,7 @@ from study.runloop import RunLoop, RunLoopConfig
 from study.runs import FREE_PRACTICE_END, Run
 
 if TYPE_CHECKING:
-    from sim.swarm import SwarmState
+    from sim.simulation import RunSummary
 
 log = logging.getLogger(__name__)
 
@@ -106,7 +121,13 @@ class DemoSettings:
     workers: int = 0  # 0: one per CPU (at most the number of participants)
     free_practice_s: float = 5.0  # sim seconds of free practice per block
     max_duration_s: float = 300.0  # a run not finished by then ends as a timeout
+    # The demo's simulation tick (s). 0.02 (50 Hz), not the console's 0.01: with paper-scale
+    # run times (~90-120 s) 100 Hz takes the whole study past the 60 s bar on two cores. The
+    # operators perceive at 50 Hz anyway and the command measures are rates per second (see
+    # the README's demo notes); 0.01 reproduces the console's rate.
+    dt: float = 0.02
     protocol: ProtocolSettings = field(default_factory=ProtocolSettings)
+    effects: Effects = field(default_factory=paper_effects)  # the known truth (study.effects)
 
     def __post_init__(self) -> None:
         if not isinstance(self.participants, int) or not 1 <= self.participants <= 999:
@@ -117,6 +138,10 @@ class DemoSettings:
             raise ConfigError("free_practice_s", "must be in (0, 600] s")
         if not 10 <= self.max_duration_s <= 3600:
             raise ConfigError("max_duration_s", "must be in [10, 3600] s")
+        if not 0.005 <= self.dt <= 0.05:
+            raise ConfigError("dt", f"must be in [0.005, 0.05] s, got {self.dt!r}")
+        if not isinstance(self.effects, Effects):
+            raise ConfigError("effects", "must be an Effects (study.effects.load)")
 
 
 @dataclass
@@ -139,11 +164,11 @@ class DemoResult:
 
 @dataclass(frozen=True)
 class Traits:
+    """A synthetic person, drawn once (:func:`draw_traits`) and shared by both interfaces."""
+
     number: int
     seed: int
-    pilot_speed: float  # factor on the autopilot's cruise, gate and corner speeds
-    body: dict[str, Any]  # SyntheticBodyParticipant's keyword arguments
-    transmitter: dict[str, Any]  # SyntheticTransmitterParticipant's
+    skill_z: float  # standard-normal skill; the speed factor is effects.participant's
     tlx_base: dict[str, float]
     sus_level: float
     age: int
@@ -153,7 +178,10 @@ class Traits:
 MAX_INVALID_ATTEMPTS = 3  # invalid runs of one step before the demo keeps the last one
 
 
-def draw_traits(seed: int, number: int) -> Traits:
+def draw_traits(seed: int, number: int, effects: Effects | None = None) -> Traits:
+    """Participant ``number`` of the demo with ``seed``: everything about the person that does
+    not depend on the interface (skill, the questionnaire bases, demographics)."""
+    responder = (effects or paper_effects()).responder
     rng = np.random.default_rng(np.random.SeedSequence([seed, number]))
     answers = {}
     for item in DEMOGRAPHIC_CHOICES:
@@ -166,20 +194,9 @@ def draw_traits(seed: int, number: int) -> Traits:
     return Traits(
         number=number,
         seed=int(rng.integers(0, 2**31 - 1)),
-        pilot_speed=float(rng.uniform(0.85, 1.15)),
-        body={
-            "noise": float(rng.uniform(0.5, 1.5)),
-            "lag_s": float(rng.uniform(0.10, 0.25)),
-            "motor_tau_s": float(rng.uniform(0.06, 0.15)),
-            "coupling": float(rng.uniform(0.3, 0.7)),
-        },
-        transmitter={
-            "noise": float(rng.uniform(0.5, 1.5)),
-            "lag_s": float(rng.uniform(0.15, 0.30)),
-            "motor_tau_s": float(rng.uniform(0.05, 0.12)),
-        },
-        tlx_base={k: float(rng.uniform(15, 60)) for k in TLX_KEYS},
-        sus_level=float(rng.uniform(0.45, 0.85)),
+        skill_z=float(rng.standard_normal()),
+        tlx_base={k: float(rng.uniform(responder.base_low, responder.base_high)) for k in TLX_KEYS},
+        sus_level=float(rng.uniform(0.6, 0.85)),
         age=int(np.clip(round(rng.normal(22.4, 4.0)), 19, 35)),
         demographics=answers,
     )
@@ -190,10 +207,13 @@ def _round5(v: float) -> int:
 
 
 class SyntheticResponder:
-    """Answers the questionnaires from the traits and what happened in the block's runs."""
+    """Answers the questionnaires from the traits and what the operator went through in the
+    block's recorded runs (fatigue, corrections, switches, crashes and disconnections, missed
+    stars), by the :class:`~study.effects.ResponderModel` of the demo's effects."""
 
-    def __init__(self, traits: Traits) -> None:
+    def __init__(self, traits: Traits, model: ResponderModel | None = None) -> None:
         self.traits = traits
+        self.model = model or ResponderModel()
         self.rng = np.random.default_rng(np.random.SeedSequence([traits.seed, 7]))
         self.block_runs: dict[str, list[dict[str, float]]] = {"body": [], "transmitter": []}
         self.scores: dict[str, dict[str, float]] = {}
@@ -204,35 +224,63 @@ class SyntheticResponder:
     def demographics(self) -> Demographics:
         return Demographics(self.traits.age, dict(self.traits.demographics))
 
+    def _state(self, interface: str) -> dict[str, float]:
+        runs = self.block_runs[interface]
+        keys = ("fatigue", "corrections_per_min", "switches_per_min", "trouble", "missed")
+        if not runs:
+            return dict.fromkeys(keys, 0.0)
+        return {k: float(np.mean([r.get(k, 0.0) for r in runs])) for k in keys}
+
     def tlx(self, interface: str) -> TLXResponse:
-        runs = self.block_runs[interface] or [{"usage": 0.3, "trouble": 0.0, "missed": 0.5}]
-        usage = float(np.mean([r["usage"] for r in runs]))
-        trouble = float(np.mean([r["trouble"] for r in runs]))
-        missed = float(np.mean([r["missed"] for r in runs]))
-        cost = 1.0 if interface == Interface.BODY else 0.15
+        m = self.model
+        st = self._state(interface)
+        fat, corr, sw = st["fatigue"], st["corrections_per_min"], st["switches_per_min"]
+        trouble, missed = st["trouble"], st["missed"]
         base = self.traits.tlx_base
         n = self.rng.normal
+        sd = m.tlx_sd
         ratings = {
-            "mental": _round5(base["mental"] + 4 * trouble + n(0, 8)),
-            "physical": _round5(base["physical"] * 0.5 + 160 * cost * usage + n(0, 8)),
-            "temporal": _round5(base["temporal"] + n(0, 8)),
-            "performance": _round5(base["performance"] * 0.6 + 40 * missed + 3 * trouble + n(0, 8)),
-            "effort": _round5(base["effort"] + 60 * cost * usage + 3 * trouble + n(0, 8)),
-            "frustration": _round5(base["frustration"] + 5 * trouble + n(0, 8)),
-        }
+            "mental": _round5(
+                base["mental"] + m.mental_per_correction * corr + m.mental_per_switch * sw
+                + n(0, sd)
+            ),
+            "physical": _round5(0.5 * base["physical"] + m.physical_per_fatigue * fat + n(0, sd)),
+            "temporal": _round5(base["temporal"] + m.temporal_per_correction * corr + n(0, sd)),
+            "performance": _round5(
+                0.6 * base["performance"] + m.performance_per_missed * missed
+                + m.performance_per_trouble * trouble + n(0, sd)
+            ),
+            "effort": _round5(
+                base["effort"] + m.effort_per_fatigue * fat + m.effort_per_correction * corr
+                + n(0, sd)
+            ),
+            "frustration": _round5(
+                base["frustration"] + m.frustration_per_trouble * trouble
+                + m.frustration_per_switch * sw + n(0, sd)
+            ),
+        }  # fmt: skip
         pairs = tlx_pair_order(self.rng)
         choices = []
         for a, b in pairs:
             hi, lo = (a, b) if ratings[a] >= ratings[b] else (b, a)
             if ratings[a] == ratings[b]:
                 hi, lo = (a, b) if self.rng.random() < 0.5 else (b, a)
-            choices.append(hi if self.rng.random() < 0.8 else lo)
+            choices.append(hi if self.rng.random() < m.choice_consistency else lo)
         resp = TLXResponse(ratings, pairs, choices)
         self.scores.setdefault(interface, {})["tlx"] = resp.score().weighted
         return resp
 
     def sus(self, interface: str) -> SUSResponse:
-        level = float(np.clip(self.traits.sus_level + self.rng.normal(0, 0.1), 0, 1))
+        m = self.model
+        st = self._state(interface)
+        level = (
+            self.traits.sus_level
+            - m.sus_per_fatigue * st["fatigue"]
+            - m.sus_per_switch * st["switches_per_min"]
+            - m.sus_per_correction * st["corrections_per_min"]
+            + self.rng.normal(0, m.sus_sd)
+        )
+        level = float(np.clip(level, 0, 1))
         answers = []
         for i in range(10):
             x = 1 + 4 * level if i % 2 == 0 else 5 - 4 * level
@@ -242,15 +290,158 @@ class SyntheticResponder:
         return resp
 
     def final(self) -> FinalResponse:
+        """The preferred interface: the better SUS minus half the weighted TLX (neutral when
+        the two are within the responder's band); motion sickness: the interface with more
+        yaw-driven view rotation is not modelled, so the answer is drawn at random."""
         bal = {k: v.get("sus", 50) - 0.5 * v.get("tlx", 50) for k, v in self.scores.items()}
         diff = bal.get("body", 0.0) - bal.get("transmitter", 0.0) + self.rng.normal(0, 5)
-        pref = "neutral" if abs(diff) < 5 else ("body" if diff > 0 else "transmitter")
+        band = self.model.neutral_band
+        pref = "neutral" if abs(diff) < band else ("body" if diff > 0 else "transmitter")
         sick = str(self.rng.choice(["body", "transmitter", "neutral"], p=[0.35, 0.3, 0.35]))
         return FinalResponse(pref, sick, "")
 
 
 # ----------------------------------------------------------------------------------------------
 # Flying one run
+
+
+@dataclass
+class FlownRun:
+    """What :func:`fly_synthetic_run` returns: the run folder (``samples.csv``, ``events.csv``,
+    ``meta.json``; :func:`study.metrics.compute_metrics` reads it), the simulation's summary
+    and what the operator went through (:meth:`devices.operators.Operator.activity`)."""
+
+    run_dir: Path
+    summary: RunSummary
+    activity: dict[str, float]
+    fatigue_end: float  # the operator's fatigue at the end (the next run of the block starts there)
+
+    @property
+    def outcome(self) -> str:
+        return str(self.summary.outcome)
+
+    def responder_summary(self) -> dict[str, float]:
+        s = self.summary
+        return {
+            **self.activity,
+            "trouble": float(s.crashes + s.disconnections),
+            "missed": 1.0 - s.stars / max(s.stars_total, 1),
+        }
+
+
+def participant_ranges(traits: Traits) -> CalibrationRanges:
+    """The participant's true ranges of motion (drawn from the paper's Table I)."""
+    return synthetic_ranges(np.random.default_rng(np.random.SeedSequence([traits.seed, 1])))
+
+
+def synthetic_participant(
+    interface: str,
+    traits: Traits,
+    planner: AutoPilot,
+    *,
+    effects: Effects,
+    seed: int,
+    clock: VirtualClock,
+    dt: float,
+    true_ranges: CalibrationRanges | None = None,
+    captured: CalibrationRanges | None = None,
+    fatigue: float = 0.0,
+) -> tuple[Any, Any, Operator]:
+    """The device twin of ``interface`` driven by the participant's operator, and the mapping
+    that reads it. The body moves within its true ranges and is read through the captured
+    calibration, as with a person; an integral operator on the transmitter moves the sticks
+    through the body mapping's filter (study.effects, preset ``none``)."""
+    model = effects.operator(interface)
+    op = Operator(model, planner, seed=seed, dt=dt, initial_fatigue=fatigue)
+    if interface == Interface.BODY:
+        true = true_ranges or participant_ranges(traits)
+        cal = captured or synthetic_calibration(true, seed=traits.seed).validate()
+        source: Any = SyntheticBodyParticipant(
+            planner, true, seed=seed, clock=clock, dt=dt, operator=op
+        )
+        return source, BodyMapping(cal), op
+    if interface == Interface.TRANSMITTER:
+        smoothing = BodyMappingConfig().smoothing_tau_s if model.style == "integral" else 0.0
+        source = SyntheticTransmitterParticipant(
+            planner, seed=seed, clock=clock, dt=dt, operator=op, hand_smoothing_s=smoothing
+        )
+        return source, TransmitterMapping(), op
+    raise ConfigError("interface", f"must be body or transmitter, got {interface!r}")
+
+
+def fly_synthetic_run(
+    run_dir: Path | str,
+    course: Course,
+    interface: str,
+    traits: Traits,
+    *,
+    seed: int,
+    effects: Effects | None = None,
+    kind: str = RECORDED_RUN,
+    runs_before: int = 0,
+    fatigue: float = 0.0,
+    true_ranges: CalibrationRanges | None = None,
+    captured: CalibrationRanges | None = None,
+    max_duration_s: float = 300.0,
+    free_practice_s: float = 5.0,
+    dt: float = 0.02,
+    meta: dict[str, Any] | None = None,
+) -> FlownRun:
+    """Fly ONE synthetic run into the new folder ``run_dir`` and return it (the public entry
+    point of the synthetic study; ``swarm-study power`` builds on it).
+
+    ``traits`` is the person (:func:`draw_traits`), ``interface`` ``body`` or ``transmitter``,
+    ``seed`` the run's seed (simulation, planner and operator); ``runs_before`` (runs flown
+    before, for the learning effect) and ``fatigue`` (carried over within a block) complete
+    the person's state. Everything the run does follows from these arguments and ``effects``
+    (default the paper preset): the same arguments give the same samples. The pipeline is the
+    study's: planner (:class:`sim.pilot.AutoPilot` at the person's speed) -> operator
+    (:mod:`devices.operators`) -> device twin -> the real mapping -> :class:`RunLoop` ->
+    simulation -> run logger. ``kind`` is the protocol step kind (free practice flies
+    ``free_practice_s`` and ends); ``dt`` the simulation tick (the demo's 50 Hz by default).
+    """
+    effects = effects or paper_effects()
+    config = SimConfig(max_duration=max_duration_s, dt=dt)
+    model = effects.operator(interface)
+    run_z = float(np.random.default_rng(np.random.SeedSequence([seed, 3])).standard_normal())
+    f = model.speed * effects.participant.speed_factor(traits.skill_z, runs_before, run_z)
+    ps = PilotSettings()
+    g = model.gain
+    ps = replace(
+        ps, cruise_speed=ps.cruise_speed * f, gate_speed=ps.gate_speed * f,
+        corner_speed=ps.corner_speed * f, yaw_gain=ps.yaw_gain * g, z_gain=ps.z_gain * g,
+        cross_gain=ps.cross_gain * g,
+    )  # fmt: skip
+    planner = AutoPilot(course, seed=seed, settings=ps, n_agents=config.n_agents, dt=config.dt)
+    clock = VirtualClock()
+    source, mapping, op = synthetic_participant(
+        interface, traits, planner, effects=effects, seed=seed, clock=clock, dt=config.dt,
+        true_ranges=true_ranges, captured=captured, fatigue=fatigue,
+    )  # fmt: skip
+    extra = {
+        "participant_model": source.describe(),
+        "mapping": mapping.describe(),
+        "pilot": {"kind": "auto", "speed_factor": f, "seed": seed},
+        "effects": effects.name,
+        "runloop": {"paced": False},
+        **(meta or {}),
+    }
+    with Run.open(
+        Path(run_dir), course, config, seed, extra, kind=kind,
+        raw_columns=RunLoop.raw_columns(mapping),
+    ) as sim_run:  # fmt: skip
+        loop = RunLoop(sim_run, source, mapping, RunLoopConfig(paced=False), clock=clock)
+        if kind == FREE_PRACTICE:
+            loop.run(max_ticks=round(free_practice_s / config.dt))
+            sim_run.end(FREE_PRACTICE_END)
+        else:
+            loop.run()
+    return FlownRun(Path(run_dir), sim_run.summary(), op.activity(), op.fatigue)
+
+
+def run_seed_of(traits: Traits, step_index: int) -> int:
+    """The seed of the participant's run at protocol step ``step_index``."""
+    return int(np.random.SeedSequence([traits.seed, step_index]).generate_state(1)[0] % (2**31 - 1))
 
 
 def fly_run(
@@ -261,92 +452,32 @@ def fly_run(
     captured: CalibrationRanges | None,
     courses: dict[str, Course],
     settings: DemoSettings,
+    runs_before: int = 0,
+    fatigue: float = 0.0,
 ) -> dict[str, Any]:
-    """One run step through the full device -> mapping -> sim pipeline; completes the step."""
+    """One run step of a registered participant (:func:`fly_synthetic_run` into the run slot
+    the record gives); completes the step."""
     course_id = step.course_of()
     course = courses[course_id] if course_id in courses else load_course(course_id)
     courses.setdefault(course_id, course)
-    config = SimConfig(max_duration=settings.max_duration_s)
     k = p.protocol.steps.index(step)
-    run_seed = int(np.random.SeedSequence([traits.seed, k]).generate_state(1)[0] % (2**31 - 1))
-    clock = VirtualClock()
-    ps = PilotSettings()
-    f = traits.pilot_speed
-    ps = replace(
-        ps, cruise_speed=ps.cruise_speed * f, gate_speed=ps.gate_speed * f,
-        corner_speed=ps.corner_speed * f,
+    if step.interface == Interface.BODY and captured is None:
+        raise RecordError(f"{p.id}: body run before calibration")
+    slot = p.begin_run({})
+    flown = fly_synthetic_run(
+        slot.path, course, step.interface_of(), traits, seed=run_seed_of(traits, k),
+        effects=settings.effects, kind=step.kind, runs_before=runs_before, fatigue=fatigue,
+        true_ranges=true_ranges, captured=captured, max_duration_s=settings.max_duration_s,
+        free_practice_s=settings.free_practice_s, dt=settings.dt, meta=slot.meta,
     )  # fmt: skip
-    pilot = AutoPilot(course, seed=run_seed, settings=ps, n_agents=config.n_agents, dt=config.dt)
-    if step.interface == Interface.BODY:
-        if captured is None:
-            raise RecordError(f"{p.id}: body run before calibration")
-        source: Any = SyntheticBodyParticipant(
-            pilot, true_ranges, seed=run_seed, clock=clock, dt=config.dt, **traits.body
-        )
-        mapping: Any = BodyMapping(captured)
-    else:
-        source = SyntheticTransmitterParticipant(
-            pilot, seed=run_seed, clock=clock, dt=config.dt, **traits.transmitter
-        )
-        mapping = TransmitterMapping()
-    extra = {
-        "participant_model": source.describe(),
-        "mapping": mapping.describe(),
-        "pilot": {"kind": "auto", "speed_factor": f, "seed": run_seed},
-        "runloop": {"paced": False},
-    }
-    slot = p.begin_run(extra)
-    metered = _Metered(source)
-    with Run.open(
-        slot.path,
-        course,
-        config,
-        run_seed,
-        slot.meta,
-        kind=step.kind,
-        raw_columns=RunLoop.raw_columns(mapping),
-    ) as sim_run:
-        loop = RunLoop(sim_run, metered, mapping, RunLoopConfig(paced=False), clock=clock)
-        if step.kind == FREE_PRACTICE:
-            loop.run(max_ticks=round(settings.free_practice_s / config.dt))
-            sim_run.end(FREE_PRACTICE_END)
-        else:
-            loop.run()
-    summary = sim_run.summary()
-    usage = metered.usage
     completed = p.finish_run(slot.run_id)
     return {
         "run_id": slot.run_id,
         "completed": completed,
-        "outcome": summary.outcome,
-        "usage": usage,
-        "trouble": float(summary.crashes + summary.disconnections),
-        "missed": 1.0 - summary.stars / max(summary.stars_total, 1),
+        "outcome": flown.outcome,
+        "fatigue_end": flown.fatigue_end,
+        **flown.responder_summary(),
     }
-
-
-class _Metered:
-    """Passes a synthetic participant through to the run loop and averages the magnitude of the
-    delivered commands it observes (mean of |v|/10 over the three velocities and |yaw|/48)."""
-
-    def __init__(self, source: Any) -> None:
-        self.source = source
-        self.name = source.name
-        self._sum = 0.0
-        self._n = 0
-
-    def latest(self) -> Any:
-        return self.source.latest()
-
-    def observe(self, state: SwarmState) -> None:
-        f, lat, v, y, _ = state.u.tolist()
-        self._sum += (abs(f) + abs(lat) + abs(v)) / 10.0 + abs(y) / 48.0
-        self._n += 1
-        self.source.observe(state)
-
-    @property
-    def usage(self) -> float:
-        return self._sum / (4 * self._n) if self._n else 0.0
 
 
 def run_participant(root: str, pid: str, seed: int, number: int, settings: DemoSettings) -> dict:
@@ -354,9 +485,10 @@ def run_participant(root: str, pid: str, seed: int, number: int, settings: DemoS
     cpu0 = time.process_time()
     p = ResultsRoot(root).open(pid)
     p.recover()
-    traits = draw_traits(seed, number)
-    responder = SyntheticResponder(traits)
-    true_ranges = synthetic_ranges(np.random.default_rng(np.random.SeedSequence([traits.seed, 1])))
+    traits = draw_traits(seed, number, settings.effects)
+    responder = SyntheticResponder(traits, settings.effects.responder)
+    true_ranges = participant_ranges(traits)
+    fatigue = {"body": 0.0, "transmitter": 0.0}  # carried from run to run within a block
     captured: CalibrationRanges | None = None
     courses: dict[str, Course] = {}
     outcomes: dict[str, int] = {}
@@ -376,7 +508,12 @@ def run_participant(root: str, pid: str, seed: int, number: int, settings: DemoS
                 cal_file = p.completed_file("calibration")
                 if cal_file is not None:
                     captured = Calibration.from_dict(cal_file).validate()
-            res = fly_run(p, step, traits, true_ranges, captured, courses, settings)
+            iface = step.interface_of()
+            res = fly_run(
+                p, step, traits, true_ranges, captured, courses, settings,
+                runs_before=n_runs, fatigue=fatigue[iface],
+            )  # fmt: skip
+            fatigue[iface] = res["fatigue_end"]
             n_runs += 1
             outcomes[res["outcome"]] = outcomes.get(res["outcome"], 0) + 1
             if not res["completed"]:
@@ -406,6 +543,94 @@ def run_participant(root: str, pid: str, seed: int, number: int, settings: DemoS
         "outcomes": outcomes,
         "cpu_s": time.process_time() - cpu0,
     }
+
+
+# ----------------------------------------------------------------------------------------------
+# A quick synthetic study: recorded runs only, straight into the statistics
+
+
+def _quick_participant(
+    seed: int, number: int, effects: Effects, course_id: str, runs: int, dt: float, tmp: str
+) -> list[dict[str, Any]]:
+    """One participant of :func:`quick_outcomes`: ``runs`` recorded runs per interface in the
+    counterbalanced order, each flown, measured and deleted; the block's questionnaires from
+    the responder. Rows as ``participants.csv`` holds them."""
+    import shutil
+
+    from study.metrics import compute_metrics
+
+    traits = draw_traits(seed, number, effects)
+    responder = SyntheticResponder(traits, effects.responder)
+    course = load_course(course_id)
+    true = participant_ranges(traits)
+    captured = synthetic_calibration(true, seed=traits.seed).validate()
+    order = ("body", "transmitter") if (seed + number) % 2 else ("transmitter", "body")
+    rows: list[dict[str, Any]] = []
+    runs_before = 0
+    for b, iface in enumerate(order):
+        fatigue = 0.0
+        per_run = []
+        runs_before += 2  # the block's free practice and practice traversal
+        for r in range(runs):
+            run_dir = Path(tmp) / f"P{number:02d}_{iface}_{r}"
+            flown = fly_synthetic_run(
+                run_dir, course, iface, traits, seed=run_seed_of(traits, 100 * b + r),
+                effects=effects, runs_before=runs_before, fatigue=fatigue, true_ranges=true,
+                captured=captured, dt=dt,
+            )  # fmt: skip
+            fatigue = flown.fatigue_end
+            runs_before += 1
+            per_run.append(compute_metrics(run_dir, course).flat())
+            responder.note_run(iface, flown.responder_summary())
+            shutil.rmtree(run_dir, ignore_errors=True)
+        tlx = responder.tlx(iface).score()
+        row: dict[str, Any] = {"participant": f"P{number:02d}", "interface": iface}
+        for key in per_run[0]:
+            vals = [pr[key] for pr in per_run]
+            if all(isinstance(v, int | float) and not isinstance(v, bool) for v in vals):
+                row[key] = float(np.mean(vals))
+        row["tlx_weighted"] = tlx.weighted
+        for k, v in tlx.ratings.items():
+            row[f"tlx_{k}"] = float(v)
+        row["sus"] = responder.sus(iface).score()
+        rows.append(row)
+    return rows
+
+
+def quick_outcomes(
+    seed: int,
+    effects: Effects | None = None,
+    *,
+    participants: int = 14,
+    runs: int = 1,
+    course_id: str = "course1",
+    dt: float = 0.02,
+    workers: int = 1,
+) -> Any:
+    """A synthetic study cut to what the statistics need, for tests and planning: per
+    participant ``runs`` recorded runs per interface on ``course_id`` (the protocol's order
+    counterbalanced, the learning effect and the block's fatigue as in the demo), their
+    metrics and the block's TLX and SUS from the responder; no records, practice runs or
+    report. Returns the participant-level table (a pandas DataFrame with ``participant``,
+    ``interface`` and one column per measure) that :func:`study.stats.compare` takes.
+    Participants run in ``workers`` processes; the table depends only on the arguments."""
+    import tempfile
+
+    import pandas as pd
+
+    effects = effects or paper_effects()
+    rows: list[dict[str, Any]] = []
+    with tempfile.TemporaryDirectory(prefix="swarm-quick-") as tmp:
+        args = [(seed, i, effects, course_id, runs, dt, tmp) for i in range(1, participants + 1)]
+        if workers <= 1:
+            for a in args:
+                rows.extend(_quick_participant(*a))
+        else:
+            ctx = multiprocessing.get_context(mp_start_method())
+            with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+                for part in pool.map(_quick_participant, *zip(*args, strict=True)):
+                    rows.extend(part)
+    return pd.DataFrame(rows).sort_values(["participant", "interface"]).reset_index(drop=True)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -478,12 +703,13 @@ def run_demo(
     t0 = time.perf_counter()
     results = ResultsRoot(root)
     config_snapshot = {
-        "sim": SimConfig(max_duration=settings.max_duration_s).to_dict(),
+        "sim": SimConfig(max_duration=settings.max_duration_s, dt=settings.dt).to_dict(),
         "runloop": RunLoopConfig(paced=False).to_dict(),
         "demo": {
             "participants": settings.participants,
             "seed": settings.seed,
             "free_practice_s": settings.free_practice_s,
+            "effects": settings.effects.to_dict(),
         },
     }
     pids = []

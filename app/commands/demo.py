@@ -1,8 +1,10 @@
-"""``swarm-study demo [--participants 14] [--seed S] --out DIR``: a whole synthetic study."""
+"""``swarm-study demo [--participants 14] [--seed S] [--effects paper|none|FILE.toml] --out DIR``:
+a whole synthetic study whose known truth is the effects (study.effects)."""
 
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 
 from app.commands.analyze import _Progress
@@ -25,6 +27,16 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--workers", type=integer(0, 256), default=0, help="worker processes (default: CPUs)"
     )
+    p.add_argument(
+        "--effects",
+        default="paper",
+        metavar="paper|none|FILE.toml",
+        help=(
+            "the known truth: 'paper' (default: the operator models that reproduce the "
+            "paper's effects and nulls), 'none' (both interfaces share one operator: no "
+            "difference is planted) or a TOML file of parameters (see study/effects.py)"
+        ),
+    )
     p.add_argument("--out", required=True, type=Path, help="output folder (new or empty)")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
     p.set_defaults(func=run)
@@ -32,15 +44,25 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     # Imported here: `swarm-study demo --help` must not pay for the study and its analysis.
+    from core.errors import ConfigError
     from study.demo import DemoSettings, run_demo
+    from study.effects import load
 
-    settings = DemoSettings(participants=args.participants, seed=args.seed, workers=args.workers)
+    try:
+        effects = load(args.effects)
+    except ConfigError as exc:
+        print(f"swarm-study demo: --effects: {exc}", file=sys.stderr)
+        return 2
+    settings = DemoSettings(
+        participants=args.participants, seed=args.seed, workers=args.workers, effects=effects
+    )
     res = run_demo(args.out, settings, progress=None if args.quiet else _Progress())
     outcomes = ", ".join(f"{k} {v}" for k, v in sorted(res.run_outcomes.items()))
     print(
         f"{len(res.participants)} synthetic participants, {res.runs} runs ({outcomes}) in "
         f"{res.study_s:.1f} s; analysis {res.analysis_s:.1f} s; total {res.wall_s:.1f} s"
     )
+    print(f"effects:      {effects.name}")
     print(f"results root: {res.root}")
     print(f"report:       {res.report.files['report']}")
     return 0

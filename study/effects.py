@@ -1,0 +1,250 @@
+"""The known truth of the synthetic study: which model parameters make the interfaces differ.
+
+``swarm-study demo --effects paper|none|FILE.toml`` picks an :class:`Effects`: four tables of
+named parameters, every one documented where it is defined.
+
+* ``[participant]`` (:class:`ParticipantModel`): the person, shared by both interfaces: a skill
+  (a speed factor drawn once per participant), a learning effect across the runs flown, and
+  run-to-run variation.
+* ``[body]`` and ``[transmitter]`` (:class:`devices.operators.OperatorModel`): how the person
+  operates each interface: the control style (integral body motion, separable thumbs), speed,
+  reaction time, noise, the thumbs' burst and switch times, the lean-hands coupling, exertion.
+* ``[responder]`` (:class:`ResponderModel`): how the questionnaire answers follow from what the
+  operator went through (fatigue, corrections and control switches, crashes, missed stars).
+
+Presets:
+
+* ``paper``: the integral body operator and the separable thumb operator with parameters chosen
+  so that the demo reproduces the paper's directions and rough magnitudes (completion time,
+  path length, directness, E_cmd, multi-DOF, the co-change pattern, physical demand) and its
+  nulls (gate error, yield, crashes, disconnections, overall TLX, SUS). The effects *emerge*
+  from the mechanisms (separable thumbs switch, release and correct in bursts; the body is
+  smoothed and coupled; holding the torso and arms tires), not from outcome offsets.
+* ``none``: both interfaces share one operator (the body's, without the lean coupling, which is
+  a body-only mechanism); an integral operator on the transmitter moves the sticks through the
+  body mapping's filter, so the same person delivers the same commands through both pipelines
+  and no Holm-significant difference should appear.
+
+A file holds any subset of the tables and keys; the rest come from the ``base`` it names
+(``base = "paper"`` or ``"none"``, default ``paper``). Unknown tables or keys and bad values
+are a :class:`~core.errors.ConfigError` naming the file, the table and the key.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from dataclasses import asdict, dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+from core.errors import ConfigError
+from devices.operators import OperatorModel
+
+PRESETS = ("paper", "none")
+
+
+def _check_numbers(obj: Any, bounds: dict[str, tuple[float, float]]) -> None:
+    for name, (lo, hi) in bounds.items():
+        v = getattr(obj, name)
+        if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+            raise ConfigError(name, f"must be a number, got {v!r}")
+        if not lo <= v <= hi:
+            raise ConfigError(name, f"must be in [{lo}, {hi}], got {v!r}")
+
+
+@dataclass(frozen=True)
+class ParticipantModel:
+    """The person behind both interfaces."""
+
+    skill_sd: float = 0.15  # sd of log(speed factor) across participants (shared skill)
+    learning: float = 0.12  # speed gained after many runs (fraction), whatever the interface
+    learning_runs: float = 3.0  # runs flown (practice included) for 63 % of that gain
+    run_sd: float = 0.04  # sd of log(speed factor) from run to run
+
+    def __post_init__(self) -> None:
+        _check_numbers(
+            self,
+            {
+                "skill_sd": (0.0, 1.0),
+                "learning": (0.0, 1.0),
+                "learning_runs": (0.1, 100.0),
+                "run_sd": (0.0, 1.0),
+            },
+        )
+
+    def speed_factor(self, skill_z: float, runs_before: int, run_z: float) -> float:
+        """The factor on an operator's speed for a person of skill ``skill_z`` (a standard
+        normal draw) in a run after ``runs_before`` runs, with run noise ``run_z``."""
+        learned = self.learning * (1.0 - math.exp(-runs_before / self.learning_runs))
+        return math.exp(self.skill_sd * skill_z + self.run_sd * run_z) * (1.0 + learned)
+
+
+@dataclass(frozen=True)
+class ResponderModel:
+    """The synthetic questionnaire answers as functions of what the operator went through.
+
+    Per block the responder averages the recorded runs' *fatigue* (devices.operators: held
+    deflection x exertion, accumulated over the block), *corrections* and *switches* per
+    minute, *trouble* (crashes + disconnections) and *missed* stars (fraction). Ratings are
+    ``base + gains x state + N(0, tlx_sd)``, rounded to the 21 marks; the base of each subscale
+    is drawn per participant (uniform in [base_low, base_high])."""
+
+    tlx_sd: float = 7.0
+    base_low: float = 15.0
+    base_high: float = 45.0
+    physical_per_fatigue: float = 1.8  # physical demand points per unit of fatigue
+    effort_per_fatigue: float = 0.1
+    mental_per_correction: float = 0.3  # points per correction a minute
+    mental_per_switch: float = 0.6  # points per control switch a minute
+    temporal_per_correction: float = 0.2
+    effort_per_correction: float = 0.2
+    frustration_per_trouble: float = 4.0  # points per crash or disconnection
+    frustration_per_switch: float = 0.4
+    performance_per_missed: float = 40.0  # points (poor) per missed fraction of the stars
+    performance_per_trouble: float = 2.0
+    choice_consistency: float = 0.8  # P(the higher-rated subscale wins a TLX pair)
+    sus_sd: float = 0.1
+    sus_per_fatigue: float = 0.004  # SUS level (0..1) lost per unit of fatigue
+    sus_per_switch: float = 0.004  # ... per control switch a minute
+    sus_per_correction: float = 0.002  # ... per correction a minute
+    neutral_band: float = 5.0  # |balance difference| below which the preference is neutral
+
+    def __post_init__(self) -> None:
+        bounds = {f.name: (0.0, 1000.0) for f in fields(self)}
+        bounds["choice_consistency"] = (0.5, 1.0)
+        bounds["sus_sd"] = (0.0, 1.0)
+        bounds["base_high"] = (0.0, 100.0)
+        bounds["base_low"] = (0.0, 100.0)
+        _check_numbers(self, bounds)
+        if self.base_low > self.base_high:
+            raise ConfigError("base_low", "must be <= base_high")
+
+
+# The operators of the paper preset. Body: integral, smoothed by the mapping, coupled. Thumbs:
+# separable, bursty, switching, and slower to fly the same plan.
+PAPER_BODY = OperatorModel()
+PAPER_TRANSMITTER = OperatorModel(
+    style="separable",
+    speed=0.6,
+    reaction_s=0.25,
+    noise=0.07,
+    noise_fwd=1.0,
+    noise_lat=1.0,
+    noise_vert=1.0,
+    noise_yaw=1.0,
+    noise_rho=1.0,
+    gain=0.5,
+    exertion=0.1,
+    dwell_s=0.35,
+    burst_s=0.25,
+    switch_s=0.35,
+    tolerance=0.09,
+    bimanual=0.5,
+    knob_thumb="right",
+    coupling=0.0,
+)
+
+
+@dataclass(frozen=True)
+class Effects:
+    """Everything the synthetic study's truth depends on (see the module docstring)."""
+
+    name: str = "paper"
+    participant: ParticipantModel = field(default_factory=ParticipantModel)
+    body: OperatorModel = PAPER_BODY
+    transmitter: OperatorModel = PAPER_TRANSMITTER
+    responder: ResponderModel = field(default_factory=ResponderModel)
+
+    def operator(self, interface: str) -> OperatorModel:
+        return self.body if interface == "body" else self.transmitter
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "name": self.name,
+            "participant": asdict(self.participant),
+            "body": self.body.to_dict(),
+            "transmitter": self.transmitter.to_dict(),
+            "responder": asdict(self.responder),
+        }
+
+
+def paper() -> Effects:
+    return Effects()
+
+
+def none() -> Effects:
+    shared = dataclasses.replace(PAPER_BODY, coupling=0.0)
+    return Effects(name="none", body=shared, transmitter=shared)
+
+
+TABLES = {
+    "participant": ParticipantModel,
+    "body": OperatorModel,
+    "transmitter": OperatorModel,
+    "responder": ResponderModel,
+}
+
+
+def preset(name: str) -> Effects:
+    if name == "paper":
+        return paper()
+    if name == "none":
+        return none()
+    raise ConfigError("effects", f"unknown preset {name!r}; one of {', '.join(PRESETS)}")
+
+
+def from_dict(data: dict[str, Any], source: str = "<effects>") -> Effects:
+    """An :class:`Effects` from a parsed effects document (see the module docstring);
+    ``source`` names the file in errors."""
+    if not isinstance(data, dict):
+        raise ConfigError(source, "an effects document is a table")
+    base_name = data.get("base", "paper")
+    if not isinstance(base_name, str) or base_name not in PRESETS:
+        raise ConfigError(f"{source}: base", f"must be one of {', '.join(PRESETS)}")
+    base = preset(base_name)
+    parts: dict[str, Any] = {}
+    for table, values in data.items():
+        if table in ("base", "name"):
+            continue
+        if table not in TABLES:
+            raise ConfigError(f"{source}: [{table}]", f"unknown table; known: {', '.join(TABLES)}")
+        if not isinstance(values, dict):
+            raise ConfigError(f"{source}: [{table}]", "must be a table of parameters")
+        cls = TABLES[table]
+        known = {f.name for f in fields(cls)}
+        for key in values:
+            if key not in known:
+                raise ConfigError(
+                    f"{source}: [{table}] {key}",
+                    f"unknown parameter; known: {', '.join(sorted(known))}",
+                )
+        try:
+            parts[table] = dataclasses.replace(getattr(base, table), **values)
+        except ConfigError as exc:
+            raise ConfigError(
+                f"{source}: [{table}] {exc.field}", str(exc).split(": ", 1)[-1]
+            ) from None
+        except TypeError as exc:  # pragma: no cover - dataclasses.replace with known keys
+            raise ConfigError(f"{source}: [{table}]", str(exc)) from None
+    name = data.get("name", Path(source).stem if source != "<effects>" else "custom")
+    if not isinstance(name, str):
+        raise ConfigError(f"{source}: name", "must be text")
+    return dataclasses.replace(base, name=name, **parts)
+
+
+def load(spec: str | Path) -> Effects:
+    """``paper``, ``none`` or the path of a TOML effects file."""
+    if isinstance(spec, str) and spec in PRESETS:
+        return preset(spec)
+    path = Path(spec)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(str(path), f"cannot read the effects file: {exc}") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(str(path), f"not valid TOML: {exc}") from None
+    return from_dict(data, str(path))
