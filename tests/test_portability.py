@@ -21,7 +21,8 @@ check. The APIs:
 
 A use is guarded when it sits in a branch of an ``if``/``while``/conditional expression or after
 a short-circuiting ``and``/``or`` operand that tests the platform (``sys.platform``, ``os.name``,
-``platform.system()``, ``hasattr(...)``, a name like ``IS_LINUX``), after an ``if <platform
+``platform.system()``, ``hasattr(...)``, a name like ``IS_LINUX``, a comparison with ``"fork"``,
+the start method only POSIX has), after an ``if <platform
 test>:`` whose body returns or raises (an early exit), in the body of a ``try`` that catches
 ``ImportError`` or ``AttributeError``, in a function or module marked
 ``pytest.mark.skipif(<platform test>)``. Files that are POSIX tools on purpose are on
@@ -131,6 +132,10 @@ def _is_platform_test(node: ast.AST, aliases: dict[str, str]) -> bool:
             return True
         if isinstance(sub, ast.Call) and getattr(sub.func, "id", None) == "hasattr":
             return True
+        if isinstance(sub, ast.Compare):  # start_method() == "fork": fork exists only on POSIX
+            sides = [sub.left, *sub.comparators]
+            if any(isinstance(c, ast.Constant) and c.value == "fork" for c in sides):
+                return True
         if isinstance(sub, ast.Name) and PLATFORM_NAME.search(sub.id):
             return True
         if isinstance(sub, ast.Attribute) and PLATFORM_NAME.search(sub.attr):
@@ -368,6 +373,8 @@ CLEAN = [
     "import pytest, sys, os\npytestmark = pytest.mark.skipif(os.name == 'nt', reason='x')\n"
     "os.kill(1, 9)",
     "import os\nflags = os.O_RDWR | os.O_CREAT | os.O_EXCL | os.O_TRUNC | os.O_APPEND",
+    "import multiprocessing as mp\ndef f():\n    if method() != 'fork':\n        return None\n"
+    "    return mp.get_context('fork')",
     "import signal\nsignal.signal(signal.SIGTERM, h)\nsignal.signal(signal.SIGINT, h)",
     'def f():\n    """Reads /proc on Linux."""',
 ]
