@@ -21,6 +21,7 @@ from __future__ import annotations
 import logging
 import math
 import multiprocessing
+import queue
 import sys
 import threading
 from collections.abc import Callable, Collection, Sequence
@@ -869,16 +870,18 @@ def _draw_figures(
     participant: str | None,
     progress: Progress | None,
     only: Collection[str] | None = None,
+    workers: int = 1,
 ) -> dict[str, FigureInfo | None]:
     """Every figure of the report (those named in ``only``, if given), with its caption; None
-    for one that has no data."""
+    for one that has no data. With ``workers`` > 1 they are drawn in that many forked
+    processes (:func:`_draw_parallel`)."""
     has_runs = bool(len(data.participants)) and int(data.participants["n_runs"].sum()) > 0
     cache = _RunCache()
     state: dict[str, Any] = {}
+    found = layout_courses(data.runs)  # cheap (meta.json and the course files): read up front
+    state["courses"] = {c.id: c for c in found}
 
     def courses() -> FigureInfo | None:
-        found = layout_courses(data.runs)
-        state["courses"] = {c.id: c for c in found}
         if not found:
             return None
         png = figure_course_layouts(found, figdir / "fig3_course_layouts.png")
@@ -993,6 +996,8 @@ def _draw_figures(
         if unknown:
             raise ValueError(f"no such figure: {', '.join(sorted(unknown))}")
         steps = [(name, draw) for name, draw in steps if name in only]
+    if workers > 1 and len(steps) > 1 and mp_start_method() == "fork":
+        return _draw_parallel(steps, workers, progress)
     figures: dict[str, FigureInfo | None] = {}
     for i, (name, draw) in enumerate(steps, start=1):
         if progress is not None:
@@ -1000,6 +1005,81 @@ def _draw_figures(
         log.info("figure %d of %d: %s", i, len(steps), name)
         figures[name] = draw()
     return figures
+
+
+# Rough drawing cost of each figure (relative), to share them out between processes; the turn
+# and trajectory figures go together (Fig. 8 draws the runs Fig. 7 chose and read).
+_FIGURE_COST = {"paired": 3.0, "turn": 2.0, "trajectories": 1.5, "course_layouts": 1.0}
+_FIGURE_COST |= {"co_change": 1.0, "subjective": 0.3, "calibration": 0.3}
+_TOGETHER = (("turn", "trajectories"),)
+
+
+def _figure_groups(names: Sequence[str], workers: int) -> list[list[str]]:
+    """``names`` shared out into at most ``workers`` groups of about equal cost (largest
+    first), keeping :data:`_TOGETHER` figures in one group in their order."""
+    units: list[list[str]] = []
+    left = list(names)
+    for group in _TOGETHER:
+        unit = [n for n in group if n in left]
+        if unit:
+            units.append(unit)
+            left = [n for n in left if n not in unit]
+    units += [[n] for n in left]
+    units.sort(key=lambda u: -sum(_FIGURE_COST.get(n, 1.0) for n in u))
+    bins: list[list[str]] = [[] for _ in range(min(workers, len(units)))]
+    cost = [0.0] * len(bins)
+    for unit in units:
+        k = cost.index(min(cost))
+        bins[k] += unit
+        cost[k] += sum(_FIGURE_COST.get(n, 1.0) for n in unit)
+    return [b for b in bins if b]
+
+
+def _draw_parallel(
+    steps: list[tuple[str, Callable[[], FigureInfo | None]]],
+    workers: int,
+    progress: Progress | None,
+) -> dict[str, FigureInfo | None]:
+    """Draw ``steps`` in forked processes, one group each (:func:`_figure_groups`).
+
+    Forked children inherit the data and the drawing closures (nothing is pickled but the
+    captions that come back). A figure whose child failed or died is drawn again here, so its
+    exception (if any) is raised as in a sequential analysis, from this process."""
+    draw = dict(steps)
+    names = [name for name, _ in steps]
+    groups = _figure_groups(names, workers)
+    ctx = multiprocessing.get_context("fork")
+    results: Any = ctx.Queue()
+
+    def child(group: list[str]) -> None:
+        for name in group:  # an exception ends the child: the parent draws what is missing
+            results.put((name, draw[name]()))
+
+    procs = [ctx.Process(target=child, args=(g,), daemon=True) for g in groups]
+    for proc in procs:
+        proc.start()
+    got: dict[str, FigureInfo | None] = {}
+    while len(got) < len(names):
+        try:
+            name, info = results.get(timeout=0.5)
+        except queue.Empty:
+            if any(proc.is_alive() for proc in procs):
+                continue
+            try:  # every child has exited: what is left in the queue, then stop
+                name, info = results.get(timeout=0.5)
+            except queue.Empty:
+                break
+        got[name] = info
+        if progress is not None:
+            progress("figures", len(got), len(names))
+    for proc in procs:
+        proc.join()
+    results.close()
+    for name in names:
+        if name not in got:
+            log.warning("figure %s: its worker ended without it; drawing it here", name)
+            got[name] = draw[name]()
+    return {name: got[name] for name in names}
 
 
 # ----------------------------------------------------------------------------------------------
@@ -1052,6 +1132,7 @@ def analyze(
         trajectory_participant,
         progress,
         figures,
+        workers,
     )
     for name, info in drawn.items():
         if info is not None:

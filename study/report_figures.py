@@ -36,6 +36,7 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
+from matplotlib import rc_context
 from matplotlib.figure import Figure
 from matplotlib.patches import FancyArrowPatch, Patch, Polygon
 
@@ -107,7 +108,8 @@ def save_figure(fig: Figure, path: Path) -> Path:
     fig.savefig(path, dpi=DPI)
     fig.set_layout_engine("none")
     fig.savefig(path.with_suffix(".pdf"), metadata={"CreationDate": None})
-    fig.savefig(path.with_suffix(".svg"), metadata={"Date": None})
+    with rc_context({"svg.hashsalt": "swarm-study"}):  # the SVG's element ids, else random
+        fig.savefig(path.with_suffix(".svg"), metadata={"Date": None})
     return path
 
 
@@ -151,7 +153,7 @@ def figure_paired(table: pd.DataFrame, stats: pd.DataFrame, path: Path) -> Path:
     keys = [k for k in PAIRED_FIGURE_MEASURES if k in table.columns]
     ncol = 5
     nrow = max(1, math.ceil(len(keys) / ncol))
-    fig = Figure(figsize=(3.1 * ncol, 2.8 * nrow), layout="constrained")
+    fig = Figure(figsize=(2.35 * ncol, 2.15 * nrow), layout="constrained")
     st = stats.set_index("outcome") if not stats.empty else pd.DataFrame()
     for i, key in enumerate(keys):
         ax = fig.add_subplot(nrow, ncol, i + 1)
@@ -176,8 +178,8 @@ def figure_paired(table: pd.DataFrame, stats: pd.DataFrame, path: Path) -> Path:
             ax.plot([0, 1], [r[iface] for iface in PLOT_ORDER], color=GREY, lw=0.6, alpha=0.6)
         ax.set_xticks([0, 1], ["Transmitter", "Body"])
         ax.set_xlim(-0.6, 1.6)
-        ax.set_title(_panel_title(key, chr(ord("a") + i)), fontsize=9, loc="left")
-        ax.tick_params(labelsize=8)
+        ax.set_title(_panel_title(key, chr(ord("a") + i)), fontsize=8, loc="left")
+        ax.tick_params(labelsize=7)
         vals = np.concatenate(series)
         if len(vals) == 0:
             ax.text(0.5, 0.5, "no data", transform=ax.transAxes, ha="center", va="center")
@@ -242,7 +244,7 @@ def figure_co_change(table: pd.DataFrame, path: Path) -> Path:
     mats = co_change_matrices(table)
     vmax = max(float(np.nanmax(m)) if np.isfinite(m).any() else 0.0 for m in mats.values())
     vmax = vmax if vmax > 0 else 1.0
-    fig = Figure(figsize=(10, 4.4), layout="constrained")
+    fig = Figure(figsize=(8, 3.6), layout="constrained")
     axes = fig.subplots(1, 2)
     labels = [COMMAND_LABELS[c] for c in COMMANDS]
     im = None
@@ -628,7 +630,7 @@ def figure_turn(
     summary = turn_summaries(chosen, (ga, gb))
     if set(summary) != set(INTERFACES):
         return None
-    fig = Figure(figsize=(11, 5.6), layout="constrained")
+    fig = Figure(figsize=(10, 5.2), layout="constrained")
     grid = fig.add_gridspec(len(COMMAND_AXES), 2, width_ratios=[1.0, 1.25])
     ax_top = fig.add_subplot(grid[:, 0])
     axes_u = [fig.add_subplot(grid[k, 1]) for k in range(len(COMMAND_AXES))]
@@ -726,7 +728,7 @@ def figure_trajectories(chosen: Chosen, path: Path, course_id: str) -> Path:
     lines the non-focal agents, a thick line the focal agent, black markers the gates and their
     openings (horizontal in (a), vertical in (b)); axes fitted to the course."""
     course = _figure_course(next(iter(chosen.runs.values())))
-    fig = Figure(figsize=(11, 7.4), layout="constrained")
+    fig = Figure(figsize=(10, 6.8), layout="constrained")
     axes = fig.subplots(2, 2, height_ratios=[1.25, 1])
     wp = course.waypoints() if course is not None else None
     zmax = 0.0

@@ -241,3 +241,39 @@ def test_the_analyst_can_name_the_participant(report, tmp_path):
     fig7 = md.split("### Fig. 7")[1].split("### Fig. 8")[0]
     assert "Participant P02, named by the analyst" in fig7
     assert (tmp_path / "out" / "figures" / "fig7_turn_course2.png").exists()
+
+
+def test_figure_groups_share_the_cost_and_keep_fig7_with_fig8():
+    from study.report import _figure_groups
+
+    names = ["course_layouts", "paired", "subjective", "co_change", "turn", "trajectories"]
+    groups = _figure_groups(names, 2)
+    assert sorted(n for g in groups for n in g) == sorted(names)
+    assert len(groups) == 2
+    together = next(g for g in groups if "turn" in g)
+    assert together.index("trajectories") == together.index("turn") + 1
+    assert "paired" not in together  # the two costliest units are apart
+    assert _figure_groups(["paired"], 4) == [["paired"]]
+
+
+def test_figures_drawn_in_worker_processes_are_the_same_files(report, tmp_path):
+    only = ["subjective", "co_change", "calibration"]
+    rep = analyze(report.data.root, tmp_path / "out", figures=only, workers=2)
+    for key in ("subjective", "co_change", "calibration"):
+        png = rep.files[f"figure_{key}"]
+        for ext in ("pdf", "svg"):
+            mine = png.with_suffix(f".{ext}").read_bytes()
+            assert mine == (report.out / "figures" / f"{png.stem}.{ext}").read_bytes()
+
+
+def test_a_figure_that_fails_in_a_worker_is_raised_by_the_analysis(report, tmp_path, monkeypatch):
+    import study.report as module
+
+    def broken(*_a, **_kw):
+        raise RuntimeError("figure broke")
+
+    monkeypatch.setattr(module, "figure_subjective", broken)
+    with pytest.raises(RuntimeError, match="figure broke"):
+        analyze(
+            report.data.root, tmp_path / "out", figures=["subjective", "calibration"], workers=2
+        )
