@@ -283,6 +283,19 @@ def simulate_pool_table(
     return data.participants.copy(), summary
 
 
+def _differences(have: Any, want: Any, prefix: str = "") -> list[str]:
+    """``key had (asked want)`` for every leaf where two JSON values differ."""
+    if isinstance(have, dict) and isinstance(want, dict):
+        out = []
+        for k in sorted(set(have) | set(want), key=str):
+            name = f"{prefix}.{k}" if prefix else str(k)
+            out += _differences(have.get(k), want.get(k), name)
+        return out
+    if have == want:
+        return []
+    return [f"{prefix} {_short(have)} (asked {_short(want)})"]
+
+
 def _short(value: Any, limit: int = 60) -> str:
     text = repr(value)
     return text if len(text) <= limit else text[: limit - 3] + "..."
@@ -339,11 +352,13 @@ def ensure_pool(
         # Compared as JSON values (the manifest's tuples came back as lists).
         want = json.loads(json.dumps({**settings.identity(), "version": version()}))
         have = {**pool.manifest.get("settings", {}), "version": pool.manifest.get("version")}
-        diff = sorted(k for k in want if want[k] != have.get(k))
+        diff = _differences(have, want)
         if diff:
-            shown = ", ".join(f"{k} {_short(have.get(k))} (asked {_short(want[k])})" for k in diff)
-            raise ConfigError("pool", f"{folder} holds a pool built with {shown}; use another "
-                              "--pool folder (a pool is never overwritten)")  # fmt: skip
+            shown = "; ".join(diff[:4]) + (f"; and {len(diff) - 4} more" if len(diff) > 4 else "")
+            raise ConfigError(
+                "pool", f"{folder} holds a pool built with other settings ({shown}); use another "
+                "--pool folder (a pool is never overwritten)",
+            )  # fmt: skip
         log.info("power: reusing the pool in %s", folder)
         return pool
     if folder.exists() and any(p for p in folder.iterdir() if not p.name.startswith(".build-")):
@@ -770,12 +785,12 @@ def figure_power(result: pd.DataFrame, path: Path | str, title: str = "") -> lis
         ax.set_ylim(-0.02, 1.02)
         ax.set_title(FAMILY_LABELS.get(fam, fam), fontsize=9)
         ax.set_xlabel("participants")
-        ax.set_ylabel("power")
+        ax.set_ylabel("power (null: rejection rate)", fontsize=8)
         ax.legend(fontsize=6, loc="best")
     for ax in axes.ravel()[len(families) :]:
         ax.set_visible(False)
-    if title:
-        fig.suptitle(title, fontsize=10)
+    note = "bars: Wilson 95 % over the studies, given the pool (power.csv: the pool's bound)"
+    fig.suptitle(f"{title}\n{note}" if title else note, fontsize=9)
     out = []
     for suffix in (".png", ".pdf"):
         target = path.with_suffix(suffix)

@@ -157,10 +157,18 @@ def run(args: argparse.Namespace) -> int:
         (stage / "power.json").write_text(dumps_json(doc, "power.json", indent=2) + "\n", "utf-8")
     wide = result.pivot(index="outcome", columns="participants", values="power")
     wide = wide.reindex(list(dict.fromkeys(result["outcome"])))
-    print(f"power (detections in the planted direction, alpha {args.alpha:g}, Holm within family)")
-    print(f"{'outcome':28s}" + "".join(f"{'N=' + str(n):>8s}" for n in wide.columns))
+    first = result.drop_duplicates("outcome").set_index("outcome")
+    print(
+        f"power: studies detecting the planted effect (Holm within family, alpha {args.alpha:g}); "
+        "planted + body higher, - lower, 0 none (then the rejection rate)"
+    )
+    print(
+        f"{'outcome':24s} {'planted':13s}" + "".join(f"{'N=' + str(n):>7s}" for n in wide.columns)
+    )
     for key, row in wide.iterrows():
-        print(f"{key:28s}" + "".join(f"{v:8.2f}" for v in row))
+        sign = {1: "+", -1: "-", 0: "0"}[int(first.loc[key, "planted"])]
+        planted = f"{sign} {first.loc[key, 'planted_source']}"
+        print(f"{key:24s} {planted:13s}" + "".join(f"{v:7.2f}" for v in row))
     print(power.caveat(result))
     built = f"built in {t1 - t0:.1f} s" if pool.built else "reused from its cache"
     print(f"pool: {pool_dir} ({pool.size} participants; {built}); "

@@ -188,6 +188,24 @@ def test_power_of_planted_effects_and_of_a_planted_null() -> None:
     assert (res["wrong_direction"][res.outcome == "strong"] == 0).all()
 
 
+def test_the_pool_bound_covers_the_spread_between_pools() -> None:
+    """Pools drawn afresh from one population give power estimates that scatter far more
+    than the Wilson interval over the studies says, and within the Hoeffding bound that
+    pool_ci uses: sd <= sqrt(p (1 - p) (1/S + N/P))."""
+    n, studies, pool_size = 8, 50, 20
+    estimates = []
+    for k in range(20):
+        table = constructed_table(pool_size, {"strong": 0.6}, seed=100 + k, measures=OWN)
+        settings = power.PowerSettings(sizes=(n,), studies=studies, seed=k, verify=0)
+        res = power.estimate_power(table, settings, {"strong": 1}, measures=OWN)
+        estimates.append(res.set_index("outcome").loc["strong", "power"])
+    p, sd = float(np.mean(estimates)), float(np.std(estimates, ddof=1))
+    naive = math.sqrt(p * (1 - p) / studies)
+    bound = math.sqrt(p * (1 - p) * (1 / studies + n / pool_size))
+    assert 0.05 < p < 0.95
+    assert 2 * naive < sd <= bound
+
+
 def test_detections_count_only_the_planted_direction() -> None:
     table = constructed_table(100, {"strong": 2.0}, seed=6, measures=OWN)
     settings = power.PowerSettings(sizes=(10,), studies=100, seed=0)
