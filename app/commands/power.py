@@ -167,8 +167,8 @@ def run(args: argparse.Namespace) -> int:
     )
     for key, row in wide.iterrows():
         sign = {1: "+", -1: "-", 0: "0"}[int(first.loc[key, "planted"])]
-        planted = f"{sign} {first.loc[key, 'planted_source']}"
-        print(f"{key:24s} {planted:13s}" + "".join(f"{v:7.2f}" for v in row))
+        what = f"{sign} {first.loc[key, 'planted_source']}"
+        print(f"{key:24s} {what:13s}" + "".join(f"{v:7.2f}" for v in row))
     print(power.caveat(result))
     built = f"built in {t1 - t0:.1f} s" if pool.built else "reused from its cache"
     print(f"pool: {pool_dir} ({pool.size} participants; {built}); "
