@@ -17,7 +17,8 @@ Three ways of stating the change, as the paper uses them:
 * the plain **difference** for path directness, a ratio between 0 and 1 (``increased by
   0.052``), and for a ratio-scale outcome whose transmitter mean is 0 (no relative change).
 
-Means are always written body motion first (``48.8 versus 56.8 m``), as the paper does. A
+Means are always written body motion first (``48.8 versus 56.8 m``), as the paper does, with
+the decimals of the difference (``4.052 versus 4.048 m/s``, not ``4.1 versus 4.0``). A
 Holm-adjusted p at or above 0.05 says ``no difference was detected``; an outcome on which every
 participant had equal values says so instead of a direction. Number formats: magnitudes of 1 or
 more with one decimal, smaller ones with three (``0.052``), percentages with one decimal, p with
@@ -51,13 +52,16 @@ _VERBS: dict[tuple[str, str], str] = {
 }
 
 
-def number(v: float) -> str:
+def decimals(v: float) -> int:
     """One decimal for magnitudes of 1 or more (and 0), three below (``0.052``)."""
+    return 1 if v == 0 or abs(v) >= 1 else 3
+
+
+def number(v: float, digits: int | None = None) -> str:
+    """``v`` with ``digits`` decimals, by default :func:`decimals` of ``v``."""
     if not math.isfinite(v):
         return "n/a"
-    if v == 0 or abs(v) >= 1:
-        return f"{v:.1f}"
-    return f"{v:.3f}"
+    return f"{v:.{decimals(v) if digits is None else digits}f}"
 
 
 def p_phrase(p: float) -> str:
@@ -110,7 +114,10 @@ def outcome_sentence(row: Mapping[str, Any]) -> str:
     diff = mb - mt
     lower, higher = int(row["n_body_lower"]), int(row["n_body_higher"])
     p = p_phrase(float(row["p_holm"]))
-    means = f"{number(mb)} versus {_with_unit(number(mt), unit)}"
+    # The means with as many decimals as the difference needs, so a small difference is not
+    # rounded into means that look equal or more different than they are.
+    dg = decimals(abs(diff))
+    means = f"{number(mb, dg)} versus {_with_unit(number(mt, dg), unit)}"
     if lower == 0 and higher == 0:
         return (
             f"{label} did not differ: all {n} participants had equal values under both "
@@ -138,7 +145,7 @@ def outcome_sentence(row: Mapping[str, Any]) -> str:
     else:
         if style == "percentage points":
             amount = f"{number(abs(diff))} percentage points"
-            means = f"{_with_unit(number(mb), unit)} versus {_with_unit(number(mt), unit)}"
+            means = f"{_with_unit(number(mb, dg), unit)} versus {_with_unit(number(mt, dg), unit)}"
         elif style == "points":
             amount = f"{number(abs(diff))} points"
         else:

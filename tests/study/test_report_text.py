@@ -75,20 +75,27 @@ def test_the_papers_completion_time_sentence():
         (
             # A ratio-scale outcome with a transmitter mean of 0 has no relative change.
             _row("crashes", "Crash count", "", 0.5, 0.0, 0, 3, 0.75),
-            "Crash count was 0.500 higher with body motion (0.500 versus 0.0; Holm-adjusted "
+            "Crash count was 0.500 higher with body motion (0.500 versus 0.000; Holm-adjusted "
             "p = 0.750), so no difference was detected; 3 of 14 participants had higher values "
             "with body motion.",
         ),
         (
             _row("mean_speed_mps", "Mean speed", "m/s", 4.5, 4.0, 1, 13, 0.0011),
             "Mean speed was 12.5 % higher with body motion, a mean increase of 0.500 m/s "
-            "(4.5 versus 4.0 m/s; Holm-adjusted p = 0.001); 13 of 14 participants were faster.",
+            "(4.500 versus 4.000 m/s; Holm-adjusted p = 0.001); 13 of 14 participants were faster.",
         ),
         (
             _row("gate_error_m", "Gate-centering error", "m", 1.2, 1.2, 7, 7, 1.0),
             "Gate-centering error was the same on average with both interfaces (1.2 versus "
             "1.2 m; Holm-adjusted p = 1.000); 7 of 14 participants had lower and 7 higher "
             "values with body motion.",
+        ),
+        (
+            # A small difference of large means: the means carry the difference's decimals.
+            _row("mean_speed_mps", "Mean speed", "m/s", 4.0524, 4.0481, 6, 8, 0.67),
+            "Mean speed was 0.1 % higher with body motion, a mean increase of 0.004 m/s "
+            "(4.052 versus 4.048 m/s; Holm-adjusted p = 0.670), so no difference was detected; "
+            "8 of 14 participants were faster.",
         ),
         (
             _row("completion_time_s", "Completion time", "s", 0.0, 0.0, 0, 0, float("nan"), n=0),
