@@ -91,6 +91,11 @@ ALLOWED: dict[str, str] = {
         "rss_mb() reads /proc/self/statm with os.sysconf; it is called only after main()'s "
         "Linux check (a check in another function than the one guarded)"
     ),
+    "study/report.py": (
+        "_draw_parallel uses the fork start method; its one caller calls it only when "
+        "mp_start_method() == 'fork' (a check in another function). Asked of its owner: the "
+        "same check at the top of _draw_parallel, then this entry goes"
+    ),
     "benchmarks/bench_render.py": (
         "prints os.getloadavg(), missing on Windows. Needed from its owner: "
         "os.getloadavg() if hasattr(os, 'getloadavg') else None"
