@@ -319,7 +319,9 @@ def load_pool(folder: Path | str) -> Pool:
         raise ConfigError("pool", f"{man_path}: not a pool manifest of format {POOL_FORMAT}")
     if manifest.get("csv_sha256") != _sha256(csv_path):
         raise ConfigError("pool", f"{csv_path} does not match its manifest (changed since built)")
-    table = pd.read_csv(csv_path)
+    # round_trip: every value reads back as the float that was written (pandas' default
+    # parser may miss by an ulp), so the exact differences are those of the simulated pool.
+    table = pd.read_csv(csv_path, float_precision="round_trip")
     check_pool_table(table)
     return Pool(table, manifest, folder)
 

@@ -319,6 +319,9 @@ def test_the_pool_is_cached_and_never_overwritten(
     again = power.ensure_pool(folder, power.PoolSettings(size=6, seed=3, workers=2))
     assert not again.built and len(calls) == 1
     pd.testing.assert_frame_equal(again.table, first.table)
+    # The cached values are the simulated ones, bit for bit.
+    simulated = constructed_table(6, seed=3)
+    assert simulated.equals(again.table[simulated.columns])
     with pytest.raises(ConfigError, match="seed 3"):
         power.ensure_pool(folder, power.PoolSettings(size=6, seed=4))
     with pytest.raises(ConfigError, match="effects"):
