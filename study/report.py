@@ -902,7 +902,7 @@ def _draw_figures(
             f"{data.participants['participant'].nunique()}). Boxes show interquartile ranges "
             "with median lines; diamonds indicate means and circles outliers; grey lines join "
             "each participant's pair. Orange denotes transmitter and teal body motion. Stars "
-            "mark Holm-adjusted paired comparisons (* p < 0.05, ** p < 0.01, *** p < 0.001). "
+            "mark Holm-adjusted paired comparisons (`*` p < 0.05, `**` p < 0.01, `***` p < 0.001). "
             "Collection yield in %.",
         )
 

@@ -40,6 +40,7 @@ from matplotlib import rc_context
 from matplotlib.figure import Figure
 from matplotlib.patches import FancyArrowPatch, Patch, Polygon
 
+from core.errors import SwarmStudyError
 from core.kinds import INTERFACES, AgentStatus, Interface
 from sim.course import Box, Course, RunCourseError, find_run_course
 from sim.logger import read_meta
@@ -414,7 +415,7 @@ def layout_courses(runs: pd.DataFrame) -> list[Course]:
         d = Path(used[used["course"] == cid].iloc[0]["run_dir"])
         try:
             out.append(find_run_course(read_meta(d), d))
-        except (RunCourseError, OSError, ValueError) as exc:
+        except (SwarmStudyError, OSError, ValueError) as exc:  # RunCourseError, LogError
             log.warning("course layout without %s: %s", cid, exc)
     return out
 
@@ -448,9 +449,13 @@ def representative_order(runs: pd.DataFrame, course_id: str) -> list[tuple[str, 
     return [(str(pid), float(d)) for pid, d in ranked]
 
 
-def _run_dirs(runs: pd.DataFrame, course_id: str, pid: str) -> dict[str, Path]:
+def _run_dirs(runs: pd.DataFrame, course_id: str, pid: str, timed: bool = False) -> dict[str, Path]:
+    """``pid``'s first used run of ``course_id`` per interface (by run number); with ``timed``,
+    the first with a completion time (the run :func:`representative_order` compared)."""
     sel = runs[runs["used"].astype(bool) & (runs["course"] == course_id)]
     sel = sel[sel["participant"] == pid]
+    if timed:
+        sel = sel[pd.to_numeric(sel["completion_time_s"], errors="coerce").notna()]
     if "run_number" in sel:
         sel = sel.sort_values("run_number", kind="stable")
     out = {}
@@ -459,6 +464,16 @@ def _run_dirs(runs: pd.DataFrame, course_id: str, pid: str) -> dict[str, Path]:
         if len(mine):
             out[iface] = Path(mine.iloc[0]["run_dir"])
     return out
+
+
+def _read_runs(cache: _RunCache, dirs: dict[str, Path]) -> dict[str, RunFolder] | None:
+    """The run folders read, or None (with a warning) if one cannot be read: a figure is drawn
+    from another participant, or not at all, rather than stopping the analysis."""
+    try:
+        return {k: cache.get(d) for k, d in dirs.items()}
+    except (SwarmStudyError, OSError) as exc:
+        log.warning("figure runs left out: %s", exc)
+        return None
 
 
 @dataclass(frozen=True)
@@ -499,11 +514,14 @@ def choose_runs(
         if set(dirs) != set(INTERFACES):
             log.warning("%s has no recorded %s runs under both interfaces", participant, course_id)
             return None
-        read = {k: cache.get(d) for k, d in dirs.items()}
+        read = _read_runs(cache, dirs)
+        if read is None:
+            return None
         return Chosen(participant, read, "named by the analyst (--participant)", None)
     for pid, diff in representative_order(runs, course_id):
-        dirs = _run_dirs(runs, course_id, pid)
-        read = {k: cache.get(d) for k, d in dirs.items()}
+        read = _read_runs(cache, _run_dirs(runs, course_id, pid, timed=True))
+        if read is None:
+            continue
         if gates is None or all(turn_window(r.events, *gates) is not None for r in read.values()):
             return Chosen(pid, read, REPRESENTATIVE_RULE, diff)
     log.warning("no participant with recorded %s runs under both interfaces", course_id)

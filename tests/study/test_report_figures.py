@@ -277,3 +277,20 @@ def test_a_figure_that_fails_in_a_worker_is_raised_by_the_analysis(report, tmp_p
         analyze(
             report.data.root, tmp_path / "out", figures=["subjective", "calibration"], workers=2
         )
+
+
+def test_a_named_participant_whose_run_cannot_be_read_gets_no_fig7_or_fig8(report, tmp_path):
+    import shutil
+
+    root = tmp_path / "participants"
+    shutil.copytree(report.data.root, root)
+    runs = report.data.runs
+    row = runs[(runs.participant == "P02") & runs.used & (runs.course == "course2")].iloc[0]
+    (root / "P02" / "runs" / row.run_id / "samples.csv").write_bytes(b"\xff\xfe not csv\n")
+    figures = ["turn", "trajectories"]
+    rep = analyze(root, tmp_path / "out", trajectory_participant="P02", figures=figures)
+    assert not any(k.startswith("figure_") for k in rep.files)
+    md = (tmp_path / "out" / "report.md").read_text(encoding="utf-8")
+    assert md.split("### Fig. 8: example trajectories")[1].split("###")[0].strip() == (
+        "Not drawn: no data for it."
+    )
