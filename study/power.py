@@ -158,6 +158,7 @@ class PoolSettings:
             "practice_course": self.practice_course,
             "free_practice_s": self.free_practice_s,
             "effects": params,
+            "demo": demo_constants(),
         }
 
 
@@ -193,6 +194,15 @@ def resolve_effects(spec: str | None) -> tuple[Any, dict[str, Any] | None]:
 
     eff = fx.load(spec) if spec is not None else DemoSettings().effects
     return eff, eff.to_dict()
+
+
+def demo_constants() -> dict[str, Any]:
+    """The demo's own settings a pool is simulated with (its tick, the run time-out): part of
+    the pool's identity, so a pool flown at another tick is not reused."""
+    from study.demo import DemoSettings
+
+    defaults = DemoSettings()
+    return {k: getattr(defaults, k) for k in ("dt", "max_duration_s") if hasattr(defaults, k)}
 
 
 def simulate_pool_table(
