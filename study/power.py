@@ -31,8 +31,13 @@ silently leave this fast path behind.
 What a planted effect is. With a planted direction per measure (+1: body larger, -1: body
 smaller, 0: none), power is the fraction of studies that detect it; for a planted null it is the
 fraction that reject in either direction (the familywise-adjusted type I error, at most
-``alpha``). Without a specification, the planted direction is the direction the pool itself
-shows (the sign of its rank-biserial correlation over all P participants): the pool is the
+``alpha`` when the synthetic participants really carry no effect there). The ``paper`` effects
+(study.effects) are built to reproduce the paper's results, so they plant the paper's
+directions and nulls (:data:`PAPER_DIRECTIONS`); ``none`` plants no effect anywhere. The effects
+are mechanisms, not outcome offsets, so a planted null that is rejected often says the
+synthetic participants differ where the paper found no difference. Where nothing is planted (an
+effects file, the measures the paper gives no direction for), the planted direction is the one
+the pool itself shows (the sign of W+ - W- over all P participants): the pool is the
 population the replicates are drawn from, so that is the effect they can detect.
 
 How the pool size bounds the estimate. The studies overlap (they share pool participants), so
