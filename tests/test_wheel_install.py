@@ -18,6 +18,7 @@ have ``bdist_wheel`` (setuptools >= 70.1, in the ``test`` extra).
 
 from __future__ import annotations
 
+import csv
 import hashlib
 import json
 import os
@@ -193,5 +194,10 @@ def test_two_participant_demo_from_another_folder(installed: Installed) -> None:
         assert course_file.resolve().is_relative_to(installed.site.resolve()), course_file
         raw = (ROOT / "sim" / "courses" / course_file.name).read_bytes()
         assert meta["course_sha256"] == hashlib.sha256(raw).hexdigest()
-    report = (out / "report" / "report.md").read_text(encoding="utf-8")
-    assert "Participants: 2 (2 with a complete session)" in report
+    # The analysis ran too: one row per participant and interface, and the report.
+    with (out / "report" / "participants.csv").open(encoding="utf-8", newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert sorted((r["participant"], r["interface"]) for r in rows) == [
+        ("P01", "body"), ("P01", "transmitter"), ("P02", "body"), ("P02", "transmitter")
+    ]  # fmt: skip
+    assert (out / "report" / "report.md").stat().st_size > 0
