@@ -87,7 +87,10 @@ class ConsoleSettings:
 
     @classmethod
     def from_lab(cls, lab: LabSettings, **changes: Any) -> ConsoleSettings:
-        """The console's settings from a lab settings file (``changes``: command-line flags)."""
+        """The console's settings from a lab settings file (``changes``: command-line flags).
+        The questionnaire texts are read here, so a missing or bad translation is named when
+        the console starts, not when the first questionnaire opens."""
+        lab.questionnaire_texts()
         values: dict[str, Any] = {
             "root": lab.results_path(),
             "sim": lab.sim,

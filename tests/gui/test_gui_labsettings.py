@@ -103,3 +103,26 @@ def test_gui_command_reads_the_settings_file(tmp_path, monkeypatch) -> None:
     assert lab.device_config("hardware", imu_port="COM9").imu_port == "COM9"  # the flag wins
     monkeypatch.setattr(gui, "hardware_found", lambda port: port == "COM5")
     assert gui.choose_mode(build_parser().parse_args(["gui"]), "COM5") == "hardware"
+
+
+def test_the_questionnaire_language_comes_from_the_settings(make_console, tmp_path) -> None:
+    from core.errors import ConfigError
+    from study import questionnaire_texts as qt
+
+    texts = tmp_path / "texts"
+    texts.mkdir()
+    for short in ("tlx", "sus", "final", "demographics"):
+        text = (qt.TEXTS_DIR / f"{short}_en_v1.toml").read_text(encoding="utf-8")
+        text = text.replace('language = "en"', 'language = "de"')
+        if short == "tlx":
+            text = text.replace('title = "Mental Demand"', 'title = "Geistige Anforderung"')
+        (texts / f"{short}_de_v1.toml").write_text(text, encoding="utf-8")
+    path = tmp_path / "lab.toml"
+    path.write_text('[questionnaires]\nlanguage = "de"\nfolder = "texts"\n', encoding="utf-8")
+    lab = load(path)
+    window = make_console(tmp_path / "root", lab=lab)
+    assert window.session.texts().tlx.subscales[0].title == "Geistige Anforderung"
+    assert window.session.texts().tlx.ref.name == "tlx_de_v1"
+    path.write_text('[questionnaires]\nlanguage = "fr"\n', encoding="utf-8")
+    with pytest.raises(ConfigError, match="tlx_fr_v"):
+        ConsoleSettings.from_lab(load(path))
