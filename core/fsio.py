@@ -15,6 +15,7 @@ import os
 import shutil
 import sys
 import tempfile
+import time
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -33,6 +34,8 @@ class NonFiniteJSONError(SwarmStudyError, ValueError):
 # MoveFileExW flags (winbase.h): replace an existing file; return only when the move is on disk.
 MOVEFILE_REPLACE_EXISTING = 0x1
 MOVEFILE_WRITE_THROUGH = 0x8
+_WIN_TRANSIENT = (5, 32)  # ERROR_ACCESS_DENIED, ERROR_SHARING_VIOLATION
+REPLACE_RETRY_S = 1.0
 
 
 def fsync_dir(path: Path) -> None:
@@ -75,14 +78,22 @@ def _move_write_through(
     last_error: Any = None,
 ) -> None:
     """Windows' durable rename; ``move``/``last_error`` (MoveFileExW and GetLastError) are
-    loaded from kernel32 unless given (a test passes stand-ins)."""
+    loaded from kernel32 unless given (a test passes stand-ins).
+
+    Windows refuses to replace a file that another process holds open without delete sharing
+    (a reader of ``session.json``, a virus scanner, the search indexer): access denied or a
+    sharing violation, gone a moment later. Those two are retried for up to
+    ``REPLACE_RETRY_S``; anything else, or a file still held then, raises."""
     if move is None:
         move, last_error = _kernel32_move()
     a, b = os.fspath(src), os.fspath(dst)
-    if not move(a, b, MOVEFILE_REPLACE_EXISTING | MOVEFILE_WRITE_THROUGH):
+    deadline = time.monotonic() + REPLACE_RETRY_S
+    while not move(a, b, MOVEFILE_REPLACE_EXISTING | MOVEFILE_WRITE_THROUGH):
         code = int(last_error())
-        # On Windows OSError derives errno (and the subclass) from the Windows error code.
-        raise OSError(0, f"cannot replace {b} (Windows error {code})", a, code, b)
+        if code not in _WIN_TRANSIENT or time.monotonic() >= deadline:
+            # On Windows OSError derives errno (and the subclass) from the Windows error code.
+            raise OSError(0, f"cannot replace {b} (Windows error {code})", a, code, b)
+        time.sleep(0.02)
 
 
 def _kernel32_move() -> tuple[Any, Any]:

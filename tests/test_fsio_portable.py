@@ -17,15 +17,19 @@ from core import fsio
 
 
 class FakeMove:
-    """MoveFileExW: records each call and moves the file as Windows would, or fails."""
+    """MoveFileExW: records each call and moves the file as Windows would, or fails with the
+    next of ``errors`` (a Windows error code, for GetLastError) while there are any left."""
 
-    def __init__(self, ok: bool = True) -> None:
-        self.ok = ok
+    def __init__(self) -> None:
+        self.errors: list[int] = []
+        self.always: int | None = None  # fail every call with this code
         self.calls: list[tuple[str, str, int]] = []
+        self.code = 0
 
     def __call__(self, src: str, dst: str, flags: int) -> int:
         self.calls.append((src, dst, flags))
-        if not self.ok:
+        if self.always is not None or self.errors:
+            self.code = self.always if self.always is not None else self.errors.pop(0)
             return 0
         os.replace(src, dst)
         return 1
@@ -34,10 +38,11 @@ class FakeMove:
 @pytest.fixture
 def windows(monkeypatch: pytest.MonkeyPatch) -> FakeMove:
     """fsio as it runs on Windows: ``sys.platform`` is ``win32`` for fsio only, and kernel32's
-    MoveFileExW is the stand-in (GetLastError says 5, access denied)."""
+    MoveFileExW is the stand-in."""
     move = FakeMove()
     monkeypatch.setattr(fsio, "sys", types.SimpleNamespace(platform="win32"))
-    monkeypatch.setattr(fsio, "_kernel32_move", lambda: (move, lambda: 5))
+    monkeypatch.setattr(fsio, "_kernel32_move", lambda: (move, lambda: move.code))
+    monkeypatch.setattr(fsio, "REPLACE_RETRY_S", 0.2)
     return move
 
 
@@ -80,12 +85,28 @@ def test_a_failed_windows_rename_keeps_the_old_file(
 ) -> None:
     target = tmp_path / "session.json"
     target.write_text("old", encoding="utf-8")
-    windows.ok = False
+    windows.always = 5  # access denied, for longer than the retries last
     with pytest.raises(OSError, match=r"cannot replace .*session\.json \(Windows error 5\)") as e:
         fsio.atomic_write_text(target, "new")
-    assert e.value.filename2 == str(target)
+    assert e.value.filename2 == str(target) and len(windows.calls) > 1
     assert target.read_text(encoding="utf-8") == "old"
     assert [p.name for p in tmp_path.iterdir()] == ["session.json"]  # the temporary file is gone
+    windows.always, windows.calls = 3, []  # path not found: not retried
+    with pytest.raises(OSError, match=r"Windows error 3"):
+        fsio.atomic_write_text(target, "new")
+    assert len(windows.calls) == 1
+
+
+def test_a_windows_file_held_open_for_a_moment_is_replaced(
+    tmp_path: Path, windows: FakeMove
+) -> None:
+    """A reader (or a virus scanner) holding the old file: a sharing violation, then access
+    denied, then the rename goes through."""
+    target = tmp_path / "session.json"
+    target.write_text("old", encoding="utf-8")
+    windows.errors = [32, 5]
+    fsio.atomic_write_text(target, "new")
+    assert target.read_text(encoding="utf-8") == "new" and len(windows.calls) == 3
 
 
 def test_staged_files_are_flushed_through_a_writable_descriptor(
