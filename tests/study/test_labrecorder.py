@@ -243,22 +243,31 @@ FAKE_CLI = textwrap.dedent(
     if mode == "nomatch":
         print('"true()" matched no stream!', flush=True)
         sys.exit(2)
-    print("Found SwarmStudyCommands@host matching 'true()'", flush=True)
+    names = ["SwarmStudyCommands", "SwarmStudyMarkers"]
+    launches = pathlib.Path(sys.argv[0]).with_suffix(".launches")
+    n = int(launches.read_text()) + 1 if launches.exists() else 1
+    launches.write_text(str(n))
+    if mode == "miss-always" or (mode == "miss-once" and n == 1):
+        names = names[:1]  # its one-second look missed a stream
+    for name in names:
+        print(f"Found {name}@host.lab matching 'true()'", flush=True)
     print("Starting the recording, press Enter to quit", flush=True)
+    out.write_bytes(b"")
     if mode == "hang":
         sys.stdin.read()  # never starts collecting
         sys.exit(0)
-    for name in ("SwarmStudyCommands", "SwarmStudyMarkers"):
+    for name in names:
         print(f"Started data collection for stream {name}.", flush=True)
     sys.stdin.readline()
-    out.write_bytes(b"XDF:")
+    out.write_bytes(b"XDF:" + str(n).encode())
     print("Closing the file.", flush=True)
-    sys.exit(0 if mode == "ok" else 4)
+    sys.exit(4 if mode == "fail" else 0)
     """
 )
 
 
 def _fake(tmp_path: Path, mode: str) -> BundledRecorder:
+    tmp_path.mkdir(exist_ok=True)
     script = tmp_path / "fake_cli.py"
     script.write_text(FAKE_CLI, encoding="utf-8")
     return BundledRecorder([sys.executable, str(script), mode])
@@ -275,10 +284,27 @@ def test_the_bundled_recorder_starts_waits_for_every_stream_and_stops(tmp_path) 
         rec.stop()
     finally:
         rec.close()
-    assert out.read_bytes() == b"XDF:" and rec.returncode == 0 and not rec.running
+    assert out.read_bytes() == b"XDF:1" and rec.returncode == 0 and not rec.running
     assert rec.lines[-1] == "Closing the file."
     with pytest.raises(RecorderError, match="never overwritten"):
         _fake(tmp_path, "ok").start(out, [], 1.0)
+
+
+def test_a_recorder_that_missed_a_stream_is_started_again(tmp_path) -> None:
+    rec = _fake(tmp_path, "miss-once")
+    out = tmp_path / "m.xdf"
+    try:
+        rec.start(out, ["SwarmStudyCommands", "SwarmStudyMarkers"], 30.0)
+        rec.stop()
+    finally:
+        rec.close()
+    assert out.read_bytes() == b"XDF:2"  # the second launch's file, the first one's removed
+    assert (tmp_path / "fake_cli.launches").read_text() == "2"
+    never = _fake(tmp_path / "never", "miss-always")
+    with pytest.raises(RecorderError, match="did not find SwarmStudyMarkers"):
+        never.start(tmp_path / "n.xdf", ["SwarmStudyCommands", "SwarmStudyMarkers"], 30.0)
+    assert not (tmp_path / "n.xdf").exists()
+    assert (tmp_path / "never" / "fake_cli.launches").read_text() == "3"  # three attempts
 
 
 def test_a_bundled_recorder_that_fails_or_hangs_is_reported_and_never_left_running(
