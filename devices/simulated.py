@@ -25,6 +25,7 @@ Synthetic participants observe the swarm like a person watching the FPV: the run
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import threading
 import time
@@ -45,6 +46,7 @@ from devices.lpms import rotation_from_wxyz, wxyz
 from devices.mapping import (
     BodyMapping,
     BodyMappingConfig,
+    MappedCommand,
     TransmitterMapping,
     TransmitterMappingConfig,
     denormalize,
@@ -52,9 +54,9 @@ from devices.mapping import (
 )
 from devices.operators import Operator
 from devices.samples import BodySampleAssembler
-from devices.sources import Latest, SampleT
+from devices.sources import Latest, SampleT, Timestamped
 from devices.taranis import ChannelMap, Sticks, decode_report, encode_report
-from sim.config import RHO_MAX, RHO_MIN
+from sim.config import RHO_MAX, RHO_MIN, command_unit
 
 if TYPE_CHECKING:
     from sim.swarm import SwarmState
@@ -385,16 +387,23 @@ class _Human:
 HUMAN_DEADBAND = 0.04
 
 
+def human_command(c: float) -> float:
+    """The command a person's posture or stick delivers for the wish ``c`` (see
+    :data:`HUMAN_DEADBAND`): 0 up to the deadband, then a ramp of slope 2 that joins ``c``."""
+    a = abs(c)
+    if a <= HUMAN_DEADBAND:
+        return 0.0
+    return math.copysign(min(1.0, 2.0 * (a - HUMAN_DEADBAND) if a < 2 * HUMAN_DEADBAND else a), c)
+
+
 def device_value(c: float, lower: float, neutral: float, upper: float, deadzone: float) -> float:
     """The raw device value (a posture or a stick position) a person holds for command ``c``
     (in [-1, 1]) given the device's calibrated ``lower``/``neutral``/``upper`` and deadzone:
     continuous in ``c``, and :func:`~devices.mapping.normalize` of it is 0 for
     ``|c| <= HUMAN_DEADBAND``, ``2 (|c| - HUMAN_DEADBAND)`` up to twice that, and ``c`` beyond."""
-    a = abs(c)
-    if a <= HUMAN_DEADBAND:
+    if abs(c) <= HUMAN_DEADBAND:
         return neutral + (c / HUMAN_DEADBAND) * deadzone
-    out = min(1.0, 2.0 * (a - HUMAN_DEADBAND) if a < 2 * HUMAN_DEADBAND else a)
-    return denormalize(math.copysign(out, c), lower, neutral, upper, deadzone)
+    return denormalize(human_command(c), lower, neutral, upper, deadzone)
 
 
 def lean_hand_drop(theta_deg: float, phi_deg: float, reach_m: float, torso_m: float) -> float:
@@ -570,16 +579,11 @@ class SyntheticTransmitterParticipant:
         dt: float = 0.01,
         clock: Callable[[], float] = time.monotonic,
         operator: Operator | None = None,
-        hand_smoothing_s: float = 0.0,
     ) -> None:
         if noise < 0:
             raise ConfigError("participant.noise", "must be >= 0")
-        if not 0.0 <= hand_smoothing_s <= 5.0:
-            raise ConfigError("participant.hand_smoothing_s", "must be in [0, 5] s")
         self.pilot = pilot
         self.operator = operator
-        self.hand_smoothing_s = hand_smoothing_s
-        self._smooth_a = 1.0 - math.exp(-dt / hand_smoothing_s) if hand_smoothing_s > 0 else 1.0
         self.mapping = mapping or TransmitterMappingConfig()
         self.channels = channels or ChannelMap()
         self.seed, self.noise, self.dt = seed, noise, dt
@@ -600,7 +604,6 @@ class SyntheticTransmitterParticipant:
         self._human.reset()
         rng = np.random.default_rng(self.seed)
         self._noise = _Wander(rng, 5, np.full(5, 0.01 * self.noise), 0.3)
-        self._held: list[float] | None = None
 
     @property
     def paused(self) -> bool:
@@ -616,7 +619,6 @@ class SyntheticTransmitterParticipant:
             return {
                 "kind": self.name,
                 "operator": self.operator.describe(),
-                "hand_smoothing_s": self.hand_smoothing_s,
                 "report_length": self.report_length,
                 "channels": self.channels.to_dict(),
             }
@@ -647,17 +649,6 @@ class SyntheticTransmitterParticipant:
         c = op.step(state)
         w = op.wander
         want = [c[0] + w[0], c[1] + w[1], c[2] + w[2], c[3] + w[3], c[4] + 0.5 * w[4]]
-        if self.hand_smoothing_s > 0:
-            # An integral operator on sticks moves them through the body mapping's filter
-            # (see synthetic_participant): the same person, the same delivered commands.
-            held = self._held
-            if held is None:
-                held = list(want)
-            else:
-                a = self._smooth_a
-                held = [held[k] + a * (want[k] - held[k]) for k in range(5)]
-            self._held = held
-            want = held
         return self.sticks_from_command(want)
 
     def wanted_sticks(self, u: np.ndarray) -> np.ndarray:
@@ -692,6 +683,49 @@ class SyntheticTransmitterParticipant:
 
     def latest(self) -> TransmitterSample | None:
         return self._newest.latest()
+
+
+class FilteredTransmitterMapping(TransmitterMapping):
+    """The transmitter mapping followed by the body mapping's first-order filter (time constant
+    ``smoothing_tau_s``, the same discretisation as :class:`~devices.mapping.BodyMapping`).
+
+    Not the paper's transmitter (which has no smoothing): the synthetic study's ``none``
+    effects read the transmitter through it, so that one shared operator meets the same
+    filtering on both interfaces. The filter acts on the commands decoded from the HID
+    counts, so the sticks' 11-bit steps are smoothed as the body's postures are."""
+
+    def __init__(
+        self,
+        smoothing_tau_s: float,
+        config: TransmitterMappingConfig | None = None,
+        channels: ChannelMap | None = None,
+    ) -> None:
+        if not (math.isfinite(smoothing_tau_s) and 0.0 <= smoothing_tau_s <= 5.0):
+            raise ConfigError("transmitter_smoothing_s", "must be in [0, 5] s")
+        super().__init__(config, channels)
+        self.smoothing_tau_s = smoothing_tau_s
+        self._y: list[float] | None = None
+
+    def reset(self, u: np.ndarray | None = None) -> None:
+        """Forget the filter (or restart it from ``u``), as the body mapping does."""
+        self._y = None if u is None else [float(v) for v in u]
+
+    def describe(self) -> dict[str, Any]:
+        return {**super().describe(), "smoothing_tau_s": self.smoothing_tau_s}
+
+    def map(self, sample: Timestamped, dt: float) -> MappedCommand:
+        mapped = super().map(sample, dt)
+        raw = [float(v) for v in mapped.u]
+        y = self._y
+        tau = self.smoothing_tau_s
+        if y is None or tau <= 0.0:
+            y = raw
+        else:
+            a = 1.0 - math.exp(-dt / tau)
+            y = [yi + a * (ri - yi) for yi, ri in zip(y, raw, strict=True)]
+        self._y = y
+        u = np.array(y)
+        return dataclasses.replace(mapped, u=u, q=command_unit(u))
 
 
 def synthetic_pipeline(

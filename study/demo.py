@@ -62,9 +62,9 @@ from core.errors import ConfigError
 from core.kinds import Interface
 from devices.calibration import Calibration, CalibrationRanges
 from devices.mapping import BodyMapping, TransmitterMapping
-from devices.mapping_config import BodyMappingConfig
 from devices.operators import Operator
 from devices.simulated import (
+    FilteredTransmitterMapping,
     SyntheticBodyParticipant,
     SyntheticTransmitterParticipant,
     VirtualClock,
@@ -349,8 +349,8 @@ def synthetic_participant(
 ) -> tuple[Any, Any, Operator]:
     """The device twin of ``interface`` driven by the participant's operator, and the mapping
     that reads it. The body moves within its true ranges and is read through the captured
-    calibration, as with a person; an integral operator on the transmitter moves the sticks
-    through the body mapping's filter (study.effects, preset ``none``)."""
+    calibration, as with a person; the transmitter is read through a filter only where the
+    effects' pipeline says so (study.effects, preset ``none``)."""
     model = effects.operator(interface)
     op = Operator(model, planner, seed=seed, dt=dt, initial_fatigue=fatigue)
     if interface == Interface.BODY:
@@ -361,11 +361,12 @@ def synthetic_participant(
         )
         return source, BodyMapping(cal), op
     if interface == Interface.TRANSMITTER:
-        smoothing = BodyMappingConfig().smoothing_tau_s if model.style == "integral" else 0.0
         source = SyntheticTransmitterParticipant(
-            planner, seed=seed, clock=clock, dt=dt, operator=op, hand_smoothing_s=smoothing
+            planner, seed=seed, clock=clock, dt=dt, operator=op
         )
-        return source, TransmitterMapping(), op
+        tau = effects.pipeline.transmitter_smoothing_s
+        mapping: Any = FilteredTransmitterMapping(tau) if tau > 0 else TransmitterMapping()
+        return source, mapping, op
     raise ConfigError("interface", f"must be body or transmitter, got {interface!r}")
 
 

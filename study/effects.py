@@ -11,6 +11,8 @@ named parameters, every one documented where it is defined.
   reaction time, noise, the thumbs' burst and switch times, the lean-hands coupling, exertion.
 * ``[responder]`` (:class:`ResponderModel`): how the questionnaire answers follow from what the
   operator went through (fatigue, corrections and control switches, crashes, missed stars).
+* ``[pipeline]`` (:class:`PipelineModel`): what differs in the device pipelines besides the
+  person: the transmitter's temporal filtering (none in the paper).
 
 Presets:
 
@@ -21,9 +23,10 @@ Presets:
   from the mechanisms (separable thumbs switch, release and correct in bursts; the body is
   smoothed and coupled; holding the torso and arms tires), not from outcome offsets.
 * ``none``: both interfaces share one operator (the body's, without the lean coupling, which is
-  a body-only mechanism); an integral operator on the transmitter moves the sticks through the
-  body mapping's filter, so the same person delivers the same commands through both pipelines
-  and no Holm-significant difference should appear.
+  a body-only mechanism), and the transmitter is read through the body mapping's filter
+  (:class:`devices.simulated.FilteredTransmitterMapping`; without it the sticks' 11-bit counts
+  alone split rates near the co-change threshold differently), so the same person delivers
+  the same commands through both pipelines and no Holm-significant difference should appear.
 
 A file holds any subset of the tables and keys; the rest come from the ``base`` it names
 (``base = "paper"`` or ``"none"``, default ``paper``). Unknown tables or keys and bad values
@@ -122,6 +125,16 @@ class ResponderModel:
             raise ConfigError("base_low", "must be <= base_high")
 
 
+@dataclass(frozen=True)
+class PipelineModel:
+    """Device-pipeline differences that are not the person's."""
+
+    transmitter_smoothing_s: float = 0.0  # first-order filter on the transmitter's commands
+
+    def __post_init__(self) -> None:
+        _check_numbers(self, {"transmitter_smoothing_s": (0.0, 5.0)})
+
+
 # The operators of the paper preset. Body: integral, smoothed by the mapping, coupled. Thumbs:
 # separable, bursty, switching, and slower to fly the same plan.
 PAPER_BODY = OperatorModel()
@@ -156,6 +169,7 @@ class Effects:
     body: OperatorModel = PAPER_BODY
     transmitter: OperatorModel = PAPER_TRANSMITTER
     responder: ResponderModel = field(default_factory=ResponderModel)
+    pipeline: PipelineModel = field(default_factory=PipelineModel)
 
     def operator(self, interface: str) -> OperatorModel:
         return self.body if interface == "body" else self.transmitter
@@ -167,6 +181,7 @@ class Effects:
             "body": self.body.to_dict(),
             "transmitter": self.transmitter.to_dict(),
             "responder": asdict(self.responder),
+            "pipeline": asdict(self.pipeline),
         }
 
 
@@ -175,8 +190,11 @@ def paper() -> Effects:
 
 
 def none() -> Effects:
+    from devices.mapping_config import BodyMappingConfig
+
     shared = dataclasses.replace(PAPER_BODY, coupling=0.0)
-    return Effects(name="none", body=shared, transmitter=shared)
+    same_filter = PipelineModel(transmitter_smoothing_s=BodyMappingConfig().smoothing_tau_s)
+    return Effects(name="none", body=shared, transmitter=shared, pipeline=same_filter)
 
 
 TABLES = {
@@ -184,6 +202,7 @@ TABLES = {
     "body": OperatorModel,
     "transmitter": OperatorModel,
     "responder": ResponderModel,
+    "pipeline": PipelineModel,
 }
 
 

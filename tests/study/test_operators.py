@@ -16,6 +16,7 @@ from devices.mapping import BodyMapping, BodyMappingConfig, TransmitterMapping, 
 from devices.operators import Operator, OperatorModel
 from devices.simulated import (
     HUMAN_DEADBAND,
+    FilteredTransmitterMapping,
     SyntheticBodyParticipant,
     SyntheticTransmitterParticipant,
     VirtualClock,
@@ -25,6 +26,7 @@ from devices.simulated import (
 )
 from devices.taranis import ChannelMap
 from study.effects import PAPER_TRANSMITTER
+from study.metrics import co_change, normalise_commands
 
 DT = 0.01
 
@@ -171,8 +173,8 @@ def test_the_lean_moves_the_vertical_command_past_its_deadzone(lean_deg: float) 
 
 def test_one_shared_operator_delivers_the_same_commands_through_both_interfaces() -> None:
     """The ``none`` effects: the same integral operator (same seed, same wish) on the body
-    (postures, the body mapping's filter) and on the transmitter (sticks through the same
-    filter) delivers the same commands, up to the sticks' 11-bit counts."""
+    (postures, the body mapping's filter) and on the transmitter (sticks, HID reports, read
+    through the same filter) delivers the same commands, up to the sticks' 11-bit counts."""
     ranges = synthetic_ranges(2)
     model = dataclasses.replace(OperatorModel(), coupling=0.0)
 
@@ -185,18 +187,23 @@ def test_one_shared_operator_delivers_the_same_commands_through_both_interfaces(
     body = SyntheticBodyParticipant(
         pb, ranges, clock=clock_b, dt=DT, operator=Operator(model, pb, seed=9, dt=DT)
     )
-    tau = BodyMappingConfig().smoothing_tau_s
     tx = SyntheticTransmitterParticipant(
-        pt, clock=clock_t, dt=DT, operator=Operator(model, pt, seed=9, dt=DT),
-        hand_smoothing_s=tau,
-    )  # fmt: skip
-    bm, tm = BodyMapping(ranges), TransmitterMapping()
+        pt, clock=clock_t, dt=DT, operator=Operator(model, pt, seed=9, dt=DT)
+    )
+    bm = BodyMapping(ranges)
+    tm = FilteredTransmitterMapping(BodyMappingConfig().smoothing_tau_s)
     ub = np.array([bm.map(s, DT).u for s in _fly(body, clock_b, 2000)])
     ut = np.array([tm.map(s, DT).u for s in _fly(tx, clock_t, 2000)])
     scale = np.array([10.0, 10.0, 10.0, 48.0, 4.0])
     err = np.abs(ub - ut)[50:] / scale
-    assert np.median(err) < 0.005 and np.percentile(err, 99) < 0.03
+    assert np.median(err) < 0.002 and err.max() < 0.01
     assert np.abs(ub[50:, :4]).max(axis=0).min() > 0.5  # and the commands did move
+    # ... and so the same command measures (the co-change threshold is a rate).
+    t = np.arange(len(ub)) * DT
+    cb, ct = co_change(t, normalise_commands(ub)), co_change(t, normalise_commands(ut))
+    for key, v in cb.change_pct.items():
+        assert v == pytest.approx(ct.change_pct[key], abs=1.5), key
+    assert cb.multi_dof_pct == pytest.approx(ct.multi_dof_pct, abs=1.5)
 
 
 def test_operator_models_are_validated_naming_the_field() -> None:
