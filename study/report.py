@@ -71,6 +71,7 @@ from study.report_figures import (
     turn_gates,
 )
 from study.report_text import display_unit, display_value, md_label, outcome_sentence
+from study.sample import balance_lines, settings_changes, withdrawal_note
 from study.stats import (
     CHANGE_KEYS,
     FAMILIES,
@@ -123,6 +124,7 @@ class StudyData:
     calibration: pd.DataFrame
     final: pd.DataFrame
     problems: list[str] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)  # withdrawals, condition-order balance
 
     @property
     def synthetic(self) -> bool:
@@ -237,12 +239,24 @@ def _questionnaire_scores(p: Participant, iface: str, problems: list[str]) -> di
     return out
 
 
-def _open_participants(results: ResultsRoot, problems: list[str]) -> list[Participant]:
+def _open_participants(
+    results: ResultsRoot, problems: list[str], notes: list[str] | None = None
+) -> list[Participant]:
     """Every participant of the ledger that has a session manifest, in ledger order (as
     :meth:`ResultsRoot.participants`), except that one whose ``session.json`` cannot be read is a
-    problem and is skipped rather than stopping the analysis."""
+    problem and is skipped rather than stopping the analysis, and that a withdrawn participant
+    is left out with a note (:mod:`study.sample`)."""
     out = []
+    try:
+        gone = results.withdrawals()
+    except RecordError as exc:
+        problems.append(f"{exc}; no withdrawal applied")
+        gone = {}
     for pid in results.participant_ids():
+        if pid in gone:
+            if notes is not None:
+                notes.append(withdrawal_note(gone[pid]))
+            continue
         path = results.root / pid / SESSION_NAME
         missing = not path.exists()
         try:
@@ -416,7 +430,8 @@ def collect(root: Path | str, progress: Progress | None = None, workers: int = 1
     jobs: list[tuple[Participant, Path, set[str]]] = []
     sessions = []
     verdicts: dict[str, dict[str, dict[str, Any]]] = {}
-    for p in _open_participants(results, problems):
+    notes: list[str] = []
+    for p in _open_participants(results, problems, notes):
         try:
             plan = _participant_plan(p)
         except _SESSION_ERRORS as exc:
@@ -539,7 +554,11 @@ def collect(root: Path | str, progress: Progress | None = None, workers: int = 1
     )
     for msg in problems:
         log.warning("%s", msg)
-    return StudyData(Path(root), runs, table, pd.DataFrame(sessions), calibration, final, problems)
+    problems += settings_changes(participants)
+    notes += balance_lines(participants, withdrawn=sum("withdrew" in n for n in notes))
+    return StudyData(
+        Path(root), runs, table, pd.DataFrame(sessions), calibration, final, problems, notes
+    )
 
 
 # ----------------------------------------------------------------------------------------------
@@ -742,6 +761,8 @@ def write_markdown(
         "with its family and sentence), [calibration_spans.csv](calibration_spans.csv).",
         "",
     ]
+    if data.notes:
+        lines += ["## Participants", ""] + [f"- {m}" for m in data.notes] + [""]
     if data.problems:
         lines += ["## Problems found", ""] + [f"- {m}" for m in data.problems] + [""]
     lines += _run_status_lines(data.runs)

@@ -90,6 +90,8 @@ def run(args: argparse.Namespace) -> int:
     print(
         f"{n} participants, {len(rep.data.runs)} runs analysed in {time.perf_counter() - t0:.1f} s"
     )
+    for note in rep.data.notes:
+        print(f"  {note}")
     for problem in rep.data.problems:
         print(f"warning: {problem}", file=sys.stderr)
     for name, path in files.items():
