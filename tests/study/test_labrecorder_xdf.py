@@ -77,7 +77,11 @@ def test_a_run_recorded_by_labrecorder_equals_its_samples_and_events(
     )
     assert name == "sub-07_ses-01_task-practice_acq-body_run-1.xdf"
     recording = RunRecording(
-        LabRecorderSettings(mode="bundled", wait_s=60.0, drain_s=1.5), name, tmp_path / "xdf"
+        # drain_s: the recording lasts past LabRecorder's first clock-offset measurement (5 s
+        # after a stream starts), so pyxdf has a recorded offset to apply.
+        LabRecorderSettings(mode="bundled", wait_s=60.0, drain_s=5.5),
+        name,
+        tmp_path / "xdf",
     )
     request.addfinalizer(recording.close)
     run_dir = tmp_path / "run"
@@ -119,6 +123,10 @@ def test_a_run_recorded_by_labrecorder_equals_its_samples_and_events(
     assert desc["interface"] == ["body"] and desc["course"] == ["practice"]
     assert desc["software"][0]["version"] == [software_info()["version"]]
 
+    # LabRecorder measured the outlet's clock offset during the recording; pyxdf applied it.
+    (offsets,) = by_id[lsl.source_id("commands")]["footer"]["info"]["clock_offsets"]
+    values = [float(o["value"][0]) for o in offsets["offset"]]
+    assert values and all(abs(v) < 1e-3 for v in values), values  # one machine: microseconds
     rows = _rows(run_dir / "samples.csv")
     assert len(rows) == 561  # the t = 0 row and one per tick
     t_csv = np.array([float(r["t"]) for r in rows])
@@ -148,7 +156,10 @@ def test_a_run_recorded_by_labrecorder_equals_its_samples_and_events(
     assert np.max(np.abs(swarm[:, :3] - cxyz)) <= 0.5e-4 + 1e-9
     assert np.array_equal(swarm[:, 3], np.array([float(r["focal"]) for r in rows]))
     for dev in ("imu", "head", "hands"):
-        assert len(by_id[lsl.source_id(dev)]["time_stamps"]) > 100, dev
+        stamps = np.asarray(by_id[lsl.source_id(dev)]["time_stamps"]) - t0
+        assert len(stamps) > 100, dev
+        # Stamped from the devices' own times, on the rows' time line.
+        assert stamps.min() >= -0.05 and stamps.max() <= t_csv[-1] + 1e-3, dev
 
     mk = by_id[lsl.source_id("markers")]
     texts = [m[0] for m in mk["time_series"]]
