@@ -37,6 +37,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 from matplotlib import rc_context
+from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
 from matplotlib.patches import FancyArrowPatch, Patch, Polygon
 
@@ -175,8 +176,9 @@ def figure_paired(table: pd.DataFrame, stats: pd.DataFrame, path: Path) -> Path:
             for patch, iface in zip(bp["boxes"], PLOT_ORDER, strict=True):
                 patch.set_facecolor(COLORS[iface])
                 patch.set_alpha(0.75)
-        for _, r in wide.dropna().iterrows():
-            ax.plot([0, 1], [r[iface] for iface in PLOT_ORDER], color=GREY, lw=0.6, alpha=0.6)
+        both = wide.dropna().to_numpy(float)  # each participant's pair, one artist for all
+        segments = [np.column_stack([[0.0, 1.0], pair]) for pair in both]
+        ax.add_collection(LineCollection(segments, colors=GREY, linewidths=0.6, alpha=0.6))
         ax.set_xticks([0, 1], ["Transmitter", "Body"])
         ax.set_xlim(-0.6, 1.6)
         ax.set_title(_panel_title(key, chr(ord("a") + i)), fontsize=8, loc="left")
