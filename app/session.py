@@ -15,6 +15,7 @@ the participant when the worker has finished.
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 import time
@@ -108,6 +109,7 @@ class ConsoleSettings:
             "devices": rig.describe(),
             "sim": self.sim.to_dict(),
             "runloop": self.runloop.to_dict(),
+            "labrecorder": dataclasses.asdict(self.labrecorder),
             "body_mapping": self.body_mapping.to_dict(),
             "consent_version": consent.version,
         }
