@@ -102,7 +102,7 @@ def main() -> list[Figure]:
             flush=True,
         )
     print(
-        f"OpenGL: {results[CASES[0]]['gl']}; load average {os.getloadavg()[0]:.2f} "
+        f"OpenGL: {results[CASES[0]]['gl']}; load average {os.getloadavg()[0] if hasattr(os, 'getloadavg') else float('nan'):.2f} "
         f"on {os.cpu_count()} cores (median wall time per frame; cpu = all threads)"
     )
     calls = {m["calls"] for m in results.values()}

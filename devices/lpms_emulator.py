@@ -36,7 +36,6 @@ import select
 import sys
 import threading
 import time
-import tty
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -233,6 +232,8 @@ class PtyEmulator(ReaderThread):
     OUTBOX_LIMIT = 16384  # bytes; stream frames are dropped (never replies) beyond this
 
     def __init__(self, device: LpmsDevice | None = None) -> None:
+        import tty  # POSIX only, like the pseudo-terminal itself (the console never needs it)
+
         super().__init__("lpms-emulator")
         self.device = device or LpmsDevice()
         self._master, self._slave = os.openpty()

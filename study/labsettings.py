@@ -94,6 +94,10 @@ class ImuSettings:
         p = "devices.imu"
         if not isinstance(self.port, str):
             raise ConfigError(f"{p}.port", "must be text, e.g. 'COM5' or '/dev/rfcomm0'")
+        if self.port:
+            from devices.portnames import serial_port_name
+
+            serial_port_name(self.port, f"{p}.port")
         sid = self.sensor_id
         bad = isinstance(sid, bool) or not isinstance(sid, int) or not 0 <= sid <= 0xFFFF
         if sid != "auto" and bad:

@@ -84,8 +84,8 @@ ALLOWED: dict[str, str] = {
     "devices/lpms_emulator.py": (
         "the LPMS-B2 emulator serves the sensor on a pseudo-terminal (pty, tty, select on a "
         "file descriptor, os.set_blocking): a POSIX development tool, never imported by the "
-        "console. Needed from its owner: import tty inside PtyEmulator so that the module "
-        "imports on Windows, and say 'POSIX only' there"
+        "console. The module imports on Windows (tty is imported inside PtyEmulator); only "
+        "the emulator itself needs a POSIX system"
     ),
     "benchmarks/bench_memory.py": (
         "rss_mb() reads /proc/self/statm with os.sysconf; it is called only after main()'s "
@@ -95,10 +95,6 @@ ALLOWED: dict[str, str] = {
         "_draw_parallel uses the fork start method; its one caller calls it only when "
         "mp_start_method() == 'fork' (a check in another function). Asked of its owner: the "
         "same check at the top of _draw_parallel, then this entry goes"
-    ),
-    "benchmarks/bench_render.py": (
-        "prints os.getloadavg(), missing on Windows. Needed from its owner: "
-        "os.getloadavg() if hasattr(os, 'getloadavg') else None"
     ),
     # Crash tests: a process killed with SIGKILL and its returncode -SIGKILL. Needed from their
     # owners: proc.kill() (TerminateProcess on Windows), returncode != 0, or a skipif on win32.

@@ -63,9 +63,24 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
+def port_present(name: str) -> bool:
+    """Whether a serial port exists: a COM port is listed by pyserial (it is no file on
+    Windows), a device node is a path."""
+    from devices.portnames import WIN_DEVICE_PREFIX
+
+    bare = name.removeprefix(WIN_DEVICE_PREFIX).upper()
+    if bare.startswith("COM") and bare[3:].isdigit():
+        from serial.tools import list_ports
+
+        return any(
+            p.device.upper().removeprefix(WIN_DEVICE_PREFIX) == bare for p in list_ports.comports()
+        )
+    return Path(name).exists()
+
+
 def hardware_found(imu_port: str) -> bool:
     """Whether any study hardware is present: an IMU port that exists, a Taranis, a runtime."""
-    if imu_port and Path(imu_port).exists():
+    if imu_port and port_present(imu_port):
         return True
     from devices.taranis import enumerate_taranis
 

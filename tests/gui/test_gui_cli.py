@@ -50,7 +50,23 @@ def test_the_console_starts_and_closes_cleanly(qapp, tmp_path, monkeypatch) -> N
         no_headset=True,
         no_mirror=True,
         consent=None,
+        lsl=False,
+        labrecorder=None,
         fast=False,
     )
     assert gui.run(args) == 0
     assert len(seen) == 1 and seen[0]._closed  # devices and threads released
+
+
+def test_a_com_port_is_present_when_pyserial_lists_it(monkeypatch, tmp_path) -> None:
+    from types import SimpleNamespace
+
+    from serial.tools import list_ports
+
+    monkeypatch.setattr(list_ports, "comports", lambda: [SimpleNamespace(device="COM5")])
+    assert gui.port_present("COM5") and gui.port_present("com5")
+    assert gui.port_present("\\\\.\\COM5") and not gui.port_present("COM6")
+    node = tmp_path / "rfcomm0"
+    assert not gui.port_present(str(node))
+    node.touch()
+    assert gui.port_present(str(node))
