@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import logging
 import time
 from datetime import UTC, datetime
@@ -41,6 +42,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--out", required=True, type=Path, help="folder that receives the run folder")
     p.add_argument(
+        "--settings",
+        type=Path,
+        help="lab settings file: its [sim] constants, mapping gains and deadzones, and [lsl]",
+    )
+    p.add_argument(
         "--lsl",
         action="store_true",
         help="publish the run on lab streaming layer outlets (study.lsl; needs --interface body "
@@ -63,7 +69,13 @@ def run(args: argparse.Namespace) -> int:
     # course (its id is a name, sim.course), the config and the pilot. A failure leaves no
     # empty folder behind.
     course = load_course(args.course)
-    config = SimConfig(n_agents=args.agents, max_duration=args.max_duration)
+    lab = None
+    if args.settings is not None:
+        from study.labsettings import load
+
+        lab = load(args.settings)
+    base = lab.sim if lab is not None else SimConfig()
+    config = dataclasses.replace(base, n_agents=args.agents, max_duration=args.max_duration)
     stamp = datetime.now(UTC).strftime("%Y%m%dT%H%M%SZ")
     direct = args.interface == "direct"
     if args.lsl and direct:
@@ -81,6 +93,13 @@ def run(args: argparse.Namespace) -> int:
         source, mapping = synthetic_pipeline(
             args.interface, pilot, seed=args.seed, clock=clock, dt=config.dt
         )
+        if lab is not None:  # the lab's gains and deadzones (smoothing, ...) fly the run
+            from devices.mapping import BodyMapping, TransmitterMapping
+
+            if isinstance(mapping, BodyMapping):
+                mapping = BodyMapping(mapping.ranges, lab.body_mapping)
+            else:
+                mapping = TransmitterMapping(lab.transmitter_mapping, mapping.channels)
     name = f"{course.id}-{who}-s{args.seed}-{stamp}"  # validated parts only
     if not valid_course_id(name):
         raise ConfigError("simulate", f"{name!r} is not a run-folder name")
@@ -93,6 +112,8 @@ def run(args: argparse.Namespace) -> int:
         "synthetic": True,
         "software": software_info(),
     }
+    if lab is not None:
+        meta["lab_settings"] = lab.provenance()
     if direct:
         # The pilot commands u_t itself: no devices, no mapping, no raw columns.
         with Run.open(run_dir, course, config, args.seed, meta) as sim_run:
@@ -106,7 +127,10 @@ def run(args: argparse.Namespace) -> int:
         ) as sim_run:
             from study.lsl import LslConfig
 
-            loop_config = RunLoopConfig(paced=False, lsl=LslConfig(enabled=bool(args.lsl)))
+            lsl = lab.lsl if lab is not None else LslConfig()
+            if args.lsl:
+                lsl = dataclasses.replace(lsl, enabled=True)
+            loop_config = RunLoopConfig(paced=False, lsl=lsl)
             loop = RunLoop(sim_run, source, mapping, loop_config, clock=clock)
             t0 = time.perf_counter()
             loop.run()
