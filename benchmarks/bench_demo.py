@@ -2,10 +2,12 @@
 interfaces, practice and recorded runs, plus its analysis, in under 60 s on a 2-core machine.
 
 Prints the wall time of the study and of the analysis, the ratio to the 60 s bar, and, for one
-body and one transmitter run of course 1 flown in this process, where a tick's time goes: the
-autopilot, the synthetic participant (postures or sticks, excluding the autopilot), the
+body and one transmitter run of course 1 flown in this process with the demo's operators
+(study.effects, preset paper) at the demo's tick, where a tick's time goes: the planner
+(autopilot), the synthetic participant (operator and device twin, excluding the planner), the
 simulation tick (including the sample log), and the rest of the run loop (mapping, fault gate,
-snapshot).
+snapshot). The study's median recorded-run time is printed too: the models fly at human
+speed (the paper's runs took ~93-115 s), so the demo's cost follows.
 """
 
 from __future__ import annotations
@@ -39,37 +41,28 @@ class _Timer:
 
 
 def breakdown(interface: str, out: Path) -> dict[str, float]:
-    from devices.calibration import Calibration
-    from devices.mapping import BodyMapping, TransmitterMapping
-    from devices.simulated import (
-        SyntheticBodyParticipant,
-        SyntheticTransmitterParticipant,
-        VirtualClock,
-        synthetic_calibration,
-        synthetic_ranges,
-    )
+    from devices.simulated import VirtualClock
     from sim.config import SimConfig
     from sim.course import load_course
     from sim.logger import RunLogger
     from sim.pilot import AutoPilot
     from sim.simulation import Simulation
+    from study.demo import DemoSettings, draw_traits, synthetic_participant
+    from study.effects import paper
     from study.runloop import RunLoop, RunLoopConfig
     from study.runs import Run
 
     course = load_course("course1")
-    cfg = SimConfig()
+    effects = paper()
+    cfg = SimConfig(dt=DemoSettings().dt)
     clock = VirtualClock()
-    pilot = AutoPilot(course, seed=1, n_agents=cfg.n_agents)
+    pilot = AutoPilot(course, seed=1, n_agents=cfg.n_agents, dt=cfg.dt)
     t_pilot, t_source, t_sim = _Timer(), _Timer(), _Timer()
     pilot.command = t_pilot.wrap(pilot.command)  # type: ignore[method-assign]
-    if interface == "body":
-        true = synthetic_ranges(1)
-        captured = Calibration.from_dict(synthetic_calibration(true, seed=1).to_dict()).validate()
-        source: Any = SyntheticBodyParticipant(pilot, true, seed=1, clock=clock)
-        mapping: Any = BodyMapping(captured)
-    else:
-        source = SyntheticTransmitterParticipant(pilot, seed=1, clock=clock)
-        mapping = TransmitterMapping()
+    source, mapping, _ = synthetic_participant(
+        interface, draw_traits(1, 1, effects), pilot, effects=effects, seed=1, clock=clock,
+        dt=cfg.dt,
+    )  # fmt: skip
     source.observe = t_source.wrap(source.observe)
     logger = RunLogger(
         out / interface, cfg.n_agents, {"course": course.id}, RunLoop.raw_columns(mapping)
@@ -123,8 +116,12 @@ def main() -> list[Figure]:
         )
         figs = sorted(p.name for p in (res.report.out / "figures").iterdir())
         print(f"  figures   {', '.join(figs)}")
-        used = int(np.sum(res.report.data.runs["used"]))
+        runs = res.report.data.runs
+        used = int(np.sum(runs["used"]))
         print(f"  recorded runs used in the statistics: {used}")
+        rec = runs[runs["used"].astype(bool)]
+        for iface, grp in rec.groupby("interface"):
+            print(f"  median completion time {iface}: {grp['completion_time_s'].median():.1f} s")
     return [
         Figure("demo.total_s", res.wall_s, "s", BAR_S, "lower"),
         Figure("demo.study_s", res.study_s, "s"),

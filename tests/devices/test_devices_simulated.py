@@ -196,3 +196,32 @@ def test_participant_settings_are_validated() -> None:
         SyntheticBodyParticipant(ConstantPilot([0, 0, 0, 0, 3]), synthetic_ranges(0), coupling=2.0)
     with pytest.raises(ValueError, match="report length"):
         SyntheticTransmitterParticipant(ConstantPilot([0, 0, 0, 0, 3]), report_length=12)
+
+
+def test_filtered_transmitter_mapping_smooths_the_decoded_commands_like_the_body() -> None:
+    from devices.base import TransmitterSample
+    from devices.simulated import FilteredTransmitterMapping
+    from devices.taranis import Sticks, decode_report, encode_report
+
+    ch = ChannelMap()
+
+    def sample(fwd: float) -> TransmitterSample:
+        rep = decode_report(encode_report(ch.axes(Sticks(fwd, 0.0, 0.0, 0.0, 0.0)), length=19))
+        assert rep is not None
+        return TransmitterSample(0.0, rep.axes, rep.buttons, rep.raw)
+
+    plain = TransmitterMapping()
+    same = FilteredTransmitterMapping(0.0)
+    for v in (0.0, 0.5, -0.3):
+        np.testing.assert_array_equal(same.map(sample(v), 0.01).u, plain.map(sample(v), 0.01).u)
+    f = FilteredTransmitterMapping(0.25)
+    assert f.map(sample(0.0), 0.01).u[0] == 0.0  # starts at the first command
+    target = plain.map(sample(1.0), 0.01).u[0]
+    out = [f.map(sample(1.0), 0.01) for _ in range(25)]
+    assert out[-1].u[0] == pytest.approx(target * (1 - np.exp(-1.0)), rel=1e-9)  # one tau
+    assert out[-1].q[0] == pytest.approx(0.5 + out[-1].u[0] / 20.0)
+    f.reset(np.array([2.0, 0, 0, 0, 3.0]))
+    assert f.map(sample(0.0), 0.01).u[0] == pytest.approx(2.0 * np.exp(-0.04))
+    assert f.describe()["smoothing_tau_s"] == 0.25
+    with pytest.raises(ConfigError, match="transmitter_smoothing_s"):
+        FilteredTransmitterMapping(-1.0)

@@ -10,6 +10,7 @@ import pandas as pd
 import pytest
 
 from study.demo import DemoSettings, SyntheticResponder, draw_traits, run_demo
+from study.effects import ResponderModel
 from study.protocol import ProtocolSettings
 from study.records import RecordError, ResultsRoot
 
@@ -42,6 +43,13 @@ def test_demo_runs_the_protocol_and_is_reproducible(tmp_path):
     assert (
         meta["mapping"]["kind"] == "body" and meta["participant_model"]["kind"] == "synthetic-body"
     )
+    assert meta["participant_model"]["operator"]["style"] == "integral"
+    assert meta["effects"] == "paper"
+    tx_run = root.open("P01").completed_run("transmitter.run1")
+    tx_meta = json.loads((tx_run / "meta.json").read_text())
+    assert tx_meta["participant_model"]["operator"]["style"] == "separable"
+    session = json.loads((a.root / "P01" / "session.json").read_text())
+    assert "effects" in json.dumps(session)  # the known truth is in the config snapshot
     header = (body_run / "samples.csv").read_text().split("\n", 1)[0].split(",")
     assert "raw_theta" in header and "raw_u_fwd" in header  # the full device pipeline
     rep = a.report.out
@@ -71,9 +79,33 @@ def test_demo_refuses_a_used_folder(tmp_path):
 def test_synthetic_responder_gives_valid_answers():
     r = SyntheticResponder(draw_traits(3, 1))
     for iface in ("body", "transmitter"):
-        r.note_run(iface, {"usage": 0.4, "trouble": 1.0, "missed": 0.6})
+        r.note_run(iface, {"fatigue": 10.0, "corrections_per_min": 30.0, "trouble": 1.0})
         assert 0 <= r.tlx(iface).score().weighted <= 100
         assert 0 <= r.sus(iface).score() <= 100
     r.final().validate()
     r.demographics().validate()
     assert draw_traits(3, 1) == draw_traits(3, 1) and draw_traits(3, 1) != draw_traits(3, 2)
+
+
+def _answers(state: dict[str, float], model: ResponderModel | None = None):
+    r = SyntheticResponder(draw_traits(4, 2), model)  # the same person and random draws
+    r.note_run("body", state)
+    return r.tlx("body").ratings, r.sus("body").score()
+
+
+def test_the_answers_follow_the_operators_state_not_a_script():
+    calm = {"fatigue": 0.0, "corrections_per_min": 10.0, "switches_per_min": 0.0}
+    tired = {**calm, "fatigue": 25.0}
+    busy = {**calm, "corrections_per_min": 60.0, "switches_per_min": 20.0}
+    troubled = {**calm, "trouble": 6.0, "missed": 0.8}
+    r0, s0 = _answers(calm)
+    r1, s1 = _answers(tired)
+    assert r1["physical"] >= r0["physical"] + 30 and s1 < s0
+    r2, s2 = _answers(busy)
+    assert r2["mental"] > r0["mental"] and r2["temporal"] > r0["temporal"] and s2 < s0
+    assert r2["physical"] == r0["physical"]
+    r3, _ = _answers(troubled)
+    assert r3["frustration"] > r0["frustration"] and r3["performance"] > r0["performance"]
+    # The gains are the effects' parameters: with none, fatigue does not change the rating.
+    flat = ResponderModel(physical_per_fatigue=0.0)
+    assert _answers(tired, flat)[0]["physical"] == _answers(calm, flat)[0]["physical"]
