@@ -216,11 +216,13 @@ class BundledRecorder:
                 log.info("LabRecorderCLI records %s", path)
                 return
             self.close()
+            with contextlib.suppress(OSError):
+                # The file this attempt began (headers at most; never an older one: ``path``
+                # did not exist), so that a new attempt or a later run can use the name.
+                path.unlink(missing_ok=True)
             if not retry or attempt == attempts:
                 raise RecorderError(f"labrecorder: {problem}")
             log.warning("LabRecorderCLI: %s; starting it again", problem)
-            with contextlib.suppress(OSError):
-                path.unlink(missing_ok=True)  # the file this attempt began, never an older one
             self.process = None
 
     def _launch_and_wait(
@@ -236,7 +238,12 @@ class BundledRecorder:
             text=True,
             env=self.env,
         )
-        self._reader = threading.Thread(target=self._read, name="labrecorder-stdout", daemon=True)
+        self._reader = threading.Thread(
+            target=self._read,
+            args=(self.process, self.lines),
+            name="labrecorder-stdout",
+            daemon=True,
+        )
         self._reader.start()
         with self._changed:  # never close the process holding it: the reader needs it
             while True:
@@ -261,12 +268,12 @@ class BundledRecorder:
                     return f"no recording of {missing} after {timeout_s:g} s", False
                 self._changed.wait(min(left, 0.2))
 
-    def _read(self) -> None:
-        proc = self.process
-        assert proc is not None and proc.stdout is not None
+    def _read(self, proc: subprocess.Popen[str], lines: list[str]) -> None:
+        # Its own process and list: a reader of an earlier attempt never mixes into a new one.
+        assert proc.stdout is not None
         for line in proc.stdout:
             with self._changed:
-                self.lines.append(line.rstrip("\r\n"))
+                lines.append(line.rstrip("\r\n"))
                 self._changed.notify_all()
             log.debug("LabRecorderCLI: %s", line.rstrip())
         with self._changed:
