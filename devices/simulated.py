@@ -604,6 +604,8 @@ class SyntheticTransmitterParticipant:
         self._human.reset()
         rng = np.random.default_rng(self.seed)
         self._noise = _Wander(rng, 5, np.full(5, 0.01 * self.noise), 0.3)
+        self._last_sticks: Sticks | None = None
+        self._last_report: Any = None
 
     @property
     def paused(self) -> bool:
@@ -673,9 +675,15 @@ class SyntheticTransmitterParticipant:
             st = self._human.step(self.wanted_sticks(u), self.dt) + self._noise.step(self.dt)
             st = np.clip(st, -1.0, 1.0)
             sticks = Sticks(*(float(v) for v in st))
-        report = encode_report(self.channels.axes(sticks), length=self.report_length)
-        decoded = decode_report(report)
-        assert decoded is not None  # encode_report only makes lengths the decoder accepts
+        if sticks != self._last_sticks:
+            report = encode_report(self.channels.axes(sticks), length=self.report_length)
+            decoded = decode_report(report)
+            assert decoded is not None  # encode_report only makes lengths the decoder accepts
+            self._last_report = decoded
+            self._last_sticks = sticks
+        decoded = self._last_report
+        # Held controls (a thumb between corrections) send the same report again: it is
+        # encoded once and its decoded counts reused, as the same bytes would decode.
         self.reports += 1
         self._newest.put(
             TransmitterSample(self._clock(), decoded.axes, decoded.buttons, decoded.raw)
