@@ -718,6 +718,8 @@ def estimate_power(
     rows = []
     total = settings.studies * len(settings.sizes)
     done = 0
+    if progress is not None:
+        progress("studies", 0, total)
     for n in settings.sizes:
         idx = study_indices(pool.size, n, settings.studies, settings.seed)
         for s in range(min(settings.verify, settings.studies)):

@@ -85,9 +85,7 @@ class ProgressBar:
         self.stream = stream if stream is not None else sys.stderr
         self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
         self.phase = ""
-        # A phase's clock starts when the previous one ended (or the bar was made): its first
-        # update may come only when its first item is done.
-        self.mark = self.t0 = time.monotonic()
+        self.mark = self.t0 = time.monotonic()  # when the last phase ended
         self.last = 0.0
 
     def __call__(self, phase: str, i: int, n: int) -> None:
@@ -95,7 +93,9 @@ class ProgressBar:
         if phase != self.phase:
             if self.phase and self.tty:
                 self.stream.write("\n")
-            self.phase, self.t0, self.last = phase, self.mark, 0.0
+            # A phase announced with 0 done starts now; one first heard of when its first
+            # item is done started when the previous phase ended.
+            self.phase, self.t0, self.last = phase, now if i == 0 else self.mark, 0.0
         if i < n and now - self.last < (0.1 if self.tty else 2.0):
             return
         self.last = now

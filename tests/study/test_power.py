@@ -355,10 +355,10 @@ def test_sizes_argument() -> None:
 def test_progress_bar_lines_when_not_a_terminal() -> None:
     out = io.StringIO()
     bar = ProgressBar(out)
-    for i in range(1, 6):
+    for i in range(0, 6):
         bar("studies", i, 5)
     lines = out.getvalue().splitlines()
-    assert lines[0].strip().startswith("studies [######")  # first update drawn
+    assert lines[0].strip() == "studies [" + "." * ProgressBar.WIDTH + "] 0/5 0.0 s"
     assert "[" + "#" * ProgressBar.WIDTH + "] 5/5" in lines[-1]
     assert len(lines) == 2  # throttled: the first and the last
 
