@@ -18,6 +18,7 @@ heap freeze during runs) belong to the command that starts the GUI (:mod:`app.gu
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import weakref
 from pathlib import Path
@@ -466,6 +467,9 @@ class MainWindow(QMainWindow):
         self.settings.lab = lab
         self.settings.sim = lab.sim
         self.settings.body_mapping = lab.body_mapping
+        # LSL and LabRecorder: from the next run (the marker stream from the next participant).
+        self.settings.runloop = dataclasses.replace(self.settings.runloop, lsl=lab.lsl)
+        self.settings.labrecorder = lab.labrecorder
         if lab.results_path() != self.settings.root:
             self.set_root(lab.results_path())
         current = self.rig.config

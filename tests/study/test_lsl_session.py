@@ -3,11 +3,13 @@ is open, one marker per submitted questionnaire, pushed after the answers are on
 
 from __future__ import annotations
 
+import dataclasses
 import uuid
 from pathlib import Path
 
 import pytest
 
+from study.labrecorder import LabRecorderSettings
 from study.lsl import LslConfig
 from study.runloop import RunLoopConfig
 
@@ -52,6 +54,16 @@ def test_a_submitted_questionnaire_is_a_marker_on_the_participants_stream(
         assert stamp <= pylsl.local_clock()
         window.session.close_participant()
         assert window.session.markers is None and markers.outlet is None
+        # Settings saved on the lab settings page apply to LSL and LabRecorder from then on.
+        saved = dataclasses.replace(
+            window.settings.lab,
+            results_root=str(tmp_path / "root"),
+            lsl=dataclasses.replace(lsl, enabled=False),
+            labrecorder=LabRecorderSettings(mode="remote", host="lab-pc"),
+        )
+        window.apply_lab_settings(saved)
+        assert not window.settings.runloop.lsl.enabled
+        assert window.settings.labrecorder.host == "lab-pc"
     finally:
         if inlet is not None:
             inlet.close_stream()
