@@ -65,7 +65,6 @@ from devices.lpbus import STREAM_RATES_HZ
 from devices.lpms import parse_axis
 from devices.mapping import BodyMapping, BodyMappingConfig, Mapping, TransmitterMapping
 from devices.pilots import DEVICE_STEP_S, PosePilot, SticksPilot, SwitchPilot, run_pilot
-from devices.portnames import serial_port_name
 from devices.runinput import InputPreview, RunInput
 from devices.samples import BodySampleAssembler
 from devices.simulated import (
@@ -124,8 +123,6 @@ class DeviceConfig:
             )
         if not isinstance(self.imu_port, str):
             raise ConfigError("devices.imu_port", "must be text")
-        if self.imu_port:
-            serial_port_name(self.imu_port, "devices.imu_port")
         parse_axis(self.imu_forward_axis, "devices.imu_forward_axis")
         if isinstance(self.imu_stream_hz, bool) or not isinstance(self.imu_stream_hz, int):
             raise ConfigError("devices.imu_stream_hz", "must be a whole number of Hz")
