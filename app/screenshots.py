@@ -13,6 +13,7 @@ import logging
 import os
 import sys
 import tempfile
+import time
 from pathlib import Path
 from typing import Any
 
@@ -23,6 +24,7 @@ from PySide6.QtWidgets import QApplication, QWidget
 from app.main_window import MainWindow
 from app.scripted import ScriptedSession, pump, wait_until
 from app.session import ConsoleSettings
+from devices.base import TransmitterSample
 from devices.rig import DeviceConfig
 
 log = logging.getLogger(__name__)
@@ -32,6 +34,10 @@ SIZE = (1400, 900)
 SHOTS = {
     "start": "Start screen: results root, devices, register (the ledger assigns the starting "
     "interface) or resume with each participant's progress",
+    "device_check": "The pre-session device check: found, rate, sample age and values of every "
+    "device, the OpenXR runtime",
+    "tx_setup": "Transmitter set-up: the prompt, a live bar per channel, the controls found",
+    "lab_settings": "Lab settings: every table of the settings file, validated before it is saved",
     "consent": "Consent: the versioned text, the checkbox and the experimenter's initials",
     "demographics": "Demographics (participant-facing, large type)",
     "calibration_pose": "Calibration: one of the 13 poses with its live plot, the deadzone "
@@ -47,6 +53,13 @@ SHOTS = {
     "replay": "Replay: scrub through any recorded run",
     "fpv_mirror": "The participant's FPV in the desktop mirror window",
 }
+
+
+class _StillRadio:
+    """A transmitter at rest, its sticks centred (the set-up page's first step passes)."""
+
+    def latest(self) -> TransmitterSample:
+        return TransmitterSample(time.monotonic(), (0.0,) * 8)
 
 
 class Shooter:
@@ -121,6 +134,24 @@ def main(argv: list[str]) -> int:
         script.before_step = shooter.on_step
         script.on_event = shooter.on_event
         try:
+            panel = window.start_page.device_check
+            panel.duration_s = 1.0
+            panel.start()
+            wait_until(lambda: panel.report is not None, 30, "the device check")
+            shooter.grab("device_check")
+            dialog = window.open_transmitter_setup()
+            dialog.resize(760, 560)
+            page = window.tx_setup_page
+            assert page is not None
+            page.source = _StillRadio()  # the synthetic twin flies at 10x: show a radio at rest
+            page.restart()
+            pump(1.5)  # the rest pose is held: the page asks for the first control
+            shooter.grab("tx_setup", dialog)
+            dialog.reject()
+            settings = window.edit_lab_settings()
+            settings.tabs.setCurrentIndex(1)
+            shooter.grab("lab_settings", settings)
+            settings.close()
             script.register("P01")
             script.run_to_end()
             shooter.grab("done")

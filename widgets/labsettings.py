@@ -41,6 +41,7 @@ TAB_LABELS = {
     "results_root": "Results",
     "lsl": "Lab streaming",
     "labrecorder": "LabRecorder",
+    "questionnaires": "Questionnaires",
     "protocol": "Protocol",
     "body_mapping": "Body mapping",
     "transmitter_mapping": "Transmitter mapping",
