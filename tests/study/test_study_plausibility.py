@@ -60,7 +60,7 @@ def broken(tmp_path_factory):
     ev.loc[ev.index[ev.event == "star"][0], "star"] = 5000
     _write_events(run, ev)
     runs["star_out_of_range"] = run
-    rep = analyze(root, base / "report")
+    rep = analyze(root, base / "report", figures=())
     return root, runs, rep, base / "report"
 
 
