@@ -2,11 +2,14 @@
 
 * ``swarm-study devices`` lists serial ports, HID devices with a Taranis VID:PID and the OpenXR
   runtime status;
-* ``swarm-study devices imu --port PORT [--seconds N] [--json]`` connects to an LPMS-B2 and
-  prints one line per sample: time, sagittal and lateral inclination in degrees, relative to the
-  orientation of the first sample (sit upright when it starts);
+* ``swarm-study devices imu --port PORT [--sensor-id N|auto] [--rate HZ] [--seconds N] [--json]``
+  connects to an LPMS-B2 (:mod:`app.commands.devices_imu`) and prints one line per sample: time,
+  sagittal and lateral inclination in degrees, relative to the orientation of the first sample
+  (sit upright when it starts);
 * ``swarm-study devices transmitter [--seconds N] [--json]`` prints the decoded sticks and knob;
-  ``--setup`` finds the radio's channel map (:mod:`app.commands.devices_transmitter`).
+  ``--setup`` finds the radio's channel map (:mod:`app.commands.devices_transmitter`);
+* ``swarm-study devices check`` is the pre-session check (:mod:`app.commands.devices_check`);
+* ``swarm-study devices udev`` prints the Linux udev rules (:mod:`app.commands.devices_udev`).
 
 ``--seconds 0`` (the default for the live readings) runs until Ctrl-C.
 
