@@ -169,16 +169,13 @@ class XrProber:
 
     def _probe(self) -> None:
         try:
-            from devices.openxr import runtime_status
+            from devices import openxr
 
-            status = runtime_status()
+            status = openxr.runtime_status()
             exts: tuple[str, ...] = ()
             present = status.startswith("runtime:")
             if present:
-                import xr
-
-                props = xr.enumerate_instance_extension_properties()
-                exts = tuple(sorted(p.extension_name.decode() for p in props))
+                exts = openxr.instance_extensions()
             self._box["probe"] = XrProbe(status, exts, present)
         except Exception as exc:  # any runtime failure is a row of the table, not a crash
             log.warning("OpenXR probe failed", exc_info=True)

@@ -508,6 +508,18 @@ def _import_xr() -> Any:
     return xr
 
 
+def instance_extensions() -> tuple[str, ...]:
+    """The instance extensions the active runtime offers (the pre-session check lists them);
+    empty without pyopenxr. Goes through :func:`_import_xr`, so the loader's stderr chatter is
+    silenced before the loader first initialises its logging (it keeps that setting)."""
+    try:
+        xr = _import_xr()
+    except HeadsetUnavailable:
+        return ()
+    props = xr.enumerate_instance_extension_properties()
+    return tuple(sorted(p.extension_name.decode(errors="replace") for p in props))
+
+
 def _instance_create_info(xr: Any, extensions: list[str], app_name: str) -> Any:
     return xr.InstanceCreateInfo(
         application_info=xr.ApplicationInfo(

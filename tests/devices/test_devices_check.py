@@ -132,7 +132,7 @@ def test_a_hanging_runtime_is_reported_within_the_time_limit(
     import devices.openxr as openxr
 
     release = threading.Event()
-    monkeypatch.setattr(openxr, "runtime_status", lambda: release.wait(30) and "runtime: late")
+    monkeypatch.setattr(openxr, "runtime_status", lambda: release.wait(30) and "no runtime")
     t = time.monotonic()
     prober = XrProber(timeout_s=0.3)
     probe = prober.result()
@@ -141,6 +141,15 @@ def test_a_hanging_runtime_is_reported_within_the_time_limit(
     assert check._xr_items(probe, hardware=True)[0].ok is False
     release.set()  # the runtime answers at last; the worker ends
     prober._worker.join(5.0)
+
+
+def test_the_probe_lists_the_runtimes_extensions(monkeypatch: pytest.MonkeyPatch) -> None:
+    import devices.openxr as openxr
+
+    monkeypatch.setattr(openxr, "runtime_status", lambda: "runtime: Fake 1.0; headset: Fake")
+    monkeypatch.setattr(openxr, "instance_extensions", lambda: ("XR_KHR_opengl_enable",))
+    probe = XrProber(timeout_s=5.0).result()
+    assert probe.present and probe.extensions == ("XR_KHR_opengl_enable",)
 
 
 def test_runtime_extensions_rows() -> None:
