@@ -47,7 +47,7 @@ import json
 import logging
 import math
 import re
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -717,17 +717,24 @@ def _questionnaire(p: Participant, step_id: str, problems: list[str]) -> dict[st
         return None
 
 
-def _tlx_row(p: Participant, problems: list[str]) -> dict[str, Any]:
-    row: dict[str, Any] = {}
+def _responses(
+    p: Participant, step: str, cls: Any, problems: list[str]
+) -> Iterator[tuple[str, Any]]:
+    """Each interface's completed answers of questionnaire ``step`` (``tlx``, ``sus``), parsed
+    by ``cls``; a record that is missing or does not parse is a problem and is left out."""
     for iface in INTERFACES:
-        rec = _questionnaire(p, f"{iface}.tlx", problems)
+        rec = _questionnaire(p, f"{iface}.{step}", problems)
         if rec is None:
             continue
         try:
-            resp = TLXResponse.from_record(rec)
+            yield iface, cls.from_record(rec)
         except SwarmStudyError as exc:
-            problems.append(f"{p.id}: {iface}.tlx: {exc}")
-            continue
+            problems.append(f"{p.id}: {iface}.{step}: {exc}")
+
+
+def _tlx_row(p: Participant, problems: list[str]) -> dict[str, Any]:
+    row: dict[str, Any] = {}
+    for iface, resp in _responses(p, "tlx", TLXResponse, problems):
         score = resp.score()
         for k in TLX_KEYS:
             row[f"{iface}_{k}"] = score.ratings[k]
@@ -746,15 +753,7 @@ def _tlx_row(p: Participant, problems: list[str]) -> dict[str, Any]:
 
 def _sus_row(p: Participant, problems: list[str]) -> dict[str, Any]:
     row: dict[str, Any] = {}
-    for iface in INTERFACES:
-        rec = _questionnaire(p, f"{iface}.sus", problems)
-        if rec is None:
-            continue
-        try:
-            resp = SUSResponse.from_record(rec)
-        except SwarmStudyError as exc:
-            problems.append(f"{p.id}: {iface}.sus: {exc}")
-            continue
+    for iface, resp in _responses(p, "sus", SUSResponse, problems):
         for i, a in enumerate(resp.answers, start=1):
             row[f"{iface}_item{i:02d}"] = int(a)
         row[f"{iface}_sus"] = resp.score()

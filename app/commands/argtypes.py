@@ -71,3 +71,6 @@ def serial_port(text: str) -> str:
         return serial_port_name(text)
     except ConfigError as exc:
         raise argparse.ArgumentTypeError(str(exc).removeprefix("port: ")) from None
+
+
+positive_seconds = number(0, 86_400, lo_open=True)  # a duration: more than 0, at most a day

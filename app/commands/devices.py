@@ -30,6 +30,7 @@ import sys
 import time
 from typing import Any
 
+from app.commands.argtypes import positive_seconds
 from devices.taranis import TARANIS_IDS, enumerate_taranis
 
 
@@ -63,21 +64,11 @@ DROP_REPORT_S = 1.0  # at most one "dropped" line a second
 def _reconnect_option(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--reconnect-s",
-        type=_positive_seconds,
+        type=positive_seconds,
         default=10.0,
         metavar="S",
         help="give up when the device stays away this long after a drop (default 10)",
     )
-
-
-def _positive_seconds(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not (math.isfinite(v) and v > 0):
-        raise argparse.ArgumentTypeError(f"must be a positive number of seconds, got {text!r}")
-    return v
 
 
 def _say(device: str, text: str) -> None:

@@ -21,12 +21,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 import time
 from pathlib import Path
 from typing import Any
 
+from app.commands.argtypes import positive_seconds
 from app.commands.devices import RETRY_S, _reconnect_option, _say, _until, _Watch
 from devices.base import DeviceError
 from devices.taranis import CONTROLS, ChannelMap, TaranisTransmitter
@@ -60,23 +60,13 @@ def register(dsub: argparse._SubParsersAction) -> None:
     )
     tx.add_argument(
         "--step-timeout",
-        type=_positive,
+        type=positive_seconds,
         default=30.0,
         metavar="S",
         help="with --setup: seconds each step waits for its movement (default 30)",
     )
     _reconnect_option(tx)
     tx.set_defaults(func=run_transmitter)
-
-
-def _positive(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not (math.isfinite(v) and v > 0):
-        raise argparse.ArgumentTypeError(f"must be a positive number, got {text!r}")
-    return v
 
 
 def _channels(settings: Path | None) -> ChannelMap:
