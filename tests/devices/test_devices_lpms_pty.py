@@ -95,6 +95,9 @@ def test_discovers_the_sensor_id_and_the_int16_scale_over_a_pty(firmware: str) -
             samples = collect(dev, 30)
         finally:
             dev.close()
+        # close() writes its last command and returns; the emulator's thread reads it soon
+        # after (a loaded machine may stop the emulator first if the test does not wait).
+        wait_for(lambda: device.commands[-1:] == [Command.GOTO_COMMAND_MODE], 5.0)
     assert device.commands == [*SEQUENCE, Command.GOTO_COMMAND_MODE]
     assert len(samples) >= 30 and dev.stats.dropped == 0 and dev.stats.foreign_frames == 0
     check_inclinations(device, samples, 0.5 if firmware == "2.0.4" else 0.05)
