@@ -120,12 +120,12 @@ class _KeyboardSticks(QObject):
         name = QKeySequence(event.key()).toString()
         if name not in rig.sticks.bindings.keys:
             return False
-        modal = QApplication.activeModalWidget() is not None
+        flies = w.keys_fly()
         if t == QEvent.Type.KeyRelease:
             if not event.isAutoRepeat():
                 rig.sticks.key_up(name)  # always: a key let go anywhere is let go
-            return w.flying_page_shown and not modal
-        if modal or not w.flying_page_shown:
+            return flies
+        if not flies:
             return False  # typing in a dialog (e.g. the abort reason) does not fly the swarm
         if not event.isAutoRepeat():
             rig.sticks.key_down(name)
@@ -274,6 +274,15 @@ class MainWindow(QMainWindow):
 
     def current_page(self) -> QWidget:
         return self.stack.currentWidget()
+
+    def keys_fly(self) -> bool:
+        """Whether the keyboard moves the virtual sticks now: on a run page with no dialog over
+        it, or while the transmitter set-up page is shown (laptop mode: the keyboard is the
+        radio the set-up watches)."""
+        page = self.tx_setup_page
+        if page is not None and page.isVisible():
+            return True
+        return self.flying_page_shown and QApplication.activeModalWidget() is None
 
     @property
     def flying_page_shown(self) -> bool:

@@ -34,3 +34,21 @@ def test_set_up_from_the_start_screen_saves_and_applies_the_map(make_console, tm
     assert saved.devices.imu.port == "COM5"  # the rest of the file is kept
     assert window.settings.lab.devices.transmitter.channels == expected
     assert window.rig.config.channel_map() == expected  # the rig was rebuilt with the map
+
+
+def test_the_keyboard_is_the_radio_while_the_set_up_is_shown(make_console, tmp_path, qtbot):
+    from PySide6.QtTest import QTest
+
+    window = make_console(tmp_path / "data", devices=DeviceConfig(mode="simulated"))
+    assert not window.keys_fly()  # the start screen: keys type, they do not fly
+    dialog = window.open_transmitter_setup()
+    page = window.tx_setup_page
+    qtbot.waitUntil(page.isVisible, timeout=5000)
+    assert window.keys_fly()
+    QTest.keyPress(page, Qt.Key.Key_W)
+    assert "W" in window.rig.sticks.held
+    QTest.keyRelease(page, Qt.Key.Key_W)
+    assert "W" not in window.rig.sticks.held
+    dialog.reject()
+    qtbot.waitUntil(lambda: not page.isVisible(), timeout=5000)
+    assert not window.keys_fly()
