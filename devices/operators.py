@@ -23,6 +23,8 @@ Two control styles, after the integral/separable distinction the paper's discuss
   ``switch_s`` when the thumb must move to another control), lands with an error of sd
   ``noise``, then dwells ``dwell_s`` before the next look. With probability ``bimanual`` the
   other thumb corrects in the same burst. A control nobody touches holds its value exactly.
+  A thumb on the knob goes back to its stick at the first look that finds the spacing set, and
+  pushes both of the stick's axes to the wish (its self-centering axes sprang to centre).
 
 Both styles accumulate *fatigue* from the deflections they hold (``exertion`` per unit of mean
 deflection and second, recovering with ``recovery_s``) and count their *corrections* (decision
@@ -55,6 +57,8 @@ THUMBS = ("right", "left")
 FWD, LAT, VERT, YAW, RHO = range(5)
 # The control groups a separable operator corrects at once: right stick, left stick, knob.
 GROUPS: tuple[tuple[int, ...], ...] = ((FWD, LAT), (VERT, YAW), (RHO,))
+KNOB = 2  # the knob's group
+HOME = {"right": 0, "left": 1}  # the stick group each thumb rests on
 SPRING_S = 0.08  # how long a released self-centering stick takes to return to centre
 PERCEPTION_HZ = 50.0  # how often an integral operator updates what it wants (the planner runs)
 NOISE_BLOCK = 1024  # standard-normal draws made at once (same stream, fewer calls)
@@ -73,7 +77,13 @@ class OperatorModel:
     the paper preset."""
 
     style: str = "integral"  # "integral" or "separable" (see the module docstring)
-    speed: float = 0.5  # factor on the planner's cruise, gate and corner speeds
+    speed: float = 0.5  # factor on the planner's cruise and corner speeds
+    # Factor on the planner's gate speed: how fast the person dares to pass a gate. The paper's
+    # operators were equally careful with both interfaces (no difference in gate error, yield
+    # or crashes), so a control that corrects in bursts must pass gates slower than it cruises:
+    # at the separable operator's cruise factor its swarm reaches the gates too fast to centre
+    # between looks and hits the frames about three times as often as the body's.
+    gate_speed: float = 0.5
     gain: float = 0.8  # factor on the planner's yaw, vertical and cross-track loop gains: a
     # person with a delay of tenths of a second flies with lower gains than the autopilot, or
     # the loop oscillates (McRuer's crossover model)
@@ -109,6 +119,7 @@ class OperatorModel:
             raise ConfigError("knob_thumb", f"must be one of {', '.join(THUMBS)}")
         bounds = {
             "speed": (0.05, 3.0),
+            "gate_speed": (0.05, 3.0),
             "gain": (0.05, 2.0),
             "reaction_s": (0.0, 2.0),
             "noise": (0.0, 1.0),
@@ -212,7 +223,7 @@ class Operator:
         # separable state
         self._next_look = 0.0
         self._actions: list[tuple[float, float, int, float, float]] = []  # t0, t1, idx, a, b
-        self._thumb_at = {"right": 0, "left": 1}  # group index each thumb rests on
+        self._thumb_at = dict(HOME)  # group index each thumb is on now
         self._last_look_c: list[float] | None = None
 
     def describe(self) -> dict[str, Any]:
@@ -308,6 +319,14 @@ class Operator:
         size = [max(err[k] for k in g) for g in GROUPS]
         order = sorted(range(3), key=lambda g: -size[g])
         first = order[0]
+        for thumb, at in self._thumb_at.items():
+            if at == KNOB and size[KNOB] <= 1.0:
+                # The spacing is set: the thumb goes back to its stick and pushes it to the wish
+                # whatever the tolerance (it left the stick centred; a careful person does not
+                # let the swarm stall because the wish is small).
+                self.corrections += 1
+                self._plan(HOME[thumb], wish, self.t + m.reaction_s, every_axis=True)
+                return
         if size[first] <= 1.0:
             self._next_look = self.t + m.dwell_s * float(self._rng.uniform(0.5, 1.5))
             return
@@ -331,7 +350,9 @@ class Operator:
             return "left"
         return self.model.knob_thumb
 
-    def _plan(self, group: int, wish: list[float], start: float) -> None:
+    def _plan(
+        self, group: int, wish: list[float], start: float, *, every_axis: bool = False
+    ) -> None:
         m = self.model
         thumb = self._thumb_for(group)
         t0 = start
@@ -350,7 +371,7 @@ class Operator:
             sd = self._noise_sd[k]
             target = wish[k] + (float(self._rng.normal(0.0, sd)) if sd > 0 else 0.0)
             target = min(1.0, max(0.0, target)) if k == RHO else min(1.0, max(-1.0, target))
-            if abs(wish[k] - self.c[k]) <= self._tol(k):
+            if not (every_axis and k == FWD) and abs(wish[k] - self.c[k]) <= self._tol(k):
                 continue  # this axis of the group is close enough: the thumb leaves it alone
             a = self._value_at(k, t0)
             self._actions.append((t0, t0 + m.burst_s, k, a, target))

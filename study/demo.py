@@ -121,13 +121,15 @@ class DemoSettings:
     workers: int = 0  # 0: one per CPU (at most the number of participants)
     free_practice_s: float = 5.0  # sim seconds of free practice per block
     max_duration_s: float = 300.0  # a run not finished by then ends as a timeout
-    # The demo's simulation tick (s). 0.02 (50 Hz), not the console's 0.01: with paper-scale
-    # run times (~90-120 s) 100 Hz takes the whole study past the 60 s bar on two cores. The
-    # operators perceive at 50 Hz anyway and the command measures are rates per second (see
-    # the README's demo notes); 0.01 reproduces the console's rate.
-    dt: float = 0.02
+    # The demo's simulation tick (s): the console's and the paper's 100 Hz. E_cmd (tau/5 x
+    # sum |dq|^2 / dt) and the co-change threshold (a change per tick) depend on the tick for
+    # step-like commands, so only at 0.01 are the demo's numbers comparable with a study's.
+    dt: float = 0.01
     protocol: ProtocolSettings = field(default_factory=ProtocolSettings)
     effects: Effects = field(default_factory=paper_effects)  # the known truth (study.effects)
+    # The report's figures (study.report.analyze's ``figures``: None all, () none); the
+    # known-truth tests need only the tables.
+    figures: tuple[str, ...] | None = None
 
     def __post_init__(self) -> None:
         if not isinstance(self.participants, int) or not 1 <= self.participants <= 999:
@@ -385,7 +387,7 @@ def fly_synthetic_run(
     captured: CalibrationRanges | None = None,
     max_duration_s: float = 300.0,
     free_practice_s: float = 5.0,
-    dt: float = 0.02,
+    dt: float = 0.01,
     meta: dict[str, Any] | None = None,
 ) -> FlownRun:
     """Fly ONE synthetic run into the new folder ``run_dir`` and return it (the public entry
@@ -399,7 +401,7 @@ def fly_synthetic_run(
     study's: planner (:class:`sim.pilot.AutoPilot` at the person's speed) -> operator
     (:mod:`devices.operators`) -> device twin -> the real mapping -> :class:`RunLoop` ->
     simulation -> run logger. ``kind`` is the protocol step kind (free practice flies
-    ``free_practice_s`` and ends); ``dt`` the simulation tick (the demo's 50 Hz by default).
+    ``free_practice_s`` and ends); ``dt`` the simulation tick (the console's 100 Hz by default).
     """
     effects = effects or paper_effects()
     config = SimConfig(max_duration=max_duration_s, dt=dt)
@@ -408,8 +410,9 @@ def fly_synthetic_run(
     f = model.speed * effects.participant.speed_factor(traits.skill_z, runs_before, run_z)
     ps = PilotSettings()
     g = model.gain
+    fg = f * model.gate_speed / model.speed  # the same person, at the gates
     ps = replace(
-        ps, cruise_speed=ps.cruise_speed * f, gate_speed=ps.gate_speed * f,
+        ps, cruise_speed=ps.cruise_speed * f, gate_speed=ps.gate_speed * fg,
         corner_speed=ps.corner_speed * f, yaw_gain=ps.yaw_gain * g, z_gain=ps.z_gain * g,
         cross_gain=ps.cross_gain * g,
     )  # fmt: skip
@@ -422,7 +425,7 @@ def fly_synthetic_run(
     extra = {
         "participant_model": source.describe(),
         "mapping": mapping.describe(),
-        "pilot": {"kind": "auto", "speed_factor": f, "seed": seed},
+        "pilot": {"kind": "auto", "speed_factor": f, "gate_speed_factor": fg, "seed": seed},
         "effects": effects.name,
         "runloop": {"paced": False},
         **(meta or {}),
@@ -605,7 +608,7 @@ def quick_outcomes(
     participants: int = 14,
     runs: int = 1,
     course_id: str = "course1",
-    dt: float = 0.02,
+    dt: float = 0.01,
     workers: int = 1,
 ) -> Any:
     """A synthetic study cut to what the statistics need, for tests and planning: per
@@ -751,7 +754,9 @@ def run_demo(
                 if progress:
                     progress("participants", len(done), len(pids))
     t1 = time.perf_counter()
-    report = analyze(root, out / "report", progress=progress, workers=workers)
+    report = analyze(
+        root, out / "report", progress=progress, workers=workers, figures=settings.figures
+    )
     t2 = time.perf_counter()
     outcomes: dict[str, int] = {}
     for d in done:

@@ -136,11 +136,17 @@ class PipelineModel:
 
 
 # The operators of the paper preset. Body: integral, smoothed by the mapping, coupled. Thumbs:
-# separable, bursty, switching, and slower to fly the same plan.
+# separable, bursty, switching, and slower to fly the same plan. The thumbs pass the gates
+# slower than they cruise (``gate_speed`` < ``speed``): measured on the full demo (seed 0,
+# 100 Hz, two recorded runs each), the thumbs at the gates at their cruise factor hit the gate
+# frames 3.7 times a run against the body's 1.2, with a larger gate error and a lower yield,
+# where the paper found no difference; the paper's participants were equally careful with
+# both interfaces, so the model slows the bursty control down where precision counts.
 PAPER_BODY = OperatorModel()
 PAPER_TRANSMITTER = OperatorModel(
     style="separable",
-    speed=0.6,
+    speed=0.8,
+    gate_speed=0.45,
     reaction_s=0.25,
     noise=0.07,
     noise_fwd=1.0,
