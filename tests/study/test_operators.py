@@ -217,3 +217,44 @@ def test_operator_models_are_validated_naming_the_field() -> None:
         OperatorModel(speed=float("nan"))
     with pytest.raises(ConfigError, match="knob_thumb"):
         OperatorModel(knob_thumb="nose")
+    with pytest.raises(ConfigError, match="gate_speed"):
+        OperatorModel(gate_speed=0.0)
+
+
+def test_the_thumb_returns_from_the_knob_and_pushes_even_a_small_forward_wish() -> None:
+    # A forward wish below the stick tolerance (0.8 m/s < 0.09 x 10 m/s): the thumb leaves it
+    # alone until the spacing must change; the stick springs back while the thumb turns the
+    # knob, and once the spacing is set the thumb goes back and pushes forward again, so the
+    # swarm does not stall at a small wish (as before a gate).
+    def wish(t: float) -> list[float]:
+        return [0.8 if t < 1.0 else 1.5 if t < 3.0 else 0.8, 0.0, 0.0, 0.0, 3.0 if t < 3 else 1.5]
+
+    # Exact landings (noise 0): the test is about where the thumb goes, not its aim.
+    tx, op, clock = _tx(wish, dataclasses.replace(PAPER_TRANSMITTER, noise=0.0))
+    samples = _fly(tx, clock, 800)
+    mapping = TransmitterMapping()
+    u = np.array([mapping.map(s, DT).u for s in samples])
+    t_knob = np.flatnonzero(np.abs(np.diff(u[:, 4])) > 0)
+    assert t_knob.size and t_knob[0] > 300
+    assert u[t_knob[0], 0] == 0.0  # forward released while the thumb is on the knob
+    after = u[t_knob[-1] + 1 :, 0]
+    assert after[-1] > 0.1  # pushed again at the small wish
+    assert u[-1, 4] == pytest.approx(1.5, abs=0.7)
+    assert op.switches >= 2  # stick -> knob -> stick
+
+
+def test_the_gate_speed_is_the_planners_gate_speed_factor(tmp_path) -> None:
+    import json
+
+    from sim.course import load_course
+    from study.demo import draw_traits, fly_synthetic_run
+    from study.effects import paper
+
+    fx = paper()
+    fx = dataclasses.replace(fx, transmitter=dataclasses.replace(fx.transmitter, gate_speed=0.3))
+    flown = fly_synthetic_run(
+        tmp_path / "r", load_course("practice"), "transmitter", draw_traits(1, 1, fx), seed=4,
+        effects=fx, kind="free_practice", free_practice_s=0.5,
+    )  # fmt: skip
+    pilot = json.loads((flown.run_dir / "meta.json").read_text())["pilot"]
+    assert pilot["gate_speed_factor"] == pytest.approx(pilot["speed_factor"] * 0.3 / 0.6)
