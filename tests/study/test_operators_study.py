@@ -1,12 +1,14 @@
-"""The known truth of the synthetic study, through the real statistics (issue 13, Must show).
+"""The known truth of the synthetic study, on the demo's own path (issue 13, Must show).
 
-SLOW (about 15 s each on two idle cores): every test flies a 14-participant study on the real
-course 1 with :func:`study.demo.quick_outcomes` (one recorded run per interface and
-participant, counterbalanced, no records or report) and compares the interfaces with
-:func:`study.stats.compare` (exact Wilcoxon, Holm within families).
+SLOW (about a minute per study on two idle cores): each fixture runs the real demo protocol
+(:func:`study.demo.run_demo`: 14 registered participants, free practice, the practice
+traversal, the paper's two recorded runs per interface on courses 1 and 2, the questionnaires,
+at the console's 100 Hz) and the report's statistics (exact Wilcoxon, Holm within families;
+the figures skipped). Each study is run once per module and shared by its assertions.
 
 * ``paper`` effects, one fixed seed: the planted directions come out, significant after Holm
-  where the paper's were, and the paper's nulls stay non-significant.
+  where the paper's were, and the paper's nulls (gate error, yield, crashes, disconnections,
+  overall TLX, SUS) stay non-significant.
 * ``none`` effects (both interfaces share one operator), two seeds: no outcome is
   Holm-significant. Two seeds is the fewest that shows this is not one lucky draw; each family's
   Holm adjustment holds its false-positive rate at 5 %, so a seed could in principle show one
@@ -15,24 +17,43 @@ participant, counterbalanced, no records or report) and compares the interfaces 
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pandas as pd
 import pytest
 
-from study.demo import quick_outcomes
+from study.demo import DemoSettings, run_demo
 from study.effects import load
-from study.stats import compare
 
 pytestmark = pytest.mark.slow
 
+NULLS = ("gate_error_m", "collection_yield", "crashes", "disconnections", "tlx_weighted", "sus")
 
-def _stats(seed: int, effects: str) -> pd.DataFrame:
-    table = quick_outcomes(seed, load(effects), participants=14, runs=1, workers=2)
+
+def _demo_stats(out: Path, seed: int, effects: str) -> pd.DataFrame:
+    result = run_demo(out, DemoSettings(seed=seed, workers=2, effects=load(effects), figures=()))
+    assert len(result.participants) == 14
+    table = pd.read_csv(result.report.out / "participants.csv")
     assert len(table) == 28 and set(table["interface"]) == {"body", "transmitter"}
-    return compare(table).set_index("outcome")
+    runs = pd.read_csv(result.report.out / "runs.csv")
+    recorded = runs[runs["recorded"] & runs["used"]]
+    assert len(recorded) == 14 * 4  # two recorded runs per interface, both courses
+    assert set(recorded["course"]) == {"course1", "course2"}
+    return pd.read_csv(result.report.out / "stats.csv").set_index("outcome")
 
 
-def test_the_paper_effects_plant_the_papers_directions_on_14_participants() -> None:
-    st = _stats(1, "paper")
+@pytest.fixture(scope="module")
+def paper_stats(tmp_path_factory: pytest.TempPathFactory) -> pd.DataFrame:
+    return _demo_stats(tmp_path_factory.mktemp("paper"), 1, "paper")
+
+
+@pytest.fixture(scope="module", params=[1, 2])
+def none_stats(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory):
+    return _demo_stats(tmp_path_factory.mktemp(f"none{request.param}"), request.param, "none")
+
+
+def test_the_paper_effects_plant_the_papers_directions_in_the_demo(paper_stats) -> None:
+    st = paper_stats
     significant = st["p_holm"] < 0.05
     lower = {"completion_time_s", "path_length_m", "excess_vertical_m", "command_variation"}
     higher = {
@@ -49,21 +70,28 @@ def test_the_paper_effects_plant_the_papers_directions_on_14_participants() -> N
         assert st.loc[key, "difference"] < 0 and significant[key], st.loc[key]
     for key in higher:
         assert st.loc[key, "difference"] > 0 and significant[key], st.loc[key]
-    # Rough magnitudes (paper: -19.4 %, -7.0 %, +0.052, -88.8 %, +22.5 pp).
-    assert -35 < st.loc["completion_time_s", "percent_change"] < -10
+    # Rough magnitudes (paper: -19.4 %, -7.0 %, +0.052, -88.8 %, +22.5 pp). The demo's thumbs
+    # are slower than the paper's (about -35 % at seeds 0 and 1): passing the gates as carefully
+    # as the body (OperatorModel.gate_speed) costs them more time than it cost the paper's
+    # participants; the bound allows that, not a reversal or a vanishing effect.
+    assert -40 < st.loc["completion_time_s", "percent_change"] < -10
     assert -15 < st.loc["path_length_m", "percent_change"] < -2
     assert 0.02 < st.loc["path_directness", "difference"] < 0.12
     assert st.loc["command_variation", "percent_change"] < -70
     assert 10 < st.loc["multi_dof_pct", "difference"] < 40
-    # The paper's nulls.
-    for key in ("gate_error_m", "collection_yield", "crashes", "disconnections", "tlx_weighted",
-                "sus"):  # fmt: skip
-        assert not significant[key], st.loc[key]
 
 
-@pytest.mark.parametrize("seed", [1, 2])
-def test_with_no_effects_no_outcome_is_holm_significant(seed: int) -> None:
-    st = _stats(seed, "none")
+def test_the_paper_effects_keep_the_papers_nulls_in_the_demo(paper_stats) -> None:
+    st = paper_stats
+    for key in NULLS:
+        assert st.loc[key, "p_holm"] >= 0.05, st.loc[key]
+    # Equally careful with both: the crash rates are of one size, not merely non-significant.
+    crashes = st.loc["crashes"]
+    assert crashes["mean_transmitter"] < 2.0 * crashes["mean_body"] + 0.5, crashes
+
+
+def test_with_no_effects_no_outcome_is_holm_significant_in_the_demo(none_stats) -> None:
+    st = none_stats
     assert len(st) >= 25  # every family was tested
     sig = st[st["p_holm"] < 0.05]
     assert sig.empty, sig[["mean_transmitter", "mean_body", "p", "p_holm"]]
