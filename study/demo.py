@@ -127,6 +127,8 @@ class DemoSettings:
     dt: float = 0.01
     protocol: ProtocolSettings = field(default_factory=ProtocolSettings)
     effects: Effects = field(default_factory=paper_effects)  # the known truth (study.effects)
+    sim: SimConfig = field(default_factory=SimConfig)  # a lab settings file's [sim] constants
+    lab_settings: dict[str, Any] | None = None  # LabSettings.provenance() of --settings
     # The report's figures (study.report.analyze's ``figures``: None all, () none); the
     # known-truth tests need only the tables.
     figures: tuple[str, ...] | None = None
@@ -389,6 +391,7 @@ def fly_synthetic_run(
     free_practice_s: float = 5.0,
     dt: float = 0.01,
     meta: dict[str, Any] | None = None,
+    sim: SimConfig | None = None,
 ) -> FlownRun:
     """Fly ONE synthetic run into the new folder ``run_dir`` and return it (the public entry
     point of the synthetic study; ``swarm-study power`` builds on it).
@@ -401,10 +404,12 @@ def fly_synthetic_run(
     study's: planner (:class:`sim.pilot.AutoPilot` at the person's speed) -> operator
     (:mod:`devices.operators`) -> device twin -> the real mapping -> :class:`RunLoop` ->
     simulation -> run logger. ``kind`` is the protocol step kind (free practice flies
-    ``free_practice_s`` and ends); ``dt`` the simulation tick (the console's 100 Hz by default).
+    ``free_practice_s`` and ends); ``dt`` the simulation tick (the console's 100 Hz by default);
+    ``sim`` the simulation constants (a lab settings file's ``[sim]``; ``dt`` and the time-out
+    are the demo's own).
     """
     effects = effects or paper_effects()
-    config = SimConfig(max_duration=max_duration_s, dt=dt)
+    config = replace(sim or SimConfig(), max_duration=max_duration_s, dt=dt)
     model = effects.operator(interface)
     run_z = float(np.random.default_rng(np.random.SeedSequence([seed, 3])).standard_normal())
     f = model.speed * effects.participant.speed_factor(traits.skill_z, runs_before, run_z)
@@ -473,6 +478,7 @@ def fly_run(
         effects=settings.effects, kind=step.kind, runs_before=runs_before, fatigue=fatigue,
         true_ranges=true_ranges, captured=captured, max_duration_s=settings.max_duration_s,
         free_practice_s=settings.free_practice_s, dt=settings.dt, meta=slot.meta,
+        sim=settings.sim,
     )  # fmt: skip
     completed = p.finish_run(slot.run_id)
     return {
@@ -707,7 +713,10 @@ def run_demo(
     t0 = time.perf_counter()
     results = ResultsRoot(root)
     config_snapshot = {
-        "sim": SimConfig(max_duration=settings.max_duration_s, dt=settings.dt).to_dict(),
+        "sim": replace(
+            settings.sim, max_duration=settings.max_duration_s, dt=settings.dt
+        ).to_dict(),
+        **({"lab_settings": settings.lab_settings} if settings.lab_settings else {}),
         "runloop": RunLoopConfig(paced=False).to_dict(),
         "demo": {
             "participants": settings.participants,

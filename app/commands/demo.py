@@ -37,6 +37,11 @@ def register(sub: argparse._SubParsersAction) -> None:
             "difference is planted) or a TOML file of parameters (see study/effects.py)"
         ),
     )
+    p.add_argument(
+        "--settings",
+        type=Path,
+        help="lab settings file: its [protocol] courses and [sim] constants fly the study",
+    )
     p.add_argument("--out", required=True, type=Path, help="output folder (new or empty)")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
     p.set_defaults(func=run)
@@ -53,8 +58,18 @@ def run(args: argparse.Namespace) -> int:
     except ConfigError as exc:
         print(f"swarm-study demo: --effects: {exc}", file=sys.stderr)
         return 2
+    lab: dict[str, object] = {}
+    if args.settings is not None:
+        from study.labsettings import load as load_settings
+
+        s = load_settings(args.settings)  # a bad key: one error line (app.cli), nothing written
+        lab = {"protocol": s.protocol, "sim": s.sim, "lab_settings": s.provenance()}
     settings = DemoSettings(
-        participants=args.participants, seed=args.seed, workers=args.workers, effects=effects
+        participants=args.participants,
+        seed=args.seed,
+        workers=args.workers,
+        effects=effects,
+        **lab,  # type: ignore[arg-type]
     )
     res = run_demo(args.out, settings, progress=None if args.quiet else _Progress())
     outcomes = ", ".join(f"{k} {v}" for k, v in sorted(res.run_outcomes.items()))
