@@ -348,6 +348,27 @@ def _fit_course(ax: Any, course: Course) -> None:
 # Fig. 3: course layouts
 
 
+def _traversal_points(course: Course) -> np.ndarray:
+    """Start, gate centres and finish, with the corner of each turn inserted: where the line
+    out of one gate along its normal meets the line into the next along its own, so the dashed
+    route follows the corridor instead of cutting the inner wall's corner."""
+    wp = course.waypoints()
+    out = [wp[0]]
+    gates = course.gates
+    for i in range(1, len(wp)):
+        g, h = i - 2, i - 1  # wp[i - 1] is gate g + 1's centre, wp[i] gate h + 1's
+        if g >= 0 and h < len(gates):
+            na, nb = np.asarray(gates[g].normal[:2]), np.asarray(gates[h].normal[:2])
+            if float(na @ nb) < math.cos(math.radians(45)):
+                a, b = wp[i - 1][:2], wp[i][:2]
+                # a + s na = b - u nb  ->  [na nb] [s u]^T = b - a
+                s, _u = np.linalg.solve(np.column_stack([na, nb]), b - a)
+                corner = np.array([*(a + s * na), wp[i - 1][2]])
+                out.append(corner)
+        out.append(wp[i])
+    return np.array(out)
+
+
 def figure_course_layouts(courses: Sequence[Course], path: Path) -> Path:
     """Fig. 3: each course from above, gates labelled G1-G7, dashed arrows along the traversal
     direction (start -> G1 -> ... -> G7 -> finish), the start marked and the finish line."""
@@ -355,7 +376,7 @@ def figure_course_layouts(courses: Sequence[Course], path: Path) -> Path:
     axes = fig.subplots(1, len(courses), squeeze=False)[0]
     for i, (ax, course) in enumerate(zip(axes, courses, strict=True)):
         _draw_course_top(ax, course)
-        wp = course.waypoints()
+        wp = _traversal_points(course)
         for a, b in pairwise(wp):
             ax.add_patch(
                 FancyArrowPatch(

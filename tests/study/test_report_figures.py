@@ -294,3 +294,16 @@ def test_a_named_participant_whose_run_cannot_be_read_gets_no_fig7_or_fig8(repor
     assert md.split("### Fig. 8: example trajectories")[1].split("###")[0].strip() == (
         "Not drawn: no data for it."
     )
+
+
+def test_fig3s_route_turns_at_the_corridor_corner_not_through_the_inner_wall() -> None:
+    from sim.course import load_course
+    from study.report_figures import _traversal_points
+
+    for cid in ("course1", "course2"):
+        course = load_course(cid)
+        pts = _traversal_points(course)
+        assert len(pts) == len(course.waypoints()) + 1  # one turn, one corner
+        g5, g6 = course.gates[4].center, course.gates[5].center
+        corner = pts[6]  # start, G1..G5, then the corner
+        assert corner[0] == pytest.approx(g6[0]) and corner[1] == pytest.approx(g5[1])
