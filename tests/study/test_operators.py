@@ -257,4 +257,5 @@ def test_the_gate_speed_is_the_planners_gate_speed_factor(tmp_path) -> None:
         effects=fx, kind="free_practice", free_practice_s=0.5,
     )  # fmt: skip
     pilot = json.loads((flown.run_dir / "meta.json").read_text())["pilot"]
-    assert pilot["gate_speed_factor"] == pytest.approx(pilot["speed_factor"] * 0.3 / 0.6)
+    cruise = fx.transmitter.speed
+    assert pilot["gate_speed_factor"] == pytest.approx(pilot["speed_factor"] * 0.3 / cruise)
