@@ -25,9 +25,11 @@ import argparse
 import json
 import sys
 import time
+from pathlib import Path
 
 from app.commands.argtypes import serial_port
 from app.commands.devices import RETRY_S, _reconnect_option, _say, _until, _Watch
+from core.errors import ConfigError
 from devices import lpbus
 from devices.base import DeviceError, DeviceUnavailable
 from devices.lpms import LpmsB2, TorsoInclination, sample_rotation
@@ -73,16 +75,21 @@ def register_imu(dsub: argparse._SubParsersAction) -> None:
     )
     imu.add_argument(
         "--port",
-        required=True,
         type=serial_port,
-        help="serial port (/dev/rfcomm0, COM5, a pty, a pyserial URL)",
+        help="serial port (/dev/rfcomm0, COM5, a pty, a pyserial URL); default: the settings'",
+    )
+    imu.add_argument(
+        "--settings",
+        type=Path,
+        help="lab settings file: [devices.imu] port, sensor_id, stream_hz and forward_axis are "
+        "the defaults of the options",
     )
     imu.add_argument("--seconds", type=float, default=0.0, help="stop after N s (0: Ctrl-C)")
     imu.add_argument("--json", action="store_true", help="one JSON object per line")
     imu.add_argument(
         "--sensor-id",
         type=sensor_id,
-        default=None,
+        default=argparse.SUPPRESS,
         metavar="N|auto",
         help="the sensor's LPBUS id (default auto: discovered on connect)",
     )
@@ -91,7 +98,7 @@ def register_imu(dsub: argparse._SubParsersAction) -> None:
         "--rate",
         type=int,
         choices=lpbus.STREAM_RATES_HZ,
-        default=100,
+        default=None,
         metavar="HZ",
         help=f"stream frequency in Hz, one of {rates} (default 100)",
     )
@@ -104,7 +111,7 @@ def register_imu(dsub: argparse._SubParsersAction) -> None:
         help="int16 quaternion/Euler divisor (default auto: from the firmware version)",
     )
     imu.add_argument(
-        "--forward-axis", default="+z", help="sensor axis out of the chest (default +z)"
+        "--forward-axis", default=None, help="sensor axis out of the chest (default +z)"
     )
     _reconnect_option(imu)
     imu.set_defaults(func=run_imu)
@@ -122,7 +129,25 @@ def describe_link(dev: LpmsB2) -> str:
     return f"sensor id {info['sensor_id']} ({how}), firmware {fw}, {mode}, {rate}"
 
 
+def _resolve(args: argparse.Namespace) -> None:
+    """Fill the options not given from the lab settings' ``[devices.imu]`` (or the defaults)."""
+    from study.labsettings import load_or_default
+
+    imu = load_or_default(args.settings).devices.imu
+    if args.port is None:
+        if not imu.port:
+            raise ConfigError("--port", "no port given and none in the settings' devices.imu.port")
+        args.port = imu.port
+    if not hasattr(args, "sensor_id"):
+        args.sensor_id = None if imu.sensor_id == "auto" else imu.sensor_id
+    if args.rate is None:
+        args.rate = imu.stream_hz
+    if args.forward_axis is None:
+        args.forward_axis = imu.forward_axis
+
+
 def run_imu(args: argparse.Namespace) -> int:
+    _resolve(args)
     dev = LpmsB2(
         args.port,
         sensor_id=args.sensor_id,

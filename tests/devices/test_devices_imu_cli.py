@@ -89,3 +89,28 @@ def test_a_configured_id_and_rate_reach_a_sensor_that_answers_only_its_own_id(
     ticks = [round(r["sensor_t"] * 400) for r in rows]  # the sensor's 400 Hz clock
     steps = [b - a for a, b in itertools.pairwise(ticks)]
     assert statistics.mode(steps) == 2  # 2 ticks a sample is 200 Hz (100 Hz would be 4)
+
+
+def test_the_settings_file_gives_the_port_id_and_rate(
+    tmp_path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    device = LpmsDevice(MOTION, sensor_id=12, answers_id_zero=False, neutral_wxyz=NEUTRAL)
+    with PtyEmulator(device) as emu:
+        lab = tmp_path / "lab.toml"
+        lab.write_text(
+            f'[devices.imu]\nport = "{emu.port_name}"\nsensor_id = 12\nstream_hz = 200\n',
+            encoding="utf-8",
+        )
+        rc = main(["devices", "imu", "--settings", str(lab), "--seconds", "0.3", "--json"])
+    assert rc == 0
+    assert (
+        "imu: sensor id 12 (configured), firmware 2.0.5, float32, 200 Hz" in capsys.readouterr().err
+    )
+    assert device.stream_hz == 200
+
+
+def test_no_port_anywhere_is_one_error_line(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["devices", "imu", "--seconds", "0.1"]) == 1
+    assert "--port: no port given and none in the settings' devices.imu.port" in (
+        capsys.readouterr().err
+    )
