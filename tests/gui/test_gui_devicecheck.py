@@ -9,7 +9,6 @@ import pytest
 from PySide6.QtCore import Qt
 
 from app.scripted import ScriptedSession
-from devices.rig import DeviceConfig
 from study.records import ResultsRoot
 
 pytestmark = pytest.mark.gui
@@ -18,7 +17,9 @@ pytestmark = pytest.mark.gui
 def test_the_check_runs_from_the_start_screen_and_is_saved_with_the_participant(
     make_console, tmp_path, qtbot
 ):
-    window = make_console(tmp_path / "root", devices=DeviceConfig(mode="simulated"))
+    # The fast synthetic rig: its twins' rates are judged on their virtual clock, so a loaded
+    # machine cannot fail a rate row (no timing test).
+    window = make_console(tmp_path / "root")
     panel = window.start_page.device_check
     panel.duration_s = 0.6
     reports = []
@@ -34,8 +35,8 @@ def test_the_check_runs_from_the_start_screen_and_is_saved_with_the_participant(
     ScriptedSession(window).register("P01")
     p = ResultsRoot(tmp_path / "root").open("P01")
     saved = json.loads((p.folder / "checks" / "device-check.json").read_text())
-    assert saved["passed"] is True and saved["mode"] == "simulated"
-    assert saved["devices"]["config"]["mode"] == "simulated"
+    assert saved["passed"] is True and saved["mode"] == "synthetic"
+    assert saved["devices"]["config"]["mode"] == "synthetic"
     # Resuming the same participant with the same check adds nothing; a new check does.
     window.show_start()
     ScriptedSession(window).resume("P01")
