@@ -190,14 +190,6 @@ class XrProber:
         return self._box.get("probe", XrProbe("the OpenXR probe failed (see the log)"))
 
 
-def probe_openxr(timeout_s: float = XR_PROBE_TIMEOUT_S) -> XrProbe:
-    """Probe the OpenXR runtime now, waiting at most ``timeout_s``."""
-    return XrProber(timeout_s).result()
-
-
-REQUIRED_XR_EXTENSIONS = ("XR_KHR_opengl_enable",)
-
-
 def _xr_items(probe: XrProbe, hardware: bool) -> list[CheckItem]:
     items = [
         CheckItem(
