@@ -32,6 +32,7 @@ day. Tables (all optional; a missing table or key takes the paper's value)::
     name_prefix = "SwarmStudy"
     source_prefix = "swarm-study"
     devices = true                       # one stream per input device too
+    linger_s = 1.0                       # run end: wait for consumers to take the last rows
 
     [questionnaires]                     # study.questionnaire_texts
     language = "en"

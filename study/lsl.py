@@ -49,6 +49,7 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol
 
+from core.config import check_number
 from core.errors import ConfigError
 from core.kinds import COMMAND_COLUMNS
 from devices.base import ControllerSample, HeadSample, ImuSample, TransmitterSample
@@ -81,12 +82,17 @@ class LslConfig:
     """Lab-streaming-layer outlets (the lab settings' ``[lsl]`` table, ``runloop.lsl``).
 
     ``source_id`` of each stream: ``{source_prefix}/{stream}``; its name ``{name_prefix}{Stream}``.
-    ``devices``: also one stream per input device (what the device delivered)."""
+    ``devices``: also one stream per input device (what the device delivered).
+    ``linger_s``: at the end of a run the outlets stay open until their consumers have let go,
+    at most this long. liblsl has no flush: an outlet destroyed right after its last push drops
+    what its sender threads had not yet written, so a viewer or a lab's own LabRecorder would
+    lose the run's last rows (the built-in recording drains and stops before this)."""
 
     enabled: bool = False
     name_prefix: str = "SwarmStudy"
     source_prefix: str = "swarm-study"
     devices: bool = True
+    linger_s: float = 1.0
 
     def __post_init__(self) -> None:
         for name in ("enabled", "devices"):
@@ -96,12 +102,28 @@ class LslConfig:
             v = getattr(self, name)
             if not isinstance(v, str) or not v.strip():
                 raise ConfigError(f"lsl.{name}", "must be a non-empty string")
+        check_number("lsl.linger_s", self.linger_s, nonneg=True)
 
     def source_id(self, stream: str) -> str:
         return f"{self.source_prefix}/{stream}"
 
     def stream_name(self, stream: str) -> str:
         return f"{self.name_prefix}{stream[:1].upper()}{stream[1:]}"
+
+
+def linger_outlets(outlets: Sequence[Any], timeout_s: float) -> float:
+    """Wait until none of ``outlets`` has a consumer, at most ``timeout_s``; the seconds waited.
+
+    liblsl has no flush, so this is how an outlet's last samples reach its consumers before it
+    is destroyed. A consumer that closes its inlet is gone within a millisecond, so a recorder
+    that has stopped costs nothing; one that stays connected costs the whole ``timeout_s``."""
+    import time
+
+    start = time.monotonic()
+    deadline = start + timeout_s
+    while any(o.have_consumers() for o in outlets) and time.monotonic() < deadline:
+        time.sleep(0.005)
+    return time.monotonic() - start
 
 
 @dataclass(frozen=True)
@@ -304,8 +326,11 @@ class MarkerOutlet:
     def has_consumers(self) -> bool:
         return self.outlet is not None and bool(self.outlet.have_consumers())
 
-    def close(self) -> None:
-        # A pylsl outlet unregisters when it is destroyed: drop the reference now.
+    def close(self, linger_s: float | None = None) -> None:
+        """Let a consumer take the last markers (``LslConfig.linger_s``), then drop the outlet
+        (a pylsl outlet unregisters when it is destroyed)."""
+        if self.outlet is not None:
+            linger_outlets([self.outlet], self.config.linger_s if linger_s is None else linger_s)
         self.outlet = None
 
 
@@ -484,6 +509,14 @@ class LslOutlets:
                 missing.append(name)
         return missing
 
+    def linger(self, timeout_s: float) -> float:
+        """Wait until none of the run's outlets has a consumer, at most ``timeout_s``
+        (:func:`linger_outlets`); the seconds waited."""
+        outs = [o for o in self._named_outlets() if o is not None]
+        if not self.own_markers:  # the console's marker outlet outlives the run
+            outs = [o for o in outs if o is not self.markers.outlet]
+        return linger_outlets(outs, timeout_s)
+
     def _named_outlets(self) -> list[Any]:
         outs = [self.commands, self.swarm]
         if self.signals is not None:
@@ -560,8 +593,10 @@ class LslOutlets:
             **self.clock.as_meta(),
         }
 
-    def close(self) -> None:
-        # pylsl outlets unregister when destroyed; drop the references now.
+    def close(self, linger_s: float | None = None) -> None:
+        """Let the consumers take the last samples (``LslConfig.linger_s``), then drop the
+        outlets (pylsl outlets unregister when destroyed)."""
+        self.linger(self.config.linger_s if linger_s is None else linger_s)
         self.commands = self.swarm = self.signals = None
         self._devices = {}
         if self.own_markers:

@@ -7,6 +7,7 @@ Streams are read back through real pylsl inlets on this machine; each test uses 
 from __future__ import annotations
 
 import math
+import threading
 import uuid
 from typing import Any
 
@@ -25,6 +26,7 @@ from study import labsettings
 from study.lsl import (
     LslClock,
     LslConfig,
+    LslOutlets,
     MarkerOutlet,
     StreamContext,
     device_parts,
@@ -121,12 +123,20 @@ def test_a_paced_run_stamps_each_row_at_clock_at_t0_plus_t_and_rebases_after_a_s
     )
     loop.start()
     inlet = _inlet(pylsl, cfg.source_id("commands"))
+    # The loop runs beside the reader: its shutdown lingers until the inlet has let go, so the
+    # last rows arrive however late the inlet's thread is scheduled (liblsl has no flush).
+    summary: list[Any] = []
+    runner = threading.Thread(target=lambda: summary.append(loop.run(max_ticks=30)))
+    runner.start()
     try:
-        loop.run(max_ticks=30)
         rows, stamps = _pull(inlet, 31)  # the t = 0 row and 30 ticks
-        final_u = run.state.u.tolist()
     finally:
         inlet.close_stream()
+        runner.join(30.0)
+    try:
+        assert not runner.is_alive() and summary, "the run loop did not end"
+        final_u = run.state.u.tolist()
+    finally:
         run.close()
     lsl = loop._lsl_meta["lsl"]
     assert loop.stats.resyncs == 1 and len(lsl["rebases"]) == 1
@@ -138,6 +148,32 @@ def test_a_paced_run_stamps_each_row_at_clock_at_t0_plus_t_and_rebases_after_a_s
     assert rebase["clock_at_t0"] - lsl["clock_at_t0"] == pytest.approx(0.5, abs=0.02)
     assert lsl["clock_at_t0"] == pytest.approx(1000.0 + lsl["clock_offset"])
     assert rows[-1] == pytest.approx(final_u) and final_u[0] > 4.0  # half stick forward
+
+
+def test_closing_outlets_waits_for_a_connected_consumer_and_not_for_a_gone_one() -> None:
+    """liblsl has no flush: the close lingers while a consumer holds on (up to linger_s), so it
+    can take the last rows; a consumer that has let go costs nothing."""
+    pylsl = pytest.importorskip("pylsl")
+    cfg = _config(linger_s=0.3)
+    outlets = LslOutlets(cfg, 100.0, 15)
+    inlet = _inlet(pylsl, cfg.source_id("commands"))
+    assert outlets.linger(0.3) >= 0.3  # held: the whole linger
+    inlet.close_stream()
+    assert outlets.linger(10.0) < 10.0  # let go: it returns before its deadline
+    outlets.close()
+    assert outlets.commands is None and outlets.markers.outlet is None
+    # The console's own marker outlet outlives the run: its consumer does not hold the run.
+    shared = MarkerOutlet(cfg, StreamContext())
+    marker_inlet = _inlet(pylsl, cfg.source_id("markers"))
+    run_outlets = LslOutlets(cfg, 100.0, 15, markers=shared)
+    try:
+        assert run_outlets.linger(10.0) < 10.0
+        run_outlets.close()
+        assert shared.outlet is not None
+    finally:
+        marker_inlet.close_stream()
+        shared.close()
+    assert shared.outlet is None
 
 
 # ---- metadata, markers, devices ------------------------------------------------------------
@@ -292,6 +328,8 @@ def test_lsl_and_labrecorder_tables_in_the_lab_settings(tmp_path) -> None:
         ("[labrecorder]\nport = 70000\n", "labrecorder.port"),
         ('[labrecorder]\ntemplate = "sub-{subject}.xdf"\n', "labrecorder.template"),
         ("[labrecorder]\ndrain_s = -1.0\n", "labrecorder.drain_s"),
+        ('[lsl]\nlinger_s = "1"\n', "lsl.linger_s"),
+        ("[lsl]\nlinger_s = -0.5\n", "lsl.linger_s"),
     ]:
         p.write_text(text, encoding="utf-8")
         with pytest.raises(ConfigError) as err:
