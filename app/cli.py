@@ -15,12 +15,14 @@ and exit status 1; the traceback is shown only with ``--debug`` or ``SWARM_STUDY
 from __future__ import annotations
 
 import argparse
+import gc
 import importlib
 import logging
 import os
 import sys
 import traceback
 from collections.abc import Iterable
+from typing import NoReturn
 
 from app.commands import COMMANDS
 from core.errors import SwarmStudyError
@@ -80,6 +82,23 @@ def main(argv: list[str] | None = None) -> int:
         return 130
 
 
+def entry() -> NoReturn:
+    """The ``swarm-study`` console script: :func:`main`, then the exit.
+
+    The process is marked as the command's own (:mod:`app.process`), and before the interpreter
+    shuts down the collector is frozen (``gc.freeze``): its final passes would walk every object
+    numba, llvmlite and the loaded kernels made (0.2-0.3 s of a 1 s ``simulate``). Nothing that
+    holds data is skipped: every command has closed its files by the time it returns, and
+    finalizers of plain (non-cyclic) objects still run. Not in :func:`main`, which tests call in
+    their own process."""
+    from app.process import own_process
+
+    own_process()
+    code = main()
+    gc.freeze()
+    sys.exit(code)
+
+
 def _debug_env() -> bool:
     return os.environ.get("SWARM_STUDY_DEBUG", "").strip().lower() not in ("", "0", "false", "no")
 
@@ -98,4 +117,4 @@ def error_line(exc: BaseException) -> str:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    entry()

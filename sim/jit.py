@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import logging
 import os
+import sys
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
@@ -51,3 +52,25 @@ def jit(fn: _F) -> _F:
         log.warning("no writable numba cache folder; caching compiled kernels in %s", fallback)
         setattr(numba.config, "CACHE_DIR", str(fallback))  # noqa: B010
         return cast(_F, numba.njit(**JIT_OPTIONS)(fn))
+
+
+def import_numba_without_blas_probe() -> bool:
+    """Import numba's array registry without importing ``scipy.linalg``; True if it did.
+
+    ``numba.np.arraymath`` asks at import whether scipy's BLAS is there (``_HAVE_BLAS``), and the
+    answer only picks how ``np.cov``/``np.corrcoef`` compute an inner product, which no kernel
+    calls. Asking imports ``scipy.linalg``: 0.15 s of a 1 s ``swarm-study simulate``. While the
+    registry is imported ``scipy.linalg`` reads as absent, so the answer is "no"; afterwards it
+    imports as usual. Nothing changes when numba or scipy.linalg is already loaded.
+
+    Only for a single-threaded command's own process (``app.process``): another thread that
+    imported ``scipy.linalg`` in that moment would be refused it."""
+    if "numba.np.arraymath" in sys.modules or "scipy.linalg" in sys.modules:
+        return False
+    sys.modules["scipy.linalg"] = None  # type: ignore[assignment]  # import reads it as absent
+    try:
+        import numba.np.arraymath  # noqa: F401
+    finally:
+        if sys.modules.get("scipy.linalg", 0) is None:
+            del sys.modules["scipy.linalg"]
+    return True

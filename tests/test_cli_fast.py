@@ -164,3 +164,55 @@ def test_an_unwritable_cache_falls_back_to_the_temp_folder(tmp_path: Path) -> No
     assert "no writable numba cache folder" in res.stderr
     (fallback,) = tmp_path.glob("swarm-study-numba*")
     assert list(fallback.rglob("*.nbi"))
+
+
+_ENTRY_PROBE = """
+import json, sys
+import app.cli
+sys.argv = ["swarm-study", *sys.argv[1:]]
+try:
+    app.cli.entry()
+except SystemExit as exc:
+    code = exc.code
+import gc
+print(json.dumps({"code": code, "scipy_linalg": "scipy.linalg" in sys.modules,
+                  "frozen": gc.get_freeze_count()}))
+"""
+
+
+def test_the_console_script_runs_simulate_without_scipy_linalg_and_logs_the_same_run(
+    tmp_path: Path,
+) -> None:
+    """The console script's own process skips numba's BLAS probe (scipy.linalg, 0.15 s) and
+    freezes its start-up for the collector; the run it logs is the one ``main`` logs in this
+    process, byte for byte."""
+    argv = ["simulate", "--course", "practice", "--pilot", "auto", "--seed", "3"]
+    res = subprocess.run(
+        [sys.executable, "-c", _ENTRY_PROBE, *argv, "--out", str(tmp_path / "entry")],
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert res.returncode == 0, res.stderr
+    got = json.loads(res.stdout.strip().splitlines()[-1])
+    assert got["code"] == 0 and got["scipy_linalg"] is False and got["frozen"] > 10_000
+    assert main([*argv, "--out", str(tmp_path / "main")]) == 0
+    (a,) = (tmp_path / "entry").glob("*/samples.csv")
+    (b,) = (tmp_path / "main").glob("*/samples.csv")
+    assert a.read_bytes() == b.read_bytes()
+    (a,) = (tmp_path / "entry").glob("*/events.csv")
+    (b,) = (tmp_path / "main").glob("*/events.csv")
+    assert a.read_bytes() == b.read_bytes()
+
+
+def test_a_test_process_is_never_frozen_by_main(tmp_path: Path) -> None:
+    """``main`` (what tests call) leaves the collector alone: only the console script's own
+    process may freeze it."""
+    import gc
+
+    before = gc.get_freeze_count()
+    assert (
+        main(["simulate", "--course", "practice", "--pilot", "auto"] + ["--out", str(tmp_path)])
+        == 0
+    )
+    assert gc.get_freeze_count() == before

@@ -57,6 +57,9 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     # Imported here: ``swarm-study --help`` must not pay for the simulation.
+    from app.process import light_start, startup_done
+
+    light_start()
     from core.errors import ConfigError
     from core.fsio import new_unique_dir
     from sim.config import SimConfig
@@ -117,6 +120,7 @@ def run(args: argparse.Namespace) -> int:
     if direct:
         # The pilot commands u_t itself: no devices, no mapping, no raw columns.
         with Run.open(run_dir, course, config, args.seed, meta) as sim_run:
+            startup_done()
             t0 = time.perf_counter()  # the flight, not the start-up (the first kernel loads)
             while not sim_run.done:
                 sim_run.step(pilot.command(sim_run.state))
@@ -132,6 +136,7 @@ def run(args: argparse.Namespace) -> int:
                 lsl = dataclasses.replace(lsl, enabled=True)
             loop_config = RunLoopConfig(paced=False, lsl=lsl)
             loop = RunLoop(sim_run, source, mapping, loop_config, clock=clock)
+            startup_done()
             t0 = time.perf_counter()
             loop.run()
     summary = sim_run.summary()
