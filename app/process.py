@@ -22,11 +22,14 @@ def own_process() -> None:
 
 
 def light_start() -> None:
-    """Before a command imports the simulation: numba without scipy's BLAS probe
-    (:func:`sim.jit.import_numba_without_blas_probe`), in the command's own process only."""
+    """Before a command imports the simulation, in the command's own process only: the git
+    commit for the run's provenance is asked in the background, and numba is imported without
+    scipy's BLAS probe (:func:`sim.jit.import_numba_without_blas_probe`)."""
     if _own:
         from sim.jit import import_numba_without_blas_probe
+        from sim.provenance import prefetch_git_sha
 
+        prefetch_git_sha()
         import_numba_without_blas_probe()
 
 

@@ -6,6 +6,7 @@ import functools
 import logging
 import platform
 import subprocess
+import threading
 from importlib import metadata
 from pathlib import Path
 from typing import Any
@@ -14,8 +15,25 @@ log = logging.getLogger(__name__)
 _ROOT = Path(__file__).resolve().parent.parent
 
 
-@functools.cache
+_sha_lock = threading.Lock()
+
+
 def git_sha() -> str | None:
+    """The commit of the source tree (:func:`_git_sha`), asked once per process; a caller
+    waits for a :func:`prefetch_git_sha` still asking."""
+    with _sha_lock:
+        return _git_sha()
+
+
+def prefetch_git_sha() -> threading.Thread:
+    """Ask git in the background (two ``git`` processes, 30-40 ms) while the caller starts up."""
+    thread = threading.Thread(target=git_sha, name="git-sha", daemon=True)
+    thread.start()
+    return thread
+
+
+@functools.cache
+def _git_sha() -> str | None:
     """The commit of the source tree (with ``-dirty`` when it has uncommitted changes), or None
     for an installed wheel: its packages sit in site-packages, which may well be inside some
     git work tree (a ``.venv`` in a checkout) whose commit says nothing about the installed

@@ -25,16 +25,16 @@ def repo(tmp_path: Path) -> Iterator[Path]:
     (tmp_path / "site-packages").mkdir()
     git("add", "pyproject.toml")
     git("-c", "user.name=t", "-c", "user.email=t@example.org", "commit", "-q", "-m", "x")
-    provenance.git_sha.cache_clear()
+    provenance._git_sha.cache_clear()
     yield tmp_path
-    provenance.git_sha.cache_clear()
+    provenance._git_sha.cache_clear()
 
 
 def test_a_checkout_reports_its_commit(repo: Path, monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(provenance, "_ROOT", repo)
     head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=repo, capture_output=True, text=True)
     assert provenance.git_sha() == head.stdout.strip()
-    provenance.git_sha.cache_clear()
+    provenance._git_sha.cache_clear()
     (repo / "pyproject.toml").write_text("[project]\nname = 'y'\n", encoding="utf-8")
     assert provenance.git_sha() == head.stdout.strip() + "-dirty"
 
@@ -44,3 +44,24 @@ def test_an_installed_wheel_inside_a_work_tree_reports_none(
 ) -> None:
     monkeypatch.setattr(provenance, "_ROOT", repo / "site-packages")  # a .venv in a checkout
     assert provenance.git_sha() is None
+
+
+def test_a_prefetched_commit_is_the_one_asked_for(
+    repo: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The console script asks git in the background; a caller meanwhile waits for that answer
+    instead of asking again."""
+    monkeypatch.setattr(provenance, "_ROOT", repo)
+    head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=repo, capture_output=True, text=True)
+    calls: list[list[str]] = []
+    real_run = subprocess.run
+
+    def counting_run(argv: list[str], **kw: object) -> subprocess.CompletedProcess[str]:
+        calls.append(argv)
+        return real_run(argv, **kw)  # type: ignore[call-overload, no-any-return]
+
+    monkeypatch.setattr(provenance.subprocess, "run", counting_run)
+    thread = provenance.prefetch_git_sha()
+    assert provenance.git_sha() == head.stdout.strip()
+    thread.join(30.0)
+    assert not thread.is_alive() and len(calls) == 2  # rev-parse and status, once
