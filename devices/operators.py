@@ -84,6 +84,10 @@ class OperatorModel:
     # at the separable operator's cruise factor its swarm reaches the gates too fast to centre
     # between looks and hits the frames about three times as often as the body's.
     gate_speed: float = 0.5
+    # Metres the person keeps between the swarm's edge and the opening's edge when lining up
+    # for a gate (the planner's clearance; its spacing at the gate follows from it). A person
+    # who knows the control corrects only in bursts keeps a wider margin.
+    gate_margin_m: float = 1.0
     gain: float = 0.8  # factor on the planner's yaw, vertical and cross-track loop gains: a
     # person with a delay of tenths of a second flies with lower gains than the autopilot, or
     # the loop oscillates (McRuer's crossover model)
@@ -120,6 +124,7 @@ class OperatorModel:
         bounds = {
             "speed": (0.05, 3.0),
             "gate_speed": (0.05, 3.0),
+            "gate_margin_m": (0.0, 3.0),
             "gain": (0.05, 2.0),
             "reaction_s": (0.0, 2.0),
             "noise": (0.0, 1.0),

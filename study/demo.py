@@ -419,7 +419,7 @@ def fly_synthetic_run(
     ps = replace(
         ps, cruise_speed=ps.cruise_speed * f, gate_speed=ps.gate_speed * fg,
         corner_speed=ps.corner_speed * f, yaw_gain=ps.yaw_gain * g, z_gain=ps.z_gain * g,
-        cross_gain=ps.cross_gain * g,
+        cross_gain=ps.cross_gain * g, clearance=model.gate_margin_m,
     )  # fmt: skip
     planner = AutoPilot(course, seed=seed, settings=ps, n_agents=config.n_agents, dt=config.dt)
     clock = VirtualClock()
@@ -430,7 +430,10 @@ def fly_synthetic_run(
     extra = {
         "participant_model": source.describe(),
         "mapping": mapping.describe(),
-        "pilot": {"kind": "auto", "speed_factor": f, "gate_speed_factor": fg, "seed": seed},
+        "pilot": {
+            "kind": "auto", "speed_factor": f, "gate_speed_factor": fg,
+            "gate_margin_m": model.gate_margin_m, "seed": seed,
+        },  # fmt: skip
         "effects": effects.name,
         "runloop": {"paced": False},
         **(meta or {}),

@@ -136,19 +136,26 @@ class PipelineModel:
 
 
 # The operators of the paper preset. Body: integral, smoothed by the mapping, coupled. Thumbs:
-# separable, bursty, switching, and slower to fly the same plan. The thumbs pass the gates
-# slower than they cruise (``gate_speed`` < ``speed``): measured on the full demo (seed 0,
-# 100 Hz, two recorded runs each), the thumbs at the gates at their cruise factor hit the gate
-# frames 3.7 times a run against the body's 1.2, with a larger gate error and a lower yield,
-# where the paper found no difference; the paper's participants were equally careful with
-# both interfaces, so the model slows the bursty control down where precision counts.
+# separable, bursty, switching to the knob (the right thumb leaves the planar stick, which
+# springs to centre, so every spacing change costs forward speed). The paper's participants were
+# equally careful with both interfaces (no difference in gate error, yield or crashes), so the
+# thumbs pass the gates slower than they cruise (``gate_speed`` < ``speed``), with a wider
+# margin (``gate_margin_m`` 1.4 m against the body's 1 m: a tighter formation through the
+# opening) and a finer stick tolerance. Measured on course 1 and 2 (quick_outcomes, seeds 0
+# and 1, 14 participants): at the body's 1 m margin the thumbs hit the gate frames 2.3-4.2
+# times a run against the body's 0.9-2.1 at any gate speed that gives the paper's completion
+# time; at 1.4 m, 0.6-1.5 times. In the full demo (seeds 0 and 1, 100 Hz) this preset gives
+# completion -21.2 % and -20.3 % (paper -19.4 %, -22.4 s), path length -5.3/-5.7 % (-7.0 %),
+# directness +0.046/+0.049 (+0.052), command variation -86.9/-87.5 % (-88.8 %), multi-DOF
+# +17.7/+17.9 pp (+22.5), and none of the paper's nulls Holm-significant.
 PAPER_BODY = OperatorModel()
 PAPER_TRANSMITTER = OperatorModel(
     style="separable",
-    speed=0.8,
-    gate_speed=0.45,
+    speed=1.0,
+    gate_speed=0.55,
+    gate_margin_m=1.4,
     reaction_s=0.25,
-    noise=0.07,
+    noise=0.03,
     noise_fwd=1.0,
     noise_lat=1.0,
     noise_vert=1.0,
@@ -159,7 +166,7 @@ PAPER_TRANSMITTER = OperatorModel(
     dwell_s=0.35,
     burst_s=0.25,
     switch_s=0.35,
-    tolerance=0.09,
+    tolerance=0.06,
     bimanual=0.5,
     knob_thumb="right",
     coupling=0.0,

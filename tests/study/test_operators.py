@@ -251,7 +251,9 @@ def test_the_gate_speed_is_the_planners_gate_speed_factor(tmp_path) -> None:
     from study.effects import paper
 
     fx = paper()
-    fx = dataclasses.replace(fx, transmitter=dataclasses.replace(fx.transmitter, gate_speed=0.3))
+    fx = dataclasses.replace(
+        fx, transmitter=dataclasses.replace(fx.transmitter, gate_speed=0.3, gate_margin_m=1.7)
+    )
     flown = fly_synthetic_run(
         tmp_path / "r", load_course("practice"), "transmitter", draw_traits(1, 1, fx), seed=4,
         effects=fx, kind="free_practice", free_practice_s=0.5,
@@ -259,3 +261,17 @@ def test_the_gate_speed_is_the_planners_gate_speed_factor(tmp_path) -> None:
     pilot = json.loads((flown.run_dir / "meta.json").read_text())["pilot"]
     cruise = fx.transmitter.speed
     assert pilot["gate_speed_factor"] == pytest.approx(pilot["speed_factor"] * 0.3 / cruise)
+    assert pilot["gate_margin_m"] == 1.7  # the planner's clearance at the gates
+
+
+def test_a_wider_gate_margin_plans_a_tighter_swarm_through_the_gate() -> None:
+    """The margin is the planner's clearance: the spacing it plans at a gate shrinks with it
+    (a person who keeps more room squeezes the formation more), down to the spacing's floor."""
+    from sim.config import RHO_MIN
+    from sim.pilot import PilotSettings, _gate_rho
+
+    rhos = [_gate_rho(4.0, 4.0, PilotSettings(clearance=m), 15) for m in (0.5, 1.0, 1.4, 1.8)]
+    assert rhos == sorted(rhos, reverse=True) and rhos[0] > rhos[-1]
+    assert _gate_rho(2.0, 2.0, PilotSettings(clearance=1.0), 15) == RHO_MIN
+    with pytest.raises(ConfigError, match="gate_margin_m"):
+        OperatorModel(gate_margin_m=-0.1)

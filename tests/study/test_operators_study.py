@@ -70,11 +70,9 @@ def test_the_paper_effects_plant_the_papers_directions_in_the_demo(paper_stats) 
         assert st.loc[key, "difference"] < 0 and significant[key], st.loc[key]
     for key in higher:
         assert st.loc[key, "difference"] > 0 and significant[key], st.loc[key]
-    # Rough magnitudes (paper: -19.4 %, -7.0 %, +0.052, -88.8 %, +22.5 pp). The demo's thumbs
-    # are slower than the paper's (about -35 % at seeds 0 and 1): passing the gates as carefully
-    # as the body (OperatorModel.gate_speed) costs them more time than it cost the paper's
-    # participants; the bound allows that, not a reversal or a vanishing effect.
-    assert -40 < st.loc["completion_time_s", "percent_change"] < -10
+    # Rough magnitudes (paper: -19.4 %, -7.0 %, +0.052, -88.8 %, +22.5 pp; this seed gave
+    # -20.3 %, -5.7 %, +0.049, -87.5 %, +17.9 pp when the preset was set, study/effects.py).
+    assert -28 < st.loc["completion_time_s", "percent_change"] < -13
     assert -15 < st.loc["path_length_m", "percent_change"] < -2
     assert 0.02 < st.loc["path_directness", "difference"] < 0.12
     assert st.loc["command_variation", "percent_change"] < -70
