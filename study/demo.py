@@ -431,9 +431,12 @@ def fly_synthetic_run(
         "participant_model": source.describe(),
         "mapping": mapping.describe(),
         "pilot": {
-            "kind": "auto", "speed_factor": f, "gate_speed_factor": fg,
-            "gate_margin_m": model.gate_margin_m, "seed": seed,
-        },  # fmt: skip
+            "kind": "auto",
+            "speed_factor": f,
+            "gate_speed_factor": fg,
+            "gate_margin_m": model.gate_margin_m,
+            "seed": seed,
+        },
         "effects": effects.name,
         "runloop": {"paced": False},
         **(meta or {}),
