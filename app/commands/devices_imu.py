@@ -159,12 +159,12 @@ def run_imu(args: argparse.Namespace) -> int:
     watch = _Watch("imu", args.reconnect_s)
     incl: TorsoInclination | None = None
     t0 = time.monotonic()
-    end = _until(args.seconds)
     try:
         try:
             dev.connect()  # the first connect must succeed: a wrong port is an error at once
         except OSError as exc:
             raise DeviceUnavailable(f"LPMS-B2 {args.port}: {exc}") from exc
+        end = _until(args.seconds)  # N s of readings: the connect's handshake is not counted
         _say("imu", describe_link(dev))
         link_drops = reconnects = 0
         while time.monotonic() < end:

@@ -93,9 +93,9 @@ def run_transmitter(args: argparse.Namespace) -> int:
     tx = TaranisTransmitter(channels=_channels(args.settings), reopen_interval_s=RETRY_S)
     watch = _Watch("transmitter", args.reconnect_s)
     t0 = time.monotonic()
-    end = _until(args.seconds)
     try:
         tx.open()  # the first open must succeed: no radio is an error at once
+        end = _until(args.seconds)  # N s of readings: opening the radio is not counted
         _say("transmitter", tx.stats.layout)
         read_errors = 0
         while time.monotonic() < end:

@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import threading
 import time
+from collections.abc import Callable
 from types import SimpleNamespace
 
 import pytest
@@ -136,17 +137,37 @@ def _zero_quaternion_frame(device: LpmsDevice) -> bytes:
     return lpbus.encode_frame(Command.GET_SENSOR_DATA, payload, device.sensor_id)
 
 
+def _when(condition: Callable[[], bool], action: Callable[[], None]) -> threading.Thread:
+    """A thread that runs ``action`` once ``condition`` holds (polled; gives up after 60 s)."""
+
+    def wait() -> None:
+        deadline = time.monotonic() + 60.0
+        while not condition():
+            if time.monotonic() > deadline:
+                return
+            time.sleep(0.005)
+        action()
+
+    thread = threading.Thread(target=wait, daemon=True)
+    thread.start()
+    return thread
+
+
 def test_imu_reports_a_zero_quaternion_frame_as_a_drop_and_streams_on(
     capsys: pytest.CaptureFixture[str],
 ) -> None:
     device = LpmsDevice(neutral_wxyz=(0.5, 0.5, -0.5, 0.5))
     with PtyEmulator(device) as emu:
-        timer = threading.Timer(0.3, lambda: emu.inject(_zero_quaternion_frame(device)))
-        timer.start()
+        # The bad frame goes in once the sensor streams (not at a fixed time: on a loaded machine
+        # the connect's handshake can take longer than any fixed delay).
+        injector = _when(
+            lambda: emu.frames_streamed >= 10,
+            lambda: emu.inject(_zero_quaternion_frame(device)),
+        )
         try:
             rc = main(["devices", "imu", "--port", emu.port_name, "--seconds", "0.8", "--json"])
         finally:
-            timer.cancel()
+            injector.join()
     captured = capsys.readouterr()
     assert rc == 0, captured.err
     assert "Traceback" not in captured.err
@@ -164,8 +185,9 @@ def test_imu_reports_a_link_drop_and_ends_with_one_error_when_the_port_is_gone(
 ) -> None:
     emu = PtyEmulator(LpmsDevice(neutral_wxyz=(0.5, 0.5, -0.5, 0.5)))
     emu.start()
-    timer = threading.Timer(0.4, emu.close)  # the other end of the pty goes away mid-stream
-    timer.start()
+    # The other end of the pty goes away mid-stream: once 30 frames have streamed (not at a
+    # fixed time, which a slow connect on a loaded machine could outlast).
+    closer = _when(lambda: emu.frames_streamed >= 30, emu.close)
     try:
         t0 = time.monotonic()
         rc = main(
@@ -173,8 +195,7 @@ def test_imu_reports_a_link_drop_and_ends_with_one_error_when_the_port_is_gone(
         )
         took = time.monotonic() - t0
     finally:
-        timer.cancel()
-        timer.join()
+        closer.join()
     captured = capsys.readouterr()
     assert rc == 1
     assert "Traceback" not in captured.err
@@ -206,13 +227,13 @@ def test_transmitter_reports_read_errors_and_ends_with_one_error_when_gone(
     def unplug() -> None:
         hid.error = OSError("read error")
 
-    timer = threading.Timer(0.3, unplug)
-    timer.start()
+    # Unplugged once its one report was read (not at a fixed time, which the start-up on a
+    # loaded machine could outlast).
+    unplugger = _when(lambda: not hid.reports, unplug)
     try:
         rc = main(["devices", "transmitter", "--seconds", "20", "--reconnect-s", "0.6"])
     finally:
-        timer.cancel()
-        timer.join()
+        unplugger.join()
     captured = capsys.readouterr()
     assert rc == 1
     assert "Traceback" not in captured.err
