@@ -76,6 +76,26 @@ class Box:
         return bool(np.all(np.abs(local) <= np.asarray(self.half_extents) + margin))
 
 
+TURN_COS = 0.7  # consecutive gates whose normals' cosine is below this (about 45 deg) are a turn
+
+
+def turn_corner(a: Gate, b: Gate) -> np.ndarray | None:
+    """The corner of the turn from gate ``a`` to gate ``b``: where the horizontal line out of
+    ``a`` along its normal meets the line into ``b`` along its own (height: the mean of the two
+    centres). None when the two are no turn (``TURN_COS``) or the lines are parallel. The
+    autopilot flies through it and Fig. 3's route is drawn through it."""
+    n1, n2 = np.asarray(a.normal, float), np.asarray(b.normal, float)
+    if float(n1 @ n2) >= TURN_COS:
+        return None
+    p1, p2 = np.asarray(a.center, float), np.asarray(b.center, float)
+    m = np.array([[n1[0], -n2[0]], [n1[1], -n2[1]]])
+    if abs(np.linalg.det(m)) < 1e-6:
+        return None
+    s, _ = np.linalg.solve(m, (p2 - p1)[:2])
+    x = p1 + s * n1
+    return np.array([x[0], x[1], 0.5 * (p1[2] + p2[2])])
+
+
 @dataclass(frozen=True)
 class Gate:
     """A wall panel across the course with a rectangular opening.

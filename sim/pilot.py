@@ -33,7 +33,7 @@ from sim.config import (
     V_MAX,
     YAW_RATE_MAX,
 )
-from sim.course import Course
+from sim.course import Course, Gate, turn_corner
 from sim.jit import jit
 from sim.swarm import SwarmState
 
@@ -62,18 +62,6 @@ def _gate_rho(width: float, height: float, s: PilotSettings, n_agents: int) -> f
     spread = SPREAD_PER_RHO * (n_agents / 15.0) ** (1 / 3)
     free = min(width, height) - 2.0 * s.clearance
     return float(min(max(free / spread, RHO_MIN), RHO_MAX))
-
-
-def _axis_intersection(
-    p1: np.ndarray, n1: np.ndarray, p2: np.ndarray, n2: np.ndarray
-) -> np.ndarray | None:
-    """Horizontal intersection of the lines p1 + a n1 and p2 + b n2 (None when parallel)."""
-    m = np.array([[n1[0], -n2[0]], [n1[1], -n2[1]]])
-    if abs(np.linalg.det(m)) < 1e-6:
-        return None
-    a, _ = np.linalg.solve(m, (p2 - p1)[:2])
-    x = p1 + a * n1
-    return np.array([x[0], x[1], 0.5 * (p1[2] + p2[2])])
 
 
 _NOISE_SCALE = np.array([V_MAX, V_MAX, V_MAX, YAW_RATE_MAX, (RHO_MAX - RHO_MIN) / 2])
@@ -200,12 +188,12 @@ class AutoPilot:
         pts: list[np.ndarray] = [np.asarray(c.start_position, float)]
         speed: list[float] = [s.cruise_speed]
         gate_of: list[int] = [-1]  # the gate a path vertex belongs to
-        prev: tuple[np.ndarray, np.ndarray] | None = None  # the previous gate's centre, normal
+        prev: Gate | None = None
         for g in c.gates:
             centre = np.asarray(g.center, float)
             n = np.asarray(g.normal, float)
-            if prev is not None and float(prev[1] @ n) < 0.7:
-                corner = _axis_intersection(prev[0], prev[1], centre, n)
+            if prev is not None:
+                corner = turn_corner(prev, g)
                 if corner is not None:
                     pts.append(corner)
                     speed.append(s.corner_speed)
@@ -218,7 +206,7 @@ class AutoPilot:
                 pts.append(p)
                 speed.append(v)
                 gate_of.append(g.index)
-            prev = (centre, n)
+            prev = g
         fn = np.asarray(c.finish_normal, float)
         last = pts[-1]
         beyond = float((np.asarray(c.finish_point) - last) @ fn) + 6.0

@@ -43,7 +43,7 @@ from matplotlib.patches import FancyArrowPatch, Patch, Polygon
 
 from core.errors import SwarmStudyError
 from core.kinds import INTERFACES, AgentStatus, Interface
-from sim.course import Box, Course, RunCourseError, find_run_course
+from sim.course import Box, Course, RunCourseError, find_run_course, turn_corner
 from sim.logger import read_meta
 from sim.runfolder import RunFolder, read_run
 from study.metrics import CO_CHANGE_COLUMNS, COMMAND_LABELS, COMMANDS, PAIR_KEYS
@@ -349,23 +349,17 @@ def _fit_course(ax: Any, course: Course) -> None:
 
 
 def _traversal_points(course: Course) -> np.ndarray:
-    """Start, gate centres and finish, with the corner of each turn inserted: where the line
-    out of one gate along its normal meets the line into the next along its own, so the dashed
-    route follows the corridor instead of cutting the inner wall's corner."""
+    """Start, gate centres and finish, with the corner of each turn inserted
+    (:func:`sim.course.turn_corner`, the one the autopilot flies through), so the dashed route
+    follows the corridor instead of cutting the inner wall's corner."""
     wp = course.waypoints()
-    out = [wp[0]]
-    gates = course.gates
-    for i in range(1, len(wp)):
-        g, h = i - 2, i - 1  # wp[i - 1] is gate g + 1's centre, wp[i] gate h + 1's
-        if g >= 0 and h < len(gates):
-            na, nb = np.asarray(gates[g].normal[:2]), np.asarray(gates[h].normal[:2])
-            if float(na @ nb) < math.cos(math.radians(45)):
-                a, b = wp[i - 1][:2], wp[i][:2]
-                # a + s na = b - u nb  ->  [na nb] [s u]^T = b - a
-                s, _u = np.linalg.solve(np.column_stack([na, nb]), b - a)
-                corner = np.array([*(a + s * na), wp[i - 1][2]])
-                out.append(corner)
-        out.append(wp[i])
+    out = [wp[0], wp[1]]  # the start and G1
+    for i, (a, b) in enumerate(pairwise(course.gates)):
+        corner = turn_corner(a, b)
+        if corner is not None:
+            out.append(corner)
+        out.append(wp[i + 2])  # gate b's centre
+    out.append(wp[-1])  # the finish
     return np.array(out)
 
 

@@ -4,6 +4,7 @@ a whole synthetic study whose known truth is the effects (study.effects)."""
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 from pathlib import Path
 
@@ -58,19 +59,16 @@ def run(args: argparse.Namespace) -> int:
     except ConfigError as exc:
         print(f"swarm-study demo: --effects: {exc}", file=sys.stderr)
         return 2
-    lab: dict[str, object] = {}
+    settings = DemoSettings(
+        participants=args.participants, seed=args.seed, workers=args.workers, effects=effects
+    )
     if args.settings is not None:
         from study.labsettings import load as load_settings
 
         s = load_settings(args.settings)  # a bad key: one error line (app.cli), nothing written
-        lab = {"protocol": s.protocol, "sim": s.sim, "lab_settings": s.provenance()}
-    settings = DemoSettings(
-        participants=args.participants,
-        seed=args.seed,
-        workers=args.workers,
-        effects=effects,
-        **lab,  # type: ignore[arg-type]
-    )
+        settings = dataclasses.replace(
+            settings, protocol=s.protocol, sim=s.sim, lab_settings=s.provenance()
+        )
     res = run_demo(args.out, settings, progress=None if args.quiet else _Progress())
     outcomes = ", ".join(f"{k} {v}" for k, v in sorted(res.run_outcomes.items()))
     print(
