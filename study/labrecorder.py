@@ -201,7 +201,9 @@ class BundledRecorder:
 
         LabRecorderCLI looks for streams once, for one second, when it starts: on a loaded
         machine an expected stream can be missed. It then never records it, so it is stopped,
-        its empty file removed and it is started again (``attempts`` in all)."""
+        its empty file removed and it is started again (``attempts`` in all). An attempt that
+        found every stream but has not started collecting some of them within its share of
+        ``timeout_s`` (a connection stuck on a loaded machine) is started again the same way."""
         if self.process is not None:
             raise RecorderError("labrecorder: this recorder has already been started")
         path = Path(path)
@@ -210,8 +212,11 @@ class BundledRecorder:
         path.parent.mkdir(parents=True, exist_ok=True)
         self.path = path
         deadline = time.monotonic() + timeout_s
+        share = timeout_s / attempts
         for attempt in range(1, attempts + 1):
-            problem, retry = self._launch_and_wait(path, expect, deadline, timeout_s)
+            last = attempt == attempts
+            until = deadline if last else min(deadline, time.monotonic() + share)
+            problem, retry = self._launch_and_wait(path, expect, until, timeout_s, last)
             if not problem:
                 log.info("LabRecorderCLI records %s", path)
                 return
@@ -226,7 +231,7 @@ class BundledRecorder:
             self.process = None
 
     def _launch_and_wait(
-        self, path: Path, expect: list[str], deadline: float, timeout_s: float
+        self, path: Path, expect: list[str], deadline: float, timeout_s: float, last: bool
     ) -> tuple[str, bool]:
         """One recorder process; ("", _) once it records ``expect``, else (why, retry?)."""
         self.lines = []
@@ -265,6 +270,8 @@ class BundledRecorder:
                 left = deadline - time.monotonic()
                 if left <= 0:
                     missing = ", ".join(sorted(set(expect) - started))
+                    if not last:
+                        return f"it did not start collecting {missing}", True
                     return f"no recording of {missing} after {timeout_s:g} s", False
                 self._changed.wait(min(left, 0.2))
 

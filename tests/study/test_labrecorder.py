@@ -253,7 +253,7 @@ FAKE_CLI = textwrap.dedent(
         print(f"Found {name}@host.lab matching 'true()'", flush=True)
     print("Starting the recording, press Enter to quit", flush=True)
     out.write_bytes(b"")
-    if mode == "hang":
+    if mode == "hang" or (mode == "hang-once" and n == 1):
         sys.stdin.read()  # never starts collecting
         sys.exit(0)
     for name in names:
@@ -307,6 +307,20 @@ def test_a_recorder_that_missed_a_stream_is_started_again(tmp_path) -> None:
     assert (tmp_path / "never" / "fake_cli.launches").read_text() == "3"  # three attempts
 
 
+def test_a_recorder_stuck_before_collecting_is_started_again_within_the_wait(tmp_path) -> None:
+    """Found every stream but never started collecting (a connection stuck on a loaded
+    machine): after its share of the wait (a third) it is stopped and started again."""
+    rec = _fake(tmp_path, "hang-once")
+    out = tmp_path / "s.xdf"
+    try:
+        rec.start(out, ["SwarmStudyCommands", "SwarmStudyMarkers"], 6.0)
+        rec.stop()
+    finally:
+        rec.close()
+    assert out.read_bytes() == b"XDF:2"  # the second launch's file
+    assert (tmp_path / "fake_cli.launches").read_text() == "2"
+
+
 def test_a_bundled_recorder_that_fails_or_hangs_is_reported_and_never_left_running(
     tmp_path,
 ) -> None:
@@ -318,6 +332,7 @@ def test_a_bundled_recorder_that_fails_or_hangs_is_reported_and_never_left_runni
     with pytest.raises(RecorderError, match="no recording of SwarmStudyCommands after 1 s"):
         hang.start(tmp_path / "h.xdf", ["SwarmStudyCommands"], 1.0)
     assert hang.process is not None and hang.process.poll() is not None  # killed
+    assert (tmp_path / "fake_cli.launches").read_text() == "3"  # three attempts, a third each
     bad_exit = _fake(tmp_path, "fail")
     try:
         bad_exit.start(tmp_path / "f.xdf", ["SwarmStudyCommands"], 30.0)
