@@ -34,6 +34,7 @@ from benchmarks.results import (
 
 BENCHES = [
     "bench_cli",
+    "bench_first_start",
     "bench_sim",
     "bench_render",
     "bench_demo",
