@@ -24,7 +24,7 @@ import weakref
 from pathlib import Path
 from typing import Any
 
-from PySide6.QtCore import QEvent, QObject, Qt
+from PySide6.QtCore import QEvent, QObject, Qt, QTimer
 from PySide6.QtGui import QAction, QKeyEvent, QKeySequence
 from PySide6.QtWidgets import (
     QApplication,
@@ -35,7 +35,6 @@ from PySide6.QtWidgets import (
     QLabel,
     QLineEdit,
     QMainWindow,
-    QMessageBox,
     QStackedWidget,
     QVBoxLayout,
     QWidget,
@@ -46,13 +45,18 @@ from core.errors import SwarmStudyError
 from devices.check import CheckReport, start_check
 from devices.rig import MODE_LABELS, DeviceConfig, DeviceRig
 from devices.taranis import ChannelMap
+from study import warmup
 from study.labsettings import LabSettings
 from study.labsettings import load as load_lab_settings
 from study.records import Participant, ResultsRoot
+from widgets import style
 from widgets.devicebar import DeviceStatusBar
+from widgets.dialogs import PARTICIPANT_KEYS_FLY, QuestionDialog, is_text_entry
 from widgets.labsettings import LabSettingsDialog
 from widgets.models import SessionModel
 from widgets.outline import SessionOutline
+from widgets.participant_view import LEAVE_SHORTCUT, ParticipantView
+from widgets.questionnaires import FinalPage, SUSPage, TLXPage
 from widgets.replay import ReplayView
 from widgets.runpage import RunPage
 from widgets.start import StartPage
@@ -60,17 +64,26 @@ from widgets.tx_setup import TxSetupPage
 
 log = logging.getLogger(__name__)
 
+# The pages the participant answers alone, in their own view (widgets.participant_view).
+PARTICIPANT_PAGES = (TLXPage, SUSPage, FinalPage)
+WARMUP_POLL_MS = 200
+PREPARING_TEXT = (
+    "Preparing the simulation for the first run (compiled once after an install; "
+    "the console stays usable)…"
+)
+
 
 def confirm_close_during_run(parent: QWidget) -> bool:
-    """Ask before closing during a run (tests replace this)."""
-    answer = QMessageBox.question(
-        parent,
+    """Ask before closing during a run (tests replace this). Participant keys cannot answer:
+    the experimenter clicks, or presses Ctrl+Y / Ctrl+N (widgets.dialogs)."""
+    dialog = QuestionDialog(
         "A run is in progress",
         "A run is in progress. Stop it (its log is kept and marked aborted) and close the console?",
-        QMessageBox.StandardButton.Yes | QMessageBox.StandardButton.No,
-        QMessageBox.StandardButton.No,
+        "Stop the run and close",
+        "Keep the run going",
+        parent,
     )
-    return answer == QMessageBox.StandardButton.Yes
+    return dialog.exec() == QDialog.DialogCode.Accepted
 
 
 def devices_text(rig: DeviceRig) -> str:
@@ -200,8 +213,17 @@ class MainWindow(QMainWindow):
         self._closed = False
         self.model = SessionModel()
         self.mirror = MirrorHost(self.settings.fpv_mirror)
+        self.mirror.attach(self)
         self.stack = QStackedWidget()
         self.setCentralWidget(self.stack)
+        self.participant_view = ParticipantView(self)
+        self.participant_view.leave_requested.connect(self.leave_participant_view)
+        self.handed_over = QLabel(
+            "The participant is answering on their own view.\n"
+            f"Session → Leave the participant view ({LEAVE_SHORTCUT}) brings the page here."
+        )
+        self.handed_over.setAlignment(Qt.AlignmentFlag.AlignCenter)
+        self.stack.addWidget(self.handed_over)
         self.start_page = StartPage(self.root, device_modes=MODE_LABELS)
         self.replay = ReplayView()
         self.stack.addWidget(self.start_page)
@@ -251,6 +273,13 @@ class MainWindow(QMainWindow):
         self.settings_action = QAction("Lab settings…", self)
         self.settings_action.triggered.connect(self.edit_lab_settings)
         menu.addAction(self.settings_action)
+        self.leave_view_action = QAction("Leave the participant view", self)
+        self.leave_view_action.setShortcut(QKeySequence(LEAVE_SHORTCUT))
+        self.leave_view_action.triggered.connect(self.leave_participant_view)
+        menu.addAction(self.leave_view_action)
+        self.show_view_action = QAction("Show the participant view", self)
+        self.show_view_action.triggered.connect(self.show_participant_view)
+        menu.addAction(self.show_view_action)
         quit_action = QAction("Quit", self)
         quit_action.setShortcut(QKeySequence.StandardKey.Quit)
         quit_action.triggered.connect(self.close)
@@ -259,30 +288,117 @@ class MainWindow(QMainWindow):
         app = QApplication.instance()
         if app is not None:
             app.installEventFilter(self._keys)
+        # The first Start must not compile the simulation (study.warmup): it is prepared now,
+        # in the background, and the status bar says so while it lasts.
+        self.warmup = (
+            warmup.start(pilot=self.rig.config.mode == "synthetic")
+            if self.settings.warm_up
+            else None
+        )
+        self.warmup_timer = QTimer(self)
+        self.warmup_timer.setInterval(WARMUP_POLL_MS)
+        self.warmup_timer.timeout.connect(self._warmup_poll)
+        if self.warmup is not None and not self.warmup.done:
+            self.statusBar().showMessage(PREPARING_TEXT)
+            self.warmup_timer.start()
         self.show_start()
+
+    # ---- preparation ----------------------------------------------------------------------
+    def _warmup_poll(self) -> None:
+        w = self.warmup
+        if w is None or not w.done:
+            return
+        self.warmup_timer.stop()
+        if w.error is not None:
+            self.statusBar().showMessage(
+                f"Preparing the simulation failed ({w.error}); the first run compiles instead.",
+                15000,
+            )
+        else:
+            self.statusBar().showMessage(f"Simulation ready (prepared in {w.seconds:.1f} s).", 5000)
+
+    def warmup_state(self) -> str:
+        """The preparation's state in words (the benchmark prints it)."""
+        w = self.warmup
+        if w is None:
+            return "off"
+        if not w.done:
+            return "preparing"
+        return f"failed: {w.error}" if w.error else f"done in {w.seconds:.1f} s"
 
     # ---- pages --------------------------------------------------------------------------------
     def _show_step_page(self, page: QWidget) -> None:
         old = self._step_page
-        self.stack.addWidget(page)
-        self.stack.setCurrentWidget(page)
+        view = self.participant_view
+        was_shown = view.isVisible()
+        if view.page is not None and view.page is not page:
+            view.take_back()
+        if isinstance(page, PARTICIPANT_PAGES) and self.settings.participant_view:
+            self.stack.setCurrentWidget(self.handed_over)
+            view.present(page)
+        else:
+            self._add_page(page)
+            self.stack.setCurrentWidget(page)
+            if was_shown and self.isVisible():
+                self.activateWindow()  # back to the experimenter after the participant's page
         self._step_page = page
         if old is not None and old is not page:
             self.stack.removeWidget(old)
             _release(old)
             old.deleteLater()
 
+    def _add_page(self, page: QWidget) -> None:
+        """Into the stack; a participant-facing page keeps its large type (widgets.style)."""
+        if page.property("participantFacing"):
+            style.reparent_keeping_fonts(page, lambda: self.stack.addWidget(page))
+        else:
+            self.stack.addWidget(page)
+
     def current_page(self) -> QWidget:
+        """The page of the step on screen (also when it is in the participant's view)."""
+        if self.participant_view.page is not None:
+            return self.participant_view.page
         return self.stack.currentWidget()
 
+    def leave_participant_view(self) -> None:
+        """The experimenter takes the participant's page back into the console (only this
+        menu entry or its modified shortcut does it; participant keys do not)."""
+        page = self.participant_view.take_back()
+        if page is None:
+            return
+        self._add_page(page)
+        self.stack.setCurrentWidget(page)
+        self.activateWindow()
+
+    def show_participant_view(self) -> None:
+        """Hand the current participant page (back) to the participant's own view."""
+        page = self._step_page
+        if page is None or not isinstance(page, PARTICIPANT_PAGES):
+            self.statusBar().showMessage("No questionnaire is on screen.", 5000)
+            return
+        if self.participant_view.page is page:
+            return
+        self.stack.removeWidget(page)
+        self.stack.setCurrentWidget(self.handed_over)
+        self.participant_view.present(page)
+
     def keys_fly(self) -> bool:
-        """Whether the keyboard moves the virtual sticks now: on a run page with no dialog over
-        it, or while the transmitter set-up page is shown (laptop mode: the keyboard is the
-        radio the set-up watches)."""
+        """Whether the keyboard moves the virtual sticks now.
+
+        Only while a run page is the current page, this window is the active one (or an
+        experimenter's question during a run is, :class:`widgets.dialogs.ExperimenterDialog`),
+        and no text-entry widget has the focus; or while the transmitter set-up page is the
+        active window's (laptop mode: the keyboard is the radio the set-up watches). Anywhere
+        else keys go to the widgets: a lab settings field, a path, a reason."""
+        if is_text_entry(QApplication.focusWidget()):
+            return False
+        active = QApplication.activeWindow()
         page = self.tx_setup_page
-        if page is not None and page.isVisible():
+        if page is not None and page.isVisible() and page.window() is active:
             return True
-        return self.flying_page_shown and QApplication.activeModalWidget() is None
+        if not self.flying_page_shown or active is None:
+            return False
+        return active is self or bool(active.property(PARTICIPANT_KEYS_FLY))
 
     @property
     def flying_page_shown(self) -> bool:
@@ -314,7 +430,8 @@ class MainWindow(QMainWindow):
             self.statusBar().showMessage("A run is in progress: end or abort it first.", 5000)
             return
         self.replay.stop()
-        self.mirror.close()
+        self.mirror.hide()
+        self.participant_view.take_back()
         self.session.close_participant()
         if self._step_page is not None:
             self.stack.removeWidget(self._step_page)
@@ -537,7 +654,11 @@ class MainWindow(QMainWindow):
         if app is not None:
             app.removeEventFilter(self._keys)
         self.devicebar.timer.stop()
+        self.warmup_timer.stop()
         self.replay.stop()
         self.mirror.close()
+        self.leave_participant_view()  # its page goes back into the window, to go with it
+        self.participant_view.close_for_good()
+        self.participant_view.deleteLater()
         self.session.close_participant()
         self.rig.close()

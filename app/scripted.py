@@ -218,7 +218,8 @@ class ScriptedSession:
             page.start_button.click()
         else:
             page.repeat_button.click()
-        wait_until(lambda: ctrl.running or page.state == ENDED, 10, "the run to start")
+        # The first Start may wait for the simulation to be prepared (study.warmup).
+        wait_until(lambda: ctrl.running or page.state == ENDED, 120, "the run to start")
         if free or abort_reason is not None:
             wait_until(
                 lambda: page.state == ENDED or _elapsed(ctrl) > 0.2,
@@ -228,8 +229,16 @@ class ScriptedSession:
             if free and abort_reason is None:
                 pump(self.free_practice_s)
                 if page.state != ENDED:
+                    # End takes clicks once the run has gone on for a second (runpage).
+                    wait_until(
+                        lambda: page.end_button.isEnabled() or page.state == ENDED, 10, "End"
+                    )
+                if page.state != ENDED:
                     page.end_button.click()
             elif abort_reason is not None and page.state != ENDED:
+                wait_until(
+                    lambda: page.abort_button.isEnabled() or page.state == ENDED, 10, "Abort"
+                )
                 saved = runpage.ask_abort_reason
                 runpage.ask_abort_reason = lambda _parent: abort_reason
                 try:

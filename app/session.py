@@ -26,7 +26,8 @@ from typing import Any
 
 import numpy as np
 from PySide6.QtCore import QCoreApplication, QEventLoop, QObject, Qt, QTimer, Signal, Slot
-from PySide6.QtWidgets import QLabel, QPushButton, QVBoxLayout, QWidget
+from PySide6.QtGui import QGuiApplication
+from PySide6.QtWidgets import QDockWidget, QLabel, QMainWindow, QPushButton, QVBoxLayout, QWidget
 
 from app.workers import RunThread
 from core.errors import SwarmStudyError
@@ -37,6 +38,7 @@ from devices.rig import DeviceRig
 from sim.config import SimConfig
 from sim.course import Course, load_course
 from sim.logger import read_meta
+from study import warmup
 from study.consent import ConsentText, load_consent
 from study.labrecorder import LabRecorderSettings
 from study.labsettings import LabSettings
@@ -61,7 +63,7 @@ from widgets.calibration import CalibrationWizard
 from widgets.models import SessionModel
 from widgets.monitor import MonitorFrame
 from widgets.questionnaires import ConsentPage, DemographicsPage, FinalPage, SUSPage, TLXPage
-from widgets.runpage import ENDED, READY, RUNNING, STOPPING, RunPage, RunStepInfo
+from widgets.runpage import ENDED, READY, RUNNING, STARTING, STOPPING, RunPage, RunStepInfo
 
 log = logging.getLogger(__name__)
 
@@ -69,6 +71,12 @@ POLL_HZ = 30
 PREVIEW_MS = 100  # the live input before a run: 10 Hz
 TIMING_WARN_LATE_SHARE = 0.01  # the live timing line turns red above 1 % late ticks
 PHASE_MARGIN_S = 0.0015  # poll this long after a predicted tick end
+PREPARING_POLL_MS = 100  # a Start during the preparation checks this often whether it is done
+PREPARING_RUN_TEXT = (
+    "Preparing the simulation (once after an install)… the run starts as soon as it is ready."
+)
+DOCK_WIDTH_PX = 480  # the docked mirror's first width (one screen); the experimenter may resize
+DOCK_MIN_WIDTH_PX = 240
 SIGNAL_DEVICE = {"torso": "imu", "head": "head", "separation": "hands", "height": "hands"}
 
 
@@ -82,6 +90,8 @@ class ConsoleSettings:
     body_mapping: BodyMappingConfig = field(default_factory=BodyMappingConfig)
     consent_file: Path | None = None
     fpv_mirror: bool = True  # show the participant's FPV in a desktop window during runs
+    participant_view: bool = True  # questionnaires in the participant's own full-screen view
+    warm_up: bool = True  # prepare the simulation in the background when the console opens
     capture_timeout_s: float = 20.0
     lab: LabSettings = field(default_factory=LabSettings)  # the lab settings file read
     labrecorder: LabRecorderSettings = field(default_factory=LabRecorderSettings)
@@ -143,6 +153,16 @@ def timing_line(snapshot: Snapshot, paced_ticks: int) -> tuple[str, bool]:
     return text, warn
 
 
+def final_timing_line(quality: dict[str, Any]) -> tuple[str, bool]:
+    """The timing line once a run has ended: the whole run's figures from its ``meta.json``
+    quality block (the same numbers as the quality flags), not the last live update."""
+    late = int(quality.get("late_ticks") or 0)
+    share = float(quality.get("late_share") or 0.0)
+    faults = int(quality.get("faults") or 0)
+    warn = share > TIMING_WARN_LATE_SHARE or faults > 0
+    return f"whole run: late ticks {late} ({share:.1%}) · input faults {faults}", warn
+
+
 def preview_frame(course: Course) -> Any:
     """The FPV input before a run: the view from the course's start pose."""
     from sim.render import FrameInput
@@ -181,36 +201,97 @@ class DonePage(QWidget):
 
 
 class MirrorHost:
-    """The desktop FPV mirror window for one course at a time (created on demand)."""
+    """The participant's FPV mirror: one widget for the whole session, shown on demand.
+
+    With a second screen it is a window of its own there (:class:`widgets.fpv_mirror.
+    FpvMirrorWindow`, shown without activation, never taking the keyboard, remembering where the
+    experimenter put it). With one screen it is docked at the right of the console
+    (:meth:`attach` gives the console's window), where it can never cover the run controls; the
+    dock keeps the width the experimenter gives it. A run of another course only changes the
+    course it renders (:meth:`FpvMirror.set_course`). :meth:`hide` puts it away between runs
+    (the start screen, a questionnaire); :meth:`close` releases it for good.
+    """
 
     def __init__(self, enabled: bool) -> None:
         self.enabled = enabled
-        self.window: Any = None
-        self.course_sha: str | None = None
+        self.widget: Any = None  # the FpvMirror
+        self.window: Any = None  # the FpvMirrorWindow on a second screen
+        self.dock: QDockWidget | None = None  # the dock in the console on one screen
+        self.console: QMainWindow | None = None
         self._provider: Callable[[], Any] = lambda: None
+
+    def attach(self, console: QMainWindow) -> None:
+        """The console window the mirror docks in (one screen) and hands activation back to."""
+        self.console = console
 
     def _frames(self) -> Any:
         return self._provider()
 
+    @property
+    def course_sha(self) -> str | None:
+        return self.widget.course.sha256 if self.widget is not None else None
+
+    @property
+    def docked(self) -> bool:
+        return self.dock is not None and self.widget is not None and self.window is None
+
     def show(self, course: Course, frames: Callable[[], Any]) -> None:
-        """Show ``frames`` (the newest FrameInput) for ``course``; the window and its renderer
-        are kept while the course stays the same."""
+        """Show ``frames`` (the newest FrameInput) for ``course``: the same mirror widget, with
+        the renderer kept while the course stays the same."""
         if not self.enabled:
             return
         self._provider = frames
-        if self.window is not None and self.course_sha == course.sha256:
-            self.window.show()
-            return
-        self.close()
-        from widgets.fpv_mirror import FpvMirror, FpvMirrorWindow
+        from widgets.fpv_mirror import FpvMirror
 
-        self.window = FpvMirrorWindow(FpvMirror(course, self._frames))
-        self.course_sha = course.sha256
-        self.window.show_on_screen(prefer_secondary=True)
+        if self.widget is None:
+            self.widget = FpvMirror(course, self._frames)
+        else:
+            self.widget.set_course(course)
+            self.widget.set_frames(self._frames)
+        if len(QGuiApplication.screens()) >= 2 or self.console is None:
+            self._show_in_window()
+        else:
+            self._show_docked()
+
+    def _show_in_window(self) -> None:
+        from widgets.fpv_mirror import FpvMirrorWindow
+
+        if self.dock is not None:
+            self.dock.hide()
+            self.dock.setWidget(None)  # type: ignore[arg-type]
+        if self.window is None:
+            self.window = FpvMirrorWindow(self.widget, owner=self.console)
+            self.window.show_on_screen(prefer_secondary=True)
+        elif not self.window.isVisible():
+            self.window.show()
+        self.widget.show()
+
+    def _show_docked(self) -> None:
+        console = self.console
+        assert console is not None
+        if self.window is not None:  # the second screen went away: dock it
+            self.window.layout().removeWidget(self.widget)
+            self.widget.setParent(None)
+            self.window.close()
+            self.window.deleteLater()
+            self.window = None
+        if self.dock is None:
+            self.dock = QDockWidget("Participant's view (FPV)", console)
+            self.dock.setObjectName("fpv-mirror")
+            self.dock.setFeatures(QDockWidget.DockWidgetFeature.NoDockWidgetFeatures)
+            self.dock.setFocusPolicy(Qt.FocusPolicy.NoFocus)
+            console.addDockWidget(Qt.DockWidgetArea.RightDockWidgetArea, self.dock)
+            w = self.widget.settings.size[0]
+            self.dock.setMinimumWidth(DOCK_MIN_WIDTH_PX)
+            console.resizeDocks([self.dock], [min(w, DOCK_WIDTH_PX)], Qt.Orientation.Horizontal)
+        if self.dock.widget() is not self.widget:
+            self.dock.setWidget(self.widget)
+        self.dock.show()
+        self.widget.show()
 
     @property
     def mirror(self) -> Any:
-        return self.window.mirror if self.window is not None else None
+        return self.widget
 
     def follow_polls(self, on: bool) -> None:
         """During a paced run the mirror renders right after each monitor poll (after a tick
@@ -228,12 +309,35 @@ class MirrorHost:
         if m is not None and m.isVisible():
             m.refresh()
 
+    @property
+    def visible(self) -> bool:
+        return self.widget is not None and self.widget.isVisible()
+
+    def hide(self) -> None:
+        """Put the mirror away (it keeps its renderer, window and place for the next run)."""
+        if self.window is not None:
+            self.window.hide()
+        if self.dock is not None:
+            self.dock.hide()
+        self._provider = lambda: None
+
     def close(self) -> None:
+        """Release the mirror for good (the console closes)."""
         if self.window is not None:
             self.window.close()
             self.window.deleteLater()
             self.window = None
-            self.course_sha = None
+        if self.widget is not None:
+            self.widget.release()
+            if self.dock is not None:
+                self.dock.setWidget(None)  # type: ignore[arg-type]
+            self.widget.deleteLater()
+            self.widget = None
+        if self.dock is not None:
+            if self.console is not None:
+                self.console.removeDockWidget(self.dock)
+            self.dock.deleteLater()
+            self.dock = None
 
 
 def preview_text(preview: Any) -> str:
@@ -282,6 +386,10 @@ class RunController(QObject):
         self.last_result: RunResult | None = None
         self.last_completed = False
         self._last_snapshot: Any = None
+        self._before_start = READY  # the page's state when Start was clicked
+        self.preparing_timer = QTimer(self)
+        self.preparing_timer.setInterval(PREPARING_POLL_MS)
+        self.preparing_timer.timeout.connect(self._prepared)
         self._fpv_frame: Any = None
         self._fpv_snapshot: Any = None
         self.frames_polled = 0
@@ -327,6 +435,7 @@ class RunController(QObject):
         (a whole study day in one console must not keep every run alive)."""
         self.timer.stop()
         self.preview_timer.stop()
+        self.preparing_timer.stop()
         if self.thread is not None:  # never while a run goes; the session refuses that
             log.warning("releasing the run controller of a running run; it keeps running")
             return
@@ -347,8 +456,11 @@ class RunController(QObject):
 
     def _refuse(self, text: str) -> None:
         log.error("cannot start the run: %s", text)
+        state = self.page.state
+        if state == STARTING:
+            state = self._before_start
         self.page.set_state(
-            self.page.state if self.page.state in (READY, ENDED) else ENDED,
+            state if state in (READY, ENDED) else ENDED,
             f"Cannot start the run: {text}",
             completed=False,
             why_invalid=self.page.why_invalid,
@@ -356,12 +468,41 @@ class RunController(QObject):
 
     @Slot()
     def start(self) -> None:
-        if self.running or self.step is None:
+        """Start the run. The page says so at once; when the simulation is still being prepared
+        (:mod:`study.warmup`) it says "preparing…" and the run starts when that is done."""
+        if self.running or self.step is None or self.page.state == STARTING:
             return
         self.update_preview()
         if self.page.start_blocked:
             self._refuse(self.page.start_blocked)
             return
+        self._before_start = self.page.state
+        prep = warmup.current()
+        if prep is not None and not prep.done:
+            log.info("Start: waiting for the simulation to be prepared")
+            self.page.set_state(STARTING, PREPARING_RUN_TEXT)
+            self.preparing_timer.start()
+            return
+        self.page.set_state(STARTING)
+        self.page.repaint()  # the page answers the click before the run is built
+        self._begin()
+
+    @Slot()
+    def _prepared(self) -> None:
+        prep = warmup.current()
+        if prep is not None and not prep.done:
+            return
+        self.preparing_timer.stop()
+        if self.page.state != STARTING:
+            return
+        self.update_preview()
+        if self.page.start_blocked:
+            self._refuse(self.page.start_blocked)
+            return
+        self.page.set_state(STARTING)
+        self._begin()
+
+    def _begin(self) -> None:
         try:
             job = RunJob(
                 self.participant,
@@ -506,6 +647,9 @@ class RunController(QObject):
         try:
             meta = read_meta(job.run_dir)
             flags = quality_flags(meta)
+            quality = meta.get("quality")
+            if isinstance(quality, dict):
+                self.page.set_timing(*final_timing_line(quality))
             if not completed:
                 why_invalid = meta_validity(meta).reason
         except (SwarmStudyError, OSError) as exc:
@@ -665,6 +809,8 @@ class SessionController(QObject):
         self.rig.assume_pose(None)
         step = p.next_step()
         self.step = step
+        if step is None or not step.is_run:
+            self.mirror.hide()  # the FPV is a run's; the participant's view may need the screen
         page = self._page_for(p, step)
         self.page = page
         self._show_page(page)

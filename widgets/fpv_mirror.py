@@ -17,11 +17,14 @@ Public API
     mirror's course (a run of another course) is skipped with one warning.
     ``last_image`` holds the newest (H, W, 3) RGB image; ``error`` a message when no OpenGL
     context could be created (the widget then shows the message instead).
-``FpvMirrorWindow(mirror)``   a top-level window around a mirror;
-    ``show_on_screen(prefer_secondary=True, fullscreen=False)`` places it: where the previous
-    mirror window was moved or resized to (``FpvMirrorWindow.remembered``, kept in memory for the
-    console's lifetime, since the console makes a new window per course), else on a secondary
-    screen, else out of the console's way on the shared screen (``default_geometry``).
+``FpvMirror.set_course(course)``   the same widget shows another course (a new renderer).
+``FpvMirrorWindow(mirror, owner=None)``   a top-level window around a mirror, for a second
+    screen; it is shown without activation and never takes the keyboard (an activation is handed
+    back to ``owner``). ``show_on_screen(prefer_secondary=True, fullscreen=False)`` places it:
+    where the mirror window was last moved or resized to (``FpvMirrorWindow.remembered``, kept in
+    memory for the console's lifetime), else on a secondary screen, else out of the console's
+    way on the shared screen (``default_geometry``). The console itself docks the mirror in its
+    window when there is one screen (:class:`app.session.MirrorHost`).
 ``choose_screen(screens, primary, prefer_secondary)``   the screen rule, testable without Qt.
 """
 
@@ -33,7 +36,7 @@ from dataclasses import dataclass
 from typing import Any, ClassVar, TypeVar
 
 import numpy as np
-from PySide6.QtCore import QRect, QSize, Qt, QTimer
+from PySide6.QtCore import QEvent, QRect, QSize, Qt, QTimer
 from PySide6.QtGui import (
     QColor,
     QGuiApplication,
@@ -80,6 +83,7 @@ class FpvMirror(QWidget):
         self.course = course
         self.settings = settings or RenderSettings()
         self._frames = frames
+        self._custom_factory = renderer_factory
         self._factory = renderer_factory or (lambda: FpvRenderer(course, self.settings))
         self._renderer: FpvRenderer | None = None
         self._last_frame: FrameInput | None = None
@@ -96,6 +100,7 @@ class FpvMirror(QWidget):
         self.timer.timeout.connect(self.refresh)
         self.setMinimumSize(160, 120)
         self.setAttribute(Qt.WidgetAttribute.WA_OpaquePaintEvent)
+        self.setFocusPolicy(Qt.FocusPolicy.NoFocus)  # it shows; it never takes the keyboard
 
     # ------------------------------------------------------------------------------------------
     def set_mode(self, mode: str) -> None:
@@ -125,6 +130,23 @@ class FpvMirror(QWidget):
         if self._renderer is not None:
             self._renderer.release()
             self._renderer = None
+
+    def set_course(self, course: Course) -> None:
+        """Show ``course`` from now on: the renderer of the old one is released and the next
+        poll makes the new one's (the same widget and window stay: one mirror a session)."""
+        if course.sha256 == self.course.sha256:
+            return
+        self.release()
+        self.course = course
+        if self._custom_factory is None:
+            self._factory = lambda: FpvRenderer(course, self.settings)
+        self._last_frame = None
+        self._qimage = None
+        self.last_image = None
+        self.snapshot_errors = 0
+        if self.isVisible() and self.error is None:
+            self.timer.start()
+        self.update()
 
     def set_frames(self, frames: Callable[[], FrameInput | None]) -> None:
         """Poll another snapshot provider from now on."""
@@ -261,11 +283,17 @@ class FpvMirrorWindow(QWidget):
 
     remembered: ClassVar[Placement | None] = None
 
-    def __init__(self, mirror: FpvMirror) -> None:
+    def __init__(self, mirror: FpvMirror, owner: QWidget | None = None) -> None:
         super().__init__(None)
         self.mirror = mirror
+        self.owner = owner  # the console window: activation goes back there
         self._placed = False  # placement events before show_on_screen are not the user's
         self.setWindowTitle("Swarm FPV")
+        # Shown without activation and never accepting the keyboard: the experimenter's
+        # shortcuts and the participant's stick keys stay with the console.
+        self.setAttribute(Qt.WidgetAttribute.WA_ShowWithoutActivating)
+        self.setWindowFlag(Qt.WindowType.WindowDoesNotAcceptFocus)
+        self.setFocusPolicy(Qt.FocusPolicy.NoFocus)
         layout = QVBoxLayout(self)
         layout.setContentsMargins(0, 0, 0, 0)
         layout.addWidget(mirror)
@@ -338,6 +366,15 @@ class FpvMirrorWindow(QWidget):
     def resizeEvent(self, event: QResizeEvent) -> None:
         super().resizeEvent(event)
         self._remember()
+
+    def changeEvent(self, event: QEvent) -> None:
+        """A platform that activates it anyway (a click on some window managers; Qt's
+        offscreen platform on every show) gets the activation handed back to the console."""
+        super().changeEvent(event)
+        if event.type() == QEvent.Type.ActivationChange and self.isActiveWindow():
+            owner = self.owner
+            if owner is not None and owner.isVisible():
+                owner.activateWindow()
 
     def closeEvent(self, event: Any) -> None:
         self._remember()

@@ -52,6 +52,8 @@ from study.questionnaires import (
 )
 from widgets import style
 
+MARK_W_PX, MARK_H_PX = 34, 48  # a TLX mark: a finger's width on a touch screen
+
 
 def _texts(texts: QuestionnaireTexts | None) -> QuestionnaireTexts:
     """The texts a page shows: the session's language, else the shipped English."""
@@ -87,7 +89,7 @@ class MarkScale(QWidget):
         for i, mark in enumerate(TLX_MARKS):
             b = QPushButton("")
             b.setCheckable(True)
-            b.setFixedSize(30, 40 if i % 2 == 0 else 30)
+            b.setFixedSize(MARK_W_PX, MARK_H_PX if i % 2 == 0 else MARK_H_PX - 12)
             b.setToolTip(str(mark))
             b.setAccessibleName(f"mark {mark}")
             b.setStyleSheet(
@@ -104,7 +106,7 @@ class MarkScale(QWidget):
         anchors.addWidget(hi)
         anchors_w = QWidget()
         anchors_w.setLayout(anchors)
-        anchors_w.setFixedWidth(32 * len(TLX_MARKS))
+        anchors_w.setFixedWidth((MARK_W_PX + 2) * len(TLX_MARKS))
         anchors.setContentsMargins(0, 0, 0, 0)
         layout = QVBoxLayout(self)
         layout.setContentsMargins(0, 0, 0, 0)
@@ -352,10 +354,9 @@ class TLXPage(QWidget):
             box = QFrame()
             box.setFrameShape(QFrame.Shape.StyledPanel)
             bl = QVBoxLayout(box)
-            head = QLabel(f"<b>{s.title}</b> — {s.question}")
-            head.setWordWrap(True)
+            head = style.item_label(f"<b>{s.title}</b> — {s.question}")
             desc = style.wrap_label(s.description, color=style.MUTED_COLOR)
-            desc.setFont(style.participant_font(13))
+            desc.setFont(style.participant_font(style.PARTICIPANT_NOTE_PT))
             scale = MarkScale(s.low_anchor, s.high_anchor)
             scale.changed.connect(self._update)
             self.scales[s.key] = scale
@@ -478,8 +479,7 @@ class SUSPage(QWidget):
         grid = QGridLayout()
         grid.setColumnStretch(1, 1)
         for i, text in enumerate(self.text.items):
-            label = QLabel(f"{i + 1}. {text}")
-            label.setWordWrap(True)
+            label = style.item_label(f"{i + 1}. {text}")
             row = ChoiceRow([(str(v), str(v)) for v in range(1, 6)])
             row.changed.connect(self._update)
             self.items.append(row)
@@ -488,7 +488,8 @@ class SUSPage(QWidget):
         il.addLayout(grid)
         anchors = QLabel(f"1 = {low}   …   5 = {high}")
         anchors.setStyleSheet(f"color: {style.MUTED_COLOR};")
-        anchors.setFont(style.participant_font(14))  # its own style sheet drops the page's
+        # its own style sheet drops the page's type
+        anchors.setFont(style.participant_font(style.PARTICIPANT_NOTE_PT))
         il.addWidget(anchors)
         self.submit_button = _big_button("Submit")
         self.submit_button.setEnabled(False)
@@ -544,11 +545,11 @@ class FinalPage(QWidget):
         self.error = style.error_label()
         layout = QVBoxLayout(self)
         layout.addWidget(style.title_label("Last questions"))
-        layout.addWidget(QLabel(f"<b>{self.text.questions['preference']}</b>"))
+        layout.addWidget(style.item_label(f"<b>{self.text.questions['preference']}</b>"))
         layout.addWidget(self.preference)
-        layout.addWidget(QLabel(f"<b>{self.text.questions['more_sickness']}</b>"))
+        layout.addWidget(style.item_label(f"<b>{self.text.questions['more_sickness']}</b>"))
         layout.addWidget(self.sickness)
-        layout.addWidget(QLabel(f"<b>{self.text.questions['comments']}</b>"))
+        layout.addWidget(style.item_label(f"<b>{self.text.questions['comments']}</b>"))
         layout.addWidget(self.comments, 1)
         layout.addWidget(self.error)
         layout.addWidget(self.submit_button, 0, Qt.AlignmentFlag.AlignRight)

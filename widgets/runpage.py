@@ -11,7 +11,15 @@ controller answers them and calls :meth:`RunPage.set_state`.
 Participant keys never press these buttons: none takes the keyboard focus or is a default
 button, so Space or Return (which fly the swarm in laptop mode) cannot start or continue a run.
 The experimenter uses the mouse or the explicit shortcuts ``Ctrl+Return`` (Start, Repeat or
-Continue, whichever is offered) and ``Ctrl+.`` (End free practice).
+Continue, whichever is offered) and ``Ctrl+.`` (End free practice). Both work from whichever
+console window is active (the FPV mirror's too), but not through a modal dialog.
+
+The buttons that end a run (**End free practice**, **Abort run…**) sit at the left end of the
+row, Start and Continue at the right, so a second click on Start never lands on them; and they
+ignore clicks (and ``Ctrl+.``) for their first :data:`ARM_DELAY_S` after they appear. Between the
+click on Start and the first tick the page is ``starting``: it says so at once, and when the
+simulation is still being prepared (the first Start after an install, :mod:`study.warmup`) it
+says "preparing…" and the run starts when that is done.
 
 Before Start the page shows the live input and the command it would deliver, and Start is
 disabled, with the reason, while that command is not neutral (an RC-style throttle warning).
@@ -19,9 +27,12 @@ disabled, with the reason, while that command is not neutral (an RC-style thrott
 
 from __future__ import annotations
 
+import logging
+import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
-from PySide6.QtCore import Qt, Signal
+from PySide6.QtCore import Qt, QTimer, Signal
 from PySide6.QtGui import QKeySequence, QShortcut
 from PySide6.QtWidgets import (
     QComboBox,
@@ -30,7 +41,6 @@ from PySide6.QtWidgets import (
     QHBoxLayout,
     QLabel,
     QLineEdit,
-    QPushButton,
     QSizePolicy,
     QVBoxLayout,
     QWidget,
@@ -38,9 +48,13 @@ from PySide6.QtWidgets import (
 
 from sim.course import Course
 from widgets import style
+from widgets.dialogs import ExperimenterDialog, experimenter_button
 from widgets.monitor import MonitorFrame, MonitorView
 
-READY, RUNNING, STOPPING, ENDED = "ready", "running", "stopping", "ended"
+log = logging.getLogger(__name__)
+
+READY, STARTING, RUNNING, STOPPING, ENDED = "ready", "starting", "running", "stopping", "ended"
+ARM_DELAY_S = 1.0  # End and Abort ignore clicks this long after they appear
 ABORT_REASONS = (
     "participant asked to stop",
     "participant unwell (motion sickness)",
@@ -68,29 +82,24 @@ class RunStepInfo:
     keyboard: bool = False  # the keyboard flies (laptop mode)
 
 
-class AbortDialog(QDialog):
-    """Asks why a run is aborted: a preset reason and optional free text."""
+class AbortDialog(ExperimenterDialog):
+    """Asks why a run is aborted: a preset reason and optional free text. It comes up during a
+    run, so participant keys answer nothing (:class:`widgets.dialogs.ExperimenterDialog`): the
+    experimenter clicks, or presses Ctrl+Y (abort) or Ctrl+N (keep flying)."""
 
     def __init__(self, parent: QWidget | None = None) -> None:
-        super().__init__(parent)
-        self.setWindowTitle("Abort run")
+        super().__init__("Abort run", "Abort run", "Keep flying", parent)
         self.reason = QComboBox()
         self.reason.addItems(ABORT_REASONS)
+        self.reason.setFocusPolicy(Qt.FocusPolicy.ClickFocus)  # the arrow keys stay the sticks'
         self.detail = QLineEdit()
-        self.detail.setPlaceholderText("details (optional)")
-        buttons = QDialogButtonBox(
-            QDialogButtonBox.StandardButton.Ok | QDialogButtonBox.StandardButton.Cancel
-        )
-        buttons.button(QDialogButtonBox.StandardButton.Ok).setText("Abort run")
-        buttons.accepted.connect(self.accept)
-        buttons.rejected.connect(self.reject)
-        layout = QVBoxLayout(self)
-        layout.addWidget(
+        self.detail.setPlaceholderText("details (optional; click here to type)")
+        self.detail.setFocusPolicy(Qt.FocusPolicy.ClickFocus)
+        self.body.addWidget(
             QLabel("The partial log is kept and marked aborted; the run can be repeated.")
         )
-        layout.addWidget(self.reason)
-        layout.addWidget(self.detail)
-        layout.addWidget(buttons)
+        self.body.addWidget(self.reason)
+        self.body.addWidget(self.detail)
 
     def text(self) -> str:
         d = self.detail.text().strip()
@@ -132,16 +141,6 @@ def ask_keep_reason(parent: QWidget | None, why_invalid: str) -> str | None:
     if dialog.exec() != QDialog.DialogCode.Accepted:
         return None
     return dialog.reason.text().strip() or None
-
-
-def experimenter_button(text: str) -> QPushButton:
-    """A button only the mouse (or an explicit shortcut) presses: it never takes the keyboard
-    focus and is never a default button, so participant keys cannot activate it."""
-    b = QPushButton(text)
-    b.setFocusPolicy(Qt.FocusPolicy.NoFocus)
-    b.setAutoDefault(False)
-    b.setDefault(False)
-    return b
 
 
 def ask_abort_reason(parent: QWidget | None) -> str | None:
@@ -189,10 +188,10 @@ class RunPage(QWidget):
         self.help = style.wrap_label("")
         self.keyboard_help = style.wrap_label(
             "Keyboard: W/S forward/back, A/D left/right, ←/→ turn the view, ↑/↓ throttle "
-            "(stays put; Space centres it), Q/E spacing. Experimenter: Ctrl+Return starts, "
-            "repeats or continues; Ctrl+. ends free practice.",
+            "(stays put; Space centres it), Q/E spacing.",
             color=style.MUTED_COLOR,
         )
+        self.shortcut_help = style.wrap_label("", color=style.MUTED_COLOR)
         self.attempts = QLabel("")
         self.attempts.setStyleSheet("color: #a05a00;")
         # Both lines wrap and never widen the window (a long unwrapped label would).
@@ -223,21 +222,24 @@ class RunPage(QWidget):
         head = QHBoxLayout()
         head.addWidget(self.title, 1)
         head.addWidget(self.badge)
+        # The buttons that end a run at the left, the ones that start or go on at the right:
+        # a second click on Start never lands on End or Abort.
         buttons = QHBoxLayout()
+        buttons.addWidget(self.end_button)
+        buttons.addWidget(self.abort_button)
         buttons.addWidget(self.result, 1)
-        for b in (
-            self.abort_button,
-            self.end_button,
-            self.keep_button,
-            self.repeat_button,
-            self.start_button,
-            self.continue_button,
-        ):
+        for b in (self.keep_button, self.repeat_button, self.start_button, self.continue_button):
             buttons.addWidget(b)
+        self.clock: Callable[[], float] = time.monotonic
+        self._armed_at = float("inf")  # when End and Abort take clicks (inf: not running)
+        self.arm_timer = QTimer(self)
+        self.arm_timer.setSingleShot(True)
+        self.arm_timer.timeout.connect(self._arm)
         layout = QVBoxLayout(self)
         layout.addLayout(head)
         layout.addWidget(self.help)
         layout.addWidget(self.keyboard_help)
+        layout.addWidget(self.shortcut_help)
         layout.addWidget(self.attempts)
         layout.addWidget(self.monitor, 1)
         layout.addWidget(self.inputs)
@@ -251,11 +253,13 @@ class RunPage(QWidget):
         self.end_button.clicked.connect(self._end_practice)
         self.abort_button.clicked.connect(self._abort)
         self.keep_button.clicked.connect(self._keep)
+        # Application-wide: they work with the FPV mirror or the lab settings window active,
+        # never through a modal dialog (Qt's application shortcuts respect modality).
         self.primary_shortcut = QShortcut(QKeySequence("Ctrl+Return"), self)
-        self.primary_shortcut.setContext(Qt.ShortcutContext.WindowShortcut)
+        self.primary_shortcut.setContext(Qt.ShortcutContext.ApplicationShortcut)
         self.primary_shortcut.activated.connect(self.primary_action)
         self.end_shortcut = QShortcut(QKeySequence("Ctrl+."), self)
-        self.end_shortcut.setContext(Qt.ShortcutContext.WindowShortcut)
+        self.end_shortcut.setContext(Qt.ShortcutContext.ApplicationShortcut)
         self.end_shortcut.activated.connect(self._end_practice)
         self.set_state(READY)
 
@@ -275,6 +279,10 @@ class RunPage(QWidget):
             )
         )
         self.keyboard_help.setVisible(info.keyboard)
+        shortcuts = "Experimenter: Ctrl+Return starts, repeats or continues"
+        if info.kind == "free_practice":
+            shortcuts += "; Ctrl+. ends free practice"
+        self.shortcut_help.setText(shortcuts + ".")
         n = info.failed_attempts
         self.attempts.setText(
             f"{n} earlier attempt(s) of this step did not count (invalid, aborted or "
@@ -296,6 +304,12 @@ class RunPage(QWidget):
         why_invalid: str = "",
         flags: list[str] | None = None,
     ) -> None:
+        if state == RUNNING and self.state != RUNNING:
+            self._armed_at = self.clock() + ARM_DELAY_S
+            self.arm_timer.start(round(ARM_DELAY_S * 1000))
+        elif state != RUNNING:
+            self._armed_at = float("inf")
+            self.arm_timer.stop()
         self.state = state
         self.completed = completed
         self.why_invalid = why_invalid
@@ -304,8 +318,8 @@ class RunPage(QWidget):
         self.start_button.setEnabled(state == READY and not self.start_blocked)
         self.end_button.setVisible(state in (RUNNING, STOPPING) and free)
         self.abort_button.setVisible(state in (RUNNING, STOPPING))
-        self.end_button.setEnabled(state == RUNNING)
-        self.abort_button.setEnabled(state == RUNNING)
+        self.end_button.setEnabled(self.ending_armed)
+        self.abort_button.setEnabled(self.ending_armed)
         self.continue_button.setVisible(state == ENDED and completed)
         self.repeat_button.setVisible(state == ENDED and not completed)
         self.repeat_button.setEnabled(not self.start_blocked)
@@ -314,6 +328,11 @@ class RunPage(QWidget):
         self.inputs.setVisible(state != RUNNING)
         if state == STOPPING:
             self.result.setText("Stopping the run…")
+        elif state == STARTING:
+            self.result.setText(result or "Starting the run…")
+            self.result.setStyleSheet(f"font-weight: bold; color: {style.MUTED_COLOR};")
+            self.flags.setText("")
+            return
         elif state in (READY, RUNNING):
             self.result.setText("")
             self.flags.setText("")
@@ -324,6 +343,19 @@ class RunPage(QWidget):
             )
         if flags is not None:
             self.flags.setText("Timing/input quality: " + "; ".join(flags) + "." if flags else "")
+
+    @property
+    def ending_armed(self) -> bool:
+        """End and Abort take clicks: the run has gone on for :data:`ARM_DELAY_S`."""
+        return self.state == RUNNING and self.clock() >= self._armed_at
+
+    def _arm(self) -> None:
+        if self.state == RUNNING:
+            if not self.ending_armed:  # a slow timer: check again when the delay is over
+                self.arm_timer.start(max(1, round((self._armed_at - self.clock()) * 1000)))
+                return
+            self.end_button.setEnabled(True)
+            self.abort_button.setEnabled(True)
 
     def set_preview(self, text: str, blocking: str) -> None:
         """The live input before a run, and why Start is refused now ("" when it is not)."""
@@ -367,10 +399,17 @@ class RunPage(QWidget):
 
     def _end_practice(self) -> None:
         free = self.info is not None and self.info.kind == "free_practice"
-        if free and self.state == RUNNING:
-            self.end_requested.emit()
+        if not (free and self.state == RUNNING):
+            return
+        if not self.ending_armed:
+            log.info("End free practice ignored: the run started less than %g s ago", ARM_DELAY_S)
+            return
+        self.end_requested.emit()
 
     def _abort(self) -> None:
+        if not self.ending_armed:
+            log.info("Abort ignored: the run started less than %g s ago", ARM_DELAY_S)
+            return
         reason = ask_abort_reason(self)
         if reason is None:
             return

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
+from PySide6.QtCore import Qt
 from PySide6.QtGui import QColor, QFont
 from PySide6.QtWidgets import QLabel, QWidget
 
@@ -25,9 +28,12 @@ MUTED_COLOR = "#777777"
 COMMAND_LABELS = ("fwd", "lat", "vert", "yaw", "ρ*")
 COMMAND_UNITS = ("m/s", "m/s", "m/s", "°/s", "m")
 
-PARTICIPANT_FONT_PT = 17  # questionnaires and consent: large type
+PARTICIPANT_FONT_PT = 18  # questionnaires and consent: large type (items at 18 pt or more)
+PARTICIPANT_VIEW_PT = 20  # the participant's own view (widgets.participant_view)
+PARTICIPANT_NOTE_PT = 16  # definitions and anchors under an item
 PARTICIPANT_TITLE_PT = 24
-PARTICIPANT_CHOICE_PT = 18  # the TLX pair buttons: the whole answer is the button's text
+PARTICIPANT_CHOICE_PT = 20  # the TLX pair buttons: the whole answer is the button's text
+PARTICIPANT_ITEM = "participantItem"  # the property marking an item's text (a question)
 PARTICIPANT_INDICATOR_PX = 26  # check boxes and radio buttons a participant clicks
 # On the page, not on each button: a style sheet set on a widget itself drops the font it
 # inherits (the page's large type), one set on an ancestor does not.
@@ -51,6 +57,47 @@ def make_participant_facing(widget: QWidget) -> None:
     widget.setFont(participant_font())
     widget.setStyleSheet(PARTICIPANT_STYLESHEET)
     widget.setProperty("participantFacing", True)
+
+
+def reparent_keeping_fonts(
+    page: QWidget, attach: Callable[[], object], point_size: int = 0
+) -> None:
+    """Put ``page`` in a new parent (``attach()`` does it) without losing its large type.
+
+    Qt (6.12 at least) gives every descendant of a widget that has a style sheet the
+    application's font when the widget is reparented: the participant's 18 pt questionnaire
+    came out in 9 pt once it was in the console. The fonts set on the page's widgets are noted
+    before the page's first reparenting, and after each one every descendant gets again its own
+    font or its parent's. ``point_size`` (when not 0) is the page's new base type."""
+    explicit: dict[QWidget, QFont] | None = getattr(page, "_explicit_fonts", None)
+    if explicit is None:
+        explicit = {
+            w: QFont(w.font())
+            for w in page.findChildren(QWidget)
+            if w.testAttribute(Qt.WidgetAttribute.WA_SetFont)
+        }
+        page._explicit_fonts = explicit  # type: ignore[attr-defined]
+    attach()
+    if point_size:
+        page.setFont(participant_font(point_size))
+
+    def settle(parent: QWidget) -> None:
+        for child in parent.findChildren(
+            QWidget, options=Qt.FindChildOption.FindDirectChildrenOnly
+        ):
+            child.setFont(explicit.get(child, QFont(parent.font())))
+            settle(child)
+
+    settle(page)
+
+
+def item_label(text: str) -> QLabel:
+    """The text of a questionnaire item (a statement, a question): wrapped, in the page's large
+    type, marked :data:`PARTICIPANT_ITEM`."""
+    label = QLabel(text)
+    label.setWordWrap(True)
+    label.setProperty(PARTICIPANT_ITEM, True)
+    return label
 
 
 def title_label(text: str, point_size: int = PARTICIPANT_TITLE_PT) -> QLabel:

@@ -53,6 +53,9 @@ def make_console(qtbot, monkeypatch) -> Iterator[Callable[..., object]]:
     from app.session import ConsoleSettings
 
     windows = []
+    # Closing a console with a run going asks first; a test's teardown (pytest-qt closes its
+    # widgets before the fixtures end) answers yes instead of waiting on the question.
+    monkeypatch.setattr(main_window, "confirm_close_during_run", lambda parent: True)
 
     def make(root: Path, devices: DeviceConfig = FAST, **settings: object) -> MainWindow:
         s = ConsoleSettings(root=Path(root), **{"fpv_mirror": False, **settings})
@@ -63,7 +66,6 @@ def make_console(qtbot, monkeypatch) -> Iterator[Callable[..., object]]:
         return w
 
     yield make
-    monkeypatch.setattr(main_window, "confirm_close_during_run", lambda parent: True)
     for w in windows:
         w.close()
         w.shutdown()

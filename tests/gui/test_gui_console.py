@@ -66,18 +66,23 @@ def test_the_fpv_mirror_shows_the_run_and_the_replay(make_console, prepared, qtb
     script = ScriptedSession(window)
     script.resume(p.id)
     host = window.mirror
-    assert host.window is not None and host.window.isVisible()  # shown with the run page
-    mirror = host.window.mirror
+    assert host.visible and host.docked  # shown with the run page, docked on one screen
+    mirror = host.mirror
     qtbot.waitUntil(lambda: mirror.frames_shown >= 1, timeout=20_000)  # the start pose
     before = mirror.frames_shown
     script.do_step()  # the recorded run, flown fast; the mirror follows the monitor's polls
     assert mirror.frames_shown > before and mirror.error is None
-    assert mirror.last_image is not None and mirror.last_image.shape == (480, 640, 3)
+    # The next run's page (course 2) shows its start pose in the same mirror.
+    assert window.session.step.course != p.protocol.step(step_id).course
+    qtbot.waitUntil(lambda: mirror.last_image is not None, timeout=20_000)
+    assert (
+        mirror.last_image.shape == (480, 640, 3) and mirror.course.id == window.session.step.course
+    )
     run_dir = p.folder / "runs" / window.model.participant.step_record(step_id)["run_id"]
     window.show_start()
-    assert host.window is None  # the start screen closes the mirror
+    assert not host.visible  # the start screen puts the mirror away
     window.open_replay(run_dir)
-    mirror = host.window.mirror
+    assert host.visible and host.mirror is mirror  # one mirror for the session
     qtbot.waitUntil(lambda: mirror.frames_shown >= 1, timeout=20_000)
     shown = mirror.frames_shown
     window.replay.seek(20.0)

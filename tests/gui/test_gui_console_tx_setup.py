@@ -44,6 +44,7 @@ def test_the_keyboard_is_the_radio_while_the_set_up_is_shown(make_console, tmp_p
     dialog = window.open_transmitter_setup()
     page = window.tx_setup_page
     qtbot.waitUntil(page.isVisible, timeout=5000)
+    qtbot.waitUntil(lambda: dialog.isActiveWindow(), timeout=5000)
     assert window.keys_fly()
     QTest.keyPress(page, Qt.Key.Key_W)
     assert "W" in window.rig.sticks.held

@@ -41,6 +41,7 @@ def test_the_loop_ticks_on_its_worker_while_the_gui_polls(
     runs.thread.finished.connect(lambda result: ends.append(result))
     qtbot.waitUntil(lambda: job.snapshot() is not None and job.snapshot().t > 1.5, timeout=20_000)
     monkeypatch.setattr(runpage, "ask_abort_reason", lambda parent: "test over")
+    qtbot.waitUntil(page.abort_button.isEnabled, timeout=5000)  # armed 1 s after it appears
     page.abort_button.click()
     qtbot.waitUntil(lambda: page.state == ENDED, timeout=20_000)
     heartbeat.stop()
@@ -63,6 +64,7 @@ def test_in_laptop_mode_the_keyboard_flies_the_swarm(make_console, prepared, qtb
     ScriptedSession(window).resume(p.id)
     page = window.current_page()
     assert page.keyboard_help.isVisibleTo(page)
+    qtbot.waitUntil(window.isActiveWindow, timeout=5000)  # keys fly in the active console
     page.start_button.click()
     job = window.session.runs.job
     sticks = window.rig.sticks
@@ -79,5 +81,6 @@ def test_in_laptop_mode_the_keyboard_flies_the_swarm(make_console, prepared, qtb
     qtbot.wait(100)
     assert sticks.sticks().knob == pytest.approx(knob)
     monkeypatch.setattr(runpage, "ask_abort_reason", lambda parent: "test over")
+    qtbot.waitUntil(page.abort_button.isEnabled, timeout=5000)  # armed 1 s after it appears
     page.abort_button.click()
     qtbot.waitUntil(lambda: page.state == ENDED, timeout=20_000)

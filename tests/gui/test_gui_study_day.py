@@ -17,7 +17,7 @@ from PySide6.QtTest import QTest
 from PySide6.QtWidgets import QApplication
 
 from app import main_window
-from app.scripted import ScriptedSession, pump
+from app.scripted import ScriptedSession, pump, wait_until
 from devices.base import ImuSample
 from devices.rig import DeviceConfig, DeviceRig
 from sim.logger import read_meta
@@ -37,6 +37,9 @@ def _open_at(make_console, prepared, step_id: str, devices: DeviceConfig = LAPTO
     ScriptedSession(window).resume(p.id)
     page = window.current_page()
     assert window.session.step.id == step_id
+    # Keys fly only while the console is the active window (offscreen activates it a moment
+    # after the show).
+    wait_until(window.isActiveWindow, 5, "the console to be the active window")
     return window, page
 
 
@@ -109,6 +112,7 @@ def test_a_key_held_across_the_run_end_does_not_fly_the_next_run(
     QTest.keyPress(window, Qt.Key.Key_Right)
     qtbot.waitUntil(lambda: runs.job.snapshot().u[0] > 2.0, timeout=5000)
     job = runs.job
+    qtbot.waitUntil(page.end_button.isEnabled, timeout=5000)  # armed 1 s after it appears
     page.end_button.click()  # the normal end of free practice
     _wait_ended(qtbot, page)
     assert read_meta(job.run_dir)["outcome"] == "ended"
@@ -252,6 +256,7 @@ def test_a_starved_run_loop_is_flagged_live_and_in_the_summary(
     qtbot.waitUntil(lambda: "late ticks" in page.timing.text(), timeout=5000)
     qtbot.waitUntil(lambda: "#b00020" in page.timing.styleSheet(), timeout=5000)
     job = runs.job
+    qtbot.waitUntil(page.end_button.isEnabled, timeout=5000)
     page.end_button.click()
     _wait_ended(qtbot, page)
     q = read_meta(job.run_dir)["quality"]
