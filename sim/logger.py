@@ -293,3 +293,53 @@ def read_meta(run_dir: Path) -> dict[str, Any]:
         raise LogError(f"{path}: not valid JSON ({exc})") from exc
     except UnicodeDecodeError as exc:
         raise LogError(f"{path}: not UTF-8 text ({exc.reason} at byte {exc.start})") from exc
+
+
+def _complete_rows(samples: Path) -> tuple[int, float | None]:
+    """The number of complete (newline-terminated) data rows of ``samples.csv`` and the ``t`` of
+    the last one; a row cut short by a kill is not counted. Reads the file, never writes it."""
+    rows = -1  # the header line is not a row
+    last = b""
+    tail = b""
+    try:
+        with open(samples, "rb") as f:
+            while chunk := f.read(1 << 20):
+                rows += chunk.count(b"\n")
+                tail = (tail + chunk)[-(1 << 18) :]  # longer than any row
+    except FileNotFoundError:
+        return 0, None
+    lines = tail.split(b"\n")[:-1]  # the piece after the last newline is incomplete
+    if rows > 0 and lines:
+        last = lines[-1]
+    try:
+        t = float(last.split(b",", 1)[0]) if last else None
+    except ValueError:
+        t = None
+    return max(rows, 0), t if t is None or math.isfinite(t) else None
+
+
+def mark_interrupted(run_dir: Path, at: str | None = None) -> dict[str, Any]:
+    """Record in ``meta.json`` that a run a killed program left ``running`` was interrupted.
+
+    The outcome becomes ``interrupted``; ``interrupted_at`` says when that was recorded (the
+    recovery, ``at`` or now: the kill itself left no time), ``samples`` the complete rows found
+    in ``samples.csv`` and ``last_t`` the ``t`` of the last of them (``None`` without one).
+    ``closed_at`` stays ``None``: the logger never closed the run. Every other field is kept,
+    the file is replaced atomically and the logs are only read. A meta whose outcome is not
+    ``running`` is returned as it is, unwritten (so calling this twice changes nothing).
+    Raises :class:`LogError` when ``meta.json`` is missing or unreadable."""
+    run_dir = Path(run_dir)
+    meta = read_meta(run_dir)
+    if not isinstance(meta, dict):
+        raise LogError(f"{run_dir / 'meta.json'}: not a JSON object")
+    if meta.get("outcome") != RunOutcome.RUNNING:
+        return meta
+    rows, last_t = _complete_rows(run_dir / "samples.csv")
+    meta.update(
+        outcome=str(RunOutcome.INTERRUPTED),
+        interrupted_at=at or utc_now(),
+        samples=rows,
+        last_t=last_t,
+    )
+    atomic_write_json(run_dir / "meta.json", meta)
+    return meta

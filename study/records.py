@@ -54,10 +54,10 @@ from typing import Any
 
 import numpy as np
 
-from core.errors import ConfigError, SwarmStudyError
+from core.errors import ConfigError, LogError, SwarmStudyError
 from core.fsio import atomic_write_json, fsync_dir, new_unique_dir, write_new_json
 from core.kinds import RunOutcome, other_interface
-from sim.logger import utc_now
+from sim.logger import mark_interrupted, utc_now
 from sim.provenance import software_info
 from study.protocol import (
     CALIBRATION,
@@ -929,6 +929,17 @@ def _run_validity(path: Path, meta: Mapping[str, Any]) -> RunValidity:
         raise RecordError(f"{path}: {exc}") from exc
 
 
+def _close_interrupted(run_dir: Path, pid: str, rid: str, at: str) -> None:
+    """Write the outcome ``interrupted`` into the ``meta.json`` of a run a crash left
+    ``running`` (:func:`sim.logger.mark_interrupted`: atomically, every other field kept, the
+    logs untouched), so the run folder says what ``session.json`` says. A meta that cannot be
+    written is logged and left as it is: ``running`` still reads as interrupted everywhere."""
+    try:
+        mark_interrupted(run_dir, at=at)
+    except (OSError, LogError) as exc:
+        log.warning("%s: %s stays 'running' in its meta.json (%s)", pid, rid, exc)
+
+
 def _inside_name(name: str, *, subfolders: bool = False) -> bool:
     """``name`` stays inside the participant's folder: a plain name (a run id), or with
     ``subfolders`` a relative path of plain names (``questionnaires/body_tlx.json``); never
@@ -1357,8 +1368,10 @@ class Participant:
         own ``meta.json``: a run whose log still says ``running`` (or has no readable meta) is
         recorded as interrupted; a closed one goes through the validity rule as
         :meth:`finish_run` does, so a valid run completes its pending step whatever the moment
-        of the crash, and an invalid one is recorded as an invalid attempt. Folders are kept as
-        they are. Returns the interrupted run ids."""
+        of the crash, and an invalid one is recorded as an invalid attempt. An interrupted run's
+        ``meta.json`` then says ``interrupted`` too (:func:`sim.logger.mark_interrupted`: with
+        ``interrupted_at``, the complete ``samples`` and ``last_t``, every other field kept);
+        its logs and every other file are kept as they are. Returns the interrupted run ids."""
         self._check_writable()
         finished = {
             a.get("run_id")
@@ -1385,6 +1398,8 @@ class Participant:
                 meta = None
             if meta is None or meta.get("outcome") == RunOutcome.RUNNING:
                 del entry["recovered"]
+                if meta is not None:
+                    _close_interrupted(meta_path.parent, self.id, rid, entry["at"])
                 self.session["attempts"].append({**entry, "outcome": RunOutcome.INTERRUPTED})
                 lost.append(rid)
                 changed = True

@@ -10,9 +10,12 @@ import json
 import logging
 import shutil
 
+import numpy as np
 import pytest
 from test_study_records import _fly, drive
 
+from core.errors import LogError
+from sim.logger import RunLogger, mark_interrupted
 from study.records import SESSION_NAME, RecordError, ResultsRoot
 
 
@@ -77,6 +80,61 @@ def test_a_still_running_meta_is_interrupted_as_before(tmp_path):
     resumed = root.open("P01")
     assert resumed.recover() == [slot.run_id]
     resumed.close()
+
+
+def test_recovery_writes_interrupted_into_the_killed_runs_meta_and_keeps_the_logs(tmp_path):
+    """A kill mid-run leaves meta.json ``running`` and a samples.csv whose last row may be cut
+    short; recovery records ``interrupted`` there too (so the folder, session.json and the
+    report agree), keeps every other field, and leaves samples.csv and events.csv as they were."""
+    root = ResultsRoot(tmp_path)
+    p = root.register("P01", seed=0)
+    step_id = f"{p.condition_order[0]}.run1"
+    drive(p, until=step_id)
+    slot = p.begin_run()
+    log = RunLogger(slot.path, 2, slot.meta)
+    for i in range(30):
+        log.write_sample(i * 0.01, np.zeros(5), 0, 0, np.zeros(3), np.zeros((2, 3)), np.zeros(2))
+    running_meta = (slot.path / "meta.json").read_bytes()  # what a kill leaves on disk
+    log.close("finished")
+    (slot.path / "meta.json").write_bytes(running_meta)
+    with open(slot.path / "samples.csv", "ab") as f:
+        f.write(b"0.300,0.0")  # a row the kill cut short
+    samples = (slot.path / "samples.csv").read_bytes()
+    events = (slot.path / "events.csv").read_bytes()
+    before = json.loads(running_meta)
+    assert before["outcome"] == "running"
+    p.close()
+
+    resumed = root.open("P01")
+    assert resumed.recover() == [slot.run_id]
+    meta = json.loads((slot.path / "meta.json").read_text())
+    assert meta["outcome"] == "interrupted"
+    assert meta["samples"] == 30 and meta["last_t"] == pytest.approx(0.29)
+    assert meta["closed_at"] is None  # the logger never closed it
+    assert meta["interrupted_at"] == resumed.attempts_of(step_id)[-1]["at"]
+    for key, value in before.items():
+        if key not in ("outcome", "samples"):
+            assert meta[key] == value, key
+    assert (slot.path / "samples.csv").read_bytes() == samples
+    assert (slot.path / "events.csv").read_bytes() == events
+    assert [a["outcome"] for a in resumed.attempts_of(step_id)] == ["started", "interrupted"]
+    # A second recovery finds nothing to do and does not rewrite the meta.
+    stamp = (slot.path / "meta.json").read_bytes()
+    assert resumed.recover() == []
+    assert (slot.path / "meta.json").read_bytes() == stamp
+    resumed.close()
+    assert not list(slot.path.glob("*.tmp*"))
+
+
+def test_mark_interrupted_leaves_a_closed_run_as_it_is(tmp_path):
+    run = tmp_path / "r1"
+    with RunLogger(run, 2, {"kind": "recorded_run"}) as log:
+        log.write_sample(0.0, np.zeros(5), 0, 0, np.zeros(3), np.zeros((2, 3)), np.zeros(2))
+    stamp = (run / "meta.json").read_bytes()
+    assert mark_interrupted(run)["outcome"] == "finished"
+    assert (run / "meta.json").read_bytes() == stamp
+    with pytest.raises(LogError, match=r"meta\.json: missing"):
+        mark_interrupted(tmp_path / "nothing")
 
 
 # ---- finding 3: a lost session.json is rebuilt --------------------------------------------------
