@@ -73,12 +73,15 @@ from study.report_figures import (
 from study.report_text import display_unit, display_value, md_label, outcome_sentence
 from study.sample import balance_lines, settings_changes, withdrawal_note
 from study.stats import (
+    ALPHA,
     CHANGE_KEYS,
     FAMILIES,
     FAMILY_LABELS,
     MEASURES,
     RUN_MEASURE_KEYS,
     compare,
+    min_attainable_p,
+    pairs_needed,
     participant_means,
 )
 from study.validity import LATENESS_P99_LIMIT_MS, meta_validity, quality_flags
@@ -94,10 +97,12 @@ __all__ = [
     "Report",
     "StudyData",
     "analyze",
+    "attainability_note",
     "calibration_spans",
     "co_change_matrices",
     "collect",
     "mp_start_method",
+    "redone_steps",
     "representative_order",
     "run_verdicts",
 ]
@@ -125,6 +130,7 @@ class StudyData:
     final: pd.DataFrame
     problems: list[str] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)  # withdrawals, condition-order balance
+    redone: list[str] = field(default_factory=list)  # redone_steps of every participant
 
     @property
     def synthetic(self) -> bool:
@@ -361,6 +367,31 @@ def run_verdicts(p: Participant) -> dict[str, dict[str, Any]]:
     return out
 
 
+def redone_steps(p: Participant) -> list[str]:
+    """One line per redone step of ``p`` that completed with a file (a questionnaire, the
+    calibration, the demographics): the superseded file (it stays on disk, unused), the
+    experimenter's reason and the file that counts now. Redone run steps are not here: their
+    runs are in the run list, excluded with the redo's reason."""
+    lines = []
+    for rec in p.session.get("steps_completed", []):
+        sup = rec.get("superseded")
+        if sup is None or "file" not in rec:
+            continue
+        step = rec.get("step", "")
+        reason = (sup or {}).get("reason") or "no reason recorded"
+        now = p.step_record(step)
+        instead = (
+            f"the answers used are in `{now['file']}`"
+            if now is not None and "file" in now
+            else "not yet done again"
+        )
+        lines.append(
+            f"{p.id} `{step}`: redone because {reason} (at {(sup or {}).get('at', '?')}); "
+            f"`{rec['file']}` is superseded and not used, {instead}"
+        )
+    return lines
+
+
 def _run_quality(run_dir: Path) -> dict[str, Any]:
     """The timing-quality flags of a run folder (study.validity), for runs.csv and the report."""
     try:
@@ -390,6 +421,7 @@ class _Plan:
     """What :func:`collect` needs of one participant's ``session.json``."""
 
     session: dict[str, Any]  # the participant's row of the sessions table
+    redone: list[str]  # redone_steps(p)
     used: set[str]  # the run ids that completed a recorded step
     run_dirs: list[Path]
     verdicts: dict[str, dict[str, Any]]  # run_verdicts(p)
@@ -418,7 +450,7 @@ def _participant_plan(p: Participant) -> _Plan:
         "complete": p.done,
         "next_step": getattr(p.next_step(), "id", ""),
     }
-    return _Plan(session, used, p.run_dirs(), run_verdicts(p))
+    return _Plan(session, redone_steps(p), used, p.run_dirs(), run_verdicts(p))
 
 
 def collect(root: Path | str, progress: Progress | None = None, workers: int = 1) -> StudyData:
@@ -431,6 +463,7 @@ def collect(root: Path | str, progress: Progress | None = None, workers: int = 1
     sessions = []
     verdicts: dict[str, dict[str, dict[str, Any]]] = {}
     notes: list[str] = []
+    redone: list[str] = []
     for p in _open_participants(results, problems, notes):
         try:
             plan = _participant_plan(p)
@@ -442,6 +475,7 @@ def collect(root: Path | str, progress: Progress | None = None, workers: int = 1
             continue
         participants.append(p)
         sessions.append(plan.session)
+        redone += plan.redone
         verdicts[p.id] = plan.verdicts
         jobs += [(p, d, plan.used) for d in plan.run_dirs]
     dirs = [str(d) for _, d, _ in jobs]
@@ -557,7 +591,15 @@ def collect(root: Path | str, progress: Progress | None = None, workers: int = 1
     problems += settings_changes(participants)
     notes += balance_lines(participants, withdrawn=sum("withdrew" in n for n in notes))
     return StudyData(
-        Path(root), runs, table, pd.DataFrame(sessions), calibration, final, problems, notes
+        Path(root),
+        runs,
+        table,
+        pd.DataFrame(sessions),
+        calibration,
+        final,
+        problems,
+        notes,
+        redone,
     )
 
 
@@ -641,7 +683,9 @@ def _stats_rows(stats: pd.DataFrame, family: str) -> list[list[str]]:
 
 def _run_status_lines(runs: pd.DataFrame) -> list[str]:
     """The report's list of recorded runs that were excluded, kept although invalid, or flagged
-    for their timing or input quality (study.validity)."""
+    for their timing or input quality (study.validity): one line per run, with one status
+    (excluded, kept as recorded, or flagged and used or not); a run both excluded or kept and
+    flagged has its flags on the same line."""
     if runs.empty or "status" not in runs:
         return []
     rec = runs[runs["recorded"].astype(bool)] if "recorded" in runs else runs
@@ -649,15 +693,17 @@ def _run_status_lines(runs: pd.DataFrame) -> list[str]:
     for r in rec.sort_values(["participant", "run_id"]).itertuples():
         status = getattr(r, "status", None)
         where = f"{r.participant} `{r.step}` ({r.run_id})"
+        flags = getattr(r, "quality_flags", "")
+        flags = flags if isinstance(flags, str) else ""
+        also = f"; also flagged: {flags}" if flags else ""
         if status == "kept_invalid":
             lines.append(
                 f"- {where}: **kept as recorded** although {r.status_reason}; "
-                f"the experimenter's reason: {r.keep_reason}"
+                f"the experimenter's reason: {r.keep_reason}{also}"
             )
         elif status in ("invalid", "superseded", "not_counted"):
-            lines.append(f"- {where}: **excluded**: {r.status_reason or status}")
-        flags = getattr(r, "quality_flags", "")
-        if isinstance(flags, str) and flags:
+            lines.append(f"- {where}: **excluded**: {r.status_reason or status}{also}")
+        elif flags:
             used = "used" if bool(r.used) else "not used"
             lines.append(f"- {where}: **flagged** ({used}): {flags}")
     if not lines:
@@ -677,6 +723,46 @@ def _run_status_lines(runs: pd.DataFrame) -> list[str]:
         *lines,
         "",
     ]
+
+
+def attainability_note(stats: pd.DataFrame, family: str) -> str:
+    """What the exact test cannot show in ``family`` with the pairs there are ("" when every
+    outcome can reach p < ALPHA): with n pairs the smallest two-sided p is 2 / 2^n
+    (:func:`study.stats.min_attainable_p`), above ALPHA for n < 6; Holm's adjustment over the
+    family's m tested outcomes multiplies that floor by m; and an outcome with zero differences
+    has the floor of its nonzero ones (``p_min``)."""
+    rows = stats[(stats["family"] == family) & (stats["n"] > 0)]
+    if rows.empty:
+        return ""
+    n = int(rows["n"].max())
+    m = int(rows["p"].notna().sum())
+    floor = min_attainable_p(n)
+    need = pairs_needed(ALPHA)
+    if floor >= ALPHA:
+        return (
+            f"With n = {n} pairs no exact two-sided test can reach p < {ALPHA:g} (the smallest "
+            f"attainable p is 2/2^{n} = {floor:.3f}; it takes at least {need} pairs), so the "
+            "p-values of this family say nothing either way."
+        )
+    notes = []
+    if m * floor >= ALPHA:
+        notes.append(
+            f"With n = {n} pairs the smallest attainable p is 2/2^{n} = {floor:.3f}, and Holm's "
+            f"adjustment over m = {m} outcomes makes it {m * floor:.3f}: no outcome of this "
+            f"family can reach a Holm-adjusted p < {ALPHA:g} (that takes "
+            f"{pairs_needed(ALPHA, m)} pairs)."
+        )
+    few = rows[(rows["p_min"] >= ALPHA) & (rows["n_nonzero"] < n)] if "p_min" in rows else rows[:0]
+    if len(few):
+        named = ", ".join(
+            f"{md_label(r.label)} ({int(r.n_nonzero)} of {int(r.n)} differences nonzero)"
+            for r in few.itertuples()
+        )
+        notes.append(
+            f"Too few nonzero differences for any exact two-sided test to reach p < {ALPHA:g}: "
+            f"{named}."
+        )
+    return " ".join(notes)
 
 
 def _family_lines(stats: pd.DataFrame) -> list[str]:
@@ -766,6 +852,16 @@ def write_markdown(
     if data.problems:
         lines += ["## Problems found", ""] + [f"- {m}" for m in data.problems] + [""]
     lines += _run_status_lines(data.runs)
+    if data.redone:
+        lines += [
+            "## Redone steps",
+            "",
+            "A step the experimenter had done again, with the reason given; the superseded "
+            "file stays in the participant's folder and only the newer answers are used.",
+            "",
+            *(f"- {m}" for m in data.redone),
+            "",
+        ]
     lines += _family_lines(stats)
     headers = [
         "Outcome",
@@ -797,6 +893,8 @@ def write_markdown(
             _md_table(headers, _stats_rows(stats, fam)),
             "",
         ]
+        if note := attainability_note(stats, fam):
+            lines += [f"*{note}*", ""]
         sentences = stats.loc[stats["family"] == fam, "sentence"]
         lines += [f"- {md_label(t)}" for t in sentences] + [""]
     lines += [

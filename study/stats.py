@@ -58,6 +58,12 @@
   - *task* (gate error, yield, crashes, disconnections; m = 4): all four 1.000.
 
   ``tests/study/test_report_families.py`` rebuilds these numbers from constructed differences.
+* The smallest p the test can give: with ``m`` nonzero differences the most extreme outcome
+  (every sign the same) has probability ``2 / 2^m`` two-sided (:func:`min_attainable_p`), so with
+  fewer than 6 pairs (2 / 32 = 0.0625) no outcome can reach p < :data:`ALPHA` = 0.05, and
+  Holm's adjustment over ``k`` outcomes multiplies that floor by ``k``. ``stats.csv`` carries the
+  floor of each outcome (``p_min``) and the report says so next to a family that cannot reach
+  ``ALPHA``, instead of showing p = 1.000 without comment.
 * Effect size: the matched-pairs rank-biserial correlation ``(W+ - W-) / (W+ + W-)`` (positive
   when body motion gives larger values).
 * Descriptives as the paper reports them: means per interface, the mean difference, percent
@@ -82,6 +88,7 @@ from study.questionnaires import TLX_SUBSCALES
 
 log = logging.getLogger(__name__)
 
+ALPHA = 0.05  # the significance level of the report's stars and its attainability note
 ENUMERATION_LIMIT = 20  # up to this many nonzero differences, enumerate the sign flips
 SIGNIFICANT_DIGITS = 12  # rounding of participant values that have no exact grid
 SNAP_TOLERANCE = 1e-12  # relative: how close a float must be to its snapped grid fraction
@@ -286,6 +293,28 @@ def signed_rank_test(d: Sequence[Number]) -> SignedRankResult:
     return SignedRankResult(n, m, w_plus, w_minus, min(w_plus, w_minus), p, rbc)
 
 
+def min_attainable_p(n: int) -> float:
+    """The smallest two-sided p of the exact signed-rank test with ``n`` nonzero differences:
+    ``2 / 2^n`` (the two all-same-sign outcomes of the ``2^n`` sign flips), 1 for ``n <= 1``.
+    Ties do not lower it: the all-same-sign outcome stays one of the two most extreme."""
+    if n < 0:
+        raise ValueError(f"a number of pairs cannot be negative, got {n}")
+    return min(1.0, 2.0 / 2**n)
+
+
+def pairs_needed(alpha: float = ALPHA, adjusted_over: int = 1) -> int:
+    """The fewest nonzero pairs with which ``adjusted_over x min_attainable_p(n) < alpha``:
+    6 for 0.05 alone (2/64 = 0.031), 7 for a Holm family of two, 8 for one of six."""
+    if not 0 < alpha <= 1 or adjusted_over < 1:
+        raise ValueError(
+            f"need 0 < alpha <= 1 and adjusted_over >= 1, got {alpha}, {adjusted_over}"
+        )
+    n = 1
+    while adjusted_over * min_attainable_p(n) >= alpha:
+        n += 1
+    return n
+
+
 def holm(pvalues: Sequence[float]) -> np.ndarray:
     """Holm step-down adjusted p-values; NaN entries stay NaN and do not count in the family."""
     p = np.asarray(pvalues, dtype=float)
@@ -309,7 +338,7 @@ def stars(p: float | None) -> str:
         return "***"
     if p < 0.01:
         return "**"
-    if p < 0.05:
+    if p < ALPHA:
         return "*"
     return ""
 
@@ -348,7 +377,8 @@ def paired(table: pd.DataFrame, key: str) -> pd.DataFrame:
 def compare(table: pd.DataFrame, measures: Sequence[Measure] = MEASURES) -> pd.DataFrame:
     """One row per measure (``stats.csv``; its ``outcome`` column holds the measure's key):
     family (its name, label and Holm's m: the outcomes of the family with a p), n, means, SDs, difference (body - transmitter), percent change, counts of
-    participants, W, p, Holm-adjusted p within the family, effect size."""
+    participants, W, p, ``p_min`` (the smallest p the test can give with this outcome's nonzero
+    differences, :func:`min_attainable_p`), Holm-adjusted p within the family, effect size."""
     rows = []
     for o in measures:
         if o.key not in table.columns:
@@ -387,6 +417,7 @@ def compare(table: pd.DataFrame, measures: Sequence[Measure] = MEASURES) -> pd.D
                 "W_plus": res.w_plus if n else math.nan,
                 "n_nonzero": res.n_nonzero,
                 "p": res.p if n else math.nan,
+                "p_min": min_attainable_p(res.n_nonzero) if n else math.nan,
                 "rank_biserial": res.rank_biserial if n else math.nan,
             }
         )

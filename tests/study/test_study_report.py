@@ -23,7 +23,8 @@ from study.questionnaires import (
     tlx_pair_order,
 )
 from study.records import ResultsRoot
-from study.report import analyze, calibration_spans, co_change_matrices
+from study.report import analyze, attainability_note, calibration_spans, co_change_matrices
+from study.stats import compare
 
 DT = 0.05  # coarse ticks keep the fixture fast; the metrics do not assume 100 Hz
 N_AGENTS = 3
@@ -385,10 +386,77 @@ def test_the_report_uses_only_counting_runs_and_lists_excluded_kept_and_flagged(
     assert f"({crashed.run_id}): **excluded**: every agent crashed" in section
     assert (
         f"({kept.run_id}): **kept as recorded** although the run reached its time limit "
-        "without finishing; the experimenter's reason: software stopped the clock early"
+        "without finishing; the experimenter's reason: software stopped the clock early; "
+        "also flagged: 2 input fault(s)"
     ) in section
-    assert f"({kept.run_id}): **flagged** (used): 2 input fault(s)" in section
     assert "P02" not in section  # nothing to say about a clean participant
+
+
+def _with_faults(run_dir: Path) -> None:
+    meta = json.loads((run_dir / "meta.json").read_text())
+    meta["quality"] = {"faults": 3, "fault_s": 0.6, "lateness_p99_ms": 1.0, "sources": {}}
+    (run_dir / "meta.json").write_text(json.dumps(meta))
+
+
+def test_each_run_is_listed_once_with_one_status_and_a_redone_questionnaire_with_its_reason(
+    tmp_path,
+):
+    """A redone run that was also flagged is one line (excluded, with its flags), not an
+    'excluded' line plus a 'flagged (not used)' one; a used flagged run is one 'flagged (used)'
+    line; a redone TLX is listed with the experimenter's reason, the superseded file named and
+    still on disk, and only the newer answers are used."""
+    root = tmp_path / "participants"
+    results = build_study(root, n=2)
+    p = results.open("P01")
+    first = p.condition_order[0]
+    course = load_course(p.protocol.step(f"{first}.run1").course)
+    old_run = p.step_record(f"{first}.run1")["run_id"]
+    flagged_used = p.step_record(f"{first}.run2")["run_id"]
+    _with_faults(p.folder / "runs" / old_run)
+    _with_faults(p.folder / "runs" / flagged_used)
+    p.redo_step(f"{first}.run1", "the headset slipped")
+    again = p.begin_run()
+    fake_run(again, course, 5.5, 0.3, seed=7)
+    assert p.finish_run(again.run_id)
+    # The TLX of the first block, redone: the first answers rated physical demand 80/30.
+    old_tlx = p.step_record(f"{first}.tlx")["file"]
+    p.redo_step(f"{first}.tlx", "the participant rated the wrong interface")
+    pairs = tlx_pair_order(np.random.default_rng(3))
+    p.submit_tlx(TLXResponse(dict.fromkeys(TLX_KEYS, 10), pairs, [a for a, _ in pairs]))
+    new_tlx = p.step_record(f"{first}.tlx")["file"]
+    assert p.done and new_tlx != old_tlx
+    p.close()
+
+    rep = analyze(root, tmp_path / "out", figures=())
+    md = (tmp_path / "out" / "report.md").read_text()
+    section = md.split("## Run validity and timing quality", 1)[1].split("\n## ", 1)[0]
+    items = [line for line in section.splitlines() if line.startswith("- ")]
+    for rid in (old_run, flagged_used):
+        assert sum(f"({rid})" in line for line in items) == 1, rid
+    assert (
+        f"({old_run}): **excluded**: step redone: the headset slipped; "
+        "also flagged: 3 input fault(s)"
+    ) in section
+    assert f"({flagged_used}): **flagged** (used): 3 input fault(s)" in section
+    assert "not used" not in section
+    assert len(items) == 2
+
+    redone = md.split("## Redone steps", 1)[1].split("\n## ", 1)[0]
+    lines = [line for line in redone.splitlines() if line.startswith("- ")]
+    assert len(lines) == 1, redone  # the redone run is in the run list, not here
+    assert lines[0].startswith(f"- P01 `{first}.tlx`: redone because the participant rated ")
+    assert f"`{old_tlx}` is superseded and not used" in lines[0]
+    assert f"the answers used are in `{new_tlx}`" in lines[0]
+    assert (p.folder / old_tlx).exists()
+    table = rep.data.participants.set_index(["participant", "interface"])
+    assert table.loc[("P01", first), "tlx_weighted"] == pytest.approx(10.0)
+
+
+def test_a_report_without_redone_steps_has_no_such_section(study, tmp_path):
+    analyze(study / "participants", tmp_path / "out", figures=())
+    md = (tmp_path / "out" / "report.md").read_text()
+    assert "## Redone steps" not in md
+    assert "## Run validity and timing quality" in md
 
 
 def test_an_invalid_run_that_completed_its_step_under_the_old_rule_is_left_out(tmp_path):
@@ -510,3 +578,56 @@ def test_a_participant_whose_session_json_is_lost_is_rebuilt_not_dropped(tmp_pat
     (problem,) = data.problems
     assert problem.startswith("P01: session.json is missing; the session was rebuilt")
     assert not (tmp_path / "P01" / "session.json").exists()  # the analysis writes nothing
+
+
+def test_a_family_with_fewer_than_six_pairs_says_no_exact_test_can_reach_005(study, tmp_path):
+    """Four participants: 2/2^4 = 0.125, so every family's section says why its p-values are
+    what they are, next to its table, instead of p = 1.000 without comment."""
+    rep = analyze(study / "participants", tmp_path / "out", figures=())
+    md = (tmp_path / "out" / "report.md").read_text()
+    families = md.split("## Results by outcome family", 1)[1].split("\n## Figures", 1)[0]
+    sections = families.split("\n### ")[1:]
+    assert sections
+    for sec in sections:
+        assert "With n = 4 pairs no exact two-sided test can reach p < 0.05" in sec, sec
+        assert "2/2^4 = 0.125" in sec and "at least 6 pairs" in sec
+    assert (rep.stats["p_min"] == 2 / 2**4).any()
+    stats_csv = pd.read_csv(tmp_path / "out" / "stats.csv")
+    assert "p_min" in stats_csv.columns
+
+
+def _family_table(n, crashes_nonzero):
+    rows = []
+    for i in range(n):
+        body_c = 1.0 if i < crashes_nonzero else 0.0
+        for iface, t, c in (("body", 10.0 + i, body_c), ("transmitter", 12.0 + i, 0.0)):
+            rows.append(
+                {
+                    "participant": f"P{i:02d}",
+                    "interface": iface,
+                    "completion_time_s": t,
+                    "path_length_m": 100.0 + i + (iface == "body"),
+                    "mean_speed_mps": 5.0 + 0.1 * i + 0.5 * (iface == "body"),
+                    "gate_error_m": 0.5,
+                    "crashes": c,
+                }
+            )
+    return compare(pd.DataFrame(rows))
+
+
+def test_the_attainability_note_covers_holm_and_outcomes_with_few_nonzero_differences():
+    # Six pairs reach 0.031 alone, but Holm over the three traversal outcomes makes it 0.094.
+    six = _family_table(6, 6)
+    note = attainability_note(six, "traversal")
+    assert "no exact two-sided test" not in note
+    assert "Holm's adjustment over m = 3 outcomes makes it 0.094" in note
+    assert "(that takes 7 pairs)" in note  # 3 x 2/128 = 0.047
+    # Nine pairs: the traversal family can reach it; the task family's crash count, with only
+    # three nonzero differences, cannot, and the note names it (so is the gate error, whose
+    # differences are all zero: p = 1 and a floor of 1).
+    nine = _family_table(9, 3)
+    assert attainability_note(nine, "traversal") == ""
+    task = attainability_note(nine, "task")
+    assert "Crash count (3 of 9 differences nonzero)" in task
+    assert "Gate-centering error (0 of 9 differences nonzero)" in task
+    assert attainability_note(nine, "subjective") == ""  # not in the table: nothing to say

@@ -20,7 +20,9 @@ from study.stats import (
     compare,
     exact_value,
     holm,
+    min_attainable_p,
     paired_differences,
+    pairs_needed,
     participant_means,
     signed_rank_test,
     stars,
@@ -399,3 +401,43 @@ def test_random_tied_samples_match_all_sign_flips():
         w, p = all_sign_flips(d)
         res = signed_rank_test(d)
         assert (res.w_plus, res.p) == (float(w), float(p))
+
+
+@pytest.mark.parametrize("n", range(1, 11))
+def test_the_smallest_attainable_p_is_two_over_two_to_the_n(n):
+    """The floor is the p of every difference on one side, with distinct or tied ranks, and
+    no sample of n nonzero differences gives a smaller p (brute force over a few patterns)."""
+    assert min_attainable_p(n) == min(1.0, 2 / 2**n)
+    assert signed_rank_test(list(range(1, n + 1))).p == pytest.approx(min_attainable_p(n))
+    assert signed_rank_test([-2.5] * n).p == pytest.approx(min_attainable_p(n))
+    for signs in itertools.islice(itertools.product((1, -1), repeat=n), 64):
+        d = [s * (k + 1) for k, s in enumerate(signs)]
+        assert brute_force_p(d) >= min_attainable_p(n) - 1e-15
+
+
+def test_pairs_needed_to_reach_alpha():
+    assert min_attainable_p(0) == 1.0 and min_attainable_p(5) == 0.0625
+    assert pairs_needed() == 6  # 2/64 = 0.031 < 0.05; 2/32 = 0.0625 is not
+    assert pairs_needed(0.05, 2) == 7  # Holm over two: 2 x 2/128 = 0.031
+    assert pairs_needed(0.05, 6) == 8  # 6 x 2/256 = 0.047
+    assert pairs_needed(0.01) == 8
+    with pytest.raises(ValueError):
+        min_attainable_p(-1)
+    with pytest.raises(ValueError):
+        pairs_needed(0.0)
+
+
+def test_compare_reports_each_outcomes_floor_from_its_nonzero_differences():
+    rows = []
+    for i in range(5):
+        for iface, t, c in (
+            ("body", 10.0 + i, 1.0 if i < 2 else 0.0),
+            ("transmitter", 12.0 + i, 0.0),
+        ):
+            rows.append(
+                {"participant": f"P{i}", "interface": iface, "completion_time_s": t, "crashes": c}
+            )
+    out = compare(pd.DataFrame(rows)).set_index("outcome")
+    assert out.loc["completion_time_s", "p_min"] == 2 / 2**5
+    assert out.loc["completion_time_s", "p"] == 2 / 2**5  # all five faster: the floor itself
+    assert out.loc["crashes", "p_min"] == 2 / 2**2  # two nonzero differences of five
