@@ -42,6 +42,7 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Protocol, cast
 
 import numpy as np
@@ -297,8 +298,13 @@ class DeviceRig:
         body_mapping: BodyMappingConfig | None = None,
         stale_after_s: float = 0.08,
         headset_factory: Callable[[Course], Tracking] | None = None,
+        sticks_state: Path | str | None = None,
     ) -> None:
         self.config = config or DeviceConfig()
+        # The keyboard sticks' knob and throttle across restarts (VirtualSticks' state_file):
+        # the console passes its results root's STICKS_STATE_NAME, so a rebuilt rig or a
+        # restarted console keeps the spacing the participant had.
+        self.sticks_state = Path(sticks_state) if sticks_state is not None else None
         self.body_mapping = body_mapping or BodyMappingConfig()
         self.stale_after_s = stale_after_s
         self.notes: list[str] = []
@@ -412,9 +418,10 @@ class DeviceRig:
         return tx
 
     def keyboard(self) -> VirtualSticks:
-        """The virtual sticks, created with the first twin that needs them."""
+        """The virtual sticks, created with the first twin that needs them (their knob and
+        throttle restored from ``sticks_state`` when the rig has one)."""
         if self.sticks is None:
-            self.sticks = VirtualSticks(clock=self.clock)
+            self.sticks = VirtualSticks(clock=self.clock, state_file=self.sticks_state)
         return self.sticks
 
     def person_twin(self) -> SyntheticBodyParticipant:
@@ -481,8 +488,11 @@ class DeviceRig:
         self._thread.start()
 
     def close(self) -> None:
-        """Stop the device thread and every driver (always safe to call again)."""
+        """Stop the device thread and every driver (always safe to call again); the keyboard
+        sticks' knob and throttle are saved to ``sticks_state`` first."""
         self._thread.stop()
+        if self.sticks is not None:
+            self.sticks.save()
         if self.headset is not None:
             try:
                 self.headset.stop()

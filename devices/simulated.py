@@ -26,12 +26,16 @@ Synthetic participants observe the swarm like a person watching the FPV: the run
 from __future__ import annotations
 
 import dataclasses
+import json
+import logging
 import math
 import threading
 import time
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
+from datetime import UTC, datetime
+from pathlib import Path
 from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
@@ -39,6 +43,7 @@ from scipy.spatial.transform import Rotation
 
 from core.angles import wrap_deg
 from core.errors import ConfigError
+from core.fsio import atomic_write_json
 from core.kinds import INTERFACES, Interface
 from devices.base import BodySample, ControllerSample, HeadSample, ImuSample, TransmitterSample
 from devices.calibration import TABLE_I, Calibration, CalibrationRanges
@@ -64,6 +69,8 @@ if TYPE_CHECKING:
 # The default IMU mounting of synthetic participants: sensor +x along the spine, +z out of the
 # chest (facing -y of the tracking space at neutral).
 DEFAULT_NEUTRAL_WXYZ = (0.5, 0.5, -0.5, 0.5)
+
+log = logging.getLogger(__name__)
 
 
 class VirtualClock:
@@ -106,6 +113,23 @@ class KeyBindings:
         pairs = (self.forward, self.lateral, self.yaw, self.throttle, self.knob)
         return frozenset({k for pair in pairs for k in pair} | {self.centre_throttle})
 
+    def lines(self) -> list[str]:
+        """The bindings as text, one control a line, in mode 2's words (the transmitter set-up
+        page and the run page show them): ``right stick forward / back: W / S``."""
+        return [
+            f"right stick forward / back: {self.forward[0]} / {self.forward[1]}",
+            f"right stick right / left: {self.lateral[0]} / {self.lateral[1]}",
+            f"left stick right / left (yaw): {self.yaw[0]} / {self.yaw[1]}",
+            f"throttle up / down: {self.throttle[0]} / {self.throttle[1]} "
+            f"({self.centre_throttle}: centre)",
+            f"knob S2 clockwise / anticlockwise: {self.knob[0]} / {self.knob[1]}",
+        ]
+
+
+CONTROL_NAMES = ("forward", "lateral", "throttle", "yaw", "knob")
+RESTING_CONTROLS = ("throttle", "knob")  # non-self-centering: they stay where they are left
+STICKS_STATE_NAME = "virtual_sticks.json"  # the console-level state file's usual name
+
 
 class VirtualSticks:
     """Transmitter controls set by keyboard and mouse; thread-safe, never blocks.
@@ -117,6 +141,19 @@ class VirtualSticks:
     mouse (or a GUI widget) sets controls directly with :meth:`set`. :meth:`neutral` lets go of
     everything: the console calls it at every run start and end and when its window loses the
     keyboard, so a key still down then (its release never arrives) cannot fly the next run.
+
+    **The knob and the throttle survive a restart** (``state_file``). A radio's knob and throttle
+    stay where the hand left them when the console restarts; the twin must behave the same, or
+    a restart inside the transmitter block changes the participant's condition (the knob back
+    at its middle turned a 1 m spacing into 3 m). So with a ``state_file`` (one per console,
+    usually :data:`STICKS_STATE_NAME` in the results root) the two non-self-centering controls
+    start where the file says, and the file is replaced atomically (:mod:`core.fsio`) whenever
+    they come to rest somewhere new: a knob or throttle key released, :meth:`set`,
+    :meth:`restore`, :meth:`neutral` (run start and end) and :meth:`save`. A kill while a knob
+    key is held loses only that press. A file that cannot be read or holds no valid position is
+    logged and the controls start at rest (:attr:`restored` is then None). Without a
+    ``state_file`` nothing is written and the controls start at rest. The self-centering sticks
+    always start centred.
     """
 
     name = "virtual-sticks"
@@ -130,6 +167,7 @@ class VirtualSticks:
         knob_rate: float = 0.5,
         clock: Callable[[], float] = time.monotonic,
         return_rate: float = 4.0,
+        state_file: Path | str | None = None,
     ) -> None:
         self.channels = channels or ChannelMap()
         self.bindings = bindings or KeyBindings()
@@ -137,10 +175,20 @@ class VirtualSticks:
         self.return_rate = return_rate
         self._clock = clock
         self._lock = threading.Lock()
-        self._values = {"forward": 0.0, "lateral": 0.0, "throttle": 0.0, "yaw": 0.0, "knob": 0.0}
+        self._values = dict.fromkeys(CONTROL_NAMES, 0.0)
         self._held: set[str] = set()
         self._mouse: set[str] = set()  # controls the mouse holds (no spring-back)
         self._t_last = clock()
+        self.state_file = Path(state_file) if state_file is not None else None
+        self._save_lock = threading.Lock()  # one writer of the state file at a time
+        self._saved: dict[str, float] | None = None  # what the state file holds
+        #: The knob and throttle positions read from ``state_file`` (None: started at rest).
+        self.restored: dict[str, float] | None = None
+        if self.state_file is not None:
+            self.restored = _read_sticks_state(self.state_file)
+            if self.restored is not None:
+                self._values.update(self.restored)
+                self._saved = dict(self.restored)
 
     def set(self, **controls: float) -> None:
         """Set controls directly, e.g. ``set(forward=0.5, lateral=-0.2)``; values clip to [-1, 1].
@@ -152,6 +200,8 @@ class VirtualSticks:
                     raise ValueError(f"unknown control {name!r}")
                 self._values[name] = max(-1.0, min(1.0, float(v)))
                 self._mouse.add(name)
+        if any(name in RESTING_CONTROLS for name in controls):
+            self.save()
 
     def release(self, *controls: str) -> None:
         with self._lock:
@@ -159,13 +209,57 @@ class VirtualSticks:
 
     def neutral(self) -> None:
         """Release every key and mouse hold; sticks and throttle back to centre (the knob, a
-        spacing setting rather than a motion, stays where it is)."""
+        spacing setting rather than a motion, stays where it is, and is saved)."""
         with self._lock:
             self._integrate(self._clock())
             self._held.clear()
             self._mouse.clear()
             for name in ("forward", "lateral", "yaw", "throttle"):
                 self._values[name] = 0.0
+        self.save()
+
+    def positions(self) -> dict[str, float]:
+        """Every control's position now (``forward``, ``lateral``, ``throttle``, ``yaw``,
+        ``knob``, each in [-1, 1]): what :meth:`restore` puts back."""
+        with self._lock:
+            self._integrate(self._clock())
+            return dict(self._values)
+
+    def restore(self, positions: dict[str, float]) -> None:
+        """Put the controls back where :meth:`positions` found them, letting go of every key and
+        mouse hold (a self-centering stick put back off centre springs back from there); the
+        knob and throttle are saved. Unknown controls raise ValueError."""
+        unknown = set(positions) - set(CONTROL_NAMES)
+        if unknown:
+            raise ValueError(f"unknown control(s) {', '.join(sorted(unknown))}")
+        with self._lock:
+            self._integrate(self._clock())
+            self._held.clear()
+            self._mouse.clear()
+            for name, v in positions.items():
+                self._values[name] = max(-1.0, min(1.0, float(v)))
+        self.save()
+
+    def save(self) -> None:
+        """Write the knob and throttle positions to ``state_file`` (atomically) if they are not
+        what it holds already; nothing without a ``state_file``. A write that fails is logged
+        (the run goes on; the next save tries again)."""
+        if self.state_file is None:
+            return
+        with self._save_lock:
+            with self._lock:
+                self._integrate(self._clock())
+                now = {name: round(self._values[name], 6) for name in RESTING_CONTROLS}
+            if now == self._saved:
+                return
+            try:
+                atomic_write_json(
+                    self.state_file, {"schema": 1, "saved_at": _utc_now(), "controls": now}
+                )
+            except OSError as exc:
+                log.warning("virtual sticks: cannot save %s: %s", self.state_file, exc)
+                return
+            self._saved = now
 
     @property
     def held(self) -> frozenset[str]:
@@ -176,15 +270,20 @@ class VirtualSticks:
     def key_down(self, key: str) -> None:
         with self._lock:
             self._integrate(self._clock())
-            if key == self.bindings.centre_throttle:
+            centre = key == self.bindings.centre_throttle
+            if centre:
                 self._values["throttle"] = 0.0
             else:
                 self._held.add(key)
+        if centre:
+            self.save()
 
     def key_up(self, key: str) -> None:
         with self._lock:
             self._integrate(self._clock())
             self._held.discard(key)
+        if key in (*self.bindings.throttle, *self.bindings.knob):
+            self.save()
 
     def _direction(self, name: str) -> int:
         plus, minus = getattr(self.bindings, name)
@@ -217,6 +316,37 @@ class VirtualSticks:
     def latest(self) -> TransmitterSample:
         s = self.sticks()
         return TransmitterSample(self._clock(), self.channels.axes(s))
+
+
+def _utc_now() -> str:
+    return datetime.now(UTC).isoformat(timespec="milliseconds").replace("+00:00", "Z")
+
+
+def _read_sticks_state(path: Path) -> dict[str, float] | None:
+    """The knob and throttle positions of a :class:`VirtualSticks` state file; None (logged)
+    when there is none yet, or it cannot be read, or a position is not a number in [-1, 1]."""
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        return None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        log.warning("%s: cannot be read (%s); the knob and throttle start at rest", path, exc)
+        return None
+    controls = data.get("controls") if isinstance(data, dict) else None
+    out: dict[str, float] = {}
+    for name in RESTING_CONTROLS:
+        v = controls.get(name) if isinstance(controls, dict) else None
+        if isinstance(v, bool) or not isinstance(v, int | float) or not -1.0 <= v <= 1.0:
+            log.warning(
+                "%s: controls.%s is %r, not a position in [-1, 1]; the knob and throttle start "
+                "at rest",
+                path,
+                name,
+                v,
+            )
+            return None
+        out[name] = float(v)
+    return out
 
 
 # ------------------------------------------------------------------------------------------------

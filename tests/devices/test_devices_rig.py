@@ -90,3 +90,31 @@ def test_importing_the_rig_does_not_load_the_swarm_model() -> None:
         [sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=120
     )
     assert json.loads(out.stdout.strip().splitlines()[-1]) == []
+
+
+def test_a_rebuilt_rig_keeps_the_keyboard_knob_of_the_last_one(tmp_path) -> None:
+    """Laptop mode: the console rebuilds its rig (a restart, or new device settings); with the
+    console's sticks state the transmitter block's spacing stays where the participant left
+    it."""
+    from devices.mapping import TransmitterMapping
+    from devices.simulated import STICKS_STATE_NAME
+
+    state = tmp_path / STICKS_STATE_NAME
+    rig = DeviceRig(DeviceConfig(mode="simulated"), sticks_state=state)
+    rig.keyboard().set(knob=-1.0)  # 1 m
+    rig.keyboard().release()
+    rig.close()
+    again = DeviceRig(DeviceConfig(mode="simulated"), sticks_state=state)
+    try:
+        sample = again.source("transmitter").latest()
+        assert sample is not None
+        assert TransmitterMapping().map(sample, 0.01).u[4] == pytest.approx(1.0)
+    finally:
+        again.close()
+    fresh = DeviceRig(DeviceConfig(mode="simulated"))  # no state: the knob at its middle
+    try:
+        sample = fresh.source("transmitter").latest()
+        assert sample is not None
+        assert TransmitterMapping().map(sample, 0.01).u[4] == pytest.approx(3.0)
+    finally:
+        fresh.close()

@@ -4,6 +4,7 @@ through the real mappings to the command they wanted."""
 from __future__ import annotations
 
 import dataclasses
+import json
 
 import numpy as np
 import pytest
@@ -12,6 +13,7 @@ from devices_fakes import FakeClock
 from core.errors import ConfigError
 from devices.mapping import BodyMapping, BodyMappingConfig, TransmitterMapping
 from devices.simulated import (
+    STICKS_STATE_NAME,
     SyntheticBodyParticipant,
     SyntheticTransmitterParticipant,
     VirtualSticks,
@@ -225,3 +227,111 @@ def test_filtered_transmitter_mapping_smooths_the_decoded_commands_like_the_body
     assert f.describe()["smoothing_tau_s"] == 0.25
     with pytest.raises(ConfigError, match="transmitter_smoothing_s"):
         FilteredTransmitterMapping(-1.0)
+
+
+# ---- the knob and throttle survive a restart ----------------------------------------------------
+def _spacing(vs: VirtualSticks) -> float:
+    """The target spacing (m) the transmitter mapping makes of the sticks now."""
+    return float(TransmitterMapping().map(vs.latest(), 0.01).u[4])
+
+
+def test_the_knob_and_throttle_are_where_they_were_after_a_restart(tmp_path) -> None:
+    """The participant turned the knob to 1 m and left the throttle up; the console restarts
+    (a new VirtualSticks on the same state file): the spacing is still 1 m, not the middle's
+    3 m, and the throttle is where it was; the self-centering sticks start centred."""
+    state = tmp_path / STICKS_STATE_NAME
+    clock = FakeClock(t=0.0)
+    vs = VirtualSticks(clock=clock, state_file=state)
+    assert vs.restored is None and _spacing(vs) == pytest.approx(3.0)
+    vs.key_down("Q")  # knob anticlockwise
+    vs.key_down("Up")
+    vs.key_down("W")
+    clock.advance(2.5)
+    vs.key_up("Q")
+    vs.key_up("Up")
+    assert _spacing(vs) == pytest.approx(1.0)
+    throttle = vs.sticks().throttle
+    assert throttle == pytest.approx(1.0)
+    saved = json.loads(state.read_text())
+    assert saved["controls"] == {"throttle": 1.0, "knob": -1.0}
+    assert not [p for p in tmp_path.iterdir() if p.name != STICKS_STATE_NAME]  # no temp files
+
+    again = VirtualSticks(clock=FakeClock(t=100.0), state_file=state)  # the restart
+    assert again.restored == {"throttle": 1.0, "knob": -1.0}
+    assert _spacing(again) == pytest.approx(1.0)
+    s = again.sticks()
+    assert s.throttle == pytest.approx(throttle) and (s.forward, s.lateral, s.yaw) == (0, 0, 0)
+
+
+def test_a_run_start_saves_the_knob_and_centres_the_throttle_for_the_next_start(tmp_path):
+    state = tmp_path / "console" / STICKS_STATE_NAME  # the folder is made when needed
+    clock = FakeClock(t=0.0)
+    vs = VirtualSticks(clock=clock, state_file=state)
+    vs.key_down("E")
+    vs.key_down("Up")
+    clock.advance(1.0)
+    vs.neutral()  # run start: the keys' releases never arrive
+    knob = vs.sticks().knob
+    assert knob == pytest.approx(0.5)
+    restarted = VirtualSticks(clock=FakeClock(), state_file=state)
+    assert restarted.sticks().knob == pytest.approx(knob)
+    assert restarted.sticks().throttle == 0.0
+    # The mouse and restore() are saved too; a position the file holds is not written again.
+    restarted.set(knob=-0.25)
+    assert VirtualSticks(clock=FakeClock(), state_file=state).sticks().knob == -0.25
+    stamp = state.read_bytes()
+    restarted.save()
+    assert state.read_bytes() == stamp
+
+
+def test_a_knob_press_cut_short_by_a_kill_restarts_from_the_last_rest(tmp_path) -> None:
+    state = tmp_path / STICKS_STATE_NAME
+    clock = FakeClock(t=0.0)
+    vs = VirtualSticks(clock=clock, state_file=state)
+    vs.set(knob=-1.0)
+    vs.key_down("E")
+    clock.advance(1.0)
+    assert vs.sticks().knob == pytest.approx(-0.5)  # held when the process dies
+    assert VirtualSticks(clock=FakeClock(), state_file=state).sticks().knob == -1.0
+
+
+@pytest.mark.parametrize(
+    "content",
+    ['{"controls": {"knob": 3.0, "throttle": 0.0}}', '{"controls": {"knob": "x"}}', "{not json"],
+)
+def test_a_state_file_without_a_valid_position_is_logged_and_the_sticks_start_at_rest(
+    tmp_path, caplog, content
+) -> None:
+    state = tmp_path / STICKS_STATE_NAME
+    state.write_text(content)
+    with caplog.at_level("WARNING", logger="devices.simulated"):
+        vs = VirtualSticks(clock=FakeClock(), state_file=state)
+    assert vs.restored is None and vs.sticks().knob == 0.0
+    assert str(state) in caplog.text and "start at rest" in caplog.text
+
+
+def test_without_a_state_file_nothing_is_written(tmp_path, monkeypatch) -> None:
+    monkeypatch.chdir(tmp_path)
+    vs = VirtualSticks(clock=FakeClock())
+    vs.set(knob=0.5)
+    vs.neutral()
+    vs.save()
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_positions_and_restore_put_every_control_back() -> None:
+    clock = FakeClock(t=0.0)
+    vs = VirtualSticks(clock=clock)
+    vs.set(knob=0.2, throttle=-0.4)
+    vs.release()
+    before = vs.positions()
+    vs.key_down("E")
+    vs.key_down("W")
+    clock.advance(2.0)
+    assert vs.positions()["knob"] == 1.0
+    vs.restore(before)
+    assert vs.held == frozenset()
+    clock.advance(1.0)
+    assert vs.positions() == before
+    with pytest.raises(ValueError, match="unknown control"):
+        vs.restore({"pitch": 0.0})
