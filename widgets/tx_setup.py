@@ -12,6 +12,19 @@ file's ``[devices.transmitter.channels]`` (``study.labsettings.save_section``, a
 emits. **Start again** restarts, **Try this step again** restarts a step that timed out,
 **Cancel** emits ``cancelled()``.
 
+The step count explains itself: a list of the six steps shows which are done and how (the rest
+pose is recorded by itself, as soon as every channel has held still for the model's
+``rest_s``, so the page often opens with step 1 already done, and says so). Each bar's value
+is printed beside it, never on it.
+
+Laptop mode (the source is the keyboard's :class:`~devices.simulated.VirtualSticks`, or any
+source with ``bindings``): the page names the keys that act as the sticks, read from the
+source's bindings, and for each step the key to hold. A source that can put its controls back
+(``positions()`` and ``restore()``, as the virtual sticks do) is put back where the page found
+it when the set-up ends: on **Cancel**, on a **Save** (the set-up's test movements are not the
+participant's: turning the knob fully clockwise must not leave the spacing at 5 m), and when
+the dialog around the page is closed. A radio's own sticks are the experimenter's to put back.
+
 Embedding (the console's start screen)::
 
     page = TxSetupPage(rig_transmitter, settings_path=Path("lab.toml"))
@@ -29,7 +42,7 @@ import logging
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any, Protocol, cast
 
 from PySide6.QtCore import QTimer, Signal
 from PySide6.QtGui import QHideEvent, QShowEvent
@@ -47,7 +60,7 @@ from core.errors import ConfigError
 from devices.base import TransmitterSample
 from devices.hid_descriptor import AXIS_NAMES
 from devices.taranis import ChannelMap
-from devices.tx_setup import SetupResult, TxSetup
+from devices.tx_setup import REST, SetupResult, TxSetup
 from widgets import style
 
 log = logging.getLogger(__name__)
@@ -58,6 +71,24 @@ CHANNELS_SECTION = ("devices", "transmitter", "channels")
 
 class TransmitterFeed(Protocol):
     def latest(self) -> TransmitterSample | None: ...
+
+
+class RestorableFeed(Protocol):
+    """A source whose controls can be put back (the keyboard's virtual sticks)."""
+
+    def positions(self) -> dict[str, float]: ...
+
+    def restore(self, positions: dict[str, float]) -> None: ...
+
+
+# What each step asks of the keyboard, per control: the binding of its positive direction.
+_STEP_WORDS = {
+    "forward": "right stick forward",
+    "lateral": "right stick right",
+    "throttle": "throttle up",
+    "yaw": "left stick right",
+    "knob": "knob clockwise",
+}
 
 
 class TxSetupPage(QWidget):
@@ -82,12 +113,27 @@ class TxSetupPage(QWidget):
         self._clock = clock
         self._last_t: float | None = None
         self.result: SetupResult | None = None
+        self.bindings = getattr(source, "bindings", None)  # laptop mode: the keyboard's keys
+        self._before: dict[str, float] | None = None  # the controls as the page found them
+        self._remember_controls()
 
         lay = QVBoxLayout(self)
         lay.addWidget(style.title_label("Transmitter set-up", 18))
         self.step_label = QLabel("")
         self.step_label.setStyleSheet(f"color: {style.MUTED_COLOR};")
         lay.addWidget(self.step_label)
+        self.steps_label = QLabel("")
+        self.steps_label.setWordWrap(True)
+        lay.addWidget(self.steps_label)
+        self.keys_label = style.wrap_label("", color=style.MUTED_COLOR)
+        self.keys_label.setVisible(self.bindings is not None)
+        if self.bindings is not None:
+            self.keys_label.setText(
+                "Laptop mode: the keyboard is the transmitter. Keys: "
+                + "; ".join(self.bindings.lines())
+                + "."
+            )
+        lay.addWidget(self.keys_label)
         self.prompt = style.wrap_label("", 16)
         lay.addWidget(self.prompt)
         self.hint = style.wrap_label("", color=style.MUTED_COLOR)
@@ -97,18 +143,24 @@ class TxSetupPage(QWidget):
 
         grid = QGridLayout()
         self.bars: list[QProgressBar] = []
+        self.values: list[QLabel] = []  # each bar's value, beside the bar
         self.assigned: list[QLabel] = []
         for i, name in enumerate(AXIS_NAMES):
             grid.addWidget(QLabel(f"{name} (channel {i + 1})"), i, 0)
             bar = QProgressBar()
             bar.setRange(-100, 100)
             bar.setValue(0)
-            bar.setFormat("%v")
+            bar.setTextVisible(False)  # a style may draw the text on the bar: it goes beside
             grid.addWidget(bar, i, 1)
+            value = QLabel("0")
+            value.setMinimumWidth(value.fontMetrics().horizontalAdvance("-100") + 8)
+            grid.addWidget(value, i, 2)
             found = QLabel("")
-            grid.addWidget(found, i, 2)
+            grid.addWidget(found, i, 3)
             self.bars.append(bar)
+            self.values.append(value)
             self.assigned.append(found)
+        grid.setColumnStretch(1, 1)
         lay.addLayout(grid)
 
         self.result_label = QLabel("")
@@ -131,7 +183,7 @@ class TxSetupPage(QWidget):
         self.restart_button.clicked.connect(self.restart)
         self.retry_button.clicked.connect(self.retry)
         self.save_button.clicked.connect(self.save)
-        self.cancel_button.clicked.connect(self.cancelled.emit)
+        self.cancel_button.clicked.connect(self.cancel)
 
         self.timer = QTimer(self)
         self.timer.setInterval(int(1000 / POLL_HZ))
@@ -142,11 +194,34 @@ class TxSetupPage(QWidget):
 
     def showEvent(self, event: QShowEvent) -> None:
         super().showEvent(event)
+        if not event.spontaneous():
+            self._remember_controls()
         self.timer.start()
 
     def hideEvent(self, event: QHideEvent) -> None:
         self.timer.stop()
+        if not event.spontaneous():  # closed (not minimised): the controls go back
+            self.restore_controls()
         super().hideEvent(event)
+
+    def _remember_controls(self) -> None:
+        if self._before is None and hasattr(self.source, "positions"):
+            self._before = dict(cast("RestorableFeed", self.source).positions())
+
+    def restore_controls(self) -> bool:
+        """Put the source's controls back where the page found them (a source that cannot:
+        nothing). True when they were put back; once per showing."""
+        before, self._before = self._before, None
+        if before is None or not hasattr(self.source, "restore"):
+            return False
+        cast("RestorableFeed", self.source).restore(before)
+        log.info("transmitter set-up: the keyboard's controls are back where they were")
+        return True
+
+    def cancel(self) -> None:
+        """Put the controls back and emit ``cancelled``."""
+        self.restore_controls()
+        self.cancelled.emit()
 
     def poll(self) -> None:
         """Feed the source's newest sample (once per sample) and redraw."""
@@ -183,18 +258,58 @@ class TxSetupPage(QWidget):
                 return
             style.show_error(self.error, "")
             self.status.setText(f"Saved to {self.settings_path}")
+        self.restore_controls()
         self.finished.emit(channels)
 
     # -- drawing -------------------------------------------------------------------------------
+
+    def _key_hint(self, control: str) -> str:
+        """Laptop mode: the key(s) a step asks for ("" with a radio)."""
+        b = self.bindings
+        if b is None:
+            return ""
+        if control == REST:
+            return f"Keyboard: let go of every key ({b.centre_throttle} centres the throttle)."
+        plus = getattr(b, control)[0]
+        return f"Keyboard: hold {plus} ({_STEP_WORDS[control]})."
+
+    def _steps_text(self) -> str:
+        """The six steps, each marked done, in progress or to come, with how the done ones
+        were found (the rest pose is recorded by itself, often before the page is read)."""
+        s = self.setup
+        lines = []
+        for i, st in enumerate(s.steps):
+            if i < s.index:
+                mark = "done"
+                if st.control == REST:
+                    how = (
+                        f"recorded by itself once every channel held still for {s.rest_s:g} s; "
+                        "every movement is measured from it"
+                    )
+                elif st.control in s.detections:
+                    d = s.detections[st.control]
+                    how = f"found on {d.axis_name}" + (" (inverted)" if d.sign < 0 else "")
+                else:
+                    how = "never moved"
+                what = "rest pose" if st.control == REST else st.control
+                lines.append(f"{i + 1}. {what}: {mark}, {how}")
+            elif i == s.index:
+                what = "rest pose" if st.control == REST else st.control
+                lines.append(f"{i + 1}. {what}: now")
+            else:
+                lines.append(f"{i + 1}. {st.control}")
+        return "\n".join(lines)
 
     def refresh(self) -> None:
         s = self.setup
         step = s.step
         n = len(s.steps)
         if step is not None:
-            self.step_label.setText(f"Step {s.index + 1} of {n}")
+            done = "" if s.index == 0 else f" ({s.index} done, see below)"
+            self.step_label.setText(f"Step {s.index + 1} of {n}{done}")
             self.prompt.setText(step.prompt)
-            self.hint.setText(step.hint)
+            key = self._key_hint(step.control)
+            self.hint.setText(step.hint + (f"\n{key}" if key else ""))
             self.status.setText(s.message)
         elif self.result is None:
             self.result = s.result()
@@ -203,8 +318,11 @@ class TxSetupPage(QWidget):
             self.hint.setText("Save the map, or start again.")
             self.status.setText("")
             self.result_label.setText("\n".join(self.result.lines()))
-        for bar, v in zip(self.bars, s.axes, strict=True):
-            bar.setValue(max(-100, min(100, round(v * 100))))
+        self.steps_label.setText(self._steps_text())
+        for bar, value, v in zip(self.bars, self.values, s.axes, strict=True):
+            pct = max(-100, min(100, round(v * 100)))
+            bar.setValue(pct)
+            value.setText(str(pct))
         found: dict[int, str] = {}
         for d in s.detections.values():
             found[d.axis] = d.control + (" (inverted)" if d.sign < 0 else "")

@@ -6,8 +6,11 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+from PySide6.QtWidgets import QDialog, QVBoxLayout
 
 from devices.base import TransmitterSample
+from devices.mapping import TransmitterMapping
+from devices.simulated import KeyBindings, VirtualSticks
 from devices.taranis import CONTROLS, ChannelMap
 from devices.tx_setup import TxSetup
 from study.labsettings import load
@@ -147,3 +150,127 @@ def test_cancel_emits_cancelled(qtbot) -> None:
     page = make(qtbot, Feed())
     with qtbot.waitSignal(page.cancelled, timeout=2000):
         page.cancel_button.click()
+
+
+# ---- the step count, laptop mode's keys, the bars' labels, putting the controls back ----------
+class Clock:
+    def __init__(self) -> None:
+        self.t = 0.0
+
+    def __call__(self) -> float:
+        return self.t
+
+
+def keyboard_page(qtbot, before=None, **kw: object) -> tuple[TxSetupPage, VirtualSticks, Clock]:
+    """A page on the keyboard's sticks, set to ``before`` (controls) when the page opens."""
+    clock = Clock()
+    sticks = VirtualSticks(clock=clock, **kw)  # type: ignore[arg-type]
+    if before:
+        sticks.set(**before)
+        sticks.release()
+    page = make(qtbot, sticks, clock=clock)  # type: ignore[arg-type]
+    return page, sticks, clock
+
+
+def hold(page: TxSetupPage, clock: Clock, seconds: float) -> None:
+    for _ in range(round(seconds / DT)):
+        clock.t += DT
+        page.poll()
+
+
+def test_the_step_count_says_that_the_rest_pose_was_recorded_by_itself(qtbot) -> None:
+    feed = Feed()
+    page = make(qtbot, feed, clock=lambda: feed.t)
+    assert page.steps_label.text().splitlines()[0] == "1. rest pose: now"
+    drive(page, feed, AETR, 0.7)  # nobody touches anything: the rest pose is recorded
+    assert page.step_label.text() == "Step 2 of 6 (1 done, see below)"
+    lines = page.steps_label.text().splitlines()
+    assert lines[0] == (
+        "1. rest pose: done, recorded by itself once every channel held still for 0.5 s; "
+        "every movement is measured from it"
+    )
+    assert lines[1] == "2. forward: now" and len(lines) == 6
+    drive(page, feed, AETR, 0.4, forward=1.0)
+    assert page.steps_label.text().splitlines()[1] == "2. forward: done, found on Y (inverted)"
+
+
+def test_laptop_mode_names_the_keys_from_the_sticks_bindings(qtbot) -> None:
+    keys = KeyBindings(forward=("I", "K"), lateral=("L", "J"), knob=("O", "U"))
+    page, sticks, clock = keyboard_page(qtbot, bindings=keys)
+    assert not page.keys_label.isHidden()
+    text = page.keys_label.text()
+    assert text.startswith("Laptop mode: the keyboard is the transmitter.")
+    for line in keys.lines():
+        assert line in text
+    assert "W / S" not in text  # the default keys are not what this console uses
+    assert "Keyboard: let go of every key (Space centres the throttle)." in page.hint.text()
+    hold(page, clock, 0.7)  # the rest pose
+    assert page.setup.step is not None and page.setup.step.control == "forward"
+    assert "Keyboard: hold I (right stick forward)." in page.hint.text()
+    sticks.key_down("I")
+    hold(page, clock, 1.5)
+    sticks.key_up("I")
+    assert page.setup.detections["forward"].axis_name == "Y"
+    # A radio has no keys: nothing is said about them.
+    radio = make(qtbot, Feed())
+    assert radio.keys_label.isHidden() and "Keyboard" not in radio.hint.text()
+
+
+def test_each_bar_value_is_beside_its_bar_not_on_it(qtbot) -> None:
+    feed = Feed()
+    page = make(qtbot, feed, clock=lambda: feed.t)
+    page.resize(760, 560)  # the console's dialog size
+    page.show()
+    qtbot.waitExposed(page)
+    drive(page, feed, AETR, 0.1, lateral=-0.5, knob=1.0)
+    for bar, value in zip(page.bars, page.values, strict=True):
+        assert not bar.isTextVisible()
+        assert value.text() == str(bar.value())
+        assert value.isVisible() and value.width() >= value.sizeHint().width()
+        assert not bar.geometry().intersects(value.geometry())
+    assert page.values[0].text() == "-50" and page.values[5].text() == "100"
+
+
+def test_cancel_puts_the_knob_and_every_control_back(qtbot) -> None:
+    """The participant's knob was at 1 m; the set-up turns it fully clockwise (5 m) and leaves
+    the throttle up; Cancel puts both back, and the held keys are let go."""
+    page, sticks, clock = keyboard_page(qtbot, {"knob": -1.0, "throttle": 0.2})
+    before = sticks.positions()
+    assert before["knob"] == -1.0
+    hold(page, clock, 0.7)
+    sticks.key_down("E")
+    sticks.key_down("Up")
+    hold(page, clock, 3.6)  # 0.5 /s: from -1 to +0.8, as the issue saw it
+    assert sticks.positions()["knob"] == pytest.approx(0.8)
+    with qtbot.waitSignal(page.cancelled, timeout=2000):
+        page.cancel_button.click()
+    assert sticks.held == frozenset()
+    assert sticks.positions() == pytest.approx(before)
+    assert TransmitterMapping().map(sticks.latest(), 0.01).u[4] == pytest.approx(1.0)
+
+
+def test_a_finished_set_up_and_a_closed_dialog_put_the_controls_back_too(qtbot) -> None:
+    page, sticks, clock = keyboard_page(qtbot, {"knob": -1.0})
+    before = sticks.positions()
+    hold(page, clock, 0.7)
+    for control in ("forward", "lateral", "throttle", "yaw", "knob"):
+        sticks.set(**{control: 1.0})
+        hold(page, clock, 0.5)
+        if control not in ("throttle", "knob"):  # a stick let go; the others stay
+            sticks.set(**{control: 0.0})
+    assert page.setup.done, page.describe()
+    with qtbot.waitSignal(page.finished, timeout=2000):
+        page.save_button.click()
+    assert sticks.positions() == pytest.approx(before)
+
+    dialog = QDialog()
+    qtbot.addWidget(dialog)
+    inside, sticks2, _ = keyboard_page(qtbot, {"knob": -0.5})
+    inside.setParent(dialog)
+    QVBoxLayout(dialog).addWidget(inside)
+    dialog.show()
+    qtbot.waitExposed(dialog)
+    start = sticks2.positions()
+    sticks2.set(knob=0.82)
+    dialog.reject()  # Escape or the window's close button: no Cancel click
+    assert sticks2.positions() == pytest.approx(start)
