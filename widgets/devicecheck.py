@@ -6,6 +6,10 @@ loop run for the check window (the console keeps drawing and the devices keep st
 finishes the check and shows one row per device and check, failures in red. ``checked`` carries
 the :class:`~devices.check.CheckReport`, which the main window saves with the participant's
 session (``checks/device-check.json``).
+
+The table is as tall as its rows (compact rows, one line each), so a full check of the simulated
+rig (17 rows) is read at a glance without scrolling; only a report taller than
+:data:`MAX_SCREEN_SHARE` of the screen scrolls.
 """
 
 from __future__ import annotations
@@ -29,6 +33,8 @@ from PySide6.QtWidgets import (
 from devices.check import CHECK_S, CheckReport, PendingCheck
 
 VERDICT_COLOURS = {"pass": "#1b7f3b", "FAIL": "#b00020", "info": "#555555"}
+MAX_SCREEN_SHARE = 0.5  # the table never takes more of the screen's height than this
+ROW_PADDING_PX = 6  # a row is one line of text plus this
 
 
 class DeviceCheckPanel(QGroupBox):
@@ -52,6 +58,11 @@ class DeviceCheckPanel(QGroupBox):
         header = self.table.horizontalHeader()
         header.setSectionResizeMode(QHeaderView.ResizeMode.ResizeToContents)
         header.setSectionResizeMode(2, QHeaderView.ResizeMode.Stretch)
+        rows = self.table.verticalHeader()
+        rows.setSectionResizeMode(QHeaderView.ResizeMode.Fixed)
+        rows.setMinimumSectionSize(1)
+        rows.setDefaultSectionSize(self.table.fontMetrics().height() + ROW_PADDING_PX)
+        self.table.setWordWrap(False)
         self.table.setMinimumHeight(120)
         self.table.setVisible(False)
         row = QHBoxLayout()
@@ -96,6 +107,25 @@ class DeviceCheckPanel(QGroupBox):
         self._pending = None
         self.button.setEnabled(True)
 
+    def rows_height(self) -> int:
+        """The table's height that shows every row: header, rows, frame, and a horizontal
+        scroll bar if the columns need one."""
+        t = self.table
+        h = t.horizontalHeader().sizeHint().height() + 2 * t.frameWidth()
+        h += sum(t.rowHeight(r) for r in range(t.rowCount()))
+        if t.horizontalScrollBar().isVisible():
+            h += t.horizontalScrollBar().sizeHint().height()
+        return h
+
+    def _fit_rows(self) -> None:
+        """Make the table as tall as its rows, within :data:`MAX_SCREEN_SHARE` of the screen."""
+        screen = self.screen()
+        cap = round(screen.availableGeometry().height() * MAX_SCREEN_SHARE) if screen else 600
+        height = min(self.rows_height(), cap)
+        self.table.setMinimumHeight(height)
+        self.table.setMaximumHeight(max(height, self.rows_height()))
+        self.updateGeometry()
+
     def show_report(self, report: CheckReport) -> None:
         self.report = report
         self.table.setRowCount(len(report.items))
@@ -108,6 +138,7 @@ class DeviceCheckPanel(QGroupBox):
                     cell.setForeground(QBrush(QColor(VERDICT_COLOURS[item.verdict])))
                 self.table.setItem(r, c, cell)
         self.table.setVisible(True)
+        self._fit_rows()
         when = report.started_at.replace("T", " ").replace("+00:00", " UTC")
         if report.passed:
             self.verdict.setText(f"All {len(report.items)} checks passed ({report.mode}, {when}).")

@@ -208,9 +208,11 @@ class StartPage(QWidget):
         layout = QVBoxLayout(self)
         layout.addWidget(style.title_label("Swarm FPV study console", 22))
         layout.addWidget(setup)
-        layout.addWidget(self.device_check)
+        # Registration beside the check: the check's table is as tall as its rows (17 for the
+        # simulated rig) and the resume table keeps the rest of the height.
         top = QHBoxLayout()
-        top.addWidget(reg, 1)
+        top.addWidget(reg, 2)
+        top.addWidget(self.device_check, 3)
         layout.addLayout(top)
         layout.addWidget(res, 1)
 
