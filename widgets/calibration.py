@@ -19,6 +19,16 @@ as it goes into ``calibration.json``.
 
 ``pose_shown(str)`` tells the console which pose is on screen ("" for the summary), so a
 simulated participant can take it.
+
+Once a signal's neutral is captured (the torso's, the head's, the neutral hand height) its plot is
+drawn *about* that neutral: the y range is symmetric around it (:func:`symmetric_half_range`,
+growing in round steps as the trace or a captured limit needs, never shrinking on the page), so
+the deadzone lines at neutral ± the half-width sit at equal distances above and below the
+neutral on screen. A range that follows the data instead rescales every frame as the
+participant moves into the next pose right after the neutral capture, and the two deadzone
+lines then stand at different distances from the neutral (one near the edge, one mid-plot),
+which reads as an asymmetric deadzone. The legend sits above the plot area
+(:class:`~widgets.liveplot.ScrollingPlot`), so it never covers a reference line's label.
 """
 
 from __future__ import annotations
@@ -126,6 +136,24 @@ def steadiness_hint(exc: CalibrationError) -> str:
     message already says so; other reasons (too few samples, lost tracking) get the prefix."""
     reason = capture_message(exc)
     return reason if reason.startswith("not steady") else f"not steady: {reason}"
+
+
+def symmetric_half_range(extent: float, minimum: float) -> float:
+    """The half-height of a plot drawn about a neutral: ``extent`` (the largest distance from
+    the neutral of the trace and the lines to show) with 15 % headroom, at least ``minimum``
+    (the deadzone with the same headroom), rounded up to a round number (1, 1.5, 2, 2.5, 3, 4,
+    5, 6 or 8 times a power of ten: 34.5 -> 40, 5.75 -> 6)."""
+    need = max(extent, minimum) * 1.15
+    if not math.isfinite(need) or need <= 0:
+        return 1.0
+    power = 10.0 ** math.floor(math.log10(need))
+    for step in _ROUND_STEPS:
+        if need <= step * power * (1 + 1e-12):
+            return step * power
+    return 10.0 * power
+
+
+_ROUND_STEPS = (1.0, 1.5, 2.0, 2.5, 3.0, 4.0, 5.0, 6.0, 8.0, 10.0)
 
 
 class CalibrationFeed(Protocol):
@@ -331,6 +359,8 @@ class CalibrationWizard(QWidget):
         self._frame = 0
         self._provisional: tuple[float, float, float, float] | None = None
         self._converted: dict[str, _Converted] = {}
+        # Per pose page: the half-height of its plot about the neutral (grows, never shrinks).
+        self._half_range: dict[str, float] = {}
 
         self.list = QListWidget()
         self.list.setMaximumWidth(290)
@@ -403,6 +433,7 @@ class CalibrationWizard(QWidget):
             page = self.pages[pose]
             page.plot.clear_data()
             self._converted.pop(page.pose.signal, None)
+            self._half_range.pop(pose, None)
             self._update_page_status(pose)
         else:
             self._update_summary()
@@ -641,6 +672,30 @@ class CalibrationWizard(QWidget):
         page.hint.setText(f"steady: spread {cap.spread:.3g}{unit} (limit {limit:g}{unit})")
         page.hint.setStyleSheet(f"color: {style.OK_COLOR};")
 
+    def _fit_about(self, page: PosePage, centre: float | None, lines: list[float]) -> None:
+        """Draw the page's plot about ``centre`` (a captured neutral): a y range symmetric
+        around it that holds the trace and ``lines`` and grows in round steps; ``None`` (no
+        neutral yet): the range follows the data."""
+        plot = page.plot
+        pose = page.pose.id
+        if centre is None:
+            if self._half_range.pop(pose, None) is not None or plot.y_range is not None:
+                plot.set_y_range(None, None)
+            return
+        extent = max((abs(v - centre) for v in lines), default=0.0)
+        for name in plot.curves:
+            _x, y = plot.curve_data(name)
+            if len(y):
+                extent = max(extent, float(np.nanmax(np.abs(y - centre))))
+        dz = max((abs(v - centre) for v in lines[:2]), default=0.0)  # the deadzone lines
+        half = symmetric_half_range(extent, dz)
+        old = self._half_range.get(pose)
+        if old is not None and half <= old and plot.y_range == (centre - old, centre + old):
+            return
+        half = max(half, old or 0.0)
+        self._half_range[pose] = half
+        plot.set_y_range(centre - half, centre + half)
+
     def _draw_lines(self, page: PosePage) -> None:
         caps = self.calibration.captures
         plot = page.plot
@@ -657,6 +712,7 @@ class CalibrationWizard(QWidget):
             dz = cfg.deadzone_torso_deg
             plot.set_line("dz+", dz if real else None, "#999999", f"deadzone +{dz:g}°", dashed=True)
             plot.set_line("dz-", -dz if real else None, "#999999", f"−{dz:g}°", dashed=True)
+            shown = [dz, -dz]
             for pid, idx, label, color in (
                 ("torso_forward", 0, "θ+", "#1b6ac9"),
                 ("torso_backward", 0, "θ−", "#1b6ac9"),
@@ -667,9 +723,11 @@ class CalibrationWizard(QWidget):
                 value = None
                 if real and cap is not None and incl is not None:
                     value = incl(rotation_from_wxyz(cap.value))[idx]  # type: ignore[arg-type]
+                    shown.append(value)
                 plot.set_line(
                     pid, value, color, f"{label} {value:+.1f}°" if value is not None else ""
                 )
+            self._fit_about(page, 0.0 if real else None, shown)
         elif signal == "head":
             neutral = caps.get("head_neutral")
             if neutral is None:
@@ -677,6 +735,7 @@ class CalibrationWizard(QWidget):
                     "no neutral yet: raw headset yaw (counter-clockwise, unwrapped)"
                 )
                 plot.hide_lines()
+                self._fit_about(page, None, [])
                 return
             psi0 = float(neutral.value)  # type: ignore[arg-type]
             page.reference_note.setText(
@@ -685,12 +744,16 @@ class CalibrationWizard(QWidget):
             dz = cfg.deadzone_yaw_deg
             plot.set_line("dz+", dz, "#999999", f"deadzone +{dz:g}°", dashed=True)
             plot.set_line("dz-", -dz, "#999999", f"−{dz:g}°", dashed=True)
+            shown = [dz, -dz]
             for pid, label in (("head_left", "ψL"), ("head_right", "ψR")):
                 cap = caps.get(pid)
                 value = None if cap is None else wrap_deg(psi0 - float(cap.value))  # type: ignore[arg-type]
+                if value is not None:
+                    shown.append(value)
                 plot.set_line(
                     pid, value, "#1b6ac9", f"{label} {value:+.1f}°" if value is not None else ""
                 )
+            self._fit_about(page, 0.0, shown)
         elif signal == "separation":
             page.reference_note.setText("distance between the two controllers")
             for pid, label in (("separation_min", "s min"), ("separation_max", "s max")):
@@ -708,6 +771,7 @@ class CalibrationWizard(QWidget):
                 "dz+", None if h0v is None else h0v + dz, "#999999", "deadzone", dashed=True
             )
             plot.set_line("dz-", None if h0v is None else h0v - dz, "#999999", "", dashed=True)
+            shown = [] if h0v is None else [h0v + dz, h0v - dz]
             for pid, label in (
                 ("height_min", "h min"),
                 ("height_neutral", "h0"),
@@ -715,9 +779,12 @@ class CalibrationWizard(QWidget):
             ):
                 cap = caps.get(pid)
                 value = None if cap is None else float(cap.value)  # type: ignore[arg-type]
+                if value is not None:
+                    shown.append(value)
                 plot.set_line(
                     pid, value, "#1b6ac9", f"{label} {value:.3f} m" if value is not None else ""
                 )
+            self._fit_about(page, h0v, shown)
 
 
 def summary_grid(spans: dict[str, float]) -> QGridLayout:

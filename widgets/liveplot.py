@@ -46,12 +46,24 @@ class ScrollingPlot(QWidget):
             self.plot.setTitle(title)
         for name in ("left", "bottom"):  # cached pixmaps: not re-rendered on every frame
             self.plot.getAxis(name).setCacheMode(QGraphicsItem.CacheMode.DeviceCoordinateCache)
-        self.legend = self.plot.addLegend(offset=(10, 10))
+        # The legend sits in a row of its own above the plot area (the title's row, or one
+        # below the time axis when there is a title), never over the traces or the labels of
+        # the reference lines.
+        item = self.plot.getPlotItem()
+        self.legend = pg.LegendItem(colCount=max(1, len(curves)))
+        self.legend.setParentItem(item)
+        row = 4 if title else 0
+        if not title:  # the (empty) title's cell is the legend's
+            item.layout.removeItem(item.titleLabel)
+            item.titleLabel.setVisible(False)
+        item.layout.addItem(self.legend, row, 1)
+        item.layout.setRowAlignment(row, Qt.AlignmentFlag.AlignLeft)
         self.curves: dict[str, pg.PlotDataItem] = {}
         for name, color in curves:
             self.curves[name] = self.plot.plot(
-                [], [], pen=pg.mkPen(color, width=2), name=name, skipFiniteCheck=True
+                [], [], pen=pg.mkPen(color, width=2), skipFiniteCheck=True
             )
+            self.legend.addItem(self.curves[name], name)
         self._lines: dict[str, pg.InfiniteLine] = {}
         self._y_fixed: tuple[float, float] | None = None
         self.updates = 0
@@ -64,13 +76,18 @@ class ScrollingPlot(QWidget):
         self.plot.setXRange(-seconds, 0.0, padding=0.0)
 
     def set_y_range(self, lo: float | None, hi: float | None) -> None:
-        """Fix the y range (``None``: follow the data)."""
+        """Fix the y range to exactly [lo, hi] (``None``: follow the data)."""
         if lo is None or hi is None:
             self._y_fixed = None
             self.plot.enableAutoRange(axis="y")
         else:
             self._y_fixed = (lo, hi)
-            self.plot.setYRange(lo, hi, padding=0.05)
+            self.plot.setYRange(lo, hi, padding=0.0)
+
+    @property
+    def y_range(self) -> tuple[float, float] | None:
+        """The fixed y range (None: the range follows the data)."""
+        return self._y_fixed
 
     def set_data(self, t: np.ndarray, values: dict[str, np.ndarray]) -> None:
         """Plot ``values[name]`` against ``t`` (s, any origin), the newest sample at x = 0."""
