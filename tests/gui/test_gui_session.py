@@ -236,6 +236,10 @@ def test_the_console_resumes_at_a_recorded_run_after_a_kill(make_console, prepar
         "started",
         "interrupted",
     ]
+    # The killed run's own meta.json now says so too, its samples as the kill left them.
+    meta = read_meta(run_dir)
+    assert meta["outcome"] == "interrupted" and meta["interrupted_at"]
+    assert last_tick + 1 <= meta["samples"] <= _rows(run_dir / "samples.csv")  # complete rows
     # The step is flown again under a new run id and completes; the killed folder stays.
     script.do_step()
     rec = resumed.step_record(step_id)
