@@ -741,8 +741,8 @@ def attainability_note(stats: pd.DataFrame, family: str) -> str:
     if floor >= ALPHA:
         return (
             f"With n = {n} pairs no exact two-sided test can reach p < {ALPHA:g} (the smallest "
-            f"attainable p is 2/2^{n} = {floor:.3f}; it takes at least {need} pairs), so the "
-            "p-values of this family say nothing either way."
+            f"attainable p is 2/2^{n} = {floor:.3f}; it takes at least {need} pairs), so no "
+            "outcome of this family can be significant at this sample size, whatever the data."
         )
     notes = []
     if m * floor >= ALPHA:
