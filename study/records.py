@@ -4,6 +4,8 @@ participant (DESIGN.md section 7).
 Layout under the results root (default ``participants/``)::
 
     ledger.csv                 append-only, one row per registration
+    withdrawals.csv            append-only, one row per withdrawal
+    bids-labels.json           the pseudonymous sub- label of each participant (study.bids)
     P01/session.json           the manifest, replaced atomically after every step
     P01/consent.json           P01/demographics.json   P01/calibration.json
     P01/runs/<run-id>/...      one folder per run attempt (sim/logger.py)
@@ -19,6 +21,11 @@ Rules kept here:
   previous one. The assignment is derived from the ledger (never from counting folders).
 * A registration appends to the ledger before the participant's folder is created; a second
   registration of an id is refused. Opening a participant resumes it.
+* Every row of a CSV ledger is one line. A row torn by a writer killed mid-row never counts:
+  readers skip it, and the next append first moves its bytes to ``<ledger>.torn`` (kept as
+  they were), so a row cut inside a quoted field cannot swallow the row after it. A
+  withdrawal is read back before it is reported; text that cannot be stored as UTF-8 or that
+  holds control characters is refused naming the field.
 * ``session.json`` is replaced atomically after every step; every other record is created once
   (``write_new_json``) and never overwritten: a repeated questionnaire or calibration gets a new
   file name, a repeated run a new run id. The session manifest says which file or run completed
@@ -45,6 +52,7 @@ import secrets
 import socket
 import sys
 import threading
+import unicodedata
 import weakref
 from collections.abc import Iterator, Mapping
 from dataclasses import astuple, dataclass
@@ -347,27 +355,117 @@ def _complete_row(row: list[str]) -> bool:
     )
 
 
+TORN_SUFFIX = ".torn"  # beside a CSV ledger: the torn tails set aside before an append
+
+
+def _set_aside_torn_tail(f: Any, path: Path) -> None:
+    """Move a torn tail of the CSV ledger open as ``f`` (``r+b``) out of its way.
+
+    Every row the ledgers are written with is one line (no field holds a line break), so the
+    bytes after the last newline are a row whose writer was killed mid-write. Ending them with
+    a newline would not do: a cut inside a quoted field (``P02,...Z,"felt sick, ``) leaves the
+    quote open, and the reader would take the next row into that field. So the tail is first
+    appended, byte for byte and durably, to ``<name>.torn`` beside the ledger (nothing is
+    lost), and only then cut from the ledger, which again ends with a whole row."""
+    f.seek(0, os.SEEK_END)
+    size = f.tell()
+    if size == 0:
+        return
+    f.seek(max(0, size - 65536))
+    chunk = f.read()
+    cut = chunk.rfind(b"\n")
+    if cut == len(chunk) - 1:
+        return
+    if cut < 0 and size > len(chunk):
+        raise RecordError(f"{path}: the last 64 KiB hold no line break; not a ledger")
+    start = size - len(chunk) + cut + 1
+    tail = chunk[cut + 1 :]
+    aside = path.with_name(path.name + TORN_SUFFIX)
+    with open(aside, "ab") as g:
+        g.write(tail + b"\n")
+        g.flush()
+        os.fsync(g.fileno())
+    fsync_dir(path.parent)
+    f.truncate(start)
+    f.flush()
+    os.fsync(f.fileno())
+    log.warning(
+        "%s: set aside a torn last row (%d bytes, kept in %s) before appending",
+        path,
+        len(tail),
+        aside.name,
+    )
+
+
 def _append_csv_row(path: Path, header: tuple[str, ...], row: list[Any]) -> None:
-    """Append one row (and the header to a new file), durably; a torn last row left by a killed
-    writer is ended first so the new row stays intact."""
-    new = not path.exists() or path.stat().st_size == 0
+    """Append one row (and the header to a new file), durably. A torn last row left by a
+    killed writer is set aside first (:func:`_set_aside_torn_tail`), so the new row stays a row
+    of its own. Call it under the root's ledger lock (one writer at a time)."""
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
-    if new:
-        w.writerow(header)
     w.writerow(row)
-    with open(path, "a+b") as f:
-        if not new:
-            f.seek(0, os.SEEK_END)
-            if f.tell() > 0:
-                f.seek(-1, os.SEEK_END)
-                if f.read(1) != b"\n":
-                    f.write(b"\n")
-        f.write(buf.getvalue().encode("utf-8"))
+    data = buf.getvalue().encode("utf-8")
+    created = not path.exists()
+    # Not "a+b": a file opened for appending cannot be cut on every system.
+    fd = os.open(path, os.O_RDWR | os.O_CREAT | getattr(os, "O_BINARY", 0), 0o666)
+    with os.fdopen(fd, "r+b") as f:
+        _set_aside_torn_tail(f, path)
+        f.seek(0, os.SEEK_END)
+        if f.tell() == 0:
+            hb = io.StringIO()
+            csv.writer(hb, lineterminator="\n").writerow(header)
+            data = hb.getvalue().encode("utf-8") + data
+        f.write(data)
         f.flush()
         os.fsync(f.fileno())
-    if new:
+    if created:
         fsync_dir(path.parent)
+
+
+def _check_text(where: str, value: Any, *, one_line: bool) -> str:
+    """``value`` as text that can be stored as UTF-8 in a CSV ledger; RecordError naming
+    ``where`` when it cannot. A byte that was not UTF-8 (a command line's argument is decoded
+    with surrogate escapes) is refused, not written as something else. ``one_line``: tabs and
+    line breaks become single spaces and the ends are stripped; without it any control
+    character is refused (a name of ``"\\r"`` must not read back as an empty one)."""
+    text = str(value)
+    try:
+        text.encode("utf-8")
+    except UnicodeEncodeError as exc:
+        bad = text[exc.start]
+        raw = f"0x{ord(bad) - 0xDC00:02x}" if 0xDC80 <= ord(bad) <= 0xDCFF else f"{ord(bad):#x}"
+        raise RecordError(
+            f"{where}: not valid text (byte {raw} at character {exc.start + 1} is not UTF-8); "
+            "retype it"
+        ) from None
+    if one_line:
+        text = " ".join(text.split())
+    for ch in text:
+        if unicodedata.category(ch) == "Cc":
+            raise RecordError(
+                f"{where}: holds the control character U+{ord(ch):04X}; not recorded"
+            )
+    return text
+
+
+def _read_csv_ledger(path: Path) -> list[list[str]]:
+    """The rows of a CSV ledger (``[]`` when it does not exist), row ``i`` from line ``i + 1``.
+
+    Each line is parsed on its own: every row is written as one line, so a row torn inside a
+    quoted field (``P02,...Z,"felt sick, ``) is one short row and cannot take the rows after
+    it into its open quote. A torn last line (no newline yet) is left out with a warning."""
+    try:
+        data = path.read_bytes()
+    except FileNotFoundError:
+        return []
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise RecordError(f"{path}: not UTF-8 text (offset {exc.start})") from exc
+    lines = text.split("\n")
+    if lines[-1]:
+        log.warning("%s: ignoring an incomplete last row %r", path, lines[-1])
+    return [next(csv.reader([line]), []) for line in lines[:-1]]
 
 
 class ResultsRoot:
@@ -388,18 +486,7 @@ class ResultsRoot:
         """The ledger's rows in order. A torn last row (a writer killed mid-line) is skipped with
         a warning; any other malformed row raises RecordError."""
         path = self.ledger_path
-        try:
-            text = path.read_text(encoding="utf-8")
-        except FileNotFoundError:
-            return []
-        except UnicodeDecodeError as exc:
-            raise RecordError(f"{path}: not UTF-8 text (offset {exc.start})") from exc
-        lines = text.split("\n")
-        torn = lines[-1] if lines and lines[-1] else None
-        if torn is not None:
-            log.warning("%s: ignoring an incomplete last row %r", path, torn)
-        body = "\n".join(lines[:-1])
-        rows = list(csv.reader(io.StringIO(body)))
+        rows = _read_csv_ledger(path)
         if not rows:
             return []
         if tuple(rows[0]) != LEDGER_COLUMNS:
@@ -486,16 +573,7 @@ class ResultsRoot:
     def withdrawals(self) -> dict[str, Withdrawal]:
         """The withdrawn participants (the first withdrawal of each counts)."""
         path = self.withdrawals_path
-        try:
-            text = path.read_text(encoding="utf-8")
-        except FileNotFoundError:
-            return {}
-        except UnicodeDecodeError as exc:
-            raise RecordError(f"{path}: not UTF-8 text (offset {exc.start})") from exc
-        lines = text.split("\n")
-        if lines and lines[-1]:
-            log.warning("%s: ignoring an incomplete last row %r", path, lines[-1])
-        rows = list(csv.reader(io.StringIO("\n".join(lines[:-1]))))
+        rows = _read_csv_ledger(path)
         if not rows:
             return {}
         if tuple(rows[0]) != WITHDRAWAL_COLUMNS:
@@ -517,11 +595,15 @@ class ResultsRoot:
 
     def withdraw(self, pid: str, reason: str, experimenter: str = "") -> Withdrawal:
         """Record that ``pid`` withdrew (or was excluded) and why. Nothing is deleted: the
-        participant's folder stays as it is, and resuming it is refused."""
+        participant's folder stays as it is, and resuming it is refused. The withdrawal is
+        read back from ``withdrawals.csv`` before it is reported as recorded."""
         validate_participant_id(pid)
-        reason = " ".join(str(reason).split())
+        where = f"{self.withdrawals_path}: {pid}"
+        reason = _check_text(f"{where}: reason", reason, one_line=True)
         if not reason:
             raise RecordError(f"{pid}: a withdrawal needs a reason")
+        experimenter = _check_text(f"{where}: experimenter", experimenter, one_line=False)
+        self.root.mkdir(parents=True, exist_ok=True)
         with _exclusive_lock(self.root / ".ledger.lock"):
             if pid not in self.participant_ids():
                 raise RecordError(f"{pid} is not registered in {self.ledger_path}")
@@ -530,6 +612,12 @@ class ResultsRoot:
                 raise RecordError(f"{pid} withdrew already ({done.withdrawn_at}: {done.reason})")
             entry = Withdrawal(pid, utc_now(), reason, experimenter)
             _append_csv_row(self.withdrawals_path, WITHDRAWAL_COLUMNS, list(astuple(entry)))
+            back = self.withdrawals().get(pid)
+        if back != entry:
+            raise RecordError(
+                f"{where}: the withdrawal does not read back as written (read {back!r}); "
+                "check the file by hand"
+            )
         log.info("withdrew %s: %s", pid, reason)
         return entry
 

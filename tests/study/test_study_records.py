@@ -135,7 +135,9 @@ def test_torn_ledger_row(tmp_path):
     root.register("P03")
     assert root.participant_ids() == ["P01", "P03"]
     text = (tmp_path / "ledger.csv").read_text()
-    assert "P02,2025-01-01T00:00\nP03," in text  # the torn row is kept, ended, never merged
+    assert "P02" not in text and text.endswith("\n")  # never merged into the next row
+    # The torn bytes are kept beside the ledger, as they were.
+    assert (tmp_path / "ledger.csv.torn").read_text() == "P02,2025-01-01T00:00\n"
 
 
 def test_registration_interrupted_before_the_folder(tmp_path):
