@@ -442,9 +442,7 @@ def _check_text(where: str, value: Any, *, one_line: bool) -> str:
         text = " ".join(text.split())
     for ch in text:
         if unicodedata.category(ch) == "Cc":
-            raise RecordError(
-                f"{where}: holds the control character U+{ord(ch):04X}; not recorded"
-            )
+            raise RecordError(f"{where}: holds the control character U+{ord(ch):04X}; not recorded")
     return text
 
 
@@ -480,6 +478,14 @@ class ResultsRoot:
 
     def __repr__(self) -> str:
         return f"ResultsRoot({str(self.root)!r})"
+
+    @contextlib.contextmanager
+    def locked(self) -> Iterator[None]:
+        """The root's writer lock (across processes): hold it to change a file the whole root
+        shares (the ledgers, the export labels), one writer at a time."""
+        self.root.mkdir(parents=True, exist_ok=True)
+        with _exclusive_lock(self.root / ".ledger.lock"):
+            yield
 
     # ---- ledger ---------------------------------------------------------------------------
     def ledger(self) -> list[LedgerEntry]:

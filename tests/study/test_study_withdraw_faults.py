@@ -68,7 +68,9 @@ def test_a_torn_ledger_tail_is_set_aside_before_a_registration(tmp_path: Path) -
         f.write(b"P02,2026-12-21T10:00:00Z,bo")
     _register(root, "P03")
     assert root.participant_ids() == ["P01", "P03"]
-    assert (tmp_path / ("ledger.csv" + TORN_SUFFIX)).read_bytes() == b"P02,2026-12-21T10:00:00Z,bo\n"
+    assert (
+        tmp_path / ("ledger.csv" + TORN_SUFFIX)
+    ).read_bytes() == b"P02,2026-12-21T10:00:00Z,bo\n"
 
 
 def test_a_withdrawal_that_does_not_read_back_is_not_reported(tmp_path: Path, monkeypatch) -> None:
@@ -93,7 +95,9 @@ def test_undecodable_and_control_characters_are_refused_naming_the_field(tmp_pat
         root.withdraw("P01", bad_reason)
     msg = str(exc.value)
     assert "withdrawals.csv: P01: reason: not valid text (byte 0xff" in msg and "\n" not in msg
-    with pytest.raises(RecordError, match=r"P01: experimenter: holds the control character U\+000D"):
+    with pytest.raises(
+        RecordError, match=r"P01: experimenter: holds the control character U\+000D"
+    ):
         root.withdraw("P01", "left", "\r")
     with pytest.raises(RecordError, match="U\\+001B"):
         root.withdraw("P01", "left \x1b[2J")
@@ -108,9 +112,7 @@ def test_undecodable_and_control_characters_are_refused_naming_the_field(tmp_pat
 def test_the_cli_gives_one_line_for_a_reason_that_is_not_utf8(tmp_path: Path) -> None:
     root = ResultsRoot(tmp_path)
     _register(root, "P01")
-    code = (
-        "import sys; from app.cli import main; sys.exit(main(sys.argv[1:]))"
-    )
+    code = "import sys; from app.cli import main; sys.exit(main(sys.argv[1:]))"
     env = {**os.environ, "LC_ALL": "C.UTF-8", "PYTHONUTF8": "1"}
     proc = subprocess.run(
         [
