@@ -4,7 +4,8 @@ Why BIDS: a shared, validated layout with a machine-readable data dictionary (th
 sidecars) lets another lab read the study's data without our code, and ``bids-validator``
 checks it. The export reads the results root read-only (participant data are never changed)
 and writes a new folder through :func:`core.fsio.staged_dir`, so a crash or a full disk leaves
-no half-written dataset looking complete.
+no half-written dataset looking complete. The one file it keeps in the results root is the
+label file (below); ``--out`` inside the results root is refused.
 
 What is written (one session, ``ses-01``; file names follow BIDS entity order)::
 
@@ -27,7 +28,11 @@ tracking system: the torso IMU (LPMS-B2: torso inclination) and the headset with
 controllers (Quest 3S: head yaw, hand height and separation). Every signal is resampled by the
 run loop onto the 100 Hz simulation tick, so each file's first channel is the sample latency.
 
-Pseudonymity: participants are renumbered ``sub-01``, ``sub-02``... in ledger order; the
+Pseudonymity: participants are labelled ``sub-01``, ``sub-02``... in ledger order. A label
+is given once and kept in the results root (``bids-labels.json``, replaced atomically under the
+root's lock, :func:`subject_labels`), so every export of a study names a person by the same
+label: a participant who withdraws or cannot be read is left out and leaves a gap, and a
+number is never given again, not even when a label was removed from the file by hand. The
 original ids, run ids (they hold the time of day), experimenters, consent records, dates and
 file paths are never written. Ages above 89 are written as 89 (the HIPAA safe-harbour bin).
 Free-text comments may identify a person and are left out unless asked for. The key linking
@@ -53,7 +58,7 @@ from pathlib import Path
 from typing import Any
 
 from core.errors import LogError, SwarmStudyError
-from core.fsio import staged_dir
+from core.fsio import atomic_write_json, staged_dir
 from core.kinds import INTERFACES
 from sim.provenance import software_info
 from sim.runfolder import SAMPLES_NAME, RunFolder, read_run
@@ -71,10 +76,13 @@ from study.questionnaires import (
     SUSResponse,
     TLXResponse,
 )
-from study.records import Participant, ResultsRoot
+from study.records import Participant, RecordError, ResultsRoot, validate_participant_id
 
 log = logging.getLogger(__name__)
 
+LABELS_NAME = "bids-labels.json"  # in the results root: each participant's sub- label, kept
+LABELS_SCHEMA = 1
+_SUB_RE = re.compile(r"sub-([0-9]+)")
 BIDS_VERSION = "1.10.0"  # tracksys- (BIDS-Motion) needs 1.9 or later
 SESSION = "01"
 NA = "n/a"
@@ -406,7 +414,8 @@ def participants_dictionary() -> dict[str, Any]:
 
     return {
         "participant_id": {"Description": "Pseudonymous participant id (sub-01, sub-02... in "
-                           "the order of registration)."},
+                           "the order of registration, kept across exports; a missing number "
+                           "is a participant not in this export)."},
         "species": {"Description": "Binomial species name."},
         "age": {"Description": f"Age in years (ages above {MAX_AGE} are written as "
                 f"{MAX_AGE}).", "Units": "year"},
@@ -843,6 +852,11 @@ def _export_runs(
             continue
         try:
             rf = read_run(path)
+            if rf.torn:
+                problems.append(
+                    f"{p.id}: {step.id}: {' and '.join(rf.torn)} of {path.name} ended with a "
+                    "torn line (the writer was killed); exported without that line"
+                )
             key = (_course_label(rf, step), str(rf.meta.get("interface") or step.interface))
             run = counter.get(key, 0) + 1
             exported = _export_run(w, sub, step, rf, run, p.synthetic)
@@ -871,6 +885,81 @@ def _dataset_description(people: Sequence[Participant]) -> dict[str, Any]:
     }
 
 
+def _read_labels(path: Path) -> tuple[dict[str, str], int]:
+    """The labels kept in ``path`` ({} when there is none yet) and the highest number ever
+    given; BidsError naming the file and the key when the file is not what it should be."""
+    try:
+        data = json.loads(path.read_bytes().decode("utf-8"))
+    except FileNotFoundError:
+        return {}, 0
+    except (OSError, UnicodeDecodeError, ValueError) as exc:
+        raise BidsError(
+            f"{path}: cannot be read ({exc}); it keeps the sub- labels, fix it"
+        ) from exc
+    if not isinstance(data, dict) or data.get("schema") != LABELS_SCHEMA:
+        raise BidsError(f"{path}: schema: expected {LABELS_SCHEMA}")
+    labels, top = data.get("labels"), data.get("highest")
+    if not isinstance(labels, dict):
+        raise BidsError(f"{path}: labels: expected an object of participant id -> sub- label")
+    if isinstance(top, bool) or not isinstance(top, int) or top < 0:
+        raise BidsError(f"{path}: highest: expected the highest number given, got {top!r}")
+    seen: dict[int, str] = {}
+    for pid, label in labels.items():
+        try:
+            validate_participant_id(pid)
+        except RecordError as exc:
+            raise BidsError(f"{path}: labels.{pid}: {exc}") from None
+        m = _SUB_RE.fullmatch(label) if isinstance(label, str) else None
+        if m is None:
+            raise BidsError(f"{path}: labels.{pid}: expected sub-<digits>, got {label!r}")
+        n = int(m.group(1))
+        if n in seen:
+            raise BidsError(f"{path}: labels.{pid}: {label} is {seen[n]}'s label too")
+        seen[n] = pid
+    return dict(labels), max([top, *seen])
+
+
+def subject_labels(results: ResultsRoot) -> dict[str, str]:
+    """The ``sub-`` label of every participant of the ledger (module docstring): the ones in
+    the results root's label file, and for a participant without one the next number never
+    given, in ledger order; the file is replaced atomically when labels were added."""
+    path = results.root / LABELS_NAME
+    labels, _ = _read_labels(path)
+    if all(pid in labels for pid in results.participant_ids()):
+        return labels  # nothing to add: the root is only read (it may be read-only)
+    with results.locked():
+        labels, top = _read_labels(path)  # again, under the lock: another export may have added
+        new = [pid for pid in results.participant_ids() if pid not in labels]
+        if new:
+            for pid in new:
+                top += 1
+                labels[pid] = f"sub-{top:02d}"
+            data = {
+                "schema": LABELS_SCHEMA,
+                "about": "The BIDS subject label of each participant (swarm-study export-bids): "
+                "given once, kept across exports, never given again. The key to the "
+                "pseudonyms: keep it out of any dataset you share.",
+                "highest": top,
+                "labels": labels,
+            }
+            try:
+                atomic_write_json(path, data)
+            except OSError as exc:
+                raise BidsError(
+                    f"{path}: cannot record the new sub- labels ({exc.strerror or exc})"
+                ) from exc
+            log.info("%s: labels given to %s", path, ", ".join(new))
+    return labels
+
+
+def check_out_path(root: Path | str, out: Path | str) -> None:
+    """Refuse an output folder that is the results root or inside it (an export must never
+    write among the participants' data)."""
+    root_r, out_r = Path(root).resolve(), Path(out).resolve()
+    if out_r == root_r or root_r in out_r.parents:
+        raise BidsError(f"{out}: inside the results root {root}; choose an --out folder outside it")
+
+
 def export_bids(
     root: Path | str,
     out: Path | str,
@@ -884,11 +973,13 @@ def export_bids(
     practice of each block. A participant or run that cannot be read is left out and named in
     :attr:`BidsExport.problems` (the rest is exported)."""
     out = Path(out)
+    check_out_path(root, out)
     if out.exists() and (not out.is_dir() or any(out.iterdir())):
         raise BidsError(f"{out} exists and is not an empty folder; choose a new --out folder")
     results = ResultsRoot(root)
     if not results.ledger_path.exists():
         raise BidsError(f"{results.ledger_path}: missing; {root} is not a results root")
+    labels = subject_labels(results)
     problems: list[str] = []
     people: list[Participant] = []
     for entry in results.listing():
@@ -902,8 +993,7 @@ def export_bids(
             problems.append(f"{entry.pid}: not exported: {entry.problem}")
             continue
         people.append(entry.participant)
-    width = max(2, len(str(len(people))))
-    subjects = {p.id: f"sub-{i:0{width}d}" for i, p in enumerate(people, start=1)}
+    subjects = {p.id: labels[p.id] for p in people}
     kinds = {RECORDED_RUN} | ({PRACTICE_RUN, FREE_PRACTICE} if include_practice else set())
     result = BidsExport(out=out, subjects=subjects, problems=problems)
     try:

@@ -14,7 +14,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="export a results root as a BIDS dataset (beh, motion, phenotype)",
         description="Writes a BIDS dataset (pseudonymous sub-01... labels; the sidecars are the "
         "data dictionary) from the results root. Withdrawn participants are left out; the "
-        "results root is only read.",
+        "results root is only read, but for bids-labels.json, which keeps each participant's "
+        "sub- label across exports.",
     )
     p.add_argument("root", type=Path, help="results root (the folder with ledger.csv)")
     p.add_argument("--out", required=True, type=Path, help="output folder (new or empty)")

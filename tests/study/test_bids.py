@@ -295,10 +295,10 @@ def test_withdrawn_and_unreadable_participants_are_left_out(tiny_root, tmp_path)
         pytest.skip("the ledger has no withdrawals yet")
     withdraw("P07", "changed their mind", experimenter=EXPERIMENTER)
     res = export_bids(tiny_root.root, tmp_path / "bids")
-    assert res.subjects == {"P09": "sub-01"}
+    assert res.subjects == {"P09": "sub-02"}  # its label, whoever else is exported
     part = _tsv(tmp_path / "bids/participants.tsv")
-    assert part["participant_id"].tolist() == ["sub-01"]
-    assert not (tmp_path / "bids/sub-02").exists()
+    assert part["participant_id"].tolist() == ["sub-02"]
+    assert not (tmp_path / "bids/sub-01").exists()
     assert "changed their mind" not in _all_text(tmp_path / "bids")
 
 
