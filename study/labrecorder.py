@@ -6,8 +6,10 @@ Two ways, chosen by the lab settings' ``[labrecorder]`` table (``mode``):
   statically linked liblsl) is started for each run with the query ``true()``, so it records
   every stream it sees on the lab network (the study's own and the lab's EEG, eye tracker, ...),
   and stopped after the run by the newline it waits for on stdin, which makes it write the
-  footers and close the file. :class:`BundledRecorder` drives the process; it never leaks it
-  (:meth:`BundledRecorder.close` kills a recorder that does not finish).
+  footers and close the file. :class:`BundledRecorder` drives the process; it never leaks it:
+  the recorder runs in a process group of its own (:mod:`core.procgroup`), and
+  :meth:`BundledRecorder.close` kills the whole group, so a program the recorder started that
+  holds its output open ends with it, and a start never waits past ``wait_s`` for it.
 * ``remote``: a lab's running LabRecorder app with "EnableRCS" on is driven through its
   remote-control socket (TCP, port 22345 by default): ``select all``, ``filename {root:...}
   {template:...}``, ``start`` and later ``stop`` (LabRecorder README, "Remote Control"; the app
@@ -47,6 +49,7 @@ from typing import Any
 
 from core.config import check_number
 from core.errors import ConfigError
+from core.procgroup import group_options, kill_group
 from devices.base import DeviceError
 from study.lsl import LslOutlets
 
@@ -59,6 +62,8 @@ TEMPLATE_FIELDS = ("participant", "session", "task", "acquisition", "run")
 STARTED = "Started data collection for stream "
 RECORDING = "Starting the recording"  # printed once the streams to record are chosen
 STOP_TIMEOUT_S = 30.0  # LabRecorderCLI joins threads that sleep up to 5 s (its offset interval)
+KILL_WAIT_S = 5.0  # a killed group's leader is reaped within this (SIGKILL cannot be refused)
+READER_JOIN_S = 1.0  # the output reader ends at once when the killed group's pipe closes
 
 
 class RecorderError(DeviceError):
@@ -242,6 +247,7 @@ class BundledRecorder:
             stderr=subprocess.STDOUT,
             text=True,
             env=self.env,
+            **group_options(),
         )
         self._reader = threading.Thread(
             target=self._read,
@@ -303,6 +309,7 @@ class BundledRecorder:
             raise RecorderError(
                 f"labrecorder: LabRecorderCLI did not finish {self.path} in {timeout_s:g} s"
             ) from None
+        kill_group(proc)  # anything it started and left behind
         self._cleanup()
         if self.returncode != 0:
             tail = " | ".join(self.lines[-5:])
@@ -311,26 +318,40 @@ class BundledRecorder:
             )
 
     def close(self) -> None:
-        """Kill a recorder still running (a finalizer: never leaves a process behind)."""
+        """Kill a recorder still running, with its whole process group (a finalizer: never
+        leaves a process behind, and returns in a few seconds at most)."""
         proc = self.process
         if proc is None:
             return
-        if proc.poll() is None:
-            proc.kill()
-        with contextlib.suppress(subprocess.TimeoutExpired):
-            self.returncode = proc.wait(10.0)
+        kill_group(proc)
+        try:
+            self.returncode = proc.wait(KILL_WAIT_S)
+        except subprocess.TimeoutExpired:
+            log.error("labrecorder: process %d did not end after it was killed", proc.pid)
         self._cleanup()
 
     def _cleanup(self) -> None:
         proc = self.process
         if proc is None:
             return
-        if self._reader is not None:
-            self._reader.join(5.0)
-        for f in (proc.stdin, proc.stdout):
-            if f is not None:
-                with contextlib.suppress(OSError):
-                    f.close()
+        reader = self._reader
+        if reader is not None:
+            reader.join(READER_JOIN_S)
+        if proc.stdin is not None:
+            with contextlib.suppress(OSError):
+                proc.stdin.close()
+        if reader is not None and reader.is_alive():
+            # A process outside the recorder's group holds its output open. Closing the pipe
+            # now would wait for the reader's read to return: it is left to the (daemon)
+            # reader, which ends when that process closes the pipe.
+            log.warning(
+                "labrecorder: the output of process %d is still held open by another process",
+                proc.pid,
+            )
+            return
+        if proc.stdout is not None:
+            with contextlib.suppress(OSError):
+                proc.stdout.close()
 
 
 class RemoteRecorder:
@@ -431,8 +452,11 @@ class RunRecording:
         return str(Path(self.folder) / self.name)
 
     def start(self, outlets: LslOutlets) -> None:
+        """Start the recording and wait until it has subscribed to every stream: ``wait_s``
+        in all (the recorder's start and the subscriptions share it)."""
         self.streams = outlets.streams()
         s = self.settings
+        deadline = time.monotonic() + s.wait_s
         try:
             if s.mode == "bundled":
                 self.bundled = self.bundled or BundledRecorder()
@@ -441,7 +465,7 @@ class RunRecording:
                 self.remote = self.remote or RemoteRecorder(s.host, s.port)
                 self.remote.start(self.name, self.folder)
             self.started = True
-            self.missing = outlets.wait_for_consumers(s.wait_s)
+            self.missing = outlets.wait_for_consumers(max(0.0, deadline - time.monotonic()))
             if self.missing:
                 log.error(
                     "labrecorder: not subscribed to %s after %g s; they may be missing from %s",

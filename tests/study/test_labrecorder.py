@@ -187,7 +187,8 @@ def test_remote_control_sends_select_filename_start_and_stop(scripted) -> None:
         b"start\n"
         b"stop\n"
     )
-    assert slept == [0.75] and outlets.waited == [20.0]
+    # The subscriptions get what the start left of wait_s (20 s): the start never waits past it.
+    assert slept == [0.75] and len(outlets.waited) == 1 and 0.0 <= outlets.waited[0] <= 20.0
     d = rec.describe()
     assert d["recorded"] is True and d["mode"] == "remote" and "error" not in d
     assert d["host"] == f"127.0.0.1:{lr.port}"
