@@ -4,6 +4,13 @@ JSON is written strictly: NaN and infinity are refused (:class:`NonFiniteJSONErr
 field) instead of written as the bare ``NaN`` token that is not JSON. The data contract has no
 field where a missing number is silently a NaN: a value that may be missing is ``null`` in the
 data the caller builds, so a NaN reaching a writer is a bug upstream, and it fails loudly there.
+
+File modes: every file is created with mode ``0o666`` less the process's umask
+(:data:`NEW_FILE_MODE`), as ``open()`` and other programs create theirs, the atomically
+replaced ones included (a :func:`tempfile.mkstemp` file would be ``0o600`` whatever the umask,
+so another account's analysis or backup would miss exactly the state files). Folders get
+``0o777`` less the umask. The umask of the account that runs the console decides who else may
+read the data: ``022`` lets every account read it, ``077`` only the owner.
 """
 
 from __future__ import annotations
@@ -12,6 +19,7 @@ import contextlib
 import json
 import math
 import os
+import secrets
 import shutil
 import sys
 import tempfile
@@ -36,6 +44,7 @@ MOVEFILE_REPLACE_EXISTING = 0x1
 MOVEFILE_WRITE_THROUGH = 0x8
 _WIN_TRANSIENT = (5, 32)  # ERROR_ACCESS_DENIED, ERROR_SHARING_VIOLATION
 REPLACE_RETRY_S = 1.0
+NEW_FILE_MODE = 0o666  # less the umask (module docstring)
 
 
 def fsync_dir(path: Path) -> None:
@@ -113,7 +122,7 @@ def atomic_write_text(path: Path, text: str) -> None:
     """Replace ``path`` with ``text`` atomically: a reader sees the old or the new file, never half."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    fd, tmp = new_temp_file(path)
     try:
         with os.fdopen(fd, "w", encoding="utf-8", newline="\n") as f:
             f.write(text)
@@ -124,6 +133,20 @@ def atomic_write_text(path: Path, text: str) -> None:
         with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
         raise
+
+
+def new_temp_file(path: Path) -> tuple[int, str]:
+    """A new hidden file beside ``path`` (``.<name>.<random>.tmp``), open for writing: its
+    descriptor and name. Created with :data:`NEW_FILE_MODE` less the umask, so the file that
+    replaces ``path`` has the mode any new file gets (module docstring)."""
+    flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_BINARY", 0)
+    for _ in range(100):
+        tmp = os.path.join(path.parent, f".{path.name}.{secrets.token_hex(6)}.tmp")
+        try:
+            return os.open(tmp, flags, NEW_FILE_MODE), tmp
+        except FileExistsError:
+            continue
+    raise FileExistsError(f"{path}: no free temporary name beside it")
 
 
 def dumps_json(data: Any, what: str = "<json>", **kw: Any) -> str:

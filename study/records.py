@@ -63,7 +63,13 @@ from typing import Any
 import numpy as np
 
 from core.errors import ConfigError, SwarmStudyError
-from core.fsio import atomic_write_json, fsync_dir, new_unique_dir, write_new_json
+from core.fsio import (
+    NEW_FILE_MODE,
+    atomic_write_json,
+    fsync_dir,
+    new_unique_dir,
+    write_new_json,
+)
 from core.kinds import RunOutcome, other_interface
 from sim.logger import utc_now
 from sim.provenance import software_info
@@ -134,7 +140,7 @@ def _compact_utc() -> str:
 @contextlib.contextmanager
 def _exclusive_lock(path: Path) -> Iterator[None]:
     """An advisory lock on ``path`` across processes (fcntl on POSIX, msvcrt on Windows)."""
-    fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    fd = os.open(path, os.O_RDWR | os.O_CREAT, NEW_FILE_MODE)
     try:
         if sys.platform == "win32":
             import msvcrt
@@ -240,7 +246,7 @@ def _acquire_writer_lock(folder: Path, pid: str) -> _WriterLock:
         if lk is not None and lk.held:
             lk.refs += 1
             return lk
-        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, NEW_FILE_MODE)
         try:
             if not _try_os_lock(fd):
                 holder = _describe_holder(_read_lock_text(path))
@@ -407,7 +413,7 @@ def _append_csv_row(path: Path, header: tuple[str, ...], row: list[Any]) -> None
     data = buf.getvalue().encode("utf-8")
     created = not path.exists()
     # Not "a+b": a file opened for appending cannot be cut on every system.
-    fd = os.open(path, os.O_RDWR | os.O_CREAT | getattr(os, "O_BINARY", 0), 0o666)
+    fd = os.open(path, os.O_RDWR | os.O_CREAT | getattr(os, "O_BINARY", 0), NEW_FILE_MODE)
     with os.fdopen(fd, "r+b") as f:
         _set_aside_torn_tail(f, path)
         f.seek(0, os.SEEK_END)
