@@ -10,7 +10,9 @@ spread of the captured signal over the window stays below a threshold (the angle
 orientation from the window's mean orientation; the peak-to-peak head yaw, separation or
 height). A capture runs from the press of Capture on (:class:`CaptureAttempt`): the first steady
 window whose samples all come at or after the press, so a pose asked for and captured at once
-is the new posture, not the one held before it. The neutral torso pose defines the IMU orientation offset, the neutral head pose the
+is the new posture, not the one held before it. The press is a time on the samples' clock; for
+a feed without a clock :func:`press_after` takes it from what the feed held at the press, so
+only samples that arrive after it count. The neutral torso pose defines the IMU orientation offset, the neutral head pose the
 yaw reference psi0. :meth:`Calibration.ranges` derives the extremes and neutrals,
 :meth:`CalibrationRanges.check` rejects an unusable calibration with a message naming the pose,
 and :meth:`CalibrationRanges.spans` gives the spans of the paper's Table I. A calibration goes
@@ -234,6 +236,20 @@ def capture_pose(
 
 WINDOW_SLIDE_S = 0.1  # a window that is not steady: the next one starts this much later
 MAX_WINDOWS_PER_OFFER = 40  # bounds the work of one offer (a backlog is worked off in turns)
+
+
+def press_after(held: Sequence[PoseSample]) -> float:
+    """The press of Capture on the samples' clock for a feed that has no clock: just after the
+    newest sample it held at the press, so only samples that arrive after the press count
+    (``-inf`` when it held none: every sample offered later arrived after the press).
+
+    ``held`` must span at least as far back as the samples a :class:`CaptureAttempt` is then
+    offered: a sample older than what was asked for at the press would count as new. (Asking
+    for one window's worth at the press, a feed silent for longer than a window gave nothing,
+    and the capture took a steady window from seconds before the click.)"""
+    if not held:
+        return -math.inf
+    return math.nextafter(max(float(s.t) for s in held), math.inf)
 
 
 class CaptureAttempt:

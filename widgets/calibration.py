@@ -11,7 +11,8 @@ captured already. A capture runs from the press on (:class:`devices.calibration.
 only samples at or after the press count, windows are tried in turn from there until one is
 steady, and the page says "Capturing" with the part of the window gathered until it is recorded,
 or gives up with the reason after ``capture_timeout_s``. The press time is the feed's ``now()``
-when it has one (the clock of its samples), else just after its newest sample at the press.
+when it has one (the clock of its samples), else just after the newest sample it holds at the
+press, so only samples that arrive after the click count.
 Any pose can be redone from the list at the left. The summary page shows the spans of the
 paper's Table I for this participant next to the paper's figures, the derived ranges and the
 validation error (naming the pose to redo); **Save** emits ``saved(dict)`` with the calibration
@@ -57,6 +58,7 @@ from devices.calibration import (
     CaptureAttempt,
     Pose,
     capture_pose,
+    press_after,
     wrap_deg,
 )
 from devices.history import HISTORY_S
@@ -425,12 +427,11 @@ class CalibrationWizard(QWidget):
 
     def _press_time(self, signal: str) -> float:
         """The press, on the clock of the samples: the feed's ``now()``, else just after the
-        newest sample it holds (every later sample arrived after the press)."""
+        newest sample it holds over the span the capture reads (:func:`press_after`)."""
         now = getattr(self.feed, "now", None)
         if callable(now):
             return float(now())
-        recent = self.feed.samples(signal, self.calibration.settings.window_s)
-        return math.nextafter(float(recent[-1].t), math.inf) if recent else -math.inf
+        return press_after(self.feed.samples(signal, HISTORY_S))
 
     def _show_capturing(self, page: PosePage, attempt: CaptureAttempt) -> None:
         window_s = self.calibration.settings.window_s
