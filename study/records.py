@@ -489,7 +489,6 @@ class ResultsRoot:
     def locked(self) -> Iterator[None]:
         """The root's writer lock (across processes): hold it to change a file the whole root
         shares (the ledgers, the export labels), one writer at a time."""
-        self.root.mkdir(parents=True, exist_ok=True)
         with _exclusive_lock(self.root / ".ledger.lock"):
             yield
 
@@ -615,7 +614,8 @@ class ResultsRoot:
         if not reason:
             raise RecordError(f"{pid}: a withdrawal needs a reason")
         experimenter = _check_text(f"{where}: experimenter", experimenter, one_line=False)
-        self.root.mkdir(parents=True, exist_ok=True)
+        if not self.ledger_path.exists():
+            raise RecordError(f"{self.ledger_path}: missing; {self.root} is not a results root")
         with _exclusive_lock(self.root / ".ledger.lock"):
             if pid not in self.participant_ids():
                 raise RecordError(f"{pid} is not registered in {self.ledger_path}")

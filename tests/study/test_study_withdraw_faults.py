@@ -136,3 +136,10 @@ def test_the_cli_gives_one_line_for_a_reason_that_is_not_utf8(tmp_path: Path) ->
     assert len(err.splitlines()) == 1 and "Traceback" not in err, err
     assert "participants: error:" in err and "reason: not valid text (byte 0xff" in err
     assert root.withdrawals() == {}
+
+
+def test_a_withdrawal_in_a_folder_that_is_no_results_root_writes_nothing(tmp_path: Path) -> None:
+    nowhere = tmp_path / "typo"
+    with pytest.raises(RecordError, match=r"ledger\.csv: missing; .* is not a results root"):
+        ResultsRoot(nowhere).withdraw("P01", "left")
+    assert not nowhere.exists()
