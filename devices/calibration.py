@@ -31,7 +31,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from core.angles import wrap_deg
-from core.config import config_from_dict, reject_unknown
+from core.config import from_table
 from core.errors import ConfigError, SwarmStudyError
 from core.fsio import atomic_write_json
 from devices.base import ControllerSample, HeadSample, ImuSample
@@ -104,7 +104,7 @@ class CaptureSettings:
     def __post_init__(self) -> None:
         for f in dataclasses.fields(self):
             v = getattr(self, f.name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0:
+            if not v > 0:
                 raise ConfigError(f"calibration.{f.name}", f"must be a positive number, got {v!r}")
 
     def max_spread(self, signal: str) -> float:
@@ -140,31 +140,21 @@ class PoseCapture:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any], where: str) -> PoseCapture:
-        try:
-            pose = data["pose"]
-            raw = data["value"]
-            spread, n = float(data["spread"]), int(data["n"])
-            t0, t1 = float(data["t_start"]), float(data["t_end"])
-        except KeyError as exc:
-            raise ConfigError(f"{where}.{exc.args[0]}", "missing") from None
-        except (TypeError, ValueError) as exc:
-            raise ConfigError(where, f"malformed capture ({exc})") from None
+        cap = from_table(cls, data, where)
+        pose, value = cap.pose, cap.value
         if pose not in _POSE_BY_ID:
             raise ConfigError(f"{where}.pose", f"unknown pose {pose!r}")
-        if _POSE_BY_ID[pose].signal == "torso":
-            if not isinstance(raw, list) or len(raw) != 4:
-                raise ConfigError(f"{where}.value", "a torso pose holds a quaternion [w, x, y, z]")
-            quat = (float(raw[0]), float(raw[1]), float(raw[2]), float(raw[3]))
-            value: float | tuple[float, float, float, float] = quat
+        if (_POSE_BY_ID[pose].signal == "torso") != isinstance(value, tuple):
+            raise ConfigError(
+                f"{where}.value",
+                "a torso pose holds a quaternion [w, x, y, z], any other one number",
+            )
+        if isinstance(value, tuple):
             try:
-                rotation_from_wxyz(quat)
+                rotation_from_wxyz(value)
             except ValueError as exc:
                 raise ConfigError(f"{where}.value", str(exc)) from None
-        else:
-            if isinstance(raw, bool) or not isinstance(raw, (int, float)) or not math.isfinite(raw):
-                raise ConfigError(f"{where}.value", f"must be a finite number, got {raw!r}")
-            value = float(raw)
-        return cls(pose, value, spread, n, t0, t1)
+        return cap
 
 
 def _signal_values(signal: str, samples: Sequence[Any], pose: str) -> list[Any]:
@@ -379,26 +369,9 @@ class CalibrationRanges:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> CalibrationRanges:
-        reject_unknown(cls, data, "ranges")
-        kwargs: dict[str, Any] = {}
-        for f in dataclasses.fields(cls):
-            if f.name not in data:
-                if f.default is dataclasses.MISSING:
-                    raise ConfigError(f"ranges.{f.name}", "missing")
-                continue
-            v = data[f.name]
-            if f.name == "neutral_wxyz":
-                if not isinstance(v, list) or len(v) != 4:
-                    raise ConfigError("ranges.neutral_wxyz", "must be [w, x, y, z]")
-                kwargs[f.name] = tuple(float(x) for x in v)
-            elif f.name == "forward_axis":
-                parse_axis(v, "ranges.forward_axis")
-                kwargs[f.name] = v
-            else:
-                if isinstance(v, bool) or not isinstance(v, (int, float)):
-                    raise ConfigError(f"ranges.{f.name}", f"must be a number, got {v!r}")
-                kwargs[f.name] = float(v)
-        return cls(**kwargs)
+        ranges = from_table(cls, data, "ranges")
+        parse_axis(ranges.forward_axis, "ranges.forward_axis")
+        return ranges
 
 
 _RANGE_POSE = {
@@ -415,6 +388,19 @@ _RANGE_POSE = {
     "h0": "height_neutral",
     "h_max": "height_max",
 }
+
+
+@dataclass(frozen=True)
+class CalibrationFile:
+    """The shape of ``calibration.json`` (:meth:`Calibration.to_dict`); each pose is checked
+    by :meth:`PoseCapture.from_dict`, the derived ``ranges`` and ``spans`` are derived again."""
+
+    schema: int
+    forward_axis: str = "+z"
+    settings: CaptureSettings = field(default_factory=CaptureSettings)
+    poses: tuple[dict[str, Any], ...] = ()
+    ranges: dict[str, Any] = field(default_factory=dict)
+    spans: dict[str, Any] = field(default_factory=dict)
 
 
 @dataclass
@@ -511,21 +497,12 @@ class Calibration:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> Calibration:
-        if not isinstance(data, dict):
-            raise ConfigError("calibration", "must be a JSON object")
-        if data.get("schema") != SCHEMA:
-            raise ConfigError("schema", f"expected {SCHEMA}, got {data.get('schema')!r}")
-        settings_raw = data.get("settings", {})
-        if not isinstance(settings_raw, dict):
-            raise ConfigError("settings", "must be an object")
-        settings = config_from_dict(CaptureSettings, settings_raw, "settings")
-        cal = cls(forward_axis=data.get("forward_axis", "+z"), settings=settings)
-        poses = data.get("poses", [])
-        if not isinstance(poses, list):
-            raise ConfigError("poses", "must be a list")
-        for i, item in enumerate(poses):
-            if not isinstance(item, dict):
-                raise ConfigError(f"poses[{i}]", "must be an object")
+        doc = from_table(CalibrationFile, data)
+        if doc.schema != SCHEMA:
+            raise ConfigError("schema", f"expected {SCHEMA}, got {doc.schema!r}")
+        parse_axis(doc.forward_axis, "forward_axis")
+        cal = cls(forward_axis=doc.forward_axis, settings=doc.settings)
+        for i, item in enumerate(doc.poses):
             cap = PoseCapture.from_dict(item, f"poses[{i}]")
             if cap.pose in cal.captures:
                 raise ConfigError(f"poses[{i}].pose", f"{cap.pose} appears twice")

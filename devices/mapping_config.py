@@ -7,9 +7,21 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Any
 
-from core.config import check_number, config_from_dict
+from core.config import from_table
 from core.errors import ConfigError
 from sim.config import V_MAX, YAW_RATE_MAX
+
+
+def _positive(prefix: str, obj: object, names: tuple[str, ...]) -> None:
+    for name in names:
+        if not getattr(obj, name) > 0:
+            raise ConfigError(f"{prefix}.{name}", f"must be > 0, got {getattr(obj, name)!r}")
+
+
+def _nonneg(prefix: str, obj: object, names: tuple[str, ...]) -> None:
+    for name in names:
+        if not getattr(obj, name) >= 0:
+            raise ConfigError(f"{prefix}.{name}", f"must be >= 0, got {getattr(obj, name)!r}")
 
 
 @dataclass(frozen=True)
@@ -25,24 +37,19 @@ class BodyMappingConfig:
 
     def __post_init__(self) -> None:
         p = "body_mapping"
-        for name in ("gain_velocity", "gain_yaw", "torso_length_m"):
-            check_number(f"{p}.{name}", getattr(self, name), positive=True)
-        for name in (
-            "deadzone_torso_deg",
-            "deadzone_height_m",
-            "deadzone_yaw_deg",
-            "smoothing_tau_s",
-        ):
-            check_number(f"{p}.{name}", getattr(self, name), nonneg=True)
-        if not isinstance(self.hand_height_relative_to_torso, bool):
-            raise ConfigError(f"{p}.hand_height_relative_to_torso", "must be true or false")
+        _positive(p, self, ("gain_velocity", "gain_yaw", "torso_length_m"))
+        _nonneg(
+            p,
+            self,
+            ("deadzone_torso_deg", "deadzone_height_m", "deadzone_yaw_deg", "smoothing_tau_s"),
+        )
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> BodyMappingConfig:
-        return config_from_dict(cls, data, "body_mapping")
+        return from_table(cls, data, "body_mapping")
 
 
 @dataclass(frozen=True)
@@ -54,10 +61,9 @@ class TransmitterMappingConfig:
 
     def __post_init__(self) -> None:
         p = "transmitter_mapping"
-        for name in ("gain_velocity", "gain_yaw"):
-            check_number(f"{p}.{name}", getattr(self, name), positive=True)
+        _positive(p, self, ("gain_velocity", "gain_yaw"))
+        _nonneg(p, self, ("deadzone", "throttle_deadzone"))
         for name in ("deadzone", "throttle_deadzone"):
-            check_number(f"{p}.{name}", getattr(self, name), nonneg=True)
             if getattr(self, name) >= 0.5:
                 raise ConfigError(f"{p}.{name}", "must be < 0.5 of the half travel")
 
@@ -66,4 +72,4 @@ class TransmitterMappingConfig:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> TransmitterMappingConfig:
-        return config_from_dict(cls, data, "transmitter_mapping")
+        return from_table(cls, data, "transmitter_mapping")

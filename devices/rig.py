@@ -46,7 +46,7 @@ from typing import Any, Protocol, cast
 
 import numpy as np
 
-from core.config import config_from_dict
+from core.config import from_table
 from core.errors import ConfigError
 from core.kinds import Interface
 from devices.base import (
@@ -169,7 +169,7 @@ class DeviceConfig:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> DeviceConfig:
-        return config_from_dict(cls, data, "devices")
+        return from_table(cls, data, "devices")
 
     def replace(self, **changes: Any) -> DeviceConfig:
         return dataclasses.replace(self, **changes)

@@ -49,6 +49,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
+from core.config import from_table
 from core.errors import ConfigError
 from devices.base import DeviceError, DeviceUnavailable, TransmitterSample
 from devices.drops import Drops
@@ -158,6 +159,7 @@ class Sticks:
 
 
 CONTROLS = ("forward", "lateral", "throttle", "yaw", "knob")
+_AXIS = {"document_type": int | str}
 
 
 @dataclass(frozen=True)
@@ -167,11 +169,12 @@ class ChannelMap:
     The default is the radio's default model template, RETA (see the module docstring): axis i
     carries channel i + 1. The knob default assumes S2 is mixed onto channel 5."""
 
-    forward: int = 1  # Y  = channel 2, elevator
-    lateral: int = 3  # Rx = channel 4, aileron
-    throttle: int = 2  # Z  = channel 3, throttle
-    yaw: int = 0  # X  = channel 1, rudder
-    knob: int = 4  # Ry = channel 5, S2 once the lab mixes it there
+    # Each axis is its index or its name in a settings file (AXIS_NAMES; stored as the index).
+    forward: int = field(default=1, metadata=_AXIS)  # Y  = channel 2, elevator
+    lateral: int = field(default=3, metadata=_AXIS)  # Rx = channel 4, aileron
+    throttle: int = field(default=2, metadata=_AXIS)  # Z  = channel 3, throttle
+    yaw: int = field(default=0, metadata=_AXIS)  # X  = channel 1, rudder
+    knob: int = field(default=4, metadata=_AXIS)  # Ry = channel 5, S2 once the lab mixes it there
     invert: tuple[str, ...] = ()
     mode: int = 2  # stick mode, recorded with the run; the channel outputs follow the mixer
 
@@ -182,7 +185,7 @@ class ChannelMap:
                 if v not in AXIS_NAMES:
                     raise ConfigError(f"transmitter.channels.{name}", f"unknown axis {v!r}")
                 object.__setattr__(self, name, AXIS_NAMES.index(v))
-            elif not isinstance(v, int) or not 0 <= v < 8:
+            elif not 0 <= v < 8:
                 raise ConfigError(f"transmitter.channels.{name}", f"must be an axis 0-7, got {v!r}")
         used = [getattr(self, n) for n in CONTROLS]
         if len(set(used)) != len(used):
@@ -195,14 +198,7 @@ class ChannelMap:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> ChannelMap:
-        known = {*CONTROLS, "invert", "mode"}
-        bad = set(data) - known
-        if bad:
-            raise ConfigError(f"transmitter.channels.{sorted(bad)[0]}", "unknown setting")
-        data = dict(data)
-        if "invert" in data:
-            data["invert"] = tuple(data["invert"])
-        return cls(**data)
+        return from_table(cls, data, "transmitter.channels")
 
     def to_dict(self) -> dict[str, Any]:
         d: dict[str, Any] = {n: AXIS_NAMES[getattr(self, n)] for n in CONTROLS}

@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from core.config import config_from_dict
+from core.config import from_table
 from core.errors import ConfigError
 
 # Command limits of the shared command space (DESIGN.md section 4).
@@ -51,10 +51,6 @@ class FlockingParams:
     lattice_scale: float = 7.0  # m, alpha terms are evaluated as if rho* were this (0: off)
 
     def validate(self) -> None:
-        for f in dataclasses.fields(self):
-            value = getattr(self, f.name)
-            if not isinstance(value, (int, float)) or value != value:
-                raise ConfigError(f"flocking.{f.name}", f"must be a number, got {value!r}")
         if not self.epsilon > 0:
             raise ConfigError("flocking.epsilon", "must be > 0")
         for name in ("h_alpha", "h_beta"):
@@ -88,7 +84,7 @@ class SimConfig:
         self.validate()
 
     def validate(self) -> None:
-        if not isinstance(self.n_agents, int) or not 1 <= self.n_agents <= 5000:
+        if not 1 <= self.n_agents <= 5000:
             raise ConfigError("n_agents", f"must be an integer in [1, 5000], got {self.n_agents!r}")
         if not 0.0005 <= self.dt <= 0.1:
             raise ConfigError("dt", f"must be in [0.0005, 0.1] s, got {self.dt!r}")
@@ -113,4 +109,4 @@ class SimConfig:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> SimConfig:
-        return config_from_dict(cls, data, "", nested={"flocking": FlockingParams})
+        return from_table(cls, data)

@@ -47,7 +47,7 @@ from typing import TYPE_CHECKING, Any, cast
 import moderngl
 import numpy as np
 
-from core.config import config_from_dict
+from core.config import from_table
 from core.errors import ConfigError
 from core.kinds import AgentStatus
 from sim.camera import EyeFov, EyePose, head_to_world, projection_matrix, rigid_inverse
@@ -101,14 +101,11 @@ class RenderSettings:
 
     def __post_init__(self) -> None:
         def number(name: str) -> float:
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-                raise ConfigError(f"render.{name}", f"must be a finite number, got {v!r}")
-            return float(v)
+            return float(getattr(self, name))
 
         for name in ("width", "height"):
             v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or not 16 <= v <= 8192:
+            if not 16 <= v <= 8192:
                 raise ConfigError(f"render.{name}", f"must be an integer in [16, 8192], got {v!r}")
         if not 1.0 <= number("fps") <= 240.0:
             raise ConfigError("render.fps", f"must be in [1, 240] Hz, got {self.fps!r}")
@@ -129,7 +126,7 @@ class RenderSettings:
     @classmethod
     def from_mapping(cls, data: Mapping[str, Any]) -> RenderSettings:
         """Build from a config table; unknown keys raise ConfigError naming them."""
-        return config_from_dict(cls, dict(data), "render")
+        return from_table(cls, dict(data), "render")
 
     @property
     def size(self) -> tuple[int, int]:

@@ -45,7 +45,6 @@ from importlib.resources import files
 from pathlib import Path, PurePosixPath
 from typing import Any
 
-from core.config import check_number
 from core.errors import ConfigError
 from devices.base import DeviceError
 from study.lsl import LslOutlets
@@ -58,6 +57,7 @@ DEFAULT_TEMPLATE = "sub-{participant}_ses-{session}_task-{task}_acq-{acquisition
 TEMPLATE_FIELDS = ("participant", "session", "task", "acquisition", "run")
 STARTED = "Started data collection for stream "
 RECORDING = "Starting the recording"  # printed once the streams to record are chosen
+MAX_WAIT_S = 600.0  # wait_s and drain_s: longer than any run's recorder start or stop
 STOP_TIMEOUT_S = 30.0  # LabRecorderCLI joins threads that sleep up to 5 s (its offset interval)
 
 
@@ -86,38 +86,50 @@ class LabRecorderSettings:
         p = "labrecorder"
         if self.mode not in MODES:
             raise ConfigError(f"{p}.mode", f"must be one of {', '.join(MODES)}, got {self.mode!r}")
-        if not isinstance(self.host, str) or not self.host.strip():
+        if not self.host.strip():
             raise ConfigError(f"{p}.host", "must be a host name or address")
-        port = self.port
-        if isinstance(port, bool) or not isinstance(port, int) or not 1 <= port <= 65535:
-            raise ConfigError(f"{p}.port", f"must be a TCP port 1-65535, got {port!r}")
+        if not 1 <= self.port <= 65535:
+            raise ConfigError(f"{p}.port", f"must be a TCP port 1-65535, got {self.port!r}")
         check_template(self.template, f"{p}.template")
-        if not isinstance(self.folder, str):
-            raise ConfigError(f"{p}.folder", "must be a folder path (text)")
-        check_number(f"{p}.wait_s", self.wait_s, positive=True)
-        check_number(f"{p}.drain_s", self.drain_s, nonneg=True)
+        if not 0 < self.wait_s <= MAX_WAIT_S:
+            raise ConfigError(
+                f"{p}.wait_s", f"must be in (0, {MAX_WAIT_S:g}] s, got {self.wait_s!r}"
+            )
+        if not 0 <= self.drain_s <= MAX_WAIT_S:
+            raise ConfigError(
+                f"{p}.drain_s", f"must be in [0, {MAX_WAIT_S:g}] s, got {self.drain_s!r}"
+            )
 
     @property
     def enabled(self) -> bool:
         return self.mode != "off"
 
 
-def check_template(template: Any, field: str = "labrecorder.template") -> None:
-    """A template names only :data:`TEMPLATE_FIELDS`, is relative, stays inside its folder and
-    ends in ``.xdf``."""
-    if not isinstance(template, str) or not template.endswith(".xdf"):
+def _inside(name: str) -> bool:
+    path = PurePosixPath(name.replace("\\", "/"))
+    return not (path.is_absolute() or ".." in path.parts or re.match(r"^[A-Za-z]:", name))
+
+
+def check_template(template: str, field: str = "labrecorder.template") -> None:
+    """A template names only :data:`TEMPLATE_FIELDS` as plain ``{name}`` (no format spec,
+    conversion, attribute or index: ``{task:.<2.0}`` could render ``..``), ends in ``.xdf``,
+    and both it and what it renders are relative names inside the folder."""
+    if not template.endswith(".xdf"):
         raise ConfigError(field, f"must be a file name ending in .xdf, got {template!r}")
     try:
-        names = {f for _, f, _, _ in string.Formatter().parse(template) if f is not None}
+        parts = list(string.Formatter().parse(template))
     except ValueError as exc:
         raise ConfigError(field, f"is not a valid template ({exc})") from exc
-    bad = sorted(names - set(TEMPLATE_FIELDS))
-    if bad:
-        raise ConfigError(
-            field, f"unknown field {{{bad[0]}}}; use {', '.join(TEMPLATE_FIELDS)} in braces"
-        )
-    path = PurePosixPath(template.replace("\\", "/"))
-    if path.is_absolute() or ".." in path.parts or re.match(r"^[A-Za-z]:", template):
+    use = f"use only {', '.join('{' + f + '}' for f in TEMPLATE_FIELDS)}"
+    for _, name, spec, conversion in parts:
+        if name is None:
+            continue
+        if name not in TEMPLATE_FIELDS:
+            raise ConfigError(field, f"unknown field {{{name}}}; {use}")
+        if spec or conversion:
+            raise ConfigError(field, f"{{{name}}} takes no format spec or conversion; {use}")
+    sample = template.format(**dict.fromkeys(TEMPLATE_FIELDS, "x"))
+    if not _inside(template) or not _inside(sample):
         raise ConfigError(field, "must be a relative name inside the folder")
 
 

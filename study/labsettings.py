@@ -67,8 +67,9 @@ from typing import Any
 
 import tomli_w
 
-from core.config import config_from_dict, reject_unknown
-from core.errors import ConfigError
+from core.config import from_table
+from core.document import DocumentError, parse_toml
+from core.errors import ConfigError, CourseError
 from core.fsio import atomic_write_text
 from devices.mapping_config import BodyMappingConfig, TransmitterMappingConfig
 from devices.rig import DeviceConfig
@@ -93,20 +94,17 @@ class ImuSettings:
 
     def __post_init__(self) -> None:
         p = "devices.imu"
-        if not isinstance(self.port, str):
-            raise ConfigError(f"{p}.port", "must be text, e.g. 'COM5' or '/dev/rfcomm0'")
         if self.port:
             from devices.portnames import serial_port_name
 
             serial_port_name(self.port, f"{p}.port")
         sid = self.sensor_id
-        bad = isinstance(sid, bool) or not isinstance(sid, int) or not 0 <= sid <= 0xFFFF
-        if sid != "auto" and bad:
+        if sid != "auto" if isinstance(sid, str) else not 0 <= sid <= 0xFFFF:
             raise ConfigError(f"{p}.sensor_id", f"must be 'auto' or 0-65535, got {sid!r}")
         from devices.lpms import parse_axis
 
         parse_axis(self.forward_axis, f"{p}.forward_axis")
-        if isinstance(self.stream_hz, bool) or self.stream_hz not in IMU_STREAM_RATES_HZ:
+        if self.stream_hz not in IMU_STREAM_RATES_HZ:
             rates = ", ".join(str(r) for r in IMU_STREAM_RATES_HZ)
             raise ConfigError(
                 f"{p}.stream_hz", f"must be one of {rates} Hz, got {self.stream_hz!r}"
@@ -121,10 +119,6 @@ class TransmitterSettings:
 @dataclass(frozen=True)
 class HeadsetSettings:
     enabled: bool = True
-
-    def __post_init__(self) -> None:
-        if not isinstance(self.enabled, bool):
-            raise ConfigError("devices.headset.enabled", "must be true or false")
 
 
 @dataclass(frozen=True)
@@ -143,9 +137,6 @@ class QuestionnaireSettings:
     folder: str = ""  # relative to the settings file's folder
 
     def __post_init__(self) -> None:
-        for name in ("language", "folder"):
-            if not isinstance(getattr(self, name), str):
-                raise ConfigError(f"questionnaires.{name}", "must be text")
         if not self.language:
             raise ConfigError("questionnaires.language", "must name a language, e.g. 'en'")
 
@@ -163,8 +154,13 @@ class LabSettings:
     body_mapping: BodyMappingConfig = field(default_factory=BodyMappingConfig)
     transmitter_mapping: TransmitterMappingConfig = field(default_factory=TransmitterMappingConfig)
     sim: SimConfig = field(default_factory=SimConfig)
-    source: str = ""  # the file read ("" = code defaults)
-    sha256: str = ""  # of the file's bytes
+    # Not settings: where they were read from (never keys of the file).
+    source: str = field(default="", metadata={"document": False})  # "" = code defaults
+    sha256: str = field(default="", metadata={"document": False})  # of the file's bytes
+
+    def __post_init__(self) -> None:
+        if not self.results_root:
+            raise ConfigError("results_root", "must be a folder name or path")
 
     def results_path(self) -> Path:
         """The results root; a relative one is taken from the settings file's folder."""
@@ -221,75 +217,11 @@ class LabSettings:
         return {"file": self.source, "sha256": self.sha256, "resolved": self.to_dict()}
 
 
-def _section(data: dict[str, Any], key: str, prefix: str) -> dict[str, Any]:
-    value = data.get(key, {})
-    if not isinstance(value, dict):
-        raise ConfigError(f"{prefix}{key}", f"must be a table, got {type(value).__name__}")
-    return value
-
-
 def settings_from_dict(data: dict[str, Any], source: str = "", sha256: str = "") -> LabSettings:
-    """Validate plain tables (a parsed TOML file) into :class:`LabSettings`."""
-    tables = {
-        "results_root",
-        "devices",
-        "lsl",
-        "labrecorder",
-        "questionnaires",
-        "protocol",
-        "body_mapping",
-        "transmitter_mapping",
-        "sim",
-    }
-    bad = sorted(set(data) - tables)
-    if bad:
-        raise ConfigError(bad[0], "unknown setting")
-    root = data.get("results_root", "participants")
-    if not isinstance(root, str) or not root:
-        raise ConfigError("results_root", "must be a folder name or path")
-    dev = _section(data, "devices", "")
-    reject_unknown(DeviceSettings, dev, "devices")
-    tx = _section(dev, "transmitter", "devices.")
-    reject_unknown(TransmitterSettings, tx, "devices.transmitter")
-    channels = _section(tx, "channels", "devices.transmitter.")
-    devices = DeviceSettings(
-        imu=config_from_dict(ImuSettings, _section(dev, "imu", "devices."), "devices.imu"),
-        transmitter=TransmitterSettings(channels=ChannelMap.from_dict(channels)),
-        headset=config_from_dict(
-            HeadsetSettings, _section(dev, "headset", "devices."), "devices.headset"
-        ),
-    )
-    sim_table = _section(data, "sim", "")
-    return LabSettings(
-        results_root=root,
-        devices=devices,
-        lsl=config_from_dict(LslSettings, _section(data, "lsl", ""), "lsl"),
-        questionnaires=config_from_dict(
-            QuestionnaireSettings, _section(data, "questionnaires", ""), "questionnaires"
-        ),
-        labrecorder=config_from_dict(
-            LabRecorderSettings, _section(data, "labrecorder", ""), "labrecorder"
-        ),
-        protocol=ProtocolSettings.from_dict(_section(data, "protocol", "")),
-        body_mapping=BodyMappingConfig.from_dict(_section(data, "body_mapping", "")),
-        transmitter_mapping=TransmitterMappingConfig.from_dict(
-            _section(data, "transmitter_mapping", "")
-        ),
-        sim=_sim_config(sim_table),
-        source=source,
-        sha256=sha256,
-    )
-
-
-def _sim_config(table: dict[str, Any]) -> SimConfig:
-    try:
-        return SimConfig.from_dict(table)
-    except ConfigError as exc:
-        if exc.field.startswith("sim."):
-            raise
-        raise ConfigError(f"sim.{exc.field}", str(exc).split(": ", 1)[-1]) from exc
-    except TypeError as exc:  # a key SimConfig has no field for
-        raise ConfigError("sim", f"unknown setting ({exc})") from exc
+    """Validate plain tables (a parsed TOML file) into :class:`LabSettings` (strict: every
+    key, type and value is checked; nothing names a file yet, see :func:`load`)."""
+    settings = from_table(LabSettings, data)
+    return dataclasses.replace(settings, source=source, sha256=sha256)
 
 
 def _read_tables(path: Path) -> tuple[dict[str, Any], bytes]:
@@ -300,11 +232,37 @@ def _read_tables(path: Path) -> tuple[dict[str, Any], bytes]:
     except OSError as exc:
         raise ConfigError(str(path), f"cannot read the settings file ({exc})") from exc
     try:
-        return tomllib.loads(raw.decode("utf-8")), raw
-    except UnicodeDecodeError as exc:
-        raise ConfigError(str(path), f"is not UTF-8 text ({exc})") from exc
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(str(path), f"is not valid TOML ({exc})") from exc
+        return parse_toml(raw), raw
+    except DocumentError as exc:
+        raise ConfigError(str(path), str(exc)) from exc
+
+
+def _resolve(settings: LabSettings) -> None:
+    """Every course and text the settings name is read now, so that a wrong name stops the
+    settings from loading instead of a session half way (after a participant was registered)."""
+    from sim.course import load_course
+
+    courses = {"protocol.practice_course": settings.protocol.practice_course}
+    for i, course in enumerate(settings.protocol.recorded_courses):
+        courses[f"protocol.recorded_courses[{i}]"] = course
+    for key, course in courses.items():
+        try:
+            load_course(course)
+        except CourseError as exc:
+            raise ConfigError(key, f"the course {course!r} cannot be used ({exc})") from exc
+    folder = settings.questionnaires.folder
+    if folder:
+        path = Path(folder)
+        if not path.is_absolute() and settings.source:
+            path = Path(settings.source).parent / path
+        if not path.is_dir():
+            raise ConfigError("questionnaires.folder", f"no folder {path}")
+    try:
+        settings.questionnaire_texts()
+    except ConfigError as exc:
+        if exc.field.startswith("questionnaires."):
+            raise
+        raise ConfigError("questionnaires", str(exc)) from exc
 
 
 def load(path: Path | str) -> LabSettings:
@@ -312,7 +270,9 @@ def load(path: Path | str) -> LabSettings:
     p = Path(path)
     data, raw = _read_tables(p)
     try:
-        return settings_from_dict(data, source=str(p), sha256=hashlib.sha256(raw).hexdigest())
+        settings = settings_from_dict(data, source=str(p), sha256=hashlib.sha256(raw).hexdigest())
+        _resolve(settings)
+        return settings
     except ConfigError as exc:
         message = str(exc).split(": ", 1)[-1]
         raise ConfigError(f"{p.name}: {exc.field}", message) from exc

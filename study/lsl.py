@@ -49,7 +49,6 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol
 
-from core.config import check_number
 from core.errors import ConfigError
 from core.kinds import COMMAND_COLUMNS
 from devices.base import ControllerSample, HeadSample, ImuSample, TransmitterSample
@@ -95,14 +94,11 @@ class LslConfig:
     linger_s: float = 1.0
 
     def __post_init__(self) -> None:
-        for name in ("enabled", "devices"):
-            if not isinstance(getattr(self, name), bool):
-                raise ConfigError(f"lsl.{name}", "must be true or false")
         for name in ("name_prefix", "source_prefix"):
-            v = getattr(self, name)
-            if not isinstance(v, str) or not v.strip():
+            if not getattr(self, name).strip():
                 raise ConfigError(f"lsl.{name}", "must be a non-empty string")
-        check_number("lsl.linger_s", self.linger_s, nonneg=True)
+        if not self.linger_s >= 0:
+            raise ConfigError("lsl.linger_s", f"must be >= 0, got {self.linger_s!r}")
 
     def source_id(self, stream: str) -> str:
         return f"{self.source_prefix}/{stream}"

@@ -28,7 +28,7 @@ from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any
 
-from core.config import reject_unknown
+from core.config import from_table
 from core.errors import ConfigError, SwarmStudyError
 from core.kinds import INTERFACES, Interface
 
@@ -111,16 +111,12 @@ class ProtocolSettings:
         self.validate()
 
     def validate(self) -> None:
-        if not isinstance(self.practice_course, str) or not self.practice_course:
+        if not self.practice_course:
             raise ConfigError("protocol.practice_course", "must be a course id or path")
-        rc = self.recorded_courses
-        if (
-            not isinstance(rc, (tuple, list))
-            or len(rc) != 2
-            or not all(isinstance(c, str) and c for c in rc)
-        ):
-            raise ConfigError("protocol.recorded_courses", "must name exactly two courses")
-        if not 0 < float(self.free_practice_s) <= 3600:
+        for i, course in enumerate(self.recorded_courses):
+            if not course:
+                raise ConfigError(f"protocol.recorded_courses[{i}]", "must be a course id or path")
+        if not 0 < self.free_practice_s <= 3600:
             raise ConfigError("protocol.free_practice_s", "must be in (0, 3600] s")
 
     def to_dict(self) -> dict[str, Any]:
@@ -132,11 +128,7 @@ class ProtocolSettings:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> ProtocolSettings:
-        reject_unknown(cls, data, "protocol")
-        data = dict(data)
-        if "recorded_courses" in data:
-            data["recorded_courses"] = tuple(data["recorded_courses"])
-        return cls(**data)
+        return from_table(cls, data, "protocol")
 
 
 def validate_order(order: Sequence[str]) -> tuple[str, str]:

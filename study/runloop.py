@@ -47,7 +47,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from core.config import config_from_dict
+from core.config import from_table
 from core.errors import ConfigError
 from core.kinds import COMMAND_COLUMNS
 from devices.sources import InputSource, Timestamped
@@ -131,8 +131,6 @@ class RunLoopConfig:
     lsl: LslConfig = field(default_factory=LslConfig)
 
     def __post_init__(self) -> None:
-        if not isinstance(self.paced, bool):
-            raise ConfigError("runloop.paced", "must be true or false")
         if not 0.0 < self.stale_after_s <= STALE_LIMIT_S:
             raise ConfigError(
                 "runloop.stale_after_s",
@@ -141,7 +139,7 @@ class RunLoopConfig:
             )
         for name in ("max_lag_s", "spin_s", "startup_timeout_s"):
             v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or v < 0:
+            if not v >= 0:
                 raise ConfigError(f"runloop.{name}", f"must be a number >= 0, got {v!r}")
 
     def to_dict(self) -> dict[str, Any]:
@@ -149,7 +147,7 @@ class RunLoopConfig:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> RunLoopConfig:
-        return config_from_dict(cls, data, "runloop", nested={"lsl": LslConfig})
+        return from_table(cls, data, "runloop")
 
 
 @dataclass(frozen=True)

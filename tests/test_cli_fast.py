@@ -70,6 +70,42 @@ def test_the_help_of_a_command_that_imports_its_work_late_is_light(name: str) ->
     assert _heavy(modules) == []
 
 
+VALIDATION = ("pydantic", "pydantic_core", "core.schema")
+
+
+def test_help_and_simulate_without_settings_never_import_the_validation_library(
+    tmp_path: Path,
+) -> None:
+    """The strict document checks (pydantic) load with the first settings file or record read;
+    ``--help`` and ``simulate`` without ``--settings`` read none (the shipped course is checked
+    by the course loader alone)."""
+    for argv in (
+        ["--help"],
+        ["simulate", "--help"],
+        ["simulate", "--course", "practice", "--max-duration", "1", "--out", str(tmp_path)],
+    ):
+        code, modules = _modules_after(*argv)
+        assert code in (0, 3), argv  # 3: the 1 s run ends as a timeout
+        assert sorted(m for m in modules if m.split(".")[0] in VALIDATION[:2]) == [], argv
+        assert "core.schema" not in modules, argv
+    assert list(tmp_path.glob("*/meta.json"))  # the run was flown
+
+
+def test_a_settings_file_is_read_through_the_validation_library(tmp_path: Path) -> None:
+    lab = tmp_path / "lab.toml"
+    lab.write_text("[sim]\nmax_speed = true\n", encoding="utf-8")
+    res = subprocess.run(
+        [sys.executable, "-m", "app.cli", "simulate", "--course", "practice"]
+        + ["--settings", str(lab), "--out", str(tmp_path / "out")],
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert res.returncode != 0
+    assert "lab.toml: sim.max_speed: must be a number, got True" in res.stderr
+    assert "Traceback" not in res.stderr
+
+
 def test_the_table_agrees_with_every_register() -> None:
     """The stub listing (from the table) and the full one (from each ``register``) are equal."""
     assert build_parser(()).format_help() == build_parser().format_help()

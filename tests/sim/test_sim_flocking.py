@@ -185,7 +185,7 @@ def test_obstacle_repulsion_keeps_a_slow_agent_off_the_wall(open_space: Course) 
 
 
 def test_settings_tables_name_the_unknown_or_nested_key() -> None:
-    from core.config import config_from_dict
+    from core.config import from_table
     from core.errors import ConfigError
 
     cfg = SimConfig.from_dict({"n_agents": 20, "flocking": {"c1_alpha": 4.0}})
@@ -195,4 +195,4 @@ def test_settings_tables_name_the_unknown_or_nested_key() -> None:
     with pytest.raises(ConfigError, match=r"^flocking\.c1: unknown setting"):
         SimConfig.from_dict({"flocking": {"c1": 1.0}})
     with pytest.raises(ConfigError, match=r"^x\.flocking: must be a table"):
-        config_from_dict(SimConfig, {"flocking": 3}, "x", nested={"flocking": FlockingParams})
+        from_table(SimConfig, {"flocking": 3}, "x")

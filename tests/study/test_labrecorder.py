@@ -13,6 +13,7 @@ from typing import Any
 
 import pytest
 
+from core.config import from_table
 from core.errors import ConfigError
 from study.labrecorder import (
     BundledRecorder,
@@ -125,9 +126,11 @@ def test_settings_are_checked_naming_the_key() -> None:
         ({"host": ""}, "labrecorder.host"),
         ({"wait_s": 0}, "labrecorder.wait_s"),
         ({"folder": 3}, "labrecorder.folder"),
+        ({"drain_s": float("inf")}, "labrecorder.drain_s"),
+        ({"wait_s": float("nan")}, "labrecorder.wait_s"),
     ]:
         with pytest.raises(ConfigError) as err:
-            LabRecorderSettings(**kw)
+            from_table(LabRecorderSettings, kw, "labrecorder")
         assert err.value.field == field
     assert not LabRecorderSettings().enabled and LabRecorderSettings(mode="remote").enabled
 

@@ -35,7 +35,10 @@ def test_an_empty_file_is_the_papers_defaults(tmp_path: Path) -> None:
         ("[devices.imu]\nstream_hz = 120\n", "lab.toml: devices.imu.stream_hz"),
         ("[devices.imu]\nbaud = 9600\n", "lab.toml: devices.imu.baud"),
         ("[devices.imu]\nforward_axis = 'up'\n", "lab.toml: devices.imu.forward_axis"),
-        ("[devices.transmitter.channels]\nyaw = 'Q'\n", "lab.toml: transmitter.channels.yaw"),
+        (
+            "[devices.transmitter.channels]\nyaw = 'Q'\n",
+            "lab.toml: devices.transmitter.channels.yaw",
+        ),
         ("[devices.headset]\nenabled = 'yes'\n", "lab.toml: devices.headset.enabled"),
         ("[body_mapping]\ndeadzone_height_m = -1\n", "lab.toml: body_mapping.deadzone_height_m"),
         ("[sim]\nfocal_margin = -0.5\n", "lab.toml: sim.focal_margin"),
