@@ -19,3 +19,12 @@ def from_table(cls: type[T], data: Any, prefix: str = "") -> T:
 
     result: T = validate(cls, data, prefix)
     return result
+
+
+def changes_from_table(cls: type, data: Any, prefix: str = "") -> dict[str, Any]:
+    """The fields ``data`` sets, checked as :func:`from_table` checks them, to apply to an
+    existing ``cls`` with :func:`dataclasses.replace` (whose ``__post_init__`` checks the
+    values)."""
+    from core.schema import validate_changes
+
+    return validate_changes(cls, data, prefix)

@@ -210,13 +210,11 @@ def field_path(prefix: str, loc: typing.Sequence[int | str]) -> str:
     return path
 
 
-def validate(cls: type, data: Any, prefix: str = "") -> Any:
-    """Build the dataclass ``cls`` from the plain document ``data`` in strict mode; a wrong
-    document is a :class:`ConfigError` whose field is ``prefix`` plus the path in ``data``."""
+def _checked(cls: type, data: Any, prefix: str) -> BaseModel:
     check_depth(data, prefix or "<document>")
     model = _model(cls)
     try:
-        checked = model.model_validate(data)
+        return model.model_validate(data)
     except ValidationError as exc:
         err = exc.errors(include_url=False)[0]
         loc = list(err["loc"])
@@ -226,4 +224,19 @@ def validate(cls: type, data: Any, prefix: str = "") -> Any:
         else:
             message = _message(err)
         raise ConfigError(field_path(prefix, loc) or "<document>", message) from None
-    return _build(checked, prefix)
+
+
+def validate(cls: type, data: Any, prefix: str = "") -> Any:
+    """Build the dataclass ``cls`` from the plain document ``data`` in strict mode; a wrong
+    document is a :class:`ConfigError` whose field is ``prefix`` plus the path in ``data``."""
+    return _build(_checked(cls, data, prefix), prefix)
+
+
+def validate_changes(cls: type, data: Any, prefix: str = "") -> dict[str, Any]:
+    """The fields of ``cls`` that ``data`` sets, checked as :func:`validate` checks them."""
+    checked = _checked(cls, data, prefix)
+    names = type(checked).__dataclass_names__  # type: ignore[attr-defined]
+    return {
+        names[n]: _build(getattr(checked, n), field_path(prefix, [names[n]]))
+        for n in checked.model_fields_set
+    }

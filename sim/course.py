@@ -22,7 +22,6 @@ from __future__ import annotations
 import logging
 import math
 import re
-import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -30,6 +29,7 @@ from typing import Any
 
 import numpy as np
 
+from core.document import DocumentError, parse_toml
 from core.errors import CourseError, LogError
 from core.resources import shipped_dir
 
@@ -502,9 +502,9 @@ def load_course(path: str | Path) -> Course:
     except OSError as exc:
         raise CourseError(str(p), "<file>", f"cannot read: {exc.strerror or exc}") from exc
     try:
-        data = tomllib.loads(raw.decode("utf-8"))
-    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
-        raise CourseError(str(p), "<toml>", f"not valid TOML: {exc}") from exc
+        data = parse_toml(raw)
+    except DocumentError as exc:
+        raise CourseError(str(p), "<toml>", str(exc)) from exc
     return parse_course(data, source=str(p), sha256=hashlib.sha256(raw).hexdigest())
 
 

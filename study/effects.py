@@ -37,11 +37,12 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import tomllib
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
+from core.config import changes_from_table, from_table
+from core.document import DocumentError, parse_toml
 from core.errors import ConfigError
 from devices.operators import OperatorModel
 
@@ -51,8 +52,6 @@ PRESETS = ("paper", "none")
 def _check_numbers(obj: Any, bounds: dict[str, tuple[float, float]]) -> None:
     for name, (lo, hi) in bounds.items():
         v = getattr(obj, name)
-        if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
-            raise ConfigError(name, f"must be a number, got {v!r}")
         if not lo <= v <= hi:
             raise ConfigError(name, f"must be in [{lo}, {hi}], got {v!r}")
 
@@ -227,42 +226,43 @@ def preset(name: str) -> Effects:
     raise ConfigError("effects", f"unknown preset {name!r}; one of {', '.join(PRESETS)}")
 
 
+@dataclass(frozen=True)
+class EffectsFile:
+    """The shape of an effects file: a base preset, a name, and tables of parameters that
+    replace the base's (each checked against its model)."""
+
+    base: Literal["paper", "none"] = "paper"
+    name: str = ""
+    participant: dict[str, Any] = field(default_factory=dict)
+    body: dict[str, Any] = field(default_factory=dict)
+    transmitter: dict[str, Any] = field(default_factory=dict)
+    responder: dict[str, Any] = field(default_factory=dict)
+    pipeline: dict[str, Any] = field(default_factory=dict)
+
+
 def from_dict(data: dict[str, Any], source: str = "<effects>") -> Effects:
     """An :class:`Effects` from a parsed effects document (see the module docstring);
     ``source`` names the file in errors."""
-    if not isinstance(data, dict):
-        raise ConfigError(source, "an effects document is a table")
-    base_name = data.get("base", "paper")
-    if not isinstance(base_name, str) or base_name not in PRESETS:
-        raise ConfigError(f"{source}: base", f"must be one of {', '.join(PRESETS)}")
-    base = preset(base_name)
+    try:
+        doc = from_table(EffectsFile, data)
+    except ConfigError as exc:
+        where = exc.field if exc.field in ("base", "name", "<document>") else f"[{exc.field}]"
+        raise ConfigError(f"{source}: {where}", str(exc).split(": ", 1)[-1]) from None
+    base = preset(doc.base)
     parts: dict[str, Any] = {}
-    for table, values in data.items():
-        if table in ("base", "name"):
+    for table, cls in TABLES.items():
+        values = getattr(doc, table)
+        if table not in data:
             continue
-        if table not in TABLES:
-            raise ConfigError(f"{source}: [{table}]", f"unknown table; known: {', '.join(TABLES)}")
-        if not isinstance(values, dict):
-            raise ConfigError(f"{source}: [{table}]", "must be a table of parameters")
-        cls = TABLES[table]
-        known = {f.name for f in fields(cls)}
-        for key in values:
-            if key not in known:
-                raise ConfigError(
-                    f"{source}: [{table}] {key}",
-                    f"unknown parameter; known: {', '.join(sorted(known))}",
-                )
         try:
-            parts[table] = dataclasses.replace(getattr(base, table), **values)
+            parts[table] = dataclasses.replace(
+                getattr(base, table), **changes_from_table(cls, values)
+            )
         except ConfigError as exc:
             raise ConfigError(
                 f"{source}: [{table}] {exc.field}", str(exc).split(": ", 1)[-1]
             ) from None
-        except TypeError as exc:  # pragma: no cover - dataclasses.replace with known keys
-            raise ConfigError(f"{source}: [{table}]", str(exc)) from None
-    name = data.get("name", Path(source).stem if source != "<effects>" else "custom")
-    if not isinstance(name, str):
-        raise ConfigError(f"{source}: name", "must be text")
+    name = doc.name or (Path(source).stem if source != "<effects>" else "custom")
     return dataclasses.replace(base, name=name, **parts)
 
 
@@ -272,11 +272,11 @@ def load(spec: str | Path) -> Effects:
         return preset(spec)
     path = Path(spec)
     try:
-        text = path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
+        raw = path.read_bytes()
+    except OSError as exc:
         raise ConfigError(str(path), f"cannot read the effects file: {exc}") from None
     try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise ConfigError(str(path), f"not valid TOML: {exc}") from None
+        data = parse_toml(raw)
+    except DocumentError as exc:
+        raise ConfigError(str(path), str(exc)) from None
     return from_dict(data, str(path))

@@ -15,14 +15,16 @@ naming the file and the key (``tlx_de_v1.toml: subscales[3].key``).
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import hashlib
 import re
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
+from core.config import from_table
+from core.document import DocumentError, parse_toml
 from core.errors import ConfigError
 from core.resources import shipped_dir
 
@@ -43,6 +45,7 @@ TLX_KEYS: tuple[str, ...] = (
 SUS_ITEM_COUNT = 10
 FINAL_QUESTION_KEYS: tuple[str, ...] = ("preference", "more_sickness", "comments")
 FINAL_OPTIONS: tuple[str, ...] = ("body", "transmitter", "neutral")
+_T = TypeVar("_T")
 DEMOGRAPHIC_OPTIONS: dict[str, tuple[str, ...]] = {
     "gender": ("woman", "man", "non-binary", "prefer not to say"),
     "handedness": ("right", "left", "ambidextrous"),
@@ -140,134 +143,184 @@ class QuestionnaireTexts:
 
 
 # ---- reading and checking one file ---------------------------------------------------------
+# The shapes of the four files (checked strictly by core.schema); the order of the subscales,
+# items and options and the placeholders are checked after.
+@dataclass(frozen=True)
+class _TlxFile:
+    instrument: str
+    language: str
+    pair_prompt: str
+    pair_instruction: str
+    subscales: tuple[Subscale, ...]
+    source: str = ""
+
+
+@dataclass(frozen=True)
+class _SusFile:
+    instrument: str
+    language: str
+    instruction: str
+    anchors: tuple[str, str]
+    items: tuple[str, ...]
+    source: str = ""
+
+
+@dataclass(frozen=True)
+class _FinalQuestions:
+    preference: str
+    more_sickness: str
+    comments: str
+
+
+@dataclass(frozen=True)
+class _FinalOptions:
+    body: str
+    transmitter: str
+    neutral: str
+
+
+@dataclass(frozen=True)
+class _FinalFile:
+    instrument: str
+    language: str
+    questions: _FinalQuestions
+    options: _FinalOptions
+    source: str = ""
+
+
+@dataclass(frozen=True)
+class _DemographicItem:
+    key: str
+    question: str
+    labels: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class _DemographicsFile:
+    instrument: str
+    language: str
+    age: str
+    items: tuple[_DemographicItem, ...]
+    source: str = ""
+
+
+SUS_PLACEHOLDERS = ("low", "high")
+
+
 class _File:
     def __init__(self, path: Path) -> None:
         self.path = path
         try:
             raw = path.read_bytes()
-            self.data = tomllib.loads(raw.decode("utf-8"))
         except FileNotFoundError as exc:
             raise ConfigError(path.name, f"{path} not found") from exc
-        except (UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
-            raise ConfigError(path.name, f"is not valid UTF-8 TOML ({exc})") from exc
+        except OSError as exc:
+            raise ConfigError(path.name, f"cannot read {path} ({exc})") from exc
+        try:
+            self.data = parse_toml(raw)
+        except DocumentError as exc:
+            raise ConfigError(path.name, str(exc)) from exc
         self.sha256 = hashlib.sha256(raw).hexdigest()
 
     def fail(self, key: str, message: str) -> ConfigError:
         return ConfigError(f"{self.path.name}: {key}", message)
 
-    def text(self, table: dict[str, Any], key: str, where: str = "") -> str:
-        value = table.get(key)
-        if not isinstance(value, str) or not value.strip():
-            raise self.fail(f"{where}{key}", "missing text")
-        return value
+    def read(self, cls: type[_T], instrument: str, language: str) -> tuple[_T, TextRef]:
+        """The file as ``cls`` (strict: every key and type), every text non-blank, and the
+        instrument and language the file's name says."""
+        try:
+            doc = from_table(cls, self.data)
+        except ConfigError as exc:
+            raise self.fail(exc.field, str(exc).split(": ", 1)[-1]) from None
+        self._texts(doc, "")
+        for key, want in (("instrument", instrument), ("language", language)):
+            got = getattr(doc, key)
+            if got != want:
+                why = " (the file name's)" if key == "language" else ""
+                raise self.fail(key, f"must be {want!r}{why}, got {got!r}")
+        return doc, TextRef(self.path.stem, instrument, language, self.sha256)
 
-    def only(self, table: dict[str, Any], keys: set[str], where: str = "") -> None:
-        extra = sorted(set(table) - keys)
-        if extra:
-            raise self.fail(f"{where}{extra[0]}", "unknown key")
+    def _texts(self, value: Any, where: str) -> None:
+        if isinstance(value, str):
+            if not value.strip():
+                raise self.fail(where, "missing text")
+        elif isinstance(value, tuple):
+            for i, v in enumerate(value):
+                self._texts(v, f"{where}[{i}]")
+        elif dataclasses.is_dataclass(value):
+            for f in dataclasses.fields(value):
+                if f.name != "source":
+                    self._texts(getattr(value, f.name), f"{where}.{f.name}" if where else f.name)
 
-    def ref(self, instrument: str, language: str) -> TextRef:
-        if self.data.get("instrument") != instrument:
-            raise self.fail(
-                "instrument", f"must be {instrument!r}, got {self.data.get('instrument')!r}"
-            )
-        if self.data.get("language") != language:
-            raise self.fail(
-                "language",
-                f"must be {language!r} (the file name's), got {self.data.get('language')!r}",
-            )
-        return TextRef(self.path.stem, instrument, language, self.sha256)
-
-    def list_of(self, key: str, n: int) -> list[Any]:
-        value = self.data.get(key)
-        if not isinstance(value, list) or len(value) != n:
-            got = len(value) if isinstance(value, list) else type(value).__name__
-            raise self.fail(key, f"expected {n} entries, got {got}")
-        return value
-
-
-_HEAD = {"instrument", "language", "source"}
+    def count(self, key: str, values: tuple[Any, ...], n: int) -> None:
+        if len(values) != n:
+            raise self.fail(key, f"expected {n} entries, got {len(values)}")
 
 
 def _tlx(f: _File, language: str) -> TlxText:
-    ref = f.ref("nasa_tlx", language)
-    f.only(f.data, _HEAD | {"pair_prompt", "pair_instruction", "subscales"})
-    subscales = []
-    for i, s in enumerate(f.list_of("subscales", len(TLX_KEYS))):
-        where = f"subscales[{i}]."
-        if not isinstance(s, dict):
-            raise f.fail(f"subscales[{i}]", "must be a table")
-        fields = ("key", "title", "question", "description", "low_anchor", "high_anchor")
-        f.only(s, set(fields), where)
-        values = [f.text(s, k, where) for k in fields]
-        if values[0] != TLX_KEYS[i]:
+    doc, ref = f.read(_TlxFile, "nasa_tlx", language)
+    f.count("subscales", doc.subscales, len(TLX_KEYS))
+    for i, s in enumerate(doc.subscales):
+        if s.key != TLX_KEYS[i]:
             raise f.fail(
-                f"{where}key", f"expected {TLX_KEYS[i]!r} (the subscales' order), got {values[0]!r}"
+                f"subscales[{i}].key",
+                f"expected {TLX_KEYS[i]!r} (the subscales' order), got {s.key!r}",
             )
-        subscales.append(Subscale(*values))
-    return TlxText(
-        ref, tuple(subscales), f.text(f.data, "pair_prompt"), f.text(f.data, "pair_instruction")
-    )
+    return TlxText(ref, doc.subscales, doc.pair_prompt, doc.pair_instruction)
+
+
+def check_placeholders(text: str, allowed: tuple[str, ...]) -> str | None:
+    """Why ``text`` cannot be filled with ``allowed`` plain ``{name}`` placeholders (a format
+    spec, conversion, attribute or index would fail or leak when the page fills it), or None."""
+    import string
+
+    use = f"use only {', '.join('{' + a + '}' for a in allowed)} (and {{{{ }}}} for braces)"
+    try:
+        parts = list(string.Formatter().parse(text))
+    except ValueError as exc:
+        return f"is not a valid text with placeholders ({exc}); {use}"
+    for _, name, spec, conversion in parts:
+        if name is None:
+            continue
+        if name not in allowed:
+            return f"unknown placeholder {{{name}}}; {use}"
+        if spec or conversion:
+            return f"{{{name}}} takes no format spec or conversion; {use}"
+    return None
 
 
 def _sus(f: _File, language: str) -> SusText:
-    ref = f.ref("sus", language)
-    f.only(f.data, _HEAD | {"instruction", "anchors", "items"})
-    items = f.list_of("items", SUS_ITEM_COUNT)
-    anchors = f.list_of("anchors", 2)
-    for key, values in (("items", items), ("anchors", anchors)):
-        for i, v in enumerate(values):
-            if not isinstance(v, str) or not v.strip():
-                raise f.fail(f"{key}[{i}]", "missing text")
-    instruction = f.text(f.data, "instruction")
-    try:
-        instruction.format(low="", high="")
-    except (KeyError, IndexError, ValueError) as exc:
-        raise f.fail("instruction", f"may use only {{low}} and {{high}} ({exc})") from exc
-    return SusText(ref, tuple(items), (anchors[0], anchors[1]), instruction)
-
-
-def _table(f: _File, key: str, keys: tuple[str, ...]) -> dict[str, str]:
-    table = f.data.get(key)
-    if not isinstance(table, dict):
-        raise f.fail(key, "missing table")
-    f.only(table, set(keys), f"{key}.")
-    return {k: f.text(table, k, f"{key}.") for k in keys}
+    doc, ref = f.read(_SusFile, "sus", language)
+    f.count("items", doc.items, SUS_ITEM_COUNT)
+    problem = check_placeholders(doc.instruction, SUS_PLACEHOLDERS)
+    if problem:
+        raise f.fail("instruction", problem)
+    return SusText(ref, doc.items, doc.anchors, doc.instruction)
 
 
 def _final(f: _File, language: str) -> FinalText:
-    ref = f.ref("final", language)
-    f.only(f.data, _HEAD | {"questions", "options"})
-    return FinalText(
-        ref, _table(f, "questions", FINAL_QUESTION_KEYS), _table(f, "options", FINAL_OPTIONS)
-    )
+    doc, ref = f.read(_FinalFile, "final", language)
+    # The dataclasses' fields are FINAL_QUESTION_KEYS and FINAL_OPTIONS, in that order.
+    return FinalText(ref, dataclasses.asdict(doc.questions), dataclasses.asdict(doc.options))
 
 
 def _demographics(f: _File, language: str) -> DemographicsText:
-    ref = f.ref("demographics", language)
-    f.only(f.data, _HEAD | {"age", "items"})
+    doc, ref = f.read(_DemographicsFile, "demographics", language)
     keys = tuple(DEMOGRAPHIC_OPTIONS)
+    f.count("items", doc.items, len(keys))
     choices = []
-    for i, item in enumerate(f.list_of("items", len(keys))):
-        where = f"items[{i}]."
-        if not isinstance(item, dict):
-            raise f.fail(f"items[{i}]", "must be a table")
-        f.only(item, {"key", "question", "labels"}, where)
-        key = f.text(item, "key", where)
-        if key != keys[i]:
-            raise f.fail(f"{where}key", f"expected {keys[i]!r} (the items' order), got {key!r}")
-        options = DEMOGRAPHIC_OPTIONS[key]
-        labels = item.get("labels")
-        if (
-            not isinstance(labels, list)
-            or len(labels) != len(options)
-            or not all(isinstance(x, str) and x.strip() for x in labels)
-        ):
+    for i, item in enumerate(doc.items):
+        if item.key != keys[i]:
             raise f.fail(
-                f"{where}labels", f"expected {len(options)} labels, one per option {options}"
+                f"items[{i}].key", f"expected {keys[i]!r} (the items' order), got {item.key!r}"
             )
-        choices.append(ChoiceItem(key, f.text(item, "question", where), options, tuple(labels)))
-    return DemographicsText(ref, f.text(f.data, "age"), tuple(choices))
+        options = DEMOGRAPHIC_OPTIONS[item.key]
+        if len(item.labels) != len(options):
+            raise f.fail(
+                f"items[{i}].labels", f"expected {len(options)} labels, one per option {options}"
+            )
+        choices.append(ChoiceItem(item.key, item.question, options, item.labels))
+    return DemographicsText(ref, doc.age, tuple(choices))
 
 
 _READERS = {"tlx": _tlx, "sus": _sus, "final": _final, "demographics": _demographics}
