@@ -17,7 +17,11 @@ class ConfigError(SwarmStudyError):
 
     def __init__(self, field: str, message: str) -> None:
         self.field = field
+        self.message = message
         super().__init__(f"{field}: {message}")
+
+    def __reduce__(self) -> tuple[type, tuple[str, str]]:  # a worker process's error pickles
+        return (type(self), (self.field, self.message))
 
 
 class CourseError(SwarmStudyError):
@@ -26,7 +30,11 @@ class CourseError(SwarmStudyError):
     def __init__(self, path: str, field: str, message: str) -> None:
         self.path = path
         self.field = field
+        self.message = message
         super().__init__(f"{path}: {field}: {message}")
+
+    def __reduce__(self) -> tuple[type, tuple[str, str, str]]:
+        return (type(self), (self.path, self.field, self.message))
 
 
 class LogError(SwarmStudyError):

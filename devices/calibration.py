@@ -401,6 +401,12 @@ class CalibrationFile:
     poses: tuple[dict[str, Any], ...] = ()
     ranges: dict[str, Any] = field(default_factory=dict)
     spans: dict[str, Any] = field(default_factory=dict)
+    # The envelope a participant's record carries (study.records).
+    participant: str = ""
+    step: str = ""
+    written_at: str = ""
+    synthetic: bool = False
+    software_version: str = ""
 
 
 @dataclass

@@ -77,6 +77,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from core.config import from_table
+from core.document import DocumentError, parse_json
 from core.errors import ConfigError, SwarmStudyError
 from core.fsio import atomic_write_json, atomic_write_text
 from core.kinds import Interface
@@ -165,6 +167,33 @@ class PoolSettings:
             "effects": params,
             "demo": demo_constants(),
         }
+
+
+@dataclass(frozen=True)
+class PoolManifest:
+    """The shape of a pool's ``manifest.json`` (:func:`build_pool` writes it; checked strictly
+    when a pool is read back)."""
+
+    format: int
+    kind: str
+    synthetic: bool
+    settings: dict[str, Any]
+    version: str
+    software: dict[str, Any]
+    created: str
+    participants: int
+    rows: int
+    csv: str
+    csv_sha256: str
+    build_s: float
+    # The simulation's summary (simulate_pool_table).
+    runs: int = 0
+    run_outcomes: dict[str, int] = field(default_factory=dict)
+    problems: list[str] = field(default_factory=list)
+    simulate_s: float = 0.0
+    participant_cpu_s: float = 0.0
+    collect_s: float = 0.0
+    workers: int = 0
 
 
 @dataclass
@@ -327,18 +356,73 @@ def load_pool(folder: Path | str) -> Pool:
     if not man_path.is_file() or not csv_path.is_file():
         raise ConfigError("pool", f"{folder} holds no pool ({MANIFEST} and {POOL_CSV})")
     try:
-        manifest = json.loads(man_path.read_text(encoding="utf-8"))
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        manifest = parse_json(man_path.read_bytes())
+    except (OSError, DocumentError) as exc:
         raise ConfigError("pool", f"{man_path}: not a JSON manifest ({exc})") from None
     if not isinstance(manifest, dict) or manifest.get("format") != POOL_FORMAT:
         raise ConfigError("pool", f"{man_path}: not a pool manifest of format {POOL_FORMAT}")
-    if manifest.get("csv_sha256") != _sha256(csv_path):
+    try:
+        from_table(PoolManifest, manifest)
+    except ConfigError as exc:
+        raise ConfigError("pool", f"{man_path}: {exc}") from None
+    if manifest["csv_sha256"] != _sha256(csv_path):
         raise ConfigError("pool", f"{csv_path} does not match its manifest (changed since built)")
-    # round_trip: every value reads back as the float that was written (pandas' default
-    # parser may miss by an ulp), so the exact differences are those of the simulated pool.
-    table = pd.read_csv(csv_path, float_precision="round_trip")
+    table = read_pool_table(csv_path)
     check_pool_table(table)
     return Pool(table, manifest, folder)
+
+
+def read_pool_table(csv_path: Path) -> pd.DataFrame:
+    """``pool.csv`` as a table: well-formed CSV, one row per participant and interface, every
+    measure of :data:`MEASURES` a numeric column (a lost column would drop its outcome from
+    ``power.csv`` without a word)."""
+    import csv
+
+    try:
+        # round_trip: every value reads back as the float that was written (pandas' default
+        # parser may miss by an ulp), so the exact differences are those of the simulated pool.
+        table = pd.read_csv(
+            csv_path, float_precision="round_trip", dtype={"participant": str, "interface": str}
+        )
+    except (pd.errors.ParserError, pd.errors.EmptyDataError, csv.Error) as exc:
+        why = str(exc).strip().splitlines()[-1] if str(exc).strip() else type(exc).__name__
+        raise ConfigError("pool", f"{csv_path}: not a readable CSV table ({why})") from None
+    except (UnicodeDecodeError, ValueError) as exc:
+        raise ConfigError("pool", f"{csv_path}: not a pool table ({exc})") from None
+    for col in ("participant", "interface"):
+        if col not in table.columns:
+            raise ConfigError("pool", f"{csv_path}: the pool table has no {col!r} column")
+    known = {i.value for i in Interface}
+    bad = [v for v in table["interface"] if v not in known]
+    if bad:
+        raise ConfigError(
+            "pool", f"{csv_path}: interface {_short(bad[0])} is not one of {', '.join(known)}"
+        )
+    dup = table.duplicated(["participant", "interface"])
+    if dup.any():
+        row = table[dup].iloc[0]
+        raise ConfigError(
+            "pool",
+            f"{csv_path}: participant {row['participant']} has two {row['interface']} rows",
+        )
+    for o in MEASURES:
+        if o.key not in table.columns:
+            raise ConfigError("pool", f"{csv_path}: the pool table has no {o.key!r} column")
+        column = table[o.key]
+        if not pd.api.types.is_numeric_dtype(column) or pd.api.types.is_bool_dtype(column):
+            value = next((v for v in column if not _is_number(v)), column.iloc[0])
+            raise ConfigError("pool", f"{csv_path}: {o.key}: not a number: {_short(value)}")
+        if np.isinf(column.to_numpy(dtype=float)).any():
+            raise ConfigError("pool", f"{csv_path}: {o.key}: an infinite value")
+    return table
+
+
+def _is_number(value: Any) -> bool:
+    try:
+        float(value)
+    except (TypeError, ValueError):
+        return False
+    return True
 
 
 def check_pool_table(table: pd.DataFrame) -> None:
@@ -365,7 +449,13 @@ def ensure_pool(
 
     folder = Path(folder)
     if (folder / MANIFEST).exists():
-        pool = load_pool(folder)
+        try:
+            pool = load_pool(folder)
+        except ConfigError as exc:
+            # Never overwritten, never used: the pool is reported and built again beside it.
+            new = _free_sibling(folder)
+            log.warning("power: %s; building a new pool in %s", exc, new)
+            return build_pool(new, settings, progress, keep_runs)
         # Compared as JSON values (the manifest's tuples came back as lists).
         want = json.loads(json.dumps({**settings.identity(), "version": version()}))
         have = {**pool.manifest.get("settings", {}), "version": pool.manifest.get("version")}
@@ -381,6 +471,14 @@ def ensure_pool(
     if folder.exists() and any(p for p in folder.iterdir() if not p.name.startswith(".build-")):
         raise ConfigError("pool", f"{folder} is not empty and holds no pool; choose a new folder")
     return build_pool(folder, settings, progress, keep_runs)
+
+
+def _free_sibling(folder: Path) -> Path:
+    """``pool-2``, ``pool-3``, ... beside ``folder``: the first that does not exist."""
+    n = 2
+    while (folder.parent / f"{folder.name}-{n}").exists():
+        n += 1
+    return folder.parent / f"{folder.name}-{n}"
 
 
 def build_pool(

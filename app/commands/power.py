@@ -129,6 +129,11 @@ def run(args: argparse.Namespace) -> int:
     )  # fmt: skip
     t0 = time.perf_counter()
     pool = power.ensure_pool(pool_dir, pool_settings, progress, keep_runs=args.keep_runs)
+    if pool.folder is not None and pool.folder != pool_dir:
+        # the pool in --pool did not validate (logged with the reason): it was left as it was
+        print(f"power: {pool_dir} holds a pool that does not validate; built a new pool in "
+              f"{pool.folder}", file=sys.stderr)  # fmt: skip
+        pool_dir = pool.folder
     t1 = time.perf_counter()
     planted, source = power.planted_from_effects(args.effects)
     result = power.estimate_power(pool.table, settings, planted, source, progress=progress)
