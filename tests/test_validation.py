@@ -107,7 +107,7 @@ def test_the_values_the_checks_let_through_before_are_refused_and_good_ones_kept
 
 
 def test_a_byte_order_mark_is_accepted(tmp_path: Path) -> None:
-    text = "[sim]\nfocal_hold = 0.75\n".encode()
+    text = b"[sim]\nfocal_hold = 0.75\n"
     s = labsettings.load(_lab(tmp_path, b"\xef\xbb\xbf" + text))
     assert s.sim.focal_hold == 0.75
     assert s.sha256 == hashlib.sha256(b"\xef\xbb\xbf" + text).hexdigest()  # of the bytes read
@@ -159,10 +159,10 @@ def test_a_text_takes_only_its_documented_placeholders(
     text = (TEXTS_DIR / "sus_en_v1.toml").read_text(encoding="utf-8")
     text = text.replace('language = "en"', 'language = "de"')
     head, _, tail = text.partition("instruction = ")
-    line, _, rest = tail.partition("\n")
+    _, _, rest = tail.partition("\n")
     sus = tmp_path / "sus_de_v1.toml"
     sus.write_text(f"{head}instruction = {json.dumps(instruction)}\n{rest}", encoding="utf-8")
-    with pytest.raises(ConfigError, match="sus_de_v1.toml: instruction") as err:
+    with pytest.raises(ConfigError, match=r"sus_de_v1\.toml: instruction") as err:
         read_text_file(sus)
     assert says in str(err.value)
     # ... and a lab's folder holding it stops its settings from loading, naming the file.
@@ -172,7 +172,7 @@ def test_a_text_takes_only_its_documented_placeholders(
             src.replace('language = "en"', 'language = "de"'), encoding="utf-8"
         )
     lab = _lab(tmp_path, f'[questionnaires]\nlanguage = "de"\nfolder = "{tmp_path.as_posix()}"\n')
-    with pytest.raises(ConfigError, match="sus_de_v1.toml: instruction"):
+    with pytest.raises(ConfigError, match=r"sus_de_v1\.toml: instruction"):
         labsettings.load(lab)
 
 
