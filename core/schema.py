@@ -6,7 +6,9 @@ dataclass's annotations and validates a document against it before the dataclass
 
 * a bool is not a number, a string is not a list, a table is not a list, nor a list a table;
 * numbers are finite (``inf`` and ``nan`` are refused);
-* every key must be a field (a typo is never ignored), and a nested dataclass is a nested table;
+* every key must be a field (a typo is never ignored; a record read back may declare itself
+  open, ``__schema_open__ = True``, when only some of its keys are checked here), and a nested
+  dataclass is a nested table;
 * ``tuple[...]`` fields take a list (what TOML and JSON give) of the right length.
 
 Errors are one :class:`~core.errors.ConfigError` naming the field path
@@ -32,6 +34,9 @@ from core.document import check_depth
 from core.errors import ConfigError
 
 _CONFIG = ConfigDict(strict=True, extra="forbid", allow_inf_nan=False)
+# A record whose other keys are its readers' (``__schema_open__ = True`` on the dataclass):
+# the fields named are checked, the rest is let through.
+_OPEN = ConfigDict(strict=True, extra="ignore", allow_inf_nan=False)
 _UNSET: Any = None  # the model's default for an optional field; never passed to the dataclass
 
 
@@ -124,7 +129,8 @@ def _model(cls: type) -> type[BaseModel]:
             annotation = Annotated[annotation, Field(alias=f.name)]
         names[name] = f.name
         fields[name] = (annotation, ... if required else _UNSET)
-    model = _create_model(f"{cls.__name__}Schema", __config__=_CONFIG, **fields)
+    config = _OPEN if getattr(cls, "__schema_open__", False) else _CONFIG
+    model = _create_model(f"{cls.__name__}Schema", __config__=config, **fields)
     model.__dataclass__ = cls
     model.__dataclass_names__ = names
     return model

@@ -47,13 +47,15 @@ import sys
 import threading
 import weakref
 from collections.abc import Iterator, Mapping
-from dataclasses import astuple, dataclass
+from dataclasses import astuple, dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
+from core.config import from_table
+from core.document import DocumentError, parse_json
 from core.errors import ConfigError, SwarmStudyError
 from core.fsio import atomic_write_json, fsync_dir, new_unique_dir, write_new_json
 from core.kinds import RunOutcome, other_interface
@@ -906,15 +908,15 @@ def _read_json(path: Path) -> dict[str, Any]:
     except OSError as exc:
         raise RecordError(f"{path}: cannot be read ({exc.strerror or exc})") from exc
     try:
-        text = raw.decode("utf-8")
+        raw.decode("utf-8")
     except UnicodeDecodeError as exc:
         raise RecordError(
             f"{path}: not UTF-8 text (byte 0x{raw[exc.start]:02x} at offset {exc.start})"
         ) from exc
     try:
-        data = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise RecordError(f"{path}: not valid JSON ({exc})") from exc
+        data = parse_json(raw)
+    except DocumentError as exc:
+        raise RecordError(f"{path}: {exc}") from exc
     if not isinstance(data, dict):
         raise RecordError(f"{path}: not a JSON object (a {type(data).__name__})")
     return data
@@ -941,33 +943,55 @@ def _inside_name(name: str, *, subfolders: bool = False) -> bool:
     return all(part not in ("", ".", "..") for part in parts)
 
 
+@dataclass(frozen=True)
+class _StepEntry:
+    """An entry of ``steps_completed`` or ``attempts`` (its other keys are the step's)."""
+
+    __schema_open__: ClassVar[bool] = True
+    step: str
+    at: str = ""
+    file: str = ""
+    run_id: str = ""
+
+
+@dataclass(frozen=True)
+class _SessionShape:
+    """The fields of ``session.json`` that resuming relies on (the manifest stays a dict; its
+    other keys are what the session recorded)."""
+
+    __schema_open__: ClassVar[bool] = True
+    participant: str
+    condition_order: tuple[str, str]
+    steps_completed: tuple[_StepEntry, ...]
+    attempts: tuple[_StepEntry, ...]
+    protocol: dict[str, Any] = field(default_factory=dict)
+
+
 def _check_session_shape(path: Path, pid: str, session: dict[str, Any]) -> None:
-    """The fields of ``session.json`` that resuming relies on have the right types."""
+    """The fields of ``session.json`` that resuming relies on have the right types (strict,
+    :mod:`core.schema`), its order is a permutation and its names stay in the folder."""
 
     def bad(what: str) -> RecordError:
         return RecordError(f"{path}: {what}")
 
-    if session.get("participant") != pid:
-        raise bad(f"participant field is {session.get('participant')!r}, not {pid}")
-    order = session.get("condition_order")
-    if not isinstance(order, list) or sorted(map(str, order)) != sorted(INTERFACES):
-        raise bad(f"condition_order must be a permutation of {list(INTERFACES)}, got {order!r}")
+    try:
+        shape = from_table(_SessionShape, session)
+    except ConfigError as exc:
+        raise bad(str(exc)) from None
+    if shape.participant != pid:
+        raise bad(f"participant field is {shape.participant!r}, not {pid}")
+    if sorted(shape.condition_order) != sorted(INTERFACES):
+        raise bad(
+            f"condition_order must be a permutation of {list(INTERFACES)}, "
+            f"got {list(shape.condition_order)!r}"
+        )
     for key in ("steps_completed", "attempts"):
-        items = session.get(key)
-        if not isinstance(items, list):
-            raise bad(f"{key} must be a list, got {type(items).__name__}")
-        for n, item in enumerate(items):
-            if not isinstance(item, dict) or not isinstance(item.get("step"), str):
-                raise bad(f"{key}[{n}] must be an object with a step id, got {item!r}")
-            for field in ("file", "run_id"):
-                if field in item and not isinstance(item[field], str):
-                    raise bad(f"{key}[{n}].{field} must be text, got {item[field]!r}")
+        for n, item in enumerate(session[key]):
+            for name in ("file", "run_id"):
                 # A name inside the participant's folder: never a path that leads out of it.
-                value = item.get(field)
-                if isinstance(value, str) and not _inside_name(value, subfolders=field == "file"):
-                    raise bad(f"{key}[{n}].{field} must name a file in the folder, got {value!r}")
-    if not isinstance(session.get("protocol", {}), dict):
-        raise bad("protocol must be an object")
+                value = item.get(name)
+                if value is not None and not _inside_name(value, subfolders=name == "file"):
+                    raise bad(f"{key}[{n}].{name} must name a file in the folder, got {value!r}")
 
 
 def sha256_text(text: str) -> str:

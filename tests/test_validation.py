@@ -278,3 +278,41 @@ def test_a_pool_table_that_does_not_validate_is_named_and_rebuilt_beside_it(
     assert pool.built and pool.folder == tmp_path / "pool-2" and built == [tmp_path / "pool-2"]
     assert {p.name: p.read_bytes() for p in folder.iterdir()} == before  # never overwritten
     assert power.load_pool(tmp_path / "pool-2").size == 4
+
+
+# ---- records read back ------------------------------------------------------------------------
+@pytest.mark.parametrize(
+    ("edit", "says"),
+    [
+        (lambda s: s.update(steps_completed="abc"), "steps_completed: must be a list, got 'abc'"),
+        (lambda s: s.update(steps_completed={"step": "consent"}), "steps_completed: must be a list"),
+        (lambda s: s.update(condition_order=["body", 3]), "condition_order[1]: must be text, got 3"),
+        (lambda s: s.update(condition_order=["body", "body"]), "a permutation"),
+        (lambda s: s.update(attempts=[["consent"]]), "attempts[0]: must be a table"),
+        (lambda s: s.update(steps_completed=[{"step": 1}]), "steps_completed[0].step: must be text"),
+        (lambda s: s.update(protocol=[]), "protocol: must be a table"),
+        (lambda s: s.pop("attempts"), "attempts: missing"),
+    ],
+)  # fmt: skip
+def test_a_session_manifest_of_the_wrong_shape_is_named(tmp_path: Path, edit, says: str) -> None:  # type: ignore[no-untyped-def]
+    from study.records import RecordError, ResultsRoot
+
+    ResultsRoot(tmp_path).register("P01", seed=1, synthetic=True).close()
+    path = tmp_path / "P01" / "session.json"
+    session = json.loads(path.read_text(encoding="utf-8"))
+    edit(session)
+    path.write_text(json.dumps(session), encoding="utf-8")
+    with pytest.raises(RecordError) as err:
+        ResultsRoot(tmp_path).open("P01", write=False)
+    assert str(path) in str(err.value) and says in str(err.value)
+
+
+def test_a_session_manifest_with_a_byte_order_mark_opens(tmp_path: Path) -> None:
+    from study.records import ResultsRoot
+
+    ResultsRoot(tmp_path).register("P01", seed=1, synthetic=True).close()
+    path = tmp_path / "P01" / "session.json"
+    path.write_bytes(b"\xef\xbb\xbf" + path.read_bytes())
+    p = ResultsRoot(tmp_path).open("P01", write=False)
+    assert p.id == "P01"
+    p.close()
