@@ -148,8 +148,6 @@ class OperatorModel:
         }
         for name, (lo, hi) in bounds.items():
             v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
-                raise ConfigError(name, f"must be a number, got {v!r}")
             if not lo <= v <= hi:
                 raise ConfigError(name, f"must be in [{lo}, {hi}], got {v!r}")
 

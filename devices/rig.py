@@ -121,26 +121,15 @@ class DeviceConfig:
             raise ConfigError(
                 "devices.mode", f"must be one of {', '.join(MODES)}, got {self.mode!r}"
             )
-        if not isinstance(self.imu_port, str):
-            raise ConfigError("devices.imu_port", "must be text")
         parse_axis(self.imu_forward_axis, "devices.imu_forward_axis")
-        if isinstance(self.imu_stream_hz, bool) or not isinstance(self.imu_stream_hz, int):
-            raise ConfigError("devices.imu_stream_hz", "must be a whole number of Hz")
         if self.imu_stream_hz not in STREAM_RATES_HZ:
             rates = ", ".join(str(r) for r in STREAM_RATES_HZ)
             raise ConfigError("devices.imu_stream_hz", f"must be one of {rates} Hz")
         sid = self.imu_sensor_id
-        if sid is not None and (
-            isinstance(sid, bool) or not isinstance(sid, int) or not 0 <= sid <= 0xFFFF
-        ):
+        if sid is not None and not 0 <= sid <= 0xFFFF:
             raise ConfigError("devices.imu_sensor_id", f"must be 0-65535 or none, got {sid!r}")
         if self.transmitter_channels is not None:
             self.channel_map()  # validates
-        for name in ("headset", "free_running"):
-            if not isinstance(getattr(self, name), bool):
-                raise ConfigError(f"devices.{name}", "must be true or false")
-        if isinstance(self.person_seed, bool) or not isinstance(self.person_seed, int):
-            raise ConfigError("devices.person_seed", "must be a whole number")
         if not 0.0 <= self.pilot_noise <= 0.5:
             raise ConfigError("devices.pilot_noise", "must be in [0, 0.5]")
         if self.free_running and self.mode != "synthetic":

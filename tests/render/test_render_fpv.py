@@ -316,8 +316,9 @@ def test_frame_input_is_validated(settings: RenderSettings) -> None:
     ],
 )
 def test_settings_are_validated(kwargs: dict[str, Any], field: str) -> None:
+    """Through the settings table (strict: ``640.0`` is no pixel count, NaN no size)."""
     with pytest.raises(ConfigError) as err:
-        RenderSettings(**kwargs)
+        RenderSettings.from_mapping(kwargs)
     assert err.value.field == field
 
 
