@@ -24,11 +24,12 @@ import itertools
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, ClassVar, TypeVar
 
 import numpy as np
 
-from core.errors import SwarmStudyError
+from core.config import from_table
+from core.errors import ConfigError, SwarmStudyError
 from study.questionnaire_texts import (
     DEFAULT_LANGUAGE,
     FINAL_OPTIONS,
@@ -40,10 +41,7 @@ from study.questionnaire_texts import (
 __all__ = ["ChoiceItem", "Subscale"]  # defined with the texts, used here and by the pages
 
 
-def _text_ref(data: Mapping[str, Any]) -> dict[str, str] | None:
-    """The text an answer was given with (None for records from before texts were files)."""
-    ref = data.get("text")
-    return dict(ref) if isinstance(ref, Mapping) else None
+_R = TypeVar("_R")
 
 
 class ResponseError(SwarmStudyError):
@@ -51,7 +49,51 @@ class ResponseError(SwarmStudyError):
 
     def __init__(self, item: str, message: str) -> None:
         self.item = item
+        self.message = message
         super().__init__(f"{item}: {message}")
+
+    def __reduce__(self) -> tuple[type, tuple[str, str]]:
+        return (type(self), (self.item, self.message))
+
+
+# The shapes of the stored answers as read back (core.schema, strict). The records are open:
+# their other keys (the participant's envelope, the scores) are not answers. The values are
+# checked by each response's ``validate``.
+@dataclass(frozen=True)
+class _TlxRecord:
+    __schema_open__: ClassVar[bool] = True
+    questionnaire: str
+    ratings: dict[str, Any]
+    pairs_shown: tuple[tuple[str, ...], ...]
+    choices: tuple[str, ...]
+    text: dict[str, str] | None = None
+
+
+@dataclass(frozen=True)
+class _SusRecord:
+    __schema_open__: ClassVar[bool] = True
+    questionnaire: str
+    answers: tuple[Any, ...]
+    text: dict[str, str] | None = None
+
+
+@dataclass(frozen=True)
+class _FinalRecord:
+    __schema_open__: ClassVar[bool] = True
+    questionnaire: str
+    preference: str | None
+    more_sickness: str | None
+    comments: str = ""
+    text: dict[str, str] | None = None
+
+
+def _record(cls: type[_R], data: Mapping[str, Any], what: str, kind: str) -> _R:
+    if not isinstance(data, Mapping) or data.get("questionnaire") != kind:
+        raise ResponseError(what, f"not a {kind} record")
+    try:
+        return from_table(cls, dict(data))
+    except ConfigError as exc:
+        raise ResponseError(f"{what}.{exc.field}", exc.message) from None
 
 
 # ----------------------------------------------------------------------------------------------
@@ -176,13 +218,12 @@ class TLXResponse:
 
     @classmethod
     def from_record(cls, data: Mapping[str, Any]) -> TLXResponse:
-        if data.get("questionnaire") != "nasa_tlx":
-            raise ResponseError("tlx", "not a NASA-TLX record")
+        rec = _record(_TlxRecord, data, "tlx", "nasa_tlx")
         resp = cls(
-            ratings=dict(data.get("ratings") or {}),
-            pairs_shown=[tuple(p) for p in data.get("pairs_shown") or []],
-            choices=list(data.get("choices") or []),
-            text=_text_ref(data),
+            ratings=rec.ratings,
+            pairs_shown=list(rec.pairs_shown),
+            choices=list(rec.choices),
+            text=rec.text,
         )
         resp.validate()
         return resp
@@ -234,9 +275,8 @@ class SUSResponse:
 
     @classmethod
     def from_record(cls, data: Mapping[str, Any]) -> SUSResponse:
-        if data.get("questionnaire") != "sus":
-            raise ResponseError("sus", "not a SUS record")
-        resp = cls(list(data.get("answers") or []), text=_text_ref(data))
+        rec = _record(_SusRecord, data, "sus", "sus")
+        resp = cls(list(rec.answers), text=rec.text)
         resp.validate()
         return resp
 
@@ -265,8 +305,6 @@ class FinalResponse:
                 raise ResponseError(
                     f"final.{item}", f"{value!r} is not one of {', '.join(FINAL_OPTIONS)}"
                 )
-        if not isinstance(self.comments, str):
-            raise ResponseError("final.comments", "must be text")
         if len(self.comments) > MAX_COMMENT_CHARS:
             raise ResponseError("final.comments", f"longer than {MAX_COMMENT_CHARS} characters")
 
@@ -283,14 +321,8 @@ class FinalResponse:
 
     @classmethod
     def from_record(cls, data: Mapping[str, Any]) -> FinalResponse:
-        if data.get("questionnaire") != "final":
-            raise ResponseError("final", "not a final-questions record")
-        resp = cls(
-            data.get("preference"),
-            data.get("more_sickness"),
-            data.get("comments") or "",
-            text=_text_ref(data),
-        )
+        rec = _record(_FinalRecord, data, "final", "final")
+        resp = cls(rec.preference, rec.more_sickness, rec.comments, text=rec.text)
         resp.validate()
         return resp
 

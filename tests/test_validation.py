@@ -316,3 +316,30 @@ def test_a_session_manifest_with_a_byte_order_mark_opens(tmp_path: Path) -> None
     p = ResultsRoot(tmp_path).open("P01", write=False)
     assert p.id == "P01"
     p.close()
+
+
+@pytest.mark.parametrize(
+    ("record", "item", "says"),
+    [
+        ({"questionnaire": "nasa_tlx", "ratings": [1, 2], "pairs_shown": [], "choices": []},
+         "tlx.ratings", "must be a table"),
+        ({"questionnaire": "nasa_tlx", "ratings": {}, "pairs_shown": "ab", "choices": []},
+         "tlx.pairs_shown", "must be a list, got 'ab'"),
+        ({"questionnaire": "nasa_tlx", "ratings": {}, "pairs_shown": [], "choices": {"a": 1}},
+         "tlx.choices", "must be a list, got a table"),
+        ({"questionnaire": "sus", "answers": {"1": 3}}, "sus.answers", "must be a list"),
+        ({"questionnaire": "sus", "answers": [3] * 10, "text": "en"}, "sus.text", "must be"),
+        ({"questionnaire": "final", "preference": "body", "more_sickness": "body",
+          "comments": 3}, "final.comments", "must be text, got 3"),
+        ({"questionnaire": "final", "preference": 1, "more_sickness": "body"},
+         "final.preference", "must be text or absent"),
+        ({"questionnaire": "sus"}, "sus.answers", "missing"),
+    ],
+)  # fmt: skip
+def test_a_stored_answer_of_the_wrong_shape_is_named(record: dict, item: str, says: str) -> None:  # type: ignore[type-arg]
+    from study.questionnaires import FinalResponse, ResponseError, SUSResponse, TLXResponse
+
+    reader = {"nasa_tlx": TLXResponse, "sus": SUSResponse, "final": FinalResponse}
+    with pytest.raises(ResponseError) as err:
+        reader[record["questionnaire"]].from_record(record)
+    assert err.value.item == item and says in str(err.value)
