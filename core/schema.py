@@ -83,6 +83,13 @@ def _type_word(tp: Any) -> str:
         return "absent"
     if get_origin(tp) is Literal:
         return " or ".join(repr(a) for a in get_args(tp))
+    origin = get_origin(tp)
+    if origin is Annotated:
+        return _type_word(get_args(tp)[0])
+    if origin is dict or (isinstance(tp, type) and issubclass(tp, BaseModel)):
+        return "a table"
+    if origin in (list, tuple):
+        return "a list"
     return {int: "an integer", float: "a number", str: "text", bool: "true or false"}.get(
         tp, getattr(tp, "__name__", str(tp))
     )

@@ -19,15 +19,15 @@ from __future__ import annotations
 import contextlib
 import csv
 import io
-import json
 import logging
 import math
 import os
 import time
 from collections.abc import Sequence
+from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -283,13 +283,50 @@ def _reason(exc: OSError) -> str:
     return str(exc) or type(exc).__name__
 
 
+@dataclass(frozen=True)
+class RunMetaShape:
+    """The keys of ``meta.json`` its readers rely on, with their types (checked strictly by
+    :mod:`core.schema` when a run is read back; the record stays a dict, and its other keys,
+    what a console or synthetic run adds, are its readers': ``course`` is an id or, in a
+    test's or an older run's file, the course's summary table)."""
+
+    __schema_open__: ClassVar[bool] = True
+    schema: int | None = None
+    outcome: str | None = None
+    interface: str | None = None
+    kind: str | None = None
+    step: str | None = None
+    abort_reason: str | None = None
+    run_id: str | None = None
+    n_agents: int | None = None
+    recorded: bool | None = None
+    synthetic: bool | None = None
+    summary: dict[str, Any] | None = None
+    quality: dict[str, Any] | None = None
+
+
 def read_meta(run_dir: Path) -> dict[str, Any]:
+    """A run folder's ``meta.json``: an object whose known keys have their types (a byte-order
+    mark is skipped, deep nesting refused); anything else is a LogError naming the file."""
+    from core.config import from_table
+    from core.document import DocumentError, parse_json
+    from core.errors import ConfigError
+
     path = Path(run_dir) / "meta.json"
     try:
-        return json.loads(path.read_text(encoding="utf-8"))
+        raw = path.read_bytes()
     except FileNotFoundError as exc:
         raise LogError(f"{path}: missing; not a run folder") from exc
-    except json.JSONDecodeError as exc:
-        raise LogError(f"{path}: not valid JSON ({exc})") from exc
-    except UnicodeDecodeError as exc:
-        raise LogError(f"{path}: not UTF-8 text ({exc.reason} at byte {exc.start})") from exc
+    except OSError as exc:
+        raise LogError(f"{path}: cannot be read ({exc.strerror or exc})") from exc
+    try:
+        meta = parse_json(raw)
+    except DocumentError as exc:
+        raise LogError(f"{path}: {exc}") from exc
+    if not isinstance(meta, dict):
+        raise LogError(f"{path}: not a JSON object")
+    try:
+        from_table(RunMetaShape, meta)
+    except ConfigError as exc:
+        raise LogError(f"{path}: {exc}") from None
+    return meta

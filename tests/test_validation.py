@@ -343,3 +343,25 @@ def test_a_stored_answer_of_the_wrong_shape_is_named(record: dict, item: str, sa
     with pytest.raises(ResponseError) as err:
         reader[record["questionnaire"]].from_record(record)
     assert err.value.item == item and says in str(err.value)
+
+
+def test_a_run_meta_of_the_wrong_shape_is_named(tmp_path: Path) -> None:
+    from core.errors import LogError
+    from sim.logger import read_meta
+
+    run = tmp_path / "run"
+    run.mkdir()
+    meta = run / "meta.json"
+    for doc, says in [
+        ({"outcome": 3}, "outcome: must be text or absent, got 3"),
+        ({"n_agents": 15.5}, "n_agents: must be an integer or absent"),
+        ({"summary": [1]}, "summary: must be a table or absent"),
+        ({"recorded": "yes"}, "recorded: must be true or false or absent"),
+        ([1, 2], "not a JSON object"),
+    ]:
+        meta.write_text(json.dumps(doc), encoding="utf-8")
+        with pytest.raises(LogError) as err:
+            read_meta(run)
+        assert str(meta) in str(err.value) and says in str(err.value), str(err.value)
+    meta.write_bytes(b"\xef\xbb\xbf" + json.dumps({"outcome": "finished", "x": [1]}).encode())
+    assert read_meta(run) == {"outcome": "finished", "x": [1]}  # other keys are the readers'
