@@ -57,7 +57,12 @@ def _as_tuple(value: Any) -> Any:
 
 
 def _union_check(members: tuple[Any, ...]) -> Any:
-    adapters = [TypeAdapter(m, config=_CONFIG) for m in members]
+    adapters = [
+        TypeAdapter(m)
+        if isinstance(m, type) and issubclass(m, BaseModel)
+        else TypeAdapter(m, config=_CONFIG)
+        for m in members
+    ]
     names = " or ".join(_type_word(m) for m in members)
 
     def check(value: Any) -> Any:
@@ -114,6 +119,9 @@ def _translate(tp: Any) -> Any:
         return dict[_translate(args[0]), _translate(args[1])]  # type: ignore[misc]
     if origin in (Union, types.UnionType):
         members = tuple(_translate(a) for a in args)
+        others = [m for m in members if m is not type(None)]
+        if len(others) == 1:  # X | None: pydantic's nullable X, whose errors keep their path
+            return others[0] | None
         return Annotated[Any, _union_check(members)]
     return tp
 

@@ -332,7 +332,7 @@ def test_a_session_manifest_with_a_byte_order_mark_opens(tmp_path: Path) -> None
         ({"questionnaire": "final", "preference": "body", "more_sickness": "body",
           "comments": 3}, "final.comments", "must be text, got 3"),
         ({"questionnaire": "final", "preference": 1, "more_sickness": "body"},
-         "final.preference", "must be text or absent"),
+         "final.preference", "must be text, got 1"),
         ({"questionnaire": "sus"}, "sus.answers", "missing"),
     ],
 )  # fmt: skip
@@ -353,10 +353,10 @@ def test_a_run_meta_of_the_wrong_shape_is_named(tmp_path: Path) -> None:
     run.mkdir()
     meta = run / "meta.json"
     for doc, says in [
-        ({"outcome": 3}, "outcome: must be text or absent, got 3"),
-        ({"n_agents": 15.5}, "n_agents: must be an integer or absent"),
-        ({"summary": [1]}, "summary: must be a table or absent"),
-        ({"recorded": "yes"}, "recorded: must be true or false or absent"),
+        ({"outcome": 3}, "outcome: must be text, got 3"),
+        ({"n_agents": 15.5}, "n_agents: must be an integer, got 15.5"),
+        ({"summary": [1]}, "summary: must be a table, got a list of 1"),
+        ({"recorded": "yes"}, "recorded: must be true or false, got 'yes'"),
         ([1, 2], "not a JSON object"),
     ]:
         meta.write_text(json.dumps(doc), encoding="utf-8")
