@@ -301,7 +301,7 @@ def save_section(path: Path | str, section: tuple[str, ...], table: dict[str, An
     node[section[-1]] = table
     text = tomli_w.dumps(data)
     try:
-        settings_from_dict(tomllib.loads(text))
+        _resolve(settings_from_dict(tomllib.loads(text), source=str(p)))
     except ConfigError as exc:
         message = str(exc).split(": ", 1)[-1]
         raise ConfigError(f"{p.name}: {exc.field}", message) from exc
@@ -310,7 +310,12 @@ def save_section(path: Path | str, section: tuple[str, ...], table: dict[str, An
 
 
 def save(path: Path | str, settings: LabSettings) -> None:
-    """Write the whole resolved settings (the console's settings page)."""
+    """Write the whole resolved settings (the console's settings page); checked as
+    :func:`load` checks them first, courses and texts included."""
+    p = Path(path)
     text = tomli_w.dumps(settings.to_dict())
-    settings_from_dict(tomllib.loads(text))
-    atomic_write_text(Path(path), text)
+    try:
+        _resolve(settings_from_dict(tomllib.loads(text), source=str(p)))
+    except ConfigError as exc:
+        raise ConfigError(f"{p.name}: {exc.field}", exc.message) from exc
+    atomic_write_text(p, text)

@@ -365,3 +365,17 @@ def test_a_run_meta_of_the_wrong_shape_is_named(tmp_path: Path) -> None:
         assert str(meta) in str(err.value) and says in str(err.value), str(err.value)
     meta.write_bytes(b"\xef\xbb\xbf" + json.dumps({"outcome": "finished", "x": [1]}).encode())
     assert read_meta(run) == {"outcome": "finished", "x": [1]}  # other keys are the readers'
+
+
+def test_the_settings_page_cannot_save_a_course_that_does_not_resolve(tmp_path: Path) -> None:
+    path = _lab(tmp_path, "[sim]\nfocal_hold = 0.5\n")
+    before = path.read_bytes()
+    with pytest.raises(ConfigError, match=r"lab\.toml: protocol\.practice_course"):
+        labsettings.save_section(path, ("protocol",), {"practice_course": "nosuch"})
+    good = labsettings.load(path)
+    bad = labsettings.LabSettings(
+        protocol=labsettings.ProtocolSettings(practice_course="nosuch"), source=str(path)
+    )
+    with pytest.raises(ConfigError, match=r"lab\.toml: protocol\.practice_course"):
+        labsettings.save(path, bad)
+    assert path.read_bytes() == before and labsettings.load(path) == good
