@@ -11,6 +11,12 @@ dataclass's annotations and validates a document against it before the dataclass
   dataclass is a nested table;
 * ``tuple[...]`` fields take a list (what TOML and JSON give) of the right length.
 
+Two field metadata keys shape the document: ``{"document": False}`` leaves a field out of it
+(where the settings were read from, never a key of the file), ``{"document_type": T}`` names the
+file's type when it differs from the value's (an axis name or index; ``__post_init__``
+converts). A dataclass's ``__post_init__`` error names its own table; it is placed under the
+path being read (``sim`` + ``n_agents`` -> ``sim.n_agents``).
+
 Errors are one :class:`~core.errors.ConfigError` naming the field path
 (``devices.imu.stream_hz: must be one of 5, 10, ...``). pydantic is imported only here, and this
 module only when a document is read (``core.config.from_table``), so the start-up of commands
