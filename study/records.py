@@ -50,7 +50,7 @@ from collections.abc import Iterator, Mapping
 from dataclasses import astuple, dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any, ClassVar
+from typing import Any, ClassVar, Literal
 
 import numpy as np
 
@@ -961,7 +961,7 @@ class _SessionShape:
 
     __schema_open__: ClassVar[bool] = True
     participant: str
-    condition_order: tuple[str, str]
+    condition_order: tuple[Literal["body", "transmitter"], Literal["body", "transmitter"]]
     steps_completed: tuple[_StepEntry, ...]
     attempts: tuple[_StepEntry, ...]
     protocol: dict[str, Any] = field(default_factory=dict)

@@ -286,7 +286,7 @@ def test_a_pool_table_that_does_not_validate_is_named_and_rebuilt_beside_it(
     [
         (lambda s: s.update(steps_completed="abc"), "steps_completed: must be a list, got 'abc'"),
         (lambda s: s.update(steps_completed={"step": "consent"}), "steps_completed: must be a list"),
-        (lambda s: s.update(condition_order=["body", 3]), "condition_order[1]: must be text, got 3"),
+        (lambda s: s.update(condition_order=["body", 3]), "condition_order[1]: must be one of 'body' or 'transmitter', got 3"),
         (lambda s: s.update(condition_order=["body", "body"]), "a permutation"),
         (lambda s: s.update(attempts=[["consent"]]), "attempts[0]: must be a table"),
         (lambda s: s.update(steps_completed=[{"step": 1}]), "steps_completed[0].step: must be text"),
