@@ -222,6 +222,57 @@ def test_fuzz_document_bytes(raw: bytes) -> None:
             parse(raw)
 
 
+def _answers() -> dict[str, dict[str, Any]]:
+    from study.questionnaires import (
+        TLX_KEYS,
+        TLX_PAIRS,
+        FinalResponse,
+        SUSResponse,
+        TLXResponse,
+    )
+
+    tlx = TLXResponse(dict.fromkeys(TLX_KEYS, 50), list(TLX_PAIRS), [a for a, _ in TLX_PAIRS])
+    return {
+        "tlx": tlx.to_record(),
+        "sus": SUSResponse([3] * 10).to_record(),
+        "final": FinalResponse("body", "neutral", "fine").to_record(),
+    }
+
+
+ANSWERS = json.loads(json.dumps(_answers()))
+
+
+@FUZZ
+@given(
+    st.sampled_from(sorted(ANSWERS)).flatmap(
+        lambda k: st.tuples(st.just(k), mutations(ANSWERS[k], JSON_VALUES))
+    )
+)
+def test_fuzz_questionnaire_records(case: tuple[str, Any]) -> None:
+    from study.questionnaires import FinalResponse, SUSResponse, TLXResponse
+
+    kind, doc = case
+    reader = {"tlx": TLXResponse, "sus": SUSResponse, "final": FinalResponse}[kind]
+    with contextlib.suppress(SwarmStudyError):
+        reader.from_record(doc)
+
+
+META = {"schema": 1, "outcome": "finished", "interface": "body", "run_id": "r1", "n_agents": 15,
+        "recorded": True, "synthetic": True, "summary": {"duration_s": 1.0}, "quality": {}}  # fmt: skip
+
+
+@FILE_FUZZ
+@given(mutations(META, JSON_VALUES))
+def test_fuzz_run_meta(tmp_path_factory: Any, doc: Any) -> None:
+    from sim.logger import read_meta
+
+    run = Path(tmp_path_factory.getbasetemp()) / "run"
+    run.mkdir(exist_ok=True)
+    (run / "meta.json").write_text(json.dumps(doc), encoding="utf-8")
+    with contextlib.suppress(SwarmStudyError):
+        read_meta(run)
+
+
 def test_the_fuzz_documents_reach_the_checks() -> None:
     """The generated documents are not all refused at the first key: the strategies can make
     a document that loads, and ones refused deep inside (a guard against a fuzz that tests
@@ -229,3 +280,8 @@ def test_the_fuzz_documents_reach_the_checks() -> None:
     assert labsettings.settings_from_dict(LAB).to_dict() == LAB
     assert effects.from_dict(EFFECTS).to_dict()["body"] == EFFECTS["body"]
     assert Calibration.from_dict(CALIBRATION).complete
+    from study.questionnaires import FinalResponse, SUSResponse, TLXResponse
+
+    assert TLXResponse.from_record(ANSWERS["tlx"]).score().weighted == 50.0
+    assert SUSResponse.from_record(ANSWERS["sus"]).score() == 50.0
+    assert FinalResponse.from_record(ANSWERS["final"]).preference == "body"
