@@ -44,6 +44,7 @@ from app.session import ConsoleSettings, MirrorHost, SessionController
 from core.errors import SwarmStudyError
 from devices.check import CheckReport, start_check
 from devices.rig import MODE_LABELS, DeviceConfig, DeviceRig
+from devices.simulated import STICKS_STATE_NAME
 from devices.taranis import ChannelMap
 from study import warmup
 from study.labsettings import LabSettings
@@ -207,7 +208,9 @@ class MainWindow(QMainWindow):
         self.resize(1400, 900)
         self.root = ResultsRoot(self.settings.root)
         self.rig = rig or DeviceRig(
-            devices or DeviceConfig(), body_mapping=self.settings.body_mapping
+            devices or DeviceConfig(),
+            body_mapping=self.settings.body_mapping,
+            sticks_state=self._sticks_state(),
         )
         self.rig.start()
         self._closed = False
@@ -302,6 +305,11 @@ class MainWindow(QMainWindow):
             self.statusBar().showMessage(PREPARING_TEXT)
             self.warmup_timer.start()
         self.show_start()
+
+    def _sticks_state(self) -> Path:
+        """Where laptop mode's keyboard knob and throttle are kept across a restart (the
+        results root's file, devices.simulated): a restart never changes the spacing."""
+        return Path(self.settings.root) / STICKS_STATE_NAME
 
     # ---- preparation ----------------------------------------------------------------------
     def _warmup_poll(self) -> None:
@@ -525,7 +533,9 @@ class MainWindow(QMainWindow):
             return
         self.start_page.device_check.cancel()
         self.rig.close()
-        self.rig = DeviceRig(config, body_mapping=self.settings.body_mapping)
+        self.rig = DeviceRig(
+            config, body_mapping=self.settings.body_mapping, sticks_state=self._sticks_state()
+        )
         self.rig.start()
         self.session.rig = self.rig
         self.devicebar.set_provider(self.rig.status)

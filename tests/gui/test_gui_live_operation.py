@@ -404,3 +404,19 @@ def test_the_timing_line_after_a_run_gives_the_whole_runs_figures(
     nxt = window.current_page()
     assert isinstance(nxt, RunPage) and nxt.state == READY
     assert "Ctrl+." not in nxt.shortcut_help.text()  # only free practice is ended that way
+
+
+def test_a_console_restart_keeps_the_keyboard_knob_so_the_spacing_stays(
+    make_console, tmp_path, qtbot
+) -> None:
+    root = tmp_path / "root"
+    first = make_console(root, devices=LAPTOP)
+    sticks = first.rig.keyboard()
+    sticks.set(knob=-1.0, throttle=0.25)  # spacing at its 1 m end, the throttle left up
+    first.close()
+    first.shutdown()
+    second = make_console(root, devices=LAPTOP)
+    again = second.rig.keyboard()
+    assert again is not sticks
+    s = again.sticks()
+    assert (s.knob, s.throttle) == (-1.0, 0.25)
