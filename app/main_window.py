@@ -68,6 +68,7 @@ log = logging.getLogger(__name__)
 # The pages the participant answers alone, in their own view (widgets.participant_view).
 PARTICIPANT_PAGES = (TLXPage, SUSPage, FinalPage)
 WARMUP_POLL_MS = 200
+READY_NOTE_MS = 8000  # how long "Simulation ready" stays in the status bar
 PREPARING_TEXT = (
     "Preparing the simulation for the first run (compiled once after an install; "
     "the console stays usable)…"
@@ -301,8 +302,14 @@ class MainWindow(QMainWindow):
         self.warmup_timer = QTimer(self)
         self.warmup_timer.setInterval(WARMUP_POLL_MS)
         self.warmup_timer.timeout.connect(self._warmup_poll)
+        # A label of its own at the left of the status bar (the device bar fills the rest, so
+        # a status message would have no room).
+        self.prep_label = QLabel("")
+        self.prep_label.setObjectName("preparation")
+        self.statusBar().addWidget(self.prep_label)
         if self.warmup is not None and not self.warmup.done:
-            self.statusBar().showMessage(PREPARING_TEXT)
+            self.prep_label.setText(PREPARING_TEXT)
+            self.prep_label.setStyleSheet(f"color: {style.WARN_COLOR}; font-weight: bold;")
             self.warmup_timer.start()
         self.show_start()
 
@@ -318,12 +325,14 @@ class MainWindow(QMainWindow):
             return
         self.warmup_timer.stop()
         if w.error is not None:
-            self.statusBar().showMessage(
-                f"Preparing the simulation failed ({w.error}); the first run compiles instead.",
-                15000,
+            self.prep_label.setText(
+                f"Preparing the simulation failed ({w.error}); the first run compiles instead."
             )
-        else:
-            self.statusBar().showMessage(f"Simulation ready (prepared in {w.seconds:.1f} s).", 5000)
+            self.prep_label.setStyleSheet(f"color: {style.STALE_COLOR};")
+            return
+        self.prep_label.setText(f"Simulation ready (prepared in {w.seconds:.1f} s).")
+        self.prep_label.setStyleSheet(f"color: {style.OK_COLOR};")
+        QTimer.singleShot(READY_NOTE_MS, lambda: self.prep_label.setText(""))
 
     def warmup_state(self) -> str:
         """The preparation's state in words (the benchmark prints it)."""

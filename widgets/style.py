@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-from PySide6.QtCore import Qt
+from PySide6.QtCore import QEvent, QObject, Qt
 from PySide6.QtGui import QColor, QFont
 from PySide6.QtWidgets import QLabel, QWidget
 
@@ -23,6 +23,7 @@ FINISH_DASH_COLOR = "#ffffff"
 RHO_COLOR = "#6a9a5b"  # the spacing bar of the monitor and its track
 RHO_TRACK_COLOR = "#eef4ec"
 OK_COLOR = "#1e8a3c"
+WARN_COLOR = "#a05a00"  # amber: something to wait for or to look at
 STALE_COLOR = "#c62828"
 MUTED_COLOR = "#777777"
 COMMAND_LABELS = ("fwd", "lat", "vert", "yaw", "ρ*")
@@ -59,36 +60,52 @@ def make_participant_facing(widget: QWidget) -> None:
     widget.setProperty("participantFacing", True)
 
 
+class _FontKeeper(QObject):
+    """Gives a page's widgets their fonts again whenever the page is shown (see
+    :func:`reparent_keeping_fonts`)."""
+
+    def __init__(self, page: QWidget, explicit: dict[QWidget, QFont]) -> None:
+        super().__init__(page)
+        self.explicit = explicit
+
+    def settle(self, page: QWidget) -> None:
+        for child in page.findChildren(QWidget, options=Qt.FindChildOption.FindDirectChildrenOnly):
+            font = self.explicit.get(child, QFont(page.font()))
+            if child.font() != font:
+                child.setFont(font)
+            self.settle(child)
+
+    def eventFilter(self, obj: QObject, event: QEvent) -> bool:
+        if event.type() == QEvent.Type.Show and isinstance(obj, QWidget):
+            self.settle(obj)
+        return False
+
+
 def reparent_keeping_fonts(
     page: QWidget, attach: Callable[[], object], point_size: int = 0
 ) -> None:
     """Put ``page`` in a new parent (``attach()`` does it) without losing its large type.
 
-    Qt (6.12 at least) gives every descendant of a widget that has a style sheet the
-    application's font when the widget is reparented: the participant's 18 pt questionnaire
-    came out in 9 pt once it was in the console. The fonts set on the page's widgets are noted
-    before the page's first reparenting, and after each one every descendant gets again its own
-    font or its parent's. ``point_size`` (when not 0) is the page's new base type."""
-    explicit: dict[QWidget, QFont] | None = getattr(page, "_explicit_fonts", None)
-    if explicit is None:
+    Qt (6.12 at least) gives every descendant of a widget with a style sheet the application's
+    font when the widget is reparented, and again when it is first shown (polished) under its
+    new parent: the participant's 18 pt questionnaire came out in 9 pt in the console. The
+    fonts set on the page's widgets are noted before its first reparenting; after each one, and
+    whenever the page is shown, every descendant gets again its own font or its parent's.
+    ``point_size`` (when not 0) is the page's new base type."""
+    keeper: _FontKeeper | None = getattr(page, "_font_keeper", None)
+    if keeper is None:
         explicit = {
             w: QFont(w.font())
             for w in page.findChildren(QWidget)
             if w.testAttribute(Qt.WidgetAttribute.WA_SetFont)
         }
-        page._explicit_fonts = explicit  # type: ignore[attr-defined]
+        keeper = _FontKeeper(page, explicit)
+        page.installEventFilter(keeper)
+        page._font_keeper = keeper  # type: ignore[attr-defined]
     attach()
     if point_size:
         page.setFont(participant_font(point_size))
-
-    def settle(parent: QWidget) -> None:
-        for child in parent.findChildren(
-            QWidget, options=Qt.FindChildOption.FindDirectChildrenOnly
-        ):
-            child.setFont(explicit.get(child, QFont(parent.font())))
-            settle(child)
-
-    settle(page)
+    keeper.settle(page)
 
 
 def item_label(text: str) -> QLabel:

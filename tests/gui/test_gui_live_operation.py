@@ -223,6 +223,18 @@ def test_the_console_prepares_the_run_pipeline_when_it_opens(make_console, tmp_p
     assert window.warmup_state().startswith("done in")
 
 
+def test_the_status_bar_says_while_the_simulation_is_prepared(
+    make_console, tmp_path, monkeypatch
+) -> None:
+    pending = _Pending()
+    monkeypatch.setattr(warmup, "start", lambda **_: warmup.Warmup(pending.future))
+    window = make_console(tmp_path / "root", devices=LAPTOP)
+    assert "Preparing the simulation" in window.prep_label.text()
+    assert window.prep_label.isVisible() and window.prep_label.width() > 100
+    pending.finish()
+    wait_until(lambda: "ready" in window.prep_label.text(), 5, "the status bar to say ready")
+
+
 def test_end_and_abort_sit_away_from_start_and_ignore_clicks_in_their_first_second(
     make_console, prepared, qtbot
 ) -> None:
@@ -420,3 +432,23 @@ def test_a_console_restart_keeps_the_keyboard_knob_so_the_spacing_stays(
     assert again is not sticks
     s = again.sticks()
     assert (s.knob, s.throttle) == (-1.0, 0.25)
+
+
+def test_participant_pages_keep_their_large_type_once_shown_in_the_console(
+    make_console, tmp_path
+) -> None:
+    """Qt resets the fonts of a style-sheeted page's widgets when it is reparented and first
+    shown; the console gives them back (the demographics came out in 9 pt under X11)."""
+    from PySide6.QtWidgets import QLabel
+
+    from widgets.questionnaires import DemographicsPage
+
+    window = make_console(tmp_path / "root", devices=LAPTOP)
+    script = ScriptedSession(window)
+    script.register("P01")
+    script.do_step()  # consent
+    page = window.current_page()
+    assert isinstance(page, DemographicsPage) and page.isVisible()
+    pump(0.2)
+    sizes = {lab.text(): lab.font().pointSizeF() for lab in page.findChildren(QLabel)}
+    assert sizes and all(size >= style.PARTICIPANT_FONT_PT for size in sizes.values()), sizes
