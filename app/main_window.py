@@ -332,7 +332,7 @@ class MainWindow(QMainWindow):
             return
         self.prep_label.setText(f"Simulation ready (prepared in {w.seconds:.1f} s).")
         self.prep_label.setStyleSheet(f"color: {style.OK_COLOR};")
-        QTimer.singleShot(READY_NOTE_MS, lambda: self.prep_label.setText(""))
+        QTimer.singleShot(READY_NOTE_MS, self.prep_label, self.prep_label.clear)
 
     def warmup_state(self) -> str:
         """The preparation's state in words (the benchmark prints it)."""
