@@ -367,7 +367,10 @@ class MainWindow(QMainWindow):
     def _add_page(self, page: QWidget) -> None:
         """Into the stack; a participant-facing page keeps its large type (widgets.style)."""
         if page.property("participantFacing"):
-            style.reparent_keeping_fonts(page, lambda: self.stack.addWidget(page))
+            # (back from the participant's view, the page gets the console's large type again)
+            style.reparent_keeping_fonts(
+                page, lambda: self.stack.addWidget(page), style.PARTICIPANT_FONT_PT
+            )
         else:
             self.stack.addWidget(page)
 

@@ -477,7 +477,10 @@ class SUSPage(QWidget):
         )
         self.items: list[ChoiceRow] = []
         grid = QGridLayout()
-        grid.setColumnStretch(1, 1)
+        # The statements take the width (a narrow column wrapped them into three lines on a
+        # full screen); the five choices keep theirs.
+        grid.setColumnStretch(0, 3)
+        grid.setColumnStretch(1, 2)
         for i, text in enumerate(self.text.items):
             label = style.item_label(f"{i + 1}. {text}")
             row = ChoiceRow([(str(v), str(v)) for v in range(1, 6)])
