@@ -88,6 +88,14 @@ def confirm_close_during_run(parent: QWidget) -> bool:
     return dialog.exec() == QDialog.DialogCode.Accepted
 
 
+def why(exc: BaseException) -> str:
+    """One line for the experimenter: an OSError as "<file>: <reason>" (a read-only or full
+    disk names the file it could not write), the project's errors as they are."""
+    if isinstance(exc, OSError) and exc.strerror:
+        return f"{exc.filename}: {exc.strerror}" if exc.filename else exc.strerror
+    return str(exc)
+
+
 def devices_text(rig: DeviceRig) -> str:
     cfg = rig.config
     text = MODE_LABELS[cfg.mode]
@@ -488,19 +496,30 @@ class MainWindow(QMainWindow):
                 experimenter=experimenter,
             )
         except (SwarmStudyError, OSError) as exc:  # OSError: a read-only or full root
-            self.start_page.show_register_error(f"Not registered: {exc}")
+            self.start_page.show_register_error(f"Not registered: {why(exc)}")
             return
-        self._save_device_check(p)
-        self.session.open(p)
+        self._open_participant(p, f"Cannot open {p.id}")
 
     def resume(self, pid: str) -> None:
+        """Open ``pid`` again; a read-only or full results root is said on the start screen
+        (the participant's writer lock, the recovery of an interrupted run), nothing raised."""
         try:
             p = self.root.open(pid)
-        except SwarmStudyError as exc:
-            self.start_page.show_error(f"Cannot resume {pid}: {exc}")
+        except (SwarmStudyError, OSError) as exc:
+            self.start_page.show_error(f"Cannot resume {pid}: {why(exc)}")
             return
+        self._open_participant(p, f"Cannot resume {pid}")
+
+    def _open_participant(self, p: Participant, failure: str) -> None:
         self._save_device_check(p)
-        self.session.open(p)
+        try:
+            self.session.open(p)
+        except (SwarmStudyError, OSError) as exc:
+            log.error("%s: %s", failure, exc)
+            self.session.close_participant()
+            p.close()  # its writer lock goes (the session may not have taken it over)
+            self.show_start()
+            self.start_page.show_error(f"{failure}: {why(exc)}")
 
     def _device_checked(self, report: CheckReport) -> None:
         self.device_check = report

@@ -556,8 +556,8 @@ class RunController(QObject):
             return
         try:
             job.keep(reason)
-        except SwarmStudyError as exc:
-            self._refuse(str(exc))
+        except (SwarmStudyError, OSError) as exc:  # OSError: a read-only or full disk
+            self._refuse(f"the run was not kept: {exc}")
             return
         self.last_completed = True
         self.model.refresh()
@@ -769,7 +769,7 @@ class SessionController(QObject):
             return "a run is in progress"
         try:
             p.redo_step(step_id, reason)
-        except SwarmStudyError as exc:
+        except (SwarmStudyError, OSError) as exc:  # OSError: a read-only or full disk
             log.error("redo %s: %s", step_id, exc)
             return str(exc)
         self.show_current()

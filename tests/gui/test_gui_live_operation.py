@@ -8,6 +8,8 @@ the test; the participant is brought to the step under test headless first.
 
 from __future__ import annotations
 
+import errno
+import os
 import time
 from concurrent.futures import Future
 
@@ -452,3 +454,35 @@ def test_participant_pages_keep_their_large_type_once_shown_in_the_console(
     pump(0.2)
     sizes = {lab.text(): lab.font().pointSizeF() for lab in page.findChildren(QLabel)}
     assert sizes and all(size >= style.PARTICIPANT_FONT_PT for size in sizes.values()), sizes
+
+
+# ---- the console on a read-only or full disk -----------------------------------------------------
+@pytest.mark.parametrize(
+    ("where", "err"),
+    [("open", errno.EROFS), ("recover", errno.ENOSPC)],
+    ids=["read-only root at the writer lock", "full disk at the recovery"],
+)
+def test_resume_on_a_read_only_or_full_disk_says_so_on_the_start_screen(
+    make_console, prepared, monkeypatch, where, err
+) -> None:
+    from study.records import Participant, ResultsRoot
+
+    p = prepared(lambda s: s.id == "transmitter.free_practice")
+    window = make_console(p.results.root, devices=LAPTOP)
+    target = p.folder / (".writer.lock" if where == "open" else "session.json")
+
+    def fail(*_args, **_kwargs):
+        raise OSError(err, os.strerror(err), str(target))
+
+    if where == "open":
+        monkeypatch.setattr(ResultsRoot, "open", fail)
+    else:
+        monkeypatch.setattr(Participant, "recover", fail)
+    window.resume("P01")  # no exception leaves the console
+    text = window.start_page.table_error.text()
+    assert text.startswith("Cannot resume P01: ") and str(target) in text
+    assert os.strerror(err) in text and "Errno" not in text
+    assert window.model.participant is None and window.current_page() is window.start_page
+    monkeypatch.undo()
+    again = ResultsRoot(p.results.root).open("P01")  # the writer lock was released
+    again.close()
