@@ -358,19 +358,11 @@ def validate(dataset: Path, tmp_path: Path) -> dict:
     return json.loads(proc.stdout)
 
 
-@pytest.fixture(scope="module")
-def demo_root(tmp_path_factory):
-    from study.demo import DemoSettings, run_demo
-    from study.protocol import ProtocolSettings
-
-    out = tmp_path_factory.mktemp("demo")
-    # The practice course for the recorded runs too keeps the study short; the export relies
-    # only on the run-folder contract.
-    fast = ProtocolSettings(recorded_courses=("practice", "practice"))
-    run_demo(
-        out, DemoSettings(participants=2, seed=3, workers=1, free_practice_s=1.0, protocol=fast)
-    )
-    return out / "participants"
+@pytest.fixture
+def demo_root(small_demo):
+    """The shared 2-participant demo (tests/study/conftest.py: the practice course for the
+    recorded runs too; the export relies only on the run-folder contract). Read only."""
+    return small_demo.root
 
 
 @pytest.mark.slow

@@ -5,26 +5,25 @@ number of worker processes."""
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 
 import pandas as pd
 import pytest
 
 from study.demo import DemoSettings, SyntheticResponder, draw_traits, run_demo
 from study.effects import ResponderModel
-from study.protocol import ProtocolSettings
 from study.records import RecordError, ResultsRoot
 
-# All runs on the short practice course keep the test quick; the 14-participant demo on the real
-# courses is the benchmark (benchmarks/bench_demo.py).
-FAST = ProtocolSettings(recorded_courses=("practice", "practice"))
+# The shared small demo (tests/study/conftest.py) flies all runs on the short practice course to
+# keep the test quick; the 14-participant demo on the real courses is the benchmark
+# (benchmarks/bench_demo.py).
 
 
 @pytest.mark.slow
-def test_demo_runs_the_protocol_and_is_reproducible(tmp_path):
-    a = run_demo(
-        tmp_path / "a",
-        DemoSettings(participants=2, seed=5, workers=2, free_practice_s=1.0, protocol=FAST),
-    )
+def test_demo_runs_the_protocol_and_is_reproducible(small_demo, small_demo_settings, tmp_path):
+    # tests/study/conftest.py: 2 participants, seed 5, 2 workers, every run on the practice course
+    a = small_demo
+    assert a.workers == 2
     assert a.runs == 16 and a.participants == ["P01", "P02"]
     root = ResultsRoot(a.root)
     orders = [p.condition_order for p in root.participants()]
@@ -38,14 +37,14 @@ def test_demo_runs_the_protocol_and_is_reproducible(tmp_path):
         assert json.loads(f.read_text())["synthetic"] is True, f
     ledger = pd.read_csv(a.root / "ledger.csv")
     assert ledger["synthetic"].tolist() == [True, True]
-    body_run = root.open("P01").completed_run("body.run1")
+    body_run = root.open("P01", write=False).completed_run("body.run1")
     meta = json.loads((body_run / "meta.json").read_text())
     assert (
         meta["mapping"]["kind"] == "body" and meta["participant_model"]["kind"] == "synthetic-body"
     )
     assert meta["participant_model"]["operator"]["style"] == "integral"
     assert meta["effects"] == "paper"
-    tx_run = root.open("P01").completed_run("transmitter.run1")
+    tx_run = root.open("P01", write=False).completed_run("transmitter.run1")
     tx_meta = json.loads((tx_run / "meta.json").read_text())
     assert tx_meta["participant_model"]["operator"]["style"] == "separable"
     session = json.loads((a.root / "P01" / "session.json").read_text())
@@ -60,10 +59,8 @@ def test_demo_runs_the_protocol_and_is_reproducible(tmp_path):
     assert len(cal) == 2 and cal.notna().all().all()
 
     # The same seed on one worker gives the same data.
-    b = run_demo(
-        tmp_path / "b",
-        DemoSettings(participants=2, seed=5, workers=1, free_practice_s=1.0, protocol=FAST),
-    )
+    b = run_demo(tmp_path / "b", replace(small_demo_settings, workers=1))
+    assert b.workers == 1
     pa = pd.read_csv(a.report.out / "participants.csv")
     pb = pd.read_csv(b.report.out / "participants.csv")
     pd.testing.assert_frame_equal(pa, pb)
