@@ -13,7 +13,7 @@ EXE    :=
 endif
 STAMP  := $(VENV)/.installed
 
-.PHONY: run test test-hardware test-repeat bench bench-check bench-baseline lint install clean demo screenshots
+.PHONY: run test test-quick test-hardware test-repeat bench bench-check bench-baseline lint install clean demo screenshots
 
 $(BIN)/python$(EXE):
 	$(PYTHON) -m venv $(VENV)
@@ -28,8 +28,16 @@ install: $(STAMP)
 run: $(STAMP)
 	$(BIN)/swarm-study gui --simulated
 
+# The suite in TEST_WORKERS processes (pytest-xdist; each test file's tests stay in one process,
+# with its own QApplication); TEST_WORKERS=0 runs it in this process. test-quick is the edit
+# loop: the tests not marked slow or gui.
+TEST_WORKERS ?= 2
+PYTEST_XDIST := $(if $(filter-out 0,$(TEST_WORKERS)),-n $(TEST_WORKERS) --dist loadfile,)
 test: $(STAMP)
-	QT_QPA_PLATFORM=offscreen $(BIN)/python -m pytest -q
+	QT_QPA_PLATFORM=offscreen $(BIN)/python -m pytest -q $(PYTEST_XDIST)
+
+test-quick: $(STAMP)
+	QT_QPA_PLATFORM=offscreen $(BIN)/python -m pytest -q $(PYTEST_XDIST) -m "not slow and not gui"
 
 # Opt-in tests against real devices and runtimes (tests/hardware): the OpenXR session against
 # the runtime XR_RUNTIME_JSON names, with the core validation layer (docs/openxr-runtime.md).
@@ -41,7 +49,7 @@ test-hardware: $(STAMP)
 N ?= 10
 test-repeat: $(STAMP)
 	@passed=0; for i in $$(seq 1 $(N)); do \
-	  if QT_QPA_PLATFORM=offscreen $(BIN)/python -m pytest -q -p no:cacheprovider > .test-repeat-$$i.log 2>&1; \
+	  if QT_QPA_PLATFORM=offscreen $(BIN)/python -m pytest -q $(PYTEST_XDIST) -p no:cacheprovider > .test-repeat-$$i.log 2>&1; \
 	  then passed=$$((passed + 1)); echo "pass $$i/$(N): ok ($$(tail -n 1 .test-repeat-$$i.log))"; rm -f .test-repeat-$$i.log; \
 	  else echo "pass $$i/$(N): FAILED, see .test-repeat-$$i.log ($$(tail -n 1 .test-repeat-$$i.log))"; fi; \
 	done; echo "test-repeat: $$passed of $(N) passes"; test $$passed -eq $(N)
