@@ -62,7 +62,30 @@ def _uses_qt(item: pytest.Item) -> bool:
     return "qapp" in names or "qtbot" in names
 
 
+# Tests that take more than a few seconds although their files do not say so (each measured at
+# 3 s or more with the machine busy; ``make test-quick`` leaves them out): node id prefixes.
+SLOW_ELSEWHERE = (
+    "tests/test_types.py::",  # mypy over the Qt-free layers
+    "tests/test_course.py::test_fuzzed_courses",
+    "tests/test_cli_fast.py::test_the_kernels_load_from_the_cache_in_a_fresh_process",
+    "tests/test_cli_fast.py::test_an_unwritable_cache_falls_back",
+    "tests/test_portability.py::test_no_platform_only_call",
+    "tests/study/test_power.py::test_power_command_on_a_small_simulated_pool",
+    "tests/study/test_power.py::test_figure_has_a_panel_per_family",
+    "tests/study/test_power.py::test_power_of_planted_effects_and_of_a_planted_null",
+    "tests/study/test_power.py::test_resampled_tests_equal_signed_rank_test_and_compare",
+    "tests/study/test_report_figures.py::",  # every figure of a 3-participant study
+    "tests/study/test_study_records_fuzz.py::",  # hypothesis over the record files
+    "tests/study/test_study_stats.py::test_weighted_tlx_ties_are_kept",
+    "tests/study/test_study_stats.py::test_collection_yield_ties_are_kept",
+    "tests/study/test_demo_children.py::test_kill_9_of_the_demo",
+)
+
+
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    for item in items:
+        if item.nodeid.startswith(SLOW_ELSEWHERE):
+            item.add_marker(pytest.mark.slow)
     _slow_files_first(items)
     if config.getoption("--hardware"):
         return
