@@ -4,7 +4,8 @@ The demo test (``test_study_demo.py``) and the BIDS export test (``test_bids.py`
 2-participant ``swarm-study demo`` whose runs are all on the short practice course; they used to
 fly one each. :func:`small_demo` flies it once per test process and hands out the result; its
 users only read it (participants opened with ``write=False``, exports and reports written to
-their own folders).
+their own folders), except that an export keeps its ``sub-`` label ledger in the results root
+(``bids-labels.json``, as it does in any study), so tests look at participant files only.
 """
 
 from __future__ import annotations

@@ -31,7 +31,9 @@ def test_demo_runs_the_protocol_and_is_reproducible(small_demo, small_demo_setti
     for p in root.participants():
         assert p.done and p.synthetic
         assert len(p.run_dirs()) == 8
-    files = [f for f in a.root.rglob("*.json")]
+    # Every participant file (the root's own files are not a participant's: the BIDS export
+    # tests, which share this demo, keep their sub- label ledger there).
+    files = [f for p in root.participants() for f in p.folder.rglob("*.json")]
     assert len(files) > 20
     for f in files:
         assert json.loads(f.read_text())["synthetic"] is True, f
