@@ -70,7 +70,13 @@ class Shooter:
 
     def grab(self, name: str, widget: QWidget | None = None) -> None:
         pump(0.25)
-        w = widget or self.window
+        view = self.window.participant_view
+        # A questionnaire is in the participant's own view, not in the console window.
+        w = widget or (view if view.showing else self.window)
+        if w is view and view.isFullScreen():  # the picture at the console's size
+            view.showNormal()
+            view.resize(*SIZE)
+            pump(0.25)
         path = self.out / f"{name}.png"
         if not w.grab().save(str(path)):
             raise OSError(f"could not write {path}")
@@ -110,9 +116,9 @@ class Shooter:
                 host = self.window.mirror
                 host.enabled = True  # the FPV mirror for this run only (GL on the GUI thread)
                 host.show(runs.job.course, runs.fpv_frame)
-                mirror = host.window.mirror
+                mirror = host.mirror
                 wait_until(lambda: mirror.frames_shown > 3, 30, "the FPV mirror")
-                self.grab("fpv_mirror", host.window)
+                self.grab("fpv_mirror", host.window or host.dock)
                 host.close()
                 host.enabled = False
 
