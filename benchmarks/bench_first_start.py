@@ -1,4 +1,4 @@
-"""The console's first Start after a fresh install (docs/design.md, "First Start").
+"""The console's first Start after a fresh install (README, "The first Start after an install").
 
 One console process (:mod:`benchmarks.first_start_target`) with an empty compiled-code cache
 (``NUMBA_CACHE_DIR`` a new folder), simulated devices in real time, ``BENCH_FIRST_START_WAIT``

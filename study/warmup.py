@@ -3,7 +3,7 @@
 The simulation's kernels (:mod:`sim.jit`) are compiled on their first call and cached on disk.
 After an install the cache is empty, and the first call of each kernel compiles it: about 20 s on
 a 2-core lab PC. Without this module that happened inside the experimenter's first Start, with
-the GUI frozen for seconds and the run's first ticks late (docs/design.md, "First Start").
+the GUI frozen for seconds and the run's first ticks late (README, "The first Start after an install").
 
 :func:`start` flies a short headless run in a temporary folder (the practice course, a zero
 command and then a small one, every kernel of the run pipeline: the swarm step, the events,
