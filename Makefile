@@ -54,7 +54,7 @@ test-repeat: $(STAMP)
 	  else echo "pass $$i/$(N): FAILED, see .test-repeat-$$i.log ($$(tail -n 1 .test-repeat-$$i.log))"; fi; \
 	done; echo "test-repeat: $$passed of $(N) passes"; test $$passed -eq $(N)
 
-# Benchmarks (DESIGN.md section 11). Each run writes $(BENCH_RESULTS) and fails when a figure
+# Benchmarks (docs/design.md section 11). Each run writes $(BENCH_RESULTS) and fails when a figure
 # misses its bar; bench-check also fails when a ratio got worse than the committed baseline by
 # more than BENCH_TOLERANCE (a fraction); bench-baseline stores this run's ratios as the
 # baseline. BENCH picks modules (default all), e.g. `make bench-check BENCH=bench_cli`.

@@ -1,7 +1,7 @@
 """``swarm-study``: the command-line entry point. Each subcommand lives in ``app/commands``.
 
 Command modules import numpy, numba, pybullet, scipy or Qt at their top, which costs seconds, so
-this module imports one only when its command is asked for (DESIGN.md section 11: ``--help``
+this module imports one only when its command is asked for (docs/design.md section 11: ``--help``
 under 0.3 s). ``main`` parses twice: first against a parser whose subcommands are stubs built
 from the table in :mod:`app.commands` (enough for the top-level help, an unknown command and
 finding which command was named), then against a parser where that one command is registered in

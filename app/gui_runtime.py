@@ -10,7 +10,7 @@ them through :class:`GuiRuntime`:
   loop, the device thread, or the GUI thread in the middle of dispatching an event. Destroying a
   Qt widget tree from there runs C++ destructors that send events to filters written in Python
   while the collector is half-way through the cycle: the fatal "during garbage collection"
-  crashes of issue 9. Automatic collection is therefore switched off, and a GUI-thread timer
+  crashes seen on study days. Automatic collection is therefore switched off, and a GUI-thread timer
   collects the generations that are due, the way pyqtgraph's ``GarbageCollector`` does.
 * **During a run** a full (oldest-generation) pass over the console's heap holds the GIL for tens
   of milliseconds, which would push the run loop off its tick deadlines. What exists at the

@@ -1,6 +1,6 @@
 """The run worker: a QObject moved to a QThread that runs one :class:`study.runjob.RunJob`.
 
-The worker is the thin Qt adapter of STYLE.md 3: the job is a plain object (start-up, run,
+The worker is the thin Qt adapter of docs/design.md, "Style": the job is a plain object (start-up, run,
 shutdown that always runs); the worker only calls it on its thread and turns the end into a
 ``finished`` signal (queued to the GUI thread). Nothing is signalled per tick: the GUI polls
 ``job.snapshot()`` (the loop's newest snapshot with the run's progress) on a timer. Stopping goes through the job's

@@ -1,4 +1,4 @@
-"""Start-up of the command line (DESIGN.md section 11), each run a whole fresh process.
+"""Start-up of the command line (docs/design.md section 11), each run a whole fresh process.
 
 Bars: ``swarm-study --help`` under 0.3 s; ``swarm-study simulate --course course1 --pilot auto``
 under 1.0 s wall (import, JIT cache load and all), which for course 1's ~47.7 s flight is about

@@ -1,4 +1,4 @@
-"""The synthetic study (DESIGN.md section 11): ``swarm-study demo`` with 14 participants, both
+"""The synthetic study (docs/design.md section 11): ``swarm-study demo`` with 14 participants, both
 interfaces, practice and recorded runs, plus its analysis, in under 60 s on a 2-core machine.
 
 Prints the wall time of the study and of the analysis, the ratio to the 60 s bar, and, for one

@@ -1,4 +1,4 @@
-"""Run-loop tick jitter in a console session (DESIGN.md section 11).
+"""Run-loop tick jitter in a console session (docs/design.md section 11).
 
 Bar: tick jitter p99 under 1 ms at 100 Hz while the GUI updates its live plots.
 

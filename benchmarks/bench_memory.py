@@ -1,4 +1,4 @@
-"""A study day in one console: resident memory across synthetic participants (issue 11).
+"""A study day in one console: resident memory across synthetic participants.
 
 Bar: the console's RSS stays within 50 MB from the end of the first participant to the end of
 the last of 14, walked through the whole protocol in one window (the scripted experimenter of

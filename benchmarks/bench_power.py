@@ -1,4 +1,4 @@
-"""``swarm-study power`` (DESIGN.md section 11): 200 synthetic studies at each of 4 sample sizes
+"""``swarm-study power`` (docs/design.md section 11): 200 synthetic studies at each of 4 sample sizes
 in under 60 s, on a pool of 20 synthetic participants.
 
 The pool is simulated first (both interfaces, courses 1 and 2, the whole protocol) and timed on

@@ -1,4 +1,4 @@
-"""Stereo FPV frame time on the OpenGL implementation at hand (DESIGN.md section 11).
+"""Stereo FPV frame time on the OpenGL implementation at hand (docs/design.md section 11).
 
 Bar: 2 x 640x480 stereo at 30 Hz or better on software OpenGL (Mesa llvmpipe); draw calls
 independent of the number of agents and stars. Measured on course 1 (316 stars) from the start,

@@ -1,4 +1,4 @@
-"""The run loop and the device path (DESIGN.md sections 3 and 11).
+"""The run loop and the device path (docs/design.md sections 3 and 11).
 
 Bar: in a session the run loop's tick jitter p99 stays under 1 ms at 100 Hz (the console bar adds
 "while the GUI updates its live plots"; this benchmark measures the loop alone, headless, with

@@ -1,4 +1,4 @@
-"""Headless simulation speed (DESIGN.md section 11).
+"""Headless simulation speed (docs/design.md section 11).
 
 Bars: a full course with 15 agents at least 200x faster than real time; 500 agents still real
 time at 100 Hz. Reports the real-time factor (simulated seconds per wall second) of the

@@ -3,7 +3,7 @@
 ``make bench`` used to print figures and exit 0 whatever they were, so a regression only showed
 when someone read the numbers. Every benchmark module now returns :class:`Figure` values next to
 its printed lines; ``python -m benchmarks`` writes them to JSON and exits non-zero when a figure
-misses its bar (DESIGN.md section 11), and ``make bench-check`` also compares each figure's ratio
+misses its bar (docs/design.md section 11), and ``make bench-check`` also compares each figure's ratio
 to a committed baseline so that a slow drift fails before it crosses the bar.
 
 The ratio is the figure divided by its bar, as the printed lines give it. Which way is better

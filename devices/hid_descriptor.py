@@ -1,7 +1,7 @@
 """A small USB HID report descriptor parser, and the joystick decoder layout built from it.
 
 Why: the Taranis sends different input reports depending on its firmware and its USB joystick
-mode (DESIGN.md section 10), and a report's length alone cannot tell them apart: EdgeTX 2.10's
+mode (docs/design.md section 10), and a report's length alone cannot tell them apart: EdgeTX 2.10's
 "advanced" mode sends 4 button bytes and then 8 axes (20 bytes), the same length as EdgeTX 2.11's
 classic report (3 button bytes, 8 axes, a battery byte). The radio's report descriptor says
 exactly where each field lies, so the driver reads it once (hidapi's

@@ -1,4 +1,4 @@
-"""LPBUS, the binary protocol of LP-Research's LPMS sensors (DESIGN.md section 10).
+"""LPBUS, the binary protocol of LP-Research's LPMS sensors (docs/design.md section 10).
 
 A frame is ``3A | id(2) | cmd(2) | len(2) | data(len) | LRC(2) | 0D 0A``, all integers
 little-endian; the LRC is the 16-bit sum of the id, command and length values and of every data

@@ -1,6 +1,6 @@
 """LPMS-B2 torso IMU: the LPBUS driver over a serial port, and torso inclination from its pose.
 
-The driver takes a transport (STYLE.md 5): a port name or URL that it opens with pyserial
+The driver takes a transport (docs/design.md, "Style"): a port name or URL that it opens with pyserial
 (``/dev/rfcomm0``, ``COM5``, a pty path, ``loop://``), or a ready port object with ``read(n)``,
 ``write(data)`` and optionally ``in_waiting`` and ``close()``. :meth:`LpmsB2.connect` runs the
 connect sequence, each step waiting for the sensor's reply with a time-out:

@@ -1,6 +1,6 @@
 """The headset over OpenXR (pyopenxr): one session for the stereo FPV display and for tracking.
 
-DESIGN.md section 10: head yaw comes from the VIEW space located in the STAGE (or LOCAL) space,
+docs/design.md section 10: head yaw comes from the VIEW space located in the STAGE (or LOCAL) space,
 the two controllers' grip poses from an action set bound to
 ``/interaction_profiles/oculus/touch_controller``; the display uses one swapchain per eye with the
 OpenGL binding. Without a runtime, :class:`HeadsetUnavailable` says so and the console falls back

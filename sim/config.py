@@ -1,4 +1,4 @@
-"""Simulation settings as validated data with defaults (DESIGN.md sections 3-5)."""
+"""Simulation settings as validated data with defaults (docs/design.md sections 3-5)."""
 
 from __future__ import annotations
 
@@ -11,7 +11,7 @@ import numpy as np
 from core.config import from_table
 from core.errors import ConfigError
 
-# Command limits of the shared command space (DESIGN.md section 4).
+# Command limits of the shared command space (docs/design.md section 4).
 V_MAX = 10.0  # m/s per axis
 YAW_RATE_MAX = 48.0  # deg/s
 RHO_MIN = 1.0  # m

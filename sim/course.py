@@ -1,4 +1,4 @@
-"""Course model, TOML loader and validator (DESIGN.md section 6).
+"""Course model, TOML loader and validator (docs/design.md section 6).
 
 World frame: z up, x-y horizontal. Headings are degrees counter-clockwise from +x. A course holds
 the start pose, the finish plane, bounding walls (boxes), gates (a wall panel with a rectangular
@@ -35,11 +35,11 @@ from core.resources import shipped_dir
 
 log = logging.getLogger(__name__)
 
-# The shipped courses (package data, DESIGN.md section 6): a bare id like ``course1`` and the
+# The shipped courses (package data, docs/design.md section 6): a bare id like ``course1`` and the
 # stored copies of edited courses (``archive/``) are looked up here.
 COURSES_DIR: Path = shipped_dir("sim", "courses")
 
-# Upper bounds of a course file (issue 11): generous for any lab, small enough to be harmless.
+# Upper bounds of a course file: generous for any lab, small enough to be harmless.
 MAX_COORD_M = 10_000.0  # |x|, |y|, |z| of every position
 MAX_SIZE_M = 10_000.0  # every extent: wall sizes, gate openings and panels, star insets
 MAX_RADIUS_M = 50.0  # star radii and gate thickness

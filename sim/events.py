@@ -1,4 +1,4 @@
-"""Events of a run (DESIGN.md section 7): one row each in ``events.csv``."""
+"""Events of a run (docs/design.md section 7): one row each in ``events.csv``."""
 
 from __future__ import annotations
 

@@ -19,7 +19,7 @@ The control input of agent i is ``u_i = u_alpha + u_beta + u_gamma``:
 * beta: ``c1b sum_k phi_beta(||q_k - q_i||_s) n_ik + c2b sum_k b_ik (p_k - p_i)`` over the
   beta-agents k of agent i: its projections q_k on the obstacle surfaces within range, moving with
   ``p_k = P p_i``, ``P = I - a a^T`` for the unit surface normal a;
-* gamma: ``-c2g (p_i - p_ref)``. This system tracks a reference velocity only (DESIGN.md section
+* gamma: ``-c2g (p_i - p_ref)``. This system tracks a reference velocity only (docs/design.md section
   5), so the position term of the paper's gamma-agent is absent.
 
 The kernels loop over all agent pairs: for 15 agents that is 105 pairs, for 500 agents 124 750,

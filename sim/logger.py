@@ -1,4 +1,4 @@
-"""Run logger: ``samples.csv``, ``events.csv`` and ``meta.json`` of one run (DESIGN.md section 7).
+"""Run logger: ``samples.csv``, ``events.csv`` and ``meta.json`` of one run (docs/design.md section 7).
 
 Rows are appended as the run goes: every tick is written and flushed to the OS, and both files
 are fsynced at least once a second of wall time, so a killed process loses at most the last

@@ -1,4 +1,4 @@
-"""Reading a run folder: the other half of :mod:`sim.logger` (DESIGN.md section 7).
+"""Reading a run folder: the other half of :mod:`sim.logger` (docs/design.md section 7).
 
 One reader for every consumer of a recorded run (``swarm-study render``, the console's replay,
 the per-run metrics and the study report), so they agree on what a run folder holds and on what

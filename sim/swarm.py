@@ -3,7 +3,7 @@
 The state is a typed, immutable snapshot; :meth:`Swarm.step` maps ``(state, u)`` to a new state
 plus the events of that tick, so the same seed, course and inputs give the same trajectory.
 
-Command vector ``u = [v_fwd, v_lat, v_vert, yaw_rate, rho*]`` (DESIGN.md section 4): forward and
+Command vector ``u = [v_fwd, v_lat, v_vert, yaw_rate, rho*]`` (docs/design.md section 4): forward and
 lateral velocity in the focal frame (the horizontal FPV heading), vertical velocity in the world
 frame, FPV yaw rate in deg/s (positive turns the view to the right, i.e. clockwise seen from
 above, so the heading, counter-clockwise from +x, decreases) and the target spacing in m.

@@ -40,7 +40,7 @@ Free-text comments may identify a person and are left out unless asked for. The 
 must be outside the dataset.
 
 The sidecars are the data dictionary: every column written has a description there. The text
-comes from the tables in this module, which follow DESIGN.md section 7 (the run-folder
+comes from the tables in this module, which follow docs/design.md section 7 (the run-folder
 contract) and :mod:`study.questionnaires`.
 """
 

@@ -1,4 +1,4 @@
-"""LabRecorder from the console (issue 14 part 3): one XDF recording per run, Qt-free.
+"""LabRecorder from the console: one XDF recording per run, Qt-free.
 
 Two ways, chosen by the lab settings' ``[labrecorder]`` table (``mode``):
 

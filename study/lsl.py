@@ -1,4 +1,4 @@
-"""Lab streaming layer outlets for a lab's co-recording (issue 14 part 2), Qt-free.
+"""Lab streaming layer outlets for a lab's co-recording, Qt-free.
 
 Labs that run body-motion studies record EEG, eye tracking or motion capture next to the study
 with LSL and LabRecorder. When ``lsl.enabled`` is set (the lab settings file, ``--lsl``) every run

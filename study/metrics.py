@@ -1,4 +1,4 @@
-"""Per-run metrics from a run folder (paper section III-C, DESIGN.md section 8).
+"""Per-run metrics from a run folder (paper section III-C, docs/design.md section 8).
 
 All trajectory measures use the centroid of the connected swarm (``cx, cy, cz``) between the
 run's ``start`` and ``finish`` events. The centroid path is the polyline through the start point,

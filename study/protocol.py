@@ -1,4 +1,4 @@
-"""The study protocol as a Qt-free sequence of steps (paper section III-B, DESIGN.md section 7).
+"""The study protocol as a Qt-free sequence of steps (paper section III-B, docs/design.md section 7).
 
 A session is::
 

@@ -1,4 +1,4 @@
-"""Questionnaire definitions, response validation and scoring (DESIGN.md section 9).
+"""Questionnaire definitions, response validation and scoring (docs/design.md section 9).
 
 * **Weighted NASA-TLX** (Hart and Staveland 1988): six subscales rated on 21 marks (0..100 in
   steps of 5; Performance is anchored Good on the left and Poor on the right, the others Low and

@@ -1,5 +1,5 @@
 """Participant records: the results root, the ledger, sessions and everything written per
-participant (DESIGN.md section 7).
+participant (docs/design.md section 7).
 
 Layout under the results root (default ``participants/``)::
 

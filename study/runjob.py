@@ -1,6 +1,6 @@
 """The console's run of a session step, Qt-free: record -> run folder -> run loop -> record.
 
-:class:`RunJob` is the plain worker object of STYLE.md 3: it is built on the GUI thread (which
+:class:`RunJob` is the plain worker object of docs/design.md, "Style": it is built on the GUI thread (which
 owns the participant record), :meth:`RunJob.run` runs on the worker thread and its shutdown always
 runs (the run and its logger are closed whatever happens), and :meth:`RunJob.finish`, back on
 the GUI thread, tells the participant record how the run ended so it completes the step or
@@ -90,7 +90,7 @@ class RunJob:
                 f"{participant.id}: the next step is {getattr(step, 'id', None)!r}, not a run"
             )
         if expected_step is not None and step.id != expected_step:
-            # A page acts only on the step it shows (issue 9: a stray key started the next run
+            # A page acts only on the step it shows (a stray key once started the next run
             # from the previous step's page).
             raise RecordError(
                 f"{participant.id}: this page is for {expected_step!r}, but the next step is "

@@ -1,8 +1,8 @@
-"""The run loop (DESIGN.md section 3): input source -> mapping -> :meth:`study.runs.Run.step`.
+"""The run loop (docs/design.md section 3): input source -> mapping -> :meth:`study.runs.Run.step`.
 
 Each tick reads the newest sample of the input source, maps it to the command vector and steps
 the run (:class:`study.runs.Run`), which ticks the simulation and appends one log row. The loop is a plain object with a start-up, a step
-and a shutdown that always runs (STYLE.md 3); the console runs it on a worker thread.
+and a shutdown that always runs (docs/design.md, "Style"); the console runs it on a worker thread.
 
 * **Pacing.** Paced to wall-clock time with a drift-free schedule (tick ``k`` is due at
   ``t0 + k dt``; the wait is computed from that deadline each time, never accumulated), or

@@ -1,4 +1,4 @@
-"""Study statistics (paper section IV, DESIGN.md section 8).
+"""Study statistics (paper section IV, docs/design.md section 8).
 
 * Per participant and interface, each outcome is the mean of the two recorded runs.
 * Interfaces are compared with the two-sided Wilcoxon signed-rank test on the paired differences
@@ -15,7 +15,7 @@
 * **How the differences are formed.** Ties and zeros only work if equal differences are equal
   numbers: float noise (45/316 is 0.14240506329113925, the mean of 44/316 and 46/316 is
   ...922) splits a tie into two ranks, or turns a zero into a tiny nonzero difference, and
-  silently changes W+ and p (issue 9: collection yield W+ 48, p 0.795 instead of 49.5, 0.865).
+  silently changes W+ and p (seen once: collection yield W+ 48, p 0.795 instead of 49.5, 0.865).
   So each participant value is first turned into an exact rational (:func:`exact_value`) and the
   difference is taken in :class:`fractions.Fraction` arithmetic:
 
@@ -40,13 +40,13 @@
     V_exc's 0.049 = 2 x P(17) = 2 x 0.02454, H_exc's 0.153 = 1 x P(29) = 0.15308: the three
     reported values are exactly the step-down of one family of three.
   - *subjective* (weighted TLX, SUS; m = 2): raw 0.241 = P(33) and 0.491 give the reported
-    0.482 (2 x 0.241) and 0.491 (max(0.482, 1 x 0.491)), as DESIGN.md section 8 says.
+    0.482 (2 x 0.241) and 0.491 (max(0.482, 1 x 0.491)), as docs/design.md section 8 says.
   - *tlx_subscales* (the six ratings; m = 6): physical demand, all 14 higher, P(0) = 0.000122;
     6 x 0.000122 = 0.00073, the reported "< 0.001". The paper gives no other subscale p, so
     one family of eight (TLX, SUS and the subscales) is not ruled out by its numbers alone (it
     would need all six subscale p below 0.241 to leave TLX at 0.482); the subscales are the
     components of the weighted score, so they are tested as their own family, as the issue and
-    DESIGN.md say.
+    docs/design.md say.
   - *command* (E_cmd, multi-DOF; m = 2): both "< 0.001" with every participant in the same
     direction: 2 x 0.000122 = 0.00024. With the 10 co-change pairs in the same family (m = 12)
     they would be 0.0015, reported as 0.001, not "< 0.001"; so the pairs are a family of their own.

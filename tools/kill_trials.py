@@ -1,4 +1,4 @@
-"""kill -9 at random moments, and what each kill left (issue 11's "Must show").
+"""kill -9 at random moments, and what each kill left.
 
     python tools/kill_trials.py console --trials 20 [--seed S] [--root DIR]
     python tools/kill_trials.py demo --trials 20 [--seed S]

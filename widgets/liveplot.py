@@ -1,4 +1,4 @@
-"""Live plots: pyqtgraph items created once, fed with ``setData`` on a timer (STYLE.md 4).
+"""Live plots: pyqtgraph items created once, fed with ``setData`` on a timer (docs/design.md, "Style").
 
 :class:`ScrollingPlot` shows the last ``window_s`` seconds of one or more signals against time
 relative to the newest sample (the x axis runs from ``-window_s`` to 0, so the trace scrolls),

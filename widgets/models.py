@@ -1,4 +1,4 @@
-"""Qt-free models the console's views take and subscribe to (STYLE.md 2).
+"""Qt-free models the console's views take and subscribe to (docs/design.md, "Style").
 
 * :class:`Signal` is a minimal callback list (``connect``/``disconnect``/``emit``), so a model
   can be tested without Qt and a view subscribes to it like napari's ``QtDims(dims)``.
