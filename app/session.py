@@ -228,10 +228,6 @@ class MirrorHost:
         return self._provider()
 
     @property
-    def course_sha(self) -> str | None:
-        return self.widget.course.sha256 if self.widget is not None else None
-
-    @property
     def docked(self) -> bool:
         return self.dock is not None and self.widget is not None and self.window is None
 

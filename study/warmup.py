@@ -41,7 +41,6 @@ class Warmup:
 
     def __init__(self, future: Future[float]) -> None:
         self._future = future
-        self.started = time.monotonic()
 
     @property
     def done(self) -> bool:
