@@ -43,13 +43,13 @@ from PySide6.QtWidgets import (
 from app.session import ConsoleSettings, MirrorHost, SessionController
 from core.errors import SwarmStudyError
 from devices.check import CheckReport, start_check
+from devices.model.channels import ChannelMap
 from devices.rig import MODE_LABELS, DeviceConfig, DeviceRig
-from devices.simulated import STICKS_STATE_NAME
-from devices.taranis import ChannelMap
-from study import warmup
+from devices.twins.simulated import STICKS_STATE_NAME
 from study.labsettings import LabSettings
 from study.labsettings import load as load_lab_settings
-from study.records import Participant, ResultsRoot
+from study.records.participants import Participant, ResultsRoot
+from study.running import warmup
 from widgets import style
 from widgets.devicebar import DeviceStatusBar
 from widgets.dialogs import PARTICIPANT_KEYS_FLY, QuestionDialog, is_text_entry
@@ -300,7 +300,7 @@ class MainWindow(QMainWindow):
         app = QApplication.instance()
         if app is not None:
             app.installEventFilter(self._keys)
-        # The first Start must not compile the simulation (study.warmup): it is prepared now,
+        # The first Start must not compile the simulation (study.running.warmup): it is prepared now,
         # in the background, and the status bar says so while it lasts.
         self.warmup = (
             warmup.start(pilot=self.rig.config.mode == "synthetic")
@@ -323,7 +323,7 @@ class MainWindow(QMainWindow):
 
     def _sticks_state(self) -> Path:
         """Where laptop mode's keyboard knob and throttle are kept across a restart (the
-        results root's file, devices.simulated): a restart never changes the spacing."""
+        results root's file, devices.twins.simulated): a restart never changes the spacing."""
         return Path(self.settings.root) / STICKS_STATE_NAME
 
     # ---- preparation ----------------------------------------------------------------------

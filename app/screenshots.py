@@ -24,7 +24,7 @@ from PySide6.QtWidgets import QApplication, QWidget
 from app.main_window import MainWindow
 from app.scripted import ScriptedSession, pump, wait_until
 from app.session import ConsoleSettings
-from devices.base import TransmitterSample
+from devices.common.base import TransmitterSample
 from devices.rig import DeviceConfig
 
 log = logging.getLogger(__name__)

@@ -22,7 +22,7 @@ import numpy as np
 from PySide6.QtCore import QCoreApplication, QEventLoop
 from PySide6.QtWidgets import QWidget
 
-from study.protocol import (
+from study.records.protocol import (
     CALIBRATION,
     CONSENT,
     DEMOGRAPHICS,
@@ -32,7 +32,7 @@ from study.protocol import (
     SUS,
     TLX,
 )
-from study.questionnaires import DEMOGRAPHIC_CHOICES, FINAL_OPTIONS, TLX_MARKS
+from study.records.questionnaires import DEMOGRAPHIC_CHOICES, FINAL_OPTIONS, TLX_MARKS
 from widgets import runpage
 from widgets.calibration import CalibrationWizard
 from widgets.questionnaires import ConsentPage, DemographicsPage, FinalPage, SUSPage, TLXPage
@@ -218,7 +218,7 @@ class ScriptedSession:
             page.start_button.click()
         else:
             page.repeat_button.click()
-        # The first Start may wait for the simulation to be prepared (study.warmup).
+        # The first Start may wait for the simulation to be prepared (study.running.warmup).
         wait_until(lambda: ctrl.running or page.state == ENDED, 120, "the run to start")
         if free or abort_reason is not None:
             wait_until(

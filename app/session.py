@@ -3,11 +3,11 @@
 :class:`SessionController` shows, for the participant on screen, the page of the step the
 protocol says comes next (consent, demographics, calibration wizard, a run, a questionnaire, the
 final page) and stores what the page submits the moment it is submitted, through
-:class:`study.records.Participant` (which completes the step and replaces ``session.json``
+:class:`study.records.participants.Participant` (which completes the step and replaces ``session.json``
 atomically). After a crash or a close, opening the participant again recovers interrupted runs
 and shows the interrupted step.
 
-:class:`RunController` runs a run step: a :class:`study.runjob.RunJob` on a
+:class:`RunController` runs a run step: a :class:`study.running.runjob.RunJob` on a
 :class:`app.workers.RunThread`, the monitor (and the FPV mirror) fed from the job's newest
 snapshot on a 30 Hz timer, stop requests through the job's event, and the outcome recorded with
 the participant when the worker has finished.
@@ -32,18 +32,18 @@ from PySide6.QtWidgets import QDockWidget, QLabel, QMainWindow, QPushButton, QVB
 from app.workers import RunThread
 from core.errors import SwarmStudyError
 from core.kinds import Interface
-from devices.calibration import Calibration
-from devices.mapping import BodyMappingConfig
+from devices.body.calibration import Calibration
+from devices.body.mapping import BodyMappingConfig
 from devices.rig import DeviceRig
 from sim.config import SimConfig
 from sim.course import Course, load_course
 from sim.logger import read_meta
-from study import warmup
-from study.consent import ConsentText, load_consent
-from study.labrecorder import LabRecorderSettings
 from study.labsettings import LabSettings
-from study.lsl import MarkerOutlet, StreamContext
-from study.protocol import (
+from study.recording.labrecorder import LabRecorderSettings
+from study.recording.lsl import MarkerOutlet, StreamContext
+from study.records.consent import ConsentText, load_consent
+from study.records.participants import Participant
+from study.records.protocol import (
     CALIBRATION,
     CONSENT,
     DEMOGRAPHICS,
@@ -53,11 +53,11 @@ from study.protocol import (
     TLX,
     Step,
 )
-from study.questionnaire_texts import QuestionnaireTexts
-from study.records import Participant
-from study.runjob import RunJob, RunResult, participant_ranges
-from study.runloop import RunLoopConfig, Snapshot
-from study.validity import meta_validity, quality_flags
+from study.records.questionnaire_texts import QuestionnaireTexts
+from study.records.validity import meta_validity, quality_flags
+from study.running import warmup
+from study.running.runjob import RunJob, RunResult, participant_ranges
+from study.running.runloop import RunLoopConfig, Snapshot
 from widgets import style
 from widgets.calibration import CalibrationWizard
 from widgets.models import SessionModel
@@ -465,7 +465,7 @@ class RunController(QObject):
     @Slot()
     def start(self) -> None:
         """Start the run. The page says so at once; when the simulation is still being prepared
-        (:mod:`study.warmup`) it says "preparing…" and the run starts when that is done."""
+        (:mod:`study.running.warmup`) it says "preparing…" and the run starts when that is done."""
         if self.running or self.step is None or self.page.state == STARTING:
             return
         self.update_preview()
@@ -733,7 +733,7 @@ class SessionController(QObject):
         self.show_current()
 
     def _open_markers(self, participant: Participant) -> None:
-        """With LSL on, one marker stream while the participant is open (study.lsl)."""
+        """With LSL on, one marker stream while the participant is open (study.recording.lsl)."""
         self._close_markers()
         lsl = self.settings.runloop.lsl
         if not lsl.enabled:
@@ -775,7 +775,7 @@ class SessionController(QObject):
         self.rig.assume_pose(None)
         self._drop_runs()
         if self.model.participant is not None:
-            self.model.participant.close()  # release its writer lock (study.records)
+            self.model.participant.close()  # release its writer lock (study.records.participants)
         self.model.set_participant(None)
         self._close_markers()
         self.page = None

@@ -1,4 +1,4 @@
-"""The run worker: a QObject moved to a QThread that runs one :class:`study.runjob.RunJob`.
+"""The run worker: a QObject moved to a QThread that runs one :class:`study.running.runjob.RunJob`.
 
 The worker is the thin Qt adapter of docs/design.md, "Style": the job is a plain object (start-up, run,
 shutdown that always runs); the worker only calls it on its thread and turns the end into a
@@ -15,7 +15,7 @@ import weakref
 
 from PySide6.QtCore import QObject, QThread, Signal, Slot
 
-from study.runjob import RunJob, RunResult
+from study.running.runjob import RunJob, RunResult
 
 log = logging.getLogger(__name__)
 

@@ -3,7 +3,7 @@ interfaces, practice and recorded runs, plus its analysis, in under 60 s on a 2-
 
 Prints the wall time of the study and of the analysis, the ratio to the 60 s bar, and, for one
 body and one transmitter run of course 1 flown in this process with the demo's operators
-(study.effects, preset paper) at the demo's tick, where a tick's time goes: the planner
+(study.synthetic.effects, preset paper) at the demo's tick, where a tick's time goes: the planner
 (autopilot), the synthetic participant (operator and device twin, excluding the planner), the
 simulation tick (including the sample log), and the rest of the run loop (mapping, fault gate,
 snapshot). The study's median recorded-run time is printed too: the models fly at human
@@ -41,16 +41,16 @@ class _Timer:
 
 
 def breakdown(interface: str, out: Path) -> dict[str, float]:
-    from devices.simulated import VirtualClock
+    from devices.twins.simulated import VirtualClock
     from sim.config import SimConfig
     from sim.course import load_course
     from sim.logger import RunLogger
     from sim.pilot import AutoPilot
     from sim.simulation import Simulation
-    from study.demo import DemoSettings, draw_traits, synthetic_participant
-    from study.effects import paper
-    from study.runloop import RunLoop, RunLoopConfig
-    from study.runs import Run
+    from study.running.runloop import RunLoop, RunLoopConfig
+    from study.running.runs import Run
+    from study.synthetic.demo import DemoSettings, draw_traits, synthetic_participant
+    from study.synthetic.effects import paper
 
     course = load_course("course1")
     effects = paper()
@@ -88,7 +88,7 @@ def breakdown(interface: str, out: Path) -> dict[str, float]:
 
 
 def main() -> list[Figure]:
-    from study.demo import DemoSettings, run_demo
+    from study.synthetic.demo import DemoSettings, run_demo
 
     cpus = os.cpu_count() or 1
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")

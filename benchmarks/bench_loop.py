@@ -38,10 +38,10 @@ BAR_P99_S = 0.001
 def _prepare(root: Path) -> str:
     """A synthetic participant whose next step is a recorded transmitter run."""
     from devices.rig import DeviceConfig, DeviceRig
-    from study.protocol import RECORDED_RUN
-    from study.questionnaires import Demographics
-    from study.records import ResultsRoot
-    from study.runjob import RunJob
+    from study.records.participants import ResultsRoot
+    from study.records.protocol import RECORDED_RUN
+    from study.records.questionnaires import Demographics
+    from study.running.runjob import RunJob
 
     p = ResultsRoot(root).register("P01", seed=5, synthetic=True)  # seed 5: transmitter first
     p.submit_consent("benchmark", "bench", "EX", True)
@@ -77,8 +77,8 @@ def _stats(lateness: np.ndarray) -> dict[str, float]:
 
 def measure_headless(root: Path, pid: str, seconds: float) -> dict[str, float]:
     from devices.rig import DeviceConfig, DeviceRig
-    from study.records import ResultsRoot
-    from study.runjob import RunJob
+    from study.records.participants import ResultsRoot
+    from study.running.runjob import RunJob
 
     p = ResultsRoot(root).open(pid)
     with DeviceRig(DeviceConfig(mode="synthetic")) as rig:

@@ -3,7 +3,7 @@ in under 60 s, on a pool of 20 synthetic participants.
 
 The pool is simulated first (both interfaces, courses 1 and 2, the whole protocol) and timed on
 its own: it is built once and cached, so the bar is on the resampling and the exact tests. The
-power step includes the check of the first study of each size against study.stats.compare.
+power step includes the check of the first study of each size against study.analysis.stats.compare.
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ POOL = 20
 
 
 def main() -> list[Figure]:
-    from study import power
+    from study.synthetic import power
 
     cpus = os.cpu_count() or 1
     load = os.getloadavg()[0] if hasattr(os, "getloadavg") else float("nan")

@@ -18,17 +18,17 @@ from pathlib import Path
 import numpy as np
 
 from benchmarks.results import Figure
-from devices import lpbus
-from devices.base import BodySample, TransmitterSample
-from devices.mapping import BodyMapping, TransmitterMapping
-from devices.simulated import VirtualClock, synthetic_pipeline, synthetic_ranges
+from devices.body.mapping import BodyMapping, TransmitterMapping
+from devices.common.base import BodySample, TransmitterSample
+from devices.imu import lpbus
+from devices.twins.simulated import VirtualClock, synthetic_pipeline, synthetic_ranges
 from sim.config import SimConfig
 from sim.course import load_course
 from sim.logger import RunLogger
 from sim.pilot import AutoPilot
 from sim.simulation import Simulation
-from study.runloop import RunLoop, RunLoopConfig
-from study.runs import Run
+from study.running.runloop import RunLoop, RunLoopConfig
+from study.running.runs import Run
 
 JITTER_BAR_MS = 1.0
 

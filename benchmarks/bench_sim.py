@@ -20,7 +20,7 @@ from sim.logger import RunLogger
 from sim.pilot import AutoPilot
 from sim.simulation import Simulation
 from sim.swarm import StepTimings
-from study.runs import Run
+from study.running.runs import Run
 
 
 class _TimedLogger(RunLogger):

@@ -31,7 +31,7 @@ def main(argv: list[str] | None = None) -> int:
     from app.scripted import ScriptedSession, pump, wait_until
     from app.session import ConsoleSettings
     from devices.rig import DeviceConfig
-    from study.protocol import RUN_KINDS
+    from study.records.protocol import RUN_KINDS
     from widgets.runpage import READY
 
     app = QApplication.instance() or QApplication(sys.argv[:1])  # noqa: F841 - kept alive

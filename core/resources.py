@@ -29,8 +29,9 @@ log = logging.getLogger(__name__)
 
 
 @functools.cache
-def shipped_dir(package: str, name: str) -> Path:
-    """The folder ``name`` shipped inside ``package`` (``shipped_dir("sim", "courses")``).
+def shipped_dir(package: str, name: str = "") -> Path:
+    """The folder ``name`` shipped inside ``package`` (``shipped_dir("study.records", "consent")``),
+    or the package's own folder when ``name`` is empty (``shipped_dir("courses")``).
 
     The modules call this at import, so an install that lost its package data does not fail
     there, with a traceback before any command can report it: the folder's path is returned
@@ -41,7 +42,7 @@ def shipped_dir(package: str, name: str) -> Path:
         root = resources.files(package)
     except ModuleNotFoundError as exc:
         raise ConfigError(f"{package}/{name}", f"package {package!r} not found") from exc
-    node = root / name
+    node = root / name if name else root
     if isinstance(node, Path):
         if not node.is_dir():
             log.warning("%s: the data folder is not installed (check package-data)", node)

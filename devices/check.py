@@ -26,8 +26,14 @@ from dataclasses import asdict, dataclass, field
 from datetime import UTC, datetime
 from typing import TYPE_CHECKING, Any
 
-from devices.base import ControllerSample, DeviceSample, HeadSample, ImuSample, TransmitterSample
-from devices.status import DEGRADED_RATE, DeviceStatus
+from devices.common.base import (
+    ControllerSample,
+    DeviceSample,
+    HeadSample,
+    ImuSample,
+    TransmitterSample,
+)
+from devices.common.status import DEGRADED_RATE, DeviceStatus
 
 if TYPE_CHECKING:
     from devices.rig import DeviceRig
@@ -169,7 +175,7 @@ class XrProber:
 
     def _probe(self) -> None:
         try:
-            from devices import openxr
+            from devices.headset import openxr
 
             status = openxr.runtime_status()
             exts: tuple[str, ...] = ()

@@ -3,7 +3,7 @@
 :class:`DeviceRig` is Qt-free. It builds the input devices a session needs from a
 :class:`DeviceConfig` and the table of device kinds (:data:`DEVICE_KINDS`: for each kind its
 hardware driver, its simulated twin, its label and its nominal rate, after qudi's hardware and
-dummy modules), keeps a short :class:`~devices.history.SampleHistory` of every device's samples
+dummy modules), keeps a short :class:`~devices.common.history.SampleHistory` of every device's samples
 (for the calibration plots and the status bar), and hands each run the input source and mapping
 of its interface (:class:`~devices.runinput.RunInput`).
 
@@ -13,12 +13,12 @@ Modes
                controllers) and the Taranis over USB. A device that cannot be opened falls back
                to its simulated twin, with a note the console shows; the three body devices fall
                back together, because the body sample is assembled from all three.
-``simulated``  laptop mode: the keyboard sets :class:`~devices.simulated.VirtualSticks`; the
+``simulated``  laptop mode: the keyboard sets :class:`~devices.twins.simulated.VirtualSticks`; the
                transmitter block flies with them directly, and the body block flies a simulated
-               person (:class:`~devices.simulated.SyntheticBodyParticipant`) whose postures follow
+               person (:class:`~devices.twins.simulated.SyntheticBodyParticipant`) whose postures follow
                the sticks, so the body block still goes device samples -> calibrated body
                mapping -> swarm. During calibration the simulated person holds each pose the
-               wizard asks for (:mod:`devices.pilots`).
+               wizard asks for (:mod:`devices.twins.pilots`).
 ``synthetic``  as ``simulated``, but the synthetic autopilot (:class:`sim.pilot.AutoPilot`) flies
                through the simulated person or the simulated transmitter: a whole session without
                anybody at the keyboard. With ``free_running`` the runs go as fast as the machine
@@ -27,7 +27,7 @@ Modes
 
 Threads
 -------
-One device thread per rig (a :class:`~devices.sources.ReaderThread`): it steps the simulated
+One device thread per rig (a :class:`~devices.common.sources.ReaderThread`): it steps the simulated
 person (outside runs; during a run the run loop steps it after every tick) and copies each
 device's newest sample into its history. Hardware drivers run their own reader threads.
 ``close()`` stops all of them and always runs.
@@ -50,7 +50,10 @@ import numpy as np
 from core.config import from_table
 from core.errors import ConfigError
 from core.kinds import Interface
-from devices.base import (
+from devices.body.calibration import CalibrationRanges
+from devices.body.mapping import BodyMapping, BodyMappingConfig, Mapping, TransmitterMapping
+from devices.body.samples import BodySampleAssembler
+from devices.common.base import (
     BodySample,
     ControllerSample,
     DeviceError,
@@ -60,24 +63,21 @@ from devices.base import (
     ImuSample,
     TransmitterSample,
 )
-from devices.calibration import CalibrationRanges
-from devices.history import SampleHistory
-from devices.lpbus import STREAM_RATES_HZ
-from devices.lpms import parse_axis
-from devices.mapping import BodyMapping, BodyMappingConfig, Mapping, TransmitterMapping
-from devices.pilots import DEVICE_STEP_S, PosePilot, SticksPilot, SwitchPilot, run_pilot
+from devices.common.history import SampleHistory
+from devices.common.sources import InputSource, ReaderThread
+from devices.common.status import DEGRADED_RATE, DeviceStatus
+from devices.imu.lpbus import STREAM_RATES_HZ
+from devices.model.channels import ChannelMap
+from devices.model.orientation import parse_axis
 from devices.runinput import InputPreview, RunInput
-from devices.samples import BodySampleAssembler
-from devices.simulated import (
+from devices.twins.pilots import DEVICE_STEP_S, PosePilot, SticksPilot, SwitchPilot, run_pilot
+from devices.twins.simulated import (
     SyntheticBodyParticipant,
     SyntheticTransmitterParticipant,
     VirtualClock,
     VirtualSticks,
     synthetic_ranges,
 )
-from devices.sources import InputSource, ReaderThread
-from devices.status import DEGRADED_RATE, DeviceStatus
-from devices.taranis import ChannelMap
 from sim.course import Course
 
 __all__ = [
@@ -166,7 +166,7 @@ class DeviceConfig:
 
 
 class Tracking(Protocol):
-    """The headset session as the rig uses it (:class:`devices.openxr.HeadsetSession`)."""
+    """The headset session as the rig uses it (:class:`devices.headset.openxr.HeadsetSession`)."""
 
     @property
     def head(self) -> InputSource[HeadSample]: ...
@@ -182,7 +182,7 @@ class DeviceKind:
     """One kind of input device: its hardware driver and the simulated twin that stands in for
     it, chosen by :attr:`DeviceConfig.mode` (qudi's hardware module and its dummy).
 
-    ``open_driver`` opens the hardware or raises :class:`~devices.base.DeviceUnavailable` whose
+    ``open_driver`` opens the hardware or raises :class:`~devices.common.base.DeviceUnavailable` whose
     message is the console's note; ``twin`` returns the twin, built on first use. Labels read
     ``"<label> (<driver>)"`` for hardware and ``"<label> (<twin_kind>)"`` for a twin, where a
     synthetic session's twins are ``synthetic``. ``nominal_hz`` is the rate the hardware should
@@ -360,7 +360,7 @@ class DeviceRig:
 
     def open_imu(self) -> InputSource[DeviceSample]:
         """The LPMS-B2 on the configured port, its reader running (closed by :meth:`close`)."""
-        from devices.lpms import LpmsB2
+        from devices.imu.lpms import LpmsB2
 
         cfg = self.config
         if not cfg.imu_port:
@@ -395,7 +395,7 @@ class DeviceRig:
 
     def open_transmitter(self) -> InputSource[DeviceSample]:
         """The Taranis over USB, its reader running (closed by :meth:`close`)."""
-        from devices.taranis import TaranisTransmitter
+        from devices.transmitter.taranis import TaranisTransmitter
 
         try:
             tx = TaranisTransmitter(channels=self.config.channel_map())
@@ -445,7 +445,7 @@ class DeviceRig:
     def _open_headset(self, course: Course) -> Tracking:
         if self._headset_factory is not None:
             return self._headset_factory(course)
-        from devices.openxr import open_headset
+        from devices.headset.openxr import open_headset
 
         return open_headset(course, lambda: self.frames())
 
@@ -624,7 +624,7 @@ class DeviceRig:
     ) -> RunInput:
         """The input source and mapping of a run of ``interface`` on ``course``; the rig is then
         in a run until :meth:`end_run`. A simulated participant behind the interface gets the
-        run's pilot (:func:`devices.pilots.run_pilot`) and reacts to the swarm every tick."""
+        run's pilot (:func:`devices.twins.pilots.run_pilot`) and reacts to the swarm every tick."""
         if self._in_run:
             raise RuntimeError("a run is in progress")
         cfg = self.config
@@ -688,7 +688,7 @@ class DeviceRig:
 
     def neutral_inputs(self) -> None:
         """Let go of every keyboard control (run start and end, focus lost): see
-        :meth:`devices.simulated.VirtualSticks.neutral`."""
+        :meth:`devices.twins.simulated.VirtualSticks.neutral`."""
         if self.sticks is not None:
             self.sticks.neutral()
 

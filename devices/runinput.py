@@ -15,9 +15,9 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from devices.base import BodySample, DeviceSample
-from devices.mapping import Mapping
-from devices.sources import InputSource
+from devices.body.mapping import Mapping
+from devices.common.base import BodySample, DeviceSample
+from devices.common.sources import InputSource
 
 if TYPE_CHECKING:
     from sim.swarm import SwarmState

@@ -7,7 +7,7 @@ opening) and stars (trigger spheres, mostly laid out as a grid across each gate 
 Every problem in a course file raises :class:`~core.errors.CourseError` naming the file and the
 field, for example ``course1.toml: gates[2].opening: expected 2 numbers, got 1``.
 
-The shipped courses are package data in ``sim/courses/`` (found through
+The shipped courses are package data in ``courses/`` (found through
 :mod:`importlib.resources`, so an installed wheel has them too); a lab's own course is any file
 passed by path.
 
@@ -37,7 +37,7 @@ log = logging.getLogger(__name__)
 
 # The shipped courses (package data, docs/design.md section 6): a bare id like ``course1`` and the
 # stored copies of edited courses (``archive/``) are looked up here.
-COURSES_DIR: Path = shipped_dir("sim", "courses")
+COURSES_DIR: Path = shipped_dir("courses")
 
 # Upper bounds of a course file: generous for any lab, small enough to be harmless.
 MAX_COORD_M = 10_000.0  # |x|, |y|, |z| of every position
@@ -536,7 +536,7 @@ def _meta_text(value: object) -> str | None:
 
 def recorded_course(meta: Mapping[str, object]) -> tuple[str | None, str | None, list[str]]:
     """What ``meta.json`` says about a run's course: its id, its sha256 and where to look for it
-    (files first, then ids). ``course`` is the id (``study.runs``, ``simulate``, ``demo``) or,
+    (files first, then ids). ``course`` is the id (``study.running.runs``, ``simulate``, ``demo``) or,
     in older folders, a summary dict (``file``/``path``/``id``/``sha256``); ``course_file``,
     ``course_path``, ``course_id`` and ``course_sha256`` sit beside it."""
     ref = meta.get("course")
@@ -558,12 +558,15 @@ def _candidate_paths(where: str, run_dir: Path | None) -> list[str]:
     paths = [where]
     p = Path(where)
     if not p.is_absolute():
-        # Relative names are relative to the checkout: ``sim/courses/course1.toml`` now, and
-        # ``courses/course1.toml`` (subfolders kept) in folders recorded before the courses
-        # moved into the package; last, the bare file name among the shipped courses.
-        paths.append(str(COURSES_DIR.parent.parent / p))
+        # Relative names are relative to the checkout: ``courses/course1.toml`` (subfolders
+        # kept), the layout now and before the courses first moved into the package, and
+        # ``courses/course1.toml`` in folders recorded while they lived in ``sim``; last, the
+        # bare file name among the shipped courses.
+        paths.append(str(COURSES_DIR.parent / p))
         if len(p.parts) > 1 and p.parts[0] == "courses":
             paths.append(str(COURSES_DIR.joinpath(*p.parts[1:])))
+        if len(p.parts) > 2 and p.parts[:2] == ("sim", "courses"):
+            paths.append(str(COURSES_DIR.joinpath(*p.parts[2:])))
         paths.append(str(COURSES_DIR / p.name))
         if run_dir is not None:
             paths.append(str(Path(run_dir) / p))
@@ -604,8 +607,8 @@ def find_run_course(
 
     * a file with that sha256 is the course, wherever it was found;
     * if the file found has changed since the run (another sha256), a copy among the shipped
-      courses (``sim/courses/``, subfolders included) with the recorded sha256 and id is used
-      instead (keep the old version there, say in ``sim/courses/archive/``, when a course is
+      courses (``courses/``, subfolders included) with the recorded sha256 and id is used
+      instead (keep the old version there, say in ``courses/archive/``, when a course is
       edited);
     * otherwise :class:`RunCourseChanged` is raised, naming the file and both hashes: metrics,
       gate errors and replays of a run must not silently use geometry it was not flown on.

@@ -1,8 +1,8 @@
 """One run on one course: the swarm, the course progress and the run's outcome.
 
 :class:`Simulation` is the tick every run shares. It never sleeps, reads devices or writes
-files: the run pipeline (:mod:`study.runs`) owns the run's logger and logs each tick's sample
-and events, and the run loop (:mod:`study.runloop`) paces it and feeds it commands. After each
+files: the run pipeline (:mod:`study.running.runs`) owns the run's logger and logs each tick's sample
+and events, and the run loop (:mod:`study.running.runloop`) paces it and feeds it commands. After each
 tick :attr:`Simulation.progress` is one frozen :class:`~sim.progress.RunProgress` that the loop,
 the monitor and the summary all read.
 

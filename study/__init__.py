@@ -1,1 +1,3 @@
-"""Qt-free study layer: protocol, participant records, questionnaires, run loop, metrics, stats."""
+"""Qt-free study layer. Sub-packages, from the bottom: ``records`` and ``recording``; ``running``,
+``analysis`` and ``export``; ``synthetic``; and :mod:`study.labsettings`, which composes them.
+The order is an import-linter contract (pyproject.toml)."""

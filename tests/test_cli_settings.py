@@ -45,7 +45,7 @@ def test_demo_refuses_a_bad_settings_file_before_anything_is_written(tmp_path: P
 def test_a_demo_run_flies_with_the_settings_sim_constants(tmp_path: Path) -> None:
     from sim.config import SimConfig
     from sim.course import load_course
-    from study.demo import draw_traits, fly_synthetic_run
+    from study.synthetic.demo import draw_traits, fly_synthetic_run
 
     traits = draw_traits(0, 1)
     run = tmp_path / "run"

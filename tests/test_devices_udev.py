@@ -9,7 +9,7 @@ import pytest
 
 from app.cli import main
 from app.commands.devices_udev import RULES_FILE, udev_rules
-from devices.taranis import TARANIS_IDS
+from devices.transmitter.taranis import TARANIS_IDS
 
 # One udev rule: comma-separated KEY{attr}OP"value" items (udev(7)).
 ITEM = re.compile(r'([A-Z]+)(?:\{([A-Za-z_]+)\})?(==|!=|\+=|=|:=)"([^"]*)"')

@@ -14,16 +14,16 @@ import pytest
 
 from app.cli import main
 from core.errors import SwarmStudyError
-from devices.mapping import TransmitterMapping
-from devices.simulated import VirtualClock
-from devices.taranis import Sticks
+from devices.body.mapping import TransmitterMapping
+from devices.model.channels import Sticks
+from devices.twins.simulated import VirtualClock
 from sim import logger as logger_mod
 from sim.config import SimConfig
 from sim.course import load_course
 from sim.logger import RunLogger
 from sim.simulation import Simulation
-from study.runloop import RunLoop, RunLoopConfig
-from study.runs import Run
+from study.running.runloop import RunLoop, RunLoopConfig
+from study.running.runs import Run
 from tests.study.test_runloop import StickSource
 
 COURSE = load_course("practice")
@@ -116,8 +116,8 @@ def test_the_run_job_returns_the_error_and_the_step_waits_for_a_repeat(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     from devices.rig import DeviceRig
-    from study.records import ResultsRoot
-    from study.runjob import RunJob
+    from study.records.participants import ResultsRoot
+    from study.running.runjob import RunJob
     from tests.gui.conftest import FAST, fast_forward
 
     root = ResultsRoot(tmp_path / "root")
@@ -139,8 +139,8 @@ def test_the_run_job_returns_a_result_when_meta_json_cannot_be_written_either(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     from devices.rig import DeviceRig
-    from study.records import ResultsRoot
-    from study.runjob import RunJob
+    from study.records.participants import ResultsRoot
+    from study.running.runjob import RunJob
     from tests.gui.conftest import FAST, fast_forward
 
     def no_space(*_a: object, **_k: object) -> None:
@@ -203,7 +203,7 @@ def test_analyze_leaves_nothing_half_written(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:
     """The report writer fails half-way: nothing in --out looks complete (no 0-byte runs.csv)."""
-    import study.report as report
+    import study.analysis.report as report
 
     def half(root: Path, out: Path, **_kw: object) -> object:
         out = Path(out)
@@ -240,7 +240,7 @@ def test_a_full_disk_during_a_console_run_shows_the_reason_and_leaves_running(
     assert isinstance(page, RunPage)
     wait_until(lambda: not page.start_blocked, 10, "the input to be neutral")
     monkeypatch.setattr(logger_mod.os, "write", FullDisk(ok=50))
-    import study.records as records
+    import study.records.participants as records
 
     def read_only(*_a: object, **_k: object) -> None:
         raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
@@ -262,7 +262,7 @@ def test_a_read_only_root_refuses_register_and_saves_with_a_message(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
     from app.scripted import ScriptedSession
-    from study.records import ResultsRoot
+    from study.records.participants import ResultsRoot
     from widgets.questionnaires import ConsentPage
 
     window = make_console(tmp_path / "root")
@@ -273,7 +273,7 @@ def test_a_read_only_root_refuses_register_and_saves_with_a_message(
     def read_only(*_a: object, **_k: object) -> None:
         raise OSError(errno.EROFS, os.strerror(errno.EROFS))
 
-    import study.records as records
+    import study.records.participants as records
 
     monkeypatch.setattr(records, "write_new_json", read_only)
     monkeypatch.setattr(records, "atomic_write_json", read_only)

@@ -12,8 +12,8 @@ from pathlib import Path
 
 import pytest
 
-from study.bids import subject_labels
-from study.records import ResultsRoot
+from study.export.bids import subject_labels
+from study.records.participants import ResultsRoot
 from tests.study.test_bids import _drive
 
 pytestmark = pytest.mark.skipif(sys.platform == "win32", reason="POSIX file modes")

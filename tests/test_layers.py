@@ -40,7 +40,8 @@ def _loaded_after(module: str) -> dict[str, bool]:
 
 
 @pytest.mark.parametrize(
-    "module", ["core.kinds", "core.config", "core.fsio", "devices.mapping", "devices.calibration"]
+    "module",
+    ["core.kinds", "core.config", "core.fsio", "devices.body.mapping", "devices.body.calibration"],
 )
 def test_importing_does_not_load_the_simulation_or_qt(module: str) -> None:
     loaded = _loaded_after(module)

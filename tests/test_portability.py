@@ -81,7 +81,7 @@ GUARD_EXCEPTIONS = {"ImportError", "ModuleNotFoundError", "AttributeError"}
 
 # Files that are POSIX-only on purpose, with the reason; each must still offend.
 ALLOWED: dict[str, str] = {
-    "devices/lpms_emulator.py": (
+    "devices/imu/emulator.py": (
         "the LPMS-B2 emulator serves the sensor on a pseudo-terminal (pty, tty, select on a "
         "file descriptor, os.set_blocking): a POSIX development tool, never imported by the "
         "console. The module imports on Windows (tty is imported inside PtyEmulator); only "
@@ -91,7 +91,7 @@ ALLOWED: dict[str, str] = {
         "rss_mb() reads /proc/self/statm with os.sysconf; it is called only after main()'s "
         "Linux check (a check in another function than the one guarded)"
     ),
-    "study/report.py": (
+    "study/analysis/report.py": (
         "_draw_parallel uses the fork start method; its one caller calls it only when "
         "mp_start_method() == 'fork' (a check in another function). Asked of its owner: the "
         "same check at the top of _draw_parallel, then this entry goes"

@@ -12,15 +12,15 @@ import pytest
 from core.errors import ConfigError, CourseError
 from core.resources import shipped_dir
 from sim.course import COURSES_DIR, find_run_course, load_course
-from study.consent import CONSENT_DIR, latest_consent_file
+from study.records.consent import CONSENT_DIR, latest_consent_file
 
 
 def test_shipped_data_lives_inside_the_packages() -> None:
-    import sim
-    import study
+    import courses
+    import study.records
 
-    assert Path(sim.__file__).parent / "courses" == COURSES_DIR
-    assert Path(study.__file__).parent / "consent" == CONSENT_DIR
+    assert Path(courses.__file__).parent == COURSES_DIR
+    assert Path(study.records.__file__).parent / "consent" == CONSENT_DIR
     assert {p.stem for p in COURSES_DIR.glob("*.toml")} >= {"practice", "course1", "course2"}
     assert load_course("course2").source == str(COURSES_DIR / "course2.toml")
     assert latest_consent_file().parent == CONSENT_DIR
@@ -81,8 +81,8 @@ def test_a_zipped_package_without_the_folder_is_a_config_error(
 def test_a_run_folder_names_its_course_by_an_old_or_new_relative_path(
     recorded: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    """Folders recorded before the move name ``courses/...`` relative to the checkout; newer
-    ones ``sim/courses/...``; either finds the shipped file (for the last, by the id), from any
+    """Folders name ``courses/...`` relative to the checkout (as now, and before the first
+    move), or ``sim/courses/...`` (recorded while the courses lived in ``sim``); either finds the shipped file (for the last, by the id), from any
     working directory."""
     monkeypatch.chdir(tmp_path)
     sha = load_course("course2").sha256

@@ -14,9 +14,10 @@ import pytest
 from app.cli import main
 from core.errors import ConfigError, CourseError
 from sim.course import load_course
-from study import effects, labsettings, power
-from study.questionnaire_texts import TEXTS_DIR, read_text_file
-from study.stats import MEASURES
+from study import labsettings
+from study.analysis.stats import MEASURES
+from study.records.questionnaire_texts import TEXTS_DIR, read_text_file
+from study.synthetic import effects, power
 
 DEEP = "x = " + "[" * 1200 + "]" * 1200 + "\n"
 
@@ -295,7 +296,7 @@ def test_a_pool_table_that_does_not_validate_is_named_and_rebuilt_beside_it(
     ],
 )  # fmt: skip
 def test_a_session_manifest_of_the_wrong_shape_is_named(tmp_path: Path, edit, says: str) -> None:  # type: ignore[no-untyped-def]
-    from study.records import RecordError, ResultsRoot
+    from study.records.participants import RecordError, ResultsRoot
 
     ResultsRoot(tmp_path).register("P01", seed=1, synthetic=True).close()
     path = tmp_path / "P01" / "session.json"
@@ -308,7 +309,7 @@ def test_a_session_manifest_of_the_wrong_shape_is_named(tmp_path: Path, edit, sa
 
 
 def test_a_session_manifest_with_a_byte_order_mark_opens(tmp_path: Path) -> None:
-    from study.records import ResultsRoot
+    from study.records.participants import ResultsRoot
 
     ResultsRoot(tmp_path).register("P01", seed=1, synthetic=True).close()
     path = tmp_path / "P01" / "session.json"
@@ -337,7 +338,7 @@ def test_a_session_manifest_with_a_byte_order_mark_opens(tmp_path: Path) -> None
     ],
 )  # fmt: skip
 def test_a_stored_answer_of_the_wrong_shape_is_named(record: dict, item: str, says: str) -> None:  # type: ignore[type-arg]
-    from study.questionnaires import FinalResponse, ResponseError, SUSResponse, TLXResponse
+    from study.records.questionnaires import FinalResponse, ResponseError, SUSResponse, TLXResponse
 
     reader = {"nasa_tlx": TLXResponse, "sus": SUSResponse, "final": FinalResponse}
     with pytest.raises(ResponseError) as err:

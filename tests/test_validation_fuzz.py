@@ -15,10 +15,11 @@ from hypothesis import strategies as st
 
 from core.document import parse_json, parse_toml
 from core.errors import SwarmStudyError
-from devices.calibration import Calibration
-from study import effects, labsettings, power
-from study.questionnaire_texts import TEXTS_DIR, read_text_file
-from study.stats import MEASURES
+from devices.body.calibration import Calibration
+from study import labsettings
+from study.analysis.stats import MEASURES
+from study.records.questionnaire_texts import TEXTS_DIR, read_text_file
+from study.synthetic import effects, power
 
 # About 400 documents a loader (a few seconds each on a loaded 2-core machine; the file-backed
 # ones fewer): some 2,000 documents in all.
@@ -149,7 +150,7 @@ def test_fuzz_questionnaire_texts(tmp_path_factory: Any, case: tuple[str, Any]) 
 
 
 def _calibration() -> dict[str, Any]:
-    from devices.simulated import synthetic_calibration, synthetic_ranges
+    from devices.twins.simulated import synthetic_calibration, synthetic_ranges
 
     return synthetic_calibration(synthetic_ranges(3), seed=3).to_dict()
 
@@ -223,7 +224,7 @@ def test_fuzz_document_bytes(raw: bytes) -> None:
 
 
 def _answers() -> dict[str, dict[str, Any]]:
-    from study.questionnaires import (
+    from study.records.questionnaires import (
         TLX_KEYS,
         TLX_PAIRS,
         FinalResponse,
@@ -249,7 +250,7 @@ ANSWERS = json.loads(json.dumps(_answers()))
     )
 )
 def test_fuzz_questionnaire_records(case: tuple[str, Any]) -> None:
-    from study.questionnaires import FinalResponse, SUSResponse, TLXResponse
+    from study.records.questionnaires import FinalResponse, SUSResponse, TLXResponse
 
     kind, doc = case
     reader = {"tlx": TLXResponse, "sus": SUSResponse, "final": FinalResponse}[kind]
@@ -280,7 +281,7 @@ def test_the_fuzz_documents_reach_the_checks() -> None:
     assert labsettings.settings_from_dict(LAB).to_dict() == LAB
     assert effects.from_dict(EFFECTS).to_dict()["body"] == EFFECTS["body"]
     assert Calibration.from_dict(CALIBRATION).complete
-    from study.questionnaires import FinalResponse, SUSResponse, TLXResponse
+    from study.records.questionnaires import FinalResponse, SUSResponse, TLXResponse
 
     assert TLXResponse.from_record(ANSWERS["tlx"]).score().weighted == 50.0
     assert SUSResponse.from_record(ANSWERS["sus"]).score() == 50.0

@@ -143,7 +143,7 @@ PROBE = """
 import json, sys
 import app, core, sim, study
 from importlib import metadata
-from study.consent import load_consent
+from study.records.consent import load_consent
 c = load_consent()
 print(json.dumps({
     "files": [m.__file__ for m in (app, core, sim, study)],
@@ -174,7 +174,7 @@ def test_course_check_from_another_folder(installed: Installed) -> None:
     summary = json.loads(out)
     assert summary["id"] == "course1" and summary["gates"] == 7
     assert Path(summary["file"]).resolve().is_relative_to(installed.site.resolve())
-    raw = (ROOT / "sim" / "courses" / "course1.toml").read_bytes()
+    raw = (ROOT / "courses" / "course1.toml").read_bytes()
     assert summary["sha256"] == hashlib.sha256(raw).hexdigest()
 
 
@@ -192,7 +192,7 @@ def test_two_participant_demo_from_another_folder(installed: Installed) -> None:
         meta = json.loads(m.read_text(encoding="utf-8"))
         course_file = Path(meta["course_file"])
         assert course_file.resolve().is_relative_to(installed.site.resolve()), course_file
-        raw = (ROOT / "sim" / "courses" / course_file.name).read_bytes()
+        raw = (ROOT / "courses" / course_file.name).read_bytes()
         assert meta["course_sha256"] == hashlib.sha256(raw).hexdigest()
     # The analysis ran too: one row per participant and interface, and the report.
     with (out / "report" / "participants.csv").open(encoding="utf-8", newline="") as f:

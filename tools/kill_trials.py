@@ -81,7 +81,7 @@ def _overwritten(before: dict[str, str], after: dict[str, str]) -> list[str]:
 def _reopen(root: Path) -> tuple[list[str], str]:
     """Open every participant for writing and recover; (problems, a state summary)."""
     from core.errors import SwarmStudyError
-    from study.records import ResultsRoot
+    from study.records.participants import ResultsRoot
 
     problems: list[str] = []
     states = []
@@ -114,7 +114,7 @@ def console_target(root: str) -> None:
     from app.scripted import ScriptedSession
     from app.session import ConsoleSettings
     from devices.rig import DeviceConfig
-    from study.records import ResultsRoot
+    from study.records.participants import ResultsRoot
 
     app = QApplication(sys.argv[:1])
     window = MainWindow(

@@ -1,4 +1,4 @@
-"""Regenerate the shipped course files in ``sim/courses/`` (a developer tool, not used at run
+"""Regenerate the shipped course files in ``courses/`` (a developer tool, not used at run
 time: it writes the checkout's files, the package data that ``sim.course`` reads).
 
 Each course is an L-shaped corridor: a straight leg along +x, one 90-degree turn, a second leg.
@@ -12,7 +12,7 @@ from __future__ import annotations
 import logging
 from pathlib import Path
 
-OUT = Path(__file__).resolve().parents[1] / "sim" / "courses"
+OUT = Path(__file__).resolve().parents[1] / "courses"
 W, H = 16.0, 12.0  # corridor width and height (m)
 T = 1.0  # wall thickness (m)
 

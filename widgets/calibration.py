@@ -1,13 +1,13 @@
 """The calibration wizard: the 13 poses of paper section II-C, one page each, and a summary.
 
-The wizard takes the calibration model (:class:`devices.calibration.Calibration`) and a sample
+The wizard takes the calibration model (:class:`devices.body.calibration.Calibration`) and a sample
 feed (anything with ``samples(signal, seconds)``: the newest samples of the device a pose
 concerns, oldest first). It never talks to a driver.
 
 Each pose page shows the instruction, a live plot of the signals that pose concerns over the last
 seconds (redrawn at 30 Hz from the feed, only the new samples converted), the deadzone and the
 neutral/limit lines captured so far, a steadiness hint, **Capture** and **Redo** for a pose
-captured already. A capture runs from the press on (:class:`devices.calibration.CaptureAttempt`):
+captured already. A capture runs from the press on (:class:`devices.body.calibration.CaptureAttempt`):
 only samples at or after the press count, windows are tried in turn from there until one is
 steady, and the page says "Capturing" with the part of the window gathered until it is recorded,
 or gives up with the reason after ``capture_timeout_s``. The press time is the feed's ``now()``
@@ -59,7 +59,7 @@ from PySide6.QtWidgets import (
 )
 
 from core.errors import ConfigError
-from devices.calibration import (
+from devices.body.calibration import (
     POSES,
     TABLE_I,
     Calibration,
@@ -71,10 +71,10 @@ from devices.calibration import (
     press_after,
     wrap_deg,
 )
-from devices.history import HISTORY_S
-from devices.lpms import TorsoInclination, rotation_from_wxyz, sample_rotation
-from devices.mapping import BodyMappingConfig
-from devices.samples import hand_signals
+from devices.body.mapping import BodyMappingConfig
+from devices.body.samples import hand_signals
+from devices.common.history import HISTORY_S
+from devices.model.orientation import TorsoInclination, rotation_from_wxyz, sample_rotation
 from widgets import style
 from widgets.liveplot import ScrollingPlot
 

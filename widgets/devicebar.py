@@ -3,7 +3,7 @@ sample: green when it delivers as it should, amber when it is degraded (below 90
 rate, or its newest sample older than two sample periods), red when it has gone stale.
 
 :class:`DeviceStatusBar` polls a status provider (a callable returning
-:class:`~devices.status.DeviceStatus`, e.g. ``DeviceRig.status``) on its own timer at 5 Hz; it
+:class:`~devices.common.status.DeviceStatus`, e.g. ``DeviceRig.status``) on its own timer at 5 Hz; it
 never touches a device.
 """
 
@@ -16,7 +16,7 @@ from typing import Any
 from PySide6.QtCore import QTimer
 from PySide6.QtWidgets import QHBoxLayout, QLabel, QWidget
 
-from devices.status import DeviceStatus
+from devices.common.status import DeviceStatus
 from widgets import style
 
 REFRESH_HZ = 5

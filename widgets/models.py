@@ -13,8 +13,8 @@ import logging
 from collections.abc import Callable
 from typing import Any
 
-from study.protocol import Step
-from study.records import Participant
+from study.records.participants import Participant
+from study.records.protocol import Step
 
 log = logging.getLogger(__name__)
 

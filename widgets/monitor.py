@@ -47,8 +47,8 @@ from sim.config import RHO_MAX, RHO_MIN, V_MAX, YAW_RATE_MAX
 from sim.course import Box, Course
 from sim.progress import RunProgress
 from sim.render import finish_span
-from study.metrics import METRIC_BY_KEY
-from study.runloop import Snapshot
+from study.analysis.metrics import METRIC_BY_KEY
+from study.running.runloop import Snapshot
 from widgets import style
 
 TRAIL_CAPACITY = 120_000  # points; at TRAIL_STEP_M apart, far more than a course

@@ -1,6 +1,6 @@
 """Participant-facing forms in large type: consent, demographics, NASA-TLX, SUS, final questions.
 
-Each page collects its answers into the response dataclass of :mod:`study.questionnaires` and
+Each page collects its answers into the response dataclass of :mod:`study.records.questionnaires` and
 emits ``submitted(response)``; the console stores it the moment it is emitted. A page cannot be
 submitted incomplete: its submit button stays disabled until every required answer is given, and
 the response is validated once more before it is emitted (a :class:`ResponseError` is shown on
@@ -38,8 +38,8 @@ from PySide6.QtWidgets import (
     QWidget,
 )
 
-from study.questionnaire_texts import QuestionnaireTexts, load_texts
-from study.questionnaires import (
+from study.records.questionnaire_texts import QuestionnaireTexts, load_texts
+from study.records.questionnaires import (
     AGE_RANGE,
     FINAL_OPTIONS,
     TLX_MARKS,

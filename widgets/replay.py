@@ -34,7 +34,7 @@ from PySide6.QtWidgets import (
 from sim.course import recorded_course
 from sim.progress import RunProgress
 from sim.runfolder import read_run
-from study.validity import meta_validity, quality_flags
+from study.records.validity import meta_validity, quality_flags
 from widgets import style
 from widgets.monitor import MonitorFrame, MonitorView
 
@@ -136,7 +136,7 @@ class ReplayModel:
         )
 
     def flags(self) -> list[str]:
-        """The run's timing and input quality flags (study.validity)."""
+        """The run's timing and input quality flags (study.records.validity)."""
         return quality_flags(self.meta)
 
 

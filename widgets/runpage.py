@@ -18,7 +18,7 @@ The buttons that end a run (**End free practice**, **Abort run…**) sit at the 
 row, Start and Continue at the right, so a second click on Start never lands on them; and they
 ignore clicks (and ``Ctrl+.``) for their first :data:`ARM_DELAY_S` after they appear. Between the
 click on Start and the first tick the page is ``starting``: it says so at once, and when the
-simulation is still being prepared (the first Start after an install, :mod:`study.warmup`) it
+simulation is still being prepared (the first Start after an install, :mod:`study.running.warmup`) it
 says "preparing…" and the run starts when that is done.
 
 Before Start the page shows the live input and the command it would deliver, and Start is

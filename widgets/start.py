@@ -2,7 +2,7 @@
 (the next free id suggested, the starting interface the ledger assigns shown before registering)
 and resuming one (every participant with their progress), and opening a recorded run for replay.
 
-:class:`StartPage` reads a :class:`study.records.ResultsRoot` (``refresh()`` after any change)
+:class:`StartPage` reads a :class:`study.records.participants.ResultsRoot` (``refresh()`` after any change)
 and emits what the experimenter asks for; the console does it.
 """
 
@@ -34,14 +34,14 @@ from PySide6.QtWidgets import (
 )
 
 from core.errors import SwarmStudyError
-from study.protocol import INTERFACE_LABELS
-from study.records import (
+from study.records.participants import (
     Participant,
     ParticipantListing,
     RecordError,
     ResultsRoot,
     validate_participant_id,
 )
+from study.records.protocol import INTERFACE_LABELS
 from widgets import style
 from widgets.devicecheck import DeviceCheckPanel
 

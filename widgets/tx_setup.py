@@ -1,8 +1,8 @@
 """The transmitter set-up page: find which channel carries each control, show it, save it.
 
-The page is a view of :class:`devices.tx_setup.TxSetup` (the Qt-free model does the detection)
+The page is a view of :class:`devices.transmitter.setup.TxSetup` (the Qt-free model does the detection)
 fed from any transmitter source (``latest() -> TransmitterSample | None``: the running
-:class:`~devices.taranis.TaranisTransmitter`, or a simulated twin). It polls the source on its
+:class:`~devices.transmitter.taranis.TaranisTransmitter`, or a simulated twin). It polls the source on its
 own timer (30 Hz, while shown), feeds each new sample to the model and redraws: the step and its
 prompt ("Move the right stick fully right and hold it"), what the model is waiting for, one bar
 per HID axis (X..Dial, channels 1-8: the live value) with the control found on it, and, at the end, the map with
@@ -17,7 +17,7 @@ pose is recorded by itself, as soon as every channel has held still for the mode
 ``rest_s``, so the page often opens with step 1 already done, and says so). Each bar's value
 is printed beside it, never on it.
 
-Laptop mode (the source is the keyboard's :class:`~devices.simulated.VirtualSticks`, or any
+Laptop mode (the source is the keyboard's :class:`~devices.twins.simulated.VirtualSticks`, or any
 source with ``bindings``): the page names the keys that act as the sticks, read from the
 source's bindings, and for each step the key to hold. A source that can put its controls back
 (``positions()`` and ``restore()``, as the virtual sticks do) is put back where the page found
@@ -57,10 +57,9 @@ from PySide6.QtWidgets import (
 )
 
 from core.errors import ConfigError
-from devices.base import TransmitterSample
-from devices.hid_descriptor import AXIS_NAMES
-from devices.taranis import ChannelMap
-from devices.tx_setup import REST, SetupResult, TxSetup
+from devices.common.base import TransmitterSample
+from devices.model.channels import AXIS_NAMES, ChannelMap
+from devices.transmitter.setup import REST, SetupResult, TxSetup
 from widgets import style
 
 log = logging.getLogger(__name__)

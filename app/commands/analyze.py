@@ -70,7 +70,7 @@ class _Progress:
 def run(args: argparse.Namespace) -> int:
     # Imported here: `swarm-study analyze --help` must not pay for scipy, pandas and matplotlib.
     from core.fsio import staged_dir
-    from study import report
+    from study.analysis import report
 
     t0 = time.perf_counter()
     # Written into a staging folder beside --out and moved in file by file (os.replace) when

@@ -4,7 +4,7 @@ argparse turns the :class:`argparse.ArgumentTypeError` of a validator into the c
 and ``argument --lag: must be a finite number in [0, 10], got 'inf'`` with exit status 2,
 before the command runs, so a bad number never reaches a run folder or a ``meta.json``. This
 module imports nothing heavy (``swarm-study --help`` stays fast): the port names' rule is in
-:mod:`devices.portnames`, which imports only ``re``.
+:mod:`devices.common.portnames`, which imports only ``re``.
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ import math
 from collections.abc import Callable
 
 from core.errors import ConfigError
-from devices.portnames import serial_port_name
+from devices.common.portnames import serial_port_name
 
 SEED_MAX = 2**32 - 1  # numpy's seeds: 0 .. 2**32 - 1
 
@@ -66,7 +66,7 @@ seed = integer(0, SEED_MAX)
 
 def serial_port(text: str) -> str:
     """A serial port name for the LPMS-B2 (``COM5``, ``\\\\.\\COM12``, ``/dev/rfcomm0``, a pty,
-    a pyserial URL; :mod:`devices.portnames`), accepted the same on every system."""
+    a pyserial URL; :mod:`devices.common.portnames`), accepted the same on every system."""
     try:
         return serial_port_name(text)
     except ConfigError as exc:

@@ -1,5 +1,5 @@
 """``swarm-study demo [--participants 14] [--seed S] [--effects paper|none|FILE.toml] --out DIR``:
-a whole synthetic study whose known truth is the effects (study.effects)."""
+a whole synthetic study whose known truth is the effects (study.synthetic.effects)."""
 
 from __future__ import annotations
 
@@ -35,7 +35,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         help=(
             "the known truth: 'paper' (default: the operator models that reproduce the "
             "paper's effects and nulls), 'none' (both interfaces share one operator: no "
-            "difference is planted) or a TOML file of parameters (see study/effects.py)"
+            "difference is planted) or a TOML file of parameters (see study/synthetic/effects.py)"
         ),
     )
     p.add_argument(
@@ -51,8 +51,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     # Imported here: `swarm-study demo --help` must not pay for the study and its analysis.
     from core.errors import ConfigError
-    from study.demo import DemoSettings, run_demo
-    from study.effects import load
+    from study.synthetic.demo import DemoSettings, run_demo
+    from study.synthetic.effects import load
 
     try:
         effects = load(args.effects)

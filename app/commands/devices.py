@@ -31,7 +31,7 @@ import time
 from typing import Any
 
 from app.commands.argtypes import positive_seconds
-from devices.taranis import TARANIS_IDS, enumerate_taranis
+from devices.transmitter.taranis import TARANIS_IDS, enumerate_taranis
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -126,7 +126,7 @@ def _serial_ports() -> list[dict[str, str]]:
 
 def _openxr_status() -> str:
     try:
-        from devices.openxr import runtime_status
+        from devices.headset.openxr import runtime_status
     except ImportError as exc:
         return f"unknown: the OpenXR adapter is not available in this build ({exc})"
     return runtime_status()

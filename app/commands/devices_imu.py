@@ -30,9 +30,10 @@ from pathlib import Path
 from app.commands.argtypes import serial_port
 from app.commands.devices import RETRY_S, _reconnect_option, _say, _until, _Watch
 from core.errors import ConfigError
-from devices import lpbus
-from devices.base import DeviceError, DeviceUnavailable
-from devices.lpms import LpmsB2, TorsoInclination, sample_rotation
+from devices.common.base import DeviceError, DeviceUnavailable
+from devices.imu import lpbus
+from devices.imu.lpms import LpmsB2
+from devices.model.orientation import TorsoInclination, sample_rotation
 
 SENSOR_ID_MAX = 0xFFFF  # the LPBUS id field is 16 bits
 

@@ -4,7 +4,7 @@
   sticks and knob, one line per report, through the channel map of the lab settings file (the
   radio's RETA template without one);
 * ``swarm-study devices transmitter --setup [--save FILE] [--step-timeout S] [--json]`` walks the
-  set-up (:mod:`devices.tx_setup`): it prints each prompt (move the right stick right, throttle
+  set-up (:mod:`devices.transmitter.setup`): it prints each prompt (move the right stick right, throttle
   up, turn the knob...), the axis and direction found for each control, and the channel map;
   ``--save FILE`` writes that map into the lab settings file's
   ``[devices.transmitter.channels]`` (``study.labsettings.save_section``: atomic, every other
@@ -28,8 +28,9 @@ from typing import Any
 
 from app.commands.argtypes import positive_seconds
 from app.commands.devices import RETRY_S, _reconnect_option, _say, _until, _Watch
-from devices.base import DeviceError
-from devices.taranis import CONTROLS, ChannelMap, TaranisTransmitter
+from devices.common.base import DeviceError
+from devices.model.channels import CONTROLS, ChannelMap
+from devices.transmitter.taranis import TaranisTransmitter
 
 CHANNELS_SECTION = ("devices", "transmitter", "channels")
 _now = time.monotonic  # the clock of the readings and the set-up (a test replaces it)
@@ -143,7 +144,7 @@ def _tell_step(setup: Any, done: Any, nxt: Any) -> None:
 
 def run_setup(args: argparse.Namespace) -> int:
     """The set-up on the console: prompts on stdout, the map at the end (see the module)."""
-    from devices.tx_setup import TxSetup
+    from devices.transmitter.setup import TxSetup
 
     setup = TxSetup(timeout_s=args.step_timeout)
     tx = TaranisTransmitter(reopen_interval_s=RETRY_S, clock=_now)

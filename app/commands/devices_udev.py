@@ -9,7 +9,7 @@ the commands that install them on stdout as comments, so the output is itself th
 
 Why each rule is there:
 
-* the Taranis (every VID:PID in :data:`devices.taranis.TARANIS_IDS`) twice: the ``usb`` device
+* the Taranis (every VID:PID in :data:`devices.transmitter.taranis.TARANIS_IDS`) twice: the ``usb`` device
   node, which the ``hid`` module of the hidapi wheel opens (it is built on libusb), and the
   ``hidraw`` node, which hidapi's hidraw backend opens (a distribution's hidapi, the ``hidraw``
   module). Both get ``MODE="0660", GROUP="plugdev"`` (any member of plugdev, also over ssh) and
@@ -27,7 +27,7 @@ from __future__ import annotations
 
 import argparse
 
-from devices.taranis import TARANIS_IDS
+from devices.transmitter.taranis import TARANIS_IDS
 
 RULES_FILE = "/etc/udev/rules.d/70-swarm-study.rules"
 ACCESS = 'MODE="0660", GROUP="plugdev", TAG+="uaccess"'

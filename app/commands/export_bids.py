@@ -41,7 +41,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     # Imported here: `swarm-study --help` must not pay for pandas.
     from app.commands.analyze import _Progress
-    from study.bids import check_key_path, export_bids, write_key
+    from study.export.bids import check_key_path, export_bids, write_key
 
     if args.key is not None:
         check_key_path(args.out, args.key)

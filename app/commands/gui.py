@@ -66,7 +66,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 def port_present(name: str) -> bool:
     """Whether a serial port exists: a COM port is listed by pyserial (it is no file on
     Windows), a device node is a path."""
-    from devices.portnames import WIN_DEVICE_PREFIX
+    from devices.common.portnames import WIN_DEVICE_PREFIX
 
     bare = name.removeprefix(WIN_DEVICE_PREFIX).upper()
     if bare.startswith("COM") and bare[3:].isdigit():
@@ -82,11 +82,11 @@ def hardware_found(imu_port: str) -> bool:
     """Whether any study hardware is present: an IMU port that exists, a Taranis, a runtime."""
     if imu_port and port_present(imu_port):
         return True
-    from devices.taranis import enumerate_taranis
+    from devices.transmitter.taranis import enumerate_taranis
 
     if enumerate_taranis():
         return True
-    from devices.openxr import runtime_status
+    from devices.headset.openxr import runtime_status
 
     return runtime_status().startswith("runtime:")
 
@@ -131,7 +131,7 @@ def run(args: argparse.Namespace) -> int:
     if args.root is not None:
         console["root"] = args.root
     if args.lsl or args.labrecorder in ("bundled", "remote"):
-        from study.runloop import RunLoopConfig
+        from study.running.runloop import RunLoopConfig
 
         console["runloop"] = RunLoopConfig(lsl=dataclasses.replace(lab.lsl, enabled=True))
     if args.labrecorder is not None:

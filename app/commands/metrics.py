@@ -26,7 +26,7 @@ def _fmt(v: object, digits: int) -> str:
 
 def run(args: argparse.Namespace) -> int:
     # Imported here: `swarm-study metrics --help` must not pay for pandas.
-    from study.metrics import COMMANDS, METRICS, compute_metrics
+    from study.analysis.metrics import COMMANDS, METRICS, compute_metrics
 
     m = compute_metrics(args.run_dir)
     if args.json:

@@ -28,7 +28,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run_list(args: argparse.Namespace) -> int:
-    from study.records import ResultsRoot
+    from study.records.participants import ResultsRoot
 
     root = ResultsRoot(args.root)
     rows = root.listing()
@@ -66,7 +66,7 @@ def balance_text(balance: dict[str, dict[str, int]]) -> str:
 
 
 def run_withdraw(args: argparse.Namespace) -> int:
-    from study.records import ResultsRoot
+    from study.records.participants import ResultsRoot
 
     root = ResultsRoot(args.root)
     w = root.withdraw(args.pid, args.reason, args.experimenter)

@@ -1,7 +1,7 @@
 """``swarm-study power --participants 8,10,14,20 --studies 200 --out DIR``: a power analysis.
 
 Simulates (or reuses) a pool of synthetic participants, resamples studies of each size from it
-and writes ``power.csv``, ``power.png``/``.pdf`` and ``power.json`` to DIR (study.power says
+and writes ``power.csv``, ``power.png``/``.pdf`` and ``power.json`` to DIR (study.synthetic.power says
 how, and how the pool size bounds the estimate).
 """
 
@@ -59,7 +59,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=seed, default=0, help="random seed, 0..2**32-1 (default 0)")
     p.add_argument("--alpha", type=number(0, 1, lo_open=True, hi_open=True), default=0.05,
                    help="significance level of the Holm-adjusted p (default 0.05)")  # fmt: skip
-    p.add_argument("--effects", help="planted effects: paper, none or FILE.toml (study.effects)")
+    p.add_argument(
+        "--effects", help="planted effects: paper, none or FILE.toml (study.synthetic.effects)"
+    )
     p.add_argument("--courses", type=courses, default=("course1", "course2"),
                    help="the two recorded courses (default course1,course2)")  # fmt: skip
     p.add_argument(
@@ -115,7 +117,7 @@ class ProgressBar:
 def run(args: argparse.Namespace) -> int:
     # Imported here: `swarm-study power --help` must not pay for the simulation and pandas.
     from core.fsio import dumps_json, staged_dir
-    from study import power
+    from study.synthetic import power
 
     progress = None if args.quiet else ProgressBar()
     pool_dir = args.pool if args.pool is not None else args.out / "pool"

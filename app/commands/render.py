@@ -10,7 +10,7 @@ agent and the heading; the ``star`` events up to ``--t`` give the collected star
 is read by :func:`sim.runfolder.read_run` and its course found by the one rule of
 :func:`sim.course.find_run_course`: ``--course`` (or, left out, the course ``meta.json`` names)
 must be the course the run was flown on; a course file that changed since (another sha256) is
-refused unless ``sim/courses/`` holds a copy with the recorded hash, or ``--allow-changed-course``
+refused unless ``courses/`` holds a copy with the recorded hash, or ``--allow-changed-course``
 asks for a look with the changed geometry.
 """
 

@@ -49,7 +49,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--lsl",
         action="store_true",
-        help="publish the run on lab streaming layer outlets (study.lsl; needs --interface body "
+        help="publish the run on lab streaming layer outlets (study.recording.lsl; needs --interface body "
         "or transmitter)",
     )
     p.set_defaults(func=run)
@@ -66,7 +66,7 @@ def run(args: argparse.Namespace) -> int:
     from sim.course import load_course, valid_course_id
     from sim.pilot import AutoPilot
     from sim.provenance import software_info
-    from study.runs import Run
+    from study.running.runs import Run
 
     # Everything is checked before the run folder exists: the arguments (argparse types), the
     # course (its id is a name, sim.course), the config and the pilot. A failure leaves no
@@ -89,15 +89,15 @@ def run(args: argparse.Namespace) -> int:
     )
     if not direct:
         # A synthetic participant flies the pilot's commands: devices -> mapping -> run loop.
-        from devices.simulated import VirtualClock, synthetic_pipeline
-        from study.runloop import RunLoop, RunLoopConfig
+        from devices.twins.simulated import VirtualClock, synthetic_pipeline
+        from study.running.runloop import RunLoop, RunLoopConfig
 
         clock = VirtualClock()
         source, mapping = synthetic_pipeline(
             args.interface, pilot, seed=args.seed, clock=clock, dt=config.dt
         )
         if lab is not None:  # the lab's gains and deadzones (smoothing, ...) fly the run
-            from devices.mapping import BodyMapping, TransmitterMapping
+            from devices.body.mapping import BodyMapping, TransmitterMapping
 
             if isinstance(mapping, BodyMapping):
                 mapping = BodyMapping(mapping.ranges, lab.body_mapping)
@@ -129,7 +129,7 @@ def run(args: argparse.Namespace) -> int:
         with Run.open(
             run_dir, course, config, args.seed, meta, raw_columns=RunLoop.raw_columns(mapping)
         ) as sim_run:
-            from study.lsl import LslConfig
+            from study.recording.lsl import LslConfig
 
             lsl = lab.lsl if lab is not None else LslConfig()
             if args.lsl:

@@ -18,21 +18,22 @@ import time
 import pytest
 from devices_fakes import FakeHid
 
-from devices import lpbus
-from devices.base import ControllerSample, HeadSample, ImuSample
-from devices.lpbus import Command
-from devices.lpms import LpmsB2, TorsoInclination, wxyz
-from devices.lpms_emulator import LpmsDevice, PtyEmulator
-from devices.mapping import BodyMapping
-from devices.openxr import Pose
-from devices.samples import BodySampleAssembler
-from devices.simulated import VirtualClock
-from devices.taranis import TaranisTransmitter, encode_report
+from devices.body.mapping import BodyMapping
+from devices.body.samples import BodySampleAssembler
+from devices.common.base import ControllerSample, HeadSample, ImuSample
+from devices.headset.openxr import Pose
+from devices.imu import lpbus
+from devices.imu.emulator import LpmsDevice, PtyEmulator
+from devices.imu.lpbus import Command
+from devices.imu.lpms import LpmsB2
+from devices.model.orientation import TorsoInclination, wxyz
+from devices.transmitter.taranis import TaranisTransmitter, encode_report
+from devices.twins.simulated import VirtualClock
 from sim.config import SimConfig
 from sim.course import load_course
 from sim.simulation import Simulation
-from study.runloop import RunLoop, RunLoopConfig
-from study.runs import Run
+from study.running.runloop import RunLoop, RunLoopConfig
+from study.running.runs import Run
 from tests.devices.test_devices_mapping import RANGES
 from tests.openxr.test_openxr_session import FakeXr, make_session, state
 

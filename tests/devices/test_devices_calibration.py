@@ -11,8 +11,7 @@ import numpy as np
 import pytest
 
 from core.errors import ConfigError
-from devices.base import ControllerSample, HeadSample, ImuSample
-from devices.calibration import (
+from devices.body.calibration import (
     POSE_IDS,
     POSES,
     TABLE_I,
@@ -22,8 +21,9 @@ from devices.calibration import (
     CaptureSettings,
     capture_pose,
 )
-from devices.lpms import TorsoInclination, wxyz
-from devices.simulated import synthetic_calibration, synthetic_ranges
+from devices.common.base import ControllerSample, HeadSample, ImuSample
+from devices.model.orientation import TorsoInclination, wxyz
+from devices.twins.simulated import synthetic_calibration, synthetic_ranges
 
 NEUTRAL = (0.5, 0.5, -0.5, 0.5)
 
@@ -216,7 +216,7 @@ def _heights(t0: float, t1: float, height) -> list[ControllerSample]:
 
 
 def test_a_capture_attempt_takes_the_first_steady_window_after_the_press() -> None:
-    from devices.calibration import CaptureAttempt
+    from devices.body.calibration import CaptureAttempt
 
     def height(t: float) -> float:  # held at 1.0 m, pressed at 10.0, lowered from 10.3 to 10.6
         return 1.0 if t < 10.3 else max(0.6, 1.0 - (t - 10.3) * (0.4 / 0.3))
@@ -235,7 +235,7 @@ def test_a_capture_attempt_takes_the_first_steady_window_after_the_press() -> No
 
 
 def test_a_capture_attempt_that_never_steadies_keeps_the_reason() -> None:
-    from devices.calibration import CaptureAttempt
+    from devices.body.calibration import CaptureAttempt
 
     history = _heights(0.0, 5.0, lambda t: 1.0 + 0.1 * math.sin(2 * math.pi * t))
     attempt = CaptureAttempt("height_min", since=1.0)

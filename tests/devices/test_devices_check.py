@@ -12,11 +12,11 @@ from pathlib import Path
 import pytest
 
 from devices import check
-from devices.base import ControllerSample, ImuSample, TransmitterSample
 from devices.check import CheckReport, XrProber, run_check, sanity_problem
-from devices.history import SampleHistory
+from devices.common.base import ControllerSample, ImuSample, TransmitterSample
+from devices.common.history import SampleHistory
+from devices.common.status import DeviceStatus
 from devices.rig import DeviceConfig, DeviceRig
-from devices.status import DeviceStatus
 
 
 class FakeRig:
@@ -129,7 +129,7 @@ def test_sanity_rules() -> None:
 def test_a_hanging_runtime_is_reported_within_the_time_limit(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
-    import devices.openxr as openxr
+    import devices.headset.openxr as openxr
 
     release = threading.Event()
     monkeypatch.setattr(openxr, "runtime_status", lambda: release.wait(30) and "no runtime")
@@ -144,7 +144,7 @@ def test_a_hanging_runtime_is_reported_within_the_time_limit(
 
 
 def test_the_probe_lists_the_runtimes_extensions(monkeypatch: pytest.MonkeyPatch) -> None:
-    import devices.openxr as openxr
+    import devices.headset.openxr as openxr
 
     monkeypatch.setattr(openxr, "runtime_status", lambda: "runtime: Fake 1.0; headset: Fake")
     monkeypatch.setattr(openxr, "instance_extensions", lambda: ("XR_KHR_opengl_enable",))

@@ -12,11 +12,11 @@ from types import SimpleNamespace
 import pytest
 from devices_fakes import FakeHid
 
-import devices.taranis
+import devices.transmitter.taranis
 from app.cli import main
 from app.commands import devices as devices_cmd
-from devices.lpms_emulator import LpmsDevice, PtyEmulator, ScriptedMotion
-from devices.taranis import encode_report
+from devices.imu.emulator import LpmsDevice, PtyEmulator, ScriptedMotion
+from devices.transmitter.taranis import encode_report
 
 
 def test_listing_shows_ports_radios_and_the_openxr_status(
@@ -100,7 +100,7 @@ def test_transmitter_prints_sticks_and_knob(
         0.0,
     ]  # RETA: X yaw, Y forward, Z throttle, Rx lateral, Ry knob
     hid = FakeHid([encode_report(axes, buttons=3), bytes(7)])
-    monkeypatch.setattr(devices.taranis, "open_taranis", lambda: hid)
+    monkeypatch.setattr(devices.transmitter.taranis, "open_taranis", lambda: hid)
     assert main(["devices", "transmitter", "--seconds", "0.1", "--json"]) == 0
     captured = capsys.readouterr()
     (row,) = [json.loads(line) for line in captured.out.splitlines()]
@@ -114,12 +114,12 @@ def test_transmitter_prints_sticks_and_knob(
 def test_no_transmitter_is_a_clear_error(
     monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    from devices.base import DeviceUnavailable
+    from devices.common.base import DeviceUnavailable
 
     def none() -> None:
         raise DeviceUnavailable("no Taranis transmitter found (looked for 0483:5710, 1209:4f54)")
 
-    monkeypatch.setattr(devices.taranis, "open_taranis", none)
+    monkeypatch.setattr(devices.transmitter.taranis, "open_taranis", none)
     assert main(["devices", "transmitter", "--seconds", "0.1"]) == 1
     assert "0483:5710, 1209:4f54" in capsys.readouterr().err
 
@@ -128,8 +128,8 @@ def test_no_transmitter_is_a_clear_error(
 
 
 def _zero_quaternion_frame(device: LpmsDevice) -> bytes:
-    from devices import lpbus
-    from devices.lpbus import Command
+    from devices.imu import lpbus
+    from devices.imu.lpbus import Command
 
     values = device.sample_values(0.0)
     values["quaternion"] = (0.0, 0.0, 0.0, 0.0)
@@ -213,7 +213,7 @@ def test_imu_reports_a_link_drop_and_ends_with_one_error_when_the_port_is_gone(
 def test_transmitter_reports_read_errors_and_ends_with_one_error_when_gone(
     monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
 ) -> None:
-    from devices.base import DeviceUnavailable
+    from devices.common.base import DeviceUnavailable
 
     hid = FakeHid([encode_report([0.5, 0, 0, 0, 0, 0, 0, 0])])
     opened = []
@@ -224,7 +224,7 @@ def test_transmitter_reports_read_errors_and_ends_with_one_error_when_gone(
         opened.append(hid)
         return hid
 
-    monkeypatch.setattr(devices.taranis, "open_taranis", opener)
+    monkeypatch.setattr(devices.transmitter.taranis, "open_taranis", opener)
 
     def unplug() -> None:
         hid.error = OSError("read error")
@@ -252,7 +252,9 @@ def test_transmitter_reports_dropped_reports(
 ) -> None:
     good = encode_report([0.5, 0, 0, 0, 0, 0, 0, 0])
     beyond = good[:3] + bytes([0xFF, 0xFF]) + good[5:]  # X = 65535
-    monkeypatch.setattr(devices.taranis, "open_taranis", lambda: FakeHid([beyond, good]))
+    monkeypatch.setattr(
+        devices.transmitter.taranis, "open_taranis", lambda: FakeHid([beyond, good])
+    )
     assert main(["devices", "transmitter", "--seconds", "0.1"]) == 0
     captured = capsys.readouterr()
     assert len(captured.out.splitlines()) == 1

@@ -13,8 +13,8 @@ import pytest
 
 from app.cli import main
 from app.commands.devices_imu import int16_divisor, sensor_id
-from devices.lpbus import Command
-from devices.lpms_emulator import LpmsDevice, PtyEmulator, ScriptedMotion
+from devices.imu.emulator import LpmsDevice, PtyEmulator, ScriptedMotion
+from devices.imu.lpbus import Command
 
 NEUTRAL = (0.5, 0.5, -0.5, 0.5)
 # 0.833 deg/s forward, no lateral lean: every row's sagittal angle is known

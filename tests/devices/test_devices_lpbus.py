@@ -8,8 +8,8 @@ import struct
 
 import pytest
 
-from devices import lpbus
-from devices.lpbus import Command, FrameDecoder, encode_frame, layout_for
+from devices.imu import lpbus
+from devices.imu.lpbus import Command, FrameDecoder, encode_frame, layout_for
 
 
 def h(text: str) -> bytes:

@@ -6,8 +6,8 @@ from __future__ import annotations
 import random
 import struct
 
-from devices import lpbus
-from devices.lpbus import FrameDecoder, encode_frame
+from devices.imu import lpbus
+from devices.imu.lpbus import FrameDecoder, encode_frame
 
 N_CHUNKS = 100_000
 

@@ -15,10 +15,11 @@ from hypothesis import strategies as st
 from scipy.spatial.transform import Rotation
 
 from core.errors import ConfigError
-from devices import lpbus
-from devices.base import ProtocolError
-from devices.lpbus import Command, encode_frame, layout_for
-from devices.lpms import LpmsB2, TorsoInclination, euler_xyz, rotation_from_wxyz, wxyz
+from devices.common.base import ProtocolError
+from devices.imu import lpbus
+from devices.imu.lpbus import Command, encode_frame, layout_for
+from devices.imu.lpms import LpmsB2
+from devices.model.orientation import TorsoInclination, euler_xyz, rotation_from_wxyz, wxyz
 
 
 def h(text: str) -> bytes:
@@ -412,7 +413,7 @@ def test_driver_configuration_is_validated() -> None:
 
 
 def test_unopenable_port_name_is_device_unavailable() -> None:
-    from devices.base import DeviceUnavailable
+    from devices.common.base import DeviceUnavailable
 
     with pytest.raises(DeviceUnavailable, match="/dev/nonexistent-rfcomm"):
         LpmsB2("/dev/nonexistent-rfcomm").connect()
@@ -465,7 +466,7 @@ def test_a_vertical_forward_axis_is_refused() -> None:
 
 
 def test_euler_only_samples_give_the_same_inclination() -> None:
-    from devices.base import ImuSample
+    from devices.common.base import ImuSample
 
     incl = TorsoInclination(NEUTRAL)
     rot = incl.orientation(15.0, 5.0)

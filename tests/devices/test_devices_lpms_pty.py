@@ -14,10 +14,11 @@ from collections.abc import Callable
 import pytest
 import serial
 
-from devices.base import ProtocolError
-from devices.lpbus import Command, FirmwareVersion
-from devices.lpms import LpmsB2, TorsoInclination
-from devices.lpms_emulator import LpmsDevice, PtyEmulator, ScriptedMotion, SineMotion
+from devices.common.base import ProtocolError
+from devices.imu.emulator import LpmsDevice, PtyEmulator, ScriptedMotion, SineMotion
+from devices.imu.lpbus import Command, FirmwareVersion
+from devices.imu.lpms import LpmsB2
+from devices.model.orientation import TorsoInclination
 
 NEUTRAL = (0.5, 0.5, -0.5, 0.5)
 SEQUENCE = [
@@ -190,7 +191,7 @@ def test_scripted_motion_interpolates_and_loops() -> None:
 
 def test_emulator_runs_as_a_program_and_prints_its_port() -> None:
     proc = subprocess.run(
-        [sys.executable, "-m", "devices.lpms_emulator", "--seconds", "0.3"],
+        [sys.executable, "-m", "devices.imu.emulator", "--seconds", "0.3"],
         capture_output=True,
         text=True,
         timeout=60,

@@ -10,9 +10,8 @@ from hypothesis import assume, given
 from hypothesis import strategies as st
 
 from core.errors import ConfigError
-from devices.base import BodySample, TransmitterSample
-from devices.calibration import CalibrationError, CalibrationRanges
-from devices.mapping import (
+from devices.body.calibration import CalibrationError, CalibrationRanges
+from devices.body.mapping import (
     BodyMapping,
     BodyMappingConfig,
     TransmitterMapping,
@@ -22,7 +21,8 @@ from devices.mapping import (
     normalize,
     torso_hand_drop,
 )
-from devices.taranis import ChannelMap, Sticks
+from devices.common.base import BodySample, TransmitterSample
+from devices.model.channels import ChannelMap, Sticks
 
 finite = st.floats(-1e3, 1e3, allow_nan=False)
 

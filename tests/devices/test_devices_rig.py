@@ -96,8 +96,8 @@ def test_a_rebuilt_rig_keeps_the_keyboard_knob_of_the_last_one(tmp_path) -> None
     """Laptop mode: the console rebuilds its rig (a restart, or new device settings); with the
     console's sticks state the transmitter block's spacing stays where the participant left
     it."""
-    from devices.mapping import TransmitterMapping
-    from devices.simulated import STICKS_STATE_NAME
+    from devices.body.mapping import TransmitterMapping
+    from devices.twins.simulated import STICKS_STATE_NAME
 
     state = tmp_path / STICKS_STATE_NAME
     rig = DeviceRig(DeviceConfig(mode="simulated"), sticks_state=state)

@@ -7,9 +7,9 @@ import math
 import pytest
 from devices_fakes import FakeClock
 
-from devices.base import ControllerSample, HeadSample, ImuSample
-from devices.lpms import TorsoInclination, wxyz
-from devices.samples import BodySampleAssembler, hand_signals
+from devices.body.samples import BodySampleAssembler, hand_signals
+from devices.common.base import ControllerSample, HeadSample, ImuSample
+from devices.model.orientation import TorsoInclination, wxyz
 
 NEUTRAL = (0.5, 0.5, -0.5, 0.5)
 

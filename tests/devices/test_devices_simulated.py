@@ -11,15 +11,15 @@ import pytest
 from devices_fakes import FakeClock
 
 from core.errors import ConfigError
-from devices.mapping import BodyMapping, BodyMappingConfig, TransmitterMapping
-from devices.simulated import (
+from devices.body.mapping import BodyMapping, BodyMappingConfig, TransmitterMapping
+from devices.model.channels import ChannelMap
+from devices.twins.simulated import (
     STICKS_STATE_NAME,
     SyntheticBodyParticipant,
     SyntheticTransmitterParticipant,
     VirtualSticks,
     synthetic_ranges,
 )
-from devices.taranis import ChannelMap
 
 
 class ConstantPilot:
@@ -201,9 +201,10 @@ def test_participant_settings_are_validated() -> None:
 
 
 def test_filtered_transmitter_mapping_smooths_the_decoded_commands_like_the_body() -> None:
-    from devices.base import TransmitterSample
-    from devices.simulated import FilteredTransmitterMapping
-    from devices.taranis import Sticks, decode_report, encode_report
+    from devices.common.base import TransmitterSample
+    from devices.model.channels import Sticks
+    from devices.transmitter.taranis import decode_report, encode_report
+    from devices.twins.simulated import FilteredTransmitterMapping
 
     ch = ChannelMap()
 
@@ -304,7 +305,7 @@ def test_a_state_file_without_a_valid_position_is_logged_and_the_sticks_start_at
 ) -> None:
     state = tmp_path / STICKS_STATE_NAME
     state.write_text(content)
-    with caplog.at_level("WARNING", logger="devices.simulated"):
+    with caplog.at_level("WARNING", logger="devices.twins.simulated"):
         vs = VirtualSticks(clock=FakeClock(), state_file=state)
     assert vs.restored is None and vs.sticks().knob == 0.0
     assert str(state) in caplog.text and "start at rest" in caplog.text

@@ -11,8 +11,8 @@ from collections.abc import Callable
 
 import pytest
 
-from devices.base import HeadSample
-from devices.sources import InputSource, Latest, ReaderThread
+from devices.common.base import HeadSample
+from devices.common.sources import InputSource, Latest, ReaderThread
 
 
 def test_latest_holds_the_newest_sample_and_counts_what_was_put() -> None:
@@ -134,7 +134,7 @@ def test_a_step_that_blocks_past_the_join_time_out_is_reported(caplog) -> None:
 
     r = Stuck("stuck-reader", join_timeout_s=0.05)
     r.start()
-    with caplog.at_level(logging.ERROR, logger="devices.sources"):
+    with caplog.at_level(logging.ERROR, logger="devices.common.sources"):
         assert r.stop() is False
     assert r.alive and "stuck-reader did not stop" in caplog.text
     r.start()  # still running: no second thread beside it
@@ -150,7 +150,7 @@ def test_an_exception_in_the_step_is_kept_and_logged_and_teardown_runs(caplog) -
                 raise ValueError("bad frame")
 
     r = Broken(read_timeout_s=0.001)
-    with caplog.at_level(logging.ERROR, logger="devices.sources"):
+    with caplog.at_level(logging.ERROR, logger="devices.common.sources"):
         r.start()
         assert r.join(5.0)
     assert isinstance(r.error, ValueError) and str(r.error) == "bad frame"
@@ -168,7 +168,7 @@ def test_a_failing_teardown_is_reported_too(caplog) -> None:
 
     r = Leaky(read_timeout_s=0.001)
     r.start()
-    with caplog.at_level(logging.ERROR, logger="devices.sources"):
+    with caplog.at_level(logging.ERROR, logger="devices.common.sources"):
         assert r.stop()
     assert isinstance(r.error, OSError) and "teardown failed" in caplog.text
 

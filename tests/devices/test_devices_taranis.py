@@ -8,9 +8,9 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from core.errors import ConfigError
-from devices.base import DeviceUnavailable
-from devices.hid_descriptor import JoystickLayout
-from devices.taranis import (
+from devices.common.base import DeviceUnavailable
+from devices.transmitter.hid_descriptor import JoystickLayout
+from devices.transmitter.taranis import (
     FALLBACK_LAYOUTS,
     ChannelMap,
     Sticks,

@@ -20,8 +20,8 @@ from devices_fakes import FakeClock, FakeHid
 from hypothesis import given
 from hypothesis import strategies as st
 
-from devices.base import DeviceError
-from devices.hid_descriptor import (
+from devices.common.base import DeviceError
+from devices.transmitter.hid_descriptor import (
     GLOBAL,
     LOCAL,
     MAIN,
@@ -30,7 +30,7 @@ from devices.hid_descriptor import (
     items,
     parse,
 )
-from devices.taranis import (
+from devices.transmitter.taranis import (
     EDGETX_2_11_DESCRIPTOR,
     FALLBACK_LAYOUTS,
     OPENTX_2_2_DESCRIPTOR,

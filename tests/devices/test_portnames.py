@@ -1,4 +1,4 @@
-"""Serial port names (devices/portnames.py, ``--port`` through app/commands/argtypes.py): the
+"""Serial port names (devices/common/portnames.py, ``--port`` through app/commands/argtypes.py): the
 Windows, Linux and macOS forms are accepted on every system, a malformed one is refused naming
 the accepted forms."""
 
@@ -10,7 +10,7 @@ import pytest
 
 from app.commands.argtypes import serial_port
 from core.errors import ConfigError
-from devices.portnames import serial_port_name
+from devices.common.portnames import serial_port_name
 
 ACCEPTED = {
     "COM5": "COM5",

@@ -13,11 +13,12 @@ import pytest
 from devices_fakes import FakeClock, FakeHid
 
 from core.errors import ConfigError
-from devices.base import TransmitterSample
-from devices.hid_descriptor import JoystickLayout
-from devices.mapping import TransmitterMapping
-from devices.taranis import CONTROLS, OPENTX_2_3_DESCRIPTOR, Sticks, TaranisTransmitter
-from devices.tx_setup import REST, TxSetup
+from devices.body.mapping import TransmitterMapping
+from devices.common.base import TransmitterSample
+from devices.model.channels import CONTROLS, Sticks
+from devices.transmitter.hid_descriptor import JoystickLayout
+from devices.transmitter.setup import REST, TxSetup
+from devices.transmitter.taranis import OPENTX_2_3_DESCRIPTOR, TaranisTransmitter
 
 DT = 0.01
 
@@ -287,14 +288,16 @@ class TimedRadio(FakeHid):
 def test_cli_setup_prints_the_map_and_saves_it_keeping_the_rest_of_the_file(
     monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str], tmp_path
 ) -> None:
-    import devices.taranis
+    import devices.transmitter.taranis
     from app.cli import main
     from app.commands import devices_transmitter
     from study.labsettings import load
 
     clock = FakeClock(t=0.0)
     monkeypatch.setattr(devices_transmitter, "_now", clock)
-    monkeypatch.setattr(devices.taranis, "open_taranis", lambda: TimedRadio(clock, RETA))
+    monkeypatch.setattr(
+        devices.transmitter.taranis, "open_taranis", lambda: TimedRadio(clock, RETA)
+    )
     lab = tmp_path / "lab.toml"
     lab.write_text('results_root = "data"\n\n[devices.imu]\nport = "COM5"\n')
     assert main(["devices", "transmitter", "--setup", "--save", str(lab)]) == 0
@@ -318,7 +321,7 @@ def test_cli_setup_prints_the_map_and_saves_it_keeping_the_rest_of_the_file(
     pose = dict.fromkeys(CONTROLS, 0.0)
     pose["lateral"] = 0.5
     report = Radio(RETA, OPENTX_2_3_DESCRIPTOR).report(pose)
-    monkeypatch.setattr(devices.taranis, "open_taranis", lambda: FakeHid([report]))
+    monkeypatch.setattr(devices.transmitter.taranis, "open_taranis", lambda: FakeHid([report]))
     argv = ["devices", "transmitter", "--settings", str(lab), "--seconds", "0.05", "--json"]
     assert main(argv) == 0
     (row,) = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
@@ -328,14 +331,16 @@ def test_cli_setup_prints_the_map_and_saves_it_keeping_the_rest_of_the_file(
 def test_cli_setup_names_a_knob_that_never_moves_and_fails_on_a_dead_stick(
     monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str], tmp_path
 ) -> None:
-    import devices.taranis
+    import devices.transmitter.taranis
     from app.cli import main
     from app.commands import devices_transmitter
 
     clock = FakeClock(t=0.0)
     monkeypatch.setattr(devices_transmitter, "_now", clock)
     monkeypatch.setattr(
-        devices.taranis, "open_taranis", lambda: TimedRadio(clock, dict(RETA, knob=None))
+        devices.transmitter.taranis,
+        "open_taranis",
+        lambda: TimedRadio(clock, dict(RETA, knob=None)),
     )
     args = ["devices", "transmitter", "--setup", "--step-timeout", "2", "--json"]
     assert main(args) == 0
@@ -343,7 +348,7 @@ def test_cli_setup_names_a_knob_that_never_moves_and_fails_on_a_dead_stick(
     assert doc["knob_moved"] is False and "knob (S2) never moved" in doc["problems"][0]
     clock.t = 0.0
     monkeypatch.setattr(  # the experimenter pushes forward, then nothing more
-        devices.taranis, "open_taranis", lambda: TimedRadio(clock, RETA, ("forward",))
+        devices.transmitter.taranis, "open_taranis", lambda: TimedRadio(clock, RETA, ("forward",))
     )
     lab = tmp_path / "lab.toml"
     assert main([*args, "--save", str(lab)]) == 1

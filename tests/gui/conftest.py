@@ -10,14 +10,15 @@ import numpy as np
 import pytest
 
 from devices.rig import DeviceConfig, DeviceRig
-from devices.simulated import synthetic_calibration
+from devices.twins.simulated import synthetic_calibration
 from sim.config import SimConfig
 from sim.course import load_course
 from sim.logger import RunLogger
 from sim.pilot import AutoPilot
 from sim.simulation import Simulation
-from study.protocol import CALIBRATION, CONSENT, DEMOGRAPHICS, FINAL, SUS, TLX
-from study.questionnaires import (
+from study.records.participants import Participant, ResultsRoot
+from study.records.protocol import CALIBRATION, CONSENT, DEMOGRAPHICS, FINAL, SUS, TLX
+from study.records.questionnaires import (
     TLX_KEYS,
     Demographics,
     FinalResponse,
@@ -25,9 +26,8 @@ from study.questionnaires import (
     TLXResponse,
     tlx_pair_order,
 )
-from study.records import Participant, ResultsRoot
-from study.runjob import RunJob
-from study.runs import Run
+from study.running.runjob import RunJob
+from study.running.runs import Run
 
 FAST = DeviceConfig(mode="synthetic", free_running=True, time_scale=10.0)
 

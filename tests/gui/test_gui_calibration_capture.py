@@ -11,9 +11,9 @@ import time
 import numpy as np
 import pytest
 
-from devices.base import ImuSample
-from devices.calibration import Calibration
-from devices.lpms import TorsoInclination, wxyz
+from devices.body.calibration import Calibration
+from devices.common.base import ImuSample
+from devices.model.orientation import TorsoInclination, wxyz
 from widgets.calibration import CalibrationWizard
 
 pytestmark = pytest.mark.gui

@@ -11,9 +11,9 @@ import time
 
 import pytest
 
-from devices.base import HeadSample
-from devices.calibration import CaptureAttempt, press_after
-from devices.lpms import TorsoInclination
+from devices.body.calibration import CaptureAttempt, press_after
+from devices.common.base import HeadSample
+from devices.model.orientation import TorsoInclination
 from tests.gui.test_gui_calibration_capture import NEUTRAL, Person, _wizard
 
 pytestmark = pytest.mark.gui

@@ -12,8 +12,8 @@ import pytest
 from PySide6.QtCore import QPointF
 from test_gui_calibration_capture import NEUTRAL, Person
 
-from devices.calibration import Calibration, PoseCapture
-from devices.lpms import TorsoInclination, wxyz
+from devices.body.calibration import Calibration, PoseCapture
+from devices.model.orientation import TorsoInclination, wxyz
 from widgets.calibration import CalibrationWizard, symmetric_half_range
 
 pytestmark = pytest.mark.gui

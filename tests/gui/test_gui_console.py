@@ -8,7 +8,7 @@ import json
 import pytest
 
 from app.scripted import ScriptedSession
-from study.records import ResultsRoot
+from study.records.participants import ResultsRoot
 from widgets.questionnaires import ConsentPage
 from widgets.start import StartPage
 

@@ -7,8 +7,8 @@ import pytest
 from PySide6.QtCore import Qt
 from test_gui_tx_setup import AETR, Feed, walk
 
+from devices.model.channels import ChannelMap
 from devices.rig import DeviceConfig
-from devices.taranis import ChannelMap
 from study.labsettings import load
 
 pytestmark = pytest.mark.gui

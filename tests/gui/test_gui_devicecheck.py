@@ -9,7 +9,7 @@ import pytest
 from PySide6.QtCore import Qt
 
 from app.scripted import ScriptedSession
-from study.records import ResultsRoot
+from study.records.participants import ResultsRoot
 
 pytestmark = pytest.mark.gui
 

@@ -107,7 +107,7 @@ def test_gui_command_reads_the_settings_file(tmp_path, monkeypatch) -> None:
 
 def test_the_questionnaire_language_comes_from_the_settings(make_console, tmp_path) -> None:
     from core.errors import ConfigError
-    from study import questionnaire_texts as qt
+    from study.records import questionnaire_texts as qt
 
     texts = tmp_path / "texts"
     texts.mkdir()

@@ -29,7 +29,7 @@ from PySide6.QtWidgets import (
 from app import main_window, session
 from app.scripted import ScriptedSession, pump, wait_until
 from devices.rig import DeviceConfig
-from study import warmup
+from study.running import warmup
 from widgets import runpage, style
 from widgets.dialogs import QuestionDialog
 from widgets.fpv_mirror import FpvMirrorWindow
@@ -465,7 +465,7 @@ def test_participant_pages_keep_their_large_type_once_shown_in_the_console(
 def test_resume_on_a_read_only_or_full_disk_says_so_on_the_start_screen(
     make_console, prepared, monkeypatch, where, err
 ) -> None:
-    from study.records import Participant, ResultsRoot
+    from study.records.participants import Participant, ResultsRoot
 
     p = prepared(lambda s: s.id == "transmitter.free_practice")
     window = make_console(p.results.root, devices=LAPTOP)

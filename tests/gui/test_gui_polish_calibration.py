@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 
 from core.angles import wrap_deg
-from devices.base import HeadSample
-from devices.calibration import Calibration, CalibrationError, PoseCapture, capture_pose
+from devices.body.calibration import Calibration, CalibrationError, PoseCapture, capture_pose
+from devices.common.base import HeadSample
 from widgets.calibration import (
     SIGNAL_UNITS,
     CalibrationWizard,

@@ -13,7 +13,7 @@ from PySide6.QtWidgets import QStyle, QStyleOptionButton, QVBoxLayout, QWidget
 from sim.config import RHO_MAX, RHO_MIN
 from sim.course import load_course
 from sim.progress import RunProgress
-from study.records import ResultsRoot
+from study.records.participants import ResultsRoot
 from widgets import style
 from widgets.models import SessionModel
 from widgets.monitor import CommandBars, MonitorFrame, MonitorView, command_bars

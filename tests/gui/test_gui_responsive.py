@@ -13,7 +13,7 @@ from PySide6.QtTest import QTest
 
 from app.scripted import ScriptedSession
 from devices.rig import DeviceConfig
-from study.protocol import RECORDED_RUN
+from study.records.protocol import RECORDED_RUN
 from widgets import runpage
 from widgets.runpage import ENDED
 

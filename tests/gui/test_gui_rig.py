@@ -12,17 +12,17 @@ import pytest
 from tests_gui_helpers import wait_for
 
 from core.errors import ConfigError
-from devices.base import DeviceUnavailable, HeadSample
-from devices.calibration import POSES, Calibration, CalibrationError
-from devices.history import SampleHistory
-from devices.pilots import PosePilot
+from devices.body.calibration import POSES, Calibration, CalibrationError
+from devices.common.base import DeviceUnavailable, HeadSample
+from devices.common.history import SampleHistory
 from devices.rig import DeviceConfig, DeviceRig
+from devices.twins.pilots import PosePilot
 from sim.course import load_course
 from sim.logger import read_meta
-from study.consent import latest_consent_file, load_consent
-from study.protocol import RECORDED_RUN
-from study.records import RecordError
-from study.runjob import RunJob, participant_ranges
+from study.records.consent import latest_consent_file, load_consent
+from study.records.participants import RecordError
+from study.records.protocol import RECORDED_RUN
+from study.running.runjob import RunJob, participant_ranges
 
 
 def test_device_config_is_validated_naming_the_field() -> None:
@@ -187,7 +187,7 @@ def test_consent_files_are_versioned_by_name(tmp_path) -> None:
 
 
 def test_pose_commands_cover_the_thirteen_poses() -> None:
-    from devices.calibration import POSE_IDS
+    from devices.body.calibration import POSE_IDS
 
     assert set(PosePilot.COMMANDS) == set(POSE_IDS)
     pilot = PosePilot()
@@ -200,7 +200,7 @@ class _FakeHeadset:
     """A headset session's surface as the rig uses it: two tracking publishers and stop()."""
 
     def __init__(self, course: object) -> None:
-        from devices.base import ControllerSample
+        from devices.common.base import ControllerSample
 
         self.course = course
         self.stopped = False

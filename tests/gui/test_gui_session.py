@@ -17,13 +17,13 @@ import pytest
 
 from app import main_window
 from app.scripted import ScriptedSession, wait_until
-from devices.calibration import POSE_IDS, Calibration
+from devices.body.calibration import POSE_IDS, Calibration
 from sim.events import EVENT_COLUMNS
 from sim.logger import read_meta, sample_columns
-from study.consent import load_consent
-from study.protocol import RECORDED_RUN, Protocol
-from study.questionnaires import SUSResponse, TLXResponse
-from study.records import LEDGER_COLUMNS, ResultsRoot
+from study.records.consent import load_consent
+from study.records.participants import LEDGER_COLUMNS, ResultsRoot
+from study.records.protocol import RECORDED_RUN, Protocol
+from study.records.questionnaires import SUSResponse, TLXResponse
 from widgets.models import DONE
 from widgets.runpage import ENDED, READY, RunPage
 
@@ -152,7 +152,7 @@ def test_a_whole_session_in_the_console_writes_the_data_contract(make_console, t
         rec = next(r for r in session["steps_completed"] if r["step"] == s.id)
         done_meta = read_meta(folder / "runs" / rec["run_id"])
         assert done_meta["recorded"] is s.recorded and done_meta["interface"] == s.interface
-        # Only valid runs complete a step (study.validity), unless kept with a reason.
+        # Only valid runs complete a step (study.records.validity), unless kept with a reason.
         if rec.get("kept_invalid"):
             assert rec["keep_reason"] and rec["invalid_reason"]
         elif s.kind == "free_practice":

@@ -18,10 +18,10 @@ from PySide6.QtWidgets import QApplication
 
 from app import main_window
 from app.scripted import ScriptedSession, pump, wait_until
-from devices.base import ImuSample
+from devices.common.base import ImuSample
 from devices.rig import DeviceConfig, DeviceRig
 from sim.logger import read_meta
-from study.runloop import RunLoop
+from study.running.runloop import RunLoop
 from widgets import runpage
 from widgets.devicebar import DeviceStatusBar
 from widgets.questionnaires import TLXPage
@@ -318,7 +318,7 @@ def test_long_status_lines_wrap_instead_of_widening_the_window(qtbot) -> None:
 def test_hardware_body_input_without_every_device_blocks_start(tmp_path) -> None:
     """With real devices the preview assembles IMU, headset and controllers: an IMU that has
     sent nothing (its port is missing) blocks Start, with the reason."""
-    from devices.simulated import synthetic_ranges
+    from devices.twins.simulated import synthetic_ranges
     from tests.gui.test_gui_rig import _FakeHeadset
 
     rig = DeviceRig(

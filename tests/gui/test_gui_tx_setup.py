@@ -8,11 +8,11 @@ from pathlib import Path
 import pytest
 from PySide6.QtWidgets import QDialog, QVBoxLayout
 
-from devices.base import TransmitterSample
-from devices.mapping import TransmitterMapping
-from devices.simulated import KeyBindings, VirtualSticks
-from devices.taranis import CONTROLS, ChannelMap
-from devices.tx_setup import TxSetup
+from devices.body.mapping import TransmitterMapping
+from devices.common.base import TransmitterSample
+from devices.model.channels import CONTROLS, ChannelMap
+from devices.transmitter.setup import TxSetup
+from devices.twins.simulated import KeyBindings, VirtualSticks
 from study.labsettings import load
 from widgets.tx_setup import TxSetupPage
 

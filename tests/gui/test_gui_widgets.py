@@ -13,16 +13,16 @@ import pytest
 from PySide6.QtWidgets import QPushButton
 
 from core.angles import wrap_deg
-from devices.base import ControllerSample, HeadSample, ImuSample
-from devices.calibration import POSE_IDS, POSES, Calibration
-from devices.lpms import wxyz
-from devices.simulated import synthetic_ranges
-from devices.status import DeviceStatus
+from devices.body.calibration import POSE_IDS, POSES, Calibration
+from devices.common.base import ControllerSample, HeadSample, ImuSample
+from devices.common.status import DeviceStatus
+from devices.model.orientation import wxyz
+from devices.twins.simulated import synthetic_ranges
 from sim.course import load_course
 from sim.progress import RunProgress
 from sim.runfolder import read_events
-from study.questionnaires import TLX_KEYS, TLX_PAIRS
-from study.records import ResultsRoot
+from study.records.participants import ResultsRoot
+from study.records.questionnaires import TLX_KEYS, TLX_PAIRS
 from widgets.calibration import CalibrationWizard
 from widgets.devicebar import DeviceStatusBar, age_text
 from widgets.models import CURRENT, DONE, TODO, SessionModel, Signal

@@ -6,7 +6,7 @@ import pytest
 from PySide6.QtCore import Qt
 from PySide6.QtWidgets import QInputDialog
 
-from study.records import ResultsRoot
+from study.records.participants import ResultsRoot
 
 pytestmark = pytest.mark.gui
 

@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from devices.openxr import (
+from devices.headset.openxr import (
     SESSION_STATES,
     EyeView,
     PyOpenXrAdapter,

@@ -17,7 +17,7 @@ from typing import Any
 import pytest
 import xr
 
-from devices.openxr import (
+from devices.headset.openxr import (
     CONTROLLER_PROFILES,
     GL_RGBA8,
     GL_SRGB8_ALPHA8,
@@ -374,7 +374,7 @@ def test_close_does_not_hang_in_xr_destroy_instance(
     adapter.destroy_timeout_s = 0.05
     adapter._gl = Gl()  # type: ignore[assignment]
     try:
-        with caplog.at_level(logging.WARNING, logger="devices.openxr"):
+        with caplog.at_level(logging.WARNING, logger="devices.headset.openxr"):
             adapter.close()
         assert entered.is_set()
         assert adapter.instance is None and adapter._gl is None

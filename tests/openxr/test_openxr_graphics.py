@@ -15,8 +15,8 @@ from typing import Any
 import pytest
 import xr
 
-from devices import openxr
-from devices.openxr import (
+from devices.headset import openxr
+from devices.headset.openxr import (
     KHR_OPENGL_ENABLE,
     MNDX_EGL_ENABLE,
     HeadsetUnavailable,

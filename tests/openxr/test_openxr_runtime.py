@@ -13,8 +13,8 @@ from pathlib import Path
 
 import pytest
 
-from devices.base import DeviceUnavailable
-from devices.openxr import (
+from devices.common.base import DeviceUnavailable
+from devices.headset.openxr import (
     HeadsetSession,
     HeadsetUnavailable,
     PyOpenXrAdapter,

@@ -11,8 +11,8 @@ from typing import Any
 import numpy as np
 import pytest
 
-from devices.base import ControllerSample, DeviceUnavailable, HeadSample, InputSource
-from devices.openxr import (
+from devices.common.base import ControllerSample, DeviceUnavailable, HeadSample, InputSource
+from devices.headset.openxr import (
     EyeView,
     FrameTiming,
     HeadsetSession,

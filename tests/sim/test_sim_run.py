@@ -22,7 +22,7 @@ from sim.logger import SAMPLE_HEAD, RunLogger, sample_columns
 from sim.pilot import AutoPilot
 from sim.simulation import Simulation
 from sim.swarm import CONNECTED, Swarm
-from study.runs import Run
+from study.running.runs import Run
 
 
 def _fly(course: Course, seed: int = 1, logger: RunLogger | None = None, **pilot) -> Simulation:

@@ -197,7 +197,7 @@ def test_a_changed_course_may_be_looked_at_with_the_override(
 
 
 def test_a_copy_with_the_recorded_hash_in_courses_is_used(tmp_path: Path) -> None:
-    """The run's course file changed, but sim/courses/ still holds the version it was flown on."""
+    """The run's course file changed, but courses/ still holds the version it was flown on."""
     moved = edited_copy(tmp_path, "practice.toml")
     meta = course_meta(moved)
     assert meta["course_sha256"] == load_course("practice").sha256

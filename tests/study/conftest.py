@@ -12,8 +12,8 @@ from __future__ import annotations
 
 import pytest
 
-from study.demo import DemoResult, DemoSettings, run_demo
-from study.protocol import ProtocolSettings
+from study.records.protocol import ProtocolSettings
+from study.synthetic.demo import DemoResult, DemoSettings, run_demo
 
 # All runs on the short practice course keep the study quick; the export and the demo's own
 # checks rely only on the run-folder contract, not on the recorded courses.

@@ -1,4 +1,4 @@
-"""The BIDS export (study/bids.py, ``swarm-study export-bids``): a hand-built results root
+"""The BIDS export (study/export/bids.py, ``swarm-study export-bids``): a hand-built results root
 exported and checked file by file, and a 2-participant synthetic study exported and validated
 with the BIDS validator (bids-validator-deno, bundled schema, no network) with no errors."""
 
@@ -21,7 +21,7 @@ from app.cli import main as cli_main
 from sim.events import Event
 from sim.logger import RunLogger
 from sim.runfolder import read_events, read_samples
-from study.bids import (
+from study.export.bids import (
     TRACKING_SYSTEMS,
     BidsError,
     check_key_path,
@@ -29,7 +29,8 @@ from study.bids import (
     sample_columns_dictionary,
     write_key,
 )
-from study.questionnaires import (
+from study.records.participants import ResultsRoot
+from study.records.questionnaires import (
     TLX_KEYS,
     TLX_PAIRS,
     Demographics,
@@ -38,7 +39,6 @@ from study.questionnaires import (
     TLXResponse,
     tlx_pair_order,
 )
-from study.records import ResultsRoot
 
 EXPERIMENTER = "XQZ"  # initials that must never reach the export
 COMMENT = "I am Jane Roe from the third floor"
@@ -427,6 +427,6 @@ def test_demo_export_validates_with_no_errors(demo_root, tmp_path, capsys):
     ],
 )
 def test_empty_cells_become_na(csv_text, tsv):
-    from study.bids import _csv_to_tsv
+    from study.export.bids import _csv_to_tsv
 
     assert _csv_to_tsv(csv_text) == tsv

@@ -11,8 +11,8 @@ from pathlib import Path
 import pytest
 
 from app.cli import main as cli_main
-from study.bids import LABELS_NAME, BidsError, export_bids, subject_labels
-from study.records import ResultsRoot
+from study.export.bids import LABELS_NAME, BidsError, export_bids, subject_labels
+from study.records.participants import ResultsRoot
 from tests.study.test_bids import _drive, _tsv
 
 

@@ -62,7 +62,7 @@ def _snapshot(root: Path) -> dict[str, tuple[int, int]]:
 
 
 # The Linux parent-death signal, and the portable watch thread alone (what other systems get).
-NO_PDEATHSIG = "import study.demo as d; d._set_parent_death_signal = lambda: False; "
+NO_PDEATHSIG = "import study.synthetic.demo as d; d._set_parent_death_signal = lambda: False; "
 
 
 @pytest.mark.parametrize("patch", ["", NO_PDEATHSIG], ids=["pdeathsig", "watch-thread"])

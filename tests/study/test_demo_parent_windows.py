@@ -1,6 +1,6 @@
 """A demo worker ends when the demo is gone, also where ``os.getppid()`` cannot tell (Windows
 keeps a dead parent's pid): there the worker asks multiprocessing's sentinel of its parent.
-The Windows branch runs here with ``sys.platform`` set for study.demo only and a stand-in
+The Windows branch runs here with ``sys.platform`` set for study.synthetic.demo only and a stand-in
 parent process; the POSIX path, with real processes killed, is tests/study/test_demo_children.py.
 """
 
@@ -13,7 +13,7 @@ import types
 
 import pytest
 
-from study import demo
+from study.synthetic import demo
 
 
 class FakeParent:

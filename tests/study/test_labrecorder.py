@@ -1,4 +1,4 @@
-"""LabRecorder control (study/labrecorder.py): file names, the remote-control protocol byte for
+"""LabRecorder control (study/recording/labrecorder.py): file names, the remote-control protocol byte for
 byte against a scripted socket, the bundled CLI's process handling against a scripted CLI, and
 the console's run job recording its XDF path in meta.json."""
 
@@ -15,7 +15,7 @@ import pytest
 
 from core.config import from_table
 from core.errors import ConfigError
-from study.labrecorder import (
+from study.recording.labrecorder import (
     BundledRecorder,
     LabRecorderSettings,
     RecorderError,
@@ -359,10 +359,10 @@ def test_a_console_run_records_its_xdf_path_in_meta_json(tmp_path, scripted) -> 
     import uuid
 
     from devices.rig import DeviceRig
-    from study.lsl import LslConfig
-    from study.records import ResultsRoot
-    from study.runjob import RunJob
-    from study.runloop import RunLoopConfig
+    from study.recording.lsl import LslConfig
+    from study.records.participants import ResultsRoot
+    from study.running.runjob import RunJob
+    from study.running.runloop import RunLoopConfig
     from tests.gui.conftest import FAST, fast_forward
 
     lr = scripted()

@@ -1,7 +1,7 @@
 """A recorder that hangs while a program it started holds its output open: the run's start
 still ends within about ``wait_s`` (the recorder is killed with its whole process group, so the
 pipe closes and nothing waits on it), the error is in the run's ``xdf`` block, and the program
-the recorder started is gone afterwards (study/labrecorder.py, core/procgroup.py)."""
+the recorder started is gone afterwards (study/recording/labrecorder.py, core/procgroup.py)."""
 
 from __future__ import annotations
 
@@ -15,7 +15,12 @@ from pathlib import Path
 import pytest
 
 from core.procgroup import group_options, kill_group
-from study.labrecorder import BundledRecorder, LabRecorderSettings, RecorderError, RunRecording
+from study.recording.labrecorder import (
+    BundledRecorder,
+    LabRecorderSettings,
+    RecorderError,
+    RunRecording,
+)
 
 pytestmark = pytest.mark.skipif(sys.platform == "win32", reason="checks POSIX process groups")
 

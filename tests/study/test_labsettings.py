@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 from core.errors import ConfigError
-from devices.taranis import ChannelMap
+from devices.model.channels import ChannelMap
 from study import labsettings
 from study.labsettings import LabSettings, load, save, save_section
 

@@ -1,4 +1,4 @@
-"""The LSL outlets (study/lsl.py): clock mapping, metadata, device layouts, markers, settings.
+"""The LSL outlets (study/recording/lsl.py): clock mapping, metadata, device layouts, markers, settings.
 
 Streams are read back through real pylsl inlets on this machine; each test uses its own
 ``source_prefix`` so streams of other tests (or other processes) are never picked up.
@@ -15,15 +15,15 @@ import numpy as np
 import pytest
 
 from core.errors import ConfigError
-from devices.base import ControllerSample, HeadSample, ImuSample, TransmitterSample
-from devices.mapping import TransmitterMapping
-from devices.taranis import ChannelMap, Sticks
+from devices.body.mapping import TransmitterMapping
+from devices.common.base import ControllerSample, HeadSample, ImuSample, TransmitterSample
+from devices.model.channels import ChannelMap, Sticks
 from sim.config import SimConfig
 from sim.course import load_course
 from sim.logger import read_meta
 from sim.simulation import Simulation
 from study import labsettings
-from study.lsl import (
+from study.recording.lsl import (
     LslClock,
     LslConfig,
     LslOutlets,
@@ -34,8 +34,8 @@ from study.lsl import (
     run_marker,
     submission_marker,
 )
-from study.runloop import RunLoop, RunLoopConfig
-from study.runs import Run
+from study.running.runloop import RunLoop, RunLoopConfig
+from study.running.runs import Run
 
 COURSE = load_course("practice")
 
@@ -340,7 +340,7 @@ def test_lsl_and_labrecorder_tables_in_the_lab_settings(tmp_path) -> None:
 def test_console_settings_take_lsl_and_the_recorder_from_the_lab_settings() -> None:
     pytest.importorskip("PySide6")
     from app.session import ConsoleSettings
-    from study.labrecorder import LabRecorderSettings
+    from study.recording.labrecorder import LabRecorderSettings
 
     lab = labsettings.LabSettings(
         lsl=LslConfig(enabled=True), labrecorder=LabRecorderSettings(mode="bundled")

@@ -1,4 +1,4 @@
-"""The console's LSL marker stream (app/session.py with study/lsl.py): open while a participant
+"""The console's LSL marker stream (app/session.py with study/recording/lsl.py): open while a participant
 is open, one marker per submitted questionnaire, pushed after the answers are on disk."""
 
 from __future__ import annotations
@@ -9,9 +9,9 @@ from pathlib import Path
 
 import pytest
 
-from study.labrecorder import LabRecorderSettings
-from study.lsl import LslConfig
-from study.runloop import RunLoopConfig
+from study.recording.labrecorder import LabRecorderSettings
+from study.recording.lsl import LslConfig
+from study.running.runloop import RunLoopConfig
 
 pytestmark = pytest.mark.gui
 

@@ -1,4 +1,4 @@
-"""Synthetic operators (devices.operators) through the real device twins and mappings: the
+"""Synthetic operators (devices.twins.operators) through the real device twins and mappings: the
 transmitter's thumbs leave idle controls alone, the body's lean lowers the hands past the
 height deadzone at the paper's lean angles, and one shared operator delivers the same commands
 through both interfaces (the ``none`` effects)."""
@@ -12,9 +12,10 @@ import numpy as np
 import pytest
 
 from core.errors import ConfigError
-from devices.mapping import BodyMapping, BodyMappingConfig, TransmitterMapping, normalize
-from devices.operators import Operator, OperatorModel
-from devices.simulated import (
+from devices.body.mapping import BodyMapping, BodyMappingConfig, TransmitterMapping, normalize
+from devices.model.channels import ChannelMap
+from devices.twins.operators import Operator, OperatorModel
+from devices.twins.simulated import (
     HUMAN_DEADBAND,
     FilteredTransmitterMapping,
     SyntheticBodyParticipant,
@@ -24,9 +25,8 @@ from devices.simulated import (
     lean_hand_drop,
     synthetic_ranges,
 )
-from devices.taranis import ChannelMap
-from study.effects import PAPER_TRANSMITTER
-from study.metrics import co_change, normalise_commands
+from study.analysis.metrics import co_change, normalise_commands
+from study.synthetic.effects import PAPER_TRANSMITTER
 
 DT = 0.01
 
@@ -247,8 +247,8 @@ def test_the_gate_speed_is_the_planners_gate_speed_factor(tmp_path) -> None:
     import json
 
     from sim.course import load_course
-    from study.demo import draw_traits, fly_synthetic_run
-    from study.effects import paper
+    from study.synthetic.demo import draw_traits, fly_synthetic_run
+    from study.synthetic.effects import paper
 
     fx = paper()
     fx = dataclasses.replace(

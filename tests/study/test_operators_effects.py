@@ -1,4 +1,4 @@
-"""Effects files (study.effects): the presets, TOML overrides, and errors that name the file,
+"""Effects files (study.synthetic.effects): the presets, TOML overrides, and errors that name the file,
 the table and the key; and ``swarm-study demo --effects`` refusing a bad file."""
 
 from __future__ import annotations
@@ -9,7 +9,7 @@ import pytest
 
 from app.cli import main
 from core.errors import ConfigError
-from study.effects import Effects, load, preset
+from study.synthetic.effects import Effects, load, preset
 
 
 def test_presets_paper_and_none() -> None:

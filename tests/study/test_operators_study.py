@@ -1,7 +1,7 @@
 """The known truth of the synthetic study, on the demo's own path (issue 13, Must show).
 
 SLOW (about a minute per study on two idle cores): each fixture runs the real demo protocol
-(:func:`study.demo.run_demo`: 14 registered participants, free practice, the practice
+(:func:`study.synthetic.demo.run_demo`: 14 registered participants, free practice, the practice
 traversal, the paper's two recorded runs per interface on courses 1 and 2, the questionnaires,
 at the console's 100 Hz) and the report's statistics (exact Wilcoxon, Holm within families;
 the figures skipped). Each study is run once per module and shared by its assertions.
@@ -22,8 +22,8 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from study.demo import DemoSettings, run_demo
-from study.effects import load
+from study.synthetic.demo import DemoSettings, run_demo
+from study.synthetic.effects import load
 
 pytestmark = pytest.mark.slow
 
@@ -71,7 +71,7 @@ def test_the_paper_effects_plant_the_papers_directions_in_the_demo(paper_stats) 
     for key in higher:
         assert st.loc[key, "difference"] > 0 and significant[key], st.loc[key]
     # Rough magnitudes (paper: -19.4 %, -7.0 %, +0.052, -88.8 %, +22.5 pp; this seed gave
-    # -20.3 %, -5.7 %, +0.049, -87.5 %, +17.9 pp when the preset was set, study/effects.py).
+    # -20.3 %, -5.7 %, +0.049, -87.5 %, +17.9 pp when the preset was set, study/synthetic/effects.py).
     assert -28 < st.loc["completion_time_s", "percent_change"] < -13
     assert -15 < st.loc["path_length_m", "percent_change"] < -2
     assert 0.02 < st.loc["path_directness", "difference"] < 0.12

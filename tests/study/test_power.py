@@ -1,4 +1,4 @@
-"""The power analysis (study.power, ``swarm-study power``; issue 13 part 3).
+"""The power analysis (study.synthetic.power, ``swarm-study power``; issue 13 part 3).
 
 Most tests run on participant tables constructed here (known effects, ties, zeros, missing
 values), where the right answer is known; one runs the whole command on a small simulated pool.
@@ -18,8 +18,8 @@ import pytest
 from app.cli import main
 from app.commands.power import ProgressBar, sizes
 from core.errors import ConfigError
-from study import power
-from study.stats import MEASURES, Measure, compare, paired_differences, signed_rank_test
+from study.analysis.stats import MEASURES, Measure, compare, paired_differences, signed_rank_test
+from study.synthetic import power
 
 
 def constructed_table(
@@ -112,7 +112,9 @@ def test_resampled_tests_equal_signed_rank_test_and_compare() -> None:
             ref = signed_rank_test([md.diffs[i] for i in chosen])
             assert p[j] == ref.p
             assert direction[j] == np.sign(ref.w_plus - ref.w_minus)
-        pool.verify(idx)  # p and Holm p equal to study.stats.compare on the resampled table
+        pool.verify(
+            idx
+        )  # p and Holm p equal to study.analysis.stats.compare on the resampled table
         assert np.isfinite(p_holm[np.isfinite(p)]).all()
 
 

@@ -9,8 +9,8 @@ from pathlib import Path
 import pytest
 
 from core.errors import ConfigError
-from study import questionnaire_texts as qt
-from study.questionnaires import (
+from study.records import questionnaire_texts as qt
+from study.records.questionnaires import (
     SUS_ITEMS,
     TLX_SUBSCALES,
     FinalResponse,

@@ -1,6 +1,6 @@
 """The Holm families (issue 13): membership, sizes, adjustment within each family, and the
 paper's adjusted p-values rebuilt from constructed differences whose exact raw p the paper's
-numbers imply (study/stats.py states the check)."""
+numbers imply (study/analysis/stats.py states the check)."""
 
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from study.metrics import CO_CHANGE_COLUMNS
-from study.stats import FAMILIES, FAMILY_LABELS, MEASURES, compare, holm
+from study.analysis.metrics import CO_CHANGE_COLUMNS
+from study.analysis.stats import FAMILIES, FAMILY_LABELS, MEASURES, compare, holm
 
 N = 14
 

@@ -13,8 +13,7 @@ import pandas as pd
 import pytest
 
 from sim.course import load_course
-from study.report import analyze
-from study.report_figures import (
+from study.analysis.figures import (
     TurnWindow,
     positive_share,
     representative_order,
@@ -22,7 +21,8 @@ from study.report_figures import (
     turn_window,
     window_mask,
 )
-from study.stats import FAMILIES, FAMILY_LABELS
+from study.analysis.report import analyze
+from study.analysis.stats import FAMILIES, FAMILY_LABELS
 from tests.study.test_study_report import build_study
 
 # ----------------------------------------------------------------------------------------------
@@ -244,7 +244,7 @@ def test_the_analyst_can_name_the_participant(report, tmp_path):
 
 
 def test_figure_groups_share_the_cost_and_keep_fig7_with_fig8():
-    from study.report import _figure_groups
+    from study.analysis.report import _figure_groups
 
     names = ["course_layouts", "paired", "subjective", "co_change", "turn", "trajectories"]
     groups = _figure_groups(names, 2)
@@ -267,7 +267,7 @@ def test_figures_drawn_in_worker_processes_are_the_same_files(report, tmp_path):
 
 
 def test_a_figure_that_fails_in_a_worker_is_raised_by_the_analysis(report, tmp_path, monkeypatch):
-    import study.report as module
+    import study.analysis.report as module
 
     def broken(*_a, **_kw):
         raise RuntimeError("figure broke")
@@ -298,7 +298,7 @@ def test_a_named_participant_whose_run_cannot_be_read_gets_no_fig7_or_fig8(repor
 
 def test_fig3s_route_turns_at_the_corridor_corner_not_through_the_inner_wall() -> None:
     from sim.course import load_course
-    from study.report_figures import _traversal_points
+    from study.analysis.figures import _traversal_points
 
     for cid in ("course1", "course2"):
         course = load_course(cid)

@@ -6,9 +6,9 @@ from __future__ import annotations
 import pandas as pd
 import pytest
 
-from study.report import add_sentences
-from study.report_text import number, outcome_sentence, p_phrase
-from study.stats import compare
+from study.analysis.report import add_sentences
+from study.analysis.stats import compare
+from study.analysis.text import number, outcome_sentence, p_phrase
 
 
 def _row(key, label, unit, mb, mt, lower, higher, p_holm, n=14):

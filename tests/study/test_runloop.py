@@ -15,21 +15,21 @@ import numpy as np
 import pytest
 
 from core.errors import ConfigError
-from devices.base import TransmitterSample
-from devices.mapping import BodyMapping, TransmitterMapping
-from devices.simulated import (
+from devices.body.mapping import BodyMapping, TransmitterMapping
+from devices.common.base import TransmitterSample
+from devices.model.channels import ChannelMap, Sticks
+from devices.twins.simulated import (
     SyntheticBodyParticipant,
     SyntheticTransmitterParticipant,
     VirtualClock,
     synthetic_ranges,
 )
-from devices.taranis import ChannelMap, Sticks
 from sim.config import SimConfig
 from sim.course import load_course
 from sim.logger import RunLogger
 from sim.simulation import Simulation
-from study.runloop import COMMAND_COLUMNS, LslConfig, RunLoop, RunLoopConfig, marker_text
-from study.runs import Run
+from study.running.runloop import COMMAND_COLUMNS, LslConfig, RunLoop, RunLoopConfig, marker_text
+from study.running.runs import Run
 from tests.devices.test_devices_mapping import RANGES
 
 COURSE = load_course("practice")
@@ -403,7 +403,7 @@ def test_lsl_outlets_carry_commands_swarm_and_markers_with_stable_ids() -> None:
 
 
 def test_progress_counts_what_the_run_achieved() -> None:
-    from devices.simulated import synthetic_pipeline
+    from devices.twins.simulated import synthetic_pipeline
     from sim.pilot import AutoPilot
 
     clock = VirtualClock()

@@ -10,9 +10,9 @@ from dataclasses import replace
 import pandas as pd
 import pytest
 
-from study.demo import DemoSettings, SyntheticResponder, draw_traits, run_demo
-from study.effects import ResponderModel
-from study.records import RecordError, ResultsRoot
+from study.records.participants import RecordError, ResultsRoot
+from study.synthetic.demo import DemoSettings, SyntheticResponder, draw_traits, run_demo
+from study.synthetic.effects import ResponderModel
 
 # The shared small demo (tests/study/conftest.py) flies all runs on the short practice course to
 # keep the test quick; the 14-participant demo on the real courses is the benchmark

@@ -15,13 +15,13 @@ from pathlib import Path
 
 import pytest
 
-from study.records import LOCK_NAME, RecordError, ResultsRoot
+from study.records.participants import LOCK_NAME, RecordError, ResultsRoot
 
 REPO = Path(__file__).resolve().parents[2]
 
 HOLDER = r"""
 import sys, time
-from study.records import ResultsRoot
+from study.records.participants import ResultsRoot
 p = ResultsRoot(sys.argv[1]).open(sys.argv[2])
 print("HELD", flush=True)
 if sys.argv[3] == "hold":
@@ -97,7 +97,7 @@ def test_a_stale_lock_is_named_and_taken_over(tmp_path, caplog):
     dead = proc.pid
     _stop(proc, signal.SIGKILL)  # the holder dies without releasing: the file stays
     assert json.loads((tmp_path / "P01" / LOCK_NAME).read_text())["pid"] == dead
-    with caplog.at_level(logging.WARNING, logger="study.records"):
+    with caplog.at_level(logging.WARNING, logger="study.records.participants"):
         p = root.open("P01")
     assert "stale" in caplog.text and f"pid {dead}" in caplog.text
     assert json.loads((tmp_path / "P01" / LOCK_NAME).read_text())["pid"] == os.getpid()

@@ -17,7 +17,7 @@ import pytest
 from sim.course import load_course
 from sim.events import Event
 from sim.logger import RunLogger
-from study.metrics import (
+from study.analysis.metrics import (
     METRIC_KEYS,
     PAIR_KEYS,
     co_change,
@@ -320,7 +320,7 @@ def test_metrics_agree_with_the_simulation_summary(tmp_path):
     from sim.config import SimConfig
     from sim.pilot import AutoPilot
     from sim.simulation import Simulation
-    from study.runs import Run
+    from study.running.runs import Run
 
     course = load_course("practice")
     cfg = SimConfig(max_duration=120)
@@ -408,13 +408,13 @@ def test_a_steady_body_run_has_no_start_up_transient(tmp_path):
     """End to end through the run loop and the body mapping: a participant who holds one
     posture from the start delivers one steady command, so E_cmd is zero (the smoothing starts
     from the first command, and the t = 0 row before any input is outside the window)."""
-    from devices.base import BodySample
-    from devices.mapping import BodyMapping
-    from devices.simulated import VirtualClock
+    from devices.body.mapping import BodyMapping
+    from devices.common.base import BodySample
+    from devices.twins.simulated import VirtualClock
     from sim.config import SimConfig
     from sim.simulation import Simulation
-    from study.runloop import RunLoop, RunLoopConfig
-    from study.runs import Run
+    from study.running.runloop import RunLoop, RunLoopConfig
+    from study.running.runs import Run
     from tests.devices.test_devices_mapping import RANGES
 
     ranges = RANGES
@@ -492,7 +492,7 @@ def test_long_logged_run_counts_every_threshold_interval(tmp_path):
 
 def test_a_run_whose_course_file_changed_is_not_measured(tmp_path):
     """The gate errors of a run must come from the geometry it was flown on: a course file
-    edited since (another sha256, no copy with the recorded one in sim/courses/) is an error naming
+    edited since (another sha256, no copy with the recorded one in courses/) is an error naming
     both hashes, with no override for the metrics (sim.course.find_run_course)."""
     from sim.course import RunCourseChanged
 

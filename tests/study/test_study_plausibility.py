@@ -16,9 +16,9 @@ import pytest
 from test_study_report import _step_path, build_study
 
 from sim.runfolder import read_run
-from study.metrics import compute_metrics
-from study.report import analyze
-from study.validity import log_plausibility
+from study.analysis.metrics import compute_metrics
+from study.analysis.report import analyze
+from study.records.validity import log_plausibility
 
 
 def _events(run):

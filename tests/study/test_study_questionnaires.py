@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from study.questionnaires import (
+from study.records.questionnaires import (
     TLX_KEYS,
     TLX_MARKS,
     TLX_PAIRS,

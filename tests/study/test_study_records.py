@@ -18,21 +18,21 @@ import numpy as np
 import pytest
 
 from sim.logger import RunLogger
-from study.protocol import Protocol, ProtocolSettings
-from study.questionnaires import (
+from study.records.participants import (
+    LEDGER_COLUMNS,
+    LOCK_NAME,
+    RecordError,
+    ResultsRoot,
+    validate_participant_id,
+)
+from study.records.protocol import Protocol, ProtocolSettings
+from study.records.questionnaires import (
     TLX_KEYS,
     Demographics,
     FinalResponse,
     SUSResponse,
     TLXResponse,
     tlx_pair_order,
-)
-from study.records import (
-    LEDGER_COLUMNS,
-    LOCK_NAME,
-    RecordError,
-    ResultsRoot,
-    validate_participant_id,
 )
 
 DEMO = Demographics(
@@ -259,7 +259,7 @@ def test_run_ids_never_collide(tmp_path):
 CHILD = r"""
 import sys, numpy as np
 from sim.logger import RunLogger
-from study.records import ResultsRoot
+from study.records.participants import ResultsRoot
 p = ResultsRoot(sys.argv[1]).open("P01")
 slot = p.begin_run()
 log = RunLogger(slot.path, 2, slot.meta)

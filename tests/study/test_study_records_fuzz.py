@@ -9,7 +9,7 @@ or ``events.csv``) is then replaced by arbitrary bytes, an arbitrary JSON value,
 document with one field replaced or deleted, a truncated prefix, or removed. Every reader path
 must then either work or raise a :class:`~core.errors.SwarmStudyError`: listing, opening
 read-only and for writing (with the lock released after), resuming and recovering, reading each
-completed record back, and the analysis (:func:`study.report.collect`), which reports problems
+completed record back, and the analysis (:func:`study.analysis.report.collect`), which reports problems
 and raises only when the ledger itself cannot be read.
 """
 
@@ -33,10 +33,10 @@ from hypothesis import strategies as st
 from test_study_records import _fly, drive
 
 from core.errors import SwarmStudyError
-from devices.simulated import synthetic_calibration, synthetic_ranges
-from study import records
-from study.records import LEDGER_NAME, SESSION_NAME, Participant, ResultsRoot
-from study.report import collect
+from devices.twins.simulated import synthetic_calibration, synthetic_ranges
+from study.analysis.report import collect
+from study.records import participants as records
+from study.records.participants import LEDGER_NAME, SESSION_NAME, Participant, ResultsRoot
 from tests.test_course import _paths
 
 PID = "P01"

@@ -16,7 +16,7 @@ from test_study_records import _fly, drive
 
 from core.errors import LogError
 from sim.logger import RunLogger, mark_interrupted
-from study.records import SESSION_NAME, RecordError, ResultsRoot
+from study.records.participants import SESSION_NAME, RecordError, ResultsRoot
 
 
 def _crash_after_the_log_closed(p, outcome):
@@ -36,7 +36,7 @@ def test_a_finished_run_is_credited_after_a_crash_before_the_session_update(tmp_
     drive(p, until=step_id)
     slot = _crash_after_the_log_closed(p, "finished")
     resumed = root.open("P01")
-    with caplog.at_level(logging.WARNING, logger="study.records"):
+    with caplog.at_level(logging.WARNING, logger="study.records.participants"):
         assert resumed.recover() == []  # nothing was lost
     rec = resumed.step_record(step_id)
     assert rec is not None and rec["run_id"] == slot.run_id and rec["outcome"] == "finished"
@@ -152,7 +152,7 @@ def _session_without_manifest(tmp_path, until):
 def test_a_lost_session_json_is_rebuilt_from_the_records(tmp_path, caplog):
     root, expected, order = _session_without_manifest(tmp_path, "transmitter.sus")
     assert len(expected) > 6
-    with caplog.at_level(logging.WARNING, logger="study.records"):
+    with caplog.at_level(logging.WARNING, logger="study.records.participants"):
         p = root.open("P01")
     assert p.completed_steps == expected
     assert p.condition_order == order

@@ -14,7 +14,11 @@ from app.cli import main
 from sim.course import load_course
 from sim.events import Event
 from sim.logger import OUTCOMES, RunLogger
-from study.questionnaires import (
+from study.analysis.figures import co_change_matrices
+from study.analysis.report import analyze, attainability_note, calibration_spans
+from study.analysis.stats import compare
+from study.records.participants import ResultsRoot
+from study.records.questionnaires import (
     TLX_KEYS,
     Demographics,
     FinalResponse,
@@ -22,9 +26,6 @@ from study.questionnaires import (
     TLXResponse,
     tlx_pair_order,
 )
-from study.records import ResultsRoot
-from study.report import analyze, attainability_note, calibration_spans, co_change_matrices
-from study.stats import compare
 
 DT = 0.05  # coarse ticks keep the fixture fast; the metrics do not assume 100 Hz
 N_AGENTS = 3
@@ -197,7 +198,7 @@ def test_co_change_matrix_is_symmetric(study):
 
 
 def test_calibration_spans_from_ranges():
-    from devices.calibration import CalibrationRanges
+    from devices.body.calibration import CalibrationRanges
 
     r = CalibrationRanges(
         theta_minus=-20,
@@ -565,7 +566,7 @@ def test_an_invalid_tlx_leaves_the_same_blocks_valid_sus_in(tmp_path):
 
 def test_a_participant_whose_session_json_is_lost_is_rebuilt_not_dropped(tmp_path):
     """Issue 11, finding 3: the analysis used to drop such a participant with a log line."""
-    from study.report import collect
+    from study.analysis.report import collect
 
     results = ResultsRoot(tmp_path)
     p = results.register("P01", seed=5, synthetic=True)

@@ -5,10 +5,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from study.analysis.report import collect
 from study.labsettings import load
-from study.records import ResultsRoot
-from study.report import collect
-from study.sample import balance_lines, settings_changes
+from study.records.participants import ResultsRoot
+from study.records.sample import balance_lines, settings_changes
 
 
 def _lab(tmp_path: Path, name: str, text: str):

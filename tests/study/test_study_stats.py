@@ -14,7 +14,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from scipy.stats import PermutationMethod, wilcoxon
 
-from study.stats import (
+from study.analysis.stats import (
     MEASURE_BY_KEY,
     MEASURES,
     compare,
@@ -103,7 +103,7 @@ def test_large_n_uses_exact_counting():
     d[:3] = 0.0
     res = signed_rank_test(d)
     # Same ranks through the enumeration on a subset size where both paths apply.
-    from study import stats
+    from study.analysis import stats
 
     sub = d[np.flatnonzero(d)[:18]]
     old = stats.ENUMERATION_LIMIT

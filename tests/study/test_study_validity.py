@@ -1,4 +1,4 @@
-"""Which runs count (study.validity): the rule, the participant record applying it (repeat, keep
+"""Which runs count (study.records.validity): the rule, the participant record applying it (repeat, keep
 as recorded with a reason, redo of any step), free practice that only the experimenter ends,
 and the timing-quality block of a starved run loop."""
 
@@ -9,19 +9,19 @@ import json
 import numpy as np
 import pytest
 
-from devices.base import TransmitterSample
-from devices.mapping import TransmitterMapping
-from devices.taranis import ChannelMap, Sticks
+from devices.body.mapping import TransmitterMapping
+from devices.common.base import TransmitterSample
+from devices.model.channels import ChannelMap, Sticks
 from sim.config import SimConfig
 from sim.course import load_course
 from sim.logger import RunLogger, read_meta
 from sim.simulation import Simulation
-from study.protocol import FREE_PRACTICE, PRACTICE_RUN, RECORDED_RUN
-from study.questionnaires import FinalResponse, SUSResponse
-from study.records import RecordError, ResultsRoot
-from study.runloop import RunLoop, RunLoopConfig
-from study.runs import Run
-from study.validity import LATENESS_P99_LIMIT_MS, quality_flags, run_validity
+from study.records.participants import RecordError, ResultsRoot
+from study.records.protocol import FREE_PRACTICE, PRACTICE_RUN, RECORDED_RUN
+from study.records.questionnaires import FinalResponse, SUSResponse
+from study.records.validity import LATENESS_P99_LIMIT_MS, quality_flags, run_validity
+from study.running.runloop import RunLoop, RunLoopConfig
+from study.running.runs import Run
 from tests.study.test_study_records import DEMO, _fly, _tlx, drive
 
 

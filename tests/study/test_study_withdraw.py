@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from study.records import RecordError, ResultsRoot
+from study.records.participants import RecordError, ResultsRoot
 
 
 def _register(root: ResultsRoot, *pids: str) -> list[str]:

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 
-from study.records import TORN_SUFFIX, RecordError, ResultsRoot
+from study.records.participants import TORN_SUFFIX, RecordError, ResultsRoot
 
 TORN = b'P02,2026-12-21T10:00:00Z,"felt sick, '  # a crash mid-write, inside the quotes
 
@@ -74,7 +74,7 @@ def test_a_torn_ledger_tail_is_set_aside_before_a_registration(tmp_path: Path) -
 
 
 def test_a_withdrawal_that_does_not_read_back_is_not_reported(tmp_path: Path, monkeypatch) -> None:
-    import study.records as records
+    import study.records.participants as records
 
     root = ResultsRoot(tmp_path)
     _register(root, "P01")

@@ -1,0 +1,1 @@
+"""The Quest 3S headset and controllers through OpenXR (pyopenxr)."""

@@ -1,0 +1,1 @@
+"""Model code shared by drivers, twins and widgets: orientation maths and the transmitter's channel map."""

@@ -1,0 +1,1 @@
+"""Synthetic participants: effects files, demo studies through the full protocol, and the power analysis built on them."""
