@@ -78,8 +78,14 @@ class ScriptedSession:
         run_timeout_s: float = 180.0,
         free_practice_s: float = 0.5,
         capture_timeout_s: float = 30.0,
+        arm_delay_s: float = 0.1,
     ) -> None:
         self.window = window
+        # End and Abort wait this long after a run starts, not the second a person gets
+        # (widgets.runpage.ARM_DELAY_S, which guards against a double click on Start; its own
+        # tests cover it): on synthetic devices faster than real time a recorded run can finish
+        # within that second, before the script could abort it.
+        self.arm_delay_s = arm_delay_s
         self.rng = np.random.default_rng(seed)
         self.run_timeout_s = run_timeout_s
         self.free_practice_s = free_practice_s
@@ -214,6 +220,7 @@ class ScriptedSession:
         assert isinstance(page, RunPage), type(page)
         ctrl = self.window.session.runs
         wait_until(lambda: not page.start_blocked, 10, "the input to be neutral")
+        page.arm_delay_s = self.arm_delay_s
         if page.start_button.isVisible():
             page.start_button.click()
         else:

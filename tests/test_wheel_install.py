@@ -165,7 +165,7 @@ def test_the_fresh_venv_imports_the_wheel_not_the_checkout(installed: Installed)
     assert out["version"] == metadata.version("swarm-study")
     consent = Path(out["consent"])
     assert consent.resolve().is_relative_to(installed.site.resolve())
-    shipped = (ROOT / "study" / "consent" / consent.name).read_text(encoding="utf-8")
+    shipped = (ROOT / "study" / "records" / "consent" / consent.name).read_text(encoding="utf-8")
     assert out["consent_sha256"] == hashlib.sha256(shipped.encode("utf-8")).hexdigest()
 
 

@@ -230,6 +230,9 @@ class RunPage(QWidget):
         buttons.addWidget(self.result, 1)
         for b in (self.keep_button, self.repeat_button, self.start_button, self.continue_button):
             buttons.addWidget(b)
+        # End and Abort ignore clicks this long after a run starts (:data:`ARM_DELAY_S`; a scripted
+        # session, which never double-clicks, shortens it: app.scripted).
+        self.arm_delay_s = ARM_DELAY_S
         self.clock: Callable[[], float] = time.monotonic
         self._armed_at = float("inf")  # when End and Abort take clicks (inf: not running)
         self.arm_timer = QTimer(self)
@@ -305,8 +308,8 @@ class RunPage(QWidget):
         flags: list[str] | None = None,
     ) -> None:
         if state == RUNNING and self.state != RUNNING:
-            self._armed_at = self.clock() + ARM_DELAY_S
-            self.arm_timer.start(round(ARM_DELAY_S * 1000))
+            self._armed_at = self.clock() + self.arm_delay_s
+            self.arm_timer.start(round(self.arm_delay_s * 1000))
         elif state != RUNNING:
             self._armed_at = float("inf")
             self.arm_timer.stop()
@@ -346,7 +349,7 @@ class RunPage(QWidget):
 
     @property
     def ending_armed(self) -> bool:
-        """End and Abort take clicks: the run has gone on for :data:`ARM_DELAY_S`."""
+        """End and Abort take clicks: the run has gone on for :attr:`arm_delay_s`."""
         return self.state == RUNNING and self.clock() >= self._armed_at
 
     def _arm(self) -> None:
@@ -402,13 +405,15 @@ class RunPage(QWidget):
         if not (free and self.state == RUNNING):
             return
         if not self.ending_armed:
-            log.info("End free practice ignored: the run started less than %g s ago", ARM_DELAY_S)
+            log.info(
+                "End free practice ignored: the run started less than %g s ago", self.arm_delay_s
+            )
             return
         self.end_requested.emit()
 
     def _abort(self) -> None:
         if not self.ending_armed:
-            log.info("Abort ignored: the run started less than %g s ago", ARM_DELAY_S)
+            log.info("Abort ignored: the run started less than %g s ago", self.arm_delay_s)
             return
         reason = ask_abort_reason(self)
         if reason is None:
