@@ -62,9 +62,25 @@ def _uses_qt(item: pytest.Item) -> bool:
     return "qapp" in names or "qtbot" in names
 
 
-# Tests that take more than a few seconds although their files do not say so (each measured at
-# 3 s or more with the machine busy; ``make test-quick`` leaves them out): node id prefixes.
+# Tests that take a second or more although their files do not say so (each measured at 1 s or
+# more with the machine busy: hypothesis runs, subprocesses, waits on a device or recorder that
+# goes silent; ``make test-quick`` leaves them out, ``make test`` runs them): node id prefixes.
 SLOW_ELSEWHERE = (
+    "tests/test_validation_fuzz.py::",  # hypothesis over every file format
+    "tests/devices/test_devices_lpbus_fuzz.py::",
+    "tests/study/test_study_report.py::test_records_of_the_wrong_shape_undecodable_or_missing",
+    "tests/study/test_study_report.py::test_an_invalid_tlx_leaves_the_same_blocks_valid_sus_in",
+    "tests/devices/test_devices_check.py::test_cli_check_prints_json_saves_and_exits_by_verdict",
+    "tests/study/test_labrecorder.py::test_a_recorder_stuck_before_collecting_is_started_again",
+    "tests/study/test_labrecorder.py::test_a_bundled_recorder_that_fails_or_hangs_is_reported",
+    "tests/study/test_labrecorder_group.py::test_a_hung_recorder_with_a_child_holding_its_output",
+    "tests/devices/test_devices_lpms_pty.py::test_reader_thread_reconnects_after_the_link_goes",
+    "tests/devices/test_devices_lpms_pty.py::test_emulator_runs_as_a_program_and_prints_its_port",
+    "tests/devices/test_devices_cli.py::test_imu_reports_a_link_drop_and_ends_with_one_error",
+    "tests/devices/test_devices_cli.py::test_transmitter_reports_read_errors_and_ends_with_one",
+    "tests/test_cli_fast.py::test_help_and_simulate_without_settings_never_import_the_validation",
+    "tests/test_cli_fast.py::test_the_console_script_runs_simulate_without_scipy_linalg_and_logs",
+    "tests/gui/test_gui_rig.py::test_the_simulated_person_takes_each_calibration_pose",
     "tests/test_types.py::",  # mypy over the Qt-free layers
     "tests/test_course.py::test_fuzzed_courses",
     "tests/test_cli_fast.py::test_the_kernels_load_from_the_cache_in_a_fresh_process",
