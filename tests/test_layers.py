@@ -1,6 +1,7 @@
-"""The layering rules of DESIGN.md section 2: import-linter's contracts (one ``layers`` contract
-with the order core < sim < devices < study < widgets < app, Qt only above study, nothing heavy
-in core), and what the linter cannot check: what an import costs."""
+"""The layering rules of docs/design.md section 2: import-linter's contracts (one ``layers``
+contract with the order core < sim < devices < study < widgets < app, one inside each of study
+and devices, Qt only above study, nothing heavy in core), and what the linter cannot check: what
+an import costs."""
 
 from __future__ import annotations
 
@@ -21,7 +22,16 @@ def test_import_contracts_hold() -> None:
     )
     assert result.returncode == 0, result.stdout + result.stderr
     assert "broken" not in result.stdout.lower().replace("0 broken", "")
-    assert "Layers: app > widgets > study > devices > sim > core KEPT" in result.stdout
+    out = " ".join(result.stdout.split())  # the report wraps long contract names
+    assert "Layers: app > widgets > study > devices > sim > core KEPT" in out
+    assert (
+        "study: labsettings > synthetic > analysis | export | running > recording | records KEPT"
+        in out
+    )
+    assert (
+        "devices: check > rig > runinput > twins > body > imu | transmitter | headset > model > common KEPT"
+        in out
+    )
 
 
 HEAVY = ("numba", "pybullet", "PySide6", "pandas")
