@@ -336,7 +336,7 @@ class MainWindow(QMainWindow):
             self.prep_label.setText(
                 f"Preparing the simulation failed ({w.error}); the first run compiles instead."
             )
-            self.prep_label.setStyleSheet(f"color: {style.STALE_COLOR};")
+            self.prep_label.setStyleSheet(f"color: {style.FAULT_COLOR};")
             return
         self.prep_label.setText(f"Simulation ready (prepared in {w.seconds:.1f} s).")
         self.prep_label.setStyleSheet(f"color: {style.OK_COLOR};")

@@ -86,10 +86,13 @@ HINT_EVERY = 6  # steadiness hint every 6th frame (5 Hz)
 CAPTURE_TRY_EVERY = 3  # capture attempts at 10 Hz
 
 SIGNAL_CURVES = {
-    "torso": (("θ sagittal (+ forward)", "#1b6ac9"), ("φ lateral (+ right)", "#c93c1b")),
-    "head": (("head yaw deviation (+ right)", "#1b6ac9"),),
-    "separation": (("controller separation", "#1b6ac9"),),
-    "height": (("mean controller height", "#1b6ac9"),),
+    "torso": (
+        ("θ sagittal (+ forward)", style.SERIES_COLORS[0]),
+        ("φ lateral (+ right)", style.SERIES_COLORS[1]),
+    ),
+    "head": (("head yaw deviation (+ right)", style.SERIES_COLORS[0]),),
+    "separation": (("controller separation", style.SERIES_COLORS[0]),),
+    "height": (("mean controller height", style.SERIES_COLORS[0]),),
 }
 SIGNAL_UNITS = {"torso": "°", "head": "°", "separation": "m", "height": "m"}
 _DEG = re.compile(r"(?<=\d) ?deg\b")
@@ -309,12 +312,14 @@ class SummaryPage(QWidget):
             item = self.table.item(row, 1)
             if spans is None or key not in spans:
                 item.setText("–")
-                item.setForeground(style.qcolor("#000000"))
+                item.setForeground(style.qcolor(style.TEXT_COLOR))
                 continue
             v = spans[key]
             _mean, _sd, lo, hi = TABLE_I[key]
             item.setText(f"{v:.{d}f}" + ("" if lo <= v <= hi else "  (outside the paper's range)"))
-            item.setForeground(style.qcolor("#000000" if lo <= v <= hi else "#a05a00"))
+            item.setForeground(
+                style.qcolor(style.TEXT_COLOR if lo <= v <= hi else style.WARN_COLOR)
+            )
         self.table.resizeColumnsToContents()
         if ranges is not None:
             r = ranges
@@ -473,7 +478,7 @@ class CalibrationWizard(QWidget):
         if attempt.last_error is not None:
             text += f" (the last window: {steadiness_hint(attempt.last_error)})"
         page.status.setText(text)
-        page.status.setStyleSheet("font-weight: bold; color: #1f5fbf;")
+        page.status.setStyleSheet(f"font-weight: bold; color: {style.ACCENT_COLOR};")
 
     def _give_up_reason(self, attempt: CaptureAttempt) -> str:
         if attempt.last_error is not None:
@@ -497,7 +502,7 @@ class CalibrationWizard(QWidget):
                     f"No steady window in {self.capture_timeout_s:g} s after Capture: "
                     f"{self._give_up_reason(attempt)}"
                 )
-                page.status.setStyleSheet(f"font-weight: bold; color: {style.STALE_COLOR};")
+                page.status.setStyleSheet(f"font-weight: bold; color: {style.FAULT_COLOR};")
                 page.capture_button.setEnabled(True)
                 page.redo_button.setEnabled(True)
             else:
@@ -666,7 +671,7 @@ class CalibrationWizard(QWidget):
             cap = capture_pose(page.pose.id, window, self.calibration.settings)
         except CalibrationError as exc:
             page.hint.setText(steadiness_hint(exc))
-            page.hint.setStyleSheet(f"color: {style.STALE_COLOR};")
+            page.hint.setStyleSheet(f"color: {style.FAULT_COLOR};")
             return
         unit = "°" if page.pose.signal in ("torso", "head") else " m"
         limit = self.calibration.settings.max_spread(page.pose.signal)
@@ -711,14 +716,22 @@ class CalibrationWizard(QWidget):
                 else "no neutral yet: relative to the posture when this page opened"
             )
             dz = cfg.deadzone_torso_deg
-            plot.set_line("dz+", dz if real else None, "#999999", f"deadzone +{dz:g}°", dashed=True)
-            plot.set_line("dz-", -dz if real else None, "#999999", f"−{dz:g}°", dashed=True)
+            plot.set_line(
+                "dz+",
+                dz if real else None,
+                style.REFERENCE_LINE_COLOR,
+                f"deadzone +{dz:g}°",
+                dashed=True,
+            )
+            plot.set_line(
+                "dz-", -dz if real else None, style.REFERENCE_LINE_COLOR, f"−{dz:g}°", dashed=True
+            )
             shown = [dz, -dz]
             for pid, idx, label, color in (
-                ("torso_forward", 0, "θ+", "#1b6ac9"),
-                ("torso_backward", 0, "θ−", "#1b6ac9"),
-                ("torso_left", 1, "φ−", "#c93c1b"),
-                ("torso_right", 1, "φ+", "#c93c1b"),
+                ("torso_forward", 0, "θ+", style.SERIES_COLORS[0]),
+                ("torso_backward", 0, "θ−", style.SERIES_COLORS[0]),
+                ("torso_left", 1, "φ−", style.SERIES_COLORS[1]),
+                ("torso_right", 1, "φ+", style.SERIES_COLORS[1]),
             ):
                 cap = caps.get(pid)
                 value = None
@@ -743,8 +756,8 @@ class CalibrationWizard(QWidget):
                 f"deviation from the neutral yaw ψ0 = {psi0:.1f}° (+ = right)"
             )
             dz = cfg.deadzone_yaw_deg
-            plot.set_line("dz+", dz, "#999999", f"deadzone +{dz:g}°", dashed=True)
-            plot.set_line("dz-", -dz, "#999999", f"−{dz:g}°", dashed=True)
+            plot.set_line("dz+", dz, style.REFERENCE_LINE_COLOR, f"deadzone +{dz:g}°", dashed=True)
+            plot.set_line("dz-", -dz, style.REFERENCE_LINE_COLOR, f"−{dz:g}°", dashed=True)
             shown = [dz, -dz]
             for pid, label in (("head_left", "ψL"), ("head_right", "ψR")):
                 cap = caps.get(pid)
@@ -752,7 +765,10 @@ class CalibrationWizard(QWidget):
                 if value is not None:
                     shown.append(value)
                 plot.set_line(
-                    pid, value, "#1b6ac9", f"{label} {value:+.1f}°" if value is not None else ""
+                    pid,
+                    value,
+                    style.SERIES_COLORS[0],
+                    f"{label} {value:+.1f}°" if value is not None else "",
                 )
             self._fit_about(page, 0.0, shown)
         elif signal == "separation":
@@ -761,7 +777,10 @@ class CalibrationWizard(QWidget):
                 cap = caps.get(pid)
                 value = None if cap is None else float(cap.value)  # type: ignore[arg-type]
                 plot.set_line(
-                    pid, value, "#1b6ac9", f"{label} {value:.3f} m" if value is not None else ""
+                    pid,
+                    value,
+                    style.SERIES_COLORS[0],
+                    f"{label} {value:.3f} m" if value is not None else "",
                 )
         else:
             page.reference_note.setText("mean height of the two controllers")
@@ -769,9 +788,19 @@ class CalibrationWizard(QWidget):
             dz = cfg.deadzone_height_m
             h0v = None if h0 is None else float(h0.value)  # type: ignore[arg-type]
             plot.set_line(
-                "dz+", None if h0v is None else h0v + dz, "#999999", "deadzone", dashed=True
+                "dz+",
+                None if h0v is None else h0v + dz,
+                style.REFERENCE_LINE_COLOR,
+                "deadzone",
+                dashed=True,
             )
-            plot.set_line("dz-", None if h0v is None else h0v - dz, "#999999", "", dashed=True)
+            plot.set_line(
+                "dz-",
+                None if h0v is None else h0v - dz,
+                style.REFERENCE_LINE_COLOR,
+                "",
+                dashed=True,
+            )
             shown = [] if h0v is None else [h0v + dz, h0v - dz]
             for pid, label in (
                 ("height_min", "h min"),
@@ -783,7 +812,10 @@ class CalibrationWizard(QWidget):
                 if value is not None:
                     shown.append(value)
                 plot.set_line(
-                    pid, value, "#1b6ac9", f"{label} {value:.3f} m" if value is not None else ""
+                    pid,
+                    value,
+                    style.SERIES_COLORS[0],
+                    f"{label} {value:.3f} m" if value is not None else "",
                 )
             self._fit_about(page, h0v, shown)
 

@@ -20,7 +20,6 @@ from devices.common.status import DeviceStatus
 from widgets import style
 
 REFRESH_HZ = 5
-DEGRADED_COLOR = "#c77700"  # amber
 
 
 def age_text(age_s: float) -> str:
@@ -89,10 +88,12 @@ class DeviceStatusBar(QWidget):
             if label.property("look") != look:
                 bg = {
                     "paused": style.MUTED_COLOR,
-                    "stale": style.STALE_COLOR,
-                    "degraded": DEGRADED_COLOR,
+                    "stale": style.FAULT_COLOR,
+                    "degraded": style.DEGRADED_COLOR,
                 }.get(look, style.OK_COLOR)
-                label.setStyleSheet(f"background: {bg}; color: white; border-radius: 3px;")
+                label.setStyleSheet(
+                    f"background: {bg}; color: {style.ON_COLOR_TEXT}; border-radius: 3px;"
+                )
                 label.setProperty("look", look)
                 label.setProperty("stale", bool(st.stale))
 

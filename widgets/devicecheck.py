@@ -31,8 +31,9 @@ from PySide6.QtWidgets import (
 )
 
 from devices.check import CHECK_S, CheckReport, PendingCheck
+from widgets import style
 
-VERDICT_COLOURS = {"pass": "#1b7f3b", "FAIL": "#b00020", "info": "#555555"}
+VERDICT_COLOURS = {"pass": style.OK_COLOR, "FAIL": style.FAULT_COLOR, "info": style.INFO_COLOR}
 MAX_SCREEN_SHARE = 0.5  # the table never takes more of the screen's height than this
 ROW_PADDING_PX = 6  # a row is one line of text plus this
 

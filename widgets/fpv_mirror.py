@@ -50,6 +50,7 @@ from PySide6.QtWidgets import QApplication, QVBoxLayout, QWidget
 
 from sim.course import Course
 from sim.render import FpvRenderer, FrameInput, RenderSettings
+from widgets import style
 
 log = logging.getLogger(__name__)
 
@@ -204,12 +205,12 @@ class FpvMirror(QWidget):
 
     def paintEvent(self, event: Any) -> None:
         p = QPainter(self)
-        p.fillRect(self.rect(), QColor(0, 0, 0))
+        p.fillRect(self.rect(), QColor(style.VIDEO_BACKGROUND))
         if self._qimage is not None:
             p.setRenderHint(QPainter.RenderHint.SmoothPixmapTransform, True)
             p.drawImage(self.image_rect(), self._qimage)
         else:
-            p.setPen(QColor(200, 200, 200))
+            p.setPen(QColor(style.VIDEO_TEXT_COLOR))
             text = self.error or "FPV mirror: waiting for the swarm"
             p.drawText(self.rect(), Qt.AlignmentFlag.AlignCenter | Qt.TextFlag.TextWordWrap, text)
         p.end()

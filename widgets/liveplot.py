@@ -16,7 +16,9 @@ import pyqtgraph as pg
 from PySide6.QtCore import Qt
 from PySide6.QtWidgets import QGraphicsItem, QVBoxLayout, QWidget
 
-pg.setConfigOptions(antialias=False, background="w", foreground="k")
+from widgets import style
+
+pg.setConfigOptions(antialias=False, background=style.BACKGROUND, foreground=style.TEXT_COLOR)
 
 
 class ScrollingPlot(QWidget):
@@ -109,7 +111,7 @@ class ScrollingPlot(QWidget):
         self,
         key: str,
         value: float | None,
-        color: str = "#888888",
+        color: str = style.REFERENCE_LINE_COLOR,
         label: str = "",
         dashed: bool = False,
     ) -> None:

@@ -196,12 +196,12 @@ class TopView(QWidget):
     def _render_static(self) -> None:
         self._fit()
         pm = QPixmap(max(1, self.width()), max(1, self.height()))
-        pm.fill(QColor("#ffffff"))
+        pm.fill(QColor(style.BACKGROUND))
         p = QPainter(pm)
         course = self.course
         if course is not None:
             x0, x1, y0, y1 = self._bounds
-            p.setPen(_pen("#ececec"))
+            p.setPen(_pen(style.MAP_GRID_COLOR))
             font = QFont()
             font.setPointSize(8)
             p.setFont(font)
@@ -328,11 +328,11 @@ class TopView(QWidget):
         self.collected = collected.copy()
         p = QPainter(self._static)
         p.setPen(Qt.PenStyle.NoPen)
-        p.setBrush(QColor("#ffffff"))
+        p.setBrush(QColor(style.BACKGROUND))
         for i in np.flatnonzero(new):
             x, y, _z = self.course.stars[i]
             q = self.to_px(float(x), float(y))
-            p.setBrush(QColor("#ffffff"))
+            p.setBrush(QColor(style.BACKGROUND))
             p.drawEllipse(q, 3.0, 3.0)
             self._dirty = self._dirty.united(self._paint_star(p, float(x), float(y), True))
         p.end()
@@ -443,7 +443,7 @@ class TopView(QWidget):
         if self._static is not None:
             p.drawPixmap(r, self._static, r)
         else:
-            p.fillRect(r, QColor("#ffffff"))
+            p.fillRect(r, QColor(style.BACKGROUND))
         pos, status = self.positions, self.status
         if len(pos):
             ox, oy = self._origin
@@ -530,14 +530,14 @@ class CommandBars(QWidget):
         top, bottom, mid, half = self._axes()
         slot = w / 5
         cmd_w = 4 * slot  # the four commands share the zero line; the spacing has its own axis
-        p.fillRect(self.rect(), QColor("#ffffff"))
-        p.setPen(_pen("#dddddd"))
+        p.fillRect(self.rect(), QColor(style.BACKGROUND))
+        p.setPen(_pen(style.BAR_GRID_COLOR))
         for frac in (-1.0, -0.5, 0.5, 1.0):
             y = mid - frac * half
             p.drawLine(QPointF(0, y), QPointF(cmd_w - 4, y))
-        p.setPen(_pen("#444444"))
+        p.setPen(_pen(style.BAR_ZERO_COLOR))
         p.drawLine(QPointF(0, mid), QPointF(cmd_w - 4, mid))
-        p.setPen(_pen("#cccccc"))
+        p.setPen(_pen(style.BAR_DIVIDER_COLOR))
         p.drawLine(QPointF(cmd_w, top), QPointF(cmd_w, bottom))  # separates the two scales
         rho = self.bar_rect(4)
         track = QRectF(rho.x(), top, rho.width(), bottom - top)
@@ -547,7 +547,7 @@ class CommandBars(QWidget):
         p.setFont(small)
         for metres in range(int(RHO_MIN), int(RHO_MAX) + 1):  # a tick per metre, 1 m at the bottom
             y = bottom - (metres - RHO_MIN) / (RHO_MAX - RHO_MIN) * (bottom - top)
-            p.setPen(_pen("#9fb898"))
+            p.setPen(_pen(style.RHO_TICK_COLOR))
             p.drawLine(QPointF(track.left() - 3, y), QPointF(track.left(), y))
             if metres in (RHO_MIN, RHO_MAX):
                 p.setPen(_pen(style.MUTED_COLOR))
@@ -557,11 +557,11 @@ class CommandBars(QWidget):
                     f"{metres:g}",
                 )
         p.setFont(QFont())
-        fill = QColor("#4a6fa5")
+        fill = QColor(style.COMMAND_BAR_COLOR)
         fill_rho = QColor(style.RHO_COLOR)
         for i in range(5):
             p.fillRect(self.bar_rect(i), fill_rho if i == 4 else fill)
-            p.setPen(_pen("#222222"))
+            p.setPen(_pen(style.BAR_TEXT_COLOR))
             p.drawText(
                 QRectF(slot * i, bottom + 2, slot, 16),
                 Qt.AlignmentFlag.AlignCenter,
@@ -613,7 +613,8 @@ class MonitorView(QWidget):
         self.fault_banner = QLabel("INPUT FAULT: the swarm is held (zero velocity)")
         self.fault_banner.setWordWrap(True)
         self.fault_banner.setStyleSheet(
-            f"background: {style.STALE_COLOR}; color: white; font-weight: bold; padding: 4px;"
+            f"background: {style.FAULT_COLOR}; color: {style.ON_COLOR_TEXT}; font-weight: bold;"
+            " padding: 4px;"
         )
         self.fault_banner.setVisible(False)
         legend = QLabel(
@@ -695,7 +696,7 @@ class MonitorView(QWidget):
             self._fault_style = faulty
             self.labels["faults"].setStyleSheet(
                 "font-size: 15px; font-weight: bold;"
-                + (f" color: {style.STALE_COLOR};" if faulty else "")
+                + (f" color: {style.FAULT_COLOR};" if faulty else "")
             )
         if self.fault_banner.isVisibleTo(self) != bool(frame.fault):
             self.fault_banner.setVisible(bool(frame.fault))

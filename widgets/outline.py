@@ -67,7 +67,11 @@ class SessionOutline(QWidget):
                 sep.setFont(f)
                 sep.setForeground(
                     QBrush(
-                        style.qcolor(style.INTERFACE_COLORS.get(step.interface or "", "#333333"))
+                        style.qcolor(
+                            style.INTERFACE_COLORS.get(
+                                step.interface or "", style.NO_INTERFACE_COLOR
+                            )
+                        )
                     )
                 )
                 self.list.addItem(sep)
@@ -92,7 +96,7 @@ class SessionOutline(QWidget):
                 f = QFont()
                 f.setBold(True)
                 item.setFont(f)
-                item.setBackground(QBrush(style.qcolor("#fff2c4")))
+                item.setBackground(QBrush(style.qcolor(style.HIGHLIGHT_BACKGROUND)))
             else:
                 item.setForeground(QBrush(style.qcolor(style.MUTED_COLOR)))
             self.list.addItem(item)

@@ -93,8 +93,10 @@ class MarkScale(QWidget):
             b.setToolTip(str(mark))
             b.setAccessibleName(f"mark {mark}")
             b.setStyleSheet(
-                "QPushButton { border: 1px solid #555; background: #f4f4f4; }"
-                "QPushButton:checked { background: #1f5fbf; border: 2px solid #0b2f66; }"
+                f"QPushButton {{ border: 1px solid {style.BUTTON_BORDER_COLOR};"
+                f" background: {style.BUTTON_BACKGROUND}; }}"
+                f"QPushButton:checked {{ background: {style.ACCENT_COLOR};"
+                f" border: 2px solid {style.ACCENT_BORDER_COLOR}; }}"
             )
             self.group.addButton(b, mark)
             row.addWidget(b, 0, Qt.AlignmentFlag.AlignBottom)
@@ -383,7 +385,10 @@ class TLXPage(QWidget):
                 btn.setCheckable(True)
                 btn.setMinimumHeight(52)
                 btn.setMinimumWidth(270)
-                btn.setStyleSheet("QPushButton:checked { background: #1f5fbf; color: white; }")
+                btn.setStyleSheet(
+                    f"QPushButton:checked {{ background: {style.ACCENT_COLOR};"
+                    f" color: {style.ON_COLOR_TEXT}; }}"
+                )
                 # after the style sheet, which drops the page's inherited large type
                 btn.setFont(style.participant_font(style.PARTICIPANT_CHOICE_PT))
                 group.addButton(btn, col)

@@ -150,7 +150,7 @@ class ReplayView(QWidget):
         self.title = style.title_label("Replay", 20)
         self.info = QLabel("")
         self.info.setWordWrap(True)
-        self.flags = style.wrap_label("", color="#a05a00")
+        self.flags = style.wrap_label("", color=style.WARN_COLOR)
         self.monitor = MonitorView()
         self.slider = QSlider(Qt.Orientation.Horizontal)
         self.slider.setMinimum(0)

@@ -193,11 +193,11 @@ class RunPage(QWidget):
         )
         self.shortcut_help = style.wrap_label("", color=style.MUTED_COLOR)
         self.attempts = QLabel("")
-        self.attempts.setStyleSheet("color: #a05a00;")
+        self.attempts.setStyleSheet(f"color: {style.WARN_COLOR};")
         # Both lines wrap and never widen the window (a long unwrapped label would).
         self.inputs = style.wrap_label("")
         self.inputs.setStyleSheet("font-family: monospace;")
-        self.blocked = style.wrap_label("", color="#b00020")
+        self.blocked = style.wrap_label("", color=style.FAULT_COLOR)
         # The timing line changes during a run: one line of fixed height, so a new text does
         # not re-lay out the page (which holds the GIL on the GUI thread: tick jitter).
         self.timing = QLabel("")
@@ -217,7 +217,7 @@ class RunPage(QWidget):
         self.result = QLabel("")
         self.result.setWordWrap(True)
         self.result.setStyleSheet("font-weight: bold;")
-        self.flags = style.wrap_label("", color="#a05a00")
+        self.flags = style.wrap_label("", color=style.WARN_COLOR)
         self.flags.setSizePolicy(QSizePolicy.Policy.Ignored, QSizePolicy.Policy.Preferred)
         head = QHBoxLayout()
         head.addWidget(self.title, 1)
@@ -266,11 +266,12 @@ class RunPage(QWidget):
     def show_step(self, info: RunStepInfo, course: Course) -> None:
         self.info = info
         self.title.setText(f"Block {info.block}: {info.title}")
-        color = style.INTERFACE_COLORS.get(info.interface, "#444444")
+        color = style.INTERFACE_COLORS.get(info.interface, style.NO_INTERFACE_COLOR)
         rec = "RECORDED" if info.recorded else "not recorded"
         self.badge.setText(f"{info.interface_label} · {info.course_id} · {rec}")
         self.badge.setStyleSheet(
-            f"background: {color}; color: white; font-weight: bold; padding: 6px; border-radius: 4px;"
+            f"background: {color}; color: {style.ON_COLOR_TEXT}; font-weight: bold; padding: 6px;"
+            " border-radius: 4px;"
         )
         run = info.step_id.rsplit("run", 1)[-1] if info.kind == "recorded_run" else ""
         self.help.setText(
@@ -339,7 +340,7 @@ class RunPage(QWidget):
         if result:
             self.result.setText(result)
             self.result.setStyleSheet(
-                f"font-weight: bold; color: {style.OK_COLOR if completed else '#a05a00'};"
+                f"font-weight: bold; color: {style.OK_COLOR if completed else style.WARN_COLOR};"
             )
         if flags is not None:
             self.flags.setText("Timing/input quality: " + "; ".join(flags) + "." if flags else "")
@@ -370,7 +371,7 @@ class RunPage(QWidget):
         """The run's live timing line (late ticks, faults); only what changed is touched."""
         if self.timing.text() != text:
             self.timing.setText(text)
-        sheet = f"color: {'#b00020' if warn else style.MUTED_COLOR};"
+        sheet = f"color: {style.FAULT_COLOR if warn else style.MUTED_COLOR};"
         if self.timing.styleSheet() != sheet:
             self.timing.setStyleSheet(sheet)
 

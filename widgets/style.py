@@ -8,9 +8,40 @@ from PySide6.QtCore import QEvent, QObject, Qt
 from PySide6.QtGui import QColor, QFont
 from PySide6.QtWidgets import QLabel, QWidget
 
-# Interface colours as in the report: teal body motion, orange transmitter.
-INTERFACE_COLORS = {"body": "#1b9e9e", "transmitter": "#e6831a"}
-# Agent states: 0 connected, 1 disconnected, 2 crashed.
+from core import palette
+
+# ---- The palette: every colour the console draws with (widgets/ and app/ name a role here,
+# never a value; tests/test_palette.py checks it).
+
+# Status: ok, something to wait for or look at, a fault (stale device, failed check, blocked).
+OK_COLOR = "#1e8a3c"
+WARN_COLOR = "#a05a00"  # amber text
+DEGRADED_COLOR = "#c77700"  # amber badge: a device delivering below its nominal rate
+FAULT_COLOR = "#c62828"
+MUTED_COLOR = "#777777"  # secondary text, a paused device
+INFO_COLOR = "#555555"  # an informational verdict (neither pass nor fail)
+ACCENT_COLOR = "#1f5fbf"  # in progress, a chosen answer
+ACCENT_BORDER_COLOR = "#0b2f66"
+
+# Text and backgrounds.
+TEXT_COLOR = "#000000"
+ON_COLOR_TEXT = "#ffffff"  # text on a coloured badge or button
+BACKGROUND = "#ffffff"  # maps and plots
+VIDEO_BACKGROUND = "#000000"  # around the FPV image
+VIDEO_TEXT_COLOR = "#c8c8c8"  # the FPV mirror's message before the first frame
+HIGHLIGHT_BACKGROUND = "#fff2c4"  # the current step of the outline
+BUTTON_BACKGROUND = "#f4f4f4"
+BUTTON_BORDER_COLOR = "#555555"
+
+# The interfaces: the figures' colours (core/palette.py), and one for a step of neither.
+INTERFACE_COLORS: dict[str, str] = {str(k): v for k, v in palette.INTERFACE_COLORS.items()}
+NO_INTERFACE_COLOR = "#444444"
+
+# Plot series (calibration signals) and reference lines (deadzones).
+SERIES_COLORS = ("#1b6ac9", "#c93c1b")
+REFERENCE_LINE_COLOR = "#999999"
+
+# The monitor's map. Agent states: 0 connected, 1 disconnected, 2 crashed.
 AGENT_COLORS = ("#2b7bff", "#ff9f1c", "#d62828")
 FOCAL_COLOR = "#111111"
 STAR_COLOR = "#f2c200"
@@ -20,12 +51,18 @@ GATE_COLOR = "#e25d12"
 TRAIL_COLOR = "#7a3db8"
 FINISH_COLOR = "#111111"  # the finish line: dark with light dashes, like a chequered flag
 FINISH_DASH_COLOR = "#ffffff"
+MAP_GRID_COLOR = "#ececec"
+
+# The monitor's command bars.
+COMMAND_BAR_COLOR = "#4a6fa5"
 RHO_COLOR = "#6a9a5b"  # the spacing bar of the monitor and its track
 RHO_TRACK_COLOR = "#eef4ec"
-OK_COLOR = "#1e8a3c"
-WARN_COLOR = "#a05a00"  # amber: something to wait for or to look at
-STALE_COLOR = "#c62828"
-MUTED_COLOR = "#777777"
+RHO_TICK_COLOR = "#9fb898"
+BAR_GRID_COLOR = "#dddddd"
+BAR_ZERO_COLOR = "#444444"
+BAR_DIVIDER_COLOR = "#cccccc"
+BAR_TEXT_COLOR = "#222222"
+
 COMMAND_LABELS = ("fwd", "lat", "vert", "yaw", "ρ*")
 COMMAND_UNITS = ("m/s", "m/s", "m/s", "°/s", "m")
 
@@ -138,7 +175,7 @@ def error_label() -> QLabel:
     """A label for validation messages (red, hidden while empty)."""
     label = QLabel("")
     label.setWordWrap(True)
-    label.setStyleSheet(f"color: {STALE_COLOR}; font-weight: bold;")
+    label.setStyleSheet(f"color: {FAULT_COLOR}; font-weight: bold;")
     label.setVisible(False)
     return label
 

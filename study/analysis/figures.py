@@ -43,6 +43,7 @@ from matplotlib.patches import FancyArrowPatch, Patch, Polygon
 
 from core.errors import SwarmStudyError
 from core.kinds import INTERFACES, AgentStatus, Interface
+from core.palette import INTERFACE_COLORS
 from sim.course import Box, Course, RunCourseError, find_run_course, turn_corner
 from sim.logger import read_meta
 from sim.runfolder import RunFolder, read_run
@@ -56,10 +57,8 @@ log = logging.getLogger(__name__)
 DPI = 300
 VECTOR_FORMATS = ("pdf", "svg")
 
-ORANGE = "#E69F00"  # transmitter
-TEAL = "#009E8C"  # body motion
+COLORS = INTERFACE_COLORS  # orange the transmitter, teal body motion, as in the console
 GREY = "#9A9A9A"
-COLORS = {Interface.TRANSMITTER: ORANGE, Interface.BODY: TEAL}
 STYLES = {Interface.TRANSMITTER: "--", Interface.BODY: "-"}
 # Left to right in every paired plot, as in the paper.
 PLOT_ORDER: tuple[Interface, ...] = (Interface.TRANSMITTER, Interface.BODY)
@@ -859,7 +858,11 @@ def figure_subjective(final: pd.DataFrame, path: Path) -> Path:
     fig = Figure(figsize=(7.5, 2.6), layout="constrained")
     ax = fig.add_subplot()
     questions = (("preference", "Preference"), ("more_sickness", "More motion sickness"))
-    seg_colors = {"body": TEAL, "neutral": GREY, "transmitter": ORANGE}
+    seg_colors = {
+        "body": COLORS[Interface.BODY],
+        "neutral": GREY,
+        "transmitter": COLORS[Interface.TRANSMITTER],
+    }
     seg_order = ("body", "neutral", "transmitter")
     n = len(final)
     for y, (col, _label) in enumerate(questions):

@@ -158,8 +158,10 @@ def test_the_spacing_bar_grows_up_from_the_bottom_of_its_own_scale(qtbot) -> Non
     assert bars.bar_rect(1).top() == pytest.approx(mid)
     img = bars.grab().toImage()
     x = int(bars.bar_rect(4).center().x())
-    assert img.pixelColor(x, int(mid)).name() != "#444444"
-    assert img.pixelColor(int(bars.bar_rect(2).center().x()), int(mid)).name() == "#444444"
+    assert img.pixelColor(x, int(mid)).name() != style.BAR_ZERO_COLOR
+    assert (
+        img.pixelColor(int(bars.bar_rect(2).center().x()), int(mid)).name() == style.BAR_ZERO_COLOR
+    )
     assert img.pixelColor(x, int(bottom) - 2).name() == style.RHO_COLOR
 
 

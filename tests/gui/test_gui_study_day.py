@@ -22,7 +22,7 @@ from devices.common.base import ImuSample
 from devices.rig import DeviceConfig, DeviceRig
 from sim.logger import read_meta
 from study.running.runloop import RunLoop
-from widgets import runpage
+from widgets import runpage, style
 from widgets.devicebar import DeviceStatusBar
 from widgets.questionnaires import TLXPage
 from widgets.runpage import ENDED, READY, RunPage
@@ -254,7 +254,7 @@ def test_a_starved_run_loop_is_flagged_live_and_in_the_summary(
     page.start_button.click()
     qtbot.waitUntil(lambda: runs.running, timeout=5000)
     qtbot.waitUntil(lambda: "late ticks" in page.timing.text(), timeout=5000)
-    qtbot.waitUntil(lambda: "#b00020" in page.timing.styleSheet(), timeout=5000)
+    qtbot.waitUntil(lambda: style.FAULT_COLOR in page.timing.styleSheet(), timeout=5000)
     job = runs.job
     qtbot.waitUntil(page.end_button.isEnabled, timeout=5000)
     page.end_button.click()
@@ -292,7 +292,7 @@ def test_a_device_below_its_nominal_rate_shows_amber(qtbot) -> None:
         bar.refresh()
         looks = bar.looks()
         assert looks["imu"] == "degraded" and looks["head"] == "stale"
-        assert "#c77700" in bar.labels["imu"].styleSheet()
+        assert style.DEGRADED_COLOR in bar.labels["imu"].styleSheet()
     finally:
         rig.close()
 

@@ -23,6 +23,7 @@ from sim.progress import RunProgress
 from sim.runfolder import read_events
 from study.records.participants import ResultsRoot
 from study.records.questionnaires import TLX_KEYS, TLX_PAIRS
+from widgets import style
 from widgets.calibration import CalibrationWizard
 from widgets.devicebar import DeviceStatusBar, age_text
 from widgets.models import CURRENT, DONE, TODO, SessionModel, Signal
@@ -286,9 +287,9 @@ def test_the_monitor_draws_agents_counters_trail_and_commands(qtbot) -> None:
     view.resize(900, 600)
     img = view.view.grab().toImage()  # the agents are painted in their state colours
     p = view.view.to_px(1.0, 2.0)  # the focal agent: its heading line goes up from the centre
-    assert img.pixelColor(int(p.x()) + 2, int(p.y()) + 2).name() == "#2b7bff"
+    assert img.pixelColor(int(p.x()) + 2, int(p.y()) + 2).name() == style.AGENT_COLORS[0]
     p = view.view.to_px(3.0, -1.0)
-    assert img.pixelColor(int(p.x()), int(p.y())).name() == "#ff9f1c"
+    assert img.pixelColor(int(p.x()), int(p.y())).name() == style.AGENT_COLORS[1]
     assert np.allclose(view.bars.values, [0.5, -1.0, 0.0, 0.5, 1.0])
     view.bars.grab()  # paints
     assert np.allclose(command_bars(np.array([20, 0, -3, -96, 0.0])), [1, 0, -0.3, -1, 0])
@@ -365,7 +366,7 @@ def test_the_device_bar_shows_rate_age_and_turns_red_when_stale(qtbot) -> None:
     state["stale"] = True
     qtbot.waitUntil(lambda: bar.stale_keys() == ["head"], timeout=2000)  # its own 5 Hz timer
     assert "2.5 s" in bar.texts()["head"]
-    assert "#c62828" in bar.labels["head"].styleSheet()
+    assert style.FAULT_COLOR in bar.labels["head"].styleSheet()
     assert age_text(math.inf) == "no sample"
 
 
