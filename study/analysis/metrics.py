@@ -379,6 +379,144 @@ def _event_point(row: Any) -> np.ndarray:
     return np.array([row.x, row.y, row.z], float)
 
 
+# What run a result is (``RunMetrics.run``): these keys of ``meta.json``, then ``course``.
+_RUN_IDENTITY_KEYS = (
+    "participant",
+    "run_id",
+    "step",
+    "kind",
+    "interface",
+    "block",
+    "recorded",
+    "run_number",
+    "synthetic",
+    "outcome",
+)
+
+
+@dataclass(frozen=True)
+class _RunEvents:
+    """The events the metrics are measured between: the first start, the first finish (None
+    for a run that did not finish) and each gate's first crossing, in time order."""
+
+    start: Any
+    finish: Any | None
+    gates: pd.DataFrame
+
+    @classmethod
+    def of(cls, data: RunFolder) -> _RunEvents:
+        ev = data.events
+        starts = ev[ev["event"] == "start"]
+        if starts.empty:
+            raise LogError(f"{data.path}: events.csv has no start event")
+        finishes = ev[ev["event"] == "finish"]
+        gates = ev[ev["event"] == "gate"].sort_values("t")
+        return cls(
+            start=starts.iloc[0],
+            finish=finishes.iloc[0] if not finishes.empty else None,
+            gates=gates[~gates["gate"].duplicated()],
+        )
+
+    @property
+    def t0(self) -> float:
+        return float(self.start.t)
+
+    @property
+    def t_finish(self) -> float | None:
+        return float(self.finish.t) if self.finish is not None else None
+
+
+@dataclass(frozen=True)
+class _Traversal:
+    """The traversal measures of a finished run (all None for one that did not finish) and
+    the length flown either way."""
+
+    flown_m: float
+    completion_s: float | None = None
+    path_length_m: float | None = None
+    speed_mps: float | None = None
+    directness: float | None = None
+    excess_horizontal_m: float | None = None
+    excess_vertical_m: float | None = None
+
+
+def _run_course(data: RunFolder, course: Course | None) -> Course | None:
+    if course is not None:
+        return course
+    try:
+        return data.course()
+    except RunCourseNotFound as exc:
+        log.warning("%s; no gate error", exc)
+        return None
+
+
+def _start_point(data: RunFolder, events: _RunEvents, window: np.ndarray) -> np.ndarray:
+    """The start event's centroid, or the first finite centroid of the window when the start
+    event has none (no connected agent at the start)."""
+    start_pt = _event_point(events.start)
+    if not np.isfinite(start_pt).all():
+        first = _finite_rows(data.centroid[window])
+        start_pt = first[0] if len(first) else start_pt
+    return start_pt
+
+
+def _traversal(
+    data: RunFolder,
+    events: _RunEvents,
+    start_pt: np.ndarray,
+    window: np.ndarray,
+    course: Course | None,
+) -> _Traversal:
+    finish = events.finish
+    if finish is None:
+        return _Traversal(
+            flown_m=polyline_length(np.vstack([start_pt[None], data.centroid[window]]))
+        )
+    waypoints = [(events.t0, start_pt)]
+    waypoints += [(float(r.t), _event_point(r)) for r in events.gates.itertuples(index=False)]
+    waypoints.append((float(finish.t), _event_point(finish)))
+    traj = trajectory_measures(split_segments(data.t, data.centroid, waypoints))
+    completion = float(finish.t) - events.t0
+    n_expected = len(course.gates) + 1 if course is not None else 8
+    if traj.segments != n_expected:
+        log.warning(
+            "%s: %d course segments instead of %d (a gate was not crossed)",
+            data.path,
+            traj.segments,
+            n_expected,
+        )
+    return _Traversal(
+        flown_m=traj.path_length_m,
+        completion_s=completion,
+        path_length_m=traj.path_length_m,
+        speed_mps=traj.path_length_m / completion if completion > 0 else None,
+        directness=traj.path_directness,
+        excess_horizontal_m=traj.excess_horizontal_m,
+        excess_vertical_m=traj.excess_vertical_m,
+    )
+
+
+def _gate_errors(gates: pd.DataFrame, course: Course | None) -> dict[int, float]:
+    """Each crossed gate's error (empty without a course). A gate the course does not have is
+    left out here; :func:`~study.records.validity.log_plausibility` reports it."""
+    if course is None or gates.empty:
+        return {}
+    on_course = gates[(gates["gate"] >= 1) & (gates["gate"] <= len(course.gates))]
+    return gate_errors(on_course, course) if not on_course.empty else {}
+
+
+def _stars_total(course: Course | None, meta: dict[str, Any]) -> int:
+    """The stars on the course; without the course, the run's summary says (or the default)."""
+    if course is not None:
+        return len(course.stars)
+    summary = meta.get("summary") or {}
+    return summary.get("stars_total") or DEFAULT_STARS
+
+
+def _nums(values: dict[str, float | None]) -> dict[str, float | None]:
+    return {k: _num(v) for k, v in values.items()}
+
+
 def compute_metrics(run: RunFolder | Path | str, course: Course | None = None) -> RunMetrics:
     """Every per-run metric of one run folder (or one read with :func:`load_run`).
 
@@ -389,110 +527,46 @@ def compute_metrics(run: RunFolder | Path | str, course: Course | None = None) -
     data = run if isinstance(run, RunFolder) else load_run(run)
     meta: dict[str, Any] = dict(data.meta)
     ev = data.events
-    if course is None:
-        try:
-            course = data.course()
-        except RunCourseNotFound as exc:
-            log.warning("%s; no gate error", exc)
-    starts = ev[ev["event"] == "start"]
-    if starts.empty:
-        raise LogError(f"{data.path}: events.csv has no start event")
-    start = starts.iloc[0]
-    finishes = ev[ev["event"] == "finish"]
-    finish = finishes.iloc[0] if not finishes.empty else None
-    t0 = float(start.t)
-    window = control_window(data.t, t0, float(finish.t) if finish is not None else None)
+    course = _run_course(data, course)
+    events = _RunEvents.of(data)
+    window = control_window(data.t, events.t0, events.t_finish)
     t_w = data.t[window]
     q_w = normalise_commands(data.u[window])
-
-    gates = ev[ev["event"] == "gate"].sort_values("t")
-    gates = gates[~gates["gate"].duplicated()]
-
-    completion = path_len = speed = directness = exc_h = exc_v = None
-    flown = None
-    start_pt = _event_point(start)
-    if not np.isfinite(start_pt).all():
-        first = _finite_rows(data.centroid[window])
-        start_pt = first[0] if len(first) else start_pt
-    if finish is not None:
-        waypoints = [(t0, start_pt)]
-        waypoints += [(float(r.t), _event_point(r)) for r in gates.itertuples(index=False)]
-        waypoints.append((float(finish.t), _event_point(finish)))
-        traj = trajectory_measures(split_segments(data.t, data.centroid, waypoints))
-        completion = float(finish.t) - t0
-        path_len = traj.path_length_m
-        flown = path_len
-        speed = path_len / completion if completion > 0 else None
-        directness = traj.path_directness
-        exc_h, exc_v = traj.excess_horizontal_m, traj.excess_vertical_m
-        n_expected = len(course.gates) + 1 if course is not None else 8
-        if traj.segments != n_expected:
-            log.warning(
-                "%s: %d course segments instead of %d (a gate was not crossed)",
-                data.path,
-                traj.segments,
-                n_expected,
-            )
-    else:
-        flown = polyline_length(np.vstack([start_pt[None], data.centroid[window]]))
-
-    implausible = log_plausibility(data, course, speed)
-    gate_err = None
-    per_gate: dict[int, float] = {}
-    if course is not None and not gates.empty:
-        on_course = gates[(gates["gate"] >= 1) & (gates["gate"] <= len(course.gates))]
-        if not on_course.empty:  # a gate the course does not have is in ``implausible``
-            per_gate = gate_errors(on_course, course)
-            gate_err = float(np.mean(list(per_gate.values())))
-
-    stars = ev[ev["event"] == "star"]
-    n_stars = int(stars["star"].nunique())
-    stars_total = len(course.stars) if course is not None else None
-    if stars_total is None:
-        summary = meta.get("summary") or {}
-        stars_total = summary.get("stars_total") or DEFAULT_STARS
+    trav = _traversal(data, events, _start_point(data, events, window), window, course)
+    implausible = log_plausibility(data, course, trav.speed_mps)
+    per_gate = _gate_errors(events.gates, course)
+    n_stars = int(ev[ev["event"] == "star"]["star"].nunique())
+    stars_total = _stars_total(course, meta)
     cc = co_change(t_w, q_w)
-    ident_keys = (
-        "participant",
-        "run_id",
-        "step",
-        "kind",
-        "interface",
-        "block",
-        "recorded",
-        "run_number",
-        "synthetic",
-        "outcome",
-    )
-    ident = {k: meta.get(k) for k in ident_keys}
+    ident = {k: meta.get(k) for k in _RUN_IDENTITY_KEYS}
     ident["course"] = course.id if course is not None else meta.get("course_id")
     ident.update(
         run_dir=str(data.path),
-        finished=finish is not None,
+        finished=events.finish is not None,
         duration_s=float(data.t[-1] - data.t[0]) if len(data.t) else None,
-        gates_crossed=len(gates),
+        gates_crossed=len(events.gates),
         stars_collected=n_stars,
         stars_total=stars_total,
-        flown_length_m=flown,
+        flown_length_m=trav.flown_m,
         active_control_s=cc.active_s,
         truncated=data.truncated,
         gate_errors_m={str(k): v for k, v in sorted(per_gate.items())},
         implausible="; ".join(implausible),
     )
     return RunMetrics(
-        completion_time_s=_num(completion),
-        path_length_m=_num(path_len),
-        mean_speed_mps=_num(speed),
-        path_directness=_num(directness),
-        excess_horizontal_m=_num(exc_h),
-        excess_vertical_m=_num(exc_v),
-        gate_error_m=_num(gate_err),
+        completion_time_s=_num(trav.completion_s),
+        path_length_m=_num(trav.path_length_m),
+        mean_speed_mps=_num(trav.speed_mps),
+        path_directness=_num(trav.directness),
+        excess_horizontal_m=_num(trav.excess_horizontal_m),
+        excess_vertical_m=_num(trav.excess_vertical_m),
+        gate_error_m=_num(float(np.mean(list(per_gate.values()))) if per_gate else None),
         collection_yield=(n_stars / stars_total) if stars_total else None,
         crashes=int((ev["event"] == "crash").sum()),
         disconnections=int((ev["event"] == "disconnect").sum()),
         command_variation=_num(command_variation(t_w, q_w)),
         multi_dof_pct=_num(cc.multi_dof_pct),
-        co_change_pct={k: _num(v) for k, v in cc.pair_pct.items()},
-        change_pct={k: _num(v) for k, v in cc.change_pct.items()},
+        co_change_pct=_nums(cc.pair_pct),
+        change_pct=_nums(cc.change_pct),
         run=ident,
     )
