@@ -78,6 +78,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from fractions import Fraction
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -374,56 +375,77 @@ def paired(table: pd.DataFrame, key: str) -> pd.DataFrame:
     return wide[pair].astype(float).dropna()
 
 
-def compare(table: pd.DataFrame, measures: Sequence[Measure] = MEASURES) -> pd.DataFrame:
-    """One row per measure (``stats.csv``; its ``outcome`` column holds the measure's key):
-    family (its name, label and Holm's m: the outcomes of the family with a p), n, means, SDs, difference (body - transmitter), percent change, counts of
-    participants, W, p, ``p_min`` (the smallest p the test can give with this outcome's nonzero
-    differences, :func:`min_attainable_p`), Holm-adjusted p within the family, effect size."""
-    rows = []
-    for o in measures:
-        if o.key not in table.columns:
-            continue
-        pr = paired(table, o.key)
-        tx, body = pr[Interface.TRANSMITTER].to_numpy(), pr[Interface.BODY].to_numpy()
-        d = paired_differences(tx, body, o.grid)  # exact: equal differences tie
-        res = signed_rank_test(d)
-        n = len(d)
-        mt = float(tx.mean()) if n else math.nan
-        mb = float(body.mean()) if n else math.nan
-        diff = mb - mt
-        pct = 100.0 * diff / mt if n and mt != 0 else math.nan
-        lower = sum(1 for v in d if v < 0)
-        higher = sum(1 for v in d if v > 0)
-        improved = lower if o.better == "lower" else higher if o.better == "higher" else None
-        rows.append(
-            {
-                "outcome": o.key,
-                "label": o.label,
-                "unit": o.unit,
-                "family": o.family,
-                "n": n,
-                "mean_transmitter": mt,
-                "mean_body": mb,
-                "sd_transmitter": float(tx.std(ddof=1)) if n > 1 else math.nan,
-                "sd_body": float(body.std(ddof=1)) if n > 1 else math.nan,
-                "difference": diff,
-                "percent_change": pct,
-                "n_body_lower": lower,
-                "n_body_higher": higher,
-                "n_equal": n - lower - higher,
-                "better": o.better or "",
-                "n_improved": improved,
-                "W": res.statistic if n else math.nan,
-                "W_plus": res.w_plus if n else math.nan,
-                "n_nonzero": res.n_nonzero,
-                "p": res.p if n else math.nan,
-                "p_min": min_attainable_p(res.n_nonzero) if n else math.nan,
-                "rank_biserial": res.rank_biserial if n else math.nan,
-            }
-        )
-    out = pd.DataFrame(rows)
-    if out.empty:
-        return out
+def _sd(values: np.ndarray, n: int) -> float:
+    return float(values.std(ddof=1)) if n > 1 else math.nan
+
+
+def _means_columns(tx: np.ndarray, body: np.ndarray, n: int) -> dict[str, float]:
+    """Means and SDs per interface, the difference (body - transmitter) and the percent change
+    (NaN without pairs, and the change NaN when the transmitter mean is 0)."""
+    mt = float(tx.mean()) if n else math.nan
+    mb = float(body.mean()) if n else math.nan
+    diff = mb - mt
+    return {
+        "mean_transmitter": mt,
+        "mean_body": mb,
+        "sd_transmitter": _sd(tx, n),
+        "sd_body": _sd(body, n),
+        "difference": diff,
+        "percent_change": 100.0 * diff / mt if n and mt != 0 else math.nan,
+    }
+
+
+def _direction_columns(d: Sequence[Fraction], better: str | None) -> dict[str, Any]:
+    """How many participants were lower, higher and equal with body motion, and (for a measure
+    with a better direction) how many improved."""
+    lower = sum(1 for v in d if v < 0)
+    higher = sum(1 for v in d if v > 0)
+    return {
+        "n_body_lower": lower,
+        "n_body_higher": higher,
+        "n_equal": len(d) - lower - higher,
+        "better": better or "",
+        "n_improved": {"lower": lower, "higher": higher}.get(better or ""),
+    }
+
+
+def _test_columns(res: SignedRankResult, n: int) -> dict[str, float | int]:
+    """The signed-rank test's columns; all NaN but ``n_nonzero`` without pairs."""
+    if not n:
+        nan = math.nan
+        return {"W": nan, "W_plus": nan, "n_nonzero": res.n_nonzero, "p": nan, "p_min": nan}
+    return {
+        "W": res.statistic,
+        "W_plus": res.w_plus,
+        "n_nonzero": res.n_nonzero,
+        "p": res.p,
+        "p_min": min_attainable_p(res.n_nonzero),
+    }
+
+
+def _compare_one(table: pd.DataFrame, o: Measure) -> dict[str, Any]:
+    """One measure's row of :func:`compare` (before the family columns)."""
+    pr = paired(table, o.key)
+    tx, body = pr[Interface.TRANSMITTER].to_numpy(), pr[Interface.BODY].to_numpy()
+    d = paired_differences(tx, body, o.grid)  # exact: equal differences tie
+    res = signed_rank_test(d)
+    n = len(d)
+    return {
+        "outcome": o.key,
+        "label": o.label,
+        "unit": o.unit,
+        "family": o.family,
+        "n": n,
+        **_means_columns(tx, body, n),
+        **_direction_columns(d, o.better),
+        **_test_columns(res, n),
+        "rank_biserial": res.rank_biserial if n else math.nan,
+    }
+
+
+def _add_family_columns(out: pd.DataFrame) -> None:
+    """The family's label and Holm's m after ``family``; the Holm-adjusted p within each family
+    and its stars at the end."""
     out.insert(out.columns.get_loc("family") + 1, "family_label", out["family"].map(FAMILY_LABELS))
     out.insert(out.columns.get_loc("family") + 2, "family_m", 0)
     out["p_holm"] = np.nan
@@ -433,4 +455,15 @@ def compare(table: pd.DataFrame, measures: Sequence[Measure] = MEASURES) -> pd.D
         out.loc[sel, "p_holm"] = holm(p)
         out.loc[sel, "family_m"] = int(np.isfinite(p).sum())  # Holm's m: the tested outcomes
     out["significance"] = [stars(p) for p in out["p_holm"]]
+
+
+def compare(table: pd.DataFrame, measures: Sequence[Measure] = MEASURES) -> pd.DataFrame:
+    """One row per measure (``stats.csv``; its ``outcome`` column holds the measure's key):
+    family (its name, label and Holm's m: the outcomes of the family with a p), n, means, SDs, difference (body - transmitter), percent change, counts of
+    participants, W, p, ``p_min`` (the smallest p the test can give with this outcome's nonzero
+    differences, :func:`min_attainable_p`), Holm-adjusted p within the family, effect size.
+    A measure without a column in ``table`` has no row."""
+    out = pd.DataFrame([_compare_one(table, o) for o in measures if o.key in table.columns])
+    if not out.empty:
+        _add_family_columns(out)
     return out
