@@ -75,6 +75,15 @@ class Box:
         local = self.rotation().T @ (np.asarray(point, float) - np.asarray(self.center))
         return bool(np.all(np.abs(local) <= np.asarray(self.half_extents) + margin))
 
+    def footprint(self, closed: bool = False) -> np.ndarray:
+        """The box seen from above: its four corners in x, y (4, 2), counter-clockwise from
+        the local (-x, -y) corner; with ``closed`` the first corner again at the end (5, 2), a
+        closed polyline. The monitor's top view and the report's course figures draw this."""
+        hx, hy, _hz = self.half_extents
+        corners = np.array([[-hx, -hy, 0.0], [hx, -hy, 0.0], [hx, hy, 0.0], [-hx, hy, 0.0]])
+        xy = (corners @ self.rotation().T + np.asarray(self.center))[:, :2]
+        return np.vstack([xy, xy[:1]]) if closed else xy
+
 
 TURN_COS = 0.7  # consecutive gates whose normals' cosine is below this (about 45 deg) are a turn
 

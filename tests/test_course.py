@@ -11,7 +11,7 @@ import pytest
 
 from app.cli import main
 from core.errors import CourseError
-from sim.course import COURSES_DIR, load_course, parse_course
+from sim.course import COURSES_DIR, Box, load_course, parse_course
 
 
 @pytest.mark.parametrize(("cid", "turn"), [("course1", "left"), ("course2", "right")])
@@ -33,6 +33,28 @@ def test_recorded_courses_meet_the_protocol(cid: str, turn: str) -> None:
     assert np.ptp(offsets) >= 4.0
     assert np.ptp([g.center[2] for g in c.gates]) >= 3.0
     assert np.ptp([min(g.width, g.height) for g in c.gates]) >= 1.5
+
+
+def test_a_box_footprint_is_its_corners_from_above() -> None:
+    box = Box("w", (3.0, -2.0, 1.5), (2.0, 0.5, 1.5), yaw_deg=30.0)
+    fp = box.footprint()
+    assert fp.shape == (4, 2)
+    c, s = np.cos(np.radians(30.0)), np.sin(np.radians(30.0))
+    local = np.array([[-2.0, -0.5], [2.0, -0.5], [2.0, 0.5], [-2.0, 0.5]])
+    expected = local @ np.array([[c, -s], [s, c]]).T + np.array([3.0, -2.0])
+    np.testing.assert_allclose(fp, expected, atol=1e-12)
+    # Each corner is on the box's edge (at mid height): inside with a hair of margin, outside
+    # a little further out.
+    for x, y in fp:
+        p = np.array([x, y, 1.5])
+        assert box.contains(p, margin=1e-9)
+        assert not box.contains(p + 0.01 * (p - np.array(box.center)))
+    closed = box.footprint(closed=True)
+    assert closed.shape == (5, 2) and np.array_equal(closed[0], closed[-1])
+    assert np.array_equal(closed[:4], fp)
+    # Counter-clockwise: a positive signed area equal to the box's.
+    x, y = closed[:, 0], closed[:, 1]
+    assert 0.5 * float(np.sum(x[:-1] * y[1:] - x[1:] * y[:-1])) == pytest.approx(4.0 * 1.0)
 
 
 def test_practice_course_is_shorter_and_different() -> None:

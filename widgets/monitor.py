@@ -44,7 +44,7 @@ from PySide6.QtWidgets import QGridLayout, QHBoxLayout, QLabel, QSizePolicy, QVB
 
 from core.kinds import AgentStatus
 from sim.config import RHO_MAX, RHO_MIN, V_MAX, YAW_RATE_MAX
-from sim.course import Box, Course
+from sim.course import Course
 from sim.progress import RunProgress
 from sim.render import finish_span
 from study.analysis.metrics import METRIC_BY_KEY
@@ -108,15 +108,6 @@ def command_bars(u: np.ndarray) -> np.ndarray:
     return np.nan_to_num(out)
 
 
-def box_outline(box: Box) -> np.ndarray:
-    """The horizontal footprint of a box as a closed polyline (5, 2)."""
-    hx, hy = box.half_extents[0], box.half_extents[1]
-    corners = np.array([[-hx, -hy], [hx, -hy], [hx, hy], [-hx, hy], [-hx, -hy]])
-    c, s = math.cos(math.radians(box.yaw_deg)), math.sin(math.radians(box.yaw_deg))
-    rot = np.array([[c, -s], [s, c]])
-    return corners @ rot.T + np.asarray(box.center[:2])
-
-
 def _pen(color: str, width: float = 1.0) -> QPen:
     pen = QPen(QColor(color))
     pen.setWidthF(width)
@@ -157,7 +148,7 @@ class TopView(QWidget):
     def set_course(self, course: Course) -> None:
         self.course = course
         pts = np.vstack(
-            [box_outline(b) for b in course.walls if b.name not in ("floor", "ceiling")]
+            [b.footprint(closed=True) for b in course.walls if b.name not in ("floor", "ceiling")]
             or [np.zeros((1, 2)), np.ones((1, 2))]
         )
         self._bounds = (pts[:, 0].min(), pts[:, 0].max(), pts[:, 1].min(), pts[:, 1].max())
@@ -225,11 +216,11 @@ class TopView(QWidget):
             p.setPen(_pen(style.WALL_COLOR, 2.0))
             for b in course.walls:
                 if b.name not in ("floor", "ceiling"):
-                    p.drawPolyline(self._poly(box_outline(b)))
+                    p.drawPolyline(self._poly(b.footprint(closed=True)))
             p.setPen(_pen(style.GATE_COLOR, 1.0))
             for g in course.gates:
                 for b in g.panel_boxes():
-                    p.drawPolyline(self._poly(box_outline(b)))
+                    p.drawPolyline(self._poly(b.footprint(closed=True)))
             p.setPen(_pen(style.GATE_COLOR, 4.0))
             bold = QFont()
             bold.setBold(True)

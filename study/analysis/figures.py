@@ -279,15 +279,9 @@ def _is_slab(box: Box) -> bool:
     return 4 * hz < min(hx, hy)
 
 
-def _box_outline(box: Box) -> np.ndarray:
-    hx, hy, _ = box.half_extents
-    corners = np.array([[-hx, -hy, 0], [hx, -hy, 0], [hx, hy, 0], [-hx, hy, 0]])
-    return (corners @ box.rotation().T + np.asarray(box.center))[:, :2]
-
-
 def course_extent(course: Course, margin: float = 2.0) -> tuple[float, float, float, float]:
     """(x0, x1, y0, y1) of the course's walls and gates from above, with ``margin``."""
-    pts = [_box_outline(b) for b in course.obstacles() if not _is_slab(b)]
+    pts = [b.footprint() for b in course.obstacles() if not _is_slab(b)]
     pts.append(np.array([g.center[:2] for g in course.gates]))
     pts.append(np.array([course.start_position[:2], course.finish_point[:2]]))
     xy = np.vstack(pts)
@@ -309,11 +303,11 @@ def _draw_course_top(ax: Any, course: Course, labels: bool = True, fontsize: flo
     for box in course.walls:
         if _is_slab(box):
             continue
-        ax.add_patch(Polygon(_box_outline(box), facecolor="0.75", edgecolor="none", zorder=0))
+        ax.add_patch(Polygon(box.footprint(), facecolor="0.75", edgecolor="none", zorder=0))
     for g in course.gates:
         for box in g.panel_boxes():
             if box.name.endswith((".left", ".right")):  # above/below would hide the opening
-                poly = Polygon(_box_outline(box), facecolor="0.45", edgecolor="none", zorder=1)
+                poly = Polygon(box.footprint(), facecolor="0.45", edgecolor="none", zorder=1)
                 ax.add_patch(poly)
         ends = opening_ends(g)
         ax.plot(ends[:, 0], ends[:, 1], color="k", lw=1.6, zorder=4, solid_capstyle="butt")
