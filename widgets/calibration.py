@@ -39,7 +39,7 @@ import math
 import re
 import time
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any, Protocol
 
 import numpy as np
@@ -67,6 +67,7 @@ from devices.body.calibration import (
     CalibrationRanges,
     CaptureAttempt,
     Pose,
+    PoseCapture,
     capture_pose,
     press_after,
     wrap_deg,
@@ -95,6 +96,19 @@ SIGNAL_CURVES = {
     "height": (("mean controller height", style.SERIES_COLORS[0]),),
 }
 SIGNAL_UNITS = {"torso": "°", "head": "°", "separation": "m", "height": "m"}
+
+# The captured poses each signal's page draws as reference lines: (pose, label); the torso's
+# with the index of the angle it shows (0 sagittal θ, 1 lateral φ), which is also its colour.
+TORSO_LINES = (
+    ("torso_forward", 0, "θ+"),
+    ("torso_backward", 0, "θ−"),
+    ("torso_left", 1, "φ−"),
+    ("torso_right", 1, "φ+"),
+)
+HEAD_LINES = (("head_left", "ψL"), ("head_right", "ψR"))
+SEPARATION_LINES = (("separation_min", "s min"), ("separation_max", "s max"))
+HEIGHT_LINES = (("height_min", "h min"), ("height_neutral", "h0"), ("height_max", "h max"))
+
 _DEG = re.compile(r"(?<=\d) ?deg\b")
 SPAN_LABELS = {
     "sagittal_torso_deg": ("Sagittal torso", "°"),
@@ -703,121 +717,128 @@ class CalibrationWizard(QWidget):
         plot.set_y_range(centre - half, centre + half)
 
     def _draw_lines(self, page: PosePage) -> None:
+        """The reference lines of the page's signal: its deadzone about the neutral and one
+        line per captured pose of that signal (hidden until captured)."""
+        draw = {
+            "torso": self._draw_torso_lines,
+            "head": self._draw_head_lines,
+            "separation": self._draw_separation_lines,
+        }.get(page.pose.signal, self._draw_height_lines)
+        draw(page)
+
+    def _draw_torso_lines(self, page: PosePage) -> None:
         caps = self.calibration.captures
-        plot = page.plot
-        cfg = self.mapping_config
-        signal = page.pose.signal
-        if signal == "torso":
-            incl = self._torso_reference()
-            real = "torso_neutral" in caps
+        incl = self._torso_reference()
+        real = "torso_neutral" in caps
+        page.reference_note.setText(
+            "relative to the captured neutral posture"
+            if real
+            else "no neutral yet: relative to the posture when this page opened"
+        )
+        dz = self.mapping_config.deadzone_torso_deg
+        _deadzone_lines(page.plot, (dz, -dz) if real else (None, None), _degree_deadzone(dz))
+        values: dict[str, float] = {}
+        if real and incl is not None:
+            for pid, idx, _label in TORSO_LINES:
+                cap = caps.get(pid)
+                if cap is not None:
+                    values[pid] = incl(rotation_from_wxyz(_quaternion(cap)))[idx]
+        lines = [(pid, label, style.SERIES_COLORS[idx]) for pid, idx, label in TORSO_LINES]
+        shown = _capture_lines(page.plot, lines, values, "°")
+        self._fit_about(page, 0.0 if real else None, [dz, -dz, *shown])
+
+    def _draw_head_lines(self, page: PosePage) -> None:
+        caps = self.calibration.captures
+        neutral = caps.get("head_neutral")
+        if neutral is None:
             page.reference_note.setText(
-                "relative to the captured neutral posture"
-                if real
-                else "no neutral yet: relative to the posture when this page opened"
+                "no neutral yet: raw headset yaw (counter-clockwise, unwrapped)"
             )
-            dz = cfg.deadzone_torso_deg
-            plot.set_line(
-                "dz+",
-                dz if real else None,
-                style.REFERENCE_LINE_COLOR,
-                f"deadzone +{dz:g}°",
-                dashed=True,
-            )
-            plot.set_line(
-                "dz-", -dz if real else None, style.REFERENCE_LINE_COLOR, f"−{dz:g}°", dashed=True
-            )
-            shown = [dz, -dz]
-            for pid, idx, label, color in (
-                ("torso_forward", 0, "θ+", style.SERIES_COLORS[0]),
-                ("torso_backward", 0, "θ−", style.SERIES_COLORS[0]),
-                ("torso_left", 1, "φ−", style.SERIES_COLORS[1]),
-                ("torso_right", 1, "φ+", style.SERIES_COLORS[1]),
-            ):
-                cap = caps.get(pid)
-                value = None
-                if real and cap is not None and incl is not None:
-                    value = incl(rotation_from_wxyz(cap.value))[idx]  # type: ignore[arg-type]
-                    shown.append(value)
-                plot.set_line(
-                    pid, value, color, f"{label} {value:+.1f}°" if value is not None else ""
-                )
-            self._fit_about(page, 0.0 if real else None, shown)
-        elif signal == "head":
-            neutral = caps.get("head_neutral")
-            if neutral is None:
-                page.reference_note.setText(
-                    "no neutral yet: raw headset yaw (counter-clockwise, unwrapped)"
-                )
-                plot.hide_lines()
-                self._fit_about(page, None, [])
-                return
-            psi0 = float(neutral.value)  # type: ignore[arg-type]
-            page.reference_note.setText(
-                f"deviation from the neutral yaw ψ0 = {psi0:.1f}° (+ = right)"
-            )
-            dz = cfg.deadzone_yaw_deg
-            plot.set_line("dz+", dz, style.REFERENCE_LINE_COLOR, f"deadzone +{dz:g}°", dashed=True)
-            plot.set_line("dz-", -dz, style.REFERENCE_LINE_COLOR, f"−{dz:g}°", dashed=True)
-            shown = [dz, -dz]
-            for pid, label in (("head_left", "ψL"), ("head_right", "ψR")):
-                cap = caps.get(pid)
-                value = None if cap is None else wrap_deg(psi0 - float(cap.value))  # type: ignore[arg-type]
-                if value is not None:
-                    shown.append(value)
-                plot.set_line(
-                    pid,
-                    value,
-                    style.SERIES_COLORS[0],
-                    f"{label} {value:+.1f}°" if value is not None else "",
-                )
-            self._fit_about(page, 0.0, shown)
-        elif signal == "separation":
-            page.reference_note.setText("distance between the two controllers")
-            for pid, label in (("separation_min", "s min"), ("separation_max", "s max")):
-                cap = caps.get(pid)
-                value = None if cap is None else float(cap.value)  # type: ignore[arg-type]
-                plot.set_line(
-                    pid,
-                    value,
-                    style.SERIES_COLORS[0],
-                    f"{label} {value:.3f} m" if value is not None else "",
-                )
-        else:
-            page.reference_note.setText("mean height of the two controllers")
-            h0 = caps.get("height_neutral")
-            dz = cfg.deadzone_height_m
-            h0v = None if h0 is None else float(h0.value)  # type: ignore[arg-type]
-            plot.set_line(
-                "dz+",
-                None if h0v is None else h0v + dz,
-                style.REFERENCE_LINE_COLOR,
-                "deadzone",
-                dashed=True,
-            )
-            plot.set_line(
-                "dz-",
-                None if h0v is None else h0v - dz,
-                style.REFERENCE_LINE_COLOR,
-                "",
-                dashed=True,
-            )
-            shown = [] if h0v is None else [h0v + dz, h0v - dz]
-            for pid, label in (
-                ("height_min", "h min"),
-                ("height_neutral", "h0"),
-                ("height_max", "h max"),
-            ):
-                cap = caps.get(pid)
-                value = None if cap is None else float(cap.value)  # type: ignore[arg-type]
-                if value is not None:
-                    shown.append(value)
-                plot.set_line(
-                    pid,
-                    value,
-                    style.SERIES_COLORS[0],
-                    f"{label} {value:.3f} m" if value is not None else "",
-                )
-            self._fit_about(page, h0v, shown)
+            page.plot.hide_lines()
+            self._fit_about(page, None, [])
+            return
+        psi0 = _number(neutral)
+        page.reference_note.setText(f"deviation from the neutral yaw ψ0 = {psi0:.1f}° (+ = right)")
+        dz = self.mapping_config.deadzone_yaw_deg
+        _deadzone_lines(page.plot, (dz, -dz), _degree_deadzone(dz))
+        values = {p: wrap_deg(psi0 - _number(c)) for p, c in _captured(caps, HEAD_LINES).items()}
+        shown = _capture_lines(page.plot, _series(HEAD_LINES), values, "°")
+        self._fit_about(page, 0.0, [dz, -dz, *shown])
+
+    def _draw_separation_lines(self, page: PosePage) -> None:
+        page.reference_note.setText("distance between the two controllers")
+        caps = _captured(self.calibration.captures, SEPARATION_LINES)
+        values = {p: _number(c) for p, c in caps.items()}
+        _capture_lines(page.plot, _series(SEPARATION_LINES), values, "m")
+
+    def _draw_height_lines(self, page: PosePage) -> None:
+        page.reference_note.setText("mean height of the two controllers")
+        h0 = self.calibration.captures.get("height_neutral")
+        dz = self.mapping_config.deadzone_height_m
+        h0v = None if h0 is None else _number(h0)
+        band = (None, None) if h0v is None else (h0v + dz, h0v - dz)
+        _deadzone_lines(page.plot, band, ("deadzone", ""))
+        caps = _captured(self.calibration.captures, HEIGHT_LINES)
+        values = {p: _number(c) for p, c in caps.items()}
+        shown = _capture_lines(page.plot, _series(HEIGHT_LINES), values, "m")
+        dz_shown = [v for v in band if v is not None]
+        self._fit_about(page, h0v, [*dz_shown, *shown])
+
+
+def _number(cap: PoseCapture) -> float:
+    """A head, separation or height capture's value (one number)."""
+    if isinstance(cap.value, tuple):
+        raise TypeError(f"{cap.pose}: a torso capture holds a quaternion, not one number")
+    return float(cap.value)
+
+
+def _quaternion(cap: PoseCapture) -> tuple[float, float, float, float]:
+    """A torso capture's value: the orientation quaternion (w, x, y, z)."""
+    if not isinstance(cap.value, tuple):
+        raise TypeError(f"{cap.pose}: not a torso capture (no quaternion)")
+    return cap.value
+
+
+def _captured(
+    captures: dict[str, PoseCapture], lines: Sequence[tuple[str, str]]
+) -> dict[str, PoseCapture]:
+    return {pid: captures[pid] for pid, _label in lines if pid in captures}
+
+
+def _series(lines: Sequence[tuple[str, str]]) -> list[tuple[str, str, str]]:
+    """(pose, label, colour) in the first series colour."""
+    return [(pid, label, style.SERIES_COLORS[0]) for pid, label in lines]
+
+
+def _degree_deadzone(dz: float) -> tuple[str, str]:
+    return f"deadzone +{dz:g}°", f"−{dz:g}°"
+
+
+def _deadzone_lines(
+    plot: ScrollingPlot, band: tuple[float | None, float | None], labels: tuple[str, str]
+) -> None:
+    """The two dashed deadzone lines at ``band`` (upper, lower; None hides one)."""
+    plot.set_line("dz+", band[0], style.REFERENCE_LINE_COLOR, labels[0], dashed=True)
+    plot.set_line("dz-", band[1], style.REFERENCE_LINE_COLOR, labels[1], dashed=True)
+
+
+def _capture_lines(
+    plot: ScrollingPlot,
+    lines: Sequence[tuple[str, str, str]],
+    values: dict[str, float],
+    unit: str,
+) -> list[float]:
+    """One line per (pose, label, colour) at its value, hidden while the pose has none; the
+    values shown, in order. Angles are labelled ``θ+ +31.0°``, lengths ``h0 1.120 m``."""
+    shown = []
+    for pid, label, color in lines:
+        value = values.get(pid)
+        text = ""
+        if value is not None:
+            shown.append(value)
+            text = f"{label} {value:+.1f}°" if unit == "°" else f"{label} {value:.3f} m"
+        plot.set_line(pid, value, color, text)
+    return shown
 
 
 def summary_grid(spans: dict[str, float]) -> QGridLayout:
