@@ -275,6 +275,7 @@ class SummaryPage(QWidget):
         self.table.verticalHeader().setVisible(False)
         self.table.setEditTriggers(QTableWidget.EditTrigger.NoEditTriggers)
         self.table.horizontalHeader().setStretchLastSection(True)
+        self._span_items: list[QTableWidgetItem] = []  # the "This participant" column
         for row, key in enumerate(SPAN_LABELS):
             name, unit = SPAN_LABELS[key]
             mean, sd, lo, hi = TABLE_I[key]
@@ -285,8 +286,10 @@ class SummaryPage(QWidget):
                 f"{mean:.{d}f} ± {sd:.{d}f}",
                 f"{lo:.{d}f}–{hi:.{d}f}",
             ]
-            for col, text in enumerate(cells):
-                self.table.setItem(row, col, QTableWidgetItem(text))
+            items = [QTableWidgetItem(text) for text in cells]
+            for col, item in enumerate(items):
+                self.table.setItem(row, col, item)
+            self._span_items.append(items[1])
         self.table.resizeColumnsToContents()
         self.table.setMinimumHeight(190)
         self.ranges_label = QLabel("")
@@ -299,17 +302,17 @@ class SummaryPage(QWidget):
         self.save_button.setMinimumHeight(40)
         self.save_button.setEnabled(False)
         self._redo_pose = ""
-        row = QHBoxLayout()
-        row.addWidget(self.redo_button)
-        row.addStretch(1)
-        row.addWidget(self.save_button)
+        buttons = QHBoxLayout()
+        buttons.addWidget(self.redo_button)
+        buttons.addStretch(1)
+        buttons.addWidget(self.save_button)
         layout = QVBoxLayout(self)
         layout.addWidget(style.title_label("Calibration summary (paper Table I)", 20))
         layout.addWidget(self.table)
         layout.addWidget(self.ranges_label)
         layout.addWidget(self.error)
         layout.addStretch(1)
-        layout.addLayout(row)
+        layout.addLayout(buttons)
         self.save_button.clicked.connect(self.save_clicked.emit)
         self.redo_button.clicked.connect(lambda: self.redo_clicked.emit(self._redo_pose))
 
@@ -323,7 +326,7 @@ class SummaryPage(QWidget):
         for row, key in enumerate(SPAN_LABELS):
             _name, unit = SPAN_LABELS[key]
             d = 2 if unit == "m" else 1
-            item = self.table.item(row, 1)
+            item = self._span_items[row]
             if spans is None or key not in spans:
                 item.setText("–")
                 item.setForeground(style.qcolor(style.TEXT_COLOR))
@@ -610,11 +613,11 @@ class CalibrationWizard(QWidget):
 
     def _torso_reference(self) -> TorsoInclination | None:
         neutral = self.calibration.captures.get("torso_neutral")
-        q = neutral.value if neutral is not None else self._provisional
+        q = _quaternion(neutral) if neutral is not None else self._provisional
         if q is None:
             return None
         try:
-            return TorsoInclination(q, self.calibration.forward_axis)  # type: ignore[arg-type]
+            return TorsoInclination(q, self.calibration.forward_axis)
         except ConfigError:
             return None
 
@@ -635,16 +638,14 @@ class CalibrationWizard(QWidget):
             incl = self._torso_reference()
             if incl is None:
                 return None
-            conv = _Converted(lambda s, incl=incl: incl.of_sample(s))
+            conv = _Converted(incl.of_sample)
         elif signal == "head":
             neutral = self.calibration.captures.get("head_neutral")
             if neutral is None:
                 conv = _Converted(lambda s: (float(s.yaw_deg),), unwrap_deg=True)
             else:
-                psi0 = float(neutral.value)  # type: ignore[arg-type]
-                conv = _Converted(
-                    lambda s, psi0=psi0: (wrap_deg(psi0 - float(s.yaw_deg)),), unwrap_deg=True
-                )
+                psi0 = _number(neutral)
+                conv = _Converted(lambda s: (wrap_deg(psi0 - float(s.yaw_deg)),), unwrap_deg=True)
         elif signal == "separation":
             conv = _Converted(lambda s: (hand_signals(s)[1],))
         else:

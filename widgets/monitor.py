@@ -214,13 +214,13 @@ class TopView(QWidget):
                 )
             p.drawText(QRectF(4, 2, 200, 14), Qt.AlignmentFlag.AlignLeft, "x, y in m (grid 10 m)")
             p.setPen(_pen(style.WALL_COLOR, 2.0))
-            for b in course.walls:
-                if b.name not in ("floor", "ceiling"):
-                    p.drawPolyline(self._poly(b.footprint(closed=True)))
+            for box in course.walls:
+                if box.name not in ("floor", "ceiling"):
+                    p.drawPolyline(self._poly(box.footprint(closed=True)))
             p.setPen(_pen(style.GATE_COLOR, 1.0))
             for g in course.gates:
-                for b in g.panel_boxes():
-                    p.drawPolyline(self._poly(b.footprint(closed=True)))
+                for box in g.panel_boxes():
+                    p.drawPolyline(self._poly(box.footprint(closed=True)))
             p.setPen(_pen(style.GATE_COLOR, 4.0))
             bold = QFont()
             bold.setBold(True)

@@ -55,12 +55,12 @@ class ParticipantView(QWidget):
         self.setWindowTitle("Questionnaire")
         self.setFont(style.participant_font(PARTICIPANT_VIEW_PT))
         self.page: QWidget | None = None
-        self.scroll = QScrollArea()
-        self.scroll.setWidgetResizable(True)
-        self.scroll.setFrameShape(QScrollArea.Shape.NoFrame)
+        self.scroll_area = QScrollArea()
+        self.scroll_area.setWidgetResizable(True)
+        self.scroll_area.setFrameShape(QScrollArea.Shape.NoFrame)
         layout = QVBoxLayout(self)
         layout.setContentsMargins(MARGIN_PX, MARGIN_PX // 2, MARGIN_PX, MARGIN_PX // 2)
-        layout.addWidget(self.scroll)
+        layout.addWidget(self.scroll_area)
         self.leave_shortcut = QShortcut(QKeySequence(LEAVE_SHORTCUT), self)
         self.leave_shortcut.setContext(Qt.ShortcutContext.WindowShortcut)
         self.leave_shortcut.activated.connect(self.leave_requested.emit)
@@ -76,7 +76,9 @@ class ParticipantView(QWidget):
         if old is not None and old is not page:
             log.debug("participant view: %s replaced", type(old).__name__)
         self.page = page
-        style.reparent_keeping_fonts(page, lambda: self.scroll.setWidget(page), PARTICIPANT_VIEW_PT)
+        style.reparent_keeping_fonts(
+            page, lambda: self.scroll_area.setWidget(page), PARTICIPANT_VIEW_PT
+        )
         screen = participant_screen(self.console)
         self.winId()
         handle = self.windowHandle()
@@ -100,7 +102,7 @@ class ParticipantView(QWidget):
             if focus is not None and page.isAncestorOf(focus):
                 focus.clearFocus()
             page.hide()
-            self.scroll.takeWidget()
+            self.scroll_area.takeWidget()
             page.setParent(None)
         return page
 

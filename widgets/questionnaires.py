@@ -511,7 +511,7 @@ class SUSPage(QWidget):
         self.submit_button.clicked.connect(self._submit)
 
     def answers(self) -> list[int | None]:
-        return [None if r.value() is None else int(r.value()) for r in self.items]  # type: ignore[arg-type]
+        return [None if (v := r.value()) is None else int(v) for r in self.items]
 
     def _update(self) -> None:
         self.submit_button.setEnabled(all(a is not None for a in self.answers()))

@@ -313,7 +313,8 @@ class StartPage(QWidget):
 
     def select(self, pid: str) -> None:
         for row in range(self.table.rowCount()):
-            if self.table.item(row, 0).text() == pid:
+            item = self.table.item(row, 0)
+            if item is not None and item.text() == pid:
                 self.table.selectRow(row)
                 return
         raise KeyError(pid)

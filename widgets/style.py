@@ -129,7 +129,7 @@ def reparent_keeping_fonts(
     fonts set on the page's widgets are noted before its first reparenting; after each one, and
     whenever the page is shown, every descendant gets again its own font or its parent's.
     ``point_size`` (when not 0) is the page's new base type."""
-    keeper: _FontKeeper | None = getattr(page, "_font_keeper", None)
+    keeper = next((c for c in page.children() if isinstance(c, _FontKeeper)), None)
     if keeper is None:
         explicit = {
             w: QFont(w.font())
@@ -137,8 +137,7 @@ def reparent_keeping_fonts(
             if w.testAttribute(Qt.WidgetAttribute.WA_SetFont)
         }
         keeper = _FontKeeper(page, explicit)
-        page.installEventFilter(keeper)
-        page._font_keeper = keeper  # type: ignore[attr-defined]
+        page.installEventFilter(keeper)  # a child of the page: found again next time
     attach()
     if point_size:
         page.setFont(participant_font(point_size))
