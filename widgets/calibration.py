@@ -39,7 +39,7 @@ import math
 import re
 import time
 from collections import deque
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any, Protocol
 
 import numpy as np
@@ -67,6 +67,7 @@ from devices.body.calibration import (
     CalibrationRanges,
     CaptureAttempt,
     Pose,
+    PoseCapture,
     capture_pose,
     press_after,
     wrap_deg,
@@ -86,12 +87,28 @@ HINT_EVERY = 6  # steadiness hint every 6th frame (5 Hz)
 CAPTURE_TRY_EVERY = 3  # capture attempts at 10 Hz
 
 SIGNAL_CURVES = {
-    "torso": (("θ sagittal (+ forward)", "#1b6ac9"), ("φ lateral (+ right)", "#c93c1b")),
-    "head": (("head yaw deviation (+ right)", "#1b6ac9"),),
-    "separation": (("controller separation", "#1b6ac9"),),
-    "height": (("mean controller height", "#1b6ac9"),),
+    "torso": (
+        ("θ sagittal (+ forward)", style.SERIES_COLORS[0]),
+        ("φ lateral (+ right)", style.SERIES_COLORS[1]),
+    ),
+    "head": (("head yaw deviation (+ right)", style.SERIES_COLORS[0]),),
+    "separation": (("controller separation", style.SERIES_COLORS[0]),),
+    "height": (("mean controller height", style.SERIES_COLORS[0]),),
 }
 SIGNAL_UNITS = {"torso": "°", "head": "°", "separation": "m", "height": "m"}
+
+# The captured poses each signal's page draws as reference lines: (pose, label); the torso's
+# with the index of the angle it shows (0 sagittal θ, 1 lateral φ), which is also its colour.
+TORSO_LINES = (
+    ("torso_forward", 0, "θ+"),
+    ("torso_backward", 0, "θ−"),
+    ("torso_left", 1, "φ−"),
+    ("torso_right", 1, "φ+"),
+)
+HEAD_LINES = (("head_left", "ψL"), ("head_right", "ψR"))
+SEPARATION_LINES = (("separation_min", "s min"), ("separation_max", "s max"))
+HEIGHT_LINES = (("height_min", "h min"), ("height_neutral", "h0"), ("height_max", "h max"))
+
 _DEG = re.compile(r"(?<=\d) ?deg\b")
 SPAN_LABELS = {
     "sagittal_torso_deg": ("Sagittal torso", "°"),
@@ -258,6 +275,7 @@ class SummaryPage(QWidget):
         self.table.verticalHeader().setVisible(False)
         self.table.setEditTriggers(QTableWidget.EditTrigger.NoEditTriggers)
         self.table.horizontalHeader().setStretchLastSection(True)
+        self._span_items: list[QTableWidgetItem] = []  # the "This participant" column
         for row, key in enumerate(SPAN_LABELS):
             name, unit = SPAN_LABELS[key]
             mean, sd, lo, hi = TABLE_I[key]
@@ -268,8 +286,10 @@ class SummaryPage(QWidget):
                 f"{mean:.{d}f} ± {sd:.{d}f}",
                 f"{lo:.{d}f}–{hi:.{d}f}",
             ]
-            for col, text in enumerate(cells):
-                self.table.setItem(row, col, QTableWidgetItem(text))
+            items = [QTableWidgetItem(text) for text in cells]
+            for col, item in enumerate(items):
+                self.table.setItem(row, col, item)
+            self._span_items.append(items[1])
         self.table.resizeColumnsToContents()
         self.table.setMinimumHeight(190)
         self.ranges_label = QLabel("")
@@ -282,17 +302,17 @@ class SummaryPage(QWidget):
         self.save_button.setMinimumHeight(40)
         self.save_button.setEnabled(False)
         self._redo_pose = ""
-        row = QHBoxLayout()
-        row.addWidget(self.redo_button)
-        row.addStretch(1)
-        row.addWidget(self.save_button)
+        buttons = QHBoxLayout()
+        buttons.addWidget(self.redo_button)
+        buttons.addStretch(1)
+        buttons.addWidget(self.save_button)
         layout = QVBoxLayout(self)
         layout.addWidget(style.title_label("Calibration summary (paper Table I)", 20))
         layout.addWidget(self.table)
         layout.addWidget(self.ranges_label)
         layout.addWidget(self.error)
         layout.addStretch(1)
-        layout.addLayout(row)
+        layout.addLayout(buttons)
         self.save_button.clicked.connect(self.save_clicked.emit)
         self.redo_button.clicked.connect(lambda: self.redo_clicked.emit(self._redo_pose))
 
@@ -306,15 +326,17 @@ class SummaryPage(QWidget):
         for row, key in enumerate(SPAN_LABELS):
             _name, unit = SPAN_LABELS[key]
             d = 2 if unit == "m" else 1
-            item = self.table.item(row, 1)
+            item = self._span_items[row]
             if spans is None or key not in spans:
                 item.setText("–")
-                item.setForeground(style.qcolor("#000000"))
+                item.setForeground(style.qcolor(style.TEXT_COLOR))
                 continue
             v = spans[key]
             _mean, _sd, lo, hi = TABLE_I[key]
             item.setText(f"{v:.{d}f}" + ("" if lo <= v <= hi else "  (outside the paper's range)"))
-            item.setForeground(style.qcolor("#000000" if lo <= v <= hi else "#a05a00"))
+            item.setForeground(
+                style.qcolor(style.TEXT_COLOR if lo <= v <= hi else style.WARN_COLOR)
+            )
         self.table.resizeColumnsToContents()
         if ranges is not None:
             r = ranges
@@ -473,7 +495,7 @@ class CalibrationWizard(QWidget):
         if attempt.last_error is not None:
             text += f" (the last window: {steadiness_hint(attempt.last_error)})"
         page.status.setText(text)
-        page.status.setStyleSheet("font-weight: bold; color: #1f5fbf;")
+        page.status.setStyleSheet(f"font-weight: bold; color: {style.ACCENT_COLOR};")
 
     def _give_up_reason(self, attempt: CaptureAttempt) -> str:
         if attempt.last_error is not None:
@@ -497,7 +519,7 @@ class CalibrationWizard(QWidget):
                     f"No steady window in {self.capture_timeout_s:g} s after Capture: "
                     f"{self._give_up_reason(attempt)}"
                 )
-                page.status.setStyleSheet(f"font-weight: bold; color: {style.STALE_COLOR};")
+                page.status.setStyleSheet(f"font-weight: bold; color: {style.FAULT_COLOR};")
                 page.capture_button.setEnabled(True)
                 page.redo_button.setEnabled(True)
             else:
@@ -591,11 +613,11 @@ class CalibrationWizard(QWidget):
 
     def _torso_reference(self) -> TorsoInclination | None:
         neutral = self.calibration.captures.get("torso_neutral")
-        q = neutral.value if neutral is not None else self._provisional
+        q = _quaternion(neutral) if neutral is not None else self._provisional
         if q is None:
             return None
         try:
-            return TorsoInclination(q, self.calibration.forward_axis)  # type: ignore[arg-type]
+            return TorsoInclination(q, self.calibration.forward_axis)
         except ConfigError:
             return None
 
@@ -616,16 +638,14 @@ class CalibrationWizard(QWidget):
             incl = self._torso_reference()
             if incl is None:
                 return None
-            conv = _Converted(lambda s, incl=incl: incl.of_sample(s))
+            conv = _Converted(incl.of_sample)
         elif signal == "head":
             neutral = self.calibration.captures.get("head_neutral")
             if neutral is None:
                 conv = _Converted(lambda s: (float(s.yaw_deg),), unwrap_deg=True)
             else:
-                psi0 = float(neutral.value)  # type: ignore[arg-type]
-                conv = _Converted(
-                    lambda s, psi0=psi0: (wrap_deg(psi0 - float(s.yaw_deg)),), unwrap_deg=True
-                )
+                psi0 = _number(neutral)
+                conv = _Converted(lambda s: (wrap_deg(psi0 - float(s.yaw_deg)),), unwrap_deg=True)
         elif signal == "separation":
             conv = _Converted(lambda s: (hand_signals(s)[1],))
         else:
@@ -666,7 +686,7 @@ class CalibrationWizard(QWidget):
             cap = capture_pose(page.pose.id, window, self.calibration.settings)
         except CalibrationError as exc:
             page.hint.setText(steadiness_hint(exc))
-            page.hint.setStyleSheet(f"color: {style.STALE_COLOR};")
+            page.hint.setStyleSheet(f"color: {style.FAULT_COLOR};")
             return
         unit = "°" if page.pose.signal in ("torso", "head") else " m"
         limit = self.calibration.settings.max_spread(page.pose.signal)
@@ -698,94 +718,128 @@ class CalibrationWizard(QWidget):
         plot.set_y_range(centre - half, centre + half)
 
     def _draw_lines(self, page: PosePage) -> None:
+        """The reference lines of the page's signal: its deadzone about the neutral and one
+        line per captured pose of that signal (hidden until captured)."""
+        draw = {
+            "torso": self._draw_torso_lines,
+            "head": self._draw_head_lines,
+            "separation": self._draw_separation_lines,
+        }.get(page.pose.signal, self._draw_height_lines)
+        draw(page)
+
+    def _draw_torso_lines(self, page: PosePage) -> None:
         caps = self.calibration.captures
-        plot = page.plot
-        cfg = self.mapping_config
-        signal = page.pose.signal
-        if signal == "torso":
-            incl = self._torso_reference()
-            real = "torso_neutral" in caps
+        incl = self._torso_reference()
+        real = "torso_neutral" in caps
+        page.reference_note.setText(
+            "relative to the captured neutral posture"
+            if real
+            else "no neutral yet: relative to the posture when this page opened"
+        )
+        dz = self.mapping_config.deadzone_torso_deg
+        _deadzone_lines(page.plot, (dz, -dz) if real else (None, None), _degree_deadzone(dz))
+        values: dict[str, float] = {}
+        if real and incl is not None:
+            for pid, idx, _label in TORSO_LINES:
+                cap = caps.get(pid)
+                if cap is not None:
+                    values[pid] = incl(rotation_from_wxyz(_quaternion(cap)))[idx]
+        lines = [(pid, label, style.SERIES_COLORS[idx]) for pid, idx, label in TORSO_LINES]
+        shown = _capture_lines(page.plot, lines, values, "°")
+        self._fit_about(page, 0.0 if real else None, [dz, -dz, *shown])
+
+    def _draw_head_lines(self, page: PosePage) -> None:
+        caps = self.calibration.captures
+        neutral = caps.get("head_neutral")
+        if neutral is None:
             page.reference_note.setText(
-                "relative to the captured neutral posture"
-                if real
-                else "no neutral yet: relative to the posture when this page opened"
+                "no neutral yet: raw headset yaw (counter-clockwise, unwrapped)"
             )
-            dz = cfg.deadzone_torso_deg
-            plot.set_line("dz+", dz if real else None, "#999999", f"deadzone +{dz:g}°", dashed=True)
-            plot.set_line("dz-", -dz if real else None, "#999999", f"−{dz:g}°", dashed=True)
-            shown = [dz, -dz]
-            for pid, idx, label, color in (
-                ("torso_forward", 0, "θ+", "#1b6ac9"),
-                ("torso_backward", 0, "θ−", "#1b6ac9"),
-                ("torso_left", 1, "φ−", "#c93c1b"),
-                ("torso_right", 1, "φ+", "#c93c1b"),
-            ):
-                cap = caps.get(pid)
-                value = None
-                if real and cap is not None and incl is not None:
-                    value = incl(rotation_from_wxyz(cap.value))[idx]  # type: ignore[arg-type]
-                    shown.append(value)
-                plot.set_line(
-                    pid, value, color, f"{label} {value:+.1f}°" if value is not None else ""
-                )
-            self._fit_about(page, 0.0 if real else None, shown)
-        elif signal == "head":
-            neutral = caps.get("head_neutral")
-            if neutral is None:
-                page.reference_note.setText(
-                    "no neutral yet: raw headset yaw (counter-clockwise, unwrapped)"
-                )
-                plot.hide_lines()
-                self._fit_about(page, None, [])
-                return
-            psi0 = float(neutral.value)  # type: ignore[arg-type]
-            page.reference_note.setText(
-                f"deviation from the neutral yaw ψ0 = {psi0:.1f}° (+ = right)"
-            )
-            dz = cfg.deadzone_yaw_deg
-            plot.set_line("dz+", dz, "#999999", f"deadzone +{dz:g}°", dashed=True)
-            plot.set_line("dz-", -dz, "#999999", f"−{dz:g}°", dashed=True)
-            shown = [dz, -dz]
-            for pid, label in (("head_left", "ψL"), ("head_right", "ψR")):
-                cap = caps.get(pid)
-                value = None if cap is None else wrap_deg(psi0 - float(cap.value))  # type: ignore[arg-type]
-                if value is not None:
-                    shown.append(value)
-                plot.set_line(
-                    pid, value, "#1b6ac9", f"{label} {value:+.1f}°" if value is not None else ""
-                )
-            self._fit_about(page, 0.0, shown)
-        elif signal == "separation":
-            page.reference_note.setText("distance between the two controllers")
-            for pid, label in (("separation_min", "s min"), ("separation_max", "s max")):
-                cap = caps.get(pid)
-                value = None if cap is None else float(cap.value)  # type: ignore[arg-type]
-                plot.set_line(
-                    pid, value, "#1b6ac9", f"{label} {value:.3f} m" if value is not None else ""
-                )
-        else:
-            page.reference_note.setText("mean height of the two controllers")
-            h0 = caps.get("height_neutral")
-            dz = cfg.deadzone_height_m
-            h0v = None if h0 is None else float(h0.value)  # type: ignore[arg-type]
-            plot.set_line(
-                "dz+", None if h0v is None else h0v + dz, "#999999", "deadzone", dashed=True
-            )
-            plot.set_line("dz-", None if h0v is None else h0v - dz, "#999999", "", dashed=True)
-            shown = [] if h0v is None else [h0v + dz, h0v - dz]
-            for pid, label in (
-                ("height_min", "h min"),
-                ("height_neutral", "h0"),
-                ("height_max", "h max"),
-            ):
-                cap = caps.get(pid)
-                value = None if cap is None else float(cap.value)  # type: ignore[arg-type]
-                if value is not None:
-                    shown.append(value)
-                plot.set_line(
-                    pid, value, "#1b6ac9", f"{label} {value:.3f} m" if value is not None else ""
-                )
-            self._fit_about(page, h0v, shown)
+            page.plot.hide_lines()
+            self._fit_about(page, None, [])
+            return
+        psi0 = _number(neutral)
+        page.reference_note.setText(f"deviation from the neutral yaw ψ0 = {psi0:.1f}° (+ = right)")
+        dz = self.mapping_config.deadzone_yaw_deg
+        _deadzone_lines(page.plot, (dz, -dz), _degree_deadzone(dz))
+        values = {p: wrap_deg(psi0 - _number(c)) for p, c in _captured(caps, HEAD_LINES).items()}
+        shown = _capture_lines(page.plot, _series(HEAD_LINES), values, "°")
+        self._fit_about(page, 0.0, [dz, -dz, *shown])
+
+    def _draw_separation_lines(self, page: PosePage) -> None:
+        page.reference_note.setText("distance between the two controllers")
+        caps = _captured(self.calibration.captures, SEPARATION_LINES)
+        values = {p: _number(c) for p, c in caps.items()}
+        _capture_lines(page.plot, _series(SEPARATION_LINES), values, "m")
+
+    def _draw_height_lines(self, page: PosePage) -> None:
+        page.reference_note.setText("mean height of the two controllers")
+        h0 = self.calibration.captures.get("height_neutral")
+        dz = self.mapping_config.deadzone_height_m
+        h0v = None if h0 is None else _number(h0)
+        band = (None, None) if h0v is None else (h0v + dz, h0v - dz)
+        _deadzone_lines(page.plot, band, ("deadzone", ""))
+        caps = _captured(self.calibration.captures, HEIGHT_LINES)
+        values = {p: _number(c) for p, c in caps.items()}
+        shown = _capture_lines(page.plot, _series(HEIGHT_LINES), values, "m")
+        dz_shown = [v for v in band if v is not None]
+        self._fit_about(page, h0v, [*dz_shown, *shown])
+
+
+def _number(cap: PoseCapture) -> float:
+    """A head, separation or height capture's value (one number)."""
+    if isinstance(cap.value, tuple):
+        raise TypeError(f"{cap.pose}: a torso capture holds a quaternion, not one number")
+    return float(cap.value)
+
+
+def _quaternion(cap: PoseCapture) -> tuple[float, float, float, float]:
+    """A torso capture's value: the orientation quaternion (w, x, y, z)."""
+    if not isinstance(cap.value, tuple):
+        raise TypeError(f"{cap.pose}: not a torso capture (no quaternion)")
+    return cap.value
+
+
+def _captured(
+    captures: dict[str, PoseCapture], lines: Sequence[tuple[str, str]]
+) -> dict[str, PoseCapture]:
+    return {pid: captures[pid] for pid, _label in lines if pid in captures}
+
+
+def _series(lines: Sequence[tuple[str, str]]) -> list[tuple[str, str, str]]:
+    """(pose, label, colour) in the first series colour."""
+    return [(pid, label, style.SERIES_COLORS[0]) for pid, label in lines]
+
+
+def _degree_deadzone(dz: float) -> tuple[str, str]:
+    return f"deadzone +{dz:g}°", f"−{dz:g}°"
+
+
+def _deadzone_lines(
+    plot: ScrollingPlot, band: tuple[float | None, float | None], labels: tuple[str, str]
+) -> None:
+    """The two dashed deadzone lines at ``band`` (upper, lower; None hides one)."""
+    plot.set_line("dz+", band[0], style.REFERENCE_LINE_COLOR, labels[0], dashed=True)
+    plot.set_line("dz-", band[1], style.REFERENCE_LINE_COLOR, labels[1], dashed=True)
+
+
+def _capture_lines(
+    plot: ScrollingPlot,
+    lines: Sequence[tuple[str, str, str]],
+    values: dict[str, float],
+    unit: str,
+) -> list[float]:
+    """One line per (pose, label, colour) at its value, hidden while the pose has none; the
+    values shown, in order. Angles are labelled ``θ+ +31.0°``, lengths ``h0 1.120 m``."""
+    shown = []
+    for pid, label, color in lines:
+        value = values.get(pid)
+        text = ""
+        if value is not None:
+            shown.append(value)
+            text = f"{label} {value:+.1f}°" if unit == "°" else f"{label} {value:.3f} m"
+        plot.set_line(pid, value, color, text)
+    return shown
 
 
 def summary_grid(spans: dict[str, float]) -> QGridLayout:

@@ -44,7 +44,7 @@ from PySide6.QtWidgets import QGridLayout, QHBoxLayout, QLabel, QSizePolicy, QVB
 
 from core.kinds import AgentStatus
 from sim.config import RHO_MAX, RHO_MIN, V_MAX, YAW_RATE_MAX
-from sim.course import Box, Course
+from sim.course import Course
 from sim.progress import RunProgress
 from sim.render import finish_span
 from study.analysis.metrics import METRIC_BY_KEY
@@ -108,15 +108,6 @@ def command_bars(u: np.ndarray) -> np.ndarray:
     return np.nan_to_num(out)
 
 
-def box_outline(box: Box) -> np.ndarray:
-    """The horizontal footprint of a box as a closed polyline (5, 2)."""
-    hx, hy = box.half_extents[0], box.half_extents[1]
-    corners = np.array([[-hx, -hy], [hx, -hy], [hx, hy], [-hx, hy], [-hx, -hy]])
-    c, s = math.cos(math.radians(box.yaw_deg)), math.sin(math.radians(box.yaw_deg))
-    rot = np.array([[c, -s], [s, c]])
-    return corners @ rot.T + np.asarray(box.center[:2])
-
-
 def _pen(color: str, width: float = 1.0) -> QPen:
     pen = QPen(QColor(color))
     pen.setWidthF(width)
@@ -157,7 +148,7 @@ class TopView(QWidget):
     def set_course(self, course: Course) -> None:
         self.course = course
         pts = np.vstack(
-            [box_outline(b) for b in course.walls if b.name not in ("floor", "ceiling")]
+            [b.footprint(closed=True) for b in course.walls if b.name not in ("floor", "ceiling")]
             or [np.zeros((1, 2)), np.ones((1, 2))]
         )
         self._bounds = (pts[:, 0].min(), pts[:, 0].max(), pts[:, 1].min(), pts[:, 1].max())
@@ -196,12 +187,12 @@ class TopView(QWidget):
     def _render_static(self) -> None:
         self._fit()
         pm = QPixmap(max(1, self.width()), max(1, self.height()))
-        pm.fill(QColor("#ffffff"))
+        pm.fill(QColor(style.BACKGROUND))
         p = QPainter(pm)
         course = self.course
         if course is not None:
             x0, x1, y0, y1 = self._bounds
-            p.setPen(_pen("#ececec"))
+            p.setPen(_pen(style.MAP_GRID_COLOR))
             font = QFont()
             font.setPointSize(8)
             p.setFont(font)
@@ -223,13 +214,13 @@ class TopView(QWidget):
                 )
             p.drawText(QRectF(4, 2, 200, 14), Qt.AlignmentFlag.AlignLeft, "x, y in m (grid 10 m)")
             p.setPen(_pen(style.WALL_COLOR, 2.0))
-            for b in course.walls:
-                if b.name not in ("floor", "ceiling"):
-                    p.drawPolyline(self._poly(box_outline(b)))
+            for box in course.walls:
+                if box.name not in ("floor", "ceiling"):
+                    p.drawPolyline(self._poly(box.footprint(closed=True)))
             p.setPen(_pen(style.GATE_COLOR, 1.0))
             for g in course.gates:
-                for b in g.panel_boxes():
-                    p.drawPolyline(self._poly(box_outline(b)))
+                for box in g.panel_boxes():
+                    p.drawPolyline(self._poly(box.footprint(closed=True)))
             p.setPen(_pen(style.GATE_COLOR, 4.0))
             bold = QFont()
             bold.setBold(True)
@@ -328,11 +319,11 @@ class TopView(QWidget):
         self.collected = collected.copy()
         p = QPainter(self._static)
         p.setPen(Qt.PenStyle.NoPen)
-        p.setBrush(QColor("#ffffff"))
+        p.setBrush(QColor(style.BACKGROUND))
         for i in np.flatnonzero(new):
             x, y, _z = self.course.stars[i]
             q = self.to_px(float(x), float(y))
-            p.setBrush(QColor("#ffffff"))
+            p.setBrush(QColor(style.BACKGROUND))
             p.drawEllipse(q, 3.0, 3.0)
             self._dirty = self._dirty.united(self._paint_star(p, float(x), float(y), True))
         p.end()
@@ -443,7 +434,7 @@ class TopView(QWidget):
         if self._static is not None:
             p.drawPixmap(r, self._static, r)
         else:
-            p.fillRect(r, QColor("#ffffff"))
+            p.fillRect(r, QColor(style.BACKGROUND))
         pos, status = self.positions, self.status
         if len(pos):
             ox, oy = self._origin
@@ -530,14 +521,14 @@ class CommandBars(QWidget):
         top, bottom, mid, half = self._axes()
         slot = w / 5
         cmd_w = 4 * slot  # the four commands share the zero line; the spacing has its own axis
-        p.fillRect(self.rect(), QColor("#ffffff"))
-        p.setPen(_pen("#dddddd"))
+        p.fillRect(self.rect(), QColor(style.BACKGROUND))
+        p.setPen(_pen(style.BAR_GRID_COLOR))
         for frac in (-1.0, -0.5, 0.5, 1.0):
             y = mid - frac * half
             p.drawLine(QPointF(0, y), QPointF(cmd_w - 4, y))
-        p.setPen(_pen("#444444"))
+        p.setPen(_pen(style.BAR_ZERO_COLOR))
         p.drawLine(QPointF(0, mid), QPointF(cmd_w - 4, mid))
-        p.setPen(_pen("#cccccc"))
+        p.setPen(_pen(style.BAR_DIVIDER_COLOR))
         p.drawLine(QPointF(cmd_w, top), QPointF(cmd_w, bottom))  # separates the two scales
         rho = self.bar_rect(4)
         track = QRectF(rho.x(), top, rho.width(), bottom - top)
@@ -547,7 +538,7 @@ class CommandBars(QWidget):
         p.setFont(small)
         for metres in range(int(RHO_MIN), int(RHO_MAX) + 1):  # a tick per metre, 1 m at the bottom
             y = bottom - (metres - RHO_MIN) / (RHO_MAX - RHO_MIN) * (bottom - top)
-            p.setPen(_pen("#9fb898"))
+            p.setPen(_pen(style.RHO_TICK_COLOR))
             p.drawLine(QPointF(track.left() - 3, y), QPointF(track.left(), y))
             if metres in (RHO_MIN, RHO_MAX):
                 p.setPen(_pen(style.MUTED_COLOR))
@@ -557,11 +548,11 @@ class CommandBars(QWidget):
                     f"{metres:g}",
                 )
         p.setFont(QFont())
-        fill = QColor("#4a6fa5")
+        fill = QColor(style.COMMAND_BAR_COLOR)
         fill_rho = QColor(style.RHO_COLOR)
         for i in range(5):
             p.fillRect(self.bar_rect(i), fill_rho if i == 4 else fill)
-            p.setPen(_pen("#222222"))
+            p.setPen(_pen(style.BAR_TEXT_COLOR))
             p.drawText(
                 QRectF(slot * i, bottom + 2, slot, 16),
                 Qt.AlignmentFlag.AlignCenter,
@@ -613,7 +604,8 @@ class MonitorView(QWidget):
         self.fault_banner = QLabel("INPUT FAULT: the swarm is held (zero velocity)")
         self.fault_banner.setWordWrap(True)
         self.fault_banner.setStyleSheet(
-            f"background: {style.STALE_COLOR}; color: white; font-weight: bold; padding: 4px;"
+            f"background: {style.FAULT_COLOR}; color: {style.ON_COLOR_TEXT}; font-weight: bold;"
+            " padding: 4px;"
         )
         self.fault_banner.setVisible(False)
         legend = QLabel(
@@ -695,7 +687,7 @@ class MonitorView(QWidget):
             self._fault_style = faulty
             self.labels["faults"].setStyleSheet(
                 "font-size: 15px; font-weight: bold;"
-                + (f" color: {style.STALE_COLOR};" if faulty else "")
+                + (f" color: {style.FAULT_COLOR};" if faulty else "")
             )
         if self.fault_banner.isVisibleTo(self) != bool(frame.fault):
             self.fault_banner.setVisible(bool(frame.fault))

@@ -43,6 +43,7 @@ from matplotlib.patches import FancyArrowPatch, Patch, Polygon
 
 from core.errors import SwarmStudyError
 from core.kinds import INTERFACES, AgentStatus, Interface
+from core.palette import INTERFACE_COLORS
 from sim.course import Box, Course, RunCourseError, find_run_course, turn_corner
 from sim.logger import read_meta
 from sim.runfolder import RunFolder, read_run
@@ -56,10 +57,8 @@ log = logging.getLogger(__name__)
 DPI = 300
 VECTOR_FORMATS = ("pdf", "svg")
 
-ORANGE = "#E69F00"  # transmitter
-TEAL = "#009E8C"  # body motion
+COLORS = INTERFACE_COLORS  # orange the transmitter, teal body motion, as in the console
 GREY = "#9A9A9A"
-COLORS = {Interface.TRANSMITTER: ORANGE, Interface.BODY: TEAL}
 STYLES = {Interface.TRANSMITTER: "--", Interface.BODY: "-"}
 # Left to right in every paired plot, as in the paper.
 PLOT_ORDER: tuple[Interface, ...] = (Interface.TRANSMITTER, Interface.BODY)
@@ -280,15 +279,9 @@ def _is_slab(box: Box) -> bool:
     return 4 * hz < min(hx, hy)
 
 
-def _box_outline(box: Box) -> np.ndarray:
-    hx, hy, _ = box.half_extents
-    corners = np.array([[-hx, -hy, 0], [hx, -hy, 0], [hx, hy, 0], [-hx, hy, 0]])
-    return (corners @ box.rotation().T + np.asarray(box.center))[:, :2]
-
-
 def course_extent(course: Course, margin: float = 2.0) -> tuple[float, float, float, float]:
     """(x0, x1, y0, y1) of the course's walls and gates from above, with ``margin``."""
-    pts = [_box_outline(b) for b in course.obstacles() if not _is_slab(b)]
+    pts = [b.footprint() for b in course.obstacles() if not _is_slab(b)]
     pts.append(np.array([g.center[:2] for g in course.gates]))
     pts.append(np.array([course.start_position[:2], course.finish_point[:2]]))
     xy = np.vstack(pts)
@@ -310,11 +303,11 @@ def _draw_course_top(ax: Any, course: Course, labels: bool = True, fontsize: flo
     for box in course.walls:
         if _is_slab(box):
             continue
-        ax.add_patch(Polygon(_box_outline(box), facecolor="0.75", edgecolor="none", zorder=0))
+        ax.add_patch(Polygon(box.footprint(), facecolor="0.75", edgecolor="none", zorder=0))
     for g in course.gates:
         for box in g.panel_boxes():
             if box.name.endswith((".left", ".right")):  # above/below would hide the opening
-                poly = Polygon(_box_outline(box), facecolor="0.45", edgecolor="none", zorder=1)
+                poly = Polygon(box.footprint(), facecolor="0.45", edgecolor="none", zorder=1)
                 ax.add_patch(poly)
         ends = opening_ends(g)
         ax.plot(ends[:, 0], ends[:, 1], color="k", lw=1.6, zorder=4, solid_capstyle="butt")
@@ -859,7 +852,11 @@ def figure_subjective(final: pd.DataFrame, path: Path) -> Path:
     fig = Figure(figsize=(7.5, 2.6), layout="constrained")
     ax = fig.add_subplot()
     questions = (("preference", "Preference"), ("more_sickness", "More motion sickness"))
-    seg_colors = {"body": TEAL, "neutral": GREY, "transmitter": ORANGE}
+    seg_colors = {
+        "body": COLORS[Interface.BODY],
+        "neutral": GREY,
+        "transmitter": COLORS[Interface.TRANSMITTER],
+    }
     seg_order = ("body", "neutral", "transmitter")
     n = len(final)
     for y, (col, _label) in enumerate(questions):
