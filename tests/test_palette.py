@@ -184,3 +184,40 @@ def test_an_interface_has_one_colour_in_the_console_and_the_figures() -> None:
         assert style.INTERFACE_COLORS[iface.value] == palette.INTERFACE_COLORS[iface]
         assert figures.COLORS[iface] == palette.INTERFACE_COLORS[iface]
     assert set(style.INTERFACE_COLORS) == {i.value for i in Interface}
+
+
+def test_interface_colours_as_a_badge_and_as_text_reach_wcag_aa() -> None:
+    """The run page's badge takes the text colour that reads on it, and the outline's block
+    headers darken the interface colour until it reads on white: 4.5:1 (WCAG AA) each."""
+    from widgets import style
+
+    assert style.contrast("#000000", "#ffffff") == pytest.approx(21.0)
+    assert style.contrast("#777777", "#777777") == pytest.approx(1.0)
+    for color in (*style.INTERFACE_COLORS.values(), style.NO_INTERFACE_COLOR):
+        assert style.contrast(style.text_on(color), color) >= 4.5, color
+        shade = style.readable_on_white(color)
+        assert style.contrast(shade, "#ffffff") >= 4.5, (color, shade)
+    # a colour that already reads on white is kept
+    assert style.readable_on_white("#000000") == "#000000"
+
+
+@pytest.mark.gui
+@pytest.mark.parametrize("interface", ["body", "transmitter"])
+def test_the_run_page_badge_takes_the_text_colour_that_reads_on_it(qtbot, interface) -> None:
+    import re
+
+    from sim.course import load_course
+    from widgets import style
+    from widgets.runpage import RunPage, RunStepInfo
+
+    page = RunPage()
+    qtbot.addWidget(page)
+    info = RunStepInfo(
+        "run1", "Recorded run 1", "recorded_run", interface, interface, "course1", 1, True
+    )
+    page.show_step(info, load_course("course1"))
+    sheet = page.badge.styleSheet()
+    bg = re.search(r"background: (#[0-9a-fA-F]{6})", sheet).group(1)
+    fg = re.search(r"; color: (#[0-9a-fA-F]{6})", sheet).group(1)
+    assert bg == style.INTERFACE_COLORS[interface]
+    assert style.contrast(fg, bg) >= 4.5, (fg, bg)

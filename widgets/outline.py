@@ -68,8 +68,10 @@ class SessionOutline(QWidget):
                 sep.setForeground(
                     QBrush(
                         style.qcolor(
-                            style.INTERFACE_COLORS.get(
-                                step.interface or "", style.NO_INTERFACE_COLOR
+                            style.readable_on_white(
+                                style.INTERFACE_COLORS.get(
+                                    step.interface or "", style.NO_INTERFACE_COLOR
+                                )
                             )
                         )
                     )

@@ -273,7 +273,7 @@ class RunPage(QWidget):
         rec = "RECORDED" if info.recorded else "not recorded"
         self.badge.setText(f"{info.interface_label} · {info.course_id} · {rec}")
         self.badge.setStyleSheet(
-            f"background: {color}; color: {style.ON_COLOR_TEXT}; font-weight: bold; padding: 6px;"
+            f"background: {color}; color: {style.text_on(color)}; font-weight: bold; padding: 6px;"
             " border-radius: 4px;"
         )
         run = info.step_id.rsplit("run", 1)[-1] if info.kind == "recorded_run" else ""

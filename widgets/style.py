@@ -188,3 +188,42 @@ def qcolor(hex_color: str, alpha: int = 255) -> QColor:
     c = QColor(hex_color)
     c.setAlpha(alpha)
     return c
+
+
+def _luminance(hex_color: str) -> float:
+    """WCAG 2 relative luminance of ``#rrggbb``."""
+
+    def channel(c: int) -> float:
+        s = c / 255.0
+        return s / 12.92 if s <= 0.04045 else ((s + 0.055) / 1.055) ** 2.4
+
+    h = hex_color.lstrip("#")
+    r, g, b = (int(h[i : i + 2], 16) for i in (0, 2, 4))
+    return 0.2126 * channel(r) + 0.7152 * channel(g) + 0.0722 * channel(b)
+
+
+def contrast(a: str, b: str) -> float:
+    """WCAG 2 contrast ratio of two ``#rrggbb`` colours (1 to 21)."""
+    la, lb = sorted((_luminance(a), _luminance(b)), reverse=True)
+    return (la + 0.05) / (lb + 0.05)
+
+
+def text_on(background: str) -> str:
+    """:data:`ON_COLOR_TEXT` (white) or :data:`TEXT_COLOR` (black) on ``background``, whichever
+    reads better: the interface badges' orange takes black, the fault red white."""
+    if contrast(ON_COLOR_TEXT, background) >= contrast(TEXT_COLOR, background):
+        return ON_COLOR_TEXT
+    return TEXT_COLOR
+
+
+def readable_on_white(color: str, ratio: float = 4.5) -> str:
+    """``color`` darkened (towards black, keeping its hue) until text in it on white reaches
+    ``ratio`` (WCAG AA for body text), for the interface colours written as text."""
+    h = color.lstrip("#")
+    rgb = [int(h[i : i + 2], 16) for i in (0, 2, 4)]
+    for step in range(101):
+        f = 1.0 - step / 100.0
+        out = "#" + "".join(f"{round(c * f):02x}" for c in rgb)
+        if contrast(out, "#ffffff") >= ratio:
+            return out
+    return TEXT_COLOR
