@@ -71,10 +71,6 @@ class ScrollingPlot(QWidget):
         layout.setContentsMargins(0, 0, 0, 0)
         layout.addWidget(self.plot)
 
-    def set_window(self, seconds: float) -> None:
-        self.window_s = seconds
-        self.plot.setXRange(-seconds, 0.0, padding=0.0)
-
     def set_y_range(self, lo: float | None, hi: float | None) -> None:
         """Fix the y range to exactly [lo, hi] (``None``: follow the data)."""
         if lo is None or hi is None:

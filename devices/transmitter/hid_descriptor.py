@@ -295,9 +295,6 @@ class Axis:
     centre: int
     half: int
 
-    def normalise(self, v: int) -> float:
-        return max(-1.0, min(1.0, (v - self.centre) / self.half))
-
     def counts(self, a: float) -> int:
         """The value the radio sends for normalised ``a`` (clipped to the logical range)."""
         f = self.field

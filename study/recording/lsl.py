@@ -319,9 +319,6 @@ class MarkerOutlet:
     def submitted(self, kind: str, step_id: str) -> None:
         self.push(submission_marker(kind, step_id))
 
-    def has_consumers(self) -> bool:
-        return self.outlet is not None and bool(self.outlet.have_consumers())
-
     def close(self, linger_s: float | None = None) -> None:
         """Let a consumer take the last markers (``LslConfig.linger_s``), then drop the outlet
         (a pylsl outlet unregisters when it is destroyed)."""

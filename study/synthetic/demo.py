@@ -36,9 +36,6 @@ frustration and (poor) performance from crashes, disconnections and missed stars
 same state; pairwise TLX choices favour the higher-rated subscale; the preferred interface is
 the one with the better SUS minus TLX balance (neutral when close); the motion-sickness answer
 is random. It is a model, stated here so nobody mistakes it for a finding.
-
-:func:`quick_outcomes` is the cut-down study (recorded runs straight into the participant
-table, no records or report) for tests and planning.
 """
 
 from __future__ import annotations
@@ -561,94 +558,6 @@ def run_participant(root: str, pid: str, seed: int, number: int, settings: DemoS
         "outcomes": outcomes,
         "cpu_s": time.process_time() - cpu0,
     }
-
-
-# ----------------------------------------------------------------------------------------------
-# A quick synthetic study: recorded runs only, straight into the statistics
-
-
-def _quick_participant(
-    seed: int, number: int, effects: Effects, course_id: str, runs: int, dt: float, tmp: str
-) -> list[dict[str, Any]]:
-    """One participant of :func:`quick_outcomes`: ``runs`` recorded runs per interface in the
-    counterbalanced order, each flown, measured and deleted; the block's questionnaires from
-    the responder. Rows as ``participants.csv`` holds them."""
-    import shutil
-
-    from study.analysis.metrics import compute_metrics
-
-    traits = draw_traits(seed, number, effects)
-    responder = SyntheticResponder(traits, effects.responder)
-    course = load_course(course_id)
-    true = participant_ranges(traits)
-    captured = synthetic_calibration(true, seed=traits.seed).validate()
-    order = ("body", "transmitter") if (seed + number) % 2 else ("transmitter", "body")
-    rows: list[dict[str, Any]] = []
-    runs_before = 0
-    for b, iface in enumerate(order):
-        fatigue = 0.0
-        per_run = []
-        runs_before += 2  # the block's free practice and practice traversal
-        for r in range(runs):
-            run_dir = Path(tmp) / f"P{number:02d}_{iface}_{r}"
-            flown = fly_synthetic_run(
-                run_dir, course, iface, traits, seed=run_seed_of(traits, 100 * b + r),
-                effects=effects, runs_before=runs_before, fatigue=fatigue, true_ranges=true,
-                captured=captured, dt=dt,
-            )  # fmt: skip
-            fatigue = flown.fatigue_end
-            runs_before += 1
-            per_run.append(compute_metrics(run_dir, course).flat())
-            responder.note_run(iface, flown.responder_summary())
-            shutil.rmtree(run_dir, ignore_errors=True)
-        tlx = responder.tlx(iface).score()
-        row: dict[str, Any] = {"participant": f"P{number:02d}", "interface": iface}
-        for key in per_run[0]:
-            vals = [pr[key] for pr in per_run]
-            if all(isinstance(v, int | float) and not isinstance(v, bool) for v in vals):
-                row[key] = float(np.mean(vals))
-        row["tlx_weighted"] = tlx.weighted
-        for k, v in tlx.ratings.items():
-            row[f"tlx_{k}"] = float(v)
-        row["sus"] = responder.sus(iface).score()
-        rows.append(row)
-    return rows
-
-
-def quick_outcomes(
-    seed: int,
-    effects: Effects | None = None,
-    *,
-    participants: int = 14,
-    runs: int = 1,
-    course_id: str = "course1",
-    dt: float = 0.01,
-    workers: int = 1,
-) -> Any:
-    """A synthetic study cut to what the statistics need, for tests and planning: per
-    participant ``runs`` recorded runs per interface on ``course_id`` (the protocol's order
-    counterbalanced, the learning effect and the block's fatigue as in the demo), their
-    metrics and the block's TLX and SUS from the responder; no records, practice runs or
-    report. Returns the participant-level table (a pandas DataFrame with ``participant``,
-    ``interface`` and one column per measure) that :func:`study.analysis.stats.compare` takes.
-    Participants run in ``workers`` processes; the table depends only on the arguments."""
-    import tempfile
-
-    import pandas as pd
-
-    effects = effects or paper_effects()
-    rows: list[dict[str, Any]] = []
-    with tempfile.TemporaryDirectory(prefix="swarm-quick-") as tmp:
-        args = [(seed, i, effects, course_id, runs, dt, tmp) for i in range(1, participants + 1)]
-        if workers <= 1:
-            for a in args:
-                rows.extend(_quick_participant(*a))
-        else:
-            ctx = multiprocessing.get_context(mp_start_method())
-            with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-                for part in pool.map(_quick_participant, *zip(*args, strict=True)):
-                    rows.extend(part)
-    return pd.DataFrame(rows).sort_values(["participant", "interface"]).reset_index(drop=True)
 
 
 # ----------------------------------------------------------------------------------------------

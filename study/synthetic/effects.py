@@ -140,10 +140,10 @@ class PipelineModel:
 # equally careful with both interfaces (no difference in gate error, yield or crashes), so the
 # thumbs pass the gates slower than they cruise (``gate_speed`` < ``speed``), with a wider
 # margin (``gate_margin_m`` 1.4 m against the body's 1 m: a tighter formation through the
-# opening) and a finer stick tolerance. Measured on course 1 and 2 (quick_outcomes, seeds 0
-# and 1, 14 participants): at the body's 1 m margin the thumbs hit the gate frames 2.3-4.2
-# times a run against the body's 0.9-2.1 at any gate speed that gives the paper's completion
-# time; at 1.4 m, 0.6-1.5 times. In the full demo (seeds 0 and 1, 100 Hz) this preset gives
+# opening) and a finer stick tolerance. Measured on course 1 and 2 (one recorded run per
+# interface and participant, seeds 0 and 1, 14 participants): at the body's 1 m margin the
+# thumbs hit the gate frames 2.3-4.2 times a run against the body's 0.9-2.1 at any gate speed
+# that gives the paper's completion time; at 1.4 m, 0.6-1.5 times. In the full demo (seeds 0 and 1, 100 Hz) this preset gives
 # completion -21.2 % and -20.3 % (paper -19.4 %, -22.4 s), path length -5.3/-5.7 % (-7.0 %),
 # directness +0.046/+0.049 (+0.052), command variation -86.9/-87.5 % (-88.8 %), multi-DOF
 # +17.7/+17.9 pp (+22.5), and none of the paper's nulls Holm-significant.
