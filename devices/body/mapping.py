@@ -68,6 +68,18 @@ def denormalize(c: float, lower: float, neutral: float, upper: float, deadzone: 
     return neutral
 
 
+def first_order(y: list[float] | None, x: list[float], dt: float, tau_s: float) -> list[float]:
+    """One step of the mappings' first-order smoothing filter: the filter state ``y`` moved
+    towards the input ``x`` by ``1 - exp(-dt / tau_s)`` of the way (the exact discretisation of
+    a first-order lag held over ``dt``). With no state yet (``y`` None) or no time constant
+    (``tau_s <= 0``) the output is ``x`` itself, so a filter starts at the first command, never
+    at zero. Plain floats: it runs once a tick per mapping on the 100 Hz path."""
+    if y is None or tau_s <= 0.0:
+        return x
+    a = 1.0 - math.exp(-dt / tau_s)
+    return [yi + a * (xi - yi) for yi, xi in zip(y, x, strict=True)]
+
+
 def spacing_from_unit(x: float) -> float:
     """Map x in [0, 1] linearly to [RHO_MIN, RHO_MAX], clipped."""
     return min(RHO_MAX, max(RHO_MIN, RHO_MIN + (RHO_MAX - RHO_MIN) * x))
@@ -175,14 +187,7 @@ class BodyMapping:
 
     def map(self, sample: Timestamped, dt: float) -> MappedCommand:
         sample = _sample_of(BodySample, sample)
-        raw = self.raw_command(sample)
-        y = self._y
-        tau = self.config.smoothing_tau_s
-        if y is None or tau <= 0.0:
-            y = raw  # no state yet: the filter is initialised to the first unsmoothed command
-        else:
-            a = 1.0 - math.exp(-dt / tau)
-            y = [yi + a * (ri - yi) for yi, ri in zip(y, raw, strict=True)]
+        y = first_order(self._y, self.raw_command(sample), dt, self.config.smoothing_tau_s)
         self._y = y
         u = np.array(y)
         return MappedCommand(u, command_unit(u), self.signals(sample))

@@ -53,6 +53,7 @@ from devices.body.mapping import (
     TransmitterMapping,
     TransmitterMappingConfig,
     denormalize,
+    first_order,
     torso_hand_drop,
 )
 from devices.body.samples import BodySampleAssembler
@@ -860,14 +861,7 @@ class FilteredTransmitterMapping(TransmitterMapping):
 
     def map(self, sample: Timestamped, dt: float) -> MappedCommand:
         mapped = super().map(sample, dt)
-        raw = [float(v) for v in mapped.u]
-        y = self._y
-        tau = self.smoothing_tau_s
-        if y is None or tau <= 0.0:
-            y = raw
-        else:
-            a = 1.0 - math.exp(-dt / tau)
-            y = [yi + a * (ri - yi) for yi, ri in zip(y, raw, strict=True)]
+        y = first_order(self._y, [float(v) for v in mapped.u], dt, self.smoothing_tau_s)
         self._y = y
         u = np.array(y)
         return dataclasses.replace(mapped, u=u, q=command_unit(u))
