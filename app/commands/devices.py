@@ -18,19 +18,17 @@ quaternion, a NaN, an axis out of range, a report of the wrong length) is report
 ``imu: dropped N bad sample(s) ...`` at most once a second; a link that drops as
 ``imu: link lost: ...; reconnecting`` and ``imu: reconnected``, the driver reconnecting on its own.
 A device that stays away for ``--reconnect-s`` seconds (10 by default) ends the command with one
-``error:`` line and exit status 1, as a device that cannot be opened at all does.
+``error:`` line and exit status 1, as a device that cannot be opened at all does
+(:mod:`app.commands.devices_live`, shared by the readings).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import math
-import sys
-import time
 from typing import Any
 
-from app.commands.argtypes import positive_seconds
+from app.commands import devices_check, devices_imu, devices_transmitter, devices_udev
 from devices.transmitter.taranis import TARANIS_IDS, enumerate_taranis
 
 
@@ -40,79 +38,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run_list)
     dsub = p.add_subparsers(dest="devices_command", metavar="DEVICE")
 
-    from app.commands.devices_imu import register_imu
-
-    register_imu(dsub)
-
-    from app.commands import devices_transmitter  # here: it imports this module's helpers
-
+    devices_imu.register(dsub)
     devices_transmitter.register(dsub)
-
-    from app.commands import devices_udev
-
     devices_udev.register(dsub)
-
-    from app.commands import devices_check
-
     devices_check.register(dsub)
-
-
-RETRY_S = 0.25  # how often a live reading retries a lost device
-DROP_REPORT_S = 1.0  # at most one "dropped" line a second
-
-
-def _reconnect_option(p: argparse.ArgumentParser) -> None:
-    p.add_argument(
-        "--reconnect-s",
-        type=positive_seconds,
-        default=10.0,
-        metavar="S",
-        help="give up when the device stays away this long after a drop (default 10)",
-    )
-
-
-def _say(device: str, text: str) -> None:
-    print(f"{device}: {text}", file=sys.stderr, flush=True)
-
-
-class _Watch:
-    """Turns a driver's counters into lines on stderr: drops (at most once a second), link
-    losses and recoveries, and the time the device has been away."""
-
-    def __init__(self, device: str, reconnect_s: float) -> None:
-        self.device = device
-        self.reconnect_s = reconnect_s
-        self._dropped = 0
-        self._drop_said = -math.inf
-        self._away_since: float | None = None
-
-    def drops(self, count: int, reason: str) -> None:
-        now = time.monotonic()
-        if count > self._dropped and now - self._drop_said >= DROP_REPORT_S:
-            _say(
-                self.device,
-                f"dropped {count - self._dropped} bad sample(s) ({count} in all): {reason}",
-            )
-            self._dropped, self._drop_said = count, now
-
-    def lost(self, reason: str) -> None:
-        _say(self.device, f"{reason}; reconnecting")
-        if self._away_since is None:
-            self._away_since = time.monotonic()
-
-    def back(self) -> None:
-        if self._away_since is not None:
-            _say(self.device, f"reconnected after {time.monotonic() - self._away_since:.1f} s")
-            self._away_since = None
-
-    @property
-    def away(self) -> bool:
-        return self._away_since is not None
-
-    def gone(self) -> bool:
-        """True when the device has been away for ``reconnect_s``."""
-        away = self._away_since
-        return away is not None and time.monotonic() - away >= self.reconnect_s
 
 
 def _serial_ports() -> list[dict[str, str]]:
@@ -164,7 +93,3 @@ def run_list(args: argparse.Namespace) -> int:
         print("  (none found)")
     print(f"OpenXR: {openxr}")
     return 0
-
-
-def _until(seconds: float) -> float:
-    return time.monotonic() + seconds if seconds > 0 else math.inf

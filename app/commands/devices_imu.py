@@ -28,7 +28,7 @@ import time
 from pathlib import Path
 
 from app.commands.argtypes import serial_port
-from app.commands.devices import RETRY_S, _reconnect_option, _say, _until, _Watch
+from app.commands.devices_live import RETRY_S, Watch, add_reconnect_option, say, until
 from core.errors import ConfigError
 from devices.common.base import DeviceError, DeviceUnavailable
 from devices.imu import lpbus
@@ -66,7 +66,7 @@ def int16_divisor(text: str) -> int | None:
     raise argparse.ArgumentTypeError(f"must be auto, 1000 or 10000, got {text!r}")
 
 
-def register_imu(dsub: argparse._SubParsersAction) -> None:
+def register(dsub: argparse._SubParsersAction) -> None:
     """Add ``imu`` to the ``devices`` subcommands."""
     imu = dsub.add_parser(
         "imu",
@@ -114,7 +114,7 @@ def register_imu(dsub: argparse._SubParsersAction) -> None:
     imu.add_argument(
         "--forward-axis", default=None, help="sensor axis out of the chest (default +z)"
     )
-    _reconnect_option(imu)
+    add_reconnect_option(imu)
     imu.set_defaults(func=run_imu)
 
 
@@ -157,7 +157,7 @@ def run_imu(args: argparse.Namespace) -> int:
         stream_hz=args.rate,
         reconnect_interval_s=RETRY_S,
     )
-    watch = _Watch("imu", args.reconnect_s)
+    watch = Watch("imu", args.reconnect_s)
     incl: TorsoInclination | None = None
     t0 = time.monotonic()
     try:
@@ -165,8 +165,8 @@ def run_imu(args: argparse.Namespace) -> int:
             dev.connect()  # the first connect must succeed: a wrong port is an error at once
         except OSError as exc:
             raise DeviceUnavailable(f"LPMS-B2 {args.port}: {exc}") from exc
-        end = _until(args.seconds)  # N s of readings: the connect's handshake is not counted
-        _say("imu", describe_link(dev))
+        end = until(args.seconds)  # N s of readings: the connect's handshake is not counted
+        say("imu", describe_link(dev))
         link_drops = reconnects = 0
         while time.monotonic() < end:
             for s in dev.step():

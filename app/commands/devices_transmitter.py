@@ -27,7 +27,7 @@ from pathlib import Path
 from typing import Any
 
 from app.commands.argtypes import positive_seconds
-from app.commands.devices import RETRY_S, _reconnect_option, _say, _until, _Watch
+from app.commands.devices_live import RETRY_S, Watch, add_reconnect_option, say, until
 from devices.common.base import DeviceError
 from devices.model.channels import CONTROLS, ChannelMap
 from devices.transmitter.taranis import TaranisTransmitter
@@ -66,7 +66,7 @@ def register(dsub: argparse._SubParsersAction) -> None:
         metavar="S",
         help="with --setup: seconds each step waits for its movement (default 30)",
     )
-    _reconnect_option(tx)
+    add_reconnect_option(tx)
     tx.set_defaults(func=run_transmitter)
 
 
@@ -92,12 +92,12 @@ def run_transmitter(args: argparse.Namespace) -> int:
     if args.setup:
         return run_setup(args)
     tx = TaranisTransmitter(channels=_channels(args.settings), reopen_interval_s=RETRY_S)
-    watch = _Watch("transmitter", args.reconnect_s)
+    watch = Watch("transmitter", args.reconnect_s)
     t0 = time.monotonic()
     try:
         tx.open()  # the first open must succeed: no radio is an error at once
-        end = _until(args.seconds)  # N s of readings: opening the radio is not counted
-        _say("transmitter", tx.stats.layout)
+        end = until(args.seconds)  # N s of readings: opening the radio is not counted
+        say("transmitter", tx.stats.layout)
         read_errors = 0
         while time.monotonic() < end:
             for s in tx.step():
@@ -114,7 +114,7 @@ def run_transmitter(args: argparse.Namespace) -> int:
     return 0
 
 
-def _watch_step(tx: TaranisTransmitter, watch: _Watch, read_errors: int, reconnect_s: float) -> int:
+def _watch_step(tx: TaranisTransmitter, watch: Watch, read_errors: int, reconnect_s: float) -> int:
     """Report drops, losses and recoveries; DeviceError when the radio stays away."""
     st = tx.stats
     watch.drops(st.dropped, st.last_drop)
@@ -148,10 +148,10 @@ def run_setup(args: argparse.Namespace) -> int:
 
     setup = TxSetup(timeout_s=args.step_timeout)
     tx = TaranisTransmitter(reopen_interval_s=RETRY_S, clock=_now)
-    watch = _Watch("transmitter", args.reconnect_s)
+    watch = Watch("transmitter", args.reconnect_s)
     try:
         tx.open()
-        _say("transmitter", tx.stats.layout)
+        say("transmitter", tx.stats.layout)
         shown: Any = None
         said = ""
         read_errors = 0
@@ -190,5 +190,5 @@ def run_setup(args: argparse.Namespace) -> int:
         from study.labsettings import save_section
 
         save_section(args.save, CHANNELS_SECTION, result.channels.to_dict())
-        _say("transmitter", f"saved to {args.save} [{'.'.join(CHANNELS_SECTION)}]")
+        say("transmitter", f"saved to {args.save} [{'.'.join(CHANNELS_SECTION)}]")
     return 0
