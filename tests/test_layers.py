@@ -1,6 +1,7 @@
-"""The layering rules of DESIGN.md section 2: import-linter's contracts (one ``layers`` contract
-with the order core < sim < devices < study < widgets < app, Qt only above study, nothing heavy
-in core), and what the linter cannot check: what an import costs."""
+"""The layering rules of docs/design.md section 2: import-linter's contracts (one ``layers``
+contract with the order core < sim < devices < study < widgets < app, no import cycles inside
+any package, Qt only above study, nothing heavy in core), and what the linter cannot check: what
+an import costs."""
 
 from __future__ import annotations
 
@@ -22,6 +23,9 @@ def test_import_contracts_hold() -> None:
     assert result.returncode == 0, result.stdout + result.stderr
     assert "broken" not in result.stdout.lower().replace("0 broken", "")
     assert "Layers: app > widgets > study > devices > sim > core KEPT" in result.stdout
+    assert "No import cycles between the modules or sub-packages of any package KEPT" in (
+        result.stdout
+    )
 
 
 HEAVY = ("numba", "pybullet", "PySide6", "pandas")
