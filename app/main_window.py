@@ -100,7 +100,7 @@ def devices_text(rig: DeviceRig) -> str:
     cfg = rig.config
     text = MODE_LABELS[cfg.mode]
     if cfg.mode == "hardware":
-        text += f"; IMU port {cfg.imu_port or '(none)'}, axis {cfg.imu_forward_axis}"
+        text += f"; IMU port {cfg.imu.port or '(none)'}, axis {cfg.imu.forward_axis}"
         text += "; headset on" if cfg.headset else "; headset off"
     if cfg.free_running:
         text += f"; runs free-running, devices at {cfg.time_scale:g}× real time"
@@ -548,11 +548,15 @@ class MainWindow(QMainWindow):
         self.start_page.set_root(self.root)
 
     def _devices_requested(self, values: dict[str, Any]) -> None:
+        """The device dialog's changes: DeviceConfig fields, ``imu`` a table of ImuConfig ones."""
         values = dict(values)
-        if values.get("mode", self.rig.config.mode) != "synthetic":
+        current = self.rig.config
+        if values.get("mode", current.mode) != "synthetic":
             values.update(free_running=False, time_scale=1.0)  # only synthetic runs go faster
         try:
-            config = self.rig.config.replace(**values)
+            if "imu" in values:
+                values["imu"] = current.imu.replace(**values["imu"])
+            config = current.replace(**values)
         except SwarmStudyError as exc:
             self.start_page.show_error(f"Devices not changed: {exc}")
             return

@@ -833,7 +833,7 @@ class SessionController(QObject):
             page.submitted.connect(lambda r: self._submit(p.submit_demographics, r))
             return page
         if step.kind == CALIBRATION:
-            cal = Calibration(forward_axis=self.rig.config.imu_forward_axis)
+            cal = Calibration(forward_axis=self.rig.config.imu.forward_axis)
             page = CalibrationWizard(
                 cal,
                 RigFeed(self.rig),

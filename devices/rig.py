@@ -41,7 +41,7 @@ import math
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol, cast
 
@@ -66,9 +66,8 @@ from devices.common.base import (
 from devices.common.history import SampleHistory
 from devices.common.sources import InputSource, ReaderThread
 from devices.common.status import DEGRADED_RATE, DeviceStatus
-from devices.imu.lpbus import STREAM_RATES_HZ
+from devices.imu.config import ImuConfig
 from devices.model.channels import ChannelMap
-from devices.model.orientation import parse_axis
 from devices.runinput import InputPreview, RunInput
 from devices.twins.pilots import DEVICE_STEP_S, PosePilot, SticksPilot, SwitchPilot, run_pilot
 from devices.twins.simulated import (
@@ -106,10 +105,7 @@ class DeviceConfig:
     """Which devices the console uses. Validated on construction (ConfigError names the field)."""
 
     mode: str = "simulated"
-    imu_port: str = ""  # hardware: the LPMS-B2's serial port (e.g. /dev/rfcomm0 or COM5)
-    imu_forward_axis: str = "+z"  # the sensor axis out of the chest
-    imu_stream_hz: int = 100
-    imu_sensor_id: int | None = None  # hardware: the LPMS-B2's id (None: found on connect)
+    imu: ImuConfig = field(default_factory=ImuConfig)  # hardware: the LPMS-B2 ([devices.imu])
     transmitter_channels: dict[str, Any] | None = None  # ChannelMap.to_dict() (None: RETA)
     headset: bool = True  # hardware: track head and hands (and show the FPV) with OpenXR
     person_seed: int = 0  # simulated/synthetic: the simulated person's body (Table I draw)
@@ -118,21 +114,19 @@ class DeviceConfig:
     time_scale: float = 1.0  # free_running: device clock speed outside runs (x real time)
 
     def __post_init__(self) -> None:
+        # The IMU's settings check themselves (ImuConfig), the channel map its own.
         if self.mode not in MODES:
             raise ConfigError(
                 "devices.mode", f"must be one of {', '.join(MODES)}, got {self.mode!r}"
             )
-        parse_axis(self.imu_forward_axis, "devices.imu_forward_axis")
-        if self.imu_stream_hz not in STREAM_RATES_HZ:
-            rates = ", ".join(str(r) for r in STREAM_RATES_HZ)
-            raise ConfigError("devices.imu_stream_hz", f"must be one of {rates} Hz")
-        sid = self.imu_sensor_id
-        if sid is not None and not 0 <= sid <= 0xFFFF:
-            raise ConfigError("devices.imu_sensor_id", f"must be 0-65535 or none, got {sid!r}")
         if self.transmitter_channels is not None:
             self.channel_map()  # validates
         if not 0.0 <= self.pilot_noise <= 0.5:
             raise ConfigError("devices.pilot_noise", "must be in [0, 0.5]")
+        self._check_clock()
+
+    def _check_clock(self) -> None:
+        """Only a synthetic participant runs faster than real time, and only free-running."""
         if self.free_running and self.mode != "synthetic":
             raise ConfigError(
                 "devices.free_running", "only a synthetic participant can fly faster than real time"
@@ -362,14 +356,12 @@ class DeviceRig:
         """The LPMS-B2 on the configured port, its reader running (closed by :meth:`close`)."""
         from devices.imu.lpms import LpmsB2
 
-        cfg = self.config
-        if not cfg.imu_port:
+        cfg = self.config.imu
+        if not cfg.port:
             raise DeviceUnavailable(
                 "no IMU port configured: the body block uses the simulated person"
             )
-        imu = LpmsB2(
-            cfg.imu_port, sensor_id=cfg.imu_sensor_id, stream_hz=cfg.imu_stream_hz, clock=self.clock
-        )
+        imu = LpmsB2(cfg.port, sensor_id=cfg.sensor_id, stream_hz=cfg.stream_hz, clock=self.clock)
         imu.start()
         self._closers.append(imu.close)
         return imu

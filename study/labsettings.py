@@ -9,7 +9,7 @@ day. Tables (all optional; a missing table or key takes the paper's value)::
 
     results_root = "participants"        # relative to this file's folder
 
-    [devices.imu]                        # LPMS-B2
+    [devices.imu]                        # LPMS-B2 (devices.imu.config.ImuConfig)
     port = "COM5"                        # or /dev/rfcomm0
     sensor_id = "auto"                   # or the sensor's id (LPMS-Control shows it)
     forward_axis = "+z"                  # the sensor axis out of the chest
@@ -51,8 +51,10 @@ day. Tables (all optional; a missing table or key takes the paper's value)::
     [sim]                                # sim.config.SimConfig (focal_margin, focal_hold, ...)
 
 Every unknown key and bad value is a :class:`~core.errors.ConfigError` whose field names the file,
-the table and the key (``lab.toml: devices.imu.sensor_id: must be 'auto' or 1-255``): a typo in a
-settings file must never be ignored and silently replaced by a default.
+the table and the key (``lab.toml: devices.imu.stream_hz: must be one of 5, 10, ... Hz``): a typo
+in a settings file must never be ignored and silently replaced by a default. The tables are the
+settings dataclasses of the code that uses them, not copies: ``[devices.imu]`` is the rig's and
+the driver's :class:`~devices.imu.config.ImuConfig`.
 """
 
 from __future__ import annotations
@@ -72,6 +74,7 @@ from core.document import DocumentError, parse_toml
 from core.errors import ConfigError, CourseError
 from core.fsio import atomic_write_text
 from devices.body.mapping_config import BodyMappingConfig, TransmitterMappingConfig
+from devices.imu.config import ImuConfig
 from devices.model.channels import ChannelMap
 from devices.rig import DeviceConfig
 from sim.config import SimConfig
@@ -81,34 +84,6 @@ from study.records.protocol import ProtocolSettings
 from study.records.questionnaire_texts import QuestionnaireTexts, load_texts
 
 log = logging.getLogger(__name__)
-
-IMU_STREAM_RATES_HZ = (5, 10, 25, 50, 100, 200, 400)  # the LPMS-B2's selectable rates
-
-
-@dataclass(frozen=True)
-class ImuSettings:
-    port: str = ""
-    sensor_id: int | str = "auto"
-    forward_axis: str = "+z"
-    stream_hz: int = 100
-
-    def __post_init__(self) -> None:
-        p = "devices.imu"
-        if self.port:
-            from devices.common.portnames import serial_port_name
-
-            serial_port_name(self.port, f"{p}.port")
-        sid = self.sensor_id
-        if sid != "auto" if isinstance(sid, str) else not 0 <= sid <= 0xFFFF:
-            raise ConfigError(f"{p}.sensor_id", f"must be 'auto' or 0-65535, got {sid!r}")
-        from devices.model.orientation import parse_axis
-
-        parse_axis(self.forward_axis, f"{p}.forward_axis")
-        if self.stream_hz not in IMU_STREAM_RATES_HZ:
-            rates = ", ".join(str(r) for r in IMU_STREAM_RATES_HZ)
-            raise ConfigError(
-                f"{p}.stream_hz", f"must be one of {rates} Hz, got {self.stream_hz!r}"
-            )
 
 
 @dataclass(frozen=True)
@@ -123,7 +98,7 @@ class HeadsetSettings:
 
 @dataclass(frozen=True)
 class DeviceSettings:
-    imu: ImuSettings = field(default_factory=ImuSettings)
+    imu: ImuConfig = field(default_factory=ImuConfig)
     transmitter: TransmitterSettings = field(default_factory=TransmitterSettings)
     headset: HeadsetSettings = field(default_factory=HeadsetSettings)
 
@@ -198,15 +173,12 @@ class LabSettings:
         return load_texts(self.questionnaires.language, path)
 
     def device_config(self, mode: str, **overrides: Any) -> DeviceConfig:
-        """The rig's :class:`~devices.rig.DeviceConfig` for ``mode`` from the devices tables;
-        ``overrides`` (command-line flags) win."""
-        imu = self.devices.imu
+        """The rig's :class:`~devices.rig.DeviceConfig` for ``mode`` from the devices tables
+        (the ``[devices.imu]`` table is the rig's ``imu`` as it is); ``overrides`` (fields of
+        the DeviceConfig, from command-line flags) win."""
         values: dict[str, Any] = {
             "mode": mode,
-            "imu_port": imu.port,
-            "imu_forward_axis": imu.forward_axis,
-            "imu_stream_hz": imu.stream_hz,
-            "imu_sensor_id": None if imu.sensor_id == "auto" else imu.sensor_id,
+            "imu": self.devices.imu,
             "transmitter_channels": self.devices.transmitter.channels.to_dict(),
             "headset": self.devices.headset.enabled,
         }

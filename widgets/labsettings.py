@@ -33,6 +33,7 @@ from PySide6.QtWidgets import (
 )
 
 from core.errors import ConfigError
+from devices.imu.config import SENSOR_ID_AUTO
 from study.labsettings import LabSettings, load, save, settings_from_dict
 from widgets import style
 
@@ -83,7 +84,7 @@ class _Field:
             if isinstance(v, float):
                 return float(text)
             if isinstance(v, int) or self.path[-1] == "sensor_id":
-                return text if text == "auto" else int(text, 10)
+                return text if text == SENSOR_ID_AUTO else int(text, 10)
         except ValueError:
             kind = "a list" if isinstance(v, list) else "a number"
             raise ConfigError(key, f"must be {kind}, got {text!r}") from None

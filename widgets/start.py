@@ -70,11 +70,12 @@ class DeviceDialog(QDialog):
         for key, label in modes.items():
             self.mode.addItem(label, key)
         self.mode.setCurrentIndex(max(0, self.mode.findData(values.get("mode"))))
-        self.imu_port = QLineEdit(str(values.get("imu_port", "")))
+        imu = values.get("imu", {})
+        self.imu_port = QLineEdit(str(imu.get("port", "")))
         self.imu_port.setPlaceholderText("e.g. /dev/rfcomm0 or COM5")
         self.forward_axis = QComboBox()
         self.forward_axis.addItems(["+x", "-x", "+y", "-y", "+z", "-z"])
-        self.forward_axis.setCurrentText(str(values.get("imu_forward_axis", "+z")))
+        self.forward_axis.setCurrentText(str(imu.get("forward_axis", "+z")))
         self.headset = QCheckBox("Use the OpenXR headset (tracking and FPV)")
         self.headset.setChecked(bool(values.get("headset", True)))
         form = QFormLayout()
@@ -92,10 +93,13 @@ class DeviceDialog(QDialog):
         layout.addWidget(buttons)
 
     def values(self) -> dict[str, Any]:
+        """The changes: DeviceConfig fields, ``imu`` a table of the ImuConfig fields edited."""
         return {
             "mode": self.mode.currentData(),
-            "imu_port": self.imu_port.text().strip(),
-            "imu_forward_axis": self.forward_axis.currentText(),
+            "imu": {
+                "port": self.imu_port.text().strip(),
+                "forward_axis": self.forward_axis.currentText(),
+            },
             "headset": self.headset.isChecked(),
         }
 
@@ -105,7 +109,7 @@ class StartPage(QWidget):
     resume_requested = Signal(str)
     replay_requested = Signal(object)  # Path of a run folder
     root_change_requested = Signal(object)  # Path
-    devices_change_requested = Signal(object)  # dict of DeviceConfig fields
+    devices_change_requested = Signal(object)  # DeviceDialog.values()
     transmitter_setup_requested = Signal()
 
     def __init__(

@@ -73,4 +73,16 @@ def serial_port(text: str) -> str:
         raise argparse.ArgumentTypeError(str(exc).removeprefix("port: ")) from None
 
 
+def forward_axis(text: str) -> str:
+    """The IMU's axis out of the chest (``+x``, ``-x`` ... ``-z``), checked as the lab settings
+    check it (numpy is imported only when such an option is given)."""
+    from devices.model.orientation import parse_axis
+
+    try:
+        parse_axis(text)
+    except ConfigError as exc:
+        raise argparse.ArgumentTypeError(exc.message) from None
+    return text.strip().lower()
+
+
 positive_seconds = number(0, 86_400, lo_open=True)  # a duration: more than 0, at most a day

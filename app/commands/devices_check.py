@@ -15,7 +15,7 @@ import json
 import logging
 from pathlib import Path
 
-from app.commands.argtypes import number
+from app.commands.argtypes import number, serial_port
 
 log = logging.getLogger(__name__)
 
@@ -31,7 +31,9 @@ def register(dsub: argparse._SubParsersAction) -> None:
         help="check the hardware (default) or the simulated twins",
     )
     p.add_argument("--settings", type=Path, help="lab settings file (devices.imu.port ...)")
-    p.add_argument("--imu-port", help="the LPMS-B2's serial port (overrides the settings)")
+    p.add_argument(
+        "--imu-port", type=serial_port, help="the LPMS-B2's serial port (overrides the settings)"
+    )
     p.add_argument(
         "--seconds", type=number(0.5, 60.0), default=3.0, help="how long to watch (default 3)"
     )
@@ -49,8 +51,8 @@ def run_check_command(args: argparse.Namespace) -> int:
 
     lab = load_or_default(args.settings)
     headset = lab.devices.headset.enabled and not args.no_headset
-    flags = {"headset": headset} | ({"imu_port": args.imu_port} if args.imu_port else {})
-    config = lab.device_config(args.mode, **flags)
+    imu = lab.devices.imu.replace(port=args.imu_port) if args.imu_port else lab.devices.imu
+    config = lab.device_config(args.mode, imu=imu, headset=headset)
     rig = DeviceRig(config)
     try:
         rig.start()

@@ -1,9 +1,13 @@
 """``swarm-study devices imu``: live readings from an LPMS-B2.
 
-``swarm-study devices imu --port PORT [--sensor-id N|auto] [--rate HZ] [--int16
-[--int16-divisor auto|1000|10000]] [--seconds N] [--json]`` connects to the sensor and prints one
-line per sample: time, sagittal and lateral inclination in degrees, relative to the orientation
-of the first sample (sit upright when it starts).
+``swarm-study devices imu [--port PORT] [--settings FILE] [--sensor-id N|auto] [--rate HZ]
+[--forward-axis AXIS] [--int16 [--int16-divisor auto|1000|10000]] [--seconds N] [--json]``
+connects to the sensor and prints one line per sample: time, sagittal and lateral inclination in
+degrees, relative to the orientation of the first sample (sit upright when it starts).
+
+* The sensor's settings are the lab settings' ``[devices.imu]`` (the defaults without a file:
+  :class:`~devices.imu.config.ImuConfig`, which the console's rig uses too); ``--port``,
+  ``--sensor-id``, ``--rate`` and ``--forward-axis`` replace its values, checked as the file's.
 
 * ``--sensor-id auto`` (the default) discovers the sensor's id on connect (the driver addresses id
   0, then id 1, and takes the id of the reply); a number addresses that id only, for a sensor that
@@ -27,33 +31,27 @@ import sys
 import time
 from pathlib import Path
 
-from app.commands.argtypes import serial_port
+from app.commands.argtypes import forward_axis, serial_port
 from app.commands.devices_live import RETRY_S, Watch, add_reconnect_option, say, until
 from core.errors import ConfigError
 from devices.common.base import DeviceError, DeviceUnavailable
 from devices.imu import lpbus
+from devices.imu.config import SENSOR_ID_AUTO, SENSOR_ID_MAX, ImuConfig, SensorId, check_sensor_id
 from devices.imu.lpms import LpmsB2
 from devices.model.orientation import TorsoInclination, sample_rotation
 
-SENSOR_ID_MAX = 0xFFFF  # the LPBUS id field is 16 bits
 
-
-def sensor_id(text: str) -> int | None:
-    """``auto`` -> None (discover), else an id in [0, 65535]."""
+def sensor_id(text: str) -> SensorId:
+    """``auto`` (any case: discovered on connect), else an id in [0, 65535]."""
     t = text.strip().lower()
-    if t == "auto":
-        return None
+    if t == SENSOR_ID_AUTO:
+        return SENSOR_ID_AUTO
     try:
-        v = int(t, 10)
-    except ValueError:
+        return check_sensor_id(int(t, 10))
+    except (ValueError, ConfigError):
         raise argparse.ArgumentTypeError(
-            f"must be 'auto' or a sensor id in [0, {SENSOR_ID_MAX}], got {text!r}"
+            f"must be {SENSOR_ID_AUTO!r} or a sensor id in [0, {SENSOR_ID_MAX}], got {text!r}"
         ) from None
-    if not 0 <= v <= SENSOR_ID_MAX:
-        raise argparse.ArgumentTypeError(
-            f"must be 'auto' or a sensor id in [0, {SENSOR_ID_MAX}], got {text!r}"
-        )
-    return v
 
 
 def int16_divisor(text: str) -> int | None:
@@ -92,7 +90,7 @@ def register(dsub: argparse._SubParsersAction) -> None:
         type=sensor_id,
         default=argparse.SUPPRESS,
         metavar="N|auto",
-        help="the sensor's LPBUS id (default auto: discovered on connect)",
+        help="the sensor's LPBUS id (default: the settings' or auto, discovered on connect)",
     )
     rates = ", ".join(str(r) for r in lpbus.STREAM_RATES_HZ)
     imu.add_argument(
@@ -101,7 +99,7 @@ def register(dsub: argparse._SubParsersAction) -> None:
         choices=lpbus.STREAM_RATES_HZ,
         default=None,
         metavar="HZ",
-        help=f"stream frequency in Hz, one of {rates} (default 100)",
+        help=f"stream frequency in Hz, one of {rates} (default: the settings' or 100)",
     )
     imu.add_argument("--int16", action="store_true", help="use the sensor's 16-bit data mode")
     imu.add_argument(
@@ -112,7 +110,12 @@ def register(dsub: argparse._SubParsersAction) -> None:
         help="int16 quaternion/Euler divisor (default auto: from the firmware version)",
     )
     imu.add_argument(
-        "--forward-axis", default=None, help="sensor axis out of the chest (default +z)"
+        "--forward-axis",
+        type=forward_axis,
+        default=None,
+        metavar="AXIS",
+        help="sensor axis out of the chest: +x, -x, +y, -y, +z or -z (default: the settings' "
+        "or +z)",
     )
     add_reconnect_option(imu)
     imu.set_defaults(func=run_imu)
@@ -121,7 +124,7 @@ def register(dsub: argparse._SubParsersAction) -> None:
 def describe_link(dev: LpmsB2) -> str:
     """One line on what the connect learnt: id (and how), firmware, data mode, rate."""
     info = dev.link_info()
-    how = "discovered" if dev.sensor_id is None else "configured"
+    how = "discovered" if dev.sensor_id == SENSOR_ID_AUTO else "configured"
     fw = info["firmware"] or "unknown"
     mode = f"int16 / {info['int16_divisor']}" if dev.int16 else "float32"
     rate = f"{dev.stream_hz} Hz"
@@ -130,31 +133,32 @@ def describe_link(dev: LpmsB2) -> str:
     return f"sensor id {info['sensor_id']} ({how}), firmware {fw}, {mode}, {rate}"
 
 
-def _resolve(args: argparse.Namespace) -> None:
-    """Fill the options not given from the lab settings' ``[devices.imu]`` (or the defaults)."""
+def resolve(args: argparse.Namespace) -> ImuConfig:
+    """The sensor's settings: the lab settings' ``[devices.imu]`` (or the defaults), the options
+    given on the command line replacing theirs."""
     from study.labsettings import load_or_default
 
     imu = load_or_default(args.settings).devices.imu
-    if args.port is None:
-        if not imu.port:
-            raise ConfigError("--port", "no port given and none in the settings' devices.imu.port")
-        args.port = imu.port
-    if not hasattr(args, "sensor_id"):
-        args.sensor_id = None if imu.sensor_id == "auto" else imu.sensor_id
-    if args.rate is None:
-        args.rate = imu.stream_hz
-    if args.forward_axis is None:
-        args.forward_axis = imu.forward_axis
+    given = {
+        "port": args.port,
+        "sensor_id": getattr(args, "sensor_id", None),  # SUPPRESSed when not given
+        "stream_hz": args.rate,
+        "forward_axis": args.forward_axis,
+    }
+    imu = imu.replace(**{k: v for k, v in given.items() if v is not None})
+    if not imu.port:
+        raise ConfigError("--port", "no port given and none in the settings' devices.imu.port")
+    return imu
 
 
 def run_imu(args: argparse.Namespace) -> int:
-    _resolve(args)
+    imu = resolve(args)
     dev = LpmsB2(
-        args.port,
-        sensor_id=args.sensor_id,
+        imu.port,
+        sensor_id=imu.sensor_id,
         int16=args.int16,
         int16_divisor=args.int16_divisor,
-        stream_hz=args.rate,
+        stream_hz=imu.stream_hz,
         reconnect_interval_s=RETRY_S,
     )
     watch = Watch("imu", args.reconnect_s)
@@ -164,7 +168,7 @@ def run_imu(args: argparse.Namespace) -> int:
         try:
             dev.connect()  # the first connect must succeed: a wrong port is an error at once
         except OSError as exc:
-            raise DeviceUnavailable(f"LPMS-B2 {args.port}: {exc}") from exc
+            raise DeviceUnavailable(f"LPMS-B2 {imu.port}: {exc}") from exc
         end = until(args.seconds)  # N s of readings: the connect's handshake is not counted
         say("imu", describe_link(dev))
         link_drops = reconnects = 0
@@ -172,7 +176,7 @@ def run_imu(args: argparse.Namespace) -> int:
             for s in dev.step():
                 rot = sample_rotation(s)  # the driver delivers usable orientations only
                 if incl is None:
-                    incl = TorsoInclination(rot, args.forward_axis)
+                    incl = TorsoInclination(rot, imu.forward_axis)
                 theta, phi = incl(rot)
                 t = s.t - t0
                 if args.json:
@@ -196,9 +200,9 @@ def run_imu(args: argparse.Namespace) -> int:
             if watch.gone():
                 why = dev.last_connect_error or st.last_link_error
                 raise DeviceError(
-                    f"LPMS-B2 {args.port} is gone: no link for {args.reconnect_s:g} s ({why})"
+                    f"LPMS-B2 {imu.port} is gone: no link for {args.reconnect_s:g} s ({why})"
                 )
     finally:  # also after Ctrl-C, the way a reading without --seconds ends
         dev.close()
-        print(f"LPMS-B2 {args.port}: {json.dumps(dev.stats.as_dict())}", file=sys.stderr)
+        print(f"LPMS-B2 {imu.port}: {json.dumps(dev.stats.as_dict())}", file=sys.stderr)
     return 0

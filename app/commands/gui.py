@@ -18,6 +18,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from app.commands.argtypes import forward_axis, serial_port
+
 log = logging.getLogger(__name__)
 
 
@@ -41,8 +43,16 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--root", type=Path, help="results root (default: the settings' or participants/)"
     )
-    p.add_argument("--imu-port", help="LPMS-B2 serial port (hardware; overrides the settings)")
-    p.add_argument("--imu-axis", help="IMU axis out of the chest (default: the settings' or +z)")
+    p.add_argument(
+        "--imu-port",
+        type=serial_port,
+        help="LPMS-B2 serial port (hardware; overrides the settings)",
+    )
+    p.add_argument(
+        "--imu-axis",
+        type=forward_axis,
+        help="IMU axis out of the chest (default: the settings' or +z)",
+    )
     p.add_argument("--no-headset", action="store_true", help="do not use the OpenXR headset")
     p.add_argument("--no-mirror", action="store_true", help="no desktop FPV mirror window")
     p.add_argument("--consent", type=Path, help="consent text file (default: newest shipped)")
@@ -113,14 +123,12 @@ def run(args: argparse.Namespace) -> int:
     from study.labsettings import load_or_default
 
     lab = load_or_default(args.settings)
-    flags: dict[str, Any] = {}
-    if args.imu_port is not None:
-        flags["imu_port"] = args.imu_port
-    if args.imu_axis is not None:
-        flags["imu_forward_axis"] = args.imu_axis
+    imu_flags = {"port": args.imu_port, "forward_axis": args.imu_axis}
+    imu = lab.devices.imu.replace(**{k: v for k, v in imu_flags.items() if v is not None})
+    flags: dict[str, Any] = {"imu": imu}
     if args.no_headset:
         flags["headset"] = False
-    mode = choose_mode(args, flags.get("imu_port", lab.devices.imu.port))
+    mode = choose_mode(args, imu.port)
     if args.fast and mode != "synthetic":
         print("swarm-study gui: --fast needs --synthetic", file=sys.stderr)
         return 2

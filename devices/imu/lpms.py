@@ -13,7 +13,7 @@ connect sequence, each step waiting for the sensor's reply with a time-out:
 6. ``GET_CONFIG`` -> the configuration word, whose output bits fix the payload layout
 7. ``GOTO_STREAM_MODE`` -> ACK
 
-The sensor id. With ``sensor_id=None`` (the default) the driver discovers it: the first
+The sensor id. With ``sensor_id="auto"`` (the default) the driver discovers it: the first
 ``GOTO_COMMAND_MODE`` goes to id 0, as OpenZen addresses every command to a legacy sensor
 (``src/communication/ConnectionNegotiator.cpp``, repository witted-research/openzen), a retry to
 id 1 (LpSensor's starting ``imuId``, ``LpSensor/LpmsIoInterface.cpp``, repository
@@ -50,6 +50,7 @@ from devices.common.base import DeviceError, DeviceUnavailable, ImuSample, Proto
 from devices.common.drops import Drops, all_finite, quaternion_problem
 from devices.common.sources import Latest, ReaderThread
 from devices.imu import lpbus
+from devices.imu.config import SENSOR_ID_AUTO, SensorId, check_sensor_id, check_stream_hz
 from devices.imu.lpbus import Command
 
 log = logging.getLogger(__name__)
@@ -129,7 +130,7 @@ class LpmsB2(ReaderThread):
         self,
         port: str | SerialLike,
         *,
-        sensor_id: int | None = None,
+        sensor_id: SensorId = SENSOR_ID_AUTO,
         stream_hz: int = 100,
         int16: bool = False,
         int16_divisor: int | None = None,
@@ -144,21 +145,8 @@ class LpmsB2(ReaderThread):
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
         super().__init__("lpms-b2")
-        if isinstance(stream_hz, bool) or stream_hz not in lpbus.STREAM_RATES_HZ:
-            rates = ", ".join(str(r) for r in lpbus.STREAM_RATES_HZ)
-            raise ConfigError(
-                "imu.stream_hz",
-                f"must be one of {rates} Hz (the sensor's rates), got {stream_hz!r}",
-            )
-        if sensor_id is not None and (
-            isinstance(sensor_id, bool)
-            or not isinstance(sensor_id, int)
-            or not 0 <= sensor_id <= 0xFFFF
-        ):
-            raise ConfigError(
-                "imu.sensor_id",
-                f"must be None (discover) or an id in [0, 65535], got {sensor_id!r}",
-            )
+        check_stream_hz(stream_hz)
+        check_sensor_id(sensor_id)
         if int16_divisor not in INT16_DIVISORS:
             raise ConfigError(
                 "imu.int16_divisor",
@@ -180,8 +168,8 @@ class LpmsB2(ReaderThread):
                 raise ConfigError(fname, f"must be > 0, got {value!r}")
         if retries < 0:
             raise ConfigError("imu.retries", "must be >= 0")
-        self.sensor_id = sensor_id  # as configured: None discovers it on every connect
-        self.active_id: int | None = sensor_id  # the id addressed and accepted now
+        self.sensor_id = sensor_id  # as configured: "auto" discovers it on every connect
+        self.active_id = self._configured_id()  # the id addressed and accepted now (None: unknown)
         self.stream_hz = stream_hz
         self.nominal_hz = float(stream_hz)  # the rate the run loop's quality block expects
         self.int16 = int16
@@ -263,11 +251,15 @@ class LpmsB2(ReaderThread):
         """The divisor of int16 quaternion and Euler values in use (10000 or 1000)."""
         return 10000.0 if self.precise_int16 else 1000.0
 
+    def _configured_id(self) -> int | None:
+        """The id to address before any reply: the configured one, None while discovering."""
+        return None if self.sensor_id == SENSOR_ID_AUTO else self.sensor_id
+
     def link_info(self) -> dict[str, int | str | None]:
         """What the last connect learnt, for the console and a run's metadata."""
         return {
             "sensor_id": self.active_id,
-            "sensor_id_configured": "auto" if self.sensor_id is None else self.sensor_id,
+            "sensor_id_configured": self.sensor_id,
             "firmware": None if self.firmware is None else str(self.firmware),
             "data_mode": "int16" if self.int16 else "float32",
             "int16_divisor": int(self.int16_scale) if self.int16 else None,
@@ -383,7 +375,7 @@ class LpmsB2(ReaderThread):
         if reset is not None:
             reset()
         self.decoder.reset()
-        self.active_id = self.sensor_id  # rediscovered on every connect: the sensor may differ
+        self.active_id = self._configured_id()  # rediscovered on every connect: it may differ
         mask = self.outputs | (lpbus.BIT_INT16 if self.int16 else 0)
         mode = lpbus.DataMode.INT16 if self.int16 else lpbus.DataMode.FLOAT32
         self.command(Command.GOTO_COMMAND_MODE)

@@ -22,7 +22,7 @@ MOTION = ScriptedMotion([(0.0, 0.0, 0.0), (100.0, 1000.0 / 12, 0.0)], loop=False
 
 
 def test_option_parsers() -> None:
-    assert sensor_id("auto") is None and sensor_id(" AUTO ") is None
+    assert sensor_id("auto") == "auto" and sensor_id(" AUTO ") == "auto"
     assert sensor_id("7") == 7 and sensor_id("0") == 0 and sensor_id("65535") == 65535
     for bad in ("-1", "65536", "seven", "1.0", ""):
         with pytest.raises(argparse.ArgumentTypeError, match="'auto' or a sensor id"):
@@ -40,6 +40,7 @@ def test_option_parsers() -> None:
         (["--rate", "800"], "argument --rate: invalid choice: 800"),
         (["--sensor-id", "x"], "argument --sensor-id: must be 'auto' or a sensor id"),
         (["--int16-divisor", "1"], "argument --int16-divisor: must be auto, 1000 or 10000"),
+        (["--forward-axis", "up"], "argument --forward-axis: expected one of +x, -x, +y"),
     ],
 )
 def test_a_value_the_sensor_cannot_take_is_a_usage_error(
@@ -114,3 +115,21 @@ def test_no_port_anywhere_is_one_error_line(capsys: pytest.CaptureFixture[str]) 
     assert "--port: no port given and none in the settings' devices.imu.port" in (
         capsys.readouterr().err
     )
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["gui", "--imu-port", "rfcomm0"], "argument --imu-port: 'rfcomm0' is not a serial port"),
+        (["gui", "--imu-axis", "up"], "argument --imu-axis: expected one of +x, -x, +y"),
+        (["devices", "check", "--imu-port", "COM0"], "argument --imu-port: 'COM0' is not a"),
+    ],
+)
+def test_the_consoles_imu_options_are_checked_as_the_settings_are(
+    argv: list[str], message: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert message in err and "Traceback" not in err

@@ -195,10 +195,10 @@ def id7_sequence(first: list[tuple[bytes, bytes]]) -> list[tuple[bytes, bytes]]:
 def test_discovery_takes_the_id_of_the_first_reply() -> None:
     clock = FakeClock()
     port = ScriptedPort(id7_sequence([(GOTO_COMMAND_ID0, ACK_ID7)]), clock)
-    dev = driver(port, clock, sensor_id=None)
+    dev = driver(port, clock, sensor_id="auto")
     dev.connect()
     port.assert_consumed()
-    assert dev.active_id == 7 and dev.sensor_id is None
+    assert dev.active_id == 7 and dev.sensor_id == "auto"
     assert dev.link_info()["sensor_id"] == 7 and dev.link_info()["sensor_id_configured"] == "auto"
     port.feed(
         sample_frame(4, (1, 0, 0, 0)) + encode_frame(9, sample_frame(4, (1, 0, 0, 0))[7:-4], 7)
@@ -211,7 +211,7 @@ def test_discovery_retries_with_id_1_when_id_0_gets_no_answer() -> None:
     clock = FakeClock()
     first = [(GOTO_COMMAND_ID0, b""), (GOTO_COMMAND, ACK_ID7)]
     port = ScriptedPort(id7_sequence(first), clock)
-    dev = driver(port, clock, sensor_id=None, ack_timeout_s=0.2)
+    dev = driver(port, clock, sensor_id="auto", ack_timeout_s=0.2)
     dev.connect()
     port.assert_consumed()
     assert dev.active_id == 7
@@ -222,7 +222,7 @@ def test_discovery_that_finds_nothing_says_how_to_set_the_id() -> None:
     seq = [(GOTO_COMMAND_ID0, b""), (GOTO_COMMAND, b""), (GOTO_COMMAND_ID0, b"")]
     port = ScriptedPort(seq, clock)
     with pytest.raises(ProtocolError, match=r"3 attempts\); sent to id 0 and 1: .*--sensor-id"):
-        driver(port, clock, sensor_id=None, ack_timeout_s=0.1).connect()
+        driver(port, clock, sensor_id="auto", ack_timeout_s=0.1).connect()
     port.assert_consumed()
 
 

@@ -12,6 +12,7 @@ from typing import NoReturn
 import pytest
 
 from core.kinds import INTERFACES, Interface
+from devices.imu.config import ImuConfig
 from devices.rig import DEVICE_KINDS, DeviceConfig, DeviceRig
 
 
@@ -42,7 +43,9 @@ def test_twin_labels_follow_the_table(mode: str, body: str, transmitter: str) ->
 
 
 def test_a_body_device_missing_sends_the_whole_body_block_to_the_twins() -> None:
-    rig = DeviceRig(DeviceConfig(mode="hardware", imu_port="/dev/does-not-exist", headset=False))
+    rig = DeviceRig(
+        DeviceConfig(mode="hardware", imu=ImuConfig(port="/dev/does-not-exist"), headset=False)
+    )
     try:
         labels = {s.key: s.label for s in rig.status()}
         assert labels["imu"] == "IMU (simulated)" and labels["hands"] == "Controllers (simulated)"

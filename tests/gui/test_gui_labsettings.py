@@ -16,6 +16,7 @@ from app.session import ConsoleSettings
 from devices.rig import DeviceConfig
 from study.labsettings import LabSettings, load
 from widgets.labsettings import LabSettingsDialog
+from widgets.start import DeviceDialog
 
 pytestmark = pytest.mark.gui
 
@@ -83,7 +84,7 @@ def test_saved_settings_apply_to_the_console_and_are_recorded(make_console, tmp_
     _edit(dialog, "body_mapping.deadzone_torso_deg").setText("6.0")
     assert dialog.save_to(tmp_path / "lab.toml")
     dialog.close()
-    assert window.rig.config.imu_port == "/dev/rfcomm1" and window.rig.config.mode == "simulated"
+    assert window.rig.config.imu.port == "/dev/rfcomm1" and window.rig.config.mode == "simulated"
     assert window.settings.body_mapping.deadzone_torso_deg == 6.0
     assert window.rig.body_mapping.deadzone_torso_deg == 6.0
     ScriptedSession(window).register("P01")
@@ -99,8 +100,10 @@ def test_gui_command_reads_the_settings_file(tmp_path, monkeypatch) -> None:
     lab = load(args.settings)
     settings = ConsoleSettings.from_lab(lab)
     assert settings.root == tmp_path / "data" and settings.sim.focal_hold == 0.75
-    assert lab.device_config("simulated").imu_port == "COM5"
-    assert lab.device_config("hardware", imu_port="COM9").imu_port == "COM9"  # the flag wins
+    assert lab.device_config("simulated").imu == lab.devices.imu  # the same ImuConfig
+    assert lab.device_config("simulated").imu.port == "COM5"
+    flag = lab.devices.imu.replace(port="COM9")
+    assert lab.device_config("hardware", imu=flag).imu.port == "COM9"  # the flag wins
     monkeypatch.setattr(gui, "hardware_found", lambda port: port == "COM5")
     assert gui.choose_mode(build_parser().parse_args(["gui"]), "COM5") == "hardware"
 
@@ -126,3 +129,35 @@ def test_the_questionnaire_language_comes_from_the_settings(make_console, tmp_pa
     path.write_text('[questionnaires]\nlanguage = "fr"\n', encoding="utf-8")
     with pytest.raises(ConfigError, match="tlx_fr_v"):
         ConsoleSettings.from_lab(load(path))
+
+
+def test_the_device_dialog_changes_the_imu_port_and_axis_and_keeps_its_id_and_rate(
+    make_console, tmp_path
+) -> None:
+    lab = load(_lab(tmp_path))
+    window = make_console(
+        tmp_path / "data", devices=lab.device_config("simulated"), lab=lab, sim=lab.sim
+    )
+    page = window.start_page
+    dialog = DeviceDialog(page.device_modes, page.device_values, window)
+    assert dialog.imu_port.text() == "COM5" and dialog.forward_axis.currentText() == "+z"
+    dialog.imu_port.setText("/dev/rfcomm2")
+    dialog.forward_axis.setCurrentText("-x")
+    page.devices_change_requested.emit(dialog.values())
+    imu = window.rig.config.imu
+    assert (imu.port, imu.forward_axis, imu.sensor_id, imu.stream_hz) == (
+        "/dev/rfcomm2",
+        "-x",
+        3,
+        200,
+    )
+    assert window.rig.config.mode == "simulated"
+    assert page.device_values["imu"]["port"] == "/dev/rfcomm2"  # the next dialog shows it
+    rig = window.rig
+    dialog.imu_port.setText("rfcomm2")  # not a serial port name: nothing changes, it is named
+    page.devices_change_requested.emit(dialog.values())
+    assert window.rig is rig and window.rig.config.imu.port == "/dev/rfcomm2"
+    assert "imu.port" in page.table_error.text() and "not a serial port name" in (
+        page.table_error.text()
+    )
+    dialog.close()

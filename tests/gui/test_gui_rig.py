@@ -15,6 +15,7 @@ from core.errors import ConfigError
 from devices.body.calibration import POSES, Calibration, CalibrationError
 from devices.common.base import DeviceUnavailable, HeadSample
 from devices.common.history import SampleHistory
+from devices.imu.config import ImuConfig
 from devices.rig import DeviceConfig, DeviceRig
 from devices.twins.pilots import PosePilot
 from sim.course import load_course
@@ -28,17 +29,23 @@ from study.running.runjob import RunJob, participant_ranges
 def test_device_config_is_validated_naming_the_field() -> None:
     with pytest.raises(ConfigError, match=r"devices\.mode"):
         DeviceConfig(mode="wizard")
-    with pytest.raises(ConfigError, match=r"devices\.imu_forward_axis"):
-        DeviceConfig(imu_forward_axis="+w")
+    with pytest.raises(ConfigError, match=r"^imu\.forward_axis"):
+        DeviceConfig(imu=ImuConfig(forward_axis="+w"))
+    with pytest.raises(ConfigError, match=r"^devices\.imu\.forward_axis"):
+        DeviceConfig.from_dict({"imu": {"forward_axis": "+w"}})
     with pytest.raises(ConfigError, match=r"devices\.free_running"):
         DeviceConfig(mode="simulated", free_running=True)
     with pytest.raises(ConfigError, match=r"devices\.time_scale"):
         DeviceConfig(mode="synthetic", time_scale=3.0)
-    with pytest.raises(ConfigError, match=r"devices\.imu_stream_hz"):
-        DeviceConfig(imu_stream_hz=1000)
+    with pytest.raises(ConfigError, match=r"^devices\.imu\.stream_hz: must be one of 5, 10"):
+        DeviceConfig.from_dict({"imu": {"stream_hz": 1000}})
+    with pytest.raises(ConfigError, match=r"^devices\.imu\.port: .* is not a serial port name"):
+        DeviceConfig.from_dict({"imu": {"port": "rfcomm0"}})
     with pytest.raises(ConfigError, match=r"devices\.bogus"):
         DeviceConfig.from_dict({"bogus": 1})
     cfg = DeviceConfig(mode="synthetic", free_running=True, time_scale=4.0)
+    assert DeviceConfig.from_dict(cfg.to_dict()) == cfg
+    cfg = DeviceConfig(mode="hardware", imu=ImuConfig(port="COM5", sensor_id=7, stream_hz=200))
     assert DeviceConfig.from_dict(cfg.to_dict()) == cfg
 
 
@@ -110,7 +117,7 @@ def test_hardware_mode_falls_back_to_simulated_twins_with_notes() -> None:
         raise DeviceUnavailable("no OpenXR runtime (test)")
 
     rig = DeviceRig(
-        DeviceConfig(mode="hardware", imu_port="/dev/does-not-exist"),
+        DeviceConfig(mode="hardware", imu=ImuConfig(port="/dev/does-not-exist")),
         headset_factory=no_headset,
     )
     try:
@@ -227,8 +234,8 @@ def test_hardware_headset_follows_the_course_of_each_run(tmp_path) -> None:
         opened.append(_FakeHeadset(course))
         return opened[-1]
 
-    port = tmp_path / "no-such-port"
-    rig = DeviceRig(DeviceConfig(mode="hardware", imu_port=str(port)), headset_factory=factory)
+    imu = ImuConfig(port="/dev/swarm-study-no-such-port")
+    rig = DeviceRig(DeviceConfig(mode="hardware", imu=imu), headset_factory=factory)
     try:
         assert [h.course.id for h in opened] == ["practice"]
         labels = {s.key: s.label for s in rig.status()}

@@ -19,6 +19,7 @@ from PySide6.QtWidgets import QApplication
 from app import main_window
 from app.scripted import ScriptedSession, pump, wait_until
 from devices.common.base import ImuSample
+from devices.imu.config import ImuConfig
 from devices.rig import DeviceConfig, DeviceRig
 from sim.logger import read_meta
 from study.running.runloop import RunLoop
@@ -322,7 +323,7 @@ def test_hardware_body_input_without_every_device_blocks_start(tmp_path) -> None
     from tests.gui.test_gui_rig import _FakeHeadset
 
     rig = DeviceRig(
-        DeviceConfig(mode="hardware", imu_port=str(tmp_path / "no-such-port")),
+        DeviceConfig(mode="hardware", imu=ImuConfig(port="/dev/swarm-study-no-such-port")),
         headset_factory=_FakeHeadset,
     )
     try:

@@ -74,6 +74,54 @@ def test_round_trip_is_identical(tmp_path: Path) -> None:
     assert second.results_path() == tmp_path / "data"
 
 
+# The devices tables as the console's settings page and the transmitter set-up wrote them before
+# the IMU's settings were declared once (labsettings.save of that code, verbatim).
+TODAYS_DEVICES = """results_root = "participants"
+
+[devices.imu]
+port = "{port}"
+sensor_id = {sensor_id}
+forward_axis = "-x"
+stream_hz = 200
+
+[devices.transmitter.channels]
+forward = "Y"
+lateral = "Rx"
+throttle = "Z"
+yaw = "X"
+knob = "Ry"
+invert = []
+mode = 2
+
+[devices.headset]
+enabled = true
+"""
+
+
+@pytest.mark.parametrize(
+    ("port", "sensor_id", "expected_id"),
+    [("COM5", "12", 12), ("/dev/rfcomm0", '"auto"', "auto")],
+)
+def test_a_settings_file_of_todays_format_loads_and_feeds_the_rig_unchanged(
+    tmp_path: Path, port: str, sensor_id: str, expected_id: object
+) -> None:
+    text = TODAYS_DEVICES.format(port=port, sensor_id=sensor_id)
+    lab = load(_write(tmp_path, text))
+    imu = lab.devices.imu
+    assert (imu.port, imu.sensor_id, imu.forward_axis, imu.stream_hz) == (
+        port,
+        expected_id,
+        "-x",
+        200,
+    )
+    assert imu.discovers_id == (expected_id == "auto")
+    cfg = lab.device_config("hardware")
+    assert cfg.imu is imu  # the rig gets the settings' own ImuConfig: nothing is translated
+    out = tmp_path / "again.toml"
+    save(out, lab)  # written back in the same format, the devices tables byte for byte
+    assert out.read_text(encoding="utf-8").startswith(text)
+
+
 def test_save_section_keeps_the_other_tables_and_refuses_a_bad_table(tmp_path: Path) -> None:
     p = _write(tmp_path, "[devices.imu]\nport = '/dev/rfcomm0'\n")
     reta = ChannelMap(forward="Y", lateral="Rx", throttle="Z", yaw="X")
@@ -103,7 +151,7 @@ def test_the_device_tables_become_the_rigs_config(tmp_path: Path) -> None:
         "yaw = 'Rx'\nknob = 'Ry'\n[devices.headset]\nenabled = false\n"
     )
     cfg = load(_write(tmp_path, text)).device_config("hardware")
-    assert (cfg.imu_port, cfg.imu_sensor_id, cfg.imu_stream_hz, cfg.headset) == (
+    assert (cfg.imu.port, cfg.imu.sensor_id, cfg.imu.stream_hz, cfg.headset) == (
         "COM5",
         9,
         50,
@@ -111,5 +159,6 @@ def test_the_device_tables_become_the_rigs_config(tmp_path: Path) -> None:
     )
     aetr = cfg.channel_map()
     assert (aetr.lateral, aetr.yaw) == (0, 3)  # X, Rx: the AETR order the lab set up
-    assert LabSettings().device_config("simulated").imu_sensor_id is None  # auto
-    assert cfg.replace(imu_port="COM9").imu_port == "COM9"
+    assert LabSettings().device_config("simulated").imu.sensor_id == "auto"
+    assert LabSettings().device_config("simulated").imu.discovers_id
+    assert cfg.replace(imu=cfg.imu.replace(port="COM9")).imu.port == "COM9"
