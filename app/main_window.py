@@ -386,7 +386,9 @@ class MainWindow(QMainWindow):
         """The page of the step on screen (also when it is in the participant's view)."""
         if self.participant_view.page is not None:
             return self.participant_view.page
-        return self.stack.currentWidget()
+        page = self.stack.currentWidget()
+        assert page is not None  # the stack holds the start page from the start
+        return page
 
     def leave_participant_view(self) -> None:
         """The experimenter takes the participant's page back into the console (only this
@@ -599,7 +601,7 @@ class MainWindow(QMainWindow):
         dialog.resize(760, 560)
         lab = self.settings.lab
         page = TxSetupPage(
-            self.rig.source("transmitter"), settings_path=lab.source or None, parent=dialog
+            self.rig.transmitter_source(), settings_path=lab.source or None, parent=dialog
         )
         QVBoxLayout(dialog).addWidget(page)
         page.finished.connect(lambda channels: self._transmitter_mapped(channels, dialog))

@@ -26,6 +26,7 @@ from app.scripted import ScriptedSession, pump, wait_until
 from app.session import ConsoleSettings
 from devices.common.base import TransmitterSample
 from devices.rig import DeviceConfig
+from widgets.questionnaires import FinalPage, SUSPage, TLXPage
 
 log = logging.getLogger(__name__)
 SIZE = (1400, 900)
@@ -87,14 +88,18 @@ class Shooter:
         if step_id in ("consent", "demographics"):
             self.grab(step_id)
         elif step_id == "final":
-            self.window.current_page().preference.choose("body")
-            self.window.current_page().sickness.choose("neutral")
+            final = self.window.current_page()
+            assert isinstance(final, FinalPage), type(final)
+            final.preference.choose("body")
+            final.sickness.choose("neutral")
             self.grab("final")
         elif step_id.endswith(".sus") and "sus" not in [p.stem for p in self.taken]:
+            assert isinstance(page, SUSPage), type(page)
             page.answer(0, 4)
             page.answer(1, 2)
             self.grab("sus")
         elif step_id.endswith(".tlx") and "tlx_ratings" not in [p.stem for p in self.taken]:
+            assert isinstance(page, TLXPage), type(page)
             for key, v in zip(page.scales, (55, 80, 40, 25, 65, 30), strict=True):
                 page.scales[key].set_value(v)
             self.grab("tlx_ratings")
@@ -113,6 +118,7 @@ class Shooter:
             if step.recorded and "run_monitor" not in taken:
                 self.grab("run_monitor")
                 runs = self.window.session.runs
+                assert runs is not None and runs.job is not None  # the middle of a run
                 host = self.window.mirror
                 host.enabled = True  # the FPV mirror for this run only (GL on the GUI thread)
                 host.show(runs.job.course, runs.fpv_frame)

@@ -63,6 +63,11 @@ def pump(seconds: float) -> None:
         time.sleep(0.002)
 
 
+def _captured(page: CalibrationWizard, pose: str) -> Callable[[], bool]:
+    """Whether the wizard holds a capture of ``pose`` (a condition for :func:`wait_until`)."""
+    return lambda: pose in page.calibration.captures
+
+
 def _elapsed(ctrl: Any) -> float:
     job = ctrl.job
     snap = job.snapshot() if job is not None else None
@@ -164,45 +169,42 @@ class ScriptedSession:
         if self.on_event is not None:
             self.on_event(name, page)
 
-    def consent(self, page: ConsentPage) -> None:
+    def consent(self, page: QWidget) -> None:
         assert isinstance(page, ConsentPage), type(page)
         page.check.setChecked(True)
         page.initials.setText("EX")
         page.accept_button.click()
 
-    def demographics(self, page: DemographicsPage) -> None:
+    def demographics(self, page: QWidget) -> None:
         assert isinstance(page, DemographicsPage), type(page)
         answers = {c.key: str(self.rng.choice(c.options)) for c in DEMOGRAPHIC_CHOICES}
         page.fill(int(self.rng.integers(19, 36)), answers)
         page.submit_button.click()
 
-    def calibration(self, page: CalibrationWizard) -> None:
+    def calibration(self, page: QWidget) -> None:
         assert isinstance(page, CalibrationWizard), type(page)
         while page.calibration.missing:
             pose = page.current_pose or page.calibration.missing[0]
             page.show_pose(pose)
             self._event(f"pose:{pose}", page)
             page.pages[pose].capture_button.click()
-            wait_until(
-                lambda pose=pose: pose in page.calibration.captures,
-                self.capture_timeout_s,
-                f"a steady capture of {pose}",
-            )
+            wait_until(_captured(page, pose), self.capture_timeout_s, f"a steady capture of {pose}")
         wait_until(lambda: page.current_pose == "", 5, "the calibration summary")
         wait_until(lambda: page.summary.save_button.isEnabled(), 5, "a valid calibration")
         self._event("calibration-summary", page)
         page.summary.save_button.click()
 
-    def run(self, page: RunPage, *, free: bool, abort_reason: str | None = None) -> None:
+    def run(self, page: QWidget, *, free: bool, abort_reason: str | None = None) -> None:
         """Fly the run on ``page``; an invalid run is repeated (the console's default) and the
         last of ``max_invalid`` invalid attempts is kept as recorded with a reason."""
+        assert isinstance(page, RunPage), type(page)
         for attempt in range(1, self.max_invalid + 1):
             self._fly(page, free=free, abort_reason=abort_reason)
             if abort_reason is not None or page.continue_button.isVisible():
                 break
             if attempt == self.max_invalid and page.keep_button.isVisible():
                 saved = runpage.ask_keep_reason
-                runpage.ask_keep_reason = lambda _parent, _why: "scripted: kept after repeats"
+                runpage.ask_keep_reason = lambda parent, why_invalid: "scripted: kept after repeats"
                 try:
                     page.keep_button.click()
                 finally:
@@ -240,7 +242,7 @@ class ScriptedSession:
                     lambda: page.abort_button.isEnabled() or page.state == ENDED, 10, "Abort"
                 )
                 saved = runpage.ask_abort_reason
-                runpage.ask_abort_reason = lambda _parent: abort_reason
+                runpage.ask_abort_reason = lambda parent: abort_reason
                 try:
                     page.abort_button.click()
                 finally:
@@ -259,7 +261,7 @@ class ScriptedSession:
         wait_until(lambda: page.state == ENDED, self.run_timeout_s, "the run to end")
         self._event("run-end", page)
 
-    def tlx(self, page: TLXPage) -> None:
+    def tlx(self, page: QWidget) -> None:
         assert isinstance(page, TLXPage), type(page)
         for scale in page.scales.values():
             scale.set_value(int(self.rng.choice(TLX_MARKS)))
@@ -269,13 +271,13 @@ class ScriptedSession:
         self._event("tlx-pairs", page)
         page.submit_button.click()
 
-    def sus(self, page: SUSPage) -> None:
+    def sus(self, page: QWidget) -> None:
         assert isinstance(page, SUSPage), type(page)
         for i in range(len(page.items)):
             page.answer(i, int(self.rng.integers(1, 6)))
         page.submit_button.click()
 
-    def final(self, page: FinalPage) -> None:
+    def final(self, page: QWidget) -> None:
         assert isinstance(page, FinalPage), type(page)
         page.preference.choose(str(self.rng.choice(FINAL_OPTIONS)))
         page.sickness.choose(str(self.rng.choice(FINAL_OPTIONS)))

@@ -378,7 +378,8 @@ class RunController(QObject):
         self.model = model
         self.mirror = mirror
         self.job: RunJob | None = None
-        self.thread: RunThread | None = None
+        # Not ``thread``: an attribute of that name would hide QObject.thread().
+        self.run_thread: RunThread | None = None
         self.last_result: RunResult | None = None
         self.last_completed = False
         self._last_snapshot: Any = None
@@ -423,7 +424,7 @@ class RunController(QObject):
 
     @property
     def running(self) -> bool:
-        return self.thread is not None
+        return self.run_thread is not None
 
     def release(self) -> None:
         """The step's page is being replaced: stop the timers and let go of the run (its loop,
@@ -432,7 +433,7 @@ class RunController(QObject):
         self.timer.stop()
         self.preview_timer.stop()
         self.preparing_timer.stop()
-        if self.thread is not None:  # never while a run goes; the session refuses that
+        if self.run_thread is not None:  # never while a run goes; the session refuses that
             log.warning("releasing the run controller of a running run; it keeps running")
             return
         self.job = None
@@ -499,6 +500,7 @@ class RunController(QObject):
         self._begin()
 
     def _begin(self) -> None:
+        assert self.step is not None  # start() and _prepared() begin only a run step's run
         try:
             job = RunJob(
                 self.participant,
@@ -518,28 +520,28 @@ class RunController(QObject):
         self.job = job
         self._last_snapshot = None
         self.page.monitor.reset_trail()
-        self.thread = RunThread(job)
-        self.thread.finished.connect(self._finished)
+        self.run_thread = RunThread(job)
+        self.run_thread.finished.connect(self._finished)
         self.page.set_state(RUNNING)
         self.page.set_timing("", False)
         self.rig.frames = self.fpv_frame
         self.model.refresh()
         self.mirror.follow_polls(True)
-        self.thread.start()
+        self.run_thread.start()
         self.timer.start(round(1000 / POLL_HZ))
         self.run_started.emit()
 
     @Slot(str)
     def stop(self, reason: str) -> None:
-        if self.thread is None:
+        if self.run_thread is None:
             return
-        self.thread.request_stop(reason)
+        self.run_thread.request_stop(reason)
         self.page.set_state(STOPPING)
 
     @Slot()
     def end_practice(self) -> None:
         """Free practice: its normal end (outcome ``ended``)."""
-        if self.thread is None or self.job is None or not self.job.free_practice:
+        if self.run_thread is None or self.job is None or not self.job.free_practice:
             return
         self.job.request_end()
         self.page.set_state(STOPPING)
@@ -622,11 +624,11 @@ class RunController(QObject):
         self.timer.stop()
         self.rig.neutral_inputs()  # a key still down now must not fly the next run
         self.mirror.follow_polls(False)
-        job, thread = self.job, self.thread
+        job, thread = self.job, self.run_thread
         assert job is not None and thread is not None
         thread.wait()
         self.poll()
-        self.thread = None
+        self.run_thread = None
         self.last_result = result
         record_error = ""
         try:
@@ -674,16 +676,16 @@ class RunController(QObject):
 
     def shutdown(self, reason: str, timeout_s: float = 15.0) -> bool:
         """Stop a running run and wait (processing events) until its end is recorded."""
-        if self.thread is None:
+        if self.run_thread is None:
             return True
         self.stop(reason)
         deadline = time.monotonic() + timeout_s
-        while self.thread is not None and time.monotonic() < deadline:
+        while self.run_thread is not None and time.monotonic() < deadline:
             QCoreApplication.processEvents(QEventLoop.ProcessEventsFlag.AllEvents, 50)
-            if self.thread is not None and not self.thread.is_running():
+            if self.run_thread is not None and not self.run_thread.is_running():
                 # The finished signal is queued; deliver it.
                 QCoreApplication.processEvents()
-        return self.thread is None
+        return self.run_thread is None
 
 
 class SessionController(QObject):
@@ -815,46 +817,46 @@ class SessionController(QObject):
 
     def _page_for(self, p: Participant, step: Step | None) -> QWidget:
         if step is None:
-            page = DonePage(p)
-            page.back_requested.connect(self.back_to_start.emit)
-            return page
+            done = DonePage(p)
+            done.back_requested.connect(self.back_to_start.emit)
+            return done
         label = INTERFACE_LABELS.get(step.interface or "", "")
         if step.kind == CONSENT:
             c = self.consent
-            page = ConsentPage(c.text, c.version, c.sha256)
+            consent = ConsentPage(c.text, c.version, c.sha256)
             initials = str(p.session.get("experimenter") or "")  # typed at registration
             if initials:
-                page.initials.setText(initials)
-            page.accepted.connect(lambda initials: self._consent(initials, True))
-            page.declined.connect(lambda initials: self._consent(initials, False))
-            return page
+                consent.initials.setText(initials)
+            consent.accepted.connect(lambda initials: self._consent(initials, True))
+            consent.declined.connect(lambda initials: self._consent(initials, False))
+            return consent
         if step.kind == DEMOGRAPHICS:
-            page = DemographicsPage(texts=self.texts())
-            page.submitted.connect(lambda r: self._submit(p.submit_demographics, r))
-            return page
+            demographics = DemographicsPage(texts=self.texts())
+            demographics.submitted.connect(lambda r: self._submit(p.submit_demographics, r))
+            return demographics
         if step.kind == CALIBRATION:
             cal = Calibration(forward_axis=self.rig.config.imu.forward_axis)
-            page = CalibrationWizard(
+            wizard = CalibrationWizard(
                 cal,
                 RigFeed(self.rig),
                 self.settings.body_mapping,
                 capture_timeout_s=self.settings.capture_timeout_s,
             )
-            page.pose_shown.connect(lambda pose: self.rig.assume_pose(pose or None))
-            page.saved.connect(lambda data: self._submit(p.submit_calibration, data))
-            return page
+            wizard.pose_shown.connect(lambda pose: self.rig.assume_pose(pose or None))
+            wizard.saved.connect(lambda data: self._submit(p.submit_calibration, data))
+            return wizard
         if step.kind == TLX:
-            page = TLXPage(label, np.random.default_rng(), texts=self.texts())
-            page.submitted.connect(lambda r: self._submit(p.submit_tlx, r))
-            return page
+            tlx = TLXPage(label, np.random.default_rng(), texts=self.texts())
+            tlx.submitted.connect(lambda r: self._submit(p.submit_tlx, r))
+            return tlx
         if step.kind == SUS:
-            page = SUSPage(label, texts=self.texts())
-            page.submitted.connect(lambda r: self._submit(p.submit_sus, r))
-            return page
+            sus = SUSPage(label, texts=self.texts())
+            sus.submitted.connect(lambda r: self._submit(p.submit_sus, r))
+            return sus
         if step.kind == FINAL:
-            page = FinalPage(texts=self.texts())
-            page.submitted.connect(lambda r: self._submit(p.submit_final, r))
-            return page
+            final = FinalPage(texts=self.texts())
+            final.submitted.connect(lambda r: self._submit(p.submit_final, r))
+            return final
         # A run step.
         assert step.course is not None and step.interface is not None and step.block is not None
         run_page = RunPage()

@@ -516,6 +516,11 @@ class DeviceRig:
         """The device (driver or twin) behind ``key``."""
         return self._devices[key].source
 
+    def transmitter_source(self) -> InputSource[TransmitterSample]:
+        """The transmitter (the Taranis or its stand-in), typed as the samples it delivers
+        (its kind in :data:`DEVICE_KINDS` says so; :meth:`source` cannot)."""
+        return cast("InputSource[TransmitterSample]", self.source("transmitter"))
+
     def label(self, key: str) -> str:
         return self._devices[key].label
 

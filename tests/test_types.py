@@ -1,7 +1,7 @@
-"""The Qt-free layers type-check clean (mypy, configured in pyproject.toml's ``[tool.mypy]``).
+"""The packages of pyproject.toml's ``[tool.mypy] files`` type-check clean.
 
 The same check ``make lint`` runs; here so that CI, which runs ``make test``, fails on a type
-error in core, sim, devices or study the way it fails on a broken layer contract.
+error in core, sim, devices, study or app the way it fails on a broken layer contract.
 """
 
 from __future__ import annotations
@@ -13,7 +13,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def test_the_qt_free_layers_type_check(tmp_path: Path) -> None:
+def test_the_typed_packages_type_check(tmp_path: Path) -> None:
     result = subprocess.run(
         [sys.executable, "-m", "mypy", "--cache-dir", str(tmp_path / "mypy-cache")],
         cwd=ROOT,

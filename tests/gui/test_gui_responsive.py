@@ -38,7 +38,7 @@ def test_the_loop_ticks_on_its_worker_while_the_gui_polls(
     tick_threads: set[int] = set()
     job.input.on_tick = lambda state: tick_threads.add(threading.get_ident())
     ends = []
-    runs.thread.finished.connect(lambda result: ends.append(result))
+    runs.run_thread.finished.connect(lambda result: ends.append(result))
     qtbot.waitUntil(lambda: job.snapshot() is not None and job.snapshot().t > 1.5, timeout=20_000)
     monkeypatch.setattr(runpage, "ask_abort_reason", lambda parent: "test over")
     qtbot.waitUntil(page.abort_button.isEnabled, timeout=5000)  # armed 1 s after it appears
