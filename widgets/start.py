@@ -34,6 +34,7 @@ from PySide6.QtWidgets import (
 )
 
 from core.errors import SwarmStudyError
+from devices.model.orientation import AXIS_NAMES
 from study.records.participants import (
     Participant,
     ParticipantListing,
@@ -74,7 +75,7 @@ class DeviceDialog(QDialog):
         self.imu_port = QLineEdit(str(imu.get("port", "")))
         self.imu_port.setPlaceholderText("e.g. /dev/rfcomm0 or COM5")
         self.forward_axis = QComboBox()
-        self.forward_axis.addItems(["+x", "-x", "+y", "-y", "+z", "-z"])
+        self.forward_axis.addItems(list(AXIS_NAMES))
         self.forward_axis.setCurrentText(str(imu.get("forward_axis", "+z")))
         self.headset = QCheckBox("Use the OpenXR headset (tracking and FPV)")
         self.headset.setChecked(bool(values.get("headset", True)))

@@ -38,7 +38,7 @@ from devices.common.base import DeviceError, DeviceUnavailable
 from devices.imu import lpbus
 from devices.imu.config import SENSOR_ID_AUTO, SENSOR_ID_MAX, ImuConfig, SensorId, check_sensor_id
 from devices.imu.lpms import LpmsB2
-from devices.model.orientation import TorsoInclination, sample_rotation
+from devices.model.orientation import AXIS_NAMES, TorsoInclination, sample_rotation
 
 
 def sensor_id(text: str) -> SensorId:
@@ -114,8 +114,8 @@ def register(dsub: argparse._SubParsersAction) -> None:
         type=forward_axis,
         default=None,
         metavar="AXIS",
-        help="sensor axis out of the chest: +x, -x, +y, -y, +z or -z (default: the settings' "
-        "or +z)",
+        help=f"sensor axis out of the chest, one of {', '.join(AXIS_NAMES)} (default: the "
+        "settings' or +z)",
     )
     add_reconnect_option(imu)
     imu.set_defaults(func=run_imu)

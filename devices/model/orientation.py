@@ -20,6 +20,7 @@ from devices.common.base import ImuSample
 # Torso inclination
 
 _AXES = {"x": 0, "y": 1, "z": 2}
+AXIS_NAMES = ("+x", "-x", "+y", "-y", "+z", "-z")  # the sensor axes an axis setting may name
 
 
 def parse_axis(
@@ -29,7 +30,7 @@ def parse_axis(
     if isinstance(spec, str):
         s = spec.strip().lower()
         if len(s) != 2 or s[0] not in "+-" or s[1] not in _AXES:
-            raise ConfigError(field, f"expected one of +x, -x, +y, -y, +z, -z, got {spec!r}")
+            raise ConfigError(field, f"expected one of {', '.join(AXIS_NAMES)}, got {spec!r}")
         v = np.zeros(3)
         v[_AXES[s[1]]] = 1.0 if s[0] == "+" else -1.0
         return v
