@@ -1,7 +1,7 @@
 """The layering rules of docs/design.md section 2: import-linter's contracts (one ``layers``
 contract with the order core < sim < devices < study < widgets < app, one inside each of study
-and devices, Qt only above study, nothing heavy in core), and what the linter cannot check: what
-an import costs."""
+and devices, no import cycles inside any package, Qt only above study, nothing heavy in core),
+and what the linter cannot check: what an import costs."""
 
 from __future__ import annotations
 
@@ -32,6 +32,7 @@ def test_import_contracts_hold() -> None:
         "devices: check > rig > runinput > twins > body > imu | transmitter | headset > model > common KEPT"
         in out
     )
+    assert "No import cycles between the modules or sub-packages of any package KEPT" in out
 
 
 HEAVY = ("numba", "pybullet", "PySide6", "pandas")

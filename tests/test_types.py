@@ -1,7 +1,7 @@
 """The layers named in pyproject.toml's ``[tool.mypy] files`` type-check clean (mypy).
 
 The same check ``make lint`` runs; here so that CI, which runs ``make test``, fails on a type
-error in core, sim, devices, study or widgets the way it fails on a broken layer contract.
+error in core, sim, devices, study, widgets or app the way it fails on a broken layer contract.
 """
 
 from __future__ import annotations
