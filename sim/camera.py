@@ -149,21 +149,3 @@ def rigid_inverse(m: np.ndarray) -> np.ndarray:
     out[:3, :3] = r.T
     out[:3, 3] = -r.T @ m[:3, 3]
     return out
-
-
-def view_matrix(position: np.ndarray, heading_deg: float, eye: EyePose) -> np.ndarray:
-    """World-to-eye transform of one eye of the FPV camera."""
-    return rigid_inverse(head_to_world(position, heading_deg) @ eye.matrix())
-
-
-def project(
-    point: np.ndarray, view: np.ndarray, proj: np.ndarray, size: tuple[int, int]
-) -> tuple[float, float, float] | None:
-    """Pixel (column, row from the top, eye-space distance) of a world point, or None behind."""
-    p = view @ np.append(np.asarray(point, dtype=float), 1.0)
-    if p[2] >= 0:
-        return None
-    c = proj @ p
-    ndc = c[:3] / c[3]
-    w, h = size
-    return (ndc[0] + 1) / 2 * w, (1 - ndc[1]) / 2 * h, float(-p[2])

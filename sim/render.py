@@ -37,11 +37,13 @@ another thread: it is made current around every call).
 from __future__ import annotations
 
 import contextlib
+import functools
 import logging
 import math
 import sys
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
+from importlib import resources
 from typing import TYPE_CHECKING, Any, cast
 
 import moderngl
@@ -330,245 +332,48 @@ def _star(points: int = 5, inner: float = 0.45) -> np.ndarray:
 
 
 # ----------------------------------------------------------------------------------------------
-# Shaders (GLSL 3.30 core)
+# Shaders (GLSL 3.30 core): files in sim/shaders, shipped as package data
 
-_COMMON_FS = """
-uniform vec3 u_eye;
-uniform vec3 u_sun;
-uniform vec3 u_fog_color;
-uniform float u_fog;
-uniform float u_grid;
+SHADER_PACKAGE = "sim"
+SHADER_FOLDER = "shaders"
+SHADER_PROGRAMS = ("box", "star", "agent", "finish", "background")
+_INCLUDE = "#include "
 
-float grid_line(vec2 uv) {
-    vec2 g = uv / u_grid;
-    vec2 w = max(fwidth(g), vec2(1e-5));
-    vec2 d = abs(fract(g - 0.5) - 0.5) / w;
-    float line = 1.0 - clamp(min(d.x, d.y) - 0.5, 0.0, 1.0);
-    // fade the lines out where the cells get smaller than a few pixels (no moire)
-    return line * clamp(1.6 - 4.0 * max(w.x, w.y), 0.0, 1.0);
-}
 
-vec3 fogged(vec3 c, vec3 world) {
-    float f = exp(-u_fog * length(world - u_eye));
-    return mix(u_fog_color, c, f);
-}
-"""
+def _shader_file(name: str) -> str:
+    node = resources.files(SHADER_PACKAGE) / SHADER_FOLDER / name
+    try:
+        return node.read_text(encoding="utf-8")
+    except (FileNotFoundError, NotADirectoryError) as exc:
+        raise ConfigError(
+            f"{SHADER_PACKAGE}/{SHADER_FOLDER}/{name}",
+            "the shader is not installed with the package (check package-data)",
+        ) from exc
 
-_BOX_VS = """
-#version 330
-uniform mat4 u_viewproj;
-in vec3 in_pos;
-in vec3 in_normal;
-in vec3 i_center;
-in vec3 i_half;
-in vec2 i_rot;    // cos, sin of the yaw
-in vec4 i_color;  // rgb, grid strength
-out vec3 v_world;
-out vec3 v_local; // position in the box's axes (not centred), for the grid
-out vec3 v_lnormal;
-out vec3 v_normal;
-out vec4 v_color;
-void main() {
-    vec3 l = in_pos * i_half;
-    float c = i_rot.x, s = i_rot.y;
-    vec3 w = vec3(c * l.x - s * l.y, s * l.x + c * l.y, l.z) + i_center;
-    vec3 cr = vec3(c * i_center.x + s * i_center.y, -s * i_center.x + c * i_center.y, i_center.z);
-    v_local = l + cr;
-    v_lnormal = in_normal;
-    v_normal = vec3(c * in_normal.x - s * in_normal.y, s * in_normal.x + c * in_normal.y,
-                    in_normal.z);
-    v_world = w;
-    v_color = i_color;
-    gl_Position = u_viewproj * vec4(w, 1.0);
-}
-"""
 
-_BOX_FS = (
-    """
-#version 330
-"""
-    + _COMMON_FS
-    + """
-in vec3 v_world;
-in vec3 v_local;
-in vec3 v_lnormal;
-in vec3 v_normal;
-in vec4 v_color;
-out vec4 f_color;
-void main() {
-    vec3 an = abs(v_lnormal);
-    vec2 uv = an.z > 0.5 ? v_local.xy : (an.x > 0.5 ? v_local.yz : v_local.xz);
-    vec3 base = v_color.rgb * (1.0 - v_color.a * grid_line(uv));
-    float diff = max(dot(normalize(v_normal), u_sun), 0.0);
-    f_color = vec4(fogged(base * (0.62 + 0.38 * diff), v_world), 1.0);
-}
-"""
-)
+@functools.cache
+def shader_source(name: str) -> str:
+    """The GLSL text of ``sim/shaders/<name>`` (read through :mod:`importlib.resources`, so a
+    wheel finds it as well as a checkout), with each ``#include "<file>"`` line replaced by that
+    file's text (one level: the fragment shaders share ``common.glsl``, which includes nothing).
 
-_STAR_VS = """
-#version 330
-uniform mat4 u_viewproj;
-uniform vec3 u_right;   // camera right (horizontal), the same for both eyes
-uniform float u_scale;
-in vec3 in_pos;
-in vec3 in_normal;
-in vec4 i_star;   // centre, trigger radius
-in float i_visible;
-out vec3 v_world;
-out vec3 v_normal;
-void main() {
-    if (i_visible < 0.5) {
-        gl_Position = vec4(0.0, 0.0, 2.0, 1.0);  // outside the clip volume: culled
-        v_world = vec3(0.0);
-        v_normal = vec3(0.0, 0.0, 1.0);
-        return;
-    }
-    vec3 up = vec3(0.0, 0.0, 1.0);
-    vec3 toward = cross(u_right, up);  // horizontal, towards the camera
-    vec3 p = in_pos * i_star.w * u_scale;
-    vec3 w = i_star.xyz + p.x * u_right + p.y * toward + p.z * up;
-    v_normal = in_normal.x * u_right + in_normal.y * toward + in_normal.z * up;
-    v_world = w;
-    gl_Position = u_viewproj * vec4(w, 1.0);
-}
-"""
+    Raises :class:`~core.errors.ConfigError` naming the file when it is not installed."""
+    lines = []
+    for line in _shader_file(name).splitlines(keepends=True):
+        if not line.startswith(_INCLUDE):
+            lines.append(line)
+            continue
+        included = line[len(_INCLUDE) :].strip().strip('"')
+        text = _shader_file(included)
+        if any(x.startswith(_INCLUDE) for x in text.splitlines()):
+            raise ConfigError(f"{SHADER_FOLDER}/{included}", "an included shader includes nothing")
+        lines.append(text)
+    return "".join(lines)
 
-_STAR_FS = (
-    """
-#version 330
-"""
-    + _COMMON_FS
-    + """
-uniform vec3 u_color;
-in vec3 v_world;
-in vec3 v_normal;
-out vec4 f_color;
-void main() {
-    float diff = max(dot(normalize(v_normal), u_sun), 0.0);
-    f_color = vec4(fogged(u_color * (0.8 + 0.2 * diff), v_world), 1.0);
-}
-"""
-)
 
-_AGENT_VS = """
-#version 330
-uniform mat4 u_viewproj;
-uniform float u_radius;
-in vec3 in_pos;
-in vec3 in_normal;
-in vec4 i_agent;  // position, visible flag
-out vec3 v_world;
-out vec3 v_normal;
-void main() {
-    if (i_agent.w < 0.5) {
-        gl_Position = vec4(0.0, 0.0, 2.0, 1.0);  // crashed or focal: culled
-        v_world = vec3(0.0);
-        v_normal = vec3(0.0, 0.0, 1.0);
-        return;
-    }
-    vec3 w = i_agent.xyz + in_pos * vec3(u_radius, u_radius, 0.6 * u_radius);
-    v_world = w;
-    v_normal = in_normal;
-    gl_Position = u_viewproj * vec4(w, 1.0);
-}
-"""
-
-_AGENT_FS = (
-    """
-#version 330
-"""
-    + _COMMON_FS
-    + """
-uniform vec3 u_color;
-in vec3 v_world;
-in vec3 v_normal;
-out vec4 f_color;
-void main() {
-    vec3 n = normalize(v_normal);
-    if (!gl_FrontFacing) n = -n;
-    float diff = max(dot(n, u_sun), 0.0);
-    f_color = vec4(fogged(u_color * (0.55 + 0.45 * diff), v_world), 1.0);
-}
-"""
-)
-
-_FINISH_VS = """
-#version 330
-uniform mat4 u_viewproj;
-in vec3 in_pos;
-in vec2 in_uv;
-in float in_alpha;
-out vec3 v_world;
-out vec2 v_uv;
-out float v_alpha;
-void main() {
-    v_world = in_pos;
-    v_uv = in_uv;
-    v_alpha = in_alpha;
-    gl_Position = u_viewproj * vec4(in_pos, 1.0);
-}
-"""
-
-_FINISH_FS = (
-    """
-#version 330
-"""
-    + _COMMON_FS
-    + """
-uniform vec3 u_light;
-uniform vec3 u_dark;
-uniform float u_cell;
-in vec3 v_world;
-in vec2 v_uv;
-in float v_alpha;
-out vec4 f_color;
-void main() {
-    vec2 c = floor(v_uv / u_cell);
-    float odd = mod(c.x + c.y, 2.0);
-    vec3 base = mix(u_light, u_dark, odd);
-    f_color = vec4(fogged(base, v_world), v_alpha);
-}
-"""
-)
-
-_BACKGROUND_VS = """
-#version 330
-uniform vec4 u_tan;        // tan of the left, right, up, down angles
-uniform mat3 u_eye_rot;    // eye-to-world rotation
-in vec2 in_ndc;
-out vec3 v_dir;
-void main() {
-    vec2 t = (in_ndc + 1.0) * 0.5;
-    vec3 d = vec3(mix(u_tan.x, u_tan.y, t.x), mix(u_tan.w, u_tan.z, t.y), -1.0);
-    v_dir = u_eye_rot * d;
-    gl_Position = vec4(in_ndc, 1.0, 1.0);  // on the far plane, behind everything
-}
-"""
-
-_BACKGROUND_FS = (
-    """
-#version 330
-"""
-    + _COMMON_FS
-    + """
-uniform vec3 u_zenith;
-uniform vec3 u_horizon;
-uniform vec3 u_ground;
-in vec3 v_dir;
-out vec4 f_color;
-void main() {
-    vec3 d = normalize(v_dir);
-    if (d.z < -1e-4 && u_eye.z > 0.0) {
-        float t = -u_eye.z / d.z;
-        vec3 hit = u_eye + t * d;
-        vec3 c = u_ground * (1.0 - 0.35 * grid_line(hit.xy));
-        f_color = vec4(fogged(c * (0.62 + 0.38 * u_sun.z), hit), 1.0);
-    } else {
-        f_color = vec4(mix(u_horizon, u_zenith, sqrt(clamp(d.z, 0.0, 1.0))), 1.0);
-    }
-}
-"""
-)
+def program_sources(program: str) -> tuple[str, str]:
+    """(vertex, fragment) GLSL of one of :data:`SHADER_PROGRAMS`."""
+    return shader_source(f"{program}.vert"), shader_source(f"{program}.frag")
 
 
 # ----------------------------------------------------------------------------------------------
@@ -685,14 +490,18 @@ class FpvRenderer:
             finally:
                 self._depth = 0
 
+    def _program(self, name: str) -> moderngl.Program:
+        vertex, fragment = program_sources(name)
+        return self.ctx.program(vertex_shader=vertex, fragment_shader=fragment)
+
     def _build(self) -> None:
         ctx = self.ctx
         s = self.settings
-        self._box_prog = ctx.program(vertex_shader=_BOX_VS, fragment_shader=_BOX_FS)
-        self._star_prog = ctx.program(vertex_shader=_STAR_VS, fragment_shader=_STAR_FS)
-        self._agent_prog = ctx.program(vertex_shader=_AGENT_VS, fragment_shader=_AGENT_FS)
-        self._bg_prog = ctx.program(vertex_shader=_BACKGROUND_VS, fragment_shader=_BACKGROUND_FS)
-        self._finish_prog = ctx.program(vertex_shader=_FINISH_VS, fragment_shader=_FINISH_FS)
+        self._box_prog = self._program("box")
+        self._star_prog = self._program("star")
+        self._agent_prog = self._program("agent")
+        self._bg_prog = self._program("background")
+        self._finish_prog = self._program("finish")
 
         # Boxes: static instance data.
         boxes = self.course.obstacles()

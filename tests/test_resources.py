@@ -89,3 +89,25 @@ def test_a_run_folder_names_its_course_by_an_old_or_new_relative_path(
     meta = {"course": {"file": recorded, "id": "course2", "sha256": sha}}
     found = find_run_course(meta)
     assert Path(found.source) == COURSES_DIR / "course2.toml" and found.sha256 == sha
+
+
+def test_the_shaders_are_package_files_with_their_include_expanded(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    from sim import render
+
+    shaders = Path(render.__file__).parent / "shaders"
+    for name in render.SHADER_PROGRAMS:
+        vertex, fragment = render.program_sources(name)
+        assert vertex == (shaders / f"{name}.vert").read_text(encoding="utf-8")
+        assert vertex.startswith("#version 330") and fragment.startswith("#version 330")
+        # the shared fog and grid code is pulled in, the include line is gone
+        assert "float grid_line(vec2 uv)" in fragment and "#include" not in fragment
+    monkeypatch.setattr(render, "SHADER_FOLDER", "no-such-folder")
+    render.shader_source.cache_clear()
+    try:
+        with pytest.raises(ConfigError, match="no-such-folder/box.vert.*package-data"):
+            render.shader_source("box.vert")
+    finally:
+        monkeypatch.undo()
+        render.shader_source.cache_clear()

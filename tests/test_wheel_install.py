@@ -144,8 +144,10 @@ import json, sys
 import app, core, sim, study
 from importlib import metadata
 from study.records.consent import load_consent
+from sim.render import SHADER_PROGRAMS, program_sources
 c = load_consent()
 print(json.dumps({
+    "shaders": {p: program_sources(p) for p in SHADER_PROGRAMS},
     "files": [m.__file__ for m in (app, core, sim, study)],
     "path": sys.path,
     "finders": [repr(f) for f in sys.meta_path],
@@ -165,8 +167,12 @@ def test_the_fresh_venv_imports_the_wheel_not_the_checkout(installed: Installed)
     assert out["version"] == metadata.version("swarm-study")
     consent = Path(out["consent"])
     assert consent.resolve().is_relative_to(installed.site.resolve())
-    shipped = (ROOT / "study" / "consent" / consent.name).read_text(encoding="utf-8")
+    shipped = (ROOT / "study" / "records" / "consent" / consent.name).read_text(encoding="utf-8")
     assert out["consent_sha256"] == hashlib.sha256(shipped.encode("utf-8")).hexdigest()
+    # The FPV's GLSL shaders are package data: the installed renderer reads the checkout's text.
+    from sim.render import SHADER_PROGRAMS, program_sources
+
+    assert out["shaders"] == {p: list(program_sources(p)) for p in SHADER_PROGRAMS}
 
 
 def test_course_check_from_another_folder(installed: Installed) -> None:
