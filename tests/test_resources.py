@@ -106,7 +106,7 @@ def test_the_shaders_are_package_files_with_their_include_expanded(
     monkeypatch.setattr(render, "SHADER_FOLDER", "no-such-folder")
     render.shader_source.cache_clear()
     try:
-        with pytest.raises(ConfigError, match="no-such-folder/box.vert.*package-data"):
+        with pytest.raises(ConfigError, match=r"no-such-folder/box\.vert.*package-data"):
             render.shader_source("box.vert")
     finally:
         monkeypatch.undo()
