@@ -37,6 +37,8 @@ from devices.body.mapping import BodyMappingConfig
 from devices.rig import DeviceRig
 from sim.config import SimConfig
 from sim.course import Course, load_course
+from sim.framelog import MISSED_FRAMES_LIMIT, DisplaySettings
+from sim.frames import ForwardingFeed, LiveFrames
 from sim.logger import read_meta
 from study.labsettings import LabSettings
 from study.recording.labrecorder import LabRecorderSettings
@@ -54,7 +56,7 @@ from study.records.protocol import (
     Step,
 )
 from study.records.questionnaire_texts import QuestionnaireTexts
-from study.records.validity import meta_validity, quality_flags
+from study.records.validity import frame_flags, meta_validity, quality_flags
 from study.running import warmup
 from study.running.runjob import RunJob, RunResult, participant_ranges
 from study.running.runloop import RunLoopConfig, Snapshot
@@ -95,6 +97,7 @@ class ConsoleSettings:
     capture_timeout_s: float = 20.0
     lab: LabSettings = field(default_factory=LabSettings)  # the lab settings file read
     labrecorder: LabRecorderSettings = field(default_factory=LabRecorderSettings)
+    display: DisplaySettings = field(default_factory=DisplaySettings)  # the frame-quality budget
 
     @classmethod
     def from_lab(cls, lab: LabSettings, **changes: Any) -> ConsoleSettings:
@@ -109,6 +112,7 @@ class ConsoleSettings:
             "lab": lab,
             "runloop": RunLoopConfig(lsl=lab.lsl),
             "labrecorder": lab.labrecorder,
+            "display": lab.display,
         }
         return cls(**(values | changes))
 
@@ -139,8 +143,12 @@ class RigFeed:
         return self.rig.clock()
 
 
-def timing_line(snapshot: Snapshot, paced_ticks: int) -> tuple[str, bool]:
-    """The live timing line of a run and whether it warns (late ticks above 1 %, any fault)."""
+def timing_line(
+    snapshot: Snapshot, paced_ticks: int, frames: LiveFrames | None = None, display: str = ""
+) -> tuple[str, bool]:
+    """The live timing line of a run and whether it warns (late ticks above 1 %, any fault,
+    display periods without a new frame above 1 %). ``frames``: the participant's display
+    now (the run's feed), ``display`` its name (``headset``, ``mirror``)."""
     share = snapshot.late_ticks / paced_ticks if paced_ticks else 0.0
     faults = snapshot.progress.faults
     warn = share > TIMING_WARN_LATE_SHARE or faults > 0
@@ -150,7 +158,19 @@ def timing_line(snapshot: Snapshot, paced_ticks: int) -> tuple[str, bool]:
         f"late ticks {snapshot.late_ticks} ({share:.1%}) · input faults {faults} · "
         f"input age {age_text}"
     )
+    if frames is not None and frames.frames:
+        text += " · " + display_text(frames, display)
+        warn = warn or frames.missed_share > MISSED_FRAMES_LIMIT
     return text, warn
+
+
+def display_text(frames: LiveFrames, display: str = "") -> str:
+    """``headset 71.9 of 72 Hz, 3 missed (0.2 %)``: the display's live frame rate against its
+    own rate and the display periods without a new frame so far."""
+    rate = f"{frames.rate_hz:.1f}"
+    if math.isfinite(frames.display_hz):
+        rate += f" of {frames.display_hz:.0f}"
+    return f"{display or 'display'} {rate} Hz, {frames.missed} missed ({frames.missed_share:.1%})"
 
 
 def final_timing_line(quality: dict[str, Any]) -> tuple[str, bool]:
@@ -160,7 +180,24 @@ def final_timing_line(quality: dict[str, Any]) -> tuple[str, bool]:
     share = float(quality.get("late_share") or 0.0)
     faults = int(quality.get("faults") or 0)
     warn = share > TIMING_WARN_LATE_SHARE or faults > 0
-    return f"whole run: late ticks {late} ({share:.1%}) · input faults {faults}", warn
+    text = f"whole run: late ticks {late} ({share:.1%}) · input faults {faults}"
+    frames = quality.get("frames")
+    if isinstance(frames, dict):
+        rate = frames.get("frame_rate_hz")
+        hz = frames.get("display_hz")
+        part = f"{frames.get('display') or 'display'} "
+        part += f"{float(rate):.1f}" if rate is not None else "n/a"
+        part += f" of {float(hz):.0f} Hz" if hz is not None else " Hz"
+        part += (
+            f", {int(frames.get('missed') or 0)} missed "
+            f"({float(frames.get('missed_share') or 0.0):.1%})"
+        )
+        p50, p99 = frames.get("latency_p50_ms"), frames.get("latency_p99_ms")
+        if p50 is not None and p99 is not None:
+            part += f", input to photon {float(p50):.0f} ms (p99 {float(p99):.0f})"
+        text += " · " + part
+        warn = warn or bool(frame_flags(frames))
+    return text, warn
 
 
 def preview_frame(course: Course) -> Any:
@@ -218,32 +255,37 @@ class MirrorHost:
         self.window: Any = None  # the FpvMirrorWindow on a second screen
         self.dock: QDockWidget | None = None  # the dock in the console on one screen
         self.console: QMainWindow | None = None
-        self._provider: Callable[[], Any] = lambda: None
+        # What the mirror shows: a callable returning the newest FrameInput, or a run's display
+        # feed when the mirror is the participant's display (laptop mode: it logs the frames).
+        self._provider: Any = lambda: None
+        self._feed = ForwardingFeed(lambda: self._provider)
 
     def attach(self, console: QMainWindow) -> None:
         """The console window the mirror docks in (one screen) and hands activation back to."""
         self.console = console
 
-    def _frames(self) -> Any:
-        return self._provider()
+    def set_frames(self, frames: Any) -> None:
+        """Show ``frames`` (a callable or a :class:`sim.frames.DisplayFeed`) from the next
+        poll, in the mirror already shown."""
+        self._provider = frames
 
     @property
     def docked(self) -> bool:
         return self.dock is not None and self.widget is not None and self.window is None
 
-    def show(self, course: Course, frames: Callable[[], Any]) -> None:
-        """Show ``frames`` (the newest FrameInput) for ``course``: the same mirror widget, with
-        the renderer kept while the course stays the same."""
+    def show(self, course: Course, frames: Any) -> None:
+        """Show ``frames`` (the newest FrameInput, or a display feed) for ``course``: the same
+        mirror widget, with the renderer kept while the course stays the same."""
         if not self.enabled:
             return
         self._provider = frames
         from widgets.fpv_mirror import FpvMirror
 
         if self.widget is None:
-            self.widget = FpvMirror(course, self._frames)
+            self.widget = FpvMirror(course, self._feed)
         else:
             self.widget.set_course(course)
-            self.widget.set_frames(self._frames)
+            self.widget.set_frames(self._feed)
         if len(QGuiApplication.screens()) >= 2 or self.console is None:
             self._show_in_window()
         else:
@@ -388,6 +430,7 @@ class RunController(QObject):
         self.preparing_timer.timeout.connect(self._prepared)
         self._fpv_frame: Any = None
         self._fpv_snapshot: Any = None
+        self.display_name = ""  # the display drawing from the run's feed: headset, mirror, ""
         self.frames_polled = 0
         # A single-shot timer re-armed after each poll: in a paced run it fires just after a
         # tick has ended, so the redraw (which holds the GIL while Qt paints) falls in the
@@ -509,6 +552,7 @@ class RunController(QObject):
                 expected_step=self.step.id,
                 markers=self.markers,
                 recorder=self.settings.labrecorder,
+                display=self.settings.display,
             )
         except (SwarmStudyError, OSError) as exc:
             self._refuse(str(exc))
@@ -522,7 +566,7 @@ class RunController(QObject):
         self.thread.finished.connect(self._finished)
         self.page.set_state(RUNNING)
         self.page.set_timing("", False)
-        self.rig.frames = self.fpv_frame
+        self._show_run_display(job)
         self.model.refresh()
         self.mirror.follow_polls(True)
         self.thread.start()
@@ -563,6 +607,22 @@ class RunController(QObject):
             completed=True,
         )
         self.run_ended.emit(True)
+
+    def _show_run_display(self, job: RunJob) -> None:
+        """The participant's display draws the run from its feed (and so writes the frame
+        log): the headset when there is one, else the mirror (laptop mode). The other display
+        (the experimenter's mirror beside a headset) shows the newest tick."""
+        self.rig.frames = self.fpv_frame
+        self.mirror.set_frames(self.fpv_frame)
+        self.display_name = ""
+        if job.display is None:
+            return
+        if self.rig.headset is not None:
+            self.rig.frames = job.display
+            self.display_name = "headset"
+        elif self.mirror.enabled:
+            self.mirror.set_frames(job.display)
+            self.display_name = "mirror"
 
     def fpv_frame(self) -> Any:
         """The newest swarm state as the FPV renderer's input (the same object until it changes)."""
@@ -615,13 +675,18 @@ class RunController(QObject):
         self.page.show_frame(MonitorFrame.of_snapshot(snap))
         self.frames_polled += 1
         if self.frames_polled % POLL_HZ == 1:  # once a second
-            self.page.set_timing(*timing_line(snap, job.loop.stats.paced_ticks))
+            live = job.display.live() if job.display is not None else None
+            self.page.set_timing(
+                *timing_line(snap, job.loop.stats.paced_ticks, live, self.display_name)
+            )
 
     @Slot(object)
     def _finished(self, result: RunResult | None) -> None:
         self.timer.stop()
         self.rig.neutral_inputs()  # a key still down now must not fly the next run
         self.mirror.follow_polls(False)
+        self.rig.frames = self.fpv_frame  # the run's feed is closed: the final tick from here
+        self.mirror.set_frames(self.fpv_frame)
         job, thread = self.job, self.thread
         assert job is not None and thread is not None
         thread.wait()

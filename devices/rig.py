@@ -313,7 +313,9 @@ class DeviceRig:
         self.headset: Tracking | None = None
         self._headset_course: str | None = None
         self._headset_factory = headset_factory
-        self.frames: Callable[[], Any] = lambda: None  # the FPV frame source (set by the app)
+        # The FPV frame source the headset draws from (set by the app): a callable returning the
+        # newest FrameInput, or a run's sim.frames.DisplayFeed (which logs the frames).
+        self.frames: Any = lambda: None
         if self.config.free_running:
             self.clock: Callable[[], float] = VirtualClock(0.0)
         else:
@@ -446,8 +448,9 @@ class DeviceRig:
         if self._headset_factory is not None:
             return self._headset_factory(course)
         from devices.headset.openxr import open_headset
+        from sim.frames import ForwardingFeed
 
-        return open_headset(course, lambda: self.frames())
+        return open_headset(course, ForwardingFeed(lambda: self.frames))
 
     def prepare_course(self, course: Course) -> None:
         """Hardware: the headset shows ``course`` (its session is reopened for a new course,
@@ -551,6 +554,12 @@ class DeviceRig:
                 degraded = rate < DEGRADED_RATE * nominal or age > 2.0 / nominal
             if degraded:
                 detail = f"{detail} below its nominal {nominal:.0f} Hz".strip()
+            # A driver's own word that it delivers badly (the headset: missed display frames).
+            problem = getattr(dev.source, "problem", None)
+            text = problem() if judged and callable(problem) else ""
+            if text:
+                degraded = True
+                detail = f"{detail} {text}".strip()
             out.append(
                 DeviceStatus(
                     key=key,

@@ -19,7 +19,8 @@ Public API
 ----------
 ``RenderSettings``   validated resolution, frame rate, IPD, field of view, fog...
 ``FrameInput``       one snapshot: pos (N, 3), status (N,), focal, heading_deg,
-                     collected (M,) bool -- plain arrays, so threads can hand over a copy.
+                     collected (M,) bool -- plain arrays, so threads can hand over a copy
+                     (defined in :mod:`sim.frames`, which interpolates them between ticks).
 ``FpvRenderer(course, settings, ctx=None)``
     ``ctx=None`` creates and owns an offscreen context (EGL on Linux, Mesa llvmpipe works);
     :meth:`FpvRenderer.attach_current` uses the context current in this thread (Qt, headset).
@@ -44,7 +45,7 @@ import sys
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 from importlib import resources
-from typing import TYPE_CHECKING, Any, cast
+from typing import Any, cast
 
 import moderngl
 import numpy as np
@@ -54,9 +55,7 @@ from core.errors import ConfigError
 from core.kinds import AgentStatus
 from sim.camera import EyeFov, EyePose, head_to_world, projection_matrix, rigid_inverse
 from sim.course import Box, Course
-
-if TYPE_CHECKING:
-    from sim.swarm import SwarmState
+from sim.frames import FrameInput
 
 log = logging.getLogger(__name__)
 
@@ -141,28 +140,6 @@ class RenderSettings:
     def default_eyes(self) -> tuple[EyePose, EyePose]:
         """Left and right eye, ``ipd_m`` apart, looking straight ahead."""
         return EyePose.offset(-self.ipd_m / 2), EyePose.offset(self.ipd_m / 2)
-
-
-@dataclass(frozen=True)
-class FrameInput:
-    """One snapshot of what the FPV shows, as plain arrays (copied by the caller if shared)."""
-
-    pos: np.ndarray  # (N, 3) m, as in sim.swarm.SwarmState
-    status: np.ndarray  # (N,) 0 connected, 1 disconnected, 2 crashed (not drawn)
-    focal: int  # the agent whose camera this is (not drawn); -1: keep the last camera
-    heading_deg: float  # FPV heading, counter-clockwise from +x
-    collected: np.ndarray  # (M,) bool, True = collected (not drawn)
-
-    @classmethod
-    def from_state(cls, state: SwarmState, collected: np.ndarray) -> FrameInput:
-        """From a :class:`sim.swarm.SwarmState` and the collected-star mask."""
-        return cls(
-            pos=np.array(state.pos, dtype=float),
-            status=np.array(state.status),
-            focal=int(state.focal),
-            heading_deg=float(state.heading_deg),
-            collected=np.array(collected, dtype=bool),
-        )
 
 
 @dataclass

@@ -27,6 +27,9 @@ day. Tables (all optional; a missing table or key takes the paper's value)::
     [devices.headset]
     enabled = true
 
+    [display]                            # sim.framelog.DisplaySettings
+    latency_budget_ms = 50               # p99 input-to-photon above this flags a run
+
     [lsl]                                # study.recording.lsl.LslConfig
     enabled = false                      # or --lsl
     name_prefix = "SwarmStudy"
@@ -75,6 +78,7 @@ from devices.body.mapping_config import BodyMappingConfig, TransmitterMappingCon
 from devices.model.channels import ChannelMap
 from devices.rig import DeviceConfig
 from sim.config import SimConfig
+from sim.framelog import DisplaySettings
 from study.recording.labrecorder import LabRecorderSettings
 from study.recording.lsl import LslConfig as LslSettings
 from study.records.protocol import ProtocolSettings
@@ -147,6 +151,7 @@ class LabSettings:
 
     results_root: str = "participants"
     devices: DeviceSettings = field(default_factory=DeviceSettings)
+    display: DisplaySettings = field(default_factory=DisplaySettings)
     lsl: LslSettings = field(default_factory=LslSettings)
     labrecorder: LabRecorderSettings = field(default_factory=LabRecorderSettings)
     questionnaires: QuestionnaireSettings = field(default_factory=QuestionnaireSettings)
@@ -178,6 +183,7 @@ class LabSettings:
                 "transmitter": {"channels": self.devices.transmitter.channels.to_dict()},
                 "headset": dataclasses.asdict(self.devices.headset),
             },
+            "display": dataclasses.asdict(self.display),
             "lsl": dataclasses.asdict(self.lsl),
             "labrecorder": dataclasses.asdict(self.labrecorder),
             "questionnaires": dataclasses.asdict(self.questionnaires),

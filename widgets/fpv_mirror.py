@@ -9,9 +9,14 @@ Public API
 ----------
 ``FpvMirror(course, frames, settings=None, mode="left")``
     ``frames`` is a snapshot provider: a callable returning the newest
-    :class:`sim.render.FrameInput` (or None before a run). The widget polls it on a QTimer at
-    ``settings.fps`` (30 Hz by default) while it is visible, never per sim tick; a provider that
-    returns the very same object again is not re-rendered. ``set_mode("left" | "side_by_side")``,
+    :class:`sim.render.FrameInput` (or None before a run), or a :class:`sim.frames.DisplayFeed`.
+    The widget polls it on a QTimer at ``settings.fps`` (30 Hz by default) while it is visible,
+    never per sim tick; a provider that returns the very same object again is not re-rendered.
+    When the mirror is the participant's display (laptop mode) the console gives it the run's
+    feed: each poll asks for the swarm at the time the image will be up (now plus the last
+    render time), and reports the frame's times back, so the run's frame log holds the mirror's
+    frames as it holds the headset's (``display_t`` is when the image was handed to Qt; the
+    screen shows it at its next refresh, which is not measured). ``set_mode("left" | "side_by_side")``,
     ``refresh()`` (one poll, returns True when a new image was shown), ``set_frames(provider)``
     (another provider, e.g. the next run's), ``release()``. A snapshot that does not fit the
     mirror's course (a run of another course) is skipped with one warning.
@@ -31,6 +36,8 @@ Public API
 from __future__ import annotations
 
 import logging
+import math
+import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any, ClassVar, TypeVar
@@ -49,6 +56,7 @@ from PySide6.QtGui import (
 from PySide6.QtWidgets import QApplication, QVBoxLayout, QWidget
 
 from sim.course import Course
+from sim.frames import DisplayFeed, FrameTimes, as_display_feed
 from sim.render import FpvRenderer, FrameInput, RenderSettings
 
 log = logging.getLogger(__name__)
@@ -73,16 +81,19 @@ class FpvMirror(QWidget):
     def __init__(
         self,
         course: Course,
-        frames: Callable[[], FrameInput | None],
+        frames: Callable[[], FrameInput | None] | DisplayFeed,
         settings: RenderSettings | None = None,
         mode: str = "left",
         parent: QWidget | None = None,
         renderer_factory: Callable[[], FpvRenderer] | None = None,
+        clock: Callable[[], float] = time.monotonic,
     ) -> None:
         super().__init__(parent)
         self.course = course
         self.settings = settings or RenderSettings()
-        self._frames = frames
+        self._feed = as_display_feed(frames)
+        self._clock = clock
+        self._render_s = 0.0  # the last render's duration: when the next image will be up
         self._custom_factory = renderer_factory
         self._factory = renderer_factory or (lambda: FpvRenderer(course, self.settings))
         self._renderer: FpvRenderer | None = None
@@ -148,9 +159,9 @@ class FpvMirror(QWidget):
             self.timer.start()
         self.update()
 
-    def set_frames(self, frames: Callable[[], FrameInput | None]) -> None:
-        """Poll another snapshot provider from now on."""
-        self._frames = frames
+    def set_frames(self, frames: Callable[[], FrameInput | None] | DisplayFeed) -> None:
+        """Poll another snapshot provider (or feed) from now on."""
+        self._feed = as_display_feed(frames)
         self._last_frame = None
 
     # ------------------------------------------------------------------------------------------
@@ -159,7 +170,8 @@ class FpvMirror(QWidget):
         self.polls += 1
         if self.error is not None:
             return False
-        frame = self._frames()
+        began = self._clock()
+        frame = self._feed.frame_at(began + self._render_s)
         if frame is None or frame is self._last_frame:
             return False
         if self._renderer is None:
@@ -184,6 +196,20 @@ class FpvMirror(QWidget):
             return False
         self._last_frame = frame
         self._show(img)
+        shown = self._clock()
+        self._render_s = shown - began
+        self._feed.frame_shown(
+            FrameTimes(
+                source="mirror",
+                display_t=shown,
+                period_s=1.0 / self.settings.fps,
+                wait_t=began,
+                begin_t=began,
+                end_t=shown,
+                render_ms=(self._render_s * 1e3, math.nan),  # the whole image, either mode
+                display_clock="handed",
+            )
+        )
         return True
 
     def _show(self, img: np.ndarray) -> None:

@@ -90,6 +90,11 @@ class BodySample:
     def as_array(self) -> np.ndarray:
         return np.array([self.theta_deg, self.phi_deg, self.psi_deg, self.h_m, self.s_m])
 
+    @property
+    def t_newest(self) -> float:
+        """The newest of the three devices' sample times (the freshest data in this sample)."""
+        return max(self.t, self.t_imu, self.t_head, self.t_hands)
+
 
 DeviceSample = ImuSample | HeadSample | ControllerSample | TransmitterSample
 """What one input device delivers (a :class:`BodySample` is assembled from three of them)."""

@@ -19,6 +19,18 @@ Layers
                      acquired swapchain images (acquire, wait, render, release per eye), end the
                      frame with a projection layer in VIEW space (the FPV is head-locked: the head
                      yaw steers the swarm, it does not turn the picture).
+Frame timing    each frame's predicted display time is converted to the console's clock (the
+                     clock of the input samples) through the runtime's time conversion
+                     (``XR_KHR_convert_timespec_time`` on Linux,
+                     ``XR_KHR_win32_convert_performance_counter_time`` on Windows; without one it
+                     is estimated as one period after xrWaitFrame returned). The frame source is
+                     a :class:`sim.frames.DisplayFeed` (or a plain callable): it gets the display
+                     time to draw the swarm at, and after xrEndFrame the frame's
+                     :class:`sim.frames.FrameTimes` (waited, begun, ended, each eye's render
+                     time), which a run's feed writes to the run's frame log.
+                     ``session.meter`` holds the live frame rate and the missed display periods;
+                     the head source's nominal rate is the display's, so the device bar shows the
+                     headset amber below it or with missed frames (``head.problem()``).
 ``session.head``, ``session.controllers``
                      :class:`~devices.common.sources.Latest` holders: ``latest()`` returns the newest
                      :class:`~devices.common.base.HeadSample` / :class:`~devices.common.base.ControllerSample`;
@@ -54,6 +66,8 @@ from devices.common.base import ControllerSample, DeviceError, DeviceUnavailable
 from devices.common.drops import Drops, all_finite, quaternion_problem
 from devices.common.sources import Latest, ReaderThread
 from sim.camera import EyeFov, EyePose
+from sim.framelog import MISSED_FRAMES_LIMIT
+from sim.frames import DisplayFeed, FrameRateMeter, FrameTimes, as_display_feed
 
 if TYPE_CHECKING:
     from sim.course import Course
@@ -190,6 +204,11 @@ class XrAdapter(Protocol):
         """End the frame: a projection layer of the views, or no layer when ``views`` is None."""
         ...
 
+    def now_ns(self) -> int | None:
+        """The runtime's clock now (XrTime, ns), or None when it offers no conversion from the
+        system's clock (frame thread, after ``create_session``)."""
+        ...
+
     def destroy_session(self) -> None:
         """Destroy swapchains, spaces, actions and the session (frame thread). Idempotent."""
         ...
@@ -233,12 +252,39 @@ def head_yaw_deg(orientation: Quat) -> float:
 # ----------------------------------------------------------------------------------------------
 
 
+class HeadSource(Latest[HeadSample]):
+    """The head poses, one per frame: their nominal rate is the display's, and
+    :meth:`problem` says when the display has been missing frames (the device bar)."""
+
+    def __init__(self, name: str, meter: FrameRateMeter) -> None:
+        super().__init__(name)
+        self._meter = meter
+
+    @property
+    def nominal_hz(self) -> float | None:
+        hz = self._meter.snapshot().display_hz
+        return hz if math.isfinite(hz) else None
+
+    def problem(self) -> str:
+        """ "" while the display shows every frame; else what it misses (the last 2 s)."""
+        live = self._meter.snapshot()
+        if live.missed_share_recent > MISSED_FRAMES_LIMIT:
+            return (
+                f"{live.missed_recent} missed frames in the last {self._meter.window_s:g} s "
+                f"({live.rate_hz:.0f} of {live.display_hz:.0f} Hz)"
+            )
+        return ""
+
+
 class HeadsetSession(ReaderThread):
     """One OpenXR session: the frame-loop thread, the state machine and the tracking sources.
 
-    ``frames`` returns the newest :class:`sim.render.FrameInput` snapshot (or None) and is called
-    once per displayed frame from the frame thread. ``renderer_factory`` is called in the frame
-    thread once the session's GL context is current.
+    ``frames`` is a :class:`sim.frames.DisplayFeed` (``frame_at(display_t)`` for the
+    :class:`sim.render.FrameInput` to draw, ``frame_shown(times)`` after the frame) or a plain
+    callable returning the newest snapshot (or None); it is called once per displayed frame from
+    the frame thread. ``renderer_factory`` is called in the frame thread once the session's GL
+    context is current. ``clock`` is the console's clock (the input samples' clock), on which
+    the frame times are given.
 
     Unlike a plain reader, the frame loop does not end as soon as a stop is asked for: it asks the
     runtime to end the session and keeps submitting frames until the runtime says EXITING (or
@@ -250,7 +296,7 @@ class HeadsetSession(ReaderThread):
     def __init__(
         self,
         adapter: XrAdapter,
-        frames: Callable[[], Any],
+        frames: Callable[[], Any] | DisplayFeed,
         renderer_factory: Callable[[], EyeRenderer],
         *,
         reference_space: str = "stage",
@@ -262,13 +308,14 @@ class HeadsetSession(ReaderThread):
             raise ValueError(f"reference_space must be 'stage' or 'local', got {reference_space!r}")
         super().__init__("openxr-frame-loop", join_timeout_s=5.0)
         self._adapter = adapter
-        self._frames = frames
+        self._feed = as_display_feed(frames)
         self._renderer_factory = renderer_factory
         self._reference_space = reference_space
         self._app_name = app_name
         self._exit_timeout_s = exit_timeout_s
         self._clock = clock
-        self.head: Latest[HeadSample] = Latest("headset-head")
+        self.meter = FrameRateMeter()
+        self.head: HeadSource = HeadSource("headset-head", self.meter)
         self.controllers: Latest[ControllerSample] = Latest("headset-controllers")
         self.info: RuntimeInfo | None = None
         self.state = "UNKNOWN"
@@ -289,6 +336,7 @@ class HeadsetSession(ReaderThread):
         self._pending_factory: Callable[[], EyeRenderer] | None = None
         self.snapshot_errors = 0
         self.drops = Drops("headset", clock=clock)  # poses with a non-finite or zero value
+        self.display_clock = ""  # "runtime" or "estimated" (FrameTimes.display_clock)
 
     # -- owner thread --------------------------------------------------------------------------
     def open(self) -> RuntimeInfo:
@@ -417,19 +465,34 @@ class HeadsetSession(ReaderThread):
         elif state == "EXITING":
             self._exit_loop = True
 
+    def _display_t(self, timing: FrameTiming, waited: float) -> tuple[float, str]:
+        """The predicted display time on the console's clock, and how it was found."""
+        before = self._clock()
+        xr_now = self._adapter.now_ns()
+        if xr_now is None:
+            return waited + timing.period_ns * 1e-9, "estimated"
+        offset = (before + self._clock()) / 2 - xr_now * 1e-9
+        return timing.display_time * 1e-9 + offset, "runtime"
+
     def _frame(
         self, renderer: EyeRenderer, sizes: list[tuple[int, int]], images: list[list[int]]
     ) -> None:
         adapter = self._adapter
+        clock = self._clock
         timing = adapter.wait_frame()
+        waited = clock()
+        display_t, how = self._display_t(timing, waited)
+        self.display_clock = how
         adapter.begin_frame()
+        begun = clock()
         self._publish_tracking(timing.display_time)
         views: list[EyeView] | None = None
+        render_ms = [math.nan, math.nan]
         if timing.should_render:
             views = adapter.locate_views(timing.display_time)
             if views is not None:
                 try:
-                    renderer.begin_frame(self._frames())
+                    renderer.begin_frame(self._feed.frame_at(display_t))
                 except ValueError as exc:
                     # a snapshot of another course while the renderer is being swapped: keep
                     # showing the previous scene rather than blanking the participant's view
@@ -441,14 +504,33 @@ class HeadsetSession(ReaderThread):
                     index = adapter.acquire_image(eye)
                     adapter.wait_image(eye)
                     try:
+                        start = clock()
                         renderer.render_to_texture(
                             images[eye][index], sizes[eye], view.fov, view.pose
                         )
+                        if eye < 2:
+                            render_ms[eye] = (clock() - start) * 1e3
                     finally:
                         adapter.release_image(eye)
                 self.frames_rendered += 1
         adapter.end_frame(timing.display_time, views)
+        ended = clock()
         self.frames_submitted += 1
+        times = FrameTimes(
+            source="headset",
+            display_t=display_t,
+            period_s=timing.period_ns * 1e-9,
+            wait_t=waited,
+            begin_t=begun,
+            end_t=ended,
+            render_ms=(render_ms[0], render_ms[1]),
+            should_render=timing.should_render,
+            rendered=views is not None,
+            display_time_ns=timing.display_time,
+            display_clock=how,
+        )
+        self.meter.add(times)
+        self._feed.frame_shown(times)
 
     def _usable(self, pose: Pose | None, what: str) -> Pose | None:
         """``pose`` when its position is finite and its orientation a unit quaternion; else
@@ -672,6 +754,19 @@ def call_bounded(fn: Callable[[], None], timeout_s: float, what: str) -> bool:
 
 KHR_OPENGL_ENABLE = "XR_KHR_opengl_enable"
 MNDX_EGL_ENABLE = "XR_MNDX_egl_enable"
+# The runtime's clock from the system's (the frame log's display times on the console's clock).
+TIMESPEC_TIME = "XR_KHR_convert_timespec_time"  # Linux: CLOCK_MONOTONIC, time.monotonic's
+WIN32_PERFORMANCE_COUNTER_TIME = "XR_KHR_win32_convert_performance_counter_time"
+
+
+def time_extension(offered: Collection[str], platform: str | None = None) -> str | None:
+    """The extension that converts the system's clock to the runtime's on this platform, when
+    the runtime offers it."""
+    platform = sys.platform if platform is None else platform
+    name = WIN32_PERFORMANCE_COUNTER_TIME if platform == "win32" else TIMESPEC_TIME
+    return name if name in set(offered) else None
+
+
 GRAPHICS_ENV = "SWARM_STUDY_XR_GL"  # "egl" or "glx" overrides the choice (Linux)
 
 
@@ -997,6 +1092,8 @@ class PyOpenXrAdapter:
         self._binding: Any = None
         self._gl_get_error: Callable[[], int] | None = None
         self.gl_errors_cleared = 0  # GL errors found (and cleared) after xrEndFrame
+        self.time_extension: str | None = None  # the clock conversion enabled, if any
+        self._now: Callable[[], int] | None = None
 
     def open(self, app_name: str) -> RuntimeInfo:
         xr = self._xr = _import_xr()
@@ -1011,6 +1108,14 @@ class PyOpenXrAdapter:
             ) from exc
         self.graphics = choose_graphics(offered, prefer=self._prefer)
         extensions = [KHR_OPENGL_ENABLE] + ([MNDX_EGL_ENABLE] if self.graphics == "egl" else [])
+        self.time_extension = time_extension(offered)
+        if self.time_extension is not None:
+            extensions.append(self.time_extension)
+        else:
+            log.warning(
+                "the OpenXR runtime converts no system time to its own: frame display times "
+                "are estimated (one period after xrWaitFrame returns)"
+            )
         try:
             self.instance = xr.create_instance(_instance_create_info(xr, extensions, app_name))
         except xr.XrException as exc:
@@ -1035,6 +1140,7 @@ class PyOpenXrAdapter:
                 (int(v.recommended_image_rect_width), int(v.recommended_image_rect_height))
                 for v in views
             )
+            self._now = self._time_converter()
             requirements = self._graphics_requirements()
             major = max(3, requirements[0])
             minor = 3 if major == 3 and requirements[1] <= 3 else requirements[1]
@@ -1051,6 +1157,71 @@ class PyOpenXrAdapter:
             system=sysprops.system_name.decode(errors="replace"),
             eye_sizes=sizes,
         )
+
+    def _time_converter(self) -> Callable[[], int] | None:
+        """``now()`` in the runtime's clock through the enabled conversion extension."""
+        xr = self._xr
+        name = self.time_extension
+        if name is None:
+            return None
+        if name == TIMESPEC_TIME:
+            fn = ctypes.cast(
+                xr.get_instance_proc_addr(self.instance, "xrConvertTimespecTimeToTimeKHR"),
+                xr.PFN_xrConvertTimespecTimeToTimeKHR,
+            )
+
+            def now() -> int:
+                # time.monotonic_ns() is CLOCK_MONOTONIC on Linux, the clock the runtime takes
+                ns = time.monotonic_ns()
+                spec = xr.timespec(tv_sec=ns // 1_000_000_000, tv_nsec=ns % 1_000_000_000)
+                out = xr.Time()
+                result = xr.check_result(
+                    xr.Result(fn(self.instance, ctypes.byref(spec), ctypes.byref(out)))
+                )
+                if result.is_exception():
+                    raise result
+                return int(out.value)
+
+            return now
+        if sys.platform == "win32":
+            kernel32 = ctypes.WinDLL("kernel32")  # type: ignore[attr-defined]
+            proto = ctypes.CFUNCTYPE(
+                ctypes.c_int,
+                xr.Instance,
+                ctypes.POINTER(ctypes.c_int64),
+                ctypes.POINTER(ctypes.c_int64),
+            )
+            fn = ctypes.cast(
+                xr.get_instance_proc_addr(
+                    self.instance, "xrConvertWin32PerformanceCounterToTimeKHR"
+                ),
+                proto,
+            )
+
+            def now_win32() -> int:
+                counter = ctypes.c_int64()
+                kernel32.QueryPerformanceCounter(ctypes.byref(counter))
+                out = ctypes.c_int64()
+                result = xr.check_result(
+                    xr.Result(fn(self.instance, ctypes.byref(counter), ctypes.byref(out)))
+                )
+                if result.is_exception():
+                    raise result
+                return int(out.value)
+
+            return now_win32
+        return None
+
+    def now_ns(self) -> int | None:
+        now = self._now
+        if now is None:
+            return None
+        try:
+            return now()
+        except self._xr.XrException as exc:
+            log.warning("the runtime's time conversion failed (%s); display times estimated", exc)
+            self._now = None
+            return None
 
     def _graphics_requirements(self) -> tuple[int, int]:
         """xrGetOpenGLGraphicsRequirementsKHR (mandatory before xrCreateSession)."""
@@ -1408,7 +1579,7 @@ class PyOpenXrAdapter:
 
 def open_headset(
     course: Any,
-    frames: Callable[[], Any],
+    frames: Callable[[], Any] | DisplayFeed,
     settings: Any = None,
     *,
     reference_space: str = "stage",

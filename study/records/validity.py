@@ -16,7 +16,11 @@ lists it. :func:`run_validity` is the rule; the participant record applies it
 Separately from validity, a run's **timing quality** is judged from the ``quality`` block the run
 loop writes into ``meta.json``: input faults or a tick lateness p99 above
 ``LATENESS_P99_LIMIT_MS`` flag the run (shown in the console's summary, the replay and the
-report) without invalidating it, since the data are still what the participant flew.
+report) without invalidating it, since the data are still what the participant flew. The
+participant's display is judged the same way from ``quality.frames`` (the frame log's figures,
+:mod:`sim.framelog`): display periods without a new frame above ``MISSED_FRAMES_LIMIT`` of all,
+or an input-to-photon latency p99 above the run's budget (the ``[display]`` setting
+``latency_budget_ms``, recorded in the block), flag the run.
 
 A run's **log plausibility** (:func:`log_plausibility`) is a third, separate judgement: a log
 that cannot be what a run wrote (sample times that do not strictly increase, more than one
@@ -35,6 +39,7 @@ import numpy as np
 
 from core.kinds import RunOutcome
 from sim.config import SimConfig
+from sim.framelog import MISSED_FRAMES_LIMIT
 from study.records.protocol import FREE_PRACTICE, PRACTICE_RUN, RECORDED_RUN
 
 if TYPE_CHECKING:
@@ -119,6 +124,34 @@ def quality_flags(meta: Mapping[str, Any]) -> list[str]:
                 f"{name} at {float(src.get('rate_hz') or 0.0):.0f} Hz "
                 f"(nominal {float(src.get('nominal_hz') or 0.0):.0f} Hz)"
             )
+    frames = q.get("frames")
+    if isinstance(frames, Mapping):
+        flags += frame_flags(frames)
+    return flags
+
+
+def frame_flags(frames: Mapping[str, Any]) -> list[str]:
+    """What is wrong with the participant's display in a run, from ``quality.frames``."""
+    flags = []
+    display = str(frames.get("display") or "display")
+    share = float(frames.get("missed_share") or 0.0)
+    if share > MISSED_FRAMES_LIMIT:
+        gap = frames.get("longest_gap_ms")
+        gap_text = f", longest gap {float(gap):.1f} ms" if gap is not None else ""
+        flags.append(
+            f"{display}: {int(frames.get('missed') or 0)} missed frames ({share:.1%} of the "
+            f"display periods > {MISSED_FRAMES_LIMIT:.0%}{gap_text})"
+        )
+    p99 = frames.get("latency_p99_ms")
+    budget = float(frames.get("latency_budget_ms") or 0.0)
+    if p99 is not None and budget > 0 and float(p99) > budget:
+        flags.append(
+            f"{display}: input-to-photon p99 {float(p99):.0f} ms > {budget:g} ms "
+            f"(median {float(frames.get('latency_p50_ms') or 0.0):.0f} ms, "
+            f"max {float(frames.get('latency_max_ms') or 0.0):.0f} ms)"
+        )
+    if frames.get("log_error"):
+        flags.append(f"{display}: frame log incomplete ({frames['log_error']})")
     return flags
 
 

@@ -9,6 +9,9 @@ records the failed attempt (the step is then repeated under a new run id).
 While the run goes, :meth:`RunJob.snapshot` is the run loop's newest immutable
 :class:`~study.running.runloop.Snapshot` (the swarm state, the delivered command and the simulation's
 frozen :class:`~sim.progress.RunProgress`), readable from any thread without blocking the loop.
+A paced run also has :attr:`RunJob.display`, the participant's display feed
+(:mod:`study.running.display`): whichever display shows the run draws from it and so writes the
+run's frame log; its figures go into ``meta.json``'s ``quality.frames`` when the run closes.
 """
 
 from __future__ import annotations
@@ -27,11 +30,14 @@ from devices.body.mapping import BodyMappingConfig
 from devices.rig import DeviceRig, RunInput
 from sim.config import SimConfig
 from sim.course import Course, load_course
+from sim.framelog import DisplaySettings
+from sim.frames import RecordedFeed
 from sim.simulation import RunSummary
 from study.recording.labrecorder import LabRecorderSettings, RunRecording, plan_recording
 from study.recording.lsl import MarkerOutlet
 from study.records.participants import Participant, RecordError
 from study.records.protocol import CALIBRATION, FREE_PRACTICE, Step
+from study.running.display import run_feed
 from study.running.runloop import RunLoop, RunLoopConfig, Snapshot
 from study.running.runs import FREE_PRACTICE_END, Run
 
@@ -83,6 +89,7 @@ class RunJob:
         expected_step: str | None = None,
         markers: MarkerOutlet | None = None,
         recorder: LabRecorderSettings | None = None,
+        display: DisplaySettings | None = None,
     ) -> None:
         step = participant.next_step()
         if step is None or not step.is_run:
@@ -166,6 +173,12 @@ class RunJob:
                 markers=markers,
                 recorder=self.recording,
             )
+            # The participant's display feed (a paced run only: nobody watches a free run).
+            self.display: RecordedFeed | None = (
+                run_feed(self.loop.recent, self.run_dir, self.sim_config.dt, display)
+                if self.loop_config.paced
+                else None
+            )
         except BaseException:
             rig.end_run()
             raise
@@ -243,6 +256,9 @@ class RunJob:
                     extra["end_reason"] = self.loop.end_reason
                 if error is not None:
                     extra["error"] = error
+                frames = self.display.close() if self.display is not None else None
+                if frames is not None:
+                    extra["quality"] = {**self.loop.quality(), "frames": frames}
                 try:
                     summary = run.close(**extra)
                 except (SwarmStudyError, OSError) as exc:

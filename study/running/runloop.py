@@ -41,6 +41,7 @@ import logging
 import math
 import threading
 import time
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
@@ -78,6 +79,7 @@ __all__ = ["LslConfig", "LslOutlets", "RunLoop", "RunLoopConfig", "Snapshot", "m
 log = logging.getLogger(__name__)
 
 STALE_LIMIT_S = 0.09  # stale_after_s + one 10 ms tick stays within the 100 ms bar
+RECENT_SNAPSHOTS = 128  # the newest snapshots kept for the display (1.28 s at 100 Hz)
 _LATENESS_RING = 1 << 16
 LOW_RATE_FRACTION = 0.9  # a device delivering below this share of its nominal rate is "low"
 
@@ -167,6 +169,9 @@ class Snapshot:
     done: bool
     progress: RunProgress  # the simulation's cumulative progress after this tick
     wall: float  # time.monotonic() when the tick's work ended
+    # own time of the input sample the command came from (the newest of a body sample's parts,
+    # on the loop's clock); nan when there was none (no sample, a fault)
+    input_t: float = math.nan
 
 
 @dataclass
@@ -256,6 +261,7 @@ class RunLoop:
         self._fault_start: float | None = None
         self._observe = getattr(source, "observe", None)
         self._snapshot: Snapshot | None = None
+        self._recent: deque[Snapshot] = deque(maxlen=RECENT_SNAPSHOTS)
         self._lsl: LslOutlets | None = None
         self._lsl_context = StreamContext()
         self._lsl_markers = markers  # the console's marker outlet (it outlives the run)
@@ -293,6 +299,11 @@ class RunLoop:
     # ------------------------------------------------------------------------------------------
     def snapshot(self) -> Snapshot | None:
         return self._snapshot
+
+    def recent(self) -> tuple[Snapshot, ...]:
+        """The newest snapshots (at most ``RECENT_SNAPSHOTS``), oldest first, from any thread:
+        the display interpolates between them (:mod:`sim.frames`)."""
+        return tuple(self._recent)
 
     def request_stop(self) -> None:
         self.stop_event.set()
@@ -460,7 +471,7 @@ class RunLoop:
             lsl.push_row(state, signals, run.progress)
             lsl.push_events(tick_events)
         self.stats.ticks += 1
-        self._snapshot = Snapshot(
+        self._snapshot = snap = Snapshot(
             tick=state.tick,
             t=state.t,
             state=state,
@@ -474,7 +485,11 @@ class RunLoop:
             done=run.done,
             progress=run.progress,
             wall=time.monotonic(),
+            input_t=math.nan
+            if mapped is None or sample is None
+            else getattr(sample, "t_newest", sample.t),
         )
+        self._recent.append(snap)
         if self._advance is not None:
             self._advance(self.dt)
         return state

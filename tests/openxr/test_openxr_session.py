@@ -140,6 +140,9 @@ class FakeXr:
     def end_frame(self, display_time: int, views: Any) -> None:
         self.log("end_frame", display_time, None if views is None else len(views))
 
+    def now_ns(self) -> int | None:
+        return None  # no clock conversion: the session estimates the display times
+
     def destroy_session(self) -> None:
         self.log("destroy_session")
 
