@@ -13,6 +13,10 @@ writer killed mid-line (a crash of the program, a power cut) leaves a torn last 
 :attr:`RunFolder.torn` says which files had one (the rows before it were flushed tick by tick
 and are whole), so a crashed run can still be replayed and measured.
 
+The participant's display's frame log (``frames.csv`` and ``input_latency.csv``, written by
+the display's side: :mod:`sim.framelog`) is read by :func:`read_frame_log` (or
+:meth:`RunFolder.frame_log`), with the same rules; a run shown by no display has none.
+
 The sample log is parsed by pandas' C reader (every column as float64; an empty cell is NaN),
 which reads a 10-minute, 15-agent run (60 000 rows, 71 columns) in well under a second; the
 numba formatter of :mod:`sim.csvfast` is the write side only.
@@ -34,6 +38,7 @@ from core.errors import LogError
 from core.kinds import COMMAND_COLUMNS
 from sim.course import Course, find_run_course
 from sim.events import EVENT_COLUMNS
+from sim.framelog import FRAME_COLUMNS, FRAMES_NAME, LATENCY_COLUMNS, LATENCY_NAME
 from sim.logger import SAMPLE_HEAD, read_meta
 
 log = logging.getLogger(__name__)
@@ -136,6 +141,47 @@ def read_events(run_dir: Path | str) -> tuple[pd.DataFrame, bool]:
     if tuple(df.columns) != EVENT_COLUMNS:
         raise LogError(f"{path}: unexpected columns {list(df.columns)}")
     return df, truncated
+
+
+@dataclass(frozen=True)
+class FrameLogTables:
+    """A run's frame log: one row per displayed frame, one per input change shown."""
+
+    frames: pd.DataFrame  # FRAME_COLUMNS, numbers (empty cells NaN)
+    latency: pd.DataFrame  # LATENCY_COLUMNS
+    torn: tuple[str, ...] = ()
+
+    @property
+    def rendered(self) -> pd.DataFrame:
+        return self.frames[self.frames["rendered"] > 0]
+
+
+def _read_table(path: Path, columns: Sequence[str]) -> tuple[pd.DataFrame, bool]:
+    text, truncated = _read_complete_lines(path)
+    header = _header(path, text)
+    if tuple(header) != tuple(columns):
+        missing = [c for c in columns if c not in header]
+        if missing:
+            raise _missing(path, missing)
+        raise LogError(f"{path}: unexpected columns {header}")
+    try:
+        df = pd.read_csv(io.StringIO(text), dtype=np.float64)
+    except (pd.errors.ParserError, ValueError) as exc:
+        raise LogError(f"{path}: cannot be parsed ({exc})") from exc
+    return df, truncated
+
+
+def read_frame_log(run_dir: Path | str) -> FrameLogTables | None:
+    """The frame log of ``run_dir`` (:mod:`sim.framelog`); None when the run has none (no
+    display showed it, a free-running run). A torn last line is dropped as for the other logs;
+    ``input_latency.csv`` missing beside ``frames.csv`` is an error."""
+    path = Path(run_dir)
+    if not (path / FRAMES_NAME).exists():
+        return None
+    frames, torn_f = _read_table(path / FRAMES_NAME, FRAME_COLUMNS)
+    latency, torn_l = _read_table(path / LATENCY_NAME, LATENCY_COLUMNS)
+    torn = tuple(n for n, t in ((FRAMES_NAME, torn_f), (LATENCY_NAME, torn_l)) if t)
+    return FrameLogTables(frames, latency, torn)
 
 
 @dataclass(frozen=True)
@@ -264,6 +310,10 @@ class RunFolder:
         return collected
 
     # ---- the course --------------------------------------------------------------------------
+    def frame_log(self) -> FrameLogTables | None:
+        """The participant's display's frame log (:func:`read_frame_log`), None without one."""
+        return read_frame_log(self.path)
+
     def course(self, course: str | Path | None = None, allow_changed: bool = False) -> Course:
         """The course the run was flown on (see :func:`sim.course.find_run_course` for the rule
         on a course file that changed since)."""

@@ -147,3 +147,49 @@ def test_snapshots_of_another_course_are_skipped(qtbot, course, caplog) -> None:
     mirror.set_frames(lambda: right)
     assert mirror.refresh() and mirror.frames_shown == 1
     mirror.release()
+
+
+def test_mirror_as_the_participants_display_logs_its_frames(qtbot, course, tmp_path) -> None:
+    """Laptop mode: the mirror draws from the run's feed at the time its image will be up,
+    interpolated between ticks, and reports each frame, so the run's frame log holds it."""
+    from sim.framelog import FRAMES_NAME
+    from sim.frames import RecordedFeed, Tick
+    from sim.runfolder import read_frame_log
+
+    now = [10.0]
+    start = np.asarray(course.start_position, dtype=float)
+    n_stars = len(course.stars)
+
+    def tick(k: int) -> Tick:
+        pos = start + np.array([[0.0, 0.0, 0.0], [4, 0.5, 0], [6, -1, 0.5]]) + [0.5 * k, 0, 0]
+        u = np.array([float(k // 3), 0, 0, 0, 2.0])
+        return Tick(k, k * 0.01, pos, np.zeros(3, np.int8), 0, 0.0, np.zeros(n_stars, bool), u,
+                    9.9 + k * 0.01 - 0.002)  # fmt: skip
+
+    def ticks(after: int) -> list[Tick]:
+        newest = int((now[0] - 9.9) / 0.01 + 1e-9)  # tick k is there at 9.9 + k * 10 ms
+        return [tick(k) for k in range(max(after + 1, 0), newest + 1)]
+
+    def clock() -> float:
+        return now[0]
+
+    feed = RecordedFeed(ticks, tmp_path, 0.01)
+    mirror = FpvMirror(course, feed, SETTINGS, clock=clock)
+    qtbot.addWidget(mirror)
+    shown = 0
+    for _ in range(12):
+        if mirror.refresh():
+            shown += 1
+        now[0] += 1 / 30  # the mirror's 30 Hz
+    q = feed.close()
+    mirror.release()
+    assert q is not None and q["display"] == "mirror" and q["display_clock"] == "handed"
+    assert shown == q["frames"] == 12 and q["missed"] == 0
+    assert q["display_hz"] == pytest.approx(30.0)
+    log = read_frame_log(tmp_path)
+    assert log is not None and (tmp_path / FRAMES_NAME).exists()
+    f = log.frames
+    assert np.allclose(np.diff(f["shown_t"]), 1 / 30, atol=1e-6)  # even motion at 30 Hz
+    assert np.all(f["shown_tick"] <= f["newest_tick"])
+    assert np.isfinite(f["render_left_ms"]).all()
+    assert len(log.latency) > 0
