@@ -118,3 +118,32 @@ def test_a_rebuilt_rig_keeps_the_keyboard_knob_of_the_last_one(tmp_path) -> None
         assert TransmitterMapping().map(sample, 0.01).u[4] == pytest.approx(3.0)
     finally:
         fresh.close()
+
+
+def test_the_headset_shows_amber_while_its_display_misses_frames() -> None:
+    """The headset's head source (one pose per frame) has the display's rate as its nominal
+    rate and says when display periods went without a new frame: the device bar's amber."""
+    import time
+
+    from devices.common.base import HeadSample
+    from devices.headset.openxr import HeadSource
+    from sim.frames import FrameRateMeter, FrameTimes
+
+    meter = FrameRateMeter()
+    head = HeadSource("headset-head", meter)
+    assert head.nominal_hz is None and head.problem() == ""
+    rig = DeviceRig(DeviceConfig(mode="simulated"))
+    rig._devices["head"].source = head  # what prepare_course does with a real session
+    now = time.monotonic()
+    p = 1 / 72
+    d = now - 1.5
+    for i in range(100):
+        d += p * (2 if i % 10 == 0 else 1)  # a missed period every tenth frame
+        meter.add(FrameTimes("headset", d, p, d, d, d))
+    head.put(HeadSample(t=rig.clock(), yaw_deg=90.0, position=(0.0, 0.0, 1.6)))
+    assert head.nominal_hz == pytest.approx(72.0)
+    assert "missed frames in the last 2 s" in head.problem()
+    (st,) = [s for s in rig.status() if s.key == "head"]
+    assert st.degraded and not st.stale
+    assert "missed frames" in st.detail
+    rig.close()

@@ -420,6 +420,31 @@ def test_the_timing_line_after_a_run_gives_the_whole_runs_figures(
     assert "Ctrl+." not in nxt.shortcut_help.text()  # only free practice is ended that way
 
 
+def test_in_laptop_mode_the_mirror_is_the_participants_display_and_logs_its_frames(
+    make_console, prepared, qtbot
+) -> None:
+    """No headset: the mirror draws the run from the run's feed, so the run folder gets the
+    mirror's frame log, the live timing line shows its frame rate and the whole-run line its
+    frame quality."""
+    import json
+
+    from sim.runfolder import read_frame_log
+
+    window, page = _open_at(make_console, prepared, "transmitter.free_practice", fpv_mirror=True)
+    _start_and_wait(qtbot, window, page)
+    runs = window.session.runs
+    assert runs.display_name == "mirror"
+    qtbot.waitUntil(lambda: " · mirror " in page.timing.text(), timeout=20_000)
+    run_dir = runs.job.run_dir
+    _stop(qtbot, window, page)
+    meta = json.loads((run_dir / "meta.json").read_text(encoding="utf-8"))
+    q = meta["quality"]["frames"]
+    assert q["display"] == "mirror" and q["frames"] > 0 and q["display_hz"] == 30.0
+    log = read_frame_log(run_dir)
+    assert log is not None and len(log.frames) == q["frames"]
+    assert "mirror" in page.timing.text() and page.timing.text().startswith("whole run:")
+
+
 def test_a_console_restart_keeps_the_keyboard_knob_so_the_spacing_stays(
     make_console, tmp_path, qtbot
 ) -> None:
