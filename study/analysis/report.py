@@ -36,6 +36,7 @@ import pandas as pd
 from core.errors import LogError, SwarmStudyError
 from core.kinds import INTERFACES, Interface, RunOutcome
 from sim.logger import read_meta
+from study.analysis import frames as frame_report
 from study.analysis.figures import (
     TURN_LEAD_S,
     Chosen,
@@ -118,6 +119,7 @@ class StudyData:
     problems: list[str] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)  # withdrawals, condition-order balance
     redone: list[str] = field(default_factory=list)  # redone_steps of every participant
+    frames: frame_report.FrameTiming | None = None  # the display's frame timing (analyze)
 
     @property
     def synthetic(self) -> bool:
@@ -850,6 +852,7 @@ def write_markdown(
             "",
         ]
     lines += _family_lines(stats)
+    lines += frame_report.section_lines(data.frames, figures.get(frame_report.FIGURE_KEY))
     headers = [
         "Outcome",
         "n",
@@ -1215,9 +1218,11 @@ def analyze(
     out.mkdir(parents=True, exist_ok=True)
     figdir = out / "figures"
     figdir.mkdir(exist_ok=True)
-    data = collect(root, progress, workers)
-    stats = add_sentences(compare(data.participants))
     files: dict[str, Path] = {}
+    data = collect(root, progress, workers)
+    data.frames = frame_report.frame_timing(data.runs)
+    files["frame_timing"] = frame_report.write_table(data.frames, out)
+    stats = add_sentences(compare(data.participants))
     data.runs.to_csv(out / "runs.csv", index=False)
     data.participants.to_csv(out / "participants.csv", index=False)
     stats.to_csv(out / "stats.csv", index=False)
@@ -1229,6 +1234,7 @@ def analyze(
         stats=out / "stats.csv",
         calibration_spans=out / "calibration_spans.csv",
     )
+    figures, frame_figure = frame_report.own_figure(figures)
     drawn = _draw_figures(
         data,
         stats,
@@ -1240,6 +1246,8 @@ def analyze(
         figures,
         workers,
     )
+    if frame_figure and (png := frame_report.figure_latency(data.frames, figdir)) is not None:
+        drawn[frame_report.FIGURE_KEY] = FigureInfo(png, frame_report.FIGURE_CAPTION)
     for name, info in drawn.items():
         if info is not None:
             for f in figure_files(info.png):

@@ -18,6 +18,18 @@ What is written (one session, ``ses-01``; file names follow BIDS entity order)::
     sub-01/ses-01/beh/sub-01_ses-01_task-course1_acq-body_run-1_events.tsv/.json  events.csv
     sub-01/ses-01/motion/sub-01_ses-01_task-course1_tracksys-<sys>_acq-body_run-1_motion.tsv/.json
                                                                        and ..._channels.tsv
+    sub-01/ses-01/beh/sub-01_ses-01_task-course1_acq-body_run-1_frames.tsv/.json  frames.csv
+    sub-01/ses-01/beh/sub-01_ses-01_task-course1_acq-body_run-1_inputlatency.tsv/.json
+                                                                 input_latency.csv
+    .bidsignore                          the frame logs (no BIDS suffix describes them)
+
+The participant's display's frame log (one row per headset or mirror frame: its display time,
+timing, render times and the ticks it showed; one row per input sample that changed the
+command, with its input-to-photon latency) goes beside the run's behavioural files. BIDS has no
+suffix for irregularly timed frames (``_physio`` needs a fixed rate), so the two tables carry
+``_frames`` and ``_inputlatency`` with full sidecars and are listed in ``.bidsignore``, which
+the validator honours. Their times are seconds since the run's first frame (the console's clock
+since boot is not exported).
 
 ``task`` is the course, ``acq`` the interface, ``run`` counts the exported runs of one
 course and interface in the order flown. Phenotype files hold one row per participant (the
@@ -61,7 +73,7 @@ from core.errors import LogError, SwarmStudyError
 from core.fsio import atomic_write_json, staged_dir
 from core.kinds import INTERFACES
 from sim.provenance import software_info
-from sim.runfolder import SAMPLES_NAME, RunFolder, read_run
+from sim.runfolder import SAMPLES_NAME, FrameLogTables, RunFolder, read_run
 from study.records.participants import (
     Participant,
     RecordError,
@@ -221,6 +233,83 @@ EVENTS_DICTIONARY: dict[str, dict[str, Any]] = {
     "y": {"Description": "Event position y (world frame; n/a: none).", "Units": "m"},
     "z": {"Description": "Event position z (world frame, up; n/a: none).", "Units": "m"},
 }
+
+
+_FRAME_TIME = "Seconds since the predicted display time of the run's first frame."
+FRAMES_DICTIONARY: dict[str, dict[str, Any]] = {
+    "frame": {"Description": "Frame number in submission order (0-based)."},
+    "period": {"Description": "The display period the runtime predicted for this frame "
+               "(the desktop mirror: its target period).", "Units": "ms"},
+    "display_time": {"Description": "Predicted display time of the frame. " + _FRAME_TIME,
+                     "Units": "s"},
+    "wait_time": {"Description": "When the frame was waited for (xrWaitFrame returned; the "
+                  "mirror: when it began). " + _FRAME_TIME, "Units": "s"},
+    "begin_time": {"Description": "When the frame was begun (xrBeginFrame returned). "
+                   + _FRAME_TIME, "Units": "s"},
+    "end_time": {"Description": "When the frame was ended (xrEndFrame returned; the mirror: "
+                 "when the image was handed to the window system). " + _FRAME_TIME, "Units": "s"},
+    "render_left": {"Description": "CPU time of the left eye's draw calls (the mirror: of its "
+                    "whole image); n/a: not drawn.", "Units": "ms"},
+    "render_right": {"Description": "CPU time of the right eye's draw calls; n/a: not drawn.",
+                     "Units": "ms"},
+    "should_render": {"Description": "Whether the runtime asked for the frame to be rendered.",
+                      "Levels": {"1": "yes", "0": "no"}},
+    "rendered": {"Description": "Whether a new image was submitted.",
+                 "Levels": {"1": "yes", "0": "no"}},
+    "tick_a": {"Description": "The earlier of the two simulation ticks blended (the row "
+               "number in the run's _beh.tsv, 0-based); n/a: not rendered."},
+    "tick_b": {"Description": "The later tick blended."},
+    "blend": {"Description": "Weight of tick_b: the swarm shown is (1 - blend) tick_a + blend "
+              "tick_b, at its predicted display time."},
+    "shown_tick": {"Description": "The newest tick the frame shows."},
+    "shown_sim_time": {"Description": "The simulation time shown (the _beh.tsv time axis).",
+                       "Units": "s"},
+    "newest_tick": {"Description": "The newest tick computed when the frame was prepared."},
+    "held": {"Description": "1: the simulation was late and the frame showed its newest tick.",
+             "Levels": {"1": "held", "0": "on time"}},
+}  # fmt: skip
+LATENCY_DICTIONARY: dict[str, dict[str, Any]] = {
+    "tick": {"Description": "The first tick whose command a new input sample changed (the row "
+             "number in the run's _beh.tsv, 0-based)."},
+    "input_time": {"Description": "The input sample's own time (the newest of the body "
+                   "sample's device times). " + _FRAME_TIME, "Units": "s"},
+    "frame": {"Description": "The first frame showing that tick or a later one (the frame "
+              "column of _frames.tsv)."},
+    "display_time": {"Description": "That frame's predicted display time. " + _FRAME_TIME,
+                     "Units": "s"},
+    "latency": {"Description": "Input-to-photon latency: display_time - input_time.",
+                "Units": "ms"},
+}  # fmt: skip
+BIDSIGNORE = "*_frames.tsv\n*_frames.json\n*_inputlatency.tsv\n*_inputlatency.json\n"
+
+
+def _frame_rows(log: FrameLogTables) -> tuple[list[list[Any]], list[list[Any]]]:
+    """The frame log as rows of :data:`FRAMES_DICTIONARY` and :data:`LATENCY_DICTIONARY`, times
+    from the first frame's display time."""
+    f, lat = log.frames, log.latency
+    t0 = float(f["display_t"].iloc[0]) if len(f) else 0.0
+
+    def ts(v: Any) -> float | None:
+        x = float(v)
+        return round(x - t0, 6) if math.isfinite(x) else None
+
+    frames = [
+        [
+            _int_or_na(r.frame), _float_or_na(r.period_ms), ts(r.display_t), ts(r.wait_t),
+            ts(r.begin_t), ts(r.end_t), _float_or_na(r.render_left_ms),
+            _float_or_na(r.render_right_ms), _int_or_na(r.should_render), _int_or_na(r.rendered),
+            _int_or_na(r.tick_a), _int_or_na(r.tick_b), _float_or_na(r.blend),
+            _int_or_na(r.shown_tick), _float_or_na(r.shown_t), _int_or_na(r.newest_tick),
+            _int_or_na(r.held),
+        ]
+        for r in f.itertuples()
+    ]  # fmt: skip
+    latency = [
+        [_int_or_na(r.tick), ts(r.input_t), _int_or_na(r.frame), ts(r.display_t),
+         _float_or_na(r.latency_ms)]
+        for r in lat.itertuples()
+    ]  # fmt: skip
+    return frames, latency
 
 
 @dataclass(frozen=True)
@@ -637,6 +726,33 @@ def _export_run(
     w.json(f"{beh}_events.json", {**task_info, **EVENTS_DICTIONARY})
     w.tsv(f"{beh}_events.tsv", tuple(EVENTS_DICTIONARY), ev_rows)
     files = [f"{beh}_beh.tsv", f"{beh}_beh.json", f"{beh}_events.tsv", f"{beh}_events.json"]
+    frame_log = rf.frame_log()
+    if frame_log is not None:
+        frame_rows, latency_rows = _frame_rows(frame_log)
+        display = rf.meta.get("quality")
+        display = display.get("frames") if isinstance(display, Mapping) else None
+        about = {
+            "Display": str(display.get("display")) if isinstance(display, Mapping) else NA,
+            "Description": "The participant's display: one row per frame it submitted.",
+        }
+        w.json(f"{beh}_frames.json", {**task_info, **about, **FRAMES_DICTIONARY})
+        w.tsv(f"{beh}_frames.tsv", tuple(FRAMES_DICTIONARY), frame_rows)
+        w.json(
+            f"{beh}_inputlatency.json",
+            {
+                **task_info,
+                "Description": "One row per input sample that changed the command: the "
+                "first frame showing it and the input-to-photon latency.",
+                **LATENCY_DICTIONARY,
+            },
+        )
+        w.tsv(f"{beh}_inputlatency.tsv", tuple(LATENCY_DICTIONARY), latency_rows)
+        files += [
+            f"{beh}_frames.tsv",
+            f"{beh}_frames.json",
+            f"{beh}_inputlatency.tsv",
+            f"{beh}_inputlatency.json",
+        ]
     index = {c: i for i, c in enumerate(header)}
     split: list[list[str]] | None = None
     freq = _sampling_frequency(rf)
@@ -834,7 +950,10 @@ def _readme(n: int, synthetic: bool) -> str:
         "participant `ses-01/beh/` (one `_beh.tsv` row per 100 Hz simulation tick: commands, "
         "swarm state and raw device values; `_events.tsv`: gates, stars, crashes...) and "
         "`ses-01/motion/` (the body signals of body runs, one file per tracking system). "
-        "`task` is the course, `acq` the interface. Every column is described in the JSON "
+        "`task` is the course, `acq` the interface. Runs shown on a headset or the desktop "
+        "mirror have the display's frame log beside them (`_frames.tsv`: one row per frame; "
+        "`_inputlatency.tsv`: input-to-photon latency of each command change; listed in "
+        "`.bidsignore`). Every column is described in the JSON "
         "sidecar next to its table: the sidecars are the data dictionary.\n\n"
         "Exported by `swarm-study export-bids` from the console's results root; the participant "
         "labels are pseudonymous and the key to them is not part of this dataset.\n"
@@ -1025,6 +1144,7 @@ def export_bids(
                 final_rows,
             )
             synthetic = any(p.synthetic for p in people)
+            w.text(".bidsignore", BIDSIGNORE)
             w.text("README.md", _readme(len(people), synthetic))
             w.json("dataset_description.json", _dataset_description(people))
             result.files = sorted(w.files)

@@ -22,6 +22,7 @@ from sim.events import Event
 from sim.logger import RunLogger
 from sim.runfolder import read_events, read_samples
 from study.export.bids import (
+    FRAMES_DICTIONARY,
     TRACKING_SYSTEMS,
     BidsError,
     check_key_path,
@@ -430,3 +431,44 @@ def test_empty_cells_become_na(csv_text, tsv):
     from study.export.bids import _csv_to_tsv
 
     assert _csv_to_tsv(csv_text) == tsv
+
+
+@pytest.mark.slow
+def test_a_runs_frame_log_is_exported_beside_it_and_validates(tiny_root, tmp_path):
+    """A run shown on a display has its frame log exported as _frames.tsv and
+    _inputlatency.tsv (times from the first frame, every column described), listed in
+    .bidsignore, and the dataset still validates."""
+    from sim.framelog import FrameLog, FrameRow, LatencyRow
+
+    p07 = ResultsRoot(tiny_root.root).open("P07", write=False)
+    run_dir = p07.completed_run("body.run1")
+    p07.close()
+    log = FrameLog(run_dir)
+    t0 = 5123.25  # the console's clock since boot: not exported
+    for i in range(4):
+        d = t0 + i / 72
+        log.frame(FrameRow(i, 10**12 + i, 13.889, d, d - 0.02, d - 0.0199, d - 0.01, 2.5, 2.6,
+                           True, True, i, i + 1, 0.5, i + 1, 0.01 * i + 0.005, i + 2, False))  # fmt: skip
+    log.latency(LatencyRow(2, t0 - 0.01, 1, t0 + 1 / 72))
+    log.close()
+    out = tmp_path / "bids"
+    res = export_bids(tiny_root.root, out)
+    assert res.problems == []
+    stem = out / "sub-01/ses-01/beh/sub-01_ses-01_task-course1_acq-body_run-1"
+    frames = _tsv(Path(f"{stem}_frames.tsv"))
+    side = json.loads(Path(f"{stem}_frames.json").read_text())
+    assert list(frames.columns) == [c for c in side if c in FRAMES_DICTIONARY]
+    assert all(side[c]["Description"] for c in frames.columns)
+    assert frames["display_time"].tolist() == pytest.approx([i / 72 for i in range(4)], abs=1e-6)
+    assert frames["shown_tick"].tolist() == [1, 2, 3, 4] and frames["blend"].eq(0.5).all()
+    lat = _tsv(Path(f"{stem}_inputlatency.tsv"))
+    assert lat["input_time"].iloc[0] == pytest.approx(-0.01)
+    assert lat["latency"].iloc[0] == pytest.approx(1e3 / 72 + 10, abs=1e-3)
+    text = _all_text(out)
+    assert "5123" not in text and str(10**12) not in text  # no clock since boot
+    assert "_frames.tsv" in (out / ".bidsignore").read_text()
+    # runs without a display have no frame log in the export
+    assert not list(out.glob("sub-02/**/*_frames.tsv"))
+    report = validate(out, tmp_path)
+    errors = [i for i in report["issues"]["issues"] if i["severity"] == "error"]
+    assert errors == [], json.dumps(errors[:5], indent=1)
