@@ -41,8 +41,13 @@ test-quick: $(STAMP)
 
 # Opt-in tests against real devices and runtimes (tests/hardware): the OpenXR session against
 # the runtime XR_RUNTIME_JSON names, with the core validation layer (docs/openxr-runtime.md).
-# Each test skips with its reason when what it needs is missing.
+# Asked to test the hardware, it fails (non-zero, saying why) when there is none to test: no
+# XR_RUNTIME_JSON, a manifest that does not exist, a missing validation layer.
 test-hardware: $(STAMP)
+	@if [ -z "$$XR_RUNTIME_JSON" ]; then \
+	  echo "test-hardware: XR_RUNTIME_JSON is not set, so there is no OpenXR runtime to test; point it at a runtime manifest (docs/openxr-runtime.md)" >&2; exit 2; fi
+	@if [ ! -f "$$XR_RUNTIME_JSON" ]; then \
+	  echo "test-hardware: XR_RUNTIME_JSON names $$XR_RUNTIME_JSON, which does not exist" >&2; exit 2; fi
 	QT_QPA_PLATFORM=offscreen $(BIN)/python -m pytest -q --hardware tests/hardware
 
 # The whole suite N times (default 10); prints the count and fails unless every pass passed.

@@ -19,8 +19,14 @@ compositor's Vulkan images with ``GL_EXT_memory_object_fd``::
 What is checked: the session walks READY -> FOCUSED and, after a stop, STOPPING -> EXITING
 with no error; at least 300 frames are rendered into the runtime's swapchains, with a course
 swap (course 1 -> course 2) half-way, as between two runs; head and both controller poses are
-published with finite values; the runtime's clock paces the frames (each frame's interval is
-measured and reported, never asserted against a number).
+published with finite values, and both controllers are tracked (valid) when the runtime provides
+controllers (``conftest.py``: ``SWARM_STUDY_XR_CONTROLLERS``, Monado's remote driver); the frames
+are drawn from a run's display feed (:class:`sim.frames.RecordedFeed`, ticks scripted at 100 Hz
+on the wall clock), so the test writes a real frame log: one row per submitted frame, display
+times strictly increasing and on the runtime's period, each gap a whole number of periods, and
+its quality block agrees with the runtime's period (display rate, missed periods, longest gap).
+The frame interval and each frame's own work are measured and reported, never asserted against
+a number.
 """
 
 from __future__ import annotations
@@ -42,7 +48,8 @@ from devices.headset.openxr import (
     runtime_status,
 )
 from sim.course import Course, load_course
-from sim.render import FrameInput
+from sim.frames import RecordedFeed, Tick
+from sim.runfolder import read_frame_log
 
 pytestmark = pytest.mark.hardware
 
@@ -52,27 +59,33 @@ TIME_LIMIT_S = 180.0  # generous: llvmpipe renders slowly; a stuck loop fails, n
 
 
 class FlyThrough:
-    """Frame snapshots of a 15-agent formation flying down a course from its start, one per
-    displayed frame (called by the frame thread), with the time of each call."""
+    """A 15-agent formation flying down a course from its start, as a run loop's ticks at
+    100 Hz on the wall clock (tick k at ``t0 + k * DT``); ``course`` may change (the swap).
+    The command changes every fifth tick, with an input sample 3 ms before its tick."""
+
+    DT = 0.01
 
     def __init__(self, course: Course) -> None:
         self.course = course
+        self.t0 = time.monotonic()
         self.calls: list[float] = []
-        grid = np.array([(i % 5 - 2.0, i // 5 - 1.0, 0.0) for i in range(15)]) * 1.5
-        self._formation = grid + np.asarray(course.start_position, dtype=float)
+        self._grid = np.array([(i % 5 - 2.0, i // 5 - 1.0, 0.0) for i in range(15)]) * 1.5
 
-    def __call__(self) -> FrameInput:
-        self.calls.append(time.perf_counter())
-        n = len(self.calls)
+    def tick(self, k: int) -> Tick:
+        t = k * self.DT
         heading = math.radians(self.course.start_heading_deg)
-        step = 0.05 * n * np.array([math.cos(heading), math.sin(heading), 0.0])
-        return FrameInput(
-            pos=self._formation + step,
-            status=np.zeros(15, np.int8),
-            focal=12,
-            heading_deg=self.course.start_heading_deg,
-            collected=np.zeros(len(self.course.stars), bool),
-        )
+        step = 2.0 * t * np.array([math.cos(heading), math.sin(heading), 0.0])
+        pos = self._grid + np.asarray(self.course.start_position, dtype=float) + step
+        return Tick(
+            k, t, pos, np.zeros(15, np.int8), 12, self.course.start_heading_deg,
+            np.zeros(len(self.course.stars), bool), np.array([k // 5, 0.0, 0.0, 0.0, 2.0]),
+            self.t0 + t - 0.003,
+        )  # fmt: skip
+
+    def __call__(self, after: int) -> list[Tick]:
+        self.calls.append(time.perf_counter())
+        newest = int((time.monotonic() - self.t0) / self.DT)
+        return [self.tick(k) for k in range(max(after + 1, newest - 127, 0), newest + 1)]
 
 
 class TimedAdapter(PyOpenXrAdapter):
@@ -108,15 +121,20 @@ def _finite(values: tuple[float, ...]) -> bool:
 def test_headset_session_renders_a_course_tracks_and_closes(
     xr_runtime_manifest: Path,
     xr_validation_log: Path | None,
+    xr_controllers_expected: bool,
     hardware_report: Callable[[str], None],
+    tmp_path: Path,
 ) -> None:
     status = runtime_status()
     assert status.startswith("runtime: "), status
     course1, course2 = load_course("course1"), load_course("course2")
+    # courses 1 and 2 have as many stars: the ticks of either fit either renderer
+    assert len(course1.stars) == len(course2.stars)
     frames = FlyThrough(course1)
+    feed = RecordedFeed(frames, tmp_path, FlyThrough.DT)
     t0 = time.perf_counter()
     adapter = TimedAdapter()
-    session = open_headset(course1, frames, adapter=adapter)
+    session = open_headset(course1, feed, adapter=adapter)
     swapped_at: int | None = None
     head = controllers = None
     try:
@@ -132,6 +150,7 @@ def test_headset_session_renders_a_course_tracks_and_closes(
         controllers = session.controllers.latest()
     finally:
         stopped = session.stop(timeout_s=15.0)
+        quality = feed.close()
     wall_s = time.perf_counter() - t0
     assert stopped, "the frame loop did not end within 15 s of the stop"
     assert session.error is None, f"the frame loop failed: {session.error!r}"
@@ -150,8 +169,41 @@ def test_headset_session_renders_a_course_tracks_and_closes(
     assert _finite((head.yaw_deg, *head.position))
     assert controllers is not None, "no controller sample (the session never had focus?)"
     assert _finite((*controllers.left, *controllers.right))
+    if xr_controllers_expected:
+        assert controllers.left_valid and controllers.right_valid, (
+            f"the runtime provides controllers, but left valid {controllers.left_valid}, right "
+            f"valid {controllers.right_valid} at {controllers.left} / {controllers.right} "
+            "(set SWARM_STUDY_XR_CONTROLLERS=0 for a runtime without them)"
+        )
+        assert controllers.left != (0.0, 0.0, 0.0) and controllers.right != (0.0, 0.0, 0.0)
 
-    intervals_ms = np.diff(np.asarray(frames.calls)) * 1e3
+    # The frame log: one row per submitted frame, on the runtime's period.
+    log = read_frame_log(tmp_path)
+    assert log is not None and quality is not None
+    f = log.frames
+    assert len(f) == session.frames_submitted
+    assert list(f["frame"]) == list(range(len(f)))
+    display_t = f["display_t"].to_numpy()
+    assert np.all(np.diff(display_t) > 0), "predicted display times must strictly increase"
+    assert np.all(np.diff(f["display_time_ns"].to_numpy()) > 0)
+    period_ms = float(np.median(f["period_ms"]))
+    assert period_ms > 0
+    gaps = np.diff(display_t) * 1e3 / period_ms
+    assert np.all(np.abs(gaps - np.rint(gaps)) < 0.05), "display times off the runtime's period"
+    assert quality["display_hz"] == pytest.approx(1e3 / period_ms, rel=1e-3)
+    assert quality["frames"] == len(f) and quality["rendered"] == int(f["rendered"].sum())
+    shown = display_t[f["rendered"].to_numpy() > 0]
+    want_missed = int((np.maximum(np.rint(np.diff(shown) * 1e3 / period_ms), 1) - 1).sum())
+    assert quality["missed"] == want_missed
+    assert quality["longest_gap_ms"] == pytest.approx(np.diff(shown).max() * 1e3, abs=1e-3)
+    assert quality["frame_rate_hz"] <= quality["display_hz"] * 1.001
+    assert quality["display_clock"] == ("runtime" if adapter.time_extension else "estimated")
+    rendered = f[f["rendered"] > 0]
+    assert rendered["shown_tick"].notna().all()
+    assert np.all(rendered["shown_tick"] <= rendered["newest_tick"])
+    assert quality["latency_n"] == len(log.latency) > 0
+
+    intervals_ms = np.diff(np.asarray(frames.calls)) * 1e3  # one call a rendered frame
     assert len(intervals_ms) >= FRAMES - 1
     assert np.all(intervals_ms > 0)
 
@@ -175,6 +227,16 @@ def test_headset_session_renders_a_course_tracks_and_closes(
     hardware_report("frame interval (runtime-paced): " + _summary(intervals_ms))
     hardware_report("frame work (begin to end frame): " + _summary(np.asarray(adapter.work_ms)))
     hardware_report(f"GL errors cleared after xrEndFrame: {adapter.gl_errors_cleared}")
+    hardware_report(
+        f"frame log: {quality['frames']} rows, display {quality['display_hz']:.2f} Hz "
+        f"(period {period_ms:.3f} ms, clock {quality['display_clock']}), rendered at "
+        f"{quality['frame_rate_hz']:.2f} Hz, {quality['missed']} missed periods "
+        f"({quality['missed_share']:.2%}), longest gap {quality['longest_gap_ms']:.1f} ms, "
+        f"render p50/p99 {quality['render_p50_ms']:.2f}/{quality['render_p99_ms']:.2f} ms, "
+        f"input to photon p50/p99/max {quality['latency_p50_ms']:.1f}/"
+        f"{quality['latency_p99_ms']:.1f}/{quality['latency_max_ms']:.1f} ms "
+        f"(n={quality['latency_n']}), held frames {quality['held']}"
+    )
     hardware_report(
         f"head yaw {head.yaw_deg:.1f} deg at {tuple(round(v, 3) for v in head.position)}; "
         f"controllers left {tuple(round(v, 3) for v in controllers.left)} "
