@@ -42,6 +42,7 @@ import functools
 import logging
 import math
 import sys
+import time
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 from importlib import resources
@@ -412,6 +413,10 @@ class FpvRenderer:
         self._owns_ctx = ctx is None
         self.ctx = ctx if ctx is not None else create_offscreen_context()
         self.stats = RenderStats()
+        # Seconds spent in each group of draw calls (boxes, stars, agents, sky and ground,
+        # finish), each finished on its own: a benchmark sets it to {} (it costs a glFinish a
+        # call); None, the default, times nothing.
+        self.profile: dict[str, float] | None = None
         self._camera = np.asarray(course.start_position, dtype=float)
         self._heading = float(course.start_heading_deg)
         self._fbos: dict[tuple[int, int, int], moderngl.Framebuffer] = {}
@@ -665,10 +670,18 @@ class FpvRenderer:
     def camera_position(self) -> np.ndarray:
         return self._camera.copy()
 
-    def _draw(self, vao: moderngl.VertexArray, instances: int = 1) -> None:
+    def _draw(self, vao: moderngl.VertexArray, instances: int = 1, part: str = "") -> None:
         if instances <= 0:
             return
-        vao.render(moderngl.TRIANGLES, instances=instances)
+        profile = self.profile
+        if profile is None:
+            vao.render(moderngl.TRIANGLES, instances=instances)
+        else:  # each call finished on its own, so its time is its own (benchmarks only)
+            self.ctx.finish()
+            t0 = time.perf_counter()
+            vao.render(moderngl.TRIANGLES, instances=instances)
+            self.ctx.finish()
+            profile[part] = profile.get(part, 0.0) + time.perf_counter() - t0
         self.stats.draw_calls += 1
 
     def render_eye(self, fbo: moderngl.Framebuffer, fov: EyeFov, eye: EyePose) -> None:
@@ -695,23 +708,23 @@ class FpvRenderer:
             self._set(self._star_prog, "u_right", tuple(float(v) for v in eye_to_world[:3, 0]))
 
             ctx.enable(moderngl.CULL_FACE)
-            self._draw(self._box_vao, self._n_boxes)
-            self._draw(self._star_vao, self._n_stars)
+            self._draw(self._box_vao, self._n_boxes, "boxes")
+            self._draw(self._star_vao, self._n_stars, "stars")
             ctx.disable(moderngl.CULL_FACE)  # agents are two-sided (a camera inside one sees it)
             assert self._agent_vao is not None
-            self._draw(self._agent_vao, self._n_agents)
+            self._draw(self._agent_vao, self._n_agents, "agents")
             # Sky and ground last, on the far plane: only uncovered pixels are shaded.
             ctx.depth_func = "<="
             _set_depth_mask(ctx, False)
             _uniform(self._bg_prog, "u_tan").value = fov.tangents
             _uniform(self._bg_prog, "u_eye_rot").write(_f4(eye_to_world[:3, :3]))
-            self._draw(self._bg_vao)
+            self._draw(self._bg_vao, 1, "sky and ground")
             # The finish after the sky: its curtain is blended over whatever is behind it
             # (depth-tested, not depth-written), so what lies beyond must be drawn already.
             ctx.depth_func = "<"
             ctx.enable(moderngl.BLEND)
             ctx.blend_func = moderngl.SRC_ALPHA, moderngl.ONE_MINUS_SRC_ALPHA
-            self._draw(self._finish_vao)
+            self._draw(self._finish_vao, 1, "finish")
             ctx.disable(moderngl.BLEND)
             _set_depth_mask(ctx, True)
             self.stats.eyes += 1
