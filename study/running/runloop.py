@@ -261,7 +261,11 @@ class RunLoop:
         self._fault_start: float | None = None
         self._observe = getattr(source, "observe", None)
         self._snapshot: Snapshot | None = None
-        self._recent: deque[Snapshot] = deque(maxlen=RECENT_SNAPSHOTS)
+        # The newest snapshots for the participant's display (paced runs only: nobody watches a
+        # free-running one, and keeping them costs a free run's ticks a few microseconds).
+        self._recent: deque[Snapshot] | None = (
+            deque(maxlen=RECENT_SNAPSHOTS) if self.config.paced else None
+        )
         self._lsl: LslOutlets | None = None
         self._lsl_context = StreamContext()
         self._lsl_markers = markers  # the console's marker outlet (it outlives the run)
@@ -302,7 +306,11 @@ class RunLoop:
 
     def recent(self) -> tuple[Snapshot, ...]:
         """The newest snapshots (at most ``RECENT_SNAPSHOTS``), oldest first, from any thread:
-        the display interpolates between them (:mod:`sim.frames`)."""
+        the display interpolates between them (:mod:`sim.frames`). A free-running loop keeps
+        only the newest."""
+        if self._recent is None:
+            snap = self._snapshot
+            return () if snap is None else (snap,)
         return tuple(self._recent)
 
     def request_stop(self) -> None:
@@ -489,7 +497,8 @@ class RunLoop:
             if mapped is None or sample is None
             else getattr(sample, "t_newest", sample.t),
         )
-        self._recent.append(snap)
+        if self._recent is not None:
+            self._recent.append(snap)
         if self._advance is not None:
             self._advance(self.dt)
         return state
