@@ -16,7 +16,8 @@ Display time to simulation time (:class:`DisplayClock`)
     the offset grows at once and the frame shows the newest tick (``held`` in the frame log).
     When more than one tick of slack has built up over the last second (after a stall) the
     offset shrinks again, by at most 2 % of the display time that passes (the swarm moves 2 %
-    fast for a moment rather than jump). In steady running it stays constant, which is what
+    fast for a moment rather than jump). The shown time never runs backwards, even when a
+    display's predicted times do (it holds the last frame's). In steady running it stays constant, which is what
     makes the motion even; the latency it adds (0 to one tick plus the margin) is measured by
     the input-to-photon figures like every other part of the pipeline.
 
@@ -217,6 +218,7 @@ class DisplayClock:
         self.offset: float | None = None
         self._needs: deque[tuple[float, float]] = deque()  # (display_t, need), a window
         self._last_display_t: float | None = None
+        self._last_shown = -math.inf
 
     def shown_time(self, display_t: float, newest_t: float) -> tuple[float, bool]:
         """The simulation time to show at ``display_t`` when the newest tick is at
@@ -239,7 +241,13 @@ class DisplayClock:
                 step = self.catch_up * (display_t - last)
                 self.offset = max(ceiling, self.offset - step)
         self._last_display_t = display_t
-        return display_t - self.offset, held
+        shown = display_t - self.offset
+        if shown < self._last_shown:
+            # a display time earlier than the last one's (a display whose predictions jitter):
+            # hold the last frame's time rather than run the swarm backwards
+            shown = self._last_shown
+        self._last_shown = shown
+        return shown, held
 
 
 def interpolate(a: Tick, b: Tick, weight: float) -> FrameInput:

@@ -93,7 +93,9 @@ class FpvMirror(QWidget):
         self.settings = settings or RenderSettings()
         self._feed = as_display_feed(frames)
         self._clock = clock
-        self._render_s = 0.0  # the last render's duration: when the next image will be up
+        # How long a render takes (a running mean, at most one period): the next image is up
+        # that long after the poll begins, which is the display time the feed is asked for.
+        self._render_s = 0.0
         self._custom_factory = renderer_factory
         self._factory = renderer_factory or (lambda: FpvRenderer(course, self.settings))
         self._renderer: FpvRenderer | None = None
@@ -171,12 +173,13 @@ class FpvMirror(QWidget):
         if self.error is not None:
             return False
         began = self._clock()
-        frame = self._feed.frame_at(began + self._render_s)
+        frame = self._feed.frame_at(began + min(self._render_s, 1.0 / self.settings.fps))
         if frame is None or frame is self._last_frame:
             return False
         if self._renderer is None:
             try:
                 self._renderer = self._factory()
+                began = self._clock()  # building the renderer is not the frame's render time
             except Exception as exc:  # noqa: BLE001 - no GL here: say so in the view, once
                 self.error = f"FPV mirror unavailable: {exc}"
                 log.error("%s", self.error)
@@ -197,7 +200,8 @@ class FpvMirror(QWidget):
         self._last_frame = frame
         self._show(img)
         shown = self._clock()
-        self._render_s = shown - began
+        took = shown - began
+        self._render_s = took if self.frames_shown <= 1 else 0.8 * self._render_s + 0.2 * took
         self._feed.frame_shown(
             FrameTimes(
                 source="mirror",
@@ -206,7 +210,7 @@ class FpvMirror(QWidget):
                 wait_t=began,
                 begin_t=began,
                 end_t=shown,
-                render_ms=(self._render_s * 1e3, math.nan),  # the whole image, either mode
+                render_ms=(took * 1e3, math.nan),  # the whole image, either mode
                 display_clock="handed",
             )
         )

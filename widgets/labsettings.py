@@ -38,6 +38,7 @@ from widgets import style
 
 TAB_LABELS = {
     "devices": "Devices",
+    "display": "Display timing",
     "results_root": "Results",
     "lsl": "Lab streaming",
     "labrecorder": "LabRecorder",

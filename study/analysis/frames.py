@@ -321,7 +321,7 @@ def figure_latency(timing: FrameTiming | None, figdir: Path) -> Path | None:
     ax = fig.add_subplot(1, 1, 1)
     hi = max(float(np.percentile(v, 99.5)) for v in data.values())
     hi = max(hi, budget_ms) * 1.1
-    bins = np.linspace(0.0, hi, 60)
+    bins = np.linspace(0.0, hi, 60).tolist()
     for iface, v in data.items():
         color = COLORS[Interface(iface)]
         label = INTERFACE_LABELS.get(iface, iface)

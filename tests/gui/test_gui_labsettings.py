@@ -47,7 +47,7 @@ def test_save_from_the_page_and_load_again_is_identical(qtbot, tmp_path) -> None
     first = load(_lab(tmp_path))
     dialog = LabSettingsDialog(first, tmp_path / "copy.toml")
     qtbot.addWidget(dialog)
-    assert dialog.tabs.count() == 9  # results + 8 tables
+    assert dialog.tabs.count() == 10  # results + 9 tables (display among them)
     assert _edit(dialog, "sim.flocking.c2_alpha").text() == repr(2.0 * 3.0**0.5)
     saved = []
     dialog.saved.connect(saved.append)

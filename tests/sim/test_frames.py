@@ -223,7 +223,7 @@ def test_a_torn_frame_log_line_is_dropped_and_a_missing_partner_is_an_error(tmp_
     tables = read_frame_log(tmp_path)
     assert tables is not None and len(tables.frames) == 1 and tables.torn == (FRAMES_NAME,)
     (tmp_path / LATENCY_NAME).unlink()
-    with pytest.raises(LogError, match="input_latency.csv: missing"):
+    with pytest.raises(LogError, match=r"input_latency\.csv: missing"):
         read_frame_log(tmp_path)
 
 
@@ -263,7 +263,17 @@ def test_a_feed_no_display_used_writes_nothing(tmp_path: Path) -> None:
 def test_display_settings_are_checked() -> None:
     assert DisplaySettings().latency_budget_ms == 50.0
     assert DisplaySettings.from_dict({"latency_budget_ms": 30}).latency_budget_ms == 30
-    with pytest.raises(ConfigError, match="display.latency_budget_ms"):
+    with pytest.raises(ConfigError, match=r"display\.latency_budget_ms"):
         DisplaySettings.from_dict({"latency_budget_ms": 0.5})
     with pytest.raises(ConfigError, match="display"):
         DisplaySettings.from_dict({"budget": 30})
+
+
+def test_the_shown_time_never_runs_backwards_when_display_times_jitter() -> None:
+    clock = DisplayClock(0.01)
+    shown = []
+    for d in (1.0, 1.05, 1.03, 1.08, 1.07, 1.11):  # a display whose predictions jitter back
+        s, _ = clock.shown_time(d, newest_t=math.floor((d - 0.02) / 0.01) * 0.01)
+        shown.append(s)
+    assert np.all(np.diff(shown) >= 0)
+    assert shown[2] == shown[1] and shown[4] == shown[3]  # held, not run backwards
