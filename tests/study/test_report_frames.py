@@ -133,3 +133,24 @@ def test_the_methods_sentence_from_known_figures() -> None:
         "input-to-photon latency was 35 ms with the transmitter (p99 49 ms, n = 100) and 38 ms "
         "with body motion (p99 46 ms, n = 90)."
     )
+
+
+def test_a_run_that_never_closed_has_its_frame_quality_computed_from_its_log(tmp_path) -> None:
+    """The console stopped before the run closed: meta.json has no quality.frames, the frame
+    log is on disk, and the report computes the figures from it."""
+    run_dir = tmp_path / "run"
+    run_dir.mkdir()
+    atomic_write_json(run_dir / "meta.json", {"outcome": "running"})
+    q = _show(run_dir, slow_every=24)
+    meta = json.loads((run_dir / "meta.json").read_text(encoding="utf-8"))
+    del meta["quality"]
+    atomic_write_json(run_dir / "meta.json", meta)
+    runs = pd.DataFrame(
+        [{"run_dir": str(run_dir), "participant": "P01", "interface": "transmitter",
+          "step": "transmitter.run1", "run_id": "r1", "used": True, "kind": RECORDED_RUN}]
+    )  # fmt: skip
+    timing = frame_report.frame_timing(runs)
+    (row,) = timing.runs.to_dict("records")
+    assert row["missed"] == q["missed"] == 5 and row["flagged"]
+    assert row["latency_p50_ms"] == pytest.approx(q["latency_p50_ms"], abs=2e-3)  # file: to 1 us
+    assert len(timing.latency["transmitter"]) == q["latency_n"]
