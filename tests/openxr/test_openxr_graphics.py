@@ -211,3 +211,36 @@ def test_glfw_is_asked_for_x11_and_a_wayland_glfw_is_refused(
         ("init", None),
         ("terminate", None),
     ]
+
+
+def test_the_clock_conversion_extension_follows_the_platform() -> None:
+    offered = [openxr.TIMESPEC_TIME, openxr.WIN32_PERFORMANCE_COUNTER_TIME, "XR_KHR_opengl_enable"]
+    assert openxr.time_extension(offered, "linux") == openxr.TIMESPEC_TIME
+    assert openxr.time_extension(offered, "win32") == openxr.WIN32_PERFORMANCE_COUNTER_TIME
+    assert openxr.time_extension(["XR_KHR_opengl_enable"], "linux") is None
+
+
+def test_without_a_clock_conversion_display_times_are_estimated_one_period_on() -> None:
+    """A runtime without the conversion extension: the display time is taken as one period
+    after xrWaitFrame returned, and the frame times say it was estimated."""
+    from sim.frames import FrameTimes
+    from tests.openxr.test_openxr_session import FakeRenderer, FakeXr, state
+
+    got: list[FrameTimes] = []
+
+    class Feed:
+        def frame_at(self, display_t: float) -> None:
+            return None
+
+        def frame_shown(self, times: FrameTimes) -> None:
+            got.append(times)
+
+    xr = FakeXr([[state("READY")], [state("FOCUSED")], [], [state("STOPPING")], [state("EXITING")]])
+    now = [100.0]
+    session = openxr.HeadsetSession(xr, Feed(), lambda: FakeRenderer(xr), clock=lambda: now[0])
+    session.start()
+    assert session.wait(5.0)
+    session.stop()
+    assert len(got) == 3 and all(t.display_clock == "estimated" for t in got)
+    assert all(t.display_t == pytest.approx(t.wait_t + 11_111_111e-9) for t in got)
+    assert session.display_clock == "estimated"
