@@ -27,6 +27,9 @@ day. Tables (all optional; a missing table or key takes the paper's value)::
     [devices.headset]
     enabled = true
 
+    [display]                            # sim.framelog.DisplaySettings
+    latency_budget_ms = 50               # p99 input-to-photon above this flags a run
+
     [lsl]                                # study.recording.lsl.LslConfig
     enabled = false                      # or --lsl
     name_prefix = "SwarmStudy"
@@ -78,6 +81,7 @@ from devices.imu.config import ImuConfig
 from devices.model.channels import ChannelMap
 from devices.rig import DeviceConfig
 from sim.config import SimConfig
+from sim.framelog import DisplaySettings
 from study.recording.labrecorder import LabRecorderSettings
 from study.recording.lsl import LslConfig as LslSettings
 from study.records.protocol import ProtocolSettings
@@ -122,6 +126,7 @@ class LabSettings:
 
     results_root: str = "participants"
     devices: DeviceSettings = field(default_factory=DeviceSettings)
+    display: DisplaySettings = field(default_factory=DisplaySettings)
     lsl: LslSettings = field(default_factory=LslSettings)
     labrecorder: LabRecorderSettings = field(default_factory=LabRecorderSettings)
     questionnaires: QuestionnaireSettings = field(default_factory=QuestionnaireSettings)
@@ -153,6 +158,7 @@ class LabSettings:
                 "transmitter": {"channels": self.devices.transmitter.channels.to_dict()},
                 "headset": dataclasses.asdict(self.devices.headset),
             },
+            "display": dataclasses.asdict(self.display),
             "lsl": dataclasses.asdict(self.lsl),
             "labrecorder": dataclasses.asdict(self.labrecorder),
             "questionnaires": dataclasses.asdict(self.questionnaires),

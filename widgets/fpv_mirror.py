@@ -9,9 +9,14 @@ Public API
 ----------
 ``FpvMirror(course, frames, settings=None, mode="left")``
     ``frames`` is a snapshot provider: a callable returning the newest
-    :class:`sim.render.FrameInput` (or None before a run). The widget polls it on a QTimer at
-    ``settings.fps`` (30 Hz by default) while it is visible, never per sim tick; a provider that
-    returns the very same object again is not re-rendered. ``set_mode("left" | "side_by_side")``,
+    :class:`sim.render.FrameInput` (or None before a run), or a :class:`sim.frames.DisplayFeed`.
+    The widget polls it on a QTimer at ``settings.fps`` (30 Hz by default) while it is visible,
+    never per sim tick; a provider that returns the very same object again is not re-rendered.
+    When the mirror is the participant's display (laptop mode) the console gives it the run's
+    feed: each poll asks for the swarm at the time the image will be up (now plus the last
+    render time), and reports the frame's times back, so the run's frame log holds the mirror's
+    frames as it holds the headset's (``display_t`` is when the image was handed to Qt; the
+    screen shows it at its next refresh, which is not measured). ``set_mode("left" | "side_by_side")``,
     ``refresh()`` (one poll, returns True when a new image was shown), ``set_frames(provider)``
     (another provider, e.g. the next run's), ``release()``. A snapshot that does not fit the
     mirror's course (a run of another course) is skipped with one warning.
@@ -31,6 +36,8 @@ Public API
 from __future__ import annotations
 
 import logging
+import math
+import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any, ClassVar, TypeVar
@@ -49,6 +56,7 @@ from PySide6.QtGui import (
 from PySide6.QtWidgets import QApplication, QVBoxLayout, QWidget
 
 from sim.course import Course
+from sim.frames import DisplayFeed, FrameTimes, as_display_feed
 from sim.render import FpvRenderer, FrameInput, RenderSettings
 from widgets import style
 
@@ -74,16 +82,21 @@ class FpvMirror(QWidget):
     def __init__(
         self,
         course: Course,
-        frames: Callable[[], FrameInput | None],
+        frames: Callable[[], FrameInput | None] | DisplayFeed,
         settings: RenderSettings | None = None,
         mode: str = "left",
         parent: QWidget | None = None,
         renderer_factory: Callable[[], FpvRenderer] | None = None,
+        clock: Callable[[], float] = time.monotonic,
     ) -> None:
         super().__init__(parent)
         self.course = course
         self.settings = settings or RenderSettings()
-        self._frames = frames
+        self._feed = as_display_feed(frames)
+        self._clock = clock
+        # How long a render takes (a running mean, at most one period): the next image is up
+        # that long after the poll begins, which is the display time the feed is asked for.
+        self._render_s = 0.0
         self._custom_factory = renderer_factory
         self._factory = renderer_factory or (lambda: FpvRenderer(course, self.settings))
         self._renderer: FpvRenderer | None = None
@@ -149,9 +162,9 @@ class FpvMirror(QWidget):
             self.timer.start()
         self.update()
 
-    def set_frames(self, frames: Callable[[], FrameInput | None]) -> None:
-        """Poll another snapshot provider from now on."""
-        self._frames = frames
+    def set_frames(self, frames: Callable[[], FrameInput | None] | DisplayFeed) -> None:
+        """Poll another snapshot provider (or feed) from now on."""
+        self._feed = as_display_feed(frames)
         self._last_frame = None
 
     # ------------------------------------------------------------------------------------------
@@ -160,12 +173,14 @@ class FpvMirror(QWidget):
         self.polls += 1
         if self.error is not None:
             return False
-        frame = self._frames()
+        began = self._clock()
+        frame = self._feed.frame_at(began + min(self._render_s, 1.0 / self.settings.fps))
         if frame is None or frame is self._last_frame:
             return False
         if self._renderer is None:
             try:
                 self._renderer = self._factory()
+                began = self._clock()  # building the renderer is not the frame's render time
             except Exception as exc:  # noqa: BLE001 - no GL here: say so in the view, once
                 self.error = f"FPV mirror unavailable: {exc}"
                 log.error("%s", self.error)
@@ -185,6 +200,21 @@ class FpvMirror(QWidget):
             return False
         self._last_frame = frame
         self._show(img)
+        shown = self._clock()
+        took = shown - began
+        self._render_s = took if self.frames_shown <= 1 else 0.8 * self._render_s + 0.2 * took
+        self._feed.frame_shown(
+            FrameTimes(
+                source="mirror",
+                display_t=shown,
+                period_s=1.0 / self.settings.fps,
+                wait_t=began,
+                begin_t=began,
+                end_t=shown,
+                render_ms=(took * 1e3, math.nan),  # the whole image, either mode
+                display_clock="handed",
+            )
+        )
         return True
 
     def _show(self, img: np.ndarray) -> None:
