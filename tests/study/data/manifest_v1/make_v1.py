@@ -9,10 +9,10 @@ import sys
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
-from test_study_records import _fly, _tlx, drive  # noqa: E402
+from test_study_records import _fly, _tlx, drive
 
-from study.analysis.report import redone_steps, run_verdicts  # noqa: E402
-from study.records.participants import SESSION_NAME, ResultsRoot  # noqa: E402
+from study.analysis.report import redone_steps, run_verdicts
+from study.records.participants import SESSION_NAME, ResultsRoot
 
 
 def _left_running(p):
