@@ -42,6 +42,7 @@ from study.labsettings import LabSettings
 from study.recording.labrecorder import LabRecorderSettings
 from study.recording.lsl import MarkerOutlet, StreamContext
 from study.records.consent import ConsentText, load_consent
+from study.records.manifest import CONFIG_LAB_SETTINGS
 from study.records.participants import Participant
 from study.records.protocol import (
     CALIBRATION,
@@ -115,7 +116,7 @@ class ConsoleSettings:
     def snapshot(self, rig: DeviceRig, consent: ConsentText) -> dict[str, Any]:
         """The configuration stored in ``session.json`` at registration."""
         return {
-            "lab_settings": self.lab.provenance(),
+            CONFIG_LAB_SETTINGS: self.lab.provenance(),
             "devices": rig.describe(),
             "sim": self.sim.to_dict(),
             "runloop": self.runloop.to_dict(),
@@ -822,7 +823,7 @@ class SessionController(QObject):
         if step.kind == CONSENT:
             c = self.consent
             page = ConsentPage(c.text, c.version, c.sha256)
-            initials = str(p.session.get("experimenter") or "")  # typed at registration
+            initials = p.manifest.experimenter  # typed at registration
             if initials:
                 page.initials.setText(initials)
             page.accepted.connect(lambda initials: self._consent(initials, True))

@@ -13,12 +13,16 @@ import logging
 from collections.abc import Callable
 from typing import Any
 
+from study.records.manifest import Attempt, AttemptStatus
 from study.records.participants import Participant
 from study.records.protocol import Step
 
 log = logging.getLogger(__name__)
 
 DONE, CURRENT, TODO = "done", "current", "todo"
+# The attempts that did not complete their step (a started run ends in one of them, or in a
+# completion; a redo is the experimenter's choice, shown on its own).
+FAILED = frozenset({AttemptStatus.INVALID, AttemptStatus.INTERRUPTED, AttemptStatus.DECLINED})
 
 
 class Signal:
@@ -75,25 +79,18 @@ class SessionModel:
         cur = self.current
         return CURRENT if cur is not None and cur.id == step.id else TODO
 
-    def failed_attempts(self, step_id: str) -> list[dict[str, Any]]:
-        """Attempts of ``step_id`` that did not complete it (aborted, interrupted runs...)."""
+    def failed_attempts(self, step_id: str) -> list[Attempt]:
+        """Attempts of ``step_id`` that did not complete it (invalid or interrupted runs, a
+        declined consent)."""
         if self.participant is None:
             return []
-        return [
-            a
-            for a in self.participant.session.get("attempts", [])
-            if a.get("step") == step_id and a.get("outcome") not in (None, "started", "redo")
-        ]
+        return [a for a in self.participant.attempts_of(step_id) if a.status in FAILED]
 
-    def redos(self, step_id: str) -> list[dict[str, Any]]:
+    def redos(self, step_id: str) -> list[Attempt]:
         """The experimenter's redos of ``step_id`` (each with its reason)."""
         if self.participant is None:
             return []
-        return [
-            a
-            for a in self.participant.session.get("attempts", [])
-            if a.get("step") == step_id and a.get("outcome") == "redo"
-        ]
+        return [a for a in self.participant.attempts_of(step_id) if a.status is AttemptStatus.REDO]
 
     def progress_text(self) -> str:
         p = self.participant

@@ -67,7 +67,8 @@ from study.analysis.stats import (
     participant_means,
 )
 from study.analysis.text import display_unit, display_value, md_label, outcome_sentence
-from study.records.participants import SESSION_NAME, Participant, RecordError, ResultsRoot
+from study.records.manifest import SESSION_NAME, AttemptStatus, Completion
+from study.records.participants import Participant, RecordError, ResultsRoot
 from study.records.protocol import INTERFACE_LABELS
 from study.records.questionnaires import (
     FINAL_OPTIONS,
@@ -162,11 +163,6 @@ def calibration_spans(data: dict[str, Any]) -> dict[str, float]:
 _FILE_ERRORS = (SwarmStudyError, ResponseError, OSError, ValueError, KeyError, TypeError)
 
 
-# A session.json that parses but is not shaped as the records module writes it can fail
-# anywhere it is read: those too are a problem for that participant, not a traceback.
-_SESSION_ERRORS = (*_FILE_ERRORS, AttributeError, LookupError)
-
-
 def _file_problem(exc: BaseException, path: Path) -> str:
     """One line naming the file (``path``, or the one an OSError names) and what is wrong."""
     if isinstance(exc, OSError):
@@ -191,9 +187,9 @@ def _parse_step_file(
     step is not done, or if the file is missing, corrupt or does not validate: then a problem
     naming the file is recorded and that part of the participant is left out."""
     rec = p.step_record(step_id)
-    if rec is None or "file" not in rec:
+    if rec is None or not rec.file:
         return None
-    path = p.folder / str(rec["file"])
+    path = p.folder / rec.file
     try:
         data = p.completed_file(step_id)
         if not isinstance(data, dict):
@@ -256,7 +252,7 @@ def _open_participants(
             # Reading takes no writer lock; a lost session.json is rebuilt (in memory) from the
             # records and run folders on disk, or refused saying what is there.
             p = results.open(pid, write=False)
-        except _SESSION_ERRORS as exc:
+        except _FILE_ERRORS as exc:
             problems.append(f"{pid}: {_file_problem(exc, path)}; participant skipped")
             continue
         if missing:
@@ -330,28 +326,27 @@ def run_verdicts(p: Participant) -> dict[str, dict[str, Any]]:
     ``not_counted`` (interrupted, or never finished).
     """
     out: dict[str, dict[str, Any]] = {}
-    for a in p.session.get("attempts", []):
-        rid = a.get("run_id")
-        if rid and a.get("valid") is False:
-            out[rid] = {"status": "invalid", "status_reason": a.get("reason", "")}
-        elif rid and a.get("outcome") == RunOutcome.INTERRUPTED:
-            out[rid] = {"status": "not_counted", "status_reason": RunOutcome.INTERRUPTED.value}
-    for rec in p.session.get("steps_completed", []):
-        rid = rec.get("run_id")
-        if not rid:
-            continue
-        if "superseded" in rec:
-            reason = (rec["superseded"] or {}).get("reason", "")
-            out[rid] = {"status": "superseded", "status_reason": f"step redone: {reason}"}
-        elif rec.get("kept_invalid"):
-            out[rid] = {
-                "status": "kept_invalid",
-                "status_reason": rec.get("invalid_reason", ""),
-                "keep_reason": rec.get("keep_reason", ""),
-            }
-        else:
-            out[rid] = {"status": "used", "status_reason": ""}
+    for a in p.manifest.attempts:
+        if a.run_id and a.status is AttemptStatus.INVALID:
+            out[a.run_id] = {"status": "invalid", "status_reason": a.reason}
+        elif a.run_id and a.status is AttemptStatus.INTERRUPTED:
+            out[a.run_id] = {"status": "not_counted", "status_reason": RunOutcome.INTERRUPTED.value}
+    for c in p.manifest.steps_completed:
+        if c.run_id:
+            out[c.run_id] = _completion_verdict(c)
     return out
+
+
+def _completion_verdict(c: Completion) -> dict[str, Any]:
+    if c.superseded is not None:
+        return {"status": "superseded", "status_reason": f"step redone: {c.superseded.reason}"}
+    if c.kept_invalid:
+        return {
+            "status": "kept_invalid",
+            "status_reason": c.invalid_reason,
+            "keep_reason": c.keep_reason,
+        }
+    return {"status": "used", "status_reason": ""}
 
 
 def redone_steps(p: Participant) -> list[str]:
@@ -360,21 +355,19 @@ def redone_steps(p: Participant) -> list[str]:
     experimenter's reason and the file that counts now. Redone run steps are not here: their
     runs are in the run list, excluded with the redo's reason."""
     lines = []
-    for rec in p.session.get("steps_completed", []):
-        sup = rec.get("superseded")
-        if sup is None or "file" not in rec:
+    for c in p.manifest.steps_completed:
+        if c.superseded is None or not c.file:
             continue
-        step = rec.get("step", "")
-        reason = (sup or {}).get("reason") or "no reason recorded"
-        now = p.step_record(step)
+        reason = c.superseded.reason or "no reason recorded"
+        now = p.step_record(c.step)
         instead = (
-            f"the answers used are in `{now['file']}`"
-            if now is not None and "file" in now
+            f"the answers used are in `{now.file}`"
+            if now is not None and now.file
             else "not yet done again"
         )
         lines.append(
-            f"{p.id} `{step}`: redone because {reason} (at {(sup or {}).get('at', '?')}); "
-            f"`{rec['file']}` is superseded and not used, {instead}"
+            f"{p.id} `{c.step}`: redone because {reason} (at {c.superseded.at or '?'}); "
+            f"`{c.file}` is superseded and not used, {instead}"
         )
     return lines
 
@@ -415,17 +408,14 @@ class _Plan:
 
 
 def _participant_plan(p: Participant) -> _Plan:
-    """Everything :func:`collect` reads from ``p``'s manifest, read at once, so a manifest of
-    the wrong shape (a list where an object belongs, a run id that is not text) is one problem
-    for that participant, found before any of it enters the tables."""
+    """Everything :func:`collect` reads from ``p``'s manifest and folder, read at once, so a
+    folder that cannot be listed is one problem for that participant, found before any of it
+    enters the tables (the manifest itself was checked when it was read)."""
     used: set[str] = set()
     for step in p.protocol.recorded_steps():
         rec = p.step_record(step.id)
-        if rec and rec.get("run_id"):
-            rid = rec["run_id"]
-            if not isinstance(rid, str):
-                raise RecordError(f"step {step.id}: run_id {rid!r} is not text")
-            used.add(rid)
+        if rec is not None and rec.run_id:
+            used.add(rec.run_id)
     order = p.condition_order
     session = {
         "participant": p.id,
@@ -454,8 +444,7 @@ def collect(root: Path | str, progress: Progress | None = None, workers: int = 1
     for p in _open_participants(results, problems, notes):
         try:
             plan = _participant_plan(p)
-        except _SESSION_ERRORS as exc:
-            # A session.json that reads but whose content is not what it should be.
+        except _FILE_ERRORS as exc:
             problems.append(
                 f"{p.id}: {_file_problem(exc, p.folder / SESSION_NAME)}; participant skipped"
             )

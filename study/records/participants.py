@@ -42,6 +42,7 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import dataclasses
 import hashlib
 import io
 import json
@@ -55,19 +56,16 @@ import threading
 import unicodedata
 import weakref
 from collections.abc import Iterator, Mapping
-from dataclasses import astuple, dataclass, field
+from dataclasses import astuple, dataclass
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any, ClassVar, Literal
+from typing import Any
 
 import numpy as np
 
-from core.config import from_table
-from core.document import DocumentError, parse_json
 from core.errors import ConfigError, LogError, SwarmStudyError
 from core.fsio import (
     NEW_FILE_MODE,
-    atomic_write_json,
     fsync_dir,
     new_unique_dir,
     write_new_json,
@@ -75,15 +73,26 @@ from core.fsio import (
 from core.kinds import RunOutcome, other_interface
 from sim.logger import mark_interrupted, utc_now
 from sim.provenance import software_info
+from study.records.files import RecordError, read_json
+from study.records.manifest import (
+    SCHEMA_VERSION,
+    SESSION_NAME,
+    Assignment,
+    Attempt,
+    AttemptStatus,
+    Completion,
+    SessionManifest,
+    keep_original,
+    known_outcome,
+    read_manifest_file,
+    write_manifest,
+)
 from study.records.protocol import (
     CALIBRATION,
     CONSENT,
     DEMOGRAPHICS,
     FINAL,
-    FREE_PRACTICE,
     INTERFACES,
-    PRACTICE_RUN,
-    RECORDED_RUN,
     SUS,
     TLX,
     Protocol,
@@ -92,7 +101,8 @@ from study.records.protocol import (
     Step,
 )
 from study.records.questionnaires import Demographics, FinalResponse, SUSResponse, TLXResponse
-from study.records.validity import RunValidity, meta_validity
+from study.records.rebuild import rebuild_manifest
+from study.records.validity import checked_meta_validity
 
 log = logging.getLogger(__name__)
 
@@ -106,16 +116,10 @@ LEDGER_COLUMNS = (
     "seed",
     "synthetic",
 )
-SESSION_NAME = "session.json"
-SESSION_SCHEMA = 1
 LOCK_NAME = ".writer.lock"
 WITHDRAWALS_NAME = "withdrawals.csv"  # appended beside the ledger; the ledger itself never changes
 WITHDRAWAL_COLUMNS = ("participant", "withdrawn_at", "reason", "experimenter")
 _ID_RE = re.compile(r"P[0-9]{1,6}")
-
-
-class RecordError(SwarmStudyError):
-    """A participant record cannot be created, read or updated as the data contract says."""
 
 
 def validate_participant_id(pid: Any) -> str:
@@ -674,30 +678,20 @@ class ResultsRoot:
             self._append_ledger(entry)
             folder.mkdir()
             lock = _acquire_writer_lock(folder, pid)
-            order = [start, other_interface(start)]
-            session = {
-                "schema": SESSION_SCHEMA,
-                "participant": pid,
-                "synthetic": synthetic,
-                "created_at": entry.registered_at,
-                "updated_at": entry.registered_at,
-                "software": software_info(),
-                "experimenter": experimenter,
-                "condition_order": order,
-                "assignment": {"method": method, "seed": used_seed},
-                "protocol": settings.to_dict(),
-                "config": dict(config or {}),
-                "steps_completed": [],
-                "attempts": [],
-            }
+            manifest = dataclasses.replace(
+                _ledger_manifest(entry, settings),
+                software=software_info(),
+                experimenter=experimenter,
+                config=dict(config or {}),
+            )
             try:
-                write_new_json(folder / SESSION_NAME, session)
+                write_manifest(folder / SESSION_NAME, manifest, new=True)
                 fsync_dir(self.root)
             except BaseException:
                 _release_writer_lock(lock)
                 raise
         log.info("registered %s starting with %s (%s)", pid, start, method)
-        return Participant(self, pid, session, lock=lock)
+        return Participant(self, pid, manifest, lock=lock)
 
     def open(
         self, pid: str, *, write: bool = True, check_records: bool | None = None
@@ -737,13 +731,13 @@ class ResultsRoot:
         p: Participant | None = None
         try:
             try:
-                session = _read_json(path)
+                manifest, version = read_manifest_file(path, pid)
             except FileNotFoundError:
-                session = self._rebuild_session(pid, entry)
+                manifest, version = self._rebuild(pid, entry), SCHEMA_VERSION
                 if write:
-                    write_new_json(path, session)
+                    write_manifest(path, manifest, new=True)
                     log.warning("%s: written (rebuilt)", path)
-            p = Participant(self, pid, session, lock=lock, read_only=not write)
+            p = Participant(self, pid, manifest, lock=lock, read_only=not write, schema=version)
             lock = None  # the participant holds it now
             p.check()
             if write if check_records is None else check_records:
@@ -822,148 +816,30 @@ class ResultsRoot:
         return [e.participant for e in self.listing() if e.participant is not None]
 
     # ---- a lost session.json ----------------------------------------------------------------
-    def _rebuild_session(self, pid: str, entry: LedgerEntry) -> dict[str, Any]:
+    def _rebuild(self, pid: str, entry: LedgerEntry) -> SessionManifest:
         """The manifest of a participant whose ``session.json`` is gone, from the ledger row and
-        the records on disk (each record names its step; each run folder's ``meta.json`` its step
-        and outcome, judged by :mod:`study.records.validity`). Raises RecordError saying what is there
-        when the records do not make one session."""
-        folder = self.root / pid
-        path = folder / SESSION_NAME
-        order = [entry.starting_interface, other_interface(entry.starting_interface)]
-        session: dict[str, Any] = {
-            "schema": SESSION_SCHEMA,
-            "participant": pid,
-            "synthetic": entry.synthetic,
-            "created_at": entry.registered_at,
-            "updated_at": utc_now(),
-            "software": software_info(),
-            "experimenter": "",
-            "condition_order": order,
-            "assignment": {"method": entry.assignment, "seed": entry.seed},
-            "protocol": ProtocolSettings().to_dict(),
-            "config": {},
-            "steps_completed": [],
-            "attempts": [],
-        }
-        records: list[tuple[str, dict[str, Any]]] = []
-        if folder.is_dir():
-            files = sorted(folder.glob("*.json")) + sorted(
-                (folder / "questionnaires").glob("*.json")
-            )
-            for f in files:
-                if f.name != SESSION_NAME and f.is_file():
-                    records.append((f.relative_to(folder).as_posix(), _read_json(f)))
-        runs: list[tuple[str, dict[str, Any]]] = []
-        runs_dir = folder / "runs"
-        if runs_dir.is_dir():
-            for run_dir in sorted(q for q in runs_dir.iterdir() if q.is_dir()):
-                try:
-                    runs.append((run_dir.name, _read_json(run_dir / "meta.json")))
-                except FileNotFoundError:
-                    log.warning("%s: no meta.json (the run never opened); ignored", run_dir)
-        if not records and not runs:
-            # The registration was interrupted after the ledger row was written.
-            log.warning("%s: missing; recreating the manifest from the ledger row", path)
-            session["recovered_from_ledger"] = True
-            return session
-        on_disk = "; ".join(
-            [f"{rel} ({d.get('step')!r})" for rel, d in records]
-            + [f"runs/{rid} ({m.get('step')!r}, {m.get('outcome')!r})" for rid, m in runs]
-        )
+        the records on disk (:func:`study.records.rebuild.rebuild_manifest`)."""
+        return rebuild_manifest(self.root / pid, _ledger_manifest(entry), utc_now())
 
-        def refuse(what: str) -> RecordError:
-            return RecordError(
-                f"{path} is missing and the records on disk do not make one session ({what}); "
-                f"on disk: {on_disk}. Restore session.json from a backup or repair it by hand"
-            )
 
-        settings = _settings_from_runs(runs)
-        session["protocol"] = settings.to_dict()
-        protocol = Protocol(order, settings)
-        by_step: dict[str, list[tuple[str, str, dict[str, Any]]]] = {}
-        for rel, d in records:
-            by_step.setdefault(str(d.get("step")), []).append(("file", rel, d))
-        for rid, m in runs:
-            by_step.setdefault(str(m.get("step")), []).append(("run_id", rid, m))
-        ids = {st.id for st in protocol.steps}
-        for sid, items in by_step.items():
-            if sid not in ids:
-                raise refuse(f"{items[0][1]} names step {sid!r}, not a step of this protocol")
-            for _kind, name, d in items:
-                if d.get("participant") not in (None, pid):
-                    raise refuse(f"{name} belongs to {d.get('participant')!r}")
-        plan: list[tuple[Step, list[dict[str, Any]], dict[str, Any] | None]] = []
-        for st in protocol.steps:
-            items = by_step.get(st.id, [])
-            done: list[dict[str, Any]] = []  # completions, oldest first (the last counts)
-            kept: dict[str, Any] | None = None  # an invalid run that may have been kept
-            for kind, name, d in items:
-                at = str(d.get("written_at") or d.get("closed_at") or d.get("started_at") or "")
-                if kind == "file":
-                    if st.kind == CONSENT and d.get("accepted") is not True:
-                        session["attempts"].append(
-                            {"step": st.id, "at": at, "file": name, "outcome": "declined"}
-                        )
-                        continue
-                    if st.kind == CONSENT:
-                        session["experimenter"] = str(d.get("experimenter", ""))
-                    done.append({"step": st.id, "at": at, "file": name})
-                    continue
-                if "software" in d and isinstance(d["software"], dict):
-                    session["software"] = d["software"]
-                try:
-                    v = _run_validity(folder / "runs" / name / "meta.json", d)
-                except RecordError as exc:
-                    raise refuse(str(exc)) from exc
-                if v.valid:
-                    done.append({"step": st.id, "at": at, "run_id": name, "outcome": v.outcome})
-                    continue
-                outcome = RunOutcome.INTERRUPTED if v.outcome == RunOutcome.RUNNING else v.outcome
-                session["attempts"].append(
-                    {"step": st.id, "at": at, "run_id": name, "outcome": str(outcome)}
-                    | ({} if v.outcome == RunOutcome.RUNNING else {"valid": False})
-                    | {"reason": v.reason}
-                )
-                if v.outcome != RunOutcome.RUNNING:
-                    kept = {
-                        "step": st.id,
-                        "at": at,
-                        "run_id": name,
-                        "outcome": v.outcome,
-                        "kept_invalid": True,
-                        "invalid_reason": v.reason,
-                        "keep_reason": "rebuilt from disk: a later step is done, so this run "
-                        "was kept (the experimenter's reason was in the lost session.json)",
-                    }
-            plan.append((st, done, kept))
-        last = max((i for i, (_s, done, _k) in enumerate(plan) if done), default=-1)
-        rebuilt: list[str] = []
-        for st, done, kept in plan[: last + 1]:
-            if not done:
-                if kept is None:
-                    raise refuse(f"no record completes {st.id} but later steps have records")
-                done = [kept]
-            for earlier in done[:-1]:
-                earlier["superseded"] = {
-                    "at": utc_now(),
-                    "reason": "rebuilt from disk: a later record of this step exists",
-                }
-            session["steps_completed"].extend(done)
-            rebuilt.append(st.id)
-        session["rebuilt_from_disk"] = {
-            "at": utc_now(),
-            "steps": rebuilt,
-            "records": [rel for rel, _d in records],
-            "runs": [rid for rid, _m in runs],
-        }
-        log.warning(
-            "%s: missing; rebuilt from %d record(s) and %d run folder(s): completed %s",
-            path,
-            len(records),
-            len(runs),
-            ", ".join(rebuilt) or "nothing",
-        )
-        return session
+def _ledger_manifest(
+    entry: LedgerEntry, settings: ProtocolSettings | None = None
+) -> SessionManifest:
+    """The manifest a registration starts with, from its ledger row: no step done yet."""
+    start = entry.starting_interface
+    return SessionManifest(
+        participant=entry.participant,
+        condition_order=(start, other_interface(start)),  # type: ignore[arg-type]
+        steps_completed=(),
+        attempts=(),
+        created_at=entry.registered_at,
+        updated_at=entry.registered_at,
+        synthetic=entry.synthetic,
+        software=software_info(),
+        experimenter="",
+        assignment=Assignment(entry.assignment, entry.seed),  # type: ignore[arg-type]
+        protocol=settings or ProtocolSettings(),
+    )
 
 
 @dataclass(frozen=True)
@@ -978,59 +854,6 @@ class ParticipantListing:
     withdrawal: Withdrawal | None = None
 
 
-def _settings_from_runs(runs: list[tuple[str, dict[str, Any]]]) -> ProtocolSettings:
-    """The protocol settings the run folders show (their course ids), defaults for the rest."""
-    d = ProtocolSettings()
-    practice = d.practice_course
-    recorded = list(d.recorded_courses)
-    for _rid, m in runs:
-        course = m.get("course_id")
-        if not isinstance(course, str) or not course:
-            continue
-        if m.get("kind") in (PRACTICE_RUN, FREE_PRACTICE):
-            practice = course
-        elif m.get("kind") == RECORDED_RUN and m.get("run_number") in (1, 2):
-            recorded[int(m["run_number"]) - 1] = course
-    try:
-        return ProtocolSettings(practice, (recorded[0], recorded[1]), d.free_practice_s)
-    except ConfigError:
-        return d
-
-
-def _read_json(path: Path) -> dict[str, Any]:
-    """A record's JSON object. A missing file raises FileNotFoundError (the caller says what it
-    means); unreadable, non-UTF-8, invalid JSON or JSON that is not an object raise RecordError
-    naming the file."""
-    try:
-        raw = path.read_bytes()
-    except FileNotFoundError:
-        raise
-    except OSError as exc:
-        raise RecordError(f"{path}: cannot be read ({exc.strerror or exc})") from exc
-    try:
-        raw.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        raise RecordError(
-            f"{path}: not UTF-8 text (byte 0x{raw[exc.start]:02x} at offset {exc.start})"
-        ) from exc
-    try:
-        data = parse_json(raw)
-    except DocumentError as exc:
-        raise RecordError(f"{path}: {exc}") from exc
-    if not isinstance(data, dict):
-        raise RecordError(f"{path}: not a JSON object (a {type(data).__name__})")
-    return data
-
-
-def _run_validity(path: Path, meta: Mapping[str, Any]) -> RunValidity:
-    """:func:`meta_validity` of the ``meta.json`` at ``path``; a ``kind`` that is no run step
-    kind is a RecordError naming the file."""
-    try:
-        return meta_validity(meta)
-    except ValueError as exc:
-        raise RecordError(f"{path}: {exc}") from exc
-
-
 def _close_interrupted(run_dir: Path, pid: str, rid: str, at: str) -> None:
     """Write the outcome ``interrupted`` into the ``meta.json`` of a run a crash left
     ``running`` (:func:`sim.logger.mark_interrupted`: atomically, every other field kept, the
@@ -1040,69 +863,6 @@ def _close_interrupted(run_dir: Path, pid: str, rid: str, at: str) -> None:
         mark_interrupted(run_dir, at=at)
     except (OSError, LogError) as exc:
         log.warning("%s: %s stays 'running' in its meta.json (%s)", pid, rid, exc)
-
-
-def _inside_name(name: str, *, subfolders: bool = False) -> bool:
-    """``name`` stays inside the participant's folder: a plain name (a run id), or with
-    ``subfolders`` a relative path of plain names (``questionnaires/body_tlx.json``); never
-    absolute, never ``..``, no backslash or drive colon."""
-    if not name or "\\" in name or ":" in name:
-        return False
-    parts = name.split("/")
-    if len(parts) > 1 and not subfolders:
-        return False
-    return all(part not in ("", ".", "..") for part in parts)
-
-
-@dataclass(frozen=True)
-class _StepEntry:
-    """An entry of ``steps_completed`` or ``attempts`` (its other keys are the step's)."""
-
-    __schema_open__: ClassVar[bool] = True
-    step: str
-    at: str = ""
-    file: str = ""
-    run_id: str = ""
-
-
-@dataclass(frozen=True)
-class _SessionShape:
-    """The fields of ``session.json`` that resuming relies on (the manifest stays a dict; its
-    other keys are what the session recorded)."""
-
-    __schema_open__: ClassVar[bool] = True
-    participant: str
-    condition_order: tuple[Literal["body", "transmitter"], Literal["body", "transmitter"]]
-    steps_completed: tuple[_StepEntry, ...]
-    attempts: tuple[_StepEntry, ...]
-    protocol: dict[str, Any] = field(default_factory=dict)
-
-
-def _check_session_shape(path: Path, pid: str, session: dict[str, Any]) -> None:
-    """The fields of ``session.json`` that resuming relies on have the right types (strict,
-    :mod:`core.schema`), its order is a permutation and its names stay in the folder."""
-
-    def bad(what: str) -> RecordError:
-        return RecordError(f"{path}: {what}")
-
-    try:
-        shape = from_table(_SessionShape, session)
-    except ConfigError as exc:
-        raise bad(str(exc)) from None
-    if shape.participant != pid:
-        raise bad(f"participant field is {shape.participant!r}, not {pid}")
-    if sorted(shape.condition_order) != sorted(INTERFACES):
-        raise bad(
-            f"condition_order must be a permutation of {list(INTERFACES)}, "
-            f"got {list(shape.condition_order)!r}"
-        )
-    for key in ("steps_completed", "attempts"):
-        for n, item in enumerate(session[key]):
-            for name in ("file", "run_id"):
-                # A name inside the participant's folder: never a path that leads out of it.
-                value = item.get(name)
-                if value is not None and not _inside_name(value, subfolders=name == "file"):
-                    raise bad(f"{key}[{n}].{name} must name a file in the folder, got {value!r}")
 
 
 def sha256_text(text: str) -> str:
@@ -1118,28 +878,22 @@ class Participant:
         self,
         root: ResultsRoot,
         pid: str,
-        session: dict[str, Any],
+        manifest: SessionManifest,
         *,
         lock: _WriterLock | None = None,
         read_only: bool = False,
+        schema: int = SCHEMA_VERSION,
     ) -> None:
         # A failure here leaves ``lock`` to the caller; from the end of __init__ on, the
         # participant releases it (close(), or when it is garbage-collected).
         path = root.root / pid / SESSION_NAME
-        try:
-            _check_session_shape(path, pid, session)
-            protocol = Protocol(
-                session["condition_order"],
-                ProtocolSettings.from_dict(session.get("protocol", {})),
-            )
-        except (SwarmStudyError, TypeError, ValueError) as exc:
-            if isinstance(exc, RecordError):
-                raise
-            raise RecordError(f"{path}: {exc}") from exc
+        if manifest.participant != pid:
+            raise RecordError(f"{path}: participant: is {manifest.participant!r}, not {pid}")
         self.results = root
         self.id = pid
-        self.session = session
-        self.protocol = protocol
+        self.manifest = manifest
+        self.protocol = Protocol(manifest.condition_order, manifest.protocol)
+        self._schema = schema  # of the file read; an older one is kept when first replaced
         self.read_only = read_only
         self._lock = lock
         self._closed = False
@@ -1175,21 +929,24 @@ class Participant:
 
     @property
     def synthetic(self) -> bool:
-        return bool(self.session.get("synthetic", False))
+        return self.manifest.synthetic
 
     @property
     def condition_order(self) -> list[str]:
-        return list(self.session["condition_order"])
+        return [str(i) for i in self.manifest.condition_order]
 
     @property
     def completed_steps(self) -> list[str]:
         """The steps that count as done (a redone step's superseded completion does not)."""
-        return [s["step"] for s in self.session["steps_completed"] if "superseded" not in s]
+        return self.manifest.completed_steps()
 
     def check(self) -> None:
-        """The manifest has the fields resuming relies on and is consistent with the protocol."""
+        """The manifest is this participant's and consistent with the protocol."""
         path = self.folder / SESSION_NAME
-        _check_session_shape(path, self.id, self.session)
+        if self.manifest.participant != self.id:
+            raise RecordError(
+                f"{path}: participant: is {self.manifest.participant!r}, not {self.id}"
+            )
         try:
             self.protocol.check_progress(self.completed_steps)
         except ProtocolError as exc:
@@ -1198,45 +955,39 @@ class Participant:
     def check_records(self) -> None:
         """Every file and run folder that completed a step is there and a readable JSON object
         of this participant (RecordError naming the first one that is not)."""
-        for s in self.session["steps_completed"]:
-            if "superseded" in s:
+        for c in self.manifest.steps_completed:
+            if not c.counts:
                 continue
-            if "file" in s:
-                self.read_record(s["file"])
-            if "run_id" in s:
-                meta = self.folder / "runs" / s["run_id"] / "meta.json"
+            if c.file:
+                self.read_record(c.file)
+            if c.run_id:
+                meta = self.folder / "runs" / c.run_id / "meta.json"
                 try:
-                    _read_json(meta)
+                    read_json(meta)
                 except FileNotFoundError as exc:
                     raise RecordError(
-                        f"{meta}: missing, but {SESSION_NAME} says run {s['run_id']} "
-                        f"completed {s['step']}"
+                        f"{meta}: missing, but {SESSION_NAME} says run {c.run_id} "
+                        f"completed {c.step}"
                     ) from exc
 
     def reload(self) -> None:
+        path = self.folder / SESSION_NAME
         try:
-            session = _read_json(self.folder / SESSION_NAME)
+            manifest, schema = read_manifest_file(path, self.id)
         except FileNotFoundError as exc:
-            raise RecordError(f"{self.folder / SESSION_NAME}: missing") from exc
-        _check_session_shape(self.folder / SESSION_NAME, self.id, session)
-        self.session = session
+            raise RecordError(f"{path}: missing") from exc
+        self.manifest, self._schema = manifest, schema
+        self.protocol = Protocol(manifest.condition_order, manifest.protocol)
         self.check()
 
-    def step_record(self, step_id: str) -> dict[str, Any] | None:
+    def step_record(self, step_id: str) -> Completion | None:
         """The completion entry of ``step_id`` that counts (with the file or run that completed
         it); None while the step is not done."""
-        return next(
-            (
-                s
-                for s in self.session["steps_completed"]
-                if s["step"] == step_id and "superseded" not in s
-            ),
-            None,
-        )
+        return self.manifest.completion(step_id)
 
-    def attempts_of(self, step_id: str) -> list[dict[str, Any]]:
+    def attempts_of(self, step_id: str) -> list[Attempt]:
         """Every attempt entry of ``step_id`` (runs started, invalid runs, redos), oldest first."""
-        return [a for a in self.session["attempts"] if a.get("step") == step_id]
+        return self.manifest.attempts_of(step_id)
 
     def next_step(self) -> Step | None:
         """Where to resume: the first step not yet completed (None when the session is done)."""
@@ -1246,24 +997,37 @@ class Participant:
     def done(self) -> bool:
         return self.next_step() is None
 
-    def _save(self) -> None:
+    def _commit(self, manifest: SessionManifest) -> None:
+        """Write ``manifest`` (atomically) and make it this participant's. A manifest read from
+        an older schema is first kept as it was (:func:`study.records.manifest.keep_original`)."""
         self._check_writable()
-        self.session["updated_at"] = utc_now()
-        atomic_write_json(self.folder / SESSION_NAME, self.session)
+        manifest = manifest.touched(utc_now())
+        path = self.folder / SESSION_NAME
+        if self._schema < SCHEMA_VERSION and path.exists():
+            keep_original(path, self._schema)
+        write_manifest(path, manifest)
+        self.manifest, self._schema = manifest, SCHEMA_VERSION
 
     def complete_step(self, step_id: str, **detail: Any) -> None:
-        """Mark ``step_id`` complete; it must be the next step."""
+        """Mark ``step_id`` complete (``detail``: the :class:`Completion`'s fields, its file or
+        run first); it must be the next step."""
         try:
             self.protocol.check_can_complete(self.completed_steps, step_id)
+            completion = Completion(step_id, utc_now(), **detail)
         except ProtocolError as exc:
             raise RecordError(f"{self.id}: {exc}") from exc
-        self.session["steps_completed"].append({"step": step_id, "at": utc_now(), **detail})
-        self._save()
+        except ConfigError as exc:
+            raise RecordError(f"{self.id}: {step_id}: {exc}") from exc
+        self._commit(self.manifest.completing(completion))
         log.info("%s: completed %s", self.id, step_id)
 
-    def record_attempt(self, step_id: str, **detail: Any) -> None:
-        self.session["attempts"].append({"step": step_id, "at": utc_now(), **detail})
-        self._save()
+    def record_attempt(self, step_id: str, status: AttemptStatus, **detail: Any) -> None:
+        """Record an attempt at ``step_id`` (``detail``: the :class:`Attempt`'s other fields)."""
+        try:
+            attempt = Attempt(step_id, utc_now(), status, **detail)
+        except ConfigError as exc:
+            raise RecordError(f"{self.id}: {step_id}: {exc}") from exc
+        self._commit(self.manifest.attempting(attempt))
 
     def _envelope(self, step_id: str) -> dict[str, Any]:
         return {
@@ -1296,7 +1060,7 @@ class Participant:
         if self.folder.resolve() not in target.parents:
             raise RecordError(f"{relpath!r} is outside {self.folder}")
         try:
-            data = _read_json(target)
+            data = read_json(target)
         except FileNotFoundError as exc:
             raise RecordError(f"{target}: missing, but {SESSION_NAME} names it") from exc
         if data.get("participant") not in (None, self.id):
@@ -1330,7 +1094,7 @@ class Participant:
         if accepted:
             self.complete_step(step.id, file=rel)
         else:
-            self.record_attempt(step.id, file=rel, outcome="declined")
+            self.record_attempt(step.id, AttemptStatus.DECLINED, file=rel)
         return rel
 
     def submit_demographics(self, response: Demographics) -> str:
@@ -1401,7 +1165,7 @@ class Participant:
             "synthetic": self.synthetic,
             "software": software_info(),
         }
-        self.record_attempt(step.id, run_id=run_id, outcome="started")
+        self.record_attempt(step.id, AttemptStatus.STARTED, run_id=run_id)
         return RunSlot(step, run_id, path, meta)
 
     def _pending_run_meta(self, run_id: str) -> tuple[Step, dict[str, Any]]:
@@ -1409,7 +1173,7 @@ class Participant:
         if step is None or not step.is_run:
             raise RecordError(f"{self.id}: no run step is pending")
         try:
-            meta = _read_json(self.folder / "runs" / run_id / "meta.json")
+            meta = read_json(self.folder / "runs" / run_id / "meta.json")
         except FileNotFoundError as exc:
             raise RecordError(f"{run_id}: no meta.json; not a run folder") from exc
         if meta.get("step") != step.id:
@@ -1422,13 +1186,22 @@ class Participant:
         is then repeated, or the run kept with :meth:`keep_run`). Returns whether the step was
         completed."""
         step, meta = self._pending_run_meta(run_id)
-        v = _run_validity(self.folder / "runs" / run_id / "meta.json", meta)
+        v = checked_meta_validity(self.folder / "runs" / run_id / "meta.json", meta)
         if v.valid:
-            self.complete_step(step.id, run_id=run_id, outcome=v.outcome)
+            self.complete_step(step.id, run_id=run_id, outcome=known_outcome(v.outcome))
             return True
-        self.record_attempt(step.id, run_id=run_id, outcome=v.outcome, valid=False, reason=v.reason)
+        self._record_invalid(step.id, run_id, v.outcome, v.reason)
         log.warning("%s: %s is not valid (%s)", self.id, run_id, v.reason)
         return False
+
+    def _record_invalid(self, step_id: str, run_id: str, outcome: str, reason: str) -> None:
+        self.record_attempt(
+            step_id,
+            AttemptStatus.INVALID,
+            run_id=run_id,
+            outcome=known_outcome(outcome),
+            reason=reason,
+        )
 
     def keep_run(self, run_id: str, reason: str) -> None:
         """Complete the pending run step with an invalid run, kept as recorded for ``reason``
@@ -1437,19 +1210,18 @@ class Participant:
         if not reason:
             raise RecordError("keeping an invalid run as recorded needs the experimenter's reason")
         step, meta = self._pending_run_meta(run_id)
-        v = _run_validity(self.folder / "runs" / run_id / "meta.json", meta)
+        v = checked_meta_validity(self.folder / "runs" / run_id / "meta.json", meta)
         if v.valid:
             raise RecordError(f"{run_id} is valid; it completes {step.id} by itself")
         if not any(
-            a.get("run_id") == run_id and a.get("valid") is False for a in self.attempts_of(step.id)
+            a.run_id == run_id and a.status is AttemptStatus.INVALID
+            for a in self.attempts_of(step.id)
         ):
-            self.record_attempt(
-                step.id, run_id=run_id, outcome=v.outcome, valid=False, reason=v.reason
-            )
+            self._record_invalid(step.id, run_id, v.outcome, v.reason)
         self.complete_step(
             step.id,
             run_id=run_id,
-            outcome=v.outcome,
+            outcome=known_outcome(v.outcome),
             kept_invalid=True,
             invalid_reason=v.reason,
             keep_reason=reason,
@@ -1466,20 +1238,9 @@ class Participant:
         step = self.protocol.step(step_id)
         if step.kind == CONSENT:
             raise RecordError("consent is not redone; register the person under a new id instead")
-        entry = self.step_record(step_id)
-        if entry is None:
+        if self.step_record(step_id) is None:
             raise RecordError(f"{self.id}: {step_id} is not completed; there is nothing to redo")
-        entry["superseded"] = {"at": utc_now(), "reason": reason}
-        self.session["attempts"].append(
-            {
-                "step": step_id,
-                "at": utc_now(),
-                "outcome": "redo",
-                "reason": reason,
-                "superseded": {k: entry[k] for k in ("run_id", "file") if k in entry},
-            }
-        )
-        self._save()
+        self._commit(self.manifest.redoing(step_id, utc_now(), reason))
         log.info("%s: %s is to be redone (%s)", self.id, step_id, reason)
 
     def redoable_steps(self) -> list[Step]:
@@ -1497,65 +1258,61 @@ class Participant:
         ``interrupted_at``, the complete ``samples`` and ``last_t``, every other field kept);
         its logs and every other file are kept as they are. Returns the interrupted run ids."""
         self._check_writable()
-        finished = {
-            a.get("run_id")
-            for a in self.session["attempts"]
-            if a.get("run_id") and a.get("outcome") != "started"
-        }
-        finished |= {s.get("run_id") for s in self.session["steps_completed"]}
+        m = self.manifest
         lost: list[str] = []
-        changed = False
-        for a in list(self.session["attempts"]):
-            rid = a.get("run_id")
-            if a.get("outcome") != "started" or not rid or rid in finished:
-                continue
-            finished.add(rid)
-            step_id = a["step"]
-            entry = {"step": step_id, "at": utc_now(), "run_id": rid, "recovered": True}
-            meta_path = self.folder / "runs" / rid / "meta.json"
-            meta: dict[str, Any] | None
-            try:
-                meta = _read_json(meta_path)
-                v = _run_validity(meta_path, meta)
-            except (FileNotFoundError, RecordError) as exc:
-                log.warning("%s: %s has no readable meta.json (%s)", self.id, rid, exc)
-                meta = None
-            if meta is None or meta.get("outcome") == RunOutcome.RUNNING:
-                del entry["recovered"]
-                if meta is not None:
-                    _close_interrupted(meta_path.parent, self.id, rid, entry["at"])
-                self.session["attempts"].append({**entry, "outcome": RunOutcome.INTERRUPTED})
-                lost.append(rid)
-                changed = True
-                continue
-            nxt = self.next_step()
-            if meta.get("step") != step_id:
-                reason = f"its meta.json names step {meta.get('step')!r}, not {step_id!r}"
-                self.session["attempts"].append(
-                    {**entry, "outcome": v.outcome, "valid": False, "reason": reason}
-                )
-                log.warning("%s: %s not credited: %s", self.id, rid, reason)
-            elif v.valid and nxt is not None and nxt.id == step_id:
-                self.session["steps_completed"].append({**entry, "outcome": v.outcome})
-                log.warning(
-                    "%s: %s ended %s before a crash; credited to %s",
-                    self.id,
-                    rid,
-                    v.outcome,
-                    step_id,
-                )
-            else:
-                reason = v.reason or f"{step_id} is not the pending step"
-                self.session["attempts"].append(
-                    {**entry, "outcome": v.outcome, "valid": False, "reason": reason}
-                )
-                log.warning("%s: %s ended %s before a crash (%s)", self.id, rid, v.outcome, reason)
-            changed = True
-        if changed:
-            self._save()
+        for started in _unfinished_runs(m):
+            m, interrupted = self._recover_run(m, started)
+            if interrupted:
+                lost.append(started.run_id)
+        if m is not self.manifest:
+            self._commit(m)
         if lost:
             log.warning("%s: runs interrupted by a crash: %s", self.id, ", ".join(lost))
         return lost
+
+    def _recover_run(self, m: SessionManifest, started: Attempt) -> tuple[SessionManifest, bool]:
+        """``m`` with the end of the run ``started`` began (:meth:`recover`), and whether the
+        run was interrupted."""
+        rid, step_id, at = started.run_id, started.step, utc_now()
+        meta_path = self.folder / "runs" / rid / "meta.json"
+        meta: dict[str, Any] | None
+        try:
+            meta = read_json(meta_path)
+            v = checked_meta_validity(meta_path, meta)
+        except (FileNotFoundError, RecordError) as exc:
+            log.warning("%s: %s has no readable meta.json (%s)", self.id, rid, exc)
+            meta = None
+        if meta is None or meta.get("outcome") == RunOutcome.RUNNING:
+            if meta is not None:
+                _close_interrupted(meta_path.parent, self.id, rid, at)
+            lost = Attempt(
+                step_id, at, AttemptStatus.INTERRUPTED, run_id=rid, outcome=RunOutcome.INTERRUPTED
+            )
+            return m.attempting(lost), True
+        nxt = self.protocol.next_step(m.completed_steps())
+        outcome = known_outcome(v.outcome)
+        if meta.get("step") != step_id:
+            reason = f"its meta.json names step {meta.get('step')!r}, not {step_id!r}"
+            log.warning("%s: %s not credited: %s", self.id, rid, reason)
+        elif v.valid and nxt is not None and nxt.id == step_id:
+            log.warning(
+                "%s: %s ended %s before a crash; credited to %s", self.id, rid, v.outcome, step_id
+            )
+            done = Completion(step_id, at, run_id=rid, outcome=outcome, recovered=True)
+            return m.completing(done), False
+        else:
+            reason = v.reason or f"{step_id} is not the pending step"
+            log.warning("%s: %s ended %s before a crash (%s)", self.id, rid, v.outcome, reason)
+        invalid = Attempt(
+            step_id,
+            at,
+            AttemptStatus.INVALID,
+            run_id=rid,
+            outcome=outcome,
+            reason=reason,
+            recovered=True,
+        )
+        return m.attempting(invalid), False
 
     # ---- reading back ----------------------------------------------------------------------
     def run_dirs(self) -> list[Path]:
@@ -1566,12 +1323,24 @@ class Participant:
 
     def completed_run(self, step_id: str) -> Path | None:
         rec = self.step_record(step_id)
-        if rec is None or "run_id" not in rec:
+        if rec is None or not rec.run_id:
             return None
-        return self.folder / "runs" / rec["run_id"]
+        return self.folder / "runs" / rec.run_id
 
     def completed_file(self, step_id: str) -> dict[str, Any] | None:
         rec = self.step_record(step_id)
-        if rec is None or "file" not in rec:
+        if rec is None or not rec.file:
             return None
-        return self.read_record(rec["file"])
+        return self.read_record(rec.file)
+
+
+def _unfinished_runs(m: SessionManifest) -> list[Attempt]:
+    """The ``started`` attempts whose run has no later entry (no end, no completion), once each."""
+    ended = {a.run_id for a in m.attempts if a.run_id and a.status is not AttemptStatus.STARTED}
+    ended |= {c.run_id for c in m.steps_completed if c.run_id}
+    out: list[Attempt] = []
+    for a in m.attempts:
+        if a.status is AttemptStatus.STARTED and a.run_id not in ended:
+            ended.add(a.run_id)
+            out.append(a)
+    return out

@@ -61,15 +61,14 @@ def settings_changes(participants: Iterable[Participant], max_keys: int = 8) -> 
     files: dict[str, str] = {}
     unrecorded: list[str] = []
     for p in participants:
-        config = p.session.get("config")
-        lab = config.get("lab_settings") if isinstance(config, Mapping) else None
-        if not isinstance(lab, Mapping) or not isinstance(lab.get("resolved"), Mapping):
+        lab = p.manifest.lab_settings()
+        if lab is None:
             unrecorded.append(p.id)
             continue
-        sha = str(lab.get("sha256") or "code defaults")
+        sha = lab.sha256 or "code defaults"
         groups.setdefault(sha, []).append(p.id)
-        resolved.setdefault(sha, _flatten(lab["resolved"]))
-        files.setdefault(sha, str(lab.get("file") or "no file"))
+        resolved.setdefault(sha, _flatten(lab.resolved))
+        files.setdefault(sha, lab.file or "no file")
     lines = []
     if len(groups) > 1:
         shas = list(groups)

@@ -29,12 +29,14 @@ from __future__ import annotations
 
 from collections.abc import Mapping
 from dataclasses import dataclass
+from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from core.kinds import RunOutcome
 from sim.config import SimConfig
+from study.records.files import RecordError
 from study.records.protocol import FREE_PRACTICE, PRACTICE_RUN, RECORDED_RUN
 
 if TYPE_CHECKING:
@@ -93,6 +95,15 @@ def meta_validity(meta: Mapping[str, Any]) -> RunValidity:
     return run_validity(
         str(meta.get("kind")), str(meta.get("outcome")), meta.get("abort_reason") or None
     )
+
+
+def checked_meta_validity(path: Path, meta: Mapping[str, Any]) -> RunValidity:
+    """:func:`meta_validity` of the ``meta.json`` at ``path``; a ``kind`` that is no run step
+    kind is a RecordError naming the file."""
+    try:
+        return meta_validity(meta)
+    except ValueError as exc:
+        raise RecordError(f"{path}: {exc}") from exc
 
 
 def quality_flags(meta: Mapping[str, Any]) -> list[str]:

@@ -27,12 +27,12 @@ def test_declined_consent_is_recorded_and_the_session_does_not_go_on(make_consol
     assert p.next_step().id == "consent"
     record = json.loads((p.folder / "consent.json").read_text())
     assert record["accepted"] is False and record["experimenter"] == "EX"
-    assert p.session["attempts"][-1]["outcome"] == "declined"
+    assert p.manifest.attempts[-1].status == "declined"
     # Resuming asks for consent again; a second record gets a new file, the first stays.
     ScriptedSession(window).resume("P04")
     ScriptedSession(window).do_step()
     p.reload()
-    assert p.step_record("consent")["file"] == "consent-2.json"
+    assert p.step_record("consent").file == "consent-2.json"
     assert json.loads((p.folder / "consent.json").read_text())["accepted"] is False
 
 
@@ -78,7 +78,7 @@ def test_the_fpv_mirror_shows_the_run_and_the_replay(make_console, prepared, qtb
     assert (
         mirror.last_image.shape == (480, 640, 3) and mirror.course.id == window.session.step.course
     )
-    run_dir = p.folder / "runs" / window.model.participant.step_record(step_id)["run_id"]
+    run_dir = p.folder / "runs" / window.model.participant.step_record(step_id).run_id
     window.show_start()
     assert not host.visible  # the start screen puts the mirror away
     window.open_replay(run_dir)

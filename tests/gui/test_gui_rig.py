@@ -152,9 +152,9 @@ def test_an_aborted_run_keeps_its_log_and_the_step_is_repeated(prepared) -> None
         assert again.run_id != job.run_id and again.seed != job.seed
         again.run()
         assert again.finish() is True
-    assert p.step_record(step.id)["run_id"] == again.run_id
-    outcomes = [a["outcome"] for a in p.session["attempts"] if a["step"] == step.id]
-    assert outcomes == ["started", "aborted", "started"]
+    assert p.step_record(step.id).run_id == again.run_id
+    attempts = [(a.status, a.outcome) for a in p.attempts_of(step.id)]
+    assert attempts == [("started", None), ("invalid", "aborted"), ("started", None)]
     progress = again.snapshot().progress
     assert progress.gates_passed == progress.gates_total == 7
     assert progress.stars_collected == int(progress.collected.sum()) > 0

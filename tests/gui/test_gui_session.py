@@ -166,7 +166,11 @@ def test_a_whole_session_in_the_console_writes_the_data_contract(make_console, t
     completed_run = next(r for r in session["steps_completed"] if r["step"] == aborted_step)
     assert completed_run["run_id"] != aborted[0]["run_id"]
     attempts = [a for a in session["attempts"] if a["step"] == aborted_step]
-    assert [a["outcome"] for a in attempts] == ["started", "aborted", "started"]
+    assert [(a["status"], a.get("outcome")) for a in attempts] == [
+        ("started", None),
+        ("invalid", "aborted"),
+        ("started", None),
+    ]
 
     # A finished participant resumes to the final page; the start screen shows the progress.
     window.show_start()
@@ -232,7 +236,7 @@ def test_the_console_resumes_at_a_recorded_run_after_a_kill(make_console, prepar
     assert page.info.step_id == step_id and page.info.failed_attempts == 1
     assert "1 earlier attempt" in page.attempts.text()
     resumed = window.model.participant
-    assert [a["outcome"] for a in resumed.session["attempts"] if a.get("run_id") == run_id] == [
+    assert [a.status for a in resumed.manifest.attempts if a.run_id == run_id] == [
         "started",
         "interrupted",
     ]
@@ -243,7 +247,7 @@ def test_the_console_resumes_at_a_recorded_run_after_a_kill(make_console, prepar
     # The step is flown again under a new run id and completes; the killed folder stays.
     script.do_step()
     rec = resumed.step_record(step_id)
-    assert rec is not None and rec["run_id"] != run_id
+    assert rec is not None and rec.run_id != run_id
     assert (run_dir / "samples.csv").exists()
 
 
@@ -273,4 +277,9 @@ def test_closing_during_a_run_asks_then_stops_it_cleanly(make_console, prepared,
     assert meta["abort_reason"] == "console closed by the experimenter during the run"
     p.reload()
     assert p.next_step().id == job.step.id  # the step is repeated after a restart
-    assert p.session["attempts"][-1]["outcome"] == "aborted"
+    last = p.manifest.attempts[-1]
+    assert (last.status, last.outcome, last.reason) == (
+        "invalid",
+        "aborted",
+        "the run was aborted: console closed by the experimenter during the run",
+    )

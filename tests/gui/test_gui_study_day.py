@@ -162,8 +162,8 @@ def test_an_all_crashed_recorded_run_is_offered_repeat_or_keep(
         assert not page.continue_button.isVisible()
         assert window.outline.states()["transmitter.run1"] == "current"
     p = window.model.participant
-    invalid = [a for a in p.attempts_of("transmitter.run1") if a.get("valid") is False]
-    assert [a["run_id"] for a in invalid] == run_ids
+    invalid = [a for a in p.attempts_of("transmitter.run1") if a.status == "invalid"]
+    assert [a.run_id for a in invalid] == run_ids
 
     monkeypatch.setattr(runpage, "ask_keep_reason", lambda _parent, _why: None)
     page.keep_button.click()  # cancelled: nothing kept
@@ -174,8 +174,8 @@ def test_an_all_crashed_recorded_run_is_offered_repeat_or_keep(
     page.keep_button.click()
     assert page.continue_button.isVisible() and not page.keep_button.isVisible()
     rec = p.step_record("transmitter.run1")
-    assert rec["run_id"] == run_ids[1] and rec["kept_invalid"] is True
-    assert rec["keep_reason"] == "kept for the test (every agent crashed)"
+    assert rec.run_id == run_ids[1] and rec.kept_invalid is True
+    assert rec.keep_reason == "kept for the test (every agent crashed)"
     page.continue_button.click()
     assert window.session.step.id == "transmitter.run2"
 
@@ -190,8 +190,8 @@ def test_a_questionnaire_and_a_run_are_redone_with_a_reason(
         devices=DeviceConfig(mode="synthetic", free_running=True, time_scale=10.0),
     )
     p = window.model.participant
-    old_tlx = p.step_record("transmitter.tlx")["file"]
-    old_run = p.step_record("transmitter.run2")["run_id"]
+    old_tlx = p.step_record("transmitter.tlx").file
+    old_run = p.step_record("transmitter.run2").run_id
     script = ScriptedSession(window, seed=2)
 
     monkeypatch.setattr(main_window, "ask_redo", lambda _w, steps: None)
@@ -216,7 +216,7 @@ def test_a_questionnaire_and_a_run_are_redone_with_a_reason(
     assert window.session.step.id == "body.free_practice"  # back where the session was
     texts = [window.outline.list.item(i).text() for i in range(window.outline.list.count())]
     assert any("NASA-TLX  (redone)" in t for t in texts if "Transmitter" in t), texts
-    new_tlx = p.step_record("transmitter.tlx")["file"]
+    new_tlx = p.step_record("transmitter.tlx").file
     assert new_tlx != old_tlx and (p.folder / old_tlx).exists()
 
     monkeypatch.setattr(main_window, "ask_redo", choose("transmitter.run2", "headset slipped"))
@@ -224,16 +224,16 @@ def test_a_questionnaire_and_a_run_are_redone_with_a_reason(
     assert window.session.step.id == "transmitter.run2"
     script.do_step()
     assert window.session.step.id == "body.free_practice"
-    new_run = p.step_record("transmitter.run2")["run_id"]
+    new_run = p.step_record("transmitter.run2").run_id
     assert new_run != old_run and (p.folder / "runs" / old_run / "meta.json").exists()
 
     session = json.loads((p.folder / "session.json").read_text())
-    redos = [a for a in session["attempts"] if a["outcome"] == "redo"]
+    redos = [a for a in session["attempts"] if a["status"] == "redo"]
     assert [(a["step"], a["reason"]) for a in redos] == [
         ("transmitter.tlx", "misread the scale"),
         ("transmitter.run2", "headset slipped"),
     ]
-    assert redos[1]["superseded"] == {"run_id": old_run}
+    assert redos[1]["supersedes"] == {"run_id": old_run}
     superseded = {s["step"] for s in session["steps_completed"] if "superseded" in s}
     assert superseded == {"transmitter.tlx", "transmitter.run2"}
 

@@ -97,7 +97,7 @@ def test_counterbalancing_from_the_ledger(tmp_path):
     # A fresh random seed is drawn and recorded when none is given.
     other = ResultsRoot(tmp_path / "other")
     p = other.register("P01")
-    assert isinstance(p.session["assignment"]["seed"], int)
+    assert isinstance(p.manifest.assignment.seed, int)
 
 
 def test_second_registration_refused(tmp_path):
@@ -149,7 +149,7 @@ def test_registration_interrupted_before_the_folder(tmp_path):
     p.folder.rmdir()
     again = root.open("P01")  # recreated from the ledger row
     assert again.condition_order == p.condition_order
-    assert again.session["recovered_from_ledger"] is True
+    assert again.manifest.recovered_from_ledger is True
 
 
 def _tlx(seed=0):
@@ -246,7 +246,7 @@ def test_failed_run_is_repeated_under_a_new_id(tmp_path):
     assert slot2.run_id != slot.run_id and slot.path.exists()
     _fly(slot2)
     assert p.finish_run(slot2.run_id)
-    assert p.step_record(slot.step.id)["run_id"] == slot2.run_id
+    assert p.step_record(slot.step.id).run_id == slot2.run_id
 
 
 def test_run_ids_never_collide(tmp_path):
@@ -294,13 +294,13 @@ def test_resume_after_a_killed_recorded_run(tmp_path):
     assert resumed.next_step().id == f"{first}.run2"
     assert resumed.recover() == [run_id]
     assert resumed.recover() == []  # idempotent
-    att = [a for a in resumed.session["attempts"] if a.get("run_id") == run_id]
-    assert [a["outcome"] for a in att] == ["started", "interrupted"]
+    att = [a for a in resumed.manifest.attempts if a.run_id == run_id]
+    assert [a.status for a in att] == ["started", "interrupted"]
     assert (tmp_path / "P01" / "runs" / run_id / "samples.csv").exists()  # kept as it is
     # The rest of the session goes on from the interrupted step.
     drive(resumed)
     assert resumed.done
-    assert resumed.step_record(f"{first}.run2")["run_id"] != run_id
+    assert resumed.step_record(f"{first}.run2").run_id != run_id
 
 
 @pytest.mark.parametrize(

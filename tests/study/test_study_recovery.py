@@ -39,15 +39,15 @@ def test_a_finished_run_is_credited_after_a_crash_before_the_session_update(tmp_
     with caplog.at_level(logging.WARNING, logger="study.records.participants"):
         assert resumed.recover() == []  # nothing was lost
     rec = resumed.step_record(step_id)
-    assert rec is not None and rec["run_id"] == slot.run_id and rec["outcome"] == "finished"
-    assert rec.get("recovered") is True
+    assert rec is not None and rec.run_id == slot.run_id and rec.outcome == "finished"
+    assert rec.recovered is True
     assert resumed.next_step().id != step_id
     assert slot.run_id in caplog.text
     # Idempotent, and saved: a second open sees the same.
     assert resumed.recover() == []
     resumed.close()
     again = root.open("P01")
-    assert again.step_record(step_id)["run_id"] == slot.run_id
+    assert again.step_record(step_id).run_id == slot.run_id
     again.close()
 
 
@@ -60,12 +60,12 @@ def test_an_invalid_finished_run_is_recorded_as_an_invalid_attempt_after_a_crash
     resumed = root.open("P01")
     assert resumed.recover() == []
     assert resumed.next_step().id == step_id
-    att = [a for a in resumed.attempts_of(step_id) if a.get("run_id") == slot.run_id]
-    assert [a["outcome"] for a in att] == ["started", "all_crashed"]
-    assert att[1]["valid"] is False and att[1]["reason"] == "every agent crashed"
+    att = [a for a in resumed.attempts_of(step_id) if a.run_id == slot.run_id]
+    assert [(a.status, a.outcome) for a in att] == [("started", None), ("invalid", "all_crashed")]
+    assert att[1].reason == "every agent crashed" and att[1].recovered is True
     # The invalid run can still be kept as recorded by the experimenter.
     resumed.keep_run(slot.run_id, "kept for the test")
-    assert resumed.step_record(step_id)["kept_invalid"] is True
+    assert resumed.step_record(step_id).kept_invalid is True
     resumed.close()
 
 
@@ -111,13 +111,13 @@ def test_recovery_writes_interrupted_into_the_killed_runs_meta_and_keeps_the_log
     assert meta["outcome"] == "interrupted"
     assert meta["samples"] == 30 and meta["last_t"] == pytest.approx(0.29)
     assert meta["closed_at"] is None  # the logger never closed it
-    assert meta["interrupted_at"] == resumed.attempts_of(step_id)[-1]["at"]
+    assert meta["interrupted_at"] == resumed.attempts_of(step_id)[-1].at
     for key, value in before.items():
         if key not in ("outcome", "samples"):
             assert meta[key] == value, key
     assert (slot.path / "samples.csv").read_bytes() == samples
     assert (slot.path / "events.csv").read_bytes() == events
-    assert [a["outcome"] for a in resumed.attempts_of(step_id)] == ["started", "interrupted"]
+    assert [a.status for a in resumed.attempts_of(step_id)] == ["started", "interrupted"]
     # A second recovery finds nothing to do and does not rewrite the meta.
     stamp = (slot.path / "meta.json").read_bytes()
     assert resumed.recover() == []
@@ -158,10 +158,10 @@ def test_a_lost_session_json_is_rebuilt_from_the_records(tmp_path, caplog):
     assert p.condition_order == order
     assert p.next_step().id == "transmitter.sus"
     assert "rebuilt" in caplog.text
-    assert p.session["rebuilt_from_disk"]["steps"] == expected
+    assert list(p.manifest.rebuilt_from_disk.steps) == expected
     assert (tmp_path / "P01" / SESSION_NAME).exists()  # written back
-    for s in p.session["steps_completed"]:
-        assert ("file" in s) or ("run_id" in s)
+    for s in p.manifest.steps_completed:
+        assert s.file or s.run_id
     p.close()
     # Read-only access (the analysis) sees the rebuilt participant too.
     ro = root.open("P01", write=False)
@@ -191,7 +191,7 @@ def test_a_registration_interrupted_before_any_record_still_recovers_from_the_le
     p.close()
     (tmp_path / "P01" / SESSION_NAME).unlink()
     again = root.open("P01")
-    assert again.session["recovered_from_ledger"] is True
+    assert again.manifest.recovered_from_ledger is True
     assert again.next_step().id == "consent"
     again.close()
 
@@ -278,7 +278,10 @@ def test_a_session_naming_a_file_outside_the_folder_is_refused(tmp_path, field, 
     p.close()
     path = tmp_path / "P01" / "session.json"
     session = json.loads(path.read_text())
-    session["attempts"].append({"step": "consent", "at": "2026-01-01T00:00:00Z", field: value})
+    status = "started" if field == "run_id" else "declined"
+    session["attempts"].append(
+        {"step": "consent", "at": "2026-01-01T00:00:00Z", "status": status, field: value}
+    )
     path.write_text(json.dumps(session))
-    with pytest.raises(RecordError, match=f"attempts.*{field} must name a file in the folder"):
+    with pytest.raises(RecordError, match=rf"attempts\[0\]\.{field}: must name a file in the fo"):
         results.open("P01", write=False)

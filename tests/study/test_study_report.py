@@ -293,7 +293,7 @@ def test_analyze_a_study_that_has_not_started(tmp_path):
 def _step_path(root: Path, pid: str, step_id: str) -> Path:
     p = ResultsRoot(root).open(pid, write=False)
     rec = p.step_record(step_id)
-    return p.folder / (rec["file"] if "file" in rec else f"runs/{rec['run_id']}")
+    return p.folder / (rec.file or f"runs/{rec.run_id}")
 
 
 def test_missing_and_corrupt_participant_files_are_problems_naming_them(tmp_path, capsys):
@@ -354,7 +354,7 @@ def test_the_report_uses_only_counting_runs_and_lists_excluded_kept_and_flagged(
     course1 = load_course("course1")
     first = p.condition_order[0]
     # Redo the first recorded run: an all-crashed attempt, then a timeout kept as recorded.
-    old_run = p.step_record(f"{first}.run1")["run_id"]
+    old_run = p.step_record(f"{first}.run1").run_id
     p.redo_step(f"{first}.run1", "participant was not ready")
     crashed = p.begin_run()
     with RunLogger(crashed.path, N_AGENTS, dict(crashed.meta, course="course1")) as log:
@@ -411,8 +411,8 @@ def test_each_run_is_listed_once_with_one_status_and_a_redone_questionnaire_with
     p = results.open("P01")
     first = p.condition_order[0]
     course = load_course(p.protocol.step(f"{first}.run1").course)
-    old_run = p.step_record(f"{first}.run1")["run_id"]
-    flagged_used = p.step_record(f"{first}.run2")["run_id"]
+    old_run = p.step_record(f"{first}.run1").run_id
+    flagged_used = p.step_record(f"{first}.run2").run_id
     _with_faults(p.folder / "runs" / old_run)
     _with_faults(p.folder / "runs" / flagged_used)
     p.redo_step(f"{first}.run1", "the headset slipped")
@@ -420,11 +420,11 @@ def test_each_run_is_listed_once_with_one_status_and_a_redone_questionnaire_with
     fake_run(again, course, 5.5, 0.3, seed=7)
     assert p.finish_run(again.run_id)
     # The TLX of the first block, redone: the first answers rated physical demand 80/30.
-    old_tlx = p.step_record(f"{first}.tlx")["file"]
+    old_tlx = p.step_record(f"{first}.tlx").file
     p.redo_step(f"{first}.tlx", "the participant rated the wrong interface")
     pairs = tlx_pair_order(np.random.default_rng(3))
     p.submit_tlx(TLXResponse(dict.fromkeys(TLX_KEYS, 10), pairs, [a for a, _ in pairs]))
-    new_tlx = p.step_record(f"{first}.tlx")["file"]
+    new_tlx = p.step_record(f"{first}.tlx").file
     assert p.done and new_tlx != old_tlx
     p.close()
 

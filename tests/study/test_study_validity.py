@@ -64,14 +64,14 @@ def test_an_all_crashed_recorded_run_does_not_count_until_repeated(tmp_path) -> 
     _fly(slot, outcome="all_crashed")
     assert not p.finish_run(slot.run_id)
     assert p.next_step().id == step.id
-    bad = [a for a in p.attempts_of(step.id) if a.get("valid") is False]
-    assert [a["run_id"] for a in bad] == [slot.run_id]
-    assert bad[0]["reason"] == "every agent crashed"
+    bad = [a for a in p.attempts_of(step.id) if a.status == "invalid"]
+    assert [a.run_id for a in bad] == [slot.run_id]
+    assert bad[0].reason == "every agent crashed" and bad[0].outcome == "all_crashed"
     slot2 = p.begin_run()
     _fly(slot2)
     assert p.finish_run(slot2.run_id)
     rec = p.step_record(step.id)
-    assert rec["run_id"] == slot2.run_id and "kept_invalid" not in rec
+    assert rec.run_id == slot2.run_id and not rec.kept_invalid
 
 
 def test_an_invalid_run_kept_as_recorded_needs_a_reason_and_says_so(tmp_path) -> None:
@@ -84,9 +84,9 @@ def test_an_invalid_run_kept_as_recorded_needs_a_reason_and_says_so(tmp_path) ->
         p.keep_run(slot.run_id, "  ")
     p.keep_run(slot.run_id, "course blocked by a software bug; counted as flown")
     rec = p.step_record(step.id)
-    assert rec["run_id"] == slot.run_id and rec["kept_invalid"] is True
-    assert rec["invalid_reason"] == "the run reached its time limit without finishing"
-    assert rec["keep_reason"] == "course blocked by a software bug; counted as flown"
+    assert rec.run_id == slot.run_id and rec.kept_invalid is True
+    assert rec.invalid_reason == "the run reached its time limit without finishing"
+    assert rec.keep_reason == "course blocked by a software bug; counted as flown"
     assert p.next_step().id != step.id
     session = json.loads((p.folder / "session.json").read_text())
     assert session["steps_completed"][-1]["kept_invalid"] is True
@@ -108,7 +108,7 @@ def test_a_redone_run_and_questionnaire_keep_the_earlier_records(tmp_path) -> No
     first = p.condition_order[0]
     drive(p, until=f"{first}.sus")
     old_run = p.completed_run(f"{first}.run1")
-    old_tlx = p.step_record(f"{first}.tlx")["file"]
+    old_tlx = p.step_record(f"{first}.tlx").file
     with pytest.raises(RecordError, match="reason"):
         p.redo_step(f"{first}.tlx", "")
     with pytest.raises(RecordError, match="not completed"):
@@ -121,7 +121,7 @@ def test_a_redone_run_and_questionnaire_keep_the_earlier_records(tmp_path) -> No
     assert f"{first}.tlx" not in p.completed_steps and f"{first}.run2" in p.completed_steps
     new_tlx = p.submit_tlx(_tlx())
     assert new_tlx != old_tlx and (p.folder / old_tlx).exists()
-    assert p.step_record(f"{first}.tlx")["file"] == new_tlx
+    assert p.step_record(f"{first}.tlx").file == new_tlx
     assert p.next_step().id == f"{first}.sus"  # back where the session was
 
     p.redo_step(f"{first}.run1", "the participant was not ready")
@@ -135,8 +135,8 @@ def test_a_redone_run_and_questionnaire_keep_the_earlier_records(tmp_path) -> No
     superseded = [s for s in session["steps_completed"] if "superseded" in s]
     assert [s["step"] for s in superseded] == [f"{first}.run1", f"{first}.tlx"]  # in time
     assert superseded[0]["run_id"] == old_run.name
-    redos = [a for a in session["attempts"] if a["outcome"] == "redo"]
-    assert redos[0]["superseded"] == {"file": old_tlx}
+    redos = [a for a in session["attempts"] if a["status"] == "redo"]
+    assert redos[0]["supersedes"] == {"file": old_tlx}
     assert redos[1]["reason"] == "the participant was not ready"
     # A reopened record agrees, and the session completes normally.
     again = ResultsRoot(tmp_path).open("P01")
