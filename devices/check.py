@@ -6,8 +6,8 @@ delivered over a few seconds against its nominal rate, the age of its newest sam
 its values make sense (the IMU's quaternion has unit norm, the transmitter's channels are inside
 their range, the headset and both controllers are tracked), plus the OpenXR runtime and the
 extensions it offers. ``swarm-study devices check`` prints the table, the start screen shows it,
-and the session saves it (``session.json``'s ``device_check``), so a reviewer can see what the rig
-looked like on the day.
+and the console saves it with the participant it preceded (``checks/device-check.json`` in the
+participant's folder), so a reviewer can see what the rig looked like on the day.
 
 :func:`run_check` is Qt-free and reads the rig only through its public face (``keys``,
 ``history``, ``status``), so it judges a hardware rig and a simulated one by the same rules; a

@@ -179,7 +179,8 @@ class Attempt:
             object.__setattr__(self, "outcome", RunOutcome(self.outcome))
         _check_names(self.file, self.run_id)
         if status in RUN_STATUSES and not self.run_id:
-            raise ConfigError("run_id", f"missing: a {status} attempt names its run")
+            article = "an" if status.value[0] in "aeiou" else "a"
+            raise ConfigError("run_id", f"missing: {article} {status} attempt names its run")
         if status is AttemptStatus.DECLINED and not self.file:
             raise ConfigError("file", "missing: a declined consent names its record")
         if status is AttemptStatus.REDO and (self.supersedes is None or not self.reason):

@@ -28,7 +28,7 @@ def _flown(p, outcome):
     return slot
 
 
-def main(out: Path) -> None:
+def main(out: Path, *, expected: bool = True) -> None:
     if out.exists():
         shutil.rmtree(out)
     root = ResultsRoot(out)
@@ -70,7 +70,13 @@ def main(out: Path) -> None:
     root.register("P03", seed=2, synthetic=True).close()  # recreated from the ledger row
     (out / "P03" / SESSION_NAME).unlink()
     root.open("P03").close()
+    if expected:
+        _write_expected(root, out.parent / "expected.json")
 
+
+def _write_expected(root: ResultsRoot, path: Path) -> None:
+    """What the schema-1 code read from each participant (schema 1's dict API: this part runs
+    with that code only)."""
     expected = {}
     for pid in ("P01", "P02", "P03"):
         q = root.open(pid, write=False)
@@ -92,7 +98,7 @@ def main(out: Path) -> None:
                 for st in q.protocol.steps
             },
         }
-    (out.parent / "expected.json").write_text(json.dumps(expected, indent=1, sort_keys=True))
+    path.write_text(json.dumps(expected, indent=1, sort_keys=True))
 
 
 if __name__ == "__main__":
