@@ -22,10 +22,7 @@ import logging
 import math
 import multiprocessing
 import queue
-import sys
-import threading
 from collections.abc import Callable, Collection, Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -34,6 +31,8 @@ import numpy as np
 import pandas as pd
 
 from core.errors import LogError, SwarmStudyError
+from core.fanout import default_start_method as mp_start_method
+from core.fanout import map_tasks
 from core.kinds import INTERFACES, Interface, RunOutcome
 from sim.logger import read_meta
 from study.analysis.figures import (
@@ -268,14 +267,6 @@ def _open_participants(
     return out
 
 
-def mp_start_method() -> str:
-    """``fork`` where it is cheap and safe (Linux, and this process runs a single thread: the
-    children inherit the imported modules), ``spawn`` otherwise."""
-    if sys.platform.startswith("linux") and threading.active_count() == 1:
-        return "fork"
-    return "spawn"
-
-
 def _metrics_row(run_dir: str) -> tuple[dict[str, Any], str]:
     """One runs.csv row for a run folder, and the error text if its metrics failed: a missing
     or corrupt ``meta.json``, ``samples.csv`` or ``events.csv`` is an error naming the file, not
@@ -466,17 +457,13 @@ def collect(root: Path | str, progress: Progress | None = None, workers: int = 1
         verdicts[p.id] = plan.verdicts
         jobs += [(p, d, plan.used) for d in plan.run_dirs]
     dirs = [str(d) for _, d, _ in jobs]
-    rows_of: list[tuple[dict[str, Any], str]] = []
-    if workers > 1 and len(dirs) > 8:
-        ctx = multiprocessing.get_context(mp_start_method())
-        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-            for i, res in enumerate(pool.map(_metrics_row, dirs, chunksize=4), start=1):
-                rows_of.append(res)
-                _report_progress(progress, i, len(dirs))
-    else:
-        for i, d_str in enumerate(dirs, start=1):
-            rows_of.append(_metrics_row(d_str))
-            _report_progress(progress, i, len(dirs))
+    rows_of: list[tuple[dict[str, Any], str]] = map_tasks(
+        _metrics_row,
+        [(d,) for d in dirs],
+        workers=workers if len(dirs) > 8 else 1,
+        progress=lambda i, n: _report_progress(progress, i, n),
+        names=[f"{p.id} {d.name}" for p, d, _ in jobs],
+    )
     rows = []
     for (p, d, used), (row, error) in zip(jobs, rows_of, strict=True):
         if error:
