@@ -33,7 +33,7 @@ import pandas as pd
 from core.errors import LogError, SwarmStudyError
 from core.fanout import default_start_method as mp_start_method
 from core.fanout import map_tasks
-from core.kinds import INTERFACES, Interface, RunOutcome
+from core.kinds import INTERFACES, Interface
 from sim.logger import read_meta
 from study.analysis.figures import (
     TURN_LEAD_S,
@@ -66,7 +66,7 @@ from study.analysis.stats import (
     participant_means,
 )
 from study.analysis.text import display_unit, display_value, md_label, outcome_sentence
-from study.records.manifest import SESSION_NAME, AttemptStatus, Completion
+from study.records.manifest import SESSION_NAME
 from study.records.participants import Participant, RecordError, ResultsRoot
 from study.records.protocol import INTERFACE_LABELS
 from study.records.questionnaires import (
@@ -78,7 +78,15 @@ from study.records.questionnaires import (
     TLXResponse,
 )
 from study.records.sample import balance_lines, settings_changes, withdrawal_note
-from study.records.validity import LATENESS_P99_LIMIT_MS, meta_validity, quality_flags
+from study.records.validity import (
+    LATENESS_P99_LIMIT_MS,
+    RunValidity,
+    Verdict,
+    analysis_standing,
+    judged_validity,
+    manifest_verdicts,
+    quality_flags,
+)
 
 log = logging.getLogger(__name__)
 
@@ -309,35 +317,12 @@ def _report_progress(progress: Progress | None, i: int, n: int) -> None:
 
 
 def run_verdicts(p: Participant) -> dict[str, dict[str, Any]]:
-    """Per run folder of ``p``: whether it counts and why not (from ``session.json``).
-
-    ``status`` is ``used``, ``kept_invalid`` (used although invalid, with the experimenter's
-    ``keep_reason``), ``superseded`` (its step was redone: ``status_reason`` is the redo's
-    reason), ``invalid`` (repeated: ``status_reason`` says why it was not valid) or
-    ``not_counted`` (interrupted, or never finished).
-    """
-    out: dict[str, dict[str, Any]] = {}
-    for a in p.manifest.attempts:
-        if a.run_id and a.status is AttemptStatus.INVALID:
-            out[a.run_id] = {"status": "invalid", "status_reason": a.reason}
-        elif a.run_id and a.status is AttemptStatus.INTERRUPTED:
-            out[a.run_id] = {"status": "not_counted", "status_reason": RunOutcome.INTERRUPTED.value}
-    for c in p.manifest.steps_completed:
-        if c.run_id:
-            out[c.run_id] = _completion_verdict(c)
-    return out
-
-
-def _completion_verdict(c: Completion) -> dict[str, Any]:
-    if c.superseded is not None:
-        return {"status": "superseded", "status_reason": f"step redone: {c.superseded.reason}"}
-    if c.kept_invalid:
-        return {
-            "status": "kept_invalid",
-            "status_reason": c.invalid_reason,
-            "keep_reason": c.keep_reason,
-        }
-    return {"status": "used", "status_reason": ""}
+    """Per run folder of ``p``: whether it counts and why not, as ``session.json`` says
+    (:func:`study.records.validity.manifest_verdicts`): ``status`` is ``used``, ``kept_invalid``
+    (used although invalid, with the experimenter's ``keep_reason``), ``superseded`` (its step
+    was redone: ``status_reason`` is the redo's reason), ``invalid`` (repeated:
+    ``status_reason`` says why it was not valid) or ``not_counted`` (interrupted)."""
+    return {rid: v.to_dict() for rid, v in manifest_verdicts(p.manifest).items()}
 
 
 def redone_steps(p: Participant) -> list[str]:
@@ -363,39 +348,39 @@ def redone_steps(p: Participant) -> list[str]:
     return lines
 
 
-def _run_quality(run_dir: Path) -> dict[str, Any]:
-    """The timing-quality flags of a run folder (study.records.validity), for runs.csv and the report."""
+def _run_quality(run_dir: Path) -> tuple[dict[str, Any], RunValidity | None]:
+    """The validity and timing-quality columns of a run folder (study.records.validity), for
+    runs.csv and the report, and the run's validity (None when its meta.json cannot be read)."""
     try:
         meta = read_meta(run_dir)
     except (SwarmStudyError, OSError, ValueError):  # ValueError: a meta.json not UTF-8 text
         meta = None
     if not isinstance(meta, dict):  # the run's metrics row reports what is wrong with it
-        return {"quality_flags": "", "flagged": False}
+        return {"quality_flags": "", "flagged": False}, None
     try:
         flags = quality_flags(meta)
     except (TypeError, ValueError):  # a quality field that is not a number
         flags = ["meta.json quality fields are not numbers"]
-    try:
-        v = meta_validity(meta) if meta.get("kind") else None
-    except ValueError:  # a kind that is no run step kind: the row cannot be judged
-        v = None
-    return {
-        "valid": v.valid if v is not None else None,
-        "invalid_reason": v.reason if v is not None else "",
+    v = judged_validity(meta)
+    columns = {
+        "valid": v.valid,
+        "invalid_reason": v.reason,
         "quality_flags": "; ".join(flags),
         "flagged": bool(flags),
     }
+    return columns, v
 
 
 @dataclass(frozen=True)
 class _Plan:
-    """What :func:`collect` needs of one participant's ``session.json``."""
+    """What :func:`collect` needs of one participant's manifest and folder."""
 
+    participant: Participant
     session: dict[str, Any]  # the participant's row of the sessions table
     redone: list[str]  # redone_steps(p)
-    used: set[str]  # the run ids that completed a recorded step
+    used: set[str]  # the run ids that completed a recorded step (the completions that count)
     run_dirs: list[Path]
-    verdicts: dict[str, dict[str, Any]]  # run_verdicts(p)
+    verdicts: dict[str, Verdict]  # what session.json says of each run folder
 
 
 def _participant_plan(p: Participant) -> _Plan:
@@ -418,113 +403,121 @@ def _participant_plan(p: Participant) -> _Plan:
         "complete": p.done,
         "next_step": getattr(p.next_step(), "id", ""),
     }
-    return _Plan(session, redone_steps(p), used, p.run_dirs(), run_verdicts(p))
+    verdicts = manifest_verdicts(p.manifest)
+    return _Plan(p, session, redone_steps(p), used, p.run_dirs(), verdicts)
 
 
-def collect(root: Path | str, progress: Progress | None = None, workers: int = 1) -> StudyData:
-    """Read every participant of ``root``: run metrics (in ``workers`` processes),
-    questionnaires, calibration, final questions."""
-    results = ResultsRoot(root)
-    problems: list[str] = []
-    participants = []
-    jobs: list[tuple[Participant, Path, set[str]]] = []
-    sessions = []
-    verdicts: dict[str, dict[str, dict[str, Any]]] = {}
-    notes: list[str] = []
-    redone: list[str] = []
-    for p in _open_participants(results, problems, notes):
+def _plans(participants: list[Participant], problems: list[str]) -> list[_Plan]:
+    out = []
+    for p in participants:
         try:
-            plan = _participant_plan(p)
+            out.append(_participant_plan(p))
         except _FILE_ERRORS as exc:
             problems.append(
                 f"{p.id}: {_file_problem(exc, p.folder / SESSION_NAME)}; participant skipped"
             )
-            continue
-        participants.append(p)
-        sessions.append(plan.session)
-        redone += plan.redone
-        verdicts[p.id] = plan.verdicts
-        jobs += [(p, d, plan.used) for d in plan.run_dirs]
-    dirs = [str(d) for _, d, _ in jobs]
+    return out
+
+
+def _collect_parallel(
+    jobs: list[tuple[_Plan, Path]], progress: Progress | None, workers: int
+) -> list[tuple[dict[str, Any], str]]:
+    """:func:`_metrics_row` of every run folder of ``jobs``, in ``workers`` processes
+    (:func:`core.fanout.map_tasks`; in this process for a few runs)."""
+    dirs = [str(d) for _, d in jobs]
     rows_of: list[tuple[dict[str, Any], str]] = map_tasks(
         _metrics_row,
         [(d,) for d in dirs],
         workers=workers if len(dirs) > 8 else 1,
         progress=lambda i, n: _report_progress(progress, i, n),
-        names=[f"{p.id} {d.name}" for p, d, _ in jobs],
+        names=[f"{plan.participant.id} {d.name}" for plan, d in jobs],
     )
-    rows = []
-    for (p, d, used), (row, error) in zip(jobs, rows_of, strict=True):
-        if error:
-            problems.append(f"{p.id} {d.name}: {error}")
-        row["participant"] = p.id
-        row["run_id"] = d.name
-        row["run_dir"] = str(d)
-        row["used"] = d.name in used
-        row.update(verdicts[p.id].get(d.name, {}))
-        row.update(_run_quality(d))
-        implausible = row.get("implausible")
-        if isinstance(implausible, str) and implausible:
-            # A log that cannot be what a run wrote (study.records.validity.log_plausibility): its
-            # numbers are wrong, so it counts for nothing, kept as recorded or not.
-            why = f"implausible log: {implausible}"
-            row.update(valid=False, used=False, status="invalid", status_reason=why)
-            row["invalid_reason"] = why
-            problems.append(f"{p.id} {row.get('step')}: {d.name}: {why}; left out")
-        if row["used"] and row.get("valid") is False and row.get("status") != "kept_invalid":
-            # Completed its step under the rule of an earlier version (all-crashed and timed-out
-            # traversals used to count): not valid, and not kept by the experimenter.
-            why = row["invalid_reason"]
-            row.update(used=False, status="invalid", status_reason=why)
-            problems.append(
-                f"{p.id} {row.get('step')}: {d.name} completed the step but is not valid ({why}) "
-                "and was not kept as recorded; it is left out (redo the step, or keep the run "
-                "with a reason, to change that)"
-            )
-        row["block"] = (
-            p.condition_order.index(row["interface"]) + 1
-            if row.get("interface") in INTERFACES
-            else None
-        )
-        rows.append(row)
-    runs = pd.DataFrame(rows)
-    lead = [
-        "participant",
-        "interface",
-        "block",
-        "step",
-        "kind",
-        "recorded",
-        "used",
-        "status",
-        "outcome",
-    ]
-    lead += ["course", "run_id"]
-    if not runs.empty:
-        runs = runs[[c for c in lead if c in runs.columns] + [c for c in runs if c not in lead]]
-        if "finished" in runs:
-            ended = runs.used & (runs["finished"] != True) & (runs["error"] == "")  # noqa: E712
-            for r in runs[ended].itertuples():  # a run whose metrics failed has its problem
-                problems.append(
-                    f"{r.participant} {r.step}: the recorded run ended {r.outcome}; its traversal "
-                    "measures are missing, so the participant drops out of those comparisons"
-                )
-        for p in participants:
-            n_used = int(runs[(runs.participant == p.id) & runs.used].shape[0])
-            if p.done and n_used != 4:
-                problems.append(f"{p.id}: {n_used} recorded runs instead of 4")
+    return rows_of
 
-    # Per participant and interface: the means of the used runs plus the questionnaires.
+
+def _run_row(
+    plan: _Plan, d: Path, row: dict[str, Any], error: str, problems: list[str]
+) -> dict[str, Any]:
+    """One row of runs.csv: the run's metrics, what session.json says of it, its validity and
+    quality, and whether it counts (:func:`study.records.validity.analysis_standing`)."""
+    p = plan.participant
+    if error:
+        problems.append(f"{p.id} {d.name}: {error}")
+    verdict = plan.verdicts.get(d.name)
+    row.update(participant=p.id, run_id=d.name, run_dir=str(d), used=d.name in plan.used)
+    row.update(verdict.to_dict() if verdict is not None else {})
+    quality, validity = _run_quality(d)
+    row.update(quality)
+    implausible = row.get("implausible")
+    implausible = implausible if isinstance(implausible, str) else ""
+    standing = analysis_standing(verdict, row["used"], validity, implausible)
+    if standing.problem:
+        problems.append(f"{p.id} {row.get('step')}: {d.name}: {standing.problem}")
+    if standing.status:
+        row.update(used=standing.used, status=standing.status, status_reason=standing.reason)
+    if implausible:  # its numbers are wrong: not valid, whatever its outcome
+        row.update(valid=False, invalid_reason=standing.reason)
+    interface = row.get("interface")
+    row["block"] = p.condition_order.index(interface) + 1 if interface in INTERFACES else None
+    return row
+
+
+_RUN_LEAD = ("participant", "interface", "block", "step", "kind", "recorded", "used", "status")
+_RUN_LEAD += ("outcome", "course", "run_id")
+
+
+def _runs_table(
+    plans: list[_Plan], problems: list[str], progress: Progress | None, workers: int
+) -> pd.DataFrame:
+    """runs.csv: one row per run folder of every participant (:func:`_run_row`)."""
+    jobs = [(plan, d) for plan in plans for d in plan.run_dirs]
+    rows_of = _collect_parallel(jobs, progress, workers)
+    rows = [
+        _run_row(plan, d, row, error, problems)
+        for (plan, d), (row, error) in zip(jobs, rows_of, strict=True)
+    ]
+    runs = pd.DataFrame(rows)
+    if runs.empty:
+        return runs
+    lead = [c for c in _RUN_LEAD if c in runs.columns]
+    runs = runs[lead + [c for c in runs if c not in _RUN_LEAD]]
+    problems += _used_run_problems(runs, [plan.participant for plan in plans])
+    return runs
+
+
+def _used_run_problems(runs: pd.DataFrame, participants: list[Participant]) -> list[str]:
+    """Recorded runs that count but have no traversal measures, and complete sessions without
+    four recorded runs."""
+    out = []
+    if "finished" in runs:
+        ended = runs.used & (runs["finished"] != True) & (runs["error"] == "")  # noqa: E712
+        for r in runs[ended].itertuples():  # a run whose metrics failed has its problem
+            out.append(
+                f"{r.participant} {r.step}: the recorded run ended {r.outcome}; its traversal "
+                "measures are missing, so the participant drops out of those comparisons"
+            )
+    for p in participants:
+        n_used = int(runs[(runs.participant == p.id) & runs.used].shape[0])
+        if p.done and n_used != 4:
+            out.append(f"{p.id}: {n_used} recorded runs instead of 4")
+    return out
+
+
+def _participants_table(
+    runs: pd.DataFrame, participants: list[Participant], problems: list[str]
+) -> pd.DataFrame:
+    """participants.csv: per participant and interface, the means of the used runs and the
+    questionnaire scores of that block."""
     keys = [k for k in (*RUN_MEASURE_KEYS, *CHANGE_KEYS) if not runs.empty and k in runs]
     if not runs.empty and runs["used"].any():
         table = participant_means(runs, keys)
     else:
         table = pd.DataFrame(columns=["participant", "interface", "n_runs", *keys])
-    qrows = []
-    for p in participants:
-        for iface in INTERFACES:
-            q = _questionnaire_scores(p, iface, problems)
-            qrows.append({"participant": p.id, "interface": iface, **q})
+    qrows = [
+        {"participant": p.id, "interface": iface, **_questionnaire_scores(p, iface, problems)}
+        for p in participants
+        for iface in INTERFACES
+    ]
     qdf = pd.DataFrame(qrows) if qrows else pd.DataFrame(columns=["participant", "interface"])
     table = qdf.merge(table, on=["participant", "interface"], how="left")
     if "n_runs" in table:
@@ -534,8 +527,13 @@ def collect(root: Path | str, progress: Progress | None = None, workers: int = 1
         2, "block", [order[r.participant].index(r.interface) + 1 for r in table.itertuples()]
     )
     table = table[table.drop(columns=["participant", "interface", "block"]).notna().any(axis=1)]
-    table = table.sort_values(["participant", "interface"]).reset_index(drop=True)
+    return table.sort_values(["participant", "interface"]).reset_index(drop=True)
 
+
+def _calibration_and_final(
+    participants: list[Participant], problems: list[str]
+) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """calibration_spans.csv and the final questions, one row per participant that has them."""
     cal_rows = []
     final_rows = []
     for p in participants:
@@ -549,6 +547,20 @@ def collect(root: Path | str, progress: Progress | None = None, workers: int = 1
     final = pd.DataFrame(
         final_rows, columns=["participant", "preference", "more_sickness", "comments"]
     )
+    return calibration, final
+
+
+def collect(root: Path | str, progress: Progress | None = None, workers: int = 1) -> StudyData:
+    """Read every participant of ``root``: run metrics (in ``workers`` processes),
+    questionnaires, calibration, final questions."""
+    results = ResultsRoot(root)
+    problems: list[str] = []
+    notes: list[str] = []
+    plans = _plans(_open_participants(results, problems, notes), problems)
+    participants = [plan.participant for plan in plans]
+    runs = _runs_table(plans, problems, progress, workers)
+    table = _participants_table(runs, participants, problems)
+    calibration, final = _calibration_and_final(participants, problems)
     for msg in problems:
         log.warning("%s", msg)
     problems += settings_changes(participants)
@@ -557,12 +569,12 @@ def collect(root: Path | str, progress: Progress | None = None, workers: int = 1
         Path(root),
         runs,
         table,
-        pd.DataFrame(sessions),
+        pd.DataFrame([plan.session for plan in plans]),
         calibration,
         final,
         problems,
         notes,
-        redone,
+        [line for plan in plans for line in plan.redone],
     )
 
 

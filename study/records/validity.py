@@ -23,6 +23,14 @@ that cannot be what a run wrote (sample times that do not strictly increase, mor
 finish event or one before the last gate, a mean speed above the agents' speed limit, gates or
 stars the course does not have) makes the run invalid in the analysis, whatever its outcome and
 whether or not it was kept as recorded, since its numbers would be wrong.
+
+Which runs **count in the analysis** (:func:`analysis_standing`, the one rule the report
+follows) puts the three together with what ``session.json`` says of the run
+(:func:`manifest_verdicts`): a run counts when it completed a recorded step (the completion
+that counts), its log is plausible, and it is valid or was kept as recorded. So a run that
+completed its step under an earlier version's rule (all-crashed and timed-out traversals used
+to count) but is not valid now, or whose ``meta.json`` no longer says a valid run's kind and
+outcome (:func:`judged_validity`), does not count unless the experimenter keeps it.
 """
 
 from __future__ import annotations
@@ -37,6 +45,7 @@ import numpy as np
 from core.kinds import RunOutcome
 from sim.config import SimConfig
 from study.records.files import RecordError
+from study.records.manifest import AttemptStatus, Completion, SessionManifest
 from study.records.protocol import FREE_PRACTICE, PRACTICE_RUN, RECORDED_RUN
 
 if TYPE_CHECKING:
@@ -97,6 +106,19 @@ def meta_validity(meta: Mapping[str, Any]) -> RunValidity:
     )
 
 
+def judged_validity(meta: Mapping[str, Any]) -> RunValidity:
+    """:func:`meta_validity`, where a ``meta.json`` whose ``kind`` is no run step kind (or
+    missing) is an invalid run, saying so: such a run cannot have ended the way a run step is
+    meant to end."""
+    try:
+        return meta_validity(meta)
+    except ValueError:
+        kind = meta.get("kind")
+        return RunValidity(
+            False, str(meta.get("outcome")), f"its meta.json names no run kind (kind {kind!r})"
+        )
+
+
 def checked_meta_validity(path: Path, meta: Mapping[str, Any]) -> RunValidity:
     """:func:`meta_validity` of the ``meta.json`` at ``path``; a ``kind`` that is no run step
     kind is a RecordError naming the file."""
@@ -131,6 +153,94 @@ def quality_flags(meta: Mapping[str, Any]) -> list[str]:
                 f"(nominal {float(src.get('nominal_hz') or 0.0):.0f} Hz)"
             )
     return flags
+
+
+# ----------------------------------------------------------------------------------------------
+# Which runs count in the analysis
+
+
+@dataclass(frozen=True)
+class Verdict:
+    """What ``session.json`` says of one run folder: ``used`` (it completed its step),
+    ``kept_invalid`` (completed it although invalid, with the experimenter's ``keep_reason``),
+    ``superseded`` (its step was redone), ``invalid`` (repeated) or ``not_counted``
+    (interrupted); ``reason`` says why it does not count."""
+
+    status: str
+    reason: str = ""
+    keep_reason: str = ""
+
+    def to_dict(self) -> dict[str, Any]:
+        out = {"status": self.status, "status_reason": self.reason}
+        return out | ({"keep_reason": self.keep_reason} if self.status == "kept_invalid" else {})
+
+
+def manifest_verdicts(m: SessionManifest) -> dict[str, Verdict]:
+    """The :class:`Verdict` of every run folder the manifest names (a later entry of a run
+    overrides an earlier one; its completion overrides its attempts)."""
+    out: dict[str, Verdict] = {}
+    for a in m.attempts:
+        if a.run_id and a.status is AttemptStatus.INVALID:
+            out[a.run_id] = Verdict("invalid", a.reason)
+        elif a.run_id and a.status is AttemptStatus.INTERRUPTED:
+            out[a.run_id] = Verdict("not_counted", RunOutcome.INTERRUPTED.value)
+    for c in m.steps_completed:
+        if c.run_id:
+            out[c.run_id] = _completion_verdict(c)
+    return out
+
+
+def _completion_verdict(c: Completion) -> Verdict:
+    if c.superseded is not None:
+        return Verdict("superseded", f"step redone: {c.superseded.reason}")
+    if c.kept_invalid:
+        return Verdict("kept_invalid", c.invalid_reason, c.keep_reason)
+    return Verdict("used")
+
+
+@dataclass(frozen=True)
+class Standing:
+    """Whether a run folder counts in the analysis (runs.csv's ``used``), its ``status`` and
+    ``reason`` there ("" and "" for a run ``session.json`` does not name), and the line the
+    report lists among its problems ("" when none)."""
+
+    used: bool
+    status: str
+    reason: str
+    problem: str = ""
+
+
+def analysis_standing(
+    verdict: Verdict | None,
+    completes_recorded_step: bool,
+    validity: RunValidity | None,
+    implausible: str = "",
+) -> Standing:
+    """Whether a run counts in the analysis (module docstring). ``verdict``: what
+    ``session.json`` says of it; ``completes_recorded_step``: it is the counting completion of a
+    recorded step; ``validity``: :func:`judged_validity` of its ``meta.json``, None when that
+    cannot be read (the run then counts as ``session.json`` says, without measures: its
+    participant drops out of those comparisons); ``implausible``: what makes its log impossible
+    (:func:`log_plausibility`, "" when nothing)."""
+    if implausible:
+        why = f"implausible log: {implausible}"
+        return Standing(False, "invalid", why, f"{why}; left out")
+    if verdict is None:
+        return Standing(False, "", "")
+    if not completes_recorded_step:
+        return Standing(False, verdict.status, verdict.reason)
+    if verdict.status == "kept_invalid" or validity is None:
+        return Standing(True, verdict.status, verdict.reason)
+    if not validity.valid:
+        why = validity.reason
+        return Standing(
+            False,
+            "invalid",
+            why,
+            f"completed the step but is not valid ({why}) and was not kept as recorded; it is "
+            "left out (redo the step, or keep the run with a reason, to change that)",
+        )
+    return Standing(True, verdict.status, verdict.reason)
 
 
 # ----------------------------------------------------------------------------------------------

@@ -477,6 +477,32 @@ def test_an_invalid_run_that_completed_its_step_under_the_old_rule_is_left_out(t
     assert any("is not valid (every agent crashed)" in m for m in data.problems)
 
 
+@pytest.mark.parametrize("kind", [None, "tlx"])
+def test_a_counted_run_whose_meta_json_no_longer_says_a_run_kind_is_left_out(tmp_path, kind):
+    """The one rule (study.records.validity.analysis_standing): a run counts only when it is
+    valid or kept. A recorded run whose meta.json lost its kind (or names no run kind) is not a
+    valid run step (the records refuse it); collect used to count it anyway (its own check took
+    "cannot judge" for "valid"), so its numbers entered the statistics."""
+    root = tmp_path / "participants"
+    build_study(root, n=1)
+    run_dir = ResultsRoot(root).open("P01", write=False).completed_run("body.run1")
+    meta = json.loads((run_dir / "meta.json").read_text())
+    if kind is None:
+        del meta["kind"]
+    else:
+        meta["kind"] = kind
+    (run_dir / "meta.json").write_text(json.dumps(meta))
+    data = analyze(root, tmp_path / "report", figures=()).data
+    row = data.runs.set_index("run_id").loc[run_dir.name]
+    assert not row["used"] and row["status"] == "invalid"
+    assert row["status_reason"] == f"its meta.json names no run kind (kind {kind!r})"
+    assert row["valid"] is False or row["valid"] == False  # noqa: E712
+    assert any(f"{run_dir.name}: completed the step but is not valid" in m for m in data.problems)
+    assert "P01: 3 recorded runs instead of 4" in data.problems
+    body = data.participants.set_index("interface").loc["body"]
+    assert body["n_runs"] == 1  # the other body recorded run only
+
+
 def _edit_session(root: Path, pid: str, edit) -> Path:
     path = root / pid / "session.json"
     session = json.loads(path.read_text(encoding="utf-8"))

@@ -19,7 +19,14 @@ from sim.simulation import Simulation
 from study.records.participants import RecordError, ResultsRoot
 from study.records.protocol import FREE_PRACTICE, PRACTICE_RUN, RECORDED_RUN
 from study.records.questionnaires import FinalResponse, SUSResponse
-from study.records.validity import LATENESS_P99_LIMIT_MS, quality_flags, run_validity
+from study.records.validity import (
+    LATENESS_P99_LIMIT_MS,
+    Verdict,
+    analysis_standing,
+    judged_validity,
+    quality_flags,
+    run_validity,
+)
 from study.running.runloop import RunLoop, RunLoopConfig
 from study.running.runs import Run
 from tests.study.test_study_records import DEMO, _fly, _tlx, drive
@@ -253,3 +260,32 @@ def test_a_run_on_time_with_no_fault_has_no_flags(tmp_path) -> None:
     assert meta["quality"]["faults"] == 0 and meta["quality"]["sources"]["tx"]["low"] is False
     assert quality_flags(meta) == []
     assert np.isclose(meta["quality"]["sources"]["tx"]["rate_hz"], 100.0) and now() > 0
+
+
+@pytest.mark.parametrize(
+    ("verdict", "recorded", "validity", "implausible", "used", "status"),
+    [
+        (Verdict("used"), True, run_validity("recorded_run", "finished"), "", True, "used"),
+        (Verdict("used"), True, run_validity("recorded_run", "timeout"), "", False, "invalid"),
+        (Verdict("kept_invalid", "every agent crashed", "blocked"), True,
+         run_validity("recorded_run", "all_crashed"), "", True, "kept_invalid"),
+        (Verdict("kept_invalid", "x", "y"), True, run_validity("recorded_run", "timeout"),
+         "2 finish events", False, "invalid"),
+        (Verdict("used"), True, None, "", True, "used"),  # unreadable meta: no measures, counted
+        (Verdict("used"), False, run_validity("practice_run", "finished"), "", False, "used"),
+        (Verdict("superseded", "step redone: x"), False, None, "", False, "superseded"),
+        (None, False, run_validity("recorded_run", "aborted"), "", False, ""),
+    ],
+)  # fmt: skip
+def test_analysis_standing_is_the_one_rule_of_what_counts(
+    verdict, recorded, validity, implausible, used, status
+) -> None:
+    s = analysis_standing(verdict, recorded, validity, implausible)
+    assert (s.used, s.status) == (used, status)
+    assert bool(s.problem) == (implausible != "" or (status == "invalid" and recorded))
+
+
+def test_a_meta_json_without_a_run_kind_is_an_invalid_run() -> None:
+    v = judged_validity({"kind": "tlx", "outcome": "finished"})
+    assert not v.valid and v.reason == "its meta.json names no run kind (kind 'tlx')"
+    assert judged_validity({"kind": "recorded_run", "outcome": "finished"}).valid
