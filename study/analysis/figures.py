@@ -48,7 +48,7 @@ from sim.logger import read_meta
 from sim.runfolder import RunFolder, read_run
 from study.analysis.metrics import CO_CHANGE_COLUMNS, COMMAND_LABELS, COMMANDS, PAIR_KEYS
 from study.analysis.stats import MEASURE_BY_KEY
-from study.analysis.text import display_unit, display_value
+from study.analysis.text import display_unit, display_value, number
 from study.records.protocol import INTERFACE_LABELS
 
 log = logging.getLogger(__name__)
@@ -128,12 +128,6 @@ def _thin(n: int, max_points: int = 1200) -> slice:
 def tex_label(label: str) -> str:
     """A metric label for matplotlib (E_cmd typeset with its subscript)."""
     return label.replace("E_cmd", r"$E_{\mathrm{cmd}}$")
-
-
-def _fmt(v: float, digits: int = 2) -> str:
-    if v is None or (isinstance(v, float) and not math.isfinite(v)):
-        return "n/a"
-    return f"{v:.{digits}f}"
 
 
 # ----------------------------------------------------------------------------------------------
@@ -832,8 +826,8 @@ def figure_calibration_table(summary: pd.DataFrame, path: Path) -> Path:
     cells = [
         [
             r.label,
-            f"{_fmt(r.mean, span_digits(r.span))} ± {_fmt(r.sd, span_digits(r.span))}",
-            f"{_fmt(r.min, span_digits(r.span))}–{_fmt(r.max, span_digits(r.span))}",
+            f"{number(r.mean, span_digits(r.span))} ± {number(r.sd, span_digits(r.span))}",
+            f"{number(r.min, span_digits(r.span))}–{number(r.max, span_digits(r.span))}",
         ]
         for r in summary.itertuples()
     ]

@@ -65,7 +65,14 @@ from study.analysis.stats import (
     pairs_needed,
     participant_means,
 )
-from study.analysis.text import display_unit, display_value, md_label, outcome_sentence
+from study.analysis.text import (
+    display_unit,
+    display_value,
+    md_label,
+    number,
+    outcome_sentence,
+    p_value,
+)
 from study.records.manifest import SESSION_NAME
 from study.records.participants import Participant, RecordError, ResultsRoot
 from study.records.protocol import INTERFACE_LABELS
@@ -582,18 +589,6 @@ def collect(root: Path | str, progress: Progress | None = None, workers: int = 1
 # Tables of the report
 
 
-def _fmt(v: float, digits: int = 2) -> str:
-    if v is None or (isinstance(v, float) and not math.isfinite(v)):
-        return "n/a"
-    return f"{v:.{digits}f}"
-
-
-def _p_text(p: float) -> str:
-    if p is None or not math.isfinite(p):
-        return "n/a"
-    return "<0.001" if p < 0.001 else f"{p:.3f}"
-
-
 def calibration_summary(cal: pd.DataFrame) -> pd.DataFrame:
     rows = []
     for key, label in SPAN_KEYS:
@@ -642,15 +637,15 @@ def _stats_rows(stats: pd.DataFrame, family: str) -> list[list[str]]:
             [
                 md_label(r.label) + (f" ({unit})" if unit else ""),
                 str(r.n),
-                _fmt(scale * r.mean_transmitter),
-                _fmt(scale * r.mean_body),
-                _fmt(scale * r.difference),
-                _fmt(r.percent_change, 1),
+                number(scale * r.mean_transmitter, 2),
+                number(scale * r.mean_body, 2),
+                number(scale * r.difference, 2),
+                number(r.percent_change, 1),
                 improved,
-                _fmt(r.W, 1),
-                _p_text(r.p),
-                _p_text(r.p_holm) + (f" {r.significance}" if r.significance else ""),
-                _fmt(r.rank_biserial),
+                number(r.W, 1),
+                p_value(r.p),
+                p_value(r.p_holm) + (f" {r.significance}" if r.significance else ""),
+                number(r.rank_biserial, 2),
             ]
         )
     return rows
@@ -905,8 +900,8 @@ def write_markdown(
             [
                 r.label,
                 str(r.n),
-                f"{_fmt(r.mean, dg)} ± {_fmt(r.sd, dg)}",
-                f"{_fmt(r.min, dg)}–{_fmt(r.max, dg)}",
+                f"{number(r.mean, dg)} ± {number(r.sd, dg)}",
+                f"{number(r.min, dg)}–{number(r.max, dg)}",
                 f"{pm:.{dg}f} ± {psd:.{dg}f} ({plo:.{dg}f}–{phi:.{dg}f})",
             ]
         )

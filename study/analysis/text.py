@@ -57,18 +57,29 @@ def decimals(v: float) -> int:
     return 1 if v == 0 or abs(v) >= 1 else 3
 
 
-def number(v: float, digits: int | None = None) -> str:
-    """``v`` with ``digits`` decimals, by default :func:`decimals` of ``v``."""
-    if not math.isfinite(v):
+def number(v: float | None, digits: int | None = None) -> str:
+    """``v`` with ``digits`` decimals, by default :func:`decimals` of ``v``; ``n/a`` when there
+    is none (None, NaN or infinite). The one number format of the report's text, tables and
+    figures."""
+    if v is None or not math.isfinite(v):
         return "n/a"
     return f"{v:.{decimals(v) if digits is None else digits}f}"
 
 
-def p_phrase(p: float) -> str:
-    """``p = 0.001``, ``p < 0.001``, ``p = 1.000`` (``p = n/a`` when there is none)."""
+P_FLOOR = 0.001  # smaller p-values are written "< 0.001"
+
+
+def p_value(p: float | None) -> str:
+    """A p-value as a table cell: ``0.012``, ``<0.001``, ``n/a`` when there is none."""
     if p is None or not math.isfinite(p):
-        return "p = n/a"
-    return "p < 0.001" if p < 0.001 else f"p = {p:.3f}"
+        return "n/a"
+    return f"<{P_FLOOR:g}" if p < P_FLOOR else f"{p:.3f}"
+
+
+def p_phrase(p: float | None) -> str:
+    """A p-value in a sentence: ``p = 0.012``, ``p < 0.001`` (``p = n/a`` when there is none)."""
+    cell = p_value(p)
+    return f"p < {cell[1:]}" if cell.startswith("<") else f"p = {cell}"
 
 
 def display_unit(key: str, unit: str) -> str:

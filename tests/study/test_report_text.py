@@ -3,12 +3,13 @@ exact text from constructed rows and from a constructed table through the statis
 
 from __future__ import annotations
 
+import numpy as np
 import pandas as pd
 import pytest
 
 from study.analysis.report import add_sentences
 from study.analysis.stats import compare
-from study.analysis.text import number, outcome_sentence, p_phrase
+from study.analysis.text import number, outcome_sentence, p_phrase, p_value
 
 
 def _row(key, label, unit, mb, mt, lower, higher, p_holm, n=14):
@@ -120,6 +121,23 @@ def test_number_and_p_formats():
         "p < 0.001",
         "p = 1.000",
         "p = n/a",
+    ]
+    # The tables' cells: the same rule (one function), without the "p =".
+    assert [p_value(p) for p in (0.0011, 0.00099, 1.0, float("nan"), None)] == [
+        "0.001",
+        "<0.001",
+        "1.000",
+        "n/a",
+        "n/a",
+    ]
+    # Fixed decimals as the tables and Table I use them; none, NaN and infinity are n/a, also
+    # for a float32 NaN (the report's own formatter used to print it as "nan").
+    assert [number(v, 2) for v in (1.0, 2, None, float("inf"), np.float32("nan"))] == [
+        "1.00",
+        "2.00",
+        "n/a",
+        "n/a",
+        "n/a",
     ]
 
 
