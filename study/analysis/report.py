@@ -18,6 +18,7 @@
 
 from __future__ import annotations
 
+import functools
 import logging
 import math
 import multiprocessing
@@ -780,14 +781,19 @@ FIGURE_TITLES = {
 }
 
 
-def write_markdown(
-    out: Path,
-    data: StudyData,
-    stats: pd.DataFrame,
-    cal_summary: pd.DataFrame,
-    figures: dict[str, FigureInfo | None],
-) -> Path:
-    s = data.sessions
+@dataclass(frozen=True)
+class ReportParts:
+    """What report.md is written from: the collected data, the statistics, the calibration
+    summary and the figures drawn (None: no data for it; absent: not drawn)."""
+
+    data: StudyData
+    stats: pd.DataFrame
+    cal_summary: pd.DataFrame
+    figures: dict[str, FigureInfo | None]
+
+
+def _header_section(r: ReportParts) -> list[str]:
+    data, s = r.data, r.data.sessions
     n = len(s)
     lines = ["# Study report", ""]
     if data.synthetic:
@@ -799,7 +805,7 @@ def write_markdown(
     used = data.runs[data.runs["used"].astype(bool)] if not data.runs.empty else data.runs
     complete = int(s["complete"].sum()) if n else 0
     firsts = s["first"].value_counts().to_dict() if n else {}
-    lines += [
+    return lines + [
         f"Results root: `{data.root}`",
         "",
         f"- Participants: {n} ({complete} with a complete session); starting with body motion: "
@@ -817,36 +823,42 @@ def write_markdown(
         "with its family and sentence), [calibration_spans.csv](calibration_spans.csv).",
         "",
     ]
-    if data.notes:
-        lines += ["## Participants", ""] + [f"- {m}" for m in data.notes] + [""]
-    if data.problems:
-        lines += ["## Problems found", ""] + [f"- {m}" for m in data.problems] + [""]
-    lines += _run_status_lines(data.runs)
-    if data.redone:
-        lines += [
-            "## Redone steps",
-            "",
-            "A step the experimenter had done again, with the reason given; the superseded "
-            "file stays in the participant's folder and only the newer answers are used.",
-            "",
-            *(f"- {m}" for m in data.redone),
-            "",
-        ]
-    lines += _family_lines(stats)
-    headers = [
-        "Outcome",
-        "n",
-        "Transmitter",
-        "Body",
-        "Diff.",
-        "% change",
-        "Improved",
-        "W",
-        "p",
-        "Holm p",
-        "r",
-    ]
-    lines += [
+
+
+def _bullets(title: str, items: Sequence[str], intro: str = "") -> list[str]:
+    """A section listing ``items`` (none when there are none)."""
+    if not items:
+        return []
+    return [f"## {title}", "", *([intro, ""] if intro else []), *(f"- {m}" for m in items), ""]
+
+
+def _notes_section(r: ReportParts) -> list[str]:
+    return _bullets("Participants", r.data.notes) + _bullets("Problems found", r.data.problems)
+
+
+def _run_status_section(r: ReportParts) -> list[str]:
+    return _run_status_lines(r.data.runs)
+
+
+def _redone_section(r: ReportParts) -> list[str]:
+    intro = (
+        "A step the experimenter had done again, with the reason given; the superseded "
+        "file stays in the participant's folder and only the newer answers are used."
+    )
+    return _bullets("Redone steps", r.data.redone, intro)
+
+
+def _families_section(r: ReportParts) -> list[str]:
+    return _family_lines(r.stats)
+
+
+_STATS_HEADERS = ("Outcome", "n", "Transmitter", "Body", "Diff.", "% change", "Improved", "W")
+_STATS_HEADERS += ("p", "Holm p", "r")
+
+
+def _results_section(r: ReportParts) -> list[str]:
+    stats = r.stats
+    lines = [
         "## Results by outcome family",
         "",
         "Each family's table, then each outcome as the paper's results section would state it "
@@ -854,84 +866,124 @@ def write_markdown(
         "",
     ]
     for fam in FAMILIES:
-        if stats.empty or not (stats["family"] == fam).any():
-            continue
-        m = int((stats["family"] == fam).sum())
-        lines += [
-            f"### {FAMILY_LABELS[fam]} (family `{fam}`, m = {m})",
-            "",
-            _md_table(headers, _stats_rows(stats, fam)),
-            "",
-        ]
-        if note := attainability_note(stats, fam):
-            lines += [f"*{note}*", ""]
-        sentences = stats.loc[stats["family"] == fam, "sentence"]
-        lines += [f"- {md_label(t)}" for t in sentences] + [""]
-    lines += [
+        if not stats.empty and (stats["family"] == fam).any():
+            lines += _family_results(stats, fam)
+    return lines + [
         "*Improved*: participants whose mean was better with body motion (lower or higher, as "
         "the outcome's direction says); blank where no direction is better.",
         "",
-        "## Figures",
+    ]
+
+
+def _family_results(stats: pd.DataFrame, fam: str) -> list[str]:
+    """One family's table, its attainability note and its outcomes' sentences."""
+    m = int((stats["family"] == fam).sum())
+    lines = [
+        f"### {FAMILY_LABELS[fam]} (family `{fam}`, m = {m})",
         "",
-        "Each figure as PNG (300 dpi), PDF and SVG in `figures/`.",
+        _md_table(_STATS_HEADERS, _stats_rows(stats, fam)),
         "",
     ]
+    if note := attainability_note(stats, fam):
+        lines += [f"*{note}*", ""]
+    sentences = stats.loc[stats["family"] == fam, "sentence"]
+    return lines + [f"- {md_label(t)}" for t in sentences] + [""]
+
+
+def _figures_section(r: ReportParts) -> list[str]:
+    lines = ["## Figures", "", "Each figure as PNG (300 dpi), PDF and SVG in `figures/`.", ""]
     for key, title in FIGURE_TITLES.items():
-        info = figures.get(key)
-        lines += [f"### {title}", ""]
-        if key not in figures:
-            lines += ["Not drawn: left out of this analysis.", ""]
-            continue
-        if info is None:
-            lines += ["Not drawn: no data for it.", ""]
-            continue
-        f = info.png
-        links = ", ".join(f"[{p.suffix[1:].upper()}](figures/{p.name})" for p in figure_files(f))
-        lines += [f"![{key}](figures/{f.name})", "", f"*{info.caption}* ({links})", ""]
-        lines += [*info.notes, ""] if info.notes else []
-    lines += ["## Calibrated input spans (Table I)", ""]
+        lines += [f"### {title}", "", *_figure_lines(key, r.figures)]
+    return lines
+
+
+def _figure_lines(key: str, figures: dict[str, FigureInfo | None]) -> list[str]:
+    if key not in figures:
+        return ["Not drawn: left out of this analysis.", ""]
+    info = figures[key]
+    if info is None:
+        return ["Not drawn: no data for it.", ""]
+    f = info.png
+    links = ", ".join(f"[{p.suffix[1:].upper()}](figures/{p.name})" for p in figure_files(f))
+    lines = [f"![{key}](figures/{f.name})", "", f"*{info.caption}* ({links})", ""]
+    return lines + ([*info.notes, ""] if info.notes else [])
+
+
+def _calibration_section(r: ReportParts) -> list[str]:
     from devices.body.calibration import TABLE_I
 
     cal_rows = []
-    for r in cal_summary.itertuples():
-        dg = span_digits(r.span)
-        pm, psd, plo, phi = TABLE_I[r.span]
+    for c in r.cal_summary.itertuples():
+        dg = span_digits(c.span)
+        pm, psd, plo, phi = TABLE_I[c.span]
         cal_rows.append(
             [
-                r.label,
-                str(r.n),
-                f"{number(r.mean, dg)} ± {number(r.sd, dg)}",
-                f"{number(r.min, dg)}–{number(r.max, dg)}",
+                c.label,
+                str(c.n),
+                f"{number(c.mean, dg)} ± {number(c.sd, dg)}",
+                f"{number(c.min, dg)}–{number(c.max, dg)}",
                 f"{pm:.{dg}f} ± {psd:.{dg}f} ({plo:.{dg}f}–{phi:.{dg}f})",
             ]
         )
-    lines += [
-        _md_table(["Input span", "N", "Mean ± SD", "Range", "Paper (N = 14)"], cal_rows),
-        "",
-        "## Final questions",
-        "",
-    ]
-    fin = data.final
+    headers = ["Input span", "N", "Mean ± SD", "Range", "Paper (N = 14)"]
+    return ["## Calibrated input spans (Table I)", "", _md_table(headers, cal_rows), ""]
+
+
+def _final_section(r: ReportParts) -> list[str]:
+    fin = r.data.final
     rows = []
     for col, label in (("preference", "Preferred"), ("more_sickness", "More motion sickness")):
         counts = fin[col].value_counts().to_dict() if len(fin) else {}
         rows.append([label, *(str(counts.get(o, 0)) for o in FINAL_OPTIONS)])
-    lines += [_md_table(["Question", *FINAL_OPTIONS], rows), ""]
-    comments = [(r.participant, r.comments) for r in fin.itertuples() if r.comments]
+    lines = ["## Final questions", "", _md_table(["Question", *FINAL_OPTIONS], rows), ""]
+    comments = [(f.participant, f.comments) for f in fin.itertuples() if f.comments]
     if comments:
         lines += ["Comments:", ""] + [f"- {pid}: {c}" for pid, c in comments] + [""]
-    lines += ["## Sessions", ""]
-    srows = [
+    return lines
+
+
+def _sessions_section(r: ReportParts) -> list[str]:
+    rows = [
         [
-            r.participant,
-            f"{r.first} → {r.second}",
-            f"{r.steps_completed}/{r.steps_total}",
-            r.next_step or "done",
-            "yes" if r.synthetic else "no",
+            s.participant,
+            f"{s.first} → {s.second}",
+            f"{s.steps_completed}/{s.steps_total}",
+            s.next_step or "done",
+            "yes" if s.synthetic else "no",
         ]
-        for r in s.itertuples()
+        for s in r.data.sessions.itertuples()
     ]
-    lines += [_md_table(["Participant", "Order", "Steps", "Next step", "Synthetic"], srows), ""]
+    headers = ["Participant", "Order", "Steps", "Next step", "Synthetic"]
+    return ["## Sessions", "", _md_table(headers, rows), ""]
+
+
+ReportSection = Callable[[ReportParts], list[str]]
+# report.md, section by section, in order: a new section is one function here.
+REPORT_SECTIONS: tuple[ReportSection, ...] = (
+    _header_section,
+    _notes_section,
+    _run_status_section,
+    _redone_section,
+    _families_section,
+    _results_section,
+    _figures_section,
+    _calibration_section,
+    _final_section,
+    _sessions_section,
+)
+
+
+def write_markdown(
+    out: Path,
+    data: StudyData,
+    stats: pd.DataFrame,
+    cal_summary: pd.DataFrame,
+    figures: dict[str, FigureInfo | None],
+    sections: Sequence[ReportSection] = REPORT_SECTIONS,
+) -> Path:
+    """``out/report.md``: each of ``sections`` in turn (:data:`REPORT_SECTIONS`)."""
+    parts = ReportParts(data, stats, cal_summary, figures)
+    lines = [line for section in sections for line in section(parts)]
     path = out / "report.md"
     path.write_text("\n".join(lines), encoding="utf-8")
     return path
@@ -950,6 +1002,150 @@ def _chosen_note(chosen: Chosen) -> str:
     )
 
 
+@dataclass
+class _Figures:
+    """What the figures are drawn from. ``chosen``: the runs Fig. 7 picked, which Fig. 8 draws
+    too (the two are drawn in one process, :data:`_TOGETHER`)."""
+
+    data: StudyData
+    stats: pd.DataFrame
+    cal_summary: pd.DataFrame
+    figdir: Path
+    course_id: str
+    participant: str | None
+    courses: dict[str, Any]  # the courses of the runs, by id (layout_courses)
+    cache: RunCache = field(default_factory=RunCache)
+    chosen: Chosen | None = None
+
+    @property
+    def has_runs(self) -> bool:
+        table = self.data.participants
+        return bool(len(table)) and int(table["n_runs"].sum()) > 0
+
+
+def _fig_courses(f: _Figures) -> FigureInfo | None:
+    found = list(f.courses.values())
+    if not found:
+        return None
+    png = figure_course_layouts(found, f.figdir / "fig3_course_layouts.png")
+    names = ", ".join(f"{c.id} ({c.turn or 'no'} turn)" for c in found)
+    return FigureInfo(
+        png,
+        "Obstacle course layouts. Labels G1–G7 mark the gate sequence; dashed arrows show "
+        f"traversal direction; black bars are the gate openings. Courses: {names}.",
+    )
+
+
+def _fig_paired(f: _Figures) -> FigureInfo | None:
+    if not f.has_runs:
+        return None
+    table = f.data.participants
+    png = figure_paired(table, f.stats, f.figdir / "fig4_paired_outcomes.png")
+    return FigureInfo(
+        png,
+        f"Participant-level outcomes for transmitter and body-motion control (n = "
+        f"{table['participant'].nunique()}). Boxes show interquartile ranges "
+        "with median lines; diamonds indicate means and circles outliers; grey lines join "
+        "each participant's pair. Orange denotes transmitter and teal body motion. Stars "
+        "mark Holm-adjusted paired comparisons (`*` p < 0.05, `**` p < 0.01, `***` p < 0.001). "
+        "Collection yield in %.",
+    )
+
+
+def _fig_subjective(f: _Figures) -> FigureInfo | None:
+    final = f.data.final
+    if not len(final):
+        return None
+    png = figure_subjective(final, f.figdir / "fig5_subjective_responses.png")
+    return FigureInfo(
+        png,
+        f"Comparative responses after both interface blocks (n = {len(final)}): "
+        "interface preference, and the interface associated with greater motion sickness.",
+    )
+
+
+def _fig_co_change(f: _Figures) -> FigureInfo | None:
+    if not f.has_runs:
+        return None
+    png = figure_co_change(f.data.participants, f.figdir / "fig6_co_change.png")
+    return FigureInfo(
+        png,
+        "Pairwise command co-change for (a) body-motion and (b) transmitter control. "
+        "Off-diagonal cells: percentage of active control time with both commands "
+        "changing; diagonal: single-command activity; averaged across participants on a "
+        "shared colour scale.",
+    )
+
+
+def _fig_turn(f: _Figures) -> FigureInfo | None:
+    cid = f.course_id
+    gates = turn_gates(f.courses.get(cid))
+    f.chosen = choose_runs(f.data.runs, cid, f.participant, f.cache, gates)
+    if f.chosen is None:
+        return None
+    drawn = figure_turn(f.chosen, f.figdir / f"fig7_turn_{cid}.png", cid)
+    if drawn is None:
+        return None
+    png, summary = drawn
+    ga, gb = gates
+    b, t = summary[Interface.BODY], summary[Interface.TRANSMITTER]
+    notes = [
+        f"- {INTERFACE_LABELS[i]}: interval {s.window.start:.2f}–{s.window.end:.2f} s of the "
+        f"run (G{ga} at {s.window.gate_a:.2f} s), {s.window.end - s.window.gate_a:.2f} s "
+        f"from G{ga} to G{gb}; forward command positive for {100 * s.forward_positive:.1f} % "
+        "of it."
+        for i, s in summary.items()
+    ]
+    return FigureInfo(
+        png,
+        f"Representative 90° turn on {cid}, shown from {TURN_LEAD_S:g} s before "
+        f"G{ga} to the G{gb} crossing. (a) Top-view swarm-centroid trajectories. (b) "
+        f"Delivered commands in physical units, aligned to G{ga} (t = 0); solid teal "
+        "indicates body motion and dashed orange the transmitter. Vertical lines mark the "
+        f"G{gb} crossings. The delivered forward command was positive for "
+        f"{100 * b.forward_positive:.1f} % of the displayed body-motion interval and "
+        f"{100 * t.forward_positive:.1f} % of the displayed transmitter interval.",
+        (_chosen_note(f.chosen), "", *notes),
+    )
+
+
+def _fig_trajectories(f: _Figures) -> FigureInfo | None:
+    cid = f.course_id
+    chosen = f.chosen
+    if chosen is None:  # no turn figure (no run crossed both turn gates): any runs
+        chosen = choose_runs(f.data.runs, cid, f.participant, f.cache)
+    if chosen is None:
+        return None
+    png = figure_trajectories(chosen, f.figdir / f"fig8_trajectories_{cid}.png", cid)
+    return FigureInfo(
+        png,
+        f"Example {cid} trajectories for one participant: (a) horizontal paths and "
+        "(b) gate-aligned heights under each interface. Thin lines show non-focal agents, "
+        "thick lines the focal agent, and black markers gate locations and openings "
+        "(horizontal width in (a), vertical extent in (b)).",
+        (_chosen_note(chosen),),
+    )
+
+
+def _fig_calibration(f: _Figures) -> FigureInfo | None:
+    if not len(f.data.calibration):
+        return None
+    png = figure_calibration_table(f.cal_summary, f.figdir / "table1_calibration_spans.png")
+    return FigureInfo(png, "Calibrated input spans across participants (Table I).")
+
+
+# Every figure of the report, in the order drawn (Fig. 8 after Fig. 7, whose runs it reuses).
+_FIGURES: dict[str, Callable[[_Figures], FigureInfo | None]] = {
+    "course_layouts": _fig_courses,
+    "paired": _fig_paired,
+    "subjective": _fig_subjective,
+    "co_change": _fig_co_change,
+    "turn": _fig_turn,
+    "trajectories": _fig_trajectories,
+    "calibration": _fig_calibration,
+}
+
+
 def _draw_figures(
     data: StudyData,
     stats: pd.DataFrame,
@@ -964,135 +1160,24 @@ def _draw_figures(
     """Every figure of the report (those named in ``only``, if given), with its caption; None
     for one that has no data. With ``workers`` > 1 they are drawn in that many forked
     processes (:func:`_draw_parallel`)."""
-    has_runs = bool(len(data.participants)) and int(data.participants["n_runs"].sum()) > 0
-    cache = RunCache()
-    state: dict[str, Any] = {}
-    found = layout_courses(data.runs)  # cheap (meta.json and the course files): read up front
-    state["courses"] = {c.id: c for c in found}
-
-    def courses() -> FigureInfo | None:
-        if not found:
-            return None
-        png = figure_course_layouts(found, figdir / "fig3_course_layouts.png")
-        names = ", ".join(f"{c.id} ({c.turn or 'no'} turn)" for c in found)
-        return FigureInfo(
-            png,
-            "Obstacle course layouts. Labels G1–G7 mark the gate sequence; dashed arrows show "
-            f"traversal direction; black bars are the gate openings. Courses: {names}.",
-        )
-
-    def paired() -> FigureInfo | None:
-        if not has_runs:
-            return None
-        png = figure_paired(data.participants, stats, figdir / "fig4_paired_outcomes.png")
-        return FigureInfo(
-            png,
-            f"Participant-level outcomes for transmitter and body-motion control (n = "
-            f"{data.participants['participant'].nunique()}). Boxes show interquartile ranges "
-            "with median lines; diamonds indicate means and circles outliers; grey lines join "
-            "each participant's pair. Orange denotes transmitter and teal body motion. Stars "
-            "mark Holm-adjusted paired comparisons (`*` p < 0.05, `**` p < 0.01, `***` p < 0.001). "
-            "Collection yield in %.",
-        )
-
-    def subjective() -> FigureInfo | None:
-        if not len(data.final):
-            return None
-        png = figure_subjective(data.final, figdir / "fig5_subjective_responses.png")
-        return FigureInfo(
-            png,
-            f"Comparative responses after both interface blocks (n = {len(data.final)}): "
-            "interface preference, and the interface associated with greater motion sickness.",
-        )
-
-    def co_change() -> FigureInfo | None:
-        if not has_runs:
-            return None
-        png = figure_co_change(data.participants, figdir / "fig6_co_change.png")
-        return FigureInfo(
-            png,
-            "Pairwise command co-change for (a) body-motion and (b) transmitter control. "
-            "Off-diagonal cells: percentage of active control time with both commands "
-            "changing; diagonal: single-command activity; averaged across participants on a "
-            "shared colour scale.",
-        )
-
-    def turn() -> FigureInfo | None:
-        course = state.get("courses", {}).get(course_id)
-        gates = turn_gates(course)
-        chosen = choose_runs(data.runs, course_id, participant, cache, gates)
-        state["chosen"] = chosen
-        if chosen is None:
-            return None
-        drawn = figure_turn(chosen, figdir / f"fig7_turn_{course_id}.png", course_id)
-        if drawn is None:
-            return None
-        png, summary = drawn
-        ga, gb = gates
-        b, t = summary[Interface.BODY], summary[Interface.TRANSMITTER]
-        notes = [
-            f"- {INTERFACE_LABELS[i]}: interval {s.window.start:.2f}–{s.window.end:.2f} s of the "
-            f"run (G{ga} at {s.window.gate_a:.2f} s), {s.window.end - s.window.gate_a:.2f} s "
-            f"from G{ga} to G{gb}; forward command positive for {100 * s.forward_positive:.1f} % "
-            "of it."
-            for i, s in summary.items()
-        ]
-        return FigureInfo(
-            png,
-            f"Representative 90° turn on {course_id}, shown from {TURN_LEAD_S:g} s before "
-            f"G{ga} to the G{gb} crossing. (a) Top-view swarm-centroid trajectories. (b) "
-            f"Delivered commands in physical units, aligned to G{ga} (t = 0); solid teal "
-            "indicates body motion and dashed orange the transmitter. Vertical lines mark the "
-            f"G{gb} crossings. The delivered forward command was positive for "
-            f"{100 * b.forward_positive:.1f} % of the displayed body-motion interval and "
-            f"{100 * t.forward_positive:.1f} % of the displayed transmitter interval.",
-            (_chosen_note(chosen), "", *notes),
-        )
-
-    def trajectories() -> FigureInfo | None:
-        chosen = state.get("chosen")
-        if chosen is None:  # no turn figure (no run crossed both turn gates): any runs
-            chosen = choose_runs(data.runs, course_id, participant, cache)
-        if chosen is None:
-            return None
-        png = figure_trajectories(chosen, figdir / f"fig8_trajectories_{course_id}.png", course_id)
-        return FigureInfo(
-            png,
-            f"Example {course_id} trajectories for one participant: (a) horizontal paths and "
-            "(b) gate-aligned heights under each interface. Thin lines show non-focal agents, "
-            "thick lines the focal agent, and black markers gate locations and openings "
-            "(horizontal width in (a), vertical extent in (b)).",
-            (_chosen_note(chosen),),
-        )
-
-    def calibration() -> FigureInfo | None:
-        if not len(data.calibration):
-            return None
-        png = figure_calibration_table(cal_summary, figdir / "table1_calibration_spans.png")
-        return FigureInfo(png, "Calibrated input spans across participants (Table I).")
-
+    if only is not None and (unknown := set(only) - set(_FIGURES)):
+        raise ValueError(f"no such figure: {', '.join(sorted(unknown))}")
+    # The courses are cheap to read (meta.json and the course files): read up front.
+    courses = {c.id: c for c in layout_courses(data.runs)}
+    ctx = _Figures(data, stats, cal_summary, figdir, course_id, participant, courses)
     steps: list[tuple[str, Callable[[], FigureInfo | None]]] = [
-        ("course_layouts", courses),
-        ("paired", paired),
-        ("subjective", subjective),
-        ("co_change", co_change),
-        ("turn", turn),
-        ("trajectories", trajectories),
-        ("calibration", calibration),
+        (name, functools.partial(draw, ctx))
+        for name, draw in _FIGURES.items()
+        if only is None or name in only
     ]
-    if only is not None:
-        unknown = set(only) - {name for name, _ in steps}
-        if unknown:
-            raise ValueError(f"no such figure: {', '.join(sorted(unknown))}")
-        steps = [(name, draw) for name, draw in steps if name in only]
     if workers > 1 and len(steps) > 1 and mp_start_method() == "fork":
         return _draw_parallel(steps, workers, progress)
     figures: dict[str, FigureInfo | None] = {}
-    for i, (name, draw) in enumerate(steps, start=1):
+    for i, (name, draw_one) in enumerate(steps, start=1):
         if progress is not None:
             progress("figures", i, len(steps))
         log.info("figure %d of %d: %s", i, len(steps), name)
-        figures[name] = draw()
+        figures[name] = draw_one()
     return figures
 
 
