@@ -470,8 +470,8 @@ def _run_row(
     return row
 
 
-_RUN_LEAD = ("participant", "interface", "block", "step", "kind", "recorded", "used", "status")
-_RUN_LEAD += ("outcome", "course", "run_id")
+_RUN_LEAD: tuple[str, ...] = ("participant", "interface", "block", "step", "kind", "recorded")
+_RUN_LEAD += ("used", "status", "outcome", "course", "run_id")
 
 
 def _runs_table(
@@ -852,8 +852,8 @@ def _families_section(r: ReportParts) -> list[str]:
     return _family_lines(r.stats)
 
 
-_STATS_HEADERS = ("Outcome", "n", "Transmitter", "Body", "Diff.", "% change", "Improved", "W")
-_STATS_HEADERS += ("p", "Holm p", "r")
+_STATS_HEADERS: tuple[str, ...] = ("Outcome", "n", "Transmitter", "Body", "Diff.", "% change")
+_STATS_HEADERS += ("Improved", "W", "p", "Holm p", "r")
 
 
 def _results_section(r: ReportParts) -> list[str]:
