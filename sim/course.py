@@ -22,7 +22,7 @@ from __future__ import annotations
 import logging
 import math
 import re
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -621,39 +621,67 @@ def find_run_course(
     rd = Path(run_dir) if run_dir is not None else None
     where_run = str(rd) if rd is not None else "the run"
     cid, sha, where = recorded_course(meta)
-    changed: Course | None = None
     if course is not None:
-        chosen = load_course(course)  # an explicit course that cannot be read is its own error
-        if cid is not None and chosen.id != cid:
+        found = load_course(course)  # an explicit course that cannot be read is its own error
+        if cid is not None and found.id != cid:
             raise RunCourseError(
-                f"{where_run}: the run was flown on course {cid!r}, not {chosen.id!r}"
+                f"{where_run}: the run was flown on course {cid!r}, not {found.id!r}"
             )
-        if not sha or not chosen.sha256 or chosen.sha256 == sha:
-            return chosen
-        changed = chosen
     else:
-        tried: list[str] = []
-        for cand in where:
-            for c in _candidate_paths(cand, rd):
-                try:
-                    found = load_course(c)
-                except (CourseError, OSError):
-                    continue
-                if cid is not None and found.id != cid:
-                    tried.append(f"{found.source} (course {found.id!r})")
-                    continue
-                if not sha or not found.sha256 or found.sha256 == sha:
-                    return found
-                changed = changed or found
-                break  # this name resolved to a file; try the next name
-        if changed is None:
-            looked = ", ".join(where) if where else "meta.json names no course"
-            other = f"; other courses: {', '.join(tried)}" if tried else ""
-            raise RunCourseNotFound(
-                f"{where_run}: the run's course cannot be found ({looked}){other}"
-            )
-    sha = sha or ""  # a changed course means a recorded sha256
-    stored = _stored_copy(cid or changed.id, sha)
+        found = _recorded_course_file(where, rd, cid, sha, where_run)
+    if _same_version(found, sha):
+        return found
+    return _flown_version(found, cid or found.id, sha or "", where_run, allow_changed)
+
+
+def _same_version(course: Course, sha: str | None) -> bool:
+    """``course`` is the version the run was flown on (or either sha256 is unknown)."""
+    return not sha or not course.sha256 or course.sha256 == sha
+
+
+def _recorded_course_file(
+    where: Sequence[str], rd: Path | None, cid: str | None, sha: str | None, where_run: str
+) -> Course:
+    """The course the names in ``meta.json`` lead to (:func:`find_run_course`): the first one
+    of the flown version, else the first of the right id (a changed file); RunCourseNotFound
+    when none can be read."""
+    tried: list[str] = []
+    changed: Course | None = None
+    for name in where:
+        found = _resolve_name(name, rd, cid, tried)
+        if found is None:
+            continue
+        if _same_version(found, sha):
+            return found
+        changed = changed or found
+    if changed is None:
+        looked = ", ".join(where) if where else "meta.json names no course"
+        other = f"; other courses: {', '.join(tried)}" if tried else ""
+        raise RunCourseNotFound(f"{where_run}: the run's course cannot be found ({looked}){other}")
+    return changed
+
+
+def _resolve_name(name: str, rd: Path | None, cid: str | None, tried: list[str]) -> Course | None:
+    """The first readable course file ``name`` leads to whose id is ``cid`` (any id when that is
+    None); a readable one of another id is noted in ``tried``."""
+    for path in _candidate_paths(name, rd):
+        try:
+            found = load_course(path)
+        except (CourseError, OSError):
+            continue
+        if cid is not None and found.id != cid:
+            tried.append(f"{found.source} (course {found.id!r})")
+            continue
+        return found
+    return None
+
+
+def _flown_version(
+    changed: Course, cid: str, sha: str, where_run: str, allow_changed: bool
+) -> Course:
+    """For a course file that changed since the run: the shipped copy with the recorded sha256,
+    else ``changed`` itself with ``allow_changed`` (a warning), else RunCourseChanged."""
+    stored = _stored_copy(cid, sha)
     if stored is not None:
         log.info(
             "%s: using %s, the copy of the course the run was flown on", where_run, stored.source
