@@ -240,14 +240,14 @@ def test_a_full_disk_during_a_console_run_shows_the_reason_and_leaves_running(
     assert isinstance(page, RunPage)
     wait_until(lambda: not page.start_blocked, 10, "the input to be neutral")
     monkeypatch.setattr(logger_mod.os, "write", FullDisk(ok=50))
-    import study.records.participants as records
+    import study.records.manifest as manifest
 
     def read_only(*_a: object, **_k: object) -> None:
         raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
 
     page.start_button.click()
     wait_until(lambda: window.session.run_active, 10, "the run to start")
-    monkeypatch.setattr(records, "atomic_write_json", read_only)  # session.json too
+    monkeypatch.setattr(manifest, "atomic_write_json", read_only)  # session.json too
     wait_until(lambda: page.state == ENDED, 20, "the run to end")
     monkeypatch.undo()
     text = page.result.text()
@@ -273,10 +273,12 @@ def test_a_read_only_root_refuses_register_and_saves_with_a_message(
     def read_only(*_a: object, **_k: object) -> None:
         raise OSError(errno.EROFS, os.strerror(errno.EROFS))
 
+    import study.records.manifest as manifest
     import study.records.participants as records
 
-    monkeypatch.setattr(records, "write_new_json", read_only)
-    monkeypatch.setattr(records, "atomic_write_json", read_only)
+    monkeypatch.setattr(records, "write_new_json", read_only)  # the consent record
+    monkeypatch.setattr(manifest, "write_new_json", read_only)  # session.json
+    monkeypatch.setattr(manifest, "atomic_write_json", read_only)
     page.check.setChecked(True)
     page.initials.setText("EX")
     page.accept_button.click()

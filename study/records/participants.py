@@ -28,8 +28,9 @@ Rules kept here:
   holds control characters is refused naming the field.
 * ``session.json`` is replaced atomically after every step; every other record is created once
   (``write_new_json``) and never overwritten: a repeated questionnaire or calibration gets a new
-  file name, a repeated run a new run id. The session manifest says which file or run completed
-  each step, so analysis uses exactly those.
+  file name, a repeated run a new run id. The session manifest (:mod:`study.records.manifest`,
+  typed; :attr:`Participant.manifest`) says which file or run completed each step, so analysis
+  uses exactly those. A lost one is rebuilt from the records (:mod:`study.records.rebuild`).
 * A run completes its step only when it is valid (:mod:`study.records.validity`); an invalid one is
   recorded as an attempt and the step is repeated, unless the experimenter keeps it as recorded
   with a reason (:meth:`Participant.keep_run`). Any completed step but consent can be redone with
