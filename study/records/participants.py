@@ -71,7 +71,7 @@ from core.fsio import (
     new_unique_dir,
     write_new_json,
 )
-from core.kinds import RunOutcome, other_interface
+from core.kinds import Interface, RunOutcome, other_interface
 from sim.logger import mark_interrupted, utc_now
 from sim.provenance import software_info
 from study.records.files import RecordError, read_json
@@ -827,10 +827,10 @@ def _ledger_manifest(
     entry: LedgerEntry, settings: ProtocolSettings | None = None
 ) -> SessionManifest:
     """The manifest a registration starts with, from its ledger row: no step done yet."""
-    start = entry.starting_interface
+    start = Interface(entry.starting_interface)
     return SessionManifest(
         participant=entry.participant,
-        condition_order=(start, other_interface(start)),  # type: ignore[arg-type]
+        condition_order=(start, other_interface(start)),
         steps_completed=(),
         attempts=(),
         created_at=entry.registered_at,
@@ -838,6 +838,7 @@ def _ledger_manifest(
         synthetic=entry.synthetic,
         software=software_info(),
         experimenter="",
+        # the ledger's method is one of the three (its rows are checked when read)
         assignment=Assignment(entry.assignment, entry.seed),  # type: ignore[arg-type]
         protocol=settings or ProtocolSettings(),
     )
