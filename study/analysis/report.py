@@ -18,14 +18,12 @@
 
 from __future__ import annotations
 
+import functools
 import logging
 import math
 import multiprocessing
 import queue
-import sys
-import threading
 from collections.abc import Callable, Collection, Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -34,7 +32,9 @@ import numpy as np
 import pandas as pd
 
 from core.errors import LogError, SwarmStudyError
-from core.kinds import INTERFACES, Interface, RunOutcome
+from core.fanout import default_start_method as mp_start_method
+from core.fanout import map_tasks
+from core.kinds import INTERFACES, Interface
 from sim.logger import read_meta
 from study.analysis import frames as frame_report
 from study.analysis.figures import (
@@ -67,8 +67,16 @@ from study.analysis.stats import (
     pairs_needed,
     participant_means,
 )
-from study.analysis.text import display_unit, display_value, md_label, outcome_sentence
-from study.records.participants import SESSION_NAME, Participant, RecordError, ResultsRoot
+from study.analysis.text import (
+    display_unit,
+    display_value,
+    md_label,
+    number,
+    outcome_sentence,
+    p_value,
+)
+from study.records.manifest import SESSION_NAME
+from study.records.participants import Participant, RecordError, ResultsRoot
 from study.records.protocol import INTERFACE_LABELS
 from study.records.questionnaires import (
     FINAL_OPTIONS,
@@ -79,7 +87,15 @@ from study.records.questionnaires import (
     TLXResponse,
 )
 from study.records.sample import balance_lines, settings_changes, withdrawal_note
-from study.records.validity import LATENESS_P99_LIMIT_MS, meta_validity, quality_flags
+from study.records.validity import (
+    LATENESS_P99_LIMIT_MS,
+    RunValidity,
+    Verdict,
+    analysis_standing,
+    judged_validity,
+    manifest_verdicts,
+    quality_flags,
+)
 
 log = logging.getLogger(__name__)
 
@@ -164,11 +180,6 @@ def calibration_spans(data: dict[str, Any]) -> dict[str, float]:
 _FILE_ERRORS = (SwarmStudyError, ResponseError, OSError, ValueError, KeyError, TypeError)
 
 
-# A session.json that parses but is not shaped as the records module writes it can fail
-# anywhere it is read: those too are a problem for that participant, not a traceback.
-_SESSION_ERRORS = (*_FILE_ERRORS, AttributeError, LookupError)
-
-
 def _file_problem(exc: BaseException, path: Path) -> str:
     """One line naming the file (``path``, or the one an OSError names) and what is wrong."""
     if isinstance(exc, OSError):
@@ -193,9 +204,9 @@ def _parse_step_file(
     step is not done, or if the file is missing, corrupt or does not validate: then a problem
     naming the file is recorded and that part of the participant is left out."""
     rec = p.step_record(step_id)
-    if rec is None or "file" not in rec:
+    if rec is None or not rec.file:
         return None
-    path = p.folder / str(rec["file"])
+    path = p.folder / rec.file
     try:
         data = p.completed_file(step_id)
         if not isinstance(data, dict):
@@ -258,7 +269,7 @@ def _open_participants(
             # Reading takes no writer lock; a lost session.json is rebuilt (in memory) from the
             # records and run folders on disk, or refused saying what is there.
             p = results.open(pid, write=False)
-        except _SESSION_ERRORS as exc:
+        except _FILE_ERRORS as exc:
             problems.append(f"{pid}: {_file_problem(exc, path)}; participant skipped")
             continue
         if missing:
@@ -268,14 +279,6 @@ def _open_participants(
             )
         out.append(p)
     return out
-
-
-def mp_start_method() -> str:
-    """``fork`` where it is cheap and safe (Linux, and this process runs a single thread: the
-    children inherit the imported modules), ``spawn`` otherwise."""
-    if sys.platform.startswith("linux") and threading.active_count() == 1:
-        return "fork"
-    return "spawn"
 
 
 def _metrics_row(run_dir: str) -> tuple[dict[str, Any], str]:
@@ -324,36 +327,12 @@ def _report_progress(progress: Progress | None, i: int, n: int) -> None:
 
 
 def run_verdicts(p: Participant) -> dict[str, dict[str, Any]]:
-    """Per run folder of ``p``: whether it counts and why not (from ``session.json``).
-
-    ``status`` is ``used``, ``kept_invalid`` (used although invalid, with the experimenter's
-    ``keep_reason``), ``superseded`` (its step was redone: ``status_reason`` is the redo's
-    reason), ``invalid`` (repeated: ``status_reason`` says why it was not valid) or
-    ``not_counted`` (interrupted, or never finished).
-    """
-    out: dict[str, dict[str, Any]] = {}
-    for a in p.session.get("attempts", []):
-        rid = a.get("run_id")
-        if rid and a.get("valid") is False:
-            out[rid] = {"status": "invalid", "status_reason": a.get("reason", "")}
-        elif rid and a.get("outcome") == RunOutcome.INTERRUPTED:
-            out[rid] = {"status": "not_counted", "status_reason": RunOutcome.INTERRUPTED.value}
-    for rec in p.session.get("steps_completed", []):
-        rid = rec.get("run_id")
-        if not rid:
-            continue
-        if "superseded" in rec:
-            reason = (rec["superseded"] or {}).get("reason", "")
-            out[rid] = {"status": "superseded", "status_reason": f"step redone: {reason}"}
-        elif rec.get("kept_invalid"):
-            out[rid] = {
-                "status": "kept_invalid",
-                "status_reason": rec.get("invalid_reason", ""),
-                "keep_reason": rec.get("keep_reason", ""),
-            }
-        else:
-            out[rid] = {"status": "used", "status_reason": ""}
-    return out
+    """Per run folder of ``p``: whether it counts and why not, as ``session.json`` says
+    (:func:`study.records.validity.manifest_verdicts`): ``status`` is ``used``, ``kept_invalid``
+    (used although invalid, with the experimenter's ``keep_reason``), ``superseded`` (its step
+    was redone: ``status_reason`` is the redo's reason), ``invalid`` (repeated:
+    ``status_reason`` says why it was not valid) or ``not_counted`` (interrupted)."""
+    return {rid: v.to_dict() for rid, v in manifest_verdicts(p.manifest).items()}
 
 
 def redone_steps(p: Participant) -> list[str]:
@@ -362,72 +341,67 @@ def redone_steps(p: Participant) -> list[str]:
     experimenter's reason and the file that counts now. Redone run steps are not here: their
     runs are in the run list, excluded with the redo's reason."""
     lines = []
-    for rec in p.session.get("steps_completed", []):
-        sup = rec.get("superseded")
-        if sup is None or "file" not in rec:
+    for c in p.manifest.steps_completed:
+        if c.superseded is None or not c.file:
             continue
-        step = rec.get("step", "")
-        reason = (sup or {}).get("reason") or "no reason recorded"
-        now = p.step_record(step)
+        reason = c.superseded.reason or "no reason recorded"
+        now = p.step_record(c.step)
         instead = (
-            f"the answers used are in `{now['file']}`"
-            if now is not None and "file" in now
+            f"the answers used are in `{now.file}`"
+            if now is not None and now.file
             else "not yet done again"
         )
         lines.append(
-            f"{p.id} `{step}`: redone because {reason} (at {(sup or {}).get('at', '?')}); "
-            f"`{rec['file']}` is superseded and not used, {instead}"
+            f"{p.id} `{c.step}`: redone because {reason} (at {c.superseded.at or '?'}); "
+            f"`{c.file}` is superseded and not used, {instead}"
         )
     return lines
 
 
-def _run_quality(run_dir: Path) -> dict[str, Any]:
-    """The timing-quality flags of a run folder (study.records.validity), for runs.csv and the report."""
+def _run_quality(run_dir: Path) -> tuple[dict[str, Any], RunValidity | None]:
+    """The validity and timing-quality columns of a run folder (study.records.validity), for
+    runs.csv and the report, and the run's validity (None when its meta.json cannot be read)."""
     try:
         meta = read_meta(run_dir)
     except (SwarmStudyError, OSError, ValueError):  # ValueError: a meta.json not UTF-8 text
         meta = None
     if not isinstance(meta, dict):  # the run's metrics row reports what is wrong with it
-        return {"quality_flags": "", "flagged": False}
+        return {"quality_flags": "", "flagged": False}, None
     try:
         flags = quality_flags(meta)
     except (TypeError, ValueError):  # a quality field that is not a number
         flags = ["meta.json quality fields are not numbers"]
-    try:
-        v = meta_validity(meta) if meta.get("kind") else None
-    except ValueError:  # a kind that is no run step kind: the row cannot be judged
-        v = None
-    return {
-        "valid": v.valid if v is not None else None,
-        "invalid_reason": v.reason if v is not None else "",
+    v = judged_validity(meta)
+    columns = {
+        "valid": v.valid,
+        "invalid_reason": v.reason,
         "quality_flags": "; ".join(flags),
         "flagged": bool(flags),
     }
+    return columns, v
 
 
 @dataclass(frozen=True)
 class _Plan:
-    """What :func:`collect` needs of one participant's ``session.json``."""
+    """What :func:`collect` needs of one participant's manifest and folder."""
 
+    participant: Participant
     session: dict[str, Any]  # the participant's row of the sessions table
     redone: list[str]  # redone_steps(p)
-    used: set[str]  # the run ids that completed a recorded step
+    used: set[str]  # the run ids that completed a recorded step (the completions that count)
     run_dirs: list[Path]
-    verdicts: dict[str, dict[str, Any]]  # run_verdicts(p)
+    verdicts: dict[str, Verdict]  # what session.json says of each run folder
 
 
 def _participant_plan(p: Participant) -> _Plan:
-    """Everything :func:`collect` reads from ``p``'s manifest, read at once, so a manifest of
-    the wrong shape (a list where an object belongs, a run id that is not text) is one problem
-    for that participant, found before any of it enters the tables."""
+    """Everything :func:`collect` reads from ``p``'s manifest and folder, read at once, so a
+    folder that cannot be listed is one problem for that participant, found before any of it
+    enters the tables (the manifest itself was checked when it was read)."""
     used: set[str] = set()
     for step in p.protocol.recorded_steps():
         rec = p.step_record(step.id)
-        if rec and rec.get("run_id"):
-            rid = rec["run_id"]
-            if not isinstance(rid, str):
-                raise RecordError(f"step {step.id}: run_id {rid!r} is not text")
-            used.add(rid)
+        if rec is not None and rec.run_id:
+            used.add(rec.run_id)
     order = p.condition_order
     session = {
         "participant": p.id,
@@ -439,118 +413,121 @@ def _participant_plan(p: Participant) -> _Plan:
         "complete": p.done,
         "next_step": getattr(p.next_step(), "id", ""),
     }
-    return _Plan(session, redone_steps(p), used, p.run_dirs(), run_verdicts(p))
+    verdicts = manifest_verdicts(p.manifest)
+    return _Plan(p, session, redone_steps(p), used, p.run_dirs(), verdicts)
 
 
-def collect(root: Path | str, progress: Progress | None = None, workers: int = 1) -> StudyData:
-    """Read every participant of ``root``: run metrics (in ``workers`` processes),
-    questionnaires, calibration, final questions."""
-    results = ResultsRoot(root)
-    problems: list[str] = []
-    participants = []
-    jobs: list[tuple[Participant, Path, set[str]]] = []
-    sessions = []
-    verdicts: dict[str, dict[str, dict[str, Any]]] = {}
-    notes: list[str] = []
-    redone: list[str] = []
-    for p in _open_participants(results, problems, notes):
+def _plans(participants: list[Participant], problems: list[str]) -> list[_Plan]:
+    out = []
+    for p in participants:
         try:
-            plan = _participant_plan(p)
-        except _SESSION_ERRORS as exc:
-            # A session.json that reads but whose content is not what it should be.
+            out.append(_participant_plan(p))
+        except _FILE_ERRORS as exc:
             problems.append(
                 f"{p.id}: {_file_problem(exc, p.folder / SESSION_NAME)}; participant skipped"
             )
-            continue
-        participants.append(p)
-        sessions.append(plan.session)
-        redone += plan.redone
-        verdicts[p.id] = plan.verdicts
-        jobs += [(p, d, plan.used) for d in plan.run_dirs]
-    dirs = [str(d) for _, d, _ in jobs]
-    rows_of: list[tuple[dict[str, Any], str]] = []
-    if workers > 1 and len(dirs) > 8:
-        ctx = multiprocessing.get_context(mp_start_method())
-        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-            for i, res in enumerate(pool.map(_metrics_row, dirs, chunksize=4), start=1):
-                rows_of.append(res)
-                _report_progress(progress, i, len(dirs))
-    else:
-        for i, d_str in enumerate(dirs, start=1):
-            rows_of.append(_metrics_row(d_str))
-            _report_progress(progress, i, len(dirs))
-    rows = []
-    for (p, d, used), (row, error) in zip(jobs, rows_of, strict=True):
-        if error:
-            problems.append(f"{p.id} {d.name}: {error}")
-        row["participant"] = p.id
-        row["run_id"] = d.name
-        row["run_dir"] = str(d)
-        row["used"] = d.name in used
-        row.update(verdicts[p.id].get(d.name, {}))
-        row.update(_run_quality(d))
-        implausible = row.get("implausible")
-        if isinstance(implausible, str) and implausible:
-            # A log that cannot be what a run wrote (study.records.validity.log_plausibility): its
-            # numbers are wrong, so it counts for nothing, kept as recorded or not.
-            why = f"implausible log: {implausible}"
-            row.update(valid=False, used=False, status="invalid", status_reason=why)
-            row["invalid_reason"] = why
-            problems.append(f"{p.id} {row.get('step')}: {d.name}: {why}; left out")
-        if row["used"] and row.get("valid") is False and row.get("status") != "kept_invalid":
-            # Completed its step under the rule of an earlier version (all-crashed and timed-out
-            # traversals used to count): not valid, and not kept by the experimenter.
-            why = row["invalid_reason"]
-            row.update(used=False, status="invalid", status_reason=why)
-            problems.append(
-                f"{p.id} {row.get('step')}: {d.name} completed the step but is not valid ({why}) "
-                "and was not kept as recorded; it is left out (redo the step, or keep the run "
-                "with a reason, to change that)"
-            )
-        row["block"] = (
-            p.condition_order.index(row["interface"]) + 1
-            if row.get("interface") in INTERFACES
-            else None
-        )
-        rows.append(row)
-    runs = pd.DataFrame(rows)
-    lead = [
-        "participant",
-        "interface",
-        "block",
-        "step",
-        "kind",
-        "recorded",
-        "used",
-        "status",
-        "outcome",
-    ]
-    lead += ["course", "run_id"]
-    if not runs.empty:
-        runs = runs[[c for c in lead if c in runs.columns] + [c for c in runs if c not in lead]]
-        if "finished" in runs:
-            ended = runs.used & (runs["finished"] != True) & (runs["error"] == "")  # noqa: E712
-            for r in runs[ended].itertuples():  # a run whose metrics failed has its problem
-                problems.append(
-                    f"{r.participant} {r.step}: the recorded run ended {r.outcome}; its traversal "
-                    "measures are missing, so the participant drops out of those comparisons"
-                )
-        for p in participants:
-            n_used = int(runs[(runs.participant == p.id) & runs.used].shape[0])
-            if p.done and n_used != 4:
-                problems.append(f"{p.id}: {n_used} recorded runs instead of 4")
+    return out
 
-    # Per participant and interface: the means of the used runs plus the questionnaires.
+
+def _collect_parallel(
+    jobs: list[tuple[_Plan, Path]], progress: Progress | None, workers: int
+) -> list[tuple[dict[str, Any], str]]:
+    """:func:`_metrics_row` of every run folder of ``jobs``, in ``workers`` processes
+    (:func:`core.fanout.map_tasks`; in this process for a few runs)."""
+    dirs = [str(d) for _, d in jobs]
+    rows_of: list[tuple[dict[str, Any], str]] = map_tasks(
+        _metrics_row,
+        [(d,) for d in dirs],
+        workers=workers if len(dirs) > 8 else 1,
+        progress=lambda i, n: _report_progress(progress, i, n),
+        names=[f"{plan.participant.id} {d.name}" for plan, d in jobs],
+    )
+    return rows_of
+
+
+def _run_row(
+    plan: _Plan, d: Path, row: dict[str, Any], error: str, problems: list[str]
+) -> dict[str, Any]:
+    """One row of runs.csv: the run's metrics, what session.json says of it, its validity and
+    quality, and whether it counts (:func:`study.records.validity.analysis_standing`)."""
+    p = plan.participant
+    if error:
+        problems.append(f"{p.id} {d.name}: {error}")
+    verdict = plan.verdicts.get(d.name)
+    row.update(participant=p.id, run_id=d.name, run_dir=str(d), used=d.name in plan.used)
+    row.update(verdict.to_dict() if verdict is not None else {})
+    quality, validity = _run_quality(d)
+    row.update(quality)
+    implausible = row.get("implausible")
+    implausible = implausible if isinstance(implausible, str) else ""
+    standing = analysis_standing(verdict, row["used"], validity, implausible)
+    if standing.problem:
+        problems.append(f"{p.id} {row.get('step')}: {d.name}: {standing.problem}")
+    if standing.status:
+        row.update(used=standing.used, status=standing.status, status_reason=standing.reason)
+    if implausible:  # its numbers are wrong: not valid, whatever its outcome
+        row.update(valid=False, invalid_reason=standing.reason)
+    interface = row.get("interface")
+    row["block"] = p.condition_order.index(interface) + 1 if interface in INTERFACES else None
+    return row
+
+
+_RUN_LEAD: tuple[str, ...] = ("participant", "interface", "block", "step", "kind", "recorded")
+_RUN_LEAD += ("used", "status", "outcome", "course", "run_id")
+
+
+def _runs_table(
+    plans: list[_Plan], problems: list[str], progress: Progress | None, workers: int
+) -> pd.DataFrame:
+    """runs.csv: one row per run folder of every participant (:func:`_run_row`)."""
+    jobs = [(plan, d) for plan in plans for d in plan.run_dirs]
+    rows_of = _collect_parallel(jobs, progress, workers)
+    rows = [
+        _run_row(plan, d, row, error, problems)
+        for (plan, d), (row, error) in zip(jobs, rows_of, strict=True)
+    ]
+    runs = pd.DataFrame(rows)
+    if runs.empty:
+        return runs
+    lead = [c for c in _RUN_LEAD if c in runs.columns]
+    runs = runs[lead + [c for c in runs if c not in _RUN_LEAD]]
+    problems += _used_run_problems(runs, [plan.participant for plan in plans])
+    return runs
+
+
+def _used_run_problems(runs: pd.DataFrame, participants: list[Participant]) -> list[str]:
+    """Recorded runs that count but have no traversal measures, and complete sessions without
+    four recorded runs."""
+    out = []
+    if "finished" in runs:
+        ended = runs.used & (runs["finished"] != True) & (runs["error"] == "")  # noqa: E712
+        for r in runs[ended].itertuples():  # a run whose metrics failed has its problem
+            out.append(
+                f"{r.participant} {r.step}: the recorded run ended {r.outcome}; its traversal "
+                "measures are missing, so the participant drops out of those comparisons"
+            )
+    for p in participants:
+        n_used = int(runs[(runs.participant == p.id) & runs.used].shape[0])
+        if p.done and n_used != 4:
+            out.append(f"{p.id}: {n_used} recorded runs instead of 4")
+    return out
+
+
+def _participants_table(
+    runs: pd.DataFrame, participants: list[Participant], problems: list[str]
+) -> pd.DataFrame:
+    """participants.csv: per participant and interface, the means of the used runs and the
+    questionnaire scores of that block."""
     keys = [k for k in (*RUN_MEASURE_KEYS, *CHANGE_KEYS) if not runs.empty and k in runs]
     if not runs.empty and runs["used"].any():
         table = participant_means(runs, keys)
     else:
         table = pd.DataFrame(columns=["participant", "interface", "n_runs", *keys])
-    qrows = []
-    for p in participants:
-        for iface in INTERFACES:
-            q = _questionnaire_scores(p, iface, problems)
-            qrows.append({"participant": p.id, "interface": iface, **q})
+    qrows = [
+        {"participant": p.id, "interface": iface, **_questionnaire_scores(p, iface, problems)}
+        for p in participants
+        for iface in INTERFACES
+    ]
     qdf = pd.DataFrame(qrows) if qrows else pd.DataFrame(columns=["participant", "interface"])
     table = qdf.merge(table, on=["participant", "interface"], how="left")
     if "n_runs" in table:
@@ -560,8 +537,13 @@ def collect(root: Path | str, progress: Progress | None = None, workers: int = 1
         2, "block", [order[r.participant].index(r.interface) + 1 for r in table.itertuples()]
     )
     table = table[table.drop(columns=["participant", "interface", "block"]).notna().any(axis=1)]
-    table = table.sort_values(["participant", "interface"]).reset_index(drop=True)
+    return table.sort_values(["participant", "interface"]).reset_index(drop=True)
 
+
+def _calibration_and_final(
+    participants: list[Participant], problems: list[str]
+) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """calibration_spans.csv and the final questions, one row per participant that has them."""
     cal_rows = []
     final_rows = []
     for p in participants:
@@ -575,6 +557,20 @@ def collect(root: Path | str, progress: Progress | None = None, workers: int = 1
     final = pd.DataFrame(
         final_rows, columns=["participant", "preference", "more_sickness", "comments"]
     )
+    return calibration, final
+
+
+def collect(root: Path | str, progress: Progress | None = None, workers: int = 1) -> StudyData:
+    """Read every participant of ``root``: run metrics (in ``workers`` processes),
+    questionnaires, calibration, final questions."""
+    results = ResultsRoot(root)
+    problems: list[str] = []
+    notes: list[str] = []
+    plans = _plans(_open_participants(results, problems, notes), problems)
+    participants = [plan.participant for plan in plans]
+    runs = _runs_table(plans, problems, progress, workers)
+    table = _participants_table(runs, participants, problems)
+    calibration, final = _calibration_and_final(participants, problems)
     for msg in problems:
         log.warning("%s", msg)
     problems += settings_changes(participants)
@@ -583,29 +579,17 @@ def collect(root: Path | str, progress: Progress | None = None, workers: int = 1
         Path(root),
         runs,
         table,
-        pd.DataFrame(sessions),
+        pd.DataFrame([plan.session for plan in plans]),
         calibration,
         final,
         problems,
         notes,
-        redone,
+        [line for plan in plans for line in plan.redone],
     )
 
 
 # ----------------------------------------------------------------------------------------------
 # Tables of the report
-
-
-def _fmt(v: float, digits: int = 2) -> str:
-    if v is None or (isinstance(v, float) and not math.isfinite(v)):
-        return "n/a"
-    return f"{v:.{digits}f}"
-
-
-def _p_text(p: float) -> str:
-    if p is None or not math.isfinite(p):
-        return "n/a"
-    return "<0.001" if p < 0.001 else f"{p:.3f}"
 
 
 def calibration_summary(cal: pd.DataFrame) -> pd.DataFrame:
@@ -656,15 +640,15 @@ def _stats_rows(stats: pd.DataFrame, family: str) -> list[list[str]]:
             [
                 md_label(r.label) + (f" ({unit})" if unit else ""),
                 str(r.n),
-                _fmt(scale * r.mean_transmitter),
-                _fmt(scale * r.mean_body),
-                _fmt(scale * r.difference),
-                _fmt(r.percent_change, 1),
+                number(scale * r.mean_transmitter, 2),
+                number(scale * r.mean_body, 2),
+                number(scale * r.difference, 2),
+                number(r.percent_change, 1),
                 improved,
-                _fmt(r.W, 1),
-                _p_text(r.p),
-                _p_text(r.p_holm) + (f" {r.significance}" if r.significance else ""),
-                _fmt(r.rank_biserial),
+                number(r.W, 1),
+                p_value(r.p),
+                p_value(r.p_holm) + (f" {r.significance}" if r.significance else ""),
+                number(r.rank_biserial, 2),
             ]
         )
     return rows
@@ -799,14 +783,19 @@ FIGURE_TITLES = {
 }
 
 
-def write_markdown(
-    out: Path,
-    data: StudyData,
-    stats: pd.DataFrame,
-    cal_summary: pd.DataFrame,
-    figures: dict[str, FigureInfo | None],
-) -> Path:
-    s = data.sessions
+@dataclass(frozen=True)
+class ReportParts:
+    """What report.md is written from: the collected data, the statistics, the calibration
+    summary and the figures drawn (None: no data for it; absent: not drawn)."""
+
+    data: StudyData
+    stats: pd.DataFrame
+    cal_summary: pd.DataFrame
+    figures: dict[str, FigureInfo | None]
+
+
+def _header_section(r: ReportParts) -> list[str]:
+    data, s = r.data, r.data.sessions
     n = len(s)
     lines = ["# Study report", ""]
     if data.synthetic:
@@ -818,7 +807,7 @@ def write_markdown(
     used = data.runs[data.runs["used"].astype(bool)] if not data.runs.empty else data.runs
     complete = int(s["complete"].sum()) if n else 0
     firsts = s["first"].value_counts().to_dict() if n else {}
-    lines += [
+    return lines + [
         f"Results root: `{data.root}`",
         "",
         f"- Participants: {n} ({complete} with a complete session); starting with body motion: "
@@ -836,37 +825,46 @@ def write_markdown(
         "with its family and sentence), [calibration_spans.csv](calibration_spans.csv).",
         "",
     ]
-    if data.notes:
-        lines += ["## Participants", ""] + [f"- {m}" for m in data.notes] + [""]
-    if data.problems:
-        lines += ["## Problems found", ""] + [f"- {m}" for m in data.problems] + [""]
-    lines += _run_status_lines(data.runs)
-    if data.redone:
-        lines += [
-            "## Redone steps",
-            "",
-            "A step the experimenter had done again, with the reason given; the superseded "
-            "file stays in the participant's folder and only the newer answers are used.",
-            "",
-            *(f"- {m}" for m in data.redone),
-            "",
-        ]
-    lines += _family_lines(stats)
-    lines += frame_report.section_lines(data.frames, figures.get(frame_report.FIGURE_KEY))
-    headers = [
-        "Outcome",
-        "n",
-        "Transmitter",
-        "Body",
-        "Diff.",
-        "% change",
-        "Improved",
-        "W",
-        "p",
-        "Holm p",
-        "r",
-    ]
-    lines += [
+
+
+def _bullets(title: str, items: Sequence[str], intro: str = "") -> list[str]:
+    """A section listing ``items`` (none when there are none)."""
+    if not items:
+        return []
+    return [f"## {title}", "", *([intro, ""] if intro else []), *(f"- {m}" for m in items), ""]
+
+
+def _notes_section(r: ReportParts) -> list[str]:
+    return _bullets("Participants", r.data.notes) + _bullets("Problems found", r.data.problems)
+
+
+def _run_status_section(r: ReportParts) -> list[str]:
+    return _run_status_lines(r.data.runs)
+
+
+def _redone_section(r: ReportParts) -> list[str]:
+    intro = (
+        "A step the experimenter had done again, with the reason given; the superseded "
+        "file stays in the participant's folder and only the newer answers are used."
+    )
+    return _bullets("Redone steps", r.data.redone, intro)
+
+
+def _families_section(r: ReportParts) -> list[str]:
+    return _family_lines(r.stats)
+
+
+def _frames_section(r: ReportParts) -> list[str]:
+    return frame_report.section_lines(r.data.frames, r.figures.get(frame_report.FIGURE_KEY))
+
+
+_STATS_HEADERS: tuple[str, ...] = ("Outcome", "n", "Transmitter", "Body", "Diff.", "% change")
+_STATS_HEADERS += ("Improved", "W", "p", "Holm p", "r")
+
+
+def _results_section(r: ReportParts) -> list[str]:
+    stats = r.stats
+    lines = [
         "## Results by outcome family",
         "",
         "Each family's table, then each outcome as the paper's results section would state it "
@@ -874,84 +872,125 @@ def write_markdown(
         "",
     ]
     for fam in FAMILIES:
-        if stats.empty or not (stats["family"] == fam).any():
-            continue
-        m = int((stats["family"] == fam).sum())
-        lines += [
-            f"### {FAMILY_LABELS[fam]} (family `{fam}`, m = {m})",
-            "",
-            _md_table(headers, _stats_rows(stats, fam)),
-            "",
-        ]
-        if note := attainability_note(stats, fam):
-            lines += [f"*{note}*", ""]
-        sentences = stats.loc[stats["family"] == fam, "sentence"]
-        lines += [f"- {md_label(t)}" for t in sentences] + [""]
-    lines += [
+        if not stats.empty and (stats["family"] == fam).any():
+            lines += _family_results(stats, fam)
+    return lines + [
         "*Improved*: participants whose mean was better with body motion (lower or higher, as "
         "the outcome's direction says); blank where no direction is better.",
         "",
-        "## Figures",
+    ]
+
+
+def _family_results(stats: pd.DataFrame, fam: str) -> list[str]:
+    """One family's table, its attainability note and its outcomes' sentences."""
+    m = int((stats["family"] == fam).sum())
+    lines = [
+        f"### {FAMILY_LABELS[fam]} (family `{fam}`, m = {m})",
         "",
-        "Each figure as PNG (300 dpi), PDF and SVG in `figures/`.",
+        _md_table(_STATS_HEADERS, _stats_rows(stats, fam)),
         "",
     ]
+    if note := attainability_note(stats, fam):
+        lines += [f"*{note}*", ""]
+    sentences = stats.loc[stats["family"] == fam, "sentence"]
+    return lines + [f"- {md_label(t)}" for t in sentences] + [""]
+
+
+def _figures_section(r: ReportParts) -> list[str]:
+    lines = ["## Figures", "", "Each figure as PNG (300 dpi), PDF and SVG in `figures/`.", ""]
     for key, title in FIGURE_TITLES.items():
-        info = figures.get(key)
-        lines += [f"### {title}", ""]
-        if key not in figures:
-            lines += ["Not drawn: left out of this analysis.", ""]
-            continue
-        if info is None:
-            lines += ["Not drawn: no data for it.", ""]
-            continue
-        f = info.png
-        links = ", ".join(f"[{p.suffix[1:].upper()}](figures/{p.name})" for p in figure_files(f))
-        lines += [f"![{key}](figures/{f.name})", "", f"*{info.caption}* ({links})", ""]
-        lines += [*info.notes, ""] if info.notes else []
-    lines += ["## Calibrated input spans (Table I)", ""]
+        lines += [f"### {title}", "", *_figure_lines(key, r.figures)]
+    return lines
+
+
+def _figure_lines(key: str, figures: dict[str, FigureInfo | None]) -> list[str]:
+    if key not in figures:
+        return ["Not drawn: left out of this analysis.", ""]
+    info = figures[key]
+    if info is None:
+        return ["Not drawn: no data for it.", ""]
+    f = info.png
+    links = ", ".join(f"[{p.suffix[1:].upper()}](figures/{p.name})" for p in figure_files(f))
+    lines = [f"![{key}](figures/{f.name})", "", f"*{info.caption}* ({links})", ""]
+    return lines + ([*info.notes, ""] if info.notes else [])
+
+
+def _calibration_section(r: ReportParts) -> list[str]:
     from devices.body.calibration import TABLE_I
 
     cal_rows = []
-    for r in cal_summary.itertuples():
-        dg = span_digits(r.span)
-        pm, psd, plo, phi = TABLE_I[r.span]
+    for c in r.cal_summary.itertuples():
+        dg = span_digits(c.span)
+        pm, psd, plo, phi = TABLE_I[c.span]
         cal_rows.append(
             [
-                r.label,
-                str(r.n),
-                f"{_fmt(r.mean, dg)} ± {_fmt(r.sd, dg)}",
-                f"{_fmt(r.min, dg)}–{_fmt(r.max, dg)}",
+                c.label,
+                str(c.n),
+                f"{number(c.mean, dg)} ± {number(c.sd, dg)}",
+                f"{number(c.min, dg)}–{number(c.max, dg)}",
                 f"{pm:.{dg}f} ± {psd:.{dg}f} ({plo:.{dg}f}–{phi:.{dg}f})",
             ]
         )
-    lines += [
-        _md_table(["Input span", "N", "Mean ± SD", "Range", "Paper (N = 14)"], cal_rows),
-        "",
-        "## Final questions",
-        "",
-    ]
-    fin = data.final
+    headers = ["Input span", "N", "Mean ± SD", "Range", "Paper (N = 14)"]
+    return ["## Calibrated input spans (Table I)", "", _md_table(headers, cal_rows), ""]
+
+
+def _final_section(r: ReportParts) -> list[str]:
+    fin = r.data.final
     rows = []
     for col, label in (("preference", "Preferred"), ("more_sickness", "More motion sickness")):
         counts = fin[col].value_counts().to_dict() if len(fin) else {}
         rows.append([label, *(str(counts.get(o, 0)) for o in FINAL_OPTIONS)])
-    lines += [_md_table(["Question", *FINAL_OPTIONS], rows), ""]
-    comments = [(r.participant, r.comments) for r in fin.itertuples() if r.comments]
+    lines = ["## Final questions", "", _md_table(["Question", *FINAL_OPTIONS], rows), ""]
+    comments = [(f.participant, f.comments) for f in fin.itertuples() if f.comments]
     if comments:
         lines += ["Comments:", ""] + [f"- {pid}: {c}" for pid, c in comments] + [""]
-    lines += ["## Sessions", ""]
-    srows = [
+    return lines
+
+
+def _sessions_section(r: ReportParts) -> list[str]:
+    rows = [
         [
-            r.participant,
-            f"{r.first} → {r.second}",
-            f"{r.steps_completed}/{r.steps_total}",
-            r.next_step or "done",
-            "yes" if r.synthetic else "no",
+            s.participant,
+            f"{s.first} → {s.second}",
+            f"{s.steps_completed}/{s.steps_total}",
+            s.next_step or "done",
+            "yes" if s.synthetic else "no",
         ]
-        for r in s.itertuples()
+        for s in r.data.sessions.itertuples()
     ]
-    lines += [_md_table(["Participant", "Order", "Steps", "Next step", "Synthetic"], srows), ""]
+    headers = ["Participant", "Order", "Steps", "Next step", "Synthetic"]
+    return ["## Sessions", "", _md_table(headers, rows), ""]
+
+
+ReportSection = Callable[[ReportParts], list[str]]
+# report.md, section by section, in order: a new section is one function here.
+REPORT_SECTIONS: tuple[ReportSection, ...] = (
+    _header_section,
+    _notes_section,
+    _run_status_section,
+    _redone_section,
+    _families_section,
+    _frames_section,
+    _results_section,
+    _figures_section,
+    _calibration_section,
+    _final_section,
+    _sessions_section,
+)
+
+
+def write_markdown(
+    out: Path,
+    data: StudyData,
+    stats: pd.DataFrame,
+    cal_summary: pd.DataFrame,
+    figures: dict[str, FigureInfo | None],
+    sections: Sequence[ReportSection] = REPORT_SECTIONS,
+) -> Path:
+    """``out/report.md``: each of ``sections`` in turn (:data:`REPORT_SECTIONS`)."""
+    parts = ReportParts(data, stats, cal_summary, figures)
+    lines = [line for section in sections for line in section(parts)]
     path = out / "report.md"
     path.write_text("\n".join(lines), encoding="utf-8")
     return path
@@ -970,6 +1009,150 @@ def _chosen_note(chosen: Chosen) -> str:
     )
 
 
+@dataclass
+class _Figures:
+    """What the figures are drawn from. ``chosen``: the runs Fig. 7 picked, which Fig. 8 draws
+    too (the two are drawn in one process, :data:`_TOGETHER`)."""
+
+    data: StudyData
+    stats: pd.DataFrame
+    cal_summary: pd.DataFrame
+    figdir: Path
+    course_id: str
+    participant: str | None
+    courses: dict[str, Any]  # the courses of the runs, by id (layout_courses)
+    cache: RunCache = field(default_factory=RunCache)
+    chosen: Chosen | None = None
+
+    @property
+    def has_runs(self) -> bool:
+        table = self.data.participants
+        return bool(len(table)) and int(table["n_runs"].sum()) > 0
+
+
+def _fig_courses(f: _Figures) -> FigureInfo | None:
+    found = list(f.courses.values())
+    if not found:
+        return None
+    png = figure_course_layouts(found, f.figdir / "fig3_course_layouts.png")
+    names = ", ".join(f"{c.id} ({c.turn or 'no'} turn)" for c in found)
+    return FigureInfo(
+        png,
+        "Obstacle course layouts. Labels G1–G7 mark the gate sequence; dashed arrows show "
+        f"traversal direction; black bars are the gate openings. Courses: {names}.",
+    )
+
+
+def _fig_paired(f: _Figures) -> FigureInfo | None:
+    if not f.has_runs:
+        return None
+    table = f.data.participants
+    png = figure_paired(table, f.stats, f.figdir / "fig4_paired_outcomes.png")
+    return FigureInfo(
+        png,
+        f"Participant-level outcomes for transmitter and body-motion control (n = "
+        f"{table['participant'].nunique()}). Boxes show interquartile ranges "
+        "with median lines; diamonds indicate means and circles outliers; grey lines join "
+        "each participant's pair. Orange denotes transmitter and teal body motion. Stars "
+        "mark Holm-adjusted paired comparisons (`*` p < 0.05, `**` p < 0.01, `***` p < 0.001). "
+        "Collection yield in %.",
+    )
+
+
+def _fig_subjective(f: _Figures) -> FigureInfo | None:
+    final = f.data.final
+    if not len(final):
+        return None
+    png = figure_subjective(final, f.figdir / "fig5_subjective_responses.png")
+    return FigureInfo(
+        png,
+        f"Comparative responses after both interface blocks (n = {len(final)}): "
+        "interface preference, and the interface associated with greater motion sickness.",
+    )
+
+
+def _fig_co_change(f: _Figures) -> FigureInfo | None:
+    if not f.has_runs:
+        return None
+    png = figure_co_change(f.data.participants, f.figdir / "fig6_co_change.png")
+    return FigureInfo(
+        png,
+        "Pairwise command co-change for (a) body-motion and (b) transmitter control. "
+        "Off-diagonal cells: percentage of active control time with both commands "
+        "changing; diagonal: single-command activity; averaged across participants on a "
+        "shared colour scale.",
+    )
+
+
+def _fig_turn(f: _Figures) -> FigureInfo | None:
+    cid = f.course_id
+    gates = turn_gates(f.courses.get(cid))
+    f.chosen = choose_runs(f.data.runs, cid, f.participant, f.cache, gates)
+    if f.chosen is None:
+        return None
+    drawn = figure_turn(f.chosen, f.figdir / f"fig7_turn_{cid}.png", cid)
+    if drawn is None:
+        return None
+    png, summary = drawn
+    ga, gb = gates
+    b, t = summary[Interface.BODY], summary[Interface.TRANSMITTER]
+    notes = [
+        f"- {INTERFACE_LABELS[i]}: interval {s.window.start:.2f}–{s.window.end:.2f} s of the "
+        f"run (G{ga} at {s.window.gate_a:.2f} s), {s.window.end - s.window.gate_a:.2f} s "
+        f"from G{ga} to G{gb}; forward command positive for {100 * s.forward_positive:.1f} % "
+        "of it."
+        for i, s in summary.items()
+    ]
+    return FigureInfo(
+        png,
+        f"Representative 90° turn on {cid}, shown from {TURN_LEAD_S:g} s before "
+        f"G{ga} to the G{gb} crossing. (a) Top-view swarm-centroid trajectories. (b) "
+        f"Delivered commands in physical units, aligned to G{ga} (t = 0); solid teal "
+        "indicates body motion and dashed orange the transmitter. Vertical lines mark the "
+        f"G{gb} crossings. The delivered forward command was positive for "
+        f"{100 * b.forward_positive:.1f} % of the displayed body-motion interval and "
+        f"{100 * t.forward_positive:.1f} % of the displayed transmitter interval.",
+        (_chosen_note(f.chosen), "", *notes),
+    )
+
+
+def _fig_trajectories(f: _Figures) -> FigureInfo | None:
+    cid = f.course_id
+    chosen = f.chosen
+    if chosen is None:  # no turn figure (no run crossed both turn gates): any runs
+        chosen = choose_runs(f.data.runs, cid, f.participant, f.cache)
+    if chosen is None:
+        return None
+    png = figure_trajectories(chosen, f.figdir / f"fig8_trajectories_{cid}.png", cid)
+    return FigureInfo(
+        png,
+        f"Example {cid} trajectories for one participant: (a) horizontal paths and "
+        "(b) gate-aligned heights under each interface. Thin lines show non-focal agents, "
+        "thick lines the focal agent, and black markers gate locations and openings "
+        "(horizontal width in (a), vertical extent in (b)).",
+        (_chosen_note(chosen),),
+    )
+
+
+def _fig_calibration(f: _Figures) -> FigureInfo | None:
+    if not len(f.data.calibration):
+        return None
+    png = figure_calibration_table(f.cal_summary, f.figdir / "table1_calibration_spans.png")
+    return FigureInfo(png, "Calibrated input spans across participants (Table I).")
+
+
+# Every figure of the report, in the order drawn (Fig. 8 after Fig. 7, whose runs it reuses).
+_FIGURES: dict[str, Callable[[_Figures], FigureInfo | None]] = {
+    "course_layouts": _fig_courses,
+    "paired": _fig_paired,
+    "subjective": _fig_subjective,
+    "co_change": _fig_co_change,
+    "turn": _fig_turn,
+    "trajectories": _fig_trajectories,
+    "calibration": _fig_calibration,
+}
+
+
 def _draw_figures(
     data: StudyData,
     stats: pd.DataFrame,
@@ -984,135 +1167,24 @@ def _draw_figures(
     """Every figure of the report (those named in ``only``, if given), with its caption; None
     for one that has no data. With ``workers`` > 1 they are drawn in that many forked
     processes (:func:`_draw_parallel`)."""
-    has_runs = bool(len(data.participants)) and int(data.participants["n_runs"].sum()) > 0
-    cache = RunCache()
-    state: dict[str, Any] = {}
-    found = layout_courses(data.runs)  # cheap (meta.json and the course files): read up front
-    state["courses"] = {c.id: c for c in found}
-
-    def courses() -> FigureInfo | None:
-        if not found:
-            return None
-        png = figure_course_layouts(found, figdir / "fig3_course_layouts.png")
-        names = ", ".join(f"{c.id} ({c.turn or 'no'} turn)" for c in found)
-        return FigureInfo(
-            png,
-            "Obstacle course layouts. Labels G1–G7 mark the gate sequence; dashed arrows show "
-            f"traversal direction; black bars are the gate openings. Courses: {names}.",
-        )
-
-    def paired() -> FigureInfo | None:
-        if not has_runs:
-            return None
-        png = figure_paired(data.participants, stats, figdir / "fig4_paired_outcomes.png")
-        return FigureInfo(
-            png,
-            f"Participant-level outcomes for transmitter and body-motion control (n = "
-            f"{data.participants['participant'].nunique()}). Boxes show interquartile ranges "
-            "with median lines; diamonds indicate means and circles outliers; grey lines join "
-            "each participant's pair. Orange denotes transmitter and teal body motion. Stars "
-            "mark Holm-adjusted paired comparisons (`*` p < 0.05, `**` p < 0.01, `***` p < 0.001). "
-            "Collection yield in %.",
-        )
-
-    def subjective() -> FigureInfo | None:
-        if not len(data.final):
-            return None
-        png = figure_subjective(data.final, figdir / "fig5_subjective_responses.png")
-        return FigureInfo(
-            png,
-            f"Comparative responses after both interface blocks (n = {len(data.final)}): "
-            "interface preference, and the interface associated with greater motion sickness.",
-        )
-
-    def co_change() -> FigureInfo | None:
-        if not has_runs:
-            return None
-        png = figure_co_change(data.participants, figdir / "fig6_co_change.png")
-        return FigureInfo(
-            png,
-            "Pairwise command co-change for (a) body-motion and (b) transmitter control. "
-            "Off-diagonal cells: percentage of active control time with both commands "
-            "changing; diagonal: single-command activity; averaged across participants on a "
-            "shared colour scale.",
-        )
-
-    def turn() -> FigureInfo | None:
-        course = state.get("courses", {}).get(course_id)
-        gates = turn_gates(course)
-        chosen = choose_runs(data.runs, course_id, participant, cache, gates)
-        state["chosen"] = chosen
-        if chosen is None:
-            return None
-        drawn = figure_turn(chosen, figdir / f"fig7_turn_{course_id}.png", course_id)
-        if drawn is None:
-            return None
-        png, summary = drawn
-        ga, gb = gates
-        b, t = summary[Interface.BODY], summary[Interface.TRANSMITTER]
-        notes = [
-            f"- {INTERFACE_LABELS[i]}: interval {s.window.start:.2f}–{s.window.end:.2f} s of the "
-            f"run (G{ga} at {s.window.gate_a:.2f} s), {s.window.end - s.window.gate_a:.2f} s "
-            f"from G{ga} to G{gb}; forward command positive for {100 * s.forward_positive:.1f} % "
-            "of it."
-            for i, s in summary.items()
-        ]
-        return FigureInfo(
-            png,
-            f"Representative 90° turn on {course_id}, shown from {TURN_LEAD_S:g} s before "
-            f"G{ga} to the G{gb} crossing. (a) Top-view swarm-centroid trajectories. (b) "
-            f"Delivered commands in physical units, aligned to G{ga} (t = 0); solid teal "
-            "indicates body motion and dashed orange the transmitter. Vertical lines mark the "
-            f"G{gb} crossings. The delivered forward command was positive for "
-            f"{100 * b.forward_positive:.1f} % of the displayed body-motion interval and "
-            f"{100 * t.forward_positive:.1f} % of the displayed transmitter interval.",
-            (_chosen_note(chosen), "", *notes),
-        )
-
-    def trajectories() -> FigureInfo | None:
-        chosen = state.get("chosen")
-        if chosen is None:  # no turn figure (no run crossed both turn gates): any runs
-            chosen = choose_runs(data.runs, course_id, participant, cache)
-        if chosen is None:
-            return None
-        png = figure_trajectories(chosen, figdir / f"fig8_trajectories_{course_id}.png", course_id)
-        return FigureInfo(
-            png,
-            f"Example {course_id} trajectories for one participant: (a) horizontal paths and "
-            "(b) gate-aligned heights under each interface. Thin lines show non-focal agents, "
-            "thick lines the focal agent, and black markers gate locations and openings "
-            "(horizontal width in (a), vertical extent in (b)).",
-            (_chosen_note(chosen),),
-        )
-
-    def calibration() -> FigureInfo | None:
-        if not len(data.calibration):
-            return None
-        png = figure_calibration_table(cal_summary, figdir / "table1_calibration_spans.png")
-        return FigureInfo(png, "Calibrated input spans across participants (Table I).")
-
+    if only is not None and (unknown := set(only) - set(_FIGURES)):
+        raise ValueError(f"no such figure: {', '.join(sorted(unknown))}")
+    # The courses are cheap to read (meta.json and the course files): read up front.
+    courses = {c.id: c for c in layout_courses(data.runs)}
+    ctx = _Figures(data, stats, cal_summary, figdir, course_id, participant, courses)
     steps: list[tuple[str, Callable[[], FigureInfo | None]]] = [
-        ("course_layouts", courses),
-        ("paired", paired),
-        ("subjective", subjective),
-        ("co_change", co_change),
-        ("turn", turn),
-        ("trajectories", trajectories),
-        ("calibration", calibration),
+        (name, functools.partial(draw, ctx))
+        for name, draw in _FIGURES.items()
+        if only is None or name in only
     ]
-    if only is not None:
-        unknown = set(only) - {name for name, _ in steps}
-        if unknown:
-            raise ValueError(f"no such figure: {', '.join(sorted(unknown))}")
-        steps = [(name, draw) for name, draw in steps if name in only]
     if workers > 1 and len(steps) > 1 and mp_start_method() == "fork":
         return _draw_parallel(steps, workers, progress)
     figures: dict[str, FigureInfo | None] = {}
-    for i, (name, draw) in enumerate(steps, start=1):
+    for i, (name, draw_one) in enumerate(steps, start=1):
         if progress is not None:
             progress("figures", i, len(steps))
         log.info("figure %d of %d: %s", i, len(steps), name)
-        figures[name] = draw()
+        figures[name] = draw_one()
     return figures
 
 

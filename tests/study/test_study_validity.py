@@ -19,7 +19,14 @@ from sim.simulation import Simulation
 from study.records.participants import RecordError, ResultsRoot
 from study.records.protocol import FREE_PRACTICE, PRACTICE_RUN, RECORDED_RUN
 from study.records.questionnaires import FinalResponse, SUSResponse
-from study.records.validity import LATENESS_P99_LIMIT_MS, quality_flags, run_validity
+from study.records.validity import (
+    LATENESS_P99_LIMIT_MS,
+    Verdict,
+    analysis_standing,
+    judged_validity,
+    quality_flags,
+    run_validity,
+)
 from study.running.runloop import RunLoop, RunLoopConfig
 from study.running.runs import Run
 from tests.study.test_study_records import DEMO, _fly, _tlx, drive
@@ -64,14 +71,14 @@ def test_an_all_crashed_recorded_run_does_not_count_until_repeated(tmp_path) -> 
     _fly(slot, outcome="all_crashed")
     assert not p.finish_run(slot.run_id)
     assert p.next_step().id == step.id
-    bad = [a for a in p.attempts_of(step.id) if a.get("valid") is False]
-    assert [a["run_id"] for a in bad] == [slot.run_id]
-    assert bad[0]["reason"] == "every agent crashed"
+    bad = [a for a in p.attempts_of(step.id) if a.status == "invalid"]
+    assert [a.run_id for a in bad] == [slot.run_id]
+    assert bad[0].reason == "every agent crashed" and bad[0].outcome == "all_crashed"
     slot2 = p.begin_run()
     _fly(slot2)
     assert p.finish_run(slot2.run_id)
     rec = p.step_record(step.id)
-    assert rec["run_id"] == slot2.run_id and "kept_invalid" not in rec
+    assert rec.run_id == slot2.run_id and not rec.kept_invalid
 
 
 def test_an_invalid_run_kept_as_recorded_needs_a_reason_and_says_so(tmp_path) -> None:
@@ -84,9 +91,9 @@ def test_an_invalid_run_kept_as_recorded_needs_a_reason_and_says_so(tmp_path) ->
         p.keep_run(slot.run_id, "  ")
     p.keep_run(slot.run_id, "course blocked by a software bug; counted as flown")
     rec = p.step_record(step.id)
-    assert rec["run_id"] == slot.run_id and rec["kept_invalid"] is True
-    assert rec["invalid_reason"] == "the run reached its time limit without finishing"
-    assert rec["keep_reason"] == "course blocked by a software bug; counted as flown"
+    assert rec.run_id == slot.run_id and rec.kept_invalid is True
+    assert rec.invalid_reason == "the run reached its time limit without finishing"
+    assert rec.keep_reason == "course blocked by a software bug; counted as flown"
     assert p.next_step().id != step.id
     session = json.loads((p.folder / "session.json").read_text())
     assert session["steps_completed"][-1]["kept_invalid"] is True
@@ -108,7 +115,7 @@ def test_a_redone_run_and_questionnaire_keep_the_earlier_records(tmp_path) -> No
     first = p.condition_order[0]
     drive(p, until=f"{first}.sus")
     old_run = p.completed_run(f"{first}.run1")
-    old_tlx = p.step_record(f"{first}.tlx")["file"]
+    old_tlx = p.step_record(f"{first}.tlx").file
     with pytest.raises(RecordError, match="reason"):
         p.redo_step(f"{first}.tlx", "")
     with pytest.raises(RecordError, match="not completed"):
@@ -121,7 +128,7 @@ def test_a_redone_run_and_questionnaire_keep_the_earlier_records(tmp_path) -> No
     assert f"{first}.tlx" not in p.completed_steps and f"{first}.run2" in p.completed_steps
     new_tlx = p.submit_tlx(_tlx())
     assert new_tlx != old_tlx and (p.folder / old_tlx).exists()
-    assert p.step_record(f"{first}.tlx")["file"] == new_tlx
+    assert p.step_record(f"{first}.tlx").file == new_tlx
     assert p.next_step().id == f"{first}.sus"  # back where the session was
 
     p.redo_step(f"{first}.run1", "the participant was not ready")
@@ -135,8 +142,8 @@ def test_a_redone_run_and_questionnaire_keep_the_earlier_records(tmp_path) -> No
     superseded = [s for s in session["steps_completed"] if "superseded" in s]
     assert [s["step"] for s in superseded] == [f"{first}.run1", f"{first}.tlx"]  # in time
     assert superseded[0]["run_id"] == old_run.name
-    redos = [a for a in session["attempts"] if a["outcome"] == "redo"]
-    assert redos[0]["superseded"] == {"file": old_tlx}
+    redos = [a for a in session["attempts"] if a["status"] == "redo"]
+    assert redos[0]["supersedes"] == {"file": old_tlx}
     assert redos[1]["reason"] == "the participant was not ready"
     # A reopened record agrees, and the session completes normally.
     again = ResultsRoot(tmp_path).open("P01")
@@ -253,3 +260,32 @@ def test_a_run_on_time_with_no_fault_has_no_flags(tmp_path) -> None:
     assert meta["quality"]["faults"] == 0 and meta["quality"]["sources"]["tx"]["low"] is False
     assert quality_flags(meta) == []
     assert np.isclose(meta["quality"]["sources"]["tx"]["rate_hz"], 100.0) and now() > 0
+
+
+@pytest.mark.parametrize(
+    ("verdict", "recorded", "validity", "implausible", "used", "status"),
+    [
+        (Verdict("used"), True, run_validity("recorded_run", "finished"), "", True, "used"),
+        (Verdict("used"), True, run_validity("recorded_run", "timeout"), "", False, "invalid"),
+        (Verdict("kept_invalid", "every agent crashed", "blocked"), True,
+         run_validity("recorded_run", "all_crashed"), "", True, "kept_invalid"),
+        (Verdict("kept_invalid", "x", "y"), True, run_validity("recorded_run", "timeout"),
+         "2 finish events", False, "invalid"),
+        (Verdict("used"), True, None, "", True, "used"),  # unreadable meta: no measures, counted
+        (Verdict("used"), False, run_validity("practice_run", "finished"), "", False, "used"),
+        (Verdict("superseded", "step redone: x"), False, None, "", False, "superseded"),
+        (None, False, run_validity("recorded_run", "aborted"), "", False, ""),
+    ],
+)  # fmt: skip
+def test_analysis_standing_is_the_one_rule_of_what_counts(
+    verdict, recorded, validity, implausible, used, status
+) -> None:
+    s = analysis_standing(verdict, recorded, validity, implausible)
+    assert (s.used, s.status) == (used, status)
+    assert bool(s.problem) == (implausible != "" or (status == "invalid" and recorded))
+
+
+def test_a_meta_json_without_a_run_kind_is_an_invalid_run() -> None:
+    v = judged_validity({"kind": "tlx", "outcome": "finished"})
+    assert not v.valid and v.reason == "its meta.json names no run kind (kind 'tlx')"
+    assert judged_validity({"kind": "recorded_run", "outcome": "finished"}).valid
