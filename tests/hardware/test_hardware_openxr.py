@@ -61,7 +61,9 @@ TIME_LIMIT_S = 180.0  # generous: llvmpipe renders slowly; a stuck loop fails, n
 class FlyThrough:
     """A 15-agent formation flying down a course from its start, as a run loop's ticks at
     100 Hz on the wall clock (tick k at ``t0 + k * DT``); ``course`` may change (the swap).
-    The command changes every fifth tick, with an input sample 3 ms before its tick."""
+    The command changes every seventh tick (70 ms: out of step with the common display periods,
+    so the input-to-photon figures spread over a period), with an input sample 3 ms before its
+    tick."""
 
     DT = 0.01
 
@@ -78,7 +80,7 @@ class FlyThrough:
         pos = self._grid + np.asarray(self.course.start_position, dtype=float) + step
         return Tick(
             k, t, pos, np.zeros(15, np.int8), 12, self.course.start_heading_deg,
-            np.zeros(len(self.course.stars), bool), np.array([k // 5, 0.0, 0.0, 0.0, 2.0]),
+            np.zeros(len(self.course.stars), bool), np.array([k // 7, 0.0, 0.0, 0.0, 2.0]),
             self.t0 + t - 0.003,
         )  # fmt: skip
 
@@ -189,19 +191,30 @@ def test_headset_session_renders_a_course_tracks_and_closes(
     period_ms = float(np.median(f["period_ms"]))
     assert period_ms > 0
     gaps = np.diff(display_t) * 1e3 / period_ms
-    assert np.all(np.abs(gaps - np.rint(gaps)) < 0.05), "display times off the runtime's period"
+    # From the second frame on the runtime's pacing is locked: whole periods apart. The first
+    # prediction is the runtime's guess before its compositor has shown a frame (Monado's null
+    # compositor puts frame 1 3.5 periods after it).
+    assert np.all(np.abs(gaps[1:] - np.rint(gaps[1:])) < 0.05), (
+        "display times off the runtime's period: " + str(gaps[:10])
+    )
     assert quality["display_hz"] == pytest.approx(1e3 / period_ms, rel=1e-3)
     assert quality["frames"] == len(f) and quality["rendered"] == int(f["rendered"].sum())
     shown = display_t[f["rendered"].to_numpy() > 0]
     want_missed = int((np.maximum(np.rint(np.diff(shown) * 1e3 / period_ms), 1) - 1).sum())
     assert quality["missed"] == want_missed
-    assert quality["longest_gap_ms"] == pytest.approx(np.diff(shown).max() * 1e3, abs=1e-3)
+    # the quality block rounds to 0.01 ms
+    assert quality["longest_gap_ms"] == pytest.approx(np.diff(shown).max() * 1e3, abs=0.006)
     assert quality["frame_rate_hz"] <= quality["display_hz"] * 1.001
     assert quality["display_clock"] == ("runtime" if adapter.time_extension else "estimated")
-    rendered = f[f["rendered"] > 0]
-    assert rendered["shown_tick"].notna().all()
-    assert np.all(rendered["shown_tick"] <= rendered["newest_tick"])
+    shown_rows = f[f["rendered"] > 0]
+    assert shown_rows["shown_tick"].notna().all()
+    assert np.all(shown_rows["shown_tick"] <= shown_rows["newest_tick"])
     assert quality["latency_n"] == len(log.latency) > 0
+    # A change is shown no earlier than its sample and, at this pace, within two display periods
+    # plus the interpolation's tick and margin and the runtime's own lead (a second at most).
+    latency = log.latency["latency_ms"].to_numpy()
+    assert np.all(latency > 0) and np.all(latency < 2 * period_ms + 1000.0)
+    assert latency.max() - latency.min() > 0.25 * period_ms, "changes out of step with frames"
 
     intervals_ms = np.diff(np.asarray(frames.calls)) * 1e3  # one call a rendered frame
     assert len(intervals_ms) >= FRAMES - 1
