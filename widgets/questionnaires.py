@@ -15,7 +15,8 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
-from PySide6.QtCore import Qt, Signal
+from PySide6.QtCore import Qt, QTimer, Signal
+from PySide6.QtGui import QFocusEvent
 from PySide6.QtWidgets import (
     QAbstractButton,
     QButtonGroup,
@@ -241,6 +242,16 @@ class ConsentPage(QWidget):
 # Demographics
 
 
+class AgeBox(QSpinBox):
+    """The age: a spin box that selects its text whenever it takes the focus, so digits typed
+    replace the "–" shown before an answer (or an earlier answer) instead of joining it and
+    being refused."""
+
+    def focusInEvent(self, event: QFocusEvent) -> None:
+        super().focusInEvent(event)
+        QTimer.singleShot(0, self.selectAll)  # after Qt has placed the cursor
+
+
 class DemographicsPage(QWidget):
     submitted = Signal(object)  # Demographics
 
@@ -250,7 +261,7 @@ class DemographicsPage(QWidget):
         super().__init__(parent)
         style.make_participant_facing(self)
         self.text = _texts(texts).demographics
-        self.age = QSpinBox()
+        self.age = AgeBox()
         self.age.setRange(AGE_RANGE[0] - 1, AGE_RANGE[1])
         self.age.setSpecialValueText("–")
         self.age.setValue(AGE_RANGE[0] - 1)

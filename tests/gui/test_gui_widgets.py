@@ -10,6 +10,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import pytest
+from PySide6.QtCore import Qt
 from PySide6.QtWidgets import QPushButton
 
 from core.angles import wrap_deg
@@ -76,6 +77,26 @@ def test_demographics_cannot_be_submitted_incomplete(qtbot) -> None:
         page.submit_button.click()
     rec = blocker.args[0].to_record()
     assert rec["age"] == 24 and rec["handedness"] == "left"
+
+
+def test_the_age_typed_into_the_dash_replaces_it(qtbot) -> None:
+    """The age box shows "–" before an answer; a participant who clicks or tabs into it and types
+    digits gets that age (the digits used to join the dash and be refused), and typing again
+    replaces an earlier answer."""
+    page = DemographicsPage()
+    qtbot.addWidget(page)
+    page.show()
+    qtbot.waitExposed(page)
+    page.activateWindow()
+    page.age.setFocus(Qt.FocusReason.TabFocusReason)
+    qtbot.waitUntil(lambda: page.age.lineEdit().selectedText() == "–")
+    qtbot.keyClicks(page.age, "27")
+    assert page.age.value() == 27
+    page.choices["gender"].setFocus(Qt.FocusReason.TabFocusReason)
+    page.age.setFocus(Qt.FocusReason.MouseFocusReason)
+    qtbot.waitUntil(lambda: page.age.lineEdit().selectedText() == "27")
+    qtbot.keyClicks(page.age, "31")
+    assert page.age.value() == 31
 
 
 def test_tlx_has_six_scales_then_the_fifteen_pairs_in_random_order(qtbot) -> None:
