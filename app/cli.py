@@ -104,7 +104,8 @@ def _debug_env() -> bool:
 
 
 def error_line(exc: BaseException) -> str:
-    """The error as one line: the message (an ``OSError``'s reason and file), no chain."""
+    """The error as one line: the message (an ``OSError``'s reason and file) and its notes,
+    no chain."""
     if isinstance(exc, OSError) and not isinstance(exc, SwarmStudyError) and exc.strerror:
         text = exc.strerror
         if exc.filename is not None:
@@ -113,6 +114,9 @@ def error_line(exc: BaseException) -> str:
             text += f" -> {exc.filename2}"
     else:
         text = str(exc) or type(exc).__name__
+    notes = [str(n) for n in getattr(exc, "__notes__", ())]  # e.g. which task failed (core.fanout)
+    if notes:
+        text += f" ({'; '.join(notes)})"
     return " ".join(text.split())
 
 

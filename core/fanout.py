@@ -243,13 +243,14 @@ def parent_gone_check(parent_pid: int, method: str) -> Callable[[], bool]:
 
 
 def watch_parent(
-    parent_pid: int, method: str, poll_s: float = PARENT_POLL_S, death_signal: bool = True
+    parent_pid: int, method: str, poll_s: float = PARENT_POLL_S, death_signal: bool | None = None
 ) -> None:
     """End this worker (exit status :data:`ORPHAN_EXIT_CODE`) as soon as its parent is gone:
     at once if it already is, else from a daemon thread polling every ``poll_s``; on Linux
     also by the kernel's parent-death signal (which a parent dying before the prctl call
-    escapes: the first check covers that) unless ``death_signal`` is False."""
-    if death_signal:
+    escapes: the first check covers that) unless ``death_signal`` is False (None:
+    :data:`PARENT_DEATH_SIGNAL`)."""
+    if PARENT_DEATH_SIGNAL if death_signal is None else death_signal:
         set_parent_death_signal()
     gone = parent_gone_check(parent_pid, method)
 

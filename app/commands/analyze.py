@@ -8,6 +8,7 @@ import time
 from pathlib import Path
 
 from app.commands.argtypes import integer
+from app.commands.progress import ProgressBar
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -42,31 +43,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-class _Progress:
-    """One updating line on stderr per phase (a new line per phase when not a terminal)."""
-
-    def __init__(self) -> None:
-        self.tty = sys.stderr.isatty()
-        self.phase = ""
-        self.last = 0.0
-
-    def __call__(self, phase: str, i: int, n: int) -> None:
-        now = time.monotonic()
-        if phase != self.phase:
-            if self.phase and self.tty:
-                sys.stderr.write("\n")
-            self.phase = phase
-            self.last = 0.0
-        if i == n or now - self.last >= (0.2 if self.tty else 2.0):
-            self.last = now
-            line = f"{phase}: {i}/{n}"
-            sys.stderr.write(("\r" + line) if self.tty else (line + "\n"))
-            if i == n and self.tty:
-                sys.stderr.write("\n")
-                self.phase = ""
-            sys.stderr.flush()
-
-
 def run(args: argparse.Namespace) -> int:
     # Imported here: `swarm-study analyze --help` must not pay for scipy, pandas and matplotlib.
     from core.fsio import staged_dir
@@ -79,7 +55,7 @@ def run(args: argparse.Namespace) -> int:
         rep = report.analyze(
             args.root,
             stage,
-            progress=None if args.quiet else _Progress(),
+            progress=None if args.quiet else ProgressBar(),
             trajectory_course=args.course,
             trajectory_participant=args.participant,
             workers=args.workers,

@@ -8,8 +8,8 @@ import dataclasses
 import sys
 from pathlib import Path
 
-from app.commands.analyze import _Progress
 from app.commands.argtypes import integer, seed
+from app.commands.progress import ProgressBar
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -69,7 +69,7 @@ def run(args: argparse.Namespace) -> int:
         settings = dataclasses.replace(
             settings, protocol=s.protocol, sim=s.sim, lab_settings=s.provenance()
         )
-    res = run_demo(args.out, settings, progress=None if args.quiet else _Progress())
+    res = run_demo(args.out, settings, progress=None if args.quiet else ProgressBar())
     outcomes = ", ".join(f"{k} {v}" for k, v in sorted(res.run_outcomes.items()))
     print(
         f"{len(res.participants)} synthetic participants, {res.runs} runs ({outcomes}) in "

@@ -40,7 +40,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     # Imported here: `swarm-study --help` must not pay for pandas.
-    from app.commands.analyze import _Progress
+    from app.commands.progress import ProgressBar
     from study.export.bids import check_key_path, export_bids, write_key
 
     if args.key is not None:
@@ -51,7 +51,7 @@ def run(args: argparse.Namespace) -> int:
         args.out,
         include_practice=args.practice,
         include_comments=args.comments,
-        progress=None if args.quiet else _Progress(),
+        progress=None if args.quiet else ProgressBar(),
     )
     if args.key is not None:
         write_key(res, args.key)

@@ -11,9 +11,9 @@ import argparse
 import sys
 import time
 from pathlib import Path
-from typing import TextIO
 
 from app.commands.argtypes import integer, number, seed
+from app.commands.progress import ProgressBar
 
 HELP = "estimate the power of the study's tests from a pool of synthetic participants"
 
@@ -34,15 +34,33 @@ def courses(text: str) -> tuple[str, str]:
     return parts[0], parts[1]
 
 
+def scheduler(text: str) -> str:
+    """A dask scheduler address (``tcp://host:8786``)."""
+    from core.errors import ConfigError
+    from study.synthetic.cluster import check_scheduler
+
+    try:
+        return check_scheduler(text)
+    except ConfigError as exc:
+        raise argparse.ArgumentTypeError(exc.message) from None
+
+
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "power",
         help=HELP,
         description=(
             "Simulates a pool of synthetic participants once (cached in --pool), then resamples "
-            "studies of each size from it and runs the exact Wilcoxon + Holm pipeline on each: "
-            "per outcome and size, the fraction of studies that detect the planted effect, its "
-            "Wilson 95 % interval, and the interval the pool size allows."
+            "studies of each size from it (without replacement) and runs the exact Wilcoxon + "
+            "Holm pipeline on each: per outcome and size, the fraction of studies that detect "
+            "the planted effect and the 95 % interval the pool size allows. The studies share "
+            "the pool's participants, so they are worth at most 1/(1/S + N/P) independent "
+            "studies (Hoeffding's bound for a U-statistic of degree N over P participants): "
+            "that interval is the Wilson interval with this count, much wider than the Monte "
+            "Carlo interval over the S studies (also in power.csv), and only a larger pool "
+            "narrows it. Sizes N >= the pool size are left out (every study would be the same "
+            "participants); a pool smaller than 5x the largest N is warned about. "
+            "docs/design.md section 13 gives the method."
         ),
     )
     p.add_argument(
@@ -51,8 +69,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     )  # fmt: skip
     p.add_argument("--studies", type=integer(1, 100_000), default=200,
                    help="studies per size (default 200)")  # fmt: skip
-    p.add_argument("--pool-size", type=integer(2, 999), default=20,
-                   help="synthetic participants in the pool (default 20)")  # fmt: skip
+    p.add_argument(
+        "--pool-size", type=integer(2, 999), default=None,
+        help="synthetic participants in the pool (default 5x the largest study size)",
+    )  # fmt: skip
     p.add_argument(
         "--pool", type=Path, help="pool folder, reused when it matches (default OUT/pool)"
     )
@@ -71,47 +91,15 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="worker processes for the pool (default: CPUs)")  # fmt: skip
     p.add_argument("--verify", type=integer(0, 1000), default=1,
                    help="studies per size also checked against the report's statistics (default 1)")  # fmt: skip
+    p.add_argument(
+        "--scheduler", type=scheduler, metavar="tcp://HOST:PORT",
+        help="simulate the pool on this dask.distributed cluster (default: worker processes "
+        "here); the workers need this swarm-study installed",
+    )  # fmt: skip
     p.add_argument("--keep-runs", action="store_true", help="keep the pool's run folders (large)")
     p.add_argument("--out", required=True, type=Path, help="output folder (created)")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar on stderr")
     p.set_defaults(func=run)
-
-
-class ProgressBar:
-    """A progress bar on stderr, one per phase: redrawn in place on a terminal (at most every
-    0.1 s), otherwise a line every 2 s and at the end of the phase (logs stay readable)."""
-
-    WIDTH = 30
-
-    def __init__(self, stream: TextIO | None = None) -> None:
-        self.stream = stream if stream is not None else sys.stderr
-        self.tty = bool(getattr(self.stream, "isatty", lambda: False)())
-        self.phase = ""
-        self.mark = self.t0 = time.monotonic()  # when the last phase ended
-        self.last = 0.0
-
-    def __call__(self, phase: str, i: int, n: int) -> None:
-        now = time.monotonic()
-        if phase != self.phase:
-            if self.phase and self.tty:
-                self.stream.write("\n")
-            # A phase announced with 0 done starts now; one first heard of when its first
-            # item is done started when the previous phase ended.
-            self.phase, self.t0, self.last = phase, now if i == 0 else self.mark, 0.0
-        if i < n and now - self.last < (0.1 if self.tty else 2.0):
-            return
-        self.last = now
-        frac = i / n if n else 1.0
-        fill = round(self.WIDTH * frac)
-        line = (
-            f"{phase:>22s} [{'#' * fill}{'.' * (self.WIDTH - fill)}] {i}/{n} {now - self.t0:.1f} s"
-        )
-        self.stream.write(("\r" + line) if self.tty else (line + "\n"))
-        if i >= n:
-            if self.tty:
-                self.stream.write("\n")
-            self.phase, self.mark = "", now
-        self.stream.flush()
 
 
 def run(args: argparse.Namespace) -> int:
@@ -121,16 +109,32 @@ def run(args: argparse.Namespace) -> int:
 
     progress = None if args.quiet else ProgressBar()
     pool_dir = args.pool if args.pool is not None else args.out / "pool"
+    pool_size = args.pool_size or power.POOL_FACTOR * max(args.participants)
+    study_sizes, left_out = power.usable_sizes(args.participants, pool_size)
+    if left_out:
+        shown = ", ".join(f"N={n}" for n in left_out)
+        print(f"warning: {shown} left out: a pool of {pool_size} cannot estimate studies of "
+              "its size or larger (every study would be the same participants)",
+              file=sys.stderr)  # fmt: skip
+    if not study_sizes:
+        print(f"swarm-study power: error: no study size below the pool size {pool_size}; "
+              "give a larger --pool-size", file=sys.stderr)  # fmt: skip
+        return 2
+    small = power.pool_warning(pool_size, study_sizes)
+    if small:
+        print(f"warning: {small}", file=sys.stderr)
     pool_settings = power.PoolSettings(
-        size=args.pool_size, seed=args.seed, recorded_courses=args.courses,
+        size=pool_size, seed=args.seed, recorded_courses=args.courses,
         practice_course=args.practice_course, effects=args.effects, workers=args.workers,
     )  # fmt: skip
     settings = power.PowerSettings(
-        sizes=args.participants, studies=args.studies, seed=args.seed, alpha=args.alpha,
+        sizes=study_sizes, studies=args.studies, seed=args.seed, alpha=args.alpha,
         verify=args.verify,
     )  # fmt: skip
     t0 = time.perf_counter()
-    pool = power.ensure_pool(pool_dir, pool_settings, progress, keep_runs=args.keep_runs)
+    pool = power.ensure_pool(
+        pool_dir, pool_settings, progress, keep_runs=args.keep_runs, scheduler=args.scheduler
+    )
     if pool.folder is not None and pool.folder != pool_dir:
         # the pool in --pool did not validate (logged with the reason): it was left as it was
         print(f"power: {pool_dir} holds a pool that does not validate; built a new pool in "
@@ -156,26 +160,31 @@ def run(args: argparse.Namespace) -> int:
                 "seed": settings.seed,
                 "alpha": settings.alpha,
                 "verify": settings.verify,
+                "left_out": list(left_out),
             },
             "pool_s": round(t1 - t0, 3),
             "power_s": round(t2 - t1, 3),
             "caveat": power.caveat(result),
+            "warnings": [w for w in (small,) if w],
         }
         (stage / "power.json").write_text(dumps_json(doc, "power.json", indent=2) + "\n", "utf-8")
-    wide = result.pivot(index="outcome", columns="participants", values="power")
-    wide = wide.reindex(list(dict.fromkeys(result["outcome"])))
     first = result.drop_duplicates("outcome").set_index("outcome")
+    cells = {
+        (r.outcome, r.participants): f"{r.power:.2f} [{r.pool_ci_low:.2f},{r.pool_ci_high:.2f}]"
+        for r in result.itertuples()
+    }
     print(
-        f"power: studies detecting the planted effect (Holm within family, alpha {args.alpha:g}); "
-        "planted + body higher, - lower, 0 none (then the rejection rate)"
+        f"power: studies detecting the planted effect (Holm within family, alpha {args.alpha:g}) "
+        f"[the 95 % interval a pool of {pool.size} allows]; planted + body higher, - lower, "
+        "0 none (then the rejection rate)"
     )
     print(
-        f"{'outcome':24s} {'planted':13s}" + "".join(f"{'N=' + str(n):>7s}" for n in wide.columns)
+        f"{'outcome':24s} {'planted':13s}" + "".join(f"{'N=' + str(n):>18s}" for n in study_sizes)
     )
-    for key, row in wide.iterrows():
+    for key in dict.fromkeys(result["outcome"]):
         sign = {1: "+", -1: "-", 0: "0"}[int(first.loc[key, "planted"])]
         what = f"{sign} {first.loc[key, 'planted_source']}"
-        print(f"{key:24s} {what:13s}" + "".join(f"{v:7.2f}" for v in row))
+        print(f"{key:24s} {what:13s}" + "".join(f"{cells[key, n]:>18s}" for n in study_sizes))
     print(power.caveat(result))
     built = f"built in {t1 - t0:.1f} s" if pool.built else "reused from its cache"
     print(f"pool: {pool_dir} ({pool.size} participants; {built}); "

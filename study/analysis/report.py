@@ -21,6 +21,7 @@ from __future__ import annotations
 import logging
 import math
 import multiprocessing
+import os
 import queue
 from collections.abc import Callable, Collection, Sequence
 from dataclasses import dataclass, field
@@ -32,7 +33,7 @@ import pandas as pd
 
 from core.errors import LogError, SwarmStudyError
 from core.fanout import default_start_method as mp_start_method
-from core.fanout import map_tasks
+from core.fanout import map_tasks, watch_parent
 from core.kinds import INTERFACES, Interface, RunOutcome
 from sim.logger import read_meta
 from study.analysis.figures import (
@@ -1136,7 +1137,7 @@ def _draw_parallel(
     """Draw ``steps`` in forked processes, one group each (:func:`_figure_groups`).
 
     Forked children inherit the data and the drawing closures (nothing is pickled but the
-    captions that come back). A figure whose child failed or died is drawn again here, so its
+    captions that come back), and end with this process (:func:`core.fanout.watch_parent`). A figure whose child failed or died is drawn again here, so its
     exception (if any) is raised as in a sequential analysis, from this process."""
     draw = dict(steps)
     names = [name for name, _ in steps]
@@ -1144,7 +1145,10 @@ def _draw_parallel(
     ctx = multiprocessing.get_context("fork")
     results: Any = ctx.Queue()
 
+    parent = os.getpid()
+
     def child(group: list[str]) -> None:
+        watch_parent(parent, "fork")  # a killed analysis takes its drawing children with it
         for name in group:  # an exception ends the child: the parent draws what is missing
             results.put((name, draw[name]()))
 

@@ -24,8 +24,8 @@ FILE.toml``): every difference between the interfaces comes from its named param
 participant has a skill shared by both interfaces, learns across the runs flown (whatever the
 interface; the condition order is counterbalanced) and tires within a block.
 
-Participants run in parallel worker processes (``workers``, default the number of CPUs, at most
-2 per core pair); everything a participant does is seeded from ``(seed, participant number)``,
+Participants run in parallel worker processes (``workers``, default the number of CPUs;
+:func:`core.fanout.map_tasks`: they end with the demo, also when it is killed); everything a participant does is seeded from ``(seed, participant number)``,
 so the data do not depend on the number of workers or their scheduling (only wall-clock
 timestamps and the run ids built from them differ between two demos).
 
@@ -37,21 +37,14 @@ same state; pairwise TLX choices favour the higher-rated subscale; the preferred
 the one with the better SUS minus TLX balance (neutral when close); the motion-sickness answer
 is random. It is a model, stated here so nobody mistakes it for a finding.
 
-:func:`quick_outcomes` is the cut-down study (recorded runs straight into the participant
-table, no records or report) for tests and planning.
 """
 
 from __future__ import annotations
 
 import logging
-import multiprocessing
 import os
-import signal
-import sys
-import threading
 import time
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -59,6 +52,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from core.errors import ConfigError
+from core.fanout import map_tasks
 from core.kinds import Interface
 from devices.body.calibration import Calibration, CalibrationRanges
 from devices.body.mapping import BodyMapping, TransmitterMapping
@@ -74,7 +68,7 @@ from devices.twins.simulated import (
 from sim.config import SimConfig
 from sim.course import Course, load_course
 from sim.pilot import AutoPilot, PilotSettings
-from study.analysis.report import Report, analyze, mp_start_method
+from study.analysis.report import Report, analyze
 from study.records.participants import Participant, RecordError, ResultsRoot
 from study.records.protocol import (
     CALIBRATION,
@@ -564,147 +558,6 @@ def run_participant(root: str, pid: str, seed: int, number: int, settings: DemoS
 
 
 # ----------------------------------------------------------------------------------------------
-# A quick synthetic study: recorded runs only, straight into the statistics
-
-
-def _quick_participant(
-    seed: int, number: int, effects: Effects, course_id: str, runs: int, dt: float, tmp: str
-) -> list[dict[str, Any]]:
-    """One participant of :func:`quick_outcomes`: ``runs`` recorded runs per interface in the
-    counterbalanced order, each flown, measured and deleted; the block's questionnaires from
-    the responder. Rows as ``participants.csv`` holds them."""
-    import shutil
-
-    from study.analysis.metrics import compute_metrics
-
-    traits = draw_traits(seed, number, effects)
-    responder = SyntheticResponder(traits, effects.responder)
-    course = load_course(course_id)
-    true = participant_ranges(traits)
-    captured = synthetic_calibration(true, seed=traits.seed).validate()
-    order = ("body", "transmitter") if (seed + number) % 2 else ("transmitter", "body")
-    rows: list[dict[str, Any]] = []
-    runs_before = 0
-    for b, iface in enumerate(order):
-        fatigue = 0.0
-        per_run = []
-        runs_before += 2  # the block's free practice and practice traversal
-        for r in range(runs):
-            run_dir = Path(tmp) / f"P{number:02d}_{iface}_{r}"
-            flown = fly_synthetic_run(
-                run_dir, course, iface, traits, seed=run_seed_of(traits, 100 * b + r),
-                effects=effects, runs_before=runs_before, fatigue=fatigue, true_ranges=true,
-                captured=captured, dt=dt,
-            )  # fmt: skip
-            fatigue = flown.fatigue_end
-            runs_before += 1
-            per_run.append(compute_metrics(run_dir, course).flat())
-            responder.note_run(iface, flown.responder_summary())
-            shutil.rmtree(run_dir, ignore_errors=True)
-        tlx = responder.tlx(iface).score()
-        row: dict[str, Any] = {"participant": f"P{number:02d}", "interface": iface}
-        for key in per_run[0]:
-            vals = [pr[key] for pr in per_run]
-            if all(isinstance(v, int | float) and not isinstance(v, bool) for v in vals):
-                row[key] = float(np.mean(vals))
-        row["tlx_weighted"] = tlx.weighted
-        for k, v in tlx.ratings.items():
-            row[f"tlx_{k}"] = float(v)
-        row["sus"] = responder.sus(iface).score()
-        rows.append(row)
-    return rows
-
-
-def quick_outcomes(
-    seed: int,
-    effects: Effects | None = None,
-    *,
-    participants: int = 14,
-    runs: int = 1,
-    course_id: str = "course1",
-    dt: float = 0.01,
-    workers: int = 1,
-) -> Any:
-    """A synthetic study cut to what the statistics need, for tests and planning: per
-    participant ``runs`` recorded runs per interface on ``course_id`` (the protocol's order
-    counterbalanced, the learning effect and the block's fatigue as in the demo), their
-    metrics and the block's TLX and SUS from the responder; no records, practice runs or
-    report. Returns the participant-level table (a pandas DataFrame with ``participant``,
-    ``interface`` and one column per measure) that :func:`study.analysis.stats.compare` takes.
-    Participants run in ``workers`` processes; the table depends only on the arguments."""
-    import tempfile
-
-    import pandas as pd
-
-    effects = effects or paper_effects()
-    rows: list[dict[str, Any]] = []
-    with tempfile.TemporaryDirectory(prefix="swarm-quick-") as tmp:
-        args = [(seed, i, effects, course_id, runs, dt, tmp) for i in range(1, participants + 1)]
-        if workers <= 1:
-            for a in args:
-                rows.extend(_quick_participant(*a))
-        else:
-            ctx = multiprocessing.get_context(mp_start_method())
-            with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-                for part in pool.map(_quick_participant, *zip(*args, strict=True)):
-                    rows.extend(part)
-    return pd.DataFrame(rows).sort_values(["participant", "interface"]).reset_index(drop=True)
-
-
-# ----------------------------------------------------------------------------------------------
-# Workers die with the demo
-
-PARENT_POLL_S = 0.25  # how often a worker checks that the demo that started it is still there
-_PR_SET_PDEATHSIG = 1  # linux/prctl.h
-
-
-def _set_parent_death_signal() -> bool:
-    """Ask Linux to SIGKILL this process when its parent dies (prctl PR_SET_PDEATHSIG); False
-    where that is not available (other systems, no libc)."""
-    if not sys.platform.startswith("linux"):
-        return False
-    import ctypes
-    import ctypes.util
-
-    try:
-        libc = ctypes.CDLL(ctypes.util.find_library("c") or "libc.so.6", use_errno=True)
-        return libc.prctl(_PR_SET_PDEATHSIG, int(signal.SIGKILL), 0, 0, 0) == 0
-    except (OSError, AttributeError):
-        return False
-
-
-def _watch_parent(parent_pid: int, poll_s: float = PARENT_POLL_S) -> None:
-    """Worker initializer: end this worker as soon as the demo process ``parent_pid`` is gone,
-    so a demo killed with SIGKILL leaves no worker writing participants into the root.
-
-    On Linux the kernel kills the worker when its parent dies (PR_SET_PDEATHSIG); on every
-    system a daemon thread also compares ``os.getppid()`` with ``parent_pid`` (an orphan is
-    re-parented) and ends the process when they differ. That thread also covers the parent
-    dying before the prctl call. Windows re-parents nobody (``os.getppid()`` keeps the dead
-    parent's pid), so there the thread asks multiprocessing's sentinel of the parent, a handle
-    on the demo process that is signalled when it ends: a killed demo's workers end within
-    ``poll_s`` there too (unverified on Windows; a job object would make it the kernel's job).
-    """
-    _set_parent_death_signal()
-    parent = multiprocessing.parent_process() if sys.platform == "win32" else None
-
-    def gone() -> bool:
-        return os.getppid() != parent_pid or (parent is not None and not parent.is_alive())
-
-    def watch() -> None:
-        while True:
-            if gone():
-                log.warning("demo worker %d: the demo (pid %d) is gone; exiting", os.getpid(),
-                            parent_pid)  # fmt: skip
-                os._exit(70)
-            time.sleep(poll_s)
-
-    if gone():
-        os._exit(70)
-    threading.Thread(target=watch, name="watch-demo-parent", daemon=True).start()
-
-
-# ----------------------------------------------------------------------------------------------
 
 
 def run_demo(
@@ -748,28 +601,13 @@ def run_demo(
     workers = settings.workers or (os.cpu_count() or 1)
     workers = max(1, min(workers, len(pids)))
     log.info("demo: %d synthetic participants on %d worker(s)", len(pids), workers)
-    done: list[dict] = []
-    if workers == 1:
-        for i, pid in enumerate(pids, start=1):
-            done.append(run_participant(str(root), pid, settings.seed, i, settings))
-            if progress:
-                progress("participants", len(done), len(pids))
-    else:
-        ctx = multiprocessing.get_context(mp_start_method())
-        with ProcessPoolExecutor(
-            max_workers=workers,
-            mp_context=ctx,
-            initializer=_watch_parent,
-            initargs=(os.getpid(),),
-        ) as pool:
-            futures = [
-                pool.submit(run_participant, str(root), pid, settings.seed, i, settings)
-                for i, pid in enumerate(pids, start=1)
-            ]
-            for fut in as_completed(futures):
-                done.append(fut.result())
-                if progress:
-                    progress("participants", len(done), len(pids))
+    done = map_tasks(
+        run_participant,
+        [(str(root), pid, settings.seed, i, settings) for i, pid in enumerate(pids, start=1)],
+        workers=workers,
+        progress=None if progress is None else lambda i, n: progress("participants", i, n),
+        names=pids,
+    )
     t1 = time.perf_counter()
     report = analyze(
         root, out / "report", progress=progress, workers=workers, figures=settings.figures

@@ -10,7 +10,8 @@ SUS), and the analysis's per-participant table
 (``participants.csv``: the mean of the two recorded runs per interface, and the questionnaire
 scores) is cached on disk as ``pool.csv`` beside a ``manifest.json`` (seed, effects, pool size,
 protocol, software version). Each study replicate then **resamples** N of the P participants
-(without replacement when N <= P, with replacement otherwise), runs the exact signed-rank test
+(without replacement; only N < P: a study of the whole pool is the same participants every
+time, its power 0 or 1), runs the exact signed-rank test
 of every measure and Holm's adjustment within each family, and counts a *detection* when the
 Holm-adjusted p is below ``alpha`` and the effect points in the planted direction. The unit of
 resampling is the participant (both interfaces, both courses together), because the test is
@@ -52,9 +53,10 @@ incomplete U-statistic of degree N over P participants, and Hoeffding's (1948) b
 so it is worth at most ``n_eff = 1 / (1 / S + N / P)`` independent studies (``n_eff`` <= P / N:
 a pool of 20 supports at most 2.5 independent studies of 8 participants and 1 of 20). The
 ``pool_ci_low``/``pool_ci_high`` columns are the Wilson interval with ``n_eff`` in place of S.
-For N > P (resampling with replacement) the bound is an approximation and ``n_eff`` < 1: such a
-pool says next to nothing about that size. Only a bigger pool narrows this interval; more
-studies do not.
+Only a bigger pool narrows this interval; more studies do not. This
+pool interval is the one the table and the figure show (the Monte Carlo one beside it); the
+default pool is :data:`POOL_FACTOR` times the largest N (at 5x, ``n_eff`` <= 5: an interval
+about +-0.2 wide at a power of 0.8), and :func:`pool_warning` says so when a pool is smaller.
 """
 
 from __future__ import annotations
@@ -64,6 +66,7 @@ import hashlib
 import json
 import logging
 import math
+import os
 import shutil
 import tempfile
 import time
@@ -101,6 +104,7 @@ POOL_CSV = "pool.csv"
 MANIFEST = "manifest.json"
 POOL_FORMAT = 1
 WILSON_Z = 1.959963984540054  # two-sided 95 %
+POOL_FACTOR = 5  # the default pool: this many times the largest study size
 FAST_M_LIMIT = 60  # nonzero differences up to which the int64 null distribution cannot overflow
 POWER_COLUMNS = (
     "outcome",
@@ -109,7 +113,6 @@ POWER_COLUMNS = (
     "participants",
     "studies",
     "pool_size",
-    "with_replacement",
     "alpha",
     "planted",
     "planted_source",
@@ -139,7 +142,7 @@ class PowerCheckError(SwarmStudyError):
 class PoolSettings:
     """What a pool is simulated with; the cache is reused only when all of it matches."""
 
-    size: int = 20
+    size: int = 100  # POOL_FACTOR x the default largest study (20)
     seed: int = 0
     recorded_courses: tuple[str, str] = ("course1", "course2")
     practice_course: str = "practice"
@@ -196,6 +199,7 @@ class PoolManifest:
     participant_cpu_s: float = 0.0
     collect_s: float = 0.0
     workers: int = 0
+    scheduler: str = ""  # the dask scheduler it was simulated on ("": worker processes here)
 
 
 @dataclass
@@ -241,33 +245,18 @@ def demo_constants() -> dict[str, Any]:
     return {k: getattr(defaults, k) for k in ("dt", "max_duration_s") if hasattr(defaults, k)}
 
 
-def simulate_pool_table(
-    settings: PoolSettings, work: Path, progress: Progress | None = None
-) -> tuple[pd.DataFrame, dict[str, Any]]:
-    """Walk ``settings.size`` synthetic participants through the whole protocol into the
-    results root ``work/participants`` and return the analysis's per-participant table
-    (:func:`study.analysis.report.collect`) and a summary.
-
-    Registration and the per-participant walk are the demo's (:func:`study.synthetic.demo.run_participant`
-    in worker processes, seeded by ``(seed, participant number)`` as in ``swarm-study demo``,
-    so pool participant k is demo participant k and the data do not depend on the workers);
-    the demo's report figures are skipped (they would cost more than the simulation of a small
-    pool). Everything about how synthetic people behave stays in study.synthetic.demo and study.synthetic.effects."""
-    import multiprocessing
-    import os
-    from concurrent.futures import ProcessPoolExecutor, as_completed
-
-    from study.analysis.report import collect, mp_start_method
-    from study.records.participants import ResultsRoot
+def pool_demo_settings(settings: PoolSettings) -> Any:
+    """The demo settings a pool's participants walk the protocol with (the demo's own, with
+    the pool's courses, free practice and effects)."""
     from study.records.protocol import ProtocolSettings
-    from study.synthetic.demo import DemoSettings, run_participant
+    from study.synthetic.demo import DemoSettings
 
     protocol = ProtocolSettings(
         practice_course=settings.practice_course, recorded_courses=settings.recorded_courses
     )
     effects, _ = resolve_effects(settings.effects)
     kwargs: dict[str, Any] = {} if effects is None else {"effects": effects}
-    demo = DemoSettings(
+    return DemoSettings(
         participants=settings.size,
         seed=settings.seed,
         workers=settings.workers,
@@ -275,58 +264,129 @@ def simulate_pool_table(
         protocol=protocol,
         **kwargs,
     )
+
+
+@dataclass(frozen=True)
+class PoolPart:
+    """What one pool participant's task returns (:func:`pool_participant`)."""
+
+    participant: str
+    table: pd.DataFrame  # the participant's rows of the analysis's participant table
+    runs: int
+    run_outcomes: dict[str, int]
+    problems: list[str]
+    cpu_s: float
+
+
+def pool_participant(
+    number: int, settings: PoolSettings, work: str | None, software: str
+) -> PoolPart:
+    """Pool participant ``number``: demo participant ``number`` of ``settings.seed``, walked
+    through the whole protocol (:func:`study.synthetic.demo.run_participant`) in a results root
+    of its own, and its rows of the analysis's participant table
+    (:func:`study.analysis.report.collect`). A task of its own, complete in itself: it needs
+    nothing from the process that asked for it but its arguments, so it runs on any worker
+    (a cluster's included), and running it again gives the same rows.
+
+    The root is ``work`` (kept: ``--keep-runs``) or a temporary folder on the worker (removed).
+    The ledger alternates the condition order from the first participant's draw, so
+    participant ``number`` of a study gets its order from the registrations before it: the one
+    or two before it are registered in this root first (never walked), which gives it the
+    order, the assignment and the session of participant ``number`` of the study.
+    ``software`` is the asking process's version: a worker running another refuses."""
+    from sim.provenance import version
+    from study.analysis.report import collect
+    from study.records.participants import ResultsRoot
+    from study.synthetic.demo import run_participant
+
+    if version() != software:
+        raise ConfigError(
+            "scheduler", f"a worker runs swarm-study {version()}, this process {software}"
+        )
+    demo = pool_demo_settings(settings)
+    root = Path(work) if work is not None else Path(tempfile.mkdtemp(prefix="swarm-pool-"))
+    try:
+        results = ResultsRoot(root)
+        config = {"power_pool": settings.identity()}
+        pid = f"P{number:02d}"
+        before = [number - 1] if number % 2 == 0 else [n for n in (number - 2, number - 1) if n > 0]
+        for k in [*before, number]:  # each closed at once: the walk resumes it (writer lock)
+            results.register(
+                f"P{k:02d}", config=config, protocol=demo.protocol, seed=settings.seed,
+                synthetic=True, experimenter="swarm-study power",
+            ).close()  # fmt: skip
+        done = run_participant(str(root), pid, settings.seed, number, demo)
+        data = collect(root)
+        table = data.participants[data.participants["participant"] == pid]
+        outcomes = {str(getattr(k, "value", k)): int(v) for k, v in done["outcomes"].items()}
+        problems = [m for m in data.problems if m.startswith(f"{pid}:") or f" {pid} " in m]
+        return PoolPart(
+            pid, table.reset_index(drop=True), int(done["runs"]), outcomes, problems,
+            float(done["cpu_s"]),
+        )  # fmt: skip
+    finally:
+        if work is None:
+            shutil.rmtree(root, ignore_errors=True)
+
+
+def simulate_pool_table(
+    settings: PoolSettings,
+    work: Path,
+    progress: Progress | None = None,
+    scheduler: str | None = None,
+    keep_runs: bool = False,
+) -> tuple[pd.DataFrame, dict[str, Any]]:
+    """Walk ``settings.size`` synthetic participants through the whole protocol and return the
+    analysis's participant table of all of them and a summary.
+
+    Each participant is a task of its own (:func:`pool_participant`), seeded by ``(seed,
+    participant number)`` as in ``swarm-study demo``, so pool participant k is demo
+    participant k and the data depend neither on the workers nor on where they run: in worker
+    processes here (``settings.workers``) or on the dask cluster at ``scheduler``
+    (:mod:`study.synthetic.cluster`). Here each participant's results root is
+    ``work/P01``...; on a cluster a temporary folder on its worker. The demo's report figures
+    are skipped (they would cost more than the simulation of a small pool). Everything about
+    how synthetic people behave stays in study.synthetic.demo and study.synthetic.effects."""
+    from sim.provenance import version
+    from study.synthetic.cluster import map_tasks
+
+    if scheduler is not None and keep_runs:
+        raise ConfigError("keep_runs", "with --scheduler the run folders are on the workers")
     t0 = time.perf_counter()
-    root = work / "participants"
-    results = ResultsRoot(root)
-    config = {"power_pool": settings.identity()}
-    pids = [f"P{i:02d}" for i in range(1, settings.size + 1)]
-    for pid in pids:  # each closed at once: its worker resumes it (the writer lock)
-        results.register(
-            pid, config=config, protocol=protocol, seed=settings.seed, synthetic=True,
-            experimenter="swarm-study power",
-        ).close()  # fmt: skip
+    numbers = range(1, settings.size + 1)
+    pids = [f"P{k:02d}" for k in numbers]
     workers = max(1, min(settings.workers or (os.cpu_count() or 1), len(pids)))
-    done: list[dict[str, Any]] = []
 
-    def finished(res: dict[str, Any]) -> None:
-        done.append(res)
+    def relay(i: int, n: int) -> None:
         if progress is not None:
-            progress("pool participants", len(done), len(pids))
+            progress("pool participants", i, n)
 
-    if workers == 1:
-        for i, pid in enumerate(pids, start=1):
-            finished(run_participant(str(root), pid, settings.seed, i, demo))
-    else:
-        ctx = multiprocessing.get_context(mp_start_method())
-        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-            futures = [
-                pool.submit(run_participant, str(root), pid, settings.seed, i, demo)
-                for i, pid in enumerate(pids, start=1)
-            ]
-            for fut in as_completed(futures):
-                finished(fut.result())
-    t1 = time.perf_counter()
-
-    def relay(phase: str, i: int, n: int) -> None:
-        if progress is not None:
-            progress(f"pool {phase}", i, n)
-
-    data = collect(root, progress=relay, workers=workers)
+    work_of = (lambda k: None) if scheduler is not None else (lambda k: str(work / f"P{k:02d}"))
+    parts: list[PoolPart] = map_tasks(
+        pool_participant,
+        [(k, settings, work_of(k), version()) for k in numbers],
+        workers=workers,
+        scheduler=scheduler,
+        progress=relay,
+        names=pids,
+    )
+    table = pd.concat([part.table for part in parts], ignore_index=True)
+    table = table.sort_values(["participant", "interface"]).reset_index(drop=True)
     outcomes: dict[str, int] = {}
-    for d in done:
-        for k, v in d["outcomes"].items():
-            key = str(getattr(k, "value", k))
-            outcomes[key] = outcomes.get(key, 0) + v
+    for part in parts:
+        for k, v in part.run_outcomes.items():
+            outcomes[k] = outcomes.get(k, 0) + v
     summary = {
-        "runs": sum(int(d["runs"]) for d in done),
+        "runs": sum(part.runs for part in parts),
         "run_outcomes": outcomes,
-        "problems": list(data.problems),
-        "simulate_s": round(t1 - t0, 3),
-        "participant_cpu_s": round(sum(float(d["cpu_s"]) for d in done), 3),
-        "collect_s": round(time.perf_counter() - t1, 3),
+        "problems": [m for part in parts for m in part.problems],
+        "simulate_s": round(time.perf_counter() - t0, 3),
+        "participant_cpu_s": round(sum(part.cpu_s for part in parts), 3),
+        "collect_s": 0.0,  # each participant is analysed in its own task
         "workers": workers,
+        "scheduler": scheduler or "",
     }
-    return data.participants.copy(), summary
+    return table, summary
 
 
 def _differences(have: Any, want: Any, prefix: str = "") -> list[str]:
@@ -443,6 +503,7 @@ def ensure_pool(
     settings: PoolSettings,
     progress: Progress | None = None,
     keep_runs: bool = False,
+    scheduler: str | None = None,
 ) -> Pool:
     """The pool in ``folder`` if it was built with ``settings`` and this software version;
     otherwise build it there when ``folder`` is new or empty. A folder holding another pool (or
@@ -457,7 +518,7 @@ def ensure_pool(
             # Never overwritten, never used: the pool is reported and built again beside it.
             new = _free_sibling(folder)
             log.warning("power: %s; building a new pool in %s", exc, new)
-            return build_pool(new, settings, progress, keep_runs)
+            return build_pool(new, settings, progress, keep_runs, scheduler)
         # Compared as JSON values (the manifest's tuples came back as lists).
         want = json.loads(json.dumps({**settings.identity(), "version": version()}))
         have = {**pool.manifest.get("settings", {}), "version": pool.manifest.get("version")}
@@ -472,7 +533,7 @@ def ensure_pool(
         return pool
     if folder.exists() and any(p for p in folder.iterdir() if not p.name.startswith(".build-")):
         raise ConfigError("pool", f"{folder} is not empty and holds no pool; choose a new folder")
-    return build_pool(folder, settings, progress, keep_runs)
+    return build_pool(folder, settings, progress, keep_runs, scheduler)
 
 
 def _free_sibling(folder: Path) -> Path:
@@ -488,11 +549,14 @@ def build_pool(
     settings: PoolSettings,
     progress: Progress | None = None,
     keep_runs: bool = False,
+    scheduler: str | None = None,
 ) -> Pool:
     """Simulate a pool into ``folder`` (new or empty): ``pool.csv`` first, ``manifest.json``
     last, so a folder with a manifest holds a whole pool. The synthetic participants' run
     folders are built in a hidden folder inside and removed afterwards (kept as ``runs/`` with
-    ``keep_runs``): they are large and the pool needs only their table."""
+    ``keep_runs``: one results root per participant, ``runs/P01``...): they are large and the
+    pool needs only their table. ``scheduler``: simulate on that dask cluster
+    (:mod:`study.synthetic.cluster`)."""
     from sim.provenance import software_info
 
     folder = Path(folder)
@@ -500,7 +564,9 @@ def build_pool(
     work = Path(tempfile.mkdtemp(prefix=".build-", dir=folder))
     t0 = time.perf_counter()
     try:
-        table, summary = simulate_pool_table(settings, work, progress)
+        table, summary = simulate_pool_table(
+            settings, work, progress, scheduler=scheduler, keep_runs=keep_runs
+        )
         check_pool_table(table)
         build_s = time.perf_counter() - t0
         csv_path = folder / POOL_CSV
@@ -733,12 +799,38 @@ class PowerSettings:
 
 
 def study_indices(pool_size: int, participants: int, studies: int, seed: int) -> np.ndarray:
-    """The pool participants of each study, (studies, participants): seeded by ``(seed,
-    participants)`` so one size's studies do not depend on which other sizes are asked for;
-    without replacement when the pool is large enough."""
+    """The pool participants of each study, (studies, participants), drawn without
+    replacement (``participants`` < ``pool_size``): seeded by ``(seed, participants)`` so one
+    size's studies do not depend on which other sizes are asked for."""
+    if not 0 < participants < pool_size:
+        raise ConfigError(
+            "participants",
+            f"a study of {participants} needs a pool of more than {participants} "
+            f"(the pool has {pool_size})",
+        )
     rng = np.random.default_rng(np.random.SeedSequence([seed, participants]))
-    replace = participants > pool_size
-    return np.stack([rng.choice(pool_size, participants, replace=replace) for _ in range(studies)])
+    return np.stack([rng.choice(pool_size, participants, replace=False) for _ in range(studies)])
+
+
+def usable_sizes(sizes: Sequence[int], pool_size: int) -> tuple[tuple[int, ...], tuple[int, ...]]:
+    """``sizes`` split into those a pool of ``pool_size`` can estimate (N < P) and those it
+    cannot (N >= P: every study would be the same participants, or repeat some)."""
+    kept = tuple(n for n in sizes if n < pool_size)
+    return kept, tuple(n for n in sizes if n >= pool_size)
+
+
+def pool_warning(pool_size: int, sizes: Sequence[int]) -> str | None:
+    """A warning when the pool is smaller than :data:`POOL_FACTOR` times the largest size
+    (None otherwise): its interval for that size spans more than about +-0.2."""
+    if not sizes or pool_size >= POOL_FACTOR * max(sizes):
+        return None
+    n = max(sizes)
+    return (
+        f"the pool of {pool_size} synthetic participants is small for studies of {n}: it is "
+        f"worth at most {pool_size / n:.1f} independent studies of that size, so the power it "
+        f"gives is uncertain (see the pool interval); a pool of {POOL_FACTOR * n} or more "
+        f"(--pool-size) narrows it"
+    )
 
 
 # The directions the paper reports (body motion relative to the transmitter; paper section V),
@@ -853,7 +945,6 @@ def estimate_power(
                     "participants": n,
                     "studies": settings.studies,
                     "pool_size": pool.size,
-                    "with_replacement": n > pool.size,
                     "alpha": settings.alpha,
                     "planted": int(want[j]),
                     "planted_source": source[j],
@@ -878,8 +969,9 @@ def estimate_power(
 
 def figure_power(result: pd.DataFrame, path: Path | str, title: str = "") -> list[Path]:
     """Power against the number of participants, one panel per Holm family and one line per
-    measure (bars: the Wilson interval over the studies; dashed: alpha and 0.8). Written as
-    ``path`` with suffixes .png and .pdf."""
+    measure: thin bars the interval the pool size allows (``pool_ci_low``/``pool_ci_high``,
+    the module docstring), thick bars the Monte Carlo interval given the pool; dashed: alpha
+    and 0.8. Written as ``path`` with suffixes .png and .pdf."""
     from matplotlib.figure import Figure
 
     path = Path(path)
@@ -889,26 +981,41 @@ def figure_power(result: pd.DataFrame, path: Path | str, title: str = "") -> lis
     fig = Figure(figsize=(4.2 * cols, 3.2 * rows), layout="constrained")
     axes = fig.subplots(rows, cols, squeeze=False)
     alpha = float(result["alpha"].iloc[0]) if len(result) else 0.05
+    sizes = sorted(result["participants"].unique()) if len(result) else []
+    step = min(np.diff(sizes)) if len(sizes) > 1 else 1.0
     for ax, fam in zip(axes.ravel(), families, strict=False):
         sub = result[result["family"] == fam]
-        for _key, g in sub.groupby("outcome", sort=False):
+        keys = list(dict.fromkeys(sub["outcome"]))
+        for j, (_key, g) in enumerate(sub.groupby("outcome", sort=False)):
             g = g.sort_values("participants")
-            err = np.vstack([g["power"] - g["ci_low"], g["ci_high"] - g["power"]])
+            # Side by side within a size, so that the wide pool intervals stay apart.
+            x = g["participants"] + (j - (len(keys) - 1) / 2) * 0.5 * step / max(len(keys), 1)
+            wide = np.vstack([g["power"] - g["pool_ci_low"], g["pool_ci_high"] - g["power"]])
+            mc = np.vstack([g["power"] - g["ci_low"], g["ci_high"] - g["power"]])
             null = (g["planted"] == 0).all()
-            ax.errorbar(
-                g["participants"], g["power"], yerr=err, marker="o", ms=3, capsize=2, lw=1,
+            line = ax.errorbar(
+                x, g["power"], yerr=wide, marker="o", ms=3, capsize=2, lw=1, elinewidth=0.6,
                 ls=":" if null else "-", label=str(g["label"].iloc[0]) + (" (null)" if null else ""),
+            )  # fmt: skip
+            ax.errorbar(
+                x, g["power"], yerr=mc, fmt="none", elinewidth=2.2, capsize=0,
+                ecolor=line[0].get_color(),
             )  # fmt: skip
         ax.axhline(0.8, color="#9A9A9A", ls="--", lw=0.8)
         ax.axhline(alpha, color="#9A9A9A", ls=":", lw=0.8)
         ax.set_ylim(-0.02, 1.02)
+        ax.set_xticks(sizes)
         ax.set_title(FAMILY_LABELS.get(fam, fam), fontsize=9)
         ax.set_xlabel("participants")
         ax.set_ylabel("power (null: rejection rate)", fontsize=8)
         ax.legend(fontsize=6, loc="best")
     for ax in axes.ravel()[len(families) :]:
         ax.set_visible(False)
-    note = "bars: Wilson 95 % over the studies, given the pool (power.csv: the pool's bound)"
+    pool_size = int(result["pool_size"].iloc[0]) if len(result) else 0
+    note = (
+        f"thin bars: the 95 % interval a pool of {pool_size} allows (Hoeffding: at most "
+        "1/(1/S + N/P) studies' worth); thick: Monte Carlo over the studies, given the pool"
+    )
     fig.suptitle(f"{title}\n{note}" if title else note, fontsize=9)
     out = []
     for suffix in (".png", ".pdf"):
@@ -928,13 +1035,11 @@ def caveat(result: pd.DataFrame) -> str:
     for n in sorted(result["participants"].unique()):
         n_eff = effective_studies(studies, int(n), pool_size)
         parts.append(f"N={n}: <= {n_eff:.1f}")
-    text = (
+    return (
         f"The {studies} studies per size are resamples of one pool of {pool_size} synthetic "
-        "participants: ci_low/ci_high are the Monte Carlo interval given this pool. As an "
-        "estimate for the participant population they are worth at most 1/(1/S + N/P) "
-        f"independent studies ({', '.join(parts)}); pool_ci_low/pool_ci_high use that count. "
-        "Only a larger pool narrows it."
+        "participants. As an estimate for the participant population they are worth at most "
+        f"1/(1/S + N/P) independent studies ({', '.join(parts)}; Hoeffding's bound): the "
+        "intervals shown (pool_ci_low/pool_ci_high) are the Wilson interval with that count; "
+        "ci_low/ci_high are only the Monte Carlo interval given this pool. Only a larger "
+        "pool narrows the pool interval; more studies do not."
     )
-    if (result["participants"] > pool_size).any():
-        text += " Sizes above the pool size resample with replacement and are barely informed."
-    return text

@@ -16,7 +16,8 @@ import pandas as pd
 import pytest
 
 from app.cli import main
-from app.commands.power import ProgressBar, sizes
+from app.commands.power import sizes
+from app.commands.progress import ProgressBar
 from core.errors import ConfigError
 from study.analysis.stats import MEASURES, Measure, compare, paired_differences, signed_rank_test
 from study.synthetic import power
@@ -236,17 +237,28 @@ def test_resampling_is_determined_by_the_seed() -> None:
     assert not np.array_equal(power.study_indices(20, 6, 30, 7), power.study_indices(20, 6, 30, 8))
 
 
-def test_studies_resample_without_replacement_up_to_the_pool_size() -> None:
+def test_studies_resample_without_replacement_and_only_below_the_pool_size() -> None:
     within = power.study_indices(20, 14, 50, 0)
     assert within.shape == (50, 14)
     assert all(len(set(row)) == 14 for row in within.tolist())
-    beyond = power.study_indices(10, 14, 50, 0)
-    assert beyond.max() < 10 and any(len(set(row)) < 14 for row in beyond.tolist())
+    # N >= P: every study would be the whole pool (power 0 or 1) or repeat participants.
+    for n in (10, 14):
+        with pytest.raises(ConfigError, match="needs a pool of more than"):
+            power.study_indices(10, n, 50, 0)
     table = constructed_table(10, seed=0)
-    res = power.estimate_power(table, power.PowerSettings(sizes=(8, 14), studies=5))
-    assert res.groupby("participants")["with_replacement"].first().to_dict() == {8: False, 14: True}
-    assert (res[res.participants == 14]["n_eff"] < 1).all()
-    assert "with replacement" in power.caveat(res)
+    with pytest.raises(ConfigError, match="a study of 10 needs a pool of more than 10"):
+        power.estimate_power(table, power.PowerSettings(sizes=(8, 10), studies=5))
+    assert power.usable_sizes((4, 8, 10, 14), 10) == ((4, 8), (10, 14))
+    assert "with_replacement" not in power.POWER_COLUMNS
+
+
+def test_a_small_pool_is_warned_about() -> None:
+    assert power.pool_warning(100, (8, 10, 14, 20)) is None  # 5x the largest
+    text = power.pool_warning(70, (8, 14, 20))
+    assert text is not None and "pool of 70" in text and "3.5 independent studies" in text
+    assert "100 or more" in text
+    # The default pool is 5x the default largest size.
+    assert power.PoolSettings().size == power.POOL_FACTOR * 20
 
 
 def test_power_settings_and_planted_values_are_checked() -> None:
@@ -297,7 +309,7 @@ def test_planted_directions_follow_the_effects(tmp_path: Path) -> None:
 def _fake_simulation(monkeypatch: pytest.MonkeyPatch) -> list[power.PoolSettings]:
     calls: list[power.PoolSettings] = []
 
-    def simulate(settings, work, progress=None):  # type: ignore[no-untyped-def]
+    def simulate(settings, work, progress=None, scheduler=None, keep_runs=False):  # type: ignore[no-untyped-def]
         calls.append(settings)
         (work / "participants").mkdir()
         return constructed_table(settings.size, seed=settings.seed), {"runs": 0}
@@ -435,30 +447,42 @@ stars = { columns = 6, rows = 4 }
 def test_power_command_on_a_small_simulated_pool(tmp_path: Path, capsys) -> None:  # type: ignore[no-untyped-def]
     """Must show: ``swarm-study power`` on a pool of 4 synthetic participants who walk the
     whole protocol on a short course (both interfaces, questionnaires), then again on the
-    cached pool."""
+    cached pool. Sizes at or above the pool size are left out with a warning, and a pool
+    this small is warned about; the table shows the interval the pool allows."""
     course = tmp_path / "sprint.toml"
     course.write_text(SPRINT, encoding="utf-8")
     out = tmp_path / "out"
     argv = [
-        "power", "--participants", "3,4,6", "--studies", "20", "--pool-size", "4",
+        "power", "--participants", "2,3,4,6", "--studies", "20", "--pool-size", "4",
         "--courses", f"{course},{course}", "--practice-course", str(course), "--workers", "2",
         "--out", str(out), "-q",
     ]  # fmt: skip
     assert main(argv) == 0
-    printed = capsys.readouterr().out
+    captured = capsys.readouterr()
+    printed = captured.out
+    assert "N=4, N=6 left out" in captured.err
+    assert "pool of 4 synthetic participants is small for studies of 3" in captured.err
     assert "built in" in printed and "at most 1/(1/S + N/P)" in printed
+    assert "N=4" not in printed and "N=6" not in printed
     res = pd.read_csv(out / "power.csv")
     assert list(res.columns) == list(power.POWER_COLUMNS)
-    assert sorted(res["participants"].unique()) == [3, 4, 6]
+    assert sorted(res["participants"].unique()) == [2, 3]
     assert set(res["outcome"]) >= {"completion_time_s", "command_variation", "sus", "tlx_weighted"}
     assert (res["pool_size"] == 4).all() and (res["studies"] == 20).all()
     assert res["power"].between(0, 1).all()
-    assert (res[res.participants == 6]["with_replacement"]).all()
+    # The printed cells are the point estimate and the pool's interval, as in power.csv.
+    row = res[(res.outcome == "completion_time_s") & (res.participants == 3)].iloc[0]
+    cell = f"{row.power:.2f} [{row.pool_ci_low:.2f},{row.pool_ci_high:.2f}]"
+    line = next(ln for ln in printed.splitlines() if ln.startswith("completion_time_s"))
+    assert cell in line
+    assert (res["pool_ci_high"] - res["pool_ci_low"] >= res["ci_high"] - res["ci_low"]).all()
     planted = res.drop_duplicates("outcome").set_index("outcome")
     assert planted.loc["completion_time_s", "planted_source"] == "paper"
     assert planted.loc["completion_time_s", "planted"] == -1
     for name in ("power.png", "power.pdf", "power.json"):
         assert (out / name).stat().st_size > 0
+    doc = json.loads((out / "power.json").read_text(encoding="utf-8"))
+    assert doc["settings"]["left_out"] == [4, 6] and len(doc["warnings"]) == 1
     pool = power.load_pool(out / "pool")
     assert pool.size == 4 and len(pool.table) == 8
     assert pool.table["completion_time_s"].notna().all()
@@ -470,6 +494,15 @@ def test_power_command_on_a_small_simulated_pool(tmp_path: Path, capsys) -> None
     assert main([*argv[:-3], "--pool", str(out / "pool"), "--out", str(out2), "-q"]) == 0
     assert "reused from its cache" in capsys.readouterr().out
     pd.testing.assert_frame_equal(pd.read_csv(out2 / "power.csv"), res)
+
+
+def test_power_without_a_size_below_the_pool_size_is_refused(tmp_path: Path, capsys) -> None:  # type: ignore[no-untyped-def]
+    assert (
+        main(["power", "--participants", "8", "--pool-size", "8", "--out", str(tmp_path / "o")])
+        == 2
+    )
+    assert "no study size below the pool size 8" in capsys.readouterr().err
+    assert not (tmp_path / "o").exists()
 
 
 def test_power_help_imports_nothing_heavy() -> None:
