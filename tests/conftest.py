@@ -29,7 +29,15 @@ os.environ.setdefault("QT_QPA_PLATFORM", "offscreen")
 import pytest
 
 # Threads of libraries that live as long as the process and are not a test's to stop.
-PROCESS_THREADS = ("pydevd", "ThreadPoolExecutor", "QDBus", "pylsl", "asyncio_", "lsl_")
+PROCESS_THREADS = (
+    "pydevd",
+    "ThreadPoolExecutor",
+    "QDBus",
+    "pylsl",
+    "asyncio_",
+    "lsl_",
+    "Dask-Offload",
+)
 JOIN_GRACE_S = 3.0
 _frozen_at_start = False  # set once the start-up objects are frozen
 

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import logging
 import re
+import socket
 from collections.abc import Callable, Iterable, Sequence
 from typing import Any, TypeVar
 
@@ -85,9 +86,24 @@ def connect(scheduler: str) -> Any:
         raise ConfigError(
             "scheduler", "running on a cluster needs the 'distributed' package"
         ) from None
+    _reachable(address)
     try:
         client = Client(address, timeout=CONNECT_TIMEOUT_S, set_as_default=False)
     except (OSError, TimeoutError) as exc:
         raise ConfigError("scheduler", f"cannot reach {address}: {exc}") from None
     log.info("dask scheduler %s: %d worker(s)", address, len(client.nthreads()))
     return client
+
+
+def _reachable(address: str) -> None:
+    """For ``tcp://host:port``: a ConfigError at once when nothing listens there (a Client
+    would wait its whole timeout and leave its event-loop thread behind)."""
+    m = re.match(r"^tcp://(\[[^\]]+\]|[^:/]+):(\d+)/?$", address)
+    if m is None:
+        return
+    host, port = m.group(1).strip("[]"), int(m.group(2))
+    try:
+        with socket.create_connection((host, port), timeout=CONNECT_TIMEOUT_S):
+            pass
+    except OSError as exc:
+        raise ConfigError("scheduler", f"cannot reach {address}: {exc}") from None

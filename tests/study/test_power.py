@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import pytest
+from sprint import SPRINT
 
 from app.cli import main
 from app.commands.power import sizes
@@ -393,55 +394,6 @@ def test_progress_bar_redraws_in_place_on_a_terminal() -> None:
     first, second, _ = text.split("\n")
     assert first.count("\r") == 2  # 1/2 drawn, then redrawn over by 2/2
     assert "[" + "#" * ProgressBar.WIDTH + "] 2/2" in first and "3/3" in second
-
-
-SPRINT = """
-# A short straight course for a fast test: one gate, the finish 30 m from the start.
-id = "sprint"
-version = 1
-name = "Sprint (test course)"
-
-[defaults]
-star_radius = 0.5
-gate_thickness = 0.3
-star_inset = 0.6
-
-[start]
-position = [0, 0, 5]
-heading_deg = 0
-
-[finish]
-point = [30, 0, 5]
-normal = [1, 0]
-
-[[walls]]
-name = "floor"
-center = [15, 0, -0.5]
-size = [44, 18, 1]
-
-[[walls]]
-name = "ceiling"
-center = [15, 0, 12.5]
-size = [44, 18, 1]
-
-[[walls]]
-name = "left"
-center = [15, 8.5, 6]
-size = [44, 1, 12]
-
-[[walls]]
-name = "right"
-center = [15, -8.5, 6]
-size = [44, 1, 12]
-
-[[gates]]
-center = [15, 1.5, 5.5]
-normal = [1, 0]
-opening = [8, 6]
-panel_center = [15, 0, 6]
-panel_size = [16, 12]
-stars = { columns = 6, rows = 4 }
-"""
 
 
 def test_power_command_on_a_small_simulated_pool(tmp_path: Path, capsys) -> None:  # type: ignore[no-untyped-def]
