@@ -75,11 +75,15 @@ def spacing_from_unit(x: float) -> float:
 
 @dataclass(frozen=True)
 class MappedCommand:
-    """One mapping output: ``u`` physical, ``q`` in [0, 1], and the input signals used."""
+    """One mapping output: ``u`` physical and the input signals used; :attr:`q` is ``u`` in
+    [0, 1] (computed when asked: the run loop does not need it every tick)."""
 
     u: np.ndarray
-    q: np.ndarray
     signals: tuple[float, ...]
+
+    @property
+    def q(self) -> np.ndarray:
+        return command_unit(self.u)
 
 
 _S = TypeVar("_S")
@@ -136,6 +140,7 @@ class BodyMapping:
         self.config = config or BodyMappingConfig()
         ranges.check(self.config)  # raises CalibrationError naming the pose
         self._y: list[float] | None = None
+        self._a: tuple[float, float] = (math.nan, math.nan)  # (dt, filter coefficient at dt)
 
     def reset(self, u: np.ndarray | None = None) -> None:
         """Forget the filter state: the next command is the unsmoothed one (the filter starts
@@ -181,11 +186,15 @@ class BodyMapping:
         if y is None or tau <= 0.0:
             y = raw  # no state yet: the filter is initialised to the first unsmoothed command
         else:
-            a = 1.0 - math.exp(-dt / tau)
+            if self._a[0] != dt:  # the coefficient, computed once per tick length
+                self._a = (dt, 1.0 - math.exp(-dt / tau))
+            a = self._a[1]
             y = [yi + a * (ri - yi) for yi, ri in zip(y, raw, strict=True)]
         self._y = y
         u = np.array(y)
-        return MappedCommand(u, command_unit(u), self.signals(sample))
+        return MappedCommand(
+            u, (sample.theta_deg, sample.phi_deg, sample.psi_deg, sample.h_m, sample.s_m)
+        )
 
     def signals(self, sample: Timestamped) -> tuple[float, ...]:
         """The logged raw signals: theta, phi, psi (deg), h, s (m)."""
@@ -207,6 +216,7 @@ class TransmitterMapping:
     ) -> None:
         self.config = config or TransmitterMappingConfig()
         self.channels = channels or ChannelMap()
+        self._last: tuple[tuple[float, ...], MappedCommand] | None = None  # axes, their command
 
     def reset(self, u: np.ndarray | None = None) -> None:
         """Nothing to reset: the transmitter mapping has no state."""
@@ -219,7 +229,17 @@ class TransmitterMapping:
         }
 
     def map(self, sample: Timestamped, dt: float) -> MappedCommand:
-        s = self.channels.sticks(_sample_of(TransmitterSample, sample).axes)
+        axes = _sample_of(TransmitterSample, sample).axes
+        last = self._last
+        if last is not None and last[0] == axes:
+            # Held controls: the same axes give the same command (the mapping has no state).
+            return last[1]
+        mapped = self._map_axes(axes)
+        self._last = (axes, mapped)
+        return mapped
+
+    def _map_axes(self, axes: tuple[float, ...]) -> MappedCommand:
+        s = self.channels.sticks(axes)
         c = self.config
         d, dt_ = c.deadzone, c.throttle_deadzone
         g = c.gain_velocity
@@ -232,7 +252,8 @@ class TransmitterMapping:
                 spacing_from_unit((s.knob + 1.0) / 2.0),
             ]
         )
-        return MappedCommand(u, command_unit(u), s.as_tuple())
+        u.setflags(write=False)  # it may be handed out again (map's cache)
+        return MappedCommand(u, s.as_tuple())
 
     def signals(self, sample: Timestamped) -> tuple[float, ...]:
         """The logged raw signals: the five controls in [-1, 1]."""

@@ -30,7 +30,12 @@ def hand_signals(hands: ControllerSample) -> tuple[float, float]:
 
 
 def _finite_hands(hands: ControllerSample) -> bool:
-    return all(math.isfinite(v) for v in (*hands.left, *hands.right))
+    (lx, ly, lz), (rx, ry, rz) = hands.left, hands.right
+    isfinite = math.isfinite
+    return (
+        isfinite(lx) and isfinite(ly) and isfinite(lz)
+        and isfinite(rx) and isfinite(ry) and isfinite(rz)
+    )  # fmt: skip
 
 
 class BodySampleAssembler:

@@ -115,6 +115,11 @@ class TorsoInclination:
         self._z = np.array([0.0, 0.0, 1.0])
         self._r0 = np.cross(self._f0, self._z)
         self._neutral_wxyz = wxyz(rn)
+        # The same vectors as plain floats for the per-sample paths (arithmetic on numpy
+        # scalars is several times slower than on floats, and gives the same bits).
+        self._up_t = tuple(float(v) for v in up_s)
+        self._f0_t = tuple(float(v) for v in self._f0)
+        self._r0_t = tuple(float(v) for v in self._r0)
 
     def __call__(self, rot: Rotation | tuple[float, float, float, float]) -> tuple[float, float]:
         if isinstance(rot, Rotation):
@@ -122,8 +127,8 @@ class TorsoInclination:
         else:
             # The per-sample path (100 Hz): rotate the spine axis by the quaternion directly,
             # the same result as Rotation.apply without building a Rotation object.
-            ux, uy, uz = _qrotate(rot, self._up_s)
-        f0, r0 = self._f0, self._r0
+            ux, uy, uz = _qrotate(rot, self._up_t)
+        f0, r0 = self._f0_t, self._r0_t
         theta = math.degrees(math.atan2(ux * f0[0] + uy * f0[1] + uz * f0[2], uz))
         phi = math.degrees(math.atan2(ux * r0[0] + uy * r0[1] + uz * r0[2], uz))
         return theta, phi
@@ -141,7 +146,7 @@ class TorsoInclination:
         if not (abs(theta_deg) < 89.0 and abs(phi_deg) < 89.0):
             raise ValueError("inclinations must be within +-89 degrees")
         tt, tp = math.tan(math.radians(theta_deg)), math.tan(math.radians(phi_deg))
-        f0, r0 = self._f0, self._r0
+        f0, r0 = self._f0_t, self._r0_t
         ux, uy = tt * f0[0] + tp * r0[0], tt * f0[1] + tp * r0[1]  # f0, r0 are horizontal
         norm = math.sqrt(ux * ux + uy * uy + 1.0)
         ux, uy = ux / norm, uy / norm
@@ -162,7 +167,7 @@ class TorsoInclination:
 
 
 def _qrotate(
-    q: tuple[float, float, float, float] | np.ndarray, v: np.ndarray
+    q: tuple[float, float, float, float] | np.ndarray, v: np.ndarray | tuple[float, ...]
 ) -> tuple[float, float, float]:
     """Rotate vector ``v`` by the (w, x, y, z) quaternion ``q`` (normalised here)."""
     w, x, y, z = (float(c) for c in q)

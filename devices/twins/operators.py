@@ -161,7 +161,7 @@ class OperatorModel:
 
 def command_to_c(u: np.ndarray) -> list[float]:
     """Physical command -> command space (rates / gains clipped to [-1, 1], spacing x)."""
-    f, lat, v, y, rho = (float(x) for x in u)
+    f, lat, v, y, rho = u.tolist() if isinstance(u, np.ndarray) else (float(x) for x in u)
     x = (min(RHO_MAX, max(RHO_MIN, rho)) - RHO_MIN) / (RHO_MAX - RHO_MIN)
     return [
         max(-1.0, min(1.0, f / V_MAX)),

@@ -68,7 +68,7 @@ from devices.model.channels import ChannelMap, Sticks
 from devices.model.orientation import rotation_from_wxyz, wxyz
 from devices.transmitter.taranis import decode_report, encode_report
 from devices.twins.operators import Operator
-from sim.config import RHO_MAX, RHO_MIN, command_unit
+from sim.config import RHO_MAX, RHO_MIN
 
 if TYPE_CHECKING:
     from sim.swarm import SwarmState
@@ -870,7 +870,7 @@ class FilteredTransmitterMapping(TransmitterMapping):
             y = [yi + a * (ri - yi) for yi, ri in zip(y, raw, strict=True)]
         self._y = y
         u = np.array(y)
-        return dataclasses.replace(mapped, u=u, q=command_unit(u))
+        return dataclasses.replace(mapped, u=u)
 
 
 def synthetic_pipeline(

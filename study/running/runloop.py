@@ -255,7 +255,10 @@ class RunLoop:
         self._started = False
         self._fault_start: float | None = None
         self._observe = getattr(source, "observe", None)
-        self._snapshot: Snapshot | None = None
+        # The newest tick's parts; snapshot() makes the Snapshot from them when a view asks
+        # (a free-running synthetic run is never asked, and builds none).
+        self._tick_parts: tuple[Any, ...] | None = None
+        self._snapshot: tuple[tuple[Any, ...], Snapshot] | None = None  # (parts, built from)
         self._lsl: LslOutlets | None = None
         self._lsl_context = StreamContext()
         self._lsl_markers = markers  # the console's marker outlet (it outlives the run)
@@ -292,7 +295,19 @@ class RunLoop:
 
     # ------------------------------------------------------------------------------------------
     def snapshot(self) -> Snapshot | None:
-        return self._snapshot
+        """The newest tick as an immutable :class:`Snapshot` (None before the first); safe
+        from any thread: the loop replaces one tuple of the tick's parts per tick (one atomic
+        reference) and this builds the snapshot of the tuple it read, once."""
+        parts = self._tick_parts
+        cached = self._snapshot
+        if parts is None:
+            return None
+        if cached is not None and cached[0] is parts:
+            return cached[1]
+        state = parts[2]
+        snap = Snapshot(parts[0], parts[1], state, state.u, command_unit(state.u), *parts[3:])
+        self._snapshot = (parts, snap)
+        return snap
 
     def request_stop(self) -> None:
         self.stop_event.set()
@@ -417,7 +432,8 @@ class RunLoop:
             except (ValueError, TypeError) as exc:
                 problem = f"unusable sample: {exc}"
             else:
-                if not np.all(np.isfinite(mapped.u)):
+                u_list = mapped.u.tolist()
+                if not all(map(math.isfinite, u_list)):
                     problem, mapped = "mapping gave a non-finite command", None
         t_next = run.t + self.dt
         events: list[Event] = []
@@ -428,7 +444,7 @@ class RunLoop:
                 self._end_fault(t_next, "input restored")
                 events.append(Event(t_next, "resume", detail=f"{self.source.name}: input restored"))
                 log.info("%s: input restored at t=%.2f s", self.source.name, t_next)
-            raw = [*mapped.signals, *u.tolist()] if self._log_raw else None
+            raw = [*mapped.signals, *u_list] if self._log_raw else None
         else:
             u = np.array([0.0, 0.0, 0.0, 0.0, run.state.rho])
             self.stats.fault_ticks += 1
@@ -460,21 +476,12 @@ class RunLoop:
             lsl.push_row(state, signals, run.progress)
             lsl.push_events(tick_events)
         self.stats.ticks += 1
-        self._snapshot = Snapshot(
-            tick=state.tick,
-            t=state.t,
-            state=state,
-            u=state.u,
-            q=command_unit(state.u),
-            u_mapped=None if mapped is None else mapped.u,
-            fault=self._faulted,
-            source_age_s=age,
-            events=tuple(tick_events),
-            late_ticks=self.stats.late_ticks,
-            done=run.done,
-            progress=run.progress,
-            wall=time.monotonic(),
-        )
+        # Snapshot's fields in order, less u and q (snapshot() takes them from the state).
+        self._tick_parts = (
+            state.tick, state.t, state, None if mapped is None else mapped.u, self._faulted,
+            age, tuple(tick_events), self.stats.late_ticks, run.done, run.progress,
+            time.monotonic(),
+        )  # fmt: skip
         if self._advance is not None:
             self._advance(self.dt)
         return state
