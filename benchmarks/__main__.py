@@ -38,6 +38,7 @@ BENCHES = [
     "bench_sim",
     "bench_render",
     "bench_demo",
+    "bench_synthetic",
     "bench_runloop",
     "bench_loop",
     "bench_memory",

@@ -1,9 +1,11 @@
-"""``swarm-study power`` (docs/design.md section 11): 200 synthetic studies at each of 4 sample sizes
-in under 60 s, on a pool of 20 synthetic participants.
+"""``swarm-study power`` (docs/design.md section 11): a pool of 70 synthetic participants (5x the
+study size of 14) in under 90 s on the 2-core machine, and 200 synthetic studies at each of 4
+sample sizes from it in under 60 s.
 
-The pool is simulated first (both interfaces, courses 1 and 2, the whole protocol) and timed on
-its own: it is built once and cached, so the bar is on the resampling and the exact tests. The
-power step includes the check of the first study of each size against study.analysis.stats.compare.
+The pool is simulated first (each participant the whole protocol, both interfaces, courses 1
+and 2, in worker processes, one per CPU) and timed on its own (wall time, and the CPU time of
+the participants' walks); the power step includes the check of the first study of each size
+against study.analysis.stats.compare.
 """
 
 from __future__ import annotations
@@ -16,9 +18,10 @@ from pathlib import Path
 from benchmarks.results import Figure
 
 BAR_S = 60.0
+POOL_BAR_S = 90.0
 SIZES = (8, 10, 14, 20)
 STUDIES = 200
-POOL = 20
+POOL = 70
 
 
 def main() -> list[Figure]:
@@ -34,7 +37,9 @@ def main() -> list[Figure]:
         cpu = pool.manifest.get("participant_cpu_s", float("nan"))
         print(
             f"pool: {pool.size} participants, {pool.manifest.get('runs')} runs in {pool_s:.1f} s "
-            f"({cpu:.1f} s CPU in the participants' walks)"
+            f"({cpu:.1f} s CPU in the participants' walks, {cpu / pool.size:.2f} s each; "
+            f"{pool.manifest.get('workers')} workers)   bar {POOL_BAR_S:.0f} s   "
+            f"ratio {pool_s / POOL_BAR_S:.2f}"
         )
         t1 = time.perf_counter()
         res = power.estimate_power(
@@ -48,7 +53,8 @@ def main() -> list[Figure]:
     )
     return [
         Figure("power.studies_s", power_s, "s", BAR_S, "lower"),
-        Figure("power.pool_s", pool_s, "s"),
+        Figure("power.pool_s", pool_s, "s", POOL_BAR_S, "lower"),
+        Figure("power.pool_cpu_per_participant_s", cpu / pool.size, "s"),
     ]
 
 

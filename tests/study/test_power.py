@@ -476,3 +476,40 @@ def test_power_help_imports_nothing_heavy() -> None:
     res = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=60)
     assert res.returncode == 0, res.stderr
     assert res.stdout.strip() == ""
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", [2, 7])
+def test_a_pool_participant_is_the_demo_participant_of_the_full_protocol(
+    tmp_path: Path, seed: int
+) -> None:
+    """Pool participant k (its own task and results root, study.synthetic.power.pool_participant)
+    has exactly the outcomes of participant k of ``swarm-study demo`` with the same seed, which
+    walks the whole protocol in one results root: every value of the participant table, both
+    interfaces, odd and even participants (their condition orders alternate)."""
+    from dataclasses import replace
+
+    from study.synthetic.demo import run_demo
+
+    course = tmp_path / "sprint.toml"
+    course.write_text(SPRINT, encoding="utf-8")
+    settings = power.PoolSettings(
+        size=3, seed=seed, recorded_courses=(str(course), str(course)),
+        practice_course=str(course), workers=2,
+    )  # fmt: skip
+    pool = power.build_pool(tmp_path / "pool", settings)
+    demo = run_demo(tmp_path / "demo", replace(power.pool_demo_settings(settings), figures=()))
+    full = demo.report.data.participants
+    assert list(pool.table.columns) == list(full.columns)
+    assert len(pool.table) == len(full) == 6
+    assert (
+        set(full["block"]) == {1, 2} and full.groupby("participant")["block"].nunique().eq(2).all()
+    )
+    for col in full.columns:
+        mine, theirs = pool.table[col].tolist(), full[col].tolist()
+        same = [
+            a == b
+            or (isinstance(a, float) and isinstance(b, float) and math.isnan(a) and math.isnan(b))
+            for a, b in zip(mine, theirs, strict=True)
+        ]
+        assert all(same), f"{col}: pool {mine} != full protocol {theirs}"
