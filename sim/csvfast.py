@@ -21,16 +21,18 @@ _COMMA, _NEWLINE, _MINUS, _DOT, _ZERO = 44, 10, 45, 46, 48
 
 @jit
 def _put_uint(out: np.ndarray, pos: int, v: int | np.int64, min_digits: int) -> int:
-    digits = np.empty(20, dtype=np.uint8)
-    k = 0
-    while v > 0 or k < min_digits:
-        digits[k] = _ZERO + v % 10
-        v //= 10
+    """Write ``v`` >= 0 in decimal at ``out[pos:]``, zero-padded to ``min_digits``; the end."""
+    k = 1  # the digits of v, counted first so that they go straight to their place
+    rest = v // 10
+    while rest > 0:
         k += 1
-    for j in range(k - 1, -1, -1):
-        out[pos] = digits[j]
-        pos += 1
-    return pos
+        rest //= 10
+    k = max(k, min_digits)
+    end = pos + k
+    for j in range(end - 1, pos - 1, -1):
+        out[j] = _ZERO + v % 10
+        v //= 10
+    return end
 
 
 @jit

@@ -591,3 +591,15 @@ def course_events(
         return star, agent, np.empty(0, dtype=np.int64), np.empty(0)
     plane, frac = plane_crossings(prev_c, c, centres, normals, done)
     return star, agent, plane, frac
+
+
+@jit
+def clip_command(u: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
+    """Clip a 5-command vector to [lower, upper]; NaN or infinite entries give an empty array."""
+    out = np.empty(5)
+    for k in range(5):
+        v = u[k]
+        if not math.isfinite(v):
+            return np.empty(0)
+        out[k] = min(max(v, lower[k]), upper[k])
+    return out

@@ -38,20 +38,15 @@ _TRANSITIONS = {
 }
 
 
-_LOWER = tuple(COMMAND_LOWER.tolist())
-_UPPER = tuple(COMMAND_UPPER.tolist())
-
-
 def clip_command(u: np.ndarray) -> np.ndarray:
-    """Clip a command vector to the limits of the shared command space (a new array)."""
+    """Clip a command vector to the limits of the shared command space."""
     arr = np.asarray(u, dtype=np.float64)
     if arr.shape != (5,):
         raise ValueError(f"command vector must have 5 components, got shape {arr.shape}")
-    # Five floats: plain Python is quicker than a kernel call, and min/max give the bits.
-    values = arr.tolist()
-    if not all(map(math.isfinite, values)):
-        raise ValueError(f"command vector must be finite, got {values}")
-    return np.array([min(max(v, lo), hi) for v, lo, hi in zip(values, _LOWER, _UPPER, strict=True)])
+    out = flocking.clip_command(arr, COMMAND_LOWER, COMMAND_UPPER)
+    if len(out) != 5:
+        raise ValueError(f"command vector must be finite, got {arr.tolist()}")
+    return out
 
 
 def heading_vectors(heading_deg: float) -> tuple[np.ndarray, np.ndarray]:

@@ -191,7 +191,7 @@ def _table(n: int = 4) -> pd.DataFrame:
 def _fake_simulation(monkeypatch: pytest.MonkeyPatch) -> list[Path]:
     built: list[Path] = []
 
-    def simulate(settings, work, progress=None):  # type: ignore[no-untyped-def]
+    def simulate(settings, work, progress=None, scheduler=None, keep_runs=False):  # type: ignore[no-untyped-def]
         built.append(work.parent)
         return _table(settings.size), {"runs": 0}
 
