@@ -211,6 +211,27 @@ def test_fast_csv_formatting_matches_the_printed_precision() -> None:
         assert ("." in s) == (d > 0) and (d == 0 or len(s.split(".")[1]) == d)
 
 
+def _reference_field(v: float, d: int) -> str:
+    """The field format_row writes, by plain Python integer text."""
+    if not math.isfinite(v) or abs(v) > 1e12:
+        return ""
+    q = int(np.rint(v * 10.0**d))
+    sign, digits = ("-" if q < 0 else ""), str(abs(q)).rjust(d + 1, "0")
+    return sign + (digits if d == 0 else f"{digits[:-d]}.{digits[-d:]}")
+
+
+def test_fast_csv_formatting_is_the_exact_decimal_text() -> None:
+    """Every field byte for byte: zero padding after the point, magnitudes up to 1e12, -0 as 0,
+    integers (0 decimals), the empty field for NaN, infinities and larger magnitudes."""
+    rng = np.random.default_rng(4)
+    for _ in range(200):
+        vals = rng.normal(0, 1, 60) * 10.0 ** rng.integers(-6, 13, 60)
+        vals[rng.integers(0, 60, 3)] = [math.nan, math.inf, -0.0]
+        dec = rng.integers(0, 7, 60)
+        want = ",".join(_reference_field(float(v), int(d)) for v, d in zip(vals, dec, strict=True))
+        assert format_line(vals, dec) == want + "\n"
+
+
 def test_connected_swarm_starts_whole_and_in_front_of_the_start() -> None:
     course = load_course("course1")
     swarm = Swarm(course, SimConfig())
