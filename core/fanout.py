@@ -117,7 +117,9 @@ def map_tasks(
         initializer=_worker_start,
         initargs=(os.getpid(), method, PARENT_DEATH_SIGNAL),
     )
-    return _on_executor(fn, todo, labels, progress, pool, owned=True)
+    return _on_executor(
+        fn, todo, labels, progress, pool, owned=True, window=min(workers, len(todo))
+    )
 
 
 def _in_process(
@@ -145,16 +147,31 @@ def _on_executor(
     progress: Progress | None,
     executor: cf.Executor,
     owned: bool,
+    window: int | None = None,
 ) -> list[R]:
-    """Submit every task, collect the results in task order; on any exit before all are in,
-    cancel what has not started and (for a pool of our own) end the workers."""
+    """Submit the tasks, collect the results in task order; on any exit before all are in,
+    cancel what has not started and (for a pool of our own) end the workers.
+
+    With ``window`` at most that many tasks are submitted at a time, a new one as one ends:
+    a process pool hands submitted tasks to its workers ahead of time, and a worker that had
+    taken one would start it in the moment between a failure and the pool's end. Without it
+    (a cluster's executor) every task is submitted at once, for its scheduler to place."""
     n = len(todo)
     results: list[Any] = [None] * n
     index: dict[cf.Future[R], int] = {}
     finished = False
+    queued = iter(enumerate(todo))
+
+    def submit_next() -> bool:
+        nxt = next(queued, None)
+        if nxt is None:
+            return False
+        index[executor.submit(fn, *nxt[1])] = nxt[0]
+        return True
+
     try:
-        for i, args in enumerate(todo):
-            index[executor.submit(fn, *args)] = i
+        for _ in range(n if window is None else window):
+            submit_next()
         pending = set(index)
         done = 0
         while pending:
@@ -169,6 +186,8 @@ def _on_executor(
                 done += 1
                 if progress is not None:
                     progress(done, n)
+            while len(pending) < (n if window is None else window) and submit_next():
+                pending.add(next(reversed(index)))
         finished = True
     finally:
         if not finished:

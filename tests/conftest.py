@@ -86,7 +86,8 @@ SLOW_ELSEWHERE = (
     "tests/study/test_study_records_fuzz.py::",  # hypothesis over the record files
     "tests/study/test_study_stats.py::test_weighted_tlx_ties_are_kept",
     "tests/study/test_study_stats.py::test_collection_yield_ties_are_kept",
-    "tests/study/test_demo_children.py::test_kill_9_of_the_demo",
+    "tests/study/test_fanout_commands.py::",  # kill -9 of analyze, demo and power
+    "tests/test_fanout_kill.py::",  # kill -9 of a pool's parent, every start method
 )
 
 

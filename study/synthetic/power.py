@@ -304,7 +304,12 @@ def pool_participant(
             "scheduler", f"a worker runs swarm-study {version()}, this process {software}"
         )
     demo = pool_demo_settings(settings)
-    root = Path(work) if work is not None else Path(tempfile.mkdtemp(prefix="swarm-pool-"))
+    # A temporary root is named after the worker process (a killed worker's is left behind).
+    root = (
+        Path(work)
+        if work is not None
+        else Path(tempfile.mkdtemp(prefix=f"swarm-pool-{os.getpid()}-{number}-"))
+    )
     try:
         results = ResultsRoot(root)
         config = {"power_pool": settings.identity()}

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import os
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -72,24 +73,34 @@ def test_a_killed_worker_s_participants_are_simulated_again(
     the cluster's nanny has restarted the killed worker by the end.)"""
     lc, worker_tmp = local_cluster
     killed: list[int] = []
-    with distributed.Client(lc, set_as_default=False) as client:
-        pids = client.run(os.getpid)
 
-        def kill_one(phase: str, i: int, n: int) -> None:
-            if not killed:  # after the first participant: a worker is mid-walk
-                busy = [w for w, keys in client.processing().items() if keys] or list(pids)
-                killed.append(pids[busy[0]])
-                _kill(pids[busy[0]])
+    def kill_one(phase: str, i: int, n: int) -> None:
+        # After the first participant: a participant in progress has its results root in the
+        # workers' temporary folder, named after its worker's pid; that worker is killed.
+        if killed:
+            return
+        walking = sorted(worker_tmp.glob("swarm-pool-*"))
+        assert walking, "no participant in progress to kill"
+        pid = int(walking[0].name.split("-")[2])
+        killed.append(pid)
+        _kill(pid)
 
-        there = power.build_pool(
-            tmp_path / "there", settings, kill_one, scheduler=lc.scheduler_address
-        )
+    there = power.build_pool(tmp_path / "there", settings, kill_one, scheduler=lc.scheduler_address)
     assert killed and there.folder is not None and pool_here.folder is not None
     assert (pool_here.folder / "pool.csv").read_bytes() == (there.folder / "pool.csv").read_bytes()
     assert there.size == SIZE
-    # The killed task left its half-walked results root behind (nobody could remove it), and
-    # its participant was walked again on a worker that lived.
-    assert [p.name.startswith("swarm-pool-") for p in worker_tmp.iterdir()] == [True]
+    # The killed worker's participant left its half-walked results root behind (nobody could
+    # remove it), and was walked again, whole, on a worker that lived. (Results the killed
+    # worker still held are recomputed by the scheduler as well; such a walk may still be
+    # finishing on a live worker, and removes its own root when it ends.)
+    mine = f"swarm-pool-{killed[0]}-"
+    deadline = time.monotonic() + 60
+    while True:
+        left = sorted(p.name for p in worker_tmp.iterdir())
+        if all(name.startswith(mine) for name in left) or time.monotonic() > deadline:
+            break
+        time.sleep(0.2)
+    assert len(left) == 1 and left[0].startswith(mine), left
 
 
 def _kill(pid: int) -> None:
