@@ -29,7 +29,15 @@ os.environ.setdefault("QT_QPA_PLATFORM", "offscreen")
 import pytest
 
 # Threads of libraries that live as long as the process and are not a test's to stop.
-PROCESS_THREADS = ("pydevd", "ThreadPoolExecutor", "QDBus", "pylsl", "asyncio_", "lsl_")
+PROCESS_THREADS = (
+    "pydevd",
+    "ThreadPoolExecutor",
+    "QDBus",
+    "pylsl",
+    "asyncio_",
+    "lsl_",
+    "Dask-Offload",
+)
 JOIN_GRACE_S = 3.0
 _frozen_at_start = False  # set once the start-up objects are frozen
 
@@ -94,7 +102,8 @@ SLOW_ELSEWHERE = (
     "tests/study/test_study_records_fuzz.py::",  # hypothesis over the record files
     "tests/study/test_study_stats.py::test_weighted_tlx_ties_are_kept",
     "tests/study/test_study_stats.py::test_collection_yield_ties_are_kept",
-    "tests/study/test_demo_children.py::test_kill_9_of_the_demo",
+    "tests/study/test_fanout_commands.py::",  # kill -9 of analyze, demo and power
+    "tests/test_fanout_kill.py::",  # kill -9 of a pool's parent, every start method
 )
 
 

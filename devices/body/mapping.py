@@ -87,11 +87,15 @@ def spacing_from_unit(x: float) -> float:
 
 @dataclass(frozen=True)
 class MappedCommand:
-    """One mapping output: ``u`` physical, ``q`` in [0, 1], and the input signals used."""
+    """One mapping output: ``u`` physical and the input signals used; :attr:`q` is ``u`` in
+    [0, 1] (computed when asked: the run loop does not need it every tick)."""
 
     u: np.ndarray
-    q: np.ndarray
     signals: tuple[float, ...]
+
+    @property
+    def q(self) -> np.ndarray:
+        return command_unit(self.u)
 
 
 _S = TypeVar("_S")
@@ -190,7 +194,9 @@ class BodyMapping:
         y = first_order(self._y, self.raw_command(sample), dt, self.config.smoothing_tau_s)
         self._y = y
         u = np.array(y)
-        return MappedCommand(u, command_unit(u), self.signals(sample))
+        return MappedCommand(
+            u, (sample.theta_deg, sample.phi_deg, sample.psi_deg, sample.h_m, sample.s_m)
+        )
 
     def signals(self, sample: Timestamped) -> tuple[float, ...]:
         """The logged raw signals: theta, phi, psi (deg), h, s (m)."""
@@ -212,6 +218,7 @@ class TransmitterMapping:
     ) -> None:
         self.config = config or TransmitterMappingConfig()
         self.channels = channels or ChannelMap()
+        self._last: tuple[tuple[float, ...], MappedCommand] | None = None  # axes, their command
 
     def reset(self, u: np.ndarray | None = None) -> None:
         """Nothing to reset: the transmitter mapping has no state."""
@@ -224,7 +231,17 @@ class TransmitterMapping:
         }
 
     def map(self, sample: Timestamped, dt: float) -> MappedCommand:
-        s = self.channels.sticks(_sample_of(TransmitterSample, sample).axes)
+        axes = _sample_of(TransmitterSample, sample).axes
+        last = self._last
+        if last is not None and last[0] == axes:
+            # Held controls: the same axes give the same command (the mapping has no state).
+            return last[1]
+        mapped = self._map_axes(axes)
+        self._last = (axes, mapped)
+        return mapped
+
+    def _map_axes(self, axes: tuple[float, ...]) -> MappedCommand:
+        s = self.channels.sticks(axes)
         c = self.config
         d, dt_ = c.deadzone, c.throttle_deadzone
         g = c.gain_velocity
@@ -237,7 +254,8 @@ class TransmitterMapping:
                 spacing_from_unit((s.knob + 1.0) / 2.0),
             ]
         )
-        return MappedCommand(u, command_unit(u), s.as_tuple())
+        u.setflags(write=False)  # it may be handed out again (map's cache)
+        return MappedCommand(u, s.as_tuple())
 
     def signals(self, sample: Timestamped) -> tuple[float, ...]:
         """The logged raw signals: the five controls in [-1, 1]."""
