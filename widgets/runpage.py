@@ -198,11 +198,14 @@ class RunPage(QWidget):
         self.inputs = style.wrap_label("")
         self.inputs.setStyleSheet("font-family: monospace;")
         self.blocked = style.wrap_label("", color=style.FAULT_COLOR)
-        # The timing line changes during a run: one line of fixed height, so a new text does
-        # not re-lay out the page (which holds the GIL on the GUI thread: tick jitter).
+        # The timing line changes during a run: a fixed height of two lines (the loop's, the
+        # inputs' and the display's figures wrap there, never cut off), so a new text does not
+        # re-lay out the page (which holds the GIL on the GUI thread: tick jitter).
         self.timing = QLabel("")
+        self.timing.setWordWrap(True)
+        self.timing.setAlignment(Qt.AlignmentFlag.AlignLeft | Qt.AlignmentFlag.AlignTop)
         self.timing.setSizePolicy(QSizePolicy.Policy.Ignored, QSizePolicy.Policy.Fixed)
-        self.timing.setFixedHeight(self.timing.fontMetrics().height() + 4)
+        self.timing.setFixedHeight(2 * self.timing.fontMetrics().lineSpacing() + 4)
         for label in (self.inputs, self.blocked):
             label.setSizePolicy(QSizePolicy.Policy.Ignored, QSizePolicy.Policy.Preferred)
         self.monitor = MonitorView()

@@ -441,3 +441,32 @@ def test_the_start_page_suggests_the_next_id_and_shows_the_assignment(qtbot, tmp
         page.register_button.click()
     assert "path separator" in page.register_error.text()
     assert isinstance(page.resume_button, QPushButton)
+
+
+def test_the_whole_run_timing_line_wraps_within_its_fixed_height(qtbot) -> None:
+    """The line after a run holds the loop's, the inputs' and the display's figures: at the
+    run page's width it wraps onto its second line instead of being cut off (found by hand:
+    "input to photon 50 r" at the right edge), and its height never changes with the text."""
+    from PySide6.QtCore import QRect
+
+    from widgets.runpage import RunPage
+
+    page = RunPage()
+    qtbot.addWidget(page)
+    page.resize(1100, 800)
+    page.show()
+    qtbot.waitExposed(page)
+    height = page.timing.height()
+    text = (
+        "whole run: late ticks 509 (33.5%) · input faults 0 · mirror 20.4 of 30 Hz, 133 missed "
+        "(30.1%), input to photon 50 ms (p99 82 ms)"
+    )
+    page.set_timing(text, True)
+    qtbot.wait(10)
+    fm = page.timing.fontMetrics()
+    need = fm.boundingRect(
+        QRect(0, 0, page.timing.width(), 10_000), int(Qt.TextFlag.TextWordWrap), text
+    )
+    assert page.timing.wordWrap()
+    assert need.height() <= page.timing.height(), (need, page.timing.height())
+    assert page.timing.height() == height
