@@ -334,7 +334,8 @@ def figure_latency(timing: FrameTiming | None, figdir: Path) -> Path | None:
     ax.set_xlabel("input-to-photon latency (ms)")
     ax.set_ylabel("density")
     ax.set_xlim(0.0, hi)
-    ax.legend(frameon=False, fontsize=7)
+    # above the axes, so that it never covers a distribution
+    ax.legend(frameon=False, fontsize=7, loc="lower left", bbox_to_anchor=(0.0, 1.0), ncols=2)
     return save_figure(fig, path)
 
 
