@@ -596,9 +596,14 @@ class _Writer:
         self.text(rel, json.dumps(data, indent=2, ensure_ascii=False, allow_nan=False) + "\n")
 
     def tsv(self, rel: str, header: Sequence[str] | None, rows: Iterable[Sequence[Any]]) -> None:
-        lines = [] if header is None else ["\t".join(header)]
-        lines += ["\t".join(_cell(v) for v in row) for row in rows]
-        self.text(rel, "\n".join(lines) + "\n")
+        self.text(rel, _tsv_text(header, rows))
+
+
+def _tsv_text(header: Sequence[str] | None, rows: Iterable[Sequence[Any]]) -> str:
+    """A tab-separated table (``n/a`` for a missing cell), one line each, ending in a newline."""
+    lines = [] if header is None else ["\t".join(header)]
+    lines += ["\t".join(_cell(v) for v in row) for row in rows]
+    return "\n".join(lines) + "\n"
 
 
 def _label(text: str) -> str:
@@ -678,29 +683,41 @@ def _task_description(step: Step, iface: str, course: str) -> str:
     )
 
 
-def _export_run(
-    w: _Writer, sub: str, step: Step, rf: RunFolder, run: int, synthetic: bool
-) -> ExportedRun:
-    iface = str(rf.meta.get("interface") or step.interface)
-    task = _course_label(rf, step)
-    acq = _label(iface)
-    ses = f"ses-{SESSION}"
-    stem = f"{sub}_{ses}_task-{task}"
-    tail = f"acq-{acq}_run-{run}"
-    beh = f"{sub}/{ses}/beh/{stem}_{tail}"
-    header, rows = _sample_lines(rf)
-    software = software_info()
-    summary = rf.meta.get("summary")
-    completion = summary.get("completion_time_s") if isinstance(summary, Mapping) else None
-    task_info = {
+_INSTRUCTIONS = (
+    "Fly the swarm through every gate to the finish, collecting stars and keeping the swarm "
+    "together."
+)
+_FREE_PRACTICE_INSTRUCTIONS = (
+    "Practise flying the swarm freely until the experimenter ends the practice."
+)
+_FRAMES_ABOUT = "The participant's display: one row per frame it submitted."
+_LATENCY_ABOUT = (
+    "One row per input sample that changed the command: the first frame showing it and the "
+    "input-to-photon latency."
+)
+_MOTION_ABOUT = (
+    "Device signals as the run loop read them at each simulation tick (the newest sample of each "
+    "device, so at the tick rate); n/a while the device gave no usable sample."
+)
+_CHANNELS_HEADER = ("name", "component", "type", "tracked_point", "units", "description")
+
+
+def _task_info(step: Step, iface: str, task: str) -> dict[str, Any]:
+    """The task fields every sidecar of a run starts with."""
+    free = step.kind == FREE_PRACTICE
+    return {
         "TaskName": task,
         "TaskDescription": _task_description(step, iface, task),
-        "Instructions": "Fly the swarm through every gate to the finish, collecting stars and "
-        "keeping the swarm together." if step.kind != FREE_PRACTICE else
-        "Practise flying the swarm freely until the experimenter ends the practice.",
-    }  # fmt: skip
-    run_info = {
-        "SoftwareVersions": f"swarm-study {software['version']}",
+        "Instructions": _FREE_PRACTICE_INSTRUCTIONS if free else _INSTRUCTIONS,
+    }
+
+
+def _run_info(step: Step, rf: RunFolder, iface: str, synthetic: bool) -> dict[str, Any]:
+    """The run's provenance and outcome for the ``_beh.json`` sidecar (fields it lacks left out)."""
+    summary = rf.meta.get("summary")
+    completion = summary.get("completion_time_s") if isinstance(summary, Mapping) else None
+    info = {
+        "SoftwareVersions": f"swarm-study {software_info()['version']}",
         "Interface": iface,
         "RunKind": step.kind,
         "RunOutcome": rf.meta.get("outcome"),
@@ -711,103 +728,140 @@ def _export_run(
         "CompletionTime": completion,
         "Synthetic": synthetic,
     }
-    run_info = {k: v for k, v in run_info.items() if v is not None}
-    w.json(
-        f"{beh}_beh.json",
-        {
-            **task_info,
-            **run_info,
-            "SamplingFrequency": _sampling_frequency(rf),
-            **sample_columns_dictionary(header),
-        },
-    )
-    w.text(f"{beh}_beh.tsv", "\n".join(["\t".join(header), *rows]) + "\n")
+    return {k: v for k, v in info.items() if v is not None}
+
+
+def _display_name(rf: RunFolder) -> str:
+    """The display the run was shown on, as its quality block names it (``n/a`` without one)."""
+    quality = rf.meta.get("quality")
+    frames = quality.get("frames") if isinstance(quality, Mapping) else None
+    return str(frames.get("display")) if isinstance(frames, Mapping) else NA
+
+
+def _motion_sidecar(
+    ts: TrackingSystem, freq: float, duration: float, software: str, synthetic: bool
+) -> dict[str, Any]:
+    """The ``_motion.json`` fields of one tracking system (after the task fields)."""
+    counts = dict.fromkeys(MOTION_CHANNEL_TYPES, 0)
+    for ch in ts.channels:
+        counts[ch.type] = counts.get(ch.type, 0) + 1
+    name = ts.name + (" (simulated twin: a synthetic participant)" if synthetic else "")
+    return {
+        "SamplingFrequency": freq,
+        "SamplingFrequencyEffective": freq,
+        "TrackingSystemName": name,
+        "Manufacturer": ts.manufacturer,
+        "ManufacturersModelName": ts.model,
+        "SoftwareVersions": software,
+        "RecordingDuration": round(duration, 6),
+        "MotionChannelCount": len(ts.channels),
+        **{f"{k}ChannelCount": v for k, v in sorted(counts.items())},
+        "TrackedPointsCount": len({c.tracked_point for c in ts.channels} - {"n/a"}),
+        "MissingValues": NA,
+        "SubjectArtefactDescription": NA,
+        "Description": _MOTION_ABOUT,
+    }
+
+
+@dataclass
+class _RunExport:
+    """One run being exported: its BIDS names, the task fields every sidecar repeats, its sample
+    rows (tab-separated text), and the files written so far in the order the run lists them
+    (each table before its sidecar)."""
+
+    w: _Writer
+    rf: RunFolder
+    sub: str
+    stem: str  # sub-<label>_ses-<label>_task-<label>
+    tail: str  # acq-<label>_run-<index>
+    task_info: dict[str, Any]
+    header: list[str]
+    rows: list[str]
+    files: list[str] = field(default_factory=list)
+
+    def name(self, folder: str, tracksys: str | None = None) -> str:
+        """The path of the run's files in ``folder`` up to the suffix (``_beh``, ``_events``...)."""
+        entity = "" if tracksys is None else f"_tracksys-{tracksys}"
+        return f"{self.sub}/ses-{SESSION}/{folder}/{self.stem}{entity}_{self.tail}"
+
+    def pair(self, base: str, sidecar: Mapping[str, Any], table: str) -> None:
+        """``base.json`` (the task fields, then ``sidecar``) and ``base.tsv`` (``table``)."""
+        self.w.json(f"{base}.json", {**self.task_info, **sidecar})
+        self.w.text(f"{base}.tsv", table)
+        self.files += [f"{base}.tsv", f"{base}.json"]
+
+    def beh(self, run_info: Mapping[str, Any], freq: float) -> None:
+        sidecar = {**run_info, "SamplingFrequency": freq, **sample_columns_dictionary(self.header)}
+        table = "\n".join(["\t".join(self.header), *self.rows]) + "\n"
+        self.pair(f"{self.name('beh')}_beh", sidecar, table)
+
+    def events(self, folder: str, ev_rows: list[list[Any]]) -> None:
+        table = _tsv_text(tuple(EVENTS_DICTIONARY), ev_rows)
+        self.pair(f"{self.name(folder)}_events", EVENTS_DICTIONARY, table)
+
+    def frame_log(self, log: FrameLogTables) -> None:
+        """The display's frames and the input-to-photon latencies beside the samples."""
+        frame_rows, latency_rows = _frame_rows(log)
+        base = self.name("beh")
+        about = {"Display": _display_name(self.rf), "Description": _FRAMES_ABOUT}
+        frames = _tsv_text(tuple(FRAMES_DICTIONARY), frame_rows)
+        self.pair(f"{base}_frames", {**about, **FRAMES_DICTIONARY}, frames)
+        latency = _tsv_text(tuple(LATENCY_DICTIONARY), latency_rows)
+        about = {"Description": _LATENCY_ABOUT}
+        self.pair(f"{base}_inputlatency", {**about, **LATENCY_DICTIONARY}, latency)
+
+    def motion(
+        self, ts: TrackingSystem, cells: list[list[str]], sidecar: Mapping[str, Any]
+    ) -> None:
+        """One tracking system's ``_motion.tsv`` (its columns of the sample rows), ``_motion.json``
+        and ``_channels.tsv``."""
+        index = {c: i for i, c in enumerate(self.header)}
+        cols = [index[ch.column] for ch in ts.channels]
+        base = self.name("motion", ts.label)
+        lines = ["\t".join([r[i] for i in cols]) for r in cells]
+        self.w.text(f"{base}_motion.tsv", "\n".join(lines) + "\n")
+        self.w.json(f"{base}_motion.json", {**self.task_info, **sidecar})
+        channels = [[getattr(c, f) for f in _CHANNELS_HEADER] for c in ts.channels]
+        self.w.tsv(f"{base}_channels.tsv", _CHANNELS_HEADER, channels)
+        self.files += [f"{base}_motion.tsv", f"{base}_motion.json", f"{base}_channels.tsv"]
+
+
+def _tracking_systems(header: Sequence[str]) -> list[TrackingSystem]:
+    """The tracking systems whose every channel is a column of the run's samples."""
+    have = set(header)
+    return [ts for ts in TRACKING_SYSTEMS if all(ch.column in have for ch in ts.channels)]
+
+
+def _export_run(
+    w: _Writer, sub: str, step: Step, rf: RunFolder, run: int, synthetic: bool
+) -> ExportedRun:
+    """Write one run's files: the samples and events under ``beh/``, the frame log beside them
+    when the run was shown on a display, and a ``motion/`` recording per tracking system (with
+    the same events beside it, so the motion folder reads on its own)."""
+    iface = str(rf.meta.get("interface") or step.interface)
+    task = _course_label(rf, step)
+    acq = _label(iface)
+    header, rows = _sample_lines(rf)
+    stem, tail = f"{sub}_ses-{SESSION}_task-{task}", f"acq-{acq}_run-{run}"
+    ex = _RunExport(w, rf, sub, stem, tail, _task_info(step, iface, task), header, rows)
+    run_info = _run_info(step, rf, iface, synthetic)
+    freq = _sampling_frequency(rf)
+    ex.beh(run_info, freq)
     ev_rows = _event_rows(rf)
-    w.json(f"{beh}_events.json", {**task_info, **EVENTS_DICTIONARY})
-    w.tsv(f"{beh}_events.tsv", tuple(EVENTS_DICTIONARY), ev_rows)
-    files = [f"{beh}_beh.tsv", f"{beh}_beh.json", f"{beh}_events.tsv", f"{beh}_events.json"]
+    ex.events("beh", ev_rows)
     frame_log = rf.frame_log()
     if frame_log is not None:
-        frame_rows, latency_rows = _frame_rows(frame_log)
-        display = rf.meta.get("quality")
-        display = display.get("frames") if isinstance(display, Mapping) else None
-        about = {
-            "Display": str(display.get("display")) if isinstance(display, Mapping) else NA,
-            "Description": "The participant's display: one row per frame it submitted.",
-        }
-        w.json(f"{beh}_frames.json", {**task_info, **about, **FRAMES_DICTIONARY})
-        w.tsv(f"{beh}_frames.tsv", tuple(FRAMES_DICTIONARY), frame_rows)
-        w.json(
-            f"{beh}_inputlatency.json",
-            {
-                **task_info,
-                "Description": "One row per input sample that changed the command: the "
-                "first frame showing it and the input-to-photon latency.",
-                **LATENCY_DICTIONARY,
-            },
-        )
-        w.tsv(f"{beh}_inputlatency.tsv", tuple(LATENCY_DICTIONARY), latency_rows)
-        files += [
-            f"{beh}_frames.tsv",
-            f"{beh}_frames.json",
-            f"{beh}_inputlatency.tsv",
-            f"{beh}_inputlatency.json",
-        ]
-    index = {c: i for i, c in enumerate(header)}
-    split: list[list[str]] | None = None
-    freq = _sampling_frequency(rf)
-    duration = float(rf.t[-1] - rf.t[0]) if len(rf.t) else 0.0
-    for ts in TRACKING_SYSTEMS:
-        if not all(ch.column in index for ch in ts.channels):
-            continue
-        mot = f"{sub}/{ses}/motion/{stem}_tracksys-{ts.label}_{tail}"
-        cols = [index[ch.column] for ch in ts.channels]
-        if split is None:
-            split = [r.split("\t") for r in rows]
-        lines = ["\t".join([r[i] for i in cols]) for r in split]
-        w.text(f"{mot}_motion.tsv", "\n".join(lines) + "\n")
-        counts = dict.fromkeys(MOTION_CHANNEL_TYPES, 0)
-        for ch in ts.channels:
-            counts[ch.type] = counts.get(ch.type, 0) + 1
-        name = ts.name + (" (simulated twin: a synthetic participant)" if synthetic else "")
-        w.json(
-            f"{mot}_motion.json",
-            {
-                **task_info,
-                "SamplingFrequency": freq,
-                "SamplingFrequencyEffective": freq,
-                "TrackingSystemName": name,
-                "Manufacturer": ts.manufacturer,
-                "ManufacturersModelName": ts.model,
-                "SoftwareVersions": run_info["SoftwareVersions"],
-                "RecordingDuration": round(duration, 6),
-                "MotionChannelCount": len(ts.channels),
-                **{f"{k}ChannelCount": v for k, v in sorted(counts.items())},
-                "TrackedPointsCount": len({c.tracked_point for c in ts.channels} - {"n/a"}),
-                "MissingValues": NA,
-                "SubjectArtefactDescription": NA,
-                "Description": "Device signals as the run loop read them at each simulation "
-                "tick (the newest sample of each device, so at the tick rate); n/a while the "
-                "device gave no usable sample.",
-            },
-        )
-        w.tsv(
-            f"{mot}_channels.tsv",
-            ("name", "component", "type", "tracked_point", "units", "description"),
-            (
-                (c.name, c.component, c.type, c.tracked_point, c.units, c.description)
-                for c in ts.channels
-            ),
-        )
-        files += [f"{mot}_motion.tsv", f"{mot}_motion.json", f"{mot}_channels.tsv"]
-        motion_events = f"{sub}/{ses}/motion/{stem}_{tail}_events"
-        if f"{motion_events}.tsv" not in files:
-            # The same events beside the motion files: BIDS pairs each recording with its
-            # events, and this keeps the motion folder readable on its own.
-            w.json(f"{motion_events}.json", {**task_info, **EVENTS_DICTIONARY})
-            w.tsv(f"{motion_events}.tsv", tuple(EVENTS_DICTIONARY), ev_rows)
-            files += [f"{motion_events}.tsv", f"{motion_events}.json"]
-    return ExportedRun(sub, task, acq, run, step.kind, len(rows), tuple(files))
+        ex.frame_log(frame_log)
+    systems = _tracking_systems(header)
+    if systems:
+        cells = [r.split("\t") for r in rows]
+        duration = float(rf.t[-1] - rf.t[0]) if len(rf.t) else 0.0
+        software = run_info["SoftwareVersions"]
+        for n, ts in enumerate(systems):
+            ex.motion(ts, cells, _motion_sidecar(ts, freq, duration, software, synthetic))
+            if n == 0:
+                ex.events("motion", ev_rows)
+    return ExportedRun(sub, task, acq, run, step.kind, len(rows), tuple(ex.files))
 
 
 def _event_rows(rf: RunFolder) -> list[list[Any]]:
