@@ -147,8 +147,7 @@ def write_table(timing: FrameTiming, out: Path) -> Path:
     return path
 
 
-def _display_words(display: str) -> str:
-    return {"headset": "on the headset", "mirror": "on the desktop mirror"}.get(display, "")
+_DISPLAY_WORDS = {"headset": "on the headset", "mirror": "on the desktop mirror"}
 
 
 @dataclass(frozen=True)
@@ -220,31 +219,51 @@ def _ms(v: float) -> str:
 _WITH = {"body": "body motion", "transmitter": "the transmitter"}
 
 
-def methods_sentence(rows: list[InterfaceFrames]) -> str:
-    """The paper's sentence on the display's timing (empty without a frame log)."""
-    if not rows:
-        return ""
+def _where(rows: list[InterfaceFrames]) -> str:
+    """Where the frames were shown: the displays the sentence can name, in order."""
     displays = sorted({d for r in rows for d in r.displays})
-    where = " and ".join(w for d in displays if (w := _display_words(d))) or "on the display"
+    named = [_DISPLAY_WORDS[d] for d in displays if d in _DISPLAY_WORDS]
+    return " and ".join(named) or "on the display"
+
+
+def _rates(rows: list[InterfaceFrames]) -> str:
+    """The displays' refresh rates, whole hertz, lowest first."""
     hz = sorted({round(r.display_hz) for r in rows if math.isfinite(r.display_hz)})
-    rates = ", ".join(f"{h} Hz" for h in hz) or "an unknown rate"
-    frames = sum(r.runs for r in rows)
+    return ", ".join(f"{h} Hz" for h in hz) or "an unknown rate"
+
+
+def _rendered(rows: list[InterfaceFrames]) -> str:
+    runs = sum(r.runs for r in rows)
+    achieved = np.nanmean([r.frame_rate_hz for r in rows])
+    return (
+        f"Frames were rendered {_where(rows)} at {_rates(rows)} (mean achieved rate "
+        f"{achieved:.1f} Hz over {runs} recorded run{'s' if runs != 1 else ''})"
+    )
+
+
+def _missed(rows: list[InterfaceFrames]) -> str:
     periods = sum(r.periods for r in rows)
     share = sum(r.missed for r in rows) / periods if periods else 0.0
-    achieved = np.nanmean([r.frame_rate_hz for r in rows])
-    parts = [
-        f"Frames were rendered {where} at {rates} (mean achieved rate "
-        f"{achieved:.1f} Hz over {frames} recorded run{'s' if frames != 1 else ''})",
-        f"{100 * share:.2g} % of display periods were missed (no new frame)",
-    ]
-    lat = [
+    return f"{100 * share:.2g} % of display periods were missed (no new frame)"
+
+
+def _latency(r: InterfaceFrames) -> str:
+    return (
         f"{_ms(r.latency_p50_ms)} ms with {_WITH.get(r.interface, r.interface)}"
         f" (p99 {_ms(r.latency_p99_ms)} ms, n = {r.latency_n})"
-        for r in rows
-        if r.latency_n
-    ]
-    if lat:
-        parts.append("median input-to-photon latency was " + " and ".join(lat))
+    )
+
+
+def methods_sentence(rows: list[InterfaceFrames]) -> str:
+    """The paper's sentence on the display's timing (empty without a frame log): where and at
+    what rate the frames were rendered, the share of display periods missed, and the median
+    input-to-photon latency of each interface that has one."""
+    if not rows:
+        return ""
+    parts = [_rendered(rows), _missed(rows)]
+    latencies = [_latency(r) for r in rows if r.latency_n]
+    if latencies:
+        parts.append("median input-to-photon latency was " + " and ".join(latencies))
     return "; ".join(parts) + "."
 
 
