@@ -311,43 +311,65 @@ class RunPage(QWidget):
         why_invalid: str = "",
         flags: list[str] | None = None,
     ) -> None:
+        """Show the run in ``state``: the buttons it offers, the outcome line (``result``, ok
+        when ``completed``) and the run's quality ``flags`` (None: leave them as they are)."""
+        self._arm_on(state)
+        self.state = state
+        self.completed = completed
+        self.why_invalid = why_invalid
+        self._show_buttons()
+        if state == STARTING:
+            self.result.setText(result or "Starting the run…")
+            self.result.setStyleSheet(f"font-weight: bold; color: {style.MUTED_COLOR};")
+            self.flags.setText("")
+        else:
+            self._show_outcome(result, flags)
+
+    def _arm_on(self, state: str) -> None:
+        """A run that starts arms End and Abort after :attr:`arm_delay_s`; any other state
+        disarms them."""
         if state == RUNNING and self.state != RUNNING:
             self._armed_at = self.clock() + self.arm_delay_s
             self.arm_timer.start(round(self.arm_delay_s * 1000))
         elif state != RUNNING:
             self._armed_at = float("inf")
             self.arm_timer.stop()
-        self.state = state
-        self.completed = completed
-        self.why_invalid = why_invalid
+
+    def _show_buttons(self) -> None:
+        """Which buttons (and lines) the page's state offers, and which take clicks."""
+        state, completed = self.state, self.completed
         free = self.info is not None and self.info.kind == "free_practice"
-        self.start_button.setVisible(state == READY)
+        running = state in (RUNNING, STOPPING)
+        redo = state == ENDED and not completed
+        visible = (
+            (self.start_button, state == READY),
+            (self.end_button, running and free),
+            (self.abort_button, running),
+            (self.continue_button, state == ENDED and completed),
+            (self.repeat_button, redo),
+            (self.keep_button, redo and bool(self.why_invalid)),
+            (self.blocked, state in (READY, ENDED) and bool(self.start_blocked)),
+            (self.inputs, state != RUNNING),
+        )
+        for widget, shown in visible:
+            widget.setVisible(shown)
         self.start_button.setEnabled(state == READY and not self.start_blocked)
-        self.end_button.setVisible(state in (RUNNING, STOPPING) and free)
-        self.abort_button.setVisible(state in (RUNNING, STOPPING))
         self.end_button.setEnabled(self.ending_armed)
         self.abort_button.setEnabled(self.ending_armed)
-        self.continue_button.setVisible(state == ENDED and completed)
-        self.repeat_button.setVisible(state == ENDED and not completed)
         self.repeat_button.setEnabled(not self.start_blocked)
-        self.keep_button.setVisible(state == ENDED and not completed and bool(why_invalid))
-        self.blocked.setVisible(state in (READY, ENDED) and bool(self.start_blocked))
-        self.inputs.setVisible(state != RUNNING)
-        if state == STOPPING:
+
+    def _show_outcome(self, result: str, flags: list[str] | None) -> None:
+        """The outcome line and the quality flags outside ``starting``: cleared when a run is
+        ready or running, "Stopping the run…" while it stops, then ``result`` when given."""
+        if self.state == STOPPING:
             self.result.setText("Stopping the run…")
-        elif state == STARTING:
-            self.result.setText(result or "Starting the run…")
-            self.result.setStyleSheet(f"font-weight: bold; color: {style.MUTED_COLOR};")
-            self.flags.setText("")
-            return
-        elif state in (READY, RUNNING):
+        elif self.state in (READY, RUNNING):
             self.result.setText("")
             self.flags.setText("")
         if result:
+            color = style.OK_COLOR if self.completed else style.WARN_COLOR
             self.result.setText(result)
-            self.result.setStyleSheet(
-                f"font-weight: bold; color: {style.OK_COLOR if completed else style.WARN_COLOR};"
-            )
+            self.result.setStyleSheet(f"font-weight: bold; color: {color};")
         if flags is not None:
             self.flags.setText("Timing/input quality: " + "; ".join(flags) + "." if flags else "")
 
