@@ -15,7 +15,8 @@ from __future__ import annotations
 
 import logging
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from typing import Any
 
 import numpy as np
@@ -39,6 +40,8 @@ from widgets.questionnaires import ConsentPage, DemographicsPage, FinalPage, SUS
 from widgets.runpage import ENDED, RunPage
 
 log = logging.getLogger(__name__)
+
+_KEEP_REASON = "scripted: kept after repeats"  # why the last invalid attempt is kept
 
 
 class ScriptTimeout(RuntimeError):
@@ -72,6 +75,18 @@ def _elapsed(ctrl: Any) -> float:
     job = ctrl.job
     snap = job.snapshot() if job is not None else None
     return -1.0 if snap is None else float(snap.t)
+
+
+@contextmanager
+def _answering(dialog: str, answer: Callable[..., str]) -> Iterator[None]:
+    """The run page's ``dialog`` (``ask_abort_reason``, ``ask_keep_reason``) answers ``answer``
+    meanwhile, as the experimenter would type it."""
+    saved = getattr(runpage, dialog)
+    setattr(runpage, dialog, answer)
+    try:
+        yield
+    finally:
+        setattr(runpage, dialog, saved)
 
 
 class ScriptedSession:
@@ -209,18 +224,32 @@ class ScriptedSession:
             if abort_reason is not None or page.continue_button.isVisible():
                 break
             if attempt == self.max_invalid and page.keep_button.isVisible():
-                saved = runpage.ask_keep_reason
-                runpage.ask_keep_reason = lambda parent, why_invalid: "scripted: kept after repeats"
-                try:
+                with _answering("ask_keep_reason", lambda parent, why_invalid: _KEEP_REASON):
                     page.keep_button.click()
-                finally:
-                    runpage.ask_keep_reason = saved
         if page.continue_button.isVisible():
             page.continue_button.click()
 
     def _fly(self, page: RunPage, *, free: bool, abort_reason: str | None = None) -> None:
+        """One attempt at the run on ``page``: start it, end free practice with its button (or
+        abort the run with ``abort_reason``) once it flies, and wait for it to end."""
         assert isinstance(page, RunPage), type(page)
         ctrl = self.window.session.runs
+        self._start(page, ctrl)
+        if free or abort_reason is not None:
+            wait_until(
+                lambda: page.state == ENDED or _elapsed(ctrl) > 0.2, 10, "the run's first ticks"
+            )
+            if abort_reason is None:
+                self._end_free_practice(page)
+            else:
+                self._abort(page, abort_reason)
+        if self.on_event is not None and page.state != ENDED:
+            self._mid_run(page, ctrl)
+        wait_until(lambda: page.state == ENDED, self.run_timeout_s, "the run to end")
+        self._event("run-end", page)
+
+    def _start(self, page: RunPage, ctrl: Any) -> None:
+        """Start (or repeat) the run once the input is neutral, and wait until it runs."""
         wait_until(lambda: not page.start_blocked, 10, "the input to be neutral")
         page.arm_delay_s = self.arm_delay_s
         if page.start_button.isVisible():
@@ -229,44 +258,36 @@ class ScriptedSession:
             page.repeat_button.click()
         # The first Start may wait for the simulation to be prepared (study.running.warmup).
         wait_until(lambda: ctrl.running or page.state == ENDED, 120, "the run to start")
-        if free or abort_reason is not None:
+
+    def _end_free_practice(self, page: RunPage) -> None:
+        """Practise for :attr:`free_practice_s`, then press End free practice."""
+        pump(self.free_practice_s)
+        if page.state != ENDED:
+            # End takes clicks once the run has gone on for a second (runpage).
+            wait_until(lambda: page.end_button.isEnabled() or page.state == ENDED, 10, "End")
+        if page.state != ENDED:
+            page.end_button.click()
+
+    def _abort(self, page: RunPage, reason: str) -> None:
+        """Abort the running run with ``reason`` (nothing when it has ended already)."""
+        if page.state == ENDED:
+            return
+        wait_until(lambda: page.abort_button.isEnabled() or page.state == ENDED, 10, "Abort")
+        with _answering("ask_abort_reason", lambda parent: reason):
+            page.abort_button.click()
+
+    def _mid_run(self, page: RunPage, ctrl: Any) -> None:
+        """Report "run-mid" once the run has flown :attr:`mid_run_s` (or timed out waiting)."""
+        try:
             wait_until(
-                lambda: page.state == ENDED or _elapsed(ctrl) > 0.2,
-                10,
-                "the run's first ticks",
+                lambda: page.state == ENDED or _elapsed(ctrl) >= self.mid_run_s,
+                self.run_timeout_s,
+                "the middle of the run",
             )
-            if free and abort_reason is None:
-                pump(self.free_practice_s)
-                if page.state != ENDED:
-                    # End takes clicks once the run has gone on for a second (runpage).
-                    wait_until(
-                        lambda: page.end_button.isEnabled() or page.state == ENDED, 10, "End"
-                    )
-                if page.state != ENDED:
-                    page.end_button.click()
-            elif abort_reason is not None and page.state != ENDED:
-                wait_until(
-                    lambda: page.abort_button.isEnabled() or page.state == ENDED, 10, "Abort"
-                )
-                saved = runpage.ask_abort_reason
-                runpage.ask_abort_reason = lambda parent: abort_reason
-                try:
-                    page.abort_button.click()
-                finally:
-                    runpage.ask_abort_reason = saved
-        if self.on_event is not None and page.state != ENDED:
-            try:
-                wait_until(
-                    lambda: page.state == ENDED or _elapsed(ctrl) >= self.mid_run_s,
-                    self.run_timeout_s,
-                    "the middle of the run",
-                )
-            finally:
-                if page.state != ENDED:
-                    pump(0.1)  # let the monitor draw the newest snapshot
-                    self._event("run-mid", page)
-        wait_until(lambda: page.state == ENDED, self.run_timeout_s, "the run to end")
-        self._event("run-end", page)
+        finally:
+            if page.state != ENDED:
+                pump(0.1)  # let the monitor draw the newest snapshot
+                self._event("run-mid", page)
 
     def tlx(self, page: QWidget) -> None:
         assert isinstance(page, TLXPage), type(page)
