@@ -184,84 +184,110 @@ def parse(descriptor: bytes | Sequence[int]) -> dict[int | None, InputReport]:
 
     DeviceError for a descriptor that cannot describe a report: an item cut off, report id 0
     (reserved), Pop without Push, ids on some reports but not others, or a report over 1 KiB."""
-    g = _Globals()
-    stack: list[_Globals] = []
-    usages: list[int] = []
-    usage_min: int | None = None
-    reports: dict[int | None, InputReport] = {}
-    other_bits: dict[tuple[int, int | None], int] = {}
-    saw_ids = saw_no_id = False
+    parser = _Parser()
     for it in items(descriptor):
+        parser.item(it)
+    return parser.finish()
+
+
+@dataclass
+class _Parser:
+    """The parser's state while it walks a descriptor's items: the global state and its Push
+    stack, the local state (usages, cleared after every main item), and what the main items
+    declared so far."""
+
+    g: _Globals = field(default_factory=_Globals)
+    stack: list[_Globals] = field(default_factory=list)
+    usages: list[int] = field(default_factory=list)
+    usage_min: int | None = None
+    reports: dict[int | None, InputReport] = field(default_factory=dict)
+    other_bits: dict[tuple[int, int | None], int] = field(default_factory=dict)
+    saw_ids: bool = False
+    saw_no_id: bool = False
+
+    def item(self, it: Item) -> None:
         if it.kind == GLOBAL:
-            if it.tag == USAGE_PAGE:
-                g.usage_page = it.unsigned
-            elif it.tag == LOGICAL_MIN:
-                g.logical_min = it.signed
-            elif it.tag == LOGICAL_MAX:
-                g.logical_max, g.logical_max_raw = it.signed, it.data
-            elif it.tag == REPORT_SIZE:
-                g.report_size = it.unsigned
-            elif it.tag == REPORT_COUNT:
-                g.report_count = it.unsigned
-            elif it.tag == REPORT_ID:
-                if it.unsigned == 0:
-                    raise DeviceError("HID descriptor: report id 0 is reserved")
-                g.report_id = it.unsigned
-            elif it.tag == PUSH:
-                stack.append(g.copy())
-            elif it.tag == POP:
-                if not stack:
-                    raise DeviceError("HID descriptor: Pop without Push")
-                g = stack.pop()
+            self._global(it)
         elif it.kind == LOCAL:
-            if it.tag == USAGE:
-                usages.append(_full_usage(it, g.usage_page))
-            elif it.tag == USAGE_MIN:
-                usage_min = _full_usage(it, g.usage_page)
-            elif it.tag == USAGE_MAX and usage_min is not None:
-                usage_max = _full_usage(it, g.usage_page)
-                if usage_max - usage_min > 0xFFFF:
-                    raise DeviceError("HID descriptor: a usage range over 65536 usages")
-                usages.extend(range(usage_min, usage_max + 1))
-                usage_min = None
+            self._local(it)
         elif it.kind == MAIN:
-            if it.tag in (INPUT, OUTPUT, FEATURE):
-                if g.report_count > MAX_REPORT_BITS or g.report_size > MAX_REPORT_BITS:
-                    raise DeviceError(
-                        f"HID descriptor: {g.report_count} fields of {g.report_size} bits"
-                    )
-                if g.report_id is None:
-                    saw_no_id = True
-                else:
-                    saw_ids = True
-                if it.tag == INPUT:
-                    rep = reports.setdefault(g.report_id, InputReport(g.report_id))
-                    lmax = g.logical_max
-                    if lmax < g.logical_min:  # the quirk: an unsigned maximum
-                        lmax = int.from_bytes(g.logical_max_raw, "little")
-                    for k in range(g.report_count if g.report_size else 0):
-                        u = usages[min(k, len(usages) - 1)] if usages else 0
-                        rep.fields.append(
-                            Field(
-                                rep.bits,
-                                g.report_size,
-                                u >> 16,
-                                u & 0xFFFF,
-                                g.logical_min,
-                                lmax,
-                                it.unsigned,
-                            )
-                        )
-                        rep.bits += g.report_size
-                    if rep.bits > MAX_REPORT_BITS:
-                        raise DeviceError("HID descriptor: an input report over 1 KiB")
-                else:
-                    key = (it.tag, g.report_id)
-                    other_bits[key] = other_bits.get(key, 0) + g.report_size * g.report_count
-            usages, usage_min = [], None  # local state ends with every main item
-    if saw_ids and saw_no_id:
-        raise DeviceError("HID descriptor: report ids on some reports but not on others")
-    return reports
+            self._main(it)
+
+    def finish(self) -> dict[int | None, InputReport]:
+        if self.saw_ids and self.saw_no_id:
+            raise DeviceError("HID descriptor: report ids on some reports but not on others")
+        return self.reports
+
+    def _global(self, it: Item) -> None:
+        g, tag = self.g, it.tag
+        if tag == USAGE_PAGE:
+            g.usage_page = it.unsigned
+        elif tag == LOGICAL_MIN:
+            g.logical_min = it.signed
+        elif tag == LOGICAL_MAX:
+            g.logical_max, g.logical_max_raw = it.signed, it.data
+        elif tag == REPORT_SIZE:
+            g.report_size = it.unsigned
+        elif tag == REPORT_COUNT:
+            g.report_count = it.unsigned
+        elif tag == REPORT_ID:
+            if it.unsigned == 0:
+                raise DeviceError("HID descriptor: report id 0 is reserved")
+            g.report_id = it.unsigned
+        elif tag == PUSH:
+            self.stack.append(g.copy())
+        elif tag == POP:
+            if not self.stack:
+                raise DeviceError("HID descriptor: Pop without Push")
+            self.g = self.stack.pop()
+
+    def _local(self, it: Item) -> None:
+        page = self.g.usage_page
+        if it.tag == USAGE:
+            self.usages.append(_full_usage(it, page))
+        elif it.tag == USAGE_MIN:
+            self.usage_min = _full_usage(it, page)
+        elif it.tag == USAGE_MAX and self.usage_min is not None:
+            usage_max = _full_usage(it, page)
+            if usage_max - self.usage_min > 0xFFFF:
+                raise DeviceError("HID descriptor: a usage range over 65536 usages")
+            self.usages.extend(range(self.usage_min, usage_max + 1))
+            self.usage_min = None
+
+    def _main(self, it: Item) -> None:
+        if it.tag in (INPUT, OUTPUT, FEATURE):
+            g = self.g
+            if g.report_count > MAX_REPORT_BITS or g.report_size > MAX_REPORT_BITS:
+                raise DeviceError(
+                    f"HID descriptor: {g.report_count} fields of {g.report_size} bits"
+                )
+            if g.report_id is None:
+                self.saw_no_id = True
+            else:
+                self.saw_ids = True
+            if it.tag == INPUT:
+                self._input(it.unsigned)
+            else:  # output and feature items only advance their own offsets
+                key = (it.tag, g.report_id)
+                self.other_bits[key] = self.other_bits.get(key, 0) + g.report_size * g.report_count
+        self.usages, self.usage_min = [], None  # local state ends with every main item
+
+    def _input(self, flags: int) -> None:
+        """An Input item: ``report count`` fields of ``report size`` bits, each with the usage
+        at its index (the last usage repeats; 0 when there is none)."""
+        g, usages = self.g, self.usages
+        rep = self.reports.setdefault(g.report_id, InputReport(g.report_id))
+        lmax = g.logical_max
+        if lmax < g.logical_min:  # the quirk: an unsigned maximum
+            lmax = int.from_bytes(g.logical_max_raw, "little")
+        for k in range(g.report_count if g.report_size else 0):
+            u = usages[min(k, len(usages) - 1)] if usages else 0
+            rep.fields.append(
+                Field(rep.bits, g.report_size, u >> 16, u & 0xFFFF, g.logical_min, lmax, flags)
+            )
+            rep.bits += g.report_size
+        if rep.bits > MAX_REPORT_BITS:
+            raise DeviceError("HID descriptor: an input report over 1 KiB")
 
 
 def _full_usage(it: Item, page: int) -> int:
