@@ -311,6 +311,10 @@ def _is_axis(f: Field) -> bool:
     return f.usage_page == PAGE_SIMULATION
 
 
+def _is_button(f: Field) -> bool:
+    return f.usage_page == PAGE_BUTTON and f.variable and not f.constant and f.size == 1
+
+
 @dataclass(frozen=True)
 class Axis:
     """An input field in one of the 8 axis slots, with its range and the usage it carries."""
@@ -344,31 +348,8 @@ class JoystickLayout:
         self.uses_ids = uses_ids
         self.length = report.length
         self.source = source
-        self.buttons = tuple(
-            f
-            for f in report.fields
-            if f.usage_page == PAGE_BUTTON and f.variable and not f.constant and f.size == 1
-        )
-        candidates = [f for f in report.fields if _is_axis(f)]
-        slots: list[Axis | None] = [None] * len(AXIS_NAMES)
-        rest: list[Field] = []
-        for f in candidates:
-            name = usage_name(f.usage_page, f.usage)
-            want = [AXIS_NAMES.index(name)] if name in AXIS_NAMES[:6] else []
-            if name in ("Slider", "Dial"):
-                want = [6, 7] if name == "Slider" else [7, 6]
-            slot = next((s for s in want if slots[s] is None), None)
-            if slot is None:
-                rest.append(f)
-            else:
-                slots[slot] = _axis(slot, name, f)
-        for f in rest:
-            slot = next((s for s, a in enumerate(slots) if a is None), None)
-            name = usage_name(f.usage_page, f.usage)
-            if slot is None:
-                log.info("HID joystick: more than 8 axes, %s at bit %d ignored", name, f.offset)
-                continue
-            slots[slot] = _axis(slot, name, f)
+        self.buttons = tuple(f for f in report.fields if _is_button(f))
+        slots = _assign_slots([f for f in report.fields if _is_axis(f)])
         if not any(slots):
             raise DeviceError("HID descriptor: no joystick axes in the input report")
         self.axes: tuple[Axis | None, ...] = tuple(slots)
@@ -540,3 +521,34 @@ def _axis(slot: int, name: str, f: Field) -> Axis:
     centre = (f.logical_min + f.logical_max + 1) // 2
     half = max(f.logical_max - centre, centre - f.logical_min, 1)
     return Axis(slot, name, f, centre, half)
+
+
+# The slots an axis usage goes to first, in order of preference: X..Rz their own, the first
+# Slider to slot 6 and a second one (or a Dial) to slot 7.
+_PREFERRED_SLOTS: dict[str, tuple[int, ...]] = {
+    **{name: (i,) for i, name in enumerate(AXIS_NAMES[:6])},
+    "Slider": (6, 7),
+    "Dial": (7, 6),
+}
+
+
+def _assign_slots(candidates: list[Field]) -> list[Axis | None]:
+    """The 8 axis slots filled from the axis fields in report order: each takes its preferred
+    free slot; those left over (other usages, repeats) then take the first free ones."""
+    slots: list[Axis | None] = [None] * len(AXIS_NAMES)
+    rest: list[Field] = []
+    for f in candidates:
+        name = usage_name(f.usage_page, f.usage)
+        slot = next((s for s in _PREFERRED_SLOTS.get(name, ()) if slots[s] is None), None)
+        if slot is None:
+            rest.append(f)
+        else:
+            slots[slot] = _axis(slot, name, f)
+    for f in rest:
+        slot = next((s for s, a in enumerate(slots) if a is None), None)
+        name = usage_name(f.usage_page, f.usage)
+        if slot is None:
+            log.info("HID joystick: more than 8 axes, %s at bit %d ignored", name, f.offset)
+            continue
+        slots[slot] = _axis(slot, name, f)
+    return slots
