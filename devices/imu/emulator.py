@@ -161,43 +161,54 @@ class LpmsDevice:
         return lpbus.encode_frame(command, data, self.sensor_id)
 
     def handle(self, frame: lpbus.Frame, t: float) -> bytes:
-        """The reply bytes to one received frame (empty when silent or not addressed to us)."""
+        """The reply bytes to one received frame (empty when silent or not addressed to us).
+
+        Mode changes are always answered; settings and queries only in command mode, a setting
+        with a uint32 payload and a query with none; anything else gets a NACK."""
         if self.silent or not self.addressed(frame):
             return b""
         cmd = frame.command
         self.commands.append(cmd)
-        ack, nack = self._frame(Command.ACK), self._frame(Command.NACK)
         if cmd in self.nack:
-            return nack
-        if cmd == Command.GOTO_COMMAND_MODE:
-            self.streaming = False
-            return ack
-        if cmd == Command.GOTO_STREAM_MODE:
-            self.streaming = True
-            return ack
+            return self._frame(Command.NACK)
+        streaming = _MODE_COMMANDS.get(cmd)
+        if streaming is not None:
+            self.streaming = streaming
+            return self._frame(Command.ACK)
         if self.streaming:
-            return nack  # settings need command mode
-        value = frame.as_uint32() if len(frame.data) == 4 else None
-        if cmd == Command.SET_TRANSMIT_DATA and value is not None:
-            self.mask = value & (lpbus.OUTPUT_BITS | lpbus.BIT_INT16)
-            return ack
-        if cmd == Command.SET_STREAM_FREQ and value is not None:
-            if value not in lpbus.STREAM_RATES_HZ:
-                return nack
-            self.stream_hz = value
-            return ack
-        if cmd == Command.SET_LPBUS_DATA_MODE and value in (0, 1):
-            self.int16 = value == lpbus.DataMode.INT16
-            return ack
-        if cmd == Command.GET_CONFIG and not frame.data:
-            return self._frame(Command.GET_CONFIG, lpbus.uint32(self.config_word))
-        if cmd == Command.GET_FIRMWARE_VERSION and not frame.data:
-            return self._frame(Command.GET_FIRMWARE_VERSION, self.firmware.payload())
-        if cmd == Command.GET_IMU_ID and not frame.data:
-            return self._frame(Command.GET_IMU_ID, lpbus.uint32(self.sensor_id))
-        if cmd == Command.GET_SENSOR_DATA and not frame.data:
-            return self.sample_frame(t)
-        return nack
+            return self._frame(Command.NACK)  # settings need command mode
+        if len(frame.data) == 4:
+            setter = _SETTERS.get(cmd)
+            accepted = setter is not None and setter(self, frame.as_uint32())
+            return self._frame(Command.ACK if accepted else Command.NACK)
+        if not frame.data and cmd in _QUERIES:
+            return _QUERIES[cmd](self, t)
+        return self._frame(Command.NACK)
+
+    def _set_mask(self, value: int) -> bool:
+        self.mask = value & (lpbus.OUTPUT_BITS | lpbus.BIT_INT16)
+        return True
+
+    def _set_stream_hz(self, value: int) -> bool:
+        if value not in lpbus.STREAM_RATES_HZ:
+            return False
+        self.stream_hz = value
+        return True
+
+    def _set_data_mode(self, value: int) -> bool:
+        if value not in (0, 1):
+            return False
+        self.int16 = value == lpbus.DataMode.INT16
+        return True
+
+    def _config_reply(self, t: float) -> bytes:
+        return self._frame(Command.GET_CONFIG, lpbus.uint32(self.config_word))
+
+    def _firmware_reply(self, t: float) -> bytes:
+        return self._frame(Command.GET_FIRMWARE_VERSION, self.firmware.payload())
+
+    def _id_reply(self, t: float) -> bytes:
+        return self._frame(Command.GET_IMU_ID, lpbus.uint32(self.sensor_id))
 
     def sample_values(self, t: float) -> dict[str, tuple[float, ...]]:
         theta, phi = self.motion(t)
@@ -224,6 +235,22 @@ class LpmsDevice:
         ticks = round(t * lpbus.TICKS_PER_SECOND)  # the pose at the time the sensor reports
         values = self.sample_values(ticks / lpbus.TICKS_PER_SECOND)
         return self._frame(Command.GET_SENSOR_DATA, layout.encode(ticks, values))
+
+
+# What LpmsDevice.handle does with each command: the mode changes (the mode they go to), the
+# settings (a uint32 payload; False refuses it) and the queries (no payload; the reply frame).
+_MODE_COMMANDS: dict[int, bool] = {Command.GOTO_COMMAND_MODE: False, Command.GOTO_STREAM_MODE: True}
+_SETTERS: dict[int, Callable[[LpmsDevice, int], bool]] = {
+    Command.SET_TRANSMIT_DATA: LpmsDevice._set_mask,
+    Command.SET_STREAM_FREQ: LpmsDevice._set_stream_hz,
+    Command.SET_LPBUS_DATA_MODE: LpmsDevice._set_data_mode,
+}
+_QUERIES: dict[int, Callable[[LpmsDevice, float], bytes]] = {
+    Command.GET_CONFIG: LpmsDevice._config_reply,
+    Command.GET_FIRMWARE_VERSION: LpmsDevice._firmware_reply,
+    Command.GET_IMU_ID: LpmsDevice._id_reply,
+    Command.GET_SENSOR_DATA: LpmsDevice.sample_frame,
+}
 
 
 class PtyEmulator(ReaderThread):
