@@ -105,46 +105,67 @@ class CheckReport:
 
 
 # ---- value sanity, one rule per sample kind ----------------------------------------------
+def _imu_problem(sample: ImuSample) -> str | None:
+    q = sample.quat_wxyz
+    if q is None:
+        return "no quaternion in the stream (enable it in the sensor's output)"
+    if not all(math.isfinite(v) for v in q):
+        return "quaternion not finite"
+    norm = math.sqrt(sum(v * v for v in q))
+    if abs(norm - 1.0) > QUAT_NORM_TOLERANCE:
+        return f"quaternion norm {norm:.3f} (the int16 scale may not match the firmware)"
+    return None
+
+
+def _transmitter_problem(sample: TransmitterSample) -> str | None:
+    for i, a in enumerate(sample.axes):
+        if not math.isfinite(a) or abs(a) > AXIS_LIMIT:
+            return f"axis {i} is {a}, outside [-1, 1]"
+    return None
+
+
+def _head_problem(sample: HeadSample) -> str | None:
+    if not math.isfinite(sample.yaw_deg) or not all(math.isfinite(v) for v in sample.position):
+        return "head pose not finite"
+    return None
+
+
+def _controller_problem(sample: ControllerSample) -> str | None:
+    lost = [n for n, ok in (("left", sample.left_valid), ("right", sample.right_valid)) if not ok]
+    if lost:
+        return f"{' and '.join(lost)} controller not tracked"
+    return None
+
+
+@dataclass(frozen=True)
+class _SanityRule:
+    """What the check expects of one sample kind (the table's text) and the rule itself."""
+
+    kind: type
+    expected: str
+    problem: Callable[[Any], str | None]
+
+
+_SANITY_RULES = (
+    _SanityRule(ImuSample, f"|q| = 1 +- {QUAT_NORM_TOLERANCE}", _imu_problem),
+    _SanityRule(TransmitterSample, "all channels in [-1, 1]", _transmitter_problem),
+    _SanityRule(HeadSample, "finite pose", _head_problem),
+    _SanityRule(ControllerSample, "both controllers tracked", _controller_problem),
+)
+_EXPECTED = {rule.kind: rule.expected for rule in _SANITY_RULES}
+
+
 def sanity_problem(sample: DeviceSample) -> str | None:
     """Why a sample's values cannot be right (None when they can)."""
-    if isinstance(sample, ImuSample):
-        q = sample.quat_wxyz
-        if q is None:
-            return "no quaternion in the stream (enable it in the sensor's output)"
-        if not all(math.isfinite(v) for v in q):
-            return "quaternion not finite"
-        norm = math.sqrt(sum(v * v for v in q))
-        if abs(norm - 1.0) > QUAT_NORM_TOLERANCE:
-            return f"quaternion norm {norm:.3f} (the int16 scale may not match the firmware)"
-        return None
-    if isinstance(sample, TransmitterSample):
-        for i, a in enumerate(sample.axes):
-            if not math.isfinite(a) or abs(a) > AXIS_LIMIT:
-                return f"axis {i} is {a}, outside [-1, 1]"
-        return None
-    if isinstance(sample, HeadSample):
-        if not math.isfinite(sample.yaw_deg) or not all(math.isfinite(v) for v in sample.position):
-            return "head pose not finite"
-        return None
-    if isinstance(sample, ControllerSample):
-        lost = [
-            n for n, ok in (("left", sample.left_valid), ("right", sample.right_valid)) if not ok
-        ]
-        if lost:
-            return f"{' and '.join(lost)} controller not tracked"
-        return None
+    for rule in _SANITY_RULES:
+        if isinstance(sample, rule.kind):
+            return rule.problem(sample)
     return f"unknown sample type {type(sample).__name__}"
 
 
 def _sanity_item(label: str, samples: Sequence[DeviceSample]) -> CheckItem:
-    expected = {
-        ImuSample: f"|q| = 1 +- {QUAT_NORM_TOLERANCE}",
-        TransmitterSample: "all channels in [-1, 1]",
-        HeadSample: "finite pose",
-        ControllerSample: "both controllers tracked",
-    }
     kind = type(samples[-1]) if samples else None
-    exp = expected.get(kind, "") if kind else ""
+    exp = _EXPECTED.get(kind, "") if kind else ""
     if not samples:
         return CheckItem(label, "values", "no samples", exp, False)
     bad = [(s, p) for s in samples if (p := sanity_problem(s)) is not None]
