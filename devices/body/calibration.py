@@ -24,7 +24,7 @@ from __future__ import annotations
 import bisect
 import dataclasses
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -165,26 +165,55 @@ class PoseCapture:
         return cap
 
 
-def _signal_values(signal: str, samples: Sequence[Any], pose: str) -> list[Any]:
-    if signal == "torso":
-        if not all(isinstance(s, ImuSample) for s in samples):
-            raise CalibrationError(pose, "needs IMU samples")
-        try:
-            return [sample_rotation(s) for s in samples]
-        except ValueError as exc:
-            raise CalibrationError(pose, str(exc)) from None
-    if signal == "head":
-        if not all(isinstance(s, HeadSample) for s in samples):
-            raise CalibrationError(pose, "needs headset samples")
-        return [float(s.yaw_deg) for s in samples]
-    if not all(isinstance(s, ControllerSample) for s in samples):
-        raise CalibrationError(pose, "needs controller samples")
+def _rotations(samples: Sequence[ImuSample], pose: str) -> list[Any]:
+    try:
+        return [sample_rotation(s) for s in samples]
+    except ValueError as exc:
+        raise CalibrationError(pose, str(exc)) from None
+
+
+def _yaws(samples: Sequence[HeadSample], pose: str) -> list[Any]:
+    return [float(s.yaw_deg) for s in samples]
+
+
+def _tracked(samples: Sequence[ControllerSample], pose: str) -> list[ControllerSample]:
     valid = [s for s in samples if s.left_valid and s.right_valid]
     if len(valid) < len(samples):
         raise CalibrationError(pose, "a controller lost tracking during the capture; capture again")
-    if signal == "separation":
-        return [float(np.linalg.norm(np.subtract(s.right, s.left))) for s in valid]
-    return [0.5 * (s.left[2] + s.right[2]) for s in valid]
+    return valid
+
+
+def _separations(samples: Sequence[ControllerSample], pose: str) -> list[Any]:
+    return [float(np.linalg.norm(np.subtract(s.right, s.left))) for s in _tracked(samples, pose)]
+
+
+def _heights(samples: Sequence[ControllerSample], pose: str) -> list[Any]:
+    return [0.5 * (s.left[2] + s.right[2]) for s in _tracked(samples, pose)]
+
+
+@dataclass(frozen=True)
+class _SignalSource:
+    """The samples a pose's signal is read from (``needs``: the error when others come) and how
+    the window's values are read from them."""
+
+    kind: type
+    needs: str
+    values: Callable[[Sequence[Any], str], list[Any]]
+
+
+_SIGNAL_SOURCES = {
+    "torso": _SignalSource(ImuSample, "needs IMU samples", _rotations),
+    "head": _SignalSource(HeadSample, "needs headset samples", _yaws),
+    "separation": _SignalSource(ControllerSample, "needs controller samples", _separations),
+    "height": _SignalSource(ControllerSample, "needs controller samples", _heights),
+}
+
+
+def _signal_values(signal: str, samples: Sequence[Any], pose: str) -> list[Any]:
+    source = _SIGNAL_SOURCES.get(signal, _SIGNAL_SOURCES["height"])
+    if not all(isinstance(s, source.kind) for s in samples):
+        raise CalibrationError(pose, source.needs)
+    return source.values(samples, pose)
 
 
 def capture_pose(
