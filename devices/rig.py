@@ -271,6 +271,24 @@ class _DeviceThread(ReaderThread):
             self.sleep(wait)
 
 
+def _with_source_status(detail: str, source: object) -> str:
+    """A device's detail with its driver's own status line, when it has one."""
+    st = getattr(source, "status", None)
+    if isinstance(st, str) and st:
+        return f"{detail} {st}".strip()
+    return detail
+
+
+def _below_nominal(
+    history: SampleHistory[DeviceSample], rate: float, age: float, nominal: float | None
+) -> bool:
+    """Whether a device with a nominal rate and at least a second of history delivers below
+    :data:`DEGRADED_RATE` of it or has not sent for two nominal periods."""
+    if nominal and history.span_s() >= 1.0:
+        return rate < DEGRADED_RATE * nominal or age > 2.0 / nominal
+    return False
+
+
 class DeviceRig:
     """The devices of one console session (see the module docstring)."""
 
@@ -529,49 +547,46 @@ class DeviceRig:
 
     def status(self) -> list[DeviceStatus]:
         now = self.clock()
-        out = []
         fast_run = self.config.free_running and self._in_run
         run_sources = self._run_sources()
-        for key in self.keys:
-            dev = self._devices[key]
-            paused = fast_run and dev.simulated and dev.source not in run_sources
-            newest = dev.source.latest()
-            age = math.inf if newest is None else max(0.0, now - newest.t)
-            detail = dev.detail
-            st = getattr(dev.source, "status", None)
-            if isinstance(st, str) and st:
-                detail = f"{detail} {st}".strip()
-            nominal = self._nominal_hz(dev)
-            rate = dev.history.rate_hz(now)
-            stale = age > self.stale_after_s and not paused
-            degraded = False
-            # A free-running run steps the devices on a virtual clock: no rate to judge then.
-            judged = not paused and not stale and not fast_run
-            if nominal and judged and dev.history.span_s() >= 1.0:
-                degraded = rate < DEGRADED_RATE * nominal or age > 2.0 / nominal
-            if degraded:
-                detail = f"{detail} below its nominal {nominal:.0f} Hz".strip()
-            # A driver's own word that it delivers badly (the headset: missed display frames).
-            problem = getattr(dev.source, "problem", None)
-            text = problem() if judged and callable(problem) else ""
-            if text:
-                degraded = True
-                detail = f"{detail} {text}".strip()
-            out.append(
-                DeviceStatus(
-                    key=key,
-                    label=dev.label,
-                    simulated=dev.simulated,
-                    rate_hz=rate,
-                    age_s=age,
-                    stale=stale,
-                    detail=detail,
-                    paused=paused,
-                    nominal_hz=nominal,
-                    degraded=degraded,
-                )
-            )
-        return out
+        return [self._device_status(key, now, fast_run, run_sources) for key in self.keys]
+
+    def _device_status(
+        self, key: str, now: float, fast_run: bool, run_sources: list[object]
+    ) -> DeviceStatus:
+        """One device's line: a twin the current free-running run does not step is paused; the
+        rate is judged only on the wall clock, for a device neither paused nor stale."""
+        dev = self._devices[key]
+        paused = fast_run and dev.simulated and dev.source not in run_sources
+        newest = dev.source.latest()
+        age = math.inf if newest is None else max(0.0, now - newest.t)
+        detail = _with_source_status(dev.detail, dev.source)
+        nominal = self._nominal_hz(dev)
+        rate = dev.history.rate_hz(now)
+        stale = age > self.stale_after_s and not paused
+        # A free-running run steps the devices on a virtual clock: no rate to judge then.
+        judged = not paused and not stale and not fast_run
+        degraded = judged and _below_nominal(dev.history, rate, age, nominal)
+        if degraded:
+            detail = f"{detail} below its nominal {nominal:.0f} Hz".strip()
+        # A driver's own word that it delivers badly (the headset: missed display frames).
+        problem = getattr(dev.source, "problem", None)
+        text = problem() if judged and callable(problem) else ""
+        if text:
+            degraded = True
+            detail = f"{detail} {text}".strip()
+        return DeviceStatus(
+            key=key,
+            label=dev.label,
+            simulated=dev.simulated,
+            rate_hz=rate,
+            age_s=age,
+            stale=stale,
+            detail=detail,
+            paused=paused,
+            nominal_hz=nominal,
+            degraded=degraded,
+        )
 
     def _nominal_hz(self, dev: _Device) -> float | None:
         """The rate ``dev`` should show in its history: a driver's own nominal rate, else the
