@@ -152,15 +152,18 @@ _SANITY_RULES = (
     _SanityRule(HeadSample, "finite pose", _head_problem),
     _SanityRule(ControllerSample, "both controllers tracked", _controller_problem),
 )
+_RULE_BY_KIND = {rule.kind: rule for rule in _SANITY_RULES}
 _EXPECTED = {rule.kind: rule.expected for rule in _SANITY_RULES}
 
 
 def sanity_problem(sample: DeviceSample) -> str | None:
     """Why a sample's values cannot be right (None when they can)."""
-    for rule in _SANITY_RULES:
-        if isinstance(sample, rule.kind):
-            return rule.problem(sample)
-    return f"unknown sample type {type(sample).__name__}"
+    rule = _RULE_BY_KIND.get(type(sample))
+    if rule is None:  # a subclass of a sample kind
+        rule = next((r for r in _SANITY_RULES if isinstance(sample, r.kind)), None)
+    if rule is None:
+        return f"unknown sample type {type(sample).__name__}"
+    return rule.problem(sample)
 
 
 def _sanity_item(label: str, samples: Sequence[DeviceSample]) -> CheckItem:
