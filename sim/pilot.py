@@ -56,6 +56,18 @@ class PilotSettings:
     yaw_gain: float = 2.0  # deg/s of yaw rate per degree of heading error
     z_gain: float = 1.2  # 1/s, vertical tracking
     cross_gain: float = 0.8  # 1/s, lateral tracking of the path
+    # Where the pilot aims in each gate: (horizontal, vertical) offsets in m of the aim point
+    # from the opening centre, in the gate plane (Gate.in_plane_offset's axes), one pair per
+    # gate in course order; empty: every gate at its centre. A person's gate precision
+    # (devices.twins.operators.OperatorModel.gate_aim_sd_m).
+    gate_offsets: tuple[tuple[float, float], ...] = ()
+    # Metres earlier than ``exit + 1`` past a gate at which the spacing opens up again: a
+    # formation reopened before its tail has left the opening spreads into the frame.
+    reopen_early: float = 0.0
+    # Fraction of the shrink before a gate done as one step where the shrink starts (0: the
+    # linear ramp alone). The target spacing then falls faster than the agents close up, and
+    # the interaction radius, which follows the target, drops links: disconnections.
+    shrink_snap: float = 0.0
 
 
 def _gate_rho(width: float, height: float, s: PilotSettings, n_agents: int) -> float:
@@ -78,13 +90,14 @@ def _locate(cum: np.ndarray, seg_len: np.ndarray, s: float) -> tuple[int, float]
 
 @jit
 def _wanted_rho(s: float, gate_s: np.ndarray, gate_rho: np.ndarray, prm: np.ndarray) -> float:
-    cruise, shrink, exit_ = prm[4], prm[5], prm[6]
+    cruise, shrink, exit_, reopen_early, snap = prm[4], prm[5], prm[6], prm[7], prm[8]
     rho = cruise
     for i in range(gate_s.shape[0]):
         ahead = gate_s[i] - s
-        if -exit_ - 1.0 <= ahead <= shrink:
-            # Full shrink from half the shrink distance on; linear before that.
-            w = min(max((shrink - ahead) / (shrink / 2.0), 0.0), 1.0)
+        if -exit_ - 1.0 + reopen_early <= ahead <= shrink:
+            # Full shrink from half the shrink distance on; linear before that (a step of
+            # ``snap`` of it where the shrink starts).
+            w = min(max((shrink - ahead) / (shrink / 2.0), snap, 0.0), 1.0)
             rho = min(rho, cruise + w * (gate_rho[i] - cruise))
     return min(max(rho, RHO_MIN), RHO_MAX)
 
@@ -185,12 +198,19 @@ class AutoPilot:
     def _build_path(self) -> None:
         s = self.settings
         c = self.course
+        if s.gate_offsets and len(s.gate_offsets) != len(c.gates):
+            raise ValueError(
+                f"gate_offsets: {len(s.gate_offsets)} pairs for a course of {len(c.gates)} gates"
+            )
         pts: list[np.ndarray] = [np.asarray(c.start_position, float)]
         speed: list[float] = [s.cruise_speed]
         gate_of: list[int] = [-1]  # the gate a path vertex belongs to
         prev: Gate | None = None
         for g in c.gates:
             centre = np.asarray(g.center, float)
+            if s.gate_offsets:
+                dh, dv = s.gate_offsets[g.index]
+                centre = centre + np.asarray(g.lateral, float) * dh + np.array([0.0, 0.0, dv])
             n = np.asarray(g.normal, float)
             if prev is not None:
                 corner = turn_corner(prev, g)
@@ -228,7 +248,7 @@ class AutoPilot:
         )
         self._params = np.array(
             [s.lookahead, s.cross_gain, s.z_gain, s.yaw_gain, s.cruise_rho, s.shrink_distance,
-             s.exit],
+             s.exit, s.reopen_early, s.shrink_snap],
             dtype=float,
         )  # fmt: skip
 
@@ -242,6 +262,12 @@ class AutoPilot:
         """Path point, unit direction and speed at arc length ``s``."""
         k, a = _locate(self._cum, self._seg_len, s)
         return self.path[k] + a * self._seg[k], self._dir[k], float(self.path_speed[k + 1])
+
+    def gate_distance(self) -> float:
+        """Arc length from the swarm's progress to the nearest gate, ahead or behind (m)."""
+        if not len(self._gate_s):
+            return math.inf
+        return float(np.min(np.abs(self._gate_s - self._progress)))
 
     def wanted_rho(self, s: float) -> float:
         """Spacing for arc length ``s``: shrink towards each gate's fit, reopen after it."""

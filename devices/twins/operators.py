@@ -62,12 +62,26 @@ HOME = {"right": 0, "left": 1}  # the stick group each thumb rests on
 SPRING_S = 0.08  # how long a released self-centering stick takes to return to centre
 PERCEPTION_HZ = 50.0  # how often an integral operator updates what it wants (the planner runs)
 NOISE_BLOCK = 1024  # standard-normal draws made at once (same stream, fewer calls)
+TREMOR_TAU_S = 0.05  # correlation time of the tremor lever
+# The drift lever fades out near a gate: none within DRIFT_NEAR_M of one (arc length), in full
+# from DRIFT_NEAR_M + DRIFT_SPAN_M on.
+DRIFT_NEAR_M = 4.0
+DRIFT_SPAN_M = 8.0
+LEVER_STREAM = 0x1E7E5  # the levers draw from their own stream: off, they change nothing
+SHARED = (FWD, LAT, VERT, RHO)  # the commands the synergy lever couples (not the head's yaw)
 
 
 class Planner(Protocol):
     def command(self, state: SwarmState | None) -> np.ndarray: ...
 
     def reset(self) -> None: ...
+
+
+def _gate_distance(planner: Planner) -> float:
+    """How far (arc length) the planner's swarm is from the nearest gate; infinite for a
+    planner that does not say (sim.pilot.AutoPilot.gate_distance)."""
+    f = getattr(planner, "gate_distance", None)
+    return float(f()) if f is not None else math.inf
 
 
 @dataclass(frozen=True)
@@ -115,6 +129,34 @@ class OperatorModel:
     # body device (ignored on the transmitter)
     coupling: float = 0.4  # fraction of the lean-induced hand drop the person does not correct
     hand_reach_m: float = 0.5  # hands in front of the hip pivot: a lean drops them reach sin(theta)
+    # ---- The levers (docs/design.md section 12): one mechanism per outcome family, off (0) by
+    # default. Each moves its own outcome most; the fit (study.synthetic.fit) sets them.
+    # Gate precision -> gate-centering error: the person aims each gate at a point off its
+    # centre, (horizontal, vertical) offsets drawn N(0, sd^2) per gate and run (m).
+    gate_aim_sd_m: float = 0.0
+    # Crash propensity -> crash count: metres earlier than usual after a gate at which the
+    # person opens the formation again, before its tail has left the opening.
+    reopen_early_m: float = 0.0
+    # Disconnection propensity -> disconnection events: the fraction of each shrink before a
+    # gate made as one abrupt step (hands snapped together, knob flicked). The interaction
+    # radius follows the target spacing at once, the agents take seconds to close up: links
+    # drop. How many depends on how open the formation was (``cruise_spacing_m``).
+    spacing_snap: float = 0.0
+    cruise_spacing_m: float = 3.0  # the spacing the person flies with between gates (m)
+    # Meandering -> excess horizontal / vertical travel: a slow wandering error in where the
+    # person thinks the path is, as a lateral / vertical command (sd in c units, correlation
+    # time ``drift_tau_s``), fading out within the approach to a gate (concentration there).
+    drift_lat: float = 0.0
+    drift_vert: float = 0.0
+    drift_tau_s: float = 3.0
+    # Command economy -> E_cmd: a fast tremor on every held control (sd in c units, 50 ms
+    # correlation), mostly below the co-change threshold once delivered; a stick in its
+    # deadzone does not pass it on.
+    tremor: float = 0.0
+    # Co-change style -> pairwise co-change and multi-DOF (integral style): the fraction of the
+    # wandering error that torso and arms share (forward, lateral, vertical, spacing; the head's
+    # yaw is held on the view). Each command's own error keeps its size; they move together.
+    synergy: float = 0.0
 
     def __post_init__(self) -> None:
         if self.style not in STYLES:
@@ -145,6 +187,15 @@ class OperatorModel:
             "bimanual": (0.0, 1.0),
             "coupling": (0.0, 1.0),
             "hand_reach_m": (0.0, 1.0),
+            "gate_aim_sd_m": (0.0, 2.0),
+            "reopen_early_m": (0.0, 4.0),
+            "spacing_snap": (0.0, 1.0),
+            "cruise_spacing_m": (1.0, 5.0),
+            "drift_lat": (0.0, 1.0),
+            "drift_vert": (0.0, 1.0),
+            "drift_tau_s": (0.1, 60.0),
+            "tremor": (0.0, 0.5),
+            "synergy": (0.0, 1.0),
         }
         for name, (lo, hi) in bounds.items():
             v = getattr(self, name)
@@ -228,16 +279,39 @@ class Operator:
         self._actions: list[tuple[float, float, int, float, float]] = []  # t0, t1, idx, a, b
         self._thumb_at = dict(HOME)  # group index each thumb is on now
         self._last_look_c: list[float] | None = None
+        # the levers (their own random stream; nothing is drawn while they are off)
+        self._own = self.wander
+        self._levers = m.drift_lat > 0 or m.drift_vert > 0 or m.tremor > 0 or m.synergy > 0
+        if self._levers:
+            self._lrng = np.random.default_rng(np.random.SeedSequence([self.seed, LEVER_STREAM]))
+            self._lz: list[list[float]] = []
+            self._lzi = 0
+            self.drift = [0.0, 0.0]  # lateral, vertical (c units, before the fade near gates)
+            self._drift_a = math.exp(-self.dt / m.drift_tau_s)
+            db = math.sqrt(1.0 - self._drift_a**2)
+            self._drift_b = (db * m.drift_lat, db * m.drift_vert)
+            self._tremor = [0.0] * 5
+            self._tremor_a = math.exp(-self.dt / TREMOR_TAU_S)
+            self._tremor_b = math.sqrt(1.0 - self._tremor_a**2) * m.tremor
+            self._common = 0.0  # unit-variance wandering error shared by torso and arms
+            self._common_b = math.sqrt(1.0 - self._wander_a**2)
+            self._own_scale = math.sqrt(1.0 - m.synergy**2)
 
     def describe(self) -> dict[str, Any]:
         return {"seed": self.seed, **self.model.to_dict()}
 
     # ------------------------------------------------------------------------------------------
     def step(self, state: SwarmState | None) -> list[float]:
+        if self._levers:
+            self._step_levers()
         if self.model.style == "integral":
             self._integral(state)
         else:
             self._separable(state)
+        if self._levers:
+            self.wander = self._lever_wander()
+        else:
+            self.wander = self._own
         self.t += self.dt
         self.ticks += 1
         c = self.c
@@ -245,6 +319,44 @@ class Operator:
         self.fatigue = self._fatigue_a * self.fatigue + self.model.exertion * load * self.dt
         self.fatigue_sum += self.fatigue
         return c
+
+    def _step_levers(self) -> None:
+        """Advance the levers' random processes by one tick (drift, tremor, the shared error)."""
+        if self._lzi >= len(self._lz):
+            self._lz = self._lrng.standard_normal((NOISE_BLOCK, 8)).tolist()
+            self._lzi = 0
+        z = self._lz[self._lzi]
+        self._lzi += 1
+        a, (bl, bv) = self._drift_a, self._drift_b
+        self.drift = [a * self.drift[0] + bl * z[0], a * self.drift[1] + bv * z[1]]
+        ta, tb, tr = self._tremor_a, self._tremor_b, self._tremor
+        self._tremor = [ta * tr[k] + tb * z[2 + k] for k in range(5)]
+        self._common = self._wander_a * self._common + self._common_b * z[7]
+
+    def _lever_wander(self) -> list[float]:
+        """The wandering error the twins add: the style's own (with the synergy's shared part
+        for the integral style) plus the tremor."""
+        w = list(self._own)
+        m = self.model
+        if m.synergy > 0 and m.style == "integral":
+            sd = self._noise_sd
+            for k in SHARED:
+                w[k] = self._own_scale * w[k] + m.synergy * sd[k] * self._common
+        tr = self._tremor
+        return [w[k] + tr[k] for k in range(5)]
+
+    def _drifted(self, wish: list[float]) -> list[float]:
+        """``wish`` with the drift lever's error on the lateral and vertical commands, faded
+        out near a gate."""
+        if not self._levers or (self.model.drift_lat <= 0 and self.model.drift_vert <= 0):
+            return wish
+        fade = min(1.0, max(0.0, (_gate_distance(self.planner) - DRIFT_NEAR_M) / DRIFT_SPAN_M))
+        if fade <= 0.0:
+            return wish
+        out = list(wish)
+        out[LAT] = max(-1.0, min(1.0, out[LAT] + fade * self.drift[0]))
+        out[VERT] = max(-1.0, min(1.0, out[VERT] + fade * self.drift[1]))
+        return out
 
     @property
     def mean_fatigue(self) -> float:
@@ -267,7 +379,7 @@ class Operator:
         # response and the wandering error move every tick.
         if self.ticks % self._look_every == 0 or not self._delay:
             self._delay.append(command_to_c(self.planner.command(state)))
-        seen = self._delay[0]
+        seen = self._drifted(self._delay[0])
         if not self._started:
             self.c = list(seen)
             self._started = True
@@ -289,8 +401,8 @@ class Operator:
                 self._zi = 0
             z = self._z[self._zi]
             self._zi += 1
-            aw, bw, w = self._wander_a, self._wander_b, self.wander
-            self.wander = [aw * w[k] + bw[k] * z[k] for k in range(5)]
+            aw, bw, w = self._wander_a, self._wander_b, self._own
+            self._own = [aw * w[k] + bw[k] * z[k] for k in range(5)]
 
     def _separable(self, state: SwarmState | None) -> None:
         m = self.model
@@ -315,7 +427,7 @@ class Operator:
 
     def _look(self, state: SwarmState | None) -> None:
         m = self.model
-        wish = command_to_c(self.planner.command(state))
+        wish = self._drifted(command_to_c(self.planner.command(state)))
         c = self.c
         # Errors relative to each control's tolerance: > 1 is worth a correction.
         err = [abs(wish[k] - c[k]) / max(self._tol(k), 1e-9) for k in range(5)]

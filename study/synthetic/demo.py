@@ -376,6 +376,27 @@ def synthetic_participant(
     raise ConfigError("interface", f"must be body or transmitter, got {interface!r}")
 
 
+GATE_AIM_STREAM = 5  # the run seed's stream for the gate aim offsets
+
+
+def gate_aim_offsets(course: Course, sd_m: float, seed: int) -> tuple[tuple[float, float], ...]:
+    """Where a person of gate precision ``sd_m`` (OperatorModel.gate_aim_sd_m) aims in each
+    gate of ``course`` in the run with ``seed``: (horizontal, vertical) offsets from the opening
+    centre, each N(0, sd^2), clipped to a quarter of the opening (a person aims at the opening,
+    not at its frame). Empty for ``sd_m`` 0: every gate at its centre."""
+    if sd_m <= 0:
+        return ()
+    rng = np.random.default_rng(np.random.SeedSequence([seed, GATE_AIM_STREAM]))
+    z = rng.standard_normal((len(course.gates), 2))
+    return tuple(
+        (
+            float(np.clip(sd_m * zh, -g.width / 4, g.width / 4)),
+            float(np.clip(sd_m * zv, -g.height / 4, g.height / 4)),
+        )
+        for g, (zh, zv) in zip(course.gates, z, strict=True)
+    )
+
+
 def fly_synthetic_run(
     run_dir: Path | str,
     course: Course,
@@ -422,6 +443,9 @@ def fly_synthetic_run(
         ps, cruise_speed=ps.cruise_speed * f, gate_speed=ps.gate_speed * fg,
         corner_speed=ps.corner_speed * f, yaw_gain=ps.yaw_gain * g, z_gain=ps.z_gain * g,
         cross_gain=ps.cross_gain * g, clearance=model.gate_margin_m,
+        gate_offsets=gate_aim_offsets(course, model.gate_aim_sd_m, seed),
+        reopen_early=model.reopen_early_m, shrink_snap=model.spacing_snap,
+        cruise_rho=model.cruise_spacing_m,
     )  # fmt: skip
     planner = AutoPilot(course, seed=seed, settings=ps, n_agents=config.n_agents, dt=config.dt)
     clock = VirtualClock()
@@ -499,8 +523,11 @@ def fly_run(
 
 
 def run_participant(root: str, pid: str, seed: int, number: int, settings: DemoSettings) -> dict:
-    """Walk one registered synthetic participant through the whole protocol (worker process)."""
+    """Walk one registered synthetic participant through the whole protocol (worker process).
+    Participant ``number`` is made of its draw of the effects' parameter draws, if they have
+    any (:meth:`study.synthetic.effects.Effects.for_participant`)."""
     cpu0 = time.process_time()
+    settings = replace(settings, effects=settings.effects.for_participant(number))
     p = ResultsRoot(root).open(pid)
     p.recover()
     traits = draw_traits(seed, number, settings.effects)

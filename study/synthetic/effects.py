@@ -14,28 +14,44 @@ named parameters, every one documented where it is defined.
 * ``[pipeline]`` (:class:`PipelineModel`): what differs in the device pipelines besides the
   person: the transmitter's temporal filtering (none in the paper).
 
-Presets:
+Bases and presets:
 
-* ``paper``: the integral body operator and the separable thumb operator with parameters chosen
-  so that the demo reproduces the paper's directions and rough magnitudes (completion time,
-  path length, directness, E_cmd, multi-DOF, the co-change pattern, physical demand) and its
-  nulls (gate error, yield, crashes, disconnections, overall TLX, SUS). The effects *emerge*
-  from the mechanisms (separable thumbs switch, release and correct in bursts; the body is
-  smoothed and coupled; holding the torso and arms tires), not from outcome offsets.
-* ``none``: both interfaces share one operator (the body's, without the lean coupling, which is
-  a body-only mechanism), and the transmitter is read through the body mapping's filter
-  (:class:`devices.twins.simulated.FilteredTransmitterMapping`; without it the sticks' 11-bit counts
-  alone split rates near the co-change threshold differently), so the same person delivers
-  the same commands through both pipelines and no Holm-significant difference should appear.
+* ``defaults``: the models' own defaults, the hand-tuned integral body operator and separable
+  thumb operator this project started from (:data:`DEFAULT_BODY`, :data:`DEFAULT_TRANSMITTER`):
+  the effects *emerge* from the mechanisms (separable thumbs switch, release and correct in
+  bursts; the body is smoothed and coupled; holding the torso and arms tires), not from
+  outcome offsets. They are the starting point of ``swarm-study fit-effects``.
+* ``paper``: the output of ``swarm-study fit-effects`` for the paper's targets (its Table and
+  Fig. 4 values and its nulls), shipped as ``study/synthetic/presets/paper.toml``: ``defaults``
+  with the fitted levers, the training and held-out seeds and the held-out check in its
+  ``[fit]`` table (study.synthetic.fit; docs/design.md section 12).
+* ``none``: both interfaces share one operator (the defaults' body, without the lean coupling,
+  which is a body-only mechanism), and the transmitter is read through the body mapping's
+  filter (:class:`devices.twins.simulated.FilteredTransmitterMapping`; without it the sticks'
+  11-bit counts alone split rates near the co-change threshold differently), so the same person
+  delivers the same commands through both pipelines: every difference is chance.
 
 A file holds any subset of the tables and keys; the rest come from the ``base`` it names
-(``base = "paper"`` or ``"none"``, default ``paper``). Unknown tables or keys and bad values
-are a :class:`~core.errors.ConfigError` naming the file, the table and the key.
+(``base = "paper"``, ``"none"`` or ``"defaults"``, default ``paper``). Unknown tables or keys and
+bad values are a :class:`~core.errors.ConfigError` naming the file, the table and the key.
+
+Two more tables are optional:
+
+* ``[fit]``: where the file came from (``swarm-study fit-effects`` writes it: the method, the
+  targets, the training and held-out seeds and what they gave). Kept as provenance; it does not
+  change what the synthetic participants do.
+* ``[[draws]]``: parameter draws (``fit-effects --pilot`` writes one per bootstrap resample of
+  the pilot), each a set of ``[draws.body]``, ``[draws.transmitter]``, ``[draws.participant]``,
+  ``[draws.responder]`` and ``[draws.pipeline]`` tables applied on top of the file's own. A
+  synthetic participant with number ``k`` (1, 2, ...) takes draw ``(k - 1) mod D``
+  (:meth:`Effects.for_participant`), so a pool holds every draw equally often and
+  ``swarm-study power`` can report the power of each draw (the pilot's uncertainty).
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
@@ -47,6 +63,9 @@ from core.errors import ConfigError
 from devices.twins.operators import OperatorModel
 
 PRESETS = ("paper", "none")
+BASES = ("paper", "none", "defaults")
+PRESET_PACKAGE = "study.synthetic.presets"  # the shipped preset files (package data)
+MAX_DRAWS = 1000
 
 
 def _check_numbers(obj: Any, bounds: dict[str, tuple[float, float]]) -> None:
@@ -134,7 +153,8 @@ class PipelineModel:
         _check_numbers(self, {"transmitter_smoothing_s": (0.0, 5.0)})
 
 
-# The operators of the paper preset. Body: integral, smoothed by the mapping, coupled. Thumbs:
+# The operators of the ``defaults`` base (the hand-tuned start of the paper fit). Body: integral,
+# smoothed by the mapping, coupled. Thumbs:
 # separable, bursty, switching to the knob (the right thumb leaves the planar stick, which
 # springs to centre, so every spacing change costs forward speed). The paper's participants were
 # equally careful with both interfaces (no difference in gate error, yield or crashes), so the
@@ -146,9 +166,11 @@ class PipelineModel:
 # time; at 1.4 m, 0.6-1.5 times. In the full demo (seeds 0 and 1, 100 Hz) this preset gives
 # completion -21.2 % and -20.3 % (paper -19.4 %, -22.4 s), path length -5.3/-5.7 % (-7.0 %),
 # directness +0.046/+0.049 (+0.052), command variation -86.9/-87.5 % (-88.8 %), multi-DOF
-# +17.7/+17.9 pp (+22.5), and none of the paper's nulls Holm-significant.
-PAPER_BODY = OperatorModel()
-PAPER_TRANSMITTER = OperatorModel(
+# +17.7/+17.9 pp (+22.5), and none of the paper's nulls Holm-significant at those two seeds. On
+# seeds it was not tuned on, several nulls were not nulls (yield, gate error, excess horizontal
+# travel, two co-change pairs): the ``paper`` preset is this base refitted (study.synthetic.fit).
+DEFAULT_BODY = OperatorModel()
+DEFAULT_TRANSMITTER = OperatorModel(
     style="separable",
     speed=1.0,
     gate_speed=0.55,
@@ -174,21 +196,40 @@ PAPER_TRANSMITTER = OperatorModel(
 
 @dataclass(frozen=True)
 class Effects:
-    """Everything the synthetic study's truth depends on (see the module docstring)."""
+    """Everything the synthetic study's truth depends on (see the module docstring).
 
-    name: str = "paper"
+    ``draws`` (parameter draws, each an :class:`Effects` without draws of its own) and ``fit``
+    (provenance) come from a fitted file; the other fields are what one synthetic person does.
+    """
+
+    name: str = "defaults"
     participant: ParticipantModel = field(default_factory=ParticipantModel)
-    body: OperatorModel = PAPER_BODY
-    transmitter: OperatorModel = PAPER_TRANSMITTER
+    body: OperatorModel = DEFAULT_BODY
+    transmitter: OperatorModel = DEFAULT_TRANSMITTER
     responder: ResponderModel = field(default_factory=ResponderModel)
     pipeline: PipelineModel = field(default_factory=PipelineModel)
+    draws: tuple[Effects, ...] = ()
+    fit: dict[str, Any] = field(default_factory=dict, compare=False, hash=False)
+
+    def __post_init__(self) -> None:
+        if any(d.draws for d in self.draws):
+            raise ConfigError("draws", "a parameter draw cannot carry draws of its own")
+        if len(self.draws) > MAX_DRAWS:
+            raise ConfigError("draws", f"at most {MAX_DRAWS} draws, got {len(self.draws)}")
 
     def operator(self, interface: str) -> OperatorModel:
         return self.body if interface == "body" else self.transmitter
 
-    def to_dict(self) -> dict[str, Any]:
+    def for_participant(self, number: int) -> Effects:
+        """What synthetic participant ``number`` (1, 2, ...) is made of: draw
+        ``(number - 1) mod D`` of an effects file with ``D`` draws, else these effects."""
+        if not self.draws:
+            return self
+        return self.draws[draw_index(number, len(self.draws))]
+
+    def parameters(self) -> dict[str, Any]:
+        """The five tables as data (what one synthetic person does)."""
         return {
-            "name": self.name,
             "participant": asdict(self.participant),
             "body": self.body.to_dict(),
             "transmitter": self.transmitter.to_dict(),
@@ -196,15 +237,49 @@ class Effects:
             "pipeline": asdict(self.pipeline),
         }
 
+    def to_dict(self) -> dict[str, Any]:
+        """The name, the tables and the draws' tables (a pool's identity; the ``fit``
+        provenance is not part of it)."""
+        out: dict[str, Any] = {"name": self.name, **self.parameters()}
+        if self.draws:
+            out["draws"] = [d.parameters() for d in self.draws]
+        return out
+
+
+def draw_index(number: int, draws: int) -> int:
+    """The draw that synthetic participant ``number`` (1, 2, ...) takes out of ``draws``."""
+    if number < 1 or draws < 1:
+        raise ConfigError("draws", f"participant number {number} and {draws} draws: need >= 1")
+    return (number - 1) % draws
+
+
+def defaults() -> Effects:
+    """The models' defaults (the hand-tuned start of the paper fit)."""
+    return Effects()
+
+
+@functools.lru_cache(maxsize=1)
+def _paper() -> Effects:
+    from importlib.resources import files
+
+    resource = files(PRESET_PACKAGE).joinpath("paper.toml")
+    try:
+        data = parse_toml(resource.read_bytes())
+    except (OSError, DocumentError) as exc:
+        raise ConfigError("effects", f"the shipped paper preset cannot be read: {exc}") from None
+    return from_dict(data, "paper")
+
 
 def paper() -> Effects:
-    return Effects()
+    """The shipped ``paper`` preset (``study/synthetic/presets/paper.toml``, written by
+    ``swarm-study fit-effects``)."""
+    return _paper()
 
 
 def none() -> Effects:
     from devices.body.mapping_config import BodyMappingConfig
 
-    shared = dataclasses.replace(PAPER_BODY, coupling=0.0)
+    shared = dataclasses.replace(DEFAULT_BODY, coupling=0.0)
     same_filter = PipelineModel(transmitter_smoothing_s=BodyMappingConfig().smoothing_tau_s)
     return Effects(name="none", body=shared, transmitter=shared, pipeline=same_filter)
 
@@ -223,21 +298,48 @@ def preset(name: str) -> Effects:
         return paper()
     if name == "none":
         return none()
+    if name == "defaults":
+        return defaults()
     raise ConfigError("effects", f"unknown preset {name!r}; one of {', '.join(PRESETS)}")
 
 
 @dataclass(frozen=True)
 class EffectsFile:
-    """The shape of an effects file: a base preset, a name, and tables of parameters that
-    replace the base's (each checked against its model)."""
+    """The shape of an effects file: a base, a name, tables of parameters that replace the
+    base's (each checked against its model), parameter draws and the fit's provenance."""
 
-    base: Literal["paper", "none"] = "paper"
+    base: Literal["paper", "none", "defaults"] = "paper"
     name: str = ""
     participant: dict[str, Any] = field(default_factory=dict)
     body: dict[str, Any] = field(default_factory=dict)
     transmitter: dict[str, Any] = field(default_factory=dict)
     responder: dict[str, Any] = field(default_factory=dict)
     pipeline: dict[str, Any] = field(default_factory=dict)
+    draws: list[dict[str, Any]] = field(default_factory=list)
+    fit: dict[str, Any] = field(default_factory=dict)
+
+
+def _apply_tables(
+    base: Effects, data: dict[str, Any], source: str, where: str = ""
+) -> dict[str, Any]:
+    """The tables of ``data`` applied to ``base``'s (each key checked by its model)."""
+    parts: dict[str, Any] = {}
+    for table, cls in TABLES.items():
+        if table not in data:
+            continue
+        values = data[table]
+        label = f"{where}{table}"
+        if not isinstance(values, dict):
+            raise ConfigError(f"{source}: [{label}]", "must be a table")
+        try:
+            parts[table] = dataclasses.replace(
+                getattr(base, table), **changes_from_table(cls, values)
+            )
+        except ConfigError as exc:
+            raise ConfigError(
+                f"{source}: [{label}] {exc.field}", str(exc).split(": ", 1)[-1]
+            ) from None
+    return parts
 
 
 def from_dict(data: dict[str, Any], source: str = "<effects>") -> Effects:
@@ -249,26 +351,28 @@ def from_dict(data: dict[str, Any], source: str = "<effects>") -> Effects:
         where = exc.field if exc.field in ("base", "name", "<document>") else f"[{exc.field}]"
         raise ConfigError(f"{source}: {where}", str(exc).split(": ", 1)[-1]) from None
     base = preset(doc.base)
-    parts: dict[str, Any] = {}
-    for table, cls in TABLES.items():
-        values = getattr(doc, table)
-        if table not in data:
-            continue
-        try:
-            parts[table] = dataclasses.replace(
-                getattr(base, table), **changes_from_table(cls, values)
-            )
-        except ConfigError as exc:
+    if base.draws:
+        raise ConfigError(f"{source}: base", f"the base {doc.base!r} carries draws")
+    own = dataclasses.replace(base, **_apply_tables(base, data, source), draws=())
+    if len(doc.draws) > MAX_DRAWS:
+        raise ConfigError(f"{source}: [[draws]]", f"at most {MAX_DRAWS} draws")
+    draws = []
+    for i, d in enumerate(doc.draws):
+        unknown = sorted(set(d) - set(TABLES))
+        if unknown:
             raise ConfigError(
-                f"{source}: [{table}] {exc.field}", str(exc).split(": ", 1)[-1]
-            ) from None
+                f"{source}: [[draws]] {i + 1}",
+                f"unknown table {unknown[0]!r}; one of {', '.join(TABLES)}",
+            )
+        draws.append(dataclasses.replace(own, **_apply_tables(own, d, source, f"draws {i + 1}.")))
     name = doc.name or (Path(source).stem if source != "<effects>" else "custom")
-    return dataclasses.replace(base, name=name, **parts)
+    draws = [dataclasses.replace(d, name=f"{name}#{i + 1}") for i, d in enumerate(draws)]
+    return dataclasses.replace(own, name=name, draws=tuple(draws), fit=dict(doc.fit))
 
 
 def load(spec: str | Path) -> Effects:
-    """``paper``, ``none`` or the path of a TOML effects file."""
-    if isinstance(spec, str) and spec in PRESETS:
+    """``paper``, ``none``, ``defaults`` or the path of a TOML effects file."""
+    if isinstance(spec, str) and spec in BASES:
         return preset(spec)
     path = Path(spec)
     try:

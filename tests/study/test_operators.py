@@ -26,7 +26,7 @@ from devices.twins.simulated import (
     synthetic_ranges,
 )
 from study.analysis.metrics import co_change, normalise_commands
-from study.synthetic.effects import PAPER_TRANSMITTER
+from study.synthetic.effects import DEFAULT_TRANSMITTER
 
 DT = 0.01
 
@@ -45,7 +45,7 @@ class ScriptedPlanner:
         pass
 
 
-def _tx(wish, model: OperatorModel = PAPER_TRANSMITTER, **kw):
+def _tx(wish, model: OperatorModel = DEFAULT_TRANSMITTER, **kw):
     clock = VirtualClock()
     planner = ScriptedPlanner(wish, clock)
     op = Operator(model, planner, seed=3, dt=DT)
@@ -230,7 +230,7 @@ def test_the_thumb_returns_from_the_knob_and_pushes_even_a_small_forward_wish() 
         return [0.8 if t < 1.0 else 1.5 if t < 3.0 else 0.8, 0.0, 0.0, 0.0, 3.0 if t < 3 else 1.5]
 
     # Exact landings (noise 0): the test is about where the thumb goes, not its aim.
-    tx, op, clock = _tx(wish, dataclasses.replace(PAPER_TRANSMITTER, noise=0.0))
+    tx, op, clock = _tx(wish, dataclasses.replace(DEFAULT_TRANSMITTER, noise=0.0))
     samples = _fly(tx, clock, 800)
     mapping = TransmitterMapping()
     u = np.array([mapping.map(s, DT).u for s in samples])

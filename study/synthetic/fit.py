@@ -1,0 +1,940 @@
+"""Fitting the synthetic participants to target outcomes (``swarm-study fit-effects``).
+
+The synthetic participants' parameters (study.synthetic.effects) set mechanisms, not outcomes.
+This module finds the parameter values that make the synthetic study show given outcome
+differences between the interfaces, or a lab's own pilot participants, and checks the result
+on participants it never saw (docs/design.md section 12 says why it is built this way).
+
+**Cohorts and their table.** A *cohort* is participants 1..n of a synthetic pool seed: the same
+people, seeds and condition orders as ``swarm-study power``'s pool of that seed (and the demo of
+that seed). :class:`Evaluator` computes a cohort's participant table (participants.csv: the
+mean of the used recorded runs per interface, the TLX and SUS scores) *without* the records:
+each block of runs (free practice, the practice traversal, the recorded runs, with the same
+seeds, learning, fatigue and repeats of invalid runs as :func:`study.synthetic.demo.
+run_participant`) is flown through the full device -> mapping -> sim pipeline into a temporary
+folder, measured with :func:`study.analysis.metrics.compute_metrics` and deleted; the responder
+then answers from what the blocks went through. The table equals the pool's for the same seed
+(``tests/study/test_fit.py`` checks it against :func:`study.synthetic.power.build_pool`).
+Blocks are cached by what they depend on (the interface's operator, the participant model, the
+pipeline, the seeds), so a change to the transmitter's parameters flies only transmitter
+blocks again, and a change to the responder's flies nothing.
+
+**Levers and targets.** A :class:`Lever` is one numeric parameter of one table (``transmitter.
+speed``, ``body.gate_aim_sd_m``, ``responder.physical_per_fatigue``) with bounds. A
+:class:`Target` is what one outcome should show: a percent change or a difference (body minus
+transmitter) for an effect, a standardized mean difference of 0 for a null, or a level (one
+interface's mean) for a pilot. Each target has a tolerance; ``hard`` targets decide
+convergence. :data:`PAPER_TARGETS` are the paper's Table/Fig. 4 values and nulls.
+
+**The fit.** Levenberg-Marquardt on the scaled residuals ``(achieved - value) / tolerance``
+over the training cohorts, in lever coordinates scaled to [0, 1], with *common random numbers*
+(every evaluation flies the same people with the same seeds, so a change of the residuals is
+the parameters' doing, not a new draw). The Jacobian is estimated once by forward differences
+(one evaluation per lever; responder levers cost nothing), then kept up to date by Broyden's
+rank-one update after every step, and estimated afresh when a step fails twice. The fit stops
+when every hard target is within its tolerance or the evaluation budget is spent.
+
+**The held-out check** (:func:`held_out_check`): cohorts of seeds the fit never saw, 200 studies
+of 14 resampled from each (:func:`study.synthetic.power.estimate_power`, the study's exact
+Wilcoxon + Holm): every outcome the targets call an effect must be detected in at least 80 % of
+the studies, every null rejected in at most 15 %, and under ``none`` every outcome rejected in
+at most 15 %.
+
+**A pilot** (:func:`fit_pilot`): the targets are the pilot's per-interface levels of the pilot
+levers' outcomes (:data:`PILOT_LEVERS`), read through :func:`study.analysis.report.collect`;
+the fit runs on cohorts flown with the pilot's protocol. Then each of ``draws`` bootstrap
+resamples of the pilot's participants gives its own targets, and the fit is re-solved for them
+by one Gauss-Newton step from the central fit with its Jacobian (the fit is locally linear over
+the resamples' spread; a full re-fit per resample would cost ``draws`` fits). The written
+effects file carries the draws (``[[draws]]``), and ``swarm-study power --effects`` then
+reports the power of each (study.synthetic.power.estimate_power_draws).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import logging
+import math
+import shutil
+import tempfile
+import time
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from core.errors import ConfigError, SwarmStudyError
+from core.kinds import INTERFACES, Interface
+from sim.config import SimConfig
+from study.analysis.stats import CHANGE_KEYS, MEASURE_BY_KEY, RUN_MEASURE_KEYS, paired
+from study.records.protocol import ProtocolSettings, build_steps
+from study.synthetic.effects import TABLES, Effects
+
+log = logging.getLogger(__name__)
+
+Progress = Callable[[str, int, int], None]
+
+FIRST_BLOCK_RUNS = 4  # free practice, practice traversal, two recorded runs
+POOL_FREE_PRACTICE_S = 1.0  # the pool's free practice (study.synthetic.power.PoolSettings)
+
+
+class FitError(SwarmStudyError):
+    """A fit that cannot be set up or run (bad levers, targets, pilot data)."""
+
+
+# ----------------------------------------------------------------------------------------------
+# Cohorts and their participant table
+
+
+@dataclass(frozen=True)
+class Cohort:
+    """Participants 1..``participants`` of the synthetic pool with ``seed``."""
+
+    seed: int
+    participants: int
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.seed, int) or not 0 <= self.seed < 2**32:
+            raise ConfigError("seed", f"must be 0..2**32-1, got {self.seed!r}")
+        if not isinstance(self.participants, int) or not 1 <= self.participants <= 999:
+            raise ConfigError("participants", f"must be 1..999, got {self.participants!r}")
+
+    def to_dict(self) -> dict[str, int]:
+        return {"seed": self.seed, "participants": self.participants}
+
+    @classmethod
+    def parse(cls, text: str) -> Cohort:
+        """``SEED:N`` (``11:14``)."""
+        seed, _, n = text.partition(":")
+        try:
+            return cls(int(seed), int(n))
+        except ValueError:
+            raise ConfigError(
+                "cohort", f"expected SEED:PARTICIPANTS such as 11:14, got {text!r}"
+            ) from None
+
+
+def participant_label(seed: int, number: int) -> str:
+    """The participant id of participant ``number`` of the cohort with ``seed`` in a table that
+    may join several cohorts."""
+    return f"S{seed}P{number:03d}"
+
+
+def condition_order(seed: int, number: int) -> tuple[str, str]:
+    """The condition order that participant ``number`` of the pool with ``seed`` gets from the
+    ledger (study.records.participants.ResultsRoot.next_assignment: the first drawn from the
+    seed, then alternating, nobody withdrawn)."""
+    first = INTERFACES[int(np.random.default_rng(seed).integers(0, 2))]
+    other = INTERFACES[1 - INTERFACES.index(first)]
+    return (first, other) if number % 2 == 1 else (other, first)
+
+
+@dataclass(frozen=True)
+class RunSettings:
+    """How the cohort's participants fly: the protocol and the demo's constants. The defaults
+    are those of ``swarm-study power``'s pool."""
+
+    protocol: ProtocolSettings = field(default_factory=ProtocolSettings)
+    free_practice_s: float = POOL_FREE_PRACTICE_S
+    max_duration_s: float = 300.0
+    dt: float = 0.01
+    sim: SimConfig = field(default_factory=SimConfig)
+
+    def identity(self) -> dict[str, Any]:
+        return {
+            "protocol": self.protocol.to_dict(),
+            "free_practice_s": self.free_practice_s,
+            "max_duration_s": self.max_duration_s,
+            "dt": self.dt,
+            "sim": self.sim.to_dict(),
+        }
+
+
+@dataclass(frozen=True)
+class BlockTask:
+    """One interface's block of one participant: every run step of it, in order."""
+
+    seed: int
+    number: int
+    interface: str
+    block: int
+    runs_before: int  # runs flown before the block (the learning effect)
+    effects: Effects
+    run: RunSettings
+
+    def steps(self) -> list[tuple[int, str, str, bool]]:
+        """(step index, kind, course, recorded) of the block's run steps."""
+        order = condition_order(self.seed, self.number)
+        steps = build_steps(order, self.run.protocol)
+        return [
+            (k, s.kind, s.course_of(), s.recorded)
+            for k, s in enumerate(steps)
+            if s.is_run and s.interface == self.interface
+        ]
+
+    def key(self) -> str:
+        """What the block's flights depend on, hashed (the cache key)."""
+        from dataclasses import asdict
+
+        from sim.provenance import version
+
+        e = self.effects
+        ident = {
+            "seed": self.seed,
+            "number": self.number,
+            "interface": self.interface,
+            "runs_before": self.runs_before,
+            "operator": e.operator(self.interface).to_dict(),
+            "participant": asdict(e.participant),
+            "pipeline": asdict(e.pipeline) if self.interface == Interface.TRANSMITTER else {},
+            "run": self.run.identity(),
+            "steps": self.steps(),
+            "version": version(),
+        }
+        text = json.dumps(ident, sort_keys=True, default=str)
+        return hashlib.sha256(text.encode()).hexdigest()[:32]
+
+
+@dataclass
+class BlockResult:
+    """What a block's flights gave: the recorded runs' metrics (runs.csv rows, numeric
+    columns), what the responder reads of each, and how many runs were flown."""
+
+    recorded: list[dict[str, Any]]
+    responder: list[dict[str, float]]
+    runs: int
+    outcomes: dict[str, int]
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+def fly_block(task: BlockTask) -> BlockResult:
+    """Fly one block as :func:`study.synthetic.demo.run_participant` does (same seeds, learning,
+    fatigue, repeats of an invalid run), without the records."""
+    from devices.body.calibration import Calibration
+    from devices.twins.simulated import synthetic_calibration
+    from sim.course import load_course
+    from study.analysis.metrics import compute_metrics
+    from study.records.validity import run_validity
+    from study.synthetic.demo import (
+        MAX_INVALID_ATTEMPTS,
+        draw_traits,
+        fly_synthetic_run,
+        participant_ranges,
+        run_seed_of,
+    )
+
+    effects = task.effects
+    traits = draw_traits(task.seed, task.number, effects)
+    true = participant_ranges(traits)
+    captured = None
+    if task.interface == Interface.BODY:
+        # The record is written as JSON and read back (Participant.submit_calibration).
+        cal = synthetic_calibration(true, seed=traits.seed)
+        captured = Calibration.from_dict(json.loads(json.dumps(cal.to_dict()))).validate()
+    courses: dict[str, Any] = {}
+    runs = task.runs_before
+    fatigue = 0.0
+    recorded: list[dict[str, Any]] = []
+    responder: list[dict[str, float]] = []
+    outcomes: dict[str, int] = {}
+    with tempfile.TemporaryDirectory(prefix="swarm-fit-") as tmp:
+        for k, kind, course_id, is_recorded in task.steps():
+            course = courses.get(course_id) or load_course(course_id)
+            courses[course_id] = course
+            attempts = 0
+            while True:
+                run_dir = Path(tmp) / f"step{k}-{attempts}"
+                flown = fly_synthetic_run(
+                    run_dir, course, task.interface, traits, seed=run_seed_of(traits, k),
+                    effects=effects, kind=kind, runs_before=runs, fatigue=fatigue,
+                    true_ranges=true, captured=captured, max_duration_s=task.run.max_duration_s,
+                    free_practice_s=task.run.free_practice_s, dt=task.run.dt, sim=task.run.sim,
+                )  # fmt: skip
+                fatigue = flown.fatigue_end
+                runs += 1
+                outcomes[flown.outcome] = outcomes.get(flown.outcome, 0) + 1
+                if not run_validity(kind, flown.outcome).valid:
+                    attempts += 1
+                    if attempts < MAX_INVALID_ATTEMPTS:
+                        shutil.rmtree(run_dir, ignore_errors=True)
+                        continue
+                break
+            if is_recorded:
+                flat = compute_metrics(run_dir, course).flat()
+                row = {
+                    k2: float(v)
+                    for k2, v in flat.items()
+                    if k2 in _RUN_KEYS and isinstance(v, int | float) and not isinstance(v, bool)
+                }
+                row.update({k2: math.nan for k2 in _RUN_KEYS if flat.get(k2) is None})
+                row["implausible"] = bool(flat.get("implausible"))
+                recorded.append(row)
+                responder.append(flown.responder_summary())
+            shutil.rmtree(run_dir, ignore_errors=True)
+    return BlockResult(recorded, responder, runs, outcomes)
+
+
+_RUN_KEYS = (*RUN_MEASURE_KEYS, *CHANGE_KEYS)
+
+
+def participant_rows(
+    seed: int, number: int, effects: Effects, blocks: Mapping[str, BlockResult]
+) -> list[dict[str, Any]]:
+    """The participant table rows of one participant from its two blocks: the means of the
+    used recorded runs (study.analysis.stats.participant_means: a log the analysis would find
+    implausible is left out) and the responder's TLX and SUS, asked in the block order."""
+    from study.analysis.stats import participant_means
+    from study.records.questionnaires import TLX_KEYS
+    from study.synthetic.demo import SyntheticResponder, draw_traits
+
+    traits = draw_traits(seed, number, effects)
+    responder = SyntheticResponder(traits, effects.responder)
+    pid = participant_label(seed, number)
+    rows = []
+    for block, iface in enumerate(condition_order(seed, number), start=1):
+        res = blocks[iface]
+        for summary in res.responder:
+            responder.note_run(iface, summary)
+        tlx = responder.tlx(iface).score()
+        sus = responder.sus(iface).score()
+        runs = pd.DataFrame([{"participant": pid, "interface": iface, **r} for r in res.recorded])
+        row: dict[str, Any] = {"participant": pid, "interface": iface, "block": block}
+        used = runs[~runs["implausible"].astype(bool)] if len(runs) else runs
+        if len(used):
+            means = participant_means(used, _RUN_KEYS).iloc[0].to_dict()
+            row.update({k: v for k, v in means.items() if k not in ("participant", "interface")})
+        else:
+            row["n_runs"] = 0
+        row.update({"tlx_weighted": tlx.weighted, "tlx_raw": tlx.raw, "sus": sus})
+        for k in TLX_KEYS:
+            row[f"tlx_{k}"] = float(tlx.ratings[k])
+            row[f"tlx_weight_{k}"] = float(tlx.weights[k])
+        rows.append(row)
+    return rows
+
+
+def map_tasks(
+    fn: Callable[[Any], Any],
+    tasks: Sequence[Any],
+    *,
+    workers: int,
+    progress: Callable[[int, int], None] | None = None,
+) -> list[Any]:
+    """``fn`` over ``tasks`` in ``workers`` processes, results in task order (the one place
+    this module fans out; the tasks are independent and seeded, so the results do not depend
+    on the workers)."""
+    import multiprocessing
+    import os
+    from concurrent.futures import ProcessPoolExecutor
+
+    from study.analysis.report import mp_start_method
+
+    n = len(tasks)
+    workers = max(1, min(workers or (os.cpu_count() or 1), n))
+    out: list[Any] = []
+    if workers == 1 or n <= 1:
+        for i, t in enumerate(tasks, start=1):
+            out.append(fn(t))
+            if progress is not None:
+                progress(i, n)
+        return out
+    ctx = multiprocessing.get_context(mp_start_method())
+    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+        for i, res in enumerate(pool.map(fn, tasks), start=1):
+            out.append(res)
+            if progress is not None:
+                progress(i, n)
+    return out
+
+
+class Evaluator:
+    """Participant tables of cohorts under given effects, with the blocks cached in memory and,
+    with ``cache_dir``, on disk (one JSON file per block, named by its key)."""
+
+    def __init__(
+        self,
+        run: RunSettings | None = None,
+        *,
+        workers: int = 0,
+        cache_dir: Path | str | None = None,
+        progress: Progress | None = None,
+    ) -> None:
+        self.run = run or RunSettings()
+        self.workers = workers
+        self.cache_dir = Path(cache_dir) if cache_dir is not None else None
+        if self.cache_dir is not None:
+            self.cache_dir.mkdir(parents=True, exist_ok=True)
+        self.progress = progress
+        self._memory: dict[str, BlockResult] = {}
+        self.flown_blocks = 0  # blocks flown (not found in a cache) by this evaluator
+        self.flight_s = 0.0
+
+    def _cached(self, key: str) -> BlockResult | None:
+        if key in self._memory:
+            return self._memory[key]
+        if self.cache_dir is not None:
+            path = self.cache_dir / f"{key}.json"
+            if path.is_file():
+                try:
+                    res = BlockResult(**json.loads(path.read_text("utf-8")))
+                except (OSError, ValueError, TypeError) as exc:
+                    log.warning("fit cache: %s unreadable (%s); flown again", path, exc)
+                    return None
+                self._memory[key] = res
+                return res
+        return None
+
+    def _store(self, key: str, res: BlockResult) -> None:
+        self._memory[key] = res
+        if self.cache_dir is not None:
+            from core.fsio import atomic_write_text
+
+            atomic_write_text(self.cache_dir / f"{key}.json", json.dumps(res.to_dict()))
+
+    def blocks(self, tasks: Sequence[BlockTask], what: str = "blocks") -> list[BlockResult]:
+        keys = [t.key() for t in tasks]
+        todo: dict[str, BlockTask] = {}
+        for k, t in zip(keys, tasks, strict=True):
+            if self._cached(k) is None:
+                todo.setdefault(k, t)
+        if todo:
+            t0 = time.perf_counter()
+            relay = None
+            if self.progress is not None:
+                progress = self.progress
+
+                def relay(i: int, n: int) -> None:
+                    progress(what, i, n)
+
+            results = map_tasks(fly_block, list(todo.values()), workers=self.workers,
+                                progress=relay)  # fmt: skip
+            for k, res in zip(todo, results, strict=True):
+                self._store(k, res)
+            self.flown_blocks += len(todo)
+            self.flight_s += time.perf_counter() - t0
+        out = []
+        for k in keys:
+            res = self._cached(k)
+            assert res is not None
+            out.append(res)
+        return out
+
+    def table(self, effects: Effects, cohorts: Iterable[Cohort]) -> pd.DataFrame:
+        """The participant table of ``cohorts`` under ``effects`` (a draw-less Effects; for an
+        effects file with draws, each participant takes its draw)."""
+        people = [(c.seed, k) for c in cohorts for k in range(1, c.participants + 1)]
+
+        def task(seed: int, k: int, iface: str, runs_before: int) -> BlockTask:
+            eff = effects.for_participant(k)
+            block = condition_order(seed, k).index(iface) + 1
+            return BlockTask(seed, k, iface, block, runs_before, eff, self.run)
+
+        first = [task(s, k, condition_order(s, k)[0], 0) for s, k in people]
+        second = [task(s, k, condition_order(s, k)[1], FIRST_BLOCK_RUNS) for s, k in people]
+        res1 = self.blocks(first + second)
+        done1, done2 = res1[: len(people)], res1[len(people) :]
+        # A first block that repeated an invalid run moves the second block's learning on:
+        # fly that one again from where the first ended (rare).
+        redo = [i for i, r in enumerate(done1) if r.runs != FIRST_BLOCK_RUNS]
+        if redo:
+            again = self.blocks(
+                [task(*people[i], condition_order(*people[i])[1], done1[i].runs) for i in redo]
+            )
+            for i, r in zip(redo, again, strict=True):
+                done2[i] = r
+        rows: list[dict[str, Any]] = []
+        for (s, k), b1, b2 in zip(people, done1, done2, strict=True):
+            order = condition_order(s, k)
+            rows += participant_rows(s, k, effects.for_participant(k), {order[0]: b1, order[1]: b2})
+        table = pd.DataFrame(rows)
+        return table.sort_values(["participant", "interface"]).reset_index(drop=True)
+
+
+# ----------------------------------------------------------------------------------------------
+# Levers and targets
+
+
+@dataclass(frozen=True)
+class Lever:
+    """One numeric parameter the fit moves, ``table.name`` (``transmitter.speed``), within
+    [``lo``, ``hi``]; ``step`` is its finite-difference step."""
+
+    key: str
+    lo: float
+    hi: float
+    step: float
+
+    def __post_init__(self) -> None:
+        table, _, name = self.key.partition(".")
+        if table not in TABLES:
+            raise ConfigError(f"lever {self.key}", f"the table must be one of {', '.join(TABLES)}")
+        fields_ = {f.name: f for f in dataclasses.fields(TABLES[table])}
+        if name not in fields_ or not isinstance(getattr(TABLES[table](), name), float):
+            raise ConfigError(f"lever {self.key}", f"{table} has no numeric parameter {name!r}")
+        if not (math.isfinite(self.lo) and math.isfinite(self.hi) and self.lo < self.hi):
+            raise ConfigError(f"lever {self.key}", f"needs lo < hi, got {self.lo}, {self.hi}")
+        if not 0 < self.step <= self.hi - self.lo:
+            raise ConfigError(f"lever {self.key}", f"step must be in (0, hi - lo], got {self.step}")
+
+    @property
+    def table(self) -> str:
+        return self.key.partition(".")[0]
+
+    @property
+    def name(self) -> str:
+        return self.key.partition(".")[2]
+
+    def get(self, effects: Effects) -> float:
+        return float(getattr(getattr(effects, self.table), self.name))
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"key": self.key, "lo": self.lo, "hi": self.hi, "step": self.step}
+
+
+def apply_levers(effects: Effects, levers: Sequence[Lever], values: Sequence[float]) -> Effects:
+    """``effects`` with each lever set to its value (checked by the table's model)."""
+    changes: dict[str, dict[str, float]] = {}
+    for lever, v in zip(levers, values, strict=True):
+        changes.setdefault(lever.table, {})[lever.name] = float(v)
+    parts = {t: dataclasses.replace(getattr(effects, t), **c) for t, c in changes.items()}
+    return dataclasses.replace(effects, **parts)
+
+
+def round_value(v: float, digits: int = 4) -> float:
+    """``v`` to ``digits`` significant digits (what a written effects file holds)."""
+    if v == 0 or not math.isfinite(v):
+        return float(v)
+    return float(f"{v:.{digits - 1}e}")
+
+
+TARGET_KINDS = ("percent", "difference", "null", "level")
+
+
+@dataclass(frozen=True)
+class Target:
+    """What one outcome should show (study.analysis.stats.MEASURES key ``outcome``), over the
+    participants with a value under both interfaces:
+
+    * ``percent``: the mean difference (body - transmitter) in percent of the transmitter mean;
+    * ``difference``: the mean difference, in the outcome's unit;
+    * ``null``: the standardized mean difference (mean / SD of the differences) is ``value``
+      (0: no effect);
+    * ``level``: the mean of ``interface`` (a pilot's level).
+
+    The residual is ``(achieved - value) / tolerance``; ``hard`` targets decide convergence,
+    the others weigh :data:`SOFT_WEIGHT` as much. ``source`` says where the value comes from.
+    """
+
+    outcome: str
+    kind: str
+    value: float = 0.0
+    tolerance: float = 0.15
+    interface: str = ""
+    hard: bool = True
+    source: str = ""
+
+    def __post_init__(self) -> None:
+        if self.outcome not in MEASURE_BY_KEY:
+            raise ConfigError(f"target {self.outcome}", "is not an outcome of the study")
+        if self.kind not in TARGET_KINDS:
+            raise ConfigError(
+                f"target {self.outcome}", f"kind must be one of {', '.join(TARGET_KINDS)}"
+            )
+        if not (math.isfinite(self.tolerance) and self.tolerance > 0):
+            raise ConfigError(f"target {self.outcome}", "tolerance must be > 0")
+        if not math.isfinite(self.value):
+            raise ConfigError(f"target {self.outcome}", "value must be a finite number")
+        if (self.kind == "level") != (self.interface in INTERFACES):
+            raise ConfigError(
+                f"target {self.outcome}", "a level target names its interface (and only it)"
+            )
+
+    @property
+    def label(self) -> str:
+        return f"{self.outcome}@{self.interface}" if self.kind == "level" else self.outcome
+
+    @property
+    def claim(self) -> str:
+        """``effect`` (a difference the study should detect), ``null`` or ``level``."""
+        if self.kind == "null":
+            return "null"
+        if self.kind == "level":
+            return "level"
+        return "effect" if self.value != 0 else "null"
+
+    @property
+    def direction(self) -> int:
+        """The planted direction (+1 body higher, -1 lower, 0 none) the target implies."""
+        if self.kind in ("percent", "difference"):
+            return int(np.sign(self.value))
+        return 0
+
+    def achieved(self, table: pd.DataFrame) -> float:
+        return achieved(table, self.outcome, self.kind, self.interface)
+
+    def to_dict(self) -> dict[str, Any]:
+        out = dataclasses.asdict(self)
+        return {k: v for k, v in out.items() if v != "" or k in ("outcome", "kind")}
+
+
+def achieved(table: pd.DataFrame, outcome: str, kind: str, interface: str = "") -> float:
+    """What ``table`` shows for ``outcome`` in the terms of a target of ``kind``."""
+    if kind == "level":
+        v = table.loc[table["interface"] == interface, outcome].astype(float).dropna()
+        return float(v.mean()) if len(v) else math.nan
+    pr = paired(table, outcome)
+    if not len(pr):
+        return math.nan
+    d = pr[Interface.BODY] - pr[Interface.TRANSMITTER]
+    if kind == "percent":
+        base = float(pr[Interface.TRANSMITTER].mean())
+        return 100.0 * float(d.mean()) / base if base else math.nan
+    if kind == "difference":
+        return float(d.mean())
+    sd = float(d.std(ddof=1)) if len(d) > 1 else 0.0
+    mean = float(d.mean())
+    if sd > 0:
+        return mean / sd
+    return 0.0 if mean == 0 else math.copysign(math.inf, mean)
+
+
+SOFT_WEIGHT = 0.1  # the weight of a soft target's squared residual, relative to a hard one
+MISSING_RESIDUAL = 10.0  # a target the table cannot show (no pairs) counts as this far off
+
+# The paper's results (section V; body motion relative to the transmitter). Significant
+# outcomes are effects at the paper's magnitude; the outcomes the paper found no difference in
+# are nulls (a standardized mean difference of 0: at the paper's own observed differences a
+# 14-participant study would reject several of them far more often than the 15 % the held-out
+# check allows, because the synthetic participants differ less from each other than the
+# paper's did). Excess horizontal travel (-14.2 %, p = 0.153) and the overall TLX (+7.2, p =
+# 0.482) and SUS (+1.6, p = 0.491) are therefore nulls here; the magnitudes the fit cannot
+# reach with these courses (co-change pairs, whose synthetic levels are far below the paper's)
+# are soft targets.
+PAPER_TARGETS: tuple[Target, ...] = (
+    Target("completion_time_s", "percent", -19.4, 2.0, source="-19.4 %, p = 0.001"),
+    Target("path_length_m", "percent", -7.0, 2.5, hard=False, source="-7.0 %, p = 0.011"),
+    Target("mean_speed_mps", "percent", 12.5, 4.0, hard=False, source="+12.5 %, p = 0.001"),
+    Target("path_directness", "difference", 0.052, 0.015, hard=False, source="+0.052, p = 0.032"),
+    Target("excess_horizontal_m", "null", 0.0, 0.2, source="-14.2 %, p = 0.153 (n.s.)"),
+    Target("excess_vertical_m", "percent", -44.0, 8.0, source="-44.0 %, p = 0.049"),
+    Target("command_variation", "percent", -88.8, 2.0, source="-88.8 %, p < 0.001"),
+    Target("multi_dof_pct", "difference", 22.5, 3.0, source="+22.5 pp, p < 0.001"),
+    Target("co_fwd_vert", "difference", 13.8, 3.0, hard=False, source="19.3 vs 5.5 %, p = 0.001"),
+    Target("co_fwd_rho", "difference", 10.2, 3.0, hard=False, source="10.5 vs 0.3 %, p = 0.001"),
+    Target("co_vert_rho", "difference", 9.9, 3.0, hard=False, source="10.0 vs 0.1 %, p = 0.001"),
+    Target("co_lat_rho", "difference", 7.6, 3.0, hard=False, source="8.1 vs 0.5 %, higher"),
+    Target("co_fwd_yaw", "null", 0.0, 0.2, source="no difference after Holm"),
+    Target("co_lat_yaw", "null", 0.0, 0.2, source="no difference after Holm"),
+    Target("co_vert_yaw", "null", 0.0, 0.2, source="no difference after Holm"),
+    Target("gate_error_m", "null", 0.0, 0.2, source="Holm p = 1.000"),
+    Target("collection_yield", "null", 0.0, 0.2, source="Holm p = 1.000"),
+    Target("crashes", "null", 0.0, 0.2, source="Holm p = 1.000"),
+    Target("disconnections", "null", 0.0, 0.2, source="Holm p = 1.000"),
+    Target("tlx_weighted", "null", 0.0, 0.2, source="+7.2, p = 0.482 (n.s.)"),
+    Target("sus", "null", 0.0, 0.2, source="+1.6, p = 0.491 (n.s.)"),
+    Target("tlx_physical", "difference", 40.7, 5.0, source="+40.7, all 14 higher, p < 0.001"),
+)
+
+# The levers of the paper fit and the outcome each is there for (docs/design.md section 12).
+PAPER_LEVERS: tuple[Lever, ...] = (
+    Lever("transmitter.speed", 0.3, 2.0, 0.08),  # completion time
+    Lever("body.drift_lat", 0.0, 0.4, 0.05),  # excess horizontal travel
+    Lever("body.drift_vert", 0.0, 0.3, 0.03),  # excess vertical travel
+    Lever("transmitter.burst_s", 0.08, 0.6, 0.04),  # E_cmd
+    Lever("body.tremor", 0.0, 0.06, 0.01),  # multi-DOF
+    Lever("transmitter.bimanual", 0.0, 1.0, 0.15),  # translation-yaw co-change
+    Lever("body.noise_yaw", 0.0, 3.0, 0.3),  # vertical-yaw co-change
+    Lever("body.coupling", 0.0, 1.0, 0.15),  # forward-vertical co-change
+    Lever("body.synergy", 0.0, 1.0, 0.3),  # spacing co-change
+    Lever("body.gate_aim_sd_m", 0.0, 1.5, 0.4),  # gate-centering error
+    Lever("body.gate_margin_m", 0.5, 2.0, 0.15),  # collection yield
+    Lever("transmitter.reopen_early_m", 0.0, 4.0, 2.0),  # crashes
+    Lever("responder.physical_per_fatigue", 0.0, 10.0, 0.3),  # TLX physical demand
+    Lever("responder.effort_per_fatigue", 0.0, 5.0, 0.3),  # overall TLX
+    Lever("responder.sus_per_fatigue", 0.0, 0.05, 0.002),  # SUS
+)
+
+
+@dataclass(frozen=True)
+class FitSpec:
+    """A fit: the levers, the targets, the training cohorts and the held-out check's cohorts
+    (``held_out`` under the fitted effects, ``none_held_out`` under ``none``)."""
+
+    name: str
+    base: str
+    levers: tuple[Lever, ...]
+    targets: tuple[Target, ...]
+    training: tuple[Cohort, ...]
+    held_out: tuple[Cohort, ...] = ()
+    none_held_out: Cohort | None = None
+    max_evaluations: int = 40
+
+    def __post_init__(self) -> None:
+        if not self.levers or not self.targets or not self.training:
+            raise ConfigError("fit", "needs levers, targets and training cohorts")
+        keys = [lv.key for lv in self.levers]
+        if len(set(keys)) != len(keys):
+            raise ConfigError("fit", "a lever is listed twice")
+        labels = [t.label for t in self.targets]
+        if len(set(labels)) != len(labels):
+            raise ConfigError("fit", "an outcome has two targets")
+        train = {c.seed for c in self.training}
+        held = {c.seed for c in self.held_out} | (
+            {self.none_held_out.seed} if self.none_held_out else set()
+        )
+        if train & held:
+            raise ConfigError("fit", f"seeds {sorted(train & held)} are both training and held out")
+        if not 1 <= self.max_evaluations <= 1000:
+            raise ConfigError("max_evaluations", "must be 1..1000")
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "name": self.name,
+            "base": self.base,
+            "training": [c.to_dict() for c in self.training],
+            "held_out": [c.to_dict() for c in self.held_out],
+            "none_held_out": self.none_held_out.to_dict() if self.none_held_out else {},
+            "levers": [lv.to_dict() for lv in self.levers],
+        }
+
+
+PAPER_SPEC = FitSpec(
+    name="paper",
+    base="defaults",
+    levers=PAPER_LEVERS,
+    targets=PAPER_TARGETS,
+    training=(Cohort(11, 14), Cohort(12, 14), Cohort(13, 14)),
+    held_out=(Cohort(1001, 70),),
+    none_held_out=Cohort(1002, 70),
+)
+
+
+@dataclass(frozen=True)
+class _SpecFile:
+    """The shape of a targets file (``fit-effects --targets FILE.toml``)."""
+
+    name: str = ""
+    base: str = "paper"
+    training: list[str] = field(default_factory=lambda: ["11:14", "12:14", "13:14"])
+    held_out: list[str] = field(default_factory=lambda: ["1001:70"])
+    none_held_out: str = "1002:70"
+    max_evaluations: int = 40
+    lever: list[dict[str, Any]] = field(default_factory=list)
+    target: list[dict[str, Any]] = field(default_factory=list)
+
+
+def load_spec(spec: str | Path) -> FitSpec:
+    """``paper`` or a targets file: a base, cohorts (``SEED:N``), ``[[lever]]`` tables (key,
+    lo, hi, step) and ``[[target]]`` tables (outcome, kind, value, tolerance, hard, source)."""
+    from core.config import from_table
+    from core.document import DocumentError, parse_toml
+
+    if str(spec) == "paper":
+        return PAPER_SPEC
+    path = Path(spec)
+    try:
+        data = parse_toml(path.read_bytes())
+    except OSError as exc:
+        raise ConfigError(str(path), f"cannot read the targets file: {exc}") from None
+    except DocumentError as exc:
+        raise ConfigError(str(path), str(exc)) from None
+    try:
+        doc = from_table(_SpecFile, data)
+        levers = tuple(from_table(Lever, d, "lever") for d in doc.lever)
+        targets = tuple(from_table(Target, d, "target") for d in doc.target)
+        return FitSpec(
+            name=doc.name or path.stem,
+            base=doc.base,
+            levers=levers,
+            targets=targets,
+            training=tuple(Cohort.parse(c) for c in doc.training),
+            held_out=tuple(Cohort.parse(c) for c in doc.held_out),
+            none_held_out=Cohort.parse(doc.none_held_out) if doc.none_held_out else None,
+            max_evaluations=doc.max_evaluations,
+        )
+    except ConfigError as exc:
+        raise ConfigError(f"{path}: {exc.field}", str(exc).split(": ", 1)[-1]) from None
+
+
+def resolve_base(spec: str) -> Effects:
+    from study.synthetic.effects import load
+
+    base = load(spec)
+    if base.draws:
+        raise FitError(f"the fit's base {spec!r} carries parameter draws; start from one set")
+    return base
+
+
+# ----------------------------------------------------------------------------------------------
+# The fit
+
+
+@dataclass
+class Evaluation:
+    """One point of the fit: the lever values, the residuals and what the targets achieved."""
+
+    values: list[float]
+    residuals: list[float]
+    achieved: list[float]
+    cost: float
+    flew: bool  # some block had to be flown (not all from the cache)
+
+
+@dataclass
+class FitResult:
+    spec: FitSpec
+    base: Effects
+    effects: Effects  # the base with the fitted (rounded) lever values
+    values: dict[str, float]
+    start: dict[str, float]
+    achieved: dict[str, float]
+    residuals: dict[str, float]
+    converged: bool
+    evaluations: int  # evaluations that flew blocks
+    history: list[Evaluation]
+    jacobian: np.ndarray  # (targets, levers): residual per unit of scaled lever ([0, 1] range)
+    table: pd.DataFrame  # the training cohorts' table at the fit
+    wall_s: float
+    targets: tuple[Target, ...] = ()
+
+    def summary_rows(self) -> list[dict[str, Any]]:
+        rows = []
+        for t in self.targets or self.spec.targets:
+            rows.append(
+                {
+                    "target": t.label,
+                    "kind": t.kind,
+                    "value": t.value,
+                    "tolerance": t.tolerance,
+                    "hard": t.hard,
+                    "achieved": self.achieved[t.label],
+                    "residual": self.residuals[t.label],
+                    "source": t.source,
+                }
+            )
+        return rows
+
+
+def _residuals(targets: Sequence[Target], table: pd.DataFrame) -> tuple[np.ndarray, np.ndarray]:
+    """The scaled residuals (weighted: soft targets by sqrt(SOFT_WEIGHT)) and the achieved
+    values of ``targets`` on ``table``."""
+    got = np.array([t.achieved(table) for t in targets], float)
+    r = np.array([(a - t.value) / t.tolerance for a, t in zip(got, targets, strict=True)])
+    r = np.where(np.isfinite(r), r, MISSING_RESIDUAL)
+    w = np.array([1.0 if t.hard else math.sqrt(SOFT_WEIGHT) for t in targets])
+    return r * w, got
+
+
+def _hard_ok(targets: Sequence[Target], r: np.ndarray) -> bool:
+    return all(abs(ri) <= 1.0 for ri, t in zip(r, targets, strict=True) if t.hard)
+
+
+def run_fit(
+    spec: FitSpec,
+    evaluator: Evaluator,
+    base: Effects | None = None,
+    targets: Sequence[Target] | None = None,
+    report: Callable[[str], None] | None = None,
+) -> FitResult:
+    """Fit ``spec``'s levers to its targets (or ``targets``) on its training cohorts (see the
+    module docstring). ``report`` gets one line per evaluation."""
+    t_start = time.perf_counter()
+    targets = tuple(targets if targets is not None else spec.targets)
+    base = base if base is not None else resolve_base(spec.base)
+    levers = spec.levers
+    lo = np.array([lv.lo for lv in levers])
+    hi = np.array([lv.hi for lv in levers])
+    span = hi - lo
+    start = np.array([lv.get(base) for lv in levers])
+    history: list[Evaluation] = []
+    flown = 0
+
+    def values_at(u: np.ndarray) -> np.ndarray:
+        return np.array([round_value(v) for v in lo + np.clip(u, 0.0, 1.0) * span])
+
+    def evaluate(u: np.ndarray) -> tuple[np.ndarray, pd.DataFrame]:
+        nonlocal flown
+        before = evaluator.flown_blocks
+        table = evaluator.table(apply_levers(base, levers, values_at(u)), spec.training)
+        r, got = _residuals(targets, table)
+        flew = evaluator.flown_blocks > before
+        flown += flew
+        history.append(Evaluation(values_at(u).tolist(), r.tolist(), got.tolist(),
+                                  float(r @ r), flew))  # fmt: skip
+        if report is not None:
+            worst = int(np.argmax(np.abs(r)))
+            report(
+                f"evaluation {len(history)} ({flown} flown): cost {r @ r:.2f}, worst "
+                f"{targets[worst].label} {r[worst]:+.2f}"
+            )
+        return r, table
+
+    def jacobian(u: np.ndarray, r: np.ndarray) -> np.ndarray:
+        jac = np.zeros((len(targets), len(levers)))
+        for j, lv in enumerate(levers):
+            h = lv.step / span[j]
+            if u[j] + h > 1.0:
+                h = -h
+            uj = u.copy()
+            uj[j] += h
+            rj, _ = evaluate(uj)
+            jac[:, j] = (rj - r) / h
+        return jac
+
+    u = np.clip((start - lo) / span, 0.0, 1.0)
+    if np.any((start < lo) | (start > hi)):
+        log.warning("fit: a starting value lies outside its lever's bounds; clipped")
+    r, table = evaluate(u)
+    jac = jacobian(u, r)
+    lam = 1e-2
+    fails = 0
+    while not _hard_ok(targets, r) and flown < spec.max_evaluations:
+        a = jac.T @ jac
+        g = jac.T @ r
+        delta = np.linalg.solve(a + lam * (np.diag(np.diag(a)) + 1e-6 * np.eye(len(levers))), -g)
+        u_new = np.clip(u + delta, 0.0, 1.0)
+        du = u_new - u
+        if not np.any(np.abs(values_at(u_new) - values_at(u)) > 0):
+            lam *= 4.0
+            if lam > 1e6:
+                break
+            continue
+        r_new, table_new = evaluate(u_new)
+        jac = jac + np.outer(r_new - r - jac @ du, du) / float(du @ du)  # Broyden
+        if r_new @ r_new < r @ r:
+            u, r, table = u_new, r_new, table_new
+            lam = max(lam / 3.0, 1e-4)
+            fails = 0
+        else:
+            lam *= 4.0
+            fails += 1
+            if fails >= 2 and flown < spec.max_evaluations:
+                jac = jacobian(u, r)
+                fails = 0
+    values = values_at(u)
+    fitted = apply_levers(base, levers, values)
+    got = [t.achieved(table) for t in targets]
+    raw_r = [(g - t.value) / t.tolerance for g, t in zip(got, targets, strict=True)]
+    return FitResult(
+        spec=spec,
+        base=base,
+        effects=fitted,
+        values={lv.key: float(v) for lv, v in zip(levers, values, strict=True)},
+        start={lv.key: float(v) for lv, v in zip(levers, start, strict=True)},
+        achieved={t.label: float(g) for t, g in zip(targets, got, strict=True)},
+        residuals={t.label: float(x) for t, x in zip(targets, raw_r, strict=True)},
+        converged=_hard_ok(targets, np.array(raw_r)),
+        evaluations=flown,
+        history=history,
+        jacobian=jac,
+        table=table,
+        wall_s=time.perf_counter() - t_start,
+        targets=targets,
+    )
