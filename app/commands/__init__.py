@@ -49,6 +49,11 @@ COMMANDS: tuple[Command, ...] = (
         "estimate the power of the study's tests from a pool of synthetic participants",
         "app.commands.power",
     ),
+    Command(
+        "fit-effects",
+        "fit the synthetic participants' parameters to target outcomes or to a pilot",
+        "app.commands.fit_effects",
+    ),
     Command("gui", "the experimenter console", "app.commands.gui"),
     Command("participants", "list participants; record a withdrawal", "app.commands.participants"),
     Command(

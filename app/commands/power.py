@@ -138,13 +138,25 @@ def run(args: argparse.Namespace) -> int:
         pool_dir = pool.folder
     t1 = time.perf_counter()
     planted, source = power.planted_from_effects(args.effects)
-    result = power.estimate_power(pool.table, settings, planted, source, progress=progress)
+    draws = power.effects_draws(args.effects)
+    per_draw = None
+    if draws:
+        # A fitted pilot's parameter draws: each study is run in one draw's world.
+        result, per_draw = power.estimate_power_draws(
+            pool.table, draws, settings, planted, source, progress=progress
+        )
+    else:
+        result = power.estimate_power(pool.table, settings, planted, source, progress=progress)
     t2 = time.perf_counter()
     title = f"{args.studies} studies per size from a pool of {pool.size} synthetic participants"
     with staged_dir(args.out) as stage:
         (stage / "power.csv").write_text(
             result.to_csv(index=False, lineterminator="\n"), encoding="utf-8"
         )
+        if per_draw is not None:
+            (stage / "power_draws.csv").write_text(
+                per_draw.to_csv(index=False, lineterminator="\n"), encoding="utf-8"
+            )
         power.figure_power(result, stage / "power.png", title)
         doc = {
             "synthetic": True,
@@ -160,6 +172,7 @@ def run(args: argparse.Namespace) -> int:
             "pool_s": round(t1 - t0, 3),
             "power_s": round(t2 - t1, 3),
             "caveat": power.caveat(result),
+            "draws": draws,
         }
         (stage / "power.json").write_text(dumps_json(doc, "power.json", indent=2) + "\n", "utf-8")
     wide = result.pivot(index="outcome", columns="participants", values="power")
@@ -176,10 +189,32 @@ def run(args: argparse.Namespace) -> int:
         sign = {1: "+", -1: "-", 0: "0"}[int(first.loc[key, "planted"])]
         what = f"{sign} {first.loc[key, 'planted_source']}"
         print(f"{key:24s} {what:13s}" + "".join(f"{v:7.2f}" for v in row))
+    if draws:
+        print(
+            f"The effects carry {draws} parameter draws (a pilot's bootstrap): each study is "
+            "run under one draw; the table is the mean over the draws, power.csv gives the "
+            "10-90 % of the draws' powers (draw_power_p10, _p90) and power_draws.csv each draw."
+        )
+        spread = result.pivot(index="outcome", columns="participants",
+                              values=["draw_power_p10", "draw_power_p90"])  # fmt: skip
+        spread = spread.reindex(list(dict.fromkeys(result["outcome"])))
+        print(
+            f"{'10-90 % over the draws':38s}"
+            + "".join(f"{'N=' + str(n):>13s}" for n in wide.columns)
+        )
+        for key in spread.index:
+            cells = "".join(
+                f"{spread.loc[key, ('draw_power_p10', n)]:6.2f}-{spread.loc[key, ('draw_power_p90', n)]:<6.2f}"
+                for n in wide.columns
+            )
+            print(f"{key:38s} {cells}")
     print(power.caveat(result))
     built = f"built in {t1 - t0:.1f} s" if pool.built else "reused from its cache"
     print(f"pool: {pool_dir} ({pool.size} participants; {built}); "
           f"{args.studies} studies x {len(settings.sizes)} sizes in {t2 - t1:.1f} s")  # fmt: skip
-    for name in ("power.csv", "power.png", "power.pdf", "power.json"):
+    names = ["power.csv", "power.png", "power.pdf", "power.json"]
+    if per_draw is not None:
+        names.insert(1, "power_draws.csv")
+    for name in names:
         print(f"  {args.out / name}")
     return 0

@@ -92,6 +92,9 @@ class OperatorModel:
 
     style: str = "integral"  # "integral" or "separable" (see the module docstring)
     speed: float = 0.5  # factor on the planner's cruise and corner speeds
+    # Pace -> completion time (a lever, docs/design.md section 12): a factor on every speed the
+    # person flies at, cruise, corners and gates alike (``speed`` alone leaves the gates).
+    pace: float = 1.0
     # Factor on the planner's gate speed: how fast the person dares to pass a gate. The paper's
     # operators were equally careful with both interfaces (no difference in gate error, yield
     # or crashes), so a control that corrects in bursts must pass gates slower than it cruises:
@@ -165,6 +168,7 @@ class OperatorModel:
             raise ConfigError("knob_thumb", f"must be one of {', '.join(THUMBS)}")
         bounds = {
             "speed": (0.05, 3.0),
+            "pace": (0.1, 5.0),
             "gate_speed": (0.05, 3.0),
             "gate_margin_m": (0.0, 3.0),
             "gain": (0.05, 2.0),

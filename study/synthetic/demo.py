@@ -435,7 +435,11 @@ def fly_synthetic_run(
     config = replace(sim or SimConfig(), max_duration=max_duration_s, dt=dt)
     model = effects.operator(interface)
     run_z = float(np.random.default_rng(np.random.SeedSequence([seed, 3])).standard_normal())
-    f = model.speed * effects.participant.speed_factor(traits.skill_z, runs_before, run_z)
+    f = (
+        model.speed
+        * model.pace
+        * effects.participant.speed_factor(traits.skill_z, runs_before, run_z)
+    )
     ps = PilotSettings()
     g = model.gain
     fg = f * model.gate_speed / model.speed  # the same person, at the gates

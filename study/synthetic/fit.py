@@ -644,7 +644,7 @@ PAPER_TARGETS: tuple[Target, ...] = (
 
 # The levers of the paper fit and the outcome each is there for (docs/design.md section 12).
 PAPER_LEVERS: tuple[Lever, ...] = (
-    Lever("transmitter.speed", 0.3, 2.0, 0.08),  # completion time
+    Lever("transmitter.pace", 0.5, 2.0, 0.05),  # completion time
     Lever("body.drift_lat", 0.0, 0.4, 0.05),  # excess horizontal travel
     Lever("body.drift_vert", 0.0, 0.3, 0.03),  # excess vertical travel
     Lever("transmitter.burst_s", 0.08, 0.6, 0.04),  # E_cmd
@@ -675,6 +675,7 @@ class FitSpec:
     held_out: tuple[Cohort, ...] = ()
     none_held_out: Cohort | None = None
     max_evaluations: int = 40
+    protocol: ProtocolSettings = field(default_factory=ProtocolSettings)  # the cohorts fly it
 
     def __post_init__(self) -> None:
         if not self.levers or not self.targets or not self.training:
@@ -702,6 +703,7 @@ class FitSpec:
             "held_out": [c.to_dict() for c in self.held_out],
             "none_held_out": self.none_held_out.to_dict() if self.none_held_out else {},
             "levers": [lv.to_dict() for lv in self.levers],
+            "protocol": self.protocol.to_dict(),
         }
 
 
@@ -726,13 +728,15 @@ class _SpecFile:
     held_out: list[str] = field(default_factory=lambda: ["1001:70"])
     none_held_out: str = "1002:70"
     max_evaluations: int = 40
+    protocol: dict[str, Any] = field(default_factory=dict)
     lever: list[dict[str, Any]] = field(default_factory=list)
     target: list[dict[str, Any]] = field(default_factory=list)
 
 
 def load_spec(spec: str | Path) -> FitSpec:
-    """``paper`` or a targets file: a base, cohorts (``SEED:N``), ``[[lever]]`` tables (key,
-    lo, hi, step) and ``[[target]]`` tables (outcome, kind, value, tolerance, hard, source)."""
+    """``paper`` or a targets file: a base, cohorts (``SEED:N``), the ``[protocol]`` the cohorts
+    fly (its courses; default the study's), ``[[lever]]`` tables (key, lo, hi, step) and
+    ``[[target]]`` tables (outcome, kind, value, tolerance, hard, source)."""
     from core.config import from_table
     from core.document import DocumentError, parse_toml
 
@@ -758,6 +762,7 @@ def load_spec(spec: str | Path) -> FitSpec:
             held_out=tuple(Cohort.parse(c) for c in doc.held_out),
             none_held_out=Cohort.parse(doc.none_held_out) if doc.none_held_out else None,
             max_evaluations=doc.max_evaluations,
+            protocol=ProtocolSettings.from_dict({**ProtocolSettings().to_dict(), **doc.protocol}),
         )
     except ConfigError as exc:
         raise ConfigError(f"{path}: {exc.field}", str(exc).split(": ", 1)[-1]) from None
@@ -938,3 +943,433 @@ def run_fit(
         wall_s=time.perf_counter() - t_start,
         targets=targets,
     )
+
+
+# ----------------------------------------------------------------------------------------------
+# The held-out check
+
+DETECT_AT_LEAST = 0.80  # an effect the targets claim: detected in at least this share
+REJECT_AT_MOST = 0.15  # a null, and every outcome under ``none``: rejected in at most this share
+
+
+@dataclass
+class HeldOutCheck:
+    """The held-out check (see the module docstring): per outcome the planted direction, the
+    share of studies that detect it (a null: that reject in either direction) under the
+    fitted effects and under ``none``, and whether the criterion holds."""
+
+    cohorts: list[dict[str, int]]
+    none_cohort: dict[str, int]
+    studies: int
+    participants: int
+    alpha: float
+    rows: list[dict[str, Any]]
+    wall_s: float
+
+    @property
+    def passed(self) -> bool:
+        return all(r["ok"] for r in self.rows)
+
+    @property
+    def misses(self) -> list[dict[str, Any]]:
+        return [r for r in self.rows if not r["ok"]]
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "cohorts": self.cohorts,
+            "none_cohort": self.none_cohort,
+            "studies": self.studies,
+            "participants": self.participants,
+            "alpha": self.alpha,
+            "detect_at_least": DETECT_AT_LEAST,
+            "reject_at_most": REJECT_AT_MOST,
+            "passed": self.passed,
+            "outcome": self.rows,
+        }
+
+
+def check_tables(
+    fitted: pd.DataFrame,
+    null: pd.DataFrame | None,
+    targets: Sequence[Target],
+    *,
+    studies: int = 200,
+    participants: int = 14,
+    alpha: float = 0.05,
+    seed: int = 0,
+) -> list[dict[str, Any]]:
+    """The held-out criterion on two participant tables (the fitted effects' and ``none``'s):
+    one row per outcome of the study."""
+    from study.analysis.stats import MEASURES
+    from study.synthetic.power import PowerSettings, estimate_power
+
+    settings = PowerSettings(
+        sizes=(participants,), studies=studies, seed=seed, alpha=alpha, verify=1
+    )
+    claims = {t.outcome: t for t in targets if t.claim in ("effect", "null")}
+    planted = {k: t.direction for k, t in claims.items()}
+    res = estimate_power(fitted, settings, planted, "targets").set_index("outcome")
+    res_none = None
+    if null is not None:
+        zero = {o.key: 0 for o in MEASURES}
+        res_none = estimate_power(null, settings, zero, "effects none").set_index("outcome")
+    rows = []
+    for o in MEASURES:
+        if o.key not in res.index:
+            continue
+        t = claims.get(o.key)
+        rate = float(res.loc[o.key, "power"])
+        rejected = float(res.loc[o.key, "rejections"]) / studies
+        claim = t.claim if t is not None else ""
+        ok = True
+        if claim == "effect":
+            ok = rate >= DETECT_AT_LEAST
+        elif claim == "null":
+            ok = rate <= REJECT_AT_MOST
+        row: dict[str, Any] = {
+            "outcome": o.key,
+            "claim": claim,
+            "planted": int(res.loc[o.key, "planted"]),
+            "rate": rate,
+            "rejected": rejected,
+        }
+        if res_none is not None and o.key in res_none.index:
+            none_rate = float(res_none.loc[o.key, "power"])
+            row["rate_none"] = none_rate
+            ok = ok and none_rate <= REJECT_AT_MOST
+        row["ok"] = bool(ok)
+        rows.append(row)
+    return rows
+
+
+def held_out_check(
+    effects: Effects,
+    spec: FitSpec,
+    evaluator: Evaluator,
+    *,
+    targets: Sequence[Target] | None = None,
+    studies: int = 200,
+    participants: int = 14,
+    alpha: float = 0.05,
+    seed: int = 0,
+) -> HeldOutCheck:
+    """The held-out check of ``effects`` on ``spec``'s held-out cohorts (see the module
+    docstring)."""
+    from study.synthetic.effects import none
+
+    if not spec.held_out:
+        raise FitError(f"the fit {spec.name!r} names no held-out cohorts")
+    t0 = time.perf_counter()
+    fitted = evaluator.table(effects, spec.held_out)
+    null = evaluator.table(none(), [spec.none_held_out]) if spec.none_held_out else None
+    rows = check_tables(
+        fitted, null, targets if targets is not None else spec.targets, studies=studies,
+        participants=participants, alpha=alpha, seed=seed,
+    )  # fmt: skip
+    return HeldOutCheck(
+        cohorts=[c.to_dict() for c in spec.held_out],
+        none_cohort=spec.none_held_out.to_dict() if spec.none_held_out else {},
+        studies=studies,
+        participants=participants,
+        alpha=alpha,
+        rows=rows,
+        wall_s=time.perf_counter() - t0,
+    )
+
+
+# ----------------------------------------------------------------------------------------------
+# A lab's pilot
+
+# The levers of a pilot fit: per interface, one lever for each outcome whose level it sets
+# (docs/design.md section 12).
+PILOT_LEVER_OUTCOMES: dict[str, tuple[str, float, float, float]] = {
+    "pace": ("completion_time_s", 0.2, 4.0, 0.08),
+    "gate_aim_sd_m": ("gate_error_m", 0.0, 1.5, 0.4),
+    "drift_lat": ("excess_horizontal_m", 0.0, 0.4, 0.05),
+    "drift_vert": ("excess_vertical_m", 0.0, 0.3, 0.03),
+    "exertion": ("tlx_physical", 0.0, 10.0, 0.2),
+}
+# An absolute floor for a level target's tolerance, per outcome (units of the outcome).
+LEVEL_FLOORS: dict[str, float] = {
+    "completion_time_s": 1.0,
+    "gate_error_m": 0.02,
+    "excess_horizontal_m": 0.5,
+    "excess_vertical_m": 0.5,
+    "tlx_physical": 2.0,
+    "collection_yield": 0.005,
+    "crashes": 0.1,
+    "command_variation": 5.0,
+    "multi_dof_pct": 1.0,
+}
+LEVEL_SE_FRACTION = 0.5  # a level target's tolerance: this share of the pilot mean's SE
+
+
+def pilot_levers(names: Sequence[str] | None = None) -> tuple[tuple[Lever, str], ...]:
+    """The pilot levers (both interfaces) with their outcomes, ``names`` of
+    :data:`PILOT_LEVER_OUTCOMES` (default all)."""
+    names = list(names) if names else list(PILOT_LEVER_OUTCOMES)
+    unknown = [n for n in names if n not in PILOT_LEVER_OUTCOMES]
+    if unknown:
+        raise ConfigError(
+            "levers",
+            f"unknown pilot lever {unknown[0]!r}; one of {', '.join(PILOT_LEVER_OUTCOMES)}",
+        )
+    out = []
+    for iface in INTERFACES:
+        for n in names:
+            outcome, lo, hi, step = PILOT_LEVER_OUTCOMES[n]
+            out.append((Lever(f"{iface}.{n}", lo, hi, step), outcome))
+    return tuple(out)
+
+
+def level_targets(
+    table: pd.DataFrame, levers: Sequence[tuple[Lever, str]], source: str = "pilot"
+) -> tuple[Target, ...]:
+    """A level target per lever: the mean of its outcome under its interface in ``table``, with
+    a tolerance of :data:`LEVEL_SE_FRACTION` of that mean's standard error (at least the
+    outcome's :data:`LEVEL_FLOORS`)."""
+    out = []
+    for lever, outcome in levers:
+        iface = lever.table
+        v = table.loc[table["interface"] == iface, outcome].astype(float).dropna()
+        if not len(v):
+            raise FitError(f"the {source} has no {outcome} under {iface}")
+        se = float(v.std(ddof=1)) / math.sqrt(len(v)) if len(v) > 1 else 0.0
+        tol = max(LEVEL_SE_FRACTION * se, LEVEL_FLOORS.get(outcome, 1e-6))
+        label = f"{source}: mean of {len(v)}"
+        out.append(Target(outcome, "level", float(v.mean()), tol, iface, source=label))
+    return tuple(out)
+
+
+@dataclass
+class PilotData:
+    """A pilot read through :func:`study.analysis.report.collect`: its participant table and
+    the protocol its participants were run with."""
+
+    root: Path
+    table: pd.DataFrame
+    protocol: ProtocolSettings
+    participants: list[str]
+    problems: list[str]
+
+
+def read_pilot(root: Path | str) -> PilotData:
+    """The pilot participants of the results root ``root`` (those with both interfaces)."""
+    from study.analysis.report import collect
+
+    root = Path(root)
+    if not (root / "ledger.csv").is_file():
+        raise FitError(f"{root} is not a results root (no ledger.csv)")
+    data = collect(root)
+    table = data.participants
+    if table.empty:
+        raise FitError(f"{root}: no participant with recorded runs")
+    both = table.groupby("participant")["interface"].nunique()
+    keep = sorted(str(p) for p in both[both == 2].index)
+    if len(keep) < 2:
+        raise FitError(f"{root}: a pilot needs at least 2 participants with both interfaces")
+    protocols = {
+        json.dumps(s.get("protocol", {}), sort_keys=True)
+        for s in data.sessions.to_dict("records")
+        if s.get("participant") in keep
+    }
+    if len(protocols) != 1:
+        raise FitError(f"{root}: the pilot participants were run with different protocols")
+    proto = ProtocolSettings.from_dict(json.loads(protocols.pop()))
+    return PilotData(root, table[table["participant"].isin(keep)].copy(), proto, keep,
+                     list(data.problems))  # fmt: skip
+
+
+def bootstrap_draws(
+    result: FitResult,
+    pilot: pd.DataFrame,
+    levers: Sequence[tuple[Lever, str]],
+    draws: int,
+    seed: int = 0,
+) -> tuple[list[Effects], np.ndarray]:
+    """``draws`` parameter draws, one per bootstrap resample of the pilot's participants (both
+    interfaces of a participant together): the targets of the resample, and the fit re-solved
+    for them by one Gauss-Newton step from ``result`` with its Jacobian. Returns the draws and
+    their lever values (draws, levers)."""
+    if draws < 1:
+        return [], np.zeros((0, len(levers)))
+    spec = result.spec
+    targets = result.targets
+    lo = np.array([lv.lo for lv in spec.levers])
+    span = np.array([lv.hi - lv.lo for lv in spec.levers])
+    u0 = (np.array([result.values[lv.key] for lv in spec.levers]) - lo) / span
+    r0 = np.array([result.residuals[t.label] for t in targets])
+    jac = result.jacobian
+    a = jac.T @ jac
+    reg = a + 1e-3 * (np.diag(np.diag(a)) + 1e-6 * np.eye(len(u0)))
+    pids = sorted(pilot["participant"].astype(str).unique())
+    rng = np.random.default_rng(np.random.SeedSequence([seed, 23]))
+    out: list[Effects] = []
+    values = np.zeros((draws, len(u0)))
+    for b in range(draws):
+        chosen = rng.choice(pids, len(pids), replace=True)
+        parts = []
+        for i, pid in enumerate(chosen):
+            rows = pilot[pilot["participant"].astype(str) == pid].copy()
+            rows["participant"] = f"B{i:03d}"
+            parts.append(rows)
+        sample = pd.concat(parts, ignore_index=True)
+        new = level_targets(sample, levers)
+        # The residuals at the fit against the resample's targets: r0 + (old - new) / tol.
+        r = r0 + np.array(
+            [(t.value - n.value) / t.tolerance for t, n in zip(targets, new, strict=True)]
+        )
+        u = np.clip(u0 + np.linalg.solve(reg, -(jac.T @ r)), 0.0, 1.0)
+        v = np.array([round_value(x) for x in lo + u * span])
+        values[b] = v
+        out.append(apply_levers(result.effects, spec.levers, v))
+    return out, values
+
+
+def pilot_spec(
+    levers: Sequence[tuple[Lever, str]],
+    base: str,
+    training: Sequence[Cohort],
+    max_evaluations: int = 40,
+) -> FitSpec:
+    """The fit of a pilot: ``levers`` on ``training`` cohorts (targets come from the pilot)."""
+    placeholder = tuple(
+        Target(outcome, "level", 0.0, 1.0, lever.table) for lever, outcome in levers
+    )
+    return FitSpec(
+        name="pilot",
+        base=base,
+        levers=tuple(lv for lv, _ in levers),
+        targets=placeholder,
+        training=tuple(training),
+        max_evaluations=max_evaluations,
+    )
+
+
+# ----------------------------------------------------------------------------------------------
+# The effects file a fit writes
+
+
+def _changed(table: Any, reference: Any) -> dict[str, Any]:
+    """The fields of ``table`` that differ from ``reference`` (same dataclass)."""
+    out = {}
+    for f in dataclasses.fields(table):
+        v, ref = getattr(table, f.name), getattr(reference, f.name)
+        if v != ref:
+            out[f.name] = v
+    return out
+
+
+def effects_document(
+    effects: Effects,
+    name: str,
+    fit_info: Mapping[str, Any],
+    draws: Sequence[Effects] = (),
+) -> dict[str, Any]:
+    """The TOML document of fitted ``effects``: ``base = "defaults"`` and every parameter that
+    differs from the defaults (so the file does not change meaning when a preset is refitted),
+    the ``draws`` as differences from the file's own tables, and ``[fit]``."""
+    from study.synthetic.effects import defaults
+
+    ref = defaults()
+    doc: dict[str, Any] = {"base": "defaults", "name": name}
+    for table in TABLES:
+        changed = _changed(getattr(effects, table), getattr(ref, table))
+        if changed:
+            doc[table] = changed
+    if draws:
+        doc["draws"] = []
+        for d in draws:
+            entry = {}
+            for table in TABLES:
+                changed = _changed(getattr(d, table), getattr(effects, table))
+                if changed:
+                    entry[table] = changed
+            doc["draws"].append(entry)
+    doc["fit"] = _toml_ready(dict(fit_info))
+    return doc
+
+
+def _toml_ready(value: Any) -> Any:
+    """``value`` with what TOML cannot hold made plain (NaN as a string, None left out)."""
+    if isinstance(value, dict):
+        return {str(k): _toml_ready(v) for k, v in value.items() if v is not None}
+    if isinstance(value, list | tuple):
+        return [_toml_ready(v) for v in value if v is not None]
+    if isinstance(value, float) and not math.isfinite(value):
+        return str(value)
+    if isinstance(value, np.integer):
+        return int(value)
+    if isinstance(value, np.floating):
+        return _toml_ready(float(value))
+    if isinstance(value, np.bool_):
+        return bool(value)
+    return value
+
+
+def write_effects(path: Path | str, doc: Mapping[str, Any], header: str = "") -> Path:
+    """Write an effects document (atomically) and check that it reads back."""
+    import tomli_w
+
+    from core.fsio import atomic_write_text
+    from study.synthetic.effects import from_dict
+
+    path = Path(path)
+    text = tomli_w.dumps(dict(doc))
+    lines = "".join(f"# {line}\n" if line else "#\n" for line in header.splitlines())
+    atomic_write_text(path, lines + text)
+    from study.synthetic.effects import load
+
+    back = load(path)
+    want = from_dict(dict(doc), str(path))
+    if back.parameters() != want.parameters():
+        raise FitError(f"{path}: the written effects file does not read back as written")
+    return path
+
+
+def fit_info(
+    result: FitResult,
+    *,
+    targets_name: str,
+    check: HeldOutCheck | None = None,
+    pilot: PilotData | None = None,
+    draws: int = 0,
+) -> dict[str, Any]:
+    """The ``[fit]`` table: method, software, the training and held-out cohorts, the levers
+    (start and fitted value), the targets with what the training cohorts achieved, and the
+    held-out check."""
+    from datetime import UTC, datetime
+
+    from sim.provenance import software_info
+
+    info = software_info()
+    out: dict[str, Any] = {
+        "method": "Levenberg-Marquardt with Broyden updates on common random numbers "
+        "(study.synthetic.fit)",
+        "targets": targets_name,
+        "created": datetime.now(UTC).isoformat(timespec="seconds"),
+        "software": {k: v for k, v in info.items() if v is not None},
+        "converged": result.converged,
+        "evaluations": result.evaluations,
+        "wall_s": round(result.wall_s, 1),
+        "training": [c.to_dict() for c in result.spec.training],
+        "held_out": [c.to_dict() for c in result.spec.held_out],
+        "none_held_out": result.spec.none_held_out.to_dict() if result.spec.none_held_out else {},
+        "lever": [
+            {**lv.to_dict(), "start": result.start[lv.key], "value": result.values[lv.key]}
+            for lv in result.spec.levers
+        ],
+        "target": [
+            {k: v for k, v in row.items() if k != "source" or v} for row in result.summary_rows()
+        ],
+    }
+    if pilot is not None:
+        out["pilot"] = {
+            "root": str(pilot.root),
+            "participants": pilot.participants,
+            "protocol": pilot.protocol.to_dict(),
+            "draws": draws,
+        }
+    if check is not None:
+        out["check"] = check.to_dict()
+    return out

@@ -938,3 +938,102 @@ def caveat(result: pd.DataFrame) -> str:
     if (result["participants"] > pool_size).any():
         text += " Sizes above the pool size resample with replacement and are barely informed."
     return text
+
+
+# ----------------------------------------------------------------------------------------------
+# Effects with parameter draws (a pilot's fit, study.synthetic.fit)
+
+DRAW_COLUMNS = ("draws", "draw_power_p10", "draw_power_p50", "draw_power_p90")
+"""The columns :func:`estimate_power_draws` adds to :data:`POWER_COLUMNS`."""
+
+
+def participant_number(pid: str) -> int:
+    """The number of pool participant ``pid`` (``P07`` -> 7)."""
+    digits = "".join(ch for ch in str(pid) if ch.isdigit())
+    if not digits:
+        raise ConfigError("pool", f"participant id {pid!r} has no number")
+    return int(digits)
+
+
+def effects_draws(effects: str | None) -> int:
+    """How many parameter draws the effects ``effects`` carry (0: none)."""
+    eff, _ = resolve_effects(effects)
+    return len(getattr(eff, "draws", ()) or ())
+
+
+def estimate_power_draws(
+    table: pd.DataFrame,
+    draws: int,
+    settings: PowerSettings | None = None,
+    planted: Mapping[str, int] | None = None,
+    planted_source: str = "given",
+    measures: Sequence[Measure] = MEASURES,
+    progress: Progress | None = None,
+) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """Power under effects with ``draws`` parameter draws (study.synthetic.effects: pool
+    participant ``k`` was made of draw ``(k - 1) mod draws``).
+
+    Each draw's participants are a pool of their own: every study of size N resamples one
+    draw's participants only (a study is run in one world, whose parameters are uncertain),
+    and :func:`estimate_power` gives that draw's power. The summary row of a measure and size
+    is the mean power over the draws (the expected power given the pilot's uncertainty), its
+    detections and studies summed over the draws, the Monte Carlo interval over all those
+    studies and the pool's interval over the draws' summed effective studies; ``draws`` and
+    the 10th, 50th and 90th percentiles of the draws' powers (``draw_power_p*``) show how far
+    the pilot's uncertainty spreads it. Measures ``planted`` leaves out take the direction of
+    the whole pool. Returns (summary, per-draw rows with a ``draw`` column)."""
+    settings = settings or PowerSettings()
+    if draws < 1:
+        raise ConfigError("draws", f"must be >= 1, got {draws!r}")
+    from study.synthetic.effects import draw_index
+
+    planted = dict(planted or {})
+    own = pool_directions(PairedPool(table, measures))
+    planted = {k: planted.get(k, own[k]) for k in own}
+    index = table["participant"].map(lambda p: draw_index(participant_number(p), draws))
+    per = []
+    for d in range(draws):
+        sub = table[index == d]
+        if sub["participant"].nunique() < 2:
+            raise ConfigError(
+                "pool", f"draw {d + 1} of {draws} has fewer than 2 pool participants; "
+                "use a pool of at least 2 participants per draw",
+            )  # fmt: skip
+        res = estimate_power(sub, settings, planted, planted_source, measures)
+        res.insert(0, "draw", d + 1)
+        per.append(res)
+        if progress is not None:
+            progress("draws", d + 1, draws)
+    every = pd.concat(per, ignore_index=True)
+    rows = []
+    for (_key, _n), g in every.groupby(["outcome", "participants"], sort=False):
+        first = g.iloc[0].to_dict()
+        studies = int(g["studies"].sum())
+        detections = int(g["detections"].sum())
+        power = float(g["power"].mean())
+        lo, hi = wilson(power * studies, studies)
+        n_eff = float(g["n_eff"].sum())
+        plo, phi = wilson(power * n_eff, n_eff)
+        q = np.quantile(g["power"].to_numpy(float), [0.1, 0.5, 0.9])
+        first.update(
+            studies=studies,
+            pool_size=int(table["participant"].nunique()),
+            detections=detections,
+            rejections=int(g["rejections"].sum()),
+            wrong_direction=int(g["wrong_direction"].sum()),
+            power=power,
+            ci_low=lo,
+            ci_high=hi,
+            n_eff=n_eff,
+            pool_ci_low=plo,
+            pool_ci_high=phi,
+            median_pairs=float(g["median_pairs"].median()),
+            draws=draws,
+            draw_power_p10=float(q[0]),
+            draw_power_p50=float(q[1]),
+            draw_power_p90=float(q[2]),
+        )
+        first.pop("draw", None)
+        rows.append(first)
+    columns = [c for c in every.columns if c != "draw"] + list(DRAW_COLUMNS)
+    return pd.DataFrame(rows, columns=columns), every

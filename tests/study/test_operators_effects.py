@@ -26,7 +26,7 @@ def test_presets_paper_none_and_the_defaults_base() -> None:
     for side in (defaults.body, defaults.transmitter):
         assert side.gate_aim_sd_m == side.reopen_early_m == side.spacing_snap == 0.0
         assert side.drift_lat == side.drift_vert == side.tremor == side.synergy == 0.0
-        assert side.cruise_spacing_m == 3.0
+        assert side.cruise_spacing_m == 3.0 and side.pace == 1.0
 
 
 def test_a_file_overrides_named_parameters_of_its_base(tmp_path) -> None:
