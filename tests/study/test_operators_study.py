@@ -1,95 +1,144 @@
-"""The known truth of the synthetic study, on the demo's own path (issue 13, Must show).
+"""The known truth of the synthetic study, checked as rejection rates on cached pools.
 
-SLOW (about a minute per study on two idle cores): each fixture runs the real demo protocol
-(:func:`study.synthetic.demo.run_demo`: 14 registered participants, free practice, the practice
-traversal, the paper's two recorded runs per interface on courses 1 and 2, the questionnaires,
-at the console's 100 Hz) and the report's statistics (exact Wilcoxon, Holm within families;
-the figures skipped). Each study is run once per module and shared by its assertions.
+The pools (``tests/study/data/known_truth/``, written by ``tools/make_known_truth_pools.py``)
+are participants 1..70 of the synthetic pool of seed 1002 under ``none`` and of seed 1001 under
+``paper``: the held-out cohorts of the ``paper`` preset's fit, seeds it never saw. From each,
+studies of 14 participants are resampled and tested with the study's own exact Wilcoxon and
+Holm (study.synthetic.power), so the tests take seconds. ``test_the_cached_pools_are_what_the_
+code_makes_now`` re-simulates two participants of each and finds them unchanged, so a change
+to the synthetic participants cannot leave the cached pools behind unnoticed.
 
-* ``paper`` effects, one fixed seed: the planted directions come out, significant after Holm
-  where the paper's were, and the paper's nulls (gate error, yield, crashes, disconnections,
-  overall TLX, SUS) stay non-significant.
-* ``none`` effects (both interfaces share one operator), two seeds: no outcome is
-  Holm-significant. Two seeds is the fewest that shows this is not one lucky draw; each family's
-  Holm adjustment holds its false-positive rate at 5 %, so a seed could in principle show one
-  significant outcome by chance; these seeds are fixed, not searched for.
+Why rates, and which bound. Holm holds each family's familywise error at alpha when nothing is
+planted; with seven families a null study shows *some* significant outcome far more often than
+alpha (up to 1 - 0.95^7 = 30 %), so "nothing significant at a fixed seed" is the wrong
+criterion. Under ``none`` the right one is per family: the share of resampled studies with at
+least one Holm rejection in the family is at most alpha plus what chance allows, and chance has
+two parts: the Monte Carlo error of S studies, and the pool itself, a sample of 70 from a
+population that has no effect. By Hoeffding's bound for the U-statistic the studies form (the
+bound study.synthetic.power uses for its pool interval) the rate's variance is at most
+``alpha (1 - alpha) (1/S + N/P)``; the test allows ``Z`` = 2.33 of its square root (99 %, one
+sided): 0.05 + 0.23 for S = 400, N = 14, P = 70. Per outcome, the issue's criterion for the held
+out check: every outcome rejected in at most 15 % of 200 studies under ``none``, and under
+``paper`` every effect the paper reports detected in at least 80 %, every null rejected in at
+most 15 % (study.synthetic.fit.check_tables).
 """
 
 from __future__ import annotations
 
+import hashlib
+import json
+import math
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 import pytest
 
-from study.synthetic.demo import DemoSettings, run_demo
+from study.analysis.stats import ALPHA, FAMILIES, MEASURES
+from study.synthetic import fit, power
 from study.synthetic.effects import load
 
-pytestmark = pytest.mark.slow
+DATA = Path(__file__).parent / "data" / "known_truth"
+STUDIES = 400
+N = 14
+Z = 2.33  # one-sided 99 %
 
-NULLS = ("gate_error_m", "collection_yield", "crashes", "disconnections", "tlx_weighted", "sus")
 
-
-def _demo_stats(out: Path, seed: int, effects: str) -> pd.DataFrame:
-    result = run_demo(out, DemoSettings(seed=seed, workers=2, effects=load(effects), figures=()))
-    assert len(result.participants) == 14
-    table = pd.read_csv(result.report.out / "participants.csv")
-    assert len(table) == 28 and set(table["interface"]) == {"body", "transmitter"}
-    runs = pd.read_csv(result.report.out / "runs.csv")
-    recorded = runs[runs["recorded"] & runs["used"]]
-    assert len(recorded) == 14 * 4  # two recorded runs per interface, both courses
-    assert set(recorded["course"]) == {"course1", "course2"}
-    return pd.read_csv(result.report.out / "stats.csv").set_index("outcome")
+def _pool(name: str) -> tuple[pd.DataFrame, dict]:
+    meta = json.loads((DATA / f"{name}.json").read_text("utf-8"))
+    raw = (DATA / meta["csv"]).read_bytes()
+    assert hashlib.sha256(raw).hexdigest() == meta["csv_sha256"], f"{name}.csv was edited"
+    table = power.read_pool_table(DATA / meta["csv"])
+    return table, meta
 
 
 @pytest.fixture(scope="module")
-def paper_stats(tmp_path_factory: pytest.TempPathFactory) -> pd.DataFrame:
-    return _demo_stats(tmp_path_factory.mktemp("paper"), 1, "paper")
+def none_pool() -> tuple[pd.DataFrame, dict]:
+    return _pool("none")
 
 
-@pytest.fixture(scope="module", params=[1, 2])
-def none_stats(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory):
-    return _demo_stats(tmp_path_factory.mktemp(f"none{request.param}"), request.param, "none")
+@pytest.fixture(scope="module")
+def paper_pool() -> tuple[pd.DataFrame, dict]:
+    return _pool("paper")
 
 
-def test_the_paper_effects_plant_the_papers_directions_in_the_demo(paper_stats) -> None:
-    st = paper_stats
-    significant = st["p_holm"] < 0.05
-    lower = {"completion_time_s", "path_length_m", "excess_vertical_m", "command_variation"}
-    higher = {
-        "mean_speed_mps",
-        "path_directness",
-        "multi_dof_pct",
-        "co_fwd_vert",
-        "co_fwd_rho",
-        "co_vert_rho",
-        "co_lat_rho",
-        "tlx_physical",
-    }
-    for key in lower:
-        assert st.loc[key, "difference"] < 0 and significant[key], st.loc[key]
-    for key in higher:
-        assert st.loc[key, "difference"] > 0 and significant[key], st.loc[key]
-    # Rough magnitudes (paper: -19.4 %, -7.0 %, +0.052, -88.8 %, +22.5 pp; this seed gave
-    # -20.3 %, -5.7 %, +0.049, -87.5 %, +17.9 pp when the preset was set, study/synthetic/effects.py).
-    assert -28 < st.loc["completion_time_s", "percent_change"] < -13
-    assert -15 < st.loc["path_length_m", "percent_change"] < -2
-    assert 0.02 < st.loc["path_directness", "difference"] < 0.12
-    assert st.loc["command_variation", "percent_change"] < -70
-    assert 10 < st.loc["multi_dof_pct", "difference"] < 40
+def familywise_bound(studies: int, n: int, pool: int, alpha: float = ALPHA) -> float:
+    """alpha plus Z standard deviations of the Monte Carlo and pool error (module docstring)."""
+    return alpha + Z * math.sqrt(alpha * (1 - alpha) * (1 / studies + n / pool))
 
 
-def test_the_paper_effects_keep_the_papers_nulls_in_the_demo(paper_stats) -> None:
-    st = paper_stats
-    for key in NULLS:
-        assert st.loc[key, "p_holm"] >= 0.05, st.loc[key]
-    # Equally careful with both: the crash rates are of one size, not merely non-significant.
-    crashes = st.loc["crashes"]
-    assert crashes["mean_transmitter"] < 2.0 * crashes["mean_body"] + 0.5, crashes
+def familywise_rates(table: pd.DataFrame, studies: int, n: int, seed: int) -> dict[str, float]:
+    """Per family: the share of resampled studies with at least one Holm rejection in it."""
+    pool = power.PairedPool(table)
+    idx = power.study_indices(pool.size, n, studies, seed)
+    hits = dict.fromkeys(pool.family_index, 0)
+    for s in range(studies):
+        _, p_holm, _, _ = pool.test(idx[s])
+        sig = np.nan_to_num(p_holm, nan=1.0) < ALPHA
+        for fam, members in pool.family_index.items():
+            hits[fam] += bool(sig[members].any())
+    return {fam: h / studies for fam, h in hits.items()}
 
 
-def test_with_no_effects_no_outcome_is_holm_significant_in_the_demo(none_stats) -> None:
-    st = none_stats
-    assert len(st) >= 25  # every family was tested
-    sig = st[st["p_holm"] < 0.05]
-    assert sig.empty, sig[["mean_transmitter", "mean_body", "p", "p_holm"]]
+def test_the_cached_pools_match_the_presets_they_claim(none_pool, paper_pool) -> None:
+    for (table, meta), name, seed in ((none_pool, "none", 1002), (paper_pool, "paper", 1001)):
+        assert meta["effects"] == name and meta["seed"] == seed and meta["synthetic"] is True
+        assert meta["parameters"] == load(name).to_dict(), (
+            f"the {name} preset changed since its pool was cached: "
+            "run python tools/make_known_truth_pools.py"
+        )
+        assert table["participant"].nunique() == meta["participants"] == 70
+        assert set(table["interface"]) == {"body", "transmitter"}
+
+
+@pytest.mark.slow
+def test_the_cached_pools_are_what_the_code_makes_now(none_pool, paper_pool) -> None:
+    """Participants 1 and 2 of each pool flown again: the same numbers, bit for bit."""
+    ev = fit.Evaluator(workers=2)
+    for (table, meta), name in ((none_pool, "none"), (paper_pool, "paper")):
+        again = ev.table(load(name), [fit.Cohort(meta["seed"], 2)])
+        cached = table[table["participant"].isin(set(again["participant"]))]
+        a = cached.set_index(["participant", "interface"]).sort_index()
+        b = again.set_index(["participant", "interface"]).sort_index()
+        assert list(a.index) == list(b.index)
+        for o in MEASURES:
+            x, y = a[o.key].to_numpy(float), b[o.key].to_numpy(float)
+            assert np.array_equal(x, y, equal_nan=True), (
+                f"{name}: {o.key} is no longer what the cached pool holds ({x} vs {y}): "
+                "run python tools/make_known_truth_pools.py"
+            )
+
+
+def test_with_no_effects_each_familys_error_rate_is_alpha_up_to_chance(none_pool) -> None:
+    table, _ = none_pool
+    rates = familywise_rates(table, STUDIES, N, seed=7)
+    bound = familywise_bound(STUDIES, N, table["participant"].nunique())
+    assert set(rates) == set(FAMILIES)
+    for fam, rate in rates.items():
+        assert rate <= bound, f"{fam}: {rate:.3f} of null studies reject (bound {bound:.3f})"
+
+
+def test_with_no_effects_no_outcome_is_rejected_in_more_than_15_percent(none_pool) -> None:
+    table, _ = none_pool
+    rows = fit.check_tables(table, None, (), studies=200, participants=N)
+    # with no targets every outcome's rate is its rejection rate in either direction
+    over = {r["outcome"]: r["rejected"] for r in rows if r["rejected"] > fit.REJECT_AT_MOST}
+    assert not over, over
+
+
+def test_the_paper_preset_meets_the_held_out_criterion(paper_pool, none_pool) -> None:
+    """Every effect the paper reports detected in >= 80 % of 200 studies of 14, every null
+    rejected in <= 15 %, every outcome under none in <= 15 %."""
+    rows = fit.check_tables(paper_pool[0], none_pool[0], fit.PAPER_TARGETS, studies=200)
+    claimed = {r["outcome"] for r in rows if r["claim"]}
+    assert claimed == {t.outcome for t in fit.PAPER_TARGETS}
+    misses = {r["outcome"]: (r["claim"], r["rate"], r.get("rate_none")) for r in rows if not r["ok"]}
+    assert not misses, misses
+
+
+def test_the_paper_preset_records_its_seeds() -> None:
+    fitted = load("paper").fit
+    training = {c["seed"] for c in fitted["training"]}
+    held = {c["seed"] for c in fitted["held_out"]} | {fitted["none_held_out"]["seed"]}
+    assert held == {1001, 1002} and not training & held
+    assert fitted["check"]["cohorts"] == [{"seed": 1001, "participants": 70}]
