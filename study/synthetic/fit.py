@@ -514,7 +514,7 @@ def round_value(v: float, digits: int = 4) -> float:
     return float(f"{v:.{digits - 1}e}")
 
 
-TARGET_KINDS = ("percent", "difference", "null", "level")
+TARGET_KINDS = ("percent", "difference", "standardized", "null", "level")
 
 
 @dataclass(frozen=True)
@@ -524,12 +524,15 @@ class Target:
 
     * ``percent``: the mean difference (body - transmitter) in percent of the transmitter mean;
     * ``difference``: the mean difference, in the outcome's unit;
-    * ``null``: the standardized mean difference (mean / SD of the differences) is ``value``
-      (0: no effect);
+    * ``standardized``: the standardized mean difference (mean / SD of the differences) is
+      ``value`` (an effect the study should detect, when its size in the outcome's units is
+      not what matters);
+    * ``null``: the standardized mean difference is ``value``, normally 0: no effect;
     * ``level``: the mean of ``interface`` (a pilot's level).
 
-    The residual is ``(achieved - value) / tolerance``; ``hard`` targets decide convergence,
-    the others weigh :data:`SOFT_WEIGHT` as much. ``source`` says where the value comes from.
+    The residual is ``(achieved - value) / tolerance`` (with ``at_least``, only a shortfall
+    counts: 0 at or above ``value``); ``hard`` targets decide convergence, the others weigh
+    :data:`SOFT_WEIGHT` as much. ``source`` says where the value comes from.
     """
 
     outcome: str
@@ -539,6 +542,7 @@ class Target:
     interface: str = ""
     hard: bool = True
     source: str = ""
+    at_least: bool = False
 
     def __post_init__(self) -> None:
         if self.outcome not in MEASURE_BY_KEY:
@@ -572,12 +576,17 @@ class Target:
     @property
     def direction(self) -> int:
         """The planted direction (+1 body higher, -1 lower, 0 none) the target implies."""
-        if self.kind in ("percent", "difference"):
+        if self.kind in ("percent", "difference", "standardized"):
             return int(np.sign(self.value))
         return 0
 
     def achieved(self, table: pd.DataFrame) -> float:
         return achieved(table, self.outcome, self.kind, self.interface)
+
+    def residual(self, got: float) -> float:
+        """The scaled residual of the achieved value ``got`` (NaN when there is none)."""
+        r = (got - self.value) / self.tolerance
+        return min(r, 0.0) if self.at_least else r
 
     def to_dict(self) -> dict[str, Any]:
         out = dataclasses.asdict(self)
@@ -598,6 +607,7 @@ def achieved(table: pd.DataFrame, outcome: str, kind: str, interface: str = "") 
         return 100.0 * float(d.mean()) / base if base else math.nan
     if kind == "difference":
         return float(d.mean())
+    # standardized, null
     sd = float(d.std(ddof=1)) if len(d) > 1 else 0.0
     mean = float(d.mean())
     if sd > 0:
@@ -605,6 +615,7 @@ def achieved(table: pd.DataFrame, outcome: str, kind: str, interface: str = "") 
     return 0.0 if mean == 0 else math.copysign(math.inf, mean)
 
 
+TRUST_START, TRUST_MIN, TRUST_MAX = 0.15, 0.02, 0.5  # the fit's step limit (scaled lever units)
 SOFT_WEIGHT = 0.1  # the weight of a soft target's squared residual, relative to a hard one
 MISSING_RESIDUAL = 10.0  # a target the table cannot show (no pairs) counts as this far off
 
@@ -614,9 +625,12 @@ MISSING_RESIDUAL = 10.0  # a target the table cannot show (no pairs) counts as t
 # 14-participant study would reject several of them far more often than the 15 % the held-out
 # check allows, because the synthetic participants differ less from each other than the
 # paper's did). Excess horizontal travel (-14.2 %, p = 0.153) and the overall TLX (+7.2, p =
-# 0.482) and SUS (+1.6, p = 0.491) are therefore nulls here; the magnitudes the fit cannot
-# reach with these courses (co-change pairs, whose synthetic levels are far below the paper's)
-# are soft targets.
+# 0.482) and SUS (+1.6, p = 0.491) are therefore nulls here. The co-change pairs the paper
+# finds higher with the body are standardized effects (1.5 SD: detected in a 14-participant
+# study): the synthetic body's co-change levels are far below the paper's (vertical-forward
+# about 1 % against 19.3 %), so the size in percentage points is not a target the levers can
+# reach without breaking others. Path length, mean speed and directness follow from the
+# completion time and the excess travel and are soft targets.
 PAPER_TARGETS: tuple[Target, ...] = (
     Target("completion_time_s", "percent", -19.4, 2.0, source="-19.4 %, p = 0.001"),
     Target("path_length_m", "percent", -7.0, 2.5, hard=False, source="-7.0 %, p = 0.011"),
@@ -626,10 +640,16 @@ PAPER_TARGETS: tuple[Target, ...] = (
     Target("excess_vertical_m", "percent", -44.0, 8.0, source="-44.0 %, p = 0.049"),
     Target("command_variation", "percent", -88.8, 2.0, source="-88.8 %, p < 0.001"),
     Target("multi_dof_pct", "difference", 22.5, 3.0, source="+22.5 pp, p < 0.001"),
-    Target("co_fwd_vert", "difference", 13.8, 3.0, hard=False, source="19.3 vs 5.5 %, p = 0.001"),
-    Target("co_fwd_rho", "difference", 10.2, 3.0, hard=False, source="10.5 vs 0.3 %, p = 0.001"),
-    Target("co_vert_rho", "difference", 9.9, 3.0, hard=False, source="10.0 vs 0.1 %, p = 0.001"),
-    Target("co_lat_rho", "difference", 7.6, 3.0, hard=False, source="8.1 vs 0.5 %, higher"),
+    Target(
+        "co_fwd_vert", "standardized", 1.5, 0.5, source="19.3 vs 5.5 %, p = 0.001", at_least=True
+    ),
+    Target(
+        "co_fwd_rho", "standardized", 1.5, 0.5, source="10.5 vs 0.3 %, p = 0.001", at_least=True
+    ),
+    Target(
+        "co_vert_rho", "standardized", 1.5, 0.5, source="10.0 vs 0.1 %, p = 0.001", at_least=True
+    ),
+    Target("co_lat_rho", "standardized", 1.5, 0.5, source="8.1 vs 0.5 %, higher", at_least=True),
     Target("co_fwd_yaw", "null", 0.0, 0.2, source="no difference after Holm"),
     Target("co_lat_yaw", "null", 0.0, 0.2, source="no difference after Holm"),
     Target("co_vert_yaw", "null", 0.0, 0.2, source="no difference after Holm"),
@@ -650,6 +670,7 @@ PAPER_LEVERS: tuple[Lever, ...] = (
     Lever("transmitter.burst_s", 0.08, 0.6, 0.04),  # E_cmd
     Lever("body.tremor", 0.0, 0.06, 0.01),  # multi-DOF
     Lever("transmitter.bimanual", 0.0, 1.0, 0.15),  # translation-yaw co-change
+    Lever("transmitter.tolerance", 0.02, 0.15, 0.02),  # ... and the thumbs' co-change at all
     Lever("body.noise_yaw", 0.0, 3.0, 0.3),  # vertical-yaw co-change
     Lever("body.coupling", 0.0, 1.0, 0.15),  # forward-vertical co-change
     Lever("body.synergy", 0.0, 1.0, 0.3),  # spacing co-change
@@ -831,7 +852,7 @@ def _residuals(targets: Sequence[Target], table: pd.DataFrame) -> tuple[np.ndarr
     """The scaled residuals (weighted: soft targets by sqrt(SOFT_WEIGHT)) and the achieved
     values of ``targets`` on ``table``."""
     got = np.array([t.achieved(table) for t in targets], float)
-    r = np.array([(a - t.value) / t.tolerance for a, t in zip(got, targets, strict=True)])
+    r = np.array([t.residual(a) for a, t in zip(got, targets, strict=True)])
     r = np.where(np.isfinite(r), r, MISSING_RESIDUAL)
     w = np.array([1.0 if t.hard else math.sqrt(SOFT_WEIGHT) for t in targets])
     return r * w, got
@@ -899,34 +920,42 @@ def run_fit(
     r, table = evaluate(u)
     jac = jacobian(u, r)
     lam = 1e-2
+    radius = TRUST_START  # the largest move of one lever per step, in its scaled [0, 1] range
     fails = 0
     while not _hard_ok(targets, r) and flown < spec.max_evaluations:
         a = jac.T @ jac
         g = jac.T @ r
-        delta = np.linalg.solve(a + lam * (np.diag(np.diag(a)) + 1e-6 * np.eye(len(levers))), -g)
+        delta = np.linalg.lstsq(
+            a + lam * (np.diag(np.diag(a)) + 1e-6 * np.eye(len(levers))), -g, rcond=None
+        )[0]
+        if not np.all(np.isfinite(delta)):
+            break
+        biggest = float(np.max(np.abs(delta)))
+        if biggest > radius:
+            delta *= radius / biggest
         u_new = np.clip(u + delta, 0.0, 1.0)
         du = u_new - u
         if not np.any(np.abs(values_at(u_new) - values_at(u)) > 0):
-            lam *= 4.0
-            if lam > 1e6:
-                break
-            continue
+            break  # the step rounds away: nothing left to try
         r_new, table_new = evaluate(u_new)
-        jac = jac + np.outer(r_new - r - jac @ du, du) / float(du @ du)  # Broyden
+        if np.all(np.abs(r_new) < MISSING_RESIDUAL) and np.all(np.abs(r) < MISSING_RESIDUAL):
+            jac = jac + np.outer(r_new - r - jac @ du, du) / float(du @ du)  # Broyden
         if r_new @ r_new < r @ r:
             u, r, table = u_new, r_new, table_new
             lam = max(lam / 3.0, 1e-4)
+            radius = min(2.0 * radius, TRUST_MAX)
             fails = 0
         else:
             lam *= 4.0
+            radius = max(radius / 2.0, TRUST_MIN)
             fails += 1
-            if fails >= 2 and flown < spec.max_evaluations:
+            if fails >= 2 and flown + len(levers) <= spec.max_evaluations:
                 jac = jacobian(u, r)
                 fails = 0
     values = values_at(u)
     fitted = apply_levers(base, levers, values)
     got = [t.achieved(table) for t in targets]
-    raw_r = [(g - t.value) / t.tolerance for g, t in zip(got, targets, strict=True)]
+    raw_r = [t.residual(g) for g, t in zip(got, targets, strict=True)]
     return FitResult(
         spec=spec,
         base=base,
@@ -1168,14 +1197,21 @@ def read_pilot(root: Path | str) -> PilotData:
     keep = sorted(str(p) for p in both[both == 2].index)
     if len(keep) < 2:
         raise FitError(f"{root}: a pilot needs at least 2 participants with both interfaces")
-    protocols = {
-        json.dumps(s.get("protocol", {}), sort_keys=True)
-        for s in data.sessions.to_dict("records")
-        if s.get("participant") in keep
-    }
+    from study.records.participants import ResultsRoot
+
+    protocols: dict[str, ProtocolSettings] = {}
+    for item in ResultsRoot(root).listing():
+        if item.participant is not None:
+            if item.participant.id in keep:
+                settings = item.participant.protocol.settings
+                protocols[json.dumps(settings.to_dict(), sort_keys=True)] = settings
+            item.participant.close()
     if len(protocols) != 1:
-        raise FitError(f"{root}: the pilot participants were run with different protocols")
-    proto = ProtocolSettings.from_dict(json.loads(protocols.pop()))
+        raise FitError(
+            f"{root}: the pilot participants were run with {len(protocols)} different protocols"
+            " (courses); fit a pilot run with one"
+        )
+    proto = next(iter(protocols.values()))
     return PilotData(root, table[table["participant"].isin(keep)].copy(), proto, keep,
                      list(data.problems))  # fmt: skip
 

@@ -3,14 +3,17 @@ protocol with its records (``swarm-study demo``'s path), is fitted back by ``swa
 fit-effects --pilot`` within a stated tolerance, and the file carries bootstrap draws around
 the fitted values.
 
-The known parameters are the pace of each interface (the levers of completion time). The
-people of the pilot and of the fit's training cohort are different synthetic people (seeds 41
-and 42), so what is recovered is the parameter, not the same runs flown again. The persons'
-own speed spread is made small (``skill_sd`` 0.02, ``run_sd`` 0.01, both part of the known
-truth and of the fit's base) so that four pilot participants pin the pace down: the tolerance,
-6 %, is three times the spread of the recovered pace seen over the pilot's bootstrap resamples
-when this test was written (about 2 %), and far below the difference between the two paces
-planted (0.85 against 1.25)."""
+The known parameters are the pace of each interface (the levers of completion time), on top
+of a base the fit is told (the rest of the known truth). The fit's training cohort is the
+pilot's own synthetic people (seed 41, four participants), flown by the evaluator without
+records: the only error left is the fit's, so the test pins the machinery (the pilot read
+through the analysis, its protocol's courses, the levels, the fit, the written file) rather
+than the sampling of people. The tolerance, 3 %, is the fit's own tolerance on completion time
+(one second of 55-65 s on the practice course, at most 1.8 %; completion time is about
+inversely proportional to pace) with a margin, and far below the difference between the two
+planted paces (0.85 against 1.25). How far the pace of *other* people lands (sampling error)
+is what the bootstrap draws are for; docs/design.md section 12 reports a recovery with
+different people."""
 
 from __future__ import annotations
 
@@ -24,7 +27,7 @@ from study.synthetic.effects import load
 pytestmark = pytest.mark.slow
 
 TRUTH = {"body": 0.85, "transmitter": 1.25}
-TOLERANCE = 0.06  # relative
+TOLERANCE = 0.03  # relative
 PERSON = "[participant]\nskill_sd = 0.02\nrun_sd = 0.01\n"
 
 
@@ -32,7 +35,7 @@ def test_a_synthetic_pilot_is_fitted_back_to_its_known_parameters(tmp_path, caps
     known = tmp_path / "known.toml"
     known.write_text(
         f'base = "defaults"\n{PERSON}[body]\npace = {TRUTH["body"]}\n'
-        f'[transmitter]\npace = {TRUTH["transmitter"]}\n'
+        f"[transmitter]\npace = {TRUTH['transmitter']}\n"
     )
     start = tmp_path / "start.toml"
     start.write_text(f'base = "defaults"\n{PERSON}')
@@ -48,7 +51,7 @@ def test_a_synthetic_pilot_is_fitted_back_to_its_known_parameters(tmp_path, caps
     code = main(
         [
             "fit-effects", "--pilot", str(pilot.root), "--base", str(start), "--levers",
-            "pace", "--training", "42:4", "--draws", "8", "--workers", "2", "--out",
+            "pace", "--training", "41:4", "--draws", "8", "--workers", "2", "--out",
             str(fitted), "-q",
         ]
     )  # fmt: skip
@@ -68,5 +71,5 @@ def test_a_synthetic_pilot_is_fitted_back_to_its_known_parameters(tmp_path, caps
         assert paces[0] - 0.1 < got.operator(iface).pace < paces[-1] + 0.1
     assert got.fit["pilot"]["participants"] == ["P01", "P02", "P03", "P04"]
     assert got.fit["pilot"]["protocol"]["recorded_courses"] == ["practice", "practice"]
-    assert got.fit["training"] == [{"seed": 42, "participants": 4}]
+    assert got.fit["training"] == [{"seed": 41, "participants": 4}]
     assert "held-out check" not in out  # a pilot fit has no held-out cohorts

@@ -132,7 +132,9 @@ def test_the_paper_preset_meets_the_held_out_criterion(paper_pool, none_pool) ->
     rows = fit.check_tables(paper_pool[0], none_pool[0], fit.PAPER_TARGETS, studies=200)
     claimed = {r["outcome"] for r in rows if r["claim"]}
     assert claimed == {t.outcome for t in fit.PAPER_TARGETS}
-    misses = {r["outcome"]: (r["claim"], r["rate"], r.get("rate_none")) for r in rows if not r["ok"]}
+    misses = {
+        r["outcome"]: (r["claim"], r["rate"], r.get("rate_none")) for r in rows if not r["ok"]
+    }
     assert not misses, misses
 
 
