@@ -84,6 +84,25 @@ def _gate_distance(planner: Planner) -> float:
     return float(f()) if f is not None else math.inf
 
 
+# The levers' "off" values (the defaults): at these a lever changes nothing, bit for bit
+# (tests/study/test_levers.py), so what depends on an operator (a fit's cache of flown blocks)
+# may leave a lever at its off value out of the operator's identity.
+LEVER_OFF: dict[str, float] = {
+    "pace": 1.0,
+    "gate_aim_sd_m": 0.0,
+    "reopen_early_m": 0.0,
+    "spacing_snap": 0.0,
+    "cruise_spacing_m": 3.0,
+    "drift_lat": 0.0,
+    "drift_vert": 0.0,
+    "drift_tau_s": 3.0,
+    "tremor": 0.0,
+    "synergy": 0.0,
+    "axis_isolation": 0.0,
+    "yaw_gain": 1.0,
+}
+
+
 @dataclass(frozen=True)
 class OperatorModel:
     """The named, documented parameters of one interface's operator (an ``[body]`` or
@@ -160,6 +179,13 @@ class OperatorModel:
     # wandering error that torso and arms share (forward, lateral, vertical, spacing; the head's
     # yaw is held on the view). Each command's own error keeps its size; they move together.
     synergy: float = 0.0
+    # Co-change style (separable style): the probability that a thumb correcting its stick moves
+    # only the axis that is further off (forward or lateral; throttle or yaw), not both.
+    axis_isolation: float = 0.0
+    # Co-change with the view's yaw: a factor on how briskly the person turns the view (the
+    # planner's yaw gain, on top of ``gain``); gentler turning changes the yaw command less often
+    # together with the others.
+    yaw_gain: float = 1.0
 
     def __post_init__(self) -> None:
         if self.style not in STYLES:
@@ -200,6 +226,8 @@ class OperatorModel:
             "drift_tau_s": (0.1, 60.0),
             "tremor": (0.0, 0.5),
             "synergy": (0.0, 1.0),
+            "axis_isolation": (0.0, 1.0),
+            "yaw_gain": (0.05, 5.0),
         }
         for name, (lo, hi) in bounds.items():
             v = getattr(self, name)
@@ -208,6 +236,10 @@ class OperatorModel:
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)
+
+    def identity(self) -> dict[str, Any]:
+        """:meth:`to_dict` without the levers at their off values (:data:`LEVER_OFF`)."""
+        return {k: v for k, v in asdict(self).items() if LEVER_OFF.get(k, object()) != v}
 
     @classmethod
     def field_names(cls) -> tuple[str, ...]:
@@ -285,7 +317,10 @@ class Operator:
         self._last_look_c: list[float] | None = None
         # the levers (their own random stream; nothing is drawn while they are off)
         self._own = self.wander
-        self._levers = m.drift_lat > 0 or m.drift_vert > 0 or m.tremor > 0 or m.synergy > 0
+        self._levers = (
+            m.drift_lat > 0 or m.drift_vert > 0 or m.tremor > 0 or m.synergy > 0
+            or m.axis_isolation > 0
+        )  # fmt: skip
         if self._levers:
             self._lrng = np.random.default_rng(np.random.SeedSequence([self.seed, LEVER_STREAM]))
             self._lz: list[list[float]] = []
@@ -486,12 +521,20 @@ class Operator:
             t0 += m.switch_s
             self._thumb_at[thumb] = group
             self.switches += 1
-        for k in GROUPS[group]:
+        only = -1  # axis isolation: the one axis of the stick this correction moves
+        axes = GROUPS[group]
+        isolate = m.axis_isolation > 0 and not every_axis and len(axes) == 2
+        if isolate and self._lrng.random() < m.axis_isolation:
+            off = [abs(wish[k] - self.c[k]) / max(self._tol(k), 1e-9) for k in axes]
+            only = axes[1] if off[1] > off[0] else axes[0]
+        for k in axes:
             sd = self._noise_sd[k]
             target = wish[k] + (float(self._rng.normal(0.0, sd)) if sd > 0 else 0.0)
             target = min(1.0, max(0.0, target)) if k == RHO else min(1.0, max(-1.0, target))
             if not (every_axis and k == FWD) and abs(wish[k] - self.c[k]) <= self._tol(k):
                 continue  # this axis of the group is close enough: the thumb leaves it alone
+            if only >= 0 and k != only:
+                continue
             a = self._value_at(k, t0)
             self._actions.append((t0, t0 + m.burst_s, k, a, target))
 

@@ -445,7 +445,8 @@ def fly_synthetic_run(
     fg = f * model.gate_speed / model.speed  # the same person, at the gates
     ps = replace(
         ps, cruise_speed=ps.cruise_speed * f, gate_speed=ps.gate_speed * fg,
-        corner_speed=ps.corner_speed * f, yaw_gain=ps.yaw_gain * g, z_gain=ps.z_gain * g,
+        corner_speed=ps.corner_speed * f, yaw_gain=ps.yaw_gain * g * model.yaw_gain,
+        z_gain=ps.z_gain * g,
         cross_gain=ps.cross_gain * g, clearance=model.gate_margin_m,
         gate_offsets=gate_aim_offsets(course, model.gate_aim_sd_m, seed),
         reopen_early=model.reopen_early_m, shrink_snap=model.spacing_snap,

@@ -29,10 +29,13 @@ convergence. :data:`PAPER_TARGETS` are the paper's Table/Fig. 4 values and nulls
 **The fit.** Levenberg-Marquardt on the scaled residuals ``(achieved - value) / tolerance``
 over the training cohorts, in lever coordinates scaled to [0, 1], with *common random numbers*
 (every evaluation flies the same people with the same seeds, so a change of the residuals is
-the parameters' doing, not a new draw). The Jacobian is estimated once by forward differences
-(one evaluation per lever; responder levers cost nothing), then kept up to date by Broyden's
-rank-one update after every step, and estimated afresh when a step fails twice. The fit stops
-when every hard target is within its tolerance or the evaluation budget is spent.
+the parameters' doing, not a new draw). The Jacobian is estimated by forward differences (one
+evaluation per lever, each lever's own step; responder levers cost nothing) and kept up to date
+by Broyden's rank-one update after every evaluation. A step moves no lever by more than a trust
+radius (in units of the lever's step: it grows after a good step, shrinks after a bad one) and
+is tried at full length and shorter along its direction; when none of those helps, the fit
+moves to the best point the Jacobian's differences found and estimates the Jacobian there. It
+stops when every hard target is within its tolerance or the evaluation budget is spent.
 
 **The held-out check** (:func:`held_out_check`): cohorts of seeds the fit never saw, 200 studies
 of 14 resampled from each (:func:`study.synthetic.power.estimate_power`, the study's exact
@@ -189,7 +192,7 @@ class BlockTask:
             "number": self.number,
             "interface": self.interface,
             "runs_before": self.runs_before,
-            "operator": e.operator(self.interface).to_dict(),
+            "operator": e.operator(self.interface).identity(),
             "participant": asdict(e.participant),
             "pipeline": asdict(e.pipeline) if self.interface == Interface.TRANSMITTER else {},
             "run": self.run.identity(),
@@ -615,7 +618,9 @@ def achieved(table: pd.DataFrame, outcome: str, kind: str, interface: str = "") 
     return 0.0 if mean == 0 else math.copysign(math.inf, mean)
 
 
-TRUST_START, TRUST_MIN, TRUST_MAX = 0.15, 0.02, 0.5  # the fit's step limit (scaled lever units)
+# The fit's step limit: a lever moves at most this many of its finite-difference steps at once.
+TRUST_START, TRUST_MIN, TRUST_MAX = 2.0, 0.25, 8.0
+LINE_SEARCH = (1.0, 0.4, 0.15)  # fractions of the step tried along it
 SOFT_WEIGHT = 0.1  # the weight of a soft target's squared residual, relative to a hard one
 MISSING_RESIDUAL = 10.0  # a target the table cannot show (no pairs) counts as this far off
 
@@ -670,7 +675,9 @@ PAPER_LEVERS: tuple[Lever, ...] = (
     Lever("transmitter.burst_s", 0.08, 0.6, 0.04),  # E_cmd
     Lever("body.tremor", 0.0, 0.06, 0.01),  # multi-DOF
     Lever("transmitter.bimanual", 0.0, 1.0, 0.15),  # translation-yaw co-change
-    Lever("transmitter.tolerance", 0.02, 0.15, 0.02),  # ... and the thumbs' co-change at all
+    Lever("transmitter.tolerance", 0.02, 0.15, 0.01),  # ... and the thumbs' co-change at all
+    Lever("transmitter.axis_isolation", 0.0, 1.0, 0.2),  # vertical-yaw co-change
+    Lever("body.yaw_gain", 0.3, 1.5, 0.1),  # translation-yaw co-change
     Lever("body.noise_yaw", 0.0, 3.0, 0.3),  # vertical-yaw co-change
     Lever("body.coupling", 0.0, 1.0, 0.15),  # forward-vertical co-change
     Lever("body.synergy", 0.0, 1.0, 0.3),  # spacing co-change
@@ -902,15 +909,18 @@ def run_fit(
             )
         return r, table
 
+    steps = np.array([lv.step for lv in levers]) / span  # each lever's step, scaled
+    probes: list[tuple[np.ndarray, np.ndarray, pd.DataFrame]] = []  # the Jacobian's points
+
     def jacobian(u: np.ndarray, r: np.ndarray) -> np.ndarray:
         jac = np.zeros((len(targets), len(levers)))
-        for j, lv in enumerate(levers):
-            h = lv.step / span[j]
-            if u[j] + h > 1.0:
-                h = -h
+        probes.clear()
+        for j, h0 in enumerate(steps):
+            h = h0 if u[j] + h0 <= 1.0 else -h0
             uj = u.copy()
             uj[j] += h
-            rj, _ = evaluate(uj)
+            rj, tj = evaluate(uj)
+            probes.append((uj, rj, tj))
             jac[:, j] = (rj - r) / h
         return jac
 
@@ -920,8 +930,7 @@ def run_fit(
     r, table = evaluate(u)
     jac = jacobian(u, r)
     lam = 1e-2
-    radius = TRUST_START  # the largest move of one lever per step, in its scaled [0, 1] range
-    fails = 0
+    radius = TRUST_START  # the largest move of a lever per step, in units of its step
     while not _hard_ok(targets, r) and flown < spec.max_evaluations:
         a = jac.T @ jac
         g = jac.T @ r
@@ -930,28 +939,40 @@ def run_fit(
         )[0]
         if not np.all(np.isfinite(delta)):
             break
-        biggest = float(np.max(np.abs(delta)))
-        if biggest > radius:
-            delta *= radius / biggest
-        u_new = np.clip(u + delta, 0.0, 1.0)
-        du = u_new - u
-        if not np.any(np.abs(values_at(u_new) - values_at(u)) > 0):
-            break  # the step rounds away: nothing left to try
-        r_new, table_new = evaluate(u_new)
-        if np.all(np.abs(r_new) < MISSING_RESIDUAL) and np.all(np.abs(r) < MISSING_RESIDUAL):
-            jac = jac + np.outer(r_new - r - jac @ du, du) / float(du @ du)  # Broyden
-        if r_new @ r_new < r @ r:
-            u, r, table = u_new, r_new, table_new
+        over = float(np.max(np.abs(delta) / (radius * steps)))
+        if over > 1.0:
+            delta /= over
+        accepted = False
+        for shrink in LINE_SEARCH:  # the step, then shorter ones along it
+            u_new = np.clip(u + shrink * delta, 0.0, 1.0)
+            du = u_new - u
+            if not np.any(np.abs(values_at(u_new) - values_at(u)) > 0):
+                break  # the step rounds away
+            r_new, table_new = evaluate(u_new)
+            if np.all(np.abs(r_new) < MISSING_RESIDUAL) and np.all(np.abs(r) < MISSING_RESIDUAL):
+                jac = jac + np.outer(r_new - r - jac @ du, du) / float(du @ du)  # Broyden
+            if r_new @ r_new < r @ r:
+                u, r, table = u_new, r_new, table_new
+                accepted = True
+                break
+            if flown >= spec.max_evaluations:
+                break
+        if accepted:
             lam = max(lam / 3.0, 1e-4)
-            radius = min(2.0 * radius, TRUST_MAX)
-            fails = 0
-        else:
-            lam *= 4.0
-            radius = max(radius / 2.0, TRUST_MIN)
-            fails += 1
-            if fails >= 2 and flown + len(levers) <= spec.max_evaluations:
-                jac = jacobian(u, r)
-                fails = 0
+            radius = min(radius * 1.5, TRUST_MAX)
+            continue
+        lam *= 4.0
+        radius = max(radius / 2.0, TRUST_MIN)
+        # No step along the model helped: move to the best point the Jacobian tried, if it is
+        # better than here, and estimate the Jacobian afresh there.
+        best = min(probes, key=lambda p: float(p[1] @ p[1]), default=None)
+        if best is not None and float(best[1] @ best[1]) < float(r @ r):
+            u, r, table = best
+            if flown + len(levers) > spec.max_evaluations:
+                break
+            jac = jacobian(u, r)
+        elif radius <= TRUST_MIN:
+            break
     values = values_at(u)
     fitted = apply_levers(base, levers, values)
     got = [t.achieved(table) for t in targets]

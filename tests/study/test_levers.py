@@ -126,12 +126,13 @@ def test_a_lever_moves_its_own_outcome_and_not_the_other_families(flights, name)
 
 
 def test_levers_off_change_nothing(flights) -> None:
-    """Every lever's "off" value is the defaults': an operator with the levers written out at
-    their off values flies the same runs, number for number."""
-    off = {
-        "gate_aim_sd_m": 0.0, "reopen_early_m": 0.0, "spacing_snap": 0.0, "drift_lat": 0.0,
-        "drift_vert": 0.0, "tremor": 0.0, "synergy": 0.0, "pace": 1.0, "cruise_spacing_m": 3.0,
-    }  # fmt: skip
+    """Every lever's "off" value (LEVER_OFF) is the defaults': an operator with the levers
+    written out at their off values flies the same runs, number for number."""
+    from devices.twins.operators import LEVER_OFF, OperatorModel
+
+    defaults = OperatorModel()
+    assert all(getattr(defaults, k) == v for k, v in LEVER_OFF.items())
+    off = dict(LEVER_OFF)
     for iface in PEOPLE:
         again = pd.DataFrame([_fly((iface, off, k)) for k in (1, 2)])
         base = flights[f"base-{iface}"].iloc[:2].reset_index(drop=True)

@@ -491,3 +491,31 @@ def test_power_help_imports_nothing_heavy() -> None:
     res = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=60)
     assert res.returncode == 0, res.stderr
     assert res.stdout.strip() == ""
+
+
+def test_power_over_parameter_draws_runs_each_study_in_one_draws_world() -> None:
+    """Pool participant k is made of draw (k - 1) mod D (study.synthetic.effects). Here draw 1
+    (odd numbers) carries a large completion-time effect and draw 2 (even numbers) none: the
+    expected power is the mean of the two draws' powers, and the draws' spread shows it."""
+    strong = constructed_table(40, {"completion_time_s": -3.0}, seed=4)
+    flat = constructed_table(40, seed=5)
+    rows = []
+    for k in range(1, 81):
+        src = strong if k % 2 == 1 else flat
+        part = src[src["participant"] == f"P{(k - 1) // 2:03d}"].copy()
+        part["participant"] = f"P{k:02d}"
+        rows.append(part)
+    table = pd.concat(rows, ignore_index=True)
+    settings = power.PowerSettings(sizes=(10,), studies=60, verify=1)
+    planted = {"completion_time_s": -1}
+    summary, per_draw = power.estimate_power_draws(table, 2, settings, planted, "given")
+    row = summary.set_index("outcome").loc["completion_time_s"]
+    by_draw = per_draw[per_draw["outcome"] == "completion_time_s"].set_index("draw")["power"]
+    assert by_draw[1] > 0.9 and by_draw[2] < 0.2
+    assert row["power"] == pytest.approx((by_draw[1] + by_draw[2]) / 2)
+    assert row["draws"] == 2 and row["studies"] == 120 and row["pool_size"] == 80
+    assert row["draw_power_p10"] < 0.3 < 0.8 < row["draw_power_p90"]
+    assert set(per_draw["pool_size"]) == {40}  # each draw's studies resample its own 40
+    assert list(summary.columns)[: len(power.POWER_COLUMNS)] == list(power.POWER_COLUMNS)
+    with pytest.raises(ConfigError, match="fewer than 2"):
+        power.estimate_power_draws(table.iloc[:4], 3, settings)
