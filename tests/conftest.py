@@ -75,6 +75,9 @@ def _uses_qt(item: pytest.Item) -> bool:
 # goes silent; ``make test-quick`` leaves them out, ``make test`` runs them): node id prefixes.
 SLOW_ELSEWHERE = (
     "tests/test_validation_fuzz.py::",  # hypothesis over every file format
+    "tests/study/test_fit.py::",  # flies synthetic cohorts
+    "tests/study/test_fanout_commands.py::",  # kill -9 of analyze, demo and power
+    "tests/test_fanout_kill.py::",  # kill -9 of a pool's parent on each start method
     "tests/devices/test_devices_lpbus_fuzz.py::",
     "tests/study/test_study_report.py::test_records_of_the_wrong_shape_undecodable_or_missing",
     "tests/study/test_study_report.py::test_an_invalid_tlx_leaves_the_same_blocks_valid_sus_in",

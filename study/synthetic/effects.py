@@ -21,10 +21,11 @@ Bases and presets:
   the effects *emerge* from the mechanisms (separable thumbs switch, release and correct in
   bursts; the body is smoothed and coupled; holding the torso and arms tires), not from
   outcome offsets. They are the starting point of ``swarm-study fit-effects``.
-* ``paper``: the output of ``swarm-study fit-effects`` for the paper's targets (its Table and
-  Fig. 4 values and its nulls), shipped as ``study/synthetic/presets/paper.toml``: ``defaults``
-  with the fitted levers, the training and held-out seeds and the held-out check in its
-  ``[fit]`` table (study.synthetic.fit; docs/design.md section 14).
+* ``paper``: shipped as ``study/synthetic/presets/paper.toml``, to be the output of
+  ``swarm-study fit-effects`` for the paper's targets (its Table and Fig. 4 values and its
+  nulls): ``defaults`` with the fitted levers, the training and held-out seeds and the held-out
+  check in its ``[fit]`` table (study.synthetic.fit; docs/design.md section 14). No fit has been
+  shipped yet: the file is ``defaults`` with no ``[fit]`` table until one is.
 * ``none``: both interfaces share one operator (the defaults' body, without the lean coupling,
   which is a body-only mechanism), and the transmitter is read through the body mapping's
   filter (:class:`devices.twins.simulated.FilteredTransmitterMapping`; without it the sticks'
