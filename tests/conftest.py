@@ -79,6 +79,8 @@ SLOW_ELSEWHERE = (
     "tests/study/test_study_stats.py::test_weighted_tlx_ties_are_kept",
     "tests/study/test_study_stats.py::test_collection_yield_ties_are_kept",
     "tests/study/test_demo_children.py::test_kill_9_of_the_demo",
+    "tests/study/test_fit.py::test_the_evaluators_table_is_the_pools",
+    "tests/study/test_fit.py::test_blocks_are_flown_again_only_when_what_they_depend_on_changes",
 )
 
 

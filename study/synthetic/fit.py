@@ -31,7 +31,9 @@ over the training cohorts, in lever coordinates scaled to [0, 1], with *common r
 (every evaluation flies the same people with the same seeds, so a change of the residuals is
 the parameters' doing, not a new draw). The Jacobian is estimated by forward differences (one
 evaluation per lever, each lever's own step; responder levers cost nothing) and kept up to date
-by Broyden's rank-one update after every evaluation. A step moves no lever by more than a trust
+by Broyden's rank-one update after every evaluation; a spec may first fit *stages*, small
+groups of levers for the outcomes they are for, with the rest held, before the fit of every
+lever for every target. A step moves no lever by more than a trust
 radius (in units of the lever's step: it grows after a good step, shrinks after a bad one) and
 is tried at full length and shorter along its direction; when none of those helps, the fit
 moves to the best point the Jacobian's differences found and estimates the Jacobian there. It
@@ -704,6 +706,9 @@ class FitSpec:
     none_held_out: Cohort | None = None
     max_evaluations: int = 40
     protocol: ProtocolSettings = field(default_factory=ProtocolSettings)  # the cohorts fly it
+    # Sub-fits before the fit of every lever: (lever keys, target labels) in order, each fitted
+    # with the others held (a lever and the outcomes it is for converge faster alone).
+    stages: tuple[tuple[tuple[str, ...], tuple[str, ...]], ...] = ()
 
     def __post_init__(self) -> None:
         if not self.levers or not self.targets or not self.training:
@@ -743,7 +748,30 @@ PAPER_SPEC = FitSpec(
     training=(Cohort(11, 14), Cohort(12, 14), Cohort(13, 14)),
     held_out=(Cohort(1001, 70),),
     none_held_out=Cohort(1002, 70),
-)
+    stages=(
+        (
+            ("responder.physical_per_fatigue", "responder.effort_per_fatigue",
+             "responder.sus_per_fatigue"),
+            ("tlx_physical", "tlx_weighted", "sus"),
+        ),
+        (
+            ("transmitter.pace", "body.drift_lat", "body.drift_vert"),
+            ("completion_time_s", "excess_horizontal_m", "excess_vertical_m"),
+        ),
+        (("transmitter.burst_s", "body.tremor"), ("command_variation", "multi_dof_pct")),
+        (
+            ("transmitter.tolerance", "transmitter.bimanual", "transmitter.axis_isolation",
+             "body.yaw_gain", "body.noise_yaw"),
+            ("co_fwd_yaw", "co_lat_yaw", "co_vert_yaw", "multi_dof_pct"),
+        ),
+        (
+            ("body.gate_aim_sd_m", "body.gate_margin_m", "transmitter.reopen_early_m",
+             "body.coupling", "body.synergy"),
+            ("gate_error_m", "collection_yield", "crashes", "co_fwd_vert", "co_fwd_rho",
+             "co_vert_rho", "co_lat_rho"),
+        ),
+    ),
+)  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -910,69 +938,113 @@ def run_fit(
         return r, table
 
     steps = np.array([lv.step for lv in levers]) / span  # each lever's step, scaled
-    probes: list[tuple[np.ndarray, np.ndarray, pd.DataFrame]] = []  # the Jacobian's points
+    n_lev, n_tar = len(levers), len(targets)
 
-    def jacobian(u: np.ndarray, r: np.ndarray) -> np.ndarray:
-        jac = np.zeros((len(targets), len(levers)))
+    probes: list[tuple[np.ndarray, np.ndarray, pd.DataFrame]] = []  # the last Jacobian's points
+
+    def jacobian_at(u: np.ndarray, r: np.ndarray, cols: np.ndarray, rows: np.ndarray) -> np.ndarray:
+        """Forward differences of the residuals ``rows`` in the levers ``cols`` at ``u``."""
+        jac = np.zeros((len(rows), len(cols)))
         probes.clear()
-        for j, h0 in enumerate(steps):
-            h = h0 if u[j] + h0 <= 1.0 else -h0
+        for c, j in enumerate(cols):
+            h = steps[j] if u[j] + steps[j] <= 1.0 else -steps[j]
             uj = u.copy()
             uj[j] += h
             rj, tj = evaluate(uj)
             probes.append((uj, rj, tj))
-            jac[:, j] = (rj - r) / h
+            jac[:, c] = (rj[rows] - r[rows]) / h
         return jac
+
+    def solve(
+        u: np.ndarray, r: np.ndarray, table: pd.DataFrame, cols: np.ndarray, rows: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, pd.DataFrame, np.ndarray | None]:
+        """Levenberg-Marquardt on the levers ``cols`` for the residuals ``rows`` (see the
+        module docstring), from ``u``; returns the point it ends at and the Jacobian there
+        (None when it did not need one)."""
+
+        def part(x: np.ndarray) -> np.ndarray:
+            return x[rows]
+
+        def jacobian(u: np.ndarray, r: np.ndarray) -> np.ndarray:
+            return jacobian_at(u, r, cols, rows)
+
+        def cost(x: np.ndarray) -> float:
+            return float(part(x) @ part(x))
+
+        def done(x: np.ndarray) -> bool:
+            return _hard_ok([targets[i] for i in rows], part(x))
+
+        if done(r) or flown >= spec.max_evaluations:
+            return u, r, table, None
+        jac = jacobian(u, r)
+        lam = 1e-2
+        radius = TRUST_START  # the largest move of a lever per step, in units of its step
+        while not done(r) and flown < spec.max_evaluations:
+            a = jac.T @ jac
+            g = jac.T @ part(r)
+            delta = np.linalg.lstsq(
+                a + lam * (np.diag(np.diag(a)) + 1e-6 * np.eye(len(cols))), -g, rcond=None
+            )[0]
+            if not np.all(np.isfinite(delta)):
+                break
+            over = float(np.max(np.abs(delta) / (radius * steps[cols])))
+            if over > 1.0:
+                delta /= over
+            accepted = False
+            for shrink in LINE_SEARCH:  # the step, then shorter ones along it
+                u_new = u.copy()
+                u_new[cols] = np.clip(u[cols] + shrink * delta, 0.0, 1.0)
+                du = (u_new - u)[cols]
+                if not np.any(np.abs(values_at(u_new) - values_at(u)) > 0):
+                    break  # the step rounds away
+                r_new, table_new = evaluate(u_new)
+                if np.all(np.abs(r_new) < MISSING_RESIDUAL) and np.all(
+                    np.abs(r) < MISSING_RESIDUAL
+                ):
+                    jac = jac + np.outer(part(r_new) - part(r) - jac @ du, du) / float(du @ du)
+                if cost(r_new) < cost(r):
+                    u, r, table = u_new, r_new, table_new
+                    accepted = True
+                    break
+                if flown >= spec.max_evaluations:
+                    break
+            if accepted:
+                lam = max(lam / 3.0, 1e-4)
+                radius = min(radius * 1.5, TRUST_MAX)
+                continue
+            lam *= 4.0
+            radius = max(radius / 2.0, TRUST_MIN)
+            # No step along the model helped: move to the best point the Jacobian tried, if it
+            # is better than here, and estimate the Jacobian afresh there.
+            best = min(probes, key=lambda p: cost(p[1]), default=None)
+            if best is not None and cost(best[1]) < cost(r):
+                u, r, table = best
+                if flown + len(cols) > spec.max_evaluations:
+                    break
+                jac = jacobian(u, r)
+            elif radius <= TRUST_MIN:
+                break
+        return u, r, table, jac
 
     u = np.clip((start - lo) / span, 0.0, 1.0)
     if np.any((start < lo) | (start > hi)):
         log.warning("fit: a starting value lies outside its lever's bounds; clipped")
     r, table = evaluate(u)
-    jac = jacobian(u, r)
-    lam = 1e-2
-    radius = TRUST_START  # the largest move of a lever per step, in units of its step
-    while not _hard_ok(targets, r) and flown < spec.max_evaluations:
-        a = jac.T @ jac
-        g = jac.T @ r
-        delta = np.linalg.lstsq(
-            a + lam * (np.diag(np.diag(a)) + 1e-6 * np.eye(len(levers))), -g, rcond=None
-        )[0]
-        if not np.all(np.isfinite(delta)):
-            break
-        over = float(np.max(np.abs(delta) / (radius * steps)))
-        if over > 1.0:
-            delta /= over
-        accepted = False
-        for shrink in LINE_SEARCH:  # the step, then shorter ones along it
-            u_new = np.clip(u + shrink * delta, 0.0, 1.0)
-            du = u_new - u
-            if not np.any(np.abs(values_at(u_new) - values_at(u)) > 0):
-                break  # the step rounds away
-            r_new, table_new = evaluate(u_new)
-            if np.all(np.abs(r_new) < MISSING_RESIDUAL) and np.all(np.abs(r) < MISSING_RESIDUAL):
-                jac = jac + np.outer(r_new - r - jac @ du, du) / float(du @ du)  # Broyden
-            if r_new @ r_new < r @ r:
-                u, r, table = u_new, r_new, table_new
-                accepted = True
-                break
-            if flown >= spec.max_evaluations:
-                break
-        if accepted:
-            lam = max(lam / 3.0, 1e-4)
-            radius = min(radius * 1.5, TRUST_MAX)
-            continue
-        lam *= 4.0
-        radius = max(radius / 2.0, TRUST_MIN)
-        # No step along the model helped: move to the best point the Jacobian tried, if it is
-        # better than here, and estimate the Jacobian afresh there.
-        best = min(probes, key=lambda p: float(p[1] @ p[1]), default=None)
-        if best is not None and float(best[1] @ best[1]) < float(r @ r):
-            u, r, table = best
-            if flown + len(levers) > spec.max_evaluations:
-                break
-            jac = jacobian(u, r)
-        elif radius <= TRUST_MIN:
-            break
+    keys = [lv.key for lv in levers]
+    labels = [t.label for t in targets]
+    for stage_levers, stage_targets in spec.stages:
+        cols = np.array([keys.index(k) for k in stage_levers if k in keys], int)
+        rows = np.array([labels.index(t) for t in stage_targets if t in labels], int)
+        if len(cols) and len(rows):
+            if report is not None:
+                report(f"stage: {', '.join(stage_levers)} for {', '.join(stage_targets)}")
+            u, r, table, _ = solve(u, r, table, cols, rows)
+    if report is not None and spec.stages:
+        report("stage: every lever for every target")
+    every, all_targets = np.arange(n_lev), np.arange(n_tar)
+    u, r, table, jac = solve(u, r, table, every, all_targets)
+    if jac is None:  # within tolerance from the start: the draws still need the Jacobian
+        jac = jacobian_at(u, r, every, all_targets)
     values = values_at(u)
     fitted = apply_levers(base, levers, values)
     got = [t.achieved(table) for t in targets]
